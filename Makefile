@@ -1,0 +1,38 @@
+# Two commands for a newcomer: `make demo` and `make test`. Each creates .venv when needed.
+SHELL := /bin/bash
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-$(shell cat requirements.txt setup.py | md5sum | cut -c1-12)
+
+# DDS stays on this machine; each make run gets its own domain and log folder.
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export ROS_DOMAIN_ID ?= $(shell shuf -i 1-100 -n 1)
+export ROS_LOG_DIR ?= $(shell mktemp -d /tmp/limu_roslog.XXXXXX)
+export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
+export MPLBACKEND := Agg
+
+DEMO_OUT ?= out/demo
+
+.PHONY: setup test demo bench clean
+
+setup: $(STAMP)
+
+$(STAMP): requirements.txt setup.py
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -r requirements.txt
+	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
+	rm -f $(VENV)/.installed-*
+	touch $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q -p no:cacheprovider test
+
+demo: $(STAMP)
+	$(PY) -m limu_damping.demo --out $(DEMO_OUT)
+
+bench: $(STAMP)
+	for b in bench/bench_*.py; do $(PY) $$b || exit 1; done
+
+clean:
+	rm -rf build install log out .pytest_cache

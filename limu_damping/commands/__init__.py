@@ -1,0 +1,1 @@
+"""Sub-commands of the ``limu-damping`` console script, one module each."""

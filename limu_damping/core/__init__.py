@@ -1,0 +1,1 @@
+"""Pure algorithms (numpy/scipy only, never rclpy): earth model, sensors, filters, evaluation."""

@@ -1,0 +1,1 @@
+"""rosbag2 input/output through rosbags (no ROS graph needed)."""

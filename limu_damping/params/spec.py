@@ -1,0 +1,179 @@
+"""Parameter specifications shared by nodes, the CLI and the core config structs.
+
+One table per component (``SIMULATOR_SPECS``, ...) lists every parameter with its default, unit-bearing
+name, description and allowed range. The same table
+
+* declares ROS parameters with descriptors in the nodes (:mod:`limu_damping.nodes.common`),
+* validates values from YAML files, the command line or ``ros2 param set``,
+* builds the plain ``dict`` the pure core consumes (no rclpy here).
+
+A bad value raises :class:`ParameterError` whose message names the parameter and the allowed range.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import yaml
+
+
+class ParameterError(ValueError):
+    """A parameter value is missing, of the wrong type or out of range."""
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter: name (with units where it has any), default, meaning and allowed values.
+
+    ``low``/``high`` bound numbers (inclusive unless ``low_open``/``high_open``); ``choices`` bounds
+    strings; ``read_only`` parameters cannot change after start-up.
+    """
+
+    name: str
+    default: Any
+    description: str
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+    choices: tuple[str, ...] | None = None
+    read_only: bool = True
+
+    @property
+    def kind(self) -> type:
+        """Python type of the parameter (bool, int, float, str or list)."""
+        if isinstance(self.default, bool):
+            return bool
+        if isinstance(self.default, (list, tuple)):
+            return list
+        return type(self.default)
+
+    def range_text(self) -> str:
+        """Human-readable allowed range, used in error messages and descriptors."""
+        if self.choices is not None:
+            return 'one of ' + ', '.join(repr(c) for c in self.choices)
+        if self.low is None and self.high is None:
+            return 'any ' + self.kind.__name__
+        lo = '-inf' if self.low is None else repr(self.low)
+        hi = 'inf' if self.high is None else repr(self.high)
+        return ('(' if self.low_open else '[') + lo + ', ' + hi + (')' if self.high_open else ']')
+
+    def validate(self, value: Any) -> Any:
+        """Return ``value`` coerced to the parameter's type, or raise :class:`ParameterError`."""
+        kind = self.kind
+        where = f"parameter '{self.name}'"
+        if kind is bool:
+            if not isinstance(value, bool):
+                raise ParameterError(f'{where} must be a bool, got {value!r}')
+            return value
+        if kind is str:
+            if not isinstance(value, str):
+                raise ParameterError(f'{where} must be a string, got {value!r}')
+            if self.choices is not None and value not in self.choices:
+                raise ParameterError(f'{where} = {value!r} is not {self.range_text()}')
+            return value
+        if kind is list:
+            if not isinstance(value, (list, tuple)):
+                raise ParameterError(f'{where} must be a list, got {value!r}')
+            out = [self._number(v, float, where) for v in value]
+            if self.default and len(out) != len(self.default):
+                raise ParameterError(f'{where} must have {len(self.default)} elements, got {len(out)}')
+            for v in out:
+                self._check_range(v, where)
+            return out
+        number = self._number(value, kind, where)
+        self._check_range(number, where)
+        return number
+
+    @staticmethod
+    def _number(value: Any, kind: type, where: str) -> float | int:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ParameterError(f'{where} must be a number, got {value!r}')
+        if kind is int:
+            if isinstance(value, float) and not value.is_integer():
+                raise ParameterError(f'{where} must be an integer, got {value!r}')
+            return int(value)
+        value = float(value)
+        if not math.isfinite(value):
+            raise ParameterError(f'{where} must be finite, got {value!r}')
+        return value
+
+    def _check_range(self, v: float, where: str) -> None:
+        bad = ((self.low is not None and (v < self.low or (self.low_open and v == self.low)))
+               or (self.high is not None and (v > self.high or (self.high_open and v == self.high))))
+        if bad:
+            raise ParameterError(f'{where} = {v!r} is outside {self.range_text()}')
+
+
+def spec_table(specs: Iterable[ParamSpec]) -> dict[str, ParamSpec]:
+    """Index specs by name, refusing duplicates."""
+    table: dict[str, ParamSpec] = {}
+    for s in specs:
+        if s.name in table:
+            raise ValueError(f'duplicate parameter spec {s.name!r}')
+        table[s.name] = s
+    return table
+
+
+def resolve(specs: Sequence[ParamSpec], overrides: Mapping[str, Any] | None = None,
+            *, strict: bool = True) -> dict[str, Any]:
+    """Defaults updated by ``overrides``, every value validated.
+
+    Unknown names raise :class:`ParameterError` when ``strict`` (a typo in a YAML file must not be
+    silently ignored).
+    """
+    table = spec_table(specs)
+    values = {name: s.default for name, s in table.items()}
+    for name, value in (overrides or {}).items():
+        if name not in table:
+            if strict:
+                known = ', '.join(sorted(table))
+                raise ParameterError(f"unknown parameter '{name}' (known: {known})")
+            continue
+        values[name] = value
+    return {name: table[name].validate(v) for name, v in values.items()}
+
+
+def load_yaml_params(path: str | Path, node_name: str) -> dict[str, Any]:
+    """Read ``node_name: ros__parameters: {...}`` from a ROS 2 parameter file (``yaml.safe_load``).
+
+    Also accepts the wildcard key ``/**``. Nested dicts are flattened with dots, as ROS does.
+    """
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text()) or {}
+    except (OSError, yaml.YAMLError) as exc:
+        raise ParameterError(f'cannot read parameter file {path}: {exc}') from None
+    if not isinstance(doc, dict):
+        raise ParameterError(f'parameter file {path} is not a mapping')
+    params: dict[str, Any] = {}
+    for key in ('/**', node_name, '/' + node_name):
+        block = doc.get(key)
+        if isinstance(block, dict) and isinstance(block.get('ros__parameters'), dict):
+            params.update(_flatten(block['ros__parameters']))
+    return params
+
+
+def _flatten(d: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in d.items():
+        name = f'{prefix}{k}'
+        if isinstance(v, dict):
+            out.update(_flatten(v, name + '.'))
+        else:
+            out[name] = v
+    return out
+
+
+def config_dir() -> Path:
+    """The package's ``config/`` folder: installed share dir on a ROS machine, else the source tree."""
+    try:
+        from ament_index_python.packages import get_package_share_directory
+        share = Path(get_package_share_directory('limu_damping')) / 'config'
+        if share.is_dir():
+            return share
+    except Exception:  # noqa: BLE001 - not installed through ament: fall back to the source tree
+        pass
+    return Path(__file__).resolve().parents[2] / 'config'

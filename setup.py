@@ -1,0 +1,34 @@
+"""ament_python package limu_damping (also pip-installable for the PyPI ROS 2 path)."""
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = 'limu_damping'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test', 'bench']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+        ('share/' + package_name + '/launch', glob('launch/*.py')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='limu_damping developers',
+    maintainer_email='limu-damping@example.com',
+    description='Adaptive robust damping of laser strapdown IMU errors (ROS 2 Jazzy).',
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'rlg_simulator = limu_damping.nodes.rlg_simulator:main',
+            'primary_processing = limu_damping.nodes.primary_processing:main',
+            'secondary_processing = limu_damping.nodes.secondary_processing:main',
+            'bag_replay = limu_damping.nodes.bag_replay:main',
+            'limu-damping = limu_damping.cli:main',
+        ],
+    },
+)
