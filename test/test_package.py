@@ -47,5 +47,6 @@ def test_colcon_build_installs_executables_under_lib(tmp_path):
     assert (share / 'package.xml').exists()
     assert (tmp_path / 'install' / 'limu_damping' / 'share' / 'ament_index' / 'resource_index'
             / 'packages' / 'limu_damping').exists()
+    assert (share / 'launch' / 'pipeline.launch.py').exists()
     for cfg in (REPO / 'config').glob('*.yaml'):
         assert (share / 'config' / cfg.name).exists()
