@@ -1,0 +1,254 @@
+"""Bulk numpy encode/decode of ``sensor_msgs/msg/Imu`` CDR records.
+
+An hour of 1 kHz IMU data is 3.6 million messages. Serializing them one by one through rosbags
+(``Typestore.serialize_cdr``) runs near 80k msg/s here and deserializing near 55k msg/s, which alone
+would cap the bag writer and the offline processing far below their targets. The CDR layout of an
+Imu message is fixed once its ``frame_id`` is known, so a whole array of records is a 2-D ``uint8``
+array of shape ``(n, record_size)`` whose columns are the fields; numpy builds and splits it in bulk.
+
+Layout (ROS 2 CDR = OMG XCDR1 plain, alignment measured from the end of the 4-byte encapsulation
+header)::
+
+    0   encapsulation  00 01 00 00 (little endian) | 00 00 00 00 (big endian)
+    4   header.stamp.sec        int32
+    8   header.stamp.nanosec    uint32
+    12  header.frame_id         uint32 length L (characters + NUL), L bytes, NUL included
+        padding to a multiple of 8 (body offset), then 37 float64:
+        orientation (x, y, z, w), orientation_covariance[9], angular_velocity (x, y, z),
+        angular_velocity_covariance[9], linear_acceleration (x, y, z),
+        linear_acceleration_covariance[9]
+
+The equivalence with rosbags' own serializer is tested (``test/test_imu_cdr.py``) for frame_id
+lengths 0..9 and both byte orders.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+IMU_MSGTYPE = 'sensor_msgs/msg/Imu'
+_HEADER_LEN = 4          # CDR encapsulation header
+_N_DOUBLES = 37          # 4 + 9 + 3 + 9 + 3 + 9
+_NS_PER_S = 1_000_000_000
+
+# Slices into the 37 float64 of the payload.
+_ORI = slice(0, 4)
+_ORI_COV = slice(4, 13)
+_GYR = slice(13, 16)
+_GYR_COV = slice(16, 25)
+_ACC = slice(25, 28)
+_ACC_COV = slice(28, 37)
+
+
+def _doubles_offset(frame_id_nbytes: int) -> int:
+    """Byte offset (from the record start) of the first float64 for a frame_id of that many bytes."""
+    body = 4 + 4 + 4 + frame_id_nbytes + 1        # sec, nanosec, string length, chars, NUL
+    body = (body + 7) // 8 * 8                     # align the doubles to 8 in the body
+    return _HEADER_LEN + body
+
+
+def imu_record_size(frame_id: str) -> int:
+    """Size in bytes of one serialized Imu record with this ``frame_id``.
+
+    Parameters
+    ----------
+    frame_id : str
+        Header frame id (UTF-8 encoded in the record).
+
+    Returns
+    -------
+    int
+        Record length including the 4-byte CDR encapsulation header.
+    """
+    return _doubles_offset(len(frame_id.encode())) + 8 * _N_DOUBLES
+
+
+@dataclass
+class ImuArrays:
+    """Whole-array view of a sequence of Imu messages (SI units, message frames).
+
+    Attributes
+    ----------
+    t_ns : numpy.ndarray, shape (n,), int64
+        Header stamps in nanoseconds.
+    frame_id : str
+        The common header frame id.
+    orientation : (n, 4) float64, quaternion x, y, z, w as in the message.
+    orientation_covariance, angular_velocity_covariance, linear_acceleration_covariance : (n, 9)
+        Row-major 3x3 covariances as in the message.
+    angular_velocity : (n, 3) float64, rad/s.
+    linear_acceleration : (n, 3) float64, m/s^2.
+    """
+
+    t_ns: np.ndarray
+    frame_id: str
+    orientation: np.ndarray
+    orientation_covariance: np.ndarray
+    angular_velocity: np.ndarray
+    angular_velocity_covariance: np.ndarray
+    linear_acceleration: np.ndarray
+    linear_acceleration_covariance: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.t_ns.shape[0])
+
+
+def stamp_split(t_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Split int64 nanoseconds into ROS ``(sec int32, nanosec uint32)`` with 0 <= nanosec < 1e9."""
+    t_ns = np.asarray(t_ns, dtype=np.int64)
+    sec, nsec = np.divmod(t_ns, _NS_PER_S)         # floor division keeps nanosec non-negative
+    if sec.size and (sec.min() < np.iinfo(np.int32).min or sec.max() > np.iinfo(np.int32).max):
+        raise ValueError('stamp out of the int32 seconds range of builtin_interfaces/Time')
+    return sec.astype(np.int32), nsec.astype(np.uint32)
+
+
+def _rows(value, n: int, width: int, default: np.ndarray, name: str) -> np.ndarray:
+    """Broadcast ``value`` (None, (width,) or (n, width)) to an (n, width) float64 array."""
+    if value is None:
+        value = default
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape == (width,):
+        return np.broadcast_to(arr, (n, width))
+    if arr.shape != (n, width):
+        raise ValueError(f'{name} must have shape ({width},) or ({n}, {width}), got {arr.shape}')
+    return arr
+
+
+_IDENTITY_QUAT = np.array([0.0, 0.0, 0.0, 1.0])
+_ZERO9 = np.zeros(9)
+_NO_ORIENTATION_COV = np.r_[-1.0, np.zeros(8)]     # REP-145: element 0 = -1 means "no orientation"
+
+
+def encode_imu(t_ns: np.ndarray, angular_velocity: np.ndarray, linear_acceleration: np.ndarray, *,
+               frame_id: str = 'limu_link', orientation=None, orientation_covariance=None,
+               angular_velocity_covariance=None, linear_acceleration_covariance=None,
+               little_endian: bool = True) -> np.ndarray:
+    """Serialize n Imu messages into an ``(n, record_size)`` uint8 array of CDR records.
+
+    Parameters
+    ----------
+    t_ns : array_like, shape (n,)
+        Header stamps, int64 nanoseconds.
+    angular_velocity, linear_acceleration : array_like, shape (n, 3)
+        rad/s and m/s^2.
+    frame_id : str
+        Header frame id, common to all records.
+    orientation : array_like, shape (4,) or (n, 4), optional
+        Quaternion x, y, z, w; default identity.
+    orientation_covariance : array_like, shape (9,) or (n, 9), optional
+        Default ``[-1, 0, ...]`` (REP-145: no orientation estimate).
+    angular_velocity_covariance, linear_acceleration_covariance : array_like, (9,) or (n, 9), optional
+        Default zeros ("unknown").
+    little_endian : bool
+        Byte order of the records (CDR_LE or CDR_BE encapsulation).
+
+    Returns
+    -------
+    numpy.ndarray
+        ``uint8`` array; ``records[i].tobytes()`` equals rosbags' ``serialize_cdr`` of message i.
+    """
+    t_ns = np.asarray(t_ns, dtype=np.int64).reshape(-1)
+    n = t_ns.shape[0]
+    fid = frame_id.encode()
+    off = _doubles_offset(len(fid))
+    size = off + 8 * _N_DOUBLES
+    order = '<' if little_endian else '>'
+
+    out = np.zeros((n, size), dtype=np.uint8)
+    out[:, 1] = 1 if little_endian else 0
+    sec, nsec = stamp_split(t_ns)
+    out[:, 4:8] = sec.astype(order + 'i4').view(np.uint8).reshape(n, 4)
+    out[:, 8:12] = nsec.astype(order + 'u4').view(np.uint8).reshape(n, 4)
+    out[:, 12:16] = np.frombuffer(np.array(len(fid) + 1, dtype=order + 'u4').tobytes(), np.uint8)
+    if fid:
+        out[:, 16:16 + len(fid)] = np.frombuffer(fid, np.uint8)
+    # NUL terminator and alignment padding are already zero.
+
+    doubles = np.empty((n, _N_DOUBLES), dtype=order + 'f8')
+    doubles[:, _ORI] = _rows(orientation, n, 4, _IDENTITY_QUAT, 'orientation')
+    doubles[:, _ORI_COV] = _rows(orientation_covariance, n, 9, _NO_ORIENTATION_COV,
+                                 'orientation_covariance')
+    doubles[:, _GYR] = _rows(angular_velocity, n, 3, None, 'angular_velocity')
+    doubles[:, _GYR_COV] = _rows(angular_velocity_covariance, n, 9, _ZERO9,
+                                 'angular_velocity_covariance')
+    doubles[:, _ACC] = _rows(linear_acceleration, n, 3, None, 'linear_acceleration')
+    doubles[:, _ACC_COV] = _rows(linear_acceleration_covariance, n, 9, _ZERO9,
+                                 'linear_acceleration_covariance')
+    out[:, off:] = doubles.view(np.uint8).reshape(n, 8 * _N_DOUBLES)
+    return out
+
+
+def as_record_array(records: np.ndarray | Sequence[bytes]) -> np.ndarray:
+    """Stack equal-length records (bytes or a 2-D uint8 array) into an ``(n, size)`` uint8 array."""
+    if isinstance(records, np.ndarray):
+        if records.ndim != 2 or records.dtype != np.uint8:
+            raise ValueError('records must be a 2-D uint8 array')
+        return records
+    records = list(records)
+    if not records:
+        return np.zeros((0, 0), dtype=np.uint8)
+    size = len(records[0])
+    if any(len(r) != size for r in records):
+        raise ValueError('records differ in length (several frame_ids?); decode them in groups')
+    return np.frombuffer(b''.join(records), dtype=np.uint8).reshape(len(records), size)
+
+
+def decode_imu(records: np.ndarray | Sequence[bytes]) -> ImuArrays:
+    """Deserialize Imu CDR records of a common ``frame_id`` in bulk.
+
+    Parameters
+    ----------
+    records : (n, size) uint8 array or sequence of n ``bytes`` of equal length
+        Serialized messages, each with its 4-byte encapsulation header.
+
+    Returns
+    -------
+    ImuArrays
+        The fields of all records (float64 arrays in native byte order).
+
+    Raises
+    ------
+    ValueError
+        Records of different byte order or frame_id, or a length that does not match the layout
+        (not an Imu record, or truncated).
+    """
+    rec = as_record_array(records)
+    n = rec.shape[0]
+    if n == 0:
+        empty = np.zeros((0, 9))
+        return ImuArrays(np.zeros(0, np.int64), '', np.zeros((0, 4)), empty, np.zeros((0, 3)),
+                         empty.copy(), np.zeros((0, 3)), empty.copy())
+    if rec.shape[1] < 16:
+        raise ValueError(f'Imu record of {rec.shape[1]} bytes is too short')
+    flag = rec[:, 1]
+    if not (np.all(rec[:, 0] == 0) and np.all(flag == flag[0]) and flag[0] in (0, 1)):
+        raise ValueError('records are not plain CDR of one byte order')
+    order = '<' if flag[0] else '>'
+    head = rec[:, 4:16].copy()                      # copy: contiguous for the views below
+    sec = head[:, 0:4].view(order + 'i4').reshape(n).astype(np.int64)
+    nsec = head[:, 4:8].view(order + 'u4').reshape(n).astype(np.int64)
+    str_len = head[:, 8:12].view(order + 'u4').reshape(n)
+    if not np.all(str_len == str_len[0]) or str_len[0] < 1:
+        raise ValueError('records have different frame_id lengths; decode them in groups')
+    nbytes = int(str_len[0]) - 1
+    off = _doubles_offset(nbytes)
+    if rec.shape[1] != off + 8 * _N_DOUBLES:
+        raise ValueError(f'record size {rec.shape[1]} does not match the Imu layout '
+                         f'({off + 8 * _N_DOUBLES} bytes for a {nbytes}-byte frame_id)')
+    fid_bytes = rec[:, 16:16 + nbytes]
+    if n > 1 and not np.all(fid_bytes == fid_bytes[0]):
+        raise ValueError('records have different frame_ids; decode them in groups')
+    frame_id = fid_bytes[0].tobytes().decode()
+    doubles = np.ascontiguousarray(rec[:, off:]).view(order + 'f8').astype(np.float64)
+    return ImuArrays(
+        t_ns=sec * _NS_PER_S + nsec,
+        frame_id=frame_id,
+        orientation=doubles[:, _ORI],
+        orientation_covariance=doubles[:, _ORI_COV],
+        angular_velocity=doubles[:, _GYR],
+        angular_velocity_covariance=doubles[:, _GYR_COV],
+        linear_acceleration=doubles[:, _ACC],
+        linear_acceleration_covariance=doubles[:, _ACC_COV],
+    )

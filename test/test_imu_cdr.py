@@ -1,0 +1,139 @@
+"""Bulk Imu CDR encode/decode equals rosbags' own serialize_cdr / deserialize_cdr."""
+import numpy as np
+import pytest
+from rosbags.typesys import Stores, get_typestore
+
+from limu_damping.io.imu_cdr import decode_imu, encode_imu, imu_record_size, stamp_split
+
+TS = get_typestore(Stores.ROS2_JAZZY)
+IMU = 'sensor_msgs/msg/Imu'
+FRAME_IDS = ['', 'a', 'abc', 'abcd', 'abcde', 'limu_link', 'imu_link_long_name_17']
+
+
+def _random_fields(rng, n):
+    # Stamps span negative and large times, and nanosecond values near the second boundary.
+    t_ns = np.sort(rng.integers(-5 * 10**9, 2**31 * 10**9 - 1, size=n))
+    t_ns[:3] = [-1, 0, 999_999_999]
+    return dict(
+        t_ns=t_ns,
+        angular_velocity=rng.normal(size=(n, 3)),
+        linear_acceleration=rng.normal(size=(n, 3)) * 10,
+        orientation=rng.normal(size=(n, 4)),
+        orientation_covariance=rng.normal(size=(n, 9)),
+        angular_velocity_covariance=rng.normal(size=(n, 9)),
+        linear_acceleration_covariance=rng.normal(size=(n, 9)),
+    )
+
+
+def _to_msg(f, i, frame_id):
+    c = TS.types
+    sec, nsec = divmod(int(f['t_ns'][i]), 10**9)
+    return c[IMU](
+        header=c['std_msgs/msg/Header'](stamp=c['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec),
+                                        frame_id=frame_id),
+        orientation=c['geometry_msgs/msg/Quaternion'](*f['orientation'][i]),
+        orientation_covariance=f['orientation_covariance'][i].copy(),
+        angular_velocity=c['geometry_msgs/msg/Vector3'](*f['angular_velocity'][i]),
+        angular_velocity_covariance=f['angular_velocity_covariance'][i].copy(),
+        linear_acceleration=c['geometry_msgs/msg/Vector3'](*f['linear_acceleration'][i]),
+        linear_acceleration_covariance=f['linear_acceleration_covariance'][i].copy(),
+    )
+
+
+@pytest.mark.parametrize('little_endian', [True, False])
+@pytest.mark.parametrize('frame_id', FRAME_IDS)
+def test_encode_equals_rosbags_serialize(frame_id, little_endian):
+    rng = np.random.default_rng(7)
+    n = 40
+    f = _random_fields(rng, n)
+    rec = encode_imu(frame_id=frame_id, little_endian=little_endian, **f)
+    assert rec.shape == (n, imu_record_size(frame_id))
+    for i in range(n):
+        ref = bytes(TS.serialize_cdr(_to_msg(f, i, frame_id), IMU, little_endian=little_endian))
+        assert rec[i].tobytes() == ref, f'record {i} differs'
+
+
+@pytest.mark.parametrize('little_endian', [True, False])
+@pytest.mark.parametrize('frame_id', FRAME_IDS)
+def test_decode_equals_rosbags_deserialize(frame_id, little_endian):
+    rng = np.random.default_rng(11)
+    n = 30
+    f = _random_fields(rng, n)
+    raws = [bytes(TS.serialize_cdr(_to_msg(f, i, frame_id), IMU, little_endian=little_endian))
+            for i in range(n)]
+    out = decode_imu(raws)
+    assert out.frame_id == frame_id and len(out) == n
+    for i, raw in enumerate(raws):
+        m = TS.deserialize_cdr(raw, IMU)
+        assert out.t_ns[i] == m.header.stamp.sec * 10**9 + m.header.stamp.nanosec
+        v = m.angular_velocity
+        a = m.linear_acceleration
+        q = m.orientation
+        # Bit-exact: the decoder only reinterprets bytes.
+        assert np.array_equal(out.angular_velocity[i], [v.x, v.y, v.z])
+        assert np.array_equal(out.linear_acceleration[i], [a.x, a.y, a.z])
+        assert np.array_equal(out.orientation[i], [q.x, q.y, q.z, q.w])
+        assert np.array_equal(out.orientation_covariance[i], m.orientation_covariance)
+        assert np.array_equal(out.angular_velocity_covariance[i], m.angular_velocity_covariance)
+        assert np.array_equal(out.linear_acceleration_covariance[i],
+                              m.linear_acceleration_covariance)
+    assert np.array_equal(out.t_ns, f['t_ns'])
+
+
+def test_defaults_follow_rep145():
+    rec = encode_imu(np.array([5]), np.ones((1, 3)), np.ones((1, 3)))
+    m = TS.deserialize_cdr(rec[0].tobytes(), IMU)
+    assert m.header.frame_id == 'limu_link'
+    assert m.orientation_covariance[0] == -1.0
+    assert (m.orientation.x, m.orientation.w) == (0.0, 1.0)
+
+
+def test_stamp_split_floor_semantics():
+    sec, nsec = stamp_split(np.array([-1, 0, 1_500_000_000]))
+    assert sec.tolist() == [-1, 0, 1] and nsec.tolist() == [999_999_999, 0, 500_000_000]
+    with pytest.raises(ValueError, match='int32'):
+        stamp_split(np.array([2**31 * 10**9]))
+
+
+def test_decode_refuses_bad_input():
+    a = encode_imu(np.arange(3), np.zeros((3, 3)), np.zeros((3, 3)), frame_id='abcd')
+    b = encode_imu(np.arange(3), np.zeros((3, 3)), np.zeros((3, 3)), frame_id='abcde')
+    assert a.shape == b.shape     # same size after padding: only the length field tells them apart
+    with pytest.raises(ValueError, match='frame_id lengths'):
+        decode_imu(np.vstack([a, b]))
+    c = encode_imu(np.arange(3), np.zeros((3, 3)), np.zeros((3, 3)), frame_id='abce')
+    with pytest.raises(ValueError, match='different frame_ids'):
+        decode_imu(np.vstack([a, c]))
+    with pytest.raises(ValueError, match='does not match'):
+        decode_imu(a[:, :-8])                      # truncated
+    with pytest.raises(ValueError, match='differ in length'):
+        decode_imu([a[0].tobytes(), a[1, :-8].tobytes()])
+    be = encode_imu(np.arange(3), np.zeros((3, 3)), np.zeros((3, 3)), frame_id='abcd',
+                    little_endian=False)
+    with pytest.raises(ValueError, match='byte order'):
+        decode_imu(np.vstack([a, be]))
+    with pytest.raises(ValueError, match='shape'):
+        encode_imu(np.arange(3), np.zeros((2, 3)), np.zeros((3, 3)))
+
+
+def test_bulk_is_much_faster_than_per_message_rosbags():
+    """Encode + decode in bulk vs rosbags serialize + deserialize per message, same process."""
+    import time
+    rng = np.random.default_rng(1)
+    n_ref = 2000
+    f = _random_fields(rng, n_ref)
+    msgs = [_to_msg(f, i, 'limu_link') for i in range(n_ref)]
+    t0 = time.perf_counter()
+    for m in msgs:
+        TS.deserialize_cdr(TS.serialize_cdr(m, IMU), IMU)
+    per_msg_ref = (time.perf_counter() - t0) / n_ref
+
+    n = 100_000
+    w, a, t_ns = rng.normal(size=(n, 3)), rng.normal(size=(n, 3)), np.arange(n) * 10**6
+    decode_imu(encode_imu(t_ns[:1000], w[:1000], a[:1000]))          # warm-up
+    t0 = time.perf_counter()
+    out = decode_imu(encode_imu(t_ns, w, a))
+    per_msg_bulk = (time.perf_counter() - t0) / n
+    assert len(out) == n
+    # Measured ~50-100x on an idle machine; 10x leaves room for a busy shared 2-core box.
+    assert per_msg_ref / per_msg_bulk > 10, f'only {per_msg_ref / per_msg_bulk:.1f}x faster'
