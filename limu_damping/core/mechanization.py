@@ -25,7 +25,7 @@ where ``dth_{l-1}``/``dv_{l-1}`` for ``l = 1`` is the last sample of the previou
 attitude, velocity and position updates then run once per major interval (scalar Python floats: a
 numpy call per scalar costs more than the arithmetic)::
 
-    q_nb <- q(-zeta) * q_nb * q(phi),           zeta = (omega_ie^n + omega_en^n) T
+    q_nb <- q(-zeta) * q_nb * q(phi),           zeta = (omega_ie^n + omega_en^n)(mid-interval) T
     v_n  <- v_n + (I - zeta x / 2) C_nb (nu_K + dv_rot + dv_scul) + (g_n - (2 omega_ie^n + omega_en^n) x v_n) T
     lla  <- lla + lla_rate(mean velocity) T
 
@@ -316,7 +316,11 @@ class Strapdown:
         dfx = fx - (zy * fz - zz * fy)
         dfy = fy - (zz * fx - zx * fz)
         dfz = fz - (zx * fy - zy * fx)
-        g = float(earth.gravity_magnitude(lat, h))
+        # Somigliana normal gravity (as earth.gravity_magnitude, inlined: a numpy call costs ~us)
+        s2 = slat * slat
+        g = (earth.GAMMA_E * (1.0 + earth.K_SOMIGLIANA * s2) / w
+             * (1.0 - 2.0 / earth.A * (1.0 + earth.F + earth.M_GRAV - 2.0 * earth.F * s2) * h
+                + 3.0 / earth.A ** 2 * h * h))
         # Coriolis (2 omega_ie + omega_en) x v
         cx, cy, cz = wen_e, 2.0 * wie_n + wen_n, 2.0 * wie_u + wen_u
         ae = -(cy * vu - cz * vn)
@@ -325,16 +329,26 @@ class Strapdown:
         ve1 = ve + dfx + ae * tm
         vn1 = vn + dfy + an * tm
         vu1 = vu + dfz + au * tm
-        # attitude: body rotation on the right, navigation-frame rotation on the left
-        q = quat_mul(quat_mul(quat_from_rotvec(-zeta[0], -zeta[1], -zeta[2]), self._q),
-                     quat_from_rotvec(*phi))
-        nq = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-        self._q = (q[0] * nq, q[1] * nq, q[2] * nq, q[3] * nq)
         # position by the trapezoid of the velocity
         me, mn, mu = 0.5 * (ve + ve1), 0.5 * (vn + vn1), 0.5 * (vu + vu1)
-        self._lat = lat + mn / r_m * tm
+        lat1 = lat + mn / r_m * tm
+        self._lat = lat1
         self._lon += me / (r_n * clat) * tm
         self._h = h + mu * tm
+        # attitude: body rotation on the right, navigation-frame rotation on the left; the n-frame
+        # rate is taken at mid-interval (mean velocity and latitude) so that it is second-order exact
+        latm = 0.5 * (lat + lat1)
+        slm, clm = math.sin(latm), math.cos(latm)
+        wm = math.sqrt(1.0 - earth.E2 * slm * slm)
+        hm = h + 0.5 * mu * tm
+        r_nm = earth.A / wm + hm
+        r_mm = earth.A * (1.0 - earth.E2) / (wm * wm * wm) + hm
+        zx = -mn / r_mm * tm
+        zy = (earth.OMEGA_IE * clm + me / r_nm) * tm
+        zz = (earth.OMEGA_IE * slm + me * slm / (clm * r_nm)) * tm
+        q = quat_mul(quat_mul(quat_from_rotvec(-zx, -zy, -zz), self._q), quat_from_rotvec(*phi))
+        nq = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+        self._q = (q[0] * nq, q[1] * nq, q[2] * nq, q[3] * nq)
         self._v = [ve1, vn1, vu1]
         self.t += tm
 

@@ -1,0 +1,114 @@
+"""15-state error model: F against a finite-difference Jacobian of the mechanization, Van Loan Q."""
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from limu_damping.core import earth
+from limu_damping.core.error_model import (ATT, BA, BG, N_STATES, POS, VEL, NoiseModel, discretize,
+                                           lla_add_enu, position_error_enu, system_matrices)
+from limu_damping.core.mechanization import Strapdown
+
+LLA0 = np.array([np.radians(55.75), np.radians(37.62), 200.0])
+VEL0 = np.array([15.0, 10.0, 0.5])
+Q0 = Rotation.from_euler('ZYX', [35.0, 3.0, -2.0], degrees=True).as_quat()
+DT, K, N_SUB, N_MAJOR = 0.01, 10, 10, 20          # 20 major steps of 0.1 s = 2 s
+W_B = np.array([0.01, -0.02, 0.05])               # rad/s, body
+F_B = np.array([0.5, -0.3, 9.9])                  # m/s^2, body
+# perturbation sizes: small enough to stay linear, large enough to beat rounding
+STEP = np.array([1.0] * 3 + [0.01] * 3 + [1e-5] * 3 + [1e-3] * 3 + [1e-6] * 3)
+
+
+def _propagate(dx):
+    """Nonlinear mechanization from the reference state perturbed by the error dx; returns the
+    reference solution at every major step (for linearisation) and the final state."""
+    lla = lla_add_enu(LLA0, dx[POS])
+    q = (Rotation.from_rotvec(-dx[ATT]) * Rotation.from_quat(Q0)).as_quat()
+    sd = Strapdown(lla, VEL0 + dx[VEL], q, minor_per_major=K)
+    n = N_MAJOR * K
+    th = np.tile((W_B + dx[BG]) * DT, (n, 1))
+    dv = np.tile((F_B + dx[BA]) * DT, (n, 1))
+    return sd.run(th, dv, DT)
+
+
+def _error(out, ref):
+    dx = np.zeros(N_STATES)
+    dx[POS] = position_error_enu(out.lla[-1], ref.lla[-1])
+    dx[VEL] = out.vel_n[-1] - ref.vel_n[-1]
+    # C_hat = exp(-psi x) C_ref
+    dx[ATT] = -(Rotation.from_quat(out.quat_nb[-1]) * Rotation.from_quat(ref.quat_nb[-1]).inv()).as_rotvec()
+    return dx
+
+
+def test_F_matches_finite_difference_jacobian():
+    noise = NoiseModel()
+    ref = _propagate(np.zeros(N_STATES))
+    # Phi over the run as the product of the discretised F along the reference
+    phi = np.eye(N_STATES)
+    lla, vel, q = LLA0, VEL0, Q0
+    for m in range(N_MAJOR):
+        c_nb = Rotation.from_quat(q).as_matrix()
+        f_n = c_nb @ F_B
+        F, G = system_matrices(lla, vel, c_nb, f_n, noise)
+        Phi, _ = discretize(F, G, noise.qc(), K * DT)
+        phi = Phi @ phi
+        lla, vel, q = ref.lla[m], ref.vel_n[m], ref.quat_nb[m]
+    jac = np.zeros((N_STATES, N_STATES))
+    for j in range(N_STATES):
+        dx = np.zeros(N_STATES)
+        dx[j] = STEP[j]
+        plus = _error(_propagate(dx), ref)
+        dx[j] = -STEP[j]
+        minus = _error(_propagate(dx), ref)
+        jac[:, j] = (plus - minus) / (2 * STEP[j])
+        jac[BA, j] = jac[BG, j] = 0.0
+    jac[BA, BA] = jac[BG, BG] = np.eye(3)   # biases are constant inputs of the mechanization
+    # compare in units of the perturbation sizes so that every block weighs the same
+    scaled_fd = jac * STEP[None, :] / STEP[:, None]
+    scaled_model = phi * STEP[None, :] / STEP[:, None]
+    err = np.abs(scaled_fd - scaled_model)
+    assert err.max() < 1e-3 * np.abs(scaled_model).max()
+    # block by block, relative to the block's size (measured worst: 0.5 % for position from gyro
+    # drift, a third-order path b_g -> psi -> dv -> dr that the second-order Phi of each 0.1 s step
+    # truncates; 0.2 % for the body-fixed bias blocks, C_nb being held over each step)
+    for rows in (POS, VEL, ATT):
+        for cols in (POS, VEL, ATT, BA, BG):
+            size = np.abs(scaled_model[rows, cols]).max()
+            if size > 1e-6:
+                assert np.abs(err[rows, cols]).max() < 1e-2 * size, (rows, cols)
+    # the couplings the theory is about are present and right, not only "small"
+    assert jac[4, 6] == pytest.approx(phi[4, 6], rel=1e-3)    # dv_N from psi_E (f_U psi_E)
+    assert jac[3, 7] == pytest.approx(phi[3, 7], rel=1e-3)    # dv_E from psi_N (-f_U psi_N)
+    assert jac[5, 2] == pytest.approx(phi[5, 2], rel=1e-2)    # vertical channel instability
+    assert jac[6, 13] == pytest.approx(phi[6, 13], rel=1e-2)  # psi from gyro drift
+
+
+def test_van_loan_against_series_and_simulation():
+    noise = NoiseModel(accel_vrw=1e-3, gyro_arw=1e-5, accel_bias_sigma=1e-3, gyro_bias_sigma=1e-6,
+                       accel_bias_tau=100.0, gyro_bias_tau=100.0, bias_model='gauss_markov')
+    c_nb = Rotation.from_quat(Q0).as_matrix()
+    F, G = system_matrices(LLA0, VEL0, c_nb, c_nb @ F_B, noise)
+    T = 1e-3
+    _, Qd = discretize(F, G, noise.qc(), T)
+    GQG = (G * noise.qc()) @ G.T
+    # short interval: Qd ~ GQG T + (F GQG + GQG F^T) T^2 / 2
+    approx = GQG * T + 0.5 * (F @ GQG + GQG @ F.T) * T * T
+    np.testing.assert_allclose(Qd, approx, rtol=1e-5, atol=1e-6 * np.abs(approx).max())
+    # long interval: composing many short steps gives the same Qd (semigroup property)
+    Phi1, Qd1 = discretize(F, G, noise.qc(), 1.0)
+    P = np.zeros((N_STATES, N_STATES))
+    Phi_s, Qd_s = discretize(F, G, noise.qc(), 0.01)
+    for _ in range(100):
+        P = Phi_s @ P @ Phi_s.T + Qd_s
+    np.testing.assert_allclose(P, Qd1, rtol=1e-4, atol=1e-6 * np.abs(Qd1).max())
+    assert np.all(np.linalg.eigvalsh(Qd1) > -1e-18)
+
+
+def test_position_error_map_roundtrip_and_bad_input():
+    dr = np.array([12.0, -7.0, 3.0])
+    np.testing.assert_allclose(position_error_enu(lla_add_enu(LLA0, dr), LLA0), dr, rtol=1e-8)
+    # agrees with the exact ENU offset to second order (here < 1e-5 m for 14 m)
+    np.testing.assert_allclose(earth.lla_to_enu(lla_add_enu(LLA0, dr), LLA0), dr, atol=1e-4)
+    with pytest.raises(ValueError):
+        discretize(np.zeros((15, 15)), np.zeros((15, 12)), np.ones(12), 0.0)
+    with pytest.raises(ValueError):
+        NoiseModel(bias_model='white')
