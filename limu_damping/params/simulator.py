@@ -1,0 +1,229 @@
+"""Parameters of the simulator (node ``rlg_simulator`` and ``limu-damping simulate``).
+
+Names carry their units (deg/h, arcsec, ug, ppm at this edge); :func:`to_core` converts a validated
+value dict to the SI dict that :class:`limu_damping.core.simulator.Simulator` takes. Window lists are
+flat ``[start_s, duration_s, start_s, duration_s, ...]`` (ROS parameters cannot be nested lists); a
+window of duration 0 is ignored, so ``[0.0, 0.0]`` means "none".
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping
+
+from limu_damping.params.spec import ParamSpec, ParameterError, resolve
+
+__all__ = ['SIMULATOR_SPECS', 'NODE_NAME', 'to_core', 'core_config', 'DEG_PER_H', 'ARCSEC', 'UG']
+
+NODE_NAME = 'rlg_simulator'
+
+DEG_PER_H = math.pi / 180.0 / 3600.0              # rad/s per deg/h
+DEG_PER_SQRT_H = math.pi / 180.0 / 60.0           # rad/sqrt(s) per deg/sqrt(h)
+ARCSEC = math.pi / 180.0 / 3600.0                 # rad per arcsec
+G0 = 9.80665                                      # m/s^2 per g (conventional)
+UG = 1e-6 * G0                                    # m/s^2 per micro-g
+PPM = 1e-6
+
+_P = ParamSpec
+SIMULATOR_SPECS = [
+    # run
+    _P('scenario', 'static', 'Trajectory: static bench, turntable indexing or vehicle drive',
+       choices=('static', 'turntable', 'vehicle')),
+    _P('duration_s', 3600.0, 'Simulated duration, s', low=0.0, low_open=True),
+    _P('seed', 1, 'Seed of every random source (same seed, bit-identical output)', low=0),
+    _P('imu_rate_hz', 1000, 'IMU sample rate, Hz (must give an integer ns period)', low=0,
+       low_open=True, high=100000),
+    _P('truth_rate_hz', 10.0, 'Rate of the truth topics, Hz (must divide imu_rate_hz)', low=0.0,
+       low_open=True),
+    _P('real_time_factor', 1.0, 'Simulated seconds per wall second; 0 = as fast as subscribers accept',
+       low=0.0, read_only=False),
+    _P('publish_batch', 10, 'IMU samples published per timer tick (node)', low=1, high=1000),
+    # site and attitude
+    _P('lat0_deg', 55.75, 'Start latitude, deg (the paper bench: Moscow)', low=-89.0, high=89.0),
+    _P('lon0_deg', 37.62, 'Start longitude, deg', low=-180.0, high=180.0),
+    _P('alt0_m', 150.0, 'Start ellipsoidal height, m', low=-1000.0, high=10000.0),
+    _P('heading_deg', 0.0, 'Initial heading of body x, clockwise from North, deg', low=-360.0,
+       high=360.0),
+    _P('static_roll_deg', 0.0, 'Static scenario: constant roll, deg', low=-90.0, high=90.0),
+    _P('static_pitch_deg', 0.0, 'Static scenario: constant pitch, deg', low=-89.0, high=89.0),
+    _P('turntable_step_deg', 90.0, 'Turntable: rotation per index step about body z, deg',
+       low=-360.0, high=360.0),
+    _P('turntable_rotate_s', 4.0, 'Turntable: duration of one rotation (raised-cosine rate), s',
+       low=0.0, low_open=True),
+    _P('turntable_dwell_s', 60.0, 'Turntable: stationary dwell before each rotation, s', low=0.0),
+    _P('vehicle_max_speed_mps', 20.0, 'Vehicle: maximum speed, m/s', low=0.0, low_open=True,
+       high=100.0),
+    _P('vehicle_max_accel_mps2', 1.5, 'Vehicle: peak longitudinal acceleration, m/s^2', low=0.0,
+       low_open=True, high=10.0),
+    _P('vehicle_max_yaw_rate_deg_s', 15.0, 'Vehicle: peak yaw rate, deg/s', low=0.0, low_open=True,
+       high=90.0),
+    _P('vehicle_max_lat_accel_mps2', 2.0, 'Vehicle: peak lateral acceleration in turns, m/s^2',
+       low=0.0, low_open=True, high=10.0),
+    _P('vehicle_initial_stationary_s', 120.0, 'Vehicle: rest at the start (alignment), s', low=1.0),
+    _P('vehicle_body_rock_deg', 0.5, 'Vehicle: roll/pitch rocking amplitude at max speed, deg',
+       low=0.0, high=10.0),
+    # gyros
+    _P('gyro_turn_on_drift_deg_per_h', [0.1, 0.5],
+       'Turn-on drift magnitude range [min, max], deg/h: drawn uniformly per axis, random sign',
+       low=0.0, high=100.0),
+    _P('gyro_turn_on_drift_explicit', False,
+       'Use gyro_turn_on_drift_b_deg_per_h instead of drawing the turn-on drift'),
+    _P('gyro_turn_on_drift_b_deg_per_h', [0.3, -0.2, 0.4],
+       'Explicit signed turn-on drift per body axis, deg/h (if gyro_turn_on_drift_explicit)',
+       low=-100.0, high=100.0),
+    _P('gyro_gm_sigma_deg_per_h', 0.01, 'Gauss-Markov drift stationary sigma, deg/h', low=0.0),
+    _P('gyro_gm_tau_s', 1800.0, 'Gauss-Markov drift correlation time, s', low=0.0, low_open=True),
+    _P('gyro_warmup_deg_per_h', 0.0, 'Warm-up transient amplitude (random sign per axis), deg/h',
+       low=0.0),
+    _P('gyro_warmup_tau_s', 300.0, 'Warm-up transient time constant, s', low=0.0, low_open=True),
+    _P('gyro_arw_deg_per_sqrt_h', 0.003, 'Angle random walk N, deg/sqrt(h)', low=0.0),
+    _P('gyro_pulse_weight_arcsec', 3.3, 'Pulse weight (quantum) of the accumulated angle, arcsec',
+       low=0.0, low_open=True, high=3600.0),
+    _P('gyro_random_readout', True,
+       'Dithered (alternating-bias) readout randomizes the quantizer phase u per sample'),
+    _P('gyro_readout_offset', 0.5, 'Constant quantizer phase u when the readout is not randomized',
+       low=0.0, high=1.0, high_open=True),
+    _P('gyro_ripple_arcsec', 0.0, 'Bias-switching ripple amplitude on the angle (0 = off), arcsec',
+       low=0.0),
+    _P('gyro_ripple_hz', 400.0, 'Bias-switching ripple (square wave) frequency, Hz', low=0.0,
+       low_open=True),
+    _P('gyro_scale_factor_ppm', [10.0, -5.0, 5.0], 'Gyro scale-factor errors x, y, z, ppm',
+       low=-1e5, high=1e5),
+    _P('gyro_misalignment_arcsec', [5.0, -3.0, 4.0, -6.0, 2.0, 3.0],
+       'Gyro misalignment xy, xz, yx, yz, zx, zy (sensor axis i to body axis j), arcsec',
+       low=-3600.0, high=3600.0),
+    # accelerometers
+    _P('accel_bias_ug', 50.0, 'Accelerometer turn-on bias magnitude (random sign per axis), ug',
+       low=0.0),
+    _P('accel_gm_sigma_ug', 10.0, 'Accelerometer Gauss-Markov bias sigma, ug', low=0.0),
+    _P('accel_gm_tau_s', 600.0, 'Accelerometer Gauss-Markov correlation time, s', low=0.0,
+       low_open=True),
+    _P('accel_vrw_ug_per_sqrt_hz', 20.0, 'Velocity random walk, ug/sqrt(Hz)', low=0.0),
+    _P('accel_scale_factor_ppm', [50.0, -30.0, 40.0], 'Accelerometer scale-factor errors, ppm',
+       low=-1e5, high=1e5),
+    _P('accel_misalignment_arcsec', [10.0, -8.0, 6.0, -5.0, 7.0, -9.0],
+       'Accelerometer misalignment xy, xz, yx, yz, zx, zy, arcsec', low=-3600.0, high=3600.0),
+    # GPS
+    _P('gps_enabled', True, 'Simulate the GPS receiver'),
+    _P('gps_rate_hz', 1.0, 'GPS fix rate, Hz (must divide imu_rate_hz)', low=0.0, low_open=True,
+       high=100.0),
+    _P('gps_pos_sigma_h_m', 2.5, 'Horizontal position noise sigma per axis (white + GM), m', low=0.0),
+    _P('gps_pos_sigma_v_m', 4.0, 'Vertical position noise sigma (white + GM), m', low=0.0),
+    _P('gps_pos_gm_fraction', 0.5, 'Share of the position noise variance that is Gauss-Markov',
+       low=0.0, high=1.0),
+    _P('gps_pos_gm_tau_s', 60.0, 'Position Gauss-Markov correlation time, s', low=0.0,
+       low_open=True),
+    _P('gps_vel_sigma_mps', 0.05, 'Velocity noise sigma per ENU axis, m/s', low=0.0),
+    _P('gps_outlier_probability', 0.03, 'Probability of an outlier per fix', low=0.0, high=1.0),
+    _P('gps_outlier_magnitude_m', 30.0, 'Outlier size (random 3-D direction), m', low=0.0),
+    _P('gps_step_windows_s', [0.0, 0.0],
+       'Position steps as flat [start_s, duration_s, ...]; duration 0 = none', low=0.0),
+    _P('gps_step_magnitude_enu_m', [20.0, 0.0, 0.0], 'Position offset during a step, ENU, m',
+       low=-1e6, high=1e6),
+    _P('gps_outage_windows_s', [600.0, 60.0, 1800.0, 300.0],
+       'Outages (no message sent) as flat [start_s, duration_s, ...]; duration 0 = none', low=0.0),
+    _P('gps_lever_arm_b_m', [0.0, 0.0, 0.0], 'Antenna position in the body frame (FLU), m',
+       low=-100.0, high=100.0),
+    # topics and frames (node and bag writer)
+    _P('imu_topic', '/limu/imu/raw', 'IMU output topic (sensor_msgs/Imu)'),
+    _P('gps_fix_topic', '/gps/fix', 'GPS fix topic (sensor_msgs/NavSatFix)'),
+    _P('gps_vel_topic', '/gps/vel', 'GPS velocity topic (geometry_msgs/TwistWithCovarianceStamped)'),
+    _P('truth_odometry_topic', '/limu/truth/odometry', 'Truth odometry topic (nav_msgs/Odometry)'),
+    _P('truth_drift_topic', '/limu/truth/drift', 'True gyro drift topic (Vector3Stamped, rad/s)'),
+    _P('truth_accel_bias_topic', '/limu/truth/accel_bias',
+       'True accelerometer bias topic (Vector3Stamped, m/s^2)'),
+    _P('truth_angle_topic', '/limu/truth/angle',
+       'True integral of omega_ib_b per axis (Vector3Stamped, rad)'),
+    _P('publish_truth', True, 'Publish the truth topics'),
+    _P('publish_clock', True, 'Publish /clock with the simulated time'),
+    _P('frame_id', 'limu_link', 'IMU body frame id (FLU)'),
+    _P('gps_frame_id', 'gps_link', 'GPS antenna frame id'),
+    _P('world_frame_id', 'map', 'Local ENU frame id (origin at the start point)'),
+]
+
+
+def _windows(values: Mapping[str, Any], name: str) -> list[tuple[float, float]]:
+    flat = values[name]
+    if len(flat) % 2:
+        raise ParameterError(f"parameter '{name}' must hold [start_s, duration_s] pairs, "
+                             f'got {len(flat)} numbers')
+    return [(float(flat[i]), float(flat[i + 1])) for i in range(0, len(flat), 2)
+            if flat[i + 1] > 0.0]
+
+
+def _divides(values: Mapping[str, Any], name: str) -> None:
+    ratio = values['imu_rate_hz'] / values[name]
+    if abs(ratio - round(ratio)) > 1e-9 * ratio or round(ratio) < 1:
+        raise ParameterError(f"parameter '{name}' = {values[name]!r} must divide imu_rate_hz = "
+                             f"{values['imu_rate_hz']!r} (integer number of IMU samples)")
+
+
+def to_core(values: Mapping[str, Any]) -> dict[str, Any]:
+    """Convert validated parameter values (from :func:`resolve`) to the SI config of the core.
+
+    Raises
+    ------
+    ParameterError
+        On combinations the per-parameter ranges cannot express (rates that do not divide the IMU
+        rate, odd-length window lists, an inverted drift range), naming the parameter.
+    """
+    v = dict(values)
+    if (1e9 / v['imu_rate_hz']) % 1.0:
+        raise ParameterError(f"parameter 'imu_rate_hz' = {v['imu_rate_hz']!r} must give an integer "
+                             'number of nanoseconds per sample')
+    _divides(v, 'truth_rate_hz')
+    _divides(v, 'gps_rate_hz')
+    lo, hi = v['gyro_turn_on_drift_deg_per_h']
+    if lo > hi:
+        raise ParameterError("parameter 'gyro_turn_on_drift_deg_per_h' must be [min, max] with "
+                             f'min <= max, got {[lo, hi]!r}')
+    deg = math.pi / 180.0
+    return {
+        'scenario': v['scenario'], 'duration_s': v['duration_s'], 'seed': v['seed'],
+        'imu_rate_hz': float(v['imu_rate_hz']), 'truth_rate_hz': v['truth_rate_hz'],
+        'lla0': [v['lat0_deg'] * deg, v['lon0_deg'] * deg, v['alt0_m']],
+        'heading_rad': v['heading_deg'] * deg,
+        'static_roll_rad': v['static_roll_deg'] * deg, 'static_pitch_rad': v['static_pitch_deg'] * deg,
+        'turntable_step_rad': v['turntable_step_deg'] * deg,
+        'turntable_rotate_s': v['turntable_rotate_s'], 'turntable_dwell_s': v['turntable_dwell_s'],
+        'vehicle_max_speed_mps': v['vehicle_max_speed_mps'],
+        'vehicle_max_accel_mps2': v['vehicle_max_accel_mps2'],
+        'vehicle_max_yaw_rate_rad_s': v['vehicle_max_yaw_rate_deg_s'] * deg,
+        'vehicle_max_lat_accel_mps2': v['vehicle_max_lat_accel_mps2'],
+        'vehicle_initial_stationary_s': v['vehicle_initial_stationary_s'],
+        'vehicle_body_rock_rad': v['vehicle_body_rock_deg'] * deg,
+        'gyro_turn_on_range_rad_s': [lo * DEG_PER_H, hi * DEG_PER_H],
+        'gyro_turn_on_b_rad_s': ([x * DEG_PER_H for x in v['gyro_turn_on_drift_b_deg_per_h']]
+                                 if v['gyro_turn_on_drift_explicit'] else None),
+        'gyro_gm_sigma_rad_s': v['gyro_gm_sigma_deg_per_h'] * DEG_PER_H,
+        'gyro_gm_tau_s': v['gyro_gm_tau_s'],
+        'gyro_warmup_rad_s': v['gyro_warmup_deg_per_h'] * DEG_PER_H,
+        'gyro_warmup_tau_s': v['gyro_warmup_tau_s'],
+        'gyro_arw_rad_sqrt_s': v['gyro_arw_deg_per_sqrt_h'] * DEG_PER_SQRT_H,
+        'gyro_pulse_weight_rad': v['gyro_pulse_weight_arcsec'] * ARCSEC,
+        'gyro_random_readout': v['gyro_random_readout'],
+        'gyro_readout_offset': v['gyro_readout_offset'],
+        'gyro_ripple_rad': v['gyro_ripple_arcsec'] * ARCSEC, 'gyro_ripple_hz': v['gyro_ripple_hz'],
+        'gyro_scale_factor': [x * PPM for x in v['gyro_scale_factor_ppm']],
+        'gyro_misalignment_rad': [x * ARCSEC for x in v['gyro_misalignment_arcsec']],
+        'accel_bias_range_mps2': [v['accel_bias_ug'] * UG, v['accel_bias_ug'] * UG],
+        'accel_bias_b_mps2': None,
+        'accel_gm_sigma_mps2': v['accel_gm_sigma_ug'] * UG, 'accel_gm_tau_s': v['accel_gm_tau_s'],
+        'accel_vrw_mps_sqrt_s': v['accel_vrw_ug_per_sqrt_hz'] * UG,
+        'accel_scale_factor': [x * PPM for x in v['accel_scale_factor_ppm']],
+        'accel_misalignment_rad': [x * ARCSEC for x in v['accel_misalignment_arcsec']],
+        'gps_enabled': v['gps_enabled'], 'gps_rate_hz': v['gps_rate_hz'],
+        'gps_pos_sigma_h_m': v['gps_pos_sigma_h_m'], 'gps_pos_sigma_v_m': v['gps_pos_sigma_v_m'],
+        'gps_pos_gm_fraction': v['gps_pos_gm_fraction'], 'gps_pos_gm_tau_s': v['gps_pos_gm_tau_s'],
+        'gps_vel_sigma_mps': v['gps_vel_sigma_mps'],
+        'gps_outlier_probability': v['gps_outlier_probability'],
+        'gps_outlier_magnitude_m': v['gps_outlier_magnitude_m'],
+        'gps_step_windows_s': _windows(v, 'gps_step_windows_s'),
+        'gps_step_magnitude_enu_m': list(v['gps_step_magnitude_enu_m']),
+        'gps_outage_windows_s': _windows(v, 'gps_outage_windows_s'),
+        'gps_lever_arm_b_m': list(v['gps_lever_arm_b_m']),
+    }
+
+
+def core_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """``to_core(resolve(SIMULATOR_SPECS, overrides))``: the SI config from parameter-name overrides."""
+    return to_core(resolve(SIMULATOR_SPECS, overrides))
