@@ -1,0 +1,502 @@
+"""Gram (discrete Chebyshev) polynomial smoothing of an accumulated angle (DESIGN.md 5.2).
+
+Basis: on a window of ``N`` equally spaced samples ``i = 0..N-1`` with ``t = i - (N-1)/2``,
+``P_0 = 1, P_1 = t, P_{k+1} = t P_k - beta_k P_{k-1}``, ``beta_k = k^2 (N^2 - k^2) / (4 (4k^2 - 1))``,
+norms ``h_0 = N, h_k = beta_k h_{k-1}``, orthonormal ``p_k = P_k / sqrt(h_k)``. The least-squares fit of
+degree ``m`` evaluated at ``s`` is the FIR ``y_hat(s) = sum_i w_i y_i`` with ``w_i = sum_{k<=m} p_k(s) p_k(i)``;
+``s = N-1`` is the window-end (smoothed) value, ``s = N`` the one-step prediction.
+
+Sliding form. The binomial moments ``S_r = sum_i C(i, r) y_i`` obey the exact recurrence
+``S_0 += y_new - y_old``, ``S_r(n+1) = S_r(n) + C(N, r) y_new - S_{r-1}(n+1)`` (r >= 1). With *integer*
+``y`` (angle counts; RLG increments are multiples of the pulse weight) it is exact, O(m) per sample, and
+its batch form is an integer cumulative sum -- so the streaming and the batch paths give bit-identical
+moments. Each fitted value is a fixed rational combination ``sum_r G_r S_r`` of the moments (the
+``G_r`` are computed in exact rational arithmetic, rounded once); both paths evaluate it relative to
+the newest sample with the same float operations in the same order, so they agree bit for bit.
+
+:class:`AdaptiveSmoother` runs degrees ``m_min..m_max`` side by side on one channel, selects the degree
+with the smallest exponentially weighted one-step prediction MSE (decided every ``degree_block``
+samples), replaces discordant samples (prediction residual beyond a MAD-scaled threshold) by the
+prediction and outputs the smoothed accumulated angle. Smoothing the angle and differencing keeps the
+integral of the output within a bounded distance of the input's (the sums telescope), through degree
+switches and replacements.
+"""
+from __future__ import annotations
+
+from fractions import Fraction
+from math import comb
+
+import numpy as np
+from scipy.signal import lfilter
+
+_MAD_TO_SIGMA = 1.482602218505602
+
+
+# ------------------------------------------------------------------------------------------------
+# basis, FIR weights
+# ------------------------------------------------------------------------------------------------
+def gram_beta(N: int, k: int) -> float:
+    """Recurrence coefficient ``beta_k = k^2 (N^2 - k^2) / (4 (4 k^2 - 1))``."""
+    return k * k * (N * N - k * k) / (4.0 * (4.0 * k * k - 1.0))
+
+
+def gram_basis(N: int, m: int, s=None) -> np.ndarray:
+    """Orthonormal Gram polynomials ``p_k(s)``, ``k = 0..m``, shape ``(m+1, len(s))``.
+
+    Parameters
+    ----------
+    N : int
+        Window length (``N > m``).
+    m : int
+        Highest degree.
+    s : array_like, optional
+        Sample positions (window index, may lie outside ``0..N-1``); default ``0..N``, i.e. the window
+        plus the one-step prediction point.
+    """
+    if not (0 <= m < N):
+        raise ValueError(f'need 0 <= m < N, got m={m}, N={N}')
+    s = np.arange(N + 1, dtype=float) if s is None else np.atleast_1d(np.asarray(s, dtype=float))
+    t = s - (N - 1) / 2.0
+    P = np.empty((m + 1, t.size))
+    P[0] = 1.0
+    h = [float(N)]
+    if m >= 1:
+        P[1] = t
+    for k in range(1, m + 1):
+        bk = gram_beta(N, k)
+        h.append(h[-1] * bk)
+        if k < m:
+            P[k + 1] = t * P[k] - bk * P[k - 1]
+    return P / np.sqrt(np.array(h))[:, None]
+
+
+def fir_weights(N: int, m: int, s: float) -> np.ndarray:
+    """FIR weights ``w_i`` (oldest sample first) of the degree-``m`` fit evaluated at ``s``.
+
+    ``s = N-1``: window end (equals ``scipy.signal.savgol_coeffs(N, m, pos=N-1, use='dot')``);
+    ``s = N``: one-step prediction.
+    """
+    p = gram_basis(N, m, np.arange(N))
+    ps = gram_basis(N, m, [s])[:, 0]
+    return ps @ p
+
+
+def noise_gain(N: int, m: int, s: float) -> float:
+    """White-noise variance gain ``sum_i w_i^2 = sum_k p_k(s)^2`` of the fit at ``s`` (~(m+1)^2/N at the end)."""
+    return float(np.sum(gram_basis(N, m, [s])[:, 0] ** 2))
+
+
+def _exact_moment_weights(N: int, m: int, s: int) -> list[Fraction]:
+    """Rationals ``G_r`` with ``y_hat(s) = sum_{r<=m} G_r S_r`` for binomial moments ``S_r``."""
+    t0 = Fraction(-(N - 1), 2)
+    # unnormalised P_k at i = 0..m (for the Newton series) and at s, exactly
+    pts = list(range(m + 1)) + [s]
+    P = [[Fraction(1)] * len(pts)]
+    h = [Fraction(N)]
+    if m >= 1:
+        P.append([t0 + i for i in pts])
+    for k in range(1, m + 1):
+        bk = Fraction(k * k * (N * N - k * k), 4 * (4 * k * k - 1))
+        h.append(h[-1] * bk)
+        if k < m:
+            P.append([(t0 + i) * P[k][j] - bk * P[k - 1][j] for j, i in enumerate(pts)])
+    G = [Fraction(0)] * (m + 1)
+    for k in range(m + 1):
+        # Newton forward differences at 0: P_k(i) = sum_r D_r C(i, r)  =>  q_k = sum_r D_r S_r
+        vals = P[k][:m + 1]
+        for r in range(m + 1):
+            G[r] += P[k][-1] * vals[0] / h[k]
+            vals = [vals[j + 1] - vals[j] for j in range(len(vals) - 1)]
+            if not vals:
+                break
+    return G
+
+
+class MomentWeights:
+    """Float moment weights for degrees 0..M at the window end and the prediction point.
+
+    ``end[m]`` and ``pred[m]`` are tuples of ``m+1`` floats; ``binom_N[r] = C(N, r)`` and
+    ``binom_N1[r] = C(N, r+1) = sum_i C(i, r)`` (the moment of a constant).
+    """
+
+    def __init__(self, N: int, M: int):
+        self.N, self.M = N, M
+        self.end = [tuple(float(g) for g in _exact_moment_weights(N, m, N - 1)) for m in range(M + 1)]
+        self.pred = [tuple(float(g) for g in _exact_moment_weights(N, m, N)) for m in range(M + 1)]
+        self.binom_N = [comb(N, r) for r in range(M + 1)]
+        self.binom_N1 = [comb(N, r + 1) for r in range(M + 1)]
+        self.gain_end = [noise_gain(N, m, N - 1) for m in range(M + 1)]
+        self.gain_pred = [noise_gain(N, m, N) for m in range(M + 1)]
+
+
+def combine(G, Sf):
+    """``sum_r G_r Sf_r`` accumulated left to right (scalars or arrays: the same float operations)."""
+    acc = G[0] * Sf[0]
+    for r in range(1, len(G)):
+        acc = acc + G[r] * Sf[r]
+    return acc
+
+
+# ------------------------------------------------------------------------------------------------
+# adaptive sliding smoother (one channel, integer angle counts)
+# ------------------------------------------------------------------------------------------------
+_TWO64 = 1 << 64
+_TWO63 = 1 << 63
+
+
+def _wrap64(v: int) -> int:
+    """Python int reduced to the signed 64-bit range (matches numpy int64 wrap-around)."""
+    return ((v + _TWO63) % _TWO64) - _TWO63
+
+
+class AdaptiveSmoother:
+    """Sliding Gram smoother of an integer accumulated-angle stream with adaptive degree and spike rejection.
+
+    Feed cleaned-or-not accumulated angle counts ``y_k`` (int). Per sample it returns the window-end fit
+    relative to the (cleaned) sample, ``delta_k = y_s(k) - y_clean(k)`` (float counts), so the smoothed
+    angle is ``y_clean + delta``. :meth:`step` (one sample, pure Python) and :meth:`run` (whole arrays,
+    vectorised) give identical numbers and may be interleaved.
+
+    Parameters
+    ----------
+    N : int
+        Window length (samples).
+    degree_min, degree_max : int
+        Degree range; all are fitted side by side.
+    degree_block : int
+        Samples per degree decision.
+    degree_memory_blocks : float
+        Time constant (in blocks) of the exponentially weighted prediction MSE.
+    spike_k : float
+        Discordance threshold in MAD-sigmas of the one-step residual.
+    spike_floor : float
+        Threshold floor (counts) -- keeps quantization steps from being called spikes.
+    spike_max_run : int
+        At most this many consecutive discordant samples are replaced; further ones are accepted as
+        real (a step or the onset of motion must not be smoothed away).
+    mad_block : int
+        Samples per MAD scale estimate; the threshold of a block comes from the previous block. No
+        sample is rejected before the first block is complete.
+
+    Notes
+    -----
+    Warm-up: after :meth:`reset` the window is pre-filled with the first sample; the output is the
+    raw sample until ``N`` real samples are in (``delta = 0``) and predictions start at sample ``N``.
+    """
+
+    def __init__(self, N: int, degree_min: int = 1, degree_max: int = 3, degree_block: int = 32,
+                 degree_memory_blocks: float = 8.0, spike_k: float = 8.0, spike_floor: float = 3.0,
+                 spike_max_run: int = 3, mad_block: int = 4096):
+        if not (0 <= degree_min <= degree_max < N):
+            raise ValueError('need 0 <= degree_min <= degree_max < N')
+        if degree_max > 4:
+            raise ValueError('degree_max > 4 risks int64 overflow of the moments')
+        if degree_block < 1 or mad_block < degree_block or mad_block % degree_block:
+            raise ValueError('mad_block must be a positive multiple of degree_block')
+        self.N, self.m_min, self.m_max = int(N), int(degree_min), int(degree_max)
+        self.B, self.L_mad = int(degree_block), int(mad_block)
+        self.lam = float(np.exp(-1.0 / degree_memory_blocks))
+        self.one_minus_lam = 1.0 - self.lam
+        self.spike_k, self.spike_floor, self.max_run = float(spike_k), float(spike_floor), int(spike_max_run)
+        self.w = MomentWeights(self.N, self.m_max)
+        self.degrees = list(range(self.m_min, self.m_max + 1))
+        self.n_spikes = 0
+        self.n_accepted = 0
+        self.reset()
+
+    def reset(self) -> None:
+        """Empty the window (next sample restarts the warm-up); counters are kept."""
+        self.c = 0
+        self.hist = None
+        self.S = [0] * (self.m_max + 1)
+        self.y_last = 0
+        self.dpred = [0.0] * (self.m_max + 1)
+        self.m_sel = self.m_max
+        self.blk_pos = 0
+        self.blk_acc = [0.0] * (self.m_max + 1)
+        self.E = None
+        self.mad_buf = []
+        self.thr = None
+        self.consec = 0
+        self.last_residual = 0.0
+
+    @property
+    def warm(self) -> bool:
+        """True once the window holds N real samples (smoothed output)."""
+        return self.c >= self.N
+
+    def mse(self) -> float:
+        """Exponentially weighted one-step prediction MSE of the degree in use (counts^2), nan if none."""
+        return float('nan') if self.E is None else self.E[self.m_sel]
+
+    # -- streaming ---------------------------------------------------------------------------
+    def step(self, y: int):
+        """Process one sample; returns ``(delta, y_clean, degree, residual, spike)``."""
+        y = int(y)
+        N, w = self.N, self.w
+        if self.c == 0:
+            from collections import deque
+            self.hist = deque([y] * N, maxlen=N)
+            self.S = [_wrap64(y * w.binom_N1[r]) for r in range(self.m_max + 1)]
+            self.y_last = y
+            self.c = 1
+            if N == 1:
+                self._refresh(y)
+            return 0.0, y, self.m_sel, 0.0, False
+        spike = False
+        residual = 0.0
+        if self.c >= N:
+            m = self.m_sel
+            dy = y - self.y_last
+            v = dy - self.dpred[m]
+            if self.thr is not None and abs(v) > self.thr:
+                if self.consec < self.max_run:
+                    y = self.y_last + int(round(self.dpred[m]))
+                    dy = y - self.y_last
+                    spike = True
+                    self.n_spikes += 1
+                else:
+                    self.n_accepted += 1
+                self.consec += 1
+            else:
+                self.consec = 0
+            acc = self.blk_acc
+            for d in self.degrees:
+                vd = dy - self.dpred[d]
+                acc[d] = acc[d] + vd * vd
+            residual = dy - self.dpred[m]
+            self.blk_pos += 1
+            if self.blk_pos == self.B:
+                self._end_block()
+            self.mad_buf.append(abs(residual))
+            if len(self.mad_buf) == self.L_mad:
+                self.thr = self._threshold(float(np.median(np.array(self.mad_buf))))
+                self.mad_buf = []
+        # slide the window
+        y_old = self.hist[0]
+        self.hist.append(y)
+        S = self.S
+        S[0] = S[0] + y - y_old
+        for r in range(1, self.m_max + 1):
+            S[r] = S[r] + w.binom_N[r] * y - S[r - 1]
+        if self.c % 4096 == 0:
+            self.S = [_wrap64(s) for s in S]
+        self.y_last = y
+        self.c += 1
+        self.last_residual = residual
+        delta = self._refresh(y) if self.c >= N else 0.0
+        return delta, y, self.m_sel, residual, spike
+
+    def _refresh(self, y: int) -> float:
+        w = self.w
+        Sf = [float(_wrap64(self.S[r] - y * w.binom_N1[r])) for r in range(self.m_max + 1)]
+        for d in self.degrees:
+            self.dpred[d] = combine(w.pred[d], Sf)
+        return combine(w.end[self.m_sel], Sf)
+
+    def _end_block(self) -> None:
+        inv_B = 1.0 / self.B
+        if self.E is None:
+            self.E = [0.0] * (self.m_max + 1)
+            for d in self.degrees:
+                self.E[d] = self.blk_acc[d] * inv_B
+        else:
+            for d in self.degrees:
+                self.E[d] = self.lam * self.E[d] + self.one_minus_lam * (self.blk_acc[d] * inv_B)
+        best = self.degrees[0]
+        for d in self.degrees[1:]:
+            if self.E[d] < self.E[best]:
+                best = d
+        self.m_sel = best
+        self.blk_acc = [0.0] * (self.m_max + 1)
+        self.blk_pos = 0
+
+    def _threshold(self, med: float) -> float:
+        return max(self.spike_k * _MAD_TO_SIGMA * med, self.spike_floor)
+
+    # -- batch -------------------------------------------------------------------------------
+    def run(self, y, segment: int = 65536) -> dict:
+        """Process an array of counts; returns arrays ``delta, y_clean, degree, residual, spike``.
+
+        Bit-identical to calling :meth:`step` on every element. Vectorised over segments of up to
+        ``segment`` samples; a replaced spike re-runs its segment (spikes are rare).
+        """
+        y = np.asarray(y, dtype=np.int64)
+        n = y.size
+        out = {'delta': np.zeros(n), 'y_clean': y.copy(), 'degree': np.zeros(n, dtype=np.int8),
+               'residual': np.zeros(n), 'spike': np.zeros(n, dtype=bool)}
+        j = 0
+        while j < n and self.c < self.N:               # warm-up: a few hundred samples, scalar path
+            d, yc, m, v, s = self.step(int(y[j]))
+            out['delta'][j], out['y_clean'][j], out['degree'][j] = d, yc, m
+            out['residual'][j], out['spike'][j] = v, s
+            j += 1
+        seg = segment
+        while j < n:
+            L = min(seg, n - j)
+            res, done = self._segment(y[j:j + L])
+            for k, v in res.items():
+                out[k][j:j + done] = v
+            j += done
+            if done < L:
+                # a spike to replace at j: the scalar path handles it exactly, then carry on with a
+                # short segment (spikes come in bursts) growing back to the full length
+                d, yc, m, v, s = self.step(int(y[j]))
+                out['delta'][j], out['y_clean'][j], out['degree'][j] = d, yc, m
+                out['residual'][j], out['spike'][j] = v, s
+                j += 1
+                seg = 2048
+            else:
+                seg = min(2 * seg, segment)
+        return out
+
+    def _segment(self, Y0: np.ndarray) -> dict:
+        N, w, B = self.N, self.w, self.B
+        L = Y0.size
+        Y = Y0.copy()
+        hist = np.fromiter(self.hist, dtype=np.int64, count=N)
+        S_init = [np.int64(_wrap64(s)) for s in self.S]
+        degs = self.degrees
+        ext = np.concatenate((hist, Y))
+        S = [None] * (self.m_max + 1)
+        S[0] = S_init[0] + np.cumsum(Y - ext[:L])
+        for r in range(1, self.m_max + 1):
+            S[r] = S_init[r] + np.cumsum(np.int64(w.binom_N[r]) * Y - S[r - 1])
+        Sf = [(S[r] - Y * np.int64(w.binom_N1[r])).astype(float) for r in range(self.m_max + 1)]
+        pred = {d: combine(w.pred[d], Sf) for d in degs}
+        y_prev = np.concatenate(([self.y_last], Y[:-1]))
+        dy = (Y - y_prev).astype(float)
+        v = {d: dy - np.concatenate(([self.dpred[d]], pred[d][:-1])) for d in degs}
+        deg, E, acc, blk_pos = self._blocks(v, L)
+        deg_prev = np.concatenate(([self.m_sel], deg[:-1]))
+        v_sel = np.choose(np.searchsorted(degs, deg_prev), [v[d] for d in degs])
+        thr, mad_buf, thr_end = self._thresholds(np.abs(v_sel), L)
+        disc = np.abs(v_sel) > thr
+        k = self._first_replacement(disc)
+        if k is not None:
+            # everything before k is final: commit it, and let the caller replace sample k
+            if k == 0:
+                return {}, 0
+            res, _ = self._segment(Y0[:k])
+            return res, k
+        replaced = np.zeros(L, dtype=bool)
+        # commit the state
+        disc_run = self._consec_after(disc)
+        self.n_spikes += int(replaced.sum())
+        self.n_accepted += int((disc & ~replaced).sum())
+        self.consec = disc_run
+        for r in range(self.m_max + 1):
+            self.S[r] = int(S[r][-1])
+        from collections import deque
+        self.hist = deque(ext[-N:].tolist(), maxlen=N)
+        self.y_last = int(Y[-1])
+        for d in degs:
+            self.dpred[d] = float(pred[d][-1])
+        self.m_sel = int(deg[-1])
+        self.E, self.blk_acc, self.blk_pos = E, acc, blk_pos
+        self.mad_buf, self.thr = mad_buf, thr_end
+        self.c += L
+        self.last_residual = float(v_sel[-1])
+        delta = np.choose(np.searchsorted(degs, deg), [combine(w.end[d], Sf) for d in degs])
+        return {'delta': delta, 'y_clean': Y, 'degree': deg.astype(np.int8), 'residual': v_sel,
+                'spike': replaced}, L
+
+    def _blocks(self, v: dict, L: int):
+        """Block-wise EW MSE and the degree in use after each sample (exactly as :meth:`step`)."""
+        B, degs = self.B, self.degrees
+        p0 = self.blk_pos
+        first = min(B - p0, L)                      # samples completing the current block
+        nfull = (L - first) // B
+        tail0 = first + nfull * B
+        v2 = {d: v[d] * v[d] for d in degs}
+        E = None if self.E is None else list(self.E)
+        m_cur = self.m_sel
+        deg = np.empty(L, dtype=np.int64)
+        inv_B = 1.0 / B
+        lam, oml = self.lam, self.one_minus_lam
+        ends, sums = [], {d: [] for d in degs}
+        if p0 + first == B:
+            ends.append(first - 1)
+            for d in degs:
+                sums[d].append(np.cumsum(np.concatenate(([self.blk_acc[d]], v2[d][:first])))[-1])
+        if nfull:
+            ends.extend(range(first + B - 1, tail0, B))
+            for d in degs:
+                sums[d].extend(np.cumsum(v2[d][first:tail0].reshape(nfull, B), axis=1)[:, -1].tolist())
+        start = 0
+        if ends:
+            ms = np.array([np.asarray(sums[d], dtype=float) * inv_B for d in degs])   # (nd, nb)
+            Eb = np.empty_like(ms)
+            b0 = 0
+            if E is None:
+                Eb[:, 0] = ms[:, 0]
+                b0 = 1
+                E = [0.0] * (self.m_max + 1)
+            else:
+                Eb[:, 0] = lam * np.array([E[d] for d in degs]) + oml * ms[:, 0]
+                b0 = 1
+            if ms.shape[1] > 1:
+                # E_b = lam E_{b-1} + (1-lam) ms_b: lfilter evaluates exactly this expression per step
+                Eb[:, 1:] = lfilter([oml], [1.0, -lam], ms[:, 1:], axis=1, zi=lam * Eb[:, :1])[0]
+            best = np.asarray(degs)[np.argmin(Eb, axis=0)]
+            ends_a = np.asarray(ends)
+            prev = np.concatenate(([m_cur], best[:-1]))
+            lens = np.diff(np.concatenate(([0], ends_a + 1)))
+            deg[:ends_a[-1] + 1] = np.repeat(prev, lens)
+            deg[ends_a] = best
+            m_cur = int(best[-1])
+            for i, d in enumerate(degs):
+                E[d] = float(Eb[i, -1])
+            start = ends_a[-1] + 1
+        deg[start:] = m_cur
+        acc = [0.0] * (self.m_max + 1)
+        if ends:
+            lo = tail0
+            blk_pos = L - tail0
+        else:
+            lo = 0
+            blk_pos = p0 + L
+        for d in degs:
+            seg = v2[d][lo:]
+            a0 = 0.0 if ends else self.blk_acc[d]
+            acc[d] = float(np.cumsum(np.concatenate(([a0], seg)))[-1]) if seg.size else a0
+        return deg, E, acc, blk_pos
+
+    def _thresholds(self, a: np.ndarray, L: int):
+        """Per-sample threshold (inf before the first MAD block), final MAD buffer and threshold."""
+        thr = np.full(L, np.inf if self.thr is None else self.thr)
+        buf = list(self.mad_buf)
+        need = self.L_mad - len(buf)
+        cur = self.thr
+        pos = 0
+        while L - pos >= need:
+            block = np.concatenate((np.array(buf, dtype=float), a[pos:pos + need]))
+            cur = self._threshold(float(np.median(block)))
+            pos += need
+            thr[pos:] = cur
+            buf, need = [], self.L_mad
+        buf = buf + a[pos:].tolist()
+        return thr, buf, cur
+
+    def _first_replacement(self, disc: np.ndarray):
+        """First discordant sample whose preceding discordant run is shorter than the limit."""
+        idx = np.flatnonzero(disc)
+        if idx.size == 0:
+            return None
+        for k in idx:
+            k = int(k)
+            if k == 0:
+                run = self.consec
+            elif not disc[k - 1]:
+                run = 0
+            else:
+                ok = np.flatnonzero(~disc[:k])
+                run = self.consec + k if ok.size == 0 else k - 1 - int(ok[-1])
+            if run < self.max_run:
+                return k
+        return None
+
+    def _consec_after(self, disc: np.ndarray) -> int:
+        if disc.all():
+            return self.consec + disc.size
+        return int(np.flatnonzero(~disc[::-1])[0])

@@ -1,0 +1,152 @@
+"""Gram polynomials, FIR weights, the exact sliding smoother (streaming == batch), adaptation, spikes."""
+from fractions import Fraction
+
+import numpy as np
+import pytest
+from scipy.signal import savgol_coeffs
+
+from limu_damping.core.gram import AdaptiveSmoother, fir_weights, gram_basis, noise_gain
+
+
+@pytest.mark.parametrize('N,m', [(5, 0), (11, 2), (31, 4), (101, 3), (257, 2), (257, 3)])
+def test_window_end_weights_match_savgol(N, m):
+    w = fir_weights(N, m, N - 1)
+    ref = savgol_coeffs(N, m, pos=N - 1, use='dot')          # 'dot': oldest sample first, like ours
+    assert np.max(np.abs(w - ref)) <= 1e-9 * np.max(np.abs(ref))
+
+
+def _exact_weights(N, m, s):
+    t0 = Fraction(-(N - 1), 2)
+
+    def P(i):
+        t = t0 + i
+        out = [Fraction(1), t]
+        for k in range(1, m):
+            out.append(t * out[k] - Fraction(k * k * (N * N - k * k), 4 * (4 * k * k - 1)) * out[k - 1])
+        return out[:m + 1]
+    h = [Fraction(N)]
+    for k in range(1, m + 1):
+        h.append(h[-1] * Fraction(k * k * (N * N - k * k), 4 * (4 * k * k - 1)))
+    Ps = P(s)
+    return np.array([float(sum(Ps[k] * Pi[k] / h[k] for k in range(m + 1))) for Pi in map(P, range(N))])
+
+
+def test_large_window_weights_match_exact_rational():
+    # savgol_coeffs itself loses ~4e-8 at N=1001, m=3 (least-squares conditioning); the recurrence
+    # is checked against exact rational arithmetic instead
+    for s in (1000, 1001):
+        w = fir_weights(1001, 3, s)
+        ref = _exact_weights(1001, 3, s)
+        assert np.max(np.abs(w - ref)) <= 1e-12 * np.max(np.abs(ref))
+
+
+@pytest.mark.parametrize('N,m', [(21, 1), (64, 3), (257, 2)])
+def test_prediction_weights_match_least_squares(N, m):
+    rng = np.random.default_rng(N + m)
+    y = rng.standard_normal(N)
+    x = (np.arange(N) - (N - 1) / 2) / N                        # scaled abscissa: well conditioned
+    A = np.vander(x, m + 1)
+    coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+    pred = np.vander([(N - (N - 1) / 2) / N], m + 1) @ coef
+    assert fir_weights(N, m, N) @ y == pytest.approx(pred[0], rel=1e-9, abs=1e-12)
+
+
+def test_basis_orthonormal_and_noise_gain():
+    p = gram_basis(101, 4, np.arange(101))
+    assert np.allclose(p @ p.T, np.eye(5), atol=1e-12)
+    for m in range(4):
+        w = fir_weights(1001, m, 1000)
+        assert noise_gain(1001, m, 1000) == pytest.approx(np.sum(w ** 2), rel=1e-12)
+        assert np.sum(w) == pytest.approx(1.0, abs=1e-12)           # unit DC gain
+        assert noise_gain(1001, m, 1000) == pytest.approx((m + 1) ** 2 / 1001, rel=0.02)
+
+
+def _turntable_counts(n, seed, spikes=40):
+    """Accumulated angle counts: Earth-rate ramp, a smooth indexing motion, quantization, glitches."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) * 1e-3
+    theta = 0.9 * t                                              # counts: ~Earth rate at 3 arcsec
+    for t0 in (150.0, 450.0, 800.0):                             # smooth 90 deg turns of ~4 s
+        u = np.clip((t - t0) / 4.0, 0.0, 1.0)
+        theta += (np.pi / 2 / 1.6e-5) * (u - np.sin(2 * np.pi * u) / (2 * np.pi))
+    y = np.floor(theta + rng.random(n)).astype(np.int64)
+    idx = rng.choice(np.arange(10_000, n), spikes, replace=False)
+    y[idx] += rng.choice([-1, 1], spikes) * rng.integers(30, 200, spikes)   # isolated readout glitches
+    return y, np.sort(idx)
+
+
+def test_streaming_equals_batch_bit_for_bit_over_1e6_samples():
+    y, _ = _turntable_counts(1_000_000, seed=3)
+    kw = dict(N=257, degree_min=1, degree_max=3, degree_block=32, mad_block=4096)
+    ref_sm = AdaptiveSmoother(**kw)
+    ref = ref_sm.run(y)
+    mixed = AdaptiveSmoother(**kw)
+    rng = np.random.default_rng(0)
+    parts = {k: [] for k in ref}
+    j = 0
+    n_step = 0
+    while j < y.size:
+        if rng.random() < 0.3 and n_step < 30_000:              # stretches of single steps
+            L = int(rng.integers(1, 3000))
+            for v in y[j:j + L]:
+                d, yc, m, r, s = mixed.step(v)
+                for k, x in zip(('delta', 'y_clean', 'degree', 'residual', 'spike'), (d, yc, m, r, s)):
+                    parts[k].append(np.atleast_1d(x))
+            n_step += L
+        else:
+            L = int(rng.integers(1, 120_000))
+            out = mixed.run(y[j:j + L])
+            for k in parts:
+                parts[k].append(out[k])
+        j += L
+    for k in ref:
+        got = np.concatenate(parts[k])[:y.size].astype(ref[k].dtype)
+        assert np.array_equal(got, ref[k]), k
+    assert mixed.n_spikes == ref_sm.n_spikes and mixed.n_accepted == ref_sm.n_accepted
+
+
+def test_moment_smoother_equals_direct_fir():
+    rng = np.random.default_rng(2)
+    N, n = 257, 50_000
+    y = np.floor(0.7 * np.arange(n) + rng.random(n)).astype(np.int64)
+    sm = AdaptiveSmoother(N=N, degree_min=2, degree_max=2)
+    r = sm.run(y)
+    w = fir_weights(N, 2, N - 1)
+    direct = np.convolve((y - y[0]).astype(float), w[::-1], mode='valid') + y[0]
+    assert np.max(np.abs((r['y_clean'] + r['delta'])[N - 1:] - direct)) < 1e-8    # counts
+    assert np.all(r['delta'][:N - 1] == 0.0)                                     # warm-up: raw
+
+
+def test_spikes_detected_replaced_and_integral_bounded():
+    n = 1_000_000
+    y, idx = _turntable_counts(n, seed=5, spikes=40)
+    sm = AdaptiveSmoother(N=257, degree_min=1, degree_max=3)
+    r = sm.run(y)
+    found = np.flatnonzero(r['spike'])
+    assert set(idx.tolist()) <= set(found.tolist())               # every glitch replaced
+    assert len(found) - len(idx) <= 10                            # few false replacements (turn onsets)
+    # output angle vs the glitch-free input: bounded, not accumulating, through degree switches
+    y_true = y.copy()
+    y_true[idx] = r['y_clean'][idx]                               # compare off the glitches
+    err = (r['y_clean'] + r['delta']) - y.astype(float)
+    err[idx] = 0.0
+    assert np.max(np.abs(err[-200_000:])) < 40                    # counts, under motion included
+    assert abs(err[-1]) < 3.0                                     # static at the end: ~quantization
+    assert len(np.unique(r['degree'][300:])) >= 2                 # the degree did switch
+
+
+def test_degree_follows_motion():
+    y, _ = _turntable_counts(600_000, seed=7, spikes=0)
+    sm = AdaptiveSmoother(N=257, degree_min=1, degree_max=3)
+    deg = sm.run(y)['degree']
+    static = deg[50_000:140_000]
+    turning = deg[int(451.0e3):int(453.0e3)]
+    assert np.mean(static == 1) > 0.8                             # low degree at rest (noise gain)
+    assert np.mean(turning >= 2) > 0.8                            # higher degree under rotation
+
+
+def test_bad_arguments():
+    with pytest.raises(ValueError):
+        AdaptiveSmoother(N=5, degree_min=2, degree_max=5)
+    with pytest.raises(ValueError):
+        AdaptiveSmoother(N=101, degree_block=32, mad_block=100)
