@@ -1,0 +1,159 @@
+"""Per-axis gyro drift filter with the stationary Earth-rate invariant and damping (DESIGN.md 5.2).
+
+State ``x = [dTheta, domega]``: the angle error of the (compensated, smoothed) channel accumulated since
+the reference time ``t0`` (rad) and the residual drift (rad/s). Epoch ``T`` (default 2 s):
+
+* ``Phi = [[1, T], [0, phi]]``, ``phi = exp(-T/tau)`` for a Gauss-Markov drift, 1 for the default random
+  constant + random walk (the slow Gauss-Markov part approximated by a random walk of density
+  ``q_b = 2 sigma_m^2 / tau``);
+* ``Q = [[N^2 T + q_b T^3/3, q_b T^2/2], [q_b T^2/2, q_b T]]`` (``N`` = angle random walk, rad/sqrt(s));
+* on a stationary base, ``z = Theta_c(t_k) - Theta_c(t0) - Omega_axis (t_k - t0) = dTheta + v``,
+  ``H = [1, 0]``, ``R`` = variance of the smoothed-angle error; the reference error of ``Theta_c(t0)``
+  enters as the initial ``var dTheta`` (it is common to every observation of the interval);
+* robust sequential update (:mod:`limu_damping.core.robust_update`);
+* damping: the channel is compensated by ``K_omega * domega_hat`` from now on and
+  ``domega_hat <- (1 - K_omega) domega_hat``; the *total* drift estimate is the compensation applied
+  so far plus the residual estimate. ``K_omega = 0`` is open loop, 1 full compensation.
+
+When the base moves the invariant is not available: the filter only predicts (the drift estimate is
+held, its variance grows by the model) and the reference restarts at the next stationary epoch.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .robust_update import Covariance, RobustScheme, scalar_update
+
+
+@dataclass
+class DriftModel:
+    """Noise model of one gyro channel, SI units.
+
+    Attributes
+    ----------
+    arw : float
+        Angle random walk ``N``, rad/sqrt(s).
+    gm_sigma, gm_tau : float
+        Gauss-Markov drift sigma (rad/s) and correlation time (s).
+    initial_sigma : float
+        Prior sigma of the drift (rad/s) (turn-on constant).
+    gauss_markov : bool
+        ``False`` (default): random constant + random walk ``q_b = 2 sigma^2/tau``, ``phi = 1``;
+        ``True``: first-order Gauss-Markov, ``phi = exp(-T/tau)``.
+    """
+
+    arw: float
+    gm_sigma: float
+    gm_tau: float
+    initial_sigma: float
+    gauss_markov: bool = False
+
+    def transition(self, T: float):
+        """``Phi, Q`` over an interval ``T`` (s)."""
+        q_b = 2.0 * self.gm_sigma ** 2 / self.gm_tau if self.gm_tau > 0 else 0.0
+        phi = float(np.exp(-T / self.gm_tau)) if (self.gauss_markov and self.gm_tau > 0) else 1.0
+        Phi = np.array([[1.0, T], [0.0, phi]])
+        Q = np.array([[self.arw ** 2 * T + q_b * T ** 3 / 3.0, q_b * T ** 2 / 2.0],
+                      [q_b * T ** 2 / 2.0, q_b * T]])
+        return Phi, Q
+
+
+class DriftFilter:
+    """Drift estimator of one gyro channel.
+
+    Parameters
+    ----------
+    model : DriftModel
+    K_omega : float
+        Damping coefficient in [0, 1].
+    robust : RobustScheme
+        Robust update scheme (one per channel: it carries the guard state).
+    cov_form : {'joseph', 'ud'}
+    """
+
+    def __init__(self, model: DriftModel, K_omega: float = 1.0, robust: RobustScheme | None = None,
+                 cov_form: str = 'joseph'):
+        if not 0.0 <= K_omega <= 1.0:
+            raise ValueError('K_omega must lie in [0, 1]')
+        self.model = model
+        self.K_omega = float(K_omega)
+        self.robust = robust if robust is not None else RobustScheme('huber')
+        self.cov_form = cov_form
+        self.x = np.zeros(2)
+        self.cov = Covariance(np.diag([0.0, model.initial_sigma ** 2]), cov_form)
+        self.compensation = 0.0          # rad/s applied to the channel so far (closed loop)
+        self.t_ref = None                # reference epoch t0 of the current stationary interval
+        self.theta_ref = 0.0
+        self.t_last = None
+        self.n_updates = 0
+        self.n_rejected = 0
+        self.last = None
+
+    # -- outputs ---------------------------------------------------------------------------------
+    @property
+    def drift(self) -> float:
+        """Total drift estimate (rad/s): compensation applied so far + residual estimate."""
+        return self.compensation + float(self.x[1])
+
+    @property
+    def sigma(self) -> float:
+        """Standard deviation of the drift estimate (rad/s)."""
+        return float(np.sqrt(max(self.cov.diag[1], 0.0)))
+
+    # -- epoch -----------------------------------------------------------------------------------
+    def restart_reference(self) -> None:
+        """Forget the stationary reference (the base moved, a gap, a reset): next stationary epoch re-references."""
+        self.t_ref = None
+
+    def epoch(self, t: float, theta_c: float, stationary: bool, omega_axis: float, R: float):
+        """Advance to epoch time ``t`` and use the invariant if the base is stationary.
+
+        Parameters
+        ----------
+        t : float
+            Epoch time, s (any origin, increasing).
+        theta_c : float
+            Smoothed, compensated accumulated angle of the channel at ``t`` (rad, any origin).
+        stationary : bool
+            Whether the base was stationary over the epoch ending at ``t``.
+        omega_axis : float
+            Earth rate projected on the axis, rad/s (nan if the attitude is not known yet).
+        R : float
+            Variance of the smoothed-angle error at ``t`` (rad^2).
+
+        Returns
+        -------
+        float
+            The compensation-rate increment (rad/s) to apply to the channel from ``t`` on.
+        """
+        if self.t_last is not None:
+            T = t - self.t_last
+            if T > 0:
+                Phi, Q = self.model.transition(T)
+                self.x = Phi @ self.x
+                self.cov.predict(Phi, Q)
+        self.t_last = t
+        self.last = None
+        if not stationary or not np.isfinite(omega_axis):
+            self.t_ref = None
+            return 0.0
+        if self.t_ref is None:
+            # new stationary interval: dTheta is referenced here; its prior is the reference error
+            self.t_ref, self.theta_ref = t, theta_c
+            self.x[0] = 0.0
+            P = self.cov.P
+            P[0, 0], P[0, 1], P[1, 0] = R, 0.0, 0.0
+            self.cov.P = P
+            return 0.0
+        z = theta_c - self.theta_ref - omega_axis * (t - self.t_ref)
+        res = scalar_update(self.x, self.cov, np.array([1.0, 0.0]), z, R, self.robust)
+        self.n_updates += 1
+        self.n_rejected += int(res.rejected)
+        self.last = res
+        # damping: compensate K_omega of the residual estimate at the sensor level
+        dc = self.K_omega * float(self.x[1])
+        self.compensation += dc
+        self.x[1] -= dc
+        return dc

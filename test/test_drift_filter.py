@@ -1,0 +1,96 @@
+"""Drift filter: open/closed loop equivalence, efficiency against the physical limit, motion handling."""
+import numpy as np
+import pytest
+
+from limu_damping.core.drift_filter import DriftFilter, DriftModel
+from limu_damping.core.robust_update import RobustScheme
+
+DEG_H = np.pi / 180 / 3600
+ARW = 0.003 * np.pi / 180 / 60          # 0.003 deg/sqrt(h) in rad/sqrt(s)
+OMEGA_AXIS = 7.292115e-5 * np.sin(np.radians(55.75))
+
+
+def _epoch_angles(seed, n_epochs, T, drift, r_sigma):
+    """Angle of one channel at epoch ends: Earth rate + constant drift + ARW + white reading error."""
+    rng = np.random.default_rng(seed)
+    t = T * np.arange(n_epochs + 1)
+    walk = np.concatenate(([0.0], np.cumsum(rng.normal(0.0, ARW * np.sqrt(T), n_epochs))))
+    return t, (OMEGA_AXIS + drift) * t + walk + rng.normal(0.0, r_sigma, t.size)
+
+
+def _model(**kw):
+    base = dict(arw=ARW, gm_sigma=0.01 * DEG_H, gm_tau=1800.0, initial_sigma=1.0 * DEG_H)
+    base.update(kw)
+    return DriftModel(**base)
+
+
+def _run(t, theta, K, kind='huber', r_sigma=1e-6, stationary=None):
+    f = DriftFilter(_model(), K_omega=K, robust=RobustScheme(kind))
+    applied = 0.0                     # integral of the compensation already applied to the channel
+    comp = 0.0
+    totals = []
+    for k in range(t.size):
+        if k:
+            applied += comp * (t[k] - t[k - 1])
+        stat = True if stationary is None else bool(stationary[k])
+        comp += f.epoch(t[k], theta[k] - applied, stat, OMEGA_AXIS, r_sigma ** 2)
+        totals.append(f.drift)
+    return np.array(totals), f
+
+
+@pytest.mark.parametrize('kind', ['none', 'huber'])
+def test_open_and_closed_loop_agree_on_linear_model(kind):
+    t, theta = _epoch_angles(1, 300, 2.0, 0.3 * DEG_H, 1e-6)
+    ref, fo = _run(t, theta, 0.0, kind)
+    for K in (1.0, 0.5):
+        tot, fc = _run(t, theta, K, kind)
+        assert np.max(np.abs(tot - ref)) < 1e-9 * 0.3 * DEG_H
+        assert fc.sigma == pytest.approx(fo.sigma, rel=1e-12)
+    assert fo.compensation == 0.0
+
+
+def test_drift_error_near_physical_limit_after_600s():
+    # constant drift under ARW only: sigma_opt = N / sqrt(T) = 0.0073 deg/h at 600 s (DESIGN.md 5.2)
+    bound = ARW / np.sqrt(600.0)
+    errs, sigmas = [], []
+    for seed in range(60):
+        drift = (0.1 + 0.4 * (seed % 5) / 4) * DEG_H
+        t, theta = _epoch_angles(100 + seed, 300, 2.0, drift, 2e-7)
+        tot, f = _run(t, theta, 1.0, r_sigma=2e-7)
+        errs.append(tot[-1] - drift)
+        sigmas.append(f.sigma)
+    rms = np.sqrt(np.mean(np.square(errs)))
+    # 60 draws: the RMS of N(0, s^2) is within +-25 % of s with > 99 % probability; the filter's own
+    # model adds the Gauss-Markov random walk and reading noise (~5 %)
+    assert 0.75 < rms / bound < 1.35
+    assert 0.95 < np.mean(sigmas) / bound < 1.25               # its covariance tells the truth too
+
+
+def test_motion_holds_estimate_and_restarts_reference():
+    t, theta = _epoch_angles(9, 300, 2.0, 0.2 * DEG_H, 1e-6)
+    moving = (t > 200) & (t < 300)
+    theta = theta + np.where(t >= 300, 1.234, 0.0) + np.where(moving, 5.0 * np.sin(t), 0.0)
+    tot, f = _run(t, theta, 1.0, stationary=~moving)
+    k0, k1 = np.searchsorted(t, 200.0), np.searchsorted(t, 300.0)
+    held = tot[k0 + 1:k1]
+    assert np.all(held == held[0])                              # estimate held while moving
+    assert abs(tot[-1] - 0.2 * DEG_H) < 4 * f.sigma             # the 1.234 rad offset did no harm
+    assert f.n_rejected == 0
+
+
+def test_outlier_epoch_is_rejected():
+    t, theta = _epoch_angles(4, 200, 2.0, 0.2 * DEG_H, 1e-6)
+    theta[120] += 1e-3                                          # a gross reading error
+    tot, f = _run(t, theta, 1.0, kind='hampel')
+    clean, _ = _run(*_epoch_angles(4, 200, 2.0, 0.2 * DEG_H, 1e-6), 1.0, kind='hampel')
+    assert f.n_rejected >= 1
+    assert abs(tot[-1] - clean[-1]) < 0.2 * f.sigma
+
+
+def test_gauss_markov_transition():
+    m = _model(gauss_markov=True)
+    Phi, Q = m.transition(2.0)
+    assert Phi[1, 1] == pytest.approx(np.exp(-2.0 / 1800.0))
+    assert np.all(np.linalg.eigvalsh(Q) > 0)
+    with pytest.raises(ValueError):
+        DriftFilter(m, K_omega=1.5)
