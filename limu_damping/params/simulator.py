@@ -12,7 +12,7 @@ from typing import Any, Mapping
 
 from limu_damping.params.spec import ParamSpec, ParameterError, resolve
 
-__all__ = ['SIMULATOR_SPECS', 'NODE_NAME', 'to_core', 'core_config', 'DEG_PER_H', 'ARCSEC', 'UG']
+__all__ = ['SIMULATOR_SPECS', 'WindowListSpec', 'NODE_NAME', 'to_core', 'core_config', 'DEG_PER_H', 'ARCSEC', 'UG']
 
 NODE_NAME = 'rlg_simulator'
 
@@ -22,6 +22,23 @@ ARCSEC = math.pi / 180.0 / 3600.0                 # rad per arcsec
 G0 = 9.80665                                      # m/s^2 per g (conventional)
 UG = 1e-6 * G0                                    # m/s^2 per micro-g
 PPM = 1e-6
+
+
+
+class WindowListSpec(ParamSpec):
+    """A flat list of ``[start_s, duration_s]`` pairs of any (even) length, each number in range."""
+
+    def validate(self, value: Any) -> Any:
+        where = f"parameter '{self.name}'"
+        if not isinstance(value, (list, tuple)):
+            raise ParameterError(f'{where} must be a list of [start_s, duration_s] pairs, got {value!r}')
+        out = [self._number(v, float, where) for v in value]
+        if len(out) % 2:
+            raise ParameterError(f'{where} must hold [start_s, duration_s] pairs, got {len(out)} numbers')
+        for v in out:
+            self._check_range(v, where)
+        return out
+
 
 _P = ParamSpec
 SIMULATOR_SPECS = [
@@ -115,11 +132,11 @@ SIMULATOR_SPECS = [
     _P('gps_vel_sigma_mps', 0.05, 'Velocity noise sigma per ENU axis, m/s', low=0.0),
     _P('gps_outlier_probability', 0.03, 'Probability of an outlier per fix', low=0.0, high=1.0),
     _P('gps_outlier_magnitude_m', 30.0, 'Outlier size (random 3-D direction), m', low=0.0),
-    _P('gps_step_windows_s', [0.0, 0.0],
+    WindowListSpec('gps_step_windows_s', [0.0, 0.0],
        'Position steps as flat [start_s, duration_s, ...]; duration 0 = none', low=0.0),
     _P('gps_step_magnitude_enu_m', [20.0, 0.0, 0.0], 'Position offset during a step, ENU, m',
        low=-1e6, high=1e6),
-    _P('gps_outage_windows_s', [600.0, 60.0, 1800.0, 300.0],
+    WindowListSpec('gps_outage_windows_s', [600.0, 60.0, 1800.0, 300.0],
        'Outages (no message sent) as flat [start_s, duration_s, ...]; duration 0 = none', low=0.0),
     _P('gps_lever_arm_b_m', [0.0, 0.0, 0.0], 'Antenna position in the body frame (FLU), m',
        low=-100.0, high=100.0),
