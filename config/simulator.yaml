@@ -7,7 +7,7 @@ rlg_simulator:
     # --- run
     # Trajectory: static bench, turntable indexing or vehicle drive.  [one of 'static', 'turntable', 'vehicle']
     scenario: 'static'
-    # Simulated duration, s.  [(0.0, inf]]
+    # Simulated duration, s (the node treats 0 as unbounded).  [[0.0, inf]]
     duration_s: 3600.0
     # Seed of every random source (same seed, bit-identical output).  [[0, inf]]
     seed: 1

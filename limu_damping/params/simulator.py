@@ -45,7 +45,7 @@ SIMULATOR_SPECS = [
     # run
     _P('scenario', 'static', 'Trajectory: static bench, turntable indexing or vehicle drive',
        choices=('static', 'turntable', 'vehicle')),
-    _P('duration_s', 3600.0, 'Simulated duration, s', low=0.0, low_open=True),
+    _P('duration_s', 3600.0, 'Simulated duration, s (the node treats 0 as unbounded)', low=0.0),
     _P('seed', 1, 'Seed of every random source (same seed, bit-identical output)', low=0),
     _P('imu_rate_hz', 1000, 'IMU sample rate, Hz (must give an integer ns period)', low=0,
        low_open=True, high=100000),
