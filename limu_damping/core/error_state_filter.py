@@ -1,0 +1,177 @@
+"""Error-state Kalman filter of the SINS: covariance propagation and robust GPS updates.
+
+The state ``x`` and its covariance follow :mod:`limu_damping.core.error_model` (15 states, ENU metres,
+errors = computed - true). What happens to ``x`` between epochs (open loop, reset, partial feedback) is
+the business of :mod:`limu_damping.core.damping`; this module only propagates the covariance and
+processes measurements through the shared robust sequential update
+(:mod:`limu_damping.core.robust_update`: Huber / Hampel / chi-square gate, Joseph or U-D, MAD scale guard,
+re-acquisition after a run of rejections).
+
+GPS observations with an antenna lever arm ``l_b`` (body, m):
+
+* position: ``z = r_ant(computed) - r_gps`` in ENU metres; ``r_ant = r + C_nb l_b`` so
+  ``H = [I, 0, [C_nb l_b x], 0, 0]`` (``C_hat l = (I - [psi x]) C l``);
+* velocity: ``z = v_ant(computed) - v_gps``; ``v_ant = v + C_nb (omega_ib_b x l_b)`` so
+  ``H = [0, I, [C_nb (omega x l) x], 0, -C_nb [l x]]`` (the gyro error enters the lever-arm rate).
+
+Invalid fixes (NaN, non-positive sigma, ``status < 0`` = NO_FIX) are ignored and counted.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from limu_damping.core import earth
+from limu_damping.core.error_model import ATT, BG, N_STATES, POS, VEL, position_error_enu
+from limu_damping.core.robust_update import Covariance, RobustScheme, update_vector
+
+__all__ = ['ErrorStateFilter', 'MeasurementReport']
+
+
+@dataclass
+class MeasurementReport:
+    """Result of one GPS measurement epoch.
+
+    Attributes
+    ----------
+    kind : {'pos', 'vel'}
+    accepted : bool
+        False when the fix was invalid (not used at all).
+    innovation : ndarray (3,)
+        ``z - H x`` in the measurement units (m or m/s), before the update.
+    beta : ndarray (3,)
+        Normalised innovations of the decorrelated components.
+    rejected : ndarray (3,) bool
+        Components the robust scheme gave zero weight.
+    outlier : ndarray (3,) bool
+    reacquired : bool
+    nis : float
+        Normalised innovation squared ``v^T (H P H^T + R)^-1 v`` (chi-square with 3 dof when
+        consistent).
+    """
+
+    kind: str
+    accepted: bool
+    innovation: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    beta: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    rejected: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
+    outlier: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
+    reacquired: bool = False
+    nis: float = float('nan')
+
+    @property
+    def flagged(self) -> bool:
+        """True when the robust scheme down-weighted or rejected anything (adaptation skips it)."""
+        return bool(self.rejected.any() or self.outlier.any() or self.reacquired)
+
+
+class ErrorStateFilter:
+    """15-state error-state filter with robust GPS position/velocity updates.
+
+    Parameters
+    ----------
+    P0 : array_like (15,) or (15, 15)
+        Initial covariance (diagonal given as variances, or full).
+    form : {'joseph', 'ud'}
+        Covariance representation.
+    robust : dict
+        Keyword arguments of :class:`RobustScheme` (``kind``, ``c``, ``hampel``, ``chi2_gate``,
+        ``max_rejections``, ``inflate_factor``, ``mad_window``); one scheme per GPS component.
+    lever_arm_b : array_like (3,)
+        GPS antenna position in the body frame, m.
+    """
+
+    def __init__(self, P0, form: str = 'joseph', robust: dict | None = None, lever_arm_b=(0, 0, 0)):
+        P0 = np.asarray(P0, float)
+        P0 = np.diag(P0) if P0.ndim == 1 else P0
+        if P0.shape != (N_STATES, N_STATES):
+            raise ValueError(f'P0 must be ({N_STATES},) or ({N_STATES}, {N_STATES})')
+        self.x = np.zeros(N_STATES)
+        self.cov = Covariance(P0, form=form)
+        robust = dict(robust or {})
+        self.rob_pos = [RobustScheme(**robust) for _ in range(3)]
+        self.rob_vel = [RobustScheme(**robust) for _ in range(3)]
+        self.lever_arm_b = np.asarray(lever_arm_b, float)
+        self.counts = {'pos_updates': 0, 'vel_updates': 0, 'pos_invalid': 0, 'vel_invalid': 0,
+                       'pos_rejected': 0, 'vel_rejected': 0, 'reacquisitions': 0}
+        self._nis_sum = {'pos': 0.0, 'vel': 0.0}
+
+    @property
+    def P(self) -> np.ndarray:
+        return self.cov.P
+
+    def predict(self, Phi, Qd) -> None:
+        """Covariance time update ``P <- Phi P Phi^T + Qd`` (the state is the damping's business)."""
+        self.cov.predict(Phi, Qd)
+
+    # -- measurements ----------------------------------------------------------------------------
+    def update_position(self, lla_nav, C_nb, lla_gps, sigma_enu, status: int = 0) -> MeasurementReport:
+        """GPS position update.
+
+        Parameters
+        ----------
+        lla_nav : array_like (3,)
+            SINS position (uncorrected by ``x``) at the fix's time.
+        C_nb : ndarray (3, 3)
+            SINS attitude at that time.
+        lla_gps : array_like (3,)
+            Fix (rad, rad, m).
+        sigma_enu : array_like (3,)
+            One-sigma fix error per ENU axis, m.
+        status : int
+            NavSatStatus status; ``< 0`` (NO_FIX) is ignored.
+        """
+        lla_gps = np.asarray(lla_gps, float)
+        sigma = np.broadcast_to(np.asarray(sigma_enu, float), (3,))
+        if status < 0 or not (np.all(np.isfinite(lla_gps)) and np.all(np.isfinite(sigma))
+                              and np.all(sigma > 0)):
+            self.counts['pos_invalid'] += 1
+            return MeasurementReport('pos', False)
+        arm_n = C_nb @ self.lever_arm_b
+        z = position_error_enu(lla_nav, lla_gps) + arm_n
+        H = np.zeros((3, N_STATES))
+        H[:, POS] = np.eye(3)
+        H[:, ATT] = earth.skew(arm_n)
+        return self._update('pos', H, z, sigma ** 2, self.rob_pos)
+
+    def update_velocity(self, vel_nav, C_nb, omega_ib_b, vel_gps, sigma, status: int = 0
+                        ) -> MeasurementReport:
+        """GPS velocity update (ENU), same conventions as :meth:`update_position`."""
+        vel_gps = np.asarray(vel_gps, float)
+        sigma = np.broadcast_to(np.asarray(sigma, float), (3,))
+        if status < 0 or not (np.all(np.isfinite(vel_gps)) and np.all(np.isfinite(sigma))
+                              and np.all(sigma > 0)):
+            self.counts['vel_invalid'] += 1
+            return MeasurementReport('vel', False)
+        arm_rate_n = C_nb @ np.cross(omega_ib_b, self.lever_arm_b)
+        z = np.asarray(vel_nav, float) + arm_rate_n - vel_gps
+        H = np.zeros((3, N_STATES))
+        H[:, VEL] = np.eye(3)
+        H[:, ATT] = earth.skew(arm_rate_n)
+        H[:, BG] = -C_nb @ earth.skew(self.lever_arm_b)
+        return self._update('vel', H, z, sigma ** 2, self.rob_vel)
+
+    def _update(self, kind, H, z, r, robs) -> MeasurementReport:
+        innov = z - H @ self.x
+        S = H @ self.cov.P @ H.T + np.diag(r)
+        try:
+            nis = float(innov @ np.linalg.solve(S, innov))
+        except np.linalg.LinAlgError:
+            nis = float('nan')
+        res = update_vector(self.x, self.cov, H, z, r, robs)
+        rep = MeasurementReport(kind, True, innov,
+                                np.array([u.beta for u in res]),
+                                np.array([u.rejected for u in res]),
+                                np.array([u.outlier for u in res]),
+                                any(u.reacquired for u in res), nis)
+        self.counts[f'{kind}_updates'] += 1
+        self.counts[f'{kind}_rejected'] += int(rep.rejected.any())
+        self.counts['reacquisitions'] += int(rep.reacquired)
+        self._nis_sum[kind] += nis if np.isfinite(nis) else 0.0
+        return rep
+
+    def mean_nis(self, kind: str) -> float:
+        """Average NIS of the accepted ``kind`` updates (3 for a consistent filter)."""
+        n = self.counts[f'{kind}_updates']
+        return self._nis_sum[kind] / n if n else float('nan')
