@@ -9,12 +9,15 @@ Gyro channel (per body axis, sample ``k`` covering ``(t_{k-1}, t_k]``)::
     output_k  = Delta (count_k - count_{k-1})
 
 ``M_g = I + diag(scale factors) + off-diagonal misalignment``. The quantizer acts on the accumulated
-angle, never on the rate, so ``Delta * count_k - Theta_k`` stays in ``(-Delta, Delta]`` for ever (the
-error never accumulates). ``u_k`` is i.i.d. uniform on [0, 1) when the dithered (alternating-bias)
-readout randomizes it; it is the constant ``readout_offset`` otherwise. With random ``u`` the readout
-error ``e_k`` is zero-mean and white with variance ``f (1 - f) Delta^2`` for fractional part ``f`` of
-``Theta/Delta``, i.e. ``Delta^2 / 6`` on average: the Allan quantization coefficient is
-``Q = Delta / sqrt(6)`` (``sigma_A(tau) = sqrt(3) Q / tau``).
+angle, never on the rate, so ``Delta * count_k - Theta_k`` stays in ``(-Delta, Delta)`` for ever (plus
+the ripple amplitude when the ripple is on): the quantization error never accumulates.
+
+``u_k`` is i.i.d. uniform on [0, 1) when the dithered (alternating-bias) readout randomizes it; it is
+the constant ``readout_offset`` otherwise. With random ``u`` the readout error ``e_k`` is zero-mean
+and white with variance ``f (1 - f) Delta^2`` for fractional part ``f`` of ``Theta/Delta``, i.e.
+``Delta^2 / 6`` on average: the Allan quantization coefficient is ``Q = Delta / sqrt(6)``
+(``sigma_A(tau) = sqrt(3) Q / tau``). With constant ``u`` the error is a deterministic sawtooth of
+``Theta`` (variance ``Delta^2 / 12`` but strongly correlated in time, not white).
 
 ``b_gm`` is first-order Gauss-Markov, discretised exactly (``phi = exp(-dt/tau)``, driving sigma
 ``sigma sqrt(1 - phi^2)``), started from its stationary distribution.

@@ -12,7 +12,8 @@ from typing import Any, Mapping
 
 from limu_damping.params.spec import ParamSpec, ParameterError, resolve
 
-__all__ = ['SIMULATOR_SPECS', 'WindowListSpec', 'NODE_NAME', 'to_core', 'core_config', 'DEG_PER_H', 'ARCSEC', 'UG']
+__all__ = ['SIMULATOR_SPECS', 'WindowListSpec', 'NODE_NAME', 'to_core', 'core_config', 'DEG_PER_H',
+           'ARCSEC', 'UG']
 
 NODE_NAME = 'rlg_simulator'
 

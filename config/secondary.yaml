@@ -1,0 +1,134 @@
+# Parameters of the secondary processing node (SINS + robust error-state filter + damping).
+# Units are in the names; every value is validated at start-up (limu_damping/params/secondary.py).
+secondary_processing:
+  ros__parameters:
+    # Input IMU increments (sensor_msgs/Imu, rates = increments/dt) (any str)
+    imu_topic: '/limu/imu/corrected'
+    # GPS fixes (sensor_msgs/NavSatFix) (any str)
+    gps_fix_topic: '/gps/fix'
+    # GPS velocity (geometry_msgs/TwistWithCovarianceStamped, ENU) (any str)
+    gps_vel_topic: '/gps/vel'
+    # Navigation output (nav_msgs/Odometry, ENU pose, body twist) (any str)
+    odometry_topic: '/limu/nav/odometry'
+    # Navigation output (sensor_msgs/NavSatFix) (any str)
+    fix_topic: '/limu/nav/fix'
+    # Estimated gyro drift (Vector3Stamped, rad/s) (any str)
+    gyro_bias_topic: '/limu/nav/gyro_bias'
+    # Estimated accelerometer bias (Vector3Stamped, m/s^2) (any str)
+    accel_bias_topic: '/limu/nav/accel_bias'
+    # Tight coupling: cumulative drift request to the primary (Vector3Stamped; stamp = t_apply, frame_id = "seq=N") (any str)
+    feedback_topic: '/limu/feedback/request'
+    # Tight coupling: what the primary applied (Vector3Stamped; stamp = t_from, frame_id = "seq=N") (any str)
+    feedback_echo_topic: '/limu/feedback/applied'
+    # Local ENU frame of the pose (origin at the alignment point) (any str)
+    world_frame_id: 'map'
+    # Body frame (FLU) of the twist (any str)
+    body_frame_id: 'limu_link'
+    # Broadcast world -> body on /tf (any bool)
+    publish_tf: false
+    # IMU samples per attitude/velocity/position update (two-speed; 1 = per sample) ([1, 1000])
+    minor_per_major: 10
+    # Longest filter epoch (also at every GPS stamp), s ([0.001, 60.0])
+    filter_period_s: 1.0
+    # Navigation output rate, Hz ((0.0, 1000.0])
+    output_rate_hz: 10.0
+    # Process IMU this far behind the newest stamp so late GPS is applied in time order (node: ~0.3 s), s ([0.0, 10.0])
+    imu_lag_s: 0.0
+    # IMU rate assumed for the very first sample, Hz ([1.0, inf])
+    nominal_imu_rate_hz: 1000.0
+    # Longer sample intervals count as IMU gaps (uncertainty widened), s ((0.0, inf])
+    max_gap_s: 0.05
+    # Feedback of the error estimates (one of 'open_loop', 'full', 'partial', 'adaptive')
+    damping_mode: 'full'
+    # Partial/adaptive initial Lambda, position (per filter period) ([0.0, 1.0])
+    damping_lambda_pos: 0.5
+    # Partial/adaptive initial Lambda, velocity ([0.0, 1.0])
+    damping_lambda_vel: 0.5
+    # Partial/adaptive initial Lambda, attitude ([0.0, 1.0])
+    damping_lambda_att: 0.5
+    # Partial/adaptive initial Lambda, accelerometer bias ([0.0, 1.0])
+    damping_lambda_accel_bias: 0.9
+    # Partial/adaptive initial Lambda, gyro drift ([0.0, 1.0])
+    damping_lambda_gyro_bias: 0.9
+    # Adaptive: lower clamp of Lambda ([0.0, 1.0])
+    adaptive_lambda_min: 0.0
+    # Adaptive: upper clamp of Lambda (also <= Phi_jj) ([0.0, 1.0])
+    adaptive_lambda_max: 0.99
+    # Adaptive: initial S (covariance of Lambda) ((0.0, inf])
+    adaptive_s0: 0.1
+    # Adaptive: M, process noise of Lambda per epoch ([0.0, inf])
+    adaptive_process_noise: 0.001
+    # Adaptive: pull towards the initial Lambda per epoch (0 = off) ([0.0, 1.0])
+    adaptive_mean_reversion: 0.0
+    # Influence function of the GPS updates (one of 'huber', 'hampel', 'chi2', 'none')
+    robust_kind: 'huber'
+    # Huber constant ([0.1, 10.0])
+    huber_c: 1.345
+    # Hampel knots a <= b < c ((0.0, inf])
+    hampel_abc: [2.0, 4.0, 8.0]
+    # Gate on beta^2 (chi2 kind) and outlier threshold (all kinds) ((0.0, inf])
+    chi2_gate: 9.0
+    # Consecutive outliers before P is inflated and the filter re-acquires (0 = never) ([0, inf])
+    max_rejections: 5
+    # P inflation factor on re-acquisition ([1.0, inf])
+    reacquire_inflate: 100.0
+    # Running-MAD scale guard length (0 = off) ([0, inf])
+    mad_window: 0
+    # Covariance representation (one of 'joseph', 'ud')
+    covariance_form: 'joseph'
+    # Use /gps/vel as well as /gps/fix (any bool)
+    use_gps_velocity: true
+    # GPS antenna position in the body frame (FLU), m (any list)
+    gps_lever_arm_b_m: [0.0, 0.0, 0.0]
+    # Accelerometer velocity random walk, ug/sqrt(Hz) ([0.0, inf])
+    accel_vrw_ug_per_sqrt_hz: 20.0
+    # Gyro angle random walk, deg/sqrt(h) ([0.0, inf])
+    gyro_arw_deg_per_sqrt_h: 0.003
+    # Accelerometer bias Gauss-Markov sigma, ug ([0.0, inf])
+    accel_bias_gm_sigma_ug: 10.0
+    # Accelerometer bias correlation time, s ((0.0, inf])
+    accel_bias_tau_s: 600.0
+    # Gyro drift Gauss-Markov sigma, deg/h ([0.0, inf])
+    gyro_drift_gm_sigma_deg_per_h: 0.01
+    # Gyro drift correlation time, s ((0.0, inf])
+    gyro_drift_tau_s: 1800.0
+    # Bias states: random constant + random walk (q = 2 sigma^2/tau) or first-order Gauss-Markov (one of 'random_walk', 'gauss_markov')
+    bias_model: 'random_walk'
+    # Initial attitude from a stationary alignment or from parameters (one of 'stationary', 'parameters')
+    alignment: 'stationary'
+    # Stationary alignment length, s ([1.0, 3600.0])
+    alignment_duration_s: 60.0
+    # Initial latitude (used until GPS fixes), deg ([-89.0, 89.0])
+    initial_lat_deg: 55.75
+    # Initial longitude, deg ([-180.0, 180.0])
+    initial_lon_deg: 37.62
+    # Initial ellipsoidal height, m ([-1000.0, 10000.0])
+    initial_alt_m: 150.0
+    # alignment = parameters: roll, deg ([-180.0, 180.0])
+    initial_roll_deg: 0.0
+    # alignment = parameters: pitch, deg ([-90.0, 90.0])
+    initial_pitch_deg: 0.0
+    # alignment = parameters: heading of body x, clockwise from North, deg ([-360.0, 360.0])
+    initial_heading_deg: 0.0
+    # alignment = parameters: ENU velocity, m/s (any list)
+    initial_vel_enu_mps: [0.0, 0.0, 0.0]
+    # Initial position sigma, m ((0.0, inf])
+    initial_sigma_pos_m: 5.0
+    # Initial velocity sigma, m/s ((0.0, inf])
+    initial_sigma_vel_mps: 0.1
+    # alignment = parameters: tilt sigma, deg ((0.0, inf])
+    initial_sigma_tilt_deg: 0.05
+    # alignment = parameters: heading sigma, deg ((0.0, inf])
+    initial_sigma_heading_deg: 5.0
+    # Initial accelerometer bias sigma, ug ((0.0, inf])
+    initial_sigma_accel_bias_ug: 100.0
+    # Initial gyro drift sigma, deg/h ((0.0, inf])
+    initial_sigma_gyro_drift_deg_per_h: 0.5
+    # loose: biases applied in the SINS only; tight: also fed back to the primary level (one of 'loose', 'tight')
+    coupling: 'loose'
+    # Tight coupling: request period, s ([0.1, inf])
+    feedback_period_s: 10.0
+    # Tight coupling: t_apply ahead of the processed IMU stamp, s ([0.0, 10.0])
+    feedback_latency_s: 0.2
+    # Tight coupling: IMU data held at most this long waiting for an echo, s ((0.0, inf])
+    feedback_timeout_s: 2.0

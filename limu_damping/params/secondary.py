@@ -1,0 +1,174 @@
+"""Parameters of the secondary processing (node ``secondary_processing``, ``limu-damping process``).
+
+Names carry their units at this edge (deg, deg/h, ug, ...); :func:`to_core` converts validated values
+to the SI dict :class:`limu_damping.core.secondary.SecondaryProcessor` takes. Heading follows the
+simulator's convention (body x clockwise from North); the core's yaw is about Up from East.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping
+
+from limu_damping.params.spec import ParamSpec, ParameterError, resolve
+
+__all__ = ['SECONDARY_SPECS', 'NODE_NAME', 'to_core', 'core_config']
+
+NODE_NAME = 'secondary_processing'
+
+DEG = math.pi / 180.0
+DEG_PER_H = DEG / 3600.0
+DEG_PER_SQRT_H = DEG / 60.0
+UG = 1e-6 * 9.80665
+
+_P = ParamSpec
+_MODES = ('open_loop', 'full', 'partial', 'adaptive')
+SECONDARY_SPECS = [
+    # topics and frames (used by the node)
+    _P('imu_topic', '/limu/imu/corrected', 'Input IMU increments (sensor_msgs/Imu, rates = increments/dt)'),
+    _P('gps_fix_topic', '/gps/fix', 'GPS fixes (sensor_msgs/NavSatFix)'),
+    _P('gps_vel_topic', '/gps/vel', 'GPS velocity (geometry_msgs/TwistWithCovarianceStamped, ENU)'),
+    _P('odometry_topic', '/limu/nav/odometry', 'Navigation output (nav_msgs/Odometry, ENU pose, body twist)'),
+    _P('fix_topic', '/limu/nav/fix', 'Navigation output (sensor_msgs/NavSatFix)'),
+    _P('gyro_bias_topic', '/limu/nav/gyro_bias', 'Estimated gyro drift (Vector3Stamped, rad/s)'),
+    _P('accel_bias_topic', '/limu/nav/accel_bias', 'Estimated accelerometer bias (Vector3Stamped, m/s^2)'),
+    _P('feedback_topic', '/limu/feedback/request',
+       'Tight coupling: cumulative drift request to the primary (Vector3Stamped; stamp = t_apply, '
+       'frame_id = "seq=N")'),
+    _P('feedback_echo_topic', '/limu/feedback/applied',
+       'Tight coupling: what the primary applied (Vector3Stamped; stamp = t_from, frame_id = "seq=N")'),
+    _P('world_frame_id', 'map', 'Local ENU frame of the pose (origin at the alignment point)'),
+    _P('body_frame_id', 'limu_link', 'Body frame (FLU) of the twist'),
+    _P('publish_tf', False, 'Broadcast world -> body on /tf'),
+    # timing
+    _P('minor_per_major', 10, 'IMU samples per attitude/velocity/position update (two-speed; 1 = per '
+       'sample)', low=1, high=1000),
+    _P('filter_period_s', 1.0, 'Longest filter epoch (also at every GPS stamp), s', low=0.001, high=60.0),
+    _P('output_rate_hz', 10.0, 'Navigation output rate, Hz', low=0.0, low_open=True, high=1000.0),
+    _P('imu_lag_s', 0.0, 'Process IMU this far behind the newest stamp so late GPS is applied in time '
+       'order (node: ~0.3 s), s', low=0.0, high=10.0),
+    _P('nominal_imu_rate_hz', 1000.0, 'IMU rate assumed for the very first sample, Hz', low=1.0),
+    _P('max_gap_s', 0.05, 'Longer sample intervals count as IMU gaps (uncertainty widened), s',
+       low=0.0, low_open=True),
+    # damping
+    _P('damping_mode', 'full', 'Feedback of the error estimates', choices=_MODES),
+    _P('damping_lambda_pos', 0.5, 'Partial/adaptive initial Lambda, position (per filter period)',
+       low=0.0, high=1.0),
+    _P('damping_lambda_vel', 0.5, 'Partial/adaptive initial Lambda, velocity', low=0.0, high=1.0),
+    _P('damping_lambda_att', 0.5, 'Partial/adaptive initial Lambda, attitude', low=0.0, high=1.0),
+    _P('damping_lambda_accel_bias', 0.9, 'Partial/adaptive initial Lambda, accelerometer bias',
+       low=0.0, high=1.0),
+    _P('damping_lambda_gyro_bias', 0.9, 'Partial/adaptive initial Lambda, gyro drift', low=0.0, high=1.0),
+    _P('adaptive_lambda_min', 0.0, 'Adaptive: lower clamp of Lambda', low=0.0, high=1.0),
+    _P('adaptive_lambda_max', 0.99, 'Adaptive: upper clamp of Lambda (also <= Phi_jj)', low=0.0, high=1.0),
+    _P('adaptive_s0', 0.1, 'Adaptive: initial S (covariance of Lambda)', low=0.0, low_open=True),
+    _P('adaptive_process_noise', 1e-3, 'Adaptive: M, process noise of Lambda per epoch', low=0.0),
+    _P('adaptive_mean_reversion', 0.0, 'Adaptive: pull towards the initial Lambda per epoch (0 = off)',
+       low=0.0, high=1.0),
+    # robust update
+    _P('robust_kind', 'huber', 'Influence function of the GPS updates',
+       choices=('huber', 'hampel', 'chi2', 'none')),
+    _P('huber_c', 1.345, 'Huber constant', low=0.1, high=10.0),
+    _P('hampel_abc', [2.0, 4.0, 8.0], 'Hampel knots a <= b < c', low=0.0, low_open=True),
+    _P('chi2_gate', 9.0, 'Gate on beta^2 (chi2 kind) and outlier threshold (all kinds)', low=0.0,
+       low_open=True),
+    _P('max_rejections', 5, 'Consecutive outliers before P is inflated and the filter re-acquires '
+       '(0 = never)', low=0),
+    _P('reacquire_inflate', 100.0, 'P inflation factor on re-acquisition', low=1.0),
+    _P('mad_window', 0, 'Running-MAD scale guard length (0 = off)', low=0),
+    _P('covariance_form', 'joseph', 'Covariance representation', choices=('joseph', 'ud')),
+    _P('use_gps_velocity', True, 'Use /gps/vel as well as /gps/fix'),
+    _P('gps_lever_arm_b_m', [0.0, 0.0, 0.0], 'GPS antenna position in the body frame (FLU), m'),
+    # sensor noise model of the filter
+    _P('accel_vrw_ug_per_sqrt_hz', 20.0, 'Accelerometer velocity random walk, ug/sqrt(Hz)', low=0.0),
+    _P('gyro_arw_deg_per_sqrt_h', 0.003, 'Gyro angle random walk, deg/sqrt(h)', low=0.0),
+    _P('accel_bias_gm_sigma_ug', 10.0, 'Accelerometer bias Gauss-Markov sigma, ug', low=0.0),
+    _P('accel_bias_tau_s', 600.0, 'Accelerometer bias correlation time, s', low=0.0, low_open=True),
+    _P('gyro_drift_gm_sigma_deg_per_h', 0.01, 'Gyro drift Gauss-Markov sigma, deg/h', low=0.0),
+    _P('gyro_drift_tau_s', 1800.0, 'Gyro drift correlation time, s', low=0.0, low_open=True),
+    _P('bias_model', 'random_walk', 'Bias states: random constant + random walk (q = 2 sigma^2/tau) '
+       'or first-order Gauss-Markov', choices=('random_walk', 'gauss_markov')),
+    # initial state
+    _P('alignment', 'stationary', 'Initial attitude from a stationary alignment or from parameters',
+       choices=('stationary', 'parameters')),
+    _P('alignment_duration_s', 60.0, 'Stationary alignment length, s', low=1.0, high=3600.0),
+    _P('initial_lat_deg', 55.75, 'Initial latitude (used until GPS fixes), deg', low=-89.0, high=89.0),
+    _P('initial_lon_deg', 37.62, 'Initial longitude, deg', low=-180.0, high=180.0),
+    _P('initial_alt_m', 150.0, 'Initial ellipsoidal height, m', low=-1000.0, high=10000.0),
+    _P('initial_roll_deg', 0.0, 'alignment = parameters: roll, deg', low=-180.0, high=180.0),
+    _P('initial_pitch_deg', 0.0, 'alignment = parameters: pitch, deg', low=-90.0, high=90.0),
+    _P('initial_heading_deg', 0.0, 'alignment = parameters: heading of body x, clockwise from North, deg',
+       low=-360.0, high=360.0),
+    _P('initial_vel_enu_mps', [0.0, 0.0, 0.0], 'alignment = parameters: ENU velocity, m/s'),
+    _P('initial_sigma_pos_m', 5.0, 'Initial position sigma, m', low=0.0, low_open=True),
+    _P('initial_sigma_vel_mps', 0.1, 'Initial velocity sigma, m/s', low=0.0, low_open=True),
+    _P('initial_sigma_tilt_deg', 0.05, 'alignment = parameters: tilt sigma, deg', low=0.0, low_open=True),
+    _P('initial_sigma_heading_deg', 5.0, 'alignment = parameters: heading sigma, deg', low=0.0,
+       low_open=True),
+    _P('initial_sigma_accel_bias_ug', 100.0, 'Initial accelerometer bias sigma, ug', low=0.0,
+       low_open=True),
+    _P('initial_sigma_gyro_drift_deg_per_h', 0.5, 'Initial gyro drift sigma, deg/h', low=0.0,
+       low_open=True),
+    # integrated processing
+    _P('coupling', 'loose', 'loose: biases applied in the SINS only; tight: also fed back to the '
+       'primary level', choices=('loose', 'tight')),
+    _P('feedback_period_s', 10.0, 'Tight coupling: request period, s', low=0.1),
+    _P('feedback_latency_s', 0.2, 'Tight coupling: t_apply ahead of the processed IMU stamp, s',
+       low=0.0, high=10.0),
+    _P('feedback_timeout_s', 2.0, 'Tight coupling: IMU data held at most this long waiting for an echo, s',
+       low=0.0, low_open=True),
+]
+
+
+def to_core(values: Mapping[str, Any]) -> dict[str, Any]:
+    """SI config of :class:`SecondaryProcessor` from validated values (:func:`resolve`).
+
+    Raises
+    ------
+    ParameterError
+        For combinations the per-parameter ranges cannot express.
+    """
+    v = dict(values)
+    a, b, c = v['hampel_abc']
+    if not 0.0 < a <= b < c:
+        raise ParameterError(f"parameter 'hampel_abc' must satisfy 0 < a <= b < c, got {[a, b, c]!r}")
+    if v['adaptive_lambda_min'] > v['adaptive_lambda_max']:
+        raise ParameterError("parameter 'adaptive_lambda_min' must be <= 'adaptive_lambda_max'")
+    return {
+        'minor_per_major': v['minor_per_major'], 'filter_period_s': v['filter_period_s'],
+        'output_period_s': 1.0 / v['output_rate_hz'], 'imu_lag_s': v['imu_lag_s'],
+        'nominal_dt_s': 1.0 / v['nominal_imu_rate_hz'], 'max_gap_s': v['max_gap_s'],
+        'damping_mode': v['damping_mode'],
+        'lambdas': [v['damping_lambda_pos'], v['damping_lambda_vel'], v['damping_lambda_att'],
+                    v['damping_lambda_accel_bias'], v['damping_lambda_gyro_bias']],
+        'lambda_min': v['adaptive_lambda_min'], 'lambda_max': v['adaptive_lambda_max'],
+        'adapt_s0': v['adaptive_s0'], 'adapt_m': v['adaptive_process_noise'],
+        'adapt_mean_reversion': v['adaptive_mean_reversion'],
+        'robust': {'kind': v['robust_kind'], 'c': v['huber_c'], 'hampel': (a, b, c),
+                   'chi2_gate': v['chi2_gate'], 'max_rejections': v['max_rejections'],
+                   'inflate_factor': v['reacquire_inflate'], 'mad_window': v['mad_window']},
+        'covariance_form': v['covariance_form'], 'use_gps_velocity': v['use_gps_velocity'],
+        'lever_arm_b': list(v['gps_lever_arm_b_m']),
+        'noise': {'accel_vrw': v['accel_vrw_ug_per_sqrt_hz'] * UG,
+                  'gyro_arw': v['gyro_arw_deg_per_sqrt_h'] * DEG_PER_SQRT_H,
+                  'accel_bias_sigma': v['accel_bias_gm_sigma_ug'] * UG,
+                  'accel_bias_tau': v['accel_bias_tau_s'],
+                  'gyro_bias_sigma': v['gyro_drift_gm_sigma_deg_per_h'] * DEG_PER_H,
+                  'gyro_bias_tau': v['gyro_drift_tau_s'], 'bias_model': v['bias_model']},
+        'alignment': v['alignment'], 'alignment_duration_s': v['alignment_duration_s'],
+        'initial_lla': [v['initial_lat_deg'] * DEG, v['initial_lon_deg'] * DEG, v['initial_alt_m']],
+        'initial_rpy': [v['initial_roll_deg'] * DEG, v['initial_pitch_deg'] * DEG,
+                        (90.0 - v['initial_heading_deg']) * DEG],
+        'initial_vel_n': list(v['initial_vel_enu_mps']),
+        'sigma_pos_m': v['initial_sigma_pos_m'], 'sigma_vel_mps': v['initial_sigma_vel_mps'],
+        'sigma_tilt_rad': v['initial_sigma_tilt_deg'] * DEG,
+        'sigma_heading_rad': v['initial_sigma_heading_deg'] * DEG,
+        'sigma_accel_bias': v['initial_sigma_accel_bias_ug'] * UG,
+        'sigma_gyro_bias': v['initial_sigma_gyro_drift_deg_per_h'] * DEG_PER_H,
+        'coupling': v['coupling'], 'feedback_period_s': v['feedback_period_s'],
+        'feedback_latency_s': v['feedback_latency_s'], 'feedback_timeout_s': v['feedback_timeout_s'],
+    }
+
+
+def core_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """``to_core(resolve(SECONDARY_SPECS, overrides))``."""
+    return to_core(resolve(SECONDARY_SPECS, overrides))
