@@ -119,3 +119,15 @@ def test_simulator_gps_rate_truth_and_outages(rate_hz):
     ok = ~run.gps.outlier
     assert np.all(np.abs(err[ok]) < 5.0 * run.gps.sigma_pos_enu[ok])
     assert np.linalg.norm(run.truth.vel_n, axis=1).max() > 5.0
+
+
+def test_batch_size_does_not_change_the_fixes():
+    _, one = _model({}, seed=6)
+    _, chunked = _model({}, seed=6)
+    t_ns, a = _static_fixes(one, 300, 1.0)
+    lla = np.tile(LLA0, (300, 1))
+    parts = [chunked.measure(t_ns[i:j], lla[i:j], np.zeros((j - i, 3)))
+             for i, j in [(0, 1), (1, 50), (50, 51), (51, 300)]]
+    np.testing.assert_array_equal(a.lla, np.concatenate([p.lla for p in parts]))
+    np.testing.assert_array_equal(a.outlier, np.concatenate([p.outlier for p in parts]))
+    np.testing.assert_array_equal(a.vel_n, np.concatenate([p.vel_n for p in parts]))

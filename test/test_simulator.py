@@ -33,6 +33,17 @@ def test_chunk_size_does_not_change_the_numbers(scenario):
     assert len(one.gps) > 0 and one.truth.t_ns.shape == (450,)
 
 
+@pytest.mark.parametrize('scenario', ['static', 'vehicle'])
+def test_internal_block_size_does_not_change_the_numbers(scenario):
+    """Beyond the fixed-block guarantee: every stage is itself chunk-invariant, so a node may use
+    small blocks (short generation stalls) and still get the bag writer's numbers."""
+    cfg = core_config({'scenario': scenario, 'duration_s': 30.0, 'seed': 2, 'gps_rate_hz': 10.0,
+                       'vehicle_initial_stationary_s': 5.0, 'gps_outlier_probability': 0.3})
+    ref = Simulator(cfg, full_rate_truth=True).next_chunk(30000)
+    for block in (1000, 777):
+        assert _equal(ref, Simulator(cfg, full_rate_truth=True, block_samples=block).next_chunk(30000))
+
+
 def test_same_seed_same_output_other_seed_differs():
     cfg = core_config({'duration_s': 20.0, 'seed': 8, 'scenario': 'vehicle'})
     a, b = simulate_all(cfg), simulate_all(cfg)

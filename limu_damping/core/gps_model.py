@@ -132,12 +132,14 @@ class GpsModel:
         m = t_ns.shape[0]
         t = t_ns * 1e-9
         err = self.sigma_white * self.rng_white.standard_normal((m, 3)) + self.gm.next(m)
-        u = self.rng_outlier.random(m)
-        direction = self.rng_outlier.standard_normal((m, 3))
-        outlier = u < self.p_outlier
-        norm = np.linalg.norm(direction, axis=1, keepdims=True)
-        err = err + np.where(outlier[:, None], self.outlier_m * direction / np.maximum(norm, 1e-300),
-                             0.0)
+        # one row of draws per fix (occurrence, direction): the stream is the same whatever the
+        # batch sizes, because rows are consumed in order
+        r = self.rng_outlier.random((m, 3))
+        outlier = r[:, 0] < self.p_outlier
+        cos_el, az = 2.0 * r[:, 1] - 1.0, 2.0 * np.pi * r[:, 2]      # uniform on the sphere
+        sin_el = np.sqrt(1.0 - cos_el ** 2)
+        direction = np.stack([sin_el * np.cos(az), sin_el * np.sin(az), cos_el], axis=1)
+        err = err + np.where(outlier[:, None], self.outlier_m * direction, 0.0)
         err = err + in_windows(t, self.steps)[:, None] * self.step_enu[None, :]
         vel = vel_n + self.sigma_vel * self.rng_vel.standard_normal((m, 3))
         if np.any(self.lever_b != 0.0):
