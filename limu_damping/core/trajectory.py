@@ -33,7 +33,7 @@ from limu_damping.core import earth
 
 __all__ = ['TrajectoryChunk', 'Trajectory', 'StaticTrajectory', 'TurntableTrajectory',
            'VehicleTrajectory', 'make_trajectory', 'smooth_step', 'euler_rates_to_body',
-           'euler_to_quat']
+           'euler_to_quat', 'euler_to_matrix']
 
 # 3-point Gauss-Legendre nodes on [0, 1] and weights summing to 1
 _GL_X = 0.5 * (1.0 + np.array([-np.sqrt(0.6), 0.0, np.sqrt(0.6)]))
@@ -113,6 +113,17 @@ def euler_to_quat(euler):
                      cr * cp * cy + sr * sp * sy], axis=-1)
 
 
+def euler_to_matrix(euler):
+    """``C_nb = Rz(yaw) Ry(pitch) Rx(roll)``, shape ``(..., 3, 3)``, for ``euler = (roll, pitch, yaw)``."""
+    euler = np.asarray(euler, dtype=float)
+    cr, sr = np.cos(euler[..., 0]), np.sin(euler[..., 0])
+    cp, sp = np.cos(euler[..., 1]), np.sin(euler[..., 1])
+    cy, sy = np.cos(euler[..., 2]), np.sin(euler[..., 2])
+    return np.stack([np.stack([cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr], -1),
+                     np.stack([sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr], -1),
+                     np.stack([-sp, cp * sr, cp * cr], -1)], -2)
+
+
 def _rotation(euler) -> Rotation:
     return Rotation.from_quat(euler_to_quat(euler))
 
@@ -187,22 +198,25 @@ class Trajectory:
         euler, euler_rate, vel_n, acc_n = self.kinematics(t_all)
 
         lat, hgt, lla_end = self._positions(vel_n)
+        # rates and specific force are needed at the 3 quadrature nodes only
+        lat, hgt = lat[:, :3], hgt[:, :3]
+        e3, r3, v3 = euler[:, :3], euler_rate[:, :3], vel_n[:, :3]
         omega_ie = earth.omega_ie_n(lat)
-        omega_en = earth.omega_en_n(lat, hgt, vel_n)
-        f_n = acc_n + np.cross(2.0 * omega_ie + omega_en, vel_n) - earth.gravity_n(lat, hgt)
-        rot = _rotation(euler.reshape(-1, 3))
-        c_bn = rot.inv()
-        omega_ib_b = (c_bn.apply((omega_ie + omega_en).reshape(-1, 3)).reshape(n, 4, 3)
-                      + euler_rates_to_body(euler, euler_rate))
-        f_b = c_bn.apply(f_n.reshape(-1, 3)).reshape(n, 4, 3)
+        omega_en = earth.omega_en_n(lat, hgt, v3)
+        f_n = acc_n[:, :3] + np.cross(2.0 * omega_ie + omega_en, v3) - earth.gravity_n(lat, hgt)
+        c_nb = euler_to_matrix(e3)
+        # C_bn x = C_nb^T x
+        omega_ib_b = (np.einsum('nkji,nkj->nki', c_nb, omega_ie + omega_en)
+                      + euler_rates_to_body(e3, r3))
+        f_b = np.einsum('nkji,nkj->nki', c_nb, f_n)
         w = _GL_W[None, :, None] * self.dt
-        dtheta_b = np.sum(omega_ib_b[:, :3] * w, axis=1)
-        dv_b = np.sum(f_b[:, :3] * w, axis=1)
+        dtheta_b = np.sum(omega_ib_b * w, axis=1)
+        dv_b = np.sum(f_b * w, axis=1)
 
         angle_b = self._running_sum(self._angle, dtheta_b)
         self._angle = angle_b[-1].copy() if n else self._angle
-        moving = np.abs(euler_rate[:, :3]).max(axis=(1, 2)) + np.abs(vel_n[:, :3]).max(axis=(1, 2))
-        quat = rot.as_quat().reshape(n, 4, 4)[:, 3]
+        moving = np.abs(r3).max(axis=(1, 2)) + np.abs(v3).max(axis=(1, 2))
+        quat = euler_to_quat(euler[:, 3])
         self._k += n
         return TrajectoryChunk(k=k, t=t_end, quat_nb=quat, vel_n=vel_n[:, 3].copy(), lla=lla_end,
                                dtheta_b=dtheta_b, dv_b=dv_b, angle_b=angle_b,
