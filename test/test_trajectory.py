@@ -7,7 +7,8 @@ from scipy.spatial.transform import Rotation
 
 from limu_damping.core import earth
 from limu_damping.core.trajectory import (StaticTrajectory, TurntableTrajectory, VehicleTrajectory,
-                                          euler_rates_to_body, euler_to_quat, smooth_step)
+                                          euler_rates_to_body, euler_to_matrix, euler_to_quat,
+                                          smooth_step)
 
 LLA0 = np.array([np.deg2rad(55.75), np.deg2rad(37.62), 150.0])
 RATE = 1000.0
@@ -32,11 +33,13 @@ def test_chunked_equals_one_shot_bit_for_bit(kind):
         assert np.array_equal(getattr(one, f.name), joined), f.name
 
 
-def test_euler_to_quat_matches_scipy(rng):
+def test_euler_to_quat_and_matrix_match_scipy(rng):
     euler = rng.uniform(-3.0, 3.0, (500, 3))
     q = euler_to_quat(euler)
     ref = Rotation.from_euler('ZYX', euler[:, ::-1]).as_quat()
     assert np.max(np.abs(np.abs(np.sum(q * ref, axis=1)) - 1.0)) < 1e-14
+    matrix = Rotation.from_euler('ZYX', euler[:, ::-1]).as_matrix()
+    assert np.max(np.abs(euler_to_matrix(euler) - matrix)) < 1e-14
 
 
 def test_euler_rates_to_body_matches_finite_difference(rng):
