@@ -178,7 +178,7 @@ class Trajectory:
     def initial_state(self):
         """True ``(lla, vel_n, quat_nb)`` at ``t = 0``."""
         euler, _, vel, _ = self.kinematics(np.zeros(1))
-        return self.lla0.copy(), vel[0], _rotation(euler[0]).as_quat()
+        return self.lla0.copy(), vel[0], euler_to_quat(euler[0])
 
     @property
     def samples_done(self) -> int:
