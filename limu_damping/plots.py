@@ -1,0 +1,144 @@
+"""Plots of an evaluated run (matplotlib, Agg backend): the paper's Figs. 4-7 analogues and more.
+
+Every function takes plain arrays and writes one PNG; axes carry units, every line a legend entry.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use('Agg')
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+ARCSEC = np.pi / 180.0 / 3600.0
+DEG_PER_H = np.pi / 180.0 / 3600.0
+AXES = ('x', 'y', 'z')
+COLORS = ('tab:blue', 'tab:orange', 'tab:green')
+
+
+def _finish(fig, path):
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def raw_vs_smoothed(t_s, raw_rate_b, smooth_rate_b, path, axis=2, window_s=2.0):
+    """Fig. 4: gyro output per sample (arcsec) raw and smoothed, over a short window."""
+    sel = t_s <= t_s[0] + window_s
+    dt = np.median(np.diff(t_s))
+    fig, ax = plt.subplots(figsize=(9, 4))
+    ax.plot(t_s[sel] - t_s[0], raw_rate_b[sel, axis] * dt / ARCSEC, color='0.7', lw=0.8,
+            label=f'raw gyro {AXES[axis]} increment')
+    ax.plot(t_s[sel] - t_s[0], smooth_rate_b[sel, axis] * dt / ARCSEC, color='k', lw=1.5,
+            label=f'smoothed (adaptive Gram) {AXES[axis]}')
+    ax.set_xlabel('time since start, s')
+    ax.set_ylabel('angle increment per sample, arcsec')
+    ax.set_title('Gyro output: raw vs adaptive polynomial smoothing (paper Fig. 4)')
+    ax.legend(loc='upper right')
+    ax.grid(alpha=0.3)
+    return _finish(fig, path)
+
+
+def true_drift(t_s, drift_true_b, path, t_est_s=None, drift_est_b=None):
+    """Fig. 5: the true gyro drift per axis (deg/h), optionally with the estimate."""
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for a in range(3):
+        ax.plot(t_s / 60.0, drift_true_b[:, a] / DEG_PER_H, color=COLORS[a], label=f'true drift {AXES[a]}')
+        if drift_est_b is not None:
+            ax.plot(t_est_s / 60.0, drift_est_b[:, a] / DEG_PER_H, color=COLORS[a], ls='--', lw=1,
+                    label=f'estimate {AXES[a]}')
+    ax.set_xlabel('time, min')
+    ax.set_ylabel('gyro drift, deg/h')
+    ax.set_title('Instrumental gyro drift (paper Fig. 5)')
+    ax.legend(ncol=2, fontsize=8)
+    ax.grid(alpha=0.3)
+    return _finish(fig, path)
+
+
+def drift_error(t_s, err_damped_b, err_open_b, sigma_opt_t_s, sigma_opt, path):
+    """Figs. 6 and 7: drift-estimate error with and without damping (deg/h), with the optimal 1-sigma."""
+    fig, axs = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    for ax, err, title in ((axs[0], err_damped_b, 'with damping (paper Fig. 6)'),
+                           (axs[1], err_open_b, 'without damping, K_w = 0 (paper Fig. 7)')):
+        for a in range(3):
+            ax.plot(t_s / 60.0, err[:, a] / DEG_PER_H, color=COLORS[a], lw=1, label=f'axis {AXES[a]}')
+        if sigma_opt is not None:
+            s = np.asarray(sigma_opt) / DEG_PER_H
+            ax.plot(np.asarray(sigma_opt_t_s) / 60.0, s, 'k--', lw=1, label='±σ optimal filter')
+            ax.plot(np.asarray(sigma_opt_t_s) / 60.0, -s, 'k--', lw=1)
+        ax.set_title(title)
+        ax.set_xlabel('time, min')
+        ax.grid(alpha=0.3)
+    axs[0].set_ylabel('drift estimate error, deg/h')
+    axs[0].legend(fontsize=8)
+    lim = np.nanpercentile(np.abs(np.concatenate([err_damped_b, err_open_b])) / DEG_PER_H, 99) * 1.5
+    if np.isfinite(lim) and lim > 0:
+        axs[0].set_ylim(-lim, lim)
+    return _finish(fig, path)
+
+
+def allan(curves, path, title='Allan deviation of the gyro output'):
+    """Allan deviation curves: ``curves`` = list of (label, tau_s, adev_rad_per_s)."""
+    fig, ax = plt.subplots(figsize=(7, 5))
+    for label, tau, adev in curves:
+        ax.loglog(tau, adev / DEG_PER_H, label=label)
+    ax.set_xlabel('averaging time τ, s')
+    ax.set_ylabel('Allan deviation, deg/h')
+    ax.set_title(title)
+    ax.grid(True, which='both', alpha=0.3)
+    ax.legend(fontsize=8)
+    return _finish(fig, path)
+
+
+def angular_error(t_s, err_raw_b, err_corr_b, path):
+    """Angular error of each channel (arcsec): raw vs corrected."""
+    fig, axs = plt.subplots(1, 2, figsize=(11, 4))
+    for a in range(3):
+        axs[0].plot(t_s / 60.0, err_raw_b[:, a] / ARCSEC, color=COLORS[a], label=f'raw {AXES[a]}')
+        axs[1].plot(t_s / 60.0, err_corr_b[:, a] / ARCSEC, color=COLORS[a], label=f'corrected {AXES[a]}')
+    for ax, title in zip(axs, ('raw channel', 'smoothed + drift-compensated channel')):
+        ax.set_xlabel('time, min')
+        ax.set_ylabel('angular error, arcsec')
+        ax.set_title(f'Gyro angular error: {title}')
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    return _finish(fig, path)
+
+
+def error_with_bounds(t_s, err, sigma, labels, unit, title, path, markers_t_s=None, marker_label=None):
+    """Rows of (error, ±3σ) against time: ``err``/``sigma`` of shape (n, k), one subplot per column."""
+    k = err.shape[1]
+    fig, axs = plt.subplots(k, 1, figsize=(9, 2.2 * k + 0.6), sharex=True)
+    axs = np.atleast_1d(axs)
+    for j in range(k):
+        ax = axs[j]
+        ax.plot(t_s / 60.0, err[:, j], color=COLORS[j % 3], lw=1, label=f'{labels[j]} error')
+        if sigma is not None:
+            ax.fill_between(t_s / 60.0, -3 * sigma[:, j], 3 * sigma[:, j], color='0.85', label='±3σ')
+        if markers_t_s is not None and len(markers_t_s):
+            ax.plot(np.asarray(markers_t_s) / 60.0, np.zeros(len(markers_t_s)), 'rx', ms=4,
+                    label=marker_label or 'rejected')
+        ax.set_ylabel(f'{labels[j]}, {unit}')
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc='upper right')
+    axs[0].set_title(title)
+    axs[-1].set_xlabel('time, min')
+    return _finish(fig, path)
+
+
+def traces(t_s, values, labels, ylabel, title, path):
+    """Generic traces (e.g. the adaptive damping coefficients Lambda)."""
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for j in range(values.shape[1]):
+        ax.plot(t_s / 60.0, values[:, j], lw=1, label=labels[j])
+    ax.set_xlabel('time, min')
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=3)
+    return _finish(fig, path)
