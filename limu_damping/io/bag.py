@@ -547,3 +547,30 @@ def _decode_imu_mixed(raws: list[bytes]) -> imu_cdr.ImuArrays:
 def _one_line(exc: BaseException) -> str:
     text = str(exc).strip().splitlines()
     return (text[0] if text else type(exc).__name__)
+
+
+# ------------------------------------------------------------------------ simulator truth content
+
+def truth_odometry_arrays(truth, lla0, prev_t_ns: int, prev_angle_b) -> dict[str, np.ndarray]:
+    """Content of /limu/truth/odometry from a simulator ``Truth`` block (shared by node and bag).
+
+    Pose: ENU position about ``lla0`` (m) and ``quat_nb``. Twist in the body frame: ``vel_b =
+    C_bn vel_n``; ``omega_b`` = the average true omega_ib^b (Earth rate included) over the
+    interval since the previous truth sample, from the increments of ``angle_b`` (``prev_t_ns`` and
+    ``prev_angle_b`` are the previous sample's stamp and angle, 0 and zeros at the start).
+    """
+    from scipy.spatial.transform import Rotation
+
+    from limu_damping.core.earth import lla_to_enu
+
+    n = truth.t_ns.shape[0]
+    if n == 0:
+        z = np.zeros((0, 3))
+        return {'pos_n': z, 'quat_nb': np.zeros((0, 4)), 'vel_b': z, 'omega_b': z}
+    pos_n = np.asarray(lla_to_enu(truth.lla, lla0)).reshape(n, 3)
+    vel_b = Rotation.from_quat(truth.quat_nb).inv().apply(truth.vel_n).reshape(n, 3)
+    t = np.concatenate([[prev_t_ns], truth.t_ns]).astype(np.int64)
+    ang = np.vstack([np.reshape(prev_angle_b, (1, 3)), truth.angle_b])
+    omega_b = np.diff(ang, axis=0) / (np.diff(t)[:, None] * 1e-9)
+    return {'pos_n': pos_n, 'quat_nb': np.asarray(truth.quat_nb).reshape(n, 4), 'vel_b': vel_b,
+            'omega_b': omega_b}

@@ -1,0 +1,381 @@
+"""The ROS shell shared by every node: parameters from ParamSpec tables, QoS, message helpers, main.
+
+Nodes stay thin: they declare their parameter table with :class:`NodeParams`, convert messages with
+the ``*_msg`` / ``*_to_arrays`` helpers below (numpy in, numpy out, SI units, int64 ns stamps) and
+start through :func:`run_node`, which spins an ``EventsExecutor`` (one 1 kHz Imu hop costs ~27 % of
+a core with it here vs ~55 % with the SingleThreadedExecutor), shuts down cleanly on SIGINT/SIGTERM
+and turns a bad parameter into one line on stderr and a non-zero exit.
+"""
+from __future__ import annotations
+
+import math
+import sys
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from geometry_msgs.msg import TwistWithCovarianceStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType, SetParametersResult)
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu, NavSatFix, NavSatStatus
+
+from limu_damping.params.spec import ParameterError, ParamSpec, spec_table
+
+_NS = 1_000_000_000
+# Parameters every rclpy node has, or that ROS tooling sets, which are not in our tables.
+_ROS_OWN_PARAMS = ('use_sim_time', 'start_type_description_service')
+
+# ------------------------------------------------------------------------------------ parameters
+
+_ROS_TYPE = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
+             float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING,
+             list: ParameterType.PARAMETER_DOUBLE_ARRAY}
+
+
+def descriptor(spec: ParamSpec) -> ParameterDescriptor:
+    """ROS ParameterDescriptor for one spec: description with the allowed range, range, read_only.
+
+    ROS ranges are closed and need both ends; an open or one-sided bound is stated in
+    ``additional_constraints`` and enforced by :class:`NodeParams` (the ROS range then spans the
+    representable values so it never contradicts the spec).
+    """
+    d = ParameterDescriptor(name=spec.name, type=_ROS_TYPE[spec.kind],
+                            description=f'{spec.description} Allowed: {spec.range_text()}.',
+                            read_only=spec.read_only,
+                            # YAML writes 1000 for a double: accept ints and let the spec coerce.
+                            dynamic_typing=True)
+    if spec.choices is not None:
+        d.additional_constraints = spec.range_text()
+    elif spec.low is not None or spec.high is not None:
+        d.additional_constraints = spec.range_text()
+        if spec.kind is int and not (spec.low_open or spec.high_open):
+            lo = int(spec.low) if spec.low is not None else -(2**63)
+            hi = int(spec.high) if spec.high is not None else 2**63 - 1
+            d.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=0)]
+        elif spec.kind is float and not (spec.low_open or spec.high_open):
+            lo = float(spec.low) if spec.low is not None else -sys.float_info.max
+            hi = float(spec.high) if spec.high is not None else sys.float_info.max
+            d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+    return d
+
+
+class NodeParams:
+    """Declare a node's parameters from ParamSpec tables, validate them now and at run time.
+
+    Parameters
+    ----------
+    node : rclpy.node.Node
+        The node (its parameter overrides come from ``--ros-args -p`` / ``--params-file``).
+    specs : sequence of ParamSpec
+        The node's table(s) concatenated.
+    strict : bool
+        Refuse overrides naming no parameter of the table (a typo in a YAML file must not pass
+        silently). Turn off for processes composing several nodes under ``/**``.
+    on_change : callable(name, value), optional
+        Called after a valid runtime change of a writable parameter.
+
+    Attributes
+    ----------
+    values : dict
+        Current validated values (coerced to the spec types: int -> float where needed).
+
+    Raises
+    ------
+    ParameterError
+        A value is out of range or of the wrong type, or an unknown name (strict); the message
+        names the parameter and the allowed range.
+    """
+
+    def __init__(self, node: Node, specs: Sequence[ParamSpec], *, strict: bool = True,
+                 on_change: Callable[[str, Any], None] | None = None) -> None:
+        self._node = node
+        self.table = spec_table(specs)
+        self.on_change = on_change
+        if strict:
+            overrides = getattr(node, '_parameter_overrides', {}) or {}
+            unknown = sorted(n for n in overrides
+                             if n not in self.table and n not in _ROS_OWN_PARAMS
+                             and not n.startswith('qos_overrides.'))
+            if unknown:
+                raise ParameterError(f"unknown parameter '{unknown[0]}' for node "
+                                     f"'{node.get_name()}' (known: {', '.join(sorted(self.table))})")
+        self.values: dict[str, Any] = {}
+        for name, spec in self.table.items():
+            default = list(spec.default) if spec.kind is list else spec.default
+            param = node.declare_parameter(name, default, descriptor(spec))
+            self.values[name] = spec.validate(_plain(param.value))
+        node.add_on_set_parameters_callback(self._on_set)
+
+    def __getitem__(self, name: str) -> Any:
+        return self.values[name]
+
+    def _on_set(self, params) -> SetParametersResult:
+        checked = {}
+        for p in params:
+            spec = self.table.get(p.name)
+            if spec is None:
+                continue                     # use_sim_time and other ROS-owned parameters
+            if spec.read_only:
+                return SetParametersResult(successful=False,
+                                           reason=f"parameter '{p.name}' is read-only")
+            try:
+                checked[p.name] = spec.validate(_plain(p.value))
+            except ParameterError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        self.values.update(checked)
+        if self.on_change is not None:
+            for name, value in checked.items():
+                self.on_change(name, value)
+        return SetParametersResult(successful=True)
+
+
+def _plain(value: Any) -> Any:
+    """rclpy parameter value to plain Python (arrays come back as array.array or lists)."""
+    if value is None:
+        return None
+    if isinstance(value, (bool, int, float, str)):
+        return value
+    try:
+        return list(value)
+    except TypeError:
+        return value
+
+
+# ------------------------------------------------------------------------------------------- QoS
+
+def stream_qos(depth: int = 100) -> QoSProfile:
+    """Reliable, keep-last ``depth``: for 1 kHz streams (sensor-data QoS depth 5 drops in bursts)."""
+    return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                      depth=int(depth), durability=DurabilityPolicy.VOLATILE)
+
+
+def low_rate_qos(depth: int = 20) -> QoSProfile:
+    """Reliable, keep-last ``depth``: GPS, truth, drift, diagnostics."""
+    return stream_qos(depth)
+
+
+def clock_qos() -> QoSProfile:
+    """/clock: reliable depth 1 (matches rclpy's TimeSource subscription and best-effort ones)."""
+    return stream_qos(1)
+
+
+# ---------------------------------------------------------------------------------------- stamps
+
+def time_from_ns(t_ns: int) -> Time:
+    """builtin_interfaces/Time from int64 nanoseconds (floor: nanosec always in [0, 1e9))."""
+    sec, nsec = divmod(int(t_ns), _NS)
+    return Time(sec=sec, nanosec=nsec)
+
+
+def ns_from_time(t: Time) -> int:
+    """int64 nanoseconds of a builtin_interfaces/Time."""
+    return int(t.sec) * _NS + int(t.nanosec)
+
+
+# ------------------------------------------------------------------------------------- messages
+
+def _set3(v3, xyz) -> None:
+    v3.x, v3.y, v3.z = float(xyz[0]), float(xyz[1]), float(xyz[2])
+
+
+def _get3(v3) -> np.ndarray:
+    return np.array([v3.x, v3.y, v3.z])
+
+
+def _cov(value, size: int) -> list[float]:
+    arr = np.zeros(size) if value is None else np.asarray(value, np.float64).reshape(size)
+    return arr.tolist()
+
+
+NO_ORIENTATION_COV = [-1.0] + [0.0] * 8
+
+
+def imu_msg(t_ns: int, angular_velocity, linear_acceleration, *, frame_id: str = 'limu_link',
+            angular_velocity_covariance=None, linear_acceleration_covariance=None) -> Imu:
+    """Imu with average rates over the sample (rad/s, m/s^2); no orientation (REP-145: cov[0]=-1)."""
+    m = Imu()
+    m.header.stamp = time_from_ns(t_ns)
+    m.header.frame_id = frame_id
+    m.orientation.w = 1.0
+    m.orientation_covariance = NO_ORIENTATION_COV
+    _set3(m.angular_velocity, angular_velocity)
+    _set3(m.linear_acceleration, linear_acceleration)
+    m.angular_velocity_covariance = _cov(angular_velocity_covariance, 9)
+    m.linear_acceleration_covariance = _cov(linear_acceleration_covariance, 9)
+    return m
+
+
+def imu_to_arrays(m: Imu) -> tuple[int, np.ndarray, np.ndarray]:
+    """``(t_ns, angular_velocity (3,), linear_acceleration (3,))`` of an Imu message."""
+    return ns_from_time(m.header.stamp), _get3(m.angular_velocity), _get3(m.linear_acceleration)
+
+
+def navsatfix_msg(t_ns: int, lla, sigma_enu, status: int = NavSatStatus.STATUS_FIX, *,
+                  frame_id: str = 'gps') -> NavSatFix:
+    """NavSatFix from ``lla`` (rad, rad, m) and ENU position sigmas (m): degrees on the wire,
+    covariance diag(sigma^2), type DIAGONAL_KNOWN."""
+    m = NavSatFix()
+    m.header.stamp = time_from_ns(t_ns)
+    m.header.frame_id = frame_id
+    m.status.status = int(status)
+    m.status.service = NavSatStatus.SERVICE_GPS
+    m.latitude, m.longitude, m.altitude = math.degrees(lla[0]), math.degrees(lla[1]), float(lla[2])
+    cov = np.zeros(9)
+    cov[[0, 4, 8]] = np.broadcast_to(np.asarray(sigma_enu, np.float64), (3,)) ** 2
+    m.position_covariance = cov.tolist()
+    m.position_covariance_type = NavSatFix.COVARIANCE_TYPE_DIAGONAL_KNOWN
+    return m
+
+
+def navsatfix_to_arrays(m: NavSatFix) -> tuple[int, np.ndarray, np.ndarray, int]:
+    """``(t_ns, lla (rad, rad, m), position_covariance (3, 3) ENU m^2, status)``."""
+    lla = np.array([math.radians(m.latitude), math.radians(m.longitude), m.altitude])
+    return (ns_from_time(m.header.stamp), lla, np.array(m.position_covariance).reshape(3, 3),
+            int(m.status.status))
+
+
+def twist_cov_msg(t_ns: int, vel_n, sigma_vel, *, frame_id: str = 'enu'
+                  ) -> TwistWithCovarianceStamped:
+    """GPS velocity (ENU, m/s) with diag(sigma^2); angular part unmeasured (variance 1e12)."""
+    m = TwistWithCovarianceStamped()
+    m.header.stamp = time_from_ns(t_ns)
+    m.header.frame_id = frame_id
+    _set3(m.twist.twist.linear, vel_n)
+    cov = np.zeros(36)
+    cov[[0, 7, 14]] = np.broadcast_to(np.asarray(sigma_vel, np.float64), (3,)) ** 2
+    cov[[21, 28, 35]] = 1e12
+    m.twist.covariance = cov.tolist()
+    return m
+
+
+def twist_cov_to_arrays(m: TwistWithCovarianceStamped) -> tuple[int, np.ndarray, np.ndarray]:
+    """``(t_ns, linear (3,), covariance (6, 6))``."""
+    return (ns_from_time(m.header.stamp), _get3(m.twist.twist.linear),
+            np.array(m.twist.covariance).reshape(6, 6))
+
+
+def odometry_msg(t_ns: int, pos_n, quat_nb, vel_b, omega_b, *, frame_id: str = 'enu',
+                 child_frame_id: str = 'limu_link', pose_covariance=None,
+                 twist_covariance=None) -> Odometry:
+    """Odometry: ENU position (m) and attitude ``quat_nb`` (xyzw) in ``frame_id``; twist in body."""
+    m = Odometry()
+    m.header.stamp = time_from_ns(t_ns)
+    m.header.frame_id = frame_id
+    m.child_frame_id = child_frame_id
+    p = m.pose.pose.position
+    p.x, p.y, p.z = (float(v) for v in pos_n)
+    q = m.pose.pose.orientation
+    q.x, q.y, q.z, q.w = (float(v) for v in quat_nb)
+    m.pose.covariance = _cov(pose_covariance, 36)
+    _set3(m.twist.twist.linear, vel_b)
+    _set3(m.twist.twist.angular, omega_b)
+    m.twist.covariance = _cov(twist_covariance, 36)
+    return m
+
+
+def odometry_to_arrays(m: Odometry) -> dict[str, Any]:
+    """Odometry as ``t_ns, pos_n, quat_nb (xyzw), vel_b, omega_b, pose_covariance (6, 6)``."""
+    q = m.pose.pose.orientation
+    return {'t_ns': ns_from_time(m.header.stamp), 'pos_n': _get3(m.pose.pose.position),
+            'quat_nb': np.array([q.x, q.y, q.z, q.w]), 'vel_b': _get3(m.twist.twist.linear),
+            'omega_b': _get3(m.twist.twist.angular),
+            'pose_covariance': np.array(m.pose.covariance).reshape(6, 6)}
+
+
+def vector3_msg(t_ns: int, xyz, *, frame_id: str = 'limu_link') -> Vector3Stamped:
+    """Vector3Stamped (e.g. drift rad/s, angle rad)."""
+    m = Vector3Stamped()
+    m.header.stamp = time_from_ns(t_ns)
+    m.header.frame_id = frame_id
+    _set3(m.vector, xyz)
+    return m
+
+
+def vector3_to_array(m: Vector3Stamped) -> tuple[int, np.ndarray]:
+    """``(t_ns, xyz (3,))``."""
+    return ns_from_time(m.header.stamp), _get3(m.vector)
+
+
+LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
+          'ERROR': DiagnosticStatus.ERROR, 'STALE': DiagnosticStatus.STALE}
+
+
+def diagnostic_status(name: str, level: int | str, message: str,
+                      values: Mapping[str, Any] | None = None, *,
+                      hardware_id: str = '') -> DiagnosticStatus:
+    """One DiagnosticStatus; ``level`` 0..3 or 'OK'/'WARN'/'ERROR'/'STALE'; values -> KeyValue."""
+    lvl = LEVELS[level] if isinstance(level, str) else int(level)
+    if lvl not in LEVELS.values():
+        raise ValueError(f'diagnostic level must be 0..3 or a name, got {level!r}')
+    st = DiagnosticStatus(name=name, message=message, hardware_id=hardware_id)
+    st.level = bytes([lvl]) if isinstance(st.level, bytes) else lvl
+    st.values = [KeyValue(key=str(k), value=_fmt(v)) for k, v in (values or {}).items()]
+    return st
+
+
+def diagnostics_msg(t_ns: int, statuses: Sequence[DiagnosticStatus]) -> DiagnosticArray:
+    """DiagnosticArray stamped ``t_ns``."""
+    m = DiagnosticArray()
+    m.header.stamp = time_from_ns(t_ns)
+    m.status = list(statuses)
+    return m
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f'{v:.6g}'
+    if isinstance(v, np.ndarray):
+        return np.array2string(v, precision=6, separator=',')
+    return str(v)
+
+
+# ------------------------------------------------------------------------------------------ main
+
+def run_node(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
+    """Create the node, spin it with an EventsExecutor, return the process exit code.
+
+    The node may end the run itself by completing ``node.done`` (an ``rclpy.task.Future``) with an
+    integer exit code (e.g. the simulator after ``duration_s``). SIGINT/SIGTERM shut down cleanly
+    (exit 0). A :class:`ParameterError` at start-up prints one line and returns 2.
+    """
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
+
+    prog = getattr(node_factory, '__name__', 'node')
+    rclpy.init(args=args if args is not None else sys.argv)
+    node = None
+    code = 0
+    try:
+        try:
+            node = node_factory()
+        except ParameterError as exc:
+            print(f'{prog}: error: {exc}', file=sys.stderr, flush=True)
+            return 2
+        executor = EventsExecutor()
+        executor.add_node(node)
+        done = getattr(node, 'done', None)
+        try:
+            if done is not None:
+                # Finite timeouts: without one the EventsExecutor was seen not to return after the
+                # future completed from inside a timer callback.
+                while rclpy.ok() and not done.done():
+                    executor.spin_until_future_complete(done, timeout_sec=0.5)
+                if done.done():
+                    code = int(done.result() or 0)
+            else:
+                executor.spin()
+        except (KeyboardInterrupt, ExternalShutdownException):
+            code = 0
+        finally:
+            executor.shutdown()
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code

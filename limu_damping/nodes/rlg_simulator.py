@@ -1,0 +1,257 @@
+"""``rlg_simulator`` node: publishes the simulated LIMU, GPS and truth on live topics.
+
+Thin shell over :class:`limu_damping.core.simulator.Simulator`. Parameters: ``SIMULATOR_SPECS``
+(the physics, shared with ``limu-damping simulate``) plus :data:`NODE_SPECS` (pacing, QoS, topics).
+Defaults come from ``config/simulator.yaml``; ``--ros-args --params-file FILE`` and ``-p`` override.
+
+Pacing: a timer ticks every ``publish_batch`` samples of simulated time divided by
+``real_time_factor`` (10 ms at 1 kHz, clamped to [0.5 ms, 100 ms]); each tick publishes every sample
+whose simulated stamp is due by the wall clock schedule ``t_sim = real_time_factor * (wall -
+wall_0)``.
+The schedule is absolute, so late ticks catch up and the rate does not drift. With
+``real_time_factor = 0`` the node waits for ``min_subscribers`` subscribers on the IMU topic, then
+publishes bursts of ``qos_depth / 2`` IMU messages every 0.5 ms on a RELIABLE + KEEP_ALL writer: the
+writer may never drop a sample that a reader has not acknowledged, so ``publish()`` blocks while
+its history is full -- DDS' own flow control is the credit scheme, and the pace is that of the
+slowest reader. (A reader whose callback is slower than DDS delivery still needs a deep enough
+history of its own: KEEP_LAST on the reader side overwrites unread samples.)
+"""
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+from geometry_msgs.msg import TwistWithCovarianceStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy
+from rclpy.task import Future
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, NavSatFix
+
+from limu_damping.io.bag import truth_odometry_arrays
+from limu_damping.nodes import common
+from limu_damping.params.spec import ParameterError, ParamSpec, config_dir, load_yaml_params
+
+NODE_NAME = 'rlg_simulator'
+FOREVER_S = 30 * 86400.0          # duration_s = 0: a month of simulated time is "forever" here
+
+NODE_SPECS = (
+    ParamSpec('qos_depth', 100, 'History depth of the reliable QoS of every topic.', low=1,
+              high=100000),
+    ParamSpec('min_subscribers', 1, 'With real_time_factor 0: IMU subscribers to wait for.',
+              low=0, high=100),
+    ParamSpec('publish_clock', True, 'Publish /clock with the simulated time every tick.'),
+    ParamSpec('imu_topic', '/limu/imu/raw', 'Imu output topic.'),
+    ParamSpec('gps_fix_topic', '/gps/fix', 'NavSatFix output topic.'),
+    ParamSpec('gps_vel_topic', '/gps/vel', 'TwistWithCovarianceStamped output topic (ENU).'),
+    ParamSpec('truth_odometry_topic', '/limu/truth/odometry', 'Truth Odometry topic.'),
+    ParamSpec('truth_drift_topic', '/limu/truth/drift', 'True gyro drift topic (rad/s).'),
+    ParamSpec('truth_accel_bias_topic', '/limu/truth/accel_bias', 'True accel bias (m/s^2).'),
+    ParamSpec('truth_angle_topic', '/limu/truth/angle', 'Integral of true omega_ib_b (rad).'),
+    ParamSpec('gps_frame_id', 'gps', 'Frame id of NavSatFix.'),
+)
+
+
+def _simulator_params():
+    """SIMULATOR_SPECS and to_core (imported late: the module belongs to the simulator core)."""
+    from limu_damping.params import simulator as sim_params
+    return sim_params.SIMULATOR_SPECS, sim_params.to_core
+
+
+class RlgSimulator(Node):
+    """Publishes /limu/imu/raw at the IMU rate and GPS/truth at their rates; see module doc."""
+
+    def __init__(self, **node_kwargs) -> None:
+        specs, to_core = _simulator_params()
+        super().__init__(NODE_NAME, **node_kwargs)
+        # config/simulator.yaml gives the defaults; --params-file / -p override them.
+        # The simulator table wins where it already holds a node-side name (e.g. publish_clock).
+        names = {sp.name for sp in specs}
+        table = tuple(specs) + tuple(sp for sp in NODE_SPECS if sp.name not in names)
+        self.params = common.NodeParams(self, _with_defaults(table, _yaml_defaults()))
+        p = self.params.values
+        sim_values = {s.name: p[s.name] for s in specs}
+        forever = sim_values.get('duration_s', 0.0) == 0.0
+        if forever:
+            sim_values['duration_s'] = FOREVER_S
+        from limu_damping.core.simulator import Simulator
+        try:
+            self.sim = Simulator(to_core(sim_values))
+        except ValueError as exc:   # cross-parameter checks of the core (e.g. rate ratios)
+            raise ParameterError(str(exc)) from None
+        self.done = Future()
+        self.dt_ns = self.sim.dt_ns
+        var_w, var_a = self.sim.imu_noise_variances()
+        self._cov_w = np.diag(np.broadcast_to(var_w, (3,))).ravel()
+        self._cov_a = np.diag(np.broadcast_to(var_a, (3,))).ravel()
+
+        qos, low = common.stream_qos(p['qos_depth']), common.low_rate_qos(p['qos_depth'])
+        self._lossless_stats = []
+        if p['real_time_factor'] == 0.0:
+            # KEEP_ALL + RELIABLE: the writer may not drop an unacknowledged sample, so publish()
+            # blocks while the history is full -- DDS' own flow control is the credit scheme.
+            qos = common.stream_qos(p['qos_depth'])
+            qos.history = HistoryPolicy.KEEP_ALL
+        self.pub_imu = self.create_publisher(Imu, p['imu_topic'], qos)
+        self.pub_fix = self.create_publisher(NavSatFix, p['gps_fix_topic'], low)
+        self.pub_vel = self.create_publisher(TwistWithCovarianceStamped, p['gps_vel_topic'], low)
+        self.pub_odo = self.create_publisher(Odometry, p['truth_odometry_topic'], low)
+        self.pub_drift = self.create_publisher(Vector3Stamped, p['truth_drift_topic'], low)
+        self.pub_bias = self.create_publisher(Vector3Stamped, p['truth_accel_bias_topic'], low)
+        self.pub_angle = self.create_publisher(Vector3Stamped, p['truth_angle_topic'], low)
+        self.pub_clock = (self.create_publisher(Clock, '/clock', common.clock_qos())
+                          if p['publish_clock'] else None)
+
+        self._frame = p.get('frame_id', p.get('imu_frame_id', 'limu_link'))
+        self._publish_truth = bool(p.get('publish_truth', True))
+        self._rtf = p['real_time_factor']
+        self.params.on_change = self._on_param_change
+        self._chunk = None           # current SimChunk and read positions
+        self._i_imu = self._i_truth = self._i_gps = 0
+        self._prev_truth = (0, np.zeros(3))
+        self._published = 0
+        self._wall0 = None
+        self._published_at_anchor = 0
+        self._last_stamp = 0
+        self._timer = self.create_timer(self._tick_period(), self._tick)
+        self.get_logger().info(
+            f"scenario {p.get('scenario', '?')}, {self.sim.imu_rate_hz:g} Hz, duration "
+            f"{'forever' if forever else f'{self.sim.duration_s:g} s'}, real_time_factor "
+            f"{self._rtf:g}")
+
+    # -- publishing loop --------------------------------------------------------------------------
+    def _tick_period(self) -> float:
+        if self._rtf == 0.0:
+            return 0.0005          # lossless mode: DDS flow control sets the pace
+        period = self.params['publish_batch'] / self.sim.imu_rate_hz / self._rtf
+        return min(0.1, max(0.0005, period))
+
+    def _on_param_change(self, name, value) -> None:
+        if name == 'real_time_factor':
+            # Re-anchor the wall schedule at the current simulated time: no jump, no burst.
+            self._rtf = float(value)
+            self._wall0 = None
+            self._published_at_anchor = self._published
+            self._timer.timer_period_ns = int(self._tick_period() * 1e9)
+            self._timer.reset()
+
+    def _tick(self) -> None:
+        if self.done.done():
+            return
+        if self._rtf == 0.0:
+            self._tick_lossless()
+            return
+        now = time.monotonic()
+        if self._wall0 is None:
+            self._wall0 = now
+            self._published_at_anchor = self._published
+        due_ns = int((now - self._wall0) * self._rtf * 1e9)
+        # Cap one tick at 0.2 s of simulated data so a stalled process catches up in steps.
+        max_n = max(1, int(0.2 * self.sim.imu_rate_hz))
+        n_due = min(self._published_at_anchor + due_ns // self.dt_ns - self._published, max_n)
+        if n_due > 0:
+            self._publish(n_due)
+
+    def _tick_lossless(self) -> None:
+        if self.pub_imu.get_subscription_count() < self.params['min_subscribers']:
+            return
+        burst = max(1, self.params['qos_depth'] // 2)
+        t0 = time.monotonic()
+        self._publish(burst)
+        self._lossless_stats.append(time.monotonic() - t0)
+
+    def _publish(self, n: int) -> None:
+        while n > 0:
+            if self._chunk is None or self._i_imu >= self._chunk.imu.t_ns.shape[0]:
+                self._chunk = self.sim.next_chunk(max(1, int(self.sim.imu_rate_hz)))
+                self._i_imu = self._i_truth = self._i_gps = 0
+                if self._chunk is None:
+                    self._finish()
+                    return
+            imu = self._chunk.imu
+            j = min(imu.t_ns.shape[0], self._i_imu + n)
+            dt = self.sim.dt
+            p = self.params.values
+            for k in range(self._i_imu, j):
+                self.pub_imu.publish(common.imu_msg(
+                    int(imu.t_ns[k]), imu.dtheta_b[k] / dt, imu.dv_b[k] / dt,
+                    frame_id=self._frame, angular_velocity_covariance=self._cov_w,
+                    linear_acceleration_covariance=self._cov_a))
+            n -= j - self._i_imu
+            self._published += j - self._i_imu
+            self._i_imu = j
+            self._last_stamp = int(imu.t_ns[j - 1])
+            self._publish_low_rate(self._last_stamp)
+        if self.pub_clock is not None:
+            self.pub_clock.publish(Clock(clock=common.time_from_ns(self._last_stamp)))
+
+    def _publish_low_rate(self, up_to_ns: int) -> None:
+        p = self.params.values
+        tr, gps = self._chunk.truth, self._chunk.gps
+        i0, i1 = self._i_truth, int(np.searchsorted(tr.t_ns, up_to_ns, side='right'))
+        if i1 > i0 and self._publish_truth:
+            sl = slice(i0, i1)
+            sub = type(tr)(**{f: getattr(tr, f)[sl] for f in tr.__dataclass_fields__})
+            odo = truth_odometry_arrays(sub, self.sim.lla0, *self._prev_truth)
+            self._prev_truth = (int(sub.t_ns[-1]), sub.angle_b[-1].copy())
+            for k in range(i1 - i0):
+                t = int(sub.t_ns[k])
+                self.pub_odo.publish(common.odometry_msg(
+                    t, odo['pos_n'][k], odo['quat_nb'][k], odo['vel_b'][k], odo['omega_b'][k],
+                    frame_id=p['world_frame_id'], child_frame_id=self._frame))
+                f = self._frame
+                self.pub_drift.publish(common.vector3_msg(t, sub.gyro_drift_b[k], frame_id=f))
+                self.pub_bias.publish(common.vector3_msg(t, sub.accel_bias_b[k], frame_id=f))
+                self.pub_angle.publish(common.vector3_msg(t, sub.angle_b[k], frame_id=f))
+        self._i_truth = i1
+        g0, g1 = self._i_gps, int(np.searchsorted(gps.t_ns, up_to_ns, side='right'))
+        for k in range(g0, g1):
+            t = int(gps.t_ns[k])
+            self.pub_fix.publish(common.navsatfix_msg(t, gps.lla[k], gps.sigma_pos_enu[k],
+                                                      int(gps.status[k]),
+                                                      frame_id=p['gps_frame_id']))
+            self.pub_vel.publish(common.twist_cov_msg(t, gps.vel_n[k], gps.sigma_vel[k],
+                                                      frame_id=p['world_frame_id']))
+        self._i_gps = g1
+
+    def _finish(self) -> None:
+        if not self.done.done():
+            extra = ''
+            if self._lossless_stats:
+                extra = f', slowest burst {max(self._lossless_stats) * 1e3:.1f} ms'
+            self.get_logger().info(f'finished: {self._published} IMU samples published{extra}')
+            # Give reliable subscribers a moment to receive the tail before the process exits.
+            self.pub_imu.wait_for_all_acked(Duration(seconds=2.0))
+            self.done.set_result(0)
+
+
+def _with_defaults(specs, defaults: dict):
+    """Specs with their defaults replaced by validated values from the package's YAML file."""
+    table = {s.name: s for s in specs}
+    unknown = sorted(set(defaults) - set(table))
+    if unknown:
+        raise ParameterError(f"unknown parameter '{unknown[0]}' in "
+                             f"{config_dir() / 'simulator.yaml'}")
+    return tuple(replace(s, default=s.validate(defaults[s.name])) if s.name in defaults else s
+                 for s in specs)
+
+
+def _yaml_defaults() -> dict:
+    """Defaults from config/simulator.yaml (missing file: the spec defaults)."""
+    path = config_dir() / 'simulator.yaml'
+    return load_yaml_params(path, NODE_NAME) if path.is_file() else {}
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``rlg_simulator``."""
+    def rlg_simulator():
+        return RlgSimulator()
+    return common.run_node(rlg_simulator, args)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,91 @@
+"""The simulator node as its own OS process: 1 kHz on the wire, stamps exact, bad params refused."""
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+NODE = [sys.executable, '-m', 'limu_damping.nodes.rlg_simulator', '--ros-args']
+
+
+def _collect(ros_env, extra, wait_s, depth=1000):
+    """Start the node, subscribe to /limu/imu/raw in this process, return (stamps, arrival, rc)."""
+    from rclpy.experimental import EventsExecutor
+    from sensor_msgs.msg import Imu
+
+    from limu_damping.nodes.common import ns_from_time, stream_qos
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('imu_probe', context=ctx)
+    stamps, arrival = [], []
+
+    def cb(m):
+        stamps.append(ns_from_time(m.header.stamp))
+        arrival.append(time.monotonic())
+    node.create_subscription(Imu, '/limu/imu/raw', cb, stream_qos(depth))
+    ex = EventsExecutor(context=ctx)
+    ex.add_node(node)
+    proc = subprocess.Popen(NODE + extra, env=ros_env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        t_end = time.monotonic() + wait_s
+        while time.monotonic() < t_end and proc.poll() is None:
+            ex.spin_once(timeout_sec=0.05)
+        for _ in range(20):            # drain what is in flight
+            ex.spin_once(timeout_sec=0.01)
+        rc = proc.wait(timeout=15)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        out = proc.stdout.read()
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    return np.array(stamps, np.int64), np.array(arrival), rc, out
+
+
+def test_publishes_1khz_no_gaps_exact_stamps(ros_env):
+    duration = 7.0
+    stamps, arrival, rc, out = _collect(
+        ros_env, ['-p', f'duration_s:={duration}', '-p', 'seed:=3'], wait_s=duration + 25)
+    assert rc == 0, out
+    assert stamps.size > 0, out
+    # Strictly increasing, exactly 1 ms apart: no gap, no duplicate, no reordering.
+    d = np.diff(stamps)
+    assert np.all(d == 1_000_000), f'gaps/dups: {np.unique(d)[:10]}'
+    # Rate on the wire over a 5 s window in the steady part (after discovery, before the end).
+    t0 = arrival[0] + 1.0
+    win = (arrival >= t0) & (arrival < t0 + 5.0)
+    rate = win.sum() / 5.0
+    assert abs(rate - 1000.0) <= 20.0, f'{rate:.1f} Hz'
+    # Discovery may cost the first samples (volatile QoS); the rest arrive to the last one.
+    assert stamps[-1] == int(duration * 1e9)
+
+
+def test_lossless_mode_delivers_every_sample(ros_env):
+    duration = 3.0
+    stamps, _, rc, out = _collect(
+        ros_env, ['-p', f'duration_s:={duration}', '-p', 'real_time_factor:=0.0'], wait_s=40)
+    assert rc == 0, out
+    # It waited for this subscriber: every sample from the first one, none dropped.
+    assert stamps.size == int(duration * 1000), (stamps.size, out)
+    assert stamps[0] == 1_000_000 and np.all(np.diff(stamps) == 1_000_000)
+
+
+@pytest.mark.parametrize('arg, name', [
+    ('imu_rate_hz:=-1000', 'imu_rate_hz'),
+    ('scenario:=moon', 'scenario'),
+    ('gyro_pulse_weight_arcsec:=0.0', 'gyro_pulse_weight_arcsec'),
+    ('truth_rate_hz:=7.0', 'truth_rate_hz'),
+    ('no_such_parameter:=1.0', 'no_such_parameter'),
+])
+def test_bad_parameters_exit_nonzero_naming_the_parameter(ros_env, arg, name):
+    r = subprocess.run(NODE + ['-p', arg], env=ros_env, capture_output=True, text=True, timeout=60)
+    assert r.returncode != 0
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1, r.stderr           # one clear line, no traceback
+    assert f"'{name}'" in lines[0] and 'error' in lines[0]
