@@ -179,3 +179,22 @@ def test_reader_type_and_topic_errors(tmp_path):
             br.read_imu('/limu/truth/drift')
         with pytest.raises(BagError, match="no topic '/nope'"):
             br.read_vector3('/nope')
+
+
+def test_bulk_encoded_low_rate_topics_decode_with_rosbags(tmp_path):
+    """Vector3Stamped, TwistWithCovarianceStamped and Clock are bulk-encoded: rosbags must agree."""
+    rng = np.random.default_rng(6)
+    path = tmp_path / 'bag'
+    d = _write_sample_bag(path, rng)
+    with BagReader(path) as br:
+        drift = [m for _, _, m in br.messages(['/limu/truth/drift'])]
+        vel = [m for _, _, m in br.messages(['/gps/vel'])]
+        clock = [m for _, _, m in br.messages(['/clock'])]
+    assert [m.header.frame_id for m in drift] == ['limu_link'] * len(drift)
+    assert np.array_equal([[m.vector.x, m.vector.y, m.vector.z] for m in drift], d['drift'])
+    assert np.array_equal([[m.twist.twist.linear.x, m.twist.twist.linear.y,
+                            m.twist.twist.linear.z] for m in vel], d['vel'])
+    cov = np.array([m.twist.covariance for m in vel])
+    assert np.all(cov[:, [0, 7, 14]] == 0.05**2) and np.all(cov[:, [21, 28, 35]] == 1e12)
+    assert [m.clock.sec * 10**9 + m.clock.nanosec for m in clock] == d['t_low'].tolist()
+    assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in vel] == d['t_low'].tolist()

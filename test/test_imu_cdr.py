@@ -137,3 +137,32 @@ def test_bulk_is_much_faster_than_per_message_rosbags():
     assert len(out) == n
     # Measured ~50-100x on an idle machine; 10x leaves room for a busy shared 2-core box.
     assert per_msg_ref / per_msg_bulk > 10, f'only {per_msg_ref / per_msg_bulk:.1f}x faster'
+
+
+@pytest.mark.parametrize('frame_id', ['', 'ab', 'enu', 'limu_link'])
+def test_stamped_doubles_equal_rosbags_for_vector3_and_twist(frame_id):
+    from limu_damping.io.imu_cdr import decode_stamped_doubles, encode_stamped_doubles
+    c = TS.types
+    rng = np.random.default_rng(2)
+    n = 10
+    t_ns = np.sort(rng.integers(0, 10**12, size=n))
+    v = rng.normal(size=(n, 3))
+    tw = rng.normal(size=(n, 42))
+    rec_v = encode_stamped_doubles(t_ns, frame_id, v)
+    rec_t = encode_stamped_doubles(t_ns, frame_id, tw)
+    for i in range(n):
+        sec, nsec = divmod(int(t_ns[i]), 10**9)
+        hdr = c['std_msgs/msg/Header'](stamp=c['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec),
+                                       frame_id=frame_id)
+        V = c['geometry_msgs/msg/Vector3']
+        mv = c['geometry_msgs/msg/Vector3Stamped'](header=hdr, vector=V(*v[i]))
+        mt = c['geometry_msgs/msg/TwistWithCovarianceStamped'](
+            header=hdr, twist=c['geometry_msgs/msg/TwistWithCovariance'](
+                twist=c['geometry_msgs/msg/Twist'](linear=V(*tw[i, :3]), angular=V(*tw[i, 3:6])),
+                covariance=tw[i, 6:].copy()))
+        assert rec_v[i].tobytes() == bytes(TS.serialize_cdr(mv, mv.__msgtype__))
+        assert rec_t[i].tobytes() == bytes(TS.serialize_cdr(mt, mt.__msgtype__))
+    t2, fid, d2 = decode_stamped_doubles(rec_t, 42)
+    assert fid == frame_id and np.array_equal(t2, t_ns) and np.array_equal(d2, tw)
+    with pytest.raises(ValueError, match='does not match'):
+        decode_stamped_doubles(rec_v, 42)

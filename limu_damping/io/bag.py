@@ -218,16 +218,14 @@ class BagWriter:
         n = t_ns.size
         vel_n = np.asarray(vel_n, np.float64).reshape(n, 3)
         sigma = _cov_rows(sigma_vel, n, 3, 'sigma_vel')
-        TwS = _T['geometry_msgs/msg/TwistWithCovarianceStamped']
-        TwC, Tw = _T['geometry_msgs/msg/TwistWithCovariance'], _T['geometry_msgs/msg/Twist']
-        zero = _vec3((0.0, 0.0, 0.0))
-        for i in range(n):
-            cov = np.zeros(36)
-            cov[[0, 7, 14]] = sigma[i] ** 2
-            cov[[21, 28, 35]] = 1e12
-            msg = TwS(header=_header(t_ns[i], frame_id),
-                      twist=TwC(twist=Tw(linear=_vec3(vel_n[i]), angular=zero), covariance=cov))
-            self.write_msg(topic, t_ns[i], msg)
+        doubles = np.zeros((n, 42))
+        doubles[:, 0:3] = vel_n                       # twist.linear; twist.angular stays 0
+        doubles[:, 6 + 0] = sigma[:, 0] ** 2          # covariance (6x6 row-major) diagonal
+        doubles[:, 6 + 7] = sigma[:, 1] ** 2
+        doubles[:, 6 + 14] = sigma[:, 2] ** 2
+        doubles[:, 6 + 21] = doubles[:, 6 + 28] = doubles[:, 6 + 35] = 1e12
+        self.write_records(topic, t_ns, imu_cdr.encode_stamped_doubles(t_ns, frame_id, doubles),
+                           'geometry_msgs/msg/TwistWithCovarianceStamped')
 
     def write_odometry(self, t_ns, pos_n, quat_nb, vel_b, omega_b, *, topic='/limu/truth/odometry',
                        frame_id=WORLD_FRAME, child_frame_id=IMU_FRAME, pose_covariance=None,
@@ -260,16 +258,18 @@ class BagWriter:
         """Vector3Stamped messages (e.g. drift in rad/s, angle in rad)."""
         t_ns = np.asarray(t_ns, np.int64)
         xyz = np.asarray(xyz, np.float64).reshape(t_ns.size, 3)
-        V3S = _T['geometry_msgs/msg/Vector3Stamped']
-        for i in range(t_ns.size):
-            self.write_msg(topic, t_ns[i], V3S(header=_header(t_ns[i], frame_id),
-                                               vector=_vec3(xyz[i])))
+        self.write_records(topic, t_ns, imu_cdr.encode_stamped_doubles(t_ns, frame_id, xyz),
+                           'geometry_msgs/msg/Vector3Stamped')
 
     def write_clock(self, t_ns) -> None:
         """rosgraph_msgs/Clock messages at each ``t_ns``."""
-        Clock = _T['rosgraph_msgs/msg/Clock']
-        for t in np.asarray(t_ns, np.int64).reshape(-1):
-            self.write_msg('/clock', t, Clock(clock=stamp(t)))
+        t_ns = np.asarray(t_ns, np.int64).reshape(-1)
+        sec, nsec = imu_cdr.stamp_split(t_ns)
+        rec = np.zeros((t_ns.size, 12), np.uint8)    # CDR_LE header, int32 sec, uint32 nanosec
+        rec[:, 1] = 1
+        rec[:, 4:8] = sec.astype('<i4').view(np.uint8).reshape(-1, 4)
+        rec[:, 8:12] = nsec.astype('<u4').view(np.uint8).reshape(-1, 4)
+        self.write_records('/clock', t_ns, rec, 'rosgraph_msgs/msg/Clock')
 
     def write_diagnostics(self, t_ns: int, statuses: Sequence[Mapping[str, Any]], *,
                           topic='/diagnostics') -> None:
@@ -485,13 +485,11 @@ class BagReader:
         """TwistWithCovarianceStamped as arrays: t_ns, linear (n, 3), angular (n, 3),
         covariance (n, 36)."""
         self._check_type(topic, 'geometry_msgs/msg/TwistWithCovarianceStamped')
-        msgs = [m for _, _, m in self.messages([topic])]
-        return {
-            't_ns': np.array([stamp_ns(m.header.stamp) for m in msgs], np.int64),
-            'linear': _xyz([m.twist.twist.linear for m in msgs]),
-            'angular': _xyz([m.twist.twist.angular for m in msgs]),
-            'covariance': np.array([m.twist.covariance for m in msgs]).reshape(-1, 36),
-        }
+        t_ns, _, d = self._stamped_doubles(topic, 42, lambda m: (
+            m.header.stamp, [getattr(m.twist.twist.linear, a) for a in 'xyz']
+            + [getattr(m.twist.twist.angular, a) for a in 'xyz'] + list(m.twist.covariance)))
+        return {'t_ns': t_ns, 'linear': d[:, 0:3], 'angular': d[:, 3:6],
+                'covariance': d[:, 6:42]}
 
     def read_odometry(self, topic: str = '/limu/truth/odometry') -> dict[str, np.ndarray]:
         """Odometry as arrays: t_ns, pos_n (n, 3), quat_nb (n, 4 xyzw), vel_b, omega_b,
@@ -512,9 +510,21 @@ class BagReader:
     def read_vector3(self, topic: str) -> dict[str, np.ndarray]:
         """Vector3Stamped as arrays: t_ns, xyz (n, 3)."""
         self._check_type(topic, 'geometry_msgs/msg/Vector3Stamped')
-        msgs = [m for _, _, m in self.messages([topic])]
-        return {'t_ns': np.array([stamp_ns(m.header.stamp) for m in msgs], np.int64),
-                'xyz': _xyz([m.vector for m in msgs])}
+        t_ns, _, d = self._stamped_doubles(topic, 3, lambda m: (
+            m.header.stamp, [m.vector.x, m.vector.y, m.vector.z]))
+        return {'t_ns': t_ns, 'xyz': d}
+
+    def _stamped_doubles(self, topic: str, k: int, fields):
+        """Header + k float64 topics: bulk decode, or per message through rosbags if mixed."""
+        _, rec = self.read_records(topic)
+        if not isinstance(rec, list):
+            try:
+                return imu_cdr.decode_stamped_doubles(rec, k)
+            except ValueError:
+                pass                                  # e.g. several frame_ids: per message
+        rows = [fields(m) for _, _, m in self.messages([topic])]
+        return (np.array([stamp_ns(st) for st, _ in rows], np.int64), '',
+                np.array([v for _, v in rows], np.float64).reshape(-1, k))
 
     def read_clock(self, topic: str = '/clock') -> np.ndarray:
         """Clock times (ns)."""

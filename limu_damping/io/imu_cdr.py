@@ -151,22 +151,7 @@ def encode_imu(t_ns: np.ndarray, angular_velocity: np.ndarray, linear_accelerati
     """
     t_ns = np.asarray(t_ns, dtype=np.int64).reshape(-1)
     n = t_ns.shape[0]
-    fid = frame_id.encode()
-    off = _doubles_offset(len(fid))
-    size = off + 8 * _N_DOUBLES
-    order = '<' if little_endian else '>'
-
-    out = np.zeros((n, size), dtype=np.uint8)
-    out[:, 1] = 1 if little_endian else 0
-    sec, nsec = stamp_split(t_ns)
-    out[:, 4:8] = sec.astype(order + 'i4').view(np.uint8).reshape(n, 4)
-    out[:, 8:12] = nsec.astype(order + 'u4').view(np.uint8).reshape(n, 4)
-    out[:, 12:16] = np.frombuffer(np.array(len(fid) + 1, dtype=order + 'u4').tobytes(), np.uint8)
-    if fid:
-        out[:, 16:16 + len(fid)] = np.frombuffer(fid, np.uint8)
-    # NUL terminator and alignment padding are already zero.
-
-    doubles = np.empty((n, _N_DOUBLES), dtype=order + 'f8')
+    doubles = np.empty((n, _N_DOUBLES), dtype=np.float64)
     doubles[:, _ORI] = _rows(orientation, n, 4, _IDENTITY_QUAT, 'orientation')
     doubles[:, _ORI_COV] = _rows(orientation_covariance, n, 9, _NO_ORIENTATION_COV,
                                  'orientation_covariance')
@@ -176,7 +161,51 @@ def encode_imu(t_ns: np.ndarray, angular_velocity: np.ndarray, linear_accelerati
     doubles[:, _ACC] = _rows(linear_acceleration, n, 3, None, 'linear_acceleration')
     doubles[:, _ACC_COV] = _rows(linear_acceleration_covariance, n, 9, _ZERO9,
                                  'linear_acceleration_covariance')
-    out[:, off:] = doubles.view(np.uint8).reshape(n, 8 * _N_DOUBLES)
+    return encode_stamped_doubles(t_ns, frame_id, doubles, little_endian=little_endian)
+
+
+def encode_stamped_doubles(t_ns: np.ndarray, frame_id: str, doubles: np.ndarray, *,
+                           little_endian: bool = True) -> np.ndarray:
+    """CDR records of messages made of a ``std_msgs/Header`` followed by float64 fields only.
+
+    That covers ``sensor_msgs/Imu`` (37 doubles), ``geometry_msgs/Vector3Stamped`` (3) and
+    ``geometry_msgs/TwistWithCovarianceStamped`` (6 + 36).
+
+    Parameters
+    ----------
+    t_ns : array_like, shape (n,)
+        Header stamps, int64 ns.
+    frame_id : str
+        Common header frame id.
+    doubles : array_like, shape (n, k)
+        The float64 fields in declaration order.
+    little_endian : bool
+        Byte order.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(n, record_size)`` uint8.
+    """
+    t_ns = np.asarray(t_ns, dtype=np.int64).reshape(-1)
+    n = t_ns.shape[0]
+    doubles = np.asarray(doubles, dtype=np.float64)
+    if doubles.ndim != 2 or doubles.shape[0] != n:
+        raise ValueError(f'doubles must have shape ({n}, k), got {doubles.shape}')
+    k = doubles.shape[1]
+    fid = frame_id.encode()
+    off = _doubles_offset(len(fid))
+    order = '<' if little_endian else '>'
+    out = np.zeros((n, off + 8 * k), dtype=np.uint8)
+    out[:, 1] = 1 if little_endian else 0
+    sec, nsec = stamp_split(t_ns)
+    out[:, 4:8] = sec.astype(order + 'i4').view(np.uint8).reshape(n, 4)
+    out[:, 8:12] = nsec.astype(order + 'u4').view(np.uint8).reshape(n, 4)
+    out[:, 12:16] = np.frombuffer(np.array(len(fid) + 1, dtype=order + 'u4').tobytes(), np.uint8)
+    if fid:
+        out[:, 16:16 + len(fid)] = np.frombuffer(fid, np.uint8)
+    # NUL terminator and alignment padding are already zero.
+    out[:, off:] = doubles.astype(order + 'f8').view(np.uint8).reshape(n, 8 * k)
     return out
 
 
@@ -215,13 +244,38 @@ def decode_imu(records: np.ndarray | Sequence[bytes]) -> ImuArrays:
         (not an Imu record, or truncated).
     """
     rec = as_record_array(records)
-    n = rec.shape[0]
-    if n == 0:
+    if rec.shape[0] == 0:
         empty = np.zeros((0, 9))
         return ImuArrays(np.zeros(0, np.int64), '', np.zeros((0, 4)), empty, np.zeros((0, 3)),
                          empty.copy(), np.zeros((0, 3)), empty.copy())
+    t_ns, frame_id, doubles = decode_stamped_doubles(rec, _N_DOUBLES)
+    return ImuArrays(
+        t_ns=t_ns,
+        frame_id=frame_id,
+        orientation=doubles[:, _ORI],
+        orientation_covariance=doubles[:, _ORI_COV],
+        angular_velocity=doubles[:, _GYR],
+        angular_velocity_covariance=doubles[:, _GYR_COV],
+        linear_acceleration=doubles[:, _ACC],
+        linear_acceleration_covariance=doubles[:, _ACC_COV],
+    )
+
+
+def decode_stamped_doubles(records: np.ndarray | Sequence[bytes], n_doubles: int
+                           ) -> tuple[np.ndarray, str, np.ndarray]:
+    """Inverse of :func:`encode_stamped_doubles`: ``(t_ns (n,), frame_id, doubles (n, k))``.
+
+    Raises
+    ------
+    ValueError
+        Mixed byte orders or frame_ids, or a record size that does not match ``n_doubles``.
+    """
+    rec = as_record_array(records)
+    n = rec.shape[0]
+    if n == 0:
+        return np.zeros(0, np.int64), '', np.zeros((0, n_doubles))
     if rec.shape[1] < 16:
-        raise ValueError(f'Imu record of {rec.shape[1]} bytes is too short')
+        raise ValueError(f'record of {rec.shape[1]} bytes is too short')
     flag = rec[:, 1]
     if not (np.all(rec[:, 0] == 0) and np.all(flag == flag[0]) and flag[0] in (0, 1)):
         raise ValueError('records are not plain CDR of one byte order')
@@ -234,21 +288,12 @@ def decode_imu(records: np.ndarray | Sequence[bytes]) -> ImuArrays:
         raise ValueError('records have different frame_id lengths; decode them in groups')
     nbytes = int(str_len[0]) - 1
     off = _doubles_offset(nbytes)
-    if rec.shape[1] != off + 8 * _N_DOUBLES:
-        raise ValueError(f'record size {rec.shape[1]} does not match the Imu layout '
-                         f'({off + 8 * _N_DOUBLES} bytes for a {nbytes}-byte frame_id)')
+    if rec.shape[1] != off + 8 * n_doubles:
+        raise ValueError(f'record size {rec.shape[1]} does not match the layout '
+                         f'({off + 8 * n_doubles} bytes for a {nbytes}-byte frame_id)')
     fid_bytes = rec[:, 16:16 + nbytes]
     if n > 1 and not np.all(fid_bytes == fid_bytes[0]):
         raise ValueError('records have different frame_ids; decode them in groups')
     frame_id = fid_bytes[0].tobytes().decode()
     doubles = np.ascontiguousarray(rec[:, off:]).view(order + 'f8').astype(np.float64)
-    return ImuArrays(
-        t_ns=sec * _NS_PER_S + nsec,
-        frame_id=frame_id,
-        orientation=doubles[:, _ORI],
-        orientation_covariance=doubles[:, _ORI_COV],
-        angular_velocity=doubles[:, _GYR],
-        angular_velocity_covariance=doubles[:, _GYR_COV],
-        linear_acceleration=doubles[:, _ACC],
-        linear_acceleration_covariance=doubles[:, _ACC_COV],
-    )
+    return sec * _NS_PER_S + nsec, frame_id, doubles
