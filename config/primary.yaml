@@ -1,0 +1,89 @@
+# Primary processing (limu_damping.core.primary): adaptive Gram smoothing of the accumulated gyro
+# angle, spike rejection, per-axis drift filter with the stationary Earth-rate invariant, damping K_omega.
+# Units are in the names; every parameter is listed with its default. Ranges: limu_damping/params/primary.py.
+primary_processing:
+  ros__parameters:
+    # Gram smoothing window N (samples); noise gain ~(m+1)^2/N ([3, 4001])
+    window_length: 257
+    # lowest polynomial degree the adaptation may choose ([0, 4])
+    degree_min: 1
+    # highest polynomial degree (<= 4: int64 moments) ([0, 4])
+    degree_max: 3
+    # samples per degree decision ([1, 100000])
+    degree_block_samples: 32
+    # time constant (blocks) of the weighted prediction MSE ([0.5, 1000000.0])
+    degree_memory_blocks: 8.0
+    # discordance threshold in MAD-sigmas of the one-step residual ([1.0, 1000.0])
+    spike_threshold_mad: 8.0
+    # threshold floor in angle quanta (quantization is not a spike) ([0.5, 1000000000.0])
+    spike_floor_pulses: 3.0
+    # at most this many consecutive discordant samples are replaced ([0, 1000])
+    spike_max_run: 3
+    # samples per MAD scale estimate (multiple of degree_block_samples) ([1, 10000000])
+    mad_block_samples: 4096
+    # integer angle unit of the smoother: the RLG pulse weight (or an integer fraction of it); finer input is split into counts + a passed-through remainder ((1e-09, 10000.0])
+    angle_quantum_arcsec: 3.3
+    # output raw increments (drift compensation still applied): use under vibration/coning where smoothing would cost accuracy (any bool)
+    smoothing_bypass: false
+    # nominal IMU rate (first interval after a reset) ([1.0, 100000.0])
+    imu_rate_hz: 1000.0
+    # an interval longer than gap_factor / imu_rate_hz is a gap: resynchronise ([1.5, 1000000.0])
+    gap_factor: 5.0
+    # a stamp this far behind the last one is a time jump (looped bag): reset; smaller steps back are rejected as out of order ((0.0, 1000000.0])
+    time_jump_back_s: 0.5
+    # drift-filter epoch T_s (s) ([0.01, 3600.0])
+    epoch_s: 2.0
+    # damping coefficient: 0 open loop, 1 full compensation ([0.0, 1.0])
+    K_omega: 1.0
+    # random_constant (+ random walk 2 sigma^2/tau) or gauss_markov (phi = exp(-T/tau)) (one of 'random_constant', 'gauss_markov')
+    drift_model: "random_constant"
+    # Gauss-Markov drift sigma ([0.0, 100.0])
+    drift_gm_sigma_deg_per_h: 0.01
+    # Gauss-Markov correlation time ([1.0, 100000000.0])
+    drift_gm_tau_s: 1800.0
+    # angle random walk N ([0.0, 100.0])
+    arw_deg_per_sqrt_h: 0.003
+    # prior sigma of the drift ((0.0, 10000.0])
+    drift_initial_sigma_deg_per_h: 1.0
+    # floor of the smoothed-angle error sigma (R) ([0.0, 1000.0])
+    angle_noise_floor_arcsec: 0.01
+    # robust update (one of 'huber', 'hampel', 'chi2', 'none')
+    robust_kind: "huber"
+    # Huber constant ([0.1, 10.0])
+    robust_c: 1.345
+    # chi-square gate / outlier threshold on beta^2 ([1.0, 10000.0])
+    robust_chi2_gate: 9.0
+    # consecutive outliers before P is inflated (re-acquisition) ([0, 10000])
+    robust_max_rejections: 5
+    # running-MAD scale guard length on beta (0 off) ([0, 10000])
+    robust_mad_window: 0
+    # covariance form of the drift filter (one of 'joseph', 'ud')
+    covariance_form: "joseph"
+    # parameters (known bench orientation) or self_alignment (levelling + gyrocompassing; horizontal drifts are then absorbed into heading) (one of 'parameters', 'self_alignment')
+    attitude_source: "parameters"
+    # bench heading, clockwise from North ([-360.0, 360.0])
+    bench_heading_deg: 0.0
+    # bench roll ([-180.0, 180.0])
+    bench_roll_deg: 0.0
+    # bench pitch ([-90.0, 90.0])
+    bench_pitch_deg: 0.0
+    # site latitude ([-90.0, 90.0])
+    latitude_deg: 55.75
+    # stationary time averaged by the self-alignment ([1.0, 100000.0])
+    alignment_s: 60.0
+    # epoch-mean |gyro rate| below this (Earth rate is 0.004 deg/s) ((0.0, 1000.0])
+    stationary_max_rate_deg_per_s: 0.05
+    # std of the specific force over the epoch ((0.0, 100.0])
+    stationary_max_accel_std_mps2: 0.05
+    # | |f_mean| - g | over the epoch ((0.0, 100.0])
+    stationary_max_gravity_dev_mps2: 0.1
+    # raw IMU (Imu, increments as rates) (any str)
+    input_topic: "/limu/imu/raw"
+    # corrected IMU (any str)
+    output_topic: "/limu/imu/corrected"
+    # total drift estimate (Vector3Stamped, rad/s) each epoch (any str)
+    drift_topic: "/limu/drift"
+    # queue depth of the IMU subscription and publication ([1, 100000])
+    qos_depth: 1000
+    # period of /diagnostics ([0.05, 3600.0])
+    diagnostics_period_s: 1.0

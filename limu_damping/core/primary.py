@@ -1,0 +1,546 @@
+"""Primary processing of the three gyro channels (DESIGN.md 5.2, paper Fig. 1).
+
+Per sample: input checks -> integer angle counts -> adaptive Gram smoothing of the accumulated angle
+(:class:`~limu_damping.core.gram.AdaptiveSmoother`) -> drift compensation. Per epoch (``epoch_s``):
+stationarity detection -> per-axis :class:`~limu_damping.core.drift_filter.DriftFilter` with the
+Earth-rate invariant -> new compensation (``K_omega``).
+
+Corrected increment of axis ``a`` at sample ``k``::
+
+    dtheta_out = q * ((y_k - y_{k-1}) + (delta_k - delta_{k-1})) + frac_k - c_a * dt_k
+
+``y`` = cleaned angle counts, ``delta`` = smoothed minus cleaned angle (counts), ``frac`` = the part of
+the raw increment below one quantum ``q`` (passed through, so nothing is lost), ``c_a`` = compensation
+rate applied so far. Sums of output increments telescope: the output angle stays within the smoothing
+error of the raw angle minus the compensation (bounded, not accumulating). ``dv_b`` is passed through
+unchanged. :meth:`PrimaryProcessor.process` gives identical numbers for any split of the input into
+calls (one sample or 10^6).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import math
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from . import earth
+from .drift_filter import DriftFilter, DriftModel
+from .gram import AdaptiveSmoother, fir_weights
+from .robust_update import RobustScheme
+
+REJECT_REASONS = ('nonfinite', 'duplicate', 'out_of_order')
+
+# fixed-point units of the exact epoch sums (int64): sub-quantum remainder (rad), velocity increment
+# (m/s), its square, squared one-step residual (counts^2)
+_FRAC_Q = 1e-15
+_DV_Q = 1e-9
+_DV2_Q = 1e-15
+_RES2_SCALE = 2.0 ** 16
+_NC = 15
+_SCALAR_MAX = 8            # calls with at most this many samples take the per-sample path
+
+
+def _next_boundary(nxt: int, t_end: int, epoch_ns: int) -> int:
+    """The first epoch boundary after ``t_end`` on the grid ``nxt + j * epoch_ns``."""
+    nxt += epoch_ns
+    if nxt <= t_end:
+        nxt += ((t_end - nxt) // epoch_ns + 1) * epoch_ns
+    return nxt
+
+
+@dataclass
+class DriftEpoch:
+    """Drift estimate at the end of one epoch (what /limu/drift publishes)."""
+
+    t_ns: int
+    drift_b: np.ndarray          # total drift estimate, rad/s (compensation applied + residual)
+    sigma_b: np.ndarray          # its standard deviation, rad/s
+    stationary: bool
+    updated: bool                # the invariant was used at this epoch
+    omega_axis_b: np.ndarray     # Earth rate projected on the axes (nan before alignment)
+
+
+@dataclass
+class PrimaryOutput:
+    """Accepted samples of one :meth:`PrimaryProcessor.process` call."""
+
+    t_ns: np.ndarray
+    dtheta_b: np.ndarray
+    dv_b: np.ndarray
+    drift_events: list = field(default_factory=list)
+    n_rejected: int = 0
+
+
+def bench_C_nb(heading: float, roll: float, pitch: float) -> np.ndarray:
+    """``C_nb`` (ENU <- FLU) of a bench with heading (clockwise from North), roll and pitch (rad)."""
+    yaw = np.pi / 2 - heading
+    return Rotation.from_euler('ZYX', [yaw, pitch, roll]).as_matrix()
+
+
+def coarse_alignment(f_b: np.ndarray, omega_b: np.ndarray, lat: float) -> np.ndarray:
+    """``C_nb`` from mean specific force and rate on a stationary base (levelling + gyrocompassing).
+
+    The specific force is matched exactly (levelling); the Earth rate fixes heading. A horizontal gyro
+    drift ``d`` tilts the estimated heading by ~``d / (Omega cos lat)`` and is absorbed into it.
+    """
+    g = earth.gravity_magnitude(lat, 0.0)
+    a = np.array([[0.0, 0.0, g], earth.omega_ie_n(lat)])
+    b = np.array([f_b, omega_b])
+    rot, _ = Rotation.align_vectors(a, b, weights=[np.inf, 1.0])
+    return rot.as_matrix()
+
+
+class _Axis:
+    """Per-axis streaming state."""
+
+    def __init__(self):
+        self.y = 0            # accumulated raw counts
+        self.yc = 0           # last cleaned counts
+        self.delta = 0.0      # last smoothed - cleaned
+        self.F_int = 0        # sum of sub-quantum remainders, units of _FRAC_Q
+        self.C = 0.0          # integral of the applied compensation (rad)
+        self.comp = 0.0       # compensation rate (rad/s)
+
+
+class PrimaryProcessor:
+    """Three-channel primary processing: smoothing, spike rejection, drift estimation and damping.
+
+    Parameters
+    ----------
+    cfg : dict
+        SI config from :func:`limu_damping.params.primary.to_core`.
+    """
+
+    def __init__(self, cfg: dict):
+        self.cfg = dict(cfg)
+        c = self.cfg
+        self.q = float(c['angle_quantum'])
+        self.bypass = bool(c['smoothing_bypass'])
+        self.epoch_ns = int(round(c['epoch_s'] * 1e9))
+        self.dt_nom_ns = int(round(1e9 / c['imu_rate_hz']))
+        self.gap_ns = int(round(c['gap_factor'] * 1e9 / c['imu_rate_hz']))
+        self.jump_ns = int(round(c['time_jump_back_s'] * 1e9))
+        self.g = float(earth.gravity_magnitude(c['latitude'], 0.0))
+        self.omega_ie_n = earth.omega_ie_n(c['latitude'])
+        self._sm_kw = dict(N=c['window_length'], degree_min=c['degree_min'], degree_max=c['degree_max'],
+                           degree_block=c['degree_block'], degree_memory_blocks=c['degree_memory_blocks'],
+                           spike_k=c['spike_k'], spike_floor=c['spike_floor'],
+                           spike_max_run=c['spike_max_run'], mad_block=c['mad_block'])
+        N, M = c['window_length'], c['degree_max']
+        # variance gain of one output increment (difference of consecutive window-end fits)
+        self._inc_gain = []
+        for m in range(M + 1):
+            w = fir_weights(N, m, N - 1)
+            d = np.concatenate((w, [0.0])) - np.concatenate(([0.0], w))
+            self._inc_gain.append(float(np.sum(d ** 2)))
+        self.counts = {r: 0 for r in REJECT_REASONS}
+        self.n_resets = 0
+        self.n_gaps = 0
+        self.n_samples = 0
+        self.n_epochs = 0
+        self._spikes_prev = np.zeros(3, dtype=np.int64)
+        self._accepted_prev = np.zeros(3, dtype=np.int64)
+        self.C_nb = None
+        if c['attitude_source'] == 'parameters':
+            self.C_nb = bench_C_nb(c['heading'], c['roll'], c['pitch'])
+        self._reset_state()
+
+    # ---------------------------------------------------------------------------------------------
+    def _reset_state(self) -> None:
+        c = self.cfg
+        if hasattr(self, 'sm'):
+            self._spikes_prev += [s.n_spikes for s in self.sm]
+            self._accepted_prev += [s.n_accepted for s in self.sm]
+        self.sm = [AdaptiveSmoother(**self._sm_kw) for _ in range(3)]
+        model = DriftModel(c['arw'], c['gm_sigma'], c['gm_tau'], c['initial_sigma'], c['gauss_markov'])
+        self.df = [DriftFilter(model, c['K_omega'],
+                               RobustScheme(c['robust_kind'], c=c['robust_c'], chi2_gate=c['robust_chi2_gate'],
+                                            max_rejections=c['robust_max_rejections'],
+                                            mad_window=c['robust_mad_window']), c['cov_form'])
+                   for _ in range(3)]
+        self.ax = [_Axis() for _ in range(3)]
+        self.t_last = None            # last accepted stamp
+        self.t0 = None                # origin of this run
+        self.t_epoch_start = None
+        self.next_epoch = None
+        self.epoch_clean = False      # no gap/reset inside the current epoch
+        self._zero_epoch_acc()
+        self.stationary = False
+        self.last_event = None
+        if self.cfg['attitude_source'] == 'self_alignment':
+            self.C_nb = None
+            self._align = [0.0, np.zeros(3), np.zeros(3)]      # time, sum dtheta, sum dv
+
+    def _zero_epoch_acc(self) -> None:
+        self.acc = np.zeros(_NC, dtype=np.int64)
+        self.e_n = 0
+        self.e_act = 0
+        self.e_dth = np.zeros(3)
+        self.e_dv = np.zeros(3)
+        self.e_res2 = np.zeros(3)
+
+    @property
+    def omega_axis_b(self) -> np.ndarray:
+        """Earth rate in body axes (rad/s), nan until the attitude is known."""
+        if self.C_nb is None:
+            return np.full(3, np.nan)
+        return self.C_nb.T @ self.omega_ie_n
+
+    # ---------------------------------------------------------------------------------------------
+    def process(self, t_ns, dtheta_b, dv_b) -> PrimaryOutput:
+        """Process ``n >= 1`` samples; returns the accepted ones, corrected, and the epochs closed.
+
+        Parameters
+        ----------
+        t_ns : (n,) int64
+            End stamps of the sample intervals.
+        dtheta_b, dv_b : (n, 3) float
+            Angle (rad) and velocity (m/s) increments over each interval.
+        """
+        t_ns = np.atleast_1d(np.asarray(t_ns, dtype=np.int64))
+        dth = np.atleast_2d(np.asarray(dtheta_b, dtype=float)).reshape(-1, 3)
+        dv = np.atleast_2d(np.asarray(dv_b, dtype=float)).reshape(-1, 3)
+        n = t_ns.size
+        if dth.shape[0] != n or dv.shape[0] != n:
+            raise ValueError('t_ns, dtheta_b and dv_b must have the same length')
+        if n <= _SCALAR_MAX and not self.bypass:
+            return self._process_scalar(t_ns, dth, dv)
+        keep, kind = self._classify(t_ns, dth, dv)
+        out_t, out_th, out_dv, events = [], [], [], []
+        idx = np.flatnonzero(keep)
+        # split at resets and gaps (rare): each piece is a clean run
+        cuts = np.flatnonzero(kind[idx] > 0)
+        bounds = np.concatenate(([0], cuts, [idx.size]))
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            if a == b:
+                continue
+            first = idx[a]
+            if kind[first] == 1:
+                self.n_resets += 1
+                self._reset_state()
+            elif kind[first] == 2:
+                self.n_gaps += 1
+                self._resync()
+            sel = idx[a:b]
+            th = self._run(t_ns[sel], dth[sel], dv[sel], events)
+            out_t.append(t_ns[sel])
+            out_th.append(th)
+            out_dv.append(dv[sel])
+        n_acc = idx.size
+        self.n_samples += n_acc
+        if out_t:
+            return PrimaryOutput(np.concatenate(out_t), np.concatenate(out_th), np.concatenate(out_dv),
+                                 events, n - n_acc)
+        return PrimaryOutput(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), events, n - n_acc)
+
+    def _process_scalar(self, t_ns, dth, dv) -> PrimaryOutput:
+        """Per-sample path for small calls (a node at 1 kHz): the same operations as :meth:`_run`."""
+        events = []
+        rows, outs = [], []
+        for i in range(t_ns.size):
+            th_row = dth[i].tolist()
+            dv_row = dv[i].tolist()
+            if not all(map(math.isfinite, th_row + dv_row)):
+                self.counts['nonfinite'] += 1
+                continue
+            t = int(t_ns[i])
+            t_last = self.t_last
+            if t_last is not None:
+                if t == t_last:
+                    self.counts['duplicate'] += 1
+                    continue
+                if t < t_last:
+                    if t >= t_last - self.jump_ns:
+                        self.counts['out_of_order'] += 1
+                        continue
+                    self.n_resets += 1
+                    self._reset_state()
+                elif t - t_last > self.gap_ns:
+                    self.n_gaps += 1
+                    self._resync()
+            outs.append(self._one(t, th_row, dv_row, events))
+            rows.append(i)
+        self.n_samples += len(rows)
+        if rows:
+            return PrimaryOutput(t_ns[rows], np.array(outs), dv[rows], events, t_ns.size - len(rows))
+        return PrimaryOutput(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), events, t_ns.size)
+
+    def _one(self, t: int, dth, dv, events) -> list:
+        if self.t0 is None:
+            self.t0 = t
+            self.t_epoch_start = t - self.dt_nom_ns
+            self.next_epoch = self.t_epoch_start + self.epoch_ns
+            self.epoch_clean = True
+        prev = self.t_last if self.t_last is not None and t > self.t_last else t - self.dt_nom_ns
+        dt = (t - prev) * 1e-9
+        q = self.q
+        acc = self.acc
+        out = [0.0, 0.0, 0.0]
+        degs = [0, 0, 0]
+        active = self.sm[0].c >= self.sm[0].N
+        for a in range(3):
+            st = self.ax[a]
+            cnt = round(dth[a] / q)
+            frac = dth[a] - float(cnt) * q
+            st.y += cnt
+            delta, yc, m, v, _spike = self.sm[a].step(st.y)
+            base = q * (float(yc - st.yc) + (delta - st.delta)) + frac
+            out[a] = base - st.comp * dt
+            st.yc, st.delta = yc, delta
+            st._yc_arr, st._de_arr = (yc,), (delta,)
+            degs[a] = m
+            acc[a] += cnt
+            acc[3 + a] += round(frac / _FRAC_Q)
+            acc[6 + a] += round(dv[a] / _DV_Q)
+            acc[10 + a] += round(v * v * _RES2_SCALE)
+        acc[9] += round((dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]) / _DV2_Q)
+        acc[13] += int(active)
+        acc[14] += 1
+        self.t_last = t
+        if t >= self.next_epoch:
+            self._close_epoch(t, 0, events, degs)
+        return out
+
+    def _classify(self, t_ns, dth, dv):
+        """Accept mask and per-sample kind: 0 normal, 1 reset (time jump back), 2 gap (resync)."""
+        n = t_ns.size
+        keep = np.zeros(n, dtype=bool)
+        kind = np.zeros(n, dtype=np.int8)
+        finite = np.isfinite(dth).all(axis=1) & np.isfinite(dv).all(axis=1)
+        self.counts['nonfinite'] += int(n - finite.sum())
+        t_last = self.t_last
+        j = 0
+        fi = np.flatnonzero(finite)
+        while j < fi.size:
+            rows = fi[j:]
+            tr = t_ns[rows]
+            if t_last is None:
+                keep[rows[0]] = True
+                t_last = int(tr[0])
+                j += 1
+                continue
+            prev_max = np.maximum.accumulate(np.concatenate(([t_last], tr)))[:-1]
+            back = np.flatnonzero(tr < prev_max - self.jump_ns)
+            stop = back[0] if back.size else tr.size
+            ok = tr[:stop] > prev_max[:stop]
+            keep[rows[:stop][ok]] = True
+            dup = tr[:stop] == prev_max[:stop]
+            self.counts['duplicate'] += int(dup.sum())
+            self.counts['out_of_order'] += int((~ok & ~dup).sum())
+            acc_rows = rows[:stop][ok]
+            if acc_rows.size:
+                gaps = (tr[:stop][ok] - prev_max[:stop][ok]) > self.gap_ns
+                kind[acc_rows[gaps]] = 2
+                t_last = int(tr[:stop][ok][-1])
+            if back.size:
+                r = rows[stop]
+                keep[r] = True
+                kind[r] = 1
+                t_last = int(t_ns[r])
+                j += stop + 1
+            else:
+                j = fi.size
+        return keep, kind
+
+    def _resync(self) -> None:
+        """A gap: restart the smoothing windows and the stationary references, keep the estimates."""
+        for s in self.sm:
+            s.reset()
+        for f in self.df:
+            f.restart_reference()
+        self.epoch_clean = False
+
+    # ---------------------------------------------------------------------------------------------
+    def _run(self, t, dth, dv, events) -> np.ndarray:
+        """A clean run of accepted samples (no reset/gap inside except possibly at its first sample)."""
+        n = t.size
+        if self.t0 is None:
+            self.t0 = int(t[0])
+            self.t_epoch_start = int(t[0]) - self.dt_nom_ns
+            self.next_epoch = self.t_epoch_start + self.epoch_ns
+            self.epoch_clean = True
+        prev = self.t_last if self.t_last is not None and t[0] > self.t_last else int(t[0]) - self.dt_nom_ns
+        dt = np.diff(np.concatenate(([prev], t))) * 1e-9
+        q = self.q
+        dthT = np.ascontiguousarray(dth.T)             # (3, n): per-axis contiguous rows
+        dvT = np.ascontiguousarray(dv.T)
+        cntf = np.rint(dthT / q)
+        frac = dthT - cntf * q
+        cnt = cntf.astype(np.int64)
+        # epoch sums in int64 fixed point: exact, so any split of the input gives identical sums
+        I = np.empty((_NC, n), dtype=np.int64)
+        I[0:3] = cnt
+        I[3:6] = np.rint(frac / _FRAC_Q)
+        I[6:9] = np.rint(dvT / _DV_Q)
+        I[9] = np.rint((dvT[0] * dvT[0] + dvT[1] * dvT[1] + dvT[2] * dvT[2]) / _DV2_Q)
+        I[14] = 1
+        base = np.empty((3, n))
+        degree = [None] * 3
+        for a in range(3):
+            st = self.ax[a]
+            y = st.y + np.cumsum(cnt[a])
+            st.y = int(y[-1])
+            if self.bypass:
+                base[a] = dthT[a]
+                yc, de = y, np.zeros(n)
+                I[10 + a] = 0
+                degree[a] = np.zeros(n, dtype=np.int64)
+                I[13] = 0
+            else:
+                c0 = self.sm[a].c
+                r = self.sm[a].run(y) if n > 16 else self._step_many(self.sm[a], y)
+                yc, de = r['y_clean'], r['delta']
+                v = r['residual']                       # 0 where not active (warm-up)
+                I[10 + a] = np.rint(v * v * _RES2_SCALE)
+                if a == 0:                             # the three windows restart together
+                    I[13] = (c0 + np.arange(n)) >= self.sm[a].N
+                degree[a] = r['degree']
+                dyc = np.diff(np.concatenate(([st.yc], yc))).astype(float)
+                dde = np.diff(np.concatenate(([st.delta], de)))
+                base[a] = q * (dyc + dde) + frac[a]
+            st._yc_arr, st._de_arr = yc, de
+            st.yc, st.delta = int(yc[-1]), float(de[-1])
+        # epoch segments [a0, b): each ends at the first stamp >= next epoch boundary
+        segs = []
+        a0 = 0
+        nxt = self.next_epoch
+        while a0 < n:
+            k = int(np.searchsorted(t[a0:], nxt, side='left')) + a0
+            segs.append((a0, min(k, n - 1) + 1, k < n))
+            if k >= n:
+                break
+            nxt = _next_boundary(nxt, int(t[k]), self.epoch_ns)
+            a0 = k + 1
+        sums = np.add.reduceat(I, [sg[0] for sg in segs], axis=1).T
+        out = np.empty((3, n))
+        for (a0, b, closes), S in zip(segs, sums):
+            for a in range(3):
+                out[a, a0:b] = base[a, a0:b] - self.ax[a].comp * dt[a0:b]
+            self.acc += S
+            if closes:
+                self._close_epoch(int(t[b - 1]), b - 1, events, [d[b - 1] for d in degree])
+        out = np.ascontiguousarray(out.T)
+        self.t_last = int(t[-1])
+        return out
+
+    @staticmethod
+    def _step_many(sm, y):
+        res = [sm.step(int(v)) for v in y]
+        return {'delta': np.array([r[0] for r in res]), 'y_clean': np.array([r[1] for r in res], np.int64),
+                'degree': np.array([r[2] for r in res]), 'residual': np.array([r[3] for r in res])}
+
+    def _close_epoch(self, t_end: int, k: int, events, degree_k) -> None:
+        c = self.cfg
+        T = (t_end - self.t_epoch_start) * 1e-9
+        E = self.acc
+        self.acc = np.zeros(_NC, dtype=np.int64)
+        n = int(E[14])
+        for a in range(3):
+            self.ax[a].F_int += int(E[3 + a])
+        frac_sum = E[3:6] * _FRAC_Q
+        self.e_n = n
+        self.e_act = int(E[13])
+        self.e_res2 = E[10:13] / _RES2_SCALE
+        self.e_dth = self.q * E[0:3] + frac_sum
+        self.e_dv = E[6:9] * _DV_Q
+        omega = self.e_dth / T
+        dt_mean = T / n
+        dv_mean = self.e_dv / n
+        var = (float(E[9]) * _DV2_Q / n - float(dv_mean @ dv_mean)) / dt_mean ** 2
+        stationary = bool(np.linalg.norm(omega) < c['stat_max_rate']
+                          and np.sqrt(max(var, 0.0)) < c['stat_max_accel_std']
+                          and abs(np.linalg.norm(self.e_dv / T) - self.g) < c['stat_max_gravity_dev'])
+        use = stationary and self.epoch_clean
+        if c['attitude_source'] == 'self_alignment' and self.C_nb is None:
+            if use:
+                self._align[0] += T
+                self._align[1] = self._align[1] + self.e_dth
+                self._align[2] = self._align[2] + self.e_dv
+                if self._align[0] >= c['alignment_s']:
+                    Ta = self._align[0]
+                    self.C_nb = coarse_alignment(self._align[2] / Ta, self._align[1] / Ta, c['latitude'])
+            else:
+                self._align = [0.0, np.zeros(3), np.zeros(3)]
+        om_b = self.omega_axis_b
+        t_s = (t_end - self.t0) * 1e-9
+        updated = False
+        for a in range(3):
+            st, sm, f = self.ax[a], self.sm[a], self.df[a]
+            st.C += st.comp * T                        # compensation integral over this epoch
+            theta_c = self.q * (float(st._yc_arr[k]) + float(st._de_arr[k])) + st.F_int * _FRAC_Q - st.C
+            R = self._angle_variance(a, int(degree_k[a]))
+            st.comp += f.epoch(t_s, theta_c, use, float(om_b[a]), R)
+            updated = updated or f.last is not None
+        self.stationary = stationary
+        ev = DriftEpoch(t_end, np.array([f.drift for f in self.df]), np.array([f.sigma for f in self.df]),
+                        stationary, updated, om_b)
+        events.append(ev)
+        self.last_event = ev
+        self.n_epochs += 1
+        self.t_epoch_start = t_end
+        self.next_epoch = _next_boundary(self.next_epoch, t_end, self.epoch_ns)
+        self.epoch_clean = True
+
+    def _angle_variance(self, a: int, m: int) -> float:
+        """Variance of the smoothed angle at the epoch end (rad^2), from the epoch's one-step residuals.
+
+        Residual MSE / (1 + prediction gain) estimates the per-sample noise; times the window-end gain
+        ~(m+1)^2/N it is the smoothed-angle error. Raw quantization when the window is not warm.
+        """
+        floor = self.cfg['angle_noise_floor'] ** 2
+        n_act = self.e_act
+        if self.bypass or n_act < self.e_n // 2 or n_act < 32:
+            return self.q ** 2 / 12.0 + floor
+        w = self.sm[a].w
+        var_y = (self.e_res2[a] / n_act) / (1.0 + w.gain_pred[m])       # per-sample noise, counts^2
+        return self.q ** 2 * var_y * w.gain_end[m] + floor
+
+    # ---------------------------------------------------------------------------------------------
+    def smoothing_variance(self) -> np.ndarray:
+        """Variance (rad^2) of one corrected increment per axis, for the output covariance."""
+        out = np.empty(3)
+        for a, sm in enumerate(self.sm):
+            if self.bypass or not sm.warm or sm.E is None:
+                out[a] = self.q ** 2 / 6.0            # difference of two independent quantization errors
+            else:
+                m = sm.m_sel
+                var_y = sm.E[m] / (1.0 + sm.w.gain_pred[m])
+                out[a] = self.q ** 2 * var_y * self._inc_gain[m]
+        return out
+
+    def apply_external_drift(self, delta_drift_b) -> None:
+        """Integrated mode: compensate an extra drift (rad/s, per axis) from the next sample on.
+
+        The residual estimate of each channel's filter is reduced by the same amount, so the total
+        drift estimate is unchanged and the correction is applied once.
+        """
+        d = np.asarray(delta_drift_b, dtype=float).reshape(3)
+        for a in range(3):
+            self.ax[a].comp += float(d[a])
+            self.df[a].compensation += float(d[a])
+            self.df[a].x[1] -= float(d[a])
+
+    def status(self) -> dict:
+        """Diagnostics: degree, residual RMS, spikes, drift and sigma, stationary flag, rejections."""
+        q = self.q
+        return {
+            'degree': [s.m_sel for s in self.sm],
+            'residual_rms_rad': [q * float(np.sqrt(s.E[s.m_sel])) if s.E is not None else float('nan')
+                                 for s in self.sm],
+            'spikes': (self._spikes_prev + [s.n_spikes for s in self.sm]).tolist(),
+            'discordant_accepted': (self._accepted_prev + [s.n_accepted for s in self.sm]).tolist(),
+            'drift_rad_s': [f.drift for f in self.df],
+            'drift_sigma_rad_s': [f.sigma for f in self.df],
+            'compensation_rad_s': [s.comp for s in self.ax],
+            'stationary': self.stationary,
+            'attitude_known': self.C_nb is not None,
+            'attitude_source': self.cfg['attitude_source'],
+            'smoothing_bypass': self.bypass,
+            'rejected': dict(self.counts),
+            'resets': self.n_resets,
+            'gaps': self.n_gaps,
+            'samples': self.n_samples,
+            'epochs': self.n_epochs,
+        }

@@ -1,0 +1,219 @@
+"""PrimaryProcessor: chunking invariance, bad input, drift estimation against the physical limit,
+angular-error reduction, rotation preservation, bypass, self-alignment, parameters."""
+import numpy as np
+import pytest
+
+from limu_damping.core import earth
+from limu_damping.core.primary import PrimaryProcessor, bench_C_nb
+from limu_damping.params.primary import PRIMARY_SPECS, default_core_config, to_core
+from limu_damping.params.spec import ParameterError, load_yaml_params, resolve, config_dir
+
+DEG_H = np.pi / 180 / 3600
+ARCSEC = np.pi / 180 / 3600
+LAT = np.radians(55.75)
+PULSE = 3.3 * ARCSEC
+ARW = 0.003 * np.pi / 180 / 60
+
+
+def synthetic_imu(seed, dur_s, drift_deg_h=(0.3, -0.2, 0.4), heading=0.3, turns=(), spikes=0, rate=1000):
+    """Bench IMU: Earth rate + constant drift + ARW, accumulated-angle quantization (random dither),
+    VRW on the accelerometers; optional smooth 90 deg turns about body z and readout glitches.
+
+    Returns t_ns, dtheta_b, dv_b, the true rotation angle per axis (cumulative) and the drift (rad/s).
+    """
+    rng = np.random.default_rng(seed)
+    n = int(dur_s * rate)
+    dt = 1.0 / rate
+    t_ns = np.arange(1, n + 1, dtype=np.int64) * int(1e9 / rate)
+    t = t_ns * 1e-9
+    C = bench_C_nb(heading, 0.0, 0.0)
+    w_b = C.T @ earth.omega_ie_n(LAT)
+    drift = np.array(drift_deg_h) * DEG_H
+    true = np.outer(t, w_b)
+    for t0 in turns:                                   # turntable about body z (ignores Earth-rate change)
+        u = np.clip((t - t0) / 4.0, 0.0, 1.0)
+        true[:, 2] += (np.pi / 2) * (u - np.sin(2 * np.pi * u) / (2 * np.pi))
+    theta = true + np.outer(t, drift) + np.cumsum(ARW * np.sqrt(dt) * rng.standard_normal((n, 3)), axis=0)
+    th_q = PULSE * np.floor(theta / PULSE + rng.random((n, 3)))
+    if spikes:
+        idx = rng.choice(np.arange(20_000, n - 10), spikes, replace=False)
+        ax = rng.integers(0, 3, spikes)
+        th_q[idx, ax] += PULSE * rng.choice([-1, 1], spikes) * rng.integers(40, 300, spikes)
+    dth = np.diff(np.vstack((np.zeros(3), th_q)), axis=0)
+    f_b = C.T @ np.array([0.0, 0.0, earth.gravity_magnitude(LAT, 0.0)])
+    dv = f_b * dt + 20e-6 * 9.80665 * np.sqrt(dt) * rng.standard_normal((n, 3))
+    return t_ns, dth, dv, true, drift
+
+
+def _cfg(**kw):
+    base = dict(bench_heading_deg=float(np.degrees(0.3)))
+    base.update(kw)
+    return default_core_config(**base)
+
+
+def _feed(proc, t, dth, dv, pattern, seed=0):
+    """Feed in chunks: 'one' = one call, else random mix of single samples and chunks."""
+    if pattern == 'one':
+        o = proc.process(t, dth, dv)
+        return o.t_ns, o.dtheta_b, o.drift_events
+    rng = np.random.default_rng(seed)
+    ts, ths, evs = [], [], []
+    j = 0
+    while j < t.size:
+        L = 1 if rng.random() < 0.5 else int(rng.integers(2, 9000))
+        if L == 1:
+            for _ in range(int(rng.integers(1, 400))):
+                if j >= t.size:
+                    break
+                o = proc.process(t[j:j + 1], dth[j:j + 1], dv[j:j + 1])
+                ts.append(o.t_ns), ths.append(o.dtheta_b), evs.extend(o.drift_events)
+                j += 1
+            continue
+        o = proc.process(t[j:j + L], dth[j:j + L], dv[j:j + L])
+        ts.append(o.t_ns), ths.append(o.dtheta_b), evs.extend(o.drift_events)
+        j += L
+    return np.concatenate(ts), np.vstack(ths), evs
+
+
+def _corrupt(t, dth, dv):
+    """NaN/Inf rows, duplicates, a step back, zero dt, a gap and a looped-bag time jump."""
+    t, dth, dv = t.copy(), dth.copy(), dv.copy()
+    dth[5000, 1] = np.nan
+    dv[6000, 2] = np.inf
+    t = np.insert(t, 7000, t[6999])                    # duplicate stamp (zero dt)
+    dth = np.insert(dth, 7000, dth[6999], axis=0)
+    dv = np.insert(dv, 7000, dv[6999], axis=0)
+    t = np.insert(t, 8000, t[7990])                    # 10 ms out of order (negative dt)
+    dth = np.insert(dth, 8000, dth[7990], axis=0)
+    dv = np.insert(dv, 8000, dv[7990], axis=0)
+    keep = np.ones(t.size, bool)
+    keep[20_000:20_300] = False                        # a 0.3 s gap
+    t, dth, dv = t[keep], dth[keep], dv[keep]
+    t = np.concatenate((t[:40_000], t[40_000:] - (t[40_000] - t[0])))      # looped bag: jump back
+    return t, dth, dv
+
+
+@pytest.fixture(scope='module')
+def corrupted():
+    t, dth, dv, _, _ = synthetic_imu(1, 60.0, spikes=6)
+    return _corrupt(t, dth, dv)
+
+
+def test_identical_numbers_for_any_chunking(corrupted):
+    t, dth, dv = corrupted
+    ref = _feed(PrimaryProcessor(_cfg()), t, dth, dv, 'one')
+    got = _feed(PrimaryProcessor(_cfg()), t, dth, dv, 'mixed', seed=4)
+    assert np.array_equal(ref[0], got[0])
+    assert np.array_equal(ref[1], got[1])
+    assert len(ref[2]) == len(got[2]) > 20
+    for a, b in zip(ref[2], got[2]):
+        assert a.t_ns == b.t_ns and np.array_equal(a.drift_b, b.drift_b) and a.stationary == b.stationary
+
+
+def test_bad_input_counted_and_never_nan(corrupted):
+    t, dth, dv = corrupted
+    proc = PrimaryProcessor(_cfg())
+    o = proc.process(t, dth, dv)
+    st = proc.status()
+    assert st['rejected'] == {'nonfinite': 2, 'duplicate': 1, 'out_of_order': 1}
+    assert st['gaps'] == 1 and st['resets'] == 1
+    assert o.n_rejected == 4 and o.t_ns.size == t.size - 4
+    assert np.all(np.isfinite(o.dtheta_b)) and np.all(np.isfinite(o.dv_b))
+    assert np.all(np.diff(o.t_ns[:39_990]) > 0)
+    assert sum(st['spikes']) >= 5                                 # glitches found before and after the reset
+    # dv is passed through unchanged
+    ok = np.isfinite(dth).all(1) & np.isfinite(dv).all(1)
+    assert np.array_equal(o.dv_b[:100], dv[ok][:100])
+
+
+def test_static_drift_estimate_near_limit_and_angle_error_reduced():
+    errs, ratios = [], []
+    for seed in range(3):
+        drift_deg_h = (0.1 + 0.2 * seed, -0.3, 0.5 - 0.2 * seed)
+        t, dth, dv, true, drift = synthetic_imu(10 + seed, 600.0, drift_deg_h)
+        proc = PrimaryProcessor(_cfg())
+        o = proc.process(t, dth, dv)
+        ev = o.drift_events[-1]
+        assert ev.stationary and ev.updated
+        errs.extend((ev.drift_b - drift) / (ARW / np.sqrt(600.0)))
+        raw_err = np.abs(dth.sum(0) - true[-1])
+        cor_err = np.abs(o.dtheta_b.sum(0) - true[-1])
+        ratios.extend(raw_err / cor_err)
+        sig = ev.sigma_b / (ARW / np.sqrt(600.0))
+        assert np.all((sig > 0.9) & (sig < 1.35))               # reported sigma close to the limit
+    # 9 draws of (error / sigma_opt): RMS inside [0.4, 1.8] has > 99 % probability for a filter at
+    # the limit, and would fail for one 2x worse
+    rms = np.sqrt(np.mean(np.square(errs)))
+    assert 0.4 < rms < 1.8
+    assert min(ratios) > 10.0                                   # the paper's order of magnitude
+
+
+def test_rotation_preserved_through_turns_spikes_and_degree_switches():
+    t, dth, dv, true, drift = synthetic_imu(3, 120.0, turns=(30.0, 60.0, 61.5), spikes=8)
+    proc = PrimaryProcessor(_cfg(K_omega=0.0))
+    o = proc.process(t, dth, dv)
+    # the same seed without glitches: identical draws up to the glitches, i.e. the glitch-free readout
+    clean = np.cumsum(synthetic_imu(3, 120.0, turns=(30.0, 60.0, 61.5), spikes=0)[1], 0)
+    d = np.cumsum(o.dtheta_b, 0) - clean
+    assert np.max(np.abs(d)) < 10 * PULSE                       # bounded by the smoothing error ...
+    assert np.max(np.abs(d[-1])) < 3 * PULSE                    # ... and not accumulating
+    assert sum(proc.status()['spikes']) >= 8                    # every glitch replaced
+    assert sum(proc.status()['discordant_accepted']) == 0
+    # the smoothed angle follows the turns (degree adaptation): error against the truth + drift
+    err_turn = np.cumsum(o.dtheta_b[:, 2]) - true[:, 2] - drift[2] * t * 1e-9
+    assert np.max(np.abs(err_turn[29_000:70_000])) < 10 * PULSE
+    assert np.all(np.isfinite(o.dtheta_b))
+
+
+def test_bypass_outputs_raw_minus_compensation():
+    t, dth, dv, _, _ = synthetic_imu(5, 20.0)
+    p = PrimaryProcessor(_cfg(smoothing_bypass=True, K_omega=0.0))
+    o = p.process(t, dth, dv)
+    assert np.array_equal(o.dtheta_b, dth)
+
+
+def test_smoothing_variance_matches_output_scatter():
+    t, dth, dv, _, _ = synthetic_imu(6, 60.0, drift_deg_h=(0, 0, 0))
+    p = PrimaryProcessor(_cfg(K_omega=0.0, degree_min=1, degree_max=1))
+    o = p.process(t, dth, dv)
+    x = o.dtheta_b[5000:]
+    emp = np.var(x - x.mean(0), axis=0)
+    pred = p.smoothing_variance()
+    assert np.all(pred / emp > 0.6) and np.all(pred / emp < 1.6)
+    raw = np.var(dth[5000:], axis=0)
+    assert np.all(emp < raw / 20)                                 # quantization noise strongly reduced
+
+
+def test_self_alignment_vertical_drift():
+    t, dth, dv, true, drift = synthetic_imu(8, 400.0)
+    p = PrimaryProcessor(_cfg(attitude_source='self_alignment', alignment_s=60.0))
+    o = p.process(t, dth, dv)
+    ev = o.drift_events[-1]
+    assert p.status()['attitude_known']
+    # the vertical axis is observable: Omega_z = Omega sin(lat) needs only levelling
+    assert abs(ev.drift_b[2] - drift[2]) < 4 * ev.sigma_b[2]
+    # horizontal drift is absorbed into the gyrocompass heading (documented limitation)
+    assert np.all(np.isfinite(ev.drift_b))
+
+
+def test_stationarity_detected_not_assumed():
+    t, dth, dv, _, _ = synthetic_imu(9, 120.0, turns=(40.0,))
+    p = PrimaryProcessor(_cfg())
+    evs = p.process(t, dth, dv).drift_events
+    flags = np.array([e.stationary for e in evs])
+    times = np.array([e.t_ns for e in evs]) * 1e-9
+    assert not flags[(times > 40.5) & (times < 44.5)].any()
+    assert flags[(times < 39) | (times > 47)].all()
+
+
+def test_parameters_yaml_and_validation():
+    path = config_dir() / 'primary.yaml'
+    vals = load_yaml_params(path, 'primary_processing')
+    names = {s.name for s in PRIMARY_SPECS}
+    assert set(vals) == names                                     # every parameter, nothing else
+    cfg = to_core(resolve(PRIMARY_SPECS, vals))
+    assert cfg['angle_quantum'] == pytest.approx(3.3 * ARCSEC)
+    with pytest.raises(ParameterError):
+        default_core_config(degree_min=3, degree_max=2)
+    with pytest.raises(ParameterError):
+        default_core_config(K_omega=1.5)
