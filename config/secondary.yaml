@@ -80,6 +80,12 @@ secondary_processing:
     use_gps_velocity: true
     # GPS antenna position in the body frame (FLU), m (any list)
     gps_lever_arm_b_m: [0.0, 0.0, 0.0]
+    # Correlation time of the GPS position error carried as 3 extra filter states (0 = treat the fix noise as white), s ([0.0, inf])
+    gps_pos_gm_tau_s: 60.0
+    # Correlated GPS position error sigma, horizontal, m ([0.0, inf])
+    gps_pos_gm_sigma_h_m: 1.77
+    # Correlated GPS position error sigma, vertical, m ([0.0, inf])
+    gps_pos_gm_sigma_v_m: 2.83
     # Accelerometer velocity random walk, ug/sqrt(Hz) ([0.0, inf])
     accel_vrw_ug_per_sqrt_hz: 20.0
     # Gyro angle random walk, deg/sqrt(h) ([0.0, inf])

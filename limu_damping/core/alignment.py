@@ -116,7 +116,13 @@ class StationaryAligner:
 
     @property
     def duration_s(self) -> float:
+        """Time in complete windows (what :meth:`result` uses), s."""
         return self._t
+
+    @property
+    def accumulated_s(self) -> float:
+        """Time of every sample added, including an incomplete last window, s."""
+        return self._t + self._win_t
 
     def add(self, dtheta_b, dv_b, dt) -> None:
         """Accumulate samples (arrays (n, 3) or one sample (3,); ``dt`` scalar or (n,))."""

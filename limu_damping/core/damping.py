@@ -132,6 +132,18 @@ class Damping:
         u : ndarray (15,)
             Correction to subtract from the propagated SINS state, ``(Phi - Lambda) x_{i-1/i-1}``.
         """
+        n = x.size
+        if n > N_STATES:
+            # extra states (GPS error) are not navigation errors: never fed back (open loop)
+            lam = Phi.copy()
+            lam[:N_STATES, :N_STATES] = self.lambda_matrix(Phi[:N_STATES, :N_STATES], T)
+            lam[:N_STATES, N_STATES:] = 0.0
+            lam[N_STATES:, :N_STATES] = 0.0
+            self._x_prev = x[:N_STATES].copy()
+            self._p_prev = np.zeros(N_STATES) if P_diag is None else \
+                np.asarray(P_diag, float)[:N_STATES].copy()
+            self._phi_d = np.diag(Phi)[:N_STATES].copy()
+            return lam @ x, (Phi - lam) @ x
         lam = self.lambda_matrix(Phi, T)
         self._x_prev = x.copy()
         self._p_prev = np.zeros(N_STATES) if P_diag is None else np.asarray(P_diag, float).copy()
@@ -153,7 +165,8 @@ class Damping:
         if self.mode != 'adaptive' or flagged:
             return
         X = self._x_prev
-        p = np.maximum(np.asarray(P_post_diag, float), 1e-300)
+        x_post = np.asarray(x_post, float)[:N_STATES]
+        p = np.maximum(np.asarray(P_post_diag, float)[:N_STATES], 1e-300)
         use = np.abs(X) >= 2.0 * np.sqrt(np.maximum(self._p_prev, 0.0))
         use &= np.abs(X) > 0.0
         if not use.any():

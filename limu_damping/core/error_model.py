@@ -36,11 +36,12 @@ from scipy.linalg import expm
 
 from limu_damping.core import earth
 
-__all__ = ['N_STATES', 'POS', 'VEL', 'ATT', 'BA', 'BG', 'NoiseModel', 'system_matrices',
-           'discretize', 'position_error_enu', 'lla_add_enu']
+__all__ = ['N_STATES', 'POS', 'VEL', 'ATT', 'BA', 'BG', 'GPS', 'NoiseModel', 'system_matrices',
+           'augment_gps', 'discretize', 'position_error_enu', 'lla_add_enu']
 
 N_STATES = 15
 POS, VEL, ATT, BA, BG = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15))
+GPS = slice(15, 18)     # optional GPS position Gauss-Markov error states (see augment_gps)
 
 
 @dataclass
@@ -154,6 +155,38 @@ def system_matrices(lla, vel_n, C_nb, f_n, noise: NoiseModel):
     G[BA, 6:9] = np.eye(3)
     G[BG, 9:12] = np.eye(3)
     return F, G
+
+
+def augment_gps(F, G, qc, tau_s: float, sigma_enu):
+    """Append 3 first-order Gauss-Markov GPS position error states (ENU, m) to the model.
+
+    GPS position noise is partly time-correlated (multipath, atmosphere: tens of seconds); a filter
+    that takes it as white averages it away and becomes over-confident. With these states
+    ``z = r_nav - r_gps = dr - e_gps + white`` and the white part alone goes into R.
+
+    Parameters
+    ----------
+    F, G, qc : the 15-state model from :func:`system_matrices` and ``NoiseModel.qc()``.
+    tau_s : float
+        Correlation time, s (> 0).
+    sigma_enu : array_like (3,)
+        Stationary sigma per ENU axis, m.
+
+    Returns
+    -------
+    F (18, 18), G (18, 15), qc (15,)
+    """
+    if not tau_s > 0.0:
+        raise ValueError('GPS Gauss-Markov tau must be > 0')
+    n, p = F.shape[0], G.shape[1]
+    Fa = np.zeros((n + 3, n + 3))
+    Fa[:n, :n] = F
+    Fa[n:, n:] = -np.eye(3) / tau_s
+    Ga = np.zeros((n + 3, p + 3))
+    Ga[:n, :p] = G
+    Ga[n:, p:] = np.eye(3)
+    qa = np.concatenate([np.asarray(qc, float), 2.0 * np.asarray(sigma_enu, float) ** 2 / tau_s])
+    return Fa, Ga, qa
 
 
 def discretize(F, G, qc, T: float):

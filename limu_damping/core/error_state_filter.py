@@ -10,7 +10,8 @@ re-acquisition after a run of rejections).
 GPS observations with an antenna lever arm ``l_b`` (body, m):
 
 * position: ``z = r_ant(computed) - r_gps`` in ENU metres; ``r_ant = r + C_nb l_b`` so
-  ``H = [I, 0, [C_nb l_b x], 0, 0]`` (``C_hat l = (I - [psi x]) C l``);
+  ``H = [I, 0, [C_nb l_b x], 0, 0]`` (``C_hat l = (I - [psi x]) C l``), with ``-I`` on the optional
+  GPS Gauss-Markov error states (18-state filter, :func:`limu_damping.core.error_model.augment_gps`);
 * velocity: ``z = v_ant(computed) - v_gps``; ``v_ant = v + C_nb (omega_ib_b x l_b)`` so
   ``H = [0, I, [C_nb (omega x l) x], 0, -C_nb [l x]]`` (the gyro error enters the lever-arm rate).
 
@@ -23,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from limu_damping.core import earth
-from limu_damping.core.error_model import ATT, BG, N_STATES, POS, VEL, position_error_enu
+from limu_damping.core.error_model import ATT, BG, GPS, N_STATES, POS, VEL, position_error_enu
 from limu_damping.core.robust_update import Covariance, RobustScheme, update_vector
 
 __all__ = ['ErrorStateFilter', 'MeasurementReport']
@@ -85,16 +86,19 @@ class ErrorStateFilter:
     def __init__(self, P0, form: str = 'joseph', robust: dict | None = None, lever_arm_b=(0, 0, 0)):
         P0 = np.asarray(P0, float)
         P0 = np.diag(P0) if P0.ndim == 1 else P0
-        if P0.shape != (N_STATES, N_STATES):
-            raise ValueError(f'P0 must be ({N_STATES},) or ({N_STATES}, {N_STATES})')
-        self.x = np.zeros(N_STATES)
+        if P0.shape not in ((N_STATES, N_STATES), (N_STATES + 3, N_STATES + 3)):
+            raise ValueError(f'P0 must be ({N_STATES},) or ({N_STATES}, {N_STATES}) (or 18 with the '
+                             'GPS error states)')
+        self.n = P0.shape[0]
+        self.x = np.zeros(self.n)
         self.cov = Covariance(P0, form=form)
         robust = dict(robust or {})
         self.rob_pos = [RobustScheme(**robust) for _ in range(3)]
         self.rob_vel = [RobustScheme(**robust) for _ in range(3)]
         self.lever_arm_b = np.asarray(lever_arm_b, float)
         self.counts = {'pos_updates': 0, 'vel_updates': 0, 'pos_invalid': 0, 'vel_invalid': 0,
-                       'pos_rejected': 0, 'vel_rejected': 0, 'reacquisitions': 0}
+                       'pos_rejected': 0, 'vel_rejected': 0, 'pos_outliers': 0, 'vel_outliers': 0,
+                       'reacquisitions': 0}
         self._nis_sum = {'pos': 0.0, 'vel': 0.0}
 
     @property
@@ -130,9 +134,11 @@ class ErrorStateFilter:
             return MeasurementReport('pos', False)
         arm_n = C_nb @ self.lever_arm_b
         z = position_error_enu(lla_nav, lla_gps) + arm_n
-        H = np.zeros((3, N_STATES))
+        H = np.zeros((3, self.n))
         H[:, POS] = np.eye(3)
         H[:, ATT] = earth.skew(arm_n)
+        if self.n > N_STATES:
+            H[:, GPS] = -np.eye(3)          # z = dr - e_gps: the correlated GPS error is a state
         return self._update('pos', H, z, sigma ** 2, self.rob_pos)
 
     def update_velocity(self, vel_nav, C_nb, omega_ib_b, vel_gps, sigma, status: int = 0
@@ -146,7 +152,7 @@ class ErrorStateFilter:
             return MeasurementReport('vel', False)
         arm_rate_n = C_nb @ np.cross(omega_ib_b, self.lever_arm_b)
         z = np.asarray(vel_nav, float) + arm_rate_n - vel_gps
-        H = np.zeros((3, N_STATES))
+        H = np.zeros((3, self.n))
         H[:, VEL] = np.eye(3)
         H[:, ATT] = earth.skew(arm_rate_n)
         H[:, BG] = -C_nb @ earth.skew(self.lever_arm_b)
@@ -167,6 +173,7 @@ class ErrorStateFilter:
                                 any(u.reacquired for u in res), nis)
         self.counts[f'{kind}_updates'] += 1
         self.counts[f'{kind}_rejected'] += int(rep.rejected.any())
+        self.counts[f'{kind}_outliers'] += int(rep.outlier.any())
         self.counts['reacquisitions'] += int(rep.reacquired)
         self._nis_sum[kind] += nis if np.isfinite(nis) else 0.0
         return rep

@@ -78,6 +78,10 @@ SECONDARY_SPECS = [
     _P('covariance_form', 'joseph', 'Covariance representation', choices=('joseph', 'ud')),
     _P('use_gps_velocity', True, 'Use /gps/vel as well as /gps/fix'),
     _P('gps_lever_arm_b_m', [0.0, 0.0, 0.0], 'GPS antenna position in the body frame (FLU), m'),
+    _P('gps_pos_gm_tau_s', 60.0, 'Correlation time of the GPS position error carried as 3 extra filter '
+       'states (0 = treat the fix noise as white), s', low=0.0),
+    _P('gps_pos_gm_sigma_h_m', 1.77, 'Correlated GPS position error sigma, horizontal, m', low=0.0),
+    _P('gps_pos_gm_sigma_v_m', 2.83, 'Correlated GPS position error sigma, vertical, m', low=0.0),
     # sensor noise model of the filter
     _P('accel_vrw_ug_per_sqrt_hz', 20.0, 'Accelerometer velocity random walk, ug/sqrt(Hz)', low=0.0),
     _P('gyro_arw_deg_per_sqrt_h', 0.003, 'Gyro angle random walk, deg/sqrt(h)', low=0.0),
@@ -148,6 +152,8 @@ def to_core(values: Mapping[str, Any]) -> dict[str, Any]:
                    'inflate_factor': v['reacquire_inflate'], 'mad_window': v['mad_window']},
         'covariance_form': v['covariance_form'], 'use_gps_velocity': v['use_gps_velocity'],
         'lever_arm_b': list(v['gps_lever_arm_b_m']),
+        'gps_gm_tau_s': v['gps_pos_gm_tau_s'],
+        'gps_gm_sigma_enu_m': [v['gps_pos_gm_sigma_h_m']] * 2 + [v['gps_pos_gm_sigma_v_m']],
         'noise': {'accel_vrw': v['accel_vrw_ug_per_sqrt_hz'] * UG,
                   'gyro_arw': v['gyro_arw_deg_per_sqrt_h'] * DEG_PER_SQRT_H,
                   'accel_bias_sigma': v['accel_bias_gm_sigma_ug'] * UG,

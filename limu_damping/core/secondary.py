@@ -1,0 +1,566 @@
+"""SecondaryProcessor: SINS + robust error-state filter + closed-loop damping + integrated feedback.
+
+Data flow (all times int64 ns of the IMU/GPS stamps; an IMU sample covers (t_{k-1}, t_k])::
+
+    add_gps_fix / add_gps_vel  -> time-ordered queues
+    add_imu(t_ns, dtheta_b, dv_b)
+        -> stationary alignment (or the initial state from parameters)
+        -> bias compensation (what the primary did not already apply, see "Integrated processing")
+        -> Strapdown (two-speed, K samples per major update)
+        -> at each filter epoch (every ``filter_period_s`` and at every GPS stamp, on a major
+           boundary): covariance predict, damping (Y -= (Phi - Lambda) x, x = Lambda x), the GPS
+           updates whose stamp has been reached (SINS extrapolated back to the stamp), adaptation
+        -> outputs at ``output_period_s``: nav solution corrected by the current estimate,
+           ``Y - x(t)`` with ``x(t) = x + (t - t_i) F x`` between epochs
+
+The IMU is processed up to ``imu_lag_s`` behind the newest IMU stamp so that GPS messages that arrive
+late (live nodes) are still applied at their own stamp in time order; batch callers add the GPS first
+(or use lag 0). A GPS stamp older than the processed IMU is applied at the current epoch with the SINS
+extrapolated back by the velocity (counted as ``gps_late``).
+
+Integrated processing (``coupling``)
+------------------------------------
+``loose``: the gyro-drift / accelerometer-bias estimates ``b_hat`` are subtracted inside the SINS.
+``tight``: ``b_hat`` is also sent to the primary level, which compensates at the sensor level. The
+exchange is *cumulative and idempotent*: a :class:`FeedbackRequest` carries the total ``b_hat``
+(not an increment), a sequence number and ``t_apply_ns`` (a stamp ahead of the processed IMU). The
+primary applies the newest request it has from its first sample with stamp ``>= t_apply_ns`` and
+echoes ``(seq, t_from_ns, applied totals)`` (:meth:`add_primary_echo`). For every sample the SINS
+subtracts ``b_hat - b_applied_by_primary(t)``, so a correction is never applied twice and never lost
+whatever the latency: samples with stamps ``>= t_apply_ns`` of an un-echoed request are held until the
+echo (or ``feedback_timeout_s`` of IMU data, after which the old value is assumed); an echo that still
+arrives for samples already processed is reconciled by correcting the SINS attitude/velocity by the
+rotation/velocity the primary removed in addition (``late_echo_fixups``). After a restart of either side
+the echo (the primary re-echoes its state periodically) re-establishes ``b_applied``.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from limu_damping.core import earth
+from limu_damping.core.alignment import StationaryAligner, attitude_from_euler
+from limu_damping.core.damping import Damping
+from limu_damping.core.error_model import (ATT, BA, BG, N_STATES, POS, VEL, NoiseModel,
+                                           augment_gps, discretize, lla_add_enu, system_matrices)
+from limu_damping.core.error_state_filter import ErrorStateFilter
+from limu_damping.core.mechanization import Strapdown
+
+__all__ = ['SecondaryProcessor', 'FeedbackRequest', 'NavOutputs', 'DEFAULT_CONFIG']
+
+DEFAULT_CONFIG = {
+    'minor_per_major': 10, 'filter_period_s': 1.0, 'output_period_s': 0.1, 'imu_lag_s': 0.0,
+    'nominal_dt_s': 1e-3, 'max_gap_s': 0.05,
+    'damping_mode': 'full', 'lambdas': [0.5, 0.5, 0.5, 0.9, 0.9], 'lambda_min': 0.0,
+    'lambda_max': 1.0, 'adapt_s0': 0.1, 'adapt_m': 1e-3, 'adapt_mean_reversion': 0.0,
+    'robust': {'kind': 'huber', 'c': 1.345, 'hampel': (2.0, 4.0, 8.0), 'chi2_gate': 9.0,
+               'max_rejections': 5, 'inflate_factor': 100.0, 'mad_window': 0},
+    'covariance_form': 'joseph', 'use_gps_velocity': True, 'lever_arm_b': [0.0, 0.0, 0.0],
+    'gps_gm_tau_s': 60.0, 'gps_gm_sigma_enu_m': [1.77, 1.77, 2.83],
+    'noise': {},
+    'alignment': 'stationary', 'alignment_duration_s': 60.0,
+    'initial_lla': [np.radians(earth.DEFAULT_LAT_DEG), np.radians(earth.DEFAULT_LON_DEG), 150.0],
+    'initial_rpy': [0.0, 0.0, 0.0], 'initial_vel_n': [0.0, 0.0, 0.0],
+    'sigma_pos_m': 5.0, 'sigma_vel_mps': 0.1, 'sigma_tilt_rad': np.radians(0.05),
+    'sigma_heading_rad': np.radians(5.0), 'sigma_accel_bias': 100e-6 * 9.80665,
+    'sigma_gyro_bias': np.radians(0.5) / 3600.0,
+    'coupling': 'loose', 'feedback_period_s': 10.0, 'feedback_latency_s': 0.2,
+    'feedback_timeout_s': 2.0,
+}
+
+
+@dataclass
+class FeedbackRequest:
+    """Cumulative sensor-error feedback to the primary level (tight coupling)."""
+
+    seq: int
+    t_apply_ns: int
+    gyro_drift_b: np.ndarray
+    accel_bias_b: np.ndarray
+
+
+@dataclass
+class NavOutputs:
+    """Navigation solutions at the output rate (corrected by the current error estimate)."""
+
+    t_ns: np.ndarray
+    lla: np.ndarray
+    vel_n: np.ndarray
+    quat_nb: np.ndarray
+    sigma: np.ndarray            # (m, 15) one-sigma of the 15 error states
+    gyro_bias_b: np.ndarray      # total estimate of the stream's gyro drift, rad/s
+    accel_bias_b: np.ndarray     # m/s^2
+    P: np.ndarray | None = None  # full covariance at the last output
+
+
+class SecondaryProcessor:
+    """The secondary-processing loop (module docstring). ``cfg`` keys: :data:`DEFAULT_CONFIG`."""
+
+    def __init__(self, cfg: dict | None = None):
+        c = dict(DEFAULT_CONFIG)
+        c.update(cfg or {})
+        c['robust'] = {**DEFAULT_CONFIG['robust'], **(cfg or {}).get('robust', {})}
+        if c['alignment'] not in ('stationary', 'parameters'):
+            raise ValueError(f"alignment {c['alignment']!r} is not 'stationary' or 'parameters'")
+        if c['coupling'] not in ('loose', 'tight'):
+            raise ValueError(f"coupling {c['coupling']!r} is not 'loose' or 'tight'")
+        self.cfg = c
+        self.noise = NoiseModel(**c['noise'])
+        self.damping = Damping(c['damping_mode'], c['lambdas'], t_ref_s=c['filter_period_s'],
+                               lambda_min=c['lambda_min'], lambda_max=c['lambda_max'],
+                               s0=c['adapt_s0'], m_process=c['adapt_m'],
+                               mean_reversion=c['adapt_mean_reversion'])
+        self.k = int(c['minor_per_major'])
+        self._epoch_ns = int(round(c['filter_period_s'] * 1e9))
+        self._out_ns = int(round(c['output_period_s'] * 1e9))
+        self._lag_ns = int(round(c['imu_lag_s'] * 1e9))
+        self.counts = {'imu': 0, 'imu_dropped_bad_dt': 0, 'imu_nonfinite': 0, 'imu_gaps': 0,
+                       'resets': 0, 'epochs': 0, 'gps_late': 0, 'gps_stale_dropped': 0,
+                       'late_echo_fixups': 0, 'feedback_timeouts': 0}
+        self._gps_pos: deque = deque()
+        self._gps_vel: deque = deque()
+        self._feedback_seq = 0
+        self._pending_request: FeedbackRequest | None = None
+        self._echo = [(-(2 ** 62), 0, np.zeros(3), np.zeros(3))]   # (t_from_ns, seq, b_g, b_a)
+        self._echo_seen = c['coupling'] == 'loose'
+        self._reset_nav()
+
+    # -- state ----------------------------------------------------------------------------------
+    def _reset_nav(self) -> None:
+        c = self.cfg
+        self.sd: Strapdown | None = None
+        self.kf: ErrorStateFilter | None = None
+        self.b_g = np.zeros(3)          # total gyro-drift estimate applied (SINS + primary), rad/s
+        self.b_a = np.zeros(3)
+        self._t_last_ns: int | None = None
+        self._last_in: int | None = None
+        self._stage: list = []
+        self._in_t = np.zeros(0, np.int64)
+        self._in_th = np.zeros((0, 3))
+        self._in_dv = np.zeros((0, 3))
+        self._aligner = StationaryAligner(c['initial_lla'][0], c['initial_lla'][2],
+                                          accel_bias_sigma=self.noise.accel_bias_sigma * 5,
+                                          gyro_bias_sigma=c['sigma_gyro_bias'],
+                                          accel_vrw=self.noise.accel_vrw, gyro_arw=self.noise.gyro_arw)
+        self.alignment = {'state': 'aligning' if c['alignment'] == 'stationary' else 'parameters'}
+        self._align_gps: list = []
+        self._outs: list = []
+        self._lam_trace: list = []
+        self._innov: list = []
+        self._next_out_ns = None
+        n = N_STATES + (3 if self.cfg['gps_gm_tau_s'] > 0.0 else 0)
+        self._F = np.zeros((n, n))
+        self._t_epoch_ns = None
+
+    def _start_nav(self, t_ns: int, lla, vel_n, quat_nb, sig_tilt, sig_head, sig_pos) -> None:
+        c = self.cfg
+        self.sd = Strapdown(lla, vel_n, quat_nb, self.k)
+        P0 = np.concatenate([np.full(2, sig_pos) ** 2, [max(sig_pos, c['sigma_pos_m']) ** 2],
+                             np.full(3, c['sigma_vel_mps'] ** 2),
+                             [sig_tilt ** 2, sig_tilt ** 2, sig_head ** 2],
+                             np.full(3, c['sigma_accel_bias'] ** 2),
+                             np.full(3, c['sigma_gyro_bias'] ** 2)])
+        self._gps_states = c['gps_gm_tau_s'] > 0.0
+        if self._gps_states:
+            self._gps_gm_sigma = np.asarray(c['gps_gm_sigma_enu_m'], float)
+            P0 = np.concatenate([P0, self._gps_gm_sigma ** 2])
+        self.kf = ErrorStateFilter(P0, c['covariance_form'], c['robust'], c['lever_arm_b'])
+        self._t_epoch_ns = int(t_ns)
+        self._t_major_ns = int(t_ns)
+        self._epoch_state = (self.sd.lla, self.sd.vel_n)
+        self._next_out_ns = int(t_ns)
+
+    # -- inputs -----------------------------------------------------------------------------------
+    def add_gps_fix(self, t_ns, lla, sigma_enu, status=0) -> None:
+        """Queue GPS fixes: ``t_ns`` (m,), ``lla`` (m, 3) rad/m, ``sigma_enu`` (m, 3) m, ``status`` (m,)."""
+        t_ns = np.atleast_1d(np.asarray(t_ns, np.int64))
+        lla = np.asarray(lla, float).reshape(-1, 3)
+        sig = np.broadcast_to(np.asarray(sigma_enu, float), (t_ns.size, 3)) if np.ndim(sigma_enu) < 2 \
+            else np.asarray(sigma_enu, float).reshape(-1, 3)
+        status = np.broadcast_to(np.asarray(status, int), t_ns.shape)
+        for i in range(t_ns.size):
+            self._gps_pos.append((int(t_ns[i]), lla[i].copy(), sig[i].copy(), int(status[i])))
+        self._gps_pos = deque(sorted(self._gps_pos, key=lambda e: e[0]))
+        self._pump()
+
+    def add_gps_vel(self, t_ns, vel_n, sigma) -> None:
+        """Queue GPS velocities: ``t_ns`` (m,), ``vel_n`` (m, 3) ENU m/s, ``sigma`` (m, 3) or scalar."""
+        if not self.cfg['use_gps_velocity']:
+            return
+        t_ns = np.atleast_1d(np.asarray(t_ns, np.int64))
+        vel = np.asarray(vel_n, float).reshape(-1, 3)
+        sig = np.broadcast_to(np.asarray(sigma, float), (t_ns.size, 3)) if np.ndim(sigma) < 2 \
+            else np.asarray(sigma, float).reshape(-1, 3)
+        for i in range(t_ns.size):
+            self._gps_vel.append((int(t_ns[i]), vel[i].copy(), sig[i].copy(), 0))
+        self._gps_vel = deque(sorted(self._gps_vel, key=lambda e: e[0]))
+        self._pump()
+
+    def add_imu(self, t_ns, dtheta_b, dv_b) -> None:
+        """Add IMU samples (arrays (n,), (n, 3), (n, 3); n = 1 for a node). Bad samples (non-finite,
+        duplicated or out-of-order stamps) are dropped and counted; a backwards time jump of more
+        than 1 s resets the processor. Any chunking gives the same numbers; a few samples may wait
+        for a major interval to fill (:meth:`flush` processes them)."""
+        t_ns = np.atleast_1d(np.asarray(t_ns, np.int64))
+        th = np.asarray(dtheta_b, float).reshape(-1, 3)
+        dv = np.asarray(dv_b, float).reshape(-1, 3)
+        if t_ns.size <= 16:
+            # node path: scalar checks into a staging list (numpy per call costs more than the work)
+            for k in range(t_ns.size):
+                tk = int(t_ns[k])
+                if self._last_in is not None and tk < self._last_in - 1_000_000_000:
+                    self.reset()
+                row_t, row_v = th[k].tolist(), dv[k].tolist()
+                if not all(map(math.isfinite, row_t + row_v)):
+                    self.counts['imu_nonfinite'] += 1
+                    continue
+                if self._last_in is not None and tk <= self._last_in:
+                    self.counts['imu_dropped_bad_dt'] += 1
+                    continue
+                self._last_in = tk
+                self._stage.append((tk, row_t, row_v))
+            if len(self._stage) >= self.k:
+                self.flush()
+            return
+        self._flush_stage()
+        last = self._last_in
+        if last is not None and t_ns.size and t_ns[0] < last - 1_000_000_000:
+            self.reset()
+            last = None
+        # per-sample validity: finite, strictly increasing stamps (against the running maximum)
+        ok = np.all(np.isfinite(th), axis=1) & np.all(np.isfinite(dv), axis=1)
+        self.counts['imu_nonfinite'] += int((~ok).sum())
+        floor = last if last is not None else int(t_ns[0]) - 1
+        running = np.maximum.accumulate(np.where(ok, t_ns, np.iinfo(np.int64).min))
+        prev_max = np.maximum(np.concatenate([[floor], running[:-1]]), floor)
+        mono = t_ns > prev_max
+        self.counts['imu_dropped_bad_dt'] += int((ok & ~mono).sum())
+        ok &= mono
+        if ok.any():
+            self._last_in = int(t_ns[ok][-1])
+        self._in_t = np.concatenate([self._in_t, t_ns[ok]])
+        self._in_th = np.concatenate([self._in_th, th[ok]])
+        self._in_dv = np.concatenate([self._in_dv, dv[ok]])
+        self._pump()
+
+    def _flush_stage(self) -> None:
+        if self._stage:
+            st = self._stage
+            self._stage = []
+            self._in_t = np.concatenate([self._in_t, np.array([r[0] for r in st], np.int64)])
+            self._in_th = np.concatenate([self._in_th, np.array([r[1] for r in st])])
+            self._in_dv = np.concatenate([self._in_dv, np.array([r[2] for r in st])])
+
+    def flush(self) -> None:
+        """Process every staged sample now (end of data, or before reading outputs live)."""
+        self._flush_stage()
+        self._pump()
+
+    def add_primary_echo(self, seq: int, t_from_ns: int, gyro_drift_b, accel_bias_b) -> None:
+        """Tight coupling: the primary applied these totals to its samples from ``t_from_ns`` on."""
+        g, a = np.asarray(gyro_drift_b, float), np.asarray(accel_bias_b, float)
+        t_from_ns = int(t_from_ns)
+        if self._t_last_ns is not None and self.sd is not None and t_from_ns <= self._t_last_ns:
+            # samples (t_from, t_last] were processed assuming the previous value: reconcile
+            old_g, old_a = self._applied_at(t_from_ns)
+            span = (self._t_last_ns - t_from_ns) * 1e-9
+            if np.any(g != old_g) or np.any(a != old_a):
+                rot = Rotation.from_rotvec((g - old_g) * span)
+                q = (Rotation.from_quat(self.sd.quat_nb) * rot).as_quat()
+                vel = self.sd.vel_n + Rotation.from_quat(q).apply((a - old_a) * span)
+                self.sd.set_state(self.sd.lla, vel, q)
+                self.counts['late_echo_fixups'] += 1
+        self._echo = [e for e in self._echo if e[0] < t_from_ns] + [(t_from_ns, int(seq), g, a)]
+        self._echo_seen = True
+        if self._pending_request is not None and seq >= self._pending_request.seq:
+            self._pending_request = None
+        self._pump()
+
+    def feedback_request(self) -> FeedbackRequest | None:
+        """Tight coupling: a new cumulative request when one is due (else None)."""
+        if self.cfg['coupling'] != 'tight' or self.sd is None or self._t_last_ns is None:
+            return None
+        due = getattr(self, '_next_feedback_ns', None)
+        if due is not None and self._t_last_ns < due:
+            return None
+        self._next_feedback_ns = self._t_last_ns + int(self.cfg['feedback_period_s'] * 1e9)
+        self._feedback_seq += 1
+        req = FeedbackRequest(self._feedback_seq,
+                              self._t_last_ns + int(self.cfg['feedback_latency_s'] * 1e9),
+                              self.b_g + self.kf.x[BG], self.b_a + self.kf.x[BA])
+        self._pending_request = req
+        return req
+
+    def reset(self) -> None:
+        """Forget the navigation state (backwards time jump: looped bag)."""
+        self.counts['resets'] += 1
+        self._gps_pos.clear()
+        self._gps_vel.clear()
+        self._reset_nav()
+
+    # -- the processing pump ------------------------------------------------------------------------
+    def _applied_at(self, t_ns: int):
+        g, a = self._echo[0][2], self._echo[0][3]
+        for t_from, _, gg, aa in self._echo:
+            if t_from <= t_ns:
+                g, a = gg, aa
+        return g, a
+
+    def _processable(self) -> int:
+        """Number of buffered IMU samples that may be processed now."""
+        n = self._in_t.size
+        if n == 0:
+            return 0
+        limit = self._in_t[-1] - self._lag_ns
+        if self.cfg['coupling'] == 'tight':
+            newest = self._in_t[-1]
+            timeout = int(self.cfg['feedback_timeout_s'] * 1e9)
+            if not self._echo_seen:
+                if newest - self._in_t[0] < timeout:
+                    return 0
+                self._echo_seen = True
+                self.counts['feedback_timeouts'] += 1
+            req = self._pending_request
+            if req is not None:
+                if newest - req.t_apply_ns < timeout:
+                    limit = min(limit, req.t_apply_ns - 1)
+                else:
+                    self._pending_request = None
+                    self.counts['feedback_timeouts'] += 1
+        return int(np.searchsorted(self._in_t, limit, side='right'))
+
+    def _pump(self) -> None:
+        n = self._processable()
+        if n == 0:
+            return
+        t, th, dv = self._in_t[:n], self._in_th[:n], self._in_dv[:n]
+        self._in_t, self._in_th, self._in_dv = self._in_t[n:], self._in_th[n:], self._in_dv[n:]
+        prev = self._t_last_ns
+        dt_ns = np.diff(np.concatenate([[prev if prev is not None else
+                                         t[0] - int(self.cfg['nominal_dt_s'] * 1e9)], t]))
+        self._t_last_ns = int(t[-1])
+        dt = dt_ns * 1e-9
+        self.counts['imu'] += n
+        gaps = dt > self.cfg['max_gap_s']
+        if gaps.any():
+            self.counts['imu_gaps'] += int(gaps.sum())
+        i = 0
+        if self.sd is None:
+            i = self._align(t, th, dv, dt)
+        while i < n:
+            i = self._run_segment(t, th, dv, dt, gaps, i)
+
+    def _drop_gps_until(self, t_end_ns: int, keep_fixes: bool) -> None:
+        """Discard GPS up to the navigation start (fixes kept for the initial position)."""
+        while self._gps_pos and self._gps_pos[0][0] <= t_end_ns:
+            e = self._gps_pos.popleft()
+            if keep_fixes and e[3] >= 0 and np.all(np.isfinite(e[1])):
+                self._align_gps.append(e[1])
+        while self._gps_vel and self._gps_vel[0][0] <= t_end_ns:
+            self._gps_vel.popleft()
+
+    def _align(self, t, th, dv, dt) -> int:
+        c = self.cfg
+        if c['alignment'] == 'parameters':
+            t0 = int(t[0] - int(round(dt[0] * 1e9)))
+            self._drop_gps_until(t0, False)
+            q = attitude_from_euler(*c['initial_rpy'])
+            self._start_nav(t0, c['initial_lla'], c['initial_vel_n'], q,
+                            c['sigma_tilt_rad'], c['sigma_heading_rad'], c['sigma_pos_m'])
+            return 0
+        need = c['alignment_duration_s'] - self._aligner.accumulated_s
+        cum = np.cumsum(dt)
+        j = min(int(np.searchsorted(cum, need - 1e-9)) + 1, t.size)
+        self._aligner.add(th[:j], dv[:j], dt[:j])
+        self._drop_gps_until(int(t[j - 1]), True)
+        if self._aligner.duration_s < c['alignment_duration_s'] - 1e-6:
+            return t.size
+        res = self._aligner.result()
+        lla = np.asarray(c['initial_lla'], float)
+        sig_pos = c['sigma_pos_m']
+        if self._align_gps:
+            lla = np.mean(self._align_gps, axis=0)
+            sig_pos = max(sig_pos / np.sqrt(len(self._align_gps)), 1.0)
+        self.alignment = {'state': 'aligned', 'duration_s': res.duration_s,
+                          'sigma_tilt_rad': res.sigma_tilt_rad,
+                          'sigma_heading_rad': res.sigma_heading_rad, 'stationary': res.stationary,
+                          'gps_fixes_used': len(self._align_gps)}
+        self._start_nav(t[j - 1], lla, np.zeros(3), res.quat_nb, max(res.sigma_tilt_rad, 1e-5),
+                        max(res.sigma_heading_rad, 1e-4), sig_pos)
+        return j
+
+    def _run_segment(self, t, th, dv, dt, gaps, i) -> int:
+        """Integrate from sample i up to the next epoch (or the end); returns the next index."""
+        n = t.size
+        t_next = self._t_epoch_ns + self._epoch_ns
+        for q in (self._gps_pos, self._gps_vel):
+            if q:
+                t_next = min(t_next, max(q[0][0], self._t_major_ns + 1))
+        # samples whose stamp reaches t_next, completed to a major boundary
+        m = max(int(np.searchsorted(t, t_next, side='left')) + 1 - i, 1)
+        pend = self.sd.pending
+        m = -(-(m + pend) // self.k) * self.k - pend
+        j = min(i + m, n)
+        comp_g, comp_a = self.b_g, self.b_a
+        seg_t = t[i:j]
+        if self.cfg['coupling'] == 'tight':
+            applied = [self._applied_at(int(s)) for s in (seg_t[0], seg_t[-1])]
+            if any(np.any(a[0] != applied[0][0]) for a in applied):
+                ag = np.array([self._applied_at(int(s))[0] for s in seg_t])
+                aa = np.array([self._applied_at(int(s))[1] for s in seg_t])
+            else:
+                ag, aa = applied[0]
+            comp_g, comp_a = self.b_g - ag, self.b_a - aa
+        seg_dt = dt[i:j]
+        th_c = th[i:j] - comp_g * seg_dt[:, None]
+        dv_c = dv[i:j] - comp_a * seg_dt[:, None]
+        if gaps[i:j].any():
+            # samples were lost: widen the attitude/velocity uncertainty by the missing interval
+            lost = float(seg_dt[gaps[i:j]].sum())
+            Pm = self.kf.P
+            Pm[ATT, ATT] += np.eye(3) * (np.radians(1.0) / 3600.0 * lost) ** 2
+            Pm[VEL, VEL] += np.eye(3) * (0.01 * lost) ** 2
+            self.kf.cov.P = Pm
+        base = self.sd.samples + self.sd.pending
+        out = self.sd.run(th_c, dv_c, seg_dt)
+        if out.t.size:
+            stamps = seg_t[out.sample_index - 1 - base]
+            self._record_outputs(stamps, out)
+            self._t_major_ns = int(stamps[-1])
+            if self._t_major_ns >= t_next:
+                self._epoch(self._t_major_ns)
+        return j
+
+    def _record_outputs(self, stamps, out) -> None:
+        """Output-grid solutions within this segment, corrected by x(t) = x + (t - t_i) F x."""
+        if self._out_ns <= 0 or stamps.size == 0 or stamps[-1] < self._next_out_ns:
+            return
+        # the first major epoch at or after each output grid time
+        grid_end = int(stamps[-1])
+        n_grid = (grid_end - self._next_out_ns) // self._out_ns + 1
+        grid = self._next_out_ns + self._out_ns * np.arange(n_grid, dtype=np.int64)
+        ks = np.unique(np.searchsorted(stamps, grid, side='left'))
+        ts = stamps[ks]
+        dt = (ts - self._t_epoch_ns) * 1e-9
+        x = self.kf.x[None, :] + dt[:, None] * (self._F @ self.kf.x)[None, :]
+        q = (Rotation.from_rotvec(x[:, ATT]) * Rotation.from_quat(out.quat_nb[ks])).as_quat()
+        sig = np.sqrt(np.maximum(self.kf.cov.diag, 0.0))
+        self._outs.append((ts, lla_add_enu(out.lla[ks], -x[:, POS]), out.vel_n[ks] - x[:, VEL], q,
+                           np.tile(sig, (ks.size, 1)), self.b_g + x[:, BG], self.b_a + x[:, BA]))
+        last = int(ts[-1])
+        self._next_out_ns = self._next_out_ns + self._out_ns * ((last - self._next_out_ns)
+                                                                // self._out_ns + 1)
+
+    def _epoch(self, t_ns: int) -> None:
+        T = (t_ns - self._t_epoch_ns) * 1e-9
+        if T <= 0.0:
+            return
+        lla0, vel0 = self._epoch_state
+        lla1, vel1 = self.sd.lla, self.sd.vel_n
+        lla_m, vel_m = 0.5 * (lla0 + lla1), 0.5 * (vel0 + vel1)
+        C_nb = Rotation.from_quat(self.sd.quat_nb).as_matrix()
+        # mean specific force over the epoch from the velocity change (cheaper than summing C dv)
+        cor = np.cross(2.0 * earth.omega_ie_n(lla_m[0]) + earth.omega_en_n(lla_m[0], lla_m[2], vel_m),
+                       vel_m)
+        f_n = (vel1 - vel0) / T - earth.gravity_n(lla_m[0], lla_m[2]) + cor
+        F, G = system_matrices(lla_m, vel_m, C_nb, f_n, self.noise)
+        qc = self.noise.qc()
+        if self._gps_states:
+            F, G, qc = augment_gps(F, G, qc, self.cfg['gps_gm_tau_s'], self._gps_gm_sigma)
+        Phi, Qd = discretize(F, G, qc, T)
+        p_prev = self.kf.cov.diag
+        self.kf.predict(Phi, Qd)
+        x_prior, u = self.damping.propagate(self.kf.x, Phi, T, p_prev)
+        self.kf.x = x_prior
+        if np.any(u != 0.0):
+            self._apply_correction(u)
+        self._F = F
+        self._t_epoch_ns = t_ns
+        # measurements whose stamp has been reached
+        flagged, updated = False, False
+        for q, kind in ((self._gps_pos, 'pos'), (self._gps_vel, 'vel')):
+            while q and q[0][0] <= t_ns:
+                ts, val, sig, status = q.popleft()
+                back = (t_ns - ts) * 1e-9
+                if back > self.cfg['filter_period_s'] + 1e-9:
+                    self.counts['gps_late'] += 1
+                if back > 10.0:
+                    self.counts['gps_stale_dropped'] += 1
+                    continue
+                if kind == 'pos':
+                    if self._gps_states:
+                        # the fix's sigma is the total; its correlated part is a filter state
+                        sig = np.sqrt(np.maximum(sig ** 2 - self._gps_gm_sigma ** 2, (0.3 * sig) ** 2))
+                    lla_at = lla_add_enu(self.sd.lla, -self.sd.vel_n * back)
+                    rep = self.kf.update_position(lla_at, C_nb, val, sig, status)
+                else:
+                    rep = self.kf.update_velocity(self.sd.vel_n, C_nb, self.sd.omega_ib_b, val, sig,
+                                                  status)
+                if rep.accepted:
+                    updated = True
+                    flagged |= rep.flagged
+                    self._innov.append((ts, kind, rep.innovation, rep.beta, rep.flagged, rep.nis))
+        if updated:
+            self.damping.adapt(self.kf.x, self.kf.cov.diag, flagged)
+        self._epoch_state = (self.sd.lla, self.sd.vel_n)
+        self._lam_trace.append((t_ns, self.damping.current_lambda()))
+        self.counts['epochs'] += 1
+
+    def _apply_correction(self, u: np.ndarray) -> None:
+        lla = lla_add_enu(self.sd.lla, -u[POS])
+        vel = self.sd.vel_n - u[VEL]
+        q = (Rotation.from_rotvec(u[ATT]) * Rotation.from_quat(self.sd.quat_nb)).as_quat()
+        self.sd.set_state(lla, vel, q)
+        self.b_a = self.b_a + u[BA]
+        self.b_g = self.b_g + u[BG]
+
+    # -- outputs -----------------------------------------------------------------------------------
+    def outputs(self, clear: bool = True) -> NavOutputs:
+        """Navigation solutions recorded since the last call (``clear``) or since the start."""
+        rows = self._outs
+        if clear:
+            self._outs = []
+        if not rows:
+            z3 = np.zeros((0, 3))
+            return NavOutputs(np.zeros(0, np.int64), z3, z3, np.zeros((0, 4)), np.zeros((0, 15)),
+                              z3, z3, None if self.kf is None else self.kf.P)
+        cols = [np.concatenate(c) for c in zip(*rows)]
+        return NavOutputs(cols[0].astype(np.int64), *cols[1:], P=self.kf.P)
+
+    def lambda_trace(self, clear: bool = True):
+        """``(t_ns (m,), Lambda (m, 15))`` at every filter epoch."""
+        rows = self._lam_trace
+        if clear:
+            self._lam_trace = []
+        if not rows:
+            return np.zeros(0, np.int64), np.zeros((0, N_STATES))
+        return np.array([r[0] for r in rows], np.int64), np.array([r[1] for r in rows])
+
+    def innovations(self, clear: bool = True) -> list:
+        """``(t_ns, kind, innovation (3,), beta (3,), flagged, nis)`` of every GPS update."""
+        rows = self._innov
+        if clear:
+            self._innov = []
+        return rows
+
+    def diagnostics(self) -> dict:
+        """Status for /diagnostics: mode, Lambda, innovation statistics, counts, alignment."""
+        d = {'mode': self.damping.mode, 'coupling': self.cfg['coupling'],
+             'lambda': self.damping.current_lambda().tolist(), 'alignment': dict(self.alignment),
+             'counts': dict(self.counts)}
+        if self.kf is not None:
+            d['filter_counts'] = dict(self.kf.counts)
+            d['mean_nis_pos'] = self.kf.mean_nis('pos')
+            d['mean_nis_vel'] = self.kf.mean_nis('vel')
+            # NEES-like online consistency: mean NIS per degree of freedom (1 when consistent)
+            nis = [v for v in (d['mean_nis_pos'], d['mean_nis_vel']) if np.isfinite(v)]
+            d['nis_per_dof'] = float(np.mean(nis)) / 3.0 if nis else float('nan')
+            d['sigma_pos_m'] = np.sqrt(self.kf.cov.diag[POS]).tolist()
+            d['gyro_bias_b'] = (self.b_g + self.kf.x[BG]).tolist()
+            d['accel_bias_b'] = (self.b_a + self.kf.x[BA]).tolist()
+            d['feedback_seq'] = self._feedback_seq
+        return d
