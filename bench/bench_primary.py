@@ -1,0 +1,91 @@
+"""Throughput of the primary processing against scipy.signal.savgol_filter, in the same run.
+
+For N in (257, 513, 1001) on a synthetic static 3-axis 1 kHz record (Earth rate + drift + ARW +
+accumulated-angle quantization), prints samples/s and x real time of
+
+* ``savgol_filter(theta, N, 2, axis=0)`` on the accumulated angle (the baseline: smoothing only);
+* the batch ``PrimaryProcessor.process`` over the whole array (smoothing + spikes + stationarity +
+  drift filters + compensation), fixed degree m = 2 and adaptive 1..3;
+
+and the per-sample cost of the streaming path (one-sample calls, as the node makes them).
+Figures are wall-clock on a shared machine: noisy; compare the ratios within one run.
+
+    .venv/bin/python bench/bench_primary.py [--duration 600] [--repeat 2]
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+from scipy.signal import savgol_filter
+
+from limu_damping.core import earth
+from limu_damping.core.primary import PrimaryProcessor, bench_C_nb
+from limu_damping.params.primary import default_core_config
+
+ARCSEC = np.pi / 180 / 3600
+
+
+def synthetic(dur_s: float, seed: int = 1, rate: float = 1000.0):
+    rng = np.random.default_rng(seed)
+    n = int(dur_s * rate)
+    dt = 1.0 / rate
+    t_ns = np.arange(1, n + 1, dtype=np.int64) * int(1e9 / rate)
+    lat = np.radians(55.75)
+    C = bench_C_nb(0.3, 0.0, 0.0)
+    w_b = C.T @ earth.omega_ie_n(lat) + np.array([0.3, -0.2, 0.4]) * ARCSEC
+    arw = 0.003 * np.pi / 180 / 60
+    theta = np.cumsum(w_b * dt + arw * np.sqrt(dt) * rng.standard_normal((n, 3)), axis=0)
+    pulse = 3.3 * ARCSEC
+    th_q = pulse * np.floor(theta / pulse + rng.random((n, 3)))
+    dth = np.diff(np.vstack((np.zeros(3), th_q)), axis=0)
+    f_b = C.T @ np.array([0.0, 0.0, earth.gravity_magnitude(lat, 0.0)])
+    dv = f_b * dt + 2e-4 * np.sqrt(dt) * rng.standard_normal((n, 3))
+    return t_ns, dth, dv, th_q
+
+
+def best_of(fn, repeat: int) -> float:
+    best = np.inf
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--duration', type=float, default=600.0, help='record length, s (1 kHz, 3 axes)')
+    ap.add_argument('--repeat', type=int, default=2, help='best of this many runs')
+    ap.add_argument('--stream-samples', type=int, default=5000)
+    args = ap.parse_args(argv)
+    t_ns, dth, dv, th_q = synthetic(args.duration)
+    n = t_ns.size
+    print(f'record: {args.duration:.0f} s, 3 axes at 1 kHz ({n} samples per axis); best of {args.repeat}')
+    print(f"{'N':>5} {'method':<34} {'time s':>8} {'samples/s':>12} {'x real time':>12} {'vs savgol':>10}")
+    for N in (257, 513, 1001):
+        t_sg = best_of(lambda: savgol_filter(th_q, N, 2, axis=0), args.repeat)
+        rows = [('savgol_filter m=2 (baseline)', t_sg)]
+        for label, kw in (('PrimaryProcessor batch, m=2', dict(degree_min=2, degree_max=2)),
+                          ('PrimaryProcessor batch, m=1..3', dict(degree_min=1, degree_max=3))):
+            cfg = default_core_config(window_length=N, bench_heading_deg=float(np.degrees(0.3)), **kw)
+            rows.append((label, best_of(lambda: PrimaryProcessor(cfg).process(t_ns, dth, dv), args.repeat)))
+        for label, el in rows:
+            print(f'{N:>5} {label:<34} {el:8.3f} {3 * n / el:12.3e} {args.duration / el:12.0f} '
+                  f'{t_sg / el:10.2f}')
+    # streaming: one-sample calls, after the warm-up
+    cfg = default_core_config(bench_heading_deg=float(np.degrees(0.3)))
+    proc = PrimaryProcessor(cfg)
+    proc.process(t_ns[:3000], dth[:3000], dv[:3000])
+    k = min(args.stream_samples, n - 3000)
+    t0 = time.perf_counter()
+    for j in range(3000, 3000 + k):
+        proc.process(t_ns[j:j + 1], dth[j:j + 1], dv[j:j + 1])
+    el = time.perf_counter() - t0
+    print(f'streaming (N=257, m=1..3): {el / k * 1e6:.1f} us per 3-axis sample '
+          f'({k} one-sample calls; budget at 1 kHz: 1000 us)')
+
+
+if __name__ == '__main__':
+    main()
