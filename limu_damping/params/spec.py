@@ -177,3 +177,28 @@ def config_dir() -> Path:
     except Exception:  # noqa: BLE001 - not installed through ament: fall back to the source tree
         pass
     return Path(__file__).resolve().parents[2] / 'config'
+
+
+#: Parameters every ROS node has; tolerated in parameter files, ignored by the core.
+ROS_OWN_PARAMS = ('use_sim_time', 'start_type_description_service')
+
+
+def load_params(specs: Sequence[ParamSpec], node_name: str, config_file: str | None = None,
+                params_file: str | Path | None = None,
+                overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Resolved values for an offline tool, layered as a node would see them.
+
+    Defaults of ``specs`` <- the package's ``config/<config_file>`` <- ``params_file`` <- ``overrides``.
+    Unknown names raise :class:`ParameterError` (a typo must not pass silently).
+    """
+    merged: dict[str, Any] = {}
+    if config_file:
+        path = config_dir() / config_file
+        if path.is_file():
+            merged.update(load_yaml_params(path, node_name))
+    if params_file:
+        merged.update(load_yaml_params(params_file, node_name))
+    merged.update(overrides or {})
+    for name in ROS_OWN_PARAMS:
+        merged.pop(name, None)
+    return resolve(specs, merged)
