@@ -142,6 +142,10 @@ class BagWriter:
         self.close()
 
     # low level ---------------------------------------------------------------------------------
+    def set_custom_data(self, key: str, value: str) -> None:
+        """A string in metadata.yaml ``custom_data`` (e.g. the parameters that made the bag)."""
+        self._writer.set_custom_data(key, str(value))
+
     def connection(self, topic: str, msgtype: str | None = None):
         """The rosbags connection of ``topic`` (created on first use; type from :data:`TOPICS`)."""
         conn = self._conns.get(topic)
@@ -355,6 +359,16 @@ class BagReader:
             else:
                 info.count += c.msgcount
         return out
+
+    @property
+    def custom_data(self) -> dict[str, str]:
+        """metadata.yaml ``custom_data`` (empty if none)."""
+        import yaml
+        try:
+            doc = yaml.safe_load((self.path / 'metadata.yaml').read_text())
+            return dict(doc['rosbag2_bagfile_information'].get('custom_data') or {})
+        except (OSError, KeyError, TypeError, yaml.YAMLError):
+            return {}
 
     @property
     def start_ns(self) -> int:
