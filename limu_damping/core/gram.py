@@ -129,6 +129,23 @@ class MomentWeights:
         self.gain_pred = [noise_gain(N, m, N) for m in range(M + 1)]
 
 
+def _combine_into(G, Sf):
+    """:func:`combine` for arrays with in-place accumulation (the same float operations)."""
+    acc = G[0] * Sf[0]
+    tmp = np.empty_like(acc)
+    for r in range(1, len(G)):
+        np.multiply(Sf[r], G[r], out=tmp)
+        acc += tmp
+    return acc
+
+
+def _select(deg, degs, arrays):
+    """Per-sample pick ``arrays[deg[i]][i]`` (a plain view when the degree is constant)."""
+    if deg[0] == deg[-1] and np.all(deg == deg[0]):
+        return arrays[int(deg[0])]
+    return np.choose(np.searchsorted(degs, deg), [arrays[d] for d in degs])
+
+
 def combine(G, Sf):
     """``sum_r G_r Sf_r`` accumulated left to right (scalars or arrays: the same float operations)."""
     acc = G[0] * Sf[0]
@@ -358,20 +375,37 @@ class AdaptiveSmoother:
         S_init = [np.int64(_wrap64(s)) for s in self.S]
         degs = self.degrees
         ext = np.concatenate((hist, Y))
-        S = [None] * (self.m_max + 1)
-        S[0] = S_init[0] + np.cumsum(Y - ext[:L])
-        for r in range(1, self.m_max + 1):
-            S[r] = S_init[r] + np.cumsum(np.int64(w.binom_N[r]) * Y - S[r - 1])
-        Sf = [(S[r] - Y * np.int64(w.binom_N1[r])).astype(float) for r in range(self.m_max + 1)]
-        pred = {d: combine(w.pred[d], Sf) for d in degs}
-        y_prev = np.concatenate(([self.y_last], Y[:-1]))
-        dy = (Y - y_prev).astype(float)
-        v = {d: dy - np.concatenate(([self.dpred[d]], pred[d][:-1])) for d in degs}
+        R = self.m_max + 1
+        # moments by the exact integer recurrence (int64 wrap-around is harmless: only the small
+        # window-relative values below are converted, and they are exact modulo 2^64)
+        S = [None] * R
+        X = Y - ext[:L]
+        X[0] += S_init[0]
+        S[0] = np.cumsum(X, out=X)
+        for r in range(1, R):
+            X = np.int64(w.binom_N[r]) * Y
+            X -= S[r - 1]
+            X[0] += S_init[r]
+            S[r] = np.cumsum(X, out=X)
+        Sf = []
+        for r in range(R):
+            T = Y * np.int64(w.binom_N1[r])
+            np.subtract(S[r], T, out=T)
+            Sf.append(T.astype(float))
+        pred = {d: _combine_into(w.pred[d], Sf) for d in degs}
+        dy = np.empty(L)
+        dy[0] = float(int(Y[0]) - self.y_last)
+        dy[1:] = Y[1:] - Y[:-1]                       # int64 difference, then exact to float
+        v = {}
+        for d in degs:
+            vd = np.empty(L)
+            vd[0] = dy[0] - self.dpred[d]
+            np.subtract(dy[1:], pred[d][:-1], out=vd[1:])
+            v[d] = vd
         deg, E, acc, blk_pos = self._blocks(v, L)
         deg_prev = np.concatenate(([self.m_sel], deg[:-1]))
-        v_sel = np.choose(np.searchsorted(degs, deg_prev), [v[d] for d in degs])
-        thr, mad_buf, thr_end = self._thresholds(np.abs(v_sel), L)
-        disc = np.abs(v_sel) > thr
+        v_sel = _select(deg_prev, degs, v)
+        disc, mad_buf, thr_end = self._thresholds(np.abs(v_sel), L)
         k = self._first_replacement(disc)
         if k is not None:
             # everything before k is final: commit it, and let the caller replace sample k
@@ -397,7 +431,10 @@ class AdaptiveSmoother:
         self.mad_buf, self.thr = mad_buf, thr_end
         self.c += L
         self.last_residual = float(v_sel[-1])
-        delta = np.choose(np.searchsorted(degs, deg), [combine(w.end[d], Sf) for d in degs])
+        if deg[0] == deg[-1] and np.all(deg == deg[0]):
+            delta = _combine_into(w.end[int(deg[0])], Sf)
+        else:
+            delta = _select(deg, degs, {d: _combine_into(w.end[d], Sf) for d in degs})
         return {'delta': delta, 'y_clean': Y, 'degree': deg.astype(np.int8), 'residual': v_sel,
                 'spike': replaced}, L
 
@@ -463,20 +500,32 @@ class AdaptiveSmoother:
         return deg, E, acc, blk_pos
 
     def _thresholds(self, a: np.ndarray, L: int):
-        """Per-sample threshold (inf before the first MAD block), final MAD buffer and threshold."""
-        thr = np.full(L, np.inf if self.thr is None else self.thr)
-        buf = list(self.mad_buf)
+        """Discordance mask of ``a = |residual|`` against the block thresholds, the final MAD buffer
+        and threshold (no detection before the first MAD block is complete)."""
+        disc = np.zeros(L, dtype=bool)
+        buf = self.mad_buf
         need = self.L_mad - len(buf)
         cur = self.thr
-        pos = 0
-        while L - pos >= need:
-            block = np.concatenate((np.array(buf, dtype=float), a[pos:pos + need]))
-            cur = self._threshold(float(np.median(block)))
-            pos += need
-            thr[pos:] = cur
-            buf, need = [], self.L_mad
-        buf = buf + a[pos:].tolist()
-        return thr, buf, cur
+        if L < need:
+            if cur is not None:
+                disc[:] = a > cur
+            return disc, buf + a.tolist(), cur
+        # the block completed by this segment
+        if cur is not None:
+            disc[:need] = a[:need] > cur
+        cur = self._threshold(float(np.median(np.concatenate((np.array(buf, dtype=float), a[:need])))))
+        pos = need
+        nb = (L - pos) // self.L_mad
+        if nb:
+            # whole blocks: medians along rows (the same order statistics as one block at a time)
+            meds = np.median(a[pos:pos + nb * self.L_mad].reshape(nb, self.L_mad), axis=1)
+            for i in range(nb):
+                lo = pos + i * self.L_mad
+                disc[lo:lo + self.L_mad] = a[lo:lo + self.L_mad] > cur
+                cur = self._threshold(float(meds[i]))
+            pos += nb * self.L_mad
+        disc[pos:] = a[pos:] > cur
+        return disc, a[pos:].tolist(), cur
 
     def _first_replacement(self, disc: np.ndarray):
         """First discordant sample whose preceding discordant run is shorter than the limit."""
