@@ -27,20 +27,32 @@ def _finish(fig, path):
     return path
 
 
-def raw_vs_smoothed(t_s, raw_rate_b, smooth_rate_b, path, axis=2, window_s=2.0):
-    """Fig. 4: gyro output per sample (arcsec) raw and smoothed, over a short window."""
-    sel = t_s <= t_s[0] + window_s
-    dt = np.median(np.diff(t_s))
-    fig, ax = plt.subplots(figsize=(9, 4))
-    ax.plot(t_s[sel] - t_s[0], raw_rate_b[sel, axis] * dt / ARCSEC, color='0.7', lw=0.8,
-            label=f'raw gyro {AXES[axis]} increment')
-    ax.plot(t_s[sel] - t_s[0], smooth_rate_b[sel, axis] * dt / ARCSEC, color='k', lw=1.5,
-            label=f'smoothed (adaptive Gram) {AXES[axis]}')
-    ax.set_xlabel('time since start, s')
-    ax.set_ylabel('angle increment per sample, arcsec')
-    ax.set_title('Gyro output: raw vs adaptive polynomial smoothing (paper Fig. 4)')
-    ax.legend(loc='upper right')
-    ax.grid(alpha=0.3)
+def raw_vs_smoothed(t_s, raw_rate_b, smooth_rate_b, path, axis=2, window_s=2.0, start_s=10.0):
+    """Fig. 4: gyro output (arcsec), raw vs smoothed, over a short window after the warm-up.
+
+    Top: the accumulated angle over the window (the RLG's pulse staircase vs the smoothed angle).
+    Bottom: the per-sample increments.
+    """
+    t0 = t_s[0] + min(start_s, max(t_s[-1] - t_s[0] - window_s, 0.0))
+    sel = (t_s >= t0) & (t_s <= t0 + window_s)
+    dt = np.diff(t_s, prepend=t_s[0] - np.median(np.diff(t_s[:100])))
+    raw = raw_rate_b[sel, axis] * dt[sel] / ARCSEC
+    smooth = smooth_rate_b[sel, axis] * dt[sel] / ARCSEC
+    tt = t_s[sel] - t0
+    fig, axs = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+    axs[0].step(tt, np.cumsum(raw), where='post', color='0.6', lw=0.8,
+                label=f'raw accumulated angle, gyro {AXES[axis]}')
+    axs[0].plot(tt, np.cumsum(smooth), color='k', lw=1.5, label='smoothed (adaptive Gram)')
+    axs[0].set_ylabel('angle since window start, arcsec')
+    axs[0].set_title(f'Gyro output, raw vs adaptive polynomial smoothing (paper Fig. 4), '
+                     f't = {t0 - t_s[0]:.0f} s + window')
+    axs[1].plot(tt, raw, color='0.6', lw=0.6, label='raw increment per sample')
+    axs[1].plot(tt, smooth, color='k', lw=1.2, label='smoothed increment per sample')
+    axs[1].set_ylabel('increment, arcsec')
+    axs[1].set_xlabel('time in window, s')
+    for ax in axs:
+        ax.legend(loc='upper left', fontsize=8)
+        ax.grid(alpha=0.3)
     return _finish(fig, path)
 
 

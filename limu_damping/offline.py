@@ -1,0 +1,165 @@
+"""Offline processing of a bag with the same core objects the nodes use (no ROS graph).
+
+``limu-damping process`` calls :func:`process_bag`; ``evaluate`` reads what it wrote. The primary level
+is fed the bag's IMU in large blocks: :class:`~limu_damping.core.primary.PrimaryProcessor` gives the
+same numbers for any split of the input (tested), so this equals the node fed one message at a time.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from limu_damping.core.primary import PrimaryProcessor
+from limu_damping.io.bag import BagReader, BagWriter
+from limu_damping.params import primary as primary_params
+from limu_damping.params.spec import load_params
+
+#: Extra topics written by ``process`` for evaluation only (not published by the nodes).
+FREE_RUN_PREFIX = '/limu/eval/free_run'
+OPEN_LOOP_PREFIX = '/limu/eval/open_loop'
+CONFIG_TOPIC = '/limu/processing/config'
+BLOCK = 200_000
+
+
+def increments_from_rates(t_ns: np.ndarray, rate: np.ndarray, nominal_dt_ns: int,
+                          prev_t_ns: int | None = None) -> np.ndarray:
+    """Increments from average rates (DESIGN.md 2): ``rate_k * (t_k - t_{k-1})``.
+
+    The first sample's interval is ``t_0 - prev_t_ns`` when the previous stamp is known, else the
+    nominal interval. Non-positive intervals give zero increments here; the processor rejects them
+    by their stamps.
+    """
+    t_ns = np.asarray(t_ns, np.int64)
+    dt_ns = np.empty(t_ns.shape, np.int64)
+    if t_ns.size:
+        dt_ns[0] = nominal_dt_ns if prev_t_ns is None else t_ns[0] - prev_t_ns
+        dt_ns[1:] = np.diff(t_ns)
+    dt_s = np.where(dt_ns > 0, dt_ns, 0) * 1e-9
+    return np.asarray(rate, float) * dt_s[:, None]
+
+
+def primary_values(params_file=None, overrides=None) -> dict[str, Any]:
+    """Validated primary parameters: defaults <- config/primary.yaml <- file <- overrides."""
+    return load_params(primary_params.PRIMARY_SPECS, 'primary_processing', 'primary.yaml',
+                       params_file, overrides)
+
+
+@dataclass
+class PrimaryRun:
+    """Output of one primary pass over whole arrays."""
+
+    t_ns: np.ndarray
+    dtheta_b: np.ndarray
+    dv_b: np.ndarray
+    drift_t_ns: np.ndarray
+    drift_b: np.ndarray
+    drift_sigma_b: np.ndarray
+    stationary: np.ndarray
+    status: dict = field(default_factory=dict)
+    n_rejected: int = 0
+
+
+def run_primary(values: dict[str, Any], t_ns, dtheta_b, dv_b, progress=None) -> PrimaryRun:
+    """Run :class:`PrimaryProcessor` over whole arrays in blocks (``progress``: a tqdm or None)."""
+    proc = PrimaryProcessor(primary_params.to_core(values))
+    outs, events, rejected = [], [], 0
+    for a in range(0, len(t_ns), BLOCK):
+        out = proc.process(t_ns[a:a + BLOCK], dtheta_b[a:a + BLOCK], dv_b[a:a + BLOCK])
+        outs.append(out)
+        events.extend(out.drift_events)
+        rejected += out.n_rejected
+        if progress is not None:
+            progress.update(min(BLOCK, len(t_ns) - a))
+    cat = lambda name, shape: (np.concatenate([getattr(o, name) for o in outs])  # noqa: E731
+                               if outs else np.zeros(shape))
+    return PrimaryRun(
+        t_ns=cat('t_ns', (0,)).astype(np.int64), dtheta_b=cat('dtheta_b', (0, 3)),
+        dv_b=cat('dv_b', (0, 3)),
+        drift_t_ns=np.array([e.t_ns for e in events], np.int64),
+        drift_b=np.array([e.drift_b for e in events]).reshape(-1, 3),
+        drift_sigma_b=np.array([e.sigma_b for e in events]).reshape(-1, 3),
+        stationary=np.array([e.stationary for e in events], bool),
+        status=proc.status(), n_rejected=rejected)
+
+
+def write_primary(writer: BagWriter, run: PrimaryRun, *, imu_topic: str, drift_topic: str,
+                  frame_id: str, smoothing_var=None) -> None:
+    """Write corrected Imu (rates = increment / interval) and drift estimates to ``writer``."""
+    if run.t_ns.size:
+        dt = np.diff(run.t_ns, prepend=run.t_ns[0] - int(np.median(np.diff(run.t_ns[:1000]))
+                                                          if run.t_ns.size > 1 else 1_000_000))
+        dt_s = dt[:, None] * 1e-9
+        writer.write_imu(run.t_ns, run.dtheta_b / dt_s, run.dv_b / dt_s, topic=imu_topic,
+                         frame_id=frame_id)
+    if run.drift_t_ns.size:
+        writer.write_vector3(run.drift_t_ns, run.drift_b, topic=drift_topic, frame_id=frame_id)
+
+
+def copy_topics(reader: BagReader, writer: BagWriter, topics=None) -> None:
+    """Copy topics unchanged (bulk for fixed-size records, else message by message)."""
+    for topic, info in reader.topics.items():
+        if topics is not None and topic not in topics:
+            continue
+        t_ns, rec = reader.read_records(topic)
+        if isinstance(rec, np.ndarray):
+            writer.write_records(topic, t_ns, rec, info.msgtype)
+        else:
+            for t, data in zip(t_ns, rec):
+                writer.write_raw(topic, int(t), data, info.msgtype)
+
+
+def read_config_topic(reader: BagReader, topic: str) -> dict:
+    """The YAML document carried by a std_msgs/String topic (first message), or {}."""
+    if topic not in reader.topics:
+        return {}
+    for _, _, msg in reader.messages([topic]):
+        return yaml.safe_load(msg.data) or {}
+    return {}
+
+
+def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides=None,
+                calibration_s: float = 600.0, overwrite: bool = False, variants: bool = True,
+                progress: bool = True) -> dict:
+    """Primary processing of ``bag`` into a new bag ``out`` (input topics + outputs); returns a summary.
+
+    Besides the node's outputs it writes, for evaluation, the free-run variant (the invariant used
+    only during the first ``calibration_s``) under :data:`FREE_RUN_PREFIX` and the open-loop variant
+    (K_omega = 0) under :data:`OPEN_LOOP_PREFIX`, and the parameters used on :data:`CONFIG_TOPIC`.
+    """
+    from tqdm import tqdm
+
+    values = primary_values(params_file, overrides)
+    with BagReader(bag) as reader:
+        imu = reader.read_imu(values['input_topic'])
+        nominal_dt_ns = int(round(1e9 / values['imu_rate_hz']))
+        dtheta = increments_from_rates(imu.t_ns, imu.angular_velocity, nominal_dt_ns)
+        dv = increments_from_rates(imu.t_ns, imu.linear_acceleration, nominal_dt_ns)
+        passes = [('main', values)]
+        if variants:
+            passes.append(('free_run', dict(values, invariant_until_s=float(calibration_s))))
+            passes.append(('open_loop', dict(values, K_omega=0.0)))
+        runs = {}
+        bar = tqdm(total=len(imu.t_ns) * len(passes), unit='sample', unit_scale=True,
+                   desc='primary', disable=not progress)
+        for name, vals in passes:
+            runs[name] = run_primary(vals, imu.t_ns, dtheta, dv, progress=bar)
+        bar.close()
+        with BagWriter(out, overwrite=overwrite) as writer:
+            copy_topics(reader, writer)
+            main = runs['main']
+            write_primary(writer, main, imu_topic=values['output_topic'],
+                          drift_topic=values['drift_topic'], frame_id=imu.frame_id)
+            for name, prefix in (('free_run', FREE_RUN_PREFIX), ('open_loop', OPEN_LOOP_PREFIX)):
+                if name in runs:
+                    write_primary(writer, runs[name], imu_topic=prefix + '/imu/corrected',
+                                  drift_topic=prefix + '/drift', frame_id=imu.frame_id)
+            from rosbags.typesys.stores.ros2_jazzy import std_msgs__msg__String as String
+            doc = {'primary': values, 'calibration_s': float(calibration_s), 'source_bag': str(bag)}
+            writer.write_msg(CONFIG_TOPIC, int(imu.t_ns[0]) if imu.t_ns.size else 0,
+                             String(data=yaml.safe_dump(doc)))
+    return {'samples': int(len(imu.t_ns)), 'accepted': int(main.t_ns.size),
+            'rejected': int(main.n_rejected), 'epochs': int(main.drift_t_ns.size)}
