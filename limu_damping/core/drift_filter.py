@@ -51,12 +51,16 @@ class DriftModel:
     gauss_markov: bool = False
 
     def transition(self, T: float):
-        """``Phi, Q`` over an interval ``T`` (s)."""
+        """``Phi, Q`` over an interval ``T`` (s) (cached for the last ``T``: epochs repeat it)."""
+        cached = self.__dict__.get('_cache')
+        if cached is not None and cached[0] == T:
+            return cached[1], cached[2]
         q_b = 2.0 * self.gm_sigma ** 2 / self.gm_tau if self.gm_tau > 0 else 0.0
         phi = float(np.exp(-T / self.gm_tau)) if (self.gauss_markov and self.gm_tau > 0) else 1.0
         Phi = np.array([[1.0, T], [0.0, phi]])
         Q = np.array([[self.arw ** 2 * T + q_b * T ** 3 / 3.0, q_b * T ** 2 / 2.0],
                       [q_b * T ** 2 / 2.0, q_b * T]])
+        self.__dict__['_cache'] = (T, Phi, Q)
         return Phi, Q
 
 

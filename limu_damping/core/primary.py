@@ -39,6 +39,7 @@ _DV_Q = 1e-9
 _DV2_Q = 1e-15
 _RES2_SCALE = 2.0 ** 16
 _NC = 15
+_CHUNK = 1 << 18           # samples per internal batch (memory ~ 60 bytes x 15 per sample)
 _SCALAR_MAX = 8            # calls with at most this many samples take the per-sample path
 
 
@@ -207,6 +208,14 @@ class PrimaryProcessor:
             raise ValueError('t_ns, dtheta_b and dv_b must have the same length')
         if n <= _SCALAR_MAX and not self.bypass:
             return self._process_scalar(t_ns, dth, dv)
+        if n > _CHUNK:
+            # bounded memory: the result does not depend on how the input is split
+            parts = [self.process(t_ns[j:j + _CHUNK], dth[j:j + _CHUNK], dv[j:j + _CHUNK])
+                     for j in range(0, n, _CHUNK)]
+            return PrimaryOutput(np.concatenate([o.t_ns for o in parts]),
+                                 np.concatenate([o.dtheta_b for o in parts]),
+                                 np.concatenate([o.dv_b for o in parts]),
+                                 [e for o in parts for e in o.drift_events], sum(o.n_rejected for o in parts))
         keep, kind = self._classify(t_ns, dth, dv)
         out_t, out_th, out_dv, events = [], [], [], []
         idx = np.flatnonzero(keep)

@@ -193,6 +193,7 @@ class Covariance:
         if P.ndim != 2 or P.shape[0] != P.shape[1] or not np.all(np.isfinite(P)):
             raise ValueError('P must be a finite square matrix')
         self._n = P.shape[0]
+        self._eye = np.eye(self._n)
         P = 0.5 * (P + P.T)
         if self.form == 'joseph':
             self._P = P
@@ -209,7 +210,7 @@ class Covariance:
     def copy(self) -> 'Covariance':
         """Independent copy in the same form."""
         new = Covariance.__new__(Covariance)
-        new.form, new._n = self.form, self._n
+        new.form, new._n, new._eye = self.form, self._n, self._eye
         if self.form == 'joseph':
             new._P = self._P.copy()
         else:
@@ -271,8 +272,8 @@ class Covariance:
             Ph = P @ h
             s = float(h @ Ph) + r_eff
             K = Ph / s
-            A = np.eye(self._n) - np.outer(K, h)
-            P = A @ P @ A.T + r_eff * np.outer(K, K)
+            A = self._eye - K[:, None] * h[None, :]
+            P = A @ P @ A.T + (r_eff * K)[:, None] * K[None, :]
             self._P = 0.5 * (P + P.T)
             return K
         return self._bierman(h, r_eff)
