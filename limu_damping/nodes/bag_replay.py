@@ -1,0 +1,280 @@
+"""``bag_replay`` node: publish a recorded rosbag2 bag onto live topics with its original timing.
+
+The bag's CDR bytes are published as they are (``Publisher.publish(bytes)`` is rclpy's raw path:
+no deserialization and no re-serialization), so header stamps and every field on the wire are
+bit-identical to the recording. Timing: message ``k`` with bag time ``t_k`` goes out at wall time
+``wall_0 + (t_k - t_0) / rate``; the schedule is absolute, so a late message does not delay the
+others. ``rate = 0`` publishes as fast as the subscribers accept (RELIABLE + KEEP_ALL writers:
+``publish()`` blocks while a reader has not acknowledged, which is DDS' own flow control).
+
+/clock (``rosgraph_msgs/Clock``) is published from the bag time, at most ``clock_rate_hz`` per
+bag second and always before the message that advances it, so a node on ``use_sim_time`` never
+sees a message from its future. The bag's own ``/clock`` topic is not replayed (the replayer is the
+clock source). With ``loop`` the bag starts again at its first message: bag time, and so /clock and
+every header stamp, jump backwards -- the nodes downstream must handle it (DESIGN.md 2).
+
+Topics are selected with ``topics`` (comma or space separated; empty = all) and renamed with
+``remap`` (``FROM:=TO`` pairs, comma or space separated). ROS string arrays do not fit the shared
+ParamSpec tables (lists are float lists there), hence plain strings.
+
+A bag that cannot be read (no metadata.yaml, unknown storage, truncated file) is refused at start-up
+with one line on stderr and exit code 2. At the end the node prints one line per topic with the
+number of messages published.
+"""
+from __future__ import annotations
+
+import importlib
+import re
+import sys
+import threading
+import time
+from typing import Any
+
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy
+from rclpy.task import Future
+from rosgraph_msgs.msg import Clock
+
+from limu_damping.io.bag import BagError, BagReader
+from limu_damping.nodes import common
+from limu_damping.params.spec import ParameterError, ParamSpec
+
+NODE_NAME = 'bag_replay'
+_NS = 1_000_000_000
+
+REPLAY_SPECS = (
+    ParamSpec('bag', '', 'rosbag2 bag directory to replay (MCAP or sqlite3 storage).'),
+    ParamSpec('rate', 1.0, 'Playback rate factor (bag seconds per wall second); 0 = as fast as '
+              'the subscribers accept (RELIABLE + KEEP_ALL flow control).', low=0.0, high=1000.0),
+    ParamSpec('loop', False, 'Start again at the first message after the last one (bag time '
+              'jumps backwards).'),
+    ParamSpec('loops', 0, 'With loop: number of passes, 0 = until shut down.', low=0),
+    ParamSpec('topics', '', 'Topics to replay, comma or space separated; empty = every topic.'),
+    ParamSpec('remap', '', 'Topic renames FROM:=TO, comma or space separated.'),
+    ParamSpec('clock', True, 'Publish /clock from the bag time.'),
+    ParamSpec('clock_rate_hz', 100.0, 'Maximum /clock messages per second of bag time.', low=0.0,
+              low_open=True, high=100000.0),
+    ParamSpec('qos_depth', 1000, 'History depth of the RELIABLE writers (>= 100: 1 kHz streams '
+              'drop under bursts with less).', low=100, high=1000000),
+    ParamSpec('wait_for_subscribers', 1, 'Subscribers each Imu topic (every topic if the selection '
+              'has none) must have matched before playback starts; 0 = do not wait.', low=0,
+              high=100),
+    ParamSpec('wait_timeout_s', 20.0, 'Longest wait for those subscribers, s; then start anyway '
+              '(with a warning).', low=0.0),
+    ParamSpec('start_delay_s', 0.3, 'Pause after the subscribers matched, s (lets the other side '
+              'of discovery finish).', low=0.0, high=60.0),
+)
+
+_IMU_TYPE = 'sensor_msgs/msg/Imu'
+
+
+def message_class(msgtype: str):
+    """rclpy message class of a ``pkg/msg/Name`` type string (None when not importable here)."""
+    try:
+        pkg, kind, name = msgtype.split('/')
+        return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
+    except (ValueError, ImportError, AttributeError):
+        return None
+
+
+def parse_topics(text: str) -> list[str]:
+    """Topic list from a comma/space separated string (order kept, duplicates dropped)."""
+    return list(dict.fromkeys(t for t in re.split(r'[,\s]+', text.strip()) if t))
+
+
+def parse_remap(text: str) -> dict[str, str]:
+    """``{from: to}`` from ``FROM:=TO`` items separated by commas or spaces."""
+    out: dict[str, str] = {}
+    for item in parse_topics(text):
+        src, sep, dst = item.partition(':=')
+        if not sep or not src or not dst:
+            raise ParameterError(f"parameter 'remap' item {item!r} is not FROM:=TO")
+        out[src] = dst
+    return out
+
+
+class BagReplay(Node):
+    """Publishes a bag's topics with their timing scaled by ``rate``; see the module docstring.
+
+    Attributes
+    ----------
+    done : rclpy.task.Future
+        Completed with the exit code when playback has finished.
+    published : dict
+        Output topic -> messages published so far (/clock included when published).
+    passes : int
+        Completed passes over the bag.
+    """
+
+    def __init__(self, **node_kwargs) -> None:
+        super().__init__(NODE_NAME, **node_kwargs)
+        self.params = common.NodeParams(self, REPLAY_SPECS)
+        p = self.params.values
+        if not p['bag']:
+            raise ParameterError("parameter 'bag' is empty: give the bag directory")
+        remap = parse_remap(p['remap'])
+        try:
+            self.reader = BagReader(p['bag'])
+        except BagError as exc:
+            raise ParameterError(str(exc)) from None
+        bag_topics = self.reader.topics
+        wanted = parse_topics(p['topics'])
+        missing = [t for t in wanted if t not in bag_topics]
+        if missing:
+            raise ParameterError(f"parameter 'topics': bag {p['bag']} has no topic "
+                                 f"{missing[0]!r} (topics: {', '.join(sorted(bag_topics))})")
+        selected = wanted or sorted(bag_topics)
+        self.in_topics: list[str] = []
+        self._pubs: dict[str, Any] = {}
+        self.published: dict[str, int] = {}
+        qos = common.stream_qos(p['qos_depth'])
+        if p['rate'] == 0.0:
+            qos.history = HistoryPolicy.KEEP_ALL
+        for topic in selected:
+            if topic == '/clock' and bag_topics[topic].msgtype == 'rosgraph_msgs/msg/Clock':
+                continue                   # the replayer itself is the clock source
+            cls = message_class(bag_topics[topic].msgtype)
+            if cls is None:
+                if wanted:
+                    raise ParameterError(f"parameter 'topics': type {bag_topics[topic].msgtype} "
+                                         f'of {topic} is not available here')
+                self.get_logger().warning(f'skipping {topic}: type '
+                                          f'{bag_topics[topic].msgtype} not available here')
+                continue
+            out = remap.get(topic, topic)
+            self._pubs[topic] = self.create_publisher(cls, out, qos)
+            self.published.setdefault(out, 0)
+            self.in_topics.append(topic)
+        if not self.in_topics:
+            raise ParameterError(f"parameter 'topics': nothing to replay in {p['bag']}")
+        self._imu_topics = [t for t in self.in_topics if bag_topics[t].msgtype == _IMU_TYPE]
+        self.pub_clock = None
+        if p['clock']:
+            self.pub_clock = self.create_publisher(Clock, '/clock', common.clock_qos())
+            self.published.setdefault('/clock', 0)
+        self.passes = 0
+        self.done = Future()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._play_safe, name='bag_replay', daemon=True)
+        self._thread.start()
+        self.get_logger().info(
+            f"replaying {p['bag']}: {len(self.in_topics)} topics, "
+            f"{sum(bag_topics[t].count for t in self.in_topics)} messages, rate {p['rate']:g}"
+            f"{', loop' if p['loop'] else ''}")
+
+    # -- playback (own thread: sleeping to the schedule must not hold the executor) --------------
+    def _play_safe(self) -> None:
+        code = 0
+        try:
+            code = self._play()
+        except BagError as exc:     # damaged data past the index: one line, non-zero exit
+            print(f'{NODE_NAME}: error: {exc}', file=sys.stderr, flush=True)
+            code = 1
+        except Exception as exc:  # noqa: BLE001 - e.g. the context shut down under us
+            if not self._stop.is_set():
+                print(f'{NODE_NAME}: error: {type(exc).__name__}: {exc}', file=sys.stderr,
+                      flush=True)
+                code = 1
+        if not self.done.done():
+            self.done.set_result(code)
+
+    def _wait_for_subscribers(self) -> None:
+        p = self.params.values
+        need = p['wait_for_subscribers']
+        if need <= 0:
+            return
+        watched = [self._pubs[t] for t in (self._imu_topics or self.in_topics)]
+        t_end = time.monotonic() + p['wait_timeout_s']
+        while not self._stop.is_set():
+            if all(pub.get_subscription_count() >= need for pub in watched):
+                self._stop.wait(p['start_delay_s'])
+                return
+            if time.monotonic() >= t_end:
+                self.get_logger().warning(
+                    f"{p['wait_timeout_s']:g} s without {need} subscriber(s) on "
+                    f"{', '.join(pub.topic_name for pub in watched)}; starting anyway")
+                return
+            self._stop.wait(0.01)
+
+    def _play(self) -> int:
+        p = self.params.values
+        self._wait_for_subscribers()
+        rate = p['rate']
+        clock_period_ns = int(_NS / p['clock_rate_hz'])
+        while not self._stop.is_set():
+            self._play_pass(rate, clock_period_ns)
+            if self._stop.is_set():
+                break
+            self.passes += 1
+            if not p['loop'] or (p['loops'] and self.passes >= p['loops']):
+                break
+        self._finish()
+        return 0
+
+    def _play_pass(self, rate: float, clock_period_ns: int) -> None:
+        pubs, counts = self._pubs, self.published
+        out_name = {t: pub.topic_name for t, pub in pubs.items()}
+        clock = self.pub_clock
+        last_clock = None
+        t0 = wall0 = None
+        sleep, now, stop = time.sleep, time.monotonic, self._stop
+        for topic, _msgtype, t_ns, raw in self.reader.raw_messages(self.in_topics):
+            if stop.is_set():
+                return
+            if t0 is None:
+                t0, wall0 = t_ns, now()
+            if rate > 0.0:
+                delay = wall0 + (t_ns - t0) / (rate * _NS) - now()
+                if delay > 0.0:
+                    sleep(delay)
+            if clock is not None and (last_clock is None or t_ns - last_clock >= clock_period_ns
+                                      or t_ns < last_clock):
+                clock.publish(Clock(clock=common.time_from_ns(t_ns)))
+                counts['/clock'] += 1
+                last_clock = t_ns
+            pubs[topic].publish(bytes(raw))
+            counts[out_name[topic]] += 1
+
+    def _finish(self) -> None:
+        # Reliable readers get the tail before the process exits.
+        for pub in list(self._pubs.values()) + ([self.pub_clock] if self.pub_clock else []):
+            pub.wait_for_all_acked(Duration(seconds=2.0))
+        self.get_logger().info(f'finished after {self.passes} pass(es): ' + ', '.join(
+            f'{t} {n}' for t, n in self.published.items()))
+
+    def summary_lines(self) -> list[str]:
+        """One line per output topic: ``published <count> <topic>``."""
+        return [f'published {n:9d} {t}' for t, n in self.published.items()]
+
+    def destroy_node(self) -> None:
+        """Stop the playback thread first (SIGINT), then close the bag and the node."""
+        self._stop.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout=5.0)
+        self.reader.close()
+        super().destroy_node()
+
+
+def main(args: list[str] | None = None, parameter_overrides: list | None = None) -> int:
+    """Console script ``bag_replay`` (``--ros-args -p bag:=DIR -p rate:=2.0 ...``).
+
+    Prints the per-topic published counts on stdout at the end; exit code 0, or 2 with one line on
+    stderr for a bag it cannot read or a bad parameter.
+    """
+    holder: dict[str, BagReplay] = {}
+
+    def bag_replay():
+        node = BagReplay(parameter_overrides=parameter_overrides)
+        holder['node'] = node
+        return node
+
+    code = common.run_node(bag_replay, args)
+    node = holder.get('node')
+    if node is not None:
+        print('\n'.join(node.summary_lines()), flush=True)
+    return code
+
+
+if __name__ == '__main__':
+    sys.exit(main())

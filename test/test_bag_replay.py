@@ -1,0 +1,188 @@
+"""``limu-damping replay`` as its own OS process: every message arrives bit-identical, /clock,
+rate scaling, topic selection, remapping, loop with the backwards jump, refusal of bad bags."""
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from limu_damping.io.bag import BagReader, BagWriter  # noqa: E402
+
+REPLAY = [sys.executable, '-m', 'limu_damping.cli', 'replay']
+IMU_RATE_HZ = 200            # a short, low-rate bag keeps the test process' subscriber well ahead
+DURATION_S = 4.0
+TOPICS = ('/limu/imu/raw', '/gps/fix', '/gps/vel', '/limu/truth/drift')
+
+
+@pytest.fixture(scope='module')
+def sim_bag(tmp_path_factory):
+    """A bag written like ``limu-damping simulate`` does: Imu, GPS fix/vel, truth drift, /clock."""
+    from limu_damping.core.simulator import simulate_all
+    from limu_damping.params.simulator import core_config
+
+    ch = simulate_all(core_config({'duration_s': DURATION_S, 'imu_rate_hz': IMU_RATE_HZ,
+                                   'seed': 7}))
+    path = tmp_path_factory.mktemp('replay') / 'sim'
+    dt = 1.0 / IMU_RATE_HZ
+    with BagWriter(path) as w:
+        w.write_imu_increments(ch.imu.t_ns, ch.imu.dtheta_b, ch.imu.dv_b, dt)
+        w.write_navsatfix(ch.gps.t_ns, ch.gps.lla, ch.gps.sigma_pos_enu, ch.gps.status)
+        w.write_twist_cov(ch.gps.t_ns, ch.gps.vel_n, ch.gps.sigma_vel)
+        w.write_vector3(ch.truth.t_ns, ch.truth.gyro_drift_b, topic='/limu/truth/drift')
+        w.write_clock(ch.imu.t_ns[::10])
+    return path
+
+
+def _bag_raw(path):
+    with BagReader(path) as r:
+        return {t: r.read_raw(t)[1] for t in TOPICS}
+
+
+def _same_cdr(received, recorded):
+    """Equal message for message; DDS pads a payload to a multiple of 4 bytes with zeros (RTPS),
+    rosbags does not: only such a tail may differ."""
+    if len(received) != len(recorded):
+        return False
+    for a, b in zip(received, recorded):
+        tail = a[len(b):]
+        if a[:len(b)] != b or len(tail) > 3 or any(tail) or len(a) % 4:
+            return False
+    return True
+
+
+def _replay_into_probe(ros_env, argv, listen, timeout_s=40.0):
+    """Run ``limu-damping replay`` while raw subscriptions in this process collect ``listen``.
+
+    Returns ({topic: [bytes]}, {topic: [arrival monotonic s]}, [clock ns], returncode, output).
+    """
+    from rclpy.experimental import EventsExecutor
+    from rosgraph_msgs.msg import Clock
+
+    from limu_damping.io.bag import TOPICS as TYPES
+    from limu_damping.nodes.bag_replay import message_class
+    from limu_damping.nodes.common import ns_from_time, stream_qos
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('replay_probe', context=ctx)
+    got = {t: [] for t in listen}
+    arrival = {t: [] for t in listen}
+    clock = []
+
+    def make_cb(topic):
+        def cb(data):
+            got[topic].append(bytes(data))
+            arrival[topic].append(time.monotonic())
+        return cb
+    for topic, msgtype in listen.items():
+        node.create_subscription(message_class(msgtype), topic, make_cb(topic), stream_qos(5000),
+                                 raw=True)
+    node.create_subscription(Clock, '/clock', lambda m: clock.append(ns_from_time(m.clock)),
+                             stream_qos(5000))
+    assert set(listen.values()) <= set(TYPES.values())
+    ex = EventsExecutor(context=ctx)
+    ex.add_node(node)
+    proc = subprocess.Popen(REPLAY + argv, env=ros_env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    try:
+        t_end = time.monotonic() + timeout_s
+        while time.monotonic() < t_end and proc.poll() is None:
+            ex.spin_once(timeout_sec=0.02)
+        for _ in range(25):                    # what is still in flight
+            ex.spin_once(timeout_sec=0.01)
+        rc = proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        out = proc.stdout.read()
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    return got, arrival, clock, rc, out
+
+
+def test_replay_delivers_every_message_bit_identical_with_clock(ros_env, sim_bag):
+    from limu_damping.io.bag import TOPICS as TYPES
+
+    rate = 5.0
+    expected = _bag_raw(sim_bag)
+    got, arrival, clock, rc, out = _replay_into_probe(
+        ros_env, [str(sim_bag), '--rate', str(rate)], {t: TYPES[t] for t in TOPICS})
+    assert rc == 0, out
+    for t in TOPICS:
+        # Counts exact, order kept, bytes (so header stamps and every field) equal to the bag's.
+        assert len(got[t]) == len(expected[t]), (t, len(got[t]), len(expected[t]), out)
+        assert _same_cdr(got[t], expected[t]), t
+    # The summary reports what was published per topic.
+    for t in TOPICS:
+        assert f'published {len(expected[t]):9d} {t}' in out, out
+    # /clock from bag time: non-decreasing, spanning the bag (the bag's own /clock is not replayed).
+    with BagReader(sim_bag) as r:
+        start, end = r.start_ns, r.end_ns
+    c = np.array(clock)
+    assert c.size >= 10 and np.all(np.diff(c) >= 0)
+    assert c[0] == start and c[-1] <= end and c[-1] >= end - 20_000_000
+    # Timing scaled by the rate: the IMU stream takes ~(bag span / rate) on the wall clock. Lower
+    # bound tight (never faster than the schedule, minus delivery jitter), upper loose (shared CPU).
+    span_bag_s = (len(expected['/limu/imu/raw']) - 1) / IMU_RATE_HZ
+    span_wall = arrival['/limu/imu/raw'][-1] - arrival['/limu/imu/raw'][0]
+    assert span_bag_s / rate - 0.05 <= span_wall <= span_bag_s / rate * 1.5 + 0.3, span_wall
+
+
+def test_replay_selection_remap_and_loop_jump(ros_env, sim_bag):
+    expected = _bag_raw(sim_bag)['/limu/imu/raw']
+    got, _, clock, rc, out = _replay_into_probe(
+        ros_env, [str(sim_bag), '--rate', '10', '--topics', '/limu/imu/raw', '/gps/fix',
+                  '--remap', '/limu/imu/raw:=/replayed/imu', '--loop', '--loops', '2'],
+        {'/replayed/imu': 'sensor_msgs/msg/Imu', '/limu/imu/raw': 'sensor_msgs/msg/Imu',
+         '/gps/vel': 'geometry_msgs/msg/TwistWithCovarianceStamped'})
+    assert rc == 0, out
+    # Remapped: all of it twice on the new name, nothing on the old one; unselected topic silent.
+    assert _same_cdr(got['/replayed/imu'], expected + expected)
+    assert got['/limu/imu/raw'] == [] and got['/gps/vel'] == []
+    # The loop sends bag time backwards exactly once, from the end to the start.
+    c = np.array(clock)
+    jumps = np.flatnonzero(np.diff(c) < 0)
+    assert jumps.size == 1, c
+    with BagReader(sim_bag) as r:
+        assert c[jumps[0] + 1] == r.start_ns
+    assert 'published' in out and '/replayed/imu' in out
+
+
+def _refusal(ros_env, bag):
+    return subprocess.Popen(REPLAY + [str(bag), '--wait-for-subscribers', '0'], env=ros_env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_refuses_unreadable_bags_with_one_line(ros_env, sim_bag, tmp_path):
+    import shutil
+
+    cases = {}
+    no_meta = tmp_path / 'no_meta'
+    shutil.copytree(sim_bag, no_meta)
+    (no_meta / 'metadata.yaml').unlink()
+    cases['metadata.yaml'] = no_meta
+    bad_storage = tmp_path / 'bad_storage'
+    shutil.copytree(sim_bag, bad_storage)
+    meta = (bad_storage / 'metadata.yaml').read_text()
+    assert 'storage_identifier: mcap' in meta
+    (bad_storage / 'metadata.yaml').write_text(meta.replace('storage_identifier: mcap',
+                                                            'storage_identifier: floppy'))
+    cases['floppy'] = bad_storage
+    truncated = tmp_path / 'truncated'
+    shutil.copytree(sim_bag, truncated)
+    mcap = next(truncated.glob('*.mcap'))
+    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+    cases['truncated'] = truncated
+    procs = {k: _refusal(ros_env, p) for k, p in cases.items()}   # in parallel: start-up dominates
+    for key, proc in procs.items():
+        out, err = proc.communicate(timeout=60)
+        assert proc.returncode != 0, (key, out, err)
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert len(lines) == 1, (key, err)                        # one clear line, no traceback
+        assert 'error' in lines[0] and str(cases[key]) in lines[0], (key, lines[0])
+        if key != 'truncated':
+            assert key in lines[0], (key, lines[0])
