@@ -89,3 +89,49 @@ def test_bad_parameters_exit_nonzero_naming_the_parameter(ros_env, arg, name):
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, r.stderr           # one clear line, no traceback
     assert f"'{name}'" in lines[0] and 'error' in lines[0]
+
+
+# --------------------------------------------------- the shared shell helpers (nodes/common.py)
+
+def test_message_helpers_round_trip():
+    from limu_damping.nodes import common
+    rng = np.random.default_rng(8)
+    t = 1_700_000_123_456_789_012
+    w, a = rng.normal(size=3), rng.normal(size=3)
+    m = common.imu_msg(t, w, a, angular_velocity_covariance=np.eye(3).ravel() * 2.0)
+    t2, w2, a2 = common.imu_to_arrays(m)
+    assert t2 == t and np.array_equal(w2, w) and np.array_equal(a2, a)
+    assert m.orientation_covariance[0] == -1.0 and m.angular_velocity_covariance[4] == 2.0
+    assert common.ns_from_time(common.time_from_ns(-1)) == -1          # floor semantics
+    assert common.time_from_ns(-1).nanosec == 999_999_999
+
+    lla = np.array([np.radians(55.75), np.radians(37.62), 150.0])
+    t2, lla2, cov, status = common.navsatfix_to_arrays(
+        common.navsatfix_msg(t, lla, [2.5, 2.5, 4.0], status=0))
+    assert t2 == t and np.allclose(lla2, lla, rtol=1e-15, atol=0) and status == 0
+    assert np.array_equal(np.diag(cov), [6.25, 6.25, 16.0])
+
+    t2, v2, cov = common.twist_cov_to_arrays(common.twist_cov_msg(t, [1.0, 2.0, 3.0], 0.05))
+    assert np.array_equal(v2, [1.0, 2.0, 3.0]) and cov[0, 0] == 0.05**2 and cov[5, 5] == 1e12
+
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    o = common.odometry_to_arrays(common.odometry_msg(t, [1, 2, 3], q, [4, 5, 6], [7, 8, 9]))
+    assert o['t_ns'] == t and np.array_equal(o['quat_nb'], q)
+    assert np.array_equal(o['vel_b'], [4, 5, 6]) and np.array_equal(o['omega_b'], [7, 8, 9])
+
+    assert common.vector3_to_array(common.vector3_msg(t, [1e-6, 2e-6, 3e-6]))[1][2] == 3e-6
+
+
+def test_diagnostics_and_qos_helpers():
+    from rclpy.qos import HistoryPolicy, ReliabilityPolicy
+
+    from limu_damping.nodes import common
+    st = common.diagnostic_status('primary', 'WARN', 'spikes', {'rms': 1.23456789, 'n': 3})
+    arr = common.diagnostics_msg(5, [st])
+    assert arr.status[0].level in (b'\x01', 1) and arr.status[0].values[0].value == '1.23457'
+    with pytest.raises(ValueError, match='level'):
+        common.diagnostic_status('x', 7, '')
+    q = common.stream_qos()
+    assert q.reliability == ReliabilityPolicy.RELIABLE and q.depth >= 100
+    assert q.history == HistoryPolicy.KEEP_LAST

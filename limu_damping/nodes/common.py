@@ -301,8 +301,7 @@ def vector3_to_array(m: Vector3Stamped) -> tuple[int, np.ndarray]:
     return ns_from_time(m.header.stamp), _get3(m.vector)
 
 
-LEVELS = {'OK': DiagnosticStatus.OK, 'WARN': DiagnosticStatus.WARN,
-          'ERROR': DiagnosticStatus.ERROR, 'STALE': DiagnosticStatus.STALE}
+LEVELS = {'OK': 0, 'WARN': 1, 'ERROR': 2, 'STALE': 3}      # DiagnosticStatus constants
 
 
 def diagnostic_status(name: str, level: int | str, message: str,
@@ -313,7 +312,7 @@ def diagnostic_status(name: str, level: int | str, message: str,
     if lvl not in LEVELS.values():
         raise ValueError(f'diagnostic level must be 0..3 or a name, got {level!r}')
     st = DiagnosticStatus(name=name, message=message, hardware_id=hardware_id)
-    st.level = bytes([lvl]) if isinstance(st.level, bytes) else lvl
+    st.level = bytes([lvl])            # the message field is a ROS 'byte'
     st.values = [KeyValue(key=str(k), value=_fmt(v)) for k, v in (values or {}).items()]
     return st
 
@@ -336,17 +335,19 @@ def _fmt(v: Any) -> str:
 
 # ------------------------------------------------------------------------------------------ main
 
-def run_node(node_factory: Callable[[], Node], args: list[str] | None = None) -> int:
+def run_node(node_factory: Callable[[], Node], args: list[str] | None = None, *,
+             name: str | None = None) -> int:
     """Create the node, spin it with an EventsExecutor, return the process exit code.
 
     The node may end the run itself by completing ``node.done`` (an ``rclpy.task.Future``) with an
     integer exit code (e.g. the simulator after ``duration_s``). SIGINT/SIGTERM shut down cleanly
-    (exit 0). A :class:`ParameterError` at start-up prints one line and returns 2.
+    (exit 0). A :class:`ParameterError` at start-up prints one line ``<name>: error: ...`` and
+    returns 2 (``name`` defaults to the factory's ``__name__``).
     """
     from rclpy.executors import ExternalShutdownException
     from rclpy.experimental import EventsExecutor
 
-    prog = getattr(node_factory, '__name__', 'node')
+    prog = name or getattr(node_factory, '__name__', 'node')
     rclpy.init(args=args if args is not None else sys.argv)
     node = None
     code = 0

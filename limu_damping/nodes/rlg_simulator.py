@@ -37,7 +37,7 @@ from limu_damping.nodes import common
 from limu_damping.params.spec import ParameterError, ParamSpec, config_dir, load_yaml_params
 
 NODE_NAME = 'rlg_simulator'
-FOREVER_S = 30 * 86400.0          # duration_s = 0: a month of simulated time is "forever" here
+FOREVER_S = 7 * 86400.0           # duration_s = 0: a week of simulated time is "forever" here
 
 NODE_SPECS = (
     ParamSpec('qos_depth', 100, 'History depth of the reliable QoS of every topic.', low=1,
@@ -248,9 +248,7 @@ def _yaml_defaults() -> dict:
 
 def main(args: list[str] | None = None) -> int:
     """Console script ``rlg_simulator``."""
-    def rlg_simulator():
-        return RlgSimulator()
-    return common.run_node(rlg_simulator, args)
+    return common.run_node(RlgSimulator, args, name=NODE_NAME)
 
 
 if __name__ == '__main__':
