@@ -130,7 +130,7 @@ def test_spikes_detected_replaced_and_integral_bounded():
     y_true[idx] = r['y_clean'][idx]                               # compare off the glitches
     err = (r['y_clean'] + r['delta']) - y.astype(float)
     err[idx] = 0.0
-    assert np.max(np.abs(err[-200_000:])) < 40                    # counts, under motion included
+    assert np.max(np.abs(err)) < 10                                # counts, through turns and degree switches
     assert abs(err[-1]) < 3.0                                     # static at the end: ~quantization
     assert len(np.unique(r['degree'][300:])) >= 2                 # the degree did switch
 

@@ -217,3 +217,20 @@ def test_parameters_yaml_and_validation():
         default_core_config(degree_min=3, degree_max=2)
     with pytest.raises(ParameterError):
         default_core_config(K_omega=1.5)
+
+
+def test_on_simulator_static_scenario():
+    from limu_damping.core.simulator import simulate_all
+    from limu_damping.params.simulator import SIMULATOR_SPECS, to_core as sim_to_core
+    run = simulate_all(sim_to_core(resolve(SIMULATOR_SPECS, {'scenario': 'static', 'duration_s': 300.0,
+                                                             'seed': 2})))
+    imu, truth = run.imu, run.truth
+    proc = PrimaryProcessor(default_core_config())               # defaults match the simulator's bench
+    o = proc.process(imu.t_ns, imu.dtheta_b, imu.dv_b)
+    ev = o.drift_events[-1]
+    assert ev.stationary and ev.updated
+    err = ev.drift_b - truth.gyro_drift_b[-1]
+    assert np.all(np.abs(err) < 4.0 * ev.sigma_b)
+    raw = np.abs(imu.dtheta_b.sum(0) - truth.angle_b[-1])
+    cor = np.abs(o.dtheta_b.sum(0) - truth.angle_b[-1])
+    assert np.all(raw / cor > 10.0)
