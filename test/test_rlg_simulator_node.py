@@ -91,6 +91,21 @@ def test_bad_parameters_exit_nonzero_naming_the_parameter(ros_env, arg, name):
     assert f"'{name}'" in lines[0] and 'error' in lines[0]
 
 
+def test_params_file_is_read_and_validated(ros_env, tmp_path):
+    good = tmp_path / 'good.yaml'
+    good.write_text('rlg_simulator:\n  ros__parameters:\n    duration_s: 0.3\n'
+                    '    scenario: turntable\n    real_time_factor: 3.0\n    min_subscribers: 0\n')
+    r = subprocess.run(NODE + ['--params-file', str(good)], env=ros_env, capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    assert 'turntable' in r.stderr and 'finished: 300 IMU samples' in r.stderr
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('rlg_simulator:\n  ros__parameters:\n    gyro_pulse_weight_arcsec: 0.0\n')
+    r = subprocess.run(NODE + ['--params-file', str(bad)], env=ros_env, capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode != 0 and "'gyro_pulse_weight_arcsec'" in r.stderr
+
+
 # --------------------------------------------------- the shared shell helpers (nodes/common.py)
 
 def test_message_helpers_round_trip():
