@@ -39,7 +39,7 @@ from limu_damping.params.simulator import core_config as simulator_config
 
 T_NE = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])   # ENU -> NED
 D_BF = np.diag([1.0, -1.0, -1.0])                                          # FLU -> FRD
-HEADING_ERR_DEG = 1.0
+HEADING_ERR_DEG = 1.0       # initial heading error given to both filters (--heading-error)
 
 
 def simulate(duration, seed, outliers=True):
@@ -62,6 +62,23 @@ def initial_state(sim, k0):
     rpy = euler_from_quat(tr.quat_nb[j])
     rpy[2] += np.radians(HEADING_ERR_DEG)      # ENU yaw error = heading error of the same size
     return tr.lla[j], tr.vel_n[j], rpy
+
+
+def anees(sim, ep, t_from_s):
+    """Time-average NEES of the 15 error states at the filter epochs (15 when consistent)."""
+    from limu_damping.core.error_model import position_error_enu
+    tr = sim.truth
+    idx = np.searchsorted(tr.t_ns, ep['t_ns'])
+    ok = (idx < tr.t_ns.size) & (ep['t_ns'] * 1e-9 > t_from_s)
+    ok[ok] &= tr.t_ns[idx[ok]] == ep['t_ns'][ok]
+    i = idx[ok]
+    e = np.concatenate([position_error_enu(ep['lla'][ok], tr.lla[i]), ep['vel_n'][ok] - tr.vel_n[i],
+                        -(Rotation.from_quat(ep['quat_nb'][ok]) * Rotation.from_quat(tr.quat_nb[i]).inv()
+                          ).as_rotvec(),
+                        ep['accel_bias_b'][ok] - tr.accel_bias_b[i], ep['gyro_bias_b'][ok] - tr.gyro_drift_b[i]],
+                       axis=1)
+    nees = np.einsum('ij,ij->i', e, np.linalg.solve(ep['P'][ok], e[..., None])[..., 0])
+    return float(np.mean(nees)), int(ok.sum())
 
 
 def metrics(sim, t_ns, lla, vel_n, quat_nb, t_from_s):
@@ -183,8 +200,12 @@ def main():
     ap.add_argument('--no-pyins', action='store_true')
     ap.add_argument('--modes', action='store_true', help='also every damping mode x {robust, plain}')
     ap.add_argument('--clean', action='store_true', help='GPS without outliers')
+    ap.add_argument('--heading-error', type=float, default=HEADING_ERR_DEG,
+                    help='initial heading error of both filters, deg (model-mismatch case: 20)')
     a = ap.parse_args()
-    print(f'simulating vehicle {a.duration:.0f} s, seed {a.seed}, outliers {not a.clean} ...')
+    globals()['HEADING_ERR_DEG'] = a.heading_error
+    print(f'simulating vehicle {a.duration:.0f} s, seed {a.seed}, outliers {not a.clean}, '
+          f'initial heading error {a.heading_error} deg ...')
     sim = simulate(a.duration, a.seed, outliers=not a.clean)
     k0 = start_index(sim)
     nav_s = (sim.imu.t_ns[-1] - sim.imu.t_ns[k0]) * 1e-9
@@ -205,7 +226,9 @@ def main():
         wall, out, sec = run_ours(sim, k0, over)
         walls.append(wall)
         m = metrics(sim, out.t_ns, out.lla, out.vel_n, out.quat_nb, t_from)
-        print(f'{name:34s} {wall:7.2f} {nav_s / wall:7.1f}   {fmt(m)}')
+        a_nees, n_ep = anees(sim, sec.epoch_solutions(), t_from)
+        print(f'{name:34s} {wall:7.2f} {nav_s / wall:7.1f}   {fmt(m)}  ANEES {a_nees:6.1f}'
+              f' ({n_ep} epochs) rejected {sec.kf.counts["pos_rejected"]}')
     sd_wall = our_strapdown_time(sim, k0)
     print(f"{'ours strapdown only (K=10)':34s} {sd_wall:7.2f} {nav_s / sd_wall:7.1f}")
     if not a.no_pyins:

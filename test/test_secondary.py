@@ -83,6 +83,9 @@ def test_vehicle_accuracy_against_truth(sim):
     assert d['filter_counts']['pos_updates'] > 250
     lam_t, lam = sec.lambda_trace()
     assert lam_t.size == d['counts']['epochs'] and np.all(lam == 0.0)
+    ep = sec.epoch_solutions()
+    assert ep['t_ns'].size == lam_t.size and ep['P'].shape == (lam_t.size, 15, 15)
+    assert np.all(np.linalg.eigvalsh(ep['P']) > 0)
 
 
 def test_streaming_equals_batch(sim):

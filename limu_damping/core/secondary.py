@@ -150,6 +150,7 @@ class SecondaryProcessor:
         self._align_gps: list = []
         self._outs: list = []
         self._lam_trace: list = []
+        self._epochs: list = []
         self._innov: list = []
         self._next_out_ns = None
         n = N_STATES + (3 if self.cfg['gps_gm_tau_s'] > 0.0 else 0)
@@ -508,7 +509,15 @@ class SecondaryProcessor:
             self.damping.adapt(self.kf.x, self.kf.cov.diag, flagged)
         self._epoch_state = (self.sd.lla, self.sd.vel_n)
         self._lam_trace.append((t_ns, self.damping.current_lambda()))
+        self._record_epoch(t_ns)
         self.counts['epochs'] += 1
+
+    def _record_epoch(self, t_ns: int) -> None:
+        """Corrected solution and 15-state covariance after the epoch's updates (for NEES)."""
+        x = self.kf.x
+        q = (Rotation.from_rotvec(x[ATT]) * Rotation.from_quat(self.sd.quat_nb)).as_quat()
+        self._epochs.append((t_ns, lla_add_enu(self.sd.lla, -x[POS]), self.sd.vel_n - x[VEL], q,
+                             self.b_g + x[BG], self.b_a + x[BA], self.kf.P[:N_STATES, :N_STATES]))
 
     def _apply_correction(self, u: np.ndarray) -> None:
         lla = lla_add_enu(self.sd.lla, -u[POS])
@@ -539,6 +548,21 @@ class SecondaryProcessor:
         if not rows:
             return np.zeros(0, np.int64), np.zeros((0, N_STATES))
         return np.array([r[0] for r in rows], np.int64), np.array([r[1] for r in rows])
+
+    def epoch_solutions(self, clear: bool = True) -> dict:
+        """At every filter epoch, after its updates: ``t_ns`` (m,), corrected ``lla``, ``vel_n``,
+        ``quat_nb``, total ``gyro_bias_b`` / ``accel_bias_b`` estimates and the 15-state covariance
+        ``P`` (m, 15, 15) of their errors -- what a NEES against truth needs (the error of the corrected
+        solution is the error-state: ENU metres, m/s, psi, accelerometer and gyro bias)."""
+        rows = self._epochs
+        if clear:
+            self._epochs = []
+        keys = ('t_ns', 'lla', 'vel_n', 'quat_nb', 'gyro_bias_b', 'accel_bias_b', 'P')
+        if not rows:
+            return {k: np.zeros((0,)) for k in keys}
+        out = {k: np.array(v) for k, v in zip(keys, zip(*rows))}
+        out['t_ns'] = out['t_ns'].astype(np.int64)
+        return out
 
     def innovations(self, clear: bool = True) -> list:
         """``(t_ns, kind, innovation (3,), beta (3,), flagged, nis)`` of every GPS update."""
