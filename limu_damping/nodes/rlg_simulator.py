@@ -30,6 +30,7 @@ from rclpy.node import Node
 from rclpy.qos import HistoryPolicy
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
+from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import Imu, NavSatFix
 
 from limu_damping.io.bag import truth_odometry_arrays
@@ -118,6 +119,8 @@ class RlgSimulator(Node):
         self._published_at_anchor = 0
         self._last_stamp = 0
         self._timer = self.create_timer(self._tick_period(), self._tick)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', low)
+        self._diag_timer = self.create_timer(1.0, self._diagnostics)   # wall clock, 1 Hz
         self.get_logger().info(
             f"scenario {p.get('scenario', '?')}, {self.sim.imu_rate_hz:g} Hz, duration "
             f"{'forever' if forever else f'{self.sim.duration_s:g} s'}, real_time_factor "
@@ -217,6 +220,22 @@ class RlgSimulator(Node):
             self.pub_vel.publish(common.twist_cov_msg(t, gps.vel_n[k], gps.sigma_vel[k],
                                                       frame_id=p['world_frame_id']))
         self._i_gps = g1
+
+    def _diagnostics(self) -> None:
+        """Pacing health: how far the published simulated time lags the wall schedule."""
+        lag_s = 0.0
+        if self._wall0 is not None and self._rtf > 0:
+            due = (self._published_at_anchor * self.dt_ns * 1e-9
+                   + (time.monotonic() - self._wall0) * self._rtf)
+            lag_s = max(0.0, due - self._published * self.dt_ns * 1e-9)
+        level = 'OK' if lag_s < 0.05 else 'WARN'
+        st = common.diagnostic_status(
+            f'{self.get_name()}: pacing', level,
+            'on schedule' if level == 'OK' else f'{lag_s:.3f} s behind schedule',
+            {'imu_published': self._published, 'sim_time_s': self._last_stamp * 1e-9,
+             'real_time_factor': self._rtf, 'lag_s': lag_s,
+             'imu_subscribers': self.pub_imu.get_subscription_count()})
+        self.pub_diag.publish(common.diagnostics_msg(self._last_stamp, [st]))
 
     def _finish(self) -> None:
         if not self.done.done():
