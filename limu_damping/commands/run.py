@@ -1,0 +1,254 @@
+"""``limu-damping run``: the live pipeline composed in ONE process, over real topics.
+
+Manual composition: the simulator, the primary and the secondary node (each when its module
+imports; the output says which ones are missing) and, with ``--record``, the recorder node, all in
+one rclpy context. They talk over ordinary DDS topics, exactly as separate processes would; only
+the process is shared. Two ways to spin them (``--executor``):
+
+* ``events`` (default): one ``rclpy.experimental.EventsExecutor`` for every node, one thread;
+* ``threads``: one EventsExecutor and one thread per node (the GIL serialises Python callbacks,
+  so this helps only where rclpy's C code waits; bench/bench_live.py measures both).
+
+Start-up: every node but the simulator is spun until each publisher has matched the subscriptions
+of the composed nodes on its topic; only then is the simulator added, so the first sample already
+reaches the recorder (volatile QoS would otherwise lose what precedes discovery). The run ends when
+the simulator has published its ``duration_s``; the others get ``--drain`` seconds for the tail,
+the bag is closed and a summary is printed: messages per topic published by the composed nodes,
+received by the recorder and the difference (drops).
+
+Parameters: ``--params FILE ...`` are ROS 2 parameter files given to the whole context (each node
+takes its own section, by node name); ``--scenario/--duration/--seed/--real-time-factor`` override
+the simulator's values.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+#: Optional nodes, in data-flow order: (label, module).
+OPTIONAL_NODES = (('primary', 'limu_damping.nodes.primary_processing'),
+                  ('secondary', 'limu_damping.nodes.secondary_processing'))
+DEFAULT_DURATION_S = 60.0
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Command-line arguments of ``run``."""
+    p.add_argument('--scenario', choices=('static', 'turntable', 'vehicle'),
+                   help='trajectory (default: from the parameter files, else static)')
+    p.add_argument('--duration', type=float, metavar='S',
+                   help=f'simulated duration, s (default {DEFAULT_DURATION_S:g} unless a '
+                        '--params file sets duration_s)')
+    p.add_argument('--seed', type=int, help='seed of every random source')
+    p.add_argument('--real-time-factor', type=float, metavar='F',
+                   help='simulated seconds per wall second (default 1)')
+    p.add_argument('--record', type=Path, metavar='DIR', help='record every topic to this bag')
+    p.add_argument('--overwrite', action='store_true', help='replace an existing --record bag')
+    p.add_argument('--params', type=Path, nargs='+', default=[], metavar='FILE',
+                   help='ROS 2 parameter files (sections per node name)')
+    p.add_argument('--executor', choices=('events', 'threads'), default='events',
+                   help='one EventsExecutor for all nodes, or one per node in its own thread')
+    p.add_argument('--drain', type=float, default=1.0, metavar='S',
+                   help='wall seconds left to the other nodes after the simulator ends')
+    p.add_argument('--no-primary', action='store_true', help='do not compose the primary node')
+    p.add_argument('--no-secondary', action='store_true', help='do not compose the secondary node')
+
+
+def node_class(module) -> type | None:
+    """The rclpy Node subclass a node module defines (``NODE_CLASS`` if it names one)."""
+    from rclpy.node import Node
+
+    cls = getattr(module, 'NODE_CLASS', None)
+    if isinstance(cls, type) and issubclass(cls, Node):
+        return cls
+    for value in vars(module).values():
+        if (isinstance(value, type) and issubclass(value, Node) and value is not Node
+                and value.__module__ == module.__name__):
+            return value
+    return None
+
+
+def load_optional(module_name: str) -> tuple[type | None, str]:
+    """(Node class, '') or (None, why it is not available)."""
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        return None, f'{type(exc).__name__}: {exc}'
+    cls = node_class(module)
+    return (cls, '') if cls is not None else (None, f'{module_name} defines no Node subclass')
+
+
+def count_publications(node) -> dict[str, int]:
+    """Wrap every publisher of ``node`` so that it counts its messages per topic; returns the dict.
+
+    A wrapper on the instance (rclpy publishers have no ``__slots__``): the node code is unchanged.
+    """
+    counts: dict[str, int] = {}
+    for pub in node.publishers:
+        topic = pub.topic_name
+        counts.setdefault(topic, 0)
+        if topic in ('/rosout', '/parameter_events'):
+            continue
+
+        def counted(msg, _publish=pub.publish, _topic=topic):
+            _publish(msg)
+            counts[_topic] += 1
+        pub.publish = counted
+    return counts
+
+
+def _simulator_overrides(args: argparse.Namespace) -> list:
+    from rclpy.parameter import Parameter
+
+    from limu_damping.params.spec import load_yaml_params
+
+    values: dict[str, Any] = {}
+    duration = args.duration
+    if duration is None and not any('duration_s' in load_yaml_params(f, 'rlg_simulator')
+                                    for f in args.params):
+        duration = DEFAULT_DURATION_S
+    for name, value in (('scenario', args.scenario), ('duration_s', duration),
+                        ('seed', args.seed), ('real_time_factor', args.real_time_factor)):
+        if value is not None:
+            values[name] = float(value) if name in ('duration_s', 'real_time_factor') else value
+    return [Parameter(k, value=v) for k, v in values.items()]
+
+
+def _wait_matched(nodes, spin, timeout_s: float) -> list[str]:
+    """Spin until each publisher of ``nodes`` matched the local subscriptions on its topic.
+
+    Returns the topics still short of subscribers at the timeout (empty when all matched).
+    """
+    local: dict[str, int] = {}
+    for n in nodes:
+        for sub in n.subscriptions:
+            local[sub.topic_name] = local.get(sub.topic_name, 0) + 1
+    pubs = [p for n in nodes for p in n.publishers if p.topic_name in local]
+    t_end = time.monotonic() + timeout_s
+    while True:
+        short = [p.topic_name for p in pubs if p.get_subscription_count() < local[p.topic_name]]
+        if not short or time.monotonic() > t_end:
+            return short
+        spin(0.02)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Compose, run to the simulator's end, print the summary; exit 0 (2 on a bad parameter)."""
+    import sys
+
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.experimental import EventsExecutor
+    from rclpy.parameter import Parameter
+
+    from limu_damping.nodes.rlg_simulator import RlgSimulator
+    from limu_damping.params.spec import ParameterError
+
+    for f in args.params:
+        if not f.is_file():
+            raise ParameterError(f'parameter file {f} does not exist')
+    ros_args = ['limu-damping']
+    if args.params:
+        ros_args += ['--ros-args'] + [a for f in args.params for a in ('--params-file', str(f))]
+    ctx = rclpy.Context()
+    rclpy.init(args=ros_args, context=ctx)
+    nodes: list = []
+    executors: list = []
+    recorder = None
+    interrupted = False
+    try:
+        try:
+            sim = RlgSimulator(context=ctx, parameter_overrides=_simulator_overrides(args))
+            nodes.append(sim)
+            skipped = {'primary': args.no_primary, 'secondary': args.no_secondary}
+            for label, module_name in OPTIONAL_NODES:
+                if skipped[label]:
+                    print(f'{label}: not composed (--no-{label})')
+                    continue
+                cls, why = load_optional(module_name)
+                if cls is None:
+                    print(f'{label}: not available yet ({why}); running without it')
+                    continue
+                nodes.append(cls(context=ctx))
+                print(f'{label}: {cls.__name__} composed')
+            if args.record is not None:
+                from limu_damping.nodes.recorder import Recorder
+                recorder = Recorder(context=ctx, parameter_overrides=[
+                    Parameter('bag', value=str(args.record)),
+                    Parameter('overwrite', value=bool(args.overwrite))])
+                nodes.append(recorder)
+        except ParameterError as exc:
+            print(f'limu-damping run: error: {exc}', file=sys.stderr, flush=True)
+            return 2
+        published = {n.get_name(): count_publications(n) for n in nodes if n is not recorder}
+        others = [n for n in nodes if n is not sim]
+        if args.executor == 'events':
+            ex = EventsExecutor(context=ctx)
+            executors.append(ex)
+            for n in others:
+                ex.add_node(n)
+            short = _wait_matched(nodes, lambda t: ex.spin_once(timeout_sec=t), 10.0)
+            ex.add_node(sim)
+        else:
+            short = _wait_matched(nodes, time.sleep, 10.0) if others else []
+            for n in nodes:
+                e = EventsExecutor(context=ctx)
+                e.add_node(n)
+                executors.append(e)
+        if short:
+            print(f'warning: no full match on {sorted(set(short))} after 10 s; starting anyway')
+        t_start = time.monotonic()
+        try:
+            if args.executor == 'events':
+                while rclpy.ok(context=ctx) and not sim.done.done():
+                    ex.spin_until_future_complete(sim.done, timeout_sec=0.5)
+                t_end = time.monotonic() + args.drain
+                while time.monotonic() < t_end:
+                    ex.spin_once(timeout_sec=0.05)
+            else:
+                threads = [threading.Thread(target=e.spin, daemon=True) for e in executors]
+                for t in threads:
+                    t.start()
+                while not sim.done.done():
+                    time.sleep(0.05)
+                time.sleep(args.drain)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            interrupted = True
+        wall_s = time.monotonic() - t_start
+        if recorder is not None:
+            recorder.close()
+        for e in executors:
+            e.shutdown(timeout_sec=2.0)
+        print(summary(published, recorder, wall_s, sim, interrupted))
+        return 130 if interrupted else 0
+    finally:
+        for n in nodes:
+            n.destroy_node()
+        if rclpy.ok(context=ctx):
+            rclpy.shutdown(context=ctx)
+
+
+def summary(published: dict[str, dict[str, int]], recorder, wall_s: float, sim,
+            interrupted: bool) -> str:
+    """Text table: per topic, messages published by the composed nodes, received, drops."""
+    total: dict[str, int] = {}
+    for counts in published.values():
+        for topic, n in counts.items():
+            if topic not in ('/rosout', '/parameter_events'):
+                total[topic] = total.get(topic, 0) + n
+    received = recorder.received if recorder is not None else {}
+    lines = [f"{'interrupted' if interrupted else 'finished'}: {sim.sim.duration_s:g} s simulated "
+             f'in {wall_s:.1f} s wall', f"{'topic':32s} {'published':>10s} {'recorded':>10s} "
+             f"{'drops':>6s}"]
+    for topic in sorted(set(total) | set(n for n in received if received[n])):
+        pub = total.get(topic)
+        rec = received.get(topic) if recorder is not None else None
+        drops = '' if pub is None or rec is None else str(pub - rec)
+        lines.append(f"{topic:32s} {'' if pub is None else pub:>10} "
+                     f"{'' if rec is None else rec:>10} {drops:>6s}")
+    if recorder is not None:
+        lines.append(f"bag: {recorder.params['bag']}")
+    return '\n'.join(lines)

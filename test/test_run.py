@@ -1,0 +1,68 @@
+"""``limu-damping run``: the nodes composed in one process, recording every topic to a bag."""
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+
+from limu_damping.io.bag import BagReader  # noqa: E402
+
+RUN = [sys.executable, '-m', 'limu_damping.cli', 'run']
+
+
+@pytest.fixture(scope='module')
+def recorded(tmp_path_factory):
+    import os
+    bag = tmp_path_factory.mktemp('run') / 'live'
+    r = subprocess.run(RUN + ['--scenario', 'static', '--duration', '5', '--seed', '4',
+                              '--record', str(bag)], env=dict(os.environ),
+                       capture_output=True, text=True, timeout=90)
+    return bag, r
+
+
+def test_run_records_every_imu_sample_in_order(recorded):
+    bag, r = recorded
+    assert r.returncode == 0, r.stdout + r.stderr
+    with BagReader(bag) as reader:
+        topics = reader.topics
+        imu = reader.read_imu('/limu/imu/raw')
+        log_t, _ = reader.read_raw('/limu/imu/raw')
+        fix = reader.read_navsatfix('/gps/fix')
+        drift = reader.read_vector3('/limu/truth/drift')
+    # 5 s at 1 kHz: exactly 5000 samples, 1 ms apart from the first to the last: none lost,
+    # none duplicated, none reordered (the recorder matched before the simulator started).
+    assert imu.t_ns.size == 5000
+    assert np.all(np.diff(imu.t_ns) == 1_000_000)
+    assert imu.t_ns[0] == 1_000_000 and imu.t_ns[-1] == 5_000_000_000
+    # Bag time = header stamp (log_time 'header'), as `limu-damping simulate` writes it.
+    assert np.array_equal(log_t, imu.t_ns)
+    # The low-rate topics are there with their counts: GPS 1 Hz, truth 10 Hz.
+    assert fix['t_ns'].size == 5 and np.all(np.diff(fix['t_ns']) == 1_000_000_000)
+    assert drift['t_ns'].size == 50 and np.all(np.diff(drift['t_ns']) == 100_000_000)
+    for t in ('/limu/imu/raw', '/gps/fix', '/gps/vel', '/limu/truth/odometry', '/clock'):
+        assert topics[t].count > 0, t
+    # The summary line of the IMU topic: published == recorded, drops 0.
+    line = next(ln for ln in r.stdout.splitlines() if ln.startswith('/limu/imu/raw'))
+    assert line.split()[1:] == ['5000', '5000', '0'], line
+    # What was not composed is said (or, once they exist, that they were composed).
+    assert 'primary:' in r.stdout and 'secondary:' in r.stdout
+
+
+def test_run_refuses_existing_bag_and_missing_params_file(recorded, tmp_path):
+    import os
+    bag, _ = recorded
+    env = dict(os.environ)
+    procs = [subprocess.Popen(RUN + ['--duration', '1', '--record', str(bag)], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True),
+             subprocess.Popen(RUN + ['--duration', '1', '--params', str(tmp_path / 'nope.yaml')],
+                              env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)]
+    for proc, word in zip(procs, ('exists', 'does not exist')):
+        out, err = proc.communicate(timeout=60)
+        assert proc.returncode != 0, (out, err)
+        lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith('[INFO]')]
+        assert len(lines) == 1 and word in lines[0] and 'error' in lines[0], err
+    # The refused run did not touch the recorded bag.
+    with BagReader(bag) as reader:
+        assert reader.topics['/limu/imu/raw'].count == 5000
