@@ -306,7 +306,10 @@ class AdaptiveSmoother:
 
     def _refresh(self, y: int) -> float:
         w = self.w
-        Sf = [float(_wrap64(self.S[r] - y * w.binom_N1[r])) for r in range(self.m_max + 1)]
+        Sf = []
+        for S_r, c_r in zip(self.S, w.binom_N1):
+            v = S_r - y * c_r
+            Sf.append(float(v if -_TWO63 <= v < _TWO63 else _wrap64(v)))
         for d in self.degrees:
             self.dpred[d] = combine(w.pred[d], Sf)
         return combine(w.end[self.m_sel], Sf)

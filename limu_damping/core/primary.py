@@ -175,7 +175,7 @@ class PrimaryProcessor:
             self._align = [0.0, np.zeros(3), np.zeros(3)]      # time, sum dtheta, sum dv
 
     def _zero_epoch_acc(self) -> None:
-        self.acc = np.zeros(_NC, dtype=np.int64)
+        self.acc = [0] * _NC             # exact integer epoch sums (Python ints)
         self.e_n = 0
         self.e_act = 0
         self.e_dth = np.zeros(3)
@@ -272,6 +272,8 @@ class PrimaryProcessor:
             outs.append(self._one(t, th_row, dv_row, events))
             rows.append(i)
         self.n_samples += len(rows)
+        if len(rows) == t_ns.size:
+            return PrimaryOutput(t_ns, np.array(outs), dv, events, 0)
         if rows:
             return PrimaryOutput(t_ns[rows], np.array(outs), dv[rows], events, t_ns.size - len(rows))
         return PrimaryOutput(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), events, t_ns.size)
@@ -427,7 +429,9 @@ class PrimaryProcessor:
         for (a0, b, closes), S in zip(segs, sums):
             for a in range(3):
                 out[a, a0:b] = base[a, a0:b] - self.ax[a].comp * dt[a0:b]
-            self.acc += S
+            acc = self.acc
+            for i, v in enumerate(S.tolist()):
+                acc[i] += v
             if closes:
                 self._close_epoch(int(t[b - 1]), b - 1, events, [d[b - 1] for d in degree])
         out = np.ascontiguousarray(out.T)
@@ -443,8 +447,8 @@ class PrimaryProcessor:
     def _close_epoch(self, t_end: int, k: int, events, degree_k) -> None:
         c = self.cfg
         T = (t_end - self.t_epoch_start) * 1e-9
-        E = self.acc
-        self.acc = np.zeros(_NC, dtype=np.int64)
+        E = np.array(self.acc, dtype=np.int64)
+        self.acc = [0] * _NC
         n = int(E[14])
         for a in range(3):
             self.ax[a].F_int += int(E[3 + a])
