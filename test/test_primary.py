@@ -80,6 +80,7 @@ def _corrupt(t, dth, dv):
     t, dth, dv = t.copy(), dth.copy(), dv.copy()
     dth[5000, 1] = np.nan
     dv[6000, 2] = np.inf
+    dth[6500, 0] = 1e30                                # finite but corrupt
     t = np.insert(t, 7000, t[6999])                    # duplicate stamp (zero dt)
     dth = np.insert(dth, 7000, dth[6999], axis=0)
     dv = np.insert(dv, 7000, dv[6999], axis=0)
@@ -115,14 +116,14 @@ def test_bad_input_counted_and_never_nan(corrupted):
     proc = PrimaryProcessor(_cfg())
     o = proc.process(t, dth, dv)
     st = proc.status()
-    assert st['rejected'] == {'nonfinite': 2, 'duplicate': 1, 'out_of_order': 1}
+    assert st['rejected'] == {'nonfinite': 2, 'out_of_range': 1, 'duplicate': 1, 'out_of_order': 1}
     assert st['gaps'] == 1 and st['resets'] == 1
-    assert o.n_rejected == 4 and o.t_ns.size == t.size - 4
+    assert o.n_rejected == 5 and o.t_ns.size == t.size - 5
     assert np.all(np.isfinite(o.dtheta_b)) and np.all(np.isfinite(o.dv_b))
     assert np.all(np.diff(o.t_ns[:39_990]) > 0)
     assert sum(st['spikes']) >= 5                                 # glitches found before and after the reset
     # dv is passed through unchanged
-    ok = np.isfinite(dth).all(1) & np.isfinite(dv).all(1)
+    ok = np.isfinite(dth).all(1) & np.isfinite(dv).all(1) & (np.abs(dth) < 1).all(1)
     assert np.array_equal(o.dv_b[:100], dv[ok][:100])
 
 

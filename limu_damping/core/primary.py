@@ -30,7 +30,10 @@ from .drift_filter import DriftFilter, DriftModel
 from .gram import AdaptiveSmoother, fir_weights
 from .robust_update import RobustScheme
 
-REJECT_REASONS = ('nonfinite', 'duplicate', 'out_of_order')
+REJECT_REASONS = ('nonfinite', 'out_of_range', 'duplicate', 'out_of_order')
+# a sample beyond these is a corrupt record, not motion (10^4 rad/s or ~10^5 g at 1 kHz)
+_MAX_DTHETA = 10.0
+_MAX_DV = 1000.0
 
 # fixed-point units of the exact epoch sums (int64): sub-quantum remainder (rad), velocity increment
 # (m/s), its square, squared one-step residual (counts^2)
@@ -254,6 +257,9 @@ class PrimaryProcessor:
             if not all(map(math.isfinite, th_row + dv_row)):
                 self.counts['nonfinite'] += 1
                 continue
+            if max(map(abs, th_row)) > _MAX_DTHETA or max(map(abs, dv_row)) > _MAX_DV:
+                self.counts['out_of_range'] += 1
+                continue
             t = int(t_ns[i])
             t_last = self.t_last
             if t_last is not None:
@@ -321,6 +327,10 @@ class PrimaryProcessor:
         kind = np.zeros(n, dtype=np.int8)
         finite = np.isfinite(dth).all(axis=1) & np.isfinite(dv).all(axis=1)
         self.counts['nonfinite'] += int(n - finite.sum())
+        with np.errstate(invalid='ignore'):
+            sane = (np.abs(dth) <= _MAX_DTHETA).all(axis=1) & (np.abs(dv) <= _MAX_DV).all(axis=1)
+        self.counts['out_of_range'] += int((finite & ~sane).sum())
+        finite &= sane
         t_last = self.t_last
         j = 0
         fi = np.flatnonzero(finite)
