@@ -198,3 +198,23 @@ def test_bulk_encoded_low_rate_topics_decode_with_rosbags(tmp_path):
     assert np.all(cov[:, [0, 7, 14]] == 0.05**2) and np.all(cov[:, [21, 28, 35]] == 1e12)
     assert [m.clock.sec * 10**9 + m.clock.nanosec for m in clock] == d['t_low'].tolist()
     assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in vel] == d['t_low'].tolist()
+
+
+def test_compressed_bag_round_trip(tmp_path):
+    """zstd chunk compression: the bulk reader decompresses and equals rosbags' own reading."""
+    rng = np.random.default_rng(12)
+    n = 4000
+    t = np.arange(1, n + 1, dtype=np.int64) * 1_000_000
+    w = np.round(rng.normal(size=(n, 3)), 3)                # compressible, like quantized gyros
+    with BagWriter(tmp_path / 'z', compress=True, chunk_bytes=100_000) as bw:
+        bw.write_imu(t, w, w)
+        bw.write_odometry(t[::100], w[::100], [0, 0, 0, 1], w[::100], w[::100])
+    with BagReader(tmp_path / 'z') as br:
+        imu = br.read_imu()
+        odo = br.read_odometry()
+        _, raws = br.read_raw('/limu/imu/raw')
+    assert np.array_equal(imu.t_ns, t) and np.array_equal(imu.angular_velocity, w)
+    assert np.array_equal(odo['pos_n'], w[::100]) and np.all(odo['quat_nb'][:, 3] == 1)
+    assert imu_cdr.decode_imu(raws).angular_velocity.tobytes() == w.tobytes()
+    size = sum(p.stat().st_size for p in (tmp_path / 'z').iterdir())
+    assert size < 0.5 * n * imu_cdr.imu_record_size('limu_link')

@@ -166,3 +166,32 @@ def test_stamped_doubles_equal_rosbags_for_vector3_and_twist(frame_id):
     assert fid == frame_id and np.array_equal(t2, t_ns) and np.array_equal(d2, tw)
     with pytest.raises(ValueError, match='does not match'):
         decode_stamped_doubles(rec_v, 42)
+
+
+@pytest.mark.parametrize('frame_id, child', [('', ''), ('map', 'limu_link'), ('enu', 'a'),
+                                             ('abcd', 'abcde')])
+def test_stamped_doubles_equal_rosbags_for_odometry(frame_id, child):
+    from limu_damping.io.imu_cdr import decode_stamped_doubles, encode_stamped_doubles
+    c = TS.types
+    rng = np.random.default_rng(4)
+    n = 6
+    t_ns = np.sort(rng.integers(0, 10**12, size=n))
+    d = rng.normal(size=(n, 85))
+    rec = encode_stamped_doubles(t_ns, frame_id, d, child_frame_id=child)
+    for i in range(n):
+        sec, nsec = divmod(int(t_ns[i]), 10**9)
+        hdr = c['std_msgs/msg/Header'](stamp=c['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec),
+                                       frame_id=frame_id)
+        V, x = c['geometry_msgs/msg/Vector3'], d[i]
+        m = c['nav_msgs/msg/Odometry'](
+            header=hdr, child_frame_id=child,
+            pose=c['geometry_msgs/msg/PoseWithCovariance'](
+                pose=c['geometry_msgs/msg/Pose'](position=c['geometry_msgs/msg/Point'](*x[0:3]),
+                                                 orientation=c['geometry_msgs/msg/Quaternion'](*x[3:7])),
+                covariance=x[7:43].copy()),
+            twist=c['geometry_msgs/msg/TwistWithCovariance'](
+                twist=c['geometry_msgs/msg/Twist'](linear=V(*x[43:46]), angular=V(*x[46:49])),
+                covariance=x[49:85].copy()))
+        assert rec[i].tobytes() == bytes(TS.serialize_cdr(m, m.__msgtype__))
+    t2, fids, d2 = decode_stamped_doubles(rec, 85, child_frame_id=True)
+    assert fids == (frame_id, child) and np.array_equal(t2, t_ns) and np.array_equal(d2, d)

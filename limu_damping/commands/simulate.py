@@ -38,6 +38,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--overwrite', action='store_true', help='replace an existing output bag')
     p.add_argument('--chunk-s', type=float, default=10.0, metavar='SECONDS',
                    help='simulated seconds generated and written per step (memory vs overhead)')
+    p.add_argument('--compress', action='store_true',
+                   help='zstd-compress the MCAP chunks (smaller bag, slower writing)')
     p.add_argument('--no-progress', action='store_true', help='no progress bar')
 
 
@@ -67,7 +69,7 @@ def simulator_values(args: argparse.Namespace) -> dict:
 
 
 def write_bag(values: dict, out: Path, *, overwrite: bool = False, chunk_s: float = 10.0,
-              progress: bool = True) -> dict:
+              progress: bool = True, compress: bool = False) -> dict:
     """Simulate with ``values`` (SIMULATOR_SPECS names) and write the bag ``out``.
 
     Returns
@@ -79,7 +81,7 @@ def write_bag(values: dict, out: Path, *, overwrite: bool = False, chunk_s: floa
     from limu_damping.io.bag import BagWriter, truth_odometry_arrays
     from limu_damping.params.simulator import to_core
 
-    writer = BagWriter(out, overwrite=overwrite)        # refuses an existing DIR before any work
+    writer = BagWriter(out, overwrite=overwrite, compress=compress)        # refuses an existing DIR before any work
     try:
         sim = Simulator(to_core(values))
     except ValueError as exc:
@@ -152,7 +154,7 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError('--chunk-s must be > 0')
     values = simulator_values(args)
     counts = write_bag(values, args.out, overwrite=args.overwrite, chunk_s=args.chunk_s,
-                       progress=not args.no_progress)
+                       progress=not args.no_progress, compress=args.compress)
     total = sum(counts.values())
     print(f'wrote {args.out} ({values["scenario"]}, {values["duration_s"]:g} s, seed '
           f'{values["seed"]}): {total} messages on {len(counts)} topics')

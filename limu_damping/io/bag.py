@@ -99,13 +99,15 @@ class BagWriter:
         ``metadata.yaml`` or ``*.mcap``/``*.db3``) or is empty is removed; anything else is refused.
     chunk_bytes : int
         MCAP chunk size (uncompressed).
+    compress : bool
+        zstd-compress the MCAP chunks (rosbags "storage" compression; ``ros2 bag`` reads it).
 
     Use as a context manager; the bag is finalized (summary, metadata.yaml) on exit, also after an
     exception so that what was written stays readable.
     """
 
     def __init__(self, path: str | Path, *, overwrite: bool = False,
-                 chunk_bytes: int = 4 * 2**20) -> None:
+                 chunk_bytes: int = 4 * 2**20, compress: bool = False) -> None:
         self.path = Path(path)
         if self.path.exists() or self.path.is_symlink():
             if not overwrite:
@@ -115,6 +117,9 @@ class BagWriter:
             raise BagError(f'parent directory {self.path.parent} does not exist')
         self._writer = mcap_fast.BulkWriter(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
         self._chunk_bytes = int(chunk_bytes)
+        if compress:
+            from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
         self._conns: dict[str, Any] = {}
         self._open = False
 
@@ -243,20 +248,11 @@ class BagWriter:
                        'pose_covariance')
         tc = _cov_rows(np.zeros(36) if twist_covariance is None else twist_covariance, n, 36,
                        'twist_covariance')
-        Odo, PwC, Pose = (_T['nav_msgs/msg/Odometry'], _T['geometry_msgs/msg/PoseWithCovariance'],
-                          _T['geometry_msgs/msg/Pose'])
-        TwC, Tw = _T['geometry_msgs/msg/TwistWithCovariance'], _T['geometry_msgs/msg/Twist']
-        Pt, Q = _T['geometry_msgs/msg/Point'], _T['geometry_msgs/msg/Quaternion']
-        for i in range(n):
-            p, q = pos_n[i], quat_nb[i]
-            msg = Odo(header=_header(t_ns[i], frame_id), child_frame_id=child_frame_id,
-                      pose=PwC(pose=Pose(position=Pt(x=float(p[0]), y=float(p[1]), z=float(p[2])),
-                                         orientation=Q(x=float(q[0]), y=float(q[1]),
-                                                       z=float(q[2]), w=float(q[3]))),
-                               covariance=np.array(pc[i])),
-                      twist=TwC(twist=Tw(linear=_vec3(vel_b[i]), angular=_vec3(omega_b[i])),
-                                covariance=np.array(tc[i])))
-            self.write_msg(topic, t_ns[i], msg)
+        doubles = np.empty((n, 85))
+        doubles[:, 0:3], doubles[:, 3:7], doubles[:, 7:43] = pos_n, quat_nb, pc
+        doubles[:, 43:46], doubles[:, 46:49], doubles[:, 49:85] = vel_b, omega_b, tc
+        self.write_records(topic, t_ns, imu_cdr.encode_stamped_doubles(
+            t_ns, frame_id, doubles, child_frame_id=child_frame_id), 'nav_msgs/msg/Odometry')
 
     def write_vector3(self, t_ns, xyz, *, topic: str, frame_id=IMU_FRAME) -> None:
         """Vector3Stamped messages (e.g. drift in rad/s, angle in rad)."""
@@ -509,17 +505,18 @@ class BagReader:
         """Odometry as arrays: t_ns, pos_n (n, 3), quat_nb (n, 4 xyzw), vel_b, omega_b,
         pose_covariance, twist_covariance (n, 36)."""
         self._check_type(topic, 'nav_msgs/msg/Odometry')
-        msgs = [m for _, _, m in self.messages([topic])]
-        q = [m.pose.pose.orientation for m in msgs]
-        return {
-            't_ns': np.array([stamp_ns(m.header.stamp) for m in msgs], np.int64),
-            'pos_n': _xyz([m.pose.pose.position for m in msgs]),
-            'quat_nb': np.array([[o.x, o.y, o.z, o.w] for o in q]).reshape(-1, 4),
-            'vel_b': _xyz([m.twist.twist.linear for m in msgs]),
-            'omega_b': _xyz([m.twist.twist.angular for m in msgs]),
-            'pose_covariance': np.array([m.pose.covariance for m in msgs]).reshape(-1, 36),
-            'twist_covariance': np.array([m.twist.covariance for m in msgs]).reshape(-1, 36),
-        }
+
+        def fields(m):
+            pp, tw = m.pose.pose, m.twist.twist
+            return m.header.stamp, ([pp.position.x, pp.position.y, pp.position.z,
+                                     pp.orientation.x, pp.orientation.y, pp.orientation.z,
+                                     pp.orientation.w] + list(m.pose.covariance)
+                                    + [tw.linear.x, tw.linear.y, tw.linear.z, tw.angular.x,
+                                       tw.angular.y, tw.angular.z] + list(m.twist.covariance))
+        t_ns, _, d = self._stamped_doubles(topic, 85, fields, child_frame_id=True)
+        return {'t_ns': t_ns, 'pos_n': d[:, 0:3], 'quat_nb': d[:, 3:7], 'vel_b': d[:, 43:46],
+                'omega_b': d[:, 46:49], 'pose_covariance': d[:, 7:43],
+                'twist_covariance': d[:, 49:85]}
 
     def read_vector3(self, topic: str) -> dict[str, np.ndarray]:
         """Vector3Stamped as arrays: t_ns, xyz (n, 3)."""
@@ -528,12 +525,12 @@ class BagReader:
             m.header.stamp, [m.vector.x, m.vector.y, m.vector.z]))
         return {'t_ns': t_ns, 'xyz': d}
 
-    def _stamped_doubles(self, topic: str, k: int, fields):
+    def _stamped_doubles(self, topic: str, k: int, fields, child_frame_id: bool = False):
         """Header + k float64 topics: bulk decode, or per message through rosbags if mixed."""
         _, rec = self.read_records(topic)
         if not isinstance(rec, list):
             try:
-                return imu_cdr.decode_stamped_doubles(rec, k)
+                return imu_cdr.decode_stamped_doubles(rec, k, child_frame_id=child_frame_id)
             except ValueError:
                 pass                                  # e.g. several frame_ids: per message
         rows = [fields(m) for _, _, m in self.messages([topic])]

@@ -49,6 +49,24 @@ def _doubles_offset(frame_id_nbytes: int) -> int:
     return _HEADER_LEN + body
 
 
+def _strings_prefix(strings: Sequence[str], order: str) -> bytes:
+    """Bytes from record offset 12 (after the stamp) to the first float64, for these strings.
+
+    Each string: align 4, uint32 length (characters + NUL), characters, NUL; then align 8 for the
+    doubles. Alignment counts from the end of the encapsulation header (record offset 4).
+    """
+    body = bytearray()
+    pos = 8                                        # body offset after sec, nanosec
+    for text in strings:
+        pad = -pos % 4
+        data = text.encode() + b'\0'
+        chunk = bytes(pad) + np.array(len(data), dtype=order + 'u4').tobytes() + data
+        body += chunk
+        pos += len(chunk)
+    body += bytes(-pos % 8)
+    return bytes(body)
+
+
 def imu_record_size(frame_id: str) -> int:
     """Size in bytes of one serialized Imu record with this ``frame_id``.
 
@@ -165,11 +183,13 @@ def encode_imu(t_ns: np.ndarray, angular_velocity: np.ndarray, linear_accelerati
 
 
 def encode_stamped_doubles(t_ns: np.ndarray, frame_id: str, doubles: np.ndarray, *,
+                           child_frame_id: str | None = None,
                            little_endian: bool = True) -> np.ndarray:
     """CDR records of messages made of a ``std_msgs/Header`` followed by float64 fields only.
 
     That covers ``sensor_msgs/Imu`` (37 doubles), ``geometry_msgs/Vector3Stamped`` (3) and
-    ``geometry_msgs/TwistWithCovarianceStamped`` (6 + 36).
+    ``geometry_msgs/TwistWithCovarianceStamped`` (6 + 36); with ``child_frame_id`` (a string
+    right after the header) also ``nav_msgs/Odometry`` (7 + 36 + 6 + 36).
 
     Parameters
     ----------
@@ -193,18 +213,18 @@ def encode_stamped_doubles(t_ns: np.ndarray, frame_id: str, doubles: np.ndarray,
     if doubles.ndim != 2 or doubles.shape[0] != n:
         raise ValueError(f'doubles must have shape ({n}, k), got {doubles.shape}')
     k = doubles.shape[1]
-    fid = frame_id.encode()
-    off = _doubles_offset(len(fid))
     order = '<' if little_endian else '>'
-    out = np.zeros((n, off + 8 * k), dtype=np.uint8)
+    strings = [frame_id] if child_frame_id is None else [frame_id, child_frame_id]
+    prefix = _strings_prefix(strings, order)
+    off = 12 + len(prefix)
+    out = np.empty((n, off + 8 * k), dtype=np.uint8)
+    out[:, 0] = 0
     out[:, 1] = 1 if little_endian else 0
+    out[:, 2:4] = 0
     sec, nsec = stamp_split(t_ns)
     out[:, 4:8] = sec.astype(order + 'i4').view(np.uint8).reshape(n, 4)
     out[:, 8:12] = nsec.astype(order + 'u4').view(np.uint8).reshape(n, 4)
-    out[:, 12:16] = np.frombuffer(np.array(len(fid) + 1, dtype=order + 'u4').tobytes(), np.uint8)
-    if fid:
-        out[:, 16:16 + len(fid)] = np.frombuffer(fid, np.uint8)
-    # NUL terminator and alignment padding are already zero.
+    out[:, 12:off] = np.frombuffer(prefix, np.uint8)      # strings, NULs, padding: constant
     out[:, off:] = doubles.astype(order + 'f8').view(np.uint8).reshape(n, 8 * k)
     return out
 
@@ -261,9 +281,12 @@ def decode_imu(records: np.ndarray | Sequence[bytes]) -> ImuArrays:
     )
 
 
-def decode_stamped_doubles(records: np.ndarray | Sequence[bytes], n_doubles: int
-                           ) -> tuple[np.ndarray, str, np.ndarray]:
+def decode_stamped_doubles(records: np.ndarray | Sequence[bytes], n_doubles: int, *,
+                           child_frame_id: bool = False) -> tuple[np.ndarray, str, np.ndarray]:
     """Inverse of :func:`encode_stamped_doubles`: ``(t_ns (n,), frame_id, doubles (n, k))``.
+
+    With ``child_frame_id`` the records carry a second string (Odometry); the frame id returned
+    is then ``(frame_id, child_frame_id)``.
 
     Raises
     ------
@@ -286,14 +309,24 @@ def decode_stamped_doubles(records: np.ndarray | Sequence[bytes], n_doubles: int
     str_len = head[:, 8:12].view(order + 'u4').reshape(n)
     if not np.all(str_len == str_len[0]) or str_len[0] < 1:
         raise ValueError('records have different frame_id lengths; decode them in groups')
-    nbytes = int(str_len[0]) - 1
-    off = _doubles_offset(nbytes)
+    # Parse the strings of the first record, then require the same prefix bytes in every record.
+    first = rec[0].tobytes()
+    strings, pos = [], 12
+    for _ in range(2 if child_frame_id else 1):
+        pos += -(pos - 4) % 4
+        if pos + 4 > len(first):
+            raise ValueError('record is too short for its strings (truncated?)')
+        length = int(np.frombuffer(first[pos:pos + 4], order + 'u4')[0])
+        if length < 1 or pos + 4 + length > len(first):
+            raise ValueError('record string length is invalid (not this message type?)')
+        strings.append(first[pos + 4:pos + 4 + length - 1].decode())
+        pos += 4 + length
+    off = pos + (-(pos - 4) % 8)
     if rec.shape[1] != off + 8 * n_doubles:
         raise ValueError(f'record size {rec.shape[1]} does not match the layout '
-                         f'({off + 8 * n_doubles} bytes for a {nbytes}-byte frame_id)')
-    fid_bytes = rec[:, 16:16 + nbytes]
-    if n > 1 and not np.all(fid_bytes == fid_bytes[0]):
+                         f'({off + 8 * n_doubles} bytes for frame ids {strings!r})')
+    if n > 1 and not np.all(rec[:, 12:off] == rec[0, 12:off]):
         raise ValueError('records have different frame_ids; decode them in groups')
-    frame_id = fid_bytes[0].tobytes().decode()
+    frame_id = tuple(strings) if child_frame_id else strings[0]
     doubles = np.ascontiguousarray(rec[:, off:]).view(order + 'f8').astype(np.float64)
     return sec * _NS_PER_S + nsec, frame_id, doubles
