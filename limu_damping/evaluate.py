@@ -1,8 +1,8 @@
 """Evaluate a processed bag against its truth topics: metrics (JSON-ready dict) and plots.
 
 Reads what ``limu-damping process`` wrote (:mod:`limu_damping.offline`): raw and corrected IMU, the drift
-estimates, the free-run and open-loop variants, the truth topics and the simulator parameters (topic
-``/limu/truth/sim_params``, for the optimal bound). Metric names follow issue 3 (``primary.*``) and issue 4
+estimates, the free-run and open-loop variants, the truth topics and the simulator
+parameters (metadata.yaml custom_data, for the optimal bound). Metric names follow issue 3 (``primary.*``) and issue 4
 (``secondary.*``).
 """
 from __future__ import annotations
@@ -10,16 +10,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import yaml
 from scipy.optimize import nnls
 
 from limu_damping import plots
 from limu_damping.core import evaluation as ev
 from limu_damping.io.bag import BagReader
-from limu_damping.offline import (CONFIG_TOPIC, FREE_RUN_PREFIX, OPEN_LOOP_PREFIX,
-                                  increments_from_rates, read_config_topic)
+from limu_damping.offline import (FREE_RUN_PREFIX, OPEN_LOOP_PREFIX, PROCESSING_KEY, SIMULATOR_KEY,
+                                  increments_from_rates, read_custom_json)
 
-SIM_PARAMS_TOPIC = '/limu/truth/sim_params'
 DEG_PER_H = ev.DEG_PER_H
 ARCSEC = ev.ARCSEC
 HORIZONS_S = (60.0, 600.0, 3600.0)
@@ -63,9 +61,9 @@ def truth_model_from_sim(sim: dict, epoch_s: float, imu_rate_hz: float) -> ev.Dr
 
 def evaluate_primary(reader: BagReader, plots_dir: Path | None) -> dict:
     """``primary.*`` metrics and the paper's Figs. 4-7 analogues."""
-    cfg = read_config_topic(reader, CONFIG_TOPIC)
+    cfg = read_custom_json(reader, PROCESSING_KEY)
     prim = cfg.get('primary', {})
-    sim = read_config_topic(reader, SIM_PARAMS_TOPIC)
+    sim = read_custom_json(reader, SIMULATOR_KEY)
     rate_hz = float(prim.get('imu_rate_hz', sim.get('imu_rate_hz', 1000.0)))
     nominal_dt_ns = int(round(1e9 / rate_hz))
     in_topic = prim.get('input_topic', '/limu/imu/raw')
@@ -191,7 +189,3 @@ def dump_metrics(metrics: dict, path: str | Path) -> None:
         return v
     Path(path).write_text(json.dumps(clean(metrics), indent=2))
 
-
-def load_yaml(path):
-    """Helper for tools: a YAML file through safe_load."""
-    return yaml.safe_load(Path(path).read_text())

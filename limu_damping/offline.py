@@ -10,8 +10,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import json
+
 import numpy as np
-import yaml
 
 from limu_damping.core.primary import PrimaryProcessor
 from limu_damping.io.bag import BagReader, BagWriter
@@ -21,7 +22,9 @@ from limu_damping.params.spec import load_params
 #: Extra topics written by ``process`` for evaluation only (not published by the nodes).
 FREE_RUN_PREFIX = '/limu/eval/free_run'
 OPEN_LOOP_PREFIX = '/limu/eval/open_loop'
-CONFIG_TOPIC = '/limu/processing/config'
+#: metadata.yaml custom_data keys: the parameters that made the bag and those that processed it.
+SIMULATOR_KEY = 'limu_damping.simulator_params'
+PROCESSING_KEY = 'limu_damping.processing'
 BLOCK = 200_000
 
 
@@ -112,13 +115,10 @@ def copy_topics(reader: BagReader, writer: BagWriter, topics=None) -> None:
                 writer.write_raw(topic, int(t), data, info.msgtype)
 
 
-def read_config_topic(reader: BagReader, topic: str) -> dict:
-    """The YAML document carried by a std_msgs/String topic (first message), or {}."""
-    if topic not in reader.topics:
-        return {}
-    for _, _, msg in reader.messages([topic]):
-        return yaml.safe_load(msg.data) or {}
-    return {}
+def read_custom_json(reader: BagReader, key: str) -> dict:
+    """A JSON document stored in the bag's metadata.yaml custom_data under ``key``, or {}."""
+    text = reader.custom_data.get(key)
+    return json.loads(text) if text else {}
 
 
 def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides=None,
@@ -128,7 +128,8 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
 
     Besides the node's outputs it writes, for evaluation, the free-run variant (the invariant used
     only during the first ``calibration_s``) under :data:`FREE_RUN_PREFIX` and the open-loop variant
-    (K_omega = 0) under :data:`OPEN_LOOP_PREFIX`, and the parameters used on :data:`CONFIG_TOPIC`.
+    (K_omega = 0) under :data:`OPEN_LOOP_PREFIX`, and the parameters used in metadata.yaml
+    custom_data (:data:`PROCESSING_KEY`).
     """
     from tqdm import tqdm
 
@@ -157,9 +158,9 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
                 if name in runs:
                     write_primary(writer, runs[name], imu_topic=prefix + '/imu/corrected',
                                   drift_topic=prefix + '/drift', frame_id=imu.frame_id)
-            from rosbags.typesys.stores.ros2_jazzy import std_msgs__msg__String as String
+            for key, value in reader.custom_data.items():
+                writer.set_custom_data(key, value)
             doc = {'primary': values, 'calibration_s': float(calibration_s), 'source_bag': str(bag)}
-            writer.write_msg(CONFIG_TOPIC, int(imu.t_ns[0]) if imu.t_ns.size else 0,
-                             String(data=yaml.safe_dump(doc)))
+            writer.set_custom_data(PROCESSING_KEY, json.dumps(doc, sort_keys=True))
     return {'samples': int(len(imu.t_ns)), 'accepted': int(main.t_ns.size),
             'rejected': int(main.n_rejected), 'epochs': int(main.drift_t_ns.size)}
