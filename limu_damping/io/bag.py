@@ -242,8 +242,8 @@ class BagWriter:
         """Odometry: pose = ENU position (m) and ``quat_nb`` (xyzw); twist in the body frame."""
         t_ns = np.asarray(t_ns, np.int64)
         n = t_ns.size
-        pos_n, quat_nb = np.reshape(pos_n, (n, 3)), np.reshape(quat_nb, (n, 4))
-        vel_b, omega_b = np.reshape(vel_b, (n, 3)), np.reshape(omega_b, (n, 3))
+        pos_n, quat_nb = _cov_rows(pos_n, n, 3, 'pos_n'), _cov_rows(quat_nb, n, 4, 'quat_nb')
+        vel_b, omega_b = _cov_rows(vel_b, n, 3, 'vel_b'), _cov_rows(omega_b, n, 3, 'omega_b')
         pc = _cov_rows(np.zeros(36) if pose_covariance is None else pose_covariance, n, 36,
                        'pose_covariance')
         tc = _cov_rows(np.zeros(36) if twist_covariance is None else twist_covariance, n, 36,
