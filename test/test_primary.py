@@ -171,6 +171,14 @@ def test_bypass_outputs_raw_minus_compensation():
     p = PrimaryProcessor(_cfg(smoothing_bypass=True, K_omega=0.0))
     o = p.process(t, dth, dv)
     assert np.array_equal(o.dtheta_b, dth)
+    # switched at run time, in both directions: the output angle stays within a few pulses of the raw
+    p = PrimaryProcessor(_cfg(K_omega=0.0))
+    outs = []
+    for j, (a, b) in enumerate(((0, 5000), (5000, 9000), (9000, 9003), (9003, 20_000))):
+        p.set_bypass(j % 2 == 1)
+        outs.append(p.process(t[a:b], dth[a:b], dv[a:b]).dtheta_b)
+    d = np.cumsum(np.vstack(outs), 0) - np.cumsum(dth, 0)
+    assert np.max(np.abs(d)) < 5 * PULSE and np.all(np.isfinite(d))
 
 
 def test_smoothing_variance_matches_output_scatter():

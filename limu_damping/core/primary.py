@@ -209,7 +209,7 @@ class PrimaryProcessor:
         n = t_ns.size
         if dth.shape[0] != n or dv.shape[0] != n:
             raise ValueError('t_ns, dtheta_b and dv_b must have the same length')
-        if n <= _SCALAR_MAX and not self.bypass:
+        if n <= _SCALAR_MAX:
             return self._process_scalar(t_ns, dth, dv)
         if n > _CHUNK:
             # bounded memory: the result does not depend on how the input is split
@@ -296,14 +296,19 @@ class PrimaryProcessor:
         acc = self.acc
         out = [0.0, 0.0, 0.0]
         degs = [0, 0, 0]
-        active = self.sm[0].c >= self.sm[0].N
+        bypass = self.bypass
+        active = (not bypass) and self.sm[0].c >= self.sm[0].N
         for a in range(3):
             st = self.ax[a]
             cnt = round(dth[a] / q)
             frac = dth[a] - float(cnt) * q
             st.y += cnt
-            delta, yc, m, v, _spike = self.sm[a].step(st.y)
-            base = q * (float(yc - st.yc) + (delta - st.delta)) + frac
+            if bypass:
+                delta, yc, m, v = 0.0, st.y, 0, 0.0
+                base = dth[a]
+            else:
+                delta, yc, m, v, _spike = self.sm[a].step(st.y)
+                base = q * (float(yc - st.yc) + (delta - st.delta)) + frac
             out[a] = base - st.comp * dt
             st.yc, st.delta = yc, delta
             st._yc_arr, st._de_arr = (yc,), (delta,)
@@ -532,6 +537,20 @@ class PrimaryProcessor:
                 var_y = sm.E[m] / (1.0 + sm.w.gain_pred[m])
                 out[a] = self.q ** 2 * var_y * self._inc_gain[m]
         return out
+
+    def set_bypass(self, bypass: bool) -> None:
+        """Switch smoothing off/on at run time (e.g. ``ros2 param set``).
+
+        The output angle keeps a constant offset of at most one smoothing error across a switch (no
+        jump accumulates); re-enabling restarts the windows (warm-up).
+        """
+        bypass = bool(bypass)
+        if bypass == self.bypass:
+            return
+        self.bypass = bypass
+        for st, sm in zip(self.ax, self.sm):
+            st.yc, st.delta = st.y, 0.0
+            sm.reset()
 
     def apply_external_drift(self, delta_drift_b) -> None:
         """Integrated mode: compensate an extra drift (rad/s, per axis) from the next sample on.
