@@ -150,3 +150,35 @@ def test_diagnostics_and_qos_helpers():
     q = common.stream_qos()
     assert q.reliability == ReliabilityPolicy.RELIABLE and q.depth >= 100
     assert q.history == HistoryPolicy.KEEP_LAST
+
+
+def test_runtime_parameter_changes_in_process():
+    """real_time_factor is writable (validated), the physics is read-only; use_sim_time is safe."""
+    from rclpy.parameter import Parameter
+
+    from limu_damping.nodes.rlg_simulator import RlgSimulator
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, args=['x', '--ros-args', '-p', 'duration_s:=1.0',
+                                  '-p', 'use_sim_time:=true'])
+    try:
+        node = RlgSimulator(context=ctx)
+        try:
+            period0 = node._timer.timer_period_ns
+            r, = node.set_parameters([Parameter('real_time_factor', value=4.0)])
+            assert r.successful and node._rtf == 4.0
+            assert node._timer.timer_period_ns < period0          # ticks faster
+            r, = node.set_parameters([Parameter('real_time_factor', value=-1.0)])
+            assert not r.successful and node._rtf == 4.0
+            r, = node.set_parameters([Parameter('seed', value=7)])
+            assert not r.successful
+            # With use_sim_time the publishing timer still runs (steady clock): samples go out.
+            from rclpy.executors import SingleThreadedExecutor
+            ex = SingleThreadedExecutor(context=ctx)
+            ex.add_node(node)
+            ex.spin_until_future_complete(node.done, timeout_sec=10.0)
+            assert node.done.done() and node._published == 1000
+            ex.shutdown()
+        finally:
+            node.destroy_node()
+    finally:
+        rclpy.shutdown(context=ctx)

@@ -25,6 +25,7 @@ from dataclasses import replace
 import numpy as np
 from geometry_msgs.msg import TwistWithCovarianceStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
+from rclpy.clock import Clock as RosClock, ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy
@@ -118,9 +119,13 @@ class RlgSimulator(Node):
         self._wall0 = None
         self._published_at_anchor = 0
         self._last_stamp = 0
-        self._timer = self.create_timer(self._tick_period(), self._tick)
+        # The simulator *is* the time source: its timers run on the steady clock even when a
+        # launch file sets use_sim_time for every node (on sim time they would wait for the
+        # /clock that only they publish).
+        steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        self._timer = self.create_timer(self._tick_period(), self._tick, clock=steady)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', low)
-        self._diag_timer = self.create_timer(1.0, self._diagnostics)   # wall clock, 1 Hz
+        self._diag_timer = self.create_timer(1.0, self._diagnostics, clock=steady)   # 1 Hz wall
         self.get_logger().info(
             f"scenario {p.get('scenario', '?')}, {self.sim.imu_rate_hz:g} Hz, duration "
             f"{'forever' if forever else f'{self.sim.duration_s:g} s'}, real_time_factor "
