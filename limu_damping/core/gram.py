@@ -139,6 +139,15 @@ def _combine_into(G, Sf):
     return acc
 
 
+def _block_sums(x: np.ndarray) -> np.ndarray:
+    """Row sums of ``x`` (nb, B) accumulated left to right, as a per-sample loop does (column sweeps:
+    much faster than ``cumsum(axis=1)`` on short rows)."""
+    acc = x[:, 0].copy()
+    for j in range(1, x.shape[1]):
+        acc += x[:, j]
+    return acc
+
+
 def _select(deg, degs, arrays):
     """Per-sample pick ``arrays[deg[i]][i]`` (a plain view when the degree is constant)."""
     if deg[0] == deg[-1] and np.all(deg == deg[0]):
@@ -454,43 +463,45 @@ class AdaptiveSmoother:
         deg = np.empty(L, dtype=np.int64)
         inv_B = 1.0 / B
         lam, oml = self.lam, self.one_minus_lam
-        ends, sums = [], {d: [] for d in degs}
-        if p0 + first == B:
-            ends.append(first - 1)
-            for d in degs:
-                sums[d].append(np.cumsum(np.concatenate(([self.blk_acc[d]], v2[d][:first])))[-1])
-        if nfull:
-            ends.extend(range(first + B - 1, tail0, B))
-            for d in degs:
-                sums[d].extend(np.cumsum(v2[d][first:tail0].reshape(nfull, B), axis=1)[:, -1].tolist())
+        nd = len(degs)
+        closes_first = p0 + first == B
+        nb = nfull + int(closes_first)
         start = 0
-        if ends:
-            ms = np.array([np.asarray(sums[d], dtype=float) * inv_B for d in degs])   # (nd, nb)
+        if nb:
+            ms = np.empty((nd, nb))                    # block mean squares, (degree, block)
+            if closes_first:
+                for i, d in enumerate(degs):
+                    ms[i, 0] = np.cumsum(np.concatenate(([self.blk_acc[d]], v2[d][:first])))[-1]
+            if nfull:
+                for i, d in enumerate(degs):
+                    ms[i, int(closes_first):] = _block_sums(v2[d][first:tail0].reshape(nfull, B))
+            ms *= inv_B
             Eb = np.empty_like(ms)
-            b0 = 0
             if E is None:
                 Eb[:, 0] = ms[:, 0]
-                b0 = 1
                 E = [0.0] * (self.m_max + 1)
             else:
                 Eb[:, 0] = lam * np.array([E[d] for d in degs]) + oml * ms[:, 0]
-                b0 = 1
-            if ms.shape[1] > 1:
+            if nb > 1:
                 # E_b = lam E_{b-1} + (1-lam) ms_b: lfilter evaluates exactly this expression per step
                 Eb[:, 1:] = lfilter([oml], [1.0, -lam], ms[:, 1:], axis=1, zi=lam * Eb[:, :1])[0]
             best = np.asarray(degs)[np.argmin(Eb, axis=0)]
-            ends_a = np.asarray(ends)
             prev = np.concatenate(([m_cur], best[:-1]))
-            lens = np.diff(np.concatenate(([0], ends_a + 1)))
-            deg[:ends_a[-1] + 1] = np.repeat(prev, lens)
-            deg[ends_a] = best
+            # the degree in use: prev[i] inside block i, best[i] from its last sample on
+            if closes_first:
+                deg[:first] = prev[0]
+            if nfull:
+                deg[first:tail0].reshape(nfull, B)[:] = prev[int(closes_first):, None]
+                deg[first + B - 1:tail0:B] = best[int(closes_first):]
+            if closes_first:
+                deg[first - 1] = best[0]
             m_cur = int(best[-1])
             for i, d in enumerate(degs):
                 E[d] = float(Eb[i, -1])
-            start = ends_a[-1] + 1
+            start = tail0
         deg[start:] = m_cur
         acc = [0.0] * (self.m_max + 1)
-        if ends:
+        if nb:
             lo = tail0
             blk_pos = L - tail0
         else:
@@ -498,7 +509,7 @@ class AdaptiveSmoother:
             blk_pos = p0 + L
         for d in degs:
             seg = v2[d][lo:]
-            a0 = 0.0 if ends else self.blk_acc[d]
+            a0 = 0.0 if nb else self.blk_acc[d]
             acc[d] = float(np.cumsum(np.concatenate(([a0], seg)))[-1]) if seg.size else a0
         return deg, E, acc, blk_pos
 
