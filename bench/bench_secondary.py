@@ -75,7 +75,9 @@ def anees(sim, ep, t_from_s):
     e = np.concatenate([position_error_enu(ep['lla'][ok], tr.lla[i]), ep['vel_n'][ok] - tr.vel_n[i],
                         -(Rotation.from_quat(ep['quat_nb'][ok]) * Rotation.from_quat(tr.quat_nb[i]).inv()
                           ).as_rotvec(),
-                        ep['accel_bias_b'][ok] - tr.accel_bias_b[i], ep['gyro_bias_b'][ok] - tr.gyro_drift_b[i]],
+                        # corrected-minus-true of the navigation states is x - x_hat; of the bias
+                        # estimates it is x_hat - x: one sign for the whole vector
+                        tr.accel_bias_b[i] - ep['accel_bias_b'][ok], tr.gyro_drift_b[i] - ep['gyro_bias_b'][ok]],
                        axis=1)
     nees = np.einsum('ij,ij->i', e, np.linalg.solve(ep['P'][ok], e[..., None])[..., 0])
     return float(np.mean(nees)), int(ok.sum())
@@ -228,7 +230,7 @@ def main():
         m = metrics(sim, out.t_ns, out.lla, out.vel_n, out.quat_nb, t_from)
         a_nees, n_ep = anees(sim, sec.epoch_solutions(), t_from)
         print(f'{name:34s} {wall:7.2f} {nav_s / wall:7.1f}   {fmt(m)}  ANEES {a_nees:6.1f}'
-              f' ({n_ep} epochs) rejected {sec.kf.counts["pos_rejected"]}')
+              f' ({n_ep} epochs) GPS outliers {sec.kf.counts["pos_outliers"]}')
     sd_wall = our_strapdown_time(sim, k0)
     print(f"{'ours strapdown only (K=10)':34s} {sd_wall:7.2f} {nav_s / sd_wall:7.1f}")
     if not a.no_pyins:

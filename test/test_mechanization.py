@@ -125,3 +125,26 @@ def test_bad_input():
         Strapdown(LLA0, np.zeros(3), [0, 0, 0, 1.0], minor_per_major=0)
     with pytest.raises(ValueError):
         Strapdown(LLA0, [np.nan, 0, 0], [0, 0, 0, 1.0])
+
+
+def test_simulator_vehicle_truth_is_reproduced():
+    """Error-free increments of the simulator's vehicle drive (turns, stops, rocking) integrate to
+    its truth: measured 1.7 mm and < 1 urad after 600 s with K = 10; here 240 s."""
+    from limu_damping.core.simulator import simulate_all
+    from limu_damping.params.simulator import core_config
+    sim = simulate_all(core_config({'scenario': 'vehicle', 'duration_s': 240.0, 'seed': 2,
+                                    'gps_enabled': False}), full_rate_truth=True)
+    tr, ft = sim.truth, sim.full
+    # the vehicle rests at the start, so the truth at its first stamp is the state at t = 0
+    sd = Strapdown(tr.lla[0], tr.vel_n[0], tr.quat_nb[0], minor_per_major=10)
+    out = sd.run(ft.dtheta_b, ft.dv_b, 1e-3)
+    t_major = ft.t_ns[out.sample_index - 1]
+    idx = np.searchsorted(tr.t_ns, t_major)
+    ok = idx < tr.t_ns.size
+    ok[ok] &= tr.t_ns[idx[ok]] == t_major[ok]
+    assert ok.sum() > 2000 and np.ptp(tr.vel_n[:, 0]) > 5.0          # it really drove
+    dpos = earth.lla_to_enu(out.lla[ok], tr.lla[0]) - earth.lla_to_enu(tr.lla[idx[ok]], tr.lla[0])
+    assert np.abs(dpos).max() < 0.02
+    assert np.abs(out.vel_n[ok] - tr.vel_n[idx[ok]]).max() < 1e-3
+    att = (Rotation.from_quat(out.quat_nb[ok]) * Rotation.from_quat(tr.quat_nb[idx[ok]]).inv()).magnitude()
+    assert att.max() < 1e-5

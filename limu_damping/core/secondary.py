@@ -172,6 +172,7 @@ class SecondaryProcessor:
         self.kf = ErrorStateFilter(P0, c['covariance_form'], c['robust'], c['lever_arm_b'])
         self._t_epoch_ns = int(t_ns)
         self._t_major_ns = int(t_ns)
+        self._c_sum, self._c_count = np.zeros((3, 3)), 0
         self._epoch_state = (self.sd.lla, self.sd.vel_n)
         self._next_out_ns = int(t_ns)
 
@@ -430,6 +431,10 @@ class SecondaryProcessor:
         out = self.sd.run(th_c, dv_c, seg_dt)
         if out.t.size:
             stamps = seg_t[out.sample_index - 1 - base]
+            # mean attitude matrix over the epoch: the sensor-error columns of Phi integrate C_nb,
+            # which turns by up to 15 deg within an epoch in a bend
+            self._c_sum += Rotation.from_quat(out.quat_nb).as_matrix().sum(axis=0)
+            self._c_count += out.t.size
             self._record_outputs(stamps, out)
             self._t_major_ns = int(stamps[-1])
             if self._t_major_ns >= t_next:
@@ -464,11 +469,13 @@ class SecondaryProcessor:
         lla1, vel1 = self.sd.lla, self.sd.vel_n
         lla_m, vel_m = 0.5 * (lla0 + lla1), 0.5 * (vel0 + vel1)
         C_nb = Rotation.from_quat(self.sd.quat_nb).as_matrix()
+        C_mean = self._c_sum / self._c_count if self._c_count else C_nb
+        self._c_sum, self._c_count = np.zeros((3, 3)), 0
         # mean specific force over the epoch from the velocity change (cheaper than summing C dv)
         cor = np.cross(2.0 * earth.omega_ie_n(lla_m[0]) + earth.omega_en_n(lla_m[0], lla_m[2], vel_m),
                        vel_m)
         f_n = (vel1 - vel0) / T - earth.gravity_n(lla_m[0], lla_m[2]) + cor
-        F, G = system_matrices(lla_m, vel_m, C_nb, f_n, self.noise)
+        F, G = system_matrices(lla_m, vel_m, C_mean, f_n, self.noise)
         qc = self.noise.qc()
         if self._gps_states:
             F, G, qc = augment_gps(F, G, qc, self.cfg['gps_gm_tau_s'], self._gps_gm_sigma)
@@ -552,8 +559,12 @@ class SecondaryProcessor:
     def epoch_solutions(self, clear: bool = True) -> dict:
         """At every filter epoch, after its updates: ``t_ns`` (m,), corrected ``lla``, ``vel_n``,
         ``quat_nb``, total ``gyro_bias_b`` / ``accel_bias_b`` estimates and the 15-state covariance
-        ``P`` (m, 15, 15) of their errors -- what a NEES against truth needs (the error of the corrected
-        solution is the error-state: ENU metres, m/s, psi, accelerometer and gyro bias)."""
+        ``P`` (m, 15, 15) of their errors -- what a NEES against truth needs. Sign convention of the
+        error vector ``e`` for ``e^T P^-1 e``: the navigation part is corrected minus true (ENU metres
+        by :func:`~limu_damping.core.error_model.position_error_enu`, m/s, ``psi`` with
+        ``C_corr = exp(-[psi x]) C_true``), and the sensor part is **true minus estimated** bias
+        (the error states are residual sensor errors): mixing the two conventions inflates the NEES
+        through the attitude/bias correlations."""
         rows = self._epochs
         if clear:
             self._epochs = []
