@@ -218,3 +218,19 @@ def test_compressed_bag_round_trip(tmp_path):
     assert imu_cdr.decode_imu(raws).angular_velocity.tobytes() == w.tobytes()
     size = sum(p.stat().st_size for p in (tmp_path / 'z').iterdir())
     assert size < 0.5 * n * imu_cdr.imu_record_size('limu_link')
+
+
+def test_iter_imu_streams_chunks_equal_to_per_message_decode(tmp_path):
+    rng = np.random.default_rng(13)
+    path = tmp_path / 'bag'
+    d = _write_sample_bag(path, rng, chunk_bytes=30_000)
+    with BagReader(path) as br:
+        blocks = list(br.iter_imu())
+        _, raws = br.read_raw('/limu/imu/raw')
+    assert len(blocks) > 10                                   # one per chunk: bounded memory
+    assert max(len(b) for b in blocks) < N_IMU / 5
+    ref = imu_cdr.decode_imu(raws)                            # rosbags' per-message reader
+    assert np.array_equal(np.concatenate([b.t_ns for b in blocks]), ref.t_ns)
+    assert np.array_equal(np.concatenate([b.linear_acceleration for b in blocks]),
+                          ref.linear_acceleration)
+    assert np.array_equal(ref.t_ns, d['t_imu'])

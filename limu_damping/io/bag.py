@@ -468,14 +468,81 @@ class BagReader:
         return ts[order], rec[order]
 
     # typed whole-array readers -----------------------------------------------------------------
-    def read_imu(self, topic: str = '/limu/imu/raw') -> imu_cdr.ImuArrays:
-        """All Imu messages of ``topic`` as arrays (bulk CDR decode), sorted by log time."""
+    def _bulk_channels(self, topic: str):
+        """``(mcap_reader, channel_id)`` pairs of ``topic`` for the chunk-wise bulk path, or None."""
+        storage = getattr(self._reader, 'storage', None)
+        storages = getattr(storage, 'storages', None)
+        if (not storages or not mcap_fast.fast_path_available()
+                or self._reader.compression_mode == 'message'):
+            return None
+        conns = self._conns([topic])
+        pairs = []
+        for st in storages:
+            if not hasattr(st, 'chunks'):
+                return None                 # not MCAP (sqlite3): per-message path
+            pairs += [(st, c.id) for c in st.connections
+                      if any(c.topic == k.topic and c.msgtype == k.msgtype for k in conns)]
+        # One channel in one file keeps file order = time order; more need a global sort.
+        return pairs if len(pairs) == 1 else None
+
+    def iter_imu(self, topic: str = '/limu/imu/raw') -> Iterator[imu_cdr.ImuArrays]:
+        """Imu messages of ``topic`` as arrays, one block per MCAP chunk (constant memory).
+
+        Blocks come in file order, which is time order for bags written in time order (this
+        package's); :meth:`read_imu` sorts when they are not. Falls back to one block decoded
+        from rosbags' per-message reader when the bulk path does not apply.
+        """
         self._check_type(topic, imu_cdr.IMU_MSGTYPE)
+        pairs = self._bulk_channels(topic)
+        if pairs is not None:
+            st, cid = pairs[0]
+            try:
+                for _, rec in mcap_fast.iter_channel_records(st, cid):
+                    yield imu_cdr.decode_imu(rec)
+                return
+            except mcap_fast.NotBulk:
+                pass                        # nothing yielded yet: records differ at chunk 1
+            except BagError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - damaged data: one line naming the bag
+                raise BagError(f'cannot read bag {self.path}: {_one_line(exc)}') from None
         _, rec = self.read_records(topic)
-        if isinstance(rec, list):
-            # Several frame_ids in one topic: decode per message length group, keep time order.
-            return _decode_imu_mixed(rec)
-        return imu_cdr.decode_imu(rec)
+        yield _decode_imu_mixed(rec) if isinstance(rec, list) else imu_cdr.decode_imu(rec)
+
+    def read_imu(self, topic: str = '/limu/imu/raw') -> imu_cdr.ImuArrays:
+        """All Imu messages of ``topic`` as arrays (bulk CDR decode), sorted by stamp.
+
+        Memory: the output arrays (38 float64 per message, ~1.1 GB per hour at 1 kHz) plus one
+        MCAP chunk; use :meth:`iter_imu` to stream.
+        """
+        self._check_type(topic, imu_cdr.IMU_MSGTYPE)
+        n = self.topics[topic].count
+        names = ('orientation', 'orientation_covariance', 'angular_velocity',
+                 'angular_velocity_covariance', 'linear_acceleration',
+                 'linear_acceleration_covariance')
+        widths = (4, 9, 3, 9, 3, 9)
+        out = {k: np.empty((n, w)) for k, w in zip(names, widths)}
+        t_ns = np.empty(n, np.int64)
+        frame_id, i = None, 0
+        for block in self.iter_imu(topic):
+            m = len(block)
+            if m == 0:
+                continue
+            if i + m > n:
+                raise BagError(f'bag {self.path}: more {topic} messages than metadata counts')
+            t_ns[i:i + m] = block.t_ns
+            for k in names:
+                out[k][i:i + m] = getattr(block, k)
+            frame_id = block.frame_id if frame_id is None else frame_id
+            i += m
+        if i != n:
+            raise BagError(f'bag {self.path}: {topic} has {i} messages, metadata says {n}')
+        result = imu_cdr.ImuArrays(t_ns=t_ns, frame_id=frame_id or '', **out)
+        if n > 1 and np.any(np.diff(t_ns) < 0):
+            order = np.argsort(t_ns, kind='stable')
+            result = imu_cdr.ImuArrays(t_ns=t_ns[order], frame_id=result.frame_id,
+                                       **{k: v[order] for k, v in out.items()})
+        return result
 
     def read_navsatfix(self, topic: str = '/gps/fix') -> dict[str, np.ndarray]:
         """NavSatFix as arrays: t_ns, lla (rad, rad, m), position_covariance (n, 9, ENU m^2),

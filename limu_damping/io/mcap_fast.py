@@ -177,30 +177,30 @@ class BulkWriter(Writer):
         self.max_timestamp = max(int(timestamps.max()), self.max_timestamp)
 
 
-def read_channel_records(mcap_reader, channel_id: int):
-    """All records of one channel of an indexed MCAP file as arrays, or None if not possible.
+class NotBulk(Exception):
+    """The bulk path does not apply (no chunk index, records of different sizes): fall back."""
 
-    Parameters
-    ----------
-    mcap_reader : rosbags.rosbag2.storage_mcap.McapReader
-        An opened reader (its chunk index is read at open).
-    channel_id : int
-        Channel id in that file.
 
-    Returns
-    -------
-    tuple (log_t_ns (n,) int64, records (n, size) uint8) sorted by log time, or ``None`` when the
-    file has no chunk index or the channel's records differ in size (caller falls back).
+def iter_channel_records(mcap_reader, channel_id: int):
+    """Yield ``(log_t_ns (m,) int64, records (m, size) uint8 view)`` per run of records of one
+    channel, chunk by chunk in file order (constant memory: one decompressed chunk at a time).
+
+    Raises
+    ------
+    NotBulk
+        No chunk index, or the channel's records differ in size.
+    ValueError
+        Damaged file (index pointing outside the chunk or at other records).
     """
     chunks = [c for c in mcap_reader.chunks if c.channel_count.get(channel_id, 0)]
     if not mcap_reader.chunks:
-        return None
+        raise NotBulk('no chunk index')
     bio = mcap_reader.bio
-    all_ts, all_rec, size = [], [], None
+    size = None
     for c in chunks:
         idx_off = c.message_index_offsets.get(channel_id)
         if idx_off is None:
-            return None
+            raise NotBulk('no message index')
         bio.seek(idx_off)
         head = bio.read(15)
         if len(head) != 15 or head[0] != 0x07:
@@ -221,16 +221,15 @@ def read_channel_records(mcap_reader, channel_id: int):
             continue
         if off.max() + _MSG_HEAD > buf.size:
             raise ValueError('message offsets point past the chunk (damaged file?)')
-        first = buf[off[0] + 1:off[0] + 9].view('<u8')[0]
-        rec_len = int(first) + 9
+        rec_len = int(buf[off[0] + 1:off[0] + 9].view('<u8')[0]) + 9
         this_size = rec_len - _MSG_HEAD
         if this_size < 0:
             raise ValueError('message record length is invalid (damaged file?)')
         if size is None:
             size = this_size
         elif size != this_size:
-            return None
-        # Records written in bulk sit back to back: gather each run of equal stride as one
+            raise NotBulk('records of different sizes')
+        # Records written in bulk sit back to back: take each run of equal stride as one
         # reshaped view instead of an (n, size) fancy index.
         breaks = np.flatnonzero(np.diff(off) != rec_len) + 1
         for run in np.split(off, breaks):
@@ -242,17 +241,37 @@ def read_channel_records(mcap_reader, channel_id: int):
                 raise ValueError('message index does not point at message records (damaged file?)')
             lens = np.ascontiguousarray(view[:, 1:9]).view('<u8').reshape(-1)
             if not np.all(lens == rec_len - 9):
-                return None       # records of different sizes in this channel: caller falls back
+                raise NotBulk('records of different sizes')
             chans = np.ascontiguousarray(view[:, 9:11]).view('<u2').reshape(-1)
             if not np.all(chans == channel_id):
                 raise ValueError('message index points at another channel (damaged file?)')
-            all_ts.append(np.ascontiguousarray(view[:, 15:23]).view('<u8').reshape(-1)
-                          .astype(np.int64))
-            all_rec.append(view[:, _MSG_HEAD:])
-    if not all_ts:
+            log_t = np.ascontiguousarray(view[:, 15:23]).view('<u8').reshape(-1).astype(np.int64)
+            yield log_t, view[:, _MSG_HEAD:]
+
+
+def read_channel_records(mcap_reader, channel_id: int):
+    """All records of one channel of an indexed MCAP file as arrays, or None if not possible.
+
+    Parameters
+    ----------
+    mcap_reader : rosbags.rosbag2.storage_mcap.McapReader
+        An opened reader (its chunk index is read at open).
+    channel_id : int
+        Channel id in that file.
+
+    Returns
+    -------
+    tuple (log_t_ns (n,) int64, records (n, size) uint8) sorted by log time, or ``None`` when the
+    file has no chunk index or the channel's records differ in size (caller falls back).
+    """
+    try:
+        parts = list(iter_channel_records(mcap_reader, channel_id))
+    except NotBulk:
+        return None
+    if not parts:
         return np.zeros(0, np.int64), np.zeros((0, 0), np.uint8)
-    ts = np.concatenate(all_ts)
-    rec = np.concatenate(all_rec)
+    ts = np.concatenate([p[0] for p in parts])
+    rec = np.concatenate([p[1] for p in parts])
     if ts.size > 1 and np.any(np.diff(ts) < 0):     # bags written in time order skip the copy
         order = np.argsort(ts, kind='stable')
         ts, rec = ts[order], rec[order]
