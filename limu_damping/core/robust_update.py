@@ -227,6 +227,10 @@ class Covariance:
     def Ph(self, h: np.ndarray) -> np.ndarray:
         """``P h^T`` for a row ``h``."""
         if self.form == 'joseph':
+            if self._n == 2:
+                P = self._P.tolist()
+                h0, h1 = float(h[0]), float(h[1])
+                return np.array([P[0][0] * h0 + P[0][1] * h1, P[1][0] * h0 + P[1][1] * h1])
             return self._P @ h
         return self._U @ (self._d * (self._U.T @ h))
 
@@ -241,6 +245,17 @@ class Covariance:
         Phi = np.asarray(Phi, dtype=float)
         Q = np.asarray(Q, dtype=float)
         if self.form == 'joseph':
+            if self._n == 2:
+                (f00, f01), (f10, f11) = Phi.tolist()
+                (p00, p01), (p10, p11) = self._P.tolist()
+                (q00, q01), (q10, q11) = Q.tolist()
+                b00, b01 = f00 * p00 + f01 * p10, f00 * p01 + f01 * p11
+                b10, b11 = f10 * p00 + f11 * p10, f10 * p01 + f11 * p11
+                n00 = b00 * f00 + b01 * f01 + q00
+                n11 = b10 * f10 + b11 * f11 + q11
+                off = 0.5 * ((b00 * f10 + b01 * f11 + q01) + (b10 * f00 + b11 * f01 + q10))
+                self._P = np.array([[n00, off], [off, n11]])
+                return
             P = Phi @ self._P @ Phi.T + Q
             self._P = 0.5 * (P + P.T)
             return
@@ -268,6 +283,8 @@ class Covariance:
     def kalman_update(self, h: np.ndarray, r_eff: float) -> np.ndarray:
         """Scalar Kalman covariance update with noise ``r_eff``; returns the gain ``K`` (n,)."""
         if self.form == 'joseph':
+            if self._n == 2:
+                return self._joseph2(h, r_eff)
             P = self._P
             Ph = P @ h
             s = float(h @ Ph) + r_eff
@@ -277,6 +294,29 @@ class Covariance:
             self._P = 0.5 * (P + P.T)
             return K
         return self._bierman(h, r_eff)
+
+    def _joseph2(self, h: np.ndarray, r: float) -> np.ndarray:
+        """Joseph update for two states in Python floats (the drift filters: numpy call overhead
+        dominates at this size); the same formula as the general path."""
+        (p00, p01), (p10, p11) = self._P.tolist()
+        h0, h1 = float(h[0]), float(h[1])
+        ph0 = p00 * h0 + p01 * h1
+        ph1 = p10 * h0 + p11 * h1
+        s = h0 * ph0 + h1 * ph1 + r
+        k0, k1 = ph0 / s, ph1 / s
+        # A = I - K h ; P' = A P A^T + r K K^T
+        a00, a01, a10, a11 = 1.0 - k0 * h0, -k0 * h1, -k1 * h0, 1.0 - k1 * h1
+        b00 = a00 * p00 + a01 * p10
+        b01 = a00 * p01 + a01 * p11
+        b10 = a10 * p00 + a11 * p10
+        b11 = a10 * p01 + a11 * p11
+        q00 = b00 * a00 + b01 * a01 + r * k0 * k0
+        q01 = b00 * a10 + b01 * a11 + r * k0 * k1
+        q10 = b10 * a00 + b11 * a01 + r * k1 * k0
+        q11 = b10 * a10 + b11 * a11 + r * k1 * k1
+        off = 0.5 * (q01 + q10)
+        self._P = np.array([[q00, off], [off, q11]])
+        return np.array([k0, k1])
 
     def _bierman(self, h: np.ndarray, r: float) -> np.ndarray:
         """Bierman's U-D scalar measurement update (Bierman 1977, alg. V.3.1)."""
