@@ -108,7 +108,7 @@ class DriftFilter:
 
     # -- epoch -----------------------------------------------------------------------------------
     def restart_reference(self) -> None:
-        """Forget the stationary reference (the base moved, a gap, a reset): next stationary epoch re-references."""
+        """Forget the stationary reference (base moved, gap, reset); the next stationary epoch sets it."""
         self.t_ref = None
 
     def epoch(self, t: float, theta_c: float, stationary: bool, omega_axis: float, R: float):

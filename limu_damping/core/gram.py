@@ -3,7 +3,8 @@
 Basis: on a window of ``N`` equally spaced samples ``i = 0..N-1`` with ``t = i - (N-1)/2``,
 ``P_0 = 1, P_1 = t, P_{k+1} = t P_k - beta_k P_{k-1}``, ``beta_k = k^2 (N^2 - k^2) / (4 (4k^2 - 1))``,
 norms ``h_0 = N, h_k = beta_k h_{k-1}``, orthonormal ``p_k = P_k / sqrt(h_k)``. The least-squares fit of
-degree ``m`` evaluated at ``s`` is the FIR ``y_hat(s) = sum_i w_i y_i`` with ``w_i = sum_{k<=m} p_k(s) p_k(i)``;
+degree ``m`` evaluated at ``s`` is the FIR ``y_hat(s) = sum_i w_i y_i`` with
+``w_i = sum_{k<=m} p_k(s) p_k(i)``;
 ``s = N-1`` is the window-end (smoothed) value, ``s = N`` the one-step prediction.
 
 Sliding form. The binomial moments ``S_r = sum_i C(i, r) y_i`` obey the exact recurrence
@@ -82,7 +83,10 @@ def fir_weights(N: int, m: int, s: float) -> np.ndarray:
 
 
 def noise_gain(N: int, m: int, s: float) -> float:
-    """White-noise variance gain ``sum_i w_i^2 = sum_k p_k(s)^2`` of the fit at ``s`` (~(m+1)^2/N at the end)."""
+    """White-noise variance gain ``sum_i w_i^2 = sum_k p_k(s)^2`` of the fit at ``s``.
+
+    About ``(m+1)^2/N`` at the window end.
+    """
     return float(np.sum(gram_basis(N, m, [s])[:, 0] ** 2))
 
 

@@ -159,10 +159,9 @@ class PrimaryProcessor:
             self._accepted_prev += [s.n_accepted for s in self.sm]
         self.sm = [AdaptiveSmoother(**self._sm_kw) for _ in range(3)]
         model = DriftModel(c['arw'], c['gm_sigma'], c['gm_tau'], c['initial_sigma'], c['gauss_markov'])
-        self.df = [DriftFilter(model, c['K_omega'],
-                               RobustScheme(c['robust_kind'], c=c['robust_c'], chi2_gate=c['robust_chi2_gate'],
-                                            max_rejections=c['robust_max_rejections'],
-                                            mad_window=c['robust_mad_window']), c['cov_form'])
+        rob = dict(c=c['robust_c'], chi2_gate=c['robust_chi2_gate'],
+                   max_rejections=c['robust_max_rejections'], mad_window=c['robust_mad_window'])
+        self.df = [DriftFilter(model, c['K_omega'], RobustScheme(c['robust_kind'], **rob), c['cov_form'])
                    for _ in range(3)]
         self.ax = [_Axis() for _ in range(3)]
         self.t_last = None            # last accepted stamp
