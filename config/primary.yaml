@@ -1,6 +1,7 @@
 # Primary processing (limu_damping.core.primary): adaptive Gram smoothing of the accumulated gyro
 # angle, spike rejection, per-axis drift filter with the stationary Earth-rate invariant, damping K_omega.
-# Units are in the names; every parameter is listed with its default. Ranges: limu_damping/params/primary.py.
+# Units are in the names; every parameter is listed with its default and allowed range
+# (limu_damping/params/primary.py). dv_b is passed through unchanged.
 primary_processing:
   ros__parameters:
     # Gram smoothing window N (samples); noise gain ~(m+1)^2/N ([3, 4001])
@@ -55,8 +56,8 @@ primary_processing:
     robust_chi2_gate: 9.0
     # consecutive outliers before P is inflated (re-acquisition) ([0, 10000])
     robust_max_rejections: 5
-    # running-MAD scale guard length on beta (0 off) ([0, 10000])
-    robust_mad_window: 0
+    # running-MAD scale guard length on beta (0 off); acts when the MAD sigma of beta exceeds 1.5 ([0, 10000])
+    robust_mad_window: 31
     # covariance form of the drift filter (one of 'joseph', 'ud')
     covariance_form: "joseph"
     # parameters (known bench orientation) or self_alignment (levelling + gyrocompassing; horizontal drifts are then absorbed into heading) (one of 'parameters', 'self_alignment')

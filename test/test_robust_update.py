@@ -174,3 +174,10 @@ def test_mad_scale_guard_keeps_overconfident_filter_updating():
         rates[window] = rej / 600
     assert rates[0] > 0.3
     assert rates[31] < 0.05
+    # with the right r the guard stays idle: the filter is untouched
+    rob = RobustScheme('huber', mad_window=31)
+    scales = []
+    for k in range(600):
+        scalar_update(np.zeros(1), Covariance([[1.0]], 'joseph'), [1.0], rng.normal(0, np.sqrt(2.0)), 1.0, rob)
+        scales.append(rob.scale())
+    assert np.mean(np.array(scales) == 1.0) > 0.98

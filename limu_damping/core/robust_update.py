@@ -13,8 +13,8 @@ Joseph form or as Bierman U-D factors without any special case, and both stay ex
 Two guards keep a robust filter from locking itself out:
 
 * a running MAD of ``beta`` over the last ``mad_window`` updates: when the innovations are consistently
-  wider than ``alpha`` predicts (an over-confident ``P``), ``alpha`` is scaled up by that factor (it is
-  never scaled down);
+  wider than ``alpha`` predicts (MAD sigma above ``mad_trigger``: an over-confident ``P``), ``alpha``
+  is scaled up by that factor (it is never scaled down);
 * consecutive outliers are counted; after ``max_rejections`` of them ``P`` is inflated by
   ``max(inflate_factor, v^2 / h P h^T)`` and the current measurement is re-processed (re-acquisition
   after a true jump).
@@ -58,6 +58,9 @@ class RobustScheme:
     mad_window : int
         Length of the running-MAD scale guard on ``beta`` (0 disables); the guard acts once the buffer
         holds ``mad_window`` values.
+    mad_trigger : float
+        The guard scales ``alpha`` only when the MAD sigma of ``beta`` exceeds this (a consistent
+        filter is then left untouched: the MAD of a short window scatters by ~20 % around 1).
     """
 
     kind: str = 'huber'
@@ -67,6 +70,7 @@ class RobustScheme:
     max_rejections: int = 5
     inflate_factor: float = 100.0
     mad_window: int = 0
+    mad_trigger: float = 1.5
     consecutive_outliers: int = field(default=0, init=False)
     n_outliers: int = field(default=0, init=False)
     n_reacquisitions: int = field(default=0, init=False)
@@ -119,7 +123,8 @@ class RobustScheme:
         """Current MAD scale factor (>= 1) applied to ``alpha``."""
         if self.mad_window <= 0 or len(self._abs_beta) < self.mad_window:
             return 1.0
-        return max(1.0, _MAD_TO_SIGMA * float(np.median(self._abs_beta)))
+        s = _MAD_TO_SIGMA * float(np.median(self._abs_beta))
+        return s if s > self.mad_trigger else 1.0
 
 
 @dataclass

@@ -55,7 +55,8 @@ PRIMARY_SPECS = [
     ParamSpec('robust_chi2_gate', 9.0, 'chi-square gate / outlier threshold on beta^2', 1.0, 1e4),
     ParamSpec('robust_max_rejections', 5, 'consecutive outliers before P is inflated (re-acquisition)', 0,
               10000),
-    ParamSpec('robust_mad_window', 0, 'running-MAD scale guard length on beta (0 off)', 0, 10000),
+    ParamSpec('robust_mad_window', 31, 'running-MAD scale guard length on beta (0 off); acts when the '
+              'MAD sigma of beta exceeds 1.5', 0, 10000),
     ParamSpec('covariance_form', 'joseph', 'covariance form of the drift filter', choices=('joseph', 'ud')),
     # --- attitude for the Earth-rate projection ----------------------------------------------------
     ParamSpec('attitude_source', 'parameters', 'parameters (known bench orientation) or self_alignment '
