@@ -124,6 +124,7 @@ class SecondaryProcessor:
         self._gps_pos: deque = deque()
         self._gps_vel: deque = deque()
         self._feedback_seq = 0
+        self._next_feedback_ns: int | None = None
         self._pending_request: FeedbackRequest | None = None
         self._echo = [(-(2 ** 62), 0, np.zeros(3), np.zeros(3))]   # (t_from_ns, seq, b_g, b_a)
         self._echo_seen = c['coupling'] == 'loose'
@@ -286,7 +287,7 @@ class SecondaryProcessor:
         """Tight coupling: a new cumulative request when one is due (else None)."""
         if self.cfg['coupling'] != 'tight' or self.sd is None or self._t_last_ns is None:
             return None
-        due = getattr(self, '_next_feedback_ns', None)
+        due = self._next_feedback_ns
         if due is not None and self._t_last_ns < due:
             return None
         self._next_feedback_ns = self._t_last_ns + int(self.cfg['feedback_period_s'] * 1e9)
@@ -302,6 +303,8 @@ class SecondaryProcessor:
         self.counts['resets'] += 1
         self._gps_pos.clear()
         self._gps_vel.clear()
+        self._next_feedback_ns = None
+        self._pending_request = None
         self._reset_nav()
 
     # -- the processing pump ------------------------------------------------------------------------
