@@ -329,13 +329,26 @@ class PrimaryProcessor:
         n = t_ns.size
         keep = np.zeros(n, dtype=bool)
         kind = np.zeros(n, dtype=np.int8)
-        finite = np.isfinite(dth).all(axis=1) & np.isfinite(dv).all(axis=1)
-        self.counts['nonfinite'] += int(n - finite.sum())
-        with np.errstate(invalid='ignore'):
-            sane = (np.abs(dth) <= _MAX_DTHETA).all(axis=1) & (np.abs(dv) <= _MAX_DV).all(axis=1)
-        self.counts['out_of_range'] += int((finite & ~sane).sum())
+        # row maxima of |x| by column sweeps (np.maximum propagates NaN; reductions along axis 1
+        # of an (n, 3) array are slow)
+        a_th, a_dv = np.abs(dth), np.abs(dv)
+        m_th = np.maximum(np.maximum(a_th[:, 0], a_th[:, 1]), a_th[:, 2])
+        m_dv = np.maximum(np.maximum(a_dv[:, 0], a_dv[:, 1]), a_dv[:, 2])
+        finite = np.isfinite(m_th) & np.isfinite(m_dv)
+        self.counts['nonfinite'] += int(n - np.count_nonzero(finite))
+        sane = (m_th <= _MAX_DTHETA) & (m_dv <= _MAX_DV)          # False for NaN
+        self.counts['out_of_range'] += int(np.count_nonzero(finite & ~sane))
         finite &= sane
         t_last = self.t_last
+        if finite.all():
+            # the usual case: clean, strictly increasing stamps continuing the last one
+            d = np.diff(t_ns)
+            if (t_last is None or t_ns[0] > t_last) and (d > 0).all():
+                keep[:] = True
+                kind[1:][d > self.gap_ns] = 2
+                if t_last is not None and t_ns[0] - t_last > self.gap_ns:
+                    kind[0] = 2
+                return keep, kind
         j = 0
         fi = np.flatnonzero(finite)
         while j < fi.size:

@@ -123,7 +123,10 @@ class RobustScheme:
         """Current MAD scale factor (>= 1) applied to ``alpha``."""
         if self.mad_window <= 0 or len(self._abs_beta) < self.mad_window:
             return 1.0
-        s = _MAD_TO_SIGMA * float(np.median(self._abs_beta))
+        srt = sorted(self._abs_beta)                    # short window: cheaper than numpy
+        k = len(srt) // 2
+        med = srt[k] if len(srt) % 2 else 0.5 * (srt[k - 1] + srt[k])
+        s = _MAD_TO_SIGMA * med
         return s if s > self.mad_trigger else 1.0
 
 
