@@ -42,9 +42,17 @@ D_BF = np.diag([1.0, -1.0, -1.0])                                          # FLU
 HEADING_ERR_DEG = 1.0       # initial heading error given to both filters (--heading-error)
 
 
+OUTAGES = None      # [(start_s, duration_s), ...]; None = one 60 s outage at mid-run
+
+
+def outages(duration):
+    return OUTAGES if OUTAGES is not None else [(0.5 * duration, 60.0)]
+
+
 def simulate(duration, seed, outliers=True):
+    flat = [v for w in outages(duration) for v in w]
     over = {'scenario': 'vehicle', 'duration_s': duration, 'seed': seed,
-            'gps_outage_windows_s': [0.5 * duration, 60.0, 0.0, 0.0]}
+            'gps_outage_windows_s': flat + [0.0, 0.0] * max(0, 2 - len(flat) // 2)}
     if not outliers:
         over['gps_outlier_probability'] = 0.0
     return simulate_all(simulator_config(over))
@@ -96,16 +104,20 @@ def metrics(sim, t_ns, lla, vel_n, quat_nb, t_from_s):
     d_rpy = euler_from_quat(quat_nb[ok]) - euler_from_quat(tr.quat_nb[idx])
     d_rpy = (d_rpy + np.pi) % (2 * np.pi) - np.pi
     dur = t_ns[-1] * 1e-9
-    o0, o1 = 0.5 * dur, 0.5 * dur + 60.0
-    gps = (t > t_from_s) & ((t < o0) | (t > o1 + 30.0))
-    outage = (t >= o0) & (t <= o1)
+    gps = t > t_from_s
+    drifts = []
+    for o0, length in outages(dur):
+        gps &= (t < o0) | (t > o0 + length + 30.0)
+        inside = (t >= o0) & (t <= o0 + length)
+        drifts.append(float(np.linalg.norm(dpos[inside, :2], axis=1).max()) if inside.any() else np.nan)
     rms = lambda a: float(np.sqrt(np.mean(np.square(a))))   # noqa: E731
     return {'horiz_rms_m': rms(np.linalg.norm(dpos[gps, :2], axis=1)),
+            'outage_drifts_m': drifts,
             'vert_rms_m': rms(dpos[gps, 2]),
             'vel_rms_mps': rms(np.linalg.norm(dvel[gps], axis=1)),
             'roll_pitch_rms_deg': float(np.degrees(rms(d_rpy[gps, :2]))),
             'heading_rms_deg': float(np.degrees(rms(d_rpy[gps, 2]))),
-            'outage_drift_m': float(np.linalg.norm(dpos[outage, :2], axis=1).max())}
+            'outage_drift_m': float(np.nanmax(drifts))}
 
 
 def run_ours(sim, k0, overrides):
@@ -195,6 +207,37 @@ def fmt(m):
             f"{m['roll_pitch_rms_deg']:8.4f} {m['heading_rms_deg']:8.3f} {m['outage_drift_m']:7.2f}")
 
 
+def table(seeds, duration):
+    """Seeds x damping modes x {robust, plain}, contaminated and clean GPS: pooled figures."""
+    configs = [(f'{mode} {kind}', {'damping_mode': mode, 'robust_kind': 'huber' if kind == 'robust'
+                                   else 'none'})
+               for mode in ('open_loop', 'full', 'partial', 'adaptive') for kind in ('robust', 'plain')]
+    res = {}
+    for seed in seeds:
+        for clean in (False, True):
+            sim = simulate(duration, seed, outliers=not clean)
+            k0 = start_index(sim)
+            t_from = k0 * 1e-3 + 60.0
+            for name, over in configs:
+                if clean and not name.startswith('full'):
+                    continue
+                _, out, sec = run_ours(sim, k0, over)
+                m = metrics(sim, out.t_ns, out.lla, out.vel_n, out.quat_nb, t_from)
+                m['anees'] = anees(sim, sec.epoch_solutions(), t_from)[0]
+                res.setdefault((name, clean), []).append(m)
+            print(f'  seed {seed} clean={clean} done', flush=True)
+    print(f'\n{len(seeds)} seeds x {duration:.0f} s, outages {outages(duration)}; '
+          'RMS over seeds of the per-run figures (ANEES: mean; 15 = consistent)')
+    print(f"{'config':22s} {'GPS':6s} {'horizRMS':>8s} {'vertRMS':>8s} {'velRMS':>7s} {'head deg':>8s} "
+          + ' '.join(f'drift{int(w[1])}s' for w in outages(duration)) + '   ANEES')
+    for (name, clean), ms in res.items():
+        r = lambda k: float(np.sqrt(np.mean([m[k] ** 2 for m in ms])))   # noqa: E731
+        drifts = np.sqrt(np.nanmean(np.square([m['outage_drifts_m'] for m in ms]), axis=0))
+        print(f"{name:22s} {'clean' if clean else 'dirty':6s} {r('horiz_rms_m'):8.2f} {r('vert_rms_m'):8.2f} "
+              f"{r('vel_rms_mps'):7.3f} {r('heading_rms_deg'):8.3f} "
+              + ' '.join(f'{d:9.2f}' for d in drifts) + f"  {np.mean([m['anees'] for m in ms]):7.1f}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--duration', type=float, default=900.0)
@@ -204,8 +247,16 @@ def main():
     ap.add_argument('--clean', action='store_true', help='GPS without outliers')
     ap.add_argument('--heading-error', type=float, default=HEADING_ERR_DEG,
                     help='initial heading error of both filters, deg (model-mismatch case: 20)')
+    ap.add_argument('--table', default='', help='comma-separated seeds: the modes x robust/plain table')
+    ap.add_argument('--outages', default='', help='flat start_s,duration_s list (default: 60 s mid-run)')
     a = ap.parse_args()
     globals()['HEADING_ERR_DEG'] = a.heading_error
+    if a.outages:
+        flat = [float(v) for v in a.outages.split(',')]
+        globals()['OUTAGES'] = [(flat[i], flat[i + 1]) for i in range(0, len(flat), 2)]
+    if a.table:
+        table([int(v) for v in a.table.split(',')], a.duration)
+        return
     print(f'simulating vehicle {a.duration:.0f} s, seed {a.seed}, outliers {not a.clean}, '
           f'initial heading error {a.heading_error} deg ...')
     sim = simulate(a.duration, a.seed, outliers=not a.clean)
