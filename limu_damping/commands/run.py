@@ -6,8 +6,11 @@ one rclpy context. They talk over ordinary DDS topics, exactly as separate proce
 the process is shared. Two ways to spin them (``--executor``):
 
 * ``events`` (default): one ``rclpy.experimental.EventsExecutor`` for every node, one thread;
-* ``threads``: one EventsExecutor and one thread per node (the GIL serialises Python callbacks,
-  so this helps only where rclpy's C code waits; bench/bench_live.py measures both).
+* ``threads``: one SingleThreadedExecutor and one thread per node (several EventsExecutors in one
+  context never ran the simulator's timer here). Measured on this loaded 2-core machine
+  (simulator + primary + recorder, 5 s): ``threads`` lost 2951 of 5000 raw samples at the recorder
+  and 355 corrected ones, ``events`` none of 10000 -- the GIL serialises the Python callbacks, so
+  more threads only add contention. Kept for comparison, not for use.
 
 Start-up: every node but the simulator is spun until each publisher has matched the subscriptions
 of the composed nodes on its topic; only then is the simulator added, so the first sample already
@@ -194,8 +197,11 @@ def run(args: argparse.Namespace) -> int:
             ex.add_node(sim)
         else:
             short = _wait_matched(nodes, time.sleep, 10.0) if others else []
+            from rclpy.executors import SingleThreadedExecutor
             for n in nodes:
-                e = EventsExecutor(context=ctx)
+                # Several EventsExecutors in one context were seen to never run the simulator's
+                # timer here (hung at 60 % CPU): a SingleThreadedExecutor per node instead.
+                e = SingleThreadedExecutor(context=ctx)
                 e.add_node(n)
                 executors.append(e)
         if short:
