@@ -42,7 +42,7 @@ _DV_Q = 1e-9
 _DV2_Q = 1e-15
 _RES2_SCALE = 2.0 ** 16
 _NC = 15
-_CHUNK = 1 << 18           # samples per internal batch (memory ~ 60 bytes x 15 per sample)
+_CHUNK = 1 << 16           # samples per internal batch (bounded memory; larger is not faster)
 _SCALAR_MAX = 8            # calls with at most this many samples take the per-sample path
 
 
