@@ -149,7 +149,7 @@ def test_bad_input_is_survived_and_counted(sim):
     lla, sig, status = g.lla[m].copy(), g.sigma_pos_enu[m].copy(), g.status[m].copy()
     lla[100] = np.nan                                         # NaN fix
     status[101] = -1                                          # NO_FIX
-    jump = lla_jump = lla[150].copy()
+    jump = lla[150].copy()
     lla_jump = earth.enu_to_lla(earth.lla_to_enu(jump, jump) + [100.0, 0, 0], jump)
     lla[150] = lla_jump                                       # a 100 m jump
     sec = SecondaryProcessor(_cfg(sim))
