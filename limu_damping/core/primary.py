@@ -147,6 +147,7 @@ class PrimaryProcessor:
         self._spikes_prev = np.zeros(3, dtype=np.int64)
         self._accepted_prev = np.zeros(3, dtype=np.int64)
         self.C_nb = None
+        self._omega_axis = None          # cached C_nb^T omega_ie^n once the attitude is known
         if c['attitude_source'] == 'parameters':
             self.C_nb = bench_C_nb(c['heading'], c['roll'], c['pitch'])
         self._reset_state()
@@ -174,6 +175,7 @@ class PrimaryProcessor:
         self.last_event = None
         if self.cfg['attitude_source'] == 'self_alignment':
             self.C_nb = None
+            self._omega_axis = None
             self._align = [0.0, np.zeros(3), np.zeros(3)]      # time, sum dtheta, sum dv
 
     def _zero_epoch_acc(self) -> None:
@@ -474,24 +476,25 @@ class PrimaryProcessor:
     def _close_epoch(self, t_end: int, k: int, events, degree_k) -> None:
         c = self.cfg
         T = (t_end - self.t_epoch_start) * 1e-9
-        E = np.array(self.acc, dtype=np.int64)
+        E = self.acc                                   # exact integer sums (Python ints)
         self.acc = [0] * _NC
-        n = int(E[14])
+        n = E[14]
+        q = self.q
         for a in range(3):
-            self.ax[a].F_int += int(E[3 + a])
-        frac_sum = E[3:6] * _FRAC_Q
-        self.e_n = n
-        self.e_act = int(E[13])
-        self.e_res2 = E[10:13] / _RES2_SCALE
-        self.e_dth = self.q * E[0:3] + frac_sum
-        self.e_dv = E[6:9] * _DV_Q
-        omega = self.e_dth / T
+            self.ax[a].F_int += E[3 + a]
+        # scalar Python arithmetic: a handful of numbers per epoch
+        dth_sum = [q * E[a] + E[3 + a] * _FRAC_Q for a in range(3)]
+        dv_sum = [E[6 + a] * _DV_Q for a in range(3)]
+        self.e_n, self.e_act = n, E[13]
+        self.e_res2 = [E[10 + a] / _RES2_SCALE for a in range(3)]
+        self.e_dth, self.e_dv = np.array(dth_sum), np.array(dv_sum)
+        rate = math.sqrt(sum(x * x for x in dth_sum)) / T
         dt_mean = T / n
-        dv_mean = self.e_dv / n
-        var = (float(E[9]) * _DV2_Q / n - float(dv_mean @ dv_mean)) / dt_mean ** 2
-        stationary = bool(np.linalg.norm(omega) < c['stat_max_rate']
-                          and np.sqrt(max(var, 0.0)) < c['stat_max_accel_std']
-                          and abs(np.linalg.norm(self.e_dv / T) - self.g) < c['stat_max_gravity_dev'])
+        mean_sq = sum((x / n) ** 2 for x in dv_sum)
+        var = (E[9] * _DV2_Q / n - mean_sq) / dt_mean ** 2
+        f_mean = math.sqrt(sum(x * x for x in dv_sum)) / T
+        stationary = bool(rate < c['stat_max_rate'] and math.sqrt(max(var, 0.0)) < c['stat_max_accel_std']
+                          and abs(f_mean - self.g) < c['stat_max_gravity_dev'])
         use = stationary and self.epoch_clean
         if c['attitude_source'] == 'self_alignment' and self.C_nb is None:
             if use:
@@ -503,7 +506,10 @@ class PrimaryProcessor:
                     self.C_nb = coarse_alignment(self._align[2] / Ta, self._align[1] / Ta, c['latitude'])
             else:
                 self._align = [0.0, np.zeros(3), np.zeros(3)]
-        om_b = self.omega_axis_b
+        om_b = self._omega_axis if self._omega_axis is not None else self.omega_axis_b
+        if self.C_nb is not None:
+            self._omega_axis = om_b
+        om_list = om_b.tolist()
         t_s = (t_end - self.t0) * 1e-9
         updated = False
         for a in range(3):
@@ -511,7 +517,7 @@ class PrimaryProcessor:
             st.C += st.comp * T                        # compensation integral over this epoch
             theta_c = self.q * (float(st._yc_arr[k]) + float(st._de_arr[k])) + st.F_int * _FRAC_Q - st.C
             R = self._angle_variance(a, int(degree_k[a]))
-            st.comp += f.epoch(t_s, theta_c, use, float(om_b[a]), R)
+            st.comp += f.epoch(t_s, theta_c, use, om_list[a], R)
             updated = updated or f.last is not None
         self.stationary = stationary
         ev = DriftEpoch(t_end, np.array([f.drift for f in self.df]), np.array([f.sigma for f in self.df]),
