@@ -1,4 +1,4 @@
-"""Bag writer/reader: round trip exact, bulk paths equal rosbags' own, refusals with clear messages."""
+"""Bag writer/reader: exact round trip, bulk paths equal rosbags' own, refusals with clear text."""
 import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
@@ -70,7 +70,8 @@ def test_round_trip_counts_types_stamps_exact(tmp_path):
         assert np.allclose(fix['lla'], d['lla'], rtol=1e-15, atol=0)
         assert np.array_equal(fix['position_covariance'][:, [0, 4, 8]], d['sig'] ** 2)
         vel = br.read_twist_cov()
-        assert np.array_equal(vel['linear'], d['vel']) and np.all(vel['covariance'][:, 0] == 0.05**2)
+        assert np.array_equal(vel['linear'], d['vel'])
+        assert np.all(vel['covariance'][:, 0] == 0.05**2)
         odo = br.read_odometry()
         assert np.array_equal(odo['quat_nb'], d['quat']) and np.array_equal(odo['pos_n'], d['pos'])
         assert np.array_equal(odo['omega_b'], d['drift'])

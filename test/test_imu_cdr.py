@@ -29,8 +29,8 @@ def _to_msg(f, i, frame_id):
     c = TS.types
     sec, nsec = divmod(int(f['t_ns'][i]), 10**9)
     return c[IMU](
-        header=c['std_msgs/msg/Header'](stamp=c['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec),
-                                        frame_id=frame_id),
+        header=c['std_msgs/msg/Header'](
+            stamp=c['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec), frame_id=frame_id),
         orientation=c['geometry_msgs/msg/Quaternion'](*f['orientation'][i]),
         orientation_covariance=f['orientation_covariance'][i].copy(),
         angular_velocity=c['geometry_msgs/msg/Vector3'](*f['angular_velocity'][i]),
@@ -152,8 +152,8 @@ def test_stamped_doubles_equal_rosbags_for_vector3_and_twist(frame_id):
     rec_t = encode_stamped_doubles(t_ns, frame_id, tw)
     for i in range(n):
         sec, nsec = divmod(int(t_ns[i]), 10**9)
-        hdr = c['std_msgs/msg/Header'](stamp=c['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec),
-                                       frame_id=frame_id)
+        stamp = c['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec)
+        hdr = c['std_msgs/msg/Header'](stamp=stamp, frame_id=frame_id)
         V = c['geometry_msgs/msg/Vector3']
         mv = c['geometry_msgs/msg/Vector3Stamped'](header=hdr, vector=V(*v[i]))
         mt = c['geometry_msgs/msg/TwistWithCovarianceStamped'](
@@ -180,14 +180,15 @@ def test_stamped_doubles_equal_rosbags_for_odometry(frame_id, child):
     rec = encode_stamped_doubles(t_ns, frame_id, d, child_frame_id=child)
     for i in range(n):
         sec, nsec = divmod(int(t_ns[i]), 10**9)
-        hdr = c['std_msgs/msg/Header'](stamp=c['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec),
-                                       frame_id=frame_id)
+        stamp = c['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec)
+        hdr = c['std_msgs/msg/Header'](stamp=stamp, frame_id=frame_id)
         V, x = c['geometry_msgs/msg/Vector3'], d[i]
         m = c['nav_msgs/msg/Odometry'](
             header=hdr, child_frame_id=child,
             pose=c['geometry_msgs/msg/PoseWithCovariance'](
-                pose=c['geometry_msgs/msg/Pose'](position=c['geometry_msgs/msg/Point'](*x[0:3]),
-                                                 orientation=c['geometry_msgs/msg/Quaternion'](*x[3:7])),
+                pose=c['geometry_msgs/msg/Pose'](
+                    position=c['geometry_msgs/msg/Point'](*x[0:3]),
+                    orientation=c['geometry_msgs/msg/Quaternion'](*x[3:7])),
                 covariance=x[7:43].copy()),
             twist=c['geometry_msgs/msg/TwistWithCovariance'](
                 twist=c['geometry_msgs/msg/Twist'](linear=V(*x[43:46]), angular=V(*x[46:49])),

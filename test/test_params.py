@@ -1,4 +1,4 @@
-"""ParamSpec validation, ROS 2 YAML loading, and the ROS side (descriptors, start-up and runtime checks)."""
+"""ParamSpec validation, ROS 2 YAML loading, and the ROS side (descriptors, start-up, runtime)."""
 import math
 
 import pytest
@@ -62,7 +62,8 @@ def test_yaml_loading(tmp_path):
     p = load_yaml_params(f, 'my_node')
     assert p == {'depth': 7, 'mode': 'b', 'rate_hz': 250, 'nested.x': 1}
     # YAML safe_load: no arbitrary objects
-    f.write_text('my_node:\n  ros__parameters:\n    rate_hz: !!python/object/apply:os.system ["true"]\n')
+    f.write_text('my_node:\n  ros__parameters:\n'
+                 '    rate_hz: !!python/object/apply:os.system ["true"]\n')
     with pytest.raises(ParameterError, match='cannot read parameter file'):
         load_yaml_params(f, 'my_node')
     f.write_text('- just\n- a list\n')

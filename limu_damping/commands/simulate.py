@@ -2,8 +2,9 @@
 
 No ROS graph: the simulator core runs in chunks and :class:`limu_damping.io.bag.BagWriter` writes
 the same topics, types, frames and covariances as the ``rlg_simulator`` node publishes (Imu at the
-IMU rate, GPS at its rate, truth at ``truth_rate_hz``, /clock every ``publish_batch`` samples, as the
-node's timer does at real-time factor 1). Bag time = header stamp = simulated time.
+IMU rate, GPS at its rate, truth at ``truth_rate_hz``, /clock every ``publish_batch`` samples, as
+the node's timer does at real-time factor 1). Bag time = header stamp = simulated time. The node's
+1 Hz /diagnostics (live pacing health) has no offline meaning and is not written.
 
 Parameters: ``config/simulator.yaml`` defaults, then ``--params FILE`` (a ROS 2 parameter file for
 ``rlg_simulator``), then ``--scenario/--duration/--seed``. Every value is validated against
@@ -81,7 +82,8 @@ def write_bag(values: dict, out: Path, *, overwrite: bool = False, chunk_s: floa
     from limu_damping.io.bag import BagWriter, truth_odometry_arrays
     from limu_damping.params.simulator import to_core
 
-    writer = BagWriter(out, overwrite=overwrite, compress=compress)        # refuses an existing DIR before any work
+    # Refuses an existing DIR before any work is done.
+    writer = BagWriter(out, overwrite=overwrite, compress=compress)
     try:
         sim = Simulator(to_core(values))
     except ValueError as exc:

@@ -199,7 +199,7 @@ class BagWriter:
 
     def write_navsatfix(self, t_ns, lla, sigma_enu, status=None, *, topic='/gps/fix',
                         frame_id=GPS_FRAME) -> None:
-        """NavSatFix: ``lla`` (rad, rad, m) written in degrees; covariance diag(sigma_enu^2), ENU."""
+        """NavSatFix: ``lla`` (rad, rad, m) written in degrees; covariance diag(sigma_enu^2)."""
         t_ns = np.asarray(t_ns, np.int64)
         n = t_ns.size
         lla = np.asarray(lla, np.float64).reshape(n, 3)
@@ -274,10 +274,11 @@ class BagWriter:
     def write_diagnostics(self, t_ns: int, statuses: Sequence[Mapping[str, Any]], *,
                           topic='/diagnostics') -> None:
         """One DiagnosticArray; each status a mapping with name, level (0..3), message, values."""
-        DA, DS, KV = (_T['diagnostic_msgs/msg/DiagnosticArray'],
-                      _T['diagnostic_msgs/msg/DiagnosticStatus'], _T['diagnostic_msgs/msg/KeyValue'])
+        DA = _T['diagnostic_msgs/msg/DiagnosticArray']
+        DS, KV = _T['diagnostic_msgs/msg/DiagnosticStatus'], _T['diagnostic_msgs/msg/KeyValue']
         status_msgs = [DS(level=int(s.get('level', 0)), name=str(s['name']),
-                          message=str(s.get('message', '')), hardware_id=str(s.get('hardware_id', '')),
+                          message=str(s.get('message', '')),
+                          hardware_id=str(s.get('hardware_id', '')),
                           values=[KV(key=str(k), value=str(v)) for k, v in
                                   dict(s.get('values', {})).items()])
                        for s in statuses]
@@ -469,7 +470,7 @@ class BagReader:
 
     # typed whole-array readers -----------------------------------------------------------------
     def _bulk_channels(self, topic: str):
-        """``(mcap_reader, channel_id)`` pairs of ``topic`` for the chunk-wise bulk path, or None."""
+        """``(mcap_reader, channel_id)`` of ``topic`` for the chunk-wise bulk path, or None."""
         storage = getattr(self._reader, 'storage', None)
         storages = getattr(storage, 'storages', None)
         if (not storages or not mcap_fast.fast_path_available()

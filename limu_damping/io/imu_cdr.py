@@ -4,7 +4,8 @@ An hour of 1 kHz IMU data is 3.6 million messages. Serializing them one by one t
 (``Typestore.serialize_cdr``) runs near 80k msg/s here and deserializing near 55k msg/s, which alone
 would cap the bag writer and the offline processing far below their targets. The CDR layout of an
 Imu message is fixed once its ``frame_id`` is known, so a whole array of records is a 2-D ``uint8``
-array of shape ``(n, record_size)`` whose columns are the fields; numpy builds and splits it in bulk.
+array of shape ``(n, record_size)`` whose columns are the fields; numpy builds and splits it in
+bulk.
 
 Layout (ROS 2 CDR = OMG XCDR1 plain, alignment measured from the end of the 4-byte encapsulation
 header)::
@@ -43,7 +44,7 @@ _ACC_COV = slice(28, 37)
 
 
 def _doubles_offset(frame_id_nbytes: int) -> int:
-    """Byte offset (from the record start) of the first float64 for a frame_id of that many bytes."""
+    """Byte offset (from the record start) of the first float64 after a frame_id of that size."""
     body = 4 + 4 + 4 + frame_id_nbytes + 1        # sec, nanosec, string length, chars, NUL
     body = (body + 7) // 8 * 8                     # align the doubles to 8 in the body
     return _HEADER_LEN + body
@@ -157,7 +158,8 @@ def encode_imu(t_ns: np.ndarray, angular_velocity: np.ndarray, linear_accelerati
         Quaternion x, y, z, w; default identity.
     orientation_covariance : array_like, shape (9,) or (n, 9), optional
         Default ``[-1, 0, ...]`` (REP-145: no orientation estimate).
-    angular_velocity_covariance, linear_acceleration_covariance : array_like, (9,) or (n, 9), optional
+    angular_velocity_covariance, linear_acceleration_covariance : array_like, optional
+        Shape (9,) or (n, 9).
         Default zeros ("unknown").
     little_endian : bool
         Byte order of the records (CDR_LE or CDR_BE encapsulation).

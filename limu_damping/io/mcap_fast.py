@@ -3,7 +3,8 @@
 rosbags' ``Writer.write`` costs ~8 µs per pre-serialized message here (~120k msg/s: a BytesIO and
 five small writes per record, a Python tuple per index entry), i.e. 30 s for the 3.6 M IMU messages
 of one simulated hour — most of the 36 s budget of the 100x-real-time target. Records of a fixed
-size (Imu with a fixed frame_id) are laid out as one numpy array of MCAP Message records instead, and
+size (Imu with a fixed frame_id) are laid out as one numpy array of MCAP Message records instead,
+and
 the chunk's message index is written from numpy arrays. Everything else (schemas, channels,
 summary, metadata.yaml) stays rosbags' code, so the files are the ones rosbags writes.
 

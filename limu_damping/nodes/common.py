@@ -102,8 +102,9 @@ class NodeParams:
                              if n not in self.table and n not in _ROS_OWN_PARAMS
                              and not n.startswith('qos_overrides.'))
             if unknown:
+                known = ', '.join(sorted(self.table))
                 raise ParameterError(f"unknown parameter '{unknown[0]}' for node "
-                                     f"'{node.get_name()}' (known: {', '.join(sorted(self.table))})")
+                                     f"'{node.get_name()}' (known: {known})")
         self.values: dict[str, Any] = {}
         for name, spec in self.table.items():
             default = list(spec.default) if spec.kind is list else spec.default
@@ -149,7 +150,7 @@ def _plain(value: Any) -> Any:
 # ------------------------------------------------------------------------------------------- QoS
 
 def stream_qos(depth: int = 100) -> QoSProfile:
-    """Reliable, keep-last ``depth``: for 1 kHz streams (sensor-data QoS depth 5 drops in bursts)."""
+    """Reliable, keep-last ``depth``: 1 kHz streams (sensor-data QoS, depth 5, drops in bursts)."""
     return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                       depth=int(depth), durability=DurabilityPolicy.VOLATILE)
 
@@ -197,7 +198,7 @@ NO_ORIENTATION_COV = [-1.0] + [0.0] * 8
 
 def imu_msg(t_ns: int, angular_velocity, linear_acceleration, *, frame_id: str = 'limu_link',
             angular_velocity_covariance=None, linear_acceleration_covariance=None) -> Imu:
-    """Imu with average rates over the sample (rad/s, m/s^2); no orientation (REP-145: cov[0]=-1)."""
+    """Imu with average rates over the sample (rad/s, m/s^2); no orientation (REP-145 cov[0]=-1)."""
     m = Imu()
     m.header.stamp = time_from_ns(t_ns)
     m.header.frame_id = frame_id
@@ -344,11 +345,20 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None, *,
     (exit 0). A :class:`ParameterError` at start-up prints one line ``<name>: error: ...`` and
     returns 2 (``name`` defaults to the factory's ``__name__``).
     """
+    import signal
+
     from rclpy.executors import ExternalShutdownException
     from rclpy.experimental import EventsExecutor
+    from rclpy.signals import SignalHandlerOptions
 
     prog = name or getattr(node_factory, '__name__', 'node')
-    rclpy.init(args=args if args is not None else sys.argv)
+    # Our own Python handlers only set a flag: rclpy's would raise KeyboardInterrupt (or
+    # invalidate the context) inside whichever callback happens to run, mid-publish.
+    rclpy.init(args=args if args is not None else sys.argv,
+               signal_handler_options=SignalHandlerOptions.NO)
+    stop = []        # set by the handler; the spin loop below sees it within 0.1 s
+    previous = {sig: signal.signal(sig, lambda *_: stop.append(True))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
     node = None
     code = 0
     try:
@@ -357,19 +367,24 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None, *,
         except ParameterError as exc:
             print(f'{prog}: error: {exc}', file=sys.stderr, flush=True)
             return 2
+        except (KeyboardInterrupt, ExternalShutdownException):
+            return 0                  # stopped while starting up: a clean, quiet exit
+        if stop:
+            return 0                  # a signal arrived while the node was being built
         executor = EventsExecutor()
         executor.add_node(node)
         done = getattr(node, 'done', None)
         try:
-            if done is not None:
-                # Finite timeouts: without one the EventsExecutor was seen not to return after the
-                # future completed from inside a timer callback.
-                while rclpy.ok() and not done.done():
-                    executor.spin_until_future_complete(done, timeout_sec=0.5)
-                if done.done():
-                    code = int(done.result() or 0)
-            else:
-                executor.spin()
+            # Short timeouts: the loop notices a signal (``stop``) or the node finishing
+            # (``node.done``); without a timeout the EventsExecutor was also seen not to return
+            # after the future completed from inside a timer callback.
+            while rclpy.ok() and not stop and not (done is not None and done.done()):
+                if done is not None:
+                    executor.spin_until_future_complete(done, timeout_sec=0.1)
+                else:
+                    executor.spin_once(timeout_sec=0.1)
+            if done is not None and done.done() and not stop:
+                code = int(done.result() or 0)
         except (KeyboardInterrupt, ExternalShutdownException):
             code = 0
         finally:
@@ -377,6 +392,7 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None, *,
     finally:
         if node is not None:
             node.destroy_node()
-        if rclpy.ok():
-            rclpy.shutdown()
+        rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return code
