@@ -196,3 +196,42 @@ def test_stamped_doubles_equal_rosbags_for_odometry(frame_id, child):
         assert rec[i].tobytes() == bytes(TS.serialize_cdr(m, m.__msgtype__))
     t2, fids, d2 = decode_stamped_doubles(rec, 85, child_frame_id=True)
     assert fids == (frame_id, child) and np.array_equal(t2, t_ns) and np.array_equal(d2, d)
+
+
+@pytest.mark.parametrize('little_endian', [True, False])
+@pytest.mark.parametrize('frame_id', ['', 'g', 'gp', 'gps', 'gps_', 'gps_l', 'gps_link1'])
+def test_navsatfix_encode_equals_rosbags(frame_id, little_endian):
+    from limu_damping.io.imu_cdr import encode_navsatfix
+    c = TS.types
+    rng = np.random.default_rng(3)
+    n = 5
+    t_ns = np.sort(rng.integers(0, 10**12, size=n))
+    status = np.array([0, -1, 2, 1, 0], np.int8)
+    lla = rng.normal(size=(n, 3)) * [30, 60, 100]
+    cov = rng.normal(size=(n, 9))
+    rec = encode_navsatfix(t_ns, frame_id, status, 1, lla, cov, 2, little_endian=little_endian)
+    for i in range(n):
+        sec, nsec = divmod(int(t_ns[i]), 10**9)
+        m = c['sensor_msgs/msg/NavSatFix'](
+            header=c['std_msgs/msg/Header'](
+                stamp=c['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec), frame_id=frame_id),
+            status=c['sensor_msgs/msg/NavSatStatus'](status=int(status[i]), service=1),
+            latitude=lla[i, 0], longitude=lla[i, 1], altitude=lla[i, 2],
+            position_covariance=cov[i].copy(), position_covariance_type=2)
+        ref = bytes(TS.serialize_cdr(m, m.__msgtype__, little_endian=little_endian))
+        assert rec[i].tobytes() == ref
+
+
+def test_navsatfix_decode_inverts_encode():
+    from limu_damping.io.imu_cdr import decode_navsatfix, encode_navsatfix
+    rng = np.random.default_rng(5)
+    n = 7
+    t_ns, lla, cov = np.arange(n) * 10**8, rng.normal(size=(n, 3)), rng.normal(size=(n, 9))
+    st = np.array([0, -1, 0, 1, 2, 0, -1], np.int8)
+    for le in (True, False):
+        d = decode_navsatfix(encode_navsatfix(t_ns, 'gps', st, 1, lla, cov, 2, little_endian=le))
+        assert np.array_equal(d['t_ns'], t_ns) and d['frame_id'] == 'gps'
+        assert np.array_equal(d['status'], st) and np.all(d['service'] == 1)
+        assert np.array_equal(d['lat_lon_alt_deg'], lla)
+        assert np.array_equal(d['position_covariance'], cov)
+        assert np.all(d['covariance_type'] == 2)

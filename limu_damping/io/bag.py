@@ -205,17 +205,13 @@ class BagWriter:
         lla = np.asarray(lla, np.float64).reshape(n, 3)
         sigma = _cov_rows(sigma_enu, n, 3, 'sigma_enu')
         status = np.zeros(n, np.int8) if status is None else np.broadcast_to(status, (n,))
-        Fix, Status = _T['sensor_msgs/msg/NavSatFix'], _T['sensor_msgs/msg/NavSatStatus']
-        lat_deg, lon_deg = np.degrees(lla[:, 0]), np.degrees(lla[:, 1])
-        for i in range(n):
-            cov = np.zeros(9)
-            cov[[0, 4, 8]] = sigma[i] ** 2
-            msg = Fix(header=_header(t_ns[i], frame_id),
-                      status=Status(status=int(status[i]), service=NAVSAT_SERVICE_GPS),
-                      latitude=float(lat_deg[i]), longitude=float(lon_deg[i]),
-                      altitude=float(lla[i, 2]), position_covariance=cov,
-                      position_covariance_type=NAVSAT_COVARIANCE_TYPE_DIAGONAL_KNOWN)
-            self.write_msg(topic, t_ns[i], msg)
+        cov = np.zeros((n, 9))
+        cov[:, [0, 4, 8]] = sigma ** 2
+        lla_deg = np.c_[np.degrees(lla[:, 0]), np.degrees(lla[:, 1]), lla[:, 2]]
+        rec = imu_cdr.encode_navsatfix(t_ns, frame_id, np.asarray(status, np.int8),
+                                       NAVSAT_SERVICE_GPS, lla_deg, cov,
+                                       NAVSAT_COVARIANCE_TYPE_DIAGONAL_KNOWN)
+        self.write_records(topic, t_ns, rec, 'sensor_msgs/msg/NavSatFix')
 
     def write_twist_cov(self, t_ns, vel_n, sigma_vel, *, topic='/gps/vel',
                         frame_id=WORLD_FRAME) -> None:
@@ -549,6 +545,17 @@ class BagReader:
         """NavSatFix as arrays: t_ns, lla (rad, rad, m), position_covariance (n, 9, ENU m^2),
         covariance_type, status."""
         self._check_type(topic, 'sensor_msgs/msg/NavSatFix')
+        _, rec = self.read_records(topic)
+        if not isinstance(rec, list):
+            try:
+                d = imu_cdr.decode_navsatfix(rec)
+                lla = np.c_[np.radians(d['lat_lon_alt_deg'][:, 0]),
+                            np.radians(d['lat_lon_alt_deg'][:, 1]), d['lat_lon_alt_deg'][:, 2]]
+                return {'t_ns': d['t_ns'], 'lla': lla.reshape(-1, 3),
+                        'position_covariance': d['position_covariance'],
+                        'covariance_type': d['covariance_type'], 'status': d['status']}
+            except ValueError:
+                pass                                  # several frame_ids: per message
         msgs = [m for _, _, m in self.messages([topic])]
         return {
             't_ns': np.array([stamp_ns(m.header.stamp) for m in msgs], np.int64),

@@ -332,3 +332,91 @@ def decode_stamped_doubles(records: np.ndarray | Sequence[bytes], n_doubles: int
     frame_id = tuple(strings) if child_frame_id else strings[0]
     doubles = np.ascontiguousarray(rec[:, off:]).view(order + 'f8').astype(np.float64)
     return sec * _NS_PER_S + nsec, frame_id, doubles
+
+
+def encode_navsatfix(t_ns: np.ndarray, frame_id: str, status: np.ndarray, service: int,
+                     lat_lon_alt_deg: np.ndarray, position_covariance: np.ndarray,
+                     covariance_type: int, *, little_endian: bool = True) -> np.ndarray:
+    """CDR records of ``sensor_msgs/NavSatFix`` in bulk.
+
+    Layout after the header: ``int8 status``, pad, ``uint16 service``, pad to 8, latitude,
+    longitude (deg), altitude (m), ``position_covariance[9]`` (float64), ``uint8`` covariance type.
+
+    Parameters
+    ----------
+    t_ns : (n,) int64 stamps; frame_id : str; status : (n,) int8 NavSatStatus.status;
+    service : int NavSatStatus.service; lat_lon_alt_deg : (n, 3) degrees, degrees, metres;
+    position_covariance : (n, 9) m^2 (ENU); covariance_type : int; little_endian : bool.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(n, record_size)`` uint8.
+    """
+    t_ns = np.asarray(t_ns, dtype=np.int64).reshape(-1)
+    n = t_ns.shape[0]
+    order = '<' if little_endian else '>'
+    prefix = _strings_prefix([frame_id], order)
+    p_status, p_service, p_doubles, size = _navsatfix_layout(len(frame_id.encode()))
+    out = np.zeros((n, size), dtype=np.uint8)
+    out[:, 1] = 1 if little_endian else 0
+    sec, nsec = stamp_split(t_ns)
+    out[:, 4:8] = sec.astype(order + 'i4').view(np.uint8).reshape(n, 4)
+    out[:, 8:12] = nsec.astype(order + 'u4').view(np.uint8).reshape(n, 4)
+    head = prefix[:4 + len(frame_id.encode()) + 1]        # string length + chars + NUL
+    out[:, 12:12 + len(head)] = np.frombuffer(head, np.uint8)
+    out[:, p_status] = np.broadcast_to(np.asarray(status, np.int8), (n,)).view(np.uint8)
+    out[:, p_service:p_service + 2] = np.frombuffer(
+        np.array(service, order + 'u2').tobytes(), np.uint8)
+    doubles = np.empty((n, 12))
+    doubles[:, 0:3] = lat_lon_alt_deg
+    doubles[:, 3:12] = position_covariance
+    out[:, p_doubles:p_doubles + 96] = doubles.astype(order + 'f8').view(np.uint8).reshape(n, 96)
+    out[:, -1] = covariance_type
+    return out
+
+
+def _navsatfix_layout(frame_id_nbytes: int) -> tuple[int, int, int, int]:
+    """Record offsets of status, service, the first float64, and the record size."""
+    body_after_string = 8 + 4 + frame_id_nbytes + 1
+    p_status = 4 + body_after_string
+    p_service = p_status + 1 + (-(body_after_string + 1) % 2)
+    p_doubles = p_service + 2 + (-(p_service + 2 - 4) % 8)
+    return p_status, p_service, p_doubles, p_doubles + 8 * 12 + 1
+
+
+def decode_navsatfix(records: np.ndarray | Sequence[bytes]) -> dict[str, np.ndarray]:
+    """Inverse of :func:`encode_navsatfix`: dict of t_ns, frame_id, status, service,
+    lat_lon_alt_deg (n, 3), position_covariance (n, 9), covariance_type (n,)."""
+    rec = as_record_array(records)
+    n = rec.shape[0]
+    if n == 0:
+        return {'t_ns': np.zeros(0, np.int64), 'frame_id': '', 'status': np.zeros(0, np.int8),
+                'service': np.zeros(0, np.uint16), 'lat_lon_alt_deg': np.zeros((0, 3)),
+                'position_covariance': np.zeros((0, 9)), 'covariance_type': np.zeros(0, np.uint8)}
+    if rec.shape[1] < 16 or not np.all(rec[:, 1] == rec[0, 1]) or rec[0, 1] not in (0, 1):
+        raise ValueError('records are not plain CDR of one byte order')
+    order = '<' if rec[0, 1] else '>'
+    head = rec[:, 4:16].copy()
+    str_len = head[:, 8:12].view(order + 'u4').reshape(n)
+    if not np.all(str_len == str_len[0]) or str_len[0] < 1:
+        raise ValueError('records have different frame_id lengths; decode them in groups')
+    nbytes = int(str_len[0]) - 1
+    p_status, p_service, p_doubles, size = _navsatfix_layout(nbytes)
+    if rec.shape[1] != size:
+        raise ValueError(f'record size {rec.shape[1]} does not match the NavSatFix layout ({size})')
+    fid = rec[:, 16:16 + nbytes]
+    if n > 1 and not np.all(fid == fid[0]):
+        raise ValueError('records have different frame_ids; decode them in groups')
+    doubles = np.ascontiguousarray(rec[:, p_doubles:p_doubles + 96]).view(order + 'f8')
+    doubles = doubles.astype(np.float64)
+    return {
+        't_ns': head[:, 0:4].view(order + 'i4').reshape(n).astype(np.int64) * _NS_PER_S
+        + head[:, 4:8].view(order + 'u4').reshape(n).astype(np.int64),
+        'frame_id': fid[0].tobytes().decode(),
+        'status': rec[:, p_status].view(np.int8).copy(),
+        'service': np.ascontiguousarray(rec[:, p_service:p_service + 2]).view(order + 'u2')
+        .reshape(n).astype(np.uint16),
+        'lat_lon_alt_deg': doubles[:, 0:3], 'position_covariance': doubles[:, 3:12],
+        'covariance_type': rec[:, -1].copy(),
+    }
