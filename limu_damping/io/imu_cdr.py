@@ -19,8 +19,13 @@ header)::
         angular_velocity_covariance[9], linear_acceleration (x, y, z),
         linear_acceleration_covariance[9]
 
+The same idea covers every other fixed-layout message the simulator writes:
+:func:`encode_stamped_doubles` (header + float64 only: Vector3Stamped, TwistWithCovarianceStamped,
+and with a ``child_frame_id`` string Odometry) and :func:`encode_navsatfix`. Clock is built in
+:mod:`limu_damping.io.bag` (12 bytes).
+
 The equivalence with rosbags' own serializer is tested (``test/test_imu_cdr.py``) for frame_id
-lengths 0..9 and both byte orders.
+lengths 0..21 and both byte orders.
 """
 from __future__ import annotations
 
