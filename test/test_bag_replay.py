@@ -152,6 +152,16 @@ def test_replay_selection_remap_and_loop_jump(ros_env, sim_bag):
     assert 'published' in out and '/replayed/imu' in out
 
 
+def test_rate_zero_is_lossless_flow_control(ros_env, sim_bag):
+    # rate 0: no schedule, RELIABLE + KEEP_ALL writer; every sample still arrives, in order.
+    expected = _bag_raw(sim_bag)['/limu/imu/raw']
+    got, _, _, rc, out = _replay_into_probe(
+        ros_env, [str(sim_bag), '--rate', '0', '--topics', '/limu/imu/raw'],
+        {'/limu/imu/raw': 'sensor_msgs/msg/Imu'})
+    assert rc == 0, out
+    assert _same_cdr(got['/limu/imu/raw'], expected)
+
+
 def _refusal(ros_env, bag):
     return subprocess.Popen(REPLAY + [str(bag), '--wait-for-subscribers', '0'], env=ros_env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

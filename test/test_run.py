@@ -50,6 +50,18 @@ def test_run_records_every_imu_sample_in_order(recorded):
     assert 'primary:' in r.stdout and 'secondary:' in r.stdout
 
 
+def test_composed_primary_output_covers_every_raw_sample(recorded):
+    bag, r = recorded
+    line = next(ln for ln in r.stdout.splitlines() if ln.startswith('primary:'))
+    if 'composed' not in line or 'not' in line:
+        pytest.skip(line)
+    with BagReader(bag) as reader:
+        raw = reader.read_imu('/limu/imu/raw').t_ns
+        corrected = reader.read_imu('/limu/imu/corrected').t_ns
+    # Over real topics inside one process: one corrected sample per raw one, same stamps.
+    assert np.array_equal(corrected, raw)
+
+
 def test_run_refuses_existing_bag_and_missing_params_file(recorded, tmp_path):
     import os
     bag, _ = recorded
