@@ -231,7 +231,17 @@ def replay(args, env, chain) -> None:
              '--wait-for-subscribers', str(1 + bool(downstream)), '--wait-timeout', '30'],
             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True)
         t0 = time.monotonic()
-        probe.spin_for(args.replay_duration / rate + 60.0, until=lambda: rep.poll() is not None)
+        cpu0 = last = None
+        t_end = t0 + args.replay_duration / rate + 60.0
+        while rep.poll() is None and time.monotonic() < t_end:
+            probe.spin_for(0.25, until=lambda: rep.poll() is not None)
+            try:
+                c = (time.monotonic(), cpu_s(rep.pid), [cpu_s(p.pid) for p in procs])
+            except (FileNotFoundError, ProcessLookupError):
+                continue
+            if cpu0 is None and probe.log['raw'][0]:
+                cpu0 = c                     # playback has started (first raw sample seen)
+            last = c
         wall = time.monotonic() - t0
         probe.spin_for(2.0)
         stop(procs)
@@ -242,6 +252,11 @@ def replay(args, env, chain) -> None:
         print(f'rate {rate:5.1f}x: raw {raw_s.size}/{n_imu}, {end_key} {np.unique(end_s).size}'
               f'/{n_imu}, drops {drops}, replay process {wall:.1f} s wall (incl. start-up)'
               + (f', raw->corrected {pct(lat)}' if lat.size else ''))
+        if cpu0 is not None and last is not None and last[0] > cpu0[0]:
+            dt = last[0] - cpu0[0]
+            print(f'           CPU during playback: bag_replay {100 * (last[1] - cpu0[1]) / dt:.1f} %'
+                  + ''.join(f', {label} {100 * (b - a) / dt:.1f} %' for (label, _), a, b in
+                            zip(downstream, cpu0[2], last[2])))
         probe.close()
         if drops == 0:
             best = rate

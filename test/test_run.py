@@ -78,3 +78,31 @@ def test_run_refuses_existing_bag_and_missing_params_file(recorded, tmp_path):
     # The refused run did not touch the recorded bag.
     with BagReader(bag) as reader:
         assert reader.topics['/limu/imu/raw'].count == 5000
+
+
+def test_sigint_closes_the_bag_cleanly(tmp_path):
+    import os
+    import signal
+    import time
+
+    bag = tmp_path / 'stopped'
+    proc = subprocess.Popen(RUN + ['--duration', '60', '--no-primary', '--no-secondary',
+                                   '--record', str(bag)], env=dict(os.environ),
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        t_end = time.monotonic() + 40
+        while time.monotonic() < t_end and not any(bag.glob('*.mcap')):
+            time.sleep(0.2)            # the recorder has opened the bag: the run is starting
+        time.sleep(3.0)                # a few seconds of recording
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, out
+    assert 'Traceback' not in out and out.splitlines()[-1] == f'bag: {bag}', out
+    # Readable, and what it holds is contiguous from the first sample: nothing torn at the end.
+    with BagReader(bag) as reader:
+        t_ns = reader.read_imu('/limu/imu/raw').t_ns
+    assert 1000 <= t_ns.size < 60000
+    assert t_ns[0] == 1_000_000 and np.all(np.diff(t_ns) == 1_000_000)

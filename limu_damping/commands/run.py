@@ -140,9 +140,11 @@ def _wait_matched(nodes, spin, timeout_s: float) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     """Compose, run to the simulator's end, print the summary; exit 0 (2 on a bad parameter)."""
+    import signal
     import sys
 
     import rclpy
+    from rclpy.signals import SignalHandlerOptions
     from rclpy.executors import ExternalShutdownException
     from rclpy.experimental import EventsExecutor
     from rclpy.parameter import Parameter
@@ -157,7 +159,12 @@ def run(args: argparse.Namespace) -> int:
     if args.params:
         ros_args += ['--ros-args'] + [a for f in args.params for a in ('--params-file', str(f))]
     ctx = rclpy.Context()
-    rclpy.init(args=ros_args, context=ctx)
+    # Our own handlers only set a flag (as nodes.common.run_node does): rclpy's would raise
+    # KeyboardInterrupt inside whichever callback runs, mid-publish or mid-write of the bag.
+    rclpy.init(args=ros_args, context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    stop: list[bool] = []
+    previous = {sig: signal.signal(sig, lambda *_: stop.append(True))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
     nodes: list = []
     executors: list = []
     recorder = None
@@ -209,32 +216,34 @@ def run(args: argparse.Namespace) -> int:
         t_start = time.monotonic()
         try:
             if args.executor == 'events':
-                while rclpy.ok(context=ctx) and not sim.done.done():
-                    ex.spin_until_future_complete(sim.done, timeout_sec=0.5)
+                while rclpy.ok(context=ctx) and not sim.done.done() and not stop:
+                    ex.spin_until_future_complete(sim.done, timeout_sec=0.1)
                 t_end = time.monotonic() + args.drain
-                while time.monotonic() < t_end:
+                while time.monotonic() < t_end and not stop:
                     ex.spin_once(timeout_sec=0.05)
             else:
                 threads = [threading.Thread(target=e.spin, daemon=True) for e in executors]
                 for t in threads:
                     t.start()
-                while not sim.done.done():
+                while not sim.done.done() and not stop:
                     time.sleep(0.05)
-                time.sleep(args.drain)
+                time.sleep(0.0 if stop else args.drain)
         except (KeyboardInterrupt, ExternalShutdownException):
-            interrupted = True
+            stop.append(True)
+        interrupted = bool(stop)
         wall_s = time.monotonic() - t_start
         if recorder is not None:
             recorder.close()
         for e in executors:
             e.shutdown(timeout_sec=2.0)
         print(summary(published, recorder, wall_s, sim, interrupted))
-        return 130 if interrupted else 0
+        return 130 if interrupted else 0    # 130: stopped by a signal, bag closed cleanly
     finally:
         for n in nodes:
             n.destroy_node()
-        if rclpy.ok(context=ctx):
-            rclpy.shutdown(context=ctx)
+        rclpy.try_shutdown(context=ctx)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
 
 
 def summary(published: dict[str, dict[str, int]], recorder, wall_s: float, sim,
