@@ -91,10 +91,10 @@ class NavOutputs:
     lla: np.ndarray
     vel_n: np.ndarray
     quat_nb: np.ndarray
-    sigma: np.ndarray            # (m, 15) one-sigma of the 15 error states
+    sigma: np.ndarray            # (m, 15) one-sigma of the 15 error states (ENU m, m/s, rad, ...)
     gyro_bias_b: np.ndarray      # total estimate of the stream's gyro drift, rad/s
     accel_bias_b: np.ndarray     # m/s^2
-    P: np.ndarray | None = None  # full covariance at the last output
+    P: np.ndarray | None = None  # full filter covariance at the last output (15 or 18 states)
 
 
 class SecondaryProcessor:
@@ -457,7 +457,7 @@ class SecondaryProcessor:
         dt = (ts - self._t_epoch_ns) * 1e-9
         x = self.kf.x[None, :] + dt[:, None] * (self._F @ self.kf.x)[None, :]
         q = (Rotation.from_rotvec(x[:, ATT]) * Rotation.from_quat(out.quat_nb[ks])).as_quat()
-        sig = np.sqrt(np.maximum(self.kf.cov.diag, 0.0))
+        sig = np.sqrt(np.maximum(self.kf.cov.diag[:N_STATES], 0.0))
         self._outs.append((ts, lla_add_enu(out.lla[ks], -x[:, POS]), out.vel_n[ks] - x[:, VEL], q,
                            np.tile(sig, (ks.size, 1)), self.b_g + x[:, BG], self.b_a + x[:, BA]))
         last = int(ts[-1])
