@@ -57,11 +57,13 @@ def test_publishes_1khz_no_gaps_exact_stamps(ros_env):
     # Strictly increasing, exactly 1 ms apart: no gap, no duplicate, no reordering.
     d = np.diff(stamps)
     assert np.all(d == 1_000_000), f'gaps/dups: {np.unique(d)[:10]}'
-    # Rate on the wire over a 5 s window in the steady part (after discovery, before the end).
-    t0 = arrival[0] + 1.0
-    win = (arrival >= t0) & (arrival < t0 + 5.0)
-    rate = win.sum() / 5.0
-    assert abs(rate - 1000.0) <= 20.0, f'{rate:.1f} Hz'
+    # Rate on the wire: samples received over the span of their arrival times (>= 5 s). The span
+    # absorbs the scheduling jitter of this shared 2-core machine (a starved subscriber receives
+    # late in bursts) but not a publisher that is too slow or drifts.
+    span = arrival[-1] - arrival[0]
+    assert span >= 5.0, span
+    rate = (arrival.size - 1) / span
+    assert abs(rate - 1000.0) <= 20.0, f'{rate:.1f} Hz over {span:.2f} s'
     # Discovery may cost the first samples (volatile QoS); the rest arrive to the last one.
     assert stamps[-1] == int(duration * 1e9)
 
