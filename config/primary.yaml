@@ -34,6 +34,9 @@ primary_processing:
     time_jump_back_s: 0.5
     # drift-filter epoch T_s (s) ([0.01, 3600.0])
     epoch_s: 2.0
+    # use the Earth-rate invariant only during the first S seconds (calibration window), then hold the
+    # estimate; 0 = wherever the base is stationary ([0.0, 1e9])
+    invariant_until_s: 0.0
     # damping coefficient: 0 open loop, 1 full compensation ([0.0, 1.0])
     K_omega: 1.0
     # random_constant (+ random walk 2 sigma^2/tau) or gauss_markov (phi = exp(-T/tau)) (one of 'random_constant', 'gauss_markov')

@@ -15,8 +15,9 @@ from scipy.optimize import nnls
 from limu_damping import plots
 from limu_damping.core import evaluation as ev
 from limu_damping.io.bag import BagReader
+from limu_damping.core.imu_stream import increments_from_rates
 from limu_damping.offline import (FREE_RUN_PREFIX, OPEN_LOOP_PREFIX, PROCESSING_KEY, SIMULATOR_KEY,
-                                  increments_from_rates, read_custom_json)
+                                  read_custom_json)
 
 DEG_PER_H = ev.DEG_PER_H
 ARCSEC = ev.ARCSEC
@@ -37,9 +38,10 @@ def fit_allan_noise(tau, adev):
     return float(np.sqrt(q2)), float(np.sqrt(n2)), float(np.sqrt(k2))
 
 
-def _imu_increments(reader, topic, nominal_dt_ns):
+def _imu_increments(reader, topic, nominal_dt_ns, gap_ns=None):
     imu = reader.read_imu(topic)
-    return imu.t_ns, increments_from_rates(imu.t_ns, imu.angular_velocity, nominal_dt_ns)
+    gap_ns = 5 * nominal_dt_ns if gap_ns is None else gap_ns
+    return imu.t_ns, increments_from_rates(imu.t_ns, imu.angular_velocity, nominal_dt_ns, gap_ns)
 
 
 def truth_model_from_sim(sim: dict, epoch_s: float, imu_rate_hz: float) -> ev.DriftTruthModel:

@@ -14,6 +14,7 @@ import json
 
 import numpy as np
 
+from limu_damping.core.imu_stream import increments_from_rates, sample_intervals_ns
 from limu_damping.core.primary import PrimaryProcessor
 from limu_damping.io.bag import BagReader, BagWriter
 from limu_damping.params import primary as primary_params
@@ -28,27 +29,16 @@ PROCESSING_KEY = 'limu_damping.processing'
 BLOCK = 200_000
 
 
-def increments_from_rates(t_ns: np.ndarray, rate: np.ndarray, nominal_dt_ns: int,
-                          prev_t_ns: int | None = None) -> np.ndarray:
-    """Increments from average rates (DESIGN.md 2): ``rate_k * (t_k - t_{k-1})``.
-
-    The first sample's interval is ``t_0 - prev_t_ns`` when the previous stamp is known, else the
-    nominal interval. Non-positive intervals give zero increments here; the processor rejects them
-    by their stamps.
-    """
-    t_ns = np.asarray(t_ns, np.int64)
-    dt_ns = np.empty(t_ns.shape, np.int64)
-    if t_ns.size:
-        dt_ns[0] = nominal_dt_ns if prev_t_ns is None else t_ns[0] - prev_t_ns
-        dt_ns[1:] = np.diff(t_ns)
-    dt_s = np.where(dt_ns > 0, dt_ns, 0) * 1e-9
-    return np.asarray(rate, float) * dt_s[:, None]
-
-
 def primary_values(params_file=None, overrides=None) -> dict[str, Any]:
     """Validated primary parameters: defaults <- config/primary.yaml <- file <- overrides."""
     return load_params(primary_params.PRIMARY_SPECS, 'primary_processing', 'primary.yaml',
                        params_file, overrides)
+
+
+def stream_intervals(values: dict[str, Any]) -> tuple[int, int]:
+    """Nominal sample interval and gap threshold (ns) from primary parameter values."""
+    nominal_dt_ns = int(round(1e9 / values['imu_rate_hz']))
+    return nominal_dt_ns, int(round(values['gap_factor'] * nominal_dt_ns))
 
 
 @dataclass
@@ -90,12 +80,10 @@ def run_primary(values: dict[str, Any], t_ns, dtheta_b, dv_b, progress=None) -> 
 
 
 def write_primary(writer: BagWriter, run: PrimaryRun, *, imu_topic: str, drift_topic: str,
-                  frame_id: str, smoothing_var=None) -> None:
-    """Write corrected Imu (rates = increment / interval) and drift estimates to ``writer``."""
+                  frame_id: str, nominal_dt_ns: int, gap_ns: int) -> None:
+    """Write corrected Imu (rates = increment / interval, the input's rule) and drift estimates."""
     if run.t_ns.size:
-        dt = np.diff(run.t_ns, prepend=run.t_ns[0] - int(np.median(np.diff(run.t_ns[:1000]))
-                                                          if run.t_ns.size > 1 else 1_000_000))
-        dt_s = dt[:, None] * 1e-9
+        dt_s = sample_intervals_ns(run.t_ns, nominal_dt_ns, gap_ns)[:, None] * 1e-9
         writer.write_imu(run.t_ns, run.dtheta_b / dt_s, run.dv_b / dt_s, topic=imu_topic,
                          frame_id=frame_id)
     if run.drift_t_ns.size:
@@ -136,9 +124,9 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
     values = primary_values(params_file, overrides)
     with BagReader(bag) as reader:
         imu = reader.read_imu(values['input_topic'])
-        nominal_dt_ns = int(round(1e9 / values['imu_rate_hz']))
-        dtheta = increments_from_rates(imu.t_ns, imu.angular_velocity, nominal_dt_ns)
-        dv = increments_from_rates(imu.t_ns, imu.linear_acceleration, nominal_dt_ns)
+        nominal_dt_ns, gap_ns = stream_intervals(values)
+        dtheta = increments_from_rates(imu.t_ns, imu.angular_velocity, nominal_dt_ns, gap_ns)
+        dv = increments_from_rates(imu.t_ns, imu.linear_acceleration, nominal_dt_ns, gap_ns)
         passes = [('main', values)]
         if variants:
             passes.append(('free_run', dict(values, invariant_until_s=float(calibration_s))))
@@ -153,11 +141,13 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
             copy_topics(reader, writer)
             main = runs['main']
             write_primary(writer, main, imu_topic=values['output_topic'],
-                          drift_topic=values['drift_topic'], frame_id=imu.frame_id)
+                          drift_topic=values['drift_topic'], frame_id=imu.frame_id,
+                          nominal_dt_ns=nominal_dt_ns, gap_ns=gap_ns)
             for name, prefix in (('free_run', FREE_RUN_PREFIX), ('open_loop', OPEN_LOOP_PREFIX)):
                 if name in runs:
                     write_primary(writer, runs[name], imu_topic=prefix + '/imu/corrected',
-                                  drift_topic=prefix + '/drift', frame_id=imu.frame_id)
+                                  drift_topic=prefix + '/drift', frame_id=imu.frame_id,
+                                  nominal_dt_ns=nominal_dt_ns, gap_ns=gap_ns)
             for key, value in reader.custom_data.items():
                 writer.set_custom_data(key, value)
             doc = {'primary': values, 'calibration_s': float(calibration_s), 'source_bag': str(bag)}

@@ -495,7 +495,11 @@ class PrimaryProcessor:
         f_mean = math.sqrt(sum(x * x for x in dv_sum)) / T
         stationary = bool(rate < c['stat_max_rate'] and math.sqrt(max(var, 0.0)) < c['stat_max_accel_std']
                           and abs(f_mean - self.g) < c['stat_max_gravity_dev'])
-        use = stationary and self.epoch_clean
+        t_s = (t_end - self.t0) * 1e-9
+        # invariant_until_s > 0: the invariant is used only in that calibration window, then the
+        # estimate is held (the free-run test of the drift estimate itself).
+        in_window = c.get('invariant_until_s', 0.0) <= 0.0 or t_s <= c['invariant_until_s']
+        use = stationary and self.epoch_clean and in_window
         if c['attitude_source'] == 'self_alignment' and self.C_nb is None:
             if use:
                 self._align[0] += T
@@ -510,7 +514,6 @@ class PrimaryProcessor:
         if self.C_nb is not None:
             self._omega_axis = om_b
         om_list = om_b.tolist()
-        t_s = (t_end - self.t0) * 1e-9
         updated = False
         for a in range(3):
             st, sm, f = self.ax[a], self.sm[a], self.df[a]

@@ -42,6 +42,9 @@ PRIMARY_SPECS = [
               'reset; smaller steps back are rejected as out of order', 0.0, 1e6, low_open=True),
     # --- drift filter -----------------------------------------------------------------------------
     ParamSpec('epoch_s', 2.0, 'drift-filter epoch T_s (s)', 0.01, 3600.0),
+    ParamSpec('invariant_until_s', 0.0, 'use the Earth-rate invariant only during the first S seconds '
+              '(calibration window), then hold the estimate; 0 = wherever the base is stationary',
+              0.0, 1e9),
     ParamSpec('K_omega', 1.0, 'damping coefficient: 0 open loop, 1 full compensation', 0.0, 1.0),
     ParamSpec('drift_model', 'random_constant', 'random_constant (+ random walk 2 sigma^2/tau) or '
               'gauss_markov (phi = exp(-T/tau))', choices=('random_constant', 'gauss_markov')),
@@ -109,6 +112,7 @@ def to_core(values: Mapping[str, Any]) -> dict:
         'time_jump_back_s': float(v['time_jump_back_s']),
         'epoch_s': float(v['epoch_s']),
         'K_omega': float(v['K_omega']),
+        'invariant_until_s': float(v['invariant_until_s']),
         'gauss_markov': v['drift_model'] == 'gauss_markov',
         'gm_sigma': v['drift_gm_sigma_deg_per_h'] * DEG_PER_H,
         'gm_tau': float(v['drift_gm_tau_s']),

@@ -202,3 +202,24 @@ def load_params(specs: Sequence[ParamSpec], node_name: str, config_file: str | N
     for name in ROS_OWN_PARAMS:
         merged.pop(name, None)
     return resolve(specs, merged)
+
+
+def specs_with_yaml_defaults(specs: Sequence[ParamSpec], node_name: str,
+                             config_file: str) -> tuple[ParamSpec, ...]:
+    """``specs`` with their defaults replaced by the validated values of the package's YAML file.
+
+    So a node started without ``--params-file`` runs with ``config/<config_file>``, like the offline
+    tools (:func:`load_params`). A missing file leaves the spec defaults.
+    """
+    from dataclasses import replace
+
+    path = config_dir() / config_file
+    defaults = load_yaml_params(path, node_name) if path.is_file() else {}
+    for name in ROS_OWN_PARAMS:
+        defaults.pop(name, None)
+    table = spec_table(specs)
+    unknown = sorted(set(defaults) - set(table))
+    if unknown:
+        raise ParameterError(f"unknown parameter '{unknown[0]}' in {path}")
+    return tuple(replace(s, default=s.validate(defaults[s.name])) if s.name in defaults else s
+                 for s in specs)

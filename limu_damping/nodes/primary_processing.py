@@ -1,0 +1,161 @@
+"""``primary_processing`` node: smoothed, drift-compensated gyro stream from the raw LIMU stream.
+
+Thin shell over :class:`limu_damping.core.primary.PrimaryProcessor` (the same object ``limu-damping
+process`` runs over bags). Per message: Imu -> increments (rule of :mod:`limu_damping.core.imu_stream`)
+-> ``process`` -> corrected Imu with the same stamp; per epoch: /limu/drift; periodically:
+/diagnostics. Parameters: ``PRIMARY_SPECS`` with defaults from ``config/primary.yaml``.
+
+Bad input (NaN/Inf, zero/negative interval, duplicated, out-of-order stamps, backwards jumps, gaps,
+spikes) is handled by the core, counted in /diagnostics and logged once per burst; a corrected sample
+is published only if it is finite.
+"""
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import Vector3Stamped
+from rclpy.node import Node
+from sensor_msgs.msg import Imu
+
+from limu_damping.core.imu_stream import interval_ns
+from limu_damping.core.primary import PrimaryProcessor
+from limu_damping.nodes import common
+from limu_damping.nodes.burst_log import BurstLog
+from limu_damping.params import primary as primary_params
+from limu_damping.params.spec import specs_with_yaml_defaults
+
+NODE_NAME = 'primary_processing'
+
+
+class PrimaryProcessing(Node):
+    """Subscribes the raw Imu, publishes the corrected Imu, the drift and diagnostics."""
+
+    def __init__(self, **node_kwargs) -> None:
+        super().__init__(NODE_NAME, **node_kwargs)
+        specs = specs_with_yaml_defaults(primary_params.PRIMARY_SPECS, NODE_NAME, 'primary.yaml')
+        self.params = common.NodeParams(self, specs, on_change=self._on_param_change)
+        p = self.params.values
+        self.core_cfg = primary_params.to_core(p)
+        self.proc = PrimaryProcessor(self.core_cfg)
+        self.nominal_dt_ns = int(round(1e9 / p['imu_rate_hz']))
+        self.gap_ns = int(round(p['gap_factor'] * self.nominal_dt_ns))
+        self.prev_t_ns: int | None = None
+        self.last_t_ns = 0
+        self.n_in = 0
+        self.n_out = 0
+        self.n_drift = 0
+        self.n_nonfinite_output = 0
+        self.frame_id = ''
+        self.log = BurstLog(self.get_logger())
+        qos = common.stream_qos(p['qos_depth'])
+        self.pub_imu = self.create_publisher(Imu, p['output_topic'], qos)
+        self.pub_drift = self.create_publisher(Vector3Stamped, p['drift_topic'], common.low_rate_qos())
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', common.low_rate_qos())
+        self.sub = self.create_subscription(Imu, p['input_topic'], self._on_imu, qos)
+        self.diag_timer = self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
+        self.get_logger().info(
+            f"primary processing {p['input_topic']} -> {p['output_topic']}: N={p['window_length']}, "
+            f"degree {p['degree_min']}..{p['degree_max']}, epoch {p['epoch_s']} s, "
+            f"K_omega={p['K_omega']}, attitude from {p['attitude_source']}")
+
+    # ------------------------------------------------------------------------------------------
+    def _on_param_change(self, name, value) -> None:
+        # Validated by NodeParams; only specs with read_only=False reach here.
+        if name == 'smoothing_bypass':
+            self.proc.set_bypass(bool(value))
+        self.get_logger().info(f'parameter {name} set to {value}')
+
+    def _on_imu(self, msg: Imu) -> None:
+        try:
+            self._handle(msg)
+        except Exception as exc:  # noqa: BLE001 - a message must never take the node down
+            self.log.event('internal_error', f'sample dropped after an internal error: {exc!r}',
+                           level='error')
+
+    def _handle(self, msg: Imu) -> None:
+        self.n_in += 1
+        t_ns = common.ns_from_time(msg.header.stamp)
+        self.frame_id = msg.header.frame_id
+        w, a = msg.angular_velocity, msg.linear_acceleration
+        dt_ns = interval_ns(t_ns, self.prev_t_ns, self.nominal_dt_ns, self.gap_ns)
+        dt = dt_ns * 1e-9
+        dtheta = np.array([w.x, w.y, w.z]) * dt
+        dv = np.array([a.x, a.y, a.z]) * dt
+        before = dict(self.proc.counts)
+        resets, gaps = self.proc.n_resets, self.proc.n_gaps
+        out = self.proc.process(np.array([t_ns], np.int64), dtheta[None, :], dv[None, :])
+        self._log_input_events(before, resets, gaps, t_ns)
+        # Intervals come from consecutive message stamps, accepted or not (the offline rule).
+        self.prev_t_ns = t_ns
+        if out.t_ns.size:
+            self.last_t_ns = t_ns
+            self._publish_corrected(msg, out.dtheta_b[0], dt)
+        for ev in out.drift_events:
+            self._publish_drift(ev)
+
+    def _log_input_events(self, before, resets, gaps, t_ns) -> None:
+        for reason, count in self.proc.counts.items():
+            if count != before.get(reason, 0):
+                self.log.event(reason, f'rejected an input sample ({reason}) at stamp {t_ns} ns')
+        if self.proc.n_resets != resets:
+            self.log.event('time_jump', f'backwards time jump to {t_ns} ns: filters reset')
+        if self.proc.n_gaps != gaps:
+            self.log.event('gap', f'gap in the input before {t_ns} ns: window resynchronised')
+
+    def _publish_corrected(self, msg: Imu, dtheta_c, dt: float) -> None:
+        rate = dtheta_c / dt
+        if not np.all(np.isfinite(rate)):
+            self.n_nonfinite_output += 1
+            self.log.event('nonfinite_output', 'non-finite corrected sample withheld', level='error')
+            return
+        out = Imu()
+        out.header = msg.header
+        out.orientation_covariance = msg.orientation_covariance
+        out.orientation = msg.orientation
+        out.angular_velocity.x, out.angular_velocity.y, out.angular_velocity.z = (float(v) for v in rate)
+        out.linear_acceleration = msg.linear_acceleration
+        out.linear_acceleration_covariance = msg.linear_acceleration_covariance
+        var = self.proc.smoothing_variance() / dt ** 2
+        cov = np.zeros(9)
+        cov[[0, 4, 8]] = var
+        out.angular_velocity_covariance = cov
+        self.pub_imu.publish(out)
+        self.n_out += 1
+
+    def _publish_drift(self, ev) -> None:
+        if np.all(np.isfinite(ev.drift_b)):
+            self.pub_drift.publish(common.vector3_msg(ev.t_ns, ev.drift_b, frame_id=self.frame_id
+                                                      or 'limu_link'))
+            self.n_drift += 1
+
+    def _publish_diagnostics(self) -> None:
+        st = self.proc.status()
+        rejected = sum(st['rejected'].values())
+        level, message = 'OK', 'processing'
+        if not st['attitude_known']:
+            level, message = 'WARN', 'waiting for attitude (self-alignment)'
+        if self.log.recent():
+            level, message = 'WARN', 'input faults: ' + ', '.join(self.log.recent())
+        values = {
+            'samples_in': self.n_in, 'samples_out': self.n_out, 'drift_epochs': self.n_drift,
+            'rejected_total': rejected, 'nonfinite_output_withheld': self.n_nonfinite_output,
+            'degree': st['degree'], 'residual_rms_rad': st['residual_rms_rad'],
+            'discordant_samples': st['spikes'], 'drift_rad_s': st['drift_rad_s'],
+            'drift_sigma_rad_s': st['drift_sigma_rad_s'], 'stationary': st['stationary'],
+            'attitude_source': st['attitude_source'], 'smoothing_bypass': st['smoothing_bypass'],
+            'resets': st['resets'], 'gaps': st['gaps'],
+        }
+        values.update({f'rejected_{k}': v for k, v in st['rejected'].items()})
+        status = common.diagnostic_status(f'{NODE_NAME}: gyro channels', level, message, values)
+        self.pub_diag.publish(common.diagnostics_msg(self.last_t_ns, [status]))
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``primary_processing``."""
+    return common.run_node(PrimaryProcessing, args, name=NODE_NAME)
+
+
+if __name__ == '__main__':
+    sys.exit(main())

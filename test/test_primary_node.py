@@ -1,0 +1,150 @@
+"""The primary node as its own OS process over DDS: same numbers as the batch core, bad input survived."""
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from limu_damping.core.imu_stream import increments_from_rates  # noqa: E402
+from limu_damping.core.primary import PrimaryProcessor  # noqa: E402
+from limu_damping.offline import primary_values  # noqa: E402
+from limu_damping.params import primary as primary_params  # noqa: E402
+
+NODE = [sys.executable, '-m', 'limu_damping.nodes.primary_processing', '--ros-args']
+ARCSEC = np.pi / 180 / 3600
+
+
+def _static_stream(n, seed=4):
+    """Earth-rate-like ramp + drift, ARW, quantized accumulated angle, as average rates."""
+    rng = np.random.default_rng(seed)
+    dt = 1e-3
+    q = 3.3 * ARCSEC
+    true_rate = np.array([2.3e-5, 3.1e-5, 6.0e-5]) + 1.5e-6
+    theta = np.cumsum(true_rate * dt + rng.standard_normal((n, 3)) * 8.7e-7 * np.sqrt(dt), axis=0)
+    out = q * np.floor(theta / q + rng.random((n, 3)))
+    dtheta = np.diff(np.vstack([np.zeros((1, 3)), out]), axis=0)
+    t_ns = np.arange(1, n + 1, dtype=np.int64) * 1_000_000
+    f = np.tile([0.0, 0.0, 9.8155], (n, 1)) + rng.standard_normal((n, 3)) * 1e-4
+    return t_ns, dtheta / dt, f
+
+
+def _run_node(ros_env, t_ns, w, f, faults, settle_s=3.0, extra=()):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import Vector3Stamped
+    from rclpy.experimental import EventsExecutor
+    from sensor_msgs.msg import Imu
+
+    from limu_damping.nodes import common
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('primary_probe', context=ctx)
+    got, drift, diags = [], [], []
+    node.create_subscription(Imu, '/limu/imu/corrected', got.append, common.stream_qos(5000))
+    node.create_subscription(Vector3Stamped, '/limu/drift', drift.append, common.stream_qos(100))
+    node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, common.stream_qos(100))
+    pub = node.create_publisher(Imu, '/limu/imu/raw', common.stream_qos(5000))
+    ex = EventsExecutor(context=ctx)
+    ex.add_node(node)
+    proc = subprocess.Popen(NODE + list(extra), env=ros_env, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+    sent = []
+    try:
+        t_end = time.monotonic() + 30
+        while time.monotonic() < t_end and (pub.get_subscription_count() == 0
+                                            or not node.get_publishers_info_by_topic(
+                                                '/limu/imu/corrected')):
+            ex.spin_once(timeout_sec=0.05)
+        assert proc.poll() is None, proc.stdout.read()
+        time.sleep(0.5)
+        t0 = time.monotonic()
+        for k in range(t_ns.size):
+            m = common.imu_msg(int(t_ns[k]), w[k], f[k])
+            if k in faults:
+                faults[k](m)
+            pub.publish(m)
+            sent.append(m)
+            while time.monotonic() - t0 < (k + 1) * 1e-3:
+                ex.spin_once(timeout_sec=0.0002)
+        t_end = time.monotonic() + settle_s
+        while time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.05)
+    finally:
+        proc.send_signal(2)
+        try:
+            out = proc.communicate(timeout=10)[0]
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            out = proc.communicate()[0]
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    return got, drift, diags, out
+
+
+def test_node_equals_batch_core_and_survives_bad_input(ros_env):
+    from limu_damping.nodes.common import ns_from_time
+
+    n = 5000
+    t_ns, w, f = _static_stream(n)
+    nan = float('nan')
+
+    def set_nan(m):
+        m.angular_velocity.y = nan
+
+    def set_inf(m):
+        m.linear_acceleration.z = float('inf')
+
+    def duplicate(m):
+        m.header.stamp = m.header.stamp.__class__(sec=0, nanosec=int(t_ns[1499]))
+
+    def spike(m):
+        m.angular_velocity.z += 400 * 3.3 * ARCSEC / 1e-3
+
+    faults = {1200: set_nan, 1300: set_inf, 1500: duplicate, 3000: spike}
+    got, drift, diags, out = _run_node(ros_env, t_ns, w, f, faults)
+
+    # Reference: the same messages through the batch core in one call.
+    values = primary_values()
+    proc = PrimaryProcessor(primary_params.to_core(values))
+    w_in, f_in, t_in = w.copy(), f.copy(), t_ns.copy()
+    w_in[1200, 1] = nan
+    f_in[1300, 2] = np.inf
+    t_in[1500] = t_ns[1499]
+    w_in[3000, 2] += 400 * 3.3 * ARCSEC / 1e-3
+    nominal, gap = 1_000_000, int(values['gap_factor'] * 1_000_000)
+    ref = proc.process(t_in, increments_from_rates(t_in, w_in, nominal, gap),
+                       increments_from_rates(t_in, f_in, nominal, gap))
+
+    stamps = np.array([ns_from_time(m.header.stamp) for m in got], np.int64)
+    rates = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z] for m in got])
+    # Nothing accepted is lost; the three bad samples are rejected (NaN, Inf, duplicate stamp).
+    assert ref.t_ns.size == n - 3
+    assert stamps.size == ref.t_ns.size, out
+    np.testing.assert_array_equal(stamps, ref.t_ns)
+    assert np.all(np.diff(stamps) > 0)
+    assert np.all(np.isfinite(rates))
+    accepted = np.ones(n, bool)
+    accepted[[1200, 1300, 1500]] = False
+    dt_ref = np.diff(t_in, prepend=0)[accepted]          # the node divides by the same interval
+    ref_rates = ref.dtheta_b / (dt_ref[:, None] * 1e-9)
+    np.testing.assert_allclose(rates, ref_rates, rtol=1e-12, atol=1e-18)
+    # One drift estimate per 2 s epoch, equal to the batch core's.
+    assert len(drift) == len(ref.drift_events) >= 2
+    np.testing.assert_allclose([[d.vector.x, d.vector.y, d.vector.z] for d in drift],
+                               [e.drift_b for e in ref.drift_events], rtol=1e-12)
+    # Diagnostics count the rejections and name the fault kinds; the log has one line per burst.
+    last = {kv.key: kv.value for kv in diags[-1].status[0].values}
+    assert int(last['rejected_nonfinite']) == 2 and int(last['rejected_duplicate']) == 1
+    assert int(last['samples_in']) == n
+    assert out.count('rejected an input sample (nonfinite)') == 1, out
+
+
+def test_bad_parameter_exits_nonzero_naming_it(ros_env):
+    res = subprocess.run(NODE + ['-p', 'window_length:=2'], env=ros_env, capture_output=True,
+                         text=True, timeout=60)
+    assert res.returncode != 0
+    assert 'window_length' in (res.stdout + res.stderr)
