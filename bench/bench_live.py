@@ -210,7 +210,8 @@ def replay(args, env, chain) -> None:
     from limu_damping.io.bag import BagWriter
     from limu_damping.params.simulator import core_config
 
-    downstream = [(label, m) for label, m in chain if label != 'simulator']
+    downstream = [] if args.no_chain else [(label, m) for label, m in chain
+                                           if label != 'simulator']
     print(f'== replay of a {args.replay_duration:g} s bag into '
           f"{' -> '.join(label for label, _ in downstream) or 'the probe only'}")
     ch = simulate_all(core_config({'duration_s': args.replay_duration, 'scenario': 'static'}))
@@ -232,7 +233,7 @@ def replay(args, env, chain) -> None:
             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True)
         t0 = time.monotonic()
         cpu0 = last = None
-        t_end = t0 + args.replay_duration / rate + 60.0
+        t_end = t0 + (args.replay_duration / rate if rate > 0 else args.replay_duration) + 60.0
         while rep.poll() is None and time.monotonic() < t_end:
             probe.spin_for(0.25, until=lambda: rep.poll() is not None)
             try:
@@ -245,11 +246,14 @@ def replay(args, env, chain) -> None:
         wall = time.monotonic() - t0
         probe.spin_for(2.0)
         stop(procs)
-        raw_s, _ = probe.arrays('raw')
+        raw_s, raw_t = probe.arrays('raw')
         end_s, _ = probe.arrays(end_key)
+        # Achieved rate factor: bag time span over the wall span of the raw arrivals.
+        achieved = ((raw_s.max() - raw_s.min()) / 1e9 / (raw_t.max() - raw_t.min())
+                    if raw_s.size > 1 else float('nan'))
         drops = n_imu - np.unique(end_s).size
         lat = latency_ms(probe, 'corrected') if downstream else np.zeros(0)
-        print(f'rate {rate:5.1f}x: raw {raw_s.size}/{n_imu}, {end_key} {np.unique(end_s).size}'
+        print(f'rate {rate:5.1f}x (achieved {achieved:.2f}x): raw {raw_s.size}/{n_imu}, {end_key} {np.unique(end_s).size}'
               f'/{n_imu}, drops {drops}, replay process {wall:.1f} s wall (incl. start-up)'
               + (f', raw->corrected {pct(lat)}' if lat.size else ''))
         if cpu0 is not None and last is not None and last[0] > cpu0[0]:
@@ -269,7 +273,10 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--duration', type=float, default=60.0, help='live run, s (issue: 600)')
     ap.add_argument('--replay-duration', type=float, default=20.0, help='bag length, s')
-    ap.add_argument('--rates', type=float, nargs='+', default=[1.0, 2.0, 3.0, 5.0, 8.0])
+    ap.add_argument('--rates', type=float, nargs='+', default=[1.0, 2.0, 3.0, 5.0, 8.0],
+                    help='rate factors to try; 0 = as fast as the subscribers accept')
+    ap.add_argument('--no-chain', action='store_true',
+                    help='replay into the probe only (the replayer alone, no primary/secondary)')
     ap.add_argument('--stop-at-first-drop', action='store_true')
     ap.add_argument('--skip-live', action='store_true')
     ap.add_argument('--skip-replay', action='store_true')

@@ -106,3 +106,60 @@ def test_sigint_closes_the_bag_cleanly(tmp_path):
         t_ns = reader.read_imu('/limu/imu/raw').t_ns
     assert 1000 <= t_ns.size < 60000
     assert t_ns[0] == 1_000_000 and np.all(np.diff(t_ns) == 1_000_000)
+
+
+def test_recorder_log_time_is_the_stamp_of_every_topic_type():
+    # The recorder reads the header stamp straight from the CDR bytes: equal to rosbags' own
+    # decoding for every type of the topic table, odd frame_id lengths included.
+    from limu_damping.io.bag import TOPICS, TYPESTORE, stamp
+    from limu_damping.nodes.recorder import stamp_from_cdr
+
+    rng = np.random.default_rng(11)
+    for msgtype in sorted(set(TOPICS.values())):
+        for frame in ('', 'a', 'abc', 'limu_link'):
+            t_ns = int(rng.integers(0, 2**31 - 1)) * 1_000_000_000 + int(rng.integers(0, 10**9))
+            msg = _default_msg(TYPESTORE, msgtype)
+            if msgtype == 'rosgraph_msgs/msg/Clock':
+                msg.clock = stamp(t_ns)
+            else:
+                msg.header.stamp = stamp(t_ns)
+                msg.header.frame_id = frame
+            data = bytes(TYPESTORE.serialize_cdr(msg, msgtype))
+            assert stamp_from_cdr(data) == t_ns, (msgtype, frame)
+    # Not CDR little-endian, or too short: no stamp (the recorder then uses the receive time).
+    assert stamp_from_cdr(b'\x00\x00\x00\x00' + bytes(8)) is None
+    assert stamp_from_cdr(b'\x00\x01\x00\x00\x01') is None
+
+
+def _default_msg(store, msgtype):
+    """A rosbags message of ``msgtype`` with every field at its zero value (recursively)."""
+    cls = store.types[msgtype]
+    fields = {}
+    for name, (kind, arg) in _fields(store, msgtype):
+        fields[name] = _zero(store, kind, arg)
+    return cls(**fields)
+
+
+def _fields(store, msgtype):
+    return store.fielddefs[msgtype][1]
+
+
+def _zero(store, kind, arg):
+    from rosbags.typesys.base import Nodetype
+    if kind == Nodetype.BASE:
+        base = arg[0]
+        return '' if base == 'string' else (False if base == 'bool' else 0)
+    if kind == Nodetype.NAME:
+        return _default_msg(store, arg)
+    if kind == Nodetype.ARRAY:
+        (sub_kind, sub_arg), length = arg
+        if sub_kind == Nodetype.BASE and sub_arg[0] not in ('string',):
+            return np.zeros(length, dtype=np.float64 if sub_arg[0] in ('float64', 'float32')
+                            else np.uint8)
+        return [_zero(store, sub_kind, sub_arg) for _ in range(length)]
+    if kind == Nodetype.SEQUENCE:
+        (sub_kind, sub_arg), _ = arg
+        if sub_kind == Nodetype.BASE and sub_arg[0] != 'string':
+            return np.zeros(0, dtype=np.float64 if sub_arg[0].startswith('float') else np.uint8)
+        return []
+    raise TypeError(kind)
