@@ -23,6 +23,7 @@ DEG_PER_H = ev.DEG_PER_H
 ARCSEC = ev.ARCSEC
 HORIZONS_S = (60.0, 600.0, 3600.0)
 BOUND_HORIZONS_S = (600.0, 3600.0)
+ALLAN_FIT_MIN_TAU_S = 1.0
 
 
 def fit_allan_noise(tau, adev):
@@ -126,9 +127,13 @@ def evaluate_primary(reader: BagReader, plots_dir: Path | None) -> dict:
     for label, th in (('raw', th_raw), ('smoothed', th_sm)):
         rate = th[:, 2] * rate_hz
         tau, adev = ev.allan_deviation(rate, rate_hz)
-        q, n, k = fit_allan_noise(tau, adev)
+        # Fit the noise terms where the smoother's own response (tau < ~4 windows) is gone.
+        fit = tau >= ALLAN_FIT_MIN_TAU_S
+        q, n, k = fit_allan_noise(tau[fit], adev[fit]) if fit.sum() >= 4 else (np.nan,) * 3
         allan[label] = (q, n, float(adev[0]))
         curves.append((f'{label} gyro z', tau, adev))
+    # Quantization: Allan deviation at the shortest tau (1 sample), where quantization dominates;
+    # ARW: the fitted N of the two curves (same data: the ratio should be 1 if nothing leaks).
     m['primary.allan_quantization_ratio'] = allan['raw'][2] / max(allan['smoothed'][2], 1e-30)
     m['primary.allan_arw_ratio'] = allan['smoothed'][1] / max(allan['raw'][1], 1e-30)
     m['primary.allan_arw_deg_per_sqrt_h'] = {k: v[1] * 180.0 / np.pi * 60.0 for k, v in allan.items()}
