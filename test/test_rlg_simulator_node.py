@@ -11,12 +11,12 @@ rclpy = pytest.importorskip('rclpy')
 NODE = [sys.executable, '-m', 'limu_damping.nodes.rlg_simulator', '--ros-args']
 
 
-def _collect(ros_env, extra, wait_s, depth=1000):
+def _collect(ros_env, extra, wait_s, depth=1000, keep_all=False, callback_s=0.0):
     """Start the node, subscribe to /limu/imu/raw in this process, return (stamps, arrival, rc)."""
     from rclpy.experimental import EventsExecutor
     from sensor_msgs.msg import Imu
 
-    from limu_damping.nodes.common import ns_from_time, stream_qos
+    from limu_damping.nodes.common import lossless_qos, ns_from_time, stream_qos
 
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
@@ -26,7 +26,10 @@ def _collect(ros_env, extra, wait_s, depth=1000):
     def cb(m):
         stamps.append(ns_from_time(m.header.stamp))
         arrival.append(time.monotonic())
-    node.create_subscription(Imu, '/limu/imu/raw', cb, stream_qos(depth))
+        if callback_s:
+            time.sleep(callback_s)                 # a deliberately slow consumer
+    qos = lossless_qos(depth) if keep_all else stream_qos(depth)
+    node.create_subscription(Imu, '/limu/imu/raw', cb, qos)
     ex = EventsExecutor(context=ctx)
     ex.add_node(node)
     proc = subprocess.Popen(NODE + extra, env=ros_env, stdout=subprocess.PIPE,
@@ -69,13 +72,17 @@ def test_publishes_1khz_no_gaps_exact_stamps(ros_env):
 
 
 def test_lossless_mode_delivers_every_sample(ros_env):
-    duration = 2.0
-    stamps, _, rc, out = _collect(
-        ros_env, ['-p', f'duration_s:={duration}', '-p', 'real_time_factor:=0.0'], wait_s=40)
+    """real_time_factor 0 paces by the slowest KEEP_ALL reader: a consumer limited to < 2 kHz
+    (0.5 ms per callback) gets every sample, and the publisher slowed down to its pace."""
+    duration = 3.0
+    stamps, arrival, rc, out = _collect(
+        ros_env, ['-p', f'duration_s:={duration}', '-p', 'real_time_factor:=0.0',
+                  '-p', 'publish_truth:=false'], wait_s=60, keep_all=True, callback_s=0.0005)
     assert rc == 0, out
     # It waited for this subscriber: every sample from the first one, none dropped.
     assert stamps.size == int(duration * 1000), (stamps.size, out)
     assert stamps[0] == 1_000_000 and np.all(np.diff(stamps) == 1_000_000)
+    assert arrival[-1] - arrival[0] > 1.4           # throttled to the consumer (<= 2000/s)
 
 
 @pytest.mark.parametrize('arg, name', [

@@ -155,6 +155,16 @@ def stream_qos(depth: int = 100) -> QoSProfile:
                       depth=int(depth), durability=DurabilityPolicy.VOLATILE)
 
 
+def lossless_qos(depth: int = 1000) -> QoSProfile:
+    """Reliable, KEEP_ALL: for a subscriber that must not lose a sample when the publisher runs
+    as fast as it is acknowledged (simulator/replay at real_time_factor 0). With KEEP_LAST a slow
+    callback lets the reader's own history overwrite unread samples even though DDS delivered
+    them; KEEP_ALL makes the reader stop acknowledging instead, which throttles the writer."""
+    q = stream_qos(depth)
+    q.history = HistoryPolicy.KEEP_ALL
+    return q
+
+
 def low_rate_qos(depth: int = 20) -> QoSProfile:
     """Reliable, keep-last ``depth``: GPS, truth, drift, diagnostics."""
     return stream_qos(depth)

@@ -13,8 +13,10 @@ The schedule is absolute, so late ticks catch up and the rate does not drift. Wi
 publishes bursts of ``qos_depth / 2`` IMU messages every 0.5 ms on a RELIABLE + KEEP_ALL writer: the
 writer may never drop a sample that a reader has not acknowledged, so ``publish()`` blocks while
 its history is full -- DDS' own flow control is the credit scheme, and the pace is that of the
-slowest reader. (A reader whose callback is slower than DDS delivery still needs a deep enough
-history of its own: KEEP_LAST on the reader side overwrites unread samples.)
+slowest reader. End to end this is lossless only for readers with a KEEP_ALL history
+(:func:`limu_damping.nodes.common.lossless_qos`): a KEEP_LAST reader acknowledges what DDS
+delivered and may then overwrite it before its callback runs (measured: 28 850 of 30 000 samples
+reached a KEEP_LAST(1000) Python subscriber, 30 000 of 30 000 a KEEP_ALL one, at ~3.3x real time).
 """
 from __future__ import annotations
 
