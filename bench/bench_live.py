@@ -1,4 +1,4 @@
-"""Live pipeline at 1 kHz over DDS, every node its own OS process: CPU, latency, drops; replay rates.
+"""Live pipeline at 1 kHz over DDS, one OS process per node: CPU, latency, drops; replay rates.
 
 Part 1 (live): ``rlg_simulator`` (real-time factor 1) -> ``primary_processing`` ->
 ``secondary_processing`` (each when its module imports). A probe in this process subscribes (raw,
@@ -253,20 +253,23 @@ def replay(args, env, chain) -> None:
                     if raw_s.size > 1 else float('nan'))
         drops = n_imu - np.unique(end_s).size
         lat = latency_ms(probe, 'corrected') if downstream else np.zeros(0)
-        print(f'rate {rate:5.1f}x (achieved {achieved:.2f}x): raw {raw_s.size}/{n_imu}, {end_key} {np.unique(end_s).size}'
-              f'/{n_imu}, drops {drops}, replay process {wall:.1f} s wall (incl. start-up)'
+        print(f'rate {rate:5.1f}x (achieved {achieved:.2f}x): raw {raw_s.size}/{n_imu}, '
+              f'{end_key} {np.unique(end_s).size}/{n_imu}, drops {drops}, replay process '
+              f'{wall:.1f} s wall (incl. start-up)'
               + (f', raw->corrected {pct(lat)}' if lat.size else ''))
         if cpu0 is not None and last is not None and last[0] > cpu0[0]:
             dt = last[0] - cpu0[0]
-            print(f'           CPU during playback: bag_replay {100 * (last[1] - cpu0[1]) / dt:.1f} %'
+            print(f'           CPU during playback: bag_replay '
+                  f'{100 * (last[1] - cpu0[1]) / dt:.1f} %'
                   + ''.join(f', {label} {100 * (b - a) / dt:.1f} %' for (label, _), a, b in
                             zip(downstream, cpu0[2], last[2])))
         probe.close()
-        if drops == 0:
-            best = rate
+        if drops == 0 and (best is None or achieved > best):
+            best = achieved                  # rate 0 counts with the rate it achieved
         elif args.stop_at_first_drop:
             break
-    print(f'highest rate factor with zero drops: {"none" if best is None else f"{best:g}x"}')
+    print('highest rate factor with zero drops (achieved): '
+          f'{"none" if best is None else f"{best:.2f}x"}')
 
 
 def main() -> int:

@@ -1,9 +1,9 @@
 """``limu-damping replay BAG``: publish a recorded bag onto live topics (the ``bag_replay`` node).
 
-The flags map one to one onto the node's parameters (:data:`limu_damping.nodes.bag_replay.REPLAY_SPECS`);
-anything after ``--ros-args`` is passed to rclpy as it is (e.g. ``-p qos_depth:=5000``). Ends when
-the bag is played (or after ``--loops`` passes with ``--loop``; Ctrl-C stops a endless loop) and
-prints the messages published per topic.
+The flags map one to one onto the node's parameters
+(:data:`limu_damping.nodes.bag_replay.REPLAY_SPECS`); anything after ``--ros-args`` is passed to
+rclpy as it is (e.g. ``-p qos_depth:=5000``). Ends when the bag is played (or after ``--loops``
+passes with ``--loop``; Ctrl-C stops an endless loop) and prints the messages published per topic.
 """
 from __future__ import annotations
 

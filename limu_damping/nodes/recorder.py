@@ -28,7 +28,7 @@ from rclpy.node import Node
 
 NODE_NAME = 'recorder'
 _NS = 1_000_000_000
-_TIME = struct.Struct('<iI')           # CDR little-endian int32 sec, uint32 nanosec after the header
+_TIME = struct.Struct('<iI')     # CDR little-endian int32 sec, uint32 nanosec after the header
 
 RECORDER_SPECS = (
     ParamSpec('bag', '', 'Output bag directory (must not exist unless overwrite).'),
