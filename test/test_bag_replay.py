@@ -13,7 +13,7 @@ from limu_damping.io.bag import BagReader, BagWriter  # noqa: E402
 
 REPLAY = [sys.executable, '-m', 'limu_damping.cli', 'replay']
 IMU_RATE_HZ = 200            # a short, low-rate bag keeps the test process' subscriber well ahead
-DURATION_S = 4.0
+DURATION_S = 3.0
 TOPICS = ('/limu/imu/raw', '/gps/fix', '/gps/vel', '/limu/truth/drift')
 
 

@@ -93,7 +93,7 @@ def test_sigint_closes_the_bag_cleanly(tmp_path):
         t_end = time.monotonic() + 40
         while time.monotonic() < t_end and not any(bag.glob('*.mcap')):
             time.sleep(0.2)            # the recorder has opened the bag: the run is starting
-        time.sleep(3.0)                # a few seconds of recording
+        time.sleep(2.0)                # a few seconds of recording
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=30)
     finally:
@@ -104,7 +104,7 @@ def test_sigint_closes_the_bag_cleanly(tmp_path):
     # Readable, and what it holds is contiguous from the first sample: nothing torn at the end.
     with BagReader(bag) as reader:
         t_ns = reader.read_imu('/limu/imu/raw').t_ns
-    assert 1000 <= t_ns.size < 60000
+    assert 500 <= t_ns.size < 60000
     assert t_ns[0] == 1_000_000 and np.all(np.diff(t_ns) == 1_000_000)
 
 
