@@ -5,7 +5,9 @@ import numpy as np
 import pytest
 from scipy.signal import savgol_coeffs
 
-from limu_damping.core.gram import AdaptiveSmoother, fir_weights, gram_basis, noise_gain
+from limu_damping.core import _gram_kernels as _gk
+from limu_damping.core.gram import (AdaptiveSmoother, AdaptiveSmootherKernel, AdaptiveSmootherNumpy,
+                                   fir_weights, gram_basis, noise_gain)
 
 
 @pytest.mark.parametrize('N,m', [(5, 0), (11, 2), (31, 4), (101, 3), (257, 2), (257, 3)])
@@ -150,3 +152,25 @@ def test_bad_arguments():
         AdaptiveSmoother(N=5, degree_min=2, degree_max=5)
     with pytest.raises(ValueError):
         AdaptiveSmoother(N=101, degree_block=32, mad_block=100)
+
+
+@pytest.mark.skipif(not _gk.HAVE_NUMBA, reason='numba not available: the numpy reference is in use')
+@pytest.mark.parametrize('kw', [dict(N=257, degree_min=1, degree_max=3),
+                                dict(N=101, degree_min=0, degree_max=4, degree_block=16, mad_block=1024,
+                                     spike_max_run=1)])
+def test_compiled_kernel_equals_numpy_reference_bit_for_bit(kw):
+    # glitch bursts longer than spike_max_run exercise the accepted-discordant branch, a reset the
+    # warm-up, and the degree switches the block logic
+    y, idx = _turntable_counts(400_000, seed=11, spikes=60)
+    y[200_000:200_006] += 500
+    ref, ker = AdaptiveSmootherNumpy(**kw), AdaptiveSmootherKernel(**kw)
+    for a, b in ((0, 150_000), (150_000, 150_007), (150_007, 400_000)):
+        if a == 150_007:
+            ref.reset(), ker.reset()
+        r1, r2 = ref.run(y[a:b]), ker.run(y[a:b])
+        for k in r1:
+            assert np.array_equal(r1[k], r2[k].astype(r1[k].dtype)), k
+    assert (ker.n_spikes, ker.n_accepted, ker.m_sel, ker.thr, ker.E) == \
+        (ref.n_spikes, ref.n_accepted, ref.m_sel, ref.thr, ref.E)
+    assert ker.n_spikes >= 60 and ker.n_accepted >= 1
+    assert ker.step(int(y[-1]) + 1) == ref.step(int(y[-1]) + 1)
