@@ -103,6 +103,24 @@ def count_publications(node) -> dict[str, int]:
     return counts
 
 
+def published_types(nodes) -> dict[str, str]:
+    """Topic -> ``pkg/msg/Name`` of every topic the ``nodes`` publish, plus the package table.
+
+    What the recorder records: the whole pipeline, also topics a node adds beyond
+    :data:`limu_damping.io.bag.TOPICS` (ROS' own /rosout and /parameter_events excepted).
+    """
+    from limu_damping.io.bag import TOPICS
+
+    types = dict(TOPICS)
+    for n in nodes:
+        for pub in n.publishers:
+            if pub.topic_name in ('/rosout', '/parameter_events'):
+                continue
+            cls = pub.msg_type
+            types.setdefault(pub.topic_name, f"{cls.__module__.split('.')[0]}/msg/{cls.__name__}")
+    return types
+
+
 def _simulator_overrides(args: argparse.Namespace) -> list:
     from rclpy.parameter import Parameter
 
@@ -120,8 +138,11 @@ def _simulator_overrides(args: argparse.Namespace) -> list:
     return [Parameter(k, value=v) for k, v in values.items()]
 
 
-def _wait_matched(nodes, spin, timeout_s: float) -> list[str]:
-    """Spin until each publisher of ``nodes`` matched the local subscriptions on its topic.
+def _wait_matched(nodes, timeout_s: float) -> list[str]:
+    """Wait until each publisher of ``nodes`` matched the local subscriptions on its topic.
+
+    Nothing is spun meanwhile (discovery runs in the DDS threads): no timer of a node fires, so
+    nothing is published before the recorder can hear it.
 
     Returns the topics still short of subscribers at the timeout (empty when all matched).
     """
@@ -135,7 +156,7 @@ def _wait_matched(nodes, spin, timeout_s: float) -> list[str]:
         short = [p.topic_name for p in pubs if p.get_subscription_count() < local[p.topic_name]]
         if not short or time.monotonic() > t_end:
             return short
-        spin(0.02)
+        time.sleep(0.02)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -186,9 +207,11 @@ def run(args: argparse.Namespace) -> int:
                 print(f'{label}: {cls.__name__} composed')
             if args.record is not None:
                 from limu_damping.nodes.recorder import Recorder
-                recorder = Recorder(context=ctx, parameter_overrides=[
+                types = published_types(nodes)
+                recorder = Recorder(topic_types=types, context=ctx, parameter_overrides=[
                     Parameter('bag', value=str(args.record)),
-                    Parameter('overwrite', value=bool(args.overwrite))])
+                    Parameter('overwrite', value=bool(args.overwrite)),
+                    Parameter('topics', value=' '.join(types))])
                 nodes.append(recorder)
         except ParameterError as exc:
             print(f'limu-damping run: error: {exc}', file=sys.stderr, flush=True)
@@ -200,10 +223,10 @@ def run(args: argparse.Namespace) -> int:
             executors.append(ex)
             for n in others:
                 ex.add_node(n)
-            short = _wait_matched(nodes, lambda t: ex.spin_once(timeout_sec=t), 10.0)
+            short = _wait_matched(nodes, 10.0)
             ex.add_node(sim)
         else:
-            short = _wait_matched(nodes, time.sleep, 10.0) if others else []
+            short = _wait_matched(nodes, 10.0) if others else []
             from rclpy.executors import SingleThreadedExecutor
             for n in nodes:
                 # Several EventsExecutors in one context were seen to never run the simulator's

@@ -37,8 +37,8 @@ RECORDER_SPECS = (
               'of the package topic table.'),
     ParamSpec('log_time', 'header', "Bag time of a message: its header stamp or its receive time.",
               choices=('header', 'receive')),
-    ParamSpec('qos_depth', 1000, 'History depth of the RELIABLE subscriptions.', low=100,
-              high=1000000),
+    ParamSpec('qos_depth', 1000, 'Resource depth of the RELIABLE + KEEP_ALL subscriptions.',
+              low=100, high=1000000),
 )
 
 
@@ -89,7 +89,9 @@ class Recorder(Node):
         self._header_time = p['log_time'] == 'header'
         self.received: dict[str, int] = {t: 0 for t in topics}
         self.closed = False
-        qos = common.stream_qos(p['qos_depth'])
+        # KEEP_ALL: a full reader history stops acknowledging (throttling a KEEP_ALL writer)
+        # instead of overwriting unread samples, so the recorder itself never drops one.
+        qos = common.lossless_qos(p['qos_depth'])
         for topic in topics:
             self.writer.connection(topic, types[topic])
             self.create_subscription(message_class(types[topic]), topic, self._callback(topic),
