@@ -5,7 +5,8 @@ from scipy.spatial.transform import Rotation
 
 from limu_damping.core import earth
 from limu_damping.core.error_model import (ATT, BA, BG, N_STATES, POS, VEL, NoiseModel, discretize,
-                                           lla_add_enu, position_error_enu, system_matrices)
+                                           lla_add_enu, lla_remove_error, position_error_enu,
+                                           system_matrices)
 from limu_damping.core.mechanization import Strapdown
 
 LLA0 = np.array([np.radians(55.75), np.radians(37.62), 200.0])
@@ -112,3 +113,16 @@ def test_position_error_map_roundtrip_and_bad_input():
         discretize(np.zeros((15, 15)), np.zeros((15, 12)), np.ones(12), 0.0)
     with pytest.raises(ValueError):
         NoiseModel(bias_model='white')
+
+
+def test_removing_a_kilometre_error_uses_the_true_radii():
+    """An open-loop SINS error of ~9 km (0.3 deg/h, Schuler amplitude R eps): the exact inverse of the
+    error-state map is needed, the first-order one is off by metres."""
+    lla_true = LLA0
+    dr = np.array([9000.0, -6000.0, 30.0])
+    lla_hat = lla_add_enu(lla_true, dr)           # radii at the true position: the error state's map
+    np.testing.assert_allclose(position_error_enu(lla_hat, lla_true), dr, rtol=1e-12)
+    back = lla_remove_error(lla_hat, dr)
+    assert np.abs(earth.lla_to_enu(back, lla_true)).max() < 1e-3
+    naive = lla_add_enu(lla_hat, -dr)
+    assert np.abs(earth.lla_to_enu(naive, lla_true)).max() > 1.0

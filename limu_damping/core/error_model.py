@@ -37,7 +37,7 @@ from scipy.linalg import expm
 from limu_damping.core import earth
 
 __all__ = ['N_STATES', 'POS', 'VEL', 'ATT', 'BA', 'BG', 'GPS', 'NoiseModel', 'system_matrices',
-           'augment_gps', 'discretize', 'position_error_enu', 'lla_add_enu']
+           'augment_gps', 'discretize', 'position_error_enu', 'lla_add_enu', 'lla_remove_error']
 
 N_STATES = 15
 POS, VEL, ATT, BA, BG = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15))
@@ -244,3 +244,22 @@ def lla_add_enu(lla, dr_n) -> np.ndarray:
     return np.stack([lla[..., 0] + dr_n[..., 1] / (r_m + lla[..., 2]),
                      lla[..., 1] + dr_n[..., 0] / ((r_n + lla[..., 2]) * np.cos(lla[..., 0])),
                      lla[..., 2] + dr_n[..., 2]], axis=-1)
+
+
+def lla_remove_error(lla_hat, dr_n, iterations: int = 2) -> np.ndarray:
+    """The reference position ``lla`` with ``position_error_enu(lla_hat, lla) == dr_n``.
+
+    The error state's metres use the radii at the *true* position; with the kilometre-size errors an
+    open-loop SINS accumulates, using the radii at ``lla_hat`` instead (:func:`lla_add_enu`) costs
+    tens of metres (cos(lat) changes 0.2 % per 9 km at 55 deg). A fixed-point iteration on the
+    radii removes that (each iteration gains a factor ~|dr| / R).
+    """
+    lla_hat = np.asarray(lla_hat, float)
+    dr_n = np.asarray(dr_n, float)
+    ref = lla_add_enu(lla_hat, -dr_n)
+    for _ in range(iterations):
+        r_m, r_n = earth.principal_radii(ref[..., 0])
+        ref = np.stack([lla_hat[..., 0] - dr_n[..., 1] / (r_m + ref[..., 2]),
+                        lla_hat[..., 1] - dr_n[..., 0] / ((r_n + ref[..., 2]) * np.cos(ref[..., 0])),
+                        lla_hat[..., 2] - dr_n[..., 2]], axis=-1)
+    return ref

@@ -46,7 +46,8 @@ from limu_damping.core import earth
 from limu_damping.core.alignment import StationaryAligner, attitude_from_euler
 from limu_damping.core.damping import Damping
 from limu_damping.core.error_model import (ATT, BA, BG, N_STATES, POS, VEL, NoiseModel,
-                                           augment_gps, discretize, lla_add_enu, system_matrices)
+                                           augment_gps, discretize, lla_add_enu, lla_remove_error,
+                                           system_matrices)
 from limu_damping.core.error_state_filter import ErrorStateFilter
 from limu_damping.core.mechanization import Strapdown
 
@@ -458,7 +459,7 @@ class SecondaryProcessor:
         x = self.kf.x[None, :] + dt[:, None] * (self._F @ self.kf.x)[None, :]
         q = (Rotation.from_rotvec(x[:, ATT]) * Rotation.from_quat(out.quat_nb[ks])).as_quat()
         sig = np.sqrt(np.maximum(self.kf.cov.diag[:N_STATES], 0.0))
-        self._outs.append((ts, lla_add_enu(out.lla[ks], -x[:, POS]), out.vel_n[ks] - x[:, VEL], q,
+        self._outs.append((ts, lla_remove_error(out.lla[ks], x[:, POS]), out.vel_n[ks] - x[:, VEL], q,
                            np.tile(sig, (ks.size, 1)), self.b_g + x[:, BG], self.b_a + x[:, BA]))
         last = int(ts[-1])
         self._next_out_ns = self._next_out_ns + self._out_ns * ((last - self._next_out_ns)
@@ -526,11 +527,11 @@ class SecondaryProcessor:
         """Corrected solution and 15-state covariance after the epoch's updates (for NEES)."""
         x = self.kf.x
         q = (Rotation.from_rotvec(x[ATT]) * Rotation.from_quat(self.sd.quat_nb)).as_quat()
-        self._epochs.append((t_ns, lla_add_enu(self.sd.lla, -x[POS]), self.sd.vel_n - x[VEL], q,
+        self._epochs.append((t_ns, lla_remove_error(self.sd.lla, x[POS]), self.sd.vel_n - x[VEL], q,
                              self.b_g + x[BG], self.b_a + x[BA], self.kf.P[:N_STATES, :N_STATES]))
 
     def _apply_correction(self, u: np.ndarray) -> None:
-        lla = lla_add_enu(self.sd.lla, -u[POS])
+        lla = lla_remove_error(self.sd.lla, u[POS])
         vel = self.sd.vel_n - u[VEL]
         q = (Rotation.from_rotvec(u[ATT]) * Rotation.from_quat(self.sd.quat_nb)).as_quat()
         self.sd.set_state(lla, vel, q)
