@@ -109,6 +109,28 @@ def test_params_file_is_read_and_validated(ros_env, tmp_path):
     assert 'turntable' in r.stderr and 'finished: 300 IMU samples' in r.stderr
 
 
+def test_sigterm_shuts_down_cleanly(ros_env):
+    """SIGTERM while publishing: exit 0, no traceback (SIGINT takes the same handler)."""
+    import signal
+    proc = subprocess.Popen(NODE + ['-p', 'duration_s:=100.0'], env=ros_env,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stderr.readline()              # the node's start-up log line
+        assert 'scenario' in line, line
+        time.sleep(0.5)                            # publishing now
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        rc = proc.wait(timeout=20)
+        elapsed = time.monotonic() - t0
+        rest = proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    # Exit is immediate when idle (~0.6 s measured); the bound leaves room for a loaded machine.
+    assert rc == 0 and elapsed < 10.0
+    assert 'Traceback' not in rest and 'Error' not in rest, rest
+
+
 # --------------------------------------------------- the shared shell helpers (nodes/common.py)
 
 def test_message_helpers_round_trip():
