@@ -113,8 +113,9 @@ class Probe:
         self.rclpy.shutdown(context=self.ctx)
 
 
-def latency_ms(probe: Probe, key: str) -> np.ndarray:
-    """Receive(key with stamp s) - receive(raw with stamp s), ms, for stamps seen on both."""
+def latency_ms(probe: Probe, key: str, from_ns: int = 0) -> np.ndarray:
+    """Receive(key with stamp s) - receive(raw with stamp s), ms, for stamps s >= ``from_ns``
+    seen on both."""
     rs, rt = probe.arrays('raw')
     os_, ot = probe.arrays(key)
     if not rs.size or not os_.size:
@@ -122,7 +123,7 @@ def latency_ms(probe: Probe, key: str) -> np.ndarray:
     first = {}
     for s, t in zip(rs.tolist(), rt.tolist()):
         first.setdefault(s, t)
-    lat = [t - first[s] for s, t in zip(os_.tolist(), ot.tolist()) if s in first]
+    lat = [t - first[s] for s, t in zip(os_.tolist(), ot.tolist()) if s in first and s >= from_ns]
     return np.array(lat) * 1e3
 
 
@@ -202,6 +203,11 @@ def live(args, env, chain) -> None:
                      + (f', first at {miss[0] / 1e9:.3f} s' if miss.size else ''))
         print(f'{key}: {s.size} received{extra}')
         print(f'latency raw -> {key}: {pct(latency_ms(probe, key))}')
+        print(f'  after the first {args.warmup:g} s (start-up, JIT): '
+              f'{pct(latency_ms(probe, key, int(args.warmup * 1e9)))}')
+        if key == 'corrected':
+            late = miss[miss >= int(args.warmup * 1e9)]
+            print(f'  raw samples without a corrected one after {args.warmup:g} s: {late.size}')
     probe.close()
 
 
@@ -222,7 +228,7 @@ def replay(args, env, chain) -> None:
         w.write_twist_cov(ch.gps.t_ns, ch.gps.vel_n, ch.gps.sigma_vel)
     n_imu = ch.imu.t_ns.size
     end_key = 'corrected' if downstream else 'raw'
-    best = None
+    best = best_warm = None
     for rate in args.rates:
         probe = Probe()
         procs = [start(m, env, []) for _, m in downstream]
@@ -252,11 +258,14 @@ def replay(args, env, chain) -> None:
         achieved = ((raw_s.max() - raw_s.min()) / 1e9 / (raw_t.max() - raw_t.min())
                     if raw_s.size > 1 else float('nan'))
         drops = n_imu - np.unique(end_s).size
-        lat = latency_ms(probe, 'corrected') if downstream else np.zeros(0)
+        warm_ns = int(ch.imu.t_ns[0] + args.warmup * 1e9)
+        drops_warm = int(np.sum(ch.imu.t_ns >= warm_ns)) - np.unique(end_s[end_s >= warm_ns]).size
+        lat = latency_ms(probe, 'corrected', warm_ns) if downstream else np.zeros(0)
         print(f'rate {rate:5.1f}x (achieved {achieved:.2f}x): raw {raw_s.size}/{n_imu}, '
-              f'{end_key} {np.unique(end_s).size}/{n_imu}, drops {drops}, replay process '
-              f'{wall:.1f} s wall (incl. start-up)'
-              + (f', raw->corrected {pct(lat)}' if lat.size else ''))
+              f'{end_key} {np.unique(end_s).size}/{n_imu}, drops {drops} ({drops_warm} after '
+              f'{args.warmup:g} s), replay process {wall:.1f} s wall (incl. start-up)'
+              + (f'\n           raw->corrected after {args.warmup:g} s: {pct(lat)}'
+                 if lat.size else ''))
         if cpu0 is not None and last is not None and last[0] > cpu0[0]:
             dt = last[0] - cpu0[0]
             print(f'           CPU during playback: bag_replay '
@@ -266,10 +275,13 @@ def replay(args, env, chain) -> None:
         probe.close()
         if drops == 0 and (best is None or achieved > best):
             best = achieved                  # rate 0 counts with the rate it achieved
-        elif args.stop_at_first_drop:
+        if drops_warm == 0 and (best_warm is None or achieved > best_warm):
+            best_warm = achieved
+        elif args.stop_at_first_drop and drops_warm:
             break
     print('highest rate factor with zero drops (achieved): '
-          f'{"none" if best is None else f"{best:.2f}x"}')
+          f'{"none" if best is None else f"{best:.2f}x"}; with zero drops after the first '
+          f'{args.warmup:g} s: {"none" if best_warm is None else f"{best_warm:.2f}x"}')
 
 
 def main() -> int:
@@ -281,6 +293,8 @@ def main() -> int:
     ap.add_argument('--no-chain', action='store_true',
                     help='replay into the probe only (the replayer alone, no primary/secondary)')
     ap.add_argument('--stop-at-first-drop', action='store_true')
+    ap.add_argument('--warmup', type=float, default=5.0,
+                    help='simulated/bag seconds excluded from the steady-state figures')
     ap.add_argument('--skip-live', action='store_true')
     ap.add_argument('--skip-replay', action='store_true')
     ap.add_argument('--domain', type=int, default=int(os.environ.get('ROS_DOMAIN_ID', '15')))
