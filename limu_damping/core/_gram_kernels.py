@@ -74,11 +74,12 @@ def _combine(m, g0, g1, g2, g3, g4, s0, s1, s2, s3, s4):
 
 
 @njit(cache=True)
-def _median(F, L):
-    """``numpy.median`` of the MAD buffer: the middle value, or the mean of the two middle values
-    for even ``L`` (selection, not a full sort: the same order statistics)."""
+def _median_of(a):
+    """``numpy.median`` of a full buffer: the middle value, or the mean of the two middle values for
+    an even length (selection, not a full sort: the same order statistics)."""
+    L = a.size
     h = L // 2
-    s = np.partition(F[F_MAD:F_MAD + L], h)
+    s = np.partition(a, h)
     if L % 2 == 1:
         return s[h]
     return (np.max(s[:h]) + s[h]) / 2.0
@@ -88,113 +89,132 @@ def _median(F, L):
 def run(I, F, y, delta, y_clean, degree, residual, spike):
     """Every element of ``y`` (int64) in turn, as one sample after the other; fills the outputs.
 
-    The loop body is written out in full (helpers take scalars only): passing the state arrays to
-    a helper per sample would cost atomic reference counts that dominate the loop.
+    The small state is copied into locals (scalars and fresh arrays the compiler knows do not alias
+    the outputs) and written back at the end, the window and the MAD buffer are used in place; the loop body is written out in full (a helper taking the
+    state arrays would cost atomic reference counts per sample).
     """
     N, mmin, mmax = I[I_N], I[I_MMIN], I[I_MMAX]
-    R = F_GPRED
+    B, L_mad, max_run = I[I_B], I[I_LMAD], I[I_MAXRUN]
+    c, y_last, m_sel, blk_pos = I[I_C], I[I_YLAST], I[I_MSEL], I[I_BLKPOS]
+    consec, head, n_spk, n_acc = I[I_CONSEC], I[I_HEAD], I[I_NSPIKES], I[I_NACC]
+    madlen, e_valid, thr_valid = I[I_MADLEN], I[I_EVALID], I[I_THRVALID]
+    lam, oml, spike_k, floor = F[F_LAM], F[F_OML], F[F_SPIKEK], F[F_FLOOR]
+    thr, last_res = F[F_THR], F[F_LASTRES]
+    S = I[I_S:I_S + R_SLOTS].copy()
+    bN = I[I_BINOM_N:I_BINOM_N + R_SLOTS].copy()
+    bN1 = I[I_BINOM_N1:I_BINOM_N1 + R_SLOTS].copy()
+    hist = I[I_HIST:I_HIST + N]                   # views: large, written in place
+    dpred = F[F_DPRED:F_DPRED + R_SLOTS].copy()
+    blk = F[F_BLKACC:F_BLKACC + R_SLOTS].copy()
+    E = F[F_E:F_E + R_SLOTS].copy()
+    Ge = F[F_GEND:F_GEND + R_SLOTS * R_SLOTS].copy()
+    Gp = F[F_GPRED:F_GPRED + R_SLOTS * R_SLOTS].copy()
+    mad = F[F_MAD:F_MAD + L_mad]
+    inv_B = 1.0 / B
     for i in range(y.size):
         yi = y[i]
         spk = False
         res = 0.0
         dlt = 0.0
-        first = False
-        if I[I_C] == 0:
+        first = c == 0
+        if first:
             # first sample after a reset: the window is pre-filled with it
             for j in range(N):
-                I[I_HIST + j] = yi
-            I[I_HEAD] = 0
+                hist[j] = yi
+            head = 0
             for r in range(mmax + 1):
-                I[I_S + r] = yi * I[I_BINOM_N1 + r]
-            I[I_YLAST] = yi
-            I[I_C] = 1
+                S[r] = yi * bN1[r]
+            y_last = yi
+            c = 1
             refresh = N == 1
-            first = True
         else:
-            if I[I_C] >= N:
-                m = I[I_MSEL]
-                y_last = I[I_YLAST]
+            if c >= N:
+                m = m_sel
                 dy = yi - y_last
-                v = float(dy) - F[F_DPRED + m]
-                if I[I_THRVALID] != 0 and abs(v) > F[F_THR]:
-                    if I[I_CONSEC] < I[I_MAXRUN]:
+                v = float(dy) - dpred[m]
+                if thr_valid != 0 and abs(v) > thr:
+                    if consec < max_run:
                         # discordant: replaced by the prediction (rounded half to even, as round())
-                        yi = y_last + np.int64(np.rint(F[F_DPRED + m]))
+                        yi = y_last + np.int64(np.rint(dpred[m]))
                         dy = yi - y_last
                         spk = True
-                        I[I_NSPIKES] += 1
+                        n_spk += 1
                     else:
-                        I[I_NACC] += 1
-                    I[I_CONSEC] += 1
+                        n_acc += 1
+                    consec += 1
                 else:
-                    I[I_CONSEC] = 0
+                    consec = 0
                 dyf = float(dy)
                 for d in range(mmin, mmax + 1):
-                    vd = dyf - F[F_DPRED + d]
-                    F[F_BLKACC + d] = F[F_BLKACC + d] + vd * vd
-                res = dyf - F[F_DPRED + m]
-                I[I_BLKPOS] += 1
-                if I[I_BLKPOS] == I[I_B]:
-                    inv_B = 1.0 / I[I_B]
-                    if I[I_EVALID] == 0:
+                    vd = dyf - dpred[d]
+                    blk[d] = blk[d] + vd * vd
+                res = dyf - dpred[m]
+                blk_pos += 1
+                if blk_pos == B:
+                    if e_valid == 0:
                         for d in range(mmin, mmax + 1):
-                            F[F_E + d] = F[F_BLKACC + d] * inv_B
-                        I[I_EVALID] = 1
+                            E[d] = blk[d] * inv_B
+                        e_valid = 1
                     else:
-                        lam, oml = F[F_LAM], F[F_OML]
                         for d in range(mmin, mmax + 1):
-                            F[F_E + d] = lam * F[F_E + d] + oml * (F[F_BLKACC + d] * inv_B)
+                            E[d] = lam * E[d] + oml * (blk[d] * inv_B)
                     best = mmin
                     for d in range(mmin + 1, mmax + 1):
-                        if F[F_E + d] < F[F_E + best]:
+                        if E[d] < E[best]:
                             best = d
-                    I[I_MSEL] = best
+                    m_sel = best
                     for d in range(R_SLOTS):
-                        F[F_BLKACC + d] = 0.0
-                    I[I_BLKPOS] = 0
-                k = I[I_MADLEN]
-                F[F_MAD + k] = abs(res)
-                k += 1
-                if k == I[I_LMAD]:
-                    med = _median(F, k)
-                    F[F_THR] = max(F[F_SPIKEK] * _MAD_TO_SIGMA * med, F[F_FLOOR])
-                    I[I_THRVALID] = 1
-                    k = 0
-                I[I_MADLEN] = k
+                        blk[d] = 0.0
+                    blk_pos = 0
+                mad[madlen] = abs(res)
+                madlen += 1
+                if madlen == L_mad:
+                    med = _median_of(mad)
+                    thr = max(spike_k * _MAD_TO_SIGMA * med, floor)
+                    thr_valid = 1
+                    madlen = 0
             # slide the window (ring buffer: the oldest sample is replaced by the newest)
-            head = I[I_HEAD]
-            y_old = I[I_HIST + head]
-            I[I_HIST + head] = yi
+            y_old = hist[head]
+            hist[head] = yi
             head += 1
-            I[I_HEAD] = 0 if head == N else head
-            I[I_S] = I[I_S] + yi - y_old
+            if head == N:
+                head = 0
+            S[0] = S[0] + yi - y_old
             for r in range(1, mmax + 1):
-                I[I_S + r] = I[I_S + r] + I[I_BINOM_N + r] * yi - I[I_S + r - 1]
-            I[I_YLAST] = yi
-            I[I_C] += 1
-            F[F_LASTRES] = res
-            refresh = I[I_C] >= N
+                S[r] = S[r] + bN[r] * yi - S[r - 1]
+            y_last = yi
+            c += 1
+            last_res = res
+            refresh = c >= N
         if refresh:
             # moments relative to the newest sample (small: exact in float), then every prediction
             # and the window-end fit of the degree now in use
-            s0 = float(I[I_S] - yi * I[I_BINOM_N1])
-            s1 = float(I[I_S + 1] - yi * I[I_BINOM_N1 + 1]) if mmax >= 1 else 0.0
-            s2 = float(I[I_S + 2] - yi * I[I_BINOM_N1 + 2]) if mmax >= 2 else 0.0
-            s3 = float(I[I_S + 3] - yi * I[I_BINOM_N1 + 3]) if mmax >= 3 else 0.0
-            s4 = float(I[I_S + 4] - yi * I[I_BINOM_N1 + 4]) if mmax >= 4 else 0.0
+            s0 = float(S[0] - yi * bN1[0])
+            s1 = float(S[1] - yi * bN1[1]) if mmax >= 1 else 0.0
+            s2 = float(S[2] - yi * bN1[2]) if mmax >= 2 else 0.0
+            s3 = float(S[3] - yi * bN1[3]) if mmax >= 3 else 0.0
+            s4 = float(S[4] - yi * bN1[4]) if mmax >= 4 else 0.0
             for d in range(mmin, mmax + 1):
-                g = R + d * R_SLOTS
-                F[F_DPRED + d] = _combine(d, F[g], F[g + 1], F[g + 2], F[g + 3], F[g + 4],
-                                          s0, s1, s2, s3, s4)
+                g = d * R_SLOTS
+                dpred[d] = _combine(d, Gp[g], Gp[g + 1], Gp[g + 2], Gp[g + 3], Gp[g + 4],
+                                    s0, s1, s2, s3, s4)
             if not first:
-                m = I[I_MSEL]
-                g = F_GEND + m * R_SLOTS
-                dlt = _combine(m, F[g], F[g + 1], F[g + 2], F[g + 3], F[g + 4], s0, s1, s2, s3, s4)
+                g = m_sel * R_SLOTS
+                dlt = _combine(m_sel, Ge[g], Ge[g + 1], Ge[g + 2], Ge[g + 3], Ge[g + 4],
+                               s0, s1, s2, s3, s4)
         delta[i] = dlt
         y_clean[i] = yi
-        degree[i] = I[I_MSEL]
+        degree[i] = m_sel
         residual[i] = res
         spike[i] = spk
+    I[I_C], I[I_YLAST], I[I_MSEL], I[I_BLKPOS] = c, y_last, m_sel, blk_pos
+    I[I_CONSEC], I[I_HEAD], I[I_NSPIKES], I[I_NACC] = consec, head, n_spk, n_acc
+    I[I_MADLEN], I[I_EVALID], I[I_THRVALID] = madlen, e_valid, thr_valid
+    F[F_THR], F[F_LASTRES] = thr, last_res
+    I[I_S:I_S + R_SLOTS] = S
+    F[F_DPRED:F_DPRED + R_SLOTS] = dpred
+    F[F_BLKACC:F_BLKACC + R_SLOTS] = blk
+    F[F_E:F_E + R_SLOTS] = E
 
 
 @njit(cache=True)

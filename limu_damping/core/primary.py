@@ -237,12 +237,16 @@ class PrimaryProcessor:
                 self.n_gaps += 1
                 self._resync()
             sel = idx[a:b]
+            if idx[b - 1] - idx[a] == b - 1 - a:
+                sel = slice(int(idx[a]), int(idx[b - 1]) + 1)     # contiguous (the usual case): views
             th = self._run(t_ns[sel], dth[sel], dv[sel], events)
-            out_t.append(t_ns[sel])
+            out_t.append(t_ns[sel].copy())             # never a view of the caller's buffers
             out_th.append(th)
-            out_dv.append(dv[sel])
+            out_dv.append(dv[sel].copy())
         n_acc = idx.size
         self.n_samples += n_acc
+        if len(out_t) == 1:
+            return PrimaryOutput(out_t[0], out_th[0], out_dv[0], events, n - n_acc)
         if out_t:
             return PrimaryOutput(np.concatenate(out_t), np.concatenate(out_th), np.concatenate(out_dv),
                                  events, n - n_acc)
