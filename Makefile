@@ -10,6 +10,7 @@ export ROS_DOMAIN_ID ?= $(shell shuf -i 1-100 -n 1)
 export ROS_LOG_DIR ?= $(shell mktemp -d /tmp/limu_roslog.XXXXXX)
 export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
 export MPLBACKEND := Agg
+export OPENBLAS_NUM_THREADS ?= 1
 
 DEMO_OUT ?= out/demo
 

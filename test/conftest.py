@@ -11,6 +11,7 @@ os.environ.setdefault('ROS_DOMAIN_ID', str(random.Random(os.getpid()).randint(1,
 os.environ['ROS_LOG_DIR'] = tempfile.mkdtemp(prefix='limu_test_roslog_')
 os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
 os.environ['MPLBACKEND'] = 'Agg'
+os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 
 
 @pytest.fixture

@@ -1,0 +1,216 @@
+"""``secondary_processing`` node: SINS/GPS robust error-state filter with closed-loop damping.
+
+Thin shell over :class:`limu_damping.core.secondary.SecondaryProcessor` (the object ``limu-damping
+process`` runs over bags). Inputs: the corrected Imu, /gps/fix, /gps/vel. Outputs at ``output_rate_hz``:
+/limu/nav/odometry (pose in the local ENU frame about the first solution, twist in the body frame,
+REP-105), /limu/nav/fix, the sensor-error estimates and /diagnostics. Parameters: ``SECONDARY_SPECS``
+with defaults from ``config/secondary.yaml``.
+"""
+from __future__ import annotations
+
+import math
+import sys
+
+import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import TwistWithCovarianceStamped, Vector3Stamped
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from scipy.spatial.transform import Rotation
+from sensor_msgs.msg import Imu, NavSatFix, NavSatStatus
+
+from limu_damping.core.earth import lla_to_enu
+from limu_damping.core.imu_stream import interval_ns
+from limu_damping.core.secondary import SecondaryProcessor
+from limu_damping.nodes import common
+from limu_damping.nodes.burst_log import BurstLog
+from limu_damping.params import secondary as secondary_params
+from limu_damping.params.spec import specs_with_yaml_defaults
+
+NODE_NAME = 'secondary_processing'
+#: GPS sigma assumed when a fix carries no usable covariance (m): horizontal, vertical.
+FALLBACK_SIGMA_ENU_M = (5.0, 5.0, 8.0)
+FALLBACK_SIGMA_VEL_MPS = 0.2
+
+
+def gps_sigma_from_covariance(cov, fallback) -> np.ndarray:
+    """Per-axis sigma from a row-major 3x3 covariance; unusable entries take ``fallback``."""
+    d = np.asarray(cov, float).reshape(3, 3).diagonal()
+    ok = np.isfinite(d) & (d > 0)
+    return np.where(ok, np.sqrt(np.where(ok, d, 1.0)), np.asarray(fallback, float))
+
+
+class SecondaryProcessing(Node):
+    """Fuses the corrected IMU with GPS; publishes navigation, sensor errors and diagnostics."""
+
+    def __init__(self, **node_kwargs) -> None:
+        super().__init__(NODE_NAME, **node_kwargs)
+        specs = specs_with_yaml_defaults(secondary_params.SECONDARY_SPECS, NODE_NAME, 'secondary.yaml')
+        self.params = common.NodeParams(self, specs)
+        p = self.params.values
+        self.proc = SecondaryProcessor(secondary_params.to_core(p))
+        self.nominal_dt_ns = int(round(1e9 / p['nominal_imu_rate_hz']))
+        self.gap_ns = int(round(p['max_gap_s'] * 1e9))
+        self.prev_t_ns: int | None = None
+        self.last_omega_b = np.zeros(3)
+        self.origin_lla: np.ndarray | None = None
+        self.n_imu = self.n_fix = self.n_vel = self.n_out = 0
+        self.n_gps_rejected_input = 0
+        self.log = BurstLog(self.get_logger())
+        qos = common.stream_qos(p.get('qos_depth', 1000))
+        low = common.low_rate_qos()
+        self.pub_odom = self.create_publisher(Odometry, p['odometry_topic'], low)
+        self.pub_fix = self.create_publisher(NavSatFix, p['fix_topic'], low)
+        self.pub_bg = self.create_publisher(Vector3Stamped, p['gyro_bias_topic'], low)
+        self.pub_ba = self.create_publisher(Vector3Stamped, p['accel_bias_topic'], low)
+        self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', low)
+        self.create_subscription(Imu, p['imu_topic'], self._on_imu, qos)
+        self.create_subscription(NavSatFix, p['gps_fix_topic'], self._on_fix, low)
+        self.create_subscription(TwistWithCovarianceStamped, p['gps_vel_topic'], self._on_vel, low)
+        self.create_timer(1.0, self._publish_diagnostics)
+        self.tf = None
+        if p['publish_tf']:
+            self._make_tf_broadcaster()
+        self.get_logger().info(f"secondary processing {p['imu_topic']} + {p['gps_fix_topic']}: "
+                               f"damping {p['damping_mode']}, robust {p['robust_kind']}, "
+                               f"coupling {p['coupling']}, alignment {p['alignment']}")
+
+    def _make_tf_broadcaster(self) -> None:
+        try:
+            from tf2_ros import TransformBroadcaster
+            self.tf = TransformBroadcaster(self)
+        except ImportError:
+            self.get_logger().warn('publish_tf is set but tf2_ros is not installed: no /tf')
+
+    # -- inputs -----------------------------------------------------------------------------------
+    def _guard(self, fn, msg) -> None:
+        try:
+            fn(msg)
+        except Exception as exc:  # noqa: BLE001 - a message must never take the node down
+            self.log.event('internal_error', f'message dropped after an internal error: {exc!r}',
+                           level='error')
+
+    def _on_imu(self, msg: Imu) -> None:
+        self._guard(self._handle_imu, msg)
+
+    def _on_fix(self, msg: NavSatFix) -> None:
+        self._guard(self._handle_fix, msg)
+
+    def _on_vel(self, msg: TwistWithCovarianceStamped) -> None:
+        self._guard(self._handle_vel, msg)
+
+    def _handle_imu(self, msg: Imu) -> None:
+        self.n_imu += 1
+        t_ns = common.ns_from_time(msg.header.stamp)
+        dt = interval_ns(t_ns, self.prev_t_ns, self.nominal_dt_ns, self.gap_ns) * 1e-9
+        self.prev_t_ns = t_ns
+        w, a = msg.angular_velocity, msg.linear_acceleration
+        omega = np.array([w.x, w.y, w.z])
+        before = dict(self.proc.counts)
+        self.proc.add_imu(np.array([t_ns], np.int64), (omega * dt)[None, :],
+                          (np.array([a.x, a.y, a.z]) * dt)[None, :])
+        for key in ('imu_nonfinite', 'imu_dropped_bad_dt', 'imu_gaps', 'resets'):
+            if self.proc.counts[key] != before[key]:
+                self.log.event(key, f'IMU input event {key} at stamp {t_ns} ns')
+        if np.all(np.isfinite(omega)):
+            self.last_omega_b = omega
+        self._publish_outputs()
+
+    def _handle_fix(self, msg: NavSatFix) -> None:
+        self.n_fix += 1
+        t_ns, lla, cov, status = common.navsatfix_to_arrays(msg)
+        if status == NavSatStatus.STATUS_NO_FIX or not np.all(np.isfinite(lla)):
+            self.n_gps_rejected_input += 1
+            self.log.event('gps_invalid', f'GPS fix at {t_ns} ns ignored (status {status}, '
+                                          f'finite={bool(np.all(np.isfinite(lla)))})')
+            return
+        sigma = gps_sigma_from_covariance(cov, FALLBACK_SIGMA_ENU_M)
+        self.proc.add_gps_fix(t_ns, lla[None, :], sigma[None, :], status)
+
+    def _handle_vel(self, msg: TwistWithCovarianceStamped) -> None:
+        self.n_vel += 1
+        t_ns, vel, cov = common.twist_cov_to_arrays(msg)
+        if not np.all(np.isfinite(vel)):
+            self.n_gps_rejected_input += 1
+            self.log.event('gps_vel_invalid', f'GPS velocity at {t_ns} ns ignored (not finite)')
+            return
+        cov = np.asarray(cov, float).reshape(6, 6)[:3, :3]
+        sigma = gps_sigma_from_covariance(cov, (FALLBACK_SIGMA_VEL_MPS,) * 3)
+        self.proc.add_gps_vel(t_ns, vel[None, :], sigma[None, :])
+
+    # -- outputs ------------------------------------------------------------------------------------
+    def _publish_outputs(self) -> None:
+        out = self.proc.outputs()
+        p = self.params.values
+        for k in range(out.t_ns.size):
+            lla, vel_n, q, sig = out.lla[k], out.vel_n[k], out.quat_nb[k], out.sigma[k]
+            if not (np.all(np.isfinite(lla)) and np.all(np.isfinite(vel_n)) and np.all(np.isfinite(q))):
+                self.log.event('nonfinite_output', 'non-finite navigation solution withheld', 'error')
+                continue
+            if self.origin_lla is None:
+                self.origin_lla = lla.copy()
+            t = int(out.t_ns[k])
+            pos_n = lla_to_enu(lla, self.origin_lla)
+            C_bn = Rotation.from_quat(q).inv()
+            vel_b = C_bn.apply(vel_n)
+            sig = np.where(np.isfinite(sig), sig, 0.0)
+            pose_cov = np.zeros((6, 6))
+            pose_cov[:3, :3] = np.diag(sig[0:3] ** 2)
+            pose_cov[3:, 3:] = np.diag(sig[6:9] ** 2)
+            R = C_bn.as_matrix()
+            twist_cov = np.zeros((6, 6))
+            twist_cov[:3, :3] = R @ np.diag(sig[3:6] ** 2) @ R.T
+            twist_cov[3:, 3:] = np.eye(3) * (1e-6) ** 2
+            self.pub_odom.publish(common.odometry_msg(
+                t, pos_n, q, vel_b, self.last_omega_b, frame_id=p['world_frame_id'],
+                child_frame_id=p['body_frame_id'], pose_covariance=pose_cov,
+                twist_covariance=twist_cov))
+            self.pub_fix.publish(common.navsatfix_msg(t, lla, sig[0:3], frame_id=p['body_frame_id']))
+            self.pub_bg.publish(common.vector3_msg(t, out.gyro_bias_b[k], frame_id=p['body_frame_id']))
+            self.pub_ba.publish(common.vector3_msg(t, out.accel_bias_b[k], frame_id=p['body_frame_id']))
+            if self.tf is not None:
+                self._broadcast_tf(t, pos_n, q)
+            self.n_out += 1
+
+    def _broadcast_tf(self, t_ns, pos_n, q) -> None:
+        from geometry_msgs.msg import TransformStamped
+        tr = TransformStamped()
+        tr.header.stamp = common.time_from_ns(t_ns)
+        tr.header.frame_id = self.params['world_frame_id']
+        tr.child_frame_id = self.params['body_frame_id']
+        tr.transform.translation.x, tr.transform.translation.y, tr.transform.translation.z = (
+            float(v) for v in pos_n)
+        r = tr.transform.rotation
+        r.x, r.y, r.z, r.w = (float(v) for v in q)
+        self.tf.sendTransform(tr)
+
+    def _publish_diagnostics(self) -> None:
+        d = self.proc.diagnostics()
+        state = d['alignment'].get('state', '')
+        level, message = 'OK', f"navigating ({d['mode']}, {d['coupling']})"
+        if state in ('aligning',):
+            level, message = 'WARN', 'aligning (stationary levelling + gyrocompassing)'
+        recent = self.log.recent()
+        if recent:
+            level, message = 'WARN', 'input faults: ' + ', '.join(recent)
+        values = {'imu_in': self.n_imu, 'gps_fix_in': self.n_fix, 'gps_vel_in': self.n_vel,
+                  'outputs': self.n_out, 'gps_invalid_input': self.n_gps_rejected_input,
+                  'mode': d['mode'], 'lambda': d['lambda'], 'alignment': state}
+        values.update({f'count_{k}': v for k, v in d['counts'].items()})
+        values.update({f'filter_{k}': v for k, v in d.get('filter_counts', {}).items()})
+        for key in ('mean_nis_pos', 'mean_nis_vel', 'nis_per_dof', 'sigma_pos_m', 'gyro_bias_b',
+                    'accel_bias_b'):
+            if key in d:
+                v = d[key]
+                values[key] = v if not (isinstance(v, float) and math.isnan(v)) else 'nan'
+        status = common.diagnostic_status(f'{NODE_NAME}: navigation', level, message, values)
+        self.pub_diag.publish(common.diagnostics_msg(self.prev_t_ns or 0, [status]))
+
+
+def main(args: list[str] | None = None) -> int:
+    """Console script ``secondary_processing``."""
+    return common.run_node(SecondaryProcessing, args, name=NODE_NAME)
+
+
+if __name__ == '__main__':
+    sys.exit(main())
