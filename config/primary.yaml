@@ -87,7 +87,8 @@ primary_processing:
     output_topic: "/limu/imu/corrected"
     # total drift estimate (Vector3Stamped, rad/s) each epoch (any str)
     drift_topic: "/limu/drift"
-    # queue depth of the IMU subscription and publication ([1, 100000])
-    qos_depth: 1000
+    # queue depth of the IMU subscription and publication; 10 s at 1 kHz, since an overrun
+    # KEEP_LAST history loses and reorders samples ([1, 1000000])
+    qos_depth: 10000
     # period of /diagnostics ([0.05, 3600.0])
     diagnostics_period_s: 1.0

@@ -86,61 +86,55 @@ def _run_node(ros_env, t_ns, w, f, faults, settle_s=3.0, extra=()):
 
 
 def test_node_equals_batch_core_and_survives_bad_input(ros_env):
+    """NaN, Inf, zero and negative intervals (duplicate / out-of-order stamps), a 100 ms gap, a spike
+    and a backwards time jump of 3 s (looped bag): the node rejects, resynchronises or resets exactly
+    as the batch core does on the same messages, publishes every accepted sample and no NaN."""
     from limu_damping.nodes.common import ns_from_time
 
-    n = 5000
+    n = 6000
     t_ns, w, f = _static_stream(n)
-    nan = float('nan')
+    t_in, w_in, f_in = t_ns.copy(), w.copy(), f.copy()
+    w_in[1200, 1] = np.nan                          # NaN rate
+    f_in[1300, 2] = np.inf                          # Inf specific force
+    t_in[1500] = t_in[1499]                         # duplicated stamp: zero interval
+    t_in[1700] = t_in[1690]                         # out of order: negative interval
+    w_in[3000, 2] += 400 * 3.3 * ARCSEC / 1e-3      # spike of 400 pulses on one axis
+    t_in[4500:] -= 3_000_000_000                    # backwards jump (looped bag): reset
+    keep = np.ones(n, bool)
+    keep[2100:2200] = False                         # 100 ms gap: window resynchronised
+    t_in, w_in, f_in = t_in[keep], w_in[keep], f_in[keep]
+    got, drift, diags, out = _run_node(ros_env, t_in, w_in, f_in, {})
 
-    def set_nan(m):
-        m.angular_velocity.y = nan
-
-    def set_inf(m):
-        m.linear_acceleration.z = float('inf')
-
-    def duplicate(m):
-        m.header.stamp = m.header.stamp.__class__(sec=0, nanosec=int(t_ns[1499]))
-
-    def spike(m):
-        m.angular_velocity.z += 400 * 3.3 * ARCSEC / 1e-3
-
-    faults = {1200: set_nan, 1300: set_inf, 1500: duplicate, 3000: spike}
-    got, drift, diags, out = _run_node(ros_env, t_ns, w, f, faults)
-
-    # Reference: the same messages through the batch core in one call.
     values = primary_values()
     proc = PrimaryProcessor(primary_params.to_core(values))
-    w_in, f_in, t_in = w.copy(), f.copy(), t_ns.copy()
-    w_in[1200, 1] = nan
-    f_in[1300, 2] = np.inf
-    t_in[1500] = t_ns[1499]
-    w_in[3000, 2] += 400 * 3.3 * ARCSEC / 1e-3
     nominal, gap = 1_000_000, int(values['gap_factor'] * 1_000_000)
     ref = proc.process(t_in, increments_from_rates(t_in, w_in, nominal, gap),
                        increments_from_rates(t_in, f_in, nominal, gap))
-
     stamps = np.array([ns_from_time(m.header.stamp) for m in got], np.int64)
     rates = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z] for m in got])
-    # Nothing accepted is lost; the three bad samples are rejected (NaN, Inf, duplicate stamp).
-    assert ref.t_ns.size == n - 3
+    # Rejected: NaN, Inf, duplicate, out of order; nothing accepted is lost.
+    assert ref.t_ns.size == t_in.size - 4
     assert stamps.size == ref.t_ns.size, out
     np.testing.assert_array_equal(stamps, ref.t_ns)
-    assert np.all(np.diff(stamps) > 0)
     assert np.all(np.isfinite(rates))
-    accepted = np.ones(n, bool)
-    accepted[[1200, 1300, 1500]] = False
-    dt_ref = np.diff(t_in, prepend=0)[accepted]          # the node divides by the same interval
-    ref_rates = ref.dtheta_b / (dt_ref[:, None] * 1e-9)
+    dt_in = np.diff(t_in, prepend=0)
+    dt_in = np.where((dt_in > 0) & (dt_in <= gap), dt_in, nominal)
+    accepted = np.isfinite(w_in).all(1) & np.isfinite(f_in).all(1)
+    accepted[[1500, 1700]] = False
+    ref_rates = ref.dtheta_b / (dt_in[accepted][:, None] * 1e-9)   # the node divides by the same
     np.testing.assert_allclose(rates, ref_rates, rtol=1e-12, atol=1e-18)
-    # One drift estimate per 2 s epoch, equal to the batch core's.
+    # One drift estimate per closed epoch, equal to the batch core's.
     assert len(drift) == len(ref.drift_events) >= 2
     np.testing.assert_allclose([[d.vector.x, d.vector.y, d.vector.z] for d in drift],
                                [e.drift_b for e in ref.drift_events], rtol=1e-12)
-    # Diagnostics count the rejections and name the fault kinds; the log has one line per burst.
+    # Diagnostics count each fault; the log has one line per burst, naming it.
     last = {kv.key: kv.value for kv in diags[-1].status[0].values}
     assert int(last['rejected_nonfinite']) == 2 and int(last['rejected_duplicate']) == 1
-    assert int(last['samples_in']) == n
+    assert int(last['rejected_out_of_order']) == 1
+    assert int(last['resets']) == 1 and int(last['gaps']) >= 1
+    assert int(last['samples_in']) == t_in.size
     assert out.count('rejected an input sample (nonfinite)') == 1, out
+    assert 'backwards time jump' in out and 'window resynchronised' in out
 
 
 def test_bad_parameter_exits_nonzero_naming_it(ros_env):

@@ -39,6 +39,7 @@ class PrimaryProcessing(Node):
         p = self.params.values
         self.core_cfg = primary_params.to_core(p)
         self.proc = PrimaryProcessor(self.core_cfg)
+        self._warm_up()
         self.nominal_dt_ns = int(round(1e9 / p['imu_rate_hz']))
         self.gap_ns = int(round(p['gap_factor'] * self.nominal_dt_ns))
         self.prev_t_ns: int | None = None
@@ -59,6 +60,12 @@ class PrimaryProcessing(Node):
             f"primary processing {p['input_topic']} -> {p['output_topic']}: N={p['window_length']}, "
             f"degree {p['degree_min']}..{p['degree_max']}, epoch {p['epoch_s']} s, "
             f"K_omega={p['K_omega']}, attitude from {p['attitude_source']}")
+
+    def _warm_up(self) -> None:
+        """Build the smoother's cached weights now: the first sample would otherwise take ~1 s, a
+        backlog of 1000 messages at 1 kHz."""
+        spare = PrimaryProcessor(self.core_cfg)
+        spare.process(np.array([1], np.int64), np.zeros((1, 3)), np.zeros((1, 3)))
 
     # ------------------------------------------------------------------------------------------
     def _on_param_change(self, name, value) -> None:

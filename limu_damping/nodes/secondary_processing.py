@@ -31,6 +31,8 @@ NODE_NAME = 'secondary_processing'
 #: GPS sigma assumed when a fix carries no usable covariance (m): horizontal, vertical.
 FALLBACK_SIGMA_ENU_M = (5.0, 5.0, 8.0)
 FALLBACK_SIGMA_VEL_MPS = 0.2
+#: Depth of the IMU subscription: 10 s at 1 kHz (an overrun KEEP_LAST history loses and reorders).
+IMU_QUEUE_DEPTH = 10000
 
 
 def gps_sigma_from_covariance(cov, fallback) -> np.ndarray:
@@ -57,7 +59,7 @@ class SecondaryProcessing(Node):
         self.n_imu = self.n_fix = self.n_vel = self.n_out = 0
         self.n_gps_rejected_input = 0
         self.log = BurstLog(self.get_logger())
-        qos = common.stream_qos(p.get('qos_depth', 1000))
+        qos = common.stream_qos(IMU_QUEUE_DEPTH)
         low = common.low_rate_qos()
         self.pub_odom = self.create_publisher(Odometry, p['odometry_topic'], low)
         self.pub_fix = self.create_publisher(NavSatFix, p['fix_topic'], low)

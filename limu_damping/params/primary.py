@@ -81,7 +81,8 @@ PRIMARY_SPECS = [
     ParamSpec('input_topic', '/limu/imu/raw', 'raw IMU (Imu, increments as rates)'),
     ParamSpec('output_topic', '/limu/imu/corrected', 'corrected IMU'),
     ParamSpec('drift_topic', '/limu/drift', 'total drift estimate (Vector3Stamped, rad/s) each epoch'),
-    ParamSpec('qos_depth', 1000, 'queue depth of the IMU subscription and publication', 1, 100000),
+    ParamSpec('qos_depth', 10000, 'queue depth of the IMU subscription and publication (10 s at 1 kHz: '
+              'an overrun KEEP_LAST history loses and reorders samples)', 1, 1000000),
     ParamSpec('diagnostics_period_s', 1.0, 'period of /diagnostics', 0.05, 3600.0),
 ]
 
