@@ -10,7 +10,10 @@ monotonic receive time of every stamp. Printed:
 * latency raw -> corrected and raw -> navigation: receive time of the output with stamp ``s`` minus
   receive time of the raw sample with stamp ``s``, both in the probe (one clock; the probe's own
   delivery delay largely cancels). Header stamps carry simulated time, not wall time, hence not
-  ``receive - stamp``. p50/p99/max in ms.
+  ``receive - stamp``. p50/p99/max in ms. The times are those of the probe's callbacks: a
+  backlog in the probe delays both ends and compresses the difference (a figure under a DDS
+  hop, ~0.4 ms here, means the probe was behind and the true latency is larger).
+  The simulator publishes 10 samples per 10 ms tick, so live raw samples arrive in bursts.
 * drops: raw stamps missing inside the received range (gaps of the 1 ms grid), and raw samples
   with no corrected counterpart after the first corrected one.
 
