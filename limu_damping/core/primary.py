@@ -27,7 +27,8 @@ from scipy.spatial.transform import Rotation
 
 from . import earth
 from .drift_filter import DriftFilter, DriftModel
-from .gram import AdaptiveSmoother, fir_weights
+from . import _primary_kernels as _pk
+from .gram import AdaptiveSmoother, AdaptiveSmootherKernel, fir_weights
 from .robust_update import RobustScheme
 
 REJECT_REASONS = ('nonfinite', 'out_of_range', 'duplicate', 'out_of_order')
@@ -97,15 +98,37 @@ def coarse_alignment(f_b: np.ndarray, omega_b: np.ndarray, lat: float) -> np.nda
 
 
 class _Axis:
-    """Per-axis streaming state."""
+    """Per-axis streaming state; ``y, yc, delta, comp`` live in shared arrays (row ``a`` of ``ax_i``
+    ``[y, yc]`` and ``ax_f`` ``[delta, comp]``) that the compiled per-sample step updates in place."""
 
-    def __init__(self):
-        self.y = 0            # accumulated raw counts
-        self.yc = 0           # last cleaned counts
-        self.delta = 0.0      # last smoothed - cleaned
+    def __init__(self, ax_i: np.ndarray, ax_f: np.ndarray, a: int):
+        self._i, self._f, self._a = ax_i, ax_f, a
         self.F_int = 0        # sum of sub-quantum remainders, units of _FRAC_Q
         self.C = 0.0          # integral of the applied compensation (rad)
-        self.comp = 0.0       # compensation rate (rad/s)
+
+    # accumulated raw counts, last cleaned counts, last smoothed - cleaned, compensation rate (rad/s)
+    y = property(lambda s: int(s._i[s._a, 0]), lambda s, v: s._i.__setitem__((s._a, 0), v))
+    yc = property(lambda s: int(s._i[s._a, 1]), lambda s, v: s._i.__setitem__((s._a, 1), v))
+    delta = property(lambda s: float(s._f[s._a, 0]), lambda s, v: s._f.__setitem__((s._a, 0), v))
+    comp = property(lambda s: float(s._f[s._a, 1]), lambda s, v: s._f.__setitem__((s._a, 1), v))
+
+
+_KERNELS_WARM = False
+
+
+def _warm_up_kernels(proc) -> None:
+    """Load (or compile, the first time on a machine) the compiled kernels once per process, at
+    construction rather than at the first sample a node receives. Runs on copies of the state."""
+    global _KERNELS_WARM
+    if _KERNELS_WARM:
+        return
+    k = [x.copy() for x in proc._kern]
+    z3 = np.zeros(3)
+    _pk.sample3(k[0], k[1], k[2], k[3], k[4], k[5], z3, z3, proc._ax_i.copy(), proc._ax_f.copy(),
+                np.zeros(_NC, dtype=np.int64), proc.q, 1e-3, False, np.zeros(3),
+                np.zeros(3, dtype=np.int64))
+    proc.sm[0].__class__(**proc._sm_kw).run(np.zeros(2, dtype=np.int64))
+    _KERNELS_WARM = True
 
 
 class PrimaryProcessor:
@@ -164,7 +187,17 @@ class PrimaryProcessor:
                    max_rejections=c['robust_max_rejections'], mad_window=c['robust_mad_window'])
         self.df = [DriftFilter(model, c['K_omega'], RobustScheme(c['robust_kind'], **rob), c['cov_form'])
                    for _ in range(3)]
-        self.ax = [_Axis() for _ in range(3)]
+        self._ax_i = np.zeros((3, 2), dtype=np.int64)
+        self._ax_f = np.zeros((3, 2))
+        self.ax = [_Axis(self._ax_i, self._ax_f, a) for a in range(3)]
+        # compiled per-sample step (numba): the smoothers' state arrays and scratch outputs
+        self._kern = None
+        if _pk.HAVE_NUMBA and all(isinstance(s, AdaptiveSmootherKernel) for s in self.sm):
+            self._kern = [x for s in self.sm for x in (s._I, s._F)]
+            self._acc_k = np.zeros(_NC, dtype=np.int64)     # sums not yet folded into self.acc
+            self._out3 = np.zeros(3)
+            self._deg3 = np.zeros(3, dtype=np.int64)
+            _warm_up_kernels(self)
         self.t_last = None            # last accepted stamp
         self.t0 = None                # origin of this run
         self.t_epoch_start = None
@@ -177,6 +210,15 @@ class PrimaryProcessor:
             self.C_nb = None
             self._omega_axis = None
             self._align = [0.0, np.zeros(3), np.zeros(3)]      # time, sum dtheta, sum dv
+
+    def _fold_acc(self) -> None:
+        """Add the compiled path's pending epoch sums to ``self.acc`` (integers: order-free)."""
+        k = self._acc_k
+        if k[_NC - 1]:
+            acc = self.acc
+            for i, v in enumerate(k.tolist()):
+                acc[i] += v
+            k[:] = 0
 
     def _zero_epoch_acc(self) -> None:
         self.acc = [0] * _NC             # exact integer epoch sums (Python ints)
@@ -256,6 +298,7 @@ class PrimaryProcessor:
         """Per-sample path for small calls (a node at 1 kHz): the same operations as :meth:`_run`."""
         events = []
         rows, outs = [], []
+        dth, dv = np.ascontiguousarray(dth), np.ascontiguousarray(dv)   # one compiled signature
         for i in range(t_ns.size):
             th_row = dth[i].tolist()
             dv_row = dv[i].tolist()
@@ -280,7 +323,10 @@ class PrimaryProcessor:
                 elif t - t_last > self.gap_ns:
                     self.n_gaps += 1
                     self._resync()
-            outs.append(self._one(t, th_row, dv_row, events))
+            if self._kern is not None and not self.bypass:
+                outs.append(self._one_compiled(t, dth[i], dv[i], events))
+            else:
+                outs.append(self._one(t, th_row, dv_row, events))
             rows.append(i)
         self.n_samples += len(rows)
         if len(rows) == t_ns.size:
@@ -288,6 +334,25 @@ class PrimaryProcessor:
         if rows:
             return PrimaryOutput(t_ns[rows], np.array(outs), dv[rows], events, t_ns.size - len(rows))
         return PrimaryOutput(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), events, t_ns.size)
+
+    def _one_compiled(self, t: int, dth, dv, events) -> list:
+        """:meth:`_one` through the compiled step (same numbers)."""
+        if self.t0 is None:
+            self.t0 = t
+            self.t_epoch_start = t - self.dt_nom_ns
+            self.next_epoch = self.t_epoch_start + self.epoch_ns
+            self.epoch_clean = True
+        prev = self.t_last if self.t_last is not None and t > self.t_last else t - self.dt_nom_ns
+        sm0 = self.sm[0]
+        k = self._kern
+        _pk.sample3(k[0], k[1], k[2], k[3], k[4], k[5], dth, dv, self._ax_i, self._ax_f, self._acc_k,
+                    self.q, (t - prev) * 1e-9, sm0.c >= sm0.N, self._out3, self._deg3)
+        self.t_last = t
+        if t >= self.next_epoch:
+            for st in self.ax:
+                st._yc_arr, st._de_arr = (st.yc,), (st.delta,)
+            self._close_epoch(t, 0, events, self._deg3.tolist())
+        return self._out3.tolist()
 
     def _one(self, t: int, dth, dv, events) -> list:
         if self.t0 is None:
@@ -458,6 +523,8 @@ class PrimaryProcessor:
             nxt = _next_boundary(nxt, int(t[k]), self.epoch_ns)
             a0 = k + 1
         sums = np.add.reduceat(I, [sg[0] for sg in segs], axis=1).T
+        if self._kern is not None:
+            self._fold_acc()
         out = np.empty((3, n))
         for (a0, b, closes), S in zip(segs, sums):
             for a in range(3):
@@ -480,6 +547,8 @@ class PrimaryProcessor:
     def _close_epoch(self, t_end: int, k: int, events, degree_k) -> None:
         c = self.cfg
         T = (t_end - self.t_epoch_start) * 1e-9
+        if self._kern is not None:
+            self._fold_acc()
         E = self.acc                                   # exact integer sums (Python ints)
         self.acc = [0] * _NC
         n = E[14]
