@@ -54,7 +54,11 @@ def _collect(ros_env, extra, wait_s, depth=1000, keep_all=False, callback_s=0.0)
 def test_publishes_1khz_no_gaps_exact_stamps(ros_env):
     duration = 7.0
     stamps, arrival, rc, out = _collect(
-        ros_env, ['-p', f'duration_s:={duration}', '-p', 'seed:=3'], wait_s=duration + 25)
+        # A 1 s writer history and a KEEP_ALL reader: a test process starved for a few hundred
+        # ms by the shared 2-core machine must not turn into a gap (a rare unexplained failure
+        # of this file was seen at load ~7 with the default depth 100).
+        ros_env, ['-p', f'duration_s:={duration}', '-p', 'seed:=3', '-p', 'qos_depth:=1000'],
+        wait_s=duration + 25, keep_all=True)
     assert rc == 0, out
     assert stamps.size > 0, out
     # Strictly increasing, exactly 1 ms apart: no gap, no duplicate, no reordering.
