@@ -1,0 +1,121 @@
+"""Secondary level in the offline tools: simulate -> process (primary + secondary) -> evaluate.
+
+One short simulated vehicle bag (300 s at 1 kHz: 70 s at rest, a 31 s GPS outage at 200 s) is
+simulated and processed once per module; the metrics are checked against stated tolerances and the
+helpers against exact properties."""
+import json
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from limu_damping.evaluate_secondary import (attitude_errors_rph, evaluate_secondary, gps_outages,
+                                             in_windows, nees)
+from limu_damping.io.bag import BagReader
+from limu_damping.offline import (PROCESSING_KEY, SECONDARY_EPOCH_TOPIC, SECONDARY_LAMBDA_TOPIC,
+                                  process_bag, read_float64_records, split_overrides)
+
+SIM = {'scenario': 'vehicle', 'duration_s': 300.0, 'seed': 5, 'vehicle_initial_stationary_s': 70.0,
+       'gps_outage_windows_s': [200.0, 30.0, 0.0, 0.0]}
+
+
+@pytest.fixture(scope='module')
+def sim_bag(tmp_path_factory):
+    from limu_damping.commands.simulate import write_bag
+    from limu_damping.params.simulator import SIMULATOR_SPECS
+    from limu_damping.params.spec import resolve
+    path = tmp_path_factory.mktemp('sec') / 'sim'
+    write_bag(resolve(SIMULATOR_SPECS, SIM), path, progress=False)
+    return path
+
+
+@pytest.fixture(scope='module')
+def processed(sim_bag):
+    out = sim_bag.parent / 'proc'
+    summary = process_bag(sim_bag, out, variants=False, progress=False)
+    return out, summary
+
+
+def test_process_writes_the_secondary_outputs(processed):
+    out, summary = processed
+    assert summary['secondary']['outputs'] > 2000          # 10 Hz over the 240 s after alignment
+    with BagReader(out) as r:
+        for topic in ('/limu/nav/odometry', '/limu/nav/fix', '/limu/nav/gyro_bias',
+                      '/limu/nav/accel_bias', SECONDARY_EPOCH_TOPIC, SECONDARY_LAMBDA_TOPIC):
+            assert topic in r.topics, topic
+        od = r.read_odometry('/limu/nav/odometry')
+        # ENU about the first solution
+        np.testing.assert_allclose(od['pos_n'][0], 0.0, atol=1e-9)
+        doc = json.loads(r.custom_data[PROCESSING_KEY])
+        assert doc['secondary']['damping_mode'] == 'full' and len(doc['nav_origin_lla']) == 3
+        t, ep = read_float64_records(r, SECONDARY_EPOCH_TOPIC)
+        P = ep[:, 16:].reshape(-1, 15, 15)
+        assert t.size == summary['secondary']['epochs']
+        np.testing.assert_allclose(P, np.transpose(P, (0, 2, 1)), atol=1e-15)
+        assert np.all(np.linalg.eigvalsh(P) > 0)
+
+
+def test_metrics_against_truth_and_plots(processed, tmp_path):
+    """Measured here: horizontal RMS ~1.0 m, vertical ~1.6 m, velocity ~0.02 m/s, heading ~0.2 deg,
+    outage drift < 1 m over 31 s. Tolerances: a few times that."""
+    out, _ = processed
+    with BagReader(out) as r:
+        m = evaluate_secondary(r, tmp_path)
+    assert 0.1 < m['secondary.horizontal_rms_m'] < 3.0
+    assert m['secondary.vertical_rms_m'] < 5.0
+    assert m['secondary.velocity_rms_mps'] < 0.1
+    roll, pitch, heading = m['secondary.attitude_rms_deg']
+    assert roll < 0.05 and pitch < 0.05 and heading < 1.0
+    assert m['secondary.outages_s'] == [pytest.approx(31.0, abs=0.01)]
+    assert 0.0 < m['secondary.max_outage_drift_m'] < 15.0
+    assert np.isfinite(m['secondary.anees']) and m['secondary.anees'] > 0
+    # the navigation states are consistent to a factor ~2 (9 for a consistent filter)
+    assert 9.0 / 3 < m['secondary.anees_nav9'] < 9.0 * 3
+    for name in ('position', 'velocity', 'attitude'):
+        assert (tmp_path / f'secondary_{name}_error.png').stat().st_size > 10_000
+    assert (tmp_path / 'secondary_lambda.png').exists() and (tmp_path / 'secondary_nees.png').exists()
+
+
+def test_secondary_overrides_reach_the_secondary_pass(sim_bag, tmp_path):
+    """--set damping_mode=open_loop (a secondary-only name) gives Lambda = 1 everywhere."""
+    assert split_overrides({'damping_mode': 'open_loop', 'K_omega': 0.5, 'secondary.robust_kind': 'chi2',
+                            'robust_kind': 'none'}) == (
+        {'K_omega': 0.5, 'robust_kind': 'none'}, {'damping_mode': 'open_loop', 'robust_kind': 'chi2'})
+    out = tmp_path / 'ol'
+    process_bag(sim_bag, out, variants=False, progress=False,
+                overrides={'damping_mode': 'open_loop', 'secondary.robust_kind': 'chi2'})
+    with BagReader(out) as r:
+        _, lam = read_float64_records(r, SECONDARY_LAMBDA_TOPIC)
+        doc = json.loads(r.custom_data[PROCESSING_KEY])
+    assert lam.shape[1] == 15 and np.all(lam == 1.0)
+    assert doc['secondary']['robust_kind'] == 'chi2' and doc['primary']['robust_kind'] != 'chi2'
+
+
+def test_gps_outages_are_gaps_longer_than_three_periods():
+    t = np.arange(0, 100, dtype=np.int64) * 1_000_000_000
+    t = np.delete(t, np.r_[10:13, 40:70])        # a 4 s gap (3 missing) and a 31 s gap
+    assert gps_outages(t) == [(9 * 10 ** 9, 13 * 10 ** 9), (39 * 10 ** 9, 70 * 10 ** 9)]
+    assert gps_outages(np.delete(t, [20, 21])) == gps_outages(t)   # a 3 s gap is not an outage
+    mask = in_windows(np.array([9, 10, 13, 14]) * 10 ** 9, gps_outages(t))
+    assert mask.tolist() == [False, True, True, False]
+
+
+def test_attitude_errors_rph_of_known_rotations():
+    rng = np.random.default_rng(2)
+    rpy_true = np.c_[rng.uniform(-0.2, 0.2, 50), rng.uniform(-0.2, 0.2, 50), rng.uniform(-3, 3, 50)]
+    d = np.array([1e-3, -2e-3, 5e-3])               # roll, pitch, heading errors (rad)
+    q = lambda r, p, h: Rotation.from_euler('ZYX', np.c_[np.pi / 2 - h, p, r]).as_quat()  # noqa: E731
+    qt = q(*rpy_true.T)
+    qe = q(*(rpy_true + d).T)
+    np.testing.assert_allclose(attitude_errors_rph(qe, qt), np.tile(d, (50, 1)), atol=1e-12)
+
+
+def test_nees_of_consistent_samples_averages_the_dimension():
+    rng = np.random.default_rng(7)
+    A = rng.normal(size=(15, 15))
+    P = A @ A.T + 0.1 * np.eye(15)
+    e = rng.multivariate_normal(np.zeros(15), P, size=4000)
+    val = nees(e, np.broadcast_to(P, (4000, 15, 15)))
+    # mean of chi2(15) over 4000 samples: sigma of the mean sqrt(30/4000) = 0.087
+    assert abs(val.mean() - 15.0) < 0.4
+    assert nees(2 * e[:10], np.broadcast_to(P, (10, 15, 15))) == pytest.approx(4 * val[:10])
