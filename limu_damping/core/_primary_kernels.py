@@ -79,3 +79,71 @@ def sample3(I0, F0, I1, F1, I2, F2, th, dv, ax_i, ax_f, acc, q, dt, active, out,
     if active:
         acc[13] += 1
     acc[14] += 1
+
+
+@njit(cache=True)
+def chunk_counts(dth, dv, q, y0, starts, y, frac, sums):
+    """Batch counterpart of the first half of :func:`sample3` over a clean run of ``n`` samples.
+
+    ``dth, dv`` (n, 3); ``y0`` (3,) accumulated counts before the run; ``starts`` ascending first
+    samples of the epoch segments (``starts[0] = 0``). Writes ``y`` (3, n) accumulated counts and
+    ``frac`` (3, n) sub-quantum remainders; adds the per-segment sums of rows 0-9 and 14 to ``sums``
+    (nseg, 15).
+    """
+    n = dth.shape[0]
+    nseg = starts.size
+    s = 0
+    nxt = starts[1] if nseg > 1 else n
+    ya0, ya1, ya2 = y0[0], y0[1], y0[2]
+    for i in range(n):
+        if i == nxt:
+            s += 1
+            nxt = starts[s + 1] if s + 1 < nseg else n
+        for a in range(3):
+            x = dth[i, a]
+            cf = np.rint(x / q)
+            cnt = np.int64(cf)
+            fr = x - cf * q
+            if a == 0:
+                ya0 += cnt
+                y[0, i] = ya0
+            elif a == 1:
+                ya1 += cnt
+                y[1, i] = ya1
+            else:
+                ya2 += cnt
+                y[2, i] = ya2
+            frac[a, i] = fr
+            sums[s, a] += cnt
+            sums[s, 3 + a] += np.int64(np.rint(fr / FRAC_Q))
+            sums[s, 6 + a] += np.int64(np.rint(dv[i, a] / DV_Q))
+        d0, d1, d2 = dv[i, 0], dv[i, 1], dv[i, 2]
+        sums[s, 9] += np.int64(np.rint((d0 * d0 + d1 * d1 + d2 * d2) / DV2_Q))
+        sums[s, 14] += 1
+
+
+@njit(cache=True)
+def chunk_smoothed(a, q, yc, de, res, frac, yc0, de0, c0, N, starts, base, sums):
+    """Batch counterpart of the second half of :func:`sample3` for axis ``a``.
+
+    ``yc, de, res`` (n,) smoother outputs; ``yc0, de0`` their values before the run; ``c0`` the
+    smoother's sample count before the run. Writes ``base[a]`` (corrected increment before the
+    compensation) and adds the per-segment residual sums (row ``10 + a``) and, for ``a = 0``, the
+    warm-window count (row 13) to ``sums``.
+    """
+    n = yc.size
+    nseg = starts.size
+    s = 0
+    nxt = starts[1] if nseg > 1 else n
+    yp, dp = yc0, de0
+    for i in range(n):
+        if i == nxt:
+            s += 1
+            nxt = starts[s + 1] if s + 1 < nseg else n
+        yi, di = yc[i], de[i]
+        base[a, i] = q * (float(yi - yp) + (di - dp)) + frac[a, i]
+        yp, dp = yi, di
+        v = res[i]
+        sums[s, 10 + a] += np.int64(np.rint(v * v * RES2_SCALE))
+        if a == 0 and c0 + i >= N:
+            sums[s, 13] += 1

@@ -204,6 +204,9 @@ class PrimaryProcessor:
         self.next_epoch = None
         self.epoch_clean = False      # no gap/reset inside the current epoch
         self._zero_epoch_acc()
+        # tight coupling: drift compensated on the secondary level's request (rad/s per axis),
+        # included in ``comp`` (the output) but not in the own filter's view (``C``)
+        self._ext = np.zeros(3)
         self.stationary = False
         self.last_event = None
         if self.cfg['attitude_source'] == 'self_alignment':
@@ -462,8 +465,76 @@ class PrimaryProcessor:
         self.epoch_clean = False
 
     # ---------------------------------------------------------------------------------------------
+    def _segments(self, t) -> list:
+        """Epoch segments ``(a0, b, closes)`` of a run: each ends at the first stamp >= the next
+        epoch boundary."""
+        n = t.size
+        segs = []
+        a0 = 0
+        nxt = self.next_epoch
+        while a0 < n:
+            k = int(np.searchsorted(t[a0:], nxt, side='left')) + a0
+            segs.append((a0, min(k, n - 1) + 1, k < n))
+            if k >= n:
+                break
+            nxt = _next_boundary(nxt, int(t[k]), self.epoch_ns)
+            a0 = k + 1
+        return segs
+
+    def _run_compiled(self, t, dth, dv, events) -> np.ndarray:
+        """:meth:`_run` with the per-sample arithmetic in compiled loops (same numbers)."""
+        n = t.size
+        if self.t0 is None:
+            self.t0 = int(t[0])
+            self.t_epoch_start = int(t[0]) - self.dt_nom_ns
+            self.next_epoch = self.t_epoch_start + self.epoch_ns
+            self.epoch_clean = True
+        prev = self.t_last if self.t_last is not None and t[0] > self.t_last else int(t[0]) - self.dt_nom_ns
+        dt = np.diff(t, prepend=prev) * 1e-9
+        q = self.q
+        segs = self._segments(t)
+        starts = np.array([sg[0] for sg in segs], dtype=np.int64)
+        sums = np.zeros((len(segs), _NC), dtype=np.int64)
+        y = np.empty((3, n), dtype=np.int64)
+        frac = np.empty((3, n))
+        dth, dv = np.ascontiguousarray(dth), np.ascontiguousarray(dv)
+        _pk.chunk_counts(dth, dv, q, self._ax_i[:, 0].copy(), starts, y, frac, sums)
+        base = np.empty((3, n))
+        degree = [None] * 3
+        for a in range(3):
+            st = self.ax[a]
+            st.y = int(y[a, -1])
+            if self.bypass:
+                base[a] = dth[:, a]
+                yc, de = y[a], np.zeros(n)
+                degree[a] = np.zeros(n, dtype=np.int64)
+            else:
+                sm = self.sm[a]
+                c0 = sm.c
+                r = sm.run(y[a])
+                yc, de = r['y_clean'], r['delta']
+                degree[a] = r['degree']
+                _pk.chunk_smoothed(a, q, yc, de, r['residual'], frac, st.yc, st.delta, c0, sm.N, starts,
+                                   base, sums)
+            st._yc_arr, st._de_arr = yc, de
+            st.yc, st.delta = int(yc[-1]), float(de[-1])
+        self._fold_acc()
+        out = np.empty((n, 3))
+        for (a0, b, closes), S in zip(segs, sums):
+            for a in range(3):
+                np.subtract(base[a, a0:b], self.ax[a].comp * dt[a0:b], out=out[a0:b, a])
+            acc = self.acc
+            for i, v in enumerate(S.tolist()):
+                acc[i] += v
+            if closes:
+                self._close_epoch(int(t[b - 1]), b - 1, events, [d[b - 1] for d in degree])
+        self.t_last = int(t[-1])
+        return out
+
     def _run(self, t, dth, dv, events) -> np.ndarray:
         """A clean run of accepted samples (no reset/gap inside except possibly at its first sample)."""
+        if self._kern is not None:
+            return self._run_compiled(t, dth, dv, events)
         n = t.size
         if self.t0 is None:
             self.t0 = int(t[0])
@@ -590,7 +661,9 @@ class PrimaryProcessor:
         updated = False
         for a in range(3):
             st, sm, f = self.ax[a], self.sm[a], self.df[a]
-            st.C += st.comp * T                        # compensation integral over this epoch
+            # own compensation integral over this epoch: the external part is left out so that the
+            # filter neither sees it as a drift change nor damps it away (exactly once)
+            st.C += (st.comp - self._ext[a]) * T
             theta_c = self.q * (float(st._yc_arr[k]) + float(st._de_arr[k])) + st.F_int * _FRAC_Q - st.C
             R = self._angle_variance(a, int(degree_k[a]))
             st.comp += f.epoch(t_s, theta_c, use, om_list[a], R)
@@ -649,14 +722,21 @@ class PrimaryProcessor:
     def apply_external_drift(self, delta_drift_b) -> None:
         """Integrated mode: compensate an extra drift (rad/s, per axis) from the next sample on.
 
-        The residual estimate of each channel's filter is reduced by the same amount, so the total
-        drift estimate is unchanged and the correction is applied once.
+        The extra compensation is applied to the output only: the own drift filter keeps estimating
+        from the channel without it (its measurement excludes the external part, its compensation and
+        residual are untouched), so its K_omega damping cannot undo the correction, nothing is counted
+        twice, and the own estimate (/limu/drift) is the same as without the request. The total
+        applied is :attr:`external_drift_b` (zero again after a reset).
         """
         d = np.asarray(delta_drift_b, dtype=float).reshape(3)
         for a in range(3):
             self.ax[a].comp += float(d[a])
-            self.df[a].compensation += float(d[a])
-            self.df[a].x[1] -= float(d[a])
+            self._ext[a] += float(d[a])
+
+    @property
+    def external_drift_b(self) -> np.ndarray:
+        """Total external drift compensation applied (rad/s per axis) since the last reset."""
+        return self._ext.copy()
 
     def status(self) -> dict:
         """Diagnostics: degree, residual RMS, spikes, drift and sigma, stationary flag, rejections."""
@@ -670,6 +750,7 @@ class PrimaryProcessor:
             'drift_rad_s': [f.drift for f in self.df],
             'drift_sigma_rad_s': [f.sigma for f in self.df],
             'compensation_rad_s': [s.comp for s in self.ax],
+            'external_drift_rad_s': self._ext.tolist(),
             'stationary': self.stationary,
             'attitude_known': self.C_nb is not None,
             'attitude_source': self.cfg['attitude_source'],
