@@ -6,11 +6,12 @@ accumulated-angle quantization), prints samples/s and x real time of
 * ``savgol_filter(theta, N, 2, axis=0)`` on the accumulated angle (the baseline: smoothing only);
 * the batch ``PrimaryProcessor.process`` over the whole array (smoothing + spikes + stationarity +
   drift filters + compensation), fixed degree m = 2 and adaptive 1..3;
+* ``AdaptiveSmoother.run`` alone on the three count streams (smoothing only, like the baseline);
 
 and the per-sample cost of the streaming path (one-sample calls, as the node makes them).
 Figures are wall-clock on a shared machine: noisy; compare the ratios within one run.
 
-    .venv/bin/python bench/bench_primary.py [--duration 600] [--repeat 2]
+    .venv/bin/python bench/bench_primary.py [--duration 600] [--repeat 3]
 """
 from __future__ import annotations
 
@@ -20,7 +21,8 @@ import time
 import numpy as np
 from scipy.signal import savgol_filter
 
-from limu_damping.core import earth
+from limu_damping.core import _gram_kernels as _gk, earth
+from limu_damping.core.gram import AdaptiveSmoother
 from limu_damping.core.primary import PrimaryProcessor, bench_C_nb
 from limu_damping.params.primary import default_core_config
 
@@ -45,46 +47,58 @@ def synthetic(dur_s: float, seed: int = 1, rate: float = 1000.0):
     return t_ns, dth, dv, th_q
 
 
-def best_of(fn, repeat: int) -> float:
-    best = np.inf
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+def timed(fn):
+    """Wall-clock and process CPU seconds of one call."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    fn()
+    return time.perf_counter() - w0, time.process_time() - c0
 
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--duration', type=float, default=600.0, help='record length, s (1 kHz, 3 axes)')
-    ap.add_argument('--repeat', type=int, default=2, help='best of this many runs')
+    ap.add_argument('--repeat', type=int, default=3, help='best of this many interleaved runs')
     ap.add_argument('--stream-samples', type=int, default=5000)
     args = ap.parse_args(argv)
+    w0 = time.perf_counter()
+    PrimaryProcessor(default_core_config())        # loads (first time: compiles) the numba kernels
+    print(f'numba kernels: {"yes" if _gk.HAVE_NUMBA else "no (numpy fallback)"}; '
+          f'first PrimaryProcessor incl. kernel load {time.perf_counter() - w0:.2f} s')
     t_ns, dth, dv, th_q = synthetic(args.duration)
     n = t_ns.size
-    print(f'record: {args.duration:.0f} s, 3 axes at 1 kHz ({n} samples per axis); best of {args.repeat}')
-    print(f"{'N':>5} {'method':<34} {'time s':>8} {'samples/s':>12} {'x real time':>12} {'vs savgol':>10}")
+    print(f'record: {args.duration:.0f} s, 3 axes at 1 kHz ({n} samples per axis); best of {args.repeat} '
+          'interleaved runs; wall clock (cpu = process CPU time) on a shared machine: noisy')
+    print(f"{'N':>5} {'method':<36} {'wall s':>7} {'cpu s':>7} {'samples/s':>10} {'x real time':>11} "
+          f"{'vs savgol':>9} {'cpu vs sg':>9}")
     for N in (257, 513, 1001):
-        t_sg = best_of(lambda: savgol_filter(th_q, N, 2, axis=0), args.repeat)
-        rows = [('savgol_filter m=2 (baseline)', t_sg)]
+        methods = [('savgol_filter m=2 (baseline)', lambda: savgol_filter(th_q, N, 2, axis=0))]
         for label, kw in (('PrimaryProcessor batch, m=2', dict(degree_min=2, degree_max=2)),
                           ('PrimaryProcessor batch, m=1..3', dict(degree_min=1, degree_max=3))):
             cfg = default_core_config(window_length=N, bench_heading_deg=float(np.degrees(0.3)), **kw)
-            rows.append((label, best_of(lambda: PrimaryProcessor(cfg).process(t_ns, dth, dv), args.repeat)))
-        for label, el in rows:
-            print(f'{N:>5} {label:<34} {el:8.3f} {3 * n / el:12.3e} {args.duration / el:12.0f} '
-                  f'{t_sg / el:10.2f}')
+            methods.append((label, lambda cfg=cfg: PrimaryProcessor(cfg).process(t_ns, dth, dv)))
+        y = np.rint(th_q / (3.3 * ARCSEC)).astype(np.int64)
+        methods.append(('AdaptiveSmoother.run x3, m=1..3', lambda: [
+            AdaptiveSmoother(N, 1, 3).run(y[:, a]) for a in range(3)]))
+        best = {label: [np.inf, np.inf] for label, _ in methods}
+        for _ in range(args.repeat):
+            for label, fn in methods:
+                w, c = timed(fn)
+                best[label] = [min(best[label][0], w), min(best[label][1], c)]
+        w_sg, c_sg = best[methods[0][0]]
+        for label, (w, c) in best.items():
+            print(f'{N:>5} {label:<36} {w:7.3f} {c:7.3f} {3 * n / w:10.3e} {args.duration / w:11.0f} '
+                  f'{w_sg / w:9.2f} {c_sg / c:9.2f}')
     # streaming: one-sample calls, after the warm-up
     cfg = default_core_config(bench_heading_deg=float(np.degrees(0.3)))
     proc = PrimaryProcessor(cfg)
     proc.process(t_ns[:3000], dth[:3000], dv[:3000])
     k = min(args.stream_samples, n - 3000)
-    t0 = time.perf_counter()
+    w0, c0 = time.perf_counter(), time.process_time()
     for j in range(3000, 3000 + k):
         proc.process(t_ns[j:j + 1], dth[j:j + 1], dv[j:j + 1])
-    el = time.perf_counter() - t0
-    print(f'streaming (N=257, m=1..3): {el / k * 1e6:.1f} us per 3-axis sample '
-          f'({k} one-sample calls; budget at 1 kHz: 1000 us)')
+    el, cpu = time.perf_counter() - w0, time.process_time() - c0
+    print(f'streaming (N=257, m=1..3): {el / k * 1e6:.1f} us wall, {cpu / k * 1e6:.1f} us cpu per 3-axis '
+          f'sample ({k} one-sample calls; budget at 1 kHz: 1000 us)')
 
 
 if __name__ == '__main__':
