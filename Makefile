@@ -30,7 +30,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q -p no:cacheprovider test
 
 demo: $(STAMP)
-	$(PY) -m limu_damping.demo --out $(DEMO_OUT)
+	$(PY) -m limu_damping.demo --out $(DEMO_OUT) --overwrite
 
 bench: $(STAMP)
 	for b in bench/bench_*.py; do $(PY) $$b || exit 1; done
