@@ -20,11 +20,15 @@ held, its variance grows by the model) and the reference restarts at the next st
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .robust_update import Covariance, RobustScheme, scalar_update
+
+_H_ANGLE = np.array([1.0, 0.0])          # z = dTheta (read only)
+_H_ANGLE.flags.writeable = False
 
 
 @dataclass
@@ -136,11 +140,14 @@ class DriftFilter:
             T = t - self.t_last
             if T > 0:
                 Phi, Q = self.model.transition(T)
-                self.x = Phi @ self.x
+                # x <- Phi x for two states in Python floats (numpy call overhead dominates here)
+                x0, x1 = self.x.tolist()
+                (f00, f01), (f10, f11) = Phi.tolist()
+                self.x = np.array([f00 * x0 + f01 * x1, f10 * x0 + f11 * x1])
                 self.cov.predict(Phi, Q)
         self.t_last = t
         self.last = None
-        if not stationary or not np.isfinite(omega_axis):
+        if not stationary or not math.isfinite(omega_axis):
             self.t_ref = None
             return 0.0
         if self.t_ref is None:
@@ -152,7 +159,7 @@ class DriftFilter:
             self.cov.P = P
             return 0.0
         z = theta_c - self.theta_ref - omega_axis * (t - self.t_ref)
-        res = scalar_update(self.x, self.cov, np.array([1.0, 0.0]), z, R, self.robust)
+        res = scalar_update(self.x, self.cov, _H_ANGLE, z, R, self.robust)
         self.n_updates += 1
         self.n_rejected += int(res.rejected)
         self.last = res
