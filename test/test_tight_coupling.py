@@ -1,0 +1,261 @@
+"""Tight coupling (issue 4): the primary applies the secondary's drift corrections exactly once.
+
+In process (no DDS): the two core objects (PrimaryProcessor, SecondaryProcessor) exchange the real
+request/echo messages of :mod:`limu_damping.nodes.feedback` (encoded to DiagnosticStatus and decoded
+again) with a delivery latency, lost echoes and the primary's periodic re-echo, on a short simulated
+vehicle run (stationary start: the primary's invariant is used while corrections arrive; then the
+base moves and its drift is held). Checked against the loose-coupling run of the same data.
+"""
+import numpy as np
+import pytest
+
+from limu_damping.core.primary import PrimaryProcessor
+from limu_damping.core.secondary import FeedbackRequest, SecondaryProcessor
+from limu_damping.core.simulator import simulate_all
+from limu_damping.nodes import feedback as fb
+from limu_damping.params.primary import default_core_config
+from limu_damping.params.secondary import core_config as secondary_config
+from limu_damping.params.simulator import core_config as simulator_config
+
+DURATION = 200.0
+STATIONARY = 100.0          # the secondary aligns over the first 60 s; requests start at ~60 s
+BLOCK = 50                  # samples per delivery step (50 ms)
+SESSION = 'test-session'
+DEG_H = np.radians(1.0) / 3600.0
+
+
+@pytest.fixture(scope='module')
+def sim():
+    return simulate_all(simulator_config({'scenario': 'vehicle', 'duration_s': DURATION, 'seed': 11,
+                                          'vehicle_initial_stationary_s': STATIONARY}))
+
+
+def _sec_cfg(sim, **over):
+    lla0 = sim.truth.lla[0]
+    base = {'initial_lat_deg': float(np.degrees(lla0[0])), 'initial_lon_deg': float(np.degrees(lla0[1])),
+            'initial_alt_m': float(lla0[2])}
+    base.update(over)
+    return secondary_config(base)
+
+
+def _primary_blocks(proc, imu):
+    for a in range(0, imu.t_ns.size, BLOCK):
+        b = min(a + BLOCK, imu.t_ns.size)
+        yield a, b, proc.process(imu.t_ns[a:b], imu.dtheta_b[a:b], imu.dv_b[a:b])
+
+
+@pytest.fixture(scope='module')
+def loose(sim):
+    """Primary alone and the loose-coupled secondary over its output."""
+    prim = PrimaryProcessor(default_core_config())
+    sec = SecondaryProcessor(_sec_cfg(sim))
+    g = sim.gps
+    sec.add_gps_fix(g.t_ns, g.lla, g.sigma_pos_enu, g.status)
+    sec.add_gps_vel(g.t_ns, g.vel_n, g.sigma_vel)
+    outs, drift = [], []
+    for _, _, out in _primary_blocks(prim, sim.imu):
+        outs.append(out.dtheta_b)
+        drift.extend(e.drift_b for e in out.drift_events)
+        sec.add_imu(out.t_ns, out.dtheta_b, out.dv_b)
+    sec.flush()
+    return {'sec': sec, 'dtheta': np.concatenate(outs), 'drift': np.array(drift),
+            'nav': sec.outputs(clear=False)}
+
+
+def _run_tight(sim, latency_blocks, drop_echoes):
+    """The exchange as the nodes do it, through encoded messages; ``drop_echoes(k, echo)`` says
+    whether the k-th echo message is lost."""
+    prim = PrimaryProcessor(default_core_config())
+    pf = fb.PrimaryFeedback()
+    sec = SecondaryProcessor(_sec_cfg(sim, coupling='tight', feedback_period_s=5.0))
+    g, imu = sim.gps, sim.imu
+    sec.add_gps_fix(g.t_ns, g.lla, g.sigma_pos_enu, g.status)
+    sec.add_gps_vel(g.t_ns, g.vel_n, g.sigma_vel)
+    to_primary, to_secondary = [], []          # (deliver at block index, encoded message)
+    history = []                               # the primary's truth: (t_from_ns, applied totals)
+    n_echo = [0]
+    outs, drift = [], []
+
+    def send_echo(k):
+        msg = fb.encode_echo(pf.echo())
+        if not drop_echoes(n_echo[0], pf.echo()):
+            to_secondary.append((k + latency_blocks, msg))
+        n_echo[0] += 1
+
+    send_echo(0)                               # start-up echo (nothing applied)
+    n_blocks = -(-imu.t_ns.size // BLOCK)
+    for k in range(n_blocks + 4 * latency_blocks + 25):
+        for q, handler in ((to_primary, 'p'), (to_secondary, 's')):
+            due = [m for m in q if m[0] <= k]
+            for m in due:
+                q.remove(m)
+                if handler == 'p':
+                    pf.on_request(*fb.decode_request(m[1]))
+                else:
+                    fb.feed_echo(sec, fb.decode_echo(m[1]), SESSION)
+        if k >= n_blocks:                      # end of data: only the periodic echo goes on
+            if k % 20 == 0:
+                send_echo(k)
+            continue
+        a, b = k * BLOCK, min((k + 1) * BLOCK, imu.t_ns.size)
+        t = imu.t_ns[a:b]
+        # the first sample at or after t_apply gets the new totals (split the block there)
+        cut = b - a
+        if pf.newest is not None and (pf.newest[0], pf.newest[1].seq) != pf.applied_id:
+            cut = int(np.searchsorted(t, pf.newest[1].t_apply_ns, side='left'))
+        parts = []
+        for lo, hi in ((0, cut), (cut, b - a)):
+            if hi <= lo:
+                continue
+            delta = pf.before_sample(int(t[lo]))
+            if delta is not None:
+                prim.apply_external_drift(delta)
+                history.append((int(t[lo]), pf.applied_g.copy()))
+                send_echo(k)
+            out = prim.process(t[lo:hi], imu.dtheta_b[a + lo:a + hi], imu.dv_b[a + lo:a + hi])
+            parts.append(out)
+            drift.extend(e.drift_b for e in out.drift_events)
+        for out in parts:
+            outs.append(out.dtheta_b)
+            sec.add_imu(out.t_ns, out.dtheta_b, out.dv_b)
+        if k % 20 == 0:
+            send_echo(k)                       # periodic re-echo, every 1 s of data
+        req = sec.feedback_request()
+        if req is not None:
+            to_primary.append((k + latency_blocks, fb.encode_request(req, SESSION)))
+    sec.flush()
+    return {'sec': sec, 'prim': prim, 'pf': pf, 'history': history, 'dtheta': np.concatenate(outs),
+            'drift': np.array(drift), 'nav': sec.outputs(clear=False), 'n_echo': n_echo[0]}
+
+
+def _applied_by_primary(history, t_ns):
+    out = np.zeros((t_ns.size, 3))
+    for t_from, g in history:
+        out[t_ns >= t_from] = g
+    return out
+
+
+def _applied_per_secondary(sec, t_ns):
+    return np.array([sec._applied_at(int(t))[0] for t in t_ns])
+
+
+@pytest.mark.parametrize('latency_blocks,drop', [
+    (2, 'none'),           # 100 ms each way
+    (6, 'first'),          # 300 ms: t_apply (200 ms ahead) is often passed; the first real echo lost
+    (3, 'all_of_one'),     # every echo of one application lost: recovered from the next echo's prev.*
+])
+def test_tight_applies_each_correction_once_and_equals_loose(sim, loose, latency_blocks, drop):
+    state = {'lost_seq': None}
+
+    def drop_echoes(k, echo):
+        if drop == 'first':
+            return echo.seq == 1 and state.setdefault('n1', 0) == 0 and not state.update(n1=1)
+        if drop == 'all_of_one':
+            if state['lost_seq'] is None and echo.seq == 2:
+                state['lost_seq'] = 2
+            return echo.seq == 2
+        return False
+
+    r = _run_tight(sim, latency_blocks, drop_echoes)
+    sec, imu = r['sec'], sim.imu
+    assert r['pf'].n_applied >= 20                                # a request every 5 s from ~60 s
+    # (1) never twice, never lost: for every sample the secondary's view of what the primary applied
+    # equals what the primary really applied (exact), after the periodic echoes have arrived
+    t = imu.t_ns[::7]
+    np.testing.assert_array_equal(_applied_per_secondary(sec, t), _applied_by_primary(r['history'], t))
+    # (2) the primary's own drift filter is untouched by the external correction (stationary epochs
+    # use the invariant up to 100 s, then the drift is held): same estimates as without coupling
+    np.testing.assert_allclose(r['drift'], loose['drift'], rtol=0, atol=1e-9 * DEG_H)
+    # the primary's external total is the sum of the increments it applied (rounding only)
+    np.testing.assert_allclose(r['prim'].external_drift_b, r['history'][-1][1], rtol=0, atol=1e-12 * DEG_H)
+    # (3) the primary's output is the loose one minus the applied correction, sample by sample
+    dt = np.diff(np.concatenate([[imu.t_ns[0] - 1_000_000], imu.t_ns])) * 1e-9
+    expect = loose['dtheta'] - _applied_by_primary(r['history'], imu.t_ns) * dt[:, None]
+    np.testing.assert_allclose(r['dtheta'], expect, rtol=0, atol=1e-15)
+    # (4) total gyro correction = primary compensation + SINS residual = the secondary's estimate;
+    # the navigation equals the loose run's (tolerance: rounding, and the late-echo fix-ups when
+    # an echo came after the samples it covers were processed)
+    nav, ref = r['nav'], loose['nav']
+    assert np.array_equal(nav.t_ns, ref.t_ns)
+    from limu_damping.core.error_model import position_error_enu
+    dpos = position_error_enu(nav.lla, ref.lla)
+    tol_m = 1e-6 if sec.counts['late_echo_fixups'] == 0 else 0.05
+    assert np.abs(dpos).max() < tol_m, (np.abs(dpos).max(), sec.counts)
+    np.testing.assert_allclose(nav.gyro_bias_b, ref.gyro_bias_b, rtol=0,
+                               atol=1e-9 * DEG_H if tol_m < 1e-3 else 0.005 * DEG_H)
+    if drop == 'first':
+        # the held samples waited for the periodic re-echo (< feedback_timeout_s): still exact
+        assert state['n1'] == 1 and sec.counts['late_echo_fixups'] == 0 and tol_m < 1e-3
+    if drop == 'all_of_one':
+        # the secondary timed out, assumed the old value, and reconciled from the next echo's prev.*
+        assert sec.counts['feedback_timeouts'] >= 1 and sec.counts['late_echo_fixups'] >= 1
+
+
+def test_primary_external_drift_survives_its_own_damping(sim, loose):
+    """While stationary with the invariant in use (K_omega = 1), an external correction stays applied:
+    the own filter does not see it as a drift change (the old implementation moved it into the
+    filter's residual, which the next stationary update then compensated away)."""
+    imu = sim.imu
+    prim = PrimaryProcessor(default_core_config())
+    d = np.array([0.05, -0.03, 0.02]) * DEG_H
+    k_apply = int(70.3e3)                     # mid-epoch, stationary (invariant epochs around it)
+    out1 = prim.process(imu.t_ns[:k_apply], imu.dtheta_b[:k_apply], imu.dv_b[:k_apply])
+    prim.apply_external_drift(d)
+    prim.apply_external_drift(d)              # two requests: cumulative, each once
+    k_end = int(99e3)
+    out2 = prim.process(imu.t_ns[k_apply:k_end], imu.dtheta_b[k_apply:k_end], imu.dv_b[k_apply:k_end])
+    assert sum(e.updated for e in out2.drift_events) > 5    # the invariant was used after the apply
+    np.testing.assert_array_equal(prim.external_drift_b, 2 * d)
+    comp = np.array(prim.status()['compensation_rad_s'])
+    own = np.array([f.compensation for f in prim.df])
+    np.testing.assert_allclose(comp - own, 2 * d, rtol=0, atol=1e-12 * DEG_H)
+    # the output over the stationary span equals the uncoupled one minus 2 d dt
+    dt = 1e-3
+    got = np.concatenate([out1.dtheta_b, out2.dtheta_b])
+    exp = loose['dtheta'][:k_end].copy()
+    exp[k_apply:] -= 2 * d * dt
+    np.testing.assert_allclose(got, exp, rtol=0, atol=1e-15)
+
+
+def test_messages_round_trip_exactly_and_reject_bad_input():
+    g = np.array([1.2345678901234567e-7, -np.pi * 1e-9, 0.0])
+    a = np.array([1e-4, -2e-4, 3e-300])
+    req = FeedbackRequest(7, 1_700_000_000_123_456_789, g, a)
+    session, back = fb.decode_request(fb.encode_request(req, 's1'))
+    assert session == 's1' and back.seq == 7 and back.t_apply_ns == req.t_apply_ns
+    assert np.array_equal(back.gyro_drift_b, g) and np.array_equal(back.accel_bias_b, a)
+    prev = fb.FeedbackEcho('s1', 6, 5, g / 2, np.zeros(3))
+    echo = fb.decode_echo(fb.encode_echo(fb.FeedbackEcho('s1', 7, 2 ** 62, g, np.zeros(3), prev)))
+    assert [s.seq for s in echo.steps()] == [6, 7] and echo.t_from_ns == 2 ** 62
+    assert np.array_equal(echo.previous.gyro_drift_b, g / 2)
+    msg = fb.encode_request(req, 's1')
+    with pytest.raises(ValueError):
+        fb.decode_echo(msg)                                   # wrong message
+    msg.values = [kv for kv in msg.values if kv.key != 't_apply_ns']
+    with pytest.raises(ValueError, match='t_apply_ns'):
+        fb.decode_request(msg)
+    msg = fb.encode_request(req, 's1')
+    msg.values[3].value = 'nan'
+    with pytest.raises(ValueError, match='non-finite'):
+        fb.decode_request(msg)
+
+
+def test_primary_feedback_rules():
+    pf = fb.PrimaryFeedback()
+    r = lambda seq, t, x: FeedbackRequest(seq, t, np.array([x, 0, 0]), np.zeros(3))  # noqa: E731
+    assert pf.on_request('A', r(1, 100, 1.0))
+    assert not pf.on_request('A', r(1, 100, 5.0))            # duplicate seq ignored
+    assert pf.before_sample(99) is None                      # not before t_apply
+    np.testing.assert_array_equal(pf.before_sample(100), [1.0, 0, 0])
+    assert pf.before_sample(101) is None                     # once
+    assert pf.on_request('A', r(3, 90, 4.0))                  # t_apply already passed: next sample
+    np.testing.assert_array_equal(pf.before_sample(120), [3.0, 0, 0])
+    e = pf.echo()
+    assert (e.seq, e.t_from_ns, e.previous.seq, e.previous.t_from_ns) == (3, 120, 1, 100)
+    assert np.all(e.accel_bias_b == 0)
+    assert pf.on_request('B', r(1, 130, 2.0))                 # restarted secondary: new session
+    np.testing.assert_array_equal(pf.before_sample(130), [-2.0, 0, 0])
+    pf.on_reset(140)                                          # primary reset: re-applied in full
+    assert pf.echo().seq == 0 and np.all(pf.echo().gyro_drift_b == 0)
+    np.testing.assert_array_equal(pf.before_sample(141), [2.0, 0, 0])
+    assert fb.echo_seq_for(pf.echo(), 'B') == 1 and fb.echo_seq_for(pf.echo(), 'A') == 0
