@@ -4,6 +4,8 @@ import numpy as np
 import pytest
 
 from limu_damping.core import earth
+from limu_damping.core import _gram_kernels as _gk
+from limu_damping.core.gram import AdaptiveSmootherNumpy
 from limu_damping.core.primary import PrimaryProcessor, bench_C_nb
 from limu_damping.params.primary import PRIMARY_SPECS, default_core_config, to_core
 from limu_damping.params.spec import ParameterError, load_yaml_params, resolve, config_dir
@@ -109,6 +111,27 @@ def test_identical_numbers_for_any_chunking(corrupted):
     assert len(ref[2]) == len(got[2]) > 20
     for a, b in zip(ref[2], got[2]):
         assert a.t_ns == b.t_ns and np.array_equal(a.drift_b, b.drift_b) and a.stationary == b.stationary
+
+
+@pytest.mark.skipif(not _gk.HAVE_NUMBA, reason='numba not available: only the numpy path exists')
+def test_compiled_paths_equal_numpy_reference(corrupted):
+    # batch and one-sample calls through the compiled kernels == the pure-numpy/Python reference,
+    # bit for bit, through bad input, a gap, a reset, spikes and an external drift request
+    class Reference(PrimaryProcessor):
+        _smoother_cls = AdaptiveSmootherNumpy
+
+    t, dth, dv = corrupted
+    outs = []
+    for cls in (PrimaryProcessor, Reference):
+        p = cls(_cfg())
+        assert (p._kern is not None) == (cls is PrimaryProcessor)
+        a = _feed(p, t[:30_000], dth[:30_000], dv[:30_000], 'mixed', seed=2)
+        p.apply_external_drift([1e-6, -2e-6, 3e-7])
+        b = _feed(p, t[30_000:], dth[30_000:], dv[30_000:], 'mixed', seed=3)
+        outs.append((np.vstack((a[1], b[1])), [e.drift_b for e in a[2] + b[2]], p.status()))
+    assert np.array_equal(outs[0][0], outs[1][0])
+    assert np.array_equal(np.array(outs[0][1]), np.array(outs[1][1]))
+    assert outs[0][2] == outs[1][2]
 
 
 def test_bad_input_counted_and_never_nan(corrupted):

@@ -140,6 +140,10 @@ class PrimaryProcessor:
         SI config from :func:`limu_damping.params.primary.to_core`.
     """
 
+    # the compiled smoother where numba is available; a subclass may set AdaptiveSmootherNumpy to run
+    # the pure-numpy reference path (same numbers: tested)
+    _smoother_cls = AdaptiveSmoother
+
     def __init__(self, cfg: dict):
         self.cfg = dict(cfg)
         c = self.cfg
@@ -181,7 +185,7 @@ class PrimaryProcessor:
         if hasattr(self, 'sm'):
             self._spikes_prev += [s.n_spikes for s in self.sm]
             self._accepted_prev += [s.n_accepted for s in self.sm]
-        self.sm = [AdaptiveSmoother(**self._sm_kw) for _ in range(3)]
+        self.sm = [self._smoother_cls(**self._sm_kw) for _ in range(3)]
         model = DriftModel(c['arw'], c['gm_sigma'], c['gm_tau'], c['initial_sigma'], c['gauss_markov'])
         rob = dict(c=c['robust_c'], chi2_gate=c['robust_chi2_gate'],
                    max_rejections=c['robust_max_rejections'], mad_window=c['robust_mad_window'])
