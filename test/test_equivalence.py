@@ -1,0 +1,237 @@
+"""Live == offline: a simulated vehicle bag replayed over DDS through ``primary_processing`` and
+``secondary_processing`` (each its own OS process) gives the outputs of
+:func:`limu_damping.offline.process_bag` on the same bag, with no message lost.
+
+The chain: ``limu-damping replay`` (process) -> primary (process) -> secondary (process); a
+:class:`~limu_damping.nodes.recorder.Recorder` in this process writes what the nodes publish to a
+bag, which is read back with the same :class:`~limu_damping.io.bag.BagReader` calls as the offline
+output. Replay at real time (rate 1): the primary's and the secondary's IMU writers are KEEP_LAST
+(10 s deep), so a lossless run needs the chain to keep up, which it does at 1 kHz on this loaded
+2-core machine with a wide margin; rate 0 (flow control) throttles only the replayer -> primary hop.
+
+The bag is short (32 s) and the secondary's stationary alignment is shortened to 8 s (the vehicle
+rests 12 s) so that the secondary aligns and then navigates ~20 s of driving (turns and speed
+changes) within the test budget.
+"""
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from limu_damping.io.bag import BagReader  # noqa: E402
+
+DURATION_S = 32.0
+STATIONARY_S = 12.0
+ALIGNMENT_S = 8.0
+# The secondary holds the IMU this far behind the newest sample so that a GPS message reaches it
+# before the IMU of its own stamp is processed (DDS gives no order between the GPS topics from the
+# replayer and the corrected IMU from the primary). With 0 (config/secondary.yaml) a fix that loses
+# that race is applied at the next epoch instead of at its stamp: mm-level differences, seen here.
+IMU_LAG_S = 0.3
+REPLAY_RATE = 1.0
+OUT_TOPICS = ('/limu/imu/corrected', '/limu/drift', '/limu/nav/odometry')
+NODES = ('limu_damping.nodes.primary_processing', 'limu_damping.nodes.secondary_processing')
+# Tolerances. Corrected rates: the node forms rate = increment / dt per message, the offline writer
+# the same division over arrays; the increments come from the same core on the same inputs
+# (PrimaryProcessor is split-invariant), so equality to rounding is expected: 1e-12 relative.
+RATE_RTOL = 1e-12
+# Navigation: the secondary node re-derives increments from the corrected *rates* (rate * dt),
+# the offline pass uses the primary's increments directly: ~1e-16 relative per sample, integrated
+# over 20 s of strapdown + Kalman updates. Bounds far below any physical meaning, far above that
+# rounding: 1 um position, 1 um/s velocity, 1e-9 quaternion components.
+POS_ATOL_M = 1e-6
+VEL_ATOL_MPS = 1e-6
+QUAT_ATOL = 1e-9
+COV_RTOL = 1e-6
+
+
+@pytest.fixture(scope='module')
+def equivalence_run(tmp_path_factory):
+    """Simulate, process offline, replay live; returns (bag, offline bag, live bag, logs)."""
+    import os
+
+    import yaml
+
+    from limu_damping.commands.simulate import write_bag
+    from limu_damping.offline import process_bag
+    from limu_damping.params.simulator import SIMULATOR_SPECS
+    from limu_damping.params.spec import config_dir, load_yaml_params, resolve
+
+    root = tmp_path_factory.mktemp('equivalence')
+    values = load_yaml_params(config_dir() / 'simulator.yaml', 'rlg_simulator')
+    values.update({'scenario': 'vehicle', 'duration_s': DURATION_S, 'seed': 11,
+                   'vehicle_initial_stationary_s': STATIONARY_S})
+    bag = root / 'sim'
+    write_bag(resolve(SIMULATOR_SPECS, values), bag, progress=False)
+
+    # The offline secondary takes its initial position from the first valid fix; the node from
+    # its parameters: give the node exactly that fix (repr round-trips a float through YAML).
+    with BagReader(bag) as r:
+        fix = r.read_navsatfix('/gps/fix')
+    ok = np.flatnonzero(np.all(np.isfinite(fix['lla']), axis=1) & (fix['status'] >= 0))
+    lla0 = fix['lla'][ok[0]]
+    params = {'primary_processing': {'ros__parameters': {}},
+              'secondary_processing': {'ros__parameters': {
+                  'alignment_duration_s': ALIGNMENT_S, 'imu_lag_s': IMU_LAG_S,
+                  'initial_lat_deg': float(np.degrees(lla0[0])),
+                  'initial_lon_deg': float(np.degrees(lla0[1])),
+                  'initial_alt_m': float(lla0[2])}}}
+    params_file = root / 'params.yaml'
+    params_file.write_text(yaml.safe_dump(params))
+
+    offline = root / 'offline'
+    summary = process_bag(bag, offline, params_file=params_file, variants=False, progress=False)
+
+    live = root / 'live'
+    logs, rc = _run_live(bag, live, params_file, dict(os.environ))
+    return {'bag': bag, 'offline': offline, 'live': live, 'logs': logs, 'rc': rc,
+            'summary': summary}
+
+
+def _run_live(bag, live, params_file, env):
+    from rclpy.experimental import EventsExecutor
+
+    from limu_damping.io.bag import TOPICS
+    from limu_damping.nodes.recorder import Recorder
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    rec = Recorder(context=ctx, parameter_overrides=[
+        rclpy.parameter.Parameter('bag', value=str(live)),
+        rclpy.parameter.Parameter('topics', value=','.join(OUT_TOPICS)),
+        rclpy.parameter.Parameter('qos_depth', value=20000)],
+        topic_types={t: TOPICS[t] for t in OUT_TOPICS})
+    ex = EventsExecutor(context=ctx)
+    ex.add_node(rec)
+    logdir = bag.parent
+    nodes, files = [], []
+    for module in NODES:
+        f = open(logdir / f"{module.rsplit('.', 1)[1]}.log", 'w+')
+        files.append(f)
+        nodes.append(subprocess.Popen(
+            [sys.executable, '-m', module, '--ros-args', '--params-file', str(params_file)],
+            env=env, stdout=f, stderr=subprocess.STDOUT, text=True))
+    rep_log = open(logdir / 'replay.log', 'w+')
+    files.append(rep_log)
+    rc = {}
+    try:
+        # Wait until both nodes have matched the recorder (their output publishers exist).
+        t_end = time.monotonic() + 30.0
+        while time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.05)
+            if all(rec.count_publishers(t) >= 1 for t in ('/limu/imu/corrected',
+                                                         '/limu/nav/odometry')):
+                break
+        assert all(p.poll() is None for p in nodes), 'a node exited at start-up'
+        # The replayer waits for the primary's IMU subscription, then plays the input topics.
+        rep = subprocess.Popen(
+            [sys.executable, '-m', 'limu_damping.cli', 'replay', str(bag), '--rate',
+             str(REPLAY_RATE), '--topics', '/limu/imu/raw', '/gps/fix', '/gps/vel',
+             '--wait-for-subscribers', '1', '--wait-timeout', '30',
+             # the secondary's GPS readers match in parallel; give discovery a second
+             '--ros-args', '-p', 'start_delay_s:=1.0'],
+            env=env, stdout=rep_log, stderr=subprocess.STDOUT, text=True)
+        t_end = time.monotonic() + DURATION_S / REPLAY_RATE + 40.0
+        while time.monotonic() < t_end and rep.poll() is None:
+            ex.spin_once(timeout_sec=0.02)
+        rc['replay'] = rep.poll()
+        # Drain: the chain's tail (smoother delay, secondary backlog) until nothing new for 1.5 s.
+        last, quiet_since = -1, time.monotonic()
+        t_end = time.monotonic() + 20.0
+        while time.monotonic() < t_end and time.monotonic() - quiet_since < 1.5:
+            ex.spin_once(timeout_sec=0.05)
+            n = sum(rec.received.values())
+            if n != last:
+                last, quiet_since = n, time.monotonic()
+    finally:
+        for p in nodes:
+            if p.poll() is None:
+                p.send_signal(2)
+        for p in nodes:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        if 'rep' in locals() and rep.poll() is None:
+            rep.kill()
+            rep.wait()
+        ex.shutdown()
+        rec.destroy_node()
+        rclpy.shutdown(context=ctx)
+    logs = {}
+    for f in files:
+        f.flush()
+        f.seek(0)
+        logs[f.name] = f.read()
+        f.close()
+    return logs, rc
+
+
+def _logs(run):
+    return '\n'.join(f'--- {k}\n{v[-3000:]}' for k, v in run['logs'].items())
+
+
+def test_live_corrected_imu_identical_to_offline(equivalence_run):
+    run = equivalence_run
+    assert run['rc'].get('replay') == 0, _logs(run)
+    with BagReader(run['offline']) as r:
+        off = r.read_imu('/limu/imu/corrected')
+        raw = r.read_imu('/limu/imu/raw')
+    with BagReader(run['live']) as r:
+        live = r.read_imu('/limu/imu/corrected')
+    # Nothing lost, nothing extra: every raw sample came out corrected in both, same stamps, order.
+    assert off.t_ns.size == raw.t_ns.size == run['summary']['accepted']
+    assert live.t_ns.size == off.t_ns.size, (live.t_ns.size, off.t_ns.size, _logs(run))
+    np.testing.assert_array_equal(live.t_ns, off.t_ns)
+    np.testing.assert_allclose(live.angular_velocity, off.angular_velocity, rtol=RATE_RTOL,
+                               atol=0.0)
+    # The smoother changed the gyro (not a pass-through), accelerometer passed unchanged.
+    assert np.max(np.abs(live.angular_velocity - raw.angular_velocity)) > 1e-7
+    np.testing.assert_array_equal(live.linear_acceleration, off.linear_acceleration)
+
+
+def test_live_drift_equal_to_offline(equivalence_run):
+    run = equivalence_run
+    with BagReader(run['offline']) as r:
+        off = r.read_vector3('/limu/drift')
+    with BagReader(run['live']) as r:
+        live = r.read_vector3('/limu/drift')
+    assert off['t_ns'].size >= 10                      # one per 2 s epoch over 32 s
+    assert live['t_ns'].size == off['t_ns'].size, _logs(run)
+    np.testing.assert_array_equal(live['t_ns'], off['t_ns'])
+    np.testing.assert_allclose(live['xyz'], off['xyz'], rtol=RATE_RTOL, atol=1e-18)
+
+
+def test_live_navigation_equal_to_offline(equivalence_run):
+    run = equivalence_run
+    with BagReader(run['offline']) as r:
+        off = r.read_odometry('/limu/nav/odometry')
+    with BagReader(run['live']) as r:
+        live = r.read_odometry('/limu/nav/odometry')
+    with BagReader(run['bag']) as r:
+        t_last_imu = int(r.read_imu('/limu/imu/raw').t_ns[-1])
+    # Aligned after 8 s and navigating at 10 Hz to the end (the offline pass flushes the tail).
+    n_expected = int((DURATION_S - ALIGNMENT_S) * 10)
+    assert off['t_ns'].size >= n_expected - 10
+    # Live, the node has processed the IMU up to imu_lag_s behind the last sample when the input
+    # ends (it waits for more data; nothing is dropped): exactly the offline outputs up to there.
+    held = off['t_ns'] > t_last_imu - int(round(IMU_LAG_S * 1e9))
+    assert held.sum() <= IMU_LAG_S * 10 + 1
+    off = {k: v[~held] for k, v in off.items()}
+    assert live['t_ns'].size == off['t_ns'].size, (live['t_ns'].size, off['t_ns'].size,
+                                                  _logs(run))
+    np.testing.assert_array_equal(live['t_ns'], off['t_ns'])
+    # The vehicle drove: the comparison is over a real trajectory, not a point at rest.
+    assert np.ptp(off['pos_n'][:, :2], axis=0).max() > 20.0
+    np.testing.assert_allclose(live['pos_n'], off['pos_n'], rtol=0, atol=POS_ATOL_M)
+    np.testing.assert_allclose(live['vel_b'], off['vel_b'], rtol=0, atol=VEL_ATOL_MPS)
+    q_l, q_o = live['quat_nb'], off['quat_nb']
+    q_l = q_l * np.sign(np.sum(q_l * q_o, axis=1))[:, None]      # q and -q are one attitude
+    np.testing.assert_allclose(q_l, q_o, rtol=0, atol=QUAT_ATOL)
+    np.testing.assert_allclose(live['pose_covariance'], off['pose_covariance'], rtol=COV_RTOL,
+                               atol=1e-15)
