@@ -253,9 +253,10 @@ class PrimaryProcessor:
         dtheta_b, dv_b : (n, 3) float
             Angle (rad) and velocity (m/s) increments over each interval.
         """
-        t_ns = np.atleast_1d(np.asarray(t_ns, dtype=np.int64))
-        dth = np.atleast_2d(np.asarray(dtheta_b, dtype=float)).reshape(-1, 3)
-        dv = np.atleast_2d(np.asarray(dv_b, dtype=float)).reshape(-1, 3)
+        # reshape(-1) / (-1, 3): the same as atleast_1d / atleast_2d for valid input, cheaper per call
+        t_ns = np.asarray(t_ns, dtype=np.int64).reshape(-1)
+        dth = np.asarray(dtheta_b, dtype=float).reshape(-1, 3)
+        dv = np.asarray(dv_b, dtype=float).reshape(-1, 3)
         n = t_ns.size
         if dth.shape[0] != n or dv.shape[0] != n:
             raise ValueError('t_ns, dtheta_b and dv_b must have the same length')
