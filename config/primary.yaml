@@ -92,3 +92,10 @@ primary_processing:
     qos_depth: 10000
     # period of /diagnostics ([0.05, 3600.0])
     diagnostics_period_s: 1.0
+    # apply the secondary level's cumulative drift requests at the sensor level and echo what is
+    # applied (secondary coupling = tight) (any bool)
+    feedback_enabled: false
+    # requests from the secondary (DiagnosticStatus: session, seq, t_apply_ns, totals) (any str)
+    feedback_request_topic: "/limu/feedback/request"
+    # echo of the applied totals (DiagnosticStatus: session, seq, t_from_ns, totals, prev.*) (any str)
+    feedback_echo_topic: "/limu/feedback/applied"

@@ -259,3 +259,161 @@ def test_primary_feedback_rules():
     assert pf.echo().seq == 0 and np.all(pf.echo().gyro_drift_b == 0)
     np.testing.assert_array_equal(pf.before_sample(141), [2.0, 0, 0])
     assert fb.echo_seq_for(pf.echo(), 'B') == 1 and fb.echo_seq_for(pf.echo(), 'A') == 0
+
+
+# ------------------------------------------------------------------ live: both nodes as processes
+
+LIVE_RATE_HZ = 200
+LIVE_DURATION_S = 40.0
+LIVE_PACE = 2.0             # simulated seconds per wall second
+
+
+def _live_stream():
+    return simulate_all(simulator_config({'scenario': 'vehicle', 'duration_s': LIVE_DURATION_S,
+                                          'seed': 3, 'imu_rate_hz': LIVE_RATE_HZ,
+                                          'vehicle_initial_stationary_s': 22.0}))
+
+
+def test_live_nodes_tight_coupling(ros_env):
+    """primary_processing (feedback_enabled) and secondary_processing (coupling tight) as separate OS
+    processes over DDS, fed a 40 s simulated vehicle stream at 200 Hz (2x real time) from this
+    process. The primary's output is the batch core's minus exactly the echoed totals (every sample);
+    each request is applied once with the requested totals; the navigation equals the loose core run
+    over the same data within 0.2 m (measured ~1e-3 m: live GPS/echo timing)."""
+    rclpy = pytest.importorskip('rclpy')
+    import subprocess
+    import sys
+    import time
+
+    from rclpy.experimental import EventsExecutor
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from diagnostic_msgs.msg import DiagnosticStatus
+    from sensor_msgs.msg import Imu, NavSatFix
+
+    from limu_damping.core.error_model import position_error_enu
+    from limu_damping.core.imu_stream import increments_from_rates
+    from limu_damping.nodes import common
+
+    sim = _live_stream()
+    imu, gps = sim.imu, sim.gps
+    dt = 1.0 / LIVE_RATE_HZ
+    w, f = imu.dtheta_b / dt, imu.dv_b / dt
+    prim_cmd = [sys.executable, '-m', 'limu_damping.nodes.primary_processing', '--ros-args',
+                '-p', 'feedback_enabled:=true', '-p', f'imu_rate_hz:={float(LIVE_RATE_HZ)}']
+    sec_over = {'coupling': 'tight', 'alignment_duration_s': 10.0, 'feedback_period_s': 2.0,
+                'nominal_imu_rate_hz': float(LIVE_RATE_HZ), 'imu_lag_s': 0.3}
+    sec_cmd = [sys.executable, '-m', 'limu_damping.nodes.secondary_processing', '--ros-args']
+    for k, v in sec_over.items():
+        sec_cmd += ['-p', f'{k}:={v}']
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('tight_probe', context=ctx)
+    keep = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    got, reqs, echoes, fixes = [], [], [], []
+    node.create_subscription(Imu, '/limu/imu/corrected', got.append, common.lossless_qos(20000))
+    node.create_subscription(DiagnosticStatus, '/limu/feedback/request', reqs.append, keep)
+    node.create_subscription(DiagnosticStatus, '/limu/feedback/applied', echoes.append, keep)
+    node.create_subscription(NavSatFix, '/limu/nav/fix', fixes.append, common.lossless_qos(2000))
+    from geometry_msgs.msg import TwistWithCovarianceStamped
+    pub_imu = node.create_publisher(Imu, '/limu/imu/raw', common.lossless_qos(20000))
+    pub_fix = node.create_publisher(NavSatFix, '/gps/fix', common.low_rate_qos())
+    pub_vel = node.create_publisher(TwistWithCovarianceStamped, '/gps/vel', common.low_rate_qos())
+    ex = EventsExecutor(context=ctx)
+    ex.add_node(node)
+    procs = [subprocess.Popen(cmd, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              text=True) for cmd in (prim_cmd, sec_cmd)]
+    logs = []
+    try:
+        t_end = time.monotonic() + 40
+        while time.monotonic() < t_end and not (
+                pub_imu.get_subscription_count() and pub_fix.get_subscription_count()
+                and pub_vel.get_subscription_count()
+                and node.get_publishers_info_by_topic('/limu/nav/fix')
+                and node.get_publishers_info_by_topic('/limu/feedback/request')):
+            ex.spin_once(timeout_sec=0.05)
+        for p in procs:
+            assert p.poll() is None, p.stdout.read()
+        time.sleep(0.5)
+        t0 = time.monotonic()
+        k_gps = 0
+        for k in range(imu.t_ns.size):
+            t = int(imu.t_ns[k])
+            pub_imu.publish(common.imu_msg(t, w[k], f[k]))
+            # a receiver's fix arrives just after the IMU sample of its stamp
+            while k_gps < gps.t_ns.size and gps.t_ns[k_gps] <= t:
+                pub_fix.publish(common.navsatfix_msg(int(gps.t_ns[k_gps]), gps.lla[k_gps],
+                                                     gps.sigma_pos_enu[k_gps]))
+                pub_vel.publish(common.twist_cov_msg(int(gps.t_ns[k_gps]), gps.vel_n[k_gps],
+                                                     gps.sigma_vel[k_gps]))
+                k_gps += 1
+            while time.monotonic() - t0 < (k + 1) * dt / LIVE_PACE:
+                ex.spin_once(timeout_sec=0.0005)
+        t_end = time.monotonic() + 4.0                 # held samples, periodic echoes
+        while time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.05)
+    finally:
+        for p in procs:
+            p.send_signal(2)
+        for p in procs:
+            try:
+                logs.append(p.communicate(timeout=10)[0])
+            except subprocess.TimeoutExpired:
+                p.kill()
+                logs.append(p.communicate()[0])
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    log = '\n'.join(logs)
+
+    # what the primary applied, from its echoes (exact: repr floats)
+    decoded = [fb.decode_echo(m) for m in echoes]
+    steps = {}
+    for e in decoded:
+        for s in e.steps():
+            steps[s.t_from_ns] = (s.seq, s.gyro_drift_b)
+    history = [(t, g) for t, (_, g) in sorted(steps.items())]
+    requests = [fb.decode_request(m)[1] for m in reqs]
+    assert len(requests) >= 8, log                    # every 2 s from ~10 s on
+    # each request (except possibly the newest) was applied once, with its own totals, at or after
+    # t_apply
+    by_seq = {}
+    for t_from, (seq, g) in steps.items():
+        assert seq not in by_seq or seq == 0, (seq, steps)
+        by_seq[seq] = (t_from, g)
+    for req in requests[:-1]:
+        t_from, g = by_seq[req.seq]
+        assert t_from >= req.t_apply_ns and np.array_equal(g, req.gyro_drift_b)
+
+    # the primary's output: the batch core on the same messages minus exactly the echoed totals
+    from limu_damping.offline import primary_values
+    from limu_damping.params import primary as primary_params
+    vals = primary_values(overrides={'imu_rate_hz': float(LIVE_RATE_HZ)})
+    nominal = int(round(1e9 / LIVE_RATE_HZ))
+    gap = int(vals['gap_factor'] * nominal)
+    th_in = increments_from_rates(imu.t_ns, w, nominal, gap)
+    dv_in = increments_from_rates(imu.t_ns, f, nominal, gap)
+    ref = PrimaryProcessor(primary_params.to_core(vals)).process(imu.t_ns, th_in, dv_in)
+    stamps = np.array([common.ns_from_time(m.header.stamp) for m in got], np.int64)
+    assert np.array_equal(stamps, imu.t_ns), (stamps.size, imu.t_ns.size)
+    rates = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z] for m in got])
+    ext = _applied_by_primary(history, stamps)
+    np.testing.assert_allclose(rates * dt + ext * dt, ref.dtheta_b, rtol=0, atol=1e-15)
+    assert np.abs(ext).max() > 0                      # corrections were really applied
+
+    # navigation: the loose core run over the batch primary output and the same GPS
+    loose_sec = SecondaryProcessor(secondary_config({k: v for k, v in sec_over.items()
+                                                     if k != 'coupling'} | {'imu_lag_s': 0.0}))
+    loose_sec.add_gps_fix(gps.t_ns, gps.lla, gps.sigma_pos_enu, gps.status)
+    loose_sec.add_gps_vel(gps.t_ns, gps.vel_n, gps.sigma_vel)
+    loose_sec.add_imu(ref.t_ns, ref.dtheta_b, ref.dv_b)
+    loose_sec.flush()
+    out = loose_sec.outputs()
+    t_fix = np.array([common.ns_from_time(m.header.stamp) for m in fixes], np.int64)
+    lla_fix = np.array([[np.radians(m.latitude), np.radians(m.longitude), m.altitude] for m in fixes])
+    common_t, i_live, i_ref = np.intersect1d(t_fix, out.t_ns, return_indices=True)
+    assert common_t.size > 0.9 * out.t_ns.size, (t_fix.size, out.t_ns.size)
+    dpos = position_error_enu(lla_fix[i_live], out.lla[i_ref])
+    print(f'live tight vs loose core: max |dpos| = {np.abs(dpos).max():.2e} m over {common_t.size} '
+          f'outputs; {len(requests)} requests, {len(history)} applied steps')
+    assert np.abs(dpos).max() < 0.2

@@ -56,6 +56,9 @@ class PrimaryProcessing(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', common.low_rate_qos())
         self.sub = self.create_subscription(Imu, p['input_topic'], self._on_imu, qos)
         self.diag_timer = self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
+        self.feedback = None
+        if p['feedback_enabled']:
+            self._start_feedback(p)
         self.get_logger().info(
             f"primary processing {p['input_topic']} -> {p['output_topic']}: N={p['window_length']}, "
             f"degree {p['degree_min']}..{p['degree_max']}, epoch {p['epoch_s']} s, "
@@ -66,6 +69,33 @@ class PrimaryProcessing(Node):
         backlog of 1000 messages at 1 kHz."""
         spare = PrimaryProcessor(self.core_cfg)
         spare.process(np.array([1], np.int64), np.zeros((1, 3)), np.zeros((1, 3)))
+
+    # -- tight coupling (limu_damping/nodes/feedback.py) ---------------------------------------------
+    def _start_feedback(self, p) -> None:
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from limu_damping.nodes import feedback
+        self._fb_mod = feedback
+        self.feedback = feedback.PrimaryFeedback()
+        qos = feedback.feedback_qos()
+        self.pub_echo = self.create_publisher(DiagnosticStatus, p['feedback_echo_topic'], qos)
+        self.create_subscription(DiagnosticStatus, p['feedback_request_topic'], self._on_request, qos)
+        self.create_timer(1.0, self._publish_echo)      # periodic re-echo (a restarted secondary)
+        self._publish_echo()                            # start-up echo: nothing applied
+
+    def _on_request(self, msg) -> None:
+        try:
+            self.feedback.on_request(*self._fb_mod.decode_request(msg))
+        except ValueError as exc:
+            self.log.event('feedback_bad_request', f'feedback request ignored: {exc}')
+
+    def _publish_echo(self) -> None:
+        self.pub_echo.publish(self._fb_mod.encode_echo(self.feedback.echo()))
+
+    def _apply_feedback(self, t_ns: int) -> None:
+        delta = self.feedback.before_sample(t_ns)
+        if delta is not None:
+            self.proc.apply_external_drift(delta)
+            self._publish_echo()
 
     # ------------------------------------------------------------------------------------------
     def _on_param_change(self, name, value) -> None:
@@ -92,8 +122,13 @@ class PrimaryProcessing(Node):
         dv = np.array([a.x, a.y, a.z]) * dt
         before = dict(self.proc.counts)
         resets, gaps = self.proc.n_resets, self.proc.n_gaps
+        if self.feedback is not None:
+            self._apply_feedback(t_ns)
         out = self.proc.process(np.array([t_ns], np.int64), dtheta[None, :], dv[None, :])
         self._log_input_events(before, resets, gaps, t_ns)
+        if self.feedback is not None and self.proc.n_resets != resets:
+            self.feedback.on_reset(t_ns)                 # the reset forgot the external compensation
+            self._publish_echo()
         # Intervals come from consecutive message stamps, accepted or not (the offline rule).
         self.prev_t_ns = t_ns
         if out.t_ns.size:
@@ -154,6 +189,11 @@ class PrimaryProcessing(Node):
             'attitude_source': st['attitude_source'], 'smoothing_bypass': st['smoothing_bypass'],
             'resets': st['resets'], 'gaps': st['gaps'],
         }
+        if self.feedback is not None:
+            fbk = self.feedback
+            values.update({'feedback_seq': fbk.seq, 'feedback_t_from_ns': fbk.t_from_ns,
+                           'feedback_applied_rad_s': fbk.applied_g.tolist(),
+                           'feedback_requests': fbk.n_requests, 'feedback_applied': fbk.n_applied})
         values.update({f'rejected_{k}': v for k, v in st['rejected'].items()})
         status = common.diagnostic_status(f'{NODE_NAME}: gyro channels', level, message, values)
         self.pub_diag.publish(common.diagnostics_msg(self.last_t_ns, [status]))

@@ -70,12 +70,49 @@ class SecondaryProcessing(Node):
         self.create_subscription(NavSatFix, p['gps_fix_topic'], self._on_fix, low)
         self.create_subscription(TwistWithCovarianceStamped, p['gps_vel_topic'], self._on_vel, low)
         self.create_timer(1.0, self._publish_diagnostics)
+        self.pub_request = None
+        if p['coupling'] == 'tight':
+            self._start_feedback(p)
         self.tf = None
         if p['publish_tf']:
             self._make_tf_broadcaster()
         self.get_logger().info(f"secondary processing {p['imu_topic']} + {p['gps_fix_topic']}: "
                                f"damping {p['damping_mode']}, robust {p['robust_kind']}, "
                                f"coupling {p['coupling']}, alignment {p['alignment']}")
+
+    # -- tight coupling (limu_damping/nodes/feedback.py) ---------------------------------------------
+    def _start_feedback(self, p) -> None:
+        import os
+        import time
+
+        from diagnostic_msgs.msg import DiagnosticStatus
+        from limu_damping.nodes import feedback
+        self._fb_mod = feedback
+        # one session per node run: a restarted secondary (seq from 1) is obeyed by the primary
+        self.session = f'{os.getpid()}-{time.time_ns()}'
+        self.n_requests = self.n_echoes = 0
+        qos = feedback.feedback_qos()
+        self.pub_request = self.create_publisher(DiagnosticStatus, p['feedback_topic'], qos)
+        self.create_subscription(DiagnosticStatus, p['feedback_echo_topic'], self._on_echo, qos)
+
+    def _on_echo(self, msg) -> None:
+        self._guard(self._handle_echo, msg)
+
+    def _handle_echo(self, msg) -> None:
+        try:
+            echo = self._fb_mod.decode_echo(msg)
+        except ValueError as exc:
+            self.log.event('feedback_bad_echo', f'feedback echo ignored: {exc}')
+            return
+        self.n_echoes += 1
+        self._fb_mod.feed_echo(self.proc, echo, self.session)
+        self._publish_outputs()
+
+    def _maybe_request(self) -> None:
+        req = self.proc.feedback_request()
+        if req is not None:
+            self.pub_request.publish(self._fb_mod.encode_request(req, self.session))
+            self.n_requests += 1
 
     def _make_tf_broadcaster(self) -> None:
         try:
@@ -116,6 +153,8 @@ class SecondaryProcessing(Node):
                 self.log.event(key, f'IMU input event {key} at stamp {t_ns} ns')
         if np.all(np.isfinite(omega)):
             self.last_omega_b = omega
+        if self.pub_request is not None:
+            self._maybe_request()
         self._publish_outputs()
 
     def _handle_fix(self, msg: NavSatFix) -> None:
@@ -199,6 +238,9 @@ class SecondaryProcessing(Node):
                   'outputs': self.n_out, 'gps_invalid_input': self.n_gps_rejected_input,
                   'mode': d['mode'], 'lambda': d['lambda'], 'alignment': state}
         values.update({f'count_{k}': v for k, v in d['counts'].items()})
+        if self.pub_request is not None:
+            values.update({'feedback_requests_sent': self.n_requests,
+                           'feedback_echoes_received': self.n_echoes})
         values.update({f'filter_{k}': v for k, v in d.get('filter_counts', {}).items()})
         for key in ('mean_nis_pos', 'mean_nis_vel', 'nis_per_dof', 'sigma_pos_m', 'gyro_bias_b',
                     'accel_bias_b'):

@@ -84,6 +84,13 @@ PRIMARY_SPECS = [
     ParamSpec('qos_depth', 10000, 'queue depth of the IMU subscription and publication (10 s at 1 kHz: '
               'an overrun KEEP_LAST history loses and reorders samples)', 1, 1000000),
     ParamSpec('diagnostics_period_s', 1.0, 'period of /diagnostics', 0.05, 3600.0),
+    # --- tight coupling with the secondary level (issue 4; limu_damping/nodes/feedback.py) ----------
+    ParamSpec('feedback_enabled', False, 'apply the secondary level\'s cumulative drift requests at the '
+              'sensor level and echo what is applied (secondary coupling = tight)'),
+    ParamSpec('feedback_request_topic', '/limu/feedback/request',
+              'requests from the secondary (DiagnosticStatus: session, seq, t_apply_ns, totals)'),
+    ParamSpec('feedback_echo_topic', '/limu/feedback/applied',
+              'echo of the applied totals (DiagnosticStatus: session, seq, t_from_ns, totals, prev.*)'),
 ]
 
 
