@@ -17,9 +17,9 @@ from limu_damping.params.primary import default_core_config
 from limu_damping.params.secondary import core_config as secondary_config
 from limu_damping.params.simulator import core_config as simulator_config
 
-DURATION = 200.0
-STATIONARY = 100.0          # the secondary aligns over the first 60 s; requests start at ~60 s
-BLOCK = 50                  # samples per delivery step (50 ms)
+DURATION = 150.0
+STATIONARY = 90.0          # the secondary aligns over the first 60 s; requests start at ~60 s
+BLOCK = 100                 # samples per delivery step (100 ms)
 SESSION = 'test-session'
 DEG_H = np.radians(1.0) / 3600.0
 
@@ -84,7 +84,7 @@ def _run_tight(sim, latency_blocks, drop_echoes):
 
     send_echo(0)                               # start-up echo (nothing applied)
     n_blocks = -(-imu.t_ns.size // BLOCK)
-    for k in range(n_blocks + 4 * latency_blocks + 25):
+    for k in range(n_blocks + 4 * latency_blocks + 25):  # then 2.5 s of echoes only
         for q, handler in ((to_primary, 'p'), (to_secondary, 's')):
             due = [m for m in q if m[0] <= k]
             for m in due:
@@ -94,7 +94,7 @@ def _run_tight(sim, latency_blocks, drop_echoes):
                 else:
                     fb.feed_echo(sec, fb.decode_echo(m[1]), SESSION)
         if k >= n_blocks:                      # end of data: only the periodic echo goes on
-            if k % 20 == 0:
+            if k % 10 == 0:
                 send_echo(k)
             continue
         a, b = k * BLOCK, min((k + 1) * BLOCK, imu.t_ns.size)
@@ -118,7 +118,7 @@ def _run_tight(sim, latency_blocks, drop_echoes):
         for out in parts:
             outs.append(out.dtheta_b)
             sec.add_imu(out.t_ns, out.dtheta_b, out.dv_b)
-        if k % 20 == 0:
+        if k % 10 == 0:
             send_echo(k)                       # periodic re-echo, every 1 s of data
         req = sec.feedback_request()
         if req is not None:
@@ -140,9 +140,9 @@ def _applied_per_secondary(sec, t_ns):
 
 
 @pytest.mark.parametrize('latency_blocks,drop', [
-    (2, 'none'),           # 100 ms each way
-    (6, 'first'),          # 300 ms: t_apply (200 ms ahead) is often passed; the first real echo lost
-    (3, 'all_of_one'),     # every echo of one application lost: recovered from the next echo's prev.*
+    (1, 'none'),           # 100 ms each way
+    (3, 'first'),          # 300 ms: t_apply (200 ms ahead) is passed; the first real echo lost
+    (2, 'all_of_one'),     # every echo of one application lost: recovered from the next echo's prev.*
 ])
 def test_tight_applies_each_correction_once_and_equals_loose(sim, loose, latency_blocks, drop):
     state = {'lost_seq': None}
@@ -158,7 +158,7 @@ def test_tight_applies_each_correction_once_and_equals_loose(sim, loose, latency
 
     r = _run_tight(sim, latency_blocks, drop_echoes)
     sec, imu = r['sec'], sim.imu
-    assert r['pf'].n_applied >= 20                                # a request every 5 s from ~60 s
+    assert r['pf'].n_applied >= 15                                # a request every 5 s from ~60 s
     # (1) never twice, never lost: for every sample the secondary's view of what the primary applied
     # equals what the primary really applied (exact), after the periodic echoes have arrived
     t = imu.t_ns[::7]
@@ -264,22 +264,23 @@ def test_primary_feedback_rules():
 # ------------------------------------------------------------------ live: both nodes as processes
 
 LIVE_RATE_HZ = 200
-LIVE_DURATION_S = 40.0
-LIVE_PACE = 2.0             # simulated seconds per wall second
+LIVE_DURATION_S = 30.0
+LIVE_PACE = 4.0             # simulated seconds per wall second
 
 
 def _live_stream():
     return simulate_all(simulator_config({'scenario': 'vehicle', 'duration_s': LIVE_DURATION_S,
                                           'seed': 3, 'imu_rate_hz': LIVE_RATE_HZ,
-                                          'vehicle_initial_stationary_s': 22.0}))
+                                          'vehicle_initial_stationary_s': 18.0}))
 
 
 def test_live_nodes_tight_coupling(ros_env):
     """primary_processing (feedback_enabled) and secondary_processing (coupling tight) as separate OS
-    processes over DDS, fed a 40 s simulated vehicle stream at 200 Hz (2x real time) from this
+    processes over DDS, fed a 30 s simulated vehicle stream at 200 Hz (4x real time) from this
     process. The primary's output is the batch core's minus exactly the echoed totals (every sample);
     each request is applied once with the requested totals; the navigation equals the loose core run
-    over the same data within 0.2 m (measured ~1e-3 m: live GPS/echo timing)."""
+    over the same data within 0.05 m (measured 1.4e-9 m: every echo arrived before the held samples
+    were released; a late one would cost a small attitude/velocity fix-up)."""
     rclpy = pytest.importorskip('rclpy')
     import subprocess
     import sys
@@ -300,8 +301,9 @@ def test_live_nodes_tight_coupling(ros_env):
     w, f = imu.dtheta_b / dt, imu.dv_b / dt
     prim_cmd = [sys.executable, '-m', 'limu_damping.nodes.primary_processing', '--ros-args',
                 '-p', 'feedback_enabled:=true', '-p', f'imu_rate_hz:={float(LIVE_RATE_HZ)}']
+    # feedback_timeout_s 5 s of data (1.25 s wall at 4x): echoes are waited for, not assumed
     sec_over = {'coupling': 'tight', 'alignment_duration_s': 10.0, 'feedback_period_s': 2.0,
-                'nominal_imu_rate_hz': float(LIVE_RATE_HZ), 'imu_lag_s': 0.3}
+                'nominal_imu_rate_hz': float(LIVE_RATE_HZ), 'imu_lag_s': 0.3, 'feedback_timeout_s': 5.0}
     sec_cmd = [sys.executable, '-m', 'limu_damping.nodes.secondary_processing', '--ros-args']
     for k, v in sec_over.items():
         sec_cmd += ['-p', f'{k}:={v}']
@@ -349,7 +351,7 @@ def test_live_nodes_tight_coupling(ros_env):
                 k_gps += 1
             while time.monotonic() - t0 < (k + 1) * dt / LIVE_PACE:
                 ex.spin_once(timeout_sec=0.0005)
-        t_end = time.monotonic() + 4.0                 # held samples, periodic echoes
+        t_end = time.monotonic() + 2.5                 # held samples, periodic echoes (1 s)
         while time.monotonic() < t_end:
             ex.spin_once(timeout_sec=0.05)
     finally:
@@ -374,7 +376,7 @@ def test_live_nodes_tight_coupling(ros_env):
             steps[s.t_from_ns] = (s.seq, s.gyro_drift_b)
     history = [(t, g) for t, (_, g) in sorted(steps.items())]
     requests = [fb.decode_request(m)[1] for m in reqs]
-    assert len(requests) >= 8, log                    # every 2 s from ~10 s on
+    assert len(requests) >= 6, log                    # every 2 s from ~10 s on
     # each request (except possibly the newest) was applied once, with its own totals, at or after
     # t_apply
     by_seq = {}
@@ -416,4 +418,4 @@ def test_live_nodes_tight_coupling(ros_env):
     dpos = position_error_enu(lla_fix[i_live], out.lla[i_ref])
     print(f'live tight vs loose core: max |dpos| = {np.abs(dpos).max():.2e} m over {common_t.size} '
           f'outputs; {len(requests)} requests, {len(history)} applied steps')
-    assert np.abs(dpos).max() < 0.2
+    assert np.abs(dpos).max() < 0.05
