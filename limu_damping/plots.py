@@ -95,10 +95,22 @@ def drift_error(t_s, err_damped_b, err_open_b, sigma_opt_t_s, sigma_opt, path):
 
 
 def allan(curves, path, title='Allan deviation of the gyro output'):
-    """Allan deviation curves: ``curves`` = list of (label, tau_s, adev_rad_per_s)."""
+    """Allan deviation curves: ``curves`` = list of (label, tau_s, adev_rad_per_s).
+
+    Dotted guides through the first curve show the slopes a reader looks for: -1 (quantization,
+    anchored at its shortest tau) and -1/2 (angle random walk, anchored at its longest tau).
+    """
     fig, ax = plt.subplots(figsize=(7, 5))
     for label, tau, adev in curves:
         ax.loglog(tau, adev / DEG_PER_H, label=label)
+    if curves and len(curves[0][1]) >= 2:
+        tau, adev = np.asarray(curves[0][1], float), np.asarray(curves[0][2], float) / DEG_PER_H
+        ax.loglog(tau, adev[0] * tau[0] / tau, ':', color='0.4', lw=1,
+                  label='slope −1 (quantization)')
+        ax.loglog(tau, adev[-1] * np.sqrt(tau[-1] / tau), '-.', color='0.4', lw=1,
+                  label='slope −1/2 (angle random walk)')
+        ax.set_ylim(np.nanmin([np.nanmin(np.asarray(c[2]) / DEG_PER_H) for c in curves]) / 2,
+                    np.nanmax(adev) * 2)
     ax.set_xlabel('averaging time τ, s')
     ax.set_ylabel('Allan deviation, deg/h')
     ax.set_title(title)
@@ -144,13 +156,30 @@ def error_with_bounds(t_s, err, sigma, labels, unit, title, path, markers_t_s=No
 
 
 def traces(t_s, values, labels, ylabel, title, path):
-    """Generic traces (e.g. the adaptive damping coefficients Lambda)."""
-    fig, ax = plt.subplots(figsize=(9, 4))
+    """Generic traces (e.g. the adaptive damping coefficients Lambda).
+
+    Columns equal to an earlier one are drawn once with the labels joined (15 coinciding Lambda lines
+    would otherwise hide each other behind a 15-entry legend); line styles cycle with the colours so
+    that more than ten traces stay distinguishable.
+    """
+    values = np.asarray(values, float)
+    groups: list[list[int]] = []
     for j in range(values.shape[1]):
-        ax.plot(t_s / 60.0, values[:, j], lw=1, label=labels[j])
+        for g in groups:
+            if np.array_equal(values[:, g[0]], values[:, j], equal_nan=True):
+                g.append(j)
+                break
+        else:
+            groups.append([j])
+    fig, ax = plt.subplots(figsize=(9, 4))
+    styles = ('-', '--', ':')
+    for i, g in enumerate(groups):
+        name = (f'all {len(g)}: {labels[g[0]]} … {labels[g[-1]]}' if len(g) == values.shape[1] > 3
+                else ' = '.join(labels[j] for j in g))
+        ax.plot(t_s / 60.0, values[:, g[0]], lw=1.2, ls=styles[(i // 10) % 3], label=name)
     ax.set_xlabel('time, min')
     ax.set_ylabel(ylabel)
     ax.set_title(title)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, ncol=3)
+    ax.legend(fontsize=7, ncol=3 if len(groups) > 4 else 1)
     return _finish(fig, path)

@@ -1,0 +1,164 @@
+"""``limu-damping report``: the page of a processed run (simulate -> process -> report).
+
+A short static bag (60 s) and a short vehicle bag (120 s: 40 s at rest, a 12 s GPS outage, the
+default 3 % GPS outliers) are simulated and processed once per module; each is reported once. The
+checks: the page exists in both forms, names every metric ``evaluate`` produced, references only PNGs
+that exist (and the ones the run must have), describes the run, refuses to overwrite, and reusing an
+earlier evaluation gives the same page. The ANEES band is checked against a Monte Carlo.
+"""
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from limu_damping.report import anees_band, metric_rows, targets, write_report
+
+SIMS = {
+    'static': ({'scenario': 'static', 'duration_s': 60.0, 'seed': 3}, {'calibration_s': 20.0}),
+    'vehicle': ({'scenario': 'vehicle', 'duration_s': 120.0, 'seed': 4,
+                 'vehicle_initial_stationary_s': 40.0, 'gps_outage_windows_s': [80.0, 12.0]},
+                {'variants': False}),
+}
+IMG_MD = re.compile(r'!\[[^\]]*\]\(([^)]+)\)')
+IMG_HTML = re.compile(r'<img src="([^"]+)"')
+
+
+@pytest.fixture(scope='module')
+def runs(tmp_path_factory):
+    """name -> (processed bag, report folder) for both scenarios."""
+    from limu_damping.commands.simulate import write_bag
+    from limu_damping.offline import process_bag
+    from limu_damping.params.simulator import SIMULATOR_SPECS
+    from limu_damping.params.spec import resolve
+    root = tmp_path_factory.mktemp('report')
+    out = {}
+    for name, (sim, kw) in SIMS.items():
+        write_bag(resolve(SIMULATOR_SPECS, sim), root / f'{name}_sim', progress=False)
+        process_bag(root / f'{name}_sim', root / f'{name}_proc', progress=False, **kw)
+        write_report(root / f'{name}_proc', root / f'{name}_report')
+        out[name] = (root / f'{name}_proc', root / f'{name}_report')
+    return out
+
+
+@pytest.mark.parametrize('name', sorted(SIMS))
+def test_page_names_every_metric_and_only_existing_pngs(runs, name):
+    bag, rep = runs[name]
+    md = (rep / 'report.md').read_text(encoding='utf-8')
+    page_html = (rep / 'report.html').read_text(encoding='utf-8')
+    metrics = json.loads((rep / 'metrics.json').read_text())
+    for key in metrics:
+        if key != 'bag':
+            assert key in md, key
+            assert key in page_html, key
+    refs_md, refs_html = IMG_MD.findall(md), IMG_HTML.findall(page_html)
+    assert refs_md and sorted(refs_md) == sorted(refs_html)
+    assert len(set(refs_md)) == len(refs_md)                 # each figure once
+    for ref in refs_md:
+        assert (rep / ref).is_file(), ref
+    # every PNG the evaluation wrote is on the page
+    assert sorted(p.name for p in rep.glob('*.png')) == sorted(refs_md)
+    must = {'fig4_raw_vs_smoothed.png', 'fig5_true_drift.png', 'fig6_7_drift_error.png', 'allan.png',
+            'angular_error.png'}
+    if name == 'vehicle':
+        must |= {'secondary_position_error.png', 'secondary_velocity_error.png',
+                 'secondary_attitude_error.png', 'secondary_lambda.png', 'secondary_nees.png'}
+    assert must <= set(refs_md)
+    assert md.count('How to read this:') == len(refs_md)
+    # the run's description
+    sim = SIMS[name][0]
+    assert f'Scenario {name}, {sim["duration_s"]:.4g} s simulated, seed {sim["seed"]}' in md
+    assert '| primary | K_omega |' in md
+
+
+def test_targets_on_the_page(runs):
+    _, rep = runs['vehicle']
+    md = (rep / 'report.md').read_text(encoding='utf-8')
+    metrics = json.loads((rep / 'metrics.json').read_text())
+    assert metrics['secondary.epochs'] > 50
+    lo, hi = anees_band(metrics['secondary.epochs'])
+    row = next(line for line in md.splitlines() if line.startswith('| secondary.anees |'))
+    assert f'{lo:.2f} … {hi:.2f}' in row
+    verdict = 'PASS' if lo <= metrics['secondary.anees'] <= hi else 'FAIL'
+    assert f'| {verdict} |' in row
+    # primary targets are the static bench test's: not judged on a vehicle drive
+    row = next(line for line in md.splitlines()
+               if line.startswith('| primary.angular_error_reduction |'))
+    assert '| not judged |' in row
+    # flagged GPS outliers are counted on the page (3 % of ~80 fixes: some are flagged)
+    assert metrics['secondary.gps_flagged'] >= 1
+    assert f'{metrics["secondary.gps_flagged"]} GPS updates flagged as outliers' in md
+
+
+def test_refuses_to_overwrite(runs, capsys):
+    from limu_damping.cli import main
+    bag, rep = runs['static']
+    before = (rep / 'report.md').read_bytes()
+    with pytest.raises(FileExistsError, match='--overwrite'):
+        write_report(bag, rep)
+    assert main(['report', str(bag), '--out', str(rep)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and 'exists' in err and 'not overwriting' in err
+    assert (rep / 'report.md').read_bytes() == before
+    # --overwrite never removes a bag
+    with pytest.raises(ValueError, match='holds a bag'):
+        write_report(bag, bag, overwrite=True)
+    assert (bag / 'metadata.yaml').is_file()
+
+
+def test_reusing_an_evaluation_gives_the_same_page(runs, tmp_path):
+    """--metrics/--plots (an earlier `evaluate`) and evaluating here give the same page."""
+    from limu_damping.cli import main
+    bag, rep = runs['vehicle']
+    out = tmp_path / 'again'
+    assert main(['report', str(bag), '--out', str(out), '--metrics', str(rep / 'metrics.json'),
+                 '--plots', str(rep)]) == 0
+    assert (out / 'report.md').read_text() == (rep / 'report.md').read_text()
+    assert sorted(p.name for p in out.glob('*.png')) == sorted(p.name for p in rep.glob('*.png'))
+    # and it may replace its own output with --overwrite, with a new title
+    assert main(['report', str(bag), '--out', str(out), '--metrics', str(rep / 'metrics.json'),
+                 '--plots', str(rep), '--overwrite', '--title', 'Second look']) == 0
+    assert (out / 'report.md').read_text().startswith('# Second look\n')
+
+
+def test_bad_input_is_one_clear_error(tmp_path, runs):
+    with pytest.raises(FileNotFoundError, match='not a bag folder'):
+        write_report(tmp_path, tmp_path / 'r')
+    with pytest.raises(ValueError, match='--plots needs --metrics'):
+        write_report(runs['static'][0], tmp_path / 'r', plots_dir=tmp_path)
+    assert not (tmp_path / 'r').exists()
+
+
+def test_anees_band_covers_95_percent_of_chi2_means():
+    """Monte Carlo: the mean of K independent chi2(15) falls inside the band 95 % of the time."""
+    rng = np.random.default_rng(7)
+    for k in (1, 40, 500):
+        lo, hi = anees_band(k)
+        assert lo < 15.0 < hi
+        means = rng.chisquare(15, size=(20000, k)).mean(axis=1)
+        inside = np.mean((means >= lo) & (means <= hi))
+        assert abs(inside - 0.95) < 0.006, (k, inside)       # binomial sd 0.0015
+    assert anees_band(4000)[1] - anees_band(4000)[0] < anees_band(40)[1] - anees_band(40)[0]
+
+
+def test_targets_and_rows_on_synthetic_metrics():
+    m = {'primary.angular_error_reduction': 10.0, 'primary.drift_error_over_bound': 1.6,
+         'primary.allan_quantization_ratio': float('nan'), 'primary.allan_arw_ratio': 1.09,
+         'secondary.anees': 15.0, 'secondary.epochs': 100,
+         'primary.drift_error_deg_per_h': {'60s': [0.1, -0.2, 0.3]},
+         'secondary.attitude_rms_deg': [0.01, 0.02, 0.3], 'bag': '/x'}
+    verdicts = {t.metric: t.verdict for t in targets(m, 'static')}
+    assert verdicts == {'primary.angular_error_reduction': 'PASS',
+                        'primary.drift_error_over_bound': 'FAIL',
+                        'primary.allan_quantization_ratio': 'not measured',
+                        'primary.allan_arw_ratio': 'PASS', 'secondary.anees': 'PASS'}
+    assert {t.metric: t.verdict for t in targets(m, 'turntable')}[
+        'primary.angular_error_reduction'] == 'not judged'
+    m['secondary.anees'] = 17.0                              # far outside the 100-epoch band
+    assert {t.metric: t.verdict for t in targets(m)}['secondary.anees'] == 'FAIL'
+    rows = {r[0]: r for r in metric_rows(m)}
+    assert 'bag' not in rows
+    assert rows['primary.drift_error_deg_per_h[60s]'][1:3] == ('x 0.1, y -0.2, z 0.3', 'deg/h')
+    assert rows['secondary.attitude_rms_deg'][1] == 'roll 0.01, pitch 0.02, heading 0.3'
+    assert rows['primary.allan_quantization_ratio'][1] == 'n/a'
