@@ -219,11 +219,15 @@ def secondary_values(params_file=None, overrides=None, gps_lla0=None) -> dict[st
     initial position defaults to the first valid GPS fix ``gps_lla0`` (rad, rad, m) when it is not set
     explicitly (the aligner's gyrocompassing needs the latitude)."""
     from limu_damping.params.secondary import SECONDARY_SPECS
+    from limu_damping.params.spec import load_yaml_params
     over = dict(overrides or {})
     if gps_lla0 is not None:
+        user = set(over) | (set(load_yaml_params(params_file, 'secondary_processing'))
+                            if params_file else set())
         for name, v in zip(('initial_lat_deg', 'initial_lon_deg', 'initial_alt_m'),
                            (np.degrees(gps_lla0[0]), np.degrees(gps_lla0[1]), gps_lla0[2])):
-            over.setdefault(name, float(v))
+            if name not in user:
+                over[name] = float(v)
     return load_params(SECONDARY_SPECS, 'secondary_processing', 'secondary.yaml', params_file, over)
 
 

@@ -119,3 +119,21 @@ def test_nees_of_consistent_samples_averages_the_dimension():
     # mean of chi2(15) over 4000 samples: sigma of the mean sqrt(30/4000) = 0.087
     assert abs(val.mean() - 15.0) < 0.4
     assert nees(2 * e[:10], np.broadcast_to(P, (10, 15, 15))) == pytest.approx(4 * val[:10])
+
+
+def test_params_file_secondary_section(tmp_path):
+    """A --params file's secondary_processing section reaches the secondary level; the initial
+    position defaults to the first GPS fix unless set."""
+    from limu_damping.offline import secondary_values
+    from limu_damping.params.spec import ParameterError
+    f = tmp_path / 'p.yaml'
+    f.write_text('primary_processing:\n  ros__parameters:\n    K_omega: 0.5\n'
+                 'secondary_processing:\n  ros__parameters:\n    damping_mode: adaptive\n'
+                 '    initial_lat_deg: 10.0\n')
+    lla0 = np.array([np.radians(40.0), np.radians(20.0), 300.0])
+    v = secondary_values(f, {'robust_kind': 'hampel'}, lla0)
+    assert v['damping_mode'] == 'adaptive' and v['robust_kind'] == 'hampel'
+    assert v['initial_lat_deg'] == 10.0                      # the file wins over the GPS default
+    assert v['initial_lon_deg'] == pytest.approx(20.0) and v['initial_alt_m'] == pytest.approx(300.0)
+    with pytest.raises(ParameterError):
+        secondary_values(None, {'damping_mode': 'sideways'})
