@@ -27,7 +27,7 @@ from scipy.spatial.transform import Rotation
 
 from . import earth
 from .drift_filter import DriftFilter, DriftModel
-from . import _primary_kernels as _pk
+from . import _gram_kernels as _pk
 from .gram import AdaptiveSmoother, AdaptiveSmootherKernel, fir_weights
 from .robust_update import RobustScheme
 
@@ -38,10 +38,10 @@ _MAX_DV = 1000.0
 
 # fixed-point units of the exact epoch sums (int64): sub-quantum remainder (rad), velocity increment
 # (m/s), its square, squared one-step residual (counts^2)
-_FRAC_Q = 1e-15
-_DV_Q = 1e-9
-_DV2_Q = 1e-15
-_RES2_SCALE = 2.0 ** 16
+_FRAC_Q = _pk.FRAC_Q            # defined with the compiled loops that use them too
+_DV_Q = _pk.DV_Q
+_DV2_Q = _pk.DV2_Q
+_RES2_SCALE = _pk.RES2_SCALE
 _NC = 15
 _CHUNK = 1 << 16           # samples per internal batch (bounded memory; larger is not faster)
 _SCALAR_MAX = 8            # calls with at most this many samples take the per-sample path
