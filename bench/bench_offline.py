@@ -1,0 +1,343 @@
+"""Offline and replay throughput: ``limu-damping process`` on a 1 h, 1 kHz bag, and the highest
+replay rate the live primary + secondary (separate processes) take without losing a message.
+
+Part 1 (offline, issue 5 target >= 20x real time):
+
+* a vehicle bag of ``--duration`` s (default 3600) at 1 kHz is simulated (``limu-damping simulate``'s
+  writer; the time is printed but not counted), or ``--bag`` is used;
+* **end to end**: ``limu-damping process BAG --out DIR --quiet`` as its own process (read, primary
+  main + free-run + open-loop variants, secondary, write), wall time and x real time; the same with
+  ``--no-variants`` (main pass + secondary only);
+* **breakdown**: the steps of :func:`limu_damping.offline.process_bag` timed one by one in this
+  process with the same functions (read Imu + GPS / primary main / primary variants / secondary /
+  write);
+* **decode**: the first ``--decode-n`` Imu records decoded by the bulk numpy path
+  (:func:`limu_damping.io.imu_cdr.decode_imu`) and by rosbags' per-message ``deserialize_cdr``, in
+  the same run on the same bytes; messages/s and the ratio, and the two results compared.
+
+Part 2 (replay, target >= 3x real time for the full pipeline): a ``--replay-duration`` s vehicle bag
+(secondary alignment shortened to 8 s, as in test/test_equivalence.py) is replayed by ``bag_replay``
+at each ``--rates`` factor into ``primary_processing`` and ``secondary_processing`` (each its own
+process). A probe in this process counts the corrected Imu stamps and the odometry stamps; zero drops
+means every raw sample came out corrected and the secondary published exactly the odometry stamps
+``process_bag`` computes on the same bag (minus the ``imu_lag_s`` tail the node holds at the end).
+The achieved rate (bag span / wall span of the raw arrivals) is printed with the requested one.
+
+The machine has 2 cores shared with other jobs: figures are noisy, compare runs made back to back.
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+IMU_LAG_S = 0.3
+ALIGNMENT_S = 8.0
+
+
+def simulate(out: Path, duration_s: float, stationary_s: float, seed: int = 1) -> float:
+    """Write a vehicle bag; returns the wall time, s."""
+    from limu_damping.commands.simulate import write_bag
+    from limu_damping.params.simulator import SIMULATOR_SPECS
+    from limu_damping.params.spec import config_dir, load_yaml_params, resolve
+
+    values = load_yaml_params(config_dir() / 'simulator.yaml', 'rlg_simulator')
+    values.update({'scenario': 'vehicle', 'duration_s': duration_s, 'seed': seed,
+                   'vehicle_initial_stationary_s': stationary_s})
+    t0 = time.perf_counter()
+    write_bag(resolve(SIMULATOR_SPECS, values), out, progress=False)
+    return time.perf_counter() - t0
+
+
+def bag_span_s(bag: Path) -> tuple[float, int]:
+    from limu_damping.io.bag import BagReader
+    with BagReader(bag) as r:
+        info = r.topics['/limu/imu/raw']
+        return (r.end_ns - r.start_ns) * 1e-9, info.count
+
+
+def end_to_end(bag: Path, work: Path, span_s: float, extra=()) -> float:
+    out = work / 'processed'
+    t0 = time.perf_counter()
+    res = subprocess.run([sys.executable, '-m', 'limu_damping.cli', 'process', str(bag), '--out',
+                          str(out), '--quiet', '--overwrite', *extra],
+                         capture_output=True, text=True)
+    wall = time.perf_counter() - t0
+    if res.returncode:
+        print(res.stdout, res.stderr)
+        raise SystemExit('process failed')
+    summary = json.loads(res.stdout.strip().splitlines()[-1])
+    size = sum(f.stat().st_size for f in out.iterdir()) / 1e9
+    print(f"  limu-damping process {' '.join(extra) or '(default: with variants)'}: {wall:.1f} s "
+          f"wall = {span_s / wall:.1f}x real time; {summary['samples']} samples, "
+          f"{summary.get('secondary', {}).get('outputs', 0)} nav outputs, output bag {size:.2f} GB")
+    shutil.rmtree(out)
+    return wall
+
+
+def breakdown(bag: Path, work: Path, span_s: float) -> None:
+    """The steps of process_bag, timed one by one (same functions, same order)."""
+    from limu_damping import offline
+    from limu_damping.core.imu_stream import increments_from_rates
+    from limu_damping.io.bag import BagReader, BagWriter
+
+    values = offline.primary_values()
+    times = {}
+    t = time.perf_counter()
+    with BagReader(bag) as reader:
+        imu = reader.read_imu(values['input_topic'])
+        fix = reader.read_navsatfix('/gps/fix')
+        vel = reader.read_twist_cov('/gps/vel')
+        times['read Imu + GPS'] = time.perf_counter() - t
+        n = imu.t_ns.size
+        t = time.perf_counter()
+        nominal_dt_ns, gap_ns = offline.stream_intervals(values)
+        dtheta = increments_from_rates(imu.t_ns, imu.angular_velocity, nominal_dt_ns, gap_ns)
+        dv = increments_from_rates(imu.t_ns, imu.linear_acceleration, nominal_dt_ns, gap_ns)
+        main = offline.run_primary(values, imu.t_ns, dtheta, dv)
+        times['primary (main pass)'] = time.perf_counter() - t
+        t = time.perf_counter()
+        variants = {'free_run': offline.run_primary(dict(values, invariant_until_s=600.0),
+                                                    imu.t_ns, dtheta, dv),
+                    'open_loop': offline.run_primary(dict(values, K_omega=0.0), imu.t_ns,
+                                                     dtheta, dv)}
+        times['primary variants (x2)'] = time.perf_counter() - t
+        t = time.perf_counter()
+        ok = np.flatnonzero(np.all(np.isfinite(fix['lla']), axis=1) & (fix['status'] >= 0))
+        sec_values = offline.secondary_values(None, None, fix['lla'][ok[0]])
+        result = offline.run_secondary(sec_values, main.t_ns, main.dtheta_b, main.dv_b, fix, vel)
+        times['secondary'] = time.perf_counter() - t
+        t = time.perf_counter()
+        out = work / 'breakdown'
+        with BagWriter(out, overwrite=True) as writer:
+            offline.copy_topics(reader, writer)
+            t_copy = time.perf_counter() - t
+            kw = dict(frame_id=imu.frame_id, nominal_dt_ns=nominal_dt_ns, gap_ns=gap_ns)
+            offline.write_primary(writer, main, imu_topic=values['output_topic'],
+                                  drift_topic=values['drift_topic'], **kw)
+            for name, prefix in (('free_run', offline.FREE_RUN_PREFIX),
+                                 ('open_loop', offline.OPEN_LOOP_PREFIX)):
+                offline.write_primary(writer, variants[name], imu_topic=prefix + '/imu/corrected',
+                                      drift_topic=prefix + '/drift', **kw)
+            offline.write_secondary(writer, sec_values, result, main.t_ns, main.dtheta_b,
+                                    nominal_dt_ns)
+        times['write (copy inputs + outputs)'] = time.perf_counter() - t
+    shutil.rmtree(out)
+    total = sum(times.values())
+    print(f'  breakdown in process ({n} Imu samples, {span_s:.0f} s of data):')
+    for k, v in times.items():
+        print(f'    {k:32s} {v:7.1f} s  {100 * v / total:5.1f} %  ({n / v / 1e3:8.0f} k samples/s)')
+    print(f"    {'total':32s} {total:7.1f} s  = {span_s / total:.1f}x real time "
+          f'(of which copying the input topics {t_copy:.1f} s); without the variants '
+          f"{span_s / (total - times['primary variants (x2)']):.1f}x (variant writes included)")
+
+
+def decode(bag: Path, n: int) -> None:
+    """Bulk numpy decode vs rosbags per-message deserialization on the same records."""
+    from limu_damping.io import imu_cdr
+    from limu_damping.io.bag import TYPESTORE, BagReader
+
+    with BagReader(bag) as r:
+        raws = [raw for _, _, _, raw in itertools.islice(r.raw_messages(['/limu/imu/raw']), n)]
+        t = time.perf_counter()
+        full = r.read_imu('/limu/imu/raw')
+        t_full = time.perf_counter() - t
+    best_bulk = best_ros = np.inf
+    for _ in range(3):                          # best of 3: the machine is shared
+        t = time.perf_counter()
+        bulk = imu_cdr.decode_imu(raws)
+        best_bulk = min(best_bulk, time.perf_counter() - t)
+    m = min(n, 50_000)                          # rosbags is slow: a subset, same records
+    for _ in range(2):
+        t = time.perf_counter()
+        msgs = [TYPESTORE.deserialize_cdr(raw, 'sensor_msgs/msg/Imu') for raw in raws[:m]]
+        best_ros = min(best_ros, time.perf_counter() - t)
+    w = np.array([[x.angular_velocity.x, x.angular_velocity.y, x.angular_velocity.z] for x in msgs])
+    f = np.array([[x.linear_acceleration.x, x.linear_acceleration.y, x.linear_acceleration.z]
+                  for x in msgs])
+    ts = np.array([x.header.stamp.sec * 10**9 + x.header.stamp.nanosec for x in msgs])
+    same = (np.array_equal(bulk.angular_velocity[:m], w)
+            and np.array_equal(bulk.linear_acceleration[:m], f) and np.array_equal(bulk.t_ns[:m], ts)
+            and bulk.frame_id == msgs[0].header.frame_id)
+    print(f'  Imu decode of the same records: bulk numpy {len(raws) / best_bulk / 1e3:.0f} k msg/s '
+          f'({len(raws)} records), rosbags deserialize_cdr {m / best_ros / 1e3:.1f} k msg/s '
+          f'({m} records) -> {best_ros / m / (best_bulk / len(raws)):.0f}x; '
+          f"results {'identical' if same else 'DIFFERENT'}")
+    print(f'  BagReader.read_imu of the whole bag (MCAP read + bulk decode): '
+          f'{full.t_ns.size / t_full / 1e3:.0f} k msg/s ({t_full:.1f} s)')
+
+
+def offline_part(args, work: Path) -> None:
+    print(f'== offline: limu-damping process on a {args.duration:g} s, 1 kHz vehicle bag')
+    if args.bag:
+        bag = Path(args.bag)
+    else:
+        bag = work / 'sim_1h'
+        wall = simulate(bag, args.duration, 120.0)
+        print(f'  simulated in {wall:.1f} s (not counted)')
+    span_s, n = bag_span_s(bag)
+    size = sum(f.stat().st_size for f in bag.iterdir()) / 1e9
+    print(f'  bag: {n} Imu messages over {span_s:.0f} s, {size:.2f} GB')
+    decode(bag, args.decode_n)
+    end_to_end(bag, work, span_s)
+    end_to_end(bag, work, span_s, ('--no-variants',))
+    if not args.skip_breakdown:
+        breakdown(bag, work, span_s)
+    if not args.bag:
+        shutil.rmtree(bag)
+
+
+# ---------------------------------------------------------------------------------------- replay
+
+def replay_part(args, work: Path) -> None:
+    import yaml
+
+    from bench_live import Probe, cpu_s, ros_env
+    from limu_damping.io.bag import BagReader
+    from limu_damping.offline import process_bag
+
+    env = ros_env(args.domain)
+    os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID',
+                                           'ROS_LOG_DIR')})
+    print(f'== replay of a {args.replay_duration:g} s vehicle bag into primary -> secondary '
+          '(separate processes)')
+    bag = work / 'sim_replay'
+    simulate(bag, args.replay_duration, ALIGNMENT_S + 4.0, seed=3)
+    with BagReader(bag) as r:
+        fix = r.read_navsatfix('/gps/fix')
+        t_imu = r.read_imu('/limu/imu/raw').t_ns
+    ok = np.flatnonzero(np.all(np.isfinite(fix['lla']), axis=1) & (fix['status'] >= 0))
+    lla0 = fix['lla'][ok[0]]
+    params_file = work / 'replay_params.yaml'
+    params_file.write_text(yaml.safe_dump({
+        'primary_processing': {'ros__parameters': {}},
+        'secondary_processing': {'ros__parameters': {
+            'alignment_duration_s': ALIGNMENT_S, 'imu_lag_s': IMU_LAG_S,
+            'initial_lat_deg': float(np.degrees(lla0[0])),
+            'initial_lon_deg': float(np.degrees(lla0[1])), 'initial_alt_m': float(lla0[2])}}}))
+    ref = work / 'replay_ref'
+    process_bag(bag, ref, params_file=params_file, variants=False, progress=False)
+    with BagReader(ref) as r:
+        nav_ref = r.read_odometry('/limu/nav/odometry')['t_ns']
+    nav_ref = nav_ref[nav_ref <= t_imu[-1] - int(IMU_LAG_S * 1e9)]
+    n_imu = t_imu.size
+    best = None
+    for rate in args.rates:
+        probe = Probe()
+        logs = [open(work / f'{m}_{rate:g}.log', 'w') for m in ('primary', 'secondary')]
+        procs = [subprocess.Popen([sys.executable, '-m', f'limu_damping.nodes.{m}_processing',
+                                   '--ros-args', '--params-file', str(params_file)], env=env,
+                                  stdout=log, stderr=subprocess.STDOUT)
+                 for m, log in zip(('primary', 'secondary'), logs)]
+        probe.spin_for(30.0, until=lambda: all(
+            probe.node.count_publishers(t) for t in ('/limu/imu/corrected', '/limu/nav/odometry')))
+        rep = subprocess.Popen(
+            [sys.executable, '-m', 'limu_damping.cli', 'replay', str(bag), '--rate', str(rate),
+             '--topics', '/limu/imu/raw', '/gps/fix', '/gps/vel', '--wait-for-subscribers', '2',
+             '--wait-timeout', '30', '--ros-args', '-p', 'start_delay_s:=1.0'],
+            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        t_end = time.monotonic() + (args.replay_duration / rate if rate > 0 else
+                                    args.replay_duration) + 90.0
+        cpu0 = last = None
+        while rep.poll() is None and time.monotonic() < t_end:
+            probe.spin_for(0.25, until=lambda: rep.poll() is not None)
+            try:
+                c = (time.monotonic(), [cpu_s(p.pid) for p in procs])
+            except (FileNotFoundError, ProcessLookupError):
+                continue
+            if cpu0 is None and probe.log['raw'][0]:
+                cpu0 = c
+            last = c
+        # Drain the chain's backlog: until no new output for 2 s (or 60 s).
+        n_last, quiet, t_stop = -1, time.monotonic(), time.monotonic() + 60.0
+        while time.monotonic() - quiet < 2.0 and time.monotonic() < t_stop:
+            probe.spin_for(0.2)
+            k = len(probe.log['corrected'][0]) + len(probe.log['nav'][0])
+            if k != n_last:
+                n_last, quiet = k, time.monotonic()
+        for p in procs:
+            p.send_signal(2)
+        for p in procs:
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+        if rep.poll() is None:
+            rep.kill()
+        for log in logs:
+            log.close()
+        raw_s, raw_t = probe.arrays('raw')
+        cor_s, cor_t = probe.arrays('corrected')
+        nav_s, nav_t = probe.arrays('nav')
+        probe.close()
+        achieved = ((raw_s.max() - raw_s.min()) / 1e9 / (raw_t.max() - raw_t.min())
+                    if raw_s.size > 1 else float('nan'))
+        chain = ((raw_s.max() - raw_s.min()) / 1e9 / (nav_t.max() - raw_t.min())
+                 if nav_s.size and raw_s.size > 1 else float('nan'))
+        lost_imu = n_imu - np.unique(cor_s).size
+        nav_u = np.unique(nav_s)
+        lost_nav = np.setdiff1d(nav_ref, nav_u).size
+        extra_nav = np.setdiff1d(nav_u, nav_ref).size
+        cpu = ''
+        if cpu0 is not None and last is not None and last[0] > cpu0[0]:
+            dt = last[0] - cpu0[0]
+            cpu = (f', CPU primary {100 * (last[1][0] - cpu0[1][0]) / dt:.0f} %, secondary '
+                   f'{100 * (last[1][1] - cpu0[1][1]) / dt:.0f} %')
+        zero = lost_imu == 0 and lost_nav == 0 and extra_nav == 0
+        print(f'  rate {rate:4g}x: replay achieved {achieved:.2f}x, whole chain {chain:.2f}x; '
+              f'corrected {np.unique(cor_s).size}/{n_imu} (lost {lost_imu}), odometry '
+              f'{nav_u.size}/{nav_ref.size} (lost {lost_nav}, unexpected {extra_nav}){cpu}'
+              f"{'' if zero else '  <- drops'}", flush=True)
+        if zero and (best is None or min(achieved, chain) > best):
+            best = min(achieved, chain)
+        if not zero and args.stop_at_first_drop:
+            break
+    print('  highest zero-drop rate (the smaller of replay-achieved and whole-chain): '
+          f"{'none' if best is None else f'{best:.2f}x'} real time")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument('--duration', type=float, default=3600.0, help='offline bag length, s')
+    ap.add_argument('--bag', help='use this bag for the offline part instead of simulating one')
+    ap.add_argument('--decode-n', type=int, default=200_000, help='Imu records for the decode race')
+    ap.add_argument('--skip-breakdown', action='store_true')
+    ap.add_argument('--skip-offline', action='store_true')
+    ap.add_argument('--skip-replay', action='store_true')
+    ap.add_argument('--replay-duration', type=float, default=30.0, help='replay bag length, s')
+    ap.add_argument('--rates', type=float, nargs='+', default=[1.0, 2.0, 3.0, 4.0, 6.0])
+    ap.add_argument('--stop-at-first-drop', action='store_true')
+    ap.add_argument('--domain', type=int, default=int(os.environ.get('ROS_DOMAIN_ID', '20')))
+    ap.add_argument('--work', help='scratch directory (default: a new one under /tmp, removed)')
+    args = ap.parse_args()
+    os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
+    work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix='bench_offline_'))
+    work.mkdir(parents=True, exist_ok=True)
+    print(f'load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores '
+          '(shared machine: figures are noisy)')
+    try:
+        if not args.skip_offline:
+            offline_part(args, work)
+        if not args.skip_replay:
+            replay_part(args, work)
+    finally:
+        if not args.work:
+            shutil.rmtree(work, ignore_errors=True)
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
