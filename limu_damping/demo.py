@@ -72,6 +72,11 @@ def main(argv=None) -> int:
     cli('evaluate', str(out / 'vehicle_proc'), '--json', str(out / 'vehicle_metrics.json'),
         '--plots', str(out / 'vehicle_plots'))
 
+    print('\n== 4. one-page reports (Markdown + HTML with the plots) ==', flush=True)
+    for name in ('static', 'vehicle'):
+        cli('report', str(out / f'{name}_proc'), '--out', str(out / f'{name}_report'),
+            '--metrics', str(out / f'{name}_metrics.json'), '--plots', str(out / f'{name}_plots'))
+
     print('\n== headline figures ==')
     for name in ('static', 'vehicle'):
         m = json.loads((out / f'{name}_metrics.json').read_text())
@@ -80,6 +85,8 @@ def main(argv=None) -> int:
                 print(f'  {name:8s} {key:40s} {m[key]:.4g}')
     print(f'\nplots: {out / "static_plots"} and {out / "vehicle_plots"}; metrics: {out}/*_metrics.json; '
           f'live bag: {out / "live_bag"}')
+    print(f'reports: {out / "static_report" / "report.html"} and '
+          f'{out / "vehicle_report" / "report.html"} (report.md alongside)')
     print(f'demo finished in {time.monotonic() - t_start:.0f} s')
     return 0
 

@@ -45,7 +45,7 @@ def raw_vs_smoothed(t_s, raw_rate_b, smooth_rate_b, path, axis=2, window_s=2.0, 
     axs[0].plot(tt, np.cumsum(smooth), color='k', lw=1.5, label='smoothed (adaptive Gram)')
     axs[0].set_ylabel('angle since window start, arcsec')
     axs[0].set_title(f'Gyro output, raw vs adaptive polynomial smoothing (paper Fig. 4), '
-                     f't = {t0 - t_s[0]:.0f} s + window')
+                     f'{window_s:g} s window from t = {t0 - t_s[0]:.0f} s')
     axs[1].plot(tt, raw, color='0.6', lw=0.6, label='raw increment per sample')
     axs[1].plot(tt, smooth, color='k', lw=1.2, label='smoothed increment per sample')
     axs[1].set_ylabel('increment, arcsec')
@@ -76,7 +76,7 @@ def drift_error(t_s, err_damped_b, err_open_b, sigma_opt_t_s, sigma_opt, path):
     """Figs. 6 and 7: drift-estimate error with and without damping (deg/h), with the optimal 1-sigma."""
     fig, axs = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
     for ax, err, title in ((axs[0], err_damped_b, 'with damping (paper Fig. 6)'),
-                           (axs[1], err_open_b, 'without damping, K_w = 0 (paper Fig. 7)')):
+                           (axs[1], err_open_b, 'without damping, K_ω = 0 (paper Fig. 7)')):
         for a in range(3):
             ax.plot(t_s / 60.0, err[:, a] / DEG_PER_H, color=COLORS[a], lw=1, label=f'axis {AXES[a]}')
         if sigma_opt is not None:

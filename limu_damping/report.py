@@ -355,8 +355,8 @@ _SIM_KEYS = (('scenario', ''), ('duration_s', 's'), ('seed', ''), ('imu_rate_hz'
              ('gyro_arw_deg_per_sqrt_h', 'deg/√h'), ('gyro_pulse_weight_arcsec', 'arcsec'),
              ('gyro_random_readout', ''), ('accel_bias_ug', 'µg'), ('gps_enabled', ''),
              ('gps_rate_hz', 'Hz'), ('gps_pos_sigma_h_m', 'm'), ('gps_outlier_probability', ''),
-             ('gps_outlier_magnitude_m', 'm'), ('gps_outage_windows_s', 's (start, length)'),
-             ('gps_step_windows_s', 's (start, length)'))
+             ('gps_outlier_magnitude_m', 'm'), ('gps_outage_windows_s', ''),
+             ('gps_step_windows_s', ''))
 _PRIMARY_KEYS = (('window_length', 'samples'), ('degree_min', ''), ('degree_max', ''),
                  ('epoch_s', 's'), ('K_omega', ''), ('drift_model', ''), ('robust_kind', ''),
                  ('covariance_form', ''), ('attitude_source', ''))
@@ -372,15 +372,29 @@ def _param_rows(values: dict, keys, where: str) -> list[tuple[str, str, str]]:
             v = values[k]
             if k == 'gyro_turn_on_drift_deg_per_h' and values.get('gyro_turn_on_drift_explicit'):
                 k, v = 'gyro_turn_on_drift_b_deg_per_h', values.get('gyro_turn_on_drift_b_deg_per_h')
-            rows.append((where, k, f'{_fmt(v)} {unit}'.strip()))
+            if k.endswith('_windows_s') and isinstance(v, (list, tuple)):
+                pairs = [(a, d) for a, d in zip(v[0::2], v[1::2]) if d > 0]
+                text = ', '.join(f'{_fmt(d)} s from t = {_fmt(a)} s' for a, d in pairs) or 'none'
+            else:
+                text = f'{_fmt(v)} {unit}'.strip()
+            rows.append((where, k, text))
     return rows
 
 
 def build_report(metrics: dict, sim: dict, processing: dict, image_files, title: str | None = None,
-                 source: str = '') -> Report:
+                 source: str = '', topics=None) -> Report:
     """The page for ``metrics`` (``evaluate_run`` output), the simulator and processing parameters
-    (metadata custom_data documents, possibly empty) and the PNG names present (``image_files``)."""
+    (metadata custom_data documents, possibly empty) and the PNG names present (``image_files``).
+    ``topics`` (the bag's topic names, optional) lets a caption say when a variant is missing."""
+    from limu_damping.offline import OPEN_LOOP_PREFIX
     images = set(image_files)
+    notes = {}
+    if topics is not None and OPEN_LOOP_PREFIX + '/drift' not in topics:
+        notes['fig6_7_drift_error.png'] = (
+            ' This run was processed without the evaluation variants (`process --no-variants`): '
+            'the right panel repeats the damped estimate, it is not an open-loop run.')
+        notes['allan.png'] = (' Without the open-loop variant the "smoothed" curve is the '
+                              'drift-compensated output.')
     scenario = sim.get('scenario', 'unknown scenario')
     rep = Report(title or f'limu_damping evaluation: {scenario} run')
 
@@ -398,7 +412,7 @@ def build_report(metrics: dict, sim: dict, processing: dict, image_files, title:
     rows = (_param_rows(sim, _SIM_KEYS, 'simulator') + _param_rows(processing.get('primary', {}),
             _PRIMARY_KEYS, 'primary') +
             ([('primary', 'calibration_s (free-run variant)', f'{_fmt(processing["calibration_s"])} s')]
-             if 'calibration_s' in processing else []) +
+             if 'calibration_s' in processing and 'primary.free_run_reduction' in metrics else []) +
             _param_rows(sec or {}, _SECONDARY_KEYS, 'secondary'))
     if rows:
         rep.table(('level', 'parameter', 'value'), rows)
@@ -429,7 +443,7 @@ def build_report(metrics: dict, sim: dict, processing: dict, image_files, title:
         rep.h(1, heading)
         rep.p(intro)
         for f in figs:
-            rep.img(f.file, f.caption, f.how_to_read)
+            rep.img(f.file, f.caption, f.how_to_read + notes.get(f.file, ''))
     extra = sorted(images - _KNOWN)
     if extra:
         rep.h(1, 'Other plots')
@@ -444,11 +458,12 @@ def build_report(metrics: dict, sim: dict, processing: dict, image_files, title:
 
 # ----------------------------------------------------------------------------- entry point
 
-def _read_custom(bag: Path) -> tuple[dict, dict]:
+def _read_custom(bag: Path) -> tuple[dict, dict, list[str]]:
     from limu_damping.io.bag import BagReader
     from limu_damping.offline import PROCESSING_KEY, SIMULATOR_KEY, read_custom_json
     with BagReader(bag) as reader:
-        return read_custom_json(reader, SIMULATOR_KEY), read_custom_json(reader, PROCESSING_KEY)
+        return (read_custom_json(reader, SIMULATOR_KEY), read_custom_json(reader, PROCESSING_KEY),
+                list(reader.topics))
 
 
 def write_report(bag: str | Path, out: str | Path, *, metrics_file: str | Path | None = None,
@@ -488,7 +503,7 @@ def write_report(bag: str | Path, out: str | Path, *, metrics_file: str | Path |
             shutil.rmtree(out)
         else:
             out.unlink()
-    sim, processing = _read_custom(bag)
+    sim, processing, topics = _read_custom(bag)
     out.mkdir(parents=True)
     if metrics_file is None:
         from limu_damping.evaluate import dump_metrics, evaluate_run
@@ -500,7 +515,8 @@ def write_report(bag: str | Path, out: str | Path, *, metrics_file: str | Path |
         for png in sorted(Path(plots_dir).glob('*.png')) if plots_dir is not None else ():
             shutil.copyfile(png, out / png.name)
     images = sorted(p.name for p in out.glob('*.png'))
-    rep = build_report(metrics, sim, processing, images, title=title, source=str(bag))
+    rep = build_report(metrics, sim, processing, images, title=title, source=str(bag),
+                       topics=topics)
     page = out / 'report.md'
     page.write_text(rep.to_markdown(), encoding='utf-8')
     if html_page:

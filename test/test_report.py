@@ -162,3 +162,12 @@ def test_targets_and_rows_on_synthetic_metrics():
     assert rows['primary.drift_error_deg_per_h[60s]'][1:3] == ('x 0.1, y -0.2, z 0.3', 'deg/h')
     assert rows['secondary.attitude_rms_deg'][1] == 'roll 0.01, pitch 0.02, heading 0.3'
     assert rows['primary.allan_quantization_ratio'][1] == 'n/a'
+
+
+def test_captions_say_when_the_open_loop_variant_is_missing(runs):
+    """The vehicle bag was processed with variants=False: Figs. 6/7's right panel is not open loop."""
+    notes = {}
+    for name in SIMS:
+        md = (runs[name][1] / 'report.md').read_text(encoding='utf-8')
+        notes[name] = 'it is not an open-loop run' in md
+    assert notes == {'static': False, 'vehicle': True}
