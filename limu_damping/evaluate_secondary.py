@@ -10,7 +10,12 @@ Metrics (``secondary.*``): horizontal / vertical position RMS and velocity RMS o
 available (outside outages; the outputs start after the alignment), attitude RMS (roll, pitch,
 heading), the largest horizontal error inside a GPS outage (a gap in /gps/fix longer than
 :data:`OUTAGE_PERIODS` GPS periods) and the ANEES (time average of the 15-state NEES; 15 when
-consistent, not divided by the dimension).
+consistent, not divided by the dimension). Truth of the sensor states: the gyro drift left in the
+stream the secondary saw (true drift minus the primary's compensation, /limu/drift held between its
+epochs) and the accelerometer bias plus the quasi-constant scale-factor/misalignment part
+``(M_a - I) f_b`` (the filter has no states for it; with the plain bias truth the ANEES is reported as
+``secondary.anees_plain_bias_truth``). Per-block ANEES (3 each when consistent) show where an
+inconsistency sits.
 """
 from __future__ import annotations
 
@@ -118,6 +123,30 @@ def _hold(t_ns, t_ref, y, default):
     return out
 
 
+def _effective_sensor_errors(reader: BagReader, sim: dict, ep_t: np.ndarray):
+    """``((M_a - I) f_b, (M_g - I) omega_b)`` averaged over each filter epoch (ending at ``ep_t``),
+    from the simulator's scale-factor/misalignment parameters and the raw IMU; None without them."""
+    from limu_damping.core.imu_model import misalignment_matrix
+    keys = ('accel_scale_factor_ppm', 'accel_misalignment_arcsec', 'gyro_scale_factor_ppm',
+            'gyro_misalignment_arcsec')
+    if not all(k in sim for k in keys) or '/limu/imu/raw' not in reader.topics or ep_t.size < 2:
+        return None
+    arcsec = np.radians(1.0) / 3600.0
+    dM_a = misalignment_matrix(np.asarray(sim[keys[0]]) * 1e-6, np.asarray(sim[keys[1]]) * arcsec)
+    dM_g = misalignment_matrix(np.asarray(sim[keys[2]]) * 1e-6, np.asarray(sim[keys[3]]) * arcsec)
+    imu = reader.read_imu('/limu/imu/raw')
+    t = imu.t_ns
+    # epoch means of the measured rates (the true ones to ~1e-4 relative: enough for a correction)
+    edges = np.searchsorted(t, np.concatenate([[ep_t[0] - (ep_t[1] - ep_t[0])], ep_t]), side='right')
+    cf = np.vstack([np.zeros((1, 3)), np.cumsum(imu.linear_acceleration, axis=0)])
+    cw = np.vstack([np.zeros((1, 3)), np.cumsum(imu.angular_velocity, axis=0)])
+    n = np.maximum(np.diff(edges), 1)[:, None]
+    f_b = (cf[edges[1:]] - cf[edges[:-1]]) / n
+    w_b = (cw[edges[1:]] - cw[edges[:-1]]) / n
+    eye = np.eye(3)
+    return f_b @ (dM_a - eye).T, w_b @ (dM_g - eye).T
+
+
 def _rms(x, axis=0):
     x = np.asarray(x)
     return np.sqrt(np.mean(np.square(x), axis=axis)) if x.size else np.full(x.shape[1:], np.nan)
@@ -185,6 +214,15 @@ def evaluate_secondary(reader: BagReader, plots_dir: Path | None) -> dict:
         err = np.concatenate([position_error_enu(ep[:, 0:3], lla_tr), ep[:, 3:6] - vel_tr,
                               psi_error(ep[:, 6:10], q_tr), ba_true - ep[:, 13:16],
                               drift_true - ep[:, 10:13]], axis=1)
+        m['secondary.anees_plain_bias_truth'] = float(np.nanmean(nees(err, P)))
+        # The filter has no scale-factor/misalignment states: its accelerometer-bias states carry the
+        # quasi-constant (M_a - I) f_b (gravity dominates f_b) on top of b: that is the truth they
+        # estimate. Not so for the gyros: (M_g - I) omega_b changes with every turn, faster than the
+        # bias states follow (it goes into psi instead), so the gyro truth stays the drift (measured
+        # on a 300 s vehicle run: accel-bias block ANEES 8.0 -> 2.2; gyro block 1.0, 23 if folded in).
+        eff = _effective_sensor_errors(reader, sim, ep_t)
+        if eff is not None:
+            err[:, 9:12] += eff[0]
         nees_t = nees(err, P)
         anees = float(np.nanmean(nees_t))
         m['secondary.anees_nav9'] = float(np.nanmean(nees(err[:, :9], P[:, :9, :9])))

@@ -68,7 +68,11 @@ def test_metrics_against_truth_and_plots(processed, tmp_path):
     assert roll < 0.05 and pitch < 0.05 and heading < 1.0
     assert m['secondary.outages_s'] == [pytest.approx(31.0, abs=0.01)]
     assert 0.0 < m['secondary.max_outage_drift_m'] < 15.0
-    assert np.isfinite(m['secondary.anees']) and m['secondary.anees'] > 0
+    # measured 16.2 (15 when consistent); with the plain accel-bias truth 58 (scale factors unmodelled)
+    assert 15.0 / 3 < m['secondary.anees'] < 15.0 * 3
+    assert np.isfinite(m['secondary.anees_plain_bias_truth'])
+    for block in ('pos', 'vel', 'att', 'accel_bias', 'gyro_bias'):
+        assert 3.0 / 4 < m['secondary.anees_blocks'][block] < 3.0 * 4, m['secondary.anees_blocks']
     # the navigation states are consistent to a factor ~2 (9 for a consistent filter)
     assert 9.0 / 3 < m['secondary.anees_nav9'] < 9.0 * 3
     for name in ('position', 'velocity', 'attitude'):
