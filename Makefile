@@ -23,6 +23,8 @@ $(STAMP): requirements.txt setup.py
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -r requirements.txt
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
+	@# compile the numba kernels once (15-30 s) so that a node does not pay it at start-up
+	$(PY) -m limu_damping.precompile
 	rm -f $(VENV)/.installed-*
 	touch $(STAMP)
 
