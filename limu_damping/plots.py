@@ -147,7 +147,23 @@ def error_with_bounds(t_s, err, sigma, labels, unit, title, path, markers_t_s=No
         if markers_t_s is not None and len(markers_t_s):
             ax.plot(np.asarray(markers_t_s) / 60.0, np.zeros(len(markers_t_s)), 'rx', ms=4,
                     label=marker_label or 'rejected')
-        ax.set_ylabel(f'{labels[j]}, {unit}')
+        ylabel = f'{labels[j]}, {unit}'
+        if sigma is not None:
+            # A large initial sigma (or a short start-up error) would flatten the rest of the run:
+            # scale to most of the run; clip only the start of the band, never the error — an error
+            # transient far beyond that goes on a symlog axis (linear inside +-lim) instead.
+            body = 1.5 * max(np.nanpercentile(np.abs(err[:, j]), 90),
+                             np.nanpercentile(3 * sigma[:, j], 75))
+            peak = np.nanmax(np.abs(err[:, j]))
+            if np.isfinite(body) and body > 0 and peak > 4 * body:
+                ax.set_yscale('symlog', linthresh=body, linscale=2.0)
+                ax.set_ylim(-1.3 * peak, 1.3 * peak)
+                ylabel += f'\n(symlog beyond ±{body:.2g})'
+            else:
+                lim = max(1.25 * peak, body)
+                if np.isfinite(lim) and 0 < lim < np.nanmax(3 * sigma[:, j]):
+                    ax.set_ylim(-lim, lim)
+        ax.set_ylabel(ylabel)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc='upper right')
     axs[0].set_title(title)

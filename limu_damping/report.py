@@ -66,6 +66,9 @@ METRIC_INFO: dict[str, tuple[str, str]] = {
     'secondary.outages_s': ('GPS outages found in /gps/fix (gap lengths)', 's'),
     'secondary.outputs': ('navigation outputs evaluated', 'count'),
     'secondary.anees': ('time-averaged NEES of the 15-state error (15 when consistent)', '—'),
+    'secondary.anees_plain_bias_truth': (
+        'ANEES with the plain accelerometer-bias truth (scale factor/misalignment not folded in)',
+        '—'),
     'secondary.anees_nav9': ('ANEES of the 9 navigation states (9 when consistent)', '—'),
     'secondary.anees_blocks': ('ANEES per 3-state block (3 when consistent)', '—'),
     'secondary.epochs': ('filter epochs in the ANEES', 'count'),
@@ -409,6 +412,9 @@ def build_report(metrics: dict, sim: dict, processing: dict, image_files, title:
     rep.p(desc)
     if source:
         rep.p(f'Processed bag: {source}')
+    evaluated = metrics.get('bag')
+    if evaluated and (not source or Path(evaluated).resolve() != Path(source).resolve()):
+        rep.p(f'Metrics and plots were computed from: {evaluated} (a separate `evaluate`).')
     rows = (_param_rows(sim, _SIM_KEYS, 'simulator') + _param_rows(processing.get('primary', {}),
             _PRIMARY_KEYS, 'primary') +
             ([('primary', 'calibration_s (free-run variant)', f'{_fmt(processing["calibration_s"])} s')]
