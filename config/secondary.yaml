@@ -16,9 +16,11 @@ secondary_processing:
     gyro_bias_topic: '/limu/nav/gyro_bias'
     # Estimated accelerometer bias (Vector3Stamped, m/s^2) (any str)
     accel_bias_topic: '/limu/nav/accel_bias'
-    # Tight coupling: cumulative drift request to the primary (Vector3Stamped; stamp = t_apply, frame_id = "seq=N") (any str)
+    # Tight coupling: cumulative drift request to the primary (diagnostic_msgs/DiagnosticStatus key/values:
+    # session, seq, t_apply_ns, totals; see limu_damping/nodes/feedback.py) (any str)
     feedback_topic: '/limu/feedback/request'
-    # Tight coupling: what the primary applied (Vector3Stamped; stamp = t_from, frame_id = "seq=N") (any str)
+    # Tight coupling: what the primary applied (DiagnosticStatus key/values: session, seq, t_from_ns,
+    # applied totals) (any str)
     feedback_echo_topic: '/limu/feedback/applied'
     # Local ENU frame of the pose (origin at the alignment point) (any str)
     world_frame_id: 'map'

@@ -10,12 +10,15 @@ def add_arguments(p):
     p.add_argument('--params', default=None,
                    help='ROS 2 parameter file with primary_processing/secondary_processing sections')
     p.add_argument('--set', action='append', default=[], metavar='NAME=VALUE',
-                   help='override one primary parameter (YAML value), repeatable')
+                   help='override one parameter (YAML value), repeatable; primary.NAME or secondary.NAME '
+                        'picks the level, a bare name goes to the primary unless only the secondary has it')
     p.add_argument('--calibration-s', type=float, default=600.0,
                    help='free-run evaluation: the invariant is used only during the first S seconds '
                         '(default 600)')
     p.add_argument('--no-variants', action='store_true',
                    help='skip the free-run and open-loop evaluation variants')
+    p.add_argument('--no-secondary', action='store_true',
+                   help='primary level only (the secondary runs by default when the bag has /gps/fix)')
     p.add_argument('--overwrite', action='store_true', help='replace an existing output folder')
     p.add_argument('--quiet', action='store_true', help='no progress bar')
 
@@ -36,6 +39,7 @@ def run(args):
     from limu_damping.offline import process_bag
     summary = process_bag(args.bag, args.out, params_file=args.params, overrides=parse_sets(args.set),
                           calibration_s=args.calibration_s, overwrite=args.overwrite,
-                          variants=not args.no_variants, progress=not args.quiet)
+                          variants=not args.no_variants, progress=not args.quiet,
+                          secondary_enabled=not args.no_secondary)
     print(json.dumps(summary))
     return 0

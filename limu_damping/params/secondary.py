@@ -32,10 +32,11 @@ SECONDARY_SPECS = [
     _P('gyro_bias_topic', '/limu/nav/gyro_bias', 'Estimated gyro drift (Vector3Stamped, rad/s)'),
     _P('accel_bias_topic', '/limu/nav/accel_bias', 'Estimated accelerometer bias (Vector3Stamped, m/s^2)'),
     _P('feedback_topic', '/limu/feedback/request',
-       'Tight coupling: cumulative drift request to the primary (Vector3Stamped; stamp = t_apply, '
-       'frame_id = "seq=N")'),
+       'Tight coupling: cumulative drift request to the primary (diagnostic_msgs/DiagnosticStatus '
+       'key/values: session, seq, t_apply_ns, totals; see limu_damping/nodes/feedback.py)'),
     _P('feedback_echo_topic', '/limu/feedback/applied',
-       'Tight coupling: what the primary applied (Vector3Stamped; stamp = t_from, frame_id = "seq=N")'),
+       'Tight coupling: what the primary applied (DiagnosticStatus key/values: session, seq, t_from_ns, '
+       'applied totals)'),
     _P('world_frame_id', 'map', 'Local ENU frame of the pose (origin at the alignment point)'),
     _P('body_frame_id', 'limu_link', 'Body frame (FLU) of the twist'),
     _P('publish_tf', False, 'Broadcast world -> body on /tf'),
