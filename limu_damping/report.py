@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import html
 import json
+import re
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -330,7 +331,7 @@ class Report:
             if b[0] == 'h':
                 out.append(f'<h{b[1] + 1}>{e(b[2])}</h{b[1] + 1}>')
             elif b[0] == 'p':
-                out.append(f'<p>{e(b[1])}</p>')
+                out.append('<p>' + re.sub(r'`([^`]+)`', r'<code>\1</code>', e(b[1])) + '</p>')
             elif b[0] == 'table':
                 out.append('<table><tr>' + ''.join(f'<th>{e(c)}</th>' for c in b[1]) + '</tr>')
                 for r in b[2]:
@@ -342,8 +343,9 @@ class Report:
                     out.append('<tr>' + ''.join(tds) + '</tr>')
                 out.append('</table>')
             elif b[0] == 'img':
+                how = re.sub(r'`([^`]+)`', r'<code>\1</code>', e(b[3]))
                 out.append(f'<figure><img src="{e(b[1])}" alt="{e(b[2])}"><figcaption><b>{e(b[2])}.'
-                           f'</b> How to read this: {e(b[3])}</figcaption></figure>')
+                           f'</b> How to read this: {how}</figcaption></figure>')
             elif b[0] == 'pre':
                 out.append(f'<details><summary>{e(b[1])}</summary><pre>{e(b[2])}</pre></details>')
         out.append('</body></html>')
