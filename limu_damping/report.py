@@ -408,9 +408,17 @@ def build_report(metrics: dict, sim: dict, processing: dict, image_files, title:
     desc = (f'Scenario {scenario}, {_fmt(dur)} s simulated, seed {_fmt(sim.get("seed"))}. '
             if sim else 'No simulator parameters in the bag (not a simulated run?). ')
     sec = processing.get('secondary')
-    desc += ('Processed by the primary and the secondary level'
-             f' (damping mode {sec.get("damping_mode", "?")}).' if sec else
-             'Processed by the primary level only (no secondary level in this bag).')
+    has_secondary = any(k.startswith('secondary.') for k in metrics)
+    if not processing:
+        desc += ('No processing parameters in the bag (not written by `limu-damping process`, e.g. '
+                 'a live recording): the outputs were evaluated as recorded. ')
+    if sec:
+        desc += ('Processed by the primary and the secondary level'
+                 f' (damping mode {sec.get("damping_mode", "?")}).')
+    elif processing:
+        desc += 'Processed by the primary level only.'
+    if not has_secondary:
+        desc = desc.rstrip() + ' No secondary-level outputs were evaluated.'
     rep.p(desc)
     if source:
         rep.p(f'Processed bag: {source}')
@@ -507,21 +515,25 @@ def write_report(bag: str | Path, out: str | Path, *, metrics_file: str | Path |
             raise FileExistsError(f'{out} exists; not overwriting (use --overwrite)')
         if (out / 'metadata.yaml').exists() or out.resolve() in (bag.resolve(), *bag.resolve().parents):
             raise ValueError(f'refusing to replace {out}: it holds a bag')
-        if out.is_dir():
-            shutil.rmtree(out)
-        else:
-            out.unlink()
     sim, processing, topics = _read_custom(bag)
+    # read a reused evaluation before ``out`` is replaced: it may live inside ``out`` (re-rendering)
+    reused = None
+    if metrics_file is not None:
+        text = Path(metrics_file).read_text()
+        pngs = {p.name: p.read_bytes() for p in sorted(Path(plots_dir).glob('*.png'))} if plots_dir else {}
+        reused = (json.loads(text), text, pngs)
+    if out.exists():
+        shutil.rmtree(out) if out.is_dir() else out.unlink()
     out.mkdir(parents=True)
-    if metrics_file is None:
+    if reused is None:
         from limu_damping.evaluate import dump_metrics, evaluate_run
         metrics = evaluate_run(bag, out)
         dump_metrics(metrics, out / 'metrics.json')
     else:
-        metrics = json.loads(Path(metrics_file).read_text())
-        shutil.copyfile(metrics_file, out / 'metrics.json')
-        for png in sorted(Path(plots_dir).glob('*.png')) if plots_dir is not None else ():
-            shutil.copyfile(png, out / png.name)
+        metrics, text, pngs = reused
+        (out / 'metrics.json').write_text(text)
+        for name, data in pngs.items():
+            (out / name).write_bytes(data)
     images = sorted(p.name for p in out.glob('*.png'))
     rep = build_report(metrics, sim, processing, images, title=title, source=str(bag),
                        topics=topics)

@@ -120,6 +120,12 @@ def test_reusing_an_evaluation_gives_the_same_page(runs, tmp_path):
     assert main(['report', str(bag), '--out', str(out), '--metrics', str(rep / 'metrics.json'),
                  '--plots', str(rep), '--overwrite', '--title', 'Second look']) == 0
     assert (out / 'report.md').read_text().startswith('# Second look\n')
+    # re-rendering in place: the reused evaluation lives inside the folder being replaced
+    pngs = sorted(p.name for p in out.glob('*.png'))
+    assert main(['report', str(bag), '--out', str(out), '--metrics', str(out / 'metrics.json'),
+                 '--plots', str(out), '--overwrite']) == 0
+    assert sorted(p.name for p in out.glob('*.png')) == pngs
+    assert (out / 'report.md').read_text() == (rep / 'report.md').read_text()
 
 
 def test_bad_input_is_one_clear_error(tmp_path, runs):
