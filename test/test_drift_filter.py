@@ -94,3 +94,66 @@ def test_gauss_markov_transition():
     assert np.all(np.linalg.eigvalsh(Q) > 0)
     with pytest.raises(ValueError):
         DriftFilter(m, K_omega=1.5)
+
+
+def _state(f):
+    # repr: exact for floats and equal for nan
+    last = None if f.last is None else tuple(repr(float(v)) for v in (
+        f.last.innovation, f.last.alpha, f.last.beta, f.last.weight, f.last.rejected, f.last.outlier,
+        f.last.reacquired, f.last.scale))
+    r = f.robust
+    return (f.x.tobytes(), f.cov.P.tobytes(), f.compensation, f.t_ref, f.theta_ref, f.n_updates,
+            f.n_rejected, last, r.consecutive_outliers, r.n_outliers, r.n_reacquisitions, r.n_updates,
+            tuple(r._abs_beta))
+
+
+@pytest.mark.parametrize('kind', ['huber', 'hampel', 'chi2', 'none'])
+@pytest.mark.parametrize('gm', [False, True])
+def test_joseph_fast_path_bit_identical_to_scalar_update(kind, gm):
+    # the two-state Python-float epoch == the general path through Covariance/scalar_update, bit for
+    # bit, through outliers, a true jump (re-acquisition), the MAD guard, motion, unknown attitude,
+    # a repeated stamp and an irregular epoch length
+    t, theta = _epoch_angles(11, 400, 2.0, 0.3 * DEG_H, 1e-6)
+    t[200:] += 0.37
+    t[150] = t[149]
+    theta[60] += 5e-5
+    theta[90:97] += np.linspace(2e-4, 3e-4, 7)                  # a run of outliers
+    theta[300:] += 2e-3                                          # a true jump: re-acquisition
+    stationary = np.ones(t.size, bool)
+    stationary[120:130] = False
+    omega = np.full(t.size, OMEGA_AXIS)
+    omega[250] = np.nan
+    fast, ref = [DriftFilter(_model(gauss_markov=gm), K_omega=0.7,
+                             robust=RobustScheme(kind, mad_window=15, max_rejections=3))
+                 for _ in range(2)]
+    R = (1e-6 * (1.0 + 0.5 * np.sin(t))) ** 2
+    seen = set()
+    for k in range(t.size):
+        dc_f = fast.epoch(t[k], theta[k], bool(stationary[k]), omega[k], R[k])
+        dc_r = ref._epoch_general(t[k], theta[k], bool(stationary[k]), omega[k], R[k])
+        assert dc_f == dc_r
+        assert _state(fast) == _state(ref), k
+        if fast.last is not None:
+            seen.add((fast.last.rejected, fast.last.reacquired, fast.last.scale > 1.0))
+        assert fast.sigma == float(np.sqrt(max(ref.cov.diag[1], 0.0)))
+    # the cases were exercised: outliers, a re-acquisition, the MAD guard acting, rejections
+    assert fast.robust.n_outliers > 0 and fast.robust.n_reacquisitions > 0
+    assert any(sc for _, _, sc in seen)
+    assert any(rej for rej, _, _ in seen) == (kind in ('hampel', 'chi2'))
+
+
+def test_joseph_fast_path_bad_R_matches_general():
+    # a non-finite R: the general path raises in the reference reset, the fast path does the same;
+    # a negative R after the reference: both skip the update identically
+    for R_bad, at in ((np.nan, 0), (-1.0, 3)):
+        fast, ref = DriftFilter(_model()), DriftFilter(_model())
+        for k in range(6):
+            R = R_bad if k == at else 1e-12
+            outs = []
+            for fn in (fast.epoch, ref._epoch_general):
+                try:
+                    outs.append(fn(2.0 * k, 1e-7 * k, True, OMEGA_AXIS, R))
+                except ValueError:
+                    outs.append('raised')
+            assert outs[0] == outs[1]
+            assert _state(fast) == _state(ref)

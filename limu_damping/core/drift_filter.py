@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .robust_update import Covariance, RobustScheme, scalar_update
+from .robust_update import Covariance, RobustScheme, UpdateResult, scalar_update
 
 _H_ANGLE = np.array([1.0, 0.0])          # z = dTheta (read only)
 _H_ANGLE.flags.writeable = False
@@ -66,6 +66,16 @@ class DriftModel:
                       [q_b * T ** 2 / 2.0, q_b * T]])
         self.__dict__['_cache'] = (T, Phi, Q)
         return Phi, Q
+
+    def transition_floats(self, T: float):
+        """``Phi, Q`` of :meth:`transition` as flat tuples of Python floats (row major)."""
+        cached = self.__dict__.get('_cache_f')
+        if cached is not None and cached[0] == T:
+            return cached[1], cached[2]
+        Phi, Q = self.transition(T)
+        Phi_f, Q_f = tuple(Phi.ravel().tolist()), tuple(Q.ravel().tolist())
+        self.__dict__['_cache_f'] = (T, Phi_f, Q_f)
+        return Phi_f, Q_f
 
 
 class DriftFilter:
@@ -108,6 +118,8 @@ class DriftFilter:
     @property
     def sigma(self) -> float:
         """Standard deviation of the drift estimate (rad/s)."""
+        if self.cov.form == 'joseph':                  # read P[1, 1] without copying the diagonal
+            return math.sqrt(max(float(self.cov._P[1, 1]), 0.0))
         return float(np.sqrt(max(self.cov.diag[1], 0.0)))
 
     # -- epoch -----------------------------------------------------------------------------------
@@ -136,6 +148,13 @@ class DriftFilter:
         float
             The compensation-rate increment (rad/s) to apply to the channel from ``t`` on.
         """
+        if self.cov.form == 'joseph' and self.cov._n == 2:
+            return self._epoch_joseph2(t, theta_c, stationary, omega_axis, R)
+        return self._epoch_general(t, theta_c, stationary, omega_axis, R)
+
+    def _epoch_general(self, t, theta_c, stationary, omega_axis, R):
+        """:meth:`epoch` through :class:`Covariance` and :func:`scalar_update` (any covariance form;
+        the reference the Joseph fast path is tested against)."""
         if self.t_last is not None:
             T = t - self.t_last
             if T > 0:
@@ -168,3 +187,123 @@ class DriftFilter:
         self.compensation += dc
         self.x[1] -= dc
         return dc
+
+    def _epoch_joseph2(self, t, theta_c, stationary, omega_axis, R):
+        """:meth:`epoch` for the Joseph form in Python floats: the prediction of
+        :meth:`Covariance.predict`, :func:`~limu_damping.core.robust_update.scalar_update` with
+        ``h = [1, 0]`` (incl. the MAD guard and re-acquisition, through the same ``RobustScheme``
+        methods) and the damping step, operation for operation, so the numbers are bit-identical
+        (tested). One epoch of three axes costs a few tens of us instead of ~150 us of numpy calls."""
+        (x0, x1), ((p00, p01), (p10, p11)) = self.x.tolist(), self.cov._P.tolist()
+        if self.t_last is not None:
+            T = t - self.t_last
+            if T > 0:
+                (f00, f01, f10, f11), (q00, q01, q10, q11) = self.model.transition_floats(T)
+                x0, x1 = f00 * x0 + f01 * x1, f10 * x0 + f11 * x1
+                # Covariance.predict, two-state Joseph branch
+                b00, b01 = f00 * p00 + f01 * p10, f00 * p01 + f01 * p11
+                b10, b11 = f10 * p00 + f11 * p10, f10 * p01 + f11 * p11
+                p00 = b00 * f00 + b01 * f01 + q00
+                p11 = b10 * f10 + b11 * f11 + q11
+                p01 = p10 = 0.5 * ((b00 * f10 + b01 * f11 + q01) + (b10 * f00 + b11 * f01 + q10))
+        self.t_last = t
+        self.last = None
+        if not stationary or not math.isfinite(omega_axis):
+            self.t_ref = None
+            self._store2(x0, x1, p00, p01, p10, p11)
+            return 0.0
+        if self.t_ref is None:
+            # new stationary interval: dTheta is referenced here; its prior is the reference error
+            self.t_ref, self.theta_ref = t, theta_c
+            # as the general path: P is edited first, then the Covariance.P setter symmetrises it
+            # (0.5 * (P + P^T)) or rejects a non-finite one (leaving the edited P behind)
+            self.x = np.array([0.0, x1])
+            self.cov._P = P = np.array([[R, 0.0], [0.0, p11]])
+            self.cov.P = P
+            return 0.0
+        z = theta_c - self.theta_ref - omega_axis * (t - self.t_ref)
+        res, x0, x1, p00, p01, p10, p11 = _robust_update_h10(x0, x1, p00, p01, p10, p11, z, R,
+                                                               self.robust)
+        self.n_updates += 1
+        self.n_rejected += int(res.rejected)
+        self.last = res
+        # damping: compensate K_omega of the residual estimate at the sensor level
+        dc = self.K_omega * x1
+        self.compensation += dc
+        x1 -= dc
+        self._store2(x0, x1, p00, p01, p10, p11)
+        return dc
+
+    def _store2(self, x0, x1, p00, p01, p10, p11):
+        self.x = np.array([x0, x1])
+        self.cov._P = np.array([[p00, p01], [p10, p11]])
+
+
+def _robust_update_h10(x0, x1, p00, p01, p10, p11, z, r, rob):
+    """:func:`~limu_damping.core.robust_update.scalar_update` for two states, Joseph form and
+    ``h = [1, 0]`` in Python floats, the same operations in the same order (``h`` terms kept so that
+    the IEEE results, signed zeros and non-finite cases included, are those of the general code).
+
+    Returns ``(UpdateResult, x0, x1, p00, p01, p10, p11)``.
+    """
+    h0, h1 = 1.0, 0.0
+    ph0, ph1 = p00 * h0 + p01 * h1, p10 * h0 + p11 * h1          # Covariance.Ph
+    hPh = h0 * ph0 + h1 * ph1
+    v = z - (h0 * x0 + h1 * x1)
+    alpha2 = hPh + r
+    if not (alpha2 > 0.0) or not math.isfinite(v) or not math.isfinite(alpha2):
+        return (UpdateResult(v, float('nan'), float('nan'), 0.0, True, True),
+                x0, x1, p00, p01, p10, p11)
+    alpha = math.sqrt(alpha2)
+    beta_raw = v / alpha
+    if rob.mad_window > 0:
+        rob._abs_beta.append(abs(beta_raw))
+    s = rob.scale()
+    alpha_s = alpha * s
+    beta = beta_raw / s
+    w = rob.weight(beta)
+    outlier = abs(beta) > rob._gate_sigma
+    reacquired = False
+    rob.n_updates += 1
+    if outlier:
+        rob.n_outliers += 1
+        rob.consecutive_outliers += 1
+        if rob.max_rejections > 0 and rob.consecutive_outliers > rob.max_rejections:
+            factor = rob.inflate_factor
+            if hPh > 0.0:
+                factor = max(factor, v * v / hPh)
+            p00, p01, p10, p11 = p00 * factor, p01 * factor, p10 * factor, p11 * factor
+            rob.n_reacquisitions += 1
+            rob.consecutive_outliers = 0
+            rob._abs_beta.clear()
+            reacquired = True
+            ph0, ph1 = p00 * h0 + p01 * h1, p10 * h0 + p11 * h1
+            hPh = h0 * ph0 + h1 * ph1
+            alpha2 = hPh + r
+            alpha = alpha_s = math.sqrt(alpha2)
+            beta = v / alpha
+            w = rob.weight(beta)
+            s = 1.0
+    else:
+        rob.consecutive_outliers = 0
+    if w <= 0.0:
+        return (UpdateResult(v, alpha_s, beta, 0.0, True, outlier, reacquired, s),
+                x0, x1, p00, p01, p10, p11)
+    r_eff = max(alpha_s * alpha_s / w - hPh, 0.0)
+    # Covariance._joseph2
+    ph0, ph1 = p00 * h0 + p01 * h1, p10 * h0 + p11 * h1
+    sv = h0 * ph0 + h1 * ph1 + r_eff
+    k0, k1 = ph0 / sv, ph1 / sv
+    a00, a01, a10, a11 = 1.0 - k0 * h0, -k0 * h1, -k1 * h0, 1.0 - k1 * h1
+    b00 = a00 * p00 + a01 * p10
+    b01 = a00 * p01 + a01 * p11
+    b10 = a10 * p00 + a11 * p10
+    b11 = a10 * p01 + a11 * p11
+    n00 = b00 * a00 + b01 * a01 + r_eff * k0 * k0
+    n01 = b00 * a10 + b01 * a11 + r_eff * k0 * k1
+    n10 = b10 * a00 + b11 * a01 + r_eff * k1 * k0
+    n11 = b10 * a10 + b11 * a11 + r_eff * k1 * k1
+    off = 0.5 * (n01 + n10)
+    x0, x1 = x0 + k0 * v, x1 + k1 * v
+    return (UpdateResult(v, alpha_s, beta, w, False, outlier, reacquired, s),
+            x0, x1, n00, off, off, n11)
