@@ -5,7 +5,8 @@
 2. Offline, the paper's bench test: a static scenario simulated to a bag, processed by the same core
    objects (``limu-damping process``) and evaluated against truth (``limu-damping evaluate``): the
    angular-error reduction, the free-run reduction, the drift error against the optimal bound, plots.
-3. Offline, a vehicle drive with GPS outliers: the primary and (when present) the secondary level.
+3. Offline, a vehicle drive with GPS outliers: the primary and the secondary level.
+4. One report page per scenario (``limu-damping report``): metrics with targets, plots.
 
     python -m limu_damping.demo --out out/demo [--overwrite] [--quick]
 """
