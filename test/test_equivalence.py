@@ -41,12 +41,12 @@ NODES = ('limu_damping.nodes.primary_processing', 'limu_damping.nodes.secondary_
 RATE_RTOL = 1e-12
 # Navigation: the secondary node re-derives increments from the corrected *rates* (rate * dt),
 # the offline pass uses the primary's increments directly: ~1e-16 relative per sample, integrated
-# over 20 s of strapdown + Kalman updates. Bounds far below any physical meaning, far above that
-# rounding: 1 um position, 1 um/s velocity, 1e-9 quaternion components.
-POS_ATOL_M = 1e-6
-VEL_ATOL_MPS = 1e-6
-QUAT_ATOL = 1e-9
-COV_RTOL = 1e-6
+# over 20 s of strapdown + Kalman updates (observed: position equal, velocity 4e-15 m/s). Bounds far
+# above that rounding and far below anything physical: 1 nm, 1 nm/s, 1e-12 per quaternion component.
+POS_ATOL_M = 1e-9
+VEL_ATOL_MPS = 1e-9
+QUAT_ATOL = 1e-12
+COV_RTOL = 1e-9
 
 
 @pytest.fixture(scope='module')
@@ -233,5 +233,7 @@ def test_live_navigation_equal_to_offline(equivalence_run):
     q_l, q_o = live['quat_nb'], off['quat_nb']
     q_l = q_l * np.sign(np.sum(q_l * q_o, axis=1))[:, None]      # q and -q are one attitude
     np.testing.assert_allclose(q_l, q_o, rtol=0, atol=QUAT_ATOL)
-    np.testing.assert_allclose(live['pose_covariance'], off['pose_covariance'], rtol=COV_RTOL,
-                               atol=1e-15)
+    # Twist angular rate: the corrected rate of the sample at the output stamp (both sides).
+    np.testing.assert_allclose(live['omega_b'], off['omega_b'], rtol=RATE_RTOL, atol=1e-18)
+    for key in ('pose_covariance', 'twist_covariance'):
+        np.testing.assert_allclose(live[key], off[key], rtol=COV_RTOL, atol=1e-15)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import sys
+from collections import deque
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray
@@ -55,6 +56,10 @@ class SecondaryProcessing(Node):
         self.gap_ns = int(round(p['max_gap_s'] * 1e9))
         self.prev_t_ns: int | None = None
         self.last_omega_b = np.zeros(3)
+        # (stamp, rate) of the samples received but not yet output (the core runs imu_lag_s behind):
+        # the odometry twist carries the rate of the sample at its own stamp, as `process` writes it.
+        self._omega_hist: deque = deque(
+            maxlen=int((p['imu_lag_s'] + 2.0) * 1e9 / self.nominal_dt_ns) + 16)
         self.origin_lla: np.ndarray | None = None
         self.n_imu = self.n_fix = self.n_vel = self.n_out = 0
         self.n_gps_rejected_input = 0
@@ -153,6 +158,9 @@ class SecondaryProcessing(Node):
                 self.log.event(key, f'IMU input event {key} at stamp {t_ns} ns')
         if np.all(np.isfinite(omega)):
             self.last_omega_b = omega
+            if self._omega_hist and t_ns < self._omega_hist[-1][0]:
+                self._omega_hist.clear()              # backwards jump: the old pass is gone
+            self._omega_hist.append((t_ns, omega))
         if self.pub_request is not None:
             self._maybe_request()
         self._publish_outputs()
@@ -203,7 +211,7 @@ class SecondaryProcessing(Node):
             twist_cov[:3, :3] = R @ np.diag(sig[3:6] ** 2) @ R.T
             twist_cov[3:, 3:] = np.eye(3) * (1e-6) ** 2
             self.pub_odom.publish(common.odometry_msg(
-                t, pos_n, q, vel_b, self.last_omega_b, frame_id=p['world_frame_id'],
+                t, pos_n, q, vel_b, self._omega_at(t), frame_id=p['world_frame_id'],
                 child_frame_id=p['body_frame_id'], pose_covariance=pose_cov,
                 twist_covariance=twist_cov))
             self.pub_fix.publish(common.navsatfix_msg(t, lla, sig[0:3], frame_id=p['body_frame_id']))
@@ -212,6 +220,13 @@ class SecondaryProcessing(Node):
             if self.tf is not None:
                 self._broadcast_tf(t, pos_n, q)
             self.n_out += 1
+
+    def _omega_at(self, t_ns: int) -> np.ndarray:
+        """Rate of the first received sample with stamp >= ``t_ns`` (else the newest one)."""
+        h = self._omega_hist
+        while len(h) > 1 and h[0][0] < t_ns:
+            h.popleft()
+        return h[0][1] if h else self.last_omega_b
 
     def _broadcast_tf(self, t_ns, pos_n, q) -> None:
         from geometry_msgs.msg import TransformStamped
