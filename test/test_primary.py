@@ -134,6 +134,43 @@ def test_compiled_paths_equal_numpy_reference(corrupted):
     assert outs[0][2] == outs[1][2]
 
 
+@pytest.mark.skipif(not _gk.HAVE_NUMBA, reason='numba not available: only the numpy path exists')
+def test_compiled_classify_equals_numpy_classify(monkeypatch):
+    # the compiled one-pass check accepts exactly the inputs the numpy path keeps whole, with the
+    # same gap marks; anything else is left to the numpy path (which counts the bad samples)
+    t, dth, dv, _, _ = synthetic_imu(3, 2.0)
+    cases = [('clean', t, dth, dv, None), ('after last', t, dth, dv, int(t[0]) - 1),
+             ('gap after last', t, dth, dv, int(t[0]) - 10**9), ('stamp = last', t, dth, dv, int(t[0]))]
+    tg = t.copy()
+    tg[700:] += 5 * 10**7
+    cases.append(('gap inside', tg, dth, dv, None))
+    for name, i, j, val in (('nan', 5, 1, np.nan), ('inf', 9, 2, np.inf), ('range', 3, 0, 11.0)):
+        bad = dth.copy()
+        bad[i, j] = val
+        cases.append((name + ' dth', t, bad, dv, None))
+        bad = dv.copy()
+        bad[i, j] = val * 100
+        cases.append((name + ' dv', t, dth, bad, None))
+    for name, k, step in (('duplicate', 40, 0), ('back', 40, -10**6), ('back far', 40, -10**10)):
+        tb = t.copy()
+        tb[k] = tb[k - 1] + step
+        cases.append((name, tb, dth, dv, None))
+    accepted = 0
+    for name, tc, a, b, t_last in cases:
+        got = []
+        for compiled in (True, False):
+            monkeypatch.setattr(_gk, 'HAVE_NUMBA', compiled)
+            p = PrimaryProcessor.__new__(PrimaryProcessor)
+            p.t_last, p.gap_ns, p.jump_ns = t_last, 2_500_000, 10**9
+            p.counts = {r: 0 for r in ('nonfinite', 'out_of_range', 'duplicate', 'out_of_order')}
+            keep, kind = p._classify(tc, a, b)
+            got.append((keep.tolist(), kind.tolist(), p.counts))
+        assert got[0] == got[1], name
+        accepted += all(got[0][0])
+    # all kept: clean, after last, both gap cases, and the far jump back (a reset keeps its sample)
+    assert accepted == 5
+
+
 def test_bad_input_counted_and_never_nan(corrupted):
     t, dth, dv = corrupted
     proc = PrimaryProcessor(_cfg())

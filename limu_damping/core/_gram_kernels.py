@@ -375,3 +375,29 @@ def chunk_smoothed(a, q, yc, de, res, frac, yc0, de0, c0, N, starts, base, sums)
         sums[s, 10 + a] += np.int64(np.rint(v * v * RES2_SCALE))
         if a == 0 and c0 + i >= N:
             sums[s, 13] += 1
+
+
+@njit(cache=True)
+def classify_clean(t_ns, dth, dv, max_dth, max_dv, t_last, has_last, gap_ns, kind):
+    """The usual case of ``PrimaryProcessor._classify`` in one pass: every ``|dth| <= max_dth`` and
+    ``|dv| <= max_dv`` (False for NaN and inf) and the stamps strictly increasing after ``t_last``
+    (when ``has_last``). Then marks gaps (step ``> gap_ns``) with 2 in ``kind`` (zeros on entry) and
+    returns True; otherwise returns False and leaves ``kind`` untouched (the caller's numpy path
+    classifies and counts the bad samples).
+    """
+    n = t_ns.size
+    for i in range(n):
+        for a in range(3):
+            if not (abs(dth[i, a]) <= max_dth) or not (abs(dv[i, a]) <= max_dv):
+                return False
+        if i > 0:
+            if not (t_ns[i] - t_ns[i - 1] > 0):
+                return False
+        elif has_last and not (t_ns[0] > t_last):
+            return False
+    if n > 0 and has_last and t_ns[0] - t_last > gap_ns:
+        kind[0] = 2
+    for i in range(1, n):
+        if t_ns[i] - t_ns[i - 1] > gap_ns:
+            kind[i] = 2
+    return True

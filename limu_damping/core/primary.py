@@ -128,6 +128,8 @@ def _warm_up_kernels(proc) -> None:
                 np.zeros(_NC, dtype=np.int64), proc.q, 1e-3, False, np.zeros(3),
                 np.zeros(3, dtype=np.int64))
     proc.sm[0].__class__(**proc._sm_kw).run(np.zeros(2, dtype=np.int64))
+    _pk.classify_clean(np.zeros(2, dtype=np.int64), np.zeros((2, 3)), np.zeros((2, 3)), 1.0, 1.0, 0, False,
+                       1, np.zeros(2, dtype=np.int8))
     _KERNELS_WARM = True
 
 
@@ -406,8 +408,15 @@ class PrimaryProcessor:
     def _classify(self, t_ns, dth, dv):
         """Accept mask and per-sample kind: 0 normal, 1 reset (time jump back), 2 gap (resync)."""
         n = t_ns.size
-        keep = np.zeros(n, dtype=bool)
         kind = np.zeros(n, dtype=np.int8)
+        if _pk.HAVE_NUMBA:
+            # the usual case (all sane, stamps increasing) in one compiled pass; else the numpy path
+            t_last = self.t_last
+            if _pk.classify_clean(np.ascontiguousarray(t_ns), np.ascontiguousarray(dth),
+                                  np.ascontiguousarray(dv), _MAX_DTHETA, _MAX_DV,
+                                  0 if t_last is None else t_last, t_last is not None, self.gap_ns, kind):
+                return np.ones(n, dtype=bool), kind
+        keep = np.zeros(n, dtype=bool)
         # row maxima of |x| by column sweeps (np.maximum propagates NaN; reductions along axis 1
         # of an (n, 3) array are slow)
         a_th, a_dv = np.abs(dth), np.abs(dv)
