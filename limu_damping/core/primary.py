@@ -673,15 +673,22 @@ class PrimaryProcessor:
             self._omega_axis = om_b
         om_list = om_b.tolist()
         updated = False
-        for a in range(3):
-            st, sm, f = self.ax[a], self.sm[a], self.df[a]
-            # own compensation integral over this epoch: the external part is left out so that the
-            # filter neither sees it as a drift change nor damps it away (exactly once)
-            st.C += (st.comp - self._ext[a]) * T
-            theta_c = self.q * (float(st._yc_arr[k]) + float(st._de_arr[k])) + st.F_int * _FRAC_Q - st.C
-            R = self._angle_variance(a, int(degree_k[a]))
-            st.comp += f.epoch(t_s, theta_c, use, om_list[a], R)
-            updated = updated or f.last is not None
+        # Python floats read once and written back once (numpy scalar access costs more than the
+        # arithmetic here); the same values as reading ``st.comp`` / ``self._ext[a]`` per axis
+        comp, ext = self._ax_f[:, 1].tolist(), self._ext.tolist()
+        try:
+            for a in range(3):
+                st, f = self.ax[a], self.df[a]
+                # own compensation integral over this epoch: the external part is left out so that
+                # the filter neither sees it as a drift change nor damps it away (exactly once)
+                st.C += (comp[a] - ext[a]) * T
+                theta_c = (self.q * (float(st._yc_arr[k]) + float(st._de_arr[k])) + st.F_int * _FRAC_Q
+                           - st.C)
+                R = self._angle_variance(a, int(degree_k[a]))
+                comp[a] += f.epoch(t_s, theta_c, use, om_list[a], R)
+                updated = updated or f.last is not None
+        finally:
+            self._ax_f[:, 1] = comp
         self.stationary = stationary
         ev = DriftEpoch(t_end, np.array([f.drift for f in self.df]), np.array([f.sigma for f in self.df]),
                         stationary, updated, om_b)
