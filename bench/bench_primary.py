@@ -69,7 +69,7 @@ def main(argv=None) -> None:
     print(f'record: {args.duration:.0f} s, 3 axes at 1 kHz ({n} samples per axis); best of {args.repeat} '
           'interleaved runs; wall clock (cpu = process CPU time) on a shared machine: noisy')
     print(f"{'N':>5} {'method':<36} {'wall s':>7} {'cpu s':>7} {'samples/s':>10} {'x real time':>11} "
-          f"{'vs savgol':>9} {'cpu vs sg':>9}")
+          f"{'x rt (cpu)':>10} {'vs savgol':>9} {'cpu vs sg':>9}")
     for N in (257, 513, 1001):
         methods = [('savgol_filter m=2 (baseline)', lambda: savgol_filter(th_q, N, 2, axis=0))]
         for label, kw in (('PrimaryProcessor batch, m=2', dict(degree_min=2, degree_max=2)),
@@ -87,7 +87,30 @@ def main(argv=None) -> None:
         w_sg, c_sg = best[methods[0][0]]
         for label, (w, c) in best.items():
             print(f'{N:>5} {label:<36} {w:7.3f} {c:7.3f} {3 * n / w:10.3e} {args.duration / w:11.0f} '
-                  f'{w_sg / w:9.2f} {c_sg / c:9.2f}')
+                  f'{args.duration / c:10.0f} {w_sg / w:9.2f} {c_sg / c:9.2f}')
+    # per-epoch work in situ (batch run, N=257, m=1..3): thread CPU of _close_epoch (3 drift filters,
+    # stationarity, events) incl. ~2 us of timer calls; the cold-cache cost, higher than a hot loop's
+    cfg = default_core_config(bench_heading_deg=float(np.degrees(0.3)))
+    spent = [0.0, 0]
+    close = PrimaryProcessor._close_epoch
+
+    def timed_close(self, *a):
+        c0 = time.thread_time()
+        close(self, *a)
+        spent[0] += time.thread_time() - c0
+        spent[1] += 1
+
+    PrimaryProcessor._close_epoch = timed_close
+    try:
+        per_epoch = np.inf
+        for _ in range(args.repeat):
+            spent[:] = [0.0, 0]
+            PrimaryProcessor(cfg).process(t_ns, dth, dv)
+            per_epoch = min(per_epoch, spent[0] / spent[1])
+    finally:
+        PrimaryProcessor._close_epoch = close
+    print(f'per-epoch work (batch, 3 axes): {per_epoch * 1e6:.1f} us cpu per {cfg["epoch_s"]:g} s epoch '
+          f'({spent[1]} epochs; best of {args.repeat})')
     # streaming: one-sample calls, after the warm-up
     cfg = default_core_config(bench_heading_deg=float(np.degrees(0.3)))
     proc = PrimaryProcessor(cfg)
