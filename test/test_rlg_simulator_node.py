@@ -38,8 +38,13 @@ def _collect(ros_env, extra, wait_s, depth=1000, keep_all=False, callback_s=0.0)
         t_end = time.monotonic() + wait_s
         while time.monotonic() < t_end and proc.poll() is None:
             ex.spin_once(timeout_sec=0.05)
-        for _ in range(20):            # drain what is in flight
+        # Drain what DDS already holds for us (a KEEP_ALL reader history can be far ahead of the
+        # callbacks): until nothing new arrives for 1 s.
+        quiet_until, seen = time.monotonic() + 1.0, len(stamps)
+        while time.monotonic() < min(quiet_until, t_end + 30):
             ex.spin_once(timeout_sec=0.01)
+            if len(stamps) != seen:
+                quiet_until, seen = time.monotonic() + 1.0, len(stamps)
         rc = proc.wait(timeout=15)
     finally:
         if proc.poll() is None:
@@ -76,8 +81,8 @@ def test_publishes_1khz_no_gaps_exact_stamps(ros_env):
 
 
 def test_lossless_mode_delivers_every_sample(ros_env):
-    """real_time_factor 0 paces by the slowest KEEP_ALL reader: a consumer limited to < 2 kHz
-    (0.5 ms per callback) gets every sample, and the publisher slowed down to its pace."""
+    """real_time_factor 0 with a RELIABLE KEEP_ALL reader: a consumer limited to < 2 kHz (0.5 ms per
+    callback) still gets every sample (DDS flow control holds them in the reader's history)."""
     duration = 3.0
     stamps, arrival, rc, out = _collect(
         ros_env, ['-p', f'duration_s:={duration}', '-p', 'real_time_factor:=0.0',
@@ -86,7 +91,7 @@ def test_lossless_mode_delivers_every_sample(ros_env):
     # It waited for this subscriber: every sample from the first one, none dropped.
     assert stamps.size == int(duration * 1000), (stamps.size, out)
     assert stamps[0] == 1_000_000 and np.all(np.diff(stamps) == 1_000_000)
-    assert arrival[-1] - arrival[0] > 1.4           # throttled to the consumer (<= 2000/s)
+    assert arrival[-1] - arrival[0] > 1.4           # the consumer really was the slow end
 
 
 @pytest.mark.parametrize('arg, name', [

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import replace
 
 import numpy as np
 from geometry_msgs.msg import TwistWithCovarianceStamped, Vector3Stamped
@@ -38,7 +37,7 @@ from sensor_msgs.msg import Imu, NavSatFix
 
 from limu_damping.io.bag import truth_odometry_arrays
 from limu_damping.nodes import common
-from limu_damping.params.spec import ParameterError, ParamSpec, config_dir, load_yaml_params
+from limu_damping.params.spec import ParameterError, ParamSpec, specs_with_yaml_defaults
 
 NODE_NAME = 'rlg_simulator'
 FOREVER_S = 7 * 86400.0           # duration_s = 0: a week of simulated time is "forever" here
@@ -76,7 +75,8 @@ class RlgSimulator(Node):
         # The simulator table wins where it already holds a node-side name (e.g. publish_clock).
         names = {sp.name for sp in specs}
         table = tuple(specs) + tuple(sp for sp in NODE_SPECS if sp.name not in names)
-        self.params = common.NodeParams(self, _with_defaults(table, _yaml_defaults()))
+        self.params = common.NodeParams(self, specs_with_yaml_defaults(table, NODE_NAME,
+                                                                         'simulator.yaml'))
         p = self.params.values
         sim_values = {s.name: p[s.name] for s in specs}
         forever = sim_values.get('duration_s', 0.0) == 0.0
@@ -253,23 +253,6 @@ class RlgSimulator(Node):
             # Give reliable subscribers a moment to receive the tail before the process exits.
             self.pub_imu.wait_for_all_acked(Duration(seconds=2.0))
             self.done.set_result(0)
-
-
-def _with_defaults(specs, defaults: dict):
-    """Specs with their defaults replaced by validated values from the package's YAML file."""
-    table = {s.name: s for s in specs}
-    unknown = sorted(set(defaults) - set(table))
-    if unknown:
-        raise ParameterError(f"unknown parameter '{unknown[0]}' in "
-                             f"{config_dir() / 'simulator.yaml'}")
-    return tuple(replace(s, default=s.validate(defaults[s.name])) if s.name in defaults else s
-                 for s in specs)
-
-
-def _yaml_defaults() -> dict:
-    """Defaults from config/simulator.yaml (missing file: the spec defaults)."""
-    path = config_dir() / 'simulator.yaml'
-    return load_yaml_params(path, NODE_NAME) if path.is_file() else {}
 
 
 def main(args: list[str] | None = None) -> int:
