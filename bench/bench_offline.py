@@ -247,7 +247,9 @@ def replay_part(args, work: Path) -> None:
         rep = subprocess.Popen(
             [sys.executable, '-m', 'limu_damping.cli', 'replay', str(bag), '--rate', str(rate),
              '--topics', '/limu/imu/raw', '/gps/fix', '/gps/vel', '--wait-for-subscribers', '2',
-             '--wait-timeout', '30', '--ros-args', '-p', 'start_delay_s:=1.0'],
+             '--wait-timeout', '30',
+             *(['--qos-depth', str(args.replay_qos_depth)] if args.replay_qos_depth else []),
+             '--ros-args', '-p', 'start_delay_s:=1.0'],
             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         t_end = time.monotonic() + (args.replay_duration / rate if rate > 0 else
                                     args.replay_duration) + 90.0
@@ -298,7 +300,7 @@ def replay_part(args, work: Path) -> None:
                    f'{100 * (last[1][1] - cpu0[1][1]) / dt:.0f} %')
         zero = lost_imu == 0 and lost_nav == 0 and extra_nav == 0
         print(f'  rate {rate:4g}x: replay achieved {achieved:.2f}x, whole chain {chain:.2f}x; '
-              f'corrected {np.unique(cor_s).size}/{n_imu} (lost {lost_imu}), odometry '
+              f'raw seen by the probe {np.unique(raw_s).size}/{n_imu}, corrected {np.unique(cor_s).size}/{n_imu} (lost {lost_imu}), odometry '
               f'{nav_u.size}/{nav_ref.size} (lost {lost_nav}, unexpected {extra_nav}){cpu}'
               f"{'' if zero else '  <- drops'}", flush=True)
         if zero and (best is None or min(achieved, chain) > best):
@@ -318,7 +320,10 @@ def main() -> int:
     ap.add_argument('--skip-offline', action='store_true')
     ap.add_argument('--skip-replay', action='store_true')
     ap.add_argument('--replay-duration', type=float, default=30.0, help='replay bag length, s')
-    ap.add_argument('--rates', type=float, nargs='+', default=[1.0, 2.0, 3.0, 4.0, 6.0])
+    ap.add_argument('--rates', type=float, nargs='+', default=[1.0, 1.5, 2.0, 2.5, 3.0],
+                    help='rate factors; 0 = as fast as accepted (counts with the rate achieved)')
+    ap.add_argument('--replay-qos-depth', type=int, default=None,
+                    help="bag_replay's writer history (default: the replayer's own default)")
     ap.add_argument('--stop-at-first-drop', action='store_true')
     ap.add_argument('--domain', type=int, default=int(os.environ.get('ROS_DOMAIN_ID', '20')))
     ap.add_argument('--work', help='scratch directory (default: a new one under /tmp, removed)')

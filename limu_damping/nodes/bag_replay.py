@@ -55,8 +55,11 @@ REPLAY_SPECS = (
     ParamSpec('clock', True, 'Publish /clock from the bag time.'),
     ParamSpec('clock_rate_hz', 100.0, 'Maximum /clock messages per second of bag time.', low=0.0,
               low_open=True, high=100000.0),
-    ParamSpec('qos_depth', 1000, 'History depth of the RELIABLE writers (>= 100: 1 kHz streams '
-              'drop under bursts with less).', low=100, high=1000000),
+    ParamSpec('qos_depth', 10000, 'History depth of the RELIABLE writers: a KEEP_LAST writer '
+              'discards samples a reader has not acknowledged once this many are newer, so it must '
+              'cover the largest backlog of a subscriber (10 s at 1 kHz, as the nodes\' input '
+              'queues; 1000 lost 40 % of a 2x replay into the live primary).', low=100,
+              high=1000000),
     ParamSpec('wait_for_subscribers', 1, 'Subscribers each Imu topic (every topic if the selection '
               'has none) must have matched before playback starts; 0 = do not wait.', low=0,
               high=100),
