@@ -5,9 +5,11 @@
 The chain: ``limu-damping replay`` (process) -> primary (process) -> secondary (process); a
 :class:`~limu_damping.nodes.recorder.Recorder` in this process writes what the nodes publish to a
 bag, which is read back with the same :class:`~limu_damping.io.bag.BagReader` calls as the offline
-output. Replay at real time (rate 1): the primary's and the secondary's IMU writers are KEEP_LAST
-(10 s deep), so a lossless run needs the chain to keep up, which it does at 1 kHz on this loaded
-2-core machine with a wide margin; rate 0 (flow control) throttles only the replayer -> primary hop.
+output. Replay at real time (rate 1): every hop is RELIABLE + KEEP_LAST (10 s deep), so a lossless
+run needs the chain to keep up on average. At 1x the primary takes ~40 % of a core and the secondary
+~30 %; bench/bench_offline.py found 2x lossless and 2.5x lossy on this loaded 2-core machine. Rate 0
+is not flow control through this chain (the nodes' KEEP_LAST readers acknowledge what their callbacks
+have not yet taken, and the replayer then outruns the primary): it lost samples in the bench.
 
 The bag is short (32 s) and the secondary's stationary alignment is shortened to 8 s (the vehicle
 rests 12 s) so that the secondary aligns and then navigates ~20 s of driving (turns and speed
