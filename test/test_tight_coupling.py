@@ -332,11 +332,18 @@ def test_live_nodes_tight_coupling(ros_env):
                 pub_imu.get_subscription_count() and pub_fix.get_subscription_count()
                 and pub_vel.get_subscription_count()
                 and node.get_publishers_info_by_topic('/limu/nav/fix')
-                and node.get_publishers_info_by_topic('/limu/feedback/request')):
+                and node.get_publishers_info_by_topic('/limu/feedback/request')
+                # the secondary's own input (not only ours) and the primary's request input
+                and len(node.get_subscriptions_info_by_topic('/limu/imu/corrected')) >= 2
+                and node.get_subscriptions_info_by_topic('/limu/feedback/request')
+                and node.get_subscriptions_info_by_topic('/limu/feedback/applied')):
             ex.spin_once(timeout_sec=0.05)
         for p in procs:
             assert p.poll() is None, p.stdout.read()
-        time.sleep(0.5)
+        # graph discovery precedes endpoint matching between the two nodes: give it time
+        t_settle = time.monotonic() + 2.0
+        while time.monotonic() < t_settle:
+            ex.spin_once(timeout_sec=0.05)
         t0 = time.monotonic()
         k_gps = 0
         for k in range(imu.t_ns.size):
@@ -414,7 +421,7 @@ def test_live_nodes_tight_coupling(ros_env):
     t_fix = np.array([common.ns_from_time(m.header.stamp) for m in fixes], np.int64)
     lla_fix = np.array([[np.radians(m.latitude), np.radians(m.longitude), m.altitude] for m in fixes])
     common_t, i_live, i_ref = np.intersect1d(t_fix, out.t_ns, return_indices=True)
-    assert common_t.size > 0.9 * out.t_ns.size, (t_fix.size, out.t_ns.size)
+    assert common_t.size > 0.9 * out.t_ns.size, (t_fix.size, out.t_ns.size, t_fix[:4], out.t_ns[:4])
     dpos = position_error_enu(lla_fix[i_live], out.lla[i_ref])
     print(f'live tight vs loose core: max |dpos| = {np.abs(dpos).max():.2e} m over {common_t.size} '
           f'outputs; {len(requests)} requests, {len(history)} applied steps')
