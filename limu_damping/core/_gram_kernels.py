@@ -14,7 +14,7 @@ callers then use the numpy reference. Compiled code is cached in ``__pycache__``
 the first import on a machine compiles (about 20-30 s on this loaded 2-core machine), later processes
 load the cache (about 0.5 s, done when a ``PrimaryProcessor`` is constructed).
 
-:func:`sample3`, :func:`chunk_counts` and :func:`chunk_smoothed` do the per-sample arithmetic of
+:func:`sample3` and :func:`chunk3` do the per-sample arithmetic of
 :class:`~limu_damping.core.primary.PrimaryProcessor` (integer counts, corrected increments, exact
 integer epoch sums) with the float operations of its Python path; epochs stay in Python.
 """
@@ -310,71 +310,80 @@ def sample3(I0, F0, I1, F1, I2, F2, th, dv, ax_i, ax_f, acc, q, dt, active, out,
 
 
 @njit(cache=True)
-def chunk_counts(dth, dv, q, y0, starts, y, frac, sums):
-    """Batch counterpart of the first half of :func:`sample3` over a clean run of ``n`` samples.
+def chunk3(I0, F0, I1, F1, I2, F2, dth, dv, q, ax_i, ax_f, starts, bypass, out, seg_yc, seg_de, seg_deg,
+           sums, y, de, yc, deg, res, spk):
+    """Batch counterpart of :func:`sample3` over a clean run of ``n`` samples, one pass per axis.
 
-    ``dth, dv`` (n, 3); ``y0`` (3,) accumulated counts before the run; ``starts`` ascending first
-    samples of the epoch segments (``starts[0] = 0``). Writes ``y`` (3, n) accumulated counts and
-    ``frac`` (3, n) sub-quantum remainders; adds the per-segment sums of rows 0-9 and 14 to ``sums``
-    (nseg, 15).
+    ``dth, dv`` (n, 3); ``starts`` ascending first samples of the epoch segments (``starts[0] = 0``).
+    Writes ``out`` (n, 3) the corrected increments before the compensation, ``seg_yc, seg_de,
+    seg_deg`` (nseg, 3) cleaned counts, smoothed - cleaned and degree at each segment's last sample,
+    updates ``ax_i`` ``[y, yc]`` and ``ax_f[:, 0]`` and adds the per-segment epoch sums to ``sums``
+    (nseg, 15). ``y, de, yc, deg, res, spk`` (n,) are scratch, reused by the three axes (no per-call
+    temporaries). With ``bypass`` the smoother is skipped: ``out = dth``, ``yc = y``, ``delta = 0``.
     """
     n = dth.shape[0]
     nseg = starts.size
-    s = 0
-    nxt = starts[1] if nseg > 1 else n
-    ya0, ya1, ya2 = y0[0], y0[1], y0[2]
-    for i in range(n):
-        if i == nxt:
-            s += 1
-            nxt = starts[s + 1] if s + 1 < nseg else n
-        for a in range(3):
+    N = I0[I_N]
+    c0 = I0[I_C]                  # the three windows restart together: axis 0 counts warm samples
+    for a in range(3):
+        # integer counts; the sub-quantum remainder is parked in out[:, a] until the base is formed
+        s = 0
+        nxt = starts[1] if nseg > 1 else n
+        ya = ax_i[a, 0]
+        for i in range(n):
+            if i == nxt:
+                s += 1
+                nxt = starts[s + 1] if s + 1 < nseg else n
             x = dth[i, a]
             cf = np.rint(x / q)
             cnt = np.int64(cf)
             fr = x - cf * q
-            if a == 0:
-                ya0 += cnt
-                y[0, i] = ya0
-            elif a == 1:
-                ya1 += cnt
-                y[1, i] = ya1
-            else:
-                ya2 += cnt
-                y[2, i] = ya2
-            frac[a, i] = fr
+            ya += cnt
+            y[i] = ya
+            out[i, a] = fr
             sums[s, a] += cnt
             sums[s, 3 + a] += np.int64(np.rint(fr / FRAC_Q))
             sums[s, 6 + a] += np.int64(np.rint(dv[i, a] / DV_Q))
-        d0, d1, d2 = dv[i, 0], dv[i, 1], dv[i, 2]
-        sums[s, 9] += np.int64(np.rint((d0 * d0 + d1 * d1 + d2 * d2) / DV2_Q))
-        sums[s, 14] += 1
-
-
-@njit(cache=True)
-def chunk_smoothed(a, q, yc, de, res, frac, yc0, de0, c0, N, starts, base, sums):
-    """Batch counterpart of the second half of :func:`sample3` for axis ``a``.
-
-    ``yc, de, res`` (n,) smoother outputs; ``yc0, de0`` their values before the run; ``c0`` the
-    smoother's sample count before the run. Writes ``base[a]`` (corrected increment before the
-    compensation) and adds the per-segment residual sums (row ``10 + a``) and, for ``a = 0``, the
-    warm-window count (row 13) to ``sums``.
-    """
-    n = yc.size
-    nseg = starts.size
-    s = 0
-    nxt = starts[1] if nseg > 1 else n
-    yp, dp = yc0, de0
-    for i in range(n):
-        if i == nxt:
-            s += 1
-            nxt = starts[s + 1] if s + 1 < nseg else n
-        yi, di = yc[i], de[i]
-        base[a, i] = q * (float(yi - yp) + (di - dp)) + frac[a, i]
-        yp, dp = yi, di
-        v = res[i]
-        sums[s, 10 + a] += np.int64(np.rint(v * v * RES2_SCALE))
-        if a == 0 and c0 + i >= N:
-            sums[s, 13] += 1
+            if a == 0:
+                d0, d1, d2 = dv[i, 0], dv[i, 1], dv[i, 2]
+                sums[s, 9] += np.int64(np.rint((d0 * d0 + d1 * d1 + d2 * d2) / DV2_Q))
+                sums[s, 14] += 1
+        ax_i[a, 0] = ya
+        if bypass:
+            for i in range(n):
+                out[i, a] = dth[i, a]
+            for k in range(nseg):
+                e = starts[k + 1] - 1 if k + 1 < nseg else n - 1
+                seg_yc[k, a] = y[e]
+                seg_de[k, a] = 0.0
+                seg_deg[k, a] = 0
+            ax_i[a, 1] = y[n - 1]
+            ax_f[a, 0] = 0.0
+            continue
+        if a == 0:
+            run(I0, F0, y, de, yc, deg, res, spk)
+        elif a == 1:
+            run(I1, F1, y, de, yc, deg, res, spk)
+        else:
+            run(I2, F2, y, de, yc, deg, res, spk)
+        s = 0
+        nxt = starts[1] if nseg > 1 else n
+        yp, dp = ax_i[a, 1], ax_f[a, 0]
+        for i in range(n):
+            if i == nxt:
+                seg_yc[s, a], seg_de[s, a], seg_deg[s, a] = yp, dp, deg[i - 1]
+                s += 1
+                nxt = starts[s + 1] if s + 1 < nseg else n
+            yi, di = yc[i], de[i]
+            out[i, a] = q * (float(yi - yp) + (di - dp)) + out[i, a]
+            yp, dp = yi, di
+            v = res[i]
+            sums[s, 10 + a] += np.int64(np.rint(v * v * RES2_SCALE))
+            if a == 0 and c0 + i >= N:
+                sums[s, 13] += 1
+        seg_yc[s, a], seg_de[s, a], seg_deg[s, a] = yp, dp, deg[n - 1]
+        ax_i[a, 1] = yp
+        ax_f[a, 0] = dp
 
 
 @njit(cache=True)

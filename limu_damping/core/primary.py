@@ -128,6 +128,12 @@ def _warm_up_kernels(proc) -> None:
                 np.zeros(_NC, dtype=np.int64), proc.q, 1e-3, False, np.zeros(3),
                 np.zeros(3, dtype=np.int64))
     proc.sm[0].__class__(**proc._sm_kw).run(np.zeros(2, dtype=np.int64))
+    z2 = np.zeros((2, 3))
+    sc = (np.zeros(2, np.int64), np.zeros(2), np.zeros(2, np.int64), np.zeros(2, np.int8), np.zeros(2),
+          np.zeros(2, np.bool_))
+    _pk.chunk3(k[0], k[1], k[2], k[3], k[4], k[5], z2, z2, proc.q, proc._ax_i.copy(), proc._ax_f.copy(),
+               np.zeros(1, np.int64), False, np.zeros((2, 3)), np.zeros((1, 3), np.int64), np.zeros((1, 3)),
+               np.zeros((1, 3), np.int64), np.zeros((1, _NC), np.int64), *sc)
     _pk.classify_clean(np.zeros(2, dtype=np.int64), np.zeros((2, 3)), np.zeros((2, 3)), 1.0, 1.0, 0, False,
                        1, np.zeros(2, dtype=np.int8))
     _KERNELS_WARM = True
@@ -204,6 +210,7 @@ class PrimaryProcessor:
             self._out3 = np.zeros(3)
             self._deg3 = np.zeros(3, dtype=np.int64)
             _warm_up_kernels(self)
+        self._scratch = None
         self.t_last = None            # last accepted stamp
         self.t0 = None                # origin of this run
         self.t_epoch_start = None
@@ -505,43 +512,39 @@ class PrimaryProcessor:
             self.epoch_clean = True
         prev = self.t_last if self.t_last is not None and t[0] > self.t_last else int(t[0]) - self.dt_nom_ns
         dt = np.diff(t, prepend=prev) * 1e-9
-        q = self.q
         segs = self._segments(t)
+        nseg = len(segs)
         starts = np.array([sg[0] for sg in segs], dtype=np.int64)
-        sums = np.zeros((len(segs), _NC), dtype=np.int64)
-        y = np.empty((3, n), dtype=np.int64)
-        frac = np.empty((3, n))
-        dth, dv = np.ascontiguousarray(dth), np.ascontiguousarray(dv)
-        _pk.chunk_counts(dth, dv, q, self._ax_i[:, 0].copy(), starts, y, frac, sums)
-        base = np.empty((3, n))
-        degree = [None] * 3
-        for a in range(3):
-            st = self.ax[a]
-            st.y = int(y[a, -1])
-            if self.bypass:
-                base[a] = dth[:, a]
-                yc, de = y[a], np.zeros(n)
-                degree[a] = np.zeros(n, dtype=np.int64)
-            else:
-                sm = self.sm[a]
-                c0 = sm.c
-                r = sm.run(y[a])
-                yc, de = r['y_clean'], r['delta']
-                degree[a] = r['degree']
-                _pk.chunk_smoothed(a, q, yc, de, r['residual'], frac, st.yc, st.delta, c0, sm.N, starts,
-                                   base, sums)
-            st._yc_arr, st._de_arr = yc, de
-            st.yc, st.delta = int(yc[-1]), float(de[-1])
-        self._fold_acc()
+        sums = np.zeros((nseg, _NC), dtype=np.int64)
+        seg_yc = np.empty((nseg, 3), dtype=np.int64)
+        seg_de = np.empty((nseg, 3))
+        seg_deg = np.empty((nseg, 3), dtype=np.int64)
+        sc = self._scratch
+        if sc is None or sc[0].size < n:
+            # per-axis scratch of the fused kernel, kept between calls (at most _CHUNK samples)
+            m = max(n, 1024)
+            sc = self._scratch = (np.empty(m, np.int64), np.empty(m), np.empty(m, np.int64),
+                                  np.empty(m, np.int8), np.empty(m), np.empty(m, np.bool_))
         out = np.empty((n, 3))
-        for (a0, b, closes), S in zip(segs, sums):
+        k = self._kern
+        # counts, smoothing and increments in one compiled pass per axis; out = increments before the
+        # compensation, which is subtracted per epoch segment below (it changes at each epoch)
+        _pk.chunk3(k[0], k[1], k[2], k[3], k[4], k[5], np.ascontiguousarray(dth), np.ascontiguousarray(dv),
+                   self.q, self._ax_i, self._ax_f, starts, self.bypass, out, seg_yc, seg_de, seg_deg, sums,
+                   *(x[:n] for x in sc))
+        for a in range(3):
+            # _close_epoch indexes these by segment (its ``k``)
+            self.ax[a]._yc_arr, self.ax[a]._de_arr = seg_yc[:, a], seg_de[:, a]
+        self._fold_acc()
+        for s, ((a0, b, closes), S) in enumerate(zip(segs, sums)):
             for a in range(3):
-                np.subtract(base[a, a0:b], self.ax[a].comp * dt[a0:b], out=out[a0:b, a])
+                col = out[a0:b, a]
+                np.subtract(col, self.ax[a].comp * dt[a0:b], out=col)
             acc = self.acc
             for i, v in enumerate(S.tolist()):
                 acc[i] += v
             if closes:
-                self._close_epoch(int(t[b - 1]), b - 1, events, [d[b - 1] for d in degree])
+                self._close_epoch(int(t[b - 1]), s, events, seg_deg[s])
         self.t_last = int(t[-1])
         return out
 
