@@ -387,6 +387,31 @@ def chunk3(I0, F0, I1, F1, I2, F2, dth, dv, q, ax_i, ax_f, starts, bypass, out, 
 
 
 @njit(cache=True)
+def subtract_comp(out, t_ns, t_prev, starts, comp_seg):
+    """``out[i, a] -= comp_seg[s, a] * dt_i`` with ``s`` the epoch segment of sample ``i`` (first
+    samples ``starts``) and ``dt_i = (t_i - t_{i-1}) * 1e-9`` (``t_{-1} = t_prev``): the compensation
+    of a run in one pass, the float operations of ``base - comp * np.diff(t, prepend=t_prev) * 1e-9``.
+    """
+    n = t_ns.size
+    nseg = starts.size
+    s = 0
+    nxt = starts[1] if nseg > 1 else n
+    tp = t_prev
+    c0, c1, c2 = comp_seg[0, 0], comp_seg[0, 1], comp_seg[0, 2]
+    for i in range(n):
+        if i == nxt:
+            s += 1
+            nxt = starts[s + 1] if s + 1 < nseg else n
+            c0, c1, c2 = comp_seg[s, 0], comp_seg[s, 1], comp_seg[s, 2]
+        ti = t_ns[i]
+        dt = float(ti - tp) * 1e-9
+        tp = ti
+        out[i, 0] = out[i, 0] - c0 * dt
+        out[i, 1] = out[i, 1] - c1 * dt
+        out[i, 2] = out[i, 2] - c2 * dt
+
+
+@njit(cache=True)
 def classify_clean(t_ns, dth, dv, max_dth, max_dv, t_last, has_last, gap_ns, kind):
     """The usual case of ``PrimaryProcessor._classify`` in one pass: every ``|dth| <= max_dth`` and
     ``|dv| <= max_dv`` (False for NaN and inf) and the stamps strictly increasing after ``t_last``

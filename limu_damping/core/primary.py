@@ -134,6 +134,8 @@ def _warm_up_kernels(proc) -> None:
     _pk.chunk3(k[0], k[1], k[2], k[3], k[4], k[5], z2, z2, proc.q, proc._ax_i.copy(), proc._ax_f.copy(),
                np.zeros(1, np.int64), False, np.zeros((2, 3)), np.zeros((1, 3), np.int64), np.zeros((1, 3)),
                np.zeros((1, 3), np.int64), np.zeros((1, _NC), np.int64), *sc)
+    _pk.subtract_comp(np.zeros((2, 3)), np.arange(1, 3, dtype=np.int64), 0, np.zeros(1, np.int64),
+                      np.zeros((1, 3)))
     _pk.classify_clean(np.zeros(2, dtype=np.int64), np.zeros((2, 3)), np.zeros((2, 3)), 1.0, 1.0, 0, False,
                        1, np.zeros(2, dtype=np.int8))
     _KERNELS_WARM = True
@@ -271,16 +273,29 @@ class PrimaryProcessor:
             raise ValueError('t_ns, dtheta_b and dv_b must have the same length')
         if n <= _SCALAR_MAX:
             return self._process_scalar(t_ns, dth, dv)
-        if n > _CHUNK:
-            # bounded memory: the result does not depend on how the input is split
-            parts = [self.process(t_ns[j:j + _CHUNK], dth[j:j + _CHUNK], dv[j:j + _CHUNK])
-                     for j in range(0, n, _CHUNK)]
-            return PrimaryOutput(np.concatenate([o.t_ns for o in parts]),
-                                 np.concatenate([o.dtheta_b for o in parts]),
-                                 np.concatenate([o.dv_b for o in parts]),
-                                 [e for o in parts for e in o.drift_events], sum(o.n_rejected for o in parts))
+        # outputs written in place, block by block (bounded scratch): the result does not depend on
+        # how the input is split
+        dst = (np.empty(n, np.int64), np.empty((n, 3)), np.empty((n, 3)))
+        events = []
+        m = 0
+        for j in range(0, n, _CHUNK):
+            tb, thb, dvb = t_ns[j:j + _CHUNK], dth[j:j + _CHUNK], dv[j:j + _CHUNK]
+            if tb.size <= _SCALAR_MAX:                  # a short tail: the per-sample path, as a call
+                o = self._process_scalar(tb, thb, dvb)
+                k = o.t_ns.size
+                dst[0][m:m + k], dst[1][m:m + k], dst[2][m:m + k] = o.t_ns, o.dtheta_b, o.dv_b
+                events += o.drift_events
+                m += k
+            else:
+                m = self._process_block(tb, thb, dvb, dst, m, events)
+        if m < n:
+            dst = tuple(x[:m].copy() for x in dst)
+        return PrimaryOutput(dst[0], dst[1], dst[2], events, n - m)
+
+    def _process_block(self, t_ns, dth, dv, dst, m: int, events: list) -> int:
+        """At most ``_CHUNK`` samples: the accepted ones, corrected, go to ``dst`` (``t, dtheta,
+        dv`` arrays) from row ``m`` on; returns the next free row."""
         keep, kind = self._classify(t_ns, dth, dv)
-        out_t, out_th, out_dv, events = [], [], [], []
         idx = np.flatnonzero(keep)
         # split at resets and gaps (rare): each piece is a clean run
         cuts = np.flatnonzero(kind[idx] > 0)
@@ -298,18 +313,13 @@ class PrimaryProcessor:
             sel = idx[a:b]
             if idx[b - 1] - idx[a] == b - 1 - a:
                 sel = slice(int(idx[a]), int(idx[b - 1]) + 1)     # contiguous (the usual case): views
-            th = self._run(t_ns[sel], dth[sel], dv[sel], events)
-            out_t.append(t_ns[sel].copy())             # never a view of the caller's buffers
-            out_th.append(th)
-            out_dv.append(dv[sel].copy())
-        n_acc = idx.size
-        self.n_samples += n_acc
-        if len(out_t) == 1:
-            return PrimaryOutput(out_t[0], out_th[0], out_dv[0], events, n - n_acc)
-        if out_t:
-            return PrimaryOutput(np.concatenate(out_t), np.concatenate(out_th), np.concatenate(out_dv),
-                                 events, n - n_acc)
-        return PrimaryOutput(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), events, n - n_acc)
+            k = b - a
+            self._run(t_ns[sel], dth[sel], dv[sel], events, dst[1][m:m + k])
+            dst[0][m:m + k] = t_ns[sel]                 # copies: never a view of the caller's buffers
+            dst[2][m:m + k] = dv[sel]
+            m += k
+        self.n_samples += idx.size
+        return m
 
     def _process_scalar(self, t_ns, dth, dv) -> PrimaryOutput:
         """Per-sample path for small calls (a node at 1 kHz): the same operations as :meth:`_run`."""
@@ -502,7 +512,7 @@ class PrimaryProcessor:
             a0 = k + 1
         return segs
 
-    def _run_compiled(self, t, dth, dv, events) -> np.ndarray:
+    def _run_compiled(self, t, dth, dv, events, out) -> np.ndarray:
         """:meth:`_run` with the per-sample arithmetic in compiled loops (same numbers)."""
         n = t.size
         if self.t0 is None:
@@ -511,7 +521,6 @@ class PrimaryProcessor:
             self.next_epoch = self.t_epoch_start + self.epoch_ns
             self.epoch_clean = True
         prev = self.t_last if self.t_last is not None and t[0] > self.t_last else int(t[0]) - self.dt_nom_ns
-        dt = np.diff(t, prepend=prev) * 1e-9
         segs = self._segments(t)
         nseg = len(segs)
         starts = np.array([sg[0] for sg in segs], dtype=np.int64)
@@ -525,7 +534,6 @@ class PrimaryProcessor:
             m = max(n, 1024)
             sc = self._scratch = (np.empty(m, np.int64), np.empty(m), np.empty(m, np.int64),
                                   np.empty(m, np.int8), np.empty(m), np.empty(m, np.bool_))
-        out = np.empty((n, 3))
         k = self._kern
         # counts, smoothing and increments in one compiled pass per axis; out = increments before the
         # compensation, which is subtracted per epoch segment below (it changes at each epoch)
@@ -536,22 +544,24 @@ class PrimaryProcessor:
             # _close_epoch indexes these by segment (its ``k``)
             self.ax[a]._yc_arr, self.ax[a]._de_arr = seg_yc[:, a], seg_de[:, a]
         self._fold_acc()
+        comp_seg = np.empty((nseg, 3))          # compensation in force in each segment
         for s, ((a0, b, closes), S) in enumerate(zip(segs, sums)):
-            for a in range(3):
-                col = out[a0:b, a]
-                np.subtract(col, self.ax[a].comp * dt[a0:b], out=col)
+            comp_seg[s] = self._ax_f[:, 1]
             acc = self.acc
             for i, v in enumerate(S.tolist()):
                 acc[i] += v
             if closes:
                 self._close_epoch(int(t[b - 1]), s, events, seg_deg[s])
+        _pk.subtract_comp(out, t, prev, starts, comp_seg)
         self.t_last = int(t[-1])
         return out
 
-    def _run(self, t, dth, dv, events) -> np.ndarray:
-        """A clean run of accepted samples (no reset/gap inside except possibly at its first sample)."""
+    def _run(self, t, dth, dv, events, out) -> np.ndarray:
+        """A clean run of accepted samples (no reset/gap inside except possibly at its first sample);
+        the corrected increments are written to ``out`` (n, 3)."""
         if self._kern is not None:
-            return self._run_compiled(t, dth, dv, events)
+            return self._run_compiled(t, dth, dv, events, out)
+        dst = out
         n = t.size
         if self.t0 is None:
             self.t0 = int(t[0])
@@ -622,7 +632,8 @@ class PrimaryProcessor:
                 acc[i] += v
             if closes:
                 self._close_epoch(int(t[b - 1]), b - 1, events, [d[b - 1] for d in degree])
-        out = np.ascontiguousarray(out.T)
+        dst[...] = out.T
+        out = dst
         self.t_last = int(t[-1])
         return out
 
