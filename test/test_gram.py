@@ -174,3 +174,30 @@ def test_compiled_kernel_equals_numpy_reference_bit_for_bit(kw):
         (ref.n_spikes, ref.n_accepted, ref.m_sel, ref.thr, ref.E)
     assert ker.n_spikes >= 60 and ker.n_accepted >= 1
     assert ker.step(int(y[-1]) + 1) == ref.step(int(y[-1]) + 1)
+
+
+@pytest.mark.skipif(not _gk.HAVE_NUMBA, reason='numba not available: the numpy reference is in use')
+def test_compiled_median_equals_partition_median():
+    """The histogram + selection median of the MAD buffer gives exactly the np.partition formula
+    it replaced (odd and even lengths, ties, all-equal, values over 600 decades, negatives)."""
+    rng = np.random.default_rng(11)
+    for L in (1, 2, 3, 4, 7, 8, 64, 4095, 4096):
+        for kind in range(6):
+            if kind == 0:
+                a = np.abs(rng.standard_normal(L))
+            elif kind == 1:
+                a = np.zeros(L)
+            elif kind == 2:
+                a = rng.integers(0, 3, L).astype(float)          # heavy ties
+            elif kind == 3:
+                a = np.sort(rng.random(L))[::-1].copy()
+            elif kind == 4:
+                a = np.abs(rng.standard_normal(L)) * 10.0 ** rng.integers(-300, 300, L)
+            else:
+                a = rng.standard_normal(L)                       # negatives: the np.partition path
+            h = L // 2
+            s = np.partition(a, h)
+            ref = s[h] if L % 2 else (np.max(s[:h]) + s[h]) / 2.0
+            b = a.copy()
+            assert _gk._median_of(a) == ref, (L, kind)
+            assert np.array_equal(a, b)                          # the buffer is left untouched

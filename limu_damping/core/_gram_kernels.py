@@ -80,15 +80,102 @@ def _combine(m, g0, g1, g2, g3, g4, s0, s1, s2, s3, s4):
 
 
 @njit(cache=True)
+def _select(w, k):
+    """The ``k``-th smallest of ``w`` (Wirth's selection, Hoare partitioning: fine with ties),
+    partially ordering ``w`` in place so that every ``w[:k] <= w[k]``."""
+    lo, hi = 0, w.size - 1
+    while lo < hi:
+        x = w[k]
+        i, j = lo, hi
+        while True:
+            while w[i] < x:
+                i += 1
+            while x < w[j]:
+                j -= 1
+            if i <= j:
+                t = w[i]
+                w[i] = w[j]
+                w[j] = t
+                i += 1
+                j -= 1
+            if i > j:
+                break
+        if j < k:
+            lo = i
+        if k < i:
+            hi = j
+    return w[k]
+
+
+_MED_BUCKETS = 4096
+
+
+@njit(cache=True)
 def _median_of(a):
     """``numpy.median`` of a full buffer: the middle value, or the mean of the two middle values for
-    an even length (selection, not a full sort: the same order statistics)."""
+    an even length (``(max(s[:h]) + s[h]) / 2``, as before).
+
+    Order statistics are unique values, so the algorithm does not change the result. For the
+    non-negative finite values of the MAD buffer the IEEE bit patterns order like the values: one
+    histogram pass over the bit patterns finds the bucket(s) of the middle rank(s), and only their
+    few elements are selected (about 3x faster than ``np.partition`` on 4096 values, which is
+    branch-bound). Any other content (NaN, negative) takes ``np.partition``.
+    """
     L = a.size
     h = L // 2
-    s = np.partition(a, h)
-    if L % 2 == 1:
-        return s[h]
-    return (np.max(s[:h]) + s[h]) / 2.0
+    odd = L % 2 == 1
+    w = a.copy()
+    u = w.view(np.int64)
+    umin, umax = u[0], u[0]
+    ok = True
+    for i in range(L):
+        v = u[i]
+        if v < 0 or v > 0x7FF0000000000000:       # sign bit set, or NaN
+            ok = False
+            break
+        if v < umin:
+            umin = v
+        if v > umax:
+            umax = v
+    if not ok:
+        s = np.partition(a, h)
+        if odd:
+            return s[h]
+        return (np.max(s[:h]) + s[h]) / 2.0
+    span = umax - umin
+    shift = 0
+    while (span >> shift) >= _MED_BUCKETS:
+        shift += 1
+    hist = np.zeros(_MED_BUCKETS, dtype=np.int64)
+    for i in range(L):
+        hist[(u[i] - umin) >> shift] += 1
+    r1 = h if odd else h - 1                   # lower middle rank
+    b1, b2, below, cum = -1, -1, 0, 0
+    for b in range(_MED_BUCKETS):
+        c = hist[b]
+        if b1 < 0 and cum + c > r1:
+            b1, below = b, cum
+        if cum + c > h:
+            b2 = b
+            break
+        cum += c
+    g = np.empty(L)
+    k = 0
+    for i in range(L):
+        bb = (u[i] - umin) >> shift
+        if bb >= b1 and bb <= b2:
+            g[k] = w[i]
+            k += 1
+    g = g[:k]
+    r2 = h - below
+    x = _select(g, r2)
+    if odd:
+        return x
+    m = g[0]
+    for i in range(1, r2):                     # every g[:r2] <= g[r2]: the lower middle value
+        if g[i] > m:
+            m = g[i]
+    return (m + x) / 2.0
 
 
 @njit(cache=True)
