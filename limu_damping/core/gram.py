@@ -25,6 +25,7 @@ switches and replacements.
 from __future__ import annotations
 
 from fractions import Fraction
+from functools import lru_cache
 from math import comb
 
 import numpy as np
@@ -92,8 +93,10 @@ def noise_gain(N: int, m: int, s: float) -> float:
     return float(np.sum(gram_basis(N, m, [s])[:, 0] ** 2))
 
 
-def _exact_moment_weights(N: int, m: int, s: int) -> list[Fraction]:
-    """Rationals ``G_r`` with ``y_hat(s) = sum_{r<=m} G_r S_r`` for binomial moments ``S_r``."""
+@lru_cache(maxsize=256)       # the three axes' smoothers (and every new processor) share them
+def _exact_moment_weights(N: int, m: int, s: int) -> tuple[Fraction, ...]:
+    """Rationals ``G_r`` with ``y_hat(s) = sum_{r<=m} G_r S_r`` for binomial moments ``S_r``
+    (a tuple: cached, immutable)."""
     t0 = Fraction(-(N - 1), 2)
     # unnormalised P_k at i = 0..m (for the Newton series) and at s, exactly
     pts = list(range(m + 1)) + [s]
@@ -115,7 +118,7 @@ def _exact_moment_weights(N: int, m: int, s: int) -> list[Fraction]:
             vals = [vals[j + 1] - vals[j] for j in range(len(vals) - 1)]
             if not vals:
                 break
-    return G
+    return tuple(G)
 
 
 class MomentWeights:
