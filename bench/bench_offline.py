@@ -205,7 +205,7 @@ def offline_part(args, work: Path) -> None:
 def replay_part(args, work: Path) -> None:
     import yaml
 
-    from bench_live import Probe, cpu_s, ros_env
+    from bench_live import Probe, cpu_s, ros_env, stop
     from limu_damping.io.bag import BagReader
     from limu_damping.offline import process_bag
 
@@ -270,13 +270,7 @@ def replay_part(args, work: Path) -> None:
             k = len(probe.log['corrected'][0]) + len(probe.log['nav'][0])
             if k != n_last:
                 n_last, quiet = k, time.monotonic()
-        for p in procs:
-            p.send_signal(2)
-        for p in procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
+        stop(procs)
         if rep.poll() is None:
             rep.kill()
         for log in logs:
