@@ -20,6 +20,7 @@ from geometry_msgs.msg import TwistWithCovarianceStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
+from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, NavSatFix, NavSatStatus
@@ -106,9 +107,17 @@ class NodeParams:
                 raise ParameterError(f"unknown parameter '{unknown[0]}' for node "
                                      f"'{node.get_name()}' (known: {known})")
         self.values: dict[str, Any] = {}
+        overrides = getattr(node, '_parameter_overrides', {}) or {}
         for name, spec in self.table.items():
             default = list(spec.default) if spec.kind is list else spec.default
-            param = node.declare_parameter(name, default, descriptor(spec))
+            if name in overrides:
+                # our message first: rclpy's own range check (descriptor) would raise a
+                # multi-line InvalidParameterValueException that does not read as a usage error
+                spec.validate(_plain(overrides[name].value))
+            try:
+                param = node.declare_parameter(name, default, descriptor(spec))
+            except ParameterException as exc:
+                raise ParameterError(f"parameter '{name}': {exc}") from None
             self.values[name] = spec.validate(_plain(param.value))
         node.add_on_set_parameters_callback(self._on_set)
 
