@@ -1,0 +1,78 @@
+"""Shortened soak (bench/bench_soak.py): 60 s of simulated vehicle data through the live pipeline
+(``limu-damping replay`` -> ``primary_processing`` -> ``secondary_processing``, one OS process each)
+loses nothing on any hop, gives the offline outputs (``limu-damping process``), and the nodes'
+resident memory stays flat after warm-up.
+
+Rate 1.5x, below the ~2x the full pipeline was measured to take without drops on the loaded
+development machine, for margin under load (every hop is RELIABLE + KEEP_LAST 10 s: a node that
+falls more than 10 s of data behind loses samples). About 55 s wall on an unloaded machine (40 s of
+replay, node start-up, simulation, offline reference and comparison): the slowest test of the file.
+
+RSS bound: after 20 s of simulated warm-up (the smoother's and filters' buffers, DDS histories and
+lazily compiled kernels are in place), growth over the remaining 40 s (40 000 Imu messages per node)
+must stay under 4 MiB; a leak of 100 bytes per message would show as 4 MB. The issue's target for the
+one-hour soak is 5 MB.
+"""
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip('rclpy')
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'bench'))
+
+import bench_soak  # noqa: E402
+
+DURATION_S = 60.0
+RATE = 1.5
+WARMUP_S = 20.0
+RSS_GROWTH_BOUND_MIB = 4.0
+
+
+@pytest.fixture(scope='module')
+def soak_run(tmp_path_factory):
+    lines = []
+    res = bench_soak.soak(DURATION_S, RATE, tmp_path_factory.mktemp('soak'), warmup_s=WARMUP_S,
+                          sample_period_s=1.0, seed=3,
+                          log=lambda *a, **_: lines.append(' '.join(map(str, a))))
+    bench_soak.report(res, log=lambda *a, **_: lines.append(' '.join(map(str, a))))
+    res['text'] = '\n'.join(lines)
+    print(res['text'])               # the figures, shown with pytest -s / -rP
+    return res
+
+
+def _why(res):
+    return res['text'] + '\n' + '\n'.join(f'--- {k}\n{v[-2000:]}' for k, v in res['logs'].items())
+
+
+def test_soak_no_drops(soak_run):
+    res = soak_run
+    assert res['replay_rc'] == 0, _why(res)
+    # Every counter was read (the final diagnostics of both nodes arrived) and every hop balances.
+    assert not res['unknown_hops'], _why(res)
+    assert res['published']['/limu/imu/raw'] == res['n_in']['/limu/imu/raw'] == DURATION_S * 1000
+    for what, sent, received in res['hops']:
+        assert sent == received, (what, sent, received, _why(res))
+    assert res['drops'] == 0
+
+
+def test_soak_output_equals_offline(soak_run):
+    cmp_ = soak_run['comparison']
+    assert cmp_['imu_counts'][0] == cmp_['imu_counts'][1] == DURATION_S * 1000, _why(soak_run)
+    assert cmp_['imu_ok'], _why(soak_run)
+    assert cmp_['drift_ok'], _why(soak_run)
+    # Aligned after 8 s, navigating at 10 Hz to the end, over a real drive.
+    assert cmp_['nav_counts'][1] >= (DURATION_S - bench_soak.ALIGNMENT_S) * 10 - 10
+    assert cmp_['travel_m'] > 50.0
+    assert cmp_['nav_ok'], _why(soak_run)
+
+
+def test_soak_rss_flat_after_warmup(soak_run):
+    res = soak_run
+    for node, g in res['growth'].items():
+        # Samples every second over the 40 s after warm-up (~27 s wall at 1.5x).
+        assert g['n'] >= 10, (node, g, _why(res))
+        assert np.isfinite(g['growth_max']), (node, g)
+        assert g['growth_max'] < RSS_GROWTH_BOUND_MIB, (node, g, _why(res))
