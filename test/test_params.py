@@ -157,3 +157,144 @@ def test_node_params_runtime_changes(ros_context):
         assert seen == [('k', 0.25)]
     finally:
         node.destroy_node()
+
+
+# --------------------------------------------------------- every spec of every node, rejected
+
+def _node_tables():
+    """``{node: specs}`` for every node and the core tables behind them (limu_damping/params/*)."""
+    from limu_damping.params.primary import PRIMARY_SPECS
+    from limu_damping.params.secondary import SECONDARY_SPECS
+    from limu_damping.params.simulator import SIMULATOR_SPECS
+    tables = {'primary_processing': list(PRIMARY_SPECS),
+              'secondary_processing': list(SECONDARY_SPECS),
+              'rlg_simulator': list(SIMULATOR_SPECS)}
+    try:                     # node-only tables live in the node modules (they import rclpy)
+        from limu_damping.nodes.bag_replay import REPLAY_SPECS
+        from limu_damping.nodes.recorder import RECORDER_SPECS
+        from limu_damping.nodes.rlg_simulator import NODE_SPECS
+    except ImportError:
+        return tables
+    names = {s.name for s in SIMULATOR_SPECS}
+    tables['rlg_simulator'] += [s for s in NODE_SPECS if s.name not in names]
+    tables['bag_replay'] = list(REPLAY_SPECS)
+    tables['recorder'] = list(RECORDER_SPECS)
+    return tables
+
+
+def _out_of_range(spec):
+    """Values just outside each bound of ``spec`` (an open bound itself; none if unbounded)."""
+    if spec.choices is not None:
+        return [spec.choices[0] + '_not_a_choice', '']
+    bad = []
+    if spec.low is not None:
+        bad.append(spec.low - (1 if spec.kind is int else max(1e-6 * abs(spec.low), 1e-9)))
+        if spec.low_open:
+            bad.append(spec.low)
+    if spec.high is not None:
+        bad.append(spec.high + (1 if spec.kind is int else max(1e-6 * abs(spec.high), 1e-9)))
+        if spec.high_open:
+            bad.append(spec.high)
+    if spec.kind is int:
+        bad = [int(b) if float(b).is_integer() else b for b in bad]
+    elif spec.kind is list:            # one element out of range
+        bad = [[b] + list(spec.default[1:]) if spec.default else [b] for b in bad]
+    return bad
+
+
+def _wrong_type(spec):
+    kind = spec.kind
+    if kind is bool:
+        return ['yes', 1, None]
+    if kind is str:
+        return [3, 1.5, True, ['a']]
+    if kind is list:
+        return ['1.0, 2.0', 1.0, ['x'] * max(len(spec.default), 1), [True] * max(len(spec.default), 1)]
+    out = ['1.0', True, None, [spec.default], math.inf, math.nan]
+    if kind is int:
+        out.append(spec.default + 0.5)
+    return out
+
+
+def _all_specs():
+    return [(node, s) for node, specs in _node_tables().items() for s in specs]
+
+
+def test_every_spec_default_is_valid_and_its_range_is_stated():
+    n = 0
+    for node, s in _all_specs():
+        assert s.validate(s.default) == (list(s.default) if s.kind is list else s.default), (node, s)
+        assert s.description.strip(), (node, s.name)
+        if s.low is not None or s.high is not None or s.choices is not None:
+            assert s.range_text() not in ('', 'any ' + s.kind.__name__)
+        n += 1
+    assert n > 200                        # every table was walked (the count grows, never shrinks)
+
+
+def test_every_spec_rejects_out_of_range_and_wrong_type_naming_it():
+    """resolve (what the nodes' start-up and load_params use) refuses, for every parameter of every
+    node, each value just outside each bound (and an open bound itself) and each value of a wrong
+    type; the one-line message names the parameter."""
+    from limu_damping.params.simulator import SIMULATOR_SPECS
+    from limu_damping.params.spec import load_params
+    n_range = n_type = 0
+    for node, s in _all_specs():
+        for kind, values in (('range', _out_of_range(s)), ('type', _wrong_type(s))):
+            for bad in values:
+                with pytest.raises(ParameterError) as exc:
+                    resolve([s], {s.name: bad})
+                msg = str(exc.value)
+                assert f"'{s.name}'" in msg and '\n' not in msg, (node, s.name, bad, msg)
+                if kind == 'range':
+                    n_range += 1
+                else:
+                    n_type += 1
+    assert n_range > 150 and n_type > 600, (n_range, n_type)
+    # the same through load_params with the node's whole table and its shipped YAML defaults
+    for node, cfg in (('primary_processing', 'primary.yaml'), ('secondary_processing', 'secondary.yaml'),
+                      ('rlg_simulator', 'simulator.yaml')):
+        core = SIMULATOR_SPECS if node == 'rlg_simulator' else _node_tables()[node]
+        load_params(core, node, cfg)                            # the shipped file is valid
+        shipped = load_yaml_params(config_dir() / cfg, node)
+        for i, s in enumerate(core):
+            for bad in _out_of_range(s)[:1] + _wrong_type(s)[:1]:
+                with pytest.raises(ParameterError, match=f"'{s.name}'"):
+                    resolve(core, {**shipped, s.name: bad})     # what load_params resolves
+                if i % 10 == 0:                                 # (it re-reads the YAML: ~10 ms)
+                    with pytest.raises(ParameterError, match=f"'{s.name}'"):
+                        load_params(core, node, cfg, overrides={s.name: bad})
+
+
+@pytest.mark.parametrize('node', ['primary_processing', 'secondary_processing', 'rlg_simulator'])
+def test_real_node_startup_refuses_bad_values(node, ros_env, tmp_path):
+    """Each node as an OS process: an out-of-range value, a wrong type (command line and parameter
+    file) and an unknown name each end the start-up with exit 2 and one line naming the parameter
+    (no traceback). The processes of one node run in parallel: ~4 s wall for the primary, ~2 s for
+    the others, unloaded."""
+    import subprocess
+    import sys
+    # the primary costs ~2 s of CPU per start (numba, scipy): fewer runs there
+    bad = {'primary_processing': [('K_omega', '1.5'), ('window_length', '2.5')],
+           'secondary_processing': [('damping_mode', 'fast'), ('minor_per_major', '0'),
+                                    ('filter_period_s', 'true'), ('hampel_abc', '[1.0, 2.0]')],
+           'rlg_simulator': [('seed', '-1'), ('scenario', '3'), ('imu_rate_hz', '0'),
+                             ('gps_outage_windows_s', '[1.0, 2.0, 3.0]')]}[node]
+    # the parameter file sets the first one to "text" (a wrong type, or not one of the choices)
+    pfile = tmp_path / 'bad.yaml'
+    pfile.write_text(f'{node}:\n  ros__parameters:\n    {bad[0][0]}: "text"\n')
+    cmd = [sys.executable, '-m', f'limu_damping.nodes.{node}', '--ros-args']
+    runs = [(name, cmd + ['-p', f'{name}:={value}']) for name, value in bad]
+    runs += [(bad[0][0], cmd + ['--params-file', str(pfile)]),
+             ('typo_parameter', cmd + ['-p', 'typo_parameter:=1'])]
+    procs = [(name, subprocess.Popen(c, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                     text=True)) for name, c in runs]
+    for name, p in procs:
+        try:
+            out, err = p.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            p.kill()
+            raise AssertionError(f'{node} with a bad {name} did not exit')
+        lines = [ln for ln in err.splitlines() if ln.strip()]
+        assert p.returncode == 2, (name, p.returncode, err)
+        assert 'Traceback' not in err and len(lines) == 1, (name, err)
+        assert lines[0].startswith(f'{node}: error:') and f"'{name}'" in lines[0], (name, err)
