@@ -754,6 +754,20 @@ class PrimaryProcessor:
             st.yc, st.delta = st.y, 0.0
             sm.reset()
 
+    def set_K_omega(self, K_omega: float) -> None:
+        """Change the damping coefficient at run time (``ros2 param set``), between samples.
+
+        The drift filters use it from the next epoch close on: the compensation already applied is
+        kept (``0`` holds it: open loop from then on, the residual estimate grows instead), so the
+        output does not jump. Kept over a reset.
+        """
+        k = float(K_omega)
+        if not 0.0 <= k <= 1.0:
+            raise ValueError(f'K_omega must lie in [0, 1], got {k!r}')
+        self.cfg['K_omega'] = k
+        for f in self.df:
+            f.K_omega = k
+
     def apply_external_drift(self, delta_drift_b) -> None:
         """Integrated mode: compensate an extra drift (rad/s, per axis) from the next sample on.
 

@@ -299,6 +299,16 @@ class SecondaryProcessor:
         self._pending_request = req
         return req
 
+    def set_damping_mode(self, mode: str) -> None:
+        """Change the damping mode at run time (``ros2 param set``), between samples: used from the
+        next filter epoch. The estimate ``x`` is kept, so the corrected solution ``Y - x`` does not
+        jump (open loop -> full applies the accumulated estimate to the SINS at that epoch)."""
+        from limu_damping.core.damping import MODES
+        if mode not in MODES:
+            raise ValueError(f"damping mode {mode!r} is not one of {', '.join(MODES)}")
+        self.damping.mode = mode
+        self.cfg['damping_mode'] = mode
+
     def reset(self) -> None:
         """Forget the navigation state (backwards time jump: looped bag)."""
         self.counts['resets'] += 1
