@@ -48,6 +48,8 @@ class PrimaryProcessing(Node):
         self.n_out = 0
         self.n_drift = 0
         self.n_nonfinite_output = 0
+        self._param_pending: list[str] = []      # runtime changes not yet seen by a sample
+        self.param_from_ns: dict[str, int] = {}  # name -> stamp of the first sample processed after
         self.frame_id = ''
         self.log = BurstLog(self.get_logger())
         qos = common.stream_qos(p['qos_depth'])
@@ -100,8 +102,12 @@ class PrimaryProcessing(Node):
     # ------------------------------------------------------------------------------------------
     def _on_param_change(self, name, value) -> None:
         # Validated by NodeParams; only specs with read_only=False reach here.
+        # Runs in the executor between two message callbacks: a sample boundary.
         if name == 'smoothing_bypass':
             self.proc.set_bypass(bool(value))
+        elif name == 'K_omega':
+            self.proc.set_K_omega(value)         # used from the next epoch close
+        self._param_pending.append(name)
         self.get_logger().info(f'parameter {name} set to {value}')
 
     def _on_imu(self, msg: Imu) -> None:
@@ -120,6 +126,10 @@ class PrimaryProcessing(Node):
         dt = dt_ns * 1e-9
         dtheta = np.array([w.x, w.y, w.z]) * dt
         dv = np.array([a.x, a.y, a.z]) * dt
+        if self._param_pending:
+            for name in self._param_pending:
+                self.param_from_ns[name] = t_ns
+            self._param_pending.clear()
         before = dict(self.proc.counts)
         resets, gaps = self.proc.n_resets, self.proc.n_gaps
         if self.feedback is not None:
@@ -188,7 +198,9 @@ class PrimaryProcessing(Node):
             'drift_sigma_rad_s': st['drift_sigma_rad_s'], 'stationary': st['stationary'],
             'attitude_source': st['attitude_source'], 'smoothing_bypass': st['smoothing_bypass'],
             'resets': st['resets'], 'gaps': st['gaps'],
+            'K_omega': self.proc.cfg['K_omega'], 'compensation_rad_s': st['compensation_rad_s'],
         }
+        values.update({f'{k}_from_ns': v for k, v in self.param_from_ns.items()})
         if self.feedback is not None:
             fbk = self.feedback
             values.update({'feedback_seq': fbk.seq, 'feedback_t_from_ns': fbk.t_from_ns,

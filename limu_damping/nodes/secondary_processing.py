@@ -49,7 +49,8 @@ class SecondaryProcessing(Node):
     def __init__(self, **node_kwargs) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
         specs = specs_with_yaml_defaults(secondary_params.SECONDARY_SPECS, NODE_NAME, 'secondary.yaml')
-        self.params = common.NodeParams(self, specs)
+        self.params = common.NodeParams(self, specs, on_change=self._on_param_change)
+        self.param_from_ns: dict[str, int] = {}  # name -> newest IMU stamp received at the change
         p = self.params.values
         self.proc = SecondaryProcessor(secondary_params.to_core(p))
         self.nominal_dt_ns = int(round(1e9 / p['nominal_imu_rate_hz']))
@@ -84,6 +85,14 @@ class SecondaryProcessing(Node):
         self.get_logger().info(f"secondary processing {p['imu_topic']} + {p['gps_fix_topic']}: "
                                f"damping {p['damping_mode']}, robust {p['robust_kind']}, "
                                f"coupling {p['coupling']}, alignment {p['alignment']}")
+
+    def _on_param_change(self, name, value) -> None:
+        # Validated by NodeParams (only read_only=False specs reach here); runs in the executor
+        # between two message callbacks, so the next filter epoch is the first with the new value.
+        if name == 'damping_mode':
+            self.proc.set_damping_mode(value)
+        self.param_from_ns[name] = self.prev_t_ns or 0
+        self.get_logger().info(f'parameter {name} set to {value}')
 
     # -- tight coupling (limu_damping/nodes/feedback.py) ---------------------------------------------
     def _start_feedback(self, p) -> None:
@@ -253,6 +262,7 @@ class SecondaryProcessing(Node):
                   'outputs': self.n_out, 'gps_invalid_input': self.n_gps_rejected_input,
                   'mode': d['mode'], 'lambda': d['lambda'], 'alignment': state}
         values.update({f'count_{k}': v for k, v in d['counts'].items()})
+        values.update({f'{k}_from_ns': v for k, v in self.param_from_ns.items()})
         if self.pub_request is not None:
             values.update({'feedback_requests_sent': self.n_requests,
                            'feedback_echoes_received': self.n_echoes})

@@ -45,7 +45,8 @@ PRIMARY_SPECS = [
     ParamSpec('invariant_until_s', 0.0, 'use the Earth-rate invariant only during the first S seconds '
               '(calibration window), then hold the estimate; 0 = wherever the base is stationary',
               0.0, 1e9),
-    ParamSpec('K_omega', 1.0, 'damping coefficient: 0 open loop, 1 full compensation', 0.0, 1.0),
+    ParamSpec('K_omega', 1.0, 'damping coefficient: 0 open loop, 1 full compensation (runtime: from the '
+              'next epoch; the compensation applied so far is kept)', 0.0, 1.0, read_only=False),
     ParamSpec('drift_model', 'random_constant', 'random_constant (+ random walk 2 sigma^2/tau) or '
               'gauss_markov (phi = exp(-T/tau))', choices=('random_constant', 'gauss_markov')),
     ParamSpec('drift_gm_sigma_deg_per_h', 0.01, 'Gauss-Markov drift sigma', 0.0, 100.0),

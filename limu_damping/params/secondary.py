@@ -51,7 +51,8 @@ SECONDARY_SPECS = [
     _P('max_gap_s', 0.05, 'Longer sample intervals count as IMU gaps (uncertainty widened), s',
        low=0.0, low_open=True),
     # damping
-    _P('damping_mode', 'full', 'Feedback of the error estimates', choices=_MODES),
+    _P('damping_mode', 'full', 'Feedback of the error estimates (runtime: from the next filter epoch)',
+       choices=_MODES, read_only=False),
     _P('damping_lambda_pos', 0.5, 'Partial/adaptive initial Lambda, position (per filter period)',
        low=0.0, high=1.0),
     _P('damping_lambda_vel', 0.5, 'Partial/adaptive initial Lambda, velocity', low=0.0, high=1.0),
