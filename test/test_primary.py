@@ -164,6 +164,8 @@ def test_compiled_classify_equals_numpy_classify(monkeypatch):
             p.t_last, p.gap_ns, p.jump_ns = t_last, 2_500_000, 10**9
             p.counts = {r: 0 for r in ('nonfinite', 'out_of_range', 'duplicate', 'out_of_order')}
             keep, kind = p._classify(tc, a, b)
+            if keep is None:                           # None: every sample accepted
+                keep = np.ones(tc.size, dtype=bool)
             got.append((keep.tolist(), kind.tolist(), p.counts))
         assert got[0] == got[1], name
         accepted += all(got[0][0])
@@ -303,3 +305,22 @@ def test_on_simulator_static_scenario():
     raw = np.abs(imu.dtheta_b.sum(0) - truth.angle_b[-1])
     cor = np.abs(o.dtheta_b.sum(0) - truth.angle_b[-1])
     assert np.all(raw / cor > 10.0)
+
+
+def test_epoch_segments_vectorised_equal_the_boundary_loop():
+    # one searchsorted over the epoch grid == the boundary-by-boundary rule, for irregular strictly
+    # increasing stamps, boundaries before/inside/after the run, long intervals skipping boundaries
+    p = PrimaryProcessor(default_core_config())
+    rng = np.random.default_rng(3)
+    n_multi = 0
+    for _ in range(2000):
+        n = int(rng.integers(1, 400))
+        steps = rng.choice([1, 2, 5, 999, 1000, 1001, 3000, 7000], size=n,
+                           p=[.05, .05, .05, .25, .3, .2, .05, .05])
+        t = np.cumsum(steps).astype(np.int64) + int(rng.integers(0, 10000))
+        p.epoch_ns = int(rng.choice([1000, 2000, 2001, 50000]))
+        p.next_epoch = int(t[0]) + int(rng.integers(-5000, 20000))
+        segs = p._segments(t)
+        assert segs == p._segments_loop(t)
+        n_multi += len(segs) > 2
+    assert n_multi > 500

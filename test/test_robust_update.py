@@ -181,3 +181,23 @@ def test_mad_scale_guard_keeps_overconfident_filter_updating():
         scalar_update(np.zeros(1), Covariance([[1.0]], 'joseph'), [1.0], rng.normal(0, np.sqrt(2.0)), 1.0, rob)
         scales.append(rob.scale())
     assert np.mean(np.array(scales) == 1.0) > 0.98
+
+
+def test_mad_window_sorted_mirror_gives_the_median_of_the_window():
+    # the scale guard keeps its window sorted on insertion; its median must be numpy's over the
+    # last mad_window values at every step, through evictions, ties, a clear and an even window
+    rng = np.random.default_rng(7)
+    for window in (31, 4):
+        rob = RobustScheme('huber', mad_window=window, mad_trigger=0.0)
+        values = np.abs(rng.standard_normal(400)) * 3.0
+        values[50:60] = 1.25                                  # ties
+        for i, v in enumerate(values):
+            if i == 200:
+                rob.clear_abs_beta()
+            rob.push_abs_beta(float(v))
+            recent = values[max(200 if i >= 200 else 0, i - window + 1):i + 1]
+            assert list(rob._abs_beta) == recent.tolist()
+            if recent.size == window:
+                assert rob.scale() == 1.482602218505602 * float(np.median(recent))
+            else:
+                assert rob.scale() == 1.0

@@ -235,8 +235,14 @@ class DriftFilter:
         return dc
 
     def _store2(self, x0, x1, p00, p01, p10, p11):
-        self.x = np.array([x0, x1])
-        self.cov._P = np.array([[p00, p01], [p10, p11]])
+        # in place (the general path updates ``x`` in place too): no new arrays per epoch
+        x, P = self.x, self.cov._P
+        x[0] = x0
+        x[1] = x1
+        P[0, 0] = p00
+        P[0, 1] = p01
+        P[1, 0] = p10
+        P[1, 1] = p11
 
 
 def _robust_update_h10(x0, x1, p00, p01, p10, p11, z, r, rob):
@@ -257,11 +263,16 @@ def _robust_update_h10(x0, x1, p00, p01, p10, p11, z, r, rob):
     alpha = math.sqrt(alpha2)
     beta_raw = v / alpha
     if rob.mad_window > 0:
-        rob._abs_beta.append(abs(beta_raw))
+        rob.push_abs_beta(abs(beta_raw))
     s = rob.scale()
     alpha_s = alpha * s
     beta = beta_raw / s
-    w = rob.weight(beta)
+    if rob.kind == 'huber':
+        # RobustScheme.weight for Huber, inline: c * sign(beta) / beta == c / |beta| exactly
+        ab = abs(beta)
+        w = 1.0 if ab <= rob.c else rob.c / ab
+    else:
+        w = rob.weight(beta)
     outlier = abs(beta) > rob._gate_sigma
     reacquired = False
     rob.n_updates += 1
@@ -275,7 +286,7 @@ def _robust_update_h10(x0, x1, p00, p01, p10, p11, z, r, rob):
             p00, p01, p10, p11 = p00 * factor, p01 * factor, p10 * factor, p11 * factor
             rob.n_reacquisitions += 1
             rob.consecutive_outliers = 0
-            rob._abs_beta.clear()
+            rob.clear_abs_beta()
             reacquired = True
             ph0, ph1 = p00 * h0 + p01 * h1, p10 * h0 + p11 * h1
             hPh = h0 * ph0 + h1 * ph1

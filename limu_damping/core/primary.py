@@ -296,6 +296,16 @@ class PrimaryProcessor:
         """At most ``_CHUNK`` samples: the accepted ones, corrected, go to ``dst`` (``t, dtheta,
         dv`` arrays) from row ``m`` on; returns the next free row."""
         keep, kind = self._classify(t_ns, dth, dv)
+        if keep is None and not kind.any():
+            # the usual case: every sample accepted, no reset or gap: one contiguous clean run
+            k = t_ns.size
+            self._run(t_ns, dth, dv, events, dst[1][m:m + k])
+            dst[0][m:m + k] = t_ns                      # copies: never a view of the caller's buffers
+            dst[2][m:m + k] = dv
+            self.n_samples += k
+            return m + k
+        if keep is None:
+            keep = np.ones(t_ns.size, dtype=bool)
         idx = np.flatnonzero(keep)
         # split at resets and gaps (rare): each piece is a clean run
         cuts = np.flatnonzero(kind[idx] > 0)
@@ -423,7 +433,8 @@ class PrimaryProcessor:
         return out
 
     def _classify(self, t_ns, dth, dv):
-        """Accept mask and per-sample kind: 0 normal, 1 reset (time jump back), 2 gap (resync)."""
+        """Accept mask (``None``: all accepted) and per-sample kind: 0 normal, 1 reset (time jump
+        back), 2 gap (resync)."""
         n = t_ns.size
         kind = np.zeros(n, dtype=np.int8)
         if _pk.HAVE_NUMBA:
@@ -432,7 +443,7 @@ class PrimaryProcessor:
             if _pk.classify_clean(np.ascontiguousarray(t_ns), np.ascontiguousarray(dth),
                                   np.ascontiguousarray(dv), _MAX_DTHETA, _MAX_DV,
                                   0 if t_last is None else t_last, t_last is not None, self.gap_ns, kind):
-                return np.ones(n, dtype=bool), kind
+                return None, kind                  # None: every sample accepted
         keep = np.zeros(n, dtype=bool)
         # row maxima of |x| by column sweeps (np.maximum propagates NaN; reductions along axis 1
         # of an (n, 3) array are slow)
@@ -498,7 +509,32 @@ class PrimaryProcessor:
     # ---------------------------------------------------------------------------------------------
     def _segments(self, t) -> list:
         """Epoch segments ``(a0, b, closes)`` of a run: each ends at the first stamp >= the next
-        epoch boundary."""
+        epoch boundary.
+
+        The stamps of a run increase strictly, so the segment ends are the distinct first indices at
+        or after every grid point ``next_epoch + j * epoch_ns`` up to the last stamp (a grid point
+        skipped by a long interval maps to the same index): one ``searchsorted`` for the whole run.
+        """
+        n = t.size
+        nxt, E = self.next_epoch, self.epoch_ns
+        last = int(t[-1])
+        if last < nxt:
+            return [(0, n, False)]
+        J = (last - nxt) // E + 1                      # grid points <= the last stamp
+        if J > n + 2:                                  # a long jump ahead: the loop, bounded memory
+            return self._segments_loop(t)
+        ends = np.unique(np.searchsorted(t, nxt + E * np.arange(J, dtype=np.int64), side='left'))
+        segs = []
+        a0 = 0
+        for k in ends.tolist():
+            segs.append((a0, k + 1, True))
+            a0 = k + 1
+        if a0 < n:
+            segs.append((a0, n, False))
+        return segs
+
+    def _segments_loop(self, t) -> list:
+        """:meth:`_segments` one boundary at a time (the reference; any stamps)."""
         n = t.size
         segs = []
         a0 = 0
@@ -547,9 +583,12 @@ class PrimaryProcessor:
         comp_seg = np.empty((nseg, 3))          # compensation in force in each segment
         for s, ((a0, b, closes), S) in enumerate(zip(segs, sums)):
             comp_seg[s] = self._ax_f[:, 1]
-            acc = self.acc
-            for i, v in enumerate(S.tolist()):
-                acc[i] += v
+            if s == 0:                  # sums pending from before this call
+                acc = self.acc
+                for i, v in enumerate(S.tolist()):
+                    acc[i] += v
+            else:                       # the previous segment closed its epoch: the sums start at 0
+                self.acc = S.tolist()
             if closes:
                 self._close_epoch(int(t[b - 1]), s, events, seg_deg[s])
         _pk.subtract_comp(out, t, prev, starts, comp_seg)
@@ -652,19 +691,22 @@ class PrimaryProcessor:
         self.acc = [0] * _NC
         n = E[14]
         q = self.q
-        for a in range(3):
-            self.ax[a].F_int += E[3 + a]
-        # scalar Python arithmetic: a handful of numbers per epoch
-        dth_sum = [q * E[a] + E[3 + a] * _FRAC_Q for a in range(3)]
-        dv_sum = [E[6 + a] * _DV_Q for a in range(3)]
+        ax = self.ax
+        ax[0].F_int += E[3]
+        ax[1].F_int += E[4]
+        ax[2].F_int += E[5]
+        # scalar Python arithmetic, written out for the three axes (a handful of numbers per epoch;
+        # the operations and their order are those of sum() over the axes)
+        d0, d1, d2 = q * E[0] + E[3] * _FRAC_Q, q * E[1] + E[4] * _FRAC_Q, q * E[2] + E[5] * _FRAC_Q
+        v0, v1, v2 = E[6] * _DV_Q, E[7] * _DV_Q, E[8] * _DV_Q
         self.e_n, self.e_act = n, E[13]
-        self.e_res2 = [E[10 + a] / _RES2_SCALE for a in range(3)]
-        self.e_dth, self.e_dv = np.array(dth_sum), np.array(dv_sum)
-        rate = math.sqrt(sum(x * x for x in dth_sum)) / T
+        self.e_res2 = [E[10] / _RES2_SCALE, E[11] / _RES2_SCALE, E[12] / _RES2_SCALE]
+        self.e_dth, self.e_dv = [d0, d1, d2], [v0, v1, v2]
+        rate = math.sqrt(d0 * d0 + d1 * d1 + d2 * d2) / T
         dt_mean = T / n
-        mean_sq = sum((x / n) ** 2 for x in dv_sum)
+        mean_sq = (v0 / n) ** 2 + (v1 / n) ** 2 + (v2 / n) ** 2
         var = (E[9] * _DV2_Q / n - mean_sq) / dt_mean ** 2
-        f_mean = math.sqrt(sum(x * x for x in dv_sum)) / T
+        f_mean = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2) / T
         stationary = bool(rate < c['stat_max_rate'] and math.sqrt(max(var, 0.0)) < c['stat_max_accel_std']
                           and abs(f_mean - self.g) < c['stat_max_gravity_dev'])
         t_s = (t_end - self.t0) * 1e-9
@@ -675,8 +717,8 @@ class PrimaryProcessor:
         if c['attitude_source'] == 'self_alignment' and self.C_nb is None:
             if use:
                 self._align[0] += T
-                self._align[1] = self._align[1] + self.e_dth
-                self._align[2] = self._align[2] + self.e_dv
+                self._align[1] = self._align[1] + np.array(self.e_dth)
+                self._align[2] = self._align[2] + np.array(self.e_dv)
                 if self._align[0] >= c['alignment_s']:
                     Ta = self._align[0]
                     self.C_nb = coarse_alignment(self._align[2] / Ta, self._align[1] / Ta, c['latitude'])
@@ -690,22 +732,34 @@ class PrimaryProcessor:
         # Python floats read once and written back once (numpy scalar access costs more than the
         # arithmetic here); the same values as reading ``st.comp`` / ``self._ext[a]`` per axis
         comp, ext = self._ax_f[:, 1].tolist(), self._ext.tolist()
+        yc_k = [self.ax[a]._yc_arr[k] for a in range(3)]
+        de_k = [self.ax[a]._de_arr[k] for a in range(3)]
+        deg = degree_k.tolist() if isinstance(degree_k, np.ndarray) else [int(m) for m in degree_k]
+        # the smoothed-angle variance of the epoch end (:meth:`_angle_variance`), per axis
+        floor = c['angle_noise_floor'] ** 2
+        n_act = self.e_act
+        raw = self.bypass or n_act < n // 2 or n_act < 32
+        drift, sigma = [0.0] * 3, [0.0] * 3
         try:
             for a in range(3):
-                st, f = self.ax[a], self.df[a]
+                st, f = ax[a], self.df[a]
                 # own compensation integral over this epoch: the external part is left out so that
                 # the filter neither sees it as a drift change nor damps it away (exactly once)
                 st.C += (comp[a] - ext[a]) * T
-                theta_c = (self.q * (float(st._yc_arr[k]) + float(st._de_arr[k])) + st.F_int * _FRAC_Q
-                           - st.C)
-                R = self._angle_variance(a, int(degree_k[a]))
+                theta_c = q * (float(yc_k[a]) + float(de_k[a])) + st.F_int * _FRAC_Q - st.C
+                if raw:
+                    R = q ** 2 / 12.0 + floor
+                else:
+                    m, w = deg[a], self.sm[a].w
+                    R = q ** 2 * ((self.e_res2[a] / n_act) / (1.0 + w.gain_pred[m])) * w.gain_end[m] + floor
                 comp[a] += f.epoch(t_s, theta_c, use, om_list[a], R)
                 updated = updated or f.last is not None
+                drift[a], sigma[a] = f.drift, f.sigma
         finally:
             self._ax_f[:, 1] = comp
         self.stationary = stationary
-        ev = DriftEpoch(t_end, np.array([f.drift for f in self.df]), np.array([f.sigma for f in self.df]),
-                        stationary, updated, om_b)
+        ds = np.array((drift, sigma))
+        ev = DriftEpoch(t_end, ds[0], ds[1], stationary, updated, om_b)
         events.append(ev)
         self.last_event = ev
         self.n_epochs += 1

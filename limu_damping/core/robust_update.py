@@ -24,6 +24,7 @@ independent measurement stream.
 """
 from __future__ import annotations
 
+from bisect import bisect_left, insort
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -87,11 +88,25 @@ class RobustScheme:
         self.hampel = (a, b, c)
         self._gate_sigma = float(np.sqrt(self.chi2_gate))
         self._abs_beta = deque(maxlen=max(int(self.mad_window), 1))
+        self._sorted = []                # the same values in ascending order (for the median)
 
     def reset(self) -> None:
         """Forget the guard state (after a filter reset)."""
         self.consecutive_outliers = 0
+        self.clear_abs_beta()
+
+    def push_abs_beta(self, value: float) -> None:
+        """Add ``|beta|`` of one update to the MAD window (the oldest value drops out)."""
+        buf = self._abs_beta
+        if len(buf) == buf.maxlen:
+            srt = self._sorted
+            del srt[bisect_left(srt, buf[0])]
+        buf.append(value)
+        insort(self._sorted, value)
+
+    def clear_abs_beta(self) -> None:
         self._abs_beta.clear()
+        self._sorted.clear()
 
     # -- influence function -------------------------------------------------------------------
     def psi(self, beta: float) -> float:
@@ -123,7 +138,7 @@ class RobustScheme:
         """Current MAD scale factor (>= 1) applied to ``alpha``."""
         if self.mad_window <= 0 or len(self._abs_beta) < self.mad_window:
             return 1.0
-        srt = sorted(self._abs_beta)                    # short window: cheaper than numpy
+        srt = self._sorted                              # kept sorted on insertion: no sort per update
         k = len(srt) // 2
         med = srt[k] if len(srt) % 2 else 0.5 * (srt[k - 1] + srt[k])
         s = _MAD_TO_SIGMA * med
@@ -385,7 +400,7 @@ def scalar_update(x: np.ndarray, cov: Covariance, h, z: float, r: float,
     alpha = np.sqrt(alpha2)
     beta_raw = v / alpha
     if rob.mad_window > 0:
-        rob._abs_beta.append(abs(beta_raw))
+        rob.push_abs_beta(abs(beta_raw))
     s = rob.scale()
     alpha_s = alpha * s
     beta = beta_raw / s
@@ -405,7 +420,7 @@ def scalar_update(x: np.ndarray, cov: Covariance, h, z: float, r: float,
             cov.inflate(factor)
             rob.n_reacquisitions += 1
             rob.consecutive_outliers = 0
-            rob._abs_beta.clear()
+            rob.clear_abs_beta()
             reacquired = True
             Ph = cov.Ph(h)
             hPh = float(h @ Ph)
