@@ -75,7 +75,7 @@ METRIC_INFO: dict[str, tuple[str, str]] = {
     'secondary.epochs': ('filter epochs in the ANEES', 'count'),
     'secondary.gps_flagged': ('GPS position/velocity updates flagged as outliers by the robust update',
                               'count'),
-    'secondary.lambda_final': ('damping coefficients Λ at the end of the run (15 states)', '—'),
+    'secondary.lambda_final': ('damping coefficients Λ at the end of the run (15 or 21 states)', '—'),
 }
 
 _SUFFIX_UNITS = (('_deg_per_sqrt_h', 'deg/√h'), ('_deg_per_h', 'deg/h'), ('_arcsec', 'arcsec'),
@@ -114,7 +114,7 @@ def _fmt_labelled(name: str, v: Any) -> str:
         if name.endswith(('allan_arw_deg_per_sqrt_h', 'allan_quantization_arcsec')):
             labels = AXES
         return ', '.join(f'{lab} {_fmt(x)}' for lab, x in zip(labels, v))
-    if name == 'secondary.lambda_final' and isinstance(v, (list, tuple)) and len(v) == 15:
+    if name == 'secondary.lambda_final' and isinstance(v, (list, tuple)) and len(v) in (15, 21):
         from limu_damping.evaluate_secondary import LAMBDA_LABELS
         return ', '.join(f'{lab} {_fmt(x)}' for lab, x in zip(LAMBDA_LABELS, v))
     return _fmt(v)
