@@ -17,13 +17,14 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistWithCovarianceStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Imu, NavSatFix, NavSatStatus
 
 from limu_damping.core.earth import lla_to_enu
 from limu_damping.core.imu_stream import interval_ns
 from limu_damping.core.secondary import SecondaryProcessor
-from limu_damping.nodes import common
+from limu_damping.nodes import common, imu_wire
 from limu_damping.nodes.burst_log import BurstLog
 from limu_damping.params import secondary as secondary_params
 from limu_damping.params.spec import specs_with_yaml_defaults
@@ -72,7 +73,9 @@ class SecondaryProcessing(Node):
         self.pub_bg = self.create_publisher(Vector3Stamped, p['gyro_bias_topic'], low)
         self.pub_ba = self.create_publisher(Vector3Stamped, p['accel_bias_topic'], low)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', low)
-        self.create_subscription(Imu, p['imu_topic'], self._on_imu, qos)
+        # raw: the 1 kHz input read straight from the CDR bytes (nodes/imu_wire.py): no rclpy message
+        # objects per sample (~54 us each); same numbers as _on_imu
+        self.create_subscription(Imu, p['imu_topic'], self._on_imu_raw, qos, raw=True)
         self.create_subscription(NavSatFix, p['gps_fix_topic'], self._on_fix, low)
         self.create_subscription(TwistWithCovarianceStamped, p['gps_vel_topic'], self._on_vel, low)
         self.create_timer(1.0, self._publish_diagnostics)
@@ -146,6 +149,17 @@ class SecondaryProcessing(Node):
     def _on_imu(self, msg: Imu) -> None:
         self._guard(self._handle_imu, msg)
 
+    def _on_imu_raw(self, data: bytes) -> None:
+        try:
+            view = imu_wire.parse(data)
+            if view is None:                   # not the little-endian layout: rclpy decodes it
+                self._handle_imu(deserialize_message(data, Imu))
+            else:
+                self._imu_sample(view.t_ns, view.gyro, view.accel)
+        except Exception as exc:  # noqa: BLE001 - a message must never take the node down
+            self.log.event('internal_error', f'message dropped after an internal error: {exc!r}',
+                           level='error')
+
     def _on_fix(self, msg: NavSatFix) -> None:
         self._guard(self._handle_fix, msg)
 
@@ -153,19 +167,26 @@ class SecondaryProcessing(Node):
         self._guard(self._handle_vel, msg)
 
     def _handle_imu(self, msg: Imu) -> None:
+        w, a = msg.angular_velocity, msg.linear_acceleration
+        self._imu_sample(common.ns_from_time(msg.header.stamp), (w.x, w.y, w.z), (a.x, a.y, a.z))
+
+    def _imu_sample(self, t_ns: int, omega, a) -> None:
+        """One IMU sample: rates ``omega`` (rad/s), ``a`` (m/s^2) as 3 floats each. Python floats per
+        scalar (the same IEEE products as numpy, cheaper per call)."""
         self.n_imu += 1
-        t_ns = common.ns_from_time(msg.header.stamp)
         dt = interval_ns(t_ns, self.prev_t_ns, self.nominal_dt_ns, self.gap_ns) * 1e-9
         self.prev_t_ns = t_ns
-        w, a = msg.angular_velocity, msg.linear_acceleration
-        omega = np.array([w.x, w.y, w.z])
-        before = dict(self.proc.counts)
-        self.proc.add_imu(np.array([t_ns], np.int64), (omega * dt)[None, :],
-                          (np.array([a.x, a.y, a.z]) * dt)[None, :])
-        for key in ('imu_nonfinite', 'imu_dropped_bad_dt', 'imu_gaps', 'resets'):
-            if self.proc.counts[key] != before[key]:
+        counts = self.proc.counts
+        before = (counts['imu_nonfinite'], counts['imu_dropped_bad_dt'], counts['imu_gaps'],
+                  counts['resets'])
+        self.proc.add_imu([t_ns], [[omega[0] * dt, omega[1] * dt, omega[2] * dt]],
+                          [[a[0] * dt, a[1] * dt, a[2] * dt]])
+        counts = self.proc.counts
+        for key, n_before in zip(('imu_nonfinite', 'imu_dropped_bad_dt', 'imu_gaps', 'resets'),
+                                 before):
+            if counts[key] != n_before:
                 self.log.event(key, f'IMU input event {key} at stamp {t_ns} ns')
-        if np.all(np.isfinite(omega)):
+        if math.isfinite(omega[0]) and math.isfinite(omega[1]) and math.isfinite(omega[2]):
             self.last_omega_b = omega
             if self._omega_hist and t_ns < self._omega_hist[-1][0]:
                 self._omega_hist.clear()              # backwards jump: the old pass is gone
