@@ -1,0 +1,415 @@
+"""Input checks the processors do not make themselves (issue 6): pure Python/numpy, no rclpy.
+
+The processors already reject and count non-finite and out-of-range samples, duplicated and
+out-of-order stamps, backwards jumps (reset) and gaps (``PrimaryProcessor._classify``,
+``SecondaryProcessor.add_imu``); the primary's smoother replaces spikes. This module adds, for the
+nodes (and the ``faults`` runner, which emulates them on arrays):
+
+* :class:`ImuInputCheck` -- message fields: an oversized or unexpected ``frame_id`` (rejected), NaN
+  or negative covariances and a non-finite orientation (flagged; the node publishes its own or
+  sanitized values, :func:`sanitize_covariance`); values: a saturated axis (|rate| at full scale) and
+  a stuck gyro axis (the same non-zero increment for ``stuck_window_s``) -- rejected, so the core sees
+  a gap instead of wrong data.
+* :class:`StampGuard` -- a one-sample look-ahead after a stamp jump: a single sample stamped far
+  ahead or behind and followed by samples on the old timeline is a corrupt stamp (dropped), not a gap
+  followed by a time jump back (which would reset the filters).
+* :class:`GpsInputCheck` -- NO_FIX, non-finite or out-of-range fixes (rejected), NaN/negative
+  variances (fallback sigma, flagged), an unexpected or oversized frame_id (rejected), fixes out of
+  order, and an outage (no valid fix for ``gps_outage_s`` of IMU time).
+
+Every check returns the names of the faults it saw (:data:`FAULT_TEXT` keys); the nodes count them,
+log them once per burst and name them in /diagnostics (:func:`diagnostic_level`).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ['ImuInputCheck', 'StampGuard', 'GpsInputCheck', 'FAULT_TEXT', 'ERROR_KINDS',
+           'diagnostic_level', 'diagnostic_message', 'sanitize_covariance', 'DEFAULT_CONFIG']
+
+DEFAULT_CONFIG = {
+    'expected_frame_id': '',              # '' = the first frame_id seen
+    'max_frame_id_length': 256,
+    'gyro_full_scale_rad_s': math.radians(400.0),
+    'accel_full_scale_mps2': 20.0 * 9.80665,
+    'stuck_window_s': 0.5,                 # 0 = off
+    'nominal_dt_s': 1e-3,
+    'stamp_hold_s': 1.0,                   # forward jumps beyond this wait for the next sample
+    'jump_back_s': 0.5,                    # backwards jumps beyond this too
+    'gps_expected_frame_id': '',
+    'gps_outage_s': 5.0,
+}
+
+#: what each fault name means (the nodes' /diagnostics messages and logs use the names)
+FAULT_TEXT = {
+    # processors' own counters
+    'nonfinite': 'NaN/Inf IMU sample rejected',
+    'out_of_range': 'IMU sample beyond any physical range rejected',
+    'duplicate': 'duplicated IMU stamp rejected',
+    'out_of_order': 'out-of-order IMU stamp rejected',
+    'time_jump': 'backwards time jump: filters reset',
+    'gap': 'gap in the IMU stream: window resynchronised',
+    'spike': 'discordant gyro sample (spike) replaced',
+    'imu_nonfinite': 'NaN/Inf IMU sample rejected',
+    'imu_dropped_bad_dt': 'zero/negative IMU interval rejected',
+    'imu_gaps': 'gap in the IMU stream: uncertainty widened',
+    'resets': 'backwards time jump: navigation reset',
+    'gps_late': 'GPS message older than the processed IMU (applied late)',
+    'gps_stale_dropped': 'GPS message too old: dropped',
+    'gps_outlier': 'GPS fix rejected or down-weighted by the robust update',
+    'gps_reacquired': 'GPS re-acquired after a run of rejections',
+    # this module
+    'wrong_frame_id': 'message with an unexpected frame_id rejected',
+    'oversized_message': 'oversized message rejected',
+    'bad_covariance': 'NaN/negative covariance in the input (replaced)',
+    'nonfinite_orientation': 'NaN/Inf orientation in the input (not forwarded)',
+    'saturated': 'axis at full scale (saturated): sample rejected',
+    'stuck_axis': 'gyro axis stuck at a constant value: samples rejected',
+    'stamp_outlier': 'single sample with a corrupt stamp dropped',
+    'gps_no_fix': 'GPS fix with status NO_FIX ignored',
+    'gps_nonfinite': 'GPS fix with NaN/Inf position ignored',
+    'gps_out_of_range': 'GPS fix with an impossible position ignored',
+    'gps_bad_covariance': 'GPS covariance NaN/negative: fallback sigma used',
+    'gps_wrong_frame_id': 'GPS message with an unexpected frame_id rejected',
+    'gps_out_of_order': 'GPS fix older than the previous one',
+    'gps_outage': 'no valid GPS fix (outage): inertial only',
+    'gps_vel_invalid': 'GPS velocity with NaN/Inf ignored',
+    # node-level
+    'internal_error': 'message dropped after an internal error',
+    'nonfinite_output': 'non-finite output withheld',
+}
+#: faults reported at level ERROR (the rest WARN): data are being lost or the sensor is broken
+ERROR_KINDS = frozenset({'internal_error', 'nonfinite_output', 'saturated', 'stuck_axis', 'resets',
+                         'time_jump'})
+
+
+def diagnostic_level(kinds) -> str:
+    """'ERROR' if any of ``kinds`` is an :data:`ERROR_KINDS` fault, 'WARN' if any, else 'OK'."""
+    kinds = list(kinds)
+    if any(k in ERROR_KINDS for k in kinds):
+        return 'ERROR'
+    return 'WARN' if kinds else 'OK'
+
+
+def diagnostic_message(kinds) -> str:
+    """``'input faults: stuck_axis, gap'`` (names sorted as given; '' when none)."""
+    kinds = list(kinds)
+    return ('input faults: ' + ', '.join(kinds)) if kinds else ''
+
+
+def sanitize_covariance(cov, size: int = 9, unknown_first: float = 0.0) -> list:
+    """``cov`` if finite with a non-negative diagonal (REP-145 ``-1`` in element 0 = 'not provided'
+    kept), else all zeros ('unknown') with ``unknown_first`` in element 0."""
+    try:
+        c = np.asarray(cov, float).reshape(size)
+    except (TypeError, ValueError):
+        c = None
+    if c is not None and _cov_ok(c):
+        return c.tolist()
+    out = [0.0] * size
+    out[0] = float(unknown_first)
+    return out
+
+
+def _cov_ok(c: np.ndarray) -> bool:
+    if not np.all(np.isfinite(c)):
+        return False
+    n = int(round(math.sqrt(c.size)))
+    d = c.reshape(n, n).diagonal()
+    if d[0] == -1.0:                 # REP-145: not provided
+        return True
+    return bool(np.all(d >= 0.0))
+
+
+class ImuInputCheck:
+    """Field and value checks of one IMU stream (see the module docstring).
+
+    Parameters
+    ----------
+    cfg : dict
+        Keys of :data:`DEFAULT_CONFIG` (missing ones take the defaults).
+
+    Attributes
+    ----------
+    counts : dict
+        Faults seen, by name.
+    """
+
+    def __init__(self, cfg: dict | None = None):
+        c = {**DEFAULT_CONFIG, **(cfg or {})}
+        self.cfg = c
+        self.frame_id = str(c['expected_frame_id'])
+        self.max_len = int(c['max_frame_id_length'])
+        self.w_max = float(c['gyro_full_scale_rad_s'])
+        self.f_max = float(c['accel_full_scale_mps2'])
+        self.n_stuck = (int(math.ceil(c['stuck_window_s'] / c['nominal_dt_s']))
+                        if c['stuck_window_s'] > 0 else 0)
+        self.counts: dict[str, int] = {}
+        self._last = [math.nan] * 3          # last gyro rate per axis and its run length
+        self._run = [0, 0, 0]
+
+    def _count(self, kind: str, n: int = 1) -> None:
+        self.counts[kind] = self.counts.get(kind, 0) + int(n)
+
+    # -- message fields ------------------------------------------------------------------------
+    def check_fields(self, frame_id: str, orientation=None, orientation_covariance=None,
+                     angular_velocity_covariance=None, linear_acceleration_covariance=None):
+        """``(accept, kinds)`` for one message's non-data fields. Rejected: oversized or unexpected
+        frame_id; flagged only: bad covariance, non-finite orientation (the data are still valid)."""
+        kinds = []
+        if len(frame_id) > self.max_len:
+            kinds.append('oversized_message')
+        elif not self.frame_id:
+            self.frame_id = frame_id                  # latch the first one
+        elif frame_id != self.frame_id:
+            kinds.append('wrong_frame_id')
+        accept = not kinds
+        if accept:
+            for cov in (orientation_covariance, angular_velocity_covariance,
+                        linear_acceleration_covariance):
+                if cov is not None and not _cov_ok(np.asarray(cov, float)):
+                    kinds.append('bad_covariance')
+                    break
+            if orientation is not None and not all(map(math.isfinite, orientation)):
+                kinds.append('nonfinite_orientation')
+        for k in kinds:
+            self._count(k)
+        return accept, kinds
+
+    # -- values ---------------------------------------------------------------------------------
+    def check_values(self, rate_b, accel_b):
+        """Per-sample accept mask for rates (n, 3) rad/s and specific forces (n, 3) m/s^2, and the
+        fault name per rejected sample (``''`` for accepted). Saturated: any axis at or beyond full
+        scale. Stuck: a gyro axis with the same non-zero value for ``stuck_window_s`` or longer (a
+        quantized gyro legitimately repeats zero counts at rest; a non-zero constant count does not
+        last). Gives the same result for any split of the stream into calls."""
+        w = np.asarray(rate_b, float).reshape(-1, 3)
+        f = np.asarray(accel_b, float).reshape(-1, 3)
+        n = w.shape[0]
+        if n <= 8:
+            res = [self._check_one(w[i].tolist(), f[i].tolist()) for i in range(n)]
+            return np.array([r == '' for r in res], bool), res
+        with np.errstate(invalid='ignore'):
+            sat = ((np.abs(w) >= self.w_max).any(axis=1) | (np.abs(f) >= self.f_max).any(axis=1))
+        stuck = np.zeros(n, bool)
+        for a in range(3):
+            x = w[:, a]
+            eq = np.empty(n, bool)
+            eq[0] = x[0] == self._last[a]
+            eq[1:] = x[1:] == x[:-1]
+            i = np.arange(n)
+            last_new = np.maximum.accumulate(np.where(~eq, i, -1))
+            run = np.where(last_new >= 0, i - last_new + 1, self._run[a] + i + 1)
+            if self.n_stuck:
+                stuck |= (run >= self.n_stuck) & (x != 0.0)
+            self._last[a] = float(x[-1])
+            self._run[a] = int(run[-1])
+        reasons = np.where(sat, 'saturated', np.where(stuck, 'stuck_axis', ''))
+        self._count('saturated', int(sat.sum()))
+        self._count('stuck_axis', int((stuck & ~sat).sum()))
+        self.counts = {k: v for k, v in self.counts.items() if v}
+        return reasons == '', reasons.tolist()
+
+    def _check_one(self, w, f) -> str:
+        stuck = False
+        for a in range(3):
+            x = w[a]
+            if x == self._last[a]:
+                self._run[a] += 1
+            else:
+                self._last[a], self._run[a] = x, 1
+            if self.n_stuck and self._run[a] >= self.n_stuck and x != 0.0:
+                stuck = True
+        if any(abs(v) >= self.w_max for v in w) or any(abs(v) >= self.f_max for v in f):
+            self._count('saturated')
+            return 'saturated'
+        if stuck:
+            self._count('stuck_axis')
+            return 'stuck_axis'
+        return ''
+
+
+class StampGuard:
+    """One-sample look-ahead after a stamp jump (module docstring).
+
+    A sample whose stamp is more than ``stamp_hold_s`` ahead of, or more than ``jump_back_s`` behind,
+    the last released one is held until the next sample: if that one continues from the held stamp
+    (within ``stamp_hold_s`` ahead of it), the jump was real (a gap, or a clock/bag jump back) and both
+    are released; if it continues the old timeline, the held sample is dropped (``stamp_outlier``).
+    Streams without jumps pass with no delay. :meth:`push` is the per-message form, :meth:`filter` the
+    array form (same decisions).
+    """
+
+    def __init__(self, cfg: dict | None = None):
+        c = {**DEFAULT_CONFIG, **(cfg or {})}
+        self.fwd_ns = int(round(c['stamp_hold_s'] * 1e9))
+        self.back_ns = int(round(c['jump_back_s'] * 1e9))
+        self.t_ref: int | None = None
+        self.held = None                  # (t_ns, item)
+        self.counts = {'stamp_outlier': 0}
+
+    def _jump(self, t: int, ref: int | None) -> bool:
+        return ref is not None and (t - ref > self.fwd_ns or ref - t > self.back_ns)
+
+    def push(self, t_ns: int, item=None) -> list:
+        """Released ``(t_ns, item)`` pairs (0, 1 or 2) after receiving ``(t_ns, item)``."""
+        t = int(t_ns)
+        out = []
+        if self.held is not None:
+            th, ih = self.held
+            self.held = None
+            if 0 < t - th <= self.fwd_ns:
+                out.append((th, ih))            # the jump was real: continue from it
+                self.t_ref = th
+            elif not self._jump(t, self.t_ref):
+                self.counts['stamp_outlier'] += 1   # a lone corrupt stamp: drop it
+            else:
+                out.append((th, ih))
+                self.t_ref = th
+        if self._jump(t, self.t_ref):
+            self.held = (t, item)
+            return out
+        out.append((t, item))
+        self.t_ref = t if self.t_ref is None else max(self.t_ref, t)
+        return out
+
+    def flush(self) -> list:
+        """Release a held sample (end of data)."""
+        if self.held is None:
+            return []
+        h, self.held = self.held, None
+        self.t_ref = h[0]
+        return [h]
+
+    def filter(self, t_ns, final: bool = True) -> np.ndarray:
+        """Keep mask over ``t_ns`` (the same decisions as :meth:`push` per sample; ``final`` releases
+        a held last sample). Python steps only around jumps."""
+        t = np.asarray(t_ns, np.int64)
+        n = t.size
+        keep = np.zeros(n, bool)
+        k = 0
+        while k < n:
+            if self.held is None and self.t_ref is not None:
+                # released without delay up to the first jump against the running maximum
+                ref = np.maximum.accumulate(np.concatenate([[self.t_ref], t[k:]]))[:-1]
+                d = t[k:] - ref
+                j = np.flatnonzero((d > self.fwd_ns) | (d < -self.back_ns))
+                stop = k + int(j[0]) if j.size else n
+                if stop > k:
+                    keep[k:stop] = True
+                    self.t_ref = int(max(self.t_ref, t[k:stop].max()))
+                    k = stop
+                    continue
+            for tt, i in self.push(int(t[k]), k):
+                keep[i] = True
+            k += 1
+        if final:
+            for _, i in self.flush():
+                keep[i] = True
+        return keep
+
+
+class GpsInputCheck:
+    """Checks of GPS fix/velocity messages and the outage monitor (module docstring)."""
+
+    def __init__(self, cfg: dict | None = None):
+        c = {**DEFAULT_CONFIG, **(cfg or {})}
+        self.frame_id = str(c['gps_expected_frame_id'])
+        self.max_len = int(c['max_frame_id_length'])
+        self.outage_ns = int(round(c['gps_outage_s'] * 1e9))
+        self.counts: dict[str, int] = {}
+        self.t_last_fix: int | None = None
+        self.t_first_imu: int | None = None
+        self.in_outage = False
+        self.outages = 0
+
+    def _count(self, kind: str) -> None:
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+
+    def _frame(self, frame_id: str, kinds: list) -> bool:
+        if len(frame_id) > self.max_len:
+            kinds.append('oversized_message')
+            return False
+        if not self.frame_id:
+            self.frame_id = frame_id
+        elif frame_id != self.frame_id:
+            kinds.append('gps_wrong_frame_id')
+            return False
+        return True
+
+    def check_fix(self, t_ns: int, lla, pos_var_enu, status: int, frame_id: str = '',
+                  fallback_sigma=(5.0, 5.0, 8.0)):
+        """``(accept, sigma_enu (3,), kinds)`` for one fix; ``lla`` rad/rad/m, ``pos_var_enu`` the
+        covariance diagonal (m^2), ``status`` NavSatStatus (-1 NO_FIX)."""
+        kinds: list = []
+        sigma = np.asarray(fallback_sigma, float)
+        ok = self._frame(frame_id, kinds)
+        if ok:
+            lla = np.asarray(lla, float)
+            if int(status) < 0:
+                kinds.append('gps_no_fix')
+                ok = False
+            elif not np.all(np.isfinite(lla)):
+                kinds.append('gps_nonfinite')
+                ok = False
+            elif abs(lla[0]) > math.pi / 2 or abs(lla[1]) > 2 * math.pi or abs(lla[2]) > 1e6:
+                kinds.append('gps_out_of_range')
+                ok = False
+        if ok:
+            var = np.asarray(pos_var_enu, float).reshape(3)
+            good = np.isfinite(var) & (var > 0)
+            if not good.all():
+                kinds.append('gps_bad_covariance')
+            sigma = np.where(good, np.sqrt(np.where(good, var, 1.0)), sigma)
+            if self.t_last_fix is not None and int(t_ns) < self.t_last_fix:
+                kinds.append('gps_out_of_order')
+            else:
+                self.t_last_fix = int(t_ns)
+            if self.in_outage:
+                self.in_outage = False
+        for k in kinds:
+            self._count(k)
+        return ok, sigma, kinds
+
+    def check_vel(self, vel_n, vel_var, frame_id: str | None = None, fallback_sigma=0.2):
+        """``(accept, sigma (3,), kinds)`` for one velocity message (ENU m/s, variances (m/s)^2);
+        ``frame_id`` None skips the frame check (velocity frames are ENU, not the antenna)."""
+        kinds: list = []
+        vel = np.asarray(vel_n, float)
+        ok = True
+        if frame_id is not None and len(frame_id) > self.max_len:
+            kinds.append('oversized_message')
+            ok = False
+        elif not np.all(np.isfinite(vel)):
+            kinds.append('gps_vel_invalid')
+            ok = False
+        var = np.asarray(vel_var, float).reshape(3)
+        good = np.isfinite(var) & (var > 0)
+        if ok and not good.all():
+            kinds.append('gps_bad_covariance')
+        sigma = np.where(good, np.sqrt(np.where(good, var, 1.0)), float(fallback_sigma))
+        for k in kinds:
+            self._count(k)
+        return ok, sigma, kinds
+
+    def on_imu(self, t_ns: int) -> list:
+        """IMU time advanced to ``t_ns``: ``['gps_outage']`` when an outage starts (once)."""
+        t = int(t_ns)
+        if self.t_first_imu is None:
+            self.t_first_imu = t
+        ref = self.t_last_fix if self.t_last_fix is not None else self.t_first_imu
+        if not self.in_outage and t - ref > self.outage_ns:
+            self.in_outage = True
+            self.outages += 1
+            self._count('gps_outage')
+            return ['gps_outage']
+        return []
+
+    def outage_s(self, t_ns: int) -> float:
+        """Seconds without a valid fix at IMU time ``t_ns`` (0 when not in an outage)."""
+        if not self.in_outage:
+            return 0.0
+        ref = self.t_last_fix if self.t_last_fix is not None else self.t_first_imu
+        return (int(t_ns) - ref) * 1e-9
