@@ -40,7 +40,15 @@ class BurstLog:
             extra = f' ({b.suppressed} more in the previous burst)'
         total = (b.total if b is not None else 0) + 1
         self._bursts[kind] = _Burst(first=now, last=now, total=total)
-        getattr(self.logger, level)(text + extra)
+        # one call site per severity: rclpy refuses a call site whose severity changes between
+        # calls ('Logger severity cannot be changed between calls'), which took a node down when
+        # an error-level event followed a warn-level one
+        if level == 'error':
+            self.logger.error(text + extra)
+        elif level == 'info':
+            self.logger.info(text + extra)
+        else:
+            self.logger.warn(text + extra)
         return True
 
     @property
