@@ -78,6 +78,7 @@ FAULT_TEXT = {
     'gps_vel_invalid': 'GPS velocity with NaN/Inf ignored',
     # node-level
     'internal_error': 'message dropped after an internal error',
+    'malformed_message': 'malformed (undecodable) message dropped',
     'nonfinite_output': 'non-finite output withheld',
 }
 #: faults reported at level ERROR (the rest WARN): data are being lost or the sensor is broken
@@ -189,10 +190,12 @@ class ImuInputCheck:
         f = np.asarray(accel_b, float).reshape(-1, 3)
         n = w.shape[0]
         if n <= 8:
-            res = [self._check_one(w[i].tolist(), f[i].tolist()) for i in range(n)]
+            res = [self.check_one(w[i].tolist(), f[i].tolist()) for i in range(n)]
             return np.array([r == '' for r in res], bool), res
         with np.errstate(invalid='ignore'):
-            sat = ((np.abs(w) >= self.w_max).any(axis=1) | (np.abs(f) >= self.f_max).any(axis=1))
+            aw, af = np.abs(w), np.abs(f)
+            sat = (((aw >= self.w_max) & (aw < np.inf)).any(axis=1)
+                   | ((af >= self.f_max) & (af < np.inf)).any(axis=1))
         stuck = np.zeros(n, bool)
         for a in range(3):
             x = w[:, a]
@@ -212,7 +215,8 @@ class ImuInputCheck:
         self.counts = {k: v for k, v in self.counts.items() if v}
         return reasons == '', reasons.tolist()
 
-    def _check_one(self, w, f) -> str:
+    def check_one(self, w, f) -> str:
+        """Scalar form of :meth:`check_values` for one sample (3 + 3 floats): the fault name or ''."""
         stuck = False
         for a in range(3):
             x = w[a]
@@ -222,7 +226,9 @@ class ImuInputCheck:
                 self._last[a], self._run[a] = x, 1
             if self.n_stuck and self._run[a] >= self.n_stuck and x != 0.0:
                 stuck = True
-        if any(abs(v) >= self.w_max for v in w) or any(abs(v) >= self.f_max for v in f):
+        # non-finite values are left to the processors (counted there as nonfinite)
+        if any(self.w_max <= abs(v) < math.inf for v in w) or any(self.f_max <= abs(v) < math.inf
+                                                                     for v in f):
             self._count('saturated')
             return 'saturated'
         if stuck:

@@ -12,6 +12,7 @@ is published only if it is finite.
 from __future__ import annotations
 
 import math
+import struct
 import sys
 
 import numpy as np
@@ -22,13 +23,20 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 
 from limu_damping.core.imu_stream import interval_ns
+from limu_damping.core.input_health import (FAULT_TEXT, ImuInputCheck, StampGuard,
+                                            diagnostic_level, diagnostic_message,
+                                            sanitize_covariance)
 from limu_damping.core.primary import PrimaryProcessor
 from limu_damping.nodes import common, imu_wire
 from limu_damping.nodes.burst_log import BurstLog
+from limu_damping.params import input_health as health_params
 from limu_damping.params import primary as primary_params
 from limu_damping.params.spec import specs_with_yaml_defaults
 
 NODE_NAME = 'primary_processing'
+#: a serialized Imu larger than this is oversized (rejected before parsing); 37 doubles + header
+MAX_IMU_BYTES = 4096
+_D37 = struct.Struct('<37d')
 
 
 class PrimaryProcessing(Node):
@@ -36,7 +44,8 @@ class PrimaryProcessing(Node):
 
     def __init__(self, **node_kwargs) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
-        specs = specs_with_yaml_defaults(primary_params.PRIMARY_SPECS, NODE_NAME, 'primary.yaml')
+        specs = specs_with_yaml_defaults(list(primary_params.PRIMARY_SPECS)
+                                         + health_params.IMU_HEALTH_SPECS, NODE_NAME, 'primary.yaml')
         self.params = common.NodeParams(self, specs, on_change=self._on_param_change)
         p = self.params.values
         self.core_cfg = primary_params.to_core(p)
@@ -54,6 +63,14 @@ class PrimaryProcessing(Node):
         self.param_from_ns: dict[str, int] = {}  # name -> stamp of the first sample processed after
         self.frame_id = ''
         self.log = BurstLog(self.get_logger())
+        # input checks the core does not make (frame_id, size, covariances, stuck/saturated axis,
+        # a lone corrupt stamp): limu_damping/core/input_health.py
+        hcfg = health_params.to_core(p, 1.0 / p['imu_rate_hz'], p['time_jump_back_s'])
+        self.health = ImuInputCheck(hcfg)
+        self.guard = StampGuard(hcfg)
+        self.n_malformed = 0
+        self._frame_ok_raw = None
+        self._spikes = 0
         qos = common.stream_qos(p['qos_depth'])
         self.pub_imu = self.create_publisher(Imu, p['output_topic'], qos)
         self.pub_drift = self.create_publisher(Vector3Stamped, p['drift_topic'], common.low_rate_qos())
@@ -124,23 +141,92 @@ class PrimaryProcessing(Node):
 
     def _on_imu_raw(self, data: bytes) -> None:
         try:
+            if len(data) > MAX_IMU_BYTES:
+                self._input_fault('oversized_message', f'{len(data)} bytes')
+                return
             view = imu_wire.parse(data)
             if view is None:                   # not the little-endian layout: rclpy decodes it
-                self._handle(deserialize_message(data, Imu))
+                try:
+                    msg = deserialize_message(data, Imu)
+                except Exception as exc:  # noqa: BLE001 - a truncated/garbled record
+                    self.n_malformed += 1
+                    self._input_fault('malformed_message', f'{len(data)} bytes: {exc}')
+                    return
+                self._handle(msg)
                 return
             if view.frame_id_raw != self._frame_raw:
                 self._frame_raw = view.frame_id_raw
                 self.frame_id = view.frame_id_raw.decode('utf-8', 'replace')
-            self._handle_fields(view.t_ns, view, view.gyro, view.accel)
+            src = self._check_wire_fields(view)
+            if src is not None:
+                self._check_sample(view.t_ns, src, view.gyro, view.accel)
         except Exception as exc:  # noqa: BLE001 - a message must never take the node down
             self.log.event('internal_error', f'sample dropped after an internal error: {exc!r}',
                            level='error')
 
     def _handle(self, msg: Imu) -> None:
         self.frame_id = msg.header.frame_id
+        ok, kinds = self.health.check_fields(msg.header.frame_id, list(_quat(msg.orientation)),
+                                             msg.orientation_covariance,
+                                             msg.angular_velocity_covariance,
+                                             msg.linear_acceleration_covariance)
+        for k in kinds:
+            self._input_fault(k, f'stamp {common.ns_from_time(msg.header.stamp)} ns')
+        if not ok:
+            return
+        if kinds:
+            _sanitize(msg)
         w, a = msg.angular_velocity, msg.linear_acceleration
-        self._handle_fields(common.ns_from_time(msg.header.stamp), msg, (w.x, w.y, w.z),
-                            (a.x, a.y, a.z))
+        self._check_sample(common.ns_from_time(msg.header.stamp), msg, (w.x, w.y, w.z),
+                           (a.x, a.y, a.z))
+
+    # -- input checks (limu_damping/core/input_health.py) -----------------------------------------
+    def _input_fault(self, kind: str, detail: str) -> None:
+        self.log.event(kind, f'{FAULT_TEXT.get(kind, kind)} ({kind}): {detail}',
+                       level='error' if diagnostic_level([kind]) == 'ERROR' else 'warn')
+
+    def _check_wire_fields(self, view):
+        """The view, or a sanitized typed message when its orientation/covariances are bad, or None
+        when the message is rejected (frame_id). Cheap on good input: one unpack and a sum."""
+        if view.frame_id_raw != self._frame_ok_raw:
+            ok, kinds = self.health.check_fields(self.frame_id)
+            for k in kinds:
+                self._input_fault(k, f'frame_id {self.frame_id[:40]!r} at stamp {view.t_ns} ns')
+            if not ok:
+                return None
+            self._frame_ok_raw = view.frame_id_raw       # the expected (or first) frame_id
+        v = _D37.unpack_from(view.data, view.offset)
+        s = sum(v)
+        if s - s == 0.0 and min(v[8], v[12], v[16], v[20], v[24], v[28], v[32], v[36]) >= 0.0 \
+                and (v[4] >= 0.0 or v[4] == -1.0):
+            return view
+        msg = deserialize_message(view.data, Imu)
+        ok, kinds = self.health.check_fields(self.frame_id, list(_quat(msg.orientation)),
+                                             msg.orientation_covariance,
+                                             msg.angular_velocity_covariance,
+                                             msg.linear_acceleration_covariance)
+        if not kinds:
+            return view                          # non-finite data only: the core rejects it
+        for k in kinds:
+            self._input_fault(k, f'stamp {view.t_ns} ns')
+        _sanitize(msg)
+        return msg
+
+    def _check_sample(self, t_ns: int, src, w, a) -> None:
+        """Saturated/stuck axis (rejected), then the stamp guard, then the core."""
+        reason = self.health.check_one(w, a)
+        if reason:
+            self._input_fault(reason, f'stamp {t_ns} ns, rate {[round(x, 6) for x in w]} rad/s')
+            self.n_in += 1
+            self.prev_t_ns = t_ns               # the interval rule counts every message
+            return
+        n_out = self.guard.counts['stamp_outlier']
+        released = self.guard.push(t_ns, (src, w, a))
+        if self.guard.counts['stamp_outlier'] != n_out:
+            self.n_in += 1
+            self._input_fault('stamp_outlier', f'lone stamp before {t_ns} ns dropped')
+        for t, (s_, w_, a_) in released:
+            self._handle_fields(t, s_, w_, a_)
 
     def _handle_fields(self, t_ns: int, src, w, a) -> None:
         """One sample: ``src`` is the Imu message or its :class:`imu_wire.ImuView`; ``w``, ``a``
@@ -160,6 +246,11 @@ class PrimaryProcessing(Node):
             self._apply_feedback(t_ns)
         out = self.proc.process([t_ns], dtheta, dv)
         self._log_input_events(before, resets, gaps, t_ns)
+        spikes = sum(s.n_spikes for s in self.proc.sm)
+        if spikes != self._spikes:
+            if spikes > self._spikes:
+                self._input_fault('spike', f'{spikes - self._spikes} discordant sample(s) at {t_ns} ns')
+            self._spikes = spikes
         if self.feedback is not None and self.proc.n_resets != resets:
             self.feedback.on_reset(t_ns)                 # the reset forgot the external compensation
             self._publish_echo()
@@ -218,8 +309,9 @@ class PrimaryProcessing(Node):
         level, message = 'OK', 'processing'
         if not st['attitude_known']:
             level, message = 'WARN', 'waiting for attitude (self-alignment)'
-        if self.log.recent():
-            level, message = 'WARN', 'input faults: ' + ', '.join(self.log.recent())
+        recent = self.log.recent()
+        if recent:
+            level, message = diagnostic_level(recent), diagnostic_message(recent)
         values = {
             'samples_in': self.n_in, 'samples_out': self.n_out, 'drift_epochs': self.n_drift,
             'rejected_total': rejected, 'nonfinite_output_withheld': self.n_nonfinite_output,
@@ -227,7 +319,7 @@ class PrimaryProcessing(Node):
             'discordant_samples': st['spikes'], 'drift_rad_s': st['drift_rad_s'],
             'drift_sigma_rad_s': st['drift_sigma_rad_s'], 'stationary': st['stationary'],
             'attitude_source': st['attitude_source'], 'smoothing_bypass': st['smoothing_bypass'],
-            'resets': st['resets'], 'gaps': st['gaps'],
+            'resets': st['resets'], 'gaps': st['gaps'], 'malformed_messages': self.n_malformed,
             'K_omega': self.proc.cfg['K_omega'], 'compensation_rad_s': st['compensation_rad_s'],
         }
         values.update({f'{k}_from_ns': v for k, v in self.param_from_ns.items()})
@@ -237,8 +329,26 @@ class PrimaryProcessing(Node):
                            'feedback_applied_rad_s': fbk.applied_g.tolist(),
                            'feedback_requests': fbk.n_requests, 'feedback_applied': fbk.n_applied})
         values.update({f'rejected_{k}': v for k, v in st['rejected'].items()})
+        values.update({f'input_{k}': v for k, v in {**self.health.counts, **self.guard.counts}.items()})
+        values.update({f'logged_{k}': v for k, v in self.log.counts.items()})
         status = common.diagnostic_status(f'{NODE_NAME}: gyro channels', level, message, values)
         self.pub_diag.publish(common.diagnostics_msg(self.last_t_ns, [status]))
+
+
+def _quat(q):
+    return (q.x, q.y, q.z, q.w)
+
+
+def _sanitize(msg: Imu) -> None:
+    """Replace a non-finite orientation and bad covariances by REP-145 'not provided'/'unknown'
+    (the node forwards these fields; it must never publish NaN)."""
+    if not all(map(math.isfinite, _quat(msg.orientation))):
+        msg.orientation.x = msg.orientation.y = msg.orientation.z = 0.0
+        msg.orientation.w = 1.0
+        msg.orientation_covariance = common.NO_ORIENTATION_COV
+    msg.orientation_covariance = sanitize_covariance(msg.orientation_covariance, unknown_first=-1.0)
+    msg.angular_velocity_covariance = sanitize_covariance(msg.angular_velocity_covariance)
+    msg.linear_acceleration_covariance = sanitize_covariance(msg.linear_acceleration_covariance)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -1,0 +1,53 @@
+"""Parameters of the input checks (:mod:`limu_damping.core.input_health`), shared by the primary and
+secondary nodes: IMU checks in both (:data:`IMU_HEALTH_SPECS`), GPS checks in the secondary
+(:data:`GPS_HEALTH_SPECS`). :func:`to_core` converts validated values to the core's SI dict."""
+from __future__ import annotations
+
+import math
+from typing import Any, Mapping
+
+from limu_damping.params.spec import ParamSpec
+
+__all__ = ['IMU_HEALTH_SPECS', 'GPS_HEALTH_SPECS', 'to_core']
+
+_P = ParamSpec
+IMU_HEALTH_SPECS = [
+    _P('input_frame_id', '', "Expected frame_id of the IMU input; '' = the first one received "
+                             '(a message with another frame_id is rejected and counted)'),
+    _P('max_frame_id_length', 256, 'Longer frame_id strings make a message oversized (rejected)',
+       low=1, high=65536),
+    _P('gyro_full_scale_deg_s', 400.0, 'Gyro range, deg/s: a rate at or beyond it is saturated '
+                                       '(sample rejected)', low=0.0, low_open=True),
+    _P('accel_full_scale_mps2', 196.133, 'Accelerometer range, m/s^2 (default 20 g): at or beyond it '
+                                        'is saturated (sample rejected)', low=0.0, low_open=True),
+    _P('stuck_window_s', 0.5, 'A gyro axis repeating the same non-zero value this long is stuck '
+                              '(samples rejected while it lasts); 0 = off', low=0.0, high=60.0),
+    _P('stamp_hold_s', 1.0, 'A stamp jumping further ahead waits one sample: dropped as a corrupt '
+                            'stamp if the next one continues the old timeline', low=0.0,
+       low_open=True),
+]
+GPS_HEALTH_SPECS = [
+    _P('gps_frame_id', '', "Expected frame_id of /gps/fix; '' = the first one received"),
+    _P('gps_outage_s', 5.0, 'No valid fix for this long (IMU time) is reported as a GPS outage, s',
+       low=0.0, low_open=True),
+]
+
+
+def to_core(v: Mapping[str, Any], nominal_dt_s: float, jump_back_s: float = 0.5) -> dict:
+    """SI config of :class:`~limu_damping.core.input_health.ImuInputCheck` /
+    :class:`~limu_damping.core.input_health.StampGuard` / ``GpsInputCheck`` from validated values
+    (GPS keys only when present)."""
+    out = {'expected_frame_id': v['input_frame_id'], 'max_frame_id_length': v['max_frame_id_length'],
+           'gyro_full_scale_rad_s': math.radians(v['gyro_full_scale_deg_s']),
+           'accel_full_scale_mps2': v['accel_full_scale_mps2'], 'stuck_window_s': v['stuck_window_s'],
+           'nominal_dt_s': float(nominal_dt_s), 'stamp_hold_s': v['stamp_hold_s'],
+           'jump_back_s': float(jump_back_s)}
+    if 'gps_outage_s' in v:
+        out.update({'gps_expected_frame_id': v['gps_frame_id'], 'gps_outage_s': v['gps_outage_s']})
+    return out
+
+
+def default_values(gps: bool = False) -> dict:
+    """Defaults of the tables (for the offline runner)."""
+    specs = IMU_HEALTH_SPECS + (GPS_HEALTH_SPECS if gps else [])
+    return {s.name: s.default for s in specs}
