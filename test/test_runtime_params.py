@@ -1,0 +1,201 @@
+"""Runtime parameter changes on the live nodes through a real parameter service client.
+
+``primary_processing`` -> ``secondary_processing`` as OS processes over DDS, fed a simulated static
+bench at 200 Hz (4x real time) from this process; the parameters are set with
+:class:`rclpy.parameter_client.AsyncParameterClient` (the SetParameters service ``ros2 param set``
+calls). Checked: invalid values (out of range, wrong type) and read-only parameters are refused with
+a reason naming the parameter and change nothing; ``K_omega`` 1 -> 0 on the primary and
+``damping_mode`` open_loop -> full on the secondary are accepted, logged, shown in /diagnostics and
+take effect from the next epoch (the primary's output equals the batch core given the same change at
+the same sample; its compensation is frozen from the first epoch after the change).
+"""
+import json
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from live_nodes import Probe, diag_values, start, stop  # noqa: E402
+
+RATE_HZ = 200
+DURATION_S = 24.0
+PACE = 4.0                  # simulated seconds per wall second
+K_CHANGE_S = 8.0            # K_omega 1 -> 0 here (primary epochs of 1 s)
+MODE_CHANGE_S = 14.0        # damping_mode open_loop -> full here
+PRIMARY = {'imu_rate_hz': float(RATE_HZ), 'epoch_s': 1.0, 'diagnostics_period_s': 0.25}
+
+
+def _simulate():
+    from limu_damping.core.simulator import simulate_all
+    from limu_damping.params.simulator import core_config
+    return simulate_all(core_config({'scenario': 'static', 'duration_s': DURATION_S, 'seed': 21,
+                                     'imu_rate_hz': RATE_HZ}))
+
+
+def _secondary_params(sim):
+    lat, lon, alt = sim.truth.lla[0]
+    return {'nominal_imu_rate_hz': float(RATE_HZ), 'alignment': 'parameters',
+            'initial_lat_deg': float(np.degrees(lat)), 'initial_lon_deg': float(np.degrees(lon)),
+            'initial_alt_m': float(alt), 'damping_mode': 'open_loop', 'imu_lag_s': 0.3}
+
+
+def _set(probe, client, name, value):
+    from rclpy.parameter import Parameter
+    res = probe.wait_future(client.set_parameters([Parameter(name, value=value)]))
+    return res.results[0]
+
+
+def test_runtime_parameter_changes_refused_or_applied_safely(ros_env):
+    """~20 s wall unloaded (two node start-ups, 6 s of data, settling)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import TwistWithCovarianceStamped
+    from rclpy.parameter_client import AsyncParameterClient
+    from sensor_msgs.msg import Imu, NavSatFix
+
+    from limu_damping.core.error_model import position_error_enu
+    from limu_damping.nodes import common
+
+    sim = _simulate()
+    imu, gps = sim.imu, sim.gps
+    dt = 1.0 / RATE_HZ
+    w, f = imu.dtheta_b / dt, imu.dv_b / dt
+    probe = Probe('runtime_param_probe')
+    got = probe.subscribe(Imu, '/limu/imu/corrected', common.lossless_qos(10000))
+    diags = probe.subscribe(DiagnosticArray, '/diagnostics', common.stream_qos(1000))
+    fixes = probe.subscribe(NavSatFix, '/limu/nav/fix', common.stream_qos(1000))
+    pub = probe.node.create_publisher(Imu, '/limu/imu/raw', common.stream_qos(10000))
+    pub_fix = probe.node.create_publisher(NavSatFix, '/gps/fix', common.low_rate_qos())
+    pub_vel = probe.node.create_publisher(TwistWithCovarianceStamped, '/gps/vel', common.low_rate_qos())
+    procs = {'primary': start('primary_processing', PRIMARY, ros_env),
+             'secondary': start('secondary_processing', _secondary_params(sim), ros_env)}
+    pc = AsyncParameterClient(probe.node, 'primary_processing')
+    sc = AsyncParameterClient(probe.node, 'secondary_processing')
+    logs = {}
+    refused = []
+    try:
+        probe.spin_until(lambda: (pub.get_subscription_count() and pub_fix.get_subscription_count()
+                                  and probe.subscribers('/limu/imu/corrected') >= 2
+                                  and probe.publishers('/limu/nav/fix')
+                                  or any(p.poll() is not None for p in procs.values())),
+                         60, 'both nodes')
+        assert all(p.poll() is None for p in procs.values()), {k: stop(p) for k, p in procs.items()}
+        assert pc.wait_for_services(timeout_sec=30) and sc.wait_for_services(timeout_sec=30)
+        probe.spin(1.0)                               # endpoint matching between the two nodes
+        import time
+        t0 = time.monotonic()
+        k_gps = 0
+        k_k, k_mode = int(K_CHANGE_S * RATE_HZ), int(MODE_CHANGE_S * RATE_HZ)
+        for k in range(imu.t_ns.size):
+            t = int(imu.t_ns[k])
+            pub.publish(common.imu_msg(t, w[k], f[k]))
+            while k_gps < gps.t_ns.size and gps.t_ns[k_gps] <= t:
+                pub_fix.publish(common.navsatfix_msg(int(gps.t_ns[k_gps]), gps.lla[k_gps],
+                                                     gps.sigma_pos_enu[k_gps]))
+                pub_vel.publish(common.twist_cov_msg(int(gps.t_ns[k_gps]), gps.vel_n[k_gps],
+                                                     gps.sigma_vel[k_gps]))
+                k_gps += 1
+            if k == k_k // 2:
+                # refused: out of range (ROS range / our open bound), wrong type, read-only
+                for client, name, value in ((pc, 'K_omega', 1.5), (pc, 'K_omega', -0.25),
+                                            (pc, 'K_omega', 'half'), (pc, 'window_length', 301),
+                                            (pc, 'epoch_s', 0.5), (sc, 'damping_mode', 'fast'),
+                                            (sc, 'damping_mode', 2), (sc, 'coupling', 'tight'),
+                                            (sc, 'imu_lag_s', 0.0)):
+                    refused.append((name, value, _set(probe, client, name, value)))
+            if k == k_k:
+                ok_k = _set(probe, pc, 'K_omega', 0.0)
+            if k == k_mode:
+                ok_mode = _set(probe, sc, 'damping_mode', 'full')
+            while time.monotonic() - t0 < (k + 1) * dt / PACE:
+                probe.ex.spin_once(timeout_sec=0.0005)
+        probe.spin(2.0)                                # the tail and two diagnostics periods
+        now = probe.wait_future(pc.get_parameters(['K_omega', 'window_length']))
+        now_s = probe.wait_future(sc.get_parameters(['damping_mode']))
+    finally:
+        for name, p in procs.items():
+            logs[name] = stop(p)
+        probe.close()
+
+    for name, value, res in refused:
+        assert not res.successful and name in res.reason, (name, value, res.reason)
+    assert ok_k.successful and ok_mode.successful, (ok_k.reason, ok_mode.reason)
+    assert [v.double_value for v in now.values[:1]] == [0.0] and now.values[1].integer_value == 257
+    assert now_s.values[0].string_value == 'full'
+    assert 'parameter K_omega set to 0.0' in logs['primary'], logs['primary']
+    assert 'parameter damping_mode set to full' in logs['secondary'], logs['secondary']
+
+    # ---- primary: the change is at a sample boundary, used from the next epoch close
+    pd = diag_values(diags, 'primary_processing')
+    last = pd[-1][2]
+    assert float(last['K_omega']) == 0.0
+    t_change = int(last['K_omega_from_ns'])
+    i_change = int(np.searchsorted(imu.t_ns, t_change))
+    assert imu.t_ns[i_change] == t_change and i_change >= int(K_CHANGE_S * RATE_HZ)
+    # the batch core with K_omega set to 0 before the same sample gives the node's output exactly
+    from limu_damping.core.imu_stream import increments_from_rates
+    from limu_damping.core.primary import PrimaryProcessor
+    from limu_damping.offline import primary_values, stream_intervals
+    from limu_damping.params import primary as primary_params
+    vals = primary_values(overrides=PRIMARY)
+    nominal, gap = stream_intervals(vals)
+    th = increments_from_rates(imu.t_ns, w, nominal, gap)
+    dv = increments_from_rates(imu.t_ns, f, nominal, gap)
+    cfg = primary_params.to_core(vals)
+
+    def run(change):
+        proc, outs, comp = PrimaryProcessor(cfg), [], []
+        for a in range(0, imu.t_ns.size, RATE_HZ // 4):         # 4 chunks per epoch
+            b = min(a + RATE_HZ // 4, imu.t_ns.size)
+            if change and a <= i_change < b:                      # split at the change
+                outs.append(proc.process(imu.t_ns[a:i_change], th[a:i_change], dv[a:i_change]))
+                proc.set_K_omega(0.0)
+                a = i_change
+            outs.append(proc.process(imu.t_ns[a:b], th[a:b], dv[a:b]))
+            comp.append((int(imu.t_ns[b - 1]), proc.status()['compensation_rad_s']))
+        return np.concatenate([o.dtheta_b for o in outs]), comp
+    ref, comp = run(True)
+    ref_k1, comp_k1 = run(False)
+    stamps = np.array([common.ns_from_time(m.header.stamp) for m in got], np.int64)
+    assert np.array_equal(stamps, imu.t_ns), (stamps.size, imu.t_ns.size)   # nothing lost
+    rates = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z] for m in got])
+    np.testing.assert_allclose(rates, ref / dt, rtol=1e-12, atol=1e-18)
+    # the compensation moved at every epoch before; frozen from the first epoch close after (1 s)
+    t_frozen = t_change + 1_000_000_000
+    after = np.array([c for t, c in comp if t >= t_frozen])
+    before = np.array([c for t, c in comp if t < t_change])
+    assert np.all(after == after[0]) and after.shape[0] >= 40
+    assert np.any(np.diff(before, axis=0) != 0)
+    after_k1 = np.array([c for t, c in comp_k1 if t >= t_frozen])
+    assert np.any(after_k1 != after_k1[0])            # with K_omega = 1 it kept moving
+    np.testing.assert_allclose(json.loads(last['compensation_rad_s']), after[-1], rtol=1e-12)
+
+    # ---- secondary: open loop until the change, full from the next filter epoch; no jump, no NaN
+    sd = diag_values(diags, 'secondary_processing')
+    modes = [v['mode'] for _, _, v in sd]
+    assert modes[0] == 'open_loop' and modes[-1] == 'full'
+    i = modes.index('full')
+    assert all(m == 'open_loop' for m in modes[:i]) and all(m == 'full' for m in modes[i:])
+    lam_before, lam_after = json.loads(sd[i - 1][2]['lambda']), json.loads(sd[-1][2]['lambda'])
+    assert len(lam_before) >= 15 and set(lam_before) == {1.0} and set(lam_after) == {0.0}
+    t_mode = int(sd[-1][2]['damping_mode_from_ns'])
+    assert abs(t_mode - MODE_CHANGE_S * 1e9) < 2e9
+    t_fix = np.array([common.ns_from_time(m.header.stamp) for m in fixes], np.int64)
+    lla = np.array([[np.radians(m.latitude), np.radians(m.longitude), m.altitude] for m in fixes])
+    # (its first outputs may come late: matching of the primary -> secondary endpoints under load)
+    late = t_fix > (MODE_CHANGE_S - 4.0) * 1e9
+    assert np.all(np.isfinite(lla)) and late.sum() > 0.9 * (DURATION_S - MODE_CHANGE_S + 3.0) * 10
+    err = np.abs(position_error_enu(lla, np.broadcast_to(sim.truth.lla[0], lla.shape)))
+    # static bench: GPS-aided error per axis within 10 m (GPS sigma 1.8 m horizontal, 2.8 m
+    # vertical, correlated over 60 s; measured up to 5.0 m)
+    assert err.max() < 10.0, err.max()
+    # the switch does not make the corrected solution Y - x jump: at rest the 10 Hz outputs move
+    # < 2 cm between GPS updates (measured 3 mm); around the change there is no step of 2 cm or more
+    # beyond one per GPS fix (1 Hz; measured 0.4 m), and none larger than the updates elsewhere
+    step = np.linalg.norm(np.diff(position_error_enu(lla, np.broadcast_to(lla[0], lla.shape)),
+                                  axis=0), axis=1)
+    ts = t_fix[1:]
+    near = (ts > t_mode - 2e9) & (ts < t_mode + 4e9)
+    n_fixes = int(((gps.t_ns > t_mode - 2.5e9) & (gps.t_ns < t_mode + 4.5e9)).sum())
+    assert near.sum() >= 50 and (step[near] >= 0.02).sum() <= n_fixes, (step[near], n_fixes)
+    assert step[near].max() <= max(step[~near & (ts > 5e9)].max(), 0.5)
