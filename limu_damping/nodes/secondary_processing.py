@@ -9,6 +9,7 @@ with defaults from ``config/secondary.yaml``.
 from __future__ import annotations
 
 import math
+import struct
 import sys
 from collections import deque
 
@@ -19,13 +20,16 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from scipy.spatial.transform import Rotation
-from sensor_msgs.msg import Imu, NavSatFix, NavSatStatus
+from sensor_msgs.msg import Imu, NavSatFix
 
 from limu_damping.core.earth import lla_to_enu
 from limu_damping.core.imu_stream import interval_ns
+from limu_damping.core.input_health import (FAULT_TEXT, GpsInputCheck, ImuInputCheck,
+                                            StampGuard, diagnostic_level, diagnostic_message)
 from limu_damping.core.secondary import SecondaryProcessor
 from limu_damping.nodes import common, imu_wire
 from limu_damping.nodes.burst_log import BurstLog
+from limu_damping.params import input_health as health_params
 from limu_damping.params import secondary as secondary_params
 from limu_damping.params.spec import specs_with_yaml_defaults
 
@@ -35,6 +39,11 @@ FALLBACK_SIGMA_ENU_M = (5.0, 5.0, 8.0)
 FALLBACK_SIGMA_VEL_MPS = 0.2
 #: Depth of the IMU subscription: 10 s at 1 kHz (an overrun KEEP_LAST history loses and reorders).
 IMU_QUEUE_DEPTH = 10000
+#: a serialized Imu larger than this is oversized (rejected before parsing)
+MAX_IMU_BYTES = 4096
+_D37 = struct.Struct('<37d')
+#: filter counters whose increase names a GPS fault in the log and /diagnostics
+_GPS_EVENTS = (('gps_late', 'gps_late'), ('gps_stale_dropped', 'gps_stale_dropped'))
 
 
 def gps_sigma_from_covariance(cov, fallback) -> np.ndarray:
@@ -49,7 +58,10 @@ class SecondaryProcessing(Node):
 
     def __init__(self, **node_kwargs) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
-        specs = specs_with_yaml_defaults(secondary_params.SECONDARY_SPECS, NODE_NAME, 'secondary.yaml')
+        specs = specs_with_yaml_defaults(list(secondary_params.SECONDARY_SPECS)
+                                         + health_params.IMU_HEALTH_SPECS
+                                         + health_params.GPS_HEALTH_SPECS,
+                                         NODE_NAME, 'secondary.yaml')
         self.params = common.NodeParams(self, specs, on_change=self._on_param_change)
         self.param_from_ns: dict[str, int] = {}  # name -> newest IMU stamp received at the change
         p = self.params.values
@@ -66,6 +78,15 @@ class SecondaryProcessing(Node):
         self.n_imu = self.n_fix = self.n_vel = self.n_out = 0
         self.n_gps_rejected_input = 0
         self.log = BurstLog(self.get_logger())
+        # input checks the core does not make: limu_damping/core/input_health.py
+        hcfg = health_params.to_core(p, 1.0 / p['nominal_imu_rate_hz'], 1.0)
+        self.health = ImuInputCheck(hcfg)
+        self.guard = StampGuard(hcfg)
+        self.gps_check = GpsInputCheck(hcfg)
+        self.n_malformed = 0
+        self._frame_ok_raw = None
+        self._epochs_seen = -1
+        self._gps_seen = (0, 0, 0, 0)
         qos = common.stream_qos(IMU_QUEUE_DEPTH)
         low = common.low_rate_qos()
         self.pub_odom = self.create_publisher(Odometry, p['odometry_topic'], low)
@@ -151,10 +172,19 @@ class SecondaryProcessing(Node):
 
     def _on_imu_raw(self, data: bytes) -> None:
         try:
+            if len(data) > MAX_IMU_BYTES:
+                self._input_fault('oversized_message', f'IMU record of {len(data)} bytes')
+                return
             view = imu_wire.parse(data)
             if view is None:                   # not the little-endian layout: rclpy decodes it
-                self._handle_imu(deserialize_message(data, Imu))
-            else:
+                try:
+                    msg = deserialize_message(data, Imu)
+                except Exception as exc:  # noqa: BLE001 - a truncated/garbled record
+                    self.n_malformed += 1
+                    self._input_fault('malformed_message', f'IMU record of {len(data)} bytes: {exc}')
+                    return
+                self._handle_imu(msg)
+            elif self._wire_fields_ok(view):
                 self._imu_sample(view.t_ns, view.gyro, view.accel)
         except Exception as exc:  # noqa: BLE001 - a message must never take the node down
             self.log.event('internal_error', f'message dropped after an internal error: {exc!r}',
@@ -167,10 +197,78 @@ class SecondaryProcessing(Node):
         self._guard(self._handle_vel, msg)
 
     def _handle_imu(self, msg: Imu) -> None:
+        o = msg.orientation
+        ok, kinds = self.health.check_fields(msg.header.frame_id, [o.x, o.y, o.z, o.w],
+                                             msg.orientation_covariance,
+                                             msg.angular_velocity_covariance,
+                                             msg.linear_acceleration_covariance)
+        for k in kinds:
+            self._input_fault(k, f'IMU stamp {common.ns_from_time(msg.header.stamp)} ns')
+        if not ok:
+            return
         w, a = msg.angular_velocity, msg.linear_acceleration
         self._imu_sample(common.ns_from_time(msg.header.stamp), (w.x, w.y, w.z), (a.x, a.y, a.z))
 
+    # -- input checks (limu_damping/core/input_health.py) -----------------------------------------
+    def _input_fault(self, kind: str, detail: str) -> None:
+        self.log.event(kind, f'{FAULT_TEXT.get(kind, kind)} ({kind}): {detail}',
+                       level='error' if diagnostic_level([kind]) == 'ERROR' else 'warn')
+
+    def _wire_fields_ok(self, view) -> bool:
+        """frame_id (rejected if unexpected) and covariances/orientation (flagged: the secondary does
+        not forward them). Cheap on good input: one compare, one unpack and a sum."""
+        if view.frame_id_raw != self._frame_ok_raw:
+            fid = view.frame_id_raw.decode('utf-8', 'replace')
+            ok, kinds = self.health.check_fields(fid)
+            for k in kinds:
+                self._input_fault(k, f'IMU frame_id {fid[:40]!r} at stamp {view.t_ns} ns')
+            if not ok:
+                return False
+            self._frame_ok_raw = view.frame_id_raw
+        v = _D37.unpack_from(view.data, view.offset)
+        s = sum(v)
+        if s - s == 0.0 and min(v[8], v[12], v[16], v[20], v[24], v[28], v[32], v[36]) >= 0.0 \
+                and (v[4] >= 0.0 or v[4] == -1.0):
+            return True
+        _, kinds = self.health.check_fields(self.health.frame_id, v[0:4], v[4:13], v[16:25], v[28:37])
+        for k in kinds:
+            self._input_fault(k, f'IMU stamp {view.t_ns} ns')
+        return True
+
     def _imu_sample(self, t_ns: int, omega, a) -> None:
+        """Saturated/stuck axis (rejected), the stamp guard, then :meth:`_imu_process`."""
+        reason = self.health.check_one(omega, a)
+        if reason:
+            self.n_imu += 1
+            self.prev_t_ns = t_ns                  # the interval rule counts every message
+            self._input_fault(reason, f'IMU stamp {t_ns} ns')
+            return
+        n_out = self.guard.counts['stamp_outlier']
+        released = self.guard.push(t_ns, (omega, a))
+        if self.guard.counts['stamp_outlier'] != n_out:
+            self.n_imu += 1
+            self._input_fault('stamp_outlier', f'lone IMU stamp before {t_ns} ns dropped')
+        for t, (w_, a_) in released:
+            self._imu_process(t, w_, a_)
+
+    def _check_gps_events(self, t_ns: int) -> None:
+        """Outage start, and (once per filter epoch) late/stale GPS and robust rejections."""
+        for k in self.gps_check.on_imu(t_ns):
+            self._input_fault(k, f'no valid GPS fix for {self.gps_check.outage_s(t_ns):.1f} s')
+        counts = self.proc.counts
+        if counts['epochs'] == self._epochs_seen:
+            return
+        self._epochs_seen = counts['epochs']
+        fc = self.proc.kf.counts if self.proc.kf is not None else {}
+        now = (counts['gps_late'], counts['gps_stale_dropped'],
+               fc.get('pos_rejected', 0) + fc.get('pos_outliers', 0), fc.get('reacquisitions', 0))
+        for kind, a, b in zip(('gps_late', 'gps_stale_dropped', 'gps_outlier', 'gps_reacquired'),
+                              now, self._gps_seen):
+            if a > b:
+                self._input_fault(kind, f'{a - b} at IMU time {t_ns} ns (total {a})')
+        self._gps_seen = now
+
+    def _imu_process(self, t_ns: int, omega, a) -> None:
         """One IMU sample: rates ``omega`` (rad/s), ``a`` (m/s^2) as 3 floats each. Python floats per
         scalar (the same IEEE products as numpy, cheaper per call)."""
         self.n_imu += 1
@@ -191,6 +289,7 @@ class SecondaryProcessing(Node):
             if self._omega_hist and t_ns < self._omega_hist[-1][0]:
                 self._omega_hist.clear()              # backwards jump: the old pass is gone
             self._omega_hist.append((t_ns, omega))
+        self._check_gps_events(t_ns)
         if self.pub_request is not None:
             self._maybe_request()
         self._publish_outputs()
@@ -198,23 +297,25 @@ class SecondaryProcessing(Node):
     def _handle_fix(self, msg: NavSatFix) -> None:
         self.n_fix += 1
         t_ns, lla, cov, status = common.navsatfix_to_arrays(msg)
-        if status == NavSatStatus.STATUS_NO_FIX or not np.all(np.isfinite(lla)):
+        ok, sigma, kinds = self.gps_check.check_fix(t_ns, lla, np.diagonal(cov), status,
+                                                    msg.header.frame_id, FALLBACK_SIGMA_ENU_M)
+        for k in kinds:
+            self._input_fault(k, f'GPS fix at {t_ns} ns (status {status})')
+        if not ok:
             self.n_gps_rejected_input += 1
-            self.log.event('gps_invalid', f'GPS fix at {t_ns} ns ignored (status {status}, '
-                                          f'finite={bool(np.all(np.isfinite(lla)))})')
             return
-        sigma = gps_sigma_from_covariance(cov, FALLBACK_SIGMA_ENU_M)
         self.proc.add_gps_fix(t_ns, lla[None, :], sigma[None, :], status)
 
     def _handle_vel(self, msg: TwistWithCovarianceStamped) -> None:
         self.n_vel += 1
         t_ns, vel, cov = common.twist_cov_to_arrays(msg)
-        if not np.all(np.isfinite(vel)):
+        ok, sigma, kinds = self.gps_check.check_vel(vel, np.diagonal(cov)[:3], msg.header.frame_id,
+                                                    FALLBACK_SIGMA_VEL_MPS)
+        for k in kinds:
+            self._input_fault(k, f'GPS velocity at {t_ns} ns')
+        if not ok:
             self.n_gps_rejected_input += 1
-            self.log.event('gps_vel_invalid', f'GPS velocity at {t_ns} ns ignored (not finite)')
             return
-        cov = np.asarray(cov, float).reshape(6, 6)[:3, :3]
-        sigma = gps_sigma_from_covariance(cov, (FALLBACK_SIGMA_VEL_MPS,) * 3)
         self.proc.add_gps_vel(t_ns, vel[None, :], sigma[None, :])
 
     # -- outputs ------------------------------------------------------------------------------------
@@ -278,10 +379,17 @@ class SecondaryProcessing(Node):
             level, message = 'WARN', 'aligning (stationary levelling + gyrocompassing)'
         recent = self.log.recent()
         if recent:
-            level, message = 'WARN', 'input faults: ' + ', '.join(recent)
+            level, message = diagnostic_level(recent), diagnostic_message(recent)
+        elif self.gps_check.in_outage and state not in ('aligning',):
+            level, message = 'WARN', 'input faults: gps_outage'
         values = {'imu_in': self.n_imu, 'gps_fix_in': self.n_fix, 'gps_vel_in': self.n_vel,
                   'outputs': self.n_out, 'gps_invalid_input': self.n_gps_rejected_input,
-                  'mode': d['mode'], 'lambda': d['lambda'], 'alignment': state}
+                  'mode': d['mode'], 'lambda': d['lambda'], 'alignment': state,
+                  'malformed_messages': self.n_malformed,
+                  'gps_outage_s': self.gps_check.outage_s(self.prev_t_ns or 0)}
+        values.update({f'input_{k}': v for k, v in {**self.health.counts, **self.guard.counts,
+                                                     **self.gps_check.counts}.items()})
+        values.update({f'logged_{k}': v for k, v in self.log.counts.items()})
         values.update({f'count_{k}': v for k, v in d['counts'].items()})
         values.update({f'{k}_from_ns': v for k, v in self.param_from_ns.items()})
         if self.pub_request is not None:
