@@ -11,7 +11,16 @@ the same sensor-noise model; both solutions are compared with the truth at 10 Hz
 
 Figures are wall-clock on a shared 2-core machine: noisy (run it twice).
 
-Usage: ``python bench/bench_secondary.py [--duration 900] [--seed 1] [--no-pyins] [--modes]``
+Usage: ``python bench/bench_secondary.py [--duration 900] [--seed 1] [--no-pyins] [--modes]
+[--states 15|21]``
+
+The issue's table (``--table 1,2,3,4,5 --duration 3600 --outages 600,60,1800,300 --json out.json``):
+per seed, one vehicle simulation with 3 % GPS outliers of 30 m and one without (both with the two
+outages), each navigated by the four damping modes x {robust (Huber), plain KF}; the clean one also by
+the 15-state filter (ANEES 15 vs 21 states), the contaminated one also by the four modes with a
+20 deg initial heading error (model mismatch: the error model is linear in psi). Prints Markdown
+tables (pooled over seeds) and writes every per-run figure to JSON. CPU-heavy: ~25 runs of 1 h per
+seed; run it once, in the background, with ``nice``.
 """
 from __future__ import annotations
 
@@ -26,16 +35,20 @@ import argparse  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
 
+import json  # noqa: E402
+
 import numpy as np  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
+from scipy.stats import chi2  # noqa: E402
 
 from limu_damping.core import earth  # noqa: E402
-from limu_damping.core.alignment import euler_from_quat
-from limu_damping.core.mechanization import Strapdown
-from limu_damping.core.secondary import SecondaryProcessor
-from limu_damping.core.simulator import simulate_all
-from limu_damping.params.secondary import core_config as secondary_config
-from limu_damping.params.simulator import core_config as simulator_config
+from limu_damping.core.alignment import euler_from_quat  # noqa: E402
+from limu_damping.core.imu_model import misalignment_matrix  # noqa: E402
+from limu_damping.core.mechanization import Strapdown  # noqa: E402
+from limu_damping.core.secondary import SecondaryProcessor  # noqa: E402
+from limu_damping.core.simulator import simulate_all  # noqa: E402
+from limu_damping.params.secondary import core_config as secondary_config  # noqa: E402
+from limu_damping.params.simulator import core_config as simulator_config  # noqa: E402
 
 T_NE = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])   # ENU -> NED
 D_BF = np.diag([1.0, -1.0, -1.0])                                          # FLU -> FRD
@@ -50,12 +63,16 @@ def outages(duration):
 
 
 def simulate(duration, seed, outliers=True):
+    """The vehicle run; the simulator's SI config is kept as ``sim.cfg`` (for the ANEES truth)."""
     flat = [v for w in outages(duration) for v in w]
     over = {'scenario': 'vehicle', 'duration_s': duration, 'seed': seed,
             'gps_outage_windows_s': flat + [0.0, 0.0] * max(0, 2 - len(flat) // 2)}
     if not outliers:
         over['gps_outlier_probability'] = 0.0
-    return simulate_all(simulator_config(over))
+    cfg = simulator_config(over)
+    sim = simulate_all(cfg)
+    sim.cfg = cfg
+    return sim
 
 
 def start_index(sim, t_start_s=100.0):
@@ -63,29 +80,47 @@ def start_index(sim, t_start_s=100.0):
     return int(np.searchsorted(sim.imu.t_ns, int(t_start_s * 1e9)))
 
 
-def initial_state(sim, k0):
+def initial_state(sim, k0, heading_err_deg=None):
     tr = sim.truth
     j = int(np.searchsorted(tr.t_ns, sim.imu.t_ns[k0]))
     assert tr.t_ns[j] == sim.imu.t_ns[k0]
     rpy = euler_from_quat(tr.quat_nb[j])
-    rpy[2] += np.radians(HEADING_ERR_DEG)      # ENU yaw error = heading error of the same size
+    # ENU yaw error = heading error of the same size
+    rpy[2] += np.radians(HEADING_ERR_DEG if heading_err_deg is None else heading_err_deg)
     return tr.lla[j], tr.vel_n[j], rpy
 
 
-def anees(sim, ep, t_from_s):
-    """Time-average NEES of the 15 error states at the filter epochs (15 when consistent)."""
+def anees(sim, ep, t_from_s, effective=False, scale_factor_states=True):
+    """Time-average NEES of the 15 error states at the filter epochs (15 when consistent).
+
+    ``effective``: the accelerometer-bias truth includes the quasi-constant part of the simulated
+    errors the filter has no states for (as ``limu-damping evaluate`` does): ``(M_a - I) f_b`` with
+    15 states, its misalignment part alone with 21 (f_b: the measured specific force averaged over
+    the epoch). Needs ``sim.cfg`` (:func:`simulate`)."""
     from limu_damping.core.error_model import position_error_enu
     tr = sim.truth
     idx = np.searchsorted(tr.t_ns, ep['t_ns'])
     ok = (idx < tr.t_ns.size) & (ep['t_ns'] * 1e-9 > t_from_s)
     ok[ok] &= tr.t_ns[idx[ok]] == ep['t_ns'][ok]
     i = idx[ok]
+    ba_true = tr.accel_bias_b[i]
+    if effective:
+        c = sim.cfg
+        sf = np.zeros(3) if scale_factor_states else np.asarray(c['accel_scale_factor'], float)
+        dM = misalignment_matrix(sf, c['accel_misalignment_rad']) - np.eye(3)
+        t, et = sim.imu.t_ns, ep['t_ns']
+        edges = np.searchsorted(t, np.concatenate([[2 * et[0] - et[1]], et]), side='right')
+        cdv = np.vstack([np.zeros((1, 3)), np.cumsum(sim.imu.dv_b, axis=0)])
+        tt = np.concatenate([[t[0] - 1_000_000], t])          # tt[k] = end of sample k - 1
+        span = np.maximum((tt[edges[1:]] - tt[edges[:-1]]) * 1e-9, 1e-9)
+        f_b = (cdv[edges[1:]] - cdv[edges[:-1]]) / span[:, None]
+        ba_true = ba_true + (f_b @ dM.T)[ok]
     e = np.concatenate([position_error_enu(ep['lla'][ok], tr.lla[i]), ep['vel_n'][ok] - tr.vel_n[i],
                         -(Rotation.from_quat(ep['quat_nb'][ok]) * Rotation.from_quat(tr.quat_nb[i]).inv()
                           ).as_rotvec(),
                         # corrected-minus-true of the navigation states is x - x_hat; of the bias
                         # estimates it is x_hat - x: one sign for the whole vector
-                        tr.accel_bias_b[i] - ep['accel_bias_b'][ok], tr.gyro_drift_b[i] - ep['gyro_bias_b'][ok]],
+                        ba_true - ep['accel_bias_b'][ok], tr.gyro_drift_b[i] - ep['gyro_bias_b'][ok]],
                        axis=1)
     nees = np.einsum('ij,ij->i', e, np.linalg.solve(ep['P'][ok], e[..., None])[..., 0])
     return float(np.mean(nees)), int(ok.sum())
@@ -111,7 +146,11 @@ def metrics(sim, t_ns, lla, vel_n, quat_nb, t_from_s):
         inside = (t >= o0) & (t <= o0 + length)
         drifts.append(float(np.linalg.norm(dpos[inside, :2], axis=1).max()) if inside.any() else np.nan)
     rms = lambda a: float(np.sqrt(np.mean(np.square(a))))   # noqa: E731
-    return {'horiz_rms_m': rms(np.linalg.norm(dpos[gps, :2], axis=1)),
+    hor = np.linalg.norm(dpos[:, :2], axis=1)
+    early = (t > t_from_s - 60.0) & (t <= t_from_s + 240.0)     # first 300 s of navigation
+    return {'horiz_rms_m': rms(hor[gps]),
+            'early_horiz_rms_m': rms(hor[early]) if early.any() else float('nan'),
+            'max_horiz_m': float(hor.max()),
             'outage_drifts_m': drifts,
             'vert_rms_m': rms(dpos[gps, 2]),
             'vel_rms_mps': rms(np.linalg.norm(dvel[gps], axis=1)),
@@ -120,8 +159,8 @@ def metrics(sim, t_ns, lla, vel_n, quat_nb, t_from_s):
             'outage_drift_m': float(np.nanmax(drifts))}
 
 
-def run_ours(sim, k0, overrides):
-    lla, vel, rpy = initial_state(sim, k0)
+def run_ours(sim, k0, overrides, heading_err_deg=None):
+    lla, vel, rpy = initial_state(sim, k0, heading_err_deg)
     cfg = secondary_config({'alignment': 'parameters',
                             'initial_lat_deg': float(np.degrees(lla[0])),
                             'initial_lon_deg': float(np.degrees(lla[1])), 'initial_alt_m': float(lla[2]),
@@ -207,35 +246,159 @@ def fmt(m):
             f"{m['roll_pitch_rms_deg']:8.4f} {m['heading_rms_deg']:8.3f} {m['outage_drift_m']:7.2f}")
 
 
-def table(seeds, duration):
-    """Seeds x damping modes x {robust, plain}, contaminated and clean GPS: pooled figures."""
-    configs = [(f'{mode} {kind}', {'damping_mode': mode, 'robust_kind': 'huber' if kind == 'robust'
-                                   else 'none'})
-               for mode in ('open_loop', 'full', 'partial', 'adaptive') for kind in ('robust', 'plain')]
-    res = {}
+MODES = ('open_loop', 'full', 'partial', 'adaptive')
+KINDS = {'robust': 'huber', 'plain': 'none'}
+GROUP_NAMES = ('pos', 'vel', 'att', 'accel_bias', 'gyro_bias', 'accel_scale', 'gyro_scale')
+MISMATCH_HEADING_DEG = 20.0
+
+
+def lambda_summary(sec):
+    """Adaptive Lambda per state group: final (mean over the 3 axes), min and max over the run, and
+    the number of epochs in which each state was adapted (mean over the axes)."""
+    _, lam = sec.lambda_trace()
+    if lam.size == 0:
+        return {}
+    out = {}
+    for g in range(lam.shape[1] // 3):
+        sl = slice(3 * g, 3 * g + 3)
+        out[GROUP_NAMES[g]] = {'final': float(lam[-1, sl].mean()), 'min': float(lam[:, sl].min()),
+                               'max': float(lam[:, sl].max()),
+                               'adapted_epochs': float(sec.damping.n_adapted[sl].mean())}
+    return out
+
+
+def run_one(sim, k0, case, mode, kind, states, heading_err_deg, t_from):
+    over = {'damping_mode': mode, 'robust_kind': KINDS[kind], 'scale_factor_states': states == 21}
+    wall, out, sec = run_ours(sim, k0, over, heading_err_deg)
+    m = metrics(sim, out.t_ns, out.lla, out.vel_n, out.quat_nb, t_from)
+    ep = sec.epoch_solutions()
+    m['anees_plain'], m['anees_epochs'] = anees(sim, ep, t_from)
+    m['anees_effective'] = anees(sim, ep, t_from, effective=True, scale_factor_states=states == 21)[0]
+    m.update(case=case, mode=mode, kind=kind, states=states, heading_err_deg=heading_err_deg,
+             wall_s=wall, x_rt=(sim.imu.t_ns[-1] - sim.imu.t_ns[k0]) * 1e-9 / wall,
+             gps_pos_flagged=int(sec.kf.counts['pos_outliers']),
+             reacquisitions=int(sec.kf.counts['reacquisitions']))
+    if mode == 'adaptive':
+        m['lambda'] = lambda_summary(sec)
+    return m
+
+
+def anees_band(n_epochs, dim=15):
+    """95 % band of the mean of ``n_epochs`` independent chi-square(dim) values (the epochs are
+    correlated in time, so the true band is wider)."""
+    return tuple(float(v) for v in chi2.ppf([0.025, 0.975], dim * n_epochs) / n_epochs)
+
+
+def table(seeds, duration, json_path=None):
+    """The issue's table (module docstring): runs, prints Markdown, writes JSON."""
+    rows = []
+    t_start = time.perf_counter()
     for seed in seeds:
-        for clean in (False, True):
-            sim = simulate(duration, seed, outliers=not clean)
+        for case in ('dirty', 'clean'):
+            sim = simulate(duration, seed, outliers=case == 'dirty')
             k0 = start_index(sim)
             t_from = k0 * 1e-3 + 60.0
-            for name, over in configs:
-                if clean and not name.startswith('full'):
-                    continue
-                _, out, sec = run_ours(sim, k0, over)
-                m = metrics(sim, out.t_ns, out.lla, out.vel_n, out.quat_nb, t_from)
-                m['anees'] = anees(sim, sec.epoch_solutions(), t_from)[0]
-                res.setdefault((name, clean), []).append(m)
-            print(f'  seed {seed} clean={clean} done', flush=True)
-    print(f'\n{len(seeds)} seeds x {duration:.0f} s, outages {outages(duration)}; '
-          'RMS over seeds of the per-run figures (ANEES: mean; 15 = consistent)')
-    print(f"{'config':22s} {'GPS':6s} {'horizRMS':>8s} {'vertRMS':>8s} {'velRMS':>7s} {'head deg':>8s} "
-          + ' '.join(f'drift{int(w[1])}s' for w in outages(duration)) + '   ANEES')
-    for (name, clean), ms in res.items():
-        r = lambda k: float(np.sqrt(np.mean([m[k] ** 2 for m in ms])))   # noqa: E731
-        drifts = np.sqrt(np.nanmean(np.square([m['outage_drifts_m'] for m in ms]), axis=0))
-        print(f"{name:22s} {'clean' if clean else 'dirty':6s} {r('horiz_rms_m'):8.2f} {r('vert_rms_m'):8.2f} "
-              f"{r('vel_rms_mps'):7.3f} {r('heading_rms_deg'):8.3f} "
-              + ' '.join(f'{d:9.2f}' for d in drifts) + f"  {np.mean([m['anees'] for m in ms]):7.1f}")
+            plan = [(case, mode, kind, 21, HEADING_ERR_DEG) for mode in MODES for kind in KINDS]
+            if case == 'clean':
+                plan.append((case, 'full', 'robust', 15, HEADING_ERR_DEG))
+            else:
+                plan += [('mismatch', mode, 'robust', 21, MISMATCH_HEADING_DEG) for mode in MODES]
+            for c, mode, kind, states, head in plan:
+                m = run_one(sim, k0, c, mode, kind, states, head, t_from)
+                m['seed'] = seed
+                rows.append(m)
+                print(f"  seed {seed} {c:8s} {mode:9s} {kind:6s} {states} states: horiz "
+                      f"{m['horiz_rms_m']:.2f} m, drifts {np.round(m['outage_drifts_m'], 1).tolist()} m, "
+                      f"ANEES {m['anees_effective']:.1f} (plain truth {m['anees_plain']:.1f}), "
+                      f"{m['x_rt']:.0f}x rt, {time.perf_counter() - t_start:.0f} s", flush=True)
+            del sim
+    if json_path:
+        with open(json_path, 'w') as f:
+            json.dump({'seeds': list(seeds), 'duration_s': duration, 'outages': outages(duration),
+                       'heading_err_deg': HEADING_ERR_DEG, 'mismatch_heading_deg': MISMATCH_HEADING_DEG,
+                       'runs': rows}, f, indent=1)
+    print_tables(rows, seeds, duration)
+
+
+def _pool(rows, key):
+    """RMS over the runs of a per-run figure (NaN-safe)."""
+    v = np.array([r[key] for r in rows], float)
+    return float(np.sqrt(np.nanmean(v ** 2, axis=0))) if v.ndim == 1 else np.sqrt(np.nanmean(v ** 2, axis=0))
+
+
+def print_tables(rows, seeds, duration):
+    sel = lambda case, mode, kind, states=21: [r for r in rows if (r['case'], r['mode'], r['kind'],  # noqa: E731
+                                                                     r['states']) == (case, mode, kind, states)]
+    outs = outages(duration)
+    dnames = [f'{int(w[1])} s outage drift' for w in outs]
+    print(f'\n### Vehicle {duration / 3600:.1f} h, GPS 1 Hz, seeds {",".join(map(str, seeds))}, outages '
+          + ', '.join(f'{int(d)} s at {int(a)} s' for a, d in outs) + '\n')
+    print('RMS over the seeds of each run\'s figure; "GPS" = 3 % outliers of 30 m; "clean" = none; '
+          'position RMS while GPS is available (outages + 30 s excluded); drifts: largest horizontal '
+          'error inside each outage (GPS data); ANEES (15 = consistent): clean data, mean over seeds, '
+          'accelerometer-bias truth incl. the misalignment x f_b part (plain-bias truth in brackets).\n')
+    print('| mode | filter | horiz RMS (GPS) | horiz RMS (clean) | GPS / clean | vert RMS (GPS) | '
+          'vert RMS (clean) | ' + ' | '.join(dnames) + ' | ANEES clean |')
+    print('|' + '---|' * (7 + len(dnames)))
+    for mode in MODES:
+        for kind in KINDS:
+            d, c = sel('dirty', mode, kind), sel('clean', mode, kind)
+            if not d or not c:
+                continue
+            hd, hc = _pool(d, 'horiz_rms_m'), _pool(c, 'horiz_rms_m')
+            drifts = _pool(d, 'outage_drifts_m')
+            an = np.mean([r['anees_effective'] for r in c])
+            anp = np.mean([r['anees_plain'] for r in c])
+            print(f'| {mode} | {kind} | {hd:.2f} m | {hc:.2f} m | {hd / hc:.3f} | '
+                  f"{_pool(d, 'vert_rms_m'):.2f} m | {_pool(c, 'vert_rms_m'):.2f} m | "
+                  + ' | '.join(f'{x:.1f} m' for x in np.atleast_1d(drifts)) + f' | {an:.1f} ({anp:.1f}) |')
+    c = sel('clean', 'full', 'robust')
+    if c:
+        n = sum(r['anees_epochs'] for r in c)
+        lo, hi = anees_band(n)
+        lo1, hi1 = anees_band(int(np.mean([r['anees_epochs'] for r in c])))
+        print(f'\nANEES 95 % band: pooled over the {len(c)} clean runs ({n} epochs) [{lo:.2f}, {hi:.2f}]; '
+              f'one run [{lo1:.2f}, {hi1:.2f}] (independent epochs; correlated epochs widen it).')
+        per = ', '.join(f"{r['anees_effective']:.1f}" for r in c)
+        print(f'Full robust, 21 states, per seed: {per}.')
+    c15 = sel('clean', 'full', 'robust', 15)
+    if c15 and c:
+        w21 = np.mean([r['wall_s'] for r in c])
+        w15 = np.mean([r['wall_s'] for r in c15])
+        print(f"15 states (clean, full robust): ANEES {np.mean([r['anees_effective'] for r in c15]):.1f} "
+              f"(plain truth {np.mean([r['anees_plain'] for r in c15]):.1f}), horiz RMS "
+              f"{_pool(c15, 'horiz_rms_m'):.2f} m; 21 states: ANEES "
+              f"{np.mean([r['anees_effective'] for r in c]):.1f} (plain {np.mean([r['anees_plain'] for r in c]):.1f}), "
+              f"horiz {_pool(c, 'horiz_rms_m'):.2f} m; wall per 1 h run 21 / 15 states: {w21 / w15:.2f}")
+    print(f'\n### Model mismatch: {MISMATCH_HEADING_DEG:.0f} deg initial heading error (GPS with outliers, '
+          'robust)\n')
+    print('| mode | horiz RMS first 300 s | max horiz error | horiz RMS (GPS) | heading RMS | '
+          + ' | '.join(dnames) + ' |')
+    print('|' + '---|' * (5 + len(dnames)))
+    for mode in MODES:
+        mm = sel('mismatch', mode, 'robust')
+        if mm:
+            drifts = _pool(mm, 'outage_drifts_m')
+            print(f"| {mode} | {_pool(mm, 'early_horiz_rms_m'):.2f} m | "
+                  f"{max(r['max_horiz_m'] for r in mm):.1f} m | {_pool(mm, 'horiz_rms_m'):.2f} m | "
+                  f"{_pool(mm, 'heading_rms_deg'):.3f} deg | "
+                  + ' | '.join(f'{x:.1f} m' for x in np.atleast_1d(drifts)) + ' |')
+    print('\n### Adaptive Lambda (per group: final value, mean over axes and seeds; [min, max] over the '
+          'run; epochs adapted)\n')
+    print('| case | ' + ' | '.join(GROUP_NAMES) + ' |')
+    print('|' + '---|' * (1 + len(GROUP_NAMES)))
+    for case, kind in (('dirty', 'robust'), ('clean', 'robust'), ('mismatch', 'robust')):
+        ad = [r for r in sel(case, 'adaptive', kind) if r.get('lambda')]
+        if not ad:
+            continue
+        cells = []
+        for g in GROUP_NAMES:
+            v = [r['lambda'][g] for r in ad if g in r['lambda']]
+            if v:
+                cells.append(f"{np.mean([x['final'] for x in v]):.2f} [{min(x['min'] for x in v):.2f}, "
+                             f"{max(x['max'] for x in v):.2f}] {np.mean([x['adapted_epochs'] for x in v]):.0f}")
+        print(f'| {case} {kind} | ' + ' | '.join(cells) + ' |')
+    print(f"\nx real time of the runs (wall, loaded machine): median {np.median([r['x_rt'] for r in rows]):.0f}x")
 
 
 def main():
@@ -248,6 +411,9 @@ def main():
     ap.add_argument('--heading-error', type=float, default=HEADING_ERR_DEG,
                     help='initial heading error of both filters, deg (model-mismatch case: 20)')
     ap.add_argument('--table', default='', help='comma-separated seeds: the modes x robust/plain table')
+    ap.add_argument('--json', default='', help='--table: write every per-run figure here')
+    ap.add_argument('--states', type=int, choices=(15, 21), default=21,
+                    help='error states of our filter (21: with scale factors)')
     ap.add_argument('--outages', default='', help='flat start_s,duration_s list (default: 60 s mid-run)')
     a = ap.parse_args()
     globals()['HEADING_ERR_DEG'] = a.heading_error
@@ -255,7 +421,7 @@ def main():
         flat = [float(v) for v in a.outages.split(',')]
         globals()['OUTAGES'] = [(flat[i], flat[i + 1]) for i in range(0, len(flat), 2)]
     if a.table:
-        table([int(v) for v in a.table.split(',')], a.duration)
+        table([int(v) for v in a.table.split(',')], a.duration, a.json or None)
         return
     print(f'simulating vehicle {a.duration:.0f} s, seed {a.seed}, outliers {not a.clean}, '
           f'initial heading error {a.heading_error} deg ...')
@@ -267,21 +433,25 @@ def main():
             'outage')
     print(f"{head[0]:34s} {head[1]:>7s} {head[2]:>7s}   horiz   vert  vel m/s  tilt deg  head deg"
           "  outage m")
-    runs = [('ours full robust(huber)', {})]
+    base = {'scale_factor_states': a.states == 21}
+    runs = [(f'ours full robust(huber) {a.states} st', base)]
     if a.modes:
         for mode in ('open_loop', 'full', 'partial', 'adaptive'):
             for kind in ('huber', 'none'):
                 if (mode, kind) != ('full', 'huber'):
                     runs.append((f'ours {mode} {"robust" if kind == "huber" else "plain"}',
-                                 {'damping_mode': mode, 'robust_kind': kind}))
+                                 {**base, 'damping_mode': mode, 'robust_kind': kind}))
     walls = []
     for name, over in runs:
         wall, out, sec = run_ours(sim, k0, over)
         walls.append(wall)
         m = metrics(sim, out.t_ns, out.lla, out.vel_n, out.quat_nb, t_from)
-        a_nees, n_ep = anees(sim, sec.epoch_solutions(), t_from)
+        ep = sec.epoch_solutions()
+        a_nees, n_ep = anees(sim, ep, t_from)
+        a_eff = anees(sim, ep, t_from, effective=True, scale_factor_states=a.states == 21)[0]
         print(f'{name:34s} {wall:7.2f} {nav_s / wall:7.1f}   {fmt(m)}  ANEES {a_nees:6.1f}'
-              f' ({n_ep} epochs) GPS outliers {sec.kf.counts["pos_outliers"]}')
+              f' (misalignment-aware truth {a_eff:.1f}; {n_ep} epochs) GPS outliers '
+              f'{sec.kf.counts["pos_outliers"]}')
     sd_wall = our_strapdown_time(sim, k0)
     print(f"{'ours strapdown only (K=10)':34s} {sd_wall:7.2f} {nav_s / sd_wall:7.1f}")
     if not a.no_pyins:

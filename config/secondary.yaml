@@ -52,6 +52,8 @@ secondary_processing:
     damping_lambda_accel_bias: 0.9
     # Partial/adaptive initial Lambda, gyro drift ([0.0, 1.0])
     damping_lambda_gyro_bias: 0.9
+    # Partial/adaptive initial Lambda, accelerometer and gyro scale factors (scale_factor_states) ([0.0, 1.0])
+    damping_lambda_scale_factor: 0.9
     # Adaptive: lower clamp of Lambda ([0.0, 1.0])
     adaptive_lambda_min: 0.0
     # Adaptive: upper clamp of Lambda (also <= Phi_jj) ([0.0, 1.0])
@@ -102,6 +104,12 @@ secondary_processing:
     gyro_drift_tau_s: 1800.0
     # Bias states: random constant + random walk (q = 2 sigma^2/tau) or first-order Gauss-Markov (one of 'random_walk', 'gauss_markov')
     bias_model: 'random_walk'
+    # 21-state model: also estimate the accelerometer and gyro scale-factor errors (false: 15 states) (any bool)
+    scale_factor_states: true
+    # Accelerometer scale-factor random walk (0 = random constant), ppm/sqrt(h) ([0.0, inf])
+    accel_scale_rw_ppm_per_sqrt_h: 0.0
+    # Gyro scale-factor random walk (0 = random constant), ppm/sqrt(h) ([0.0, inf])
+    gyro_scale_rw_ppm_per_sqrt_h: 0.0
     # Initial attitude from a stationary alignment or from parameters (one of 'stationary', 'parameters')
     alignment: 'stationary'
     # Stationary alignment length, s ([1.0, 3600.0])
@@ -132,6 +140,10 @@ secondary_processing:
     initial_sigma_accel_bias_ug: 100.0
     # Initial gyro drift sigma, deg/h ((0.0, inf])
     initial_sigma_gyro_drift_deg_per_h: 0.5
+    # Initial accelerometer scale-factor sigma (scale_factor_states), ppm ((0.0, inf])
+    initial_sigma_accel_scale_ppm: 100.0
+    # Initial gyro scale-factor sigma (scale_factor_states), ppm ((0.0, inf])
+    initial_sigma_gyro_scale_ppm: 20.0
     # loose: biases applied in the SINS only; tight: also fed back to the primary level (one of 'loose', 'tight')
     coupling: 'loose'
     # Tight coupling: request period, s ([0.1, inf])

@@ -12,9 +12,10 @@ heading), the largest horizontal error inside a GPS outage (a gap in /gps/fix lo
 :data:`OUTAGE_PERIODS` GPS periods) and the ANEES (time average of the 15-state NEES; 15 when
 consistent, not divided by the dimension). Truth of the sensor states: the gyro drift left in the
 stream the secondary saw (true drift minus the primary's compensation, /limu/drift held between its
-epochs) and the accelerometer bias plus the quasi-constant scale-factor/misalignment part
-``(M_a - I) f_b`` (the filter has no states for it; with the plain bias truth the ANEES is reported as
-``secondary.anees_plain_bias_truth``). Per-block ANEES (3 each when consistent) show where an
+epochs) and the accelerometer bias plus the quasi-constant part of the errors the filter has no
+states for: ``(M_a - I) f_b`` with the 15-state model, its misalignment (off-diagonal) part alone with
+the 21-state model, whose scale-factor states carry the diagonal (with the plain bias truth the ANEES
+is reported as ``secondary.anees_plain_bias_truth``). Per-block ANEES (3 each when consistent) show where an
 inconsistency sits.
 """
 from __future__ import annotations
@@ -37,7 +38,8 @@ __all__ = ['evaluate_secondary', 'gps_outages', 'attitude_errors_rph', 'nees']
 OUTAGE_PERIODS = 3.0
 N_STATES = 15
 LAMBDA_LABELS = ('dr E', 'dr N', 'dr U', 'dv E', 'dv N', 'dv U', 'psi E', 'psi N', 'psi U',
-                 'ba x', 'ba y', 'ba z', 'bg x', 'bg y', 'bg z')
+                 'ba x', 'ba y', 'ba z', 'bg x', 'bg y', 'bg z',
+                 'sa x', 'sa y', 'sa z', 'sg x', 'sg y', 'sg z')     # the last 6: 21-state model
 
 
 def gps_outages(t_fix_ns: np.ndarray, periods: float = OUTAGE_PERIODS) -> list[tuple[int, int]]:
@@ -123,17 +125,20 @@ def _hold(t_ns, t_ref, y, default):
     return out
 
 
-def _effective_sensor_errors(reader: BagReader, sim: dict, ep_t: np.ndarray):
+def _effective_sensor_errors(reader: BagReader, sim: dict, ep_t: np.ndarray,
+                             scale_factor_states: bool = False):
     """``((M_a - I) f_b, (M_g - I) omega_b)`` averaged over each filter epoch (ending at ``ep_t``),
-    from the simulator's scale-factor/misalignment parameters and the raw IMU; None without them."""
+    from the simulator's scale-factor/misalignment parameters and the raw IMU; None without them.
+    With ``scale_factor_states`` the diagonal (scale factors) is left out: the filter estimates it."""
     from limu_damping.core.imu_model import misalignment_matrix
     keys = ('accel_scale_factor_ppm', 'accel_misalignment_arcsec', 'gyro_scale_factor_ppm',
             'gyro_misalignment_arcsec')
     if not all(k in sim for k in keys) or '/limu/imu/raw' not in reader.topics or ep_t.size < 2:
         return None
     arcsec = np.radians(1.0) / 3600.0
-    dM_a = misalignment_matrix(np.asarray(sim[keys[0]]) * 1e-6, np.asarray(sim[keys[1]]) * arcsec)
-    dM_g = misalignment_matrix(np.asarray(sim[keys[2]]) * 1e-6, np.asarray(sim[keys[3]]) * arcsec)
+    sf = 0.0 if scale_factor_states else 1e-6
+    dM_a = misalignment_matrix(np.asarray(sim[keys[0]]) * sf, np.asarray(sim[keys[1]]) * arcsec)
+    dM_g = misalignment_matrix(np.asarray(sim[keys[2]]) * sf, np.asarray(sim[keys[3]]) * arcsec)
     imu = reader.read_imu('/limu/imu/raw')
     t = imu.t_ns
     # epoch means of the measured rates (the true ones to ~1e-4 relative: enough for a correction)
@@ -220,7 +225,7 @@ def evaluate_secondary(reader: BagReader, plots_dir: Path | None) -> dict:
         # estimate. Not so for the gyros: (M_g - I) omega_b changes with every turn, faster than the
         # bias states follow (it goes into psi instead), so the gyro truth stays the drift (measured
         # on a 300 s vehicle run: accel-bias block ANEES 8.0 -> 2.2; gyro block 1.0, 23 if folded in).
-        eff = _effective_sensor_errors(reader, sim, ep_t)
+        eff = _effective_sensor_errors(reader, sim, ep_t, bool(sec_cfg.get('scale_factor_states')))
         if eff is not None:
             err[:, 9:12] += eff[0]
         nees_t = nees(err, P)
@@ -269,7 +274,7 @@ def evaluate_secondary(reader: BagReader, plots_dir: Path | None) -> dict:
                                 'Secondary: attitude error with ±3σ',
                                 plots_dir / 'secondary_attitude_error.png')
         if lam.size:
-            plots.traces((lam_t - t0) * 1e-9, lam, LAMBDA_LABELS, 'Λ (per filter period)',
+            plots.traces((lam_t - t0) * 1e-9, lam, LAMBDA_LABELS[:lam.shape[1]], 'Λ (per filter period)',
                          f"Damping coefficients Λ ({sec_cfg.get('damping_mode', '?')})",
                          plots_dir / 'secondary_lambda.png')
         if nees_t is not None:

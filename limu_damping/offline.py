@@ -310,7 +310,7 @@ def write_secondary(writer: BagWriter, values: dict[str, Any], result, imu_t_ns,
                               ep['accel_bias_b'][i], ep['P'][i].ravel()])
         writer.write_msg(SECONDARY_EPOCH_TOPIC, int(ep['t_ns'][i]), f64(EPOCH_FIELDS, row))
     for i in range(lam_t.size):
-        writer.write_msg(SECONDARY_LAMBDA_TOPIC, int(lam_t[i]), f64('lambda15', lam[i]))
+        writer.write_msg(SECONDARY_LAMBDA_TOPIC, int(lam_t[i]), f64(f'lambda{lam.shape[1]}', lam[i]))
     for ts, kind, v, beta, flagged, nis in innov:
         row = np.concatenate([[0.0 if kind == 'pos' else 1.0, float(flagged), nis], v, beta])
         writer.write_msg(SECONDARY_INNOVATION_TOPIC, int(ts), f64(INNOVATION_FIELDS, row))

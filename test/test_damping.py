@@ -108,3 +108,30 @@ def test_bad_parameters():
         Damping('partial', lambdas=[0.1, 0.2])
     with pytest.raises(ValueError):
         Damping('adaptive', lambda_min=0.9, lambda_max=0.1)
+
+
+def test_21_state_groups_and_gps_states_not_fed_back():
+    """21 states: 5 group values give the scale factors the bias values, 7 set them; the 3 GPS error
+    states after them are never fed back."""
+    d = Damping('partial', lambdas=[0.1, 0.2, 0.3, 0.4, 0.5], n_states=21)
+    np.testing.assert_allclose(d.lambda0, np.repeat([0.1, 0.2, 0.3, 0.4, 0.5, 0.4, 0.5], 3))
+    d = Damping('partial', lambdas=[0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7], n_states=21)
+    np.testing.assert_allclose(d.lambda0[15:], np.repeat([0.6, 0.7], 3))
+    assert d.current_lambda().shape == (21,) and Damping('full', n_states=21).current_lambda().shape == (21,)
+    Phi = np.eye(24) + 0.01 * np.random.default_rng(1).standard_normal((24, 24))
+    Phi[21:, :21] = Phi[:21, 21:] = 0.0                           # GPS errors: their own dynamics
+    x = np.arange(1.0, 25.0)
+    xp, u = d.propagate(x, Phi, 1.0)
+    np.testing.assert_allclose(u[21:], 0.0)                      # GPS states: open loop
+    np.testing.assert_allclose(xp + u, Phi @ x)                  # nothing lost, nothing added
+    np.testing.assert_allclose(xp[15:18], 0.6 * x[15:18])        # Lambda x for the scale factors
+    xp, u = Damping('full', n_states=21).propagate(x, Phi, 1.0)
+    np.testing.assert_allclose(xp[:21], 0.0)
+    with pytest.raises(ValueError, match='7'):
+        Damping('partial', lambdas=[0.1] * 6, n_states=21)
+    with pytest.raises(ValueError, match='n_states'):
+        Damping('full', n_states=18)
+    with pytest.raises(ValueError, match='feeds back 21'):
+        Damping('full', n_states=21).propagate(np.ones(15), np.eye(15), 1.0)
+    with pytest.raises(ValueError):
+        Damping('partial', lambdas=[0.1] * 7)                    # 7 groups need the 21-state model

@@ -1,12 +1,12 @@
-"""15-state error model: F against a finite-difference Jacobian of the mechanization, Van Loan Q."""
+"""15- and 21-state error model: F against a finite-difference Jacobian of the mechanization, Van Loan Q."""
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
 from limu_damping.core import earth
-from limu_damping.core.error_model import (ATT, BA, BG, N_STATES, POS, VEL, NoiseModel, discretize,
-                                           lla_add_enu, lla_remove_error, position_error_enu,
-                                           system_matrices)
+from limu_damping.core.error_model import (ATT, BA, BG, N_STATES, N_STATES_SF, POS, SA, SG, VEL,
+                                           NoiseModel, augment_gps, discretize, lla_add_enu,
+                                           lla_remove_error, position_error_enu, system_matrices)
 from limu_damping.core.mechanization import Strapdown
 
 LLA0 = np.array([np.radians(55.75), np.radians(37.62), 200.0])
@@ -17,22 +17,25 @@ W_B = np.array([0.01, -0.02, 0.05])               # rad/s, body
 F_B = np.array([0.5, -0.3, 9.9])                  # m/s^2, body
 # perturbation sizes: small enough to stay linear, large enough to beat rounding
 STEP = np.array([1.0] * 3 + [0.01] * 3 + [1e-5] * 3 + [1e-3] * 3 + [1e-6] * 3)
+# scale factors: 100 ppm (x 9.9 m/s^2 ~ the accelerometer-bias step; x 0.05 rad/s ~ 5e-6 rad/s)
+STEP_SF = np.concatenate([STEP, [1e-4] * 6])
 
 
 def _propagate(dx):
-    """Nonlinear mechanization from the reference state perturbed by the error dx; returns the
-    reference solution at every major step (for linearisation) and the final state."""
+    """Nonlinear mechanization from the reference state perturbed by the error dx (15 or 21 states:
+    sensor error = b + s * true, elementwise); returns the solution at every major step."""
     lla = lla_add_enu(LLA0, dx[POS])
     q = (Rotation.from_rotvec(-dx[ATT]) * Rotation.from_quat(Q0)).as_quat()
     sd = Strapdown(lla, VEL0 + dx[VEL], q, minor_per_major=K)
     n = N_MAJOR * K
-    th = np.tile((W_B + dx[BG]) * DT, (n, 1))
-    dv = np.tile((F_B + dx[BA]) * DT, (n, 1))
+    s_a, s_g = (dx[SA], dx[SG]) if dx.size == N_STATES_SF else (0.0, 0.0)
+    th = np.tile((W_B * (1.0 + s_g) + dx[BG]) * DT, (n, 1))
+    dv = np.tile((F_B * (1.0 + s_a) + dx[BA]) * DT, (n, 1))
     return sd.run(th, dv, DT)
 
 
-def _error(out, ref):
-    dx = np.zeros(N_STATES)
+def _error(out, ref, n=N_STATES):
+    dx = np.zeros(n)
     dx[POS] = position_error_enu(out.lla[-1], ref.lla[-1])
     dx[VEL] = out.vel_n[-1] - ref.vel_n[-1]
     # C_hat = exp(-psi x) C_ref
@@ -81,6 +84,71 @@ def test_F_matches_finite_difference_jacobian():
     assert jac[3, 7] == pytest.approx(phi[3, 7], rel=1e-3)    # dv_E from psi_N (-f_U psi_N)
     assert jac[5, 2] == pytest.approx(phi[5, 2], rel=1e-2)    # vertical channel instability
     assert jac[6, 13] == pytest.approx(phi[6, 13], rel=1e-2)  # psi from gyro drift
+
+
+def test_F_with_scale_factors_matches_finite_difference_jacobian():
+    """21 states: the scale-factor columns C_nb diag(f_b), -C_nb diag(omega_ib_b) against the
+    mechanization driven by (1 + s) times the true increments; the 15-state part is unchanged."""
+    noise = NoiseModel()
+    n = N_STATES_SF
+    ref = _propagate(np.zeros(n))
+    phi = np.eye(n)
+    lla, vel, q = LLA0, VEL0, Q0
+    for m in range(N_MAJOR):
+        # attitude at mid-step (the processor uses the epoch mean): the body turns 0.05 rad/s about
+        # z, and holding C_nb of the step start costs 3 % of the psi_N <- s_g,z entry
+        r0, r1 = Rotation.from_quat(q), Rotation.from_quat(ref.quat_nb[m])
+        c_nb = (r0 * Rotation.from_rotvec(0.5 * (r0.inv() * r1).as_rotvec())).as_matrix()
+        F, G = system_matrices(lla, vel, c_nb, c_nb @ F_B, noise, c_nb * F_B[None, :],
+                               c_nb * W_B[None, :])
+        assert F.shape == (n, n) and G.shape == (n, 18)
+        F15, _ = system_matrices(lla, vel, c_nb, c_nb @ F_B, noise)
+        np.testing.assert_array_equal(F[:N_STATES, :N_STATES], F15)
+        Phi, Qd = discretize(F, G, noise.qc(scale_factors=True), K * DT)
+        phi = Phi @ phi
+        lla, vel, q = ref.lla[m], ref.vel_n[m], ref.quat_nb[m]
+    jac = np.zeros((n, n))
+    for j in range(n):
+        dx = np.zeros(n)
+        dx[j] = STEP_SF[j]
+        plus = _error(_propagate(dx), ref, n)
+        dx[j] = -STEP_SF[j]
+        minus = _error(_propagate(dx), ref, n)
+        jac[:, j] = (plus - minus) / (2 * STEP_SF[j])
+    jac[N_STATES - 6:, :] = 0.0
+    jac[N_STATES - 6:, N_STATES - 6:] = np.eye(12)   # sensor errors are constant inputs
+    scaled_fd = jac * STEP_SF[None, :] / STEP_SF[:, None]
+    scaled_model = phi * STEP_SF[None, :] / STEP_SF[:, None]
+    err = np.abs(scaled_fd - scaled_model)
+    assert err.max() < 1e-4 * np.abs(scaled_model).max()     # measured 1.5e-6
+    # block by block (measured worst 0.4 %: position from gyro drift and gyro scale factor, the
+    # third-order path that the second-order Phi of each step truncates)
+    for rows in (POS, VEL, ATT):
+        for cols in (BA, BG, SA, SG):
+            size = np.abs(scaled_model[rows, cols]).max()
+            if size > 1e-6:
+                assert np.abs(err[rows, cols]).max() < 1e-2 * size, (rows, cols)
+    assert jac[5, 17] == pytest.approx(phi[5, 17], rel=1e-3)    # dv_U from s_a z (f_z = 9.9)
+    assert abs(phi[5, 17]) > 1.0
+    assert jac[8, 20] == pytest.approx(phi[8, 20], rel=1e-2)    # heading from the gyro z scale factor
+    assert abs(phi[8, 20]) > 0.01                              # ~ -w_z T c_33 = -0.1 rad per unit
+
+
+def test_scale_factor_model_shapes_and_bad_input():
+    noise = NoiseModel(accel_sf_rw=1e-7, gyro_sf_rw=2e-7)
+    c_nb = Rotation.from_quat(Q0).as_matrix()
+    F, G = system_matrices(LLA0, VEL0, c_nb, c_nb @ F_B, noise, c_nb, c_nb)
+    qc = noise.qc(scale_factors=True)
+    assert qc.shape == (18,) and qc[12] == pytest.approx(1e-14) and qc[15] == pytest.approx(4e-14)
+    Fa, Ga, qa = augment_gps(F, G, qc, 60.0, [1.0, 1.0, 2.0])
+    assert Fa.shape == (24, 24) and Ga.shape == (24, 21) and qa.shape == (21,)
+    Phi, Qd = discretize(Fa, Ga, qa, 1.0)
+    assert Qd[SA, SA][0, 0] == pytest.approx(1e-14, rel=1e-6)   # random walk of the scale factor
+    assert np.all(np.linalg.eigvalsh(Qd) > -1e-18)
+    with pytest.raises(ValueError, match='C_f and C_w'):
+        system_matrices(LLA0, VEL0, c_nb, c_nb @ F_B, noise, C_f=c_nb)
+    with pytest.raises(ValueError, match='gyro_sf_rw'):
+        NoiseModel(gyro_sf_rw=-1.0)
 
 
 def test_van_loan_against_series_and_simulation():

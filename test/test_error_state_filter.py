@@ -108,3 +108,32 @@ def test_invalid_fixes_are_ignored_and_counted():
     assert np.array_equal(kf.x, x0) and np.array_equal(kf.P, P_before)
     with pytest.raises(ValueError):
         ErrorStateFilter(np.ones(14))
+
+
+def test_21_states_gyro_scale_factor_in_the_lever_arm_rate_and_gps_states_after_them():
+    from limu_damping.core.earth import skew
+    from limu_damping.core.error_model import N_STATES_SF
+    q = Rotation.from_euler('ZYX', [40.0, 2.0, -3.0], degrees=True)
+    c = q.as_matrix()
+    omega_true = np.array([0.1, -0.2, 0.3])
+    s_g = np.array([2e-3, -1e-3, 3e-3])
+    vel = np.array([10.0, 2.0, 0.0])
+    P21 = np.concatenate([P0, [1e-8] * 6])
+    kf = ErrorStateFilter(P21, lever_arm_b=ARM, robust={'kind': 'none'}, n_nav=N_STATES_SF)
+    rep = kf.update_velocity(vel, c, omega_true * (1.0 + s_g), vel + c @ np.cross(omega_true, ARM),
+                             [0.1] * 3)
+    # exact: the measured rate is (1 + s) omega, so the antenna velocity error is C (s*omega) x l
+    H_sg = -c @ skew(ARM) * omega_true[None, :]
+    np.testing.assert_allclose(rep.innovation, H_sg @ s_g, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(rep.innovation, c @ np.cross(s_g * omega_true, ARM), atol=1e-15)
+    # 24 states: the GPS error states come after the scale factors (z = dr - e_gps)
+    P24 = np.concatenate([[1e-6] * 3, P21[3:], [100.0] * 3])
+    kf = ErrorStateFilter(P24, robust={'kind': 'none'}, n_nav=N_STATES_SF)
+    z = np.array([2.0, -1.0, 0.5])
+    kf.update_position(LLA, c, lla_add_enu(LLA, -z), [0.01] * 3)
+    np.testing.assert_allclose(kf.x[21:24], -z, rtol=1e-3)
+    assert np.abs(kf.x[:21]).max() < 1e-3
+    with pytest.raises(ValueError, match='n_nav'):
+        ErrorStateFilter(P0, n_nav=18)
+    with pytest.raises(ValueError, match='P0'):
+        ErrorStateFilter(P0, n_nav=N_STATES_SF)

@@ -68,9 +68,10 @@ def test_metrics_against_truth_and_plots(processed, tmp_path):
     assert roll < 0.05 and pitch < 0.05 and heading < 1.0
     assert m['secondary.outages_s'] == [pytest.approx(31.0, abs=0.01)]
     assert 0.0 < m['secondary.max_outage_drift_m'] < 15.0
-    # measured 16.2 (15 when consistent); with the plain accel-bias truth 58 (scale factors unmodelled)
+    # measured 16.1 (15 when consistent); with the plain accel-bias truth 30 (the simulated
+    # misalignments are unmodelled). The 15-state filter: 16.2 and 58 (scale factors unmodelled too)
     assert 15.0 / 3 < m['secondary.anees'] < 15.0 * 3
-    assert np.isfinite(m['secondary.anees_plain_bias_truth'])
+    assert m['secondary.anees_plain_bias_truth'] < 45.0
     for block in ('pos', 'vel', 'att', 'accel_bias', 'gyro_bias'):
         assert 3.0 / 4 < m['secondary.anees_blocks'][block] < 3.0 * 4, m['secondary.anees_blocks']
     # the navigation states are consistent to a factor ~2 (9 for a consistent filter)
@@ -91,7 +92,7 @@ def test_secondary_overrides_reach_the_secondary_pass(sim_bag, tmp_path):
     with BagReader(out) as r:
         _, lam = read_float64_records(r, SECONDARY_LAMBDA_TOPIC)
         doc = json.loads(r.custom_data[PROCESSING_KEY])
-    assert lam.shape[1] == 15 and np.all(lam == 1.0)
+    assert lam.shape[1] == 21 and np.all(lam == 1.0)       # 21 states (scale factors) by default
     assert doc['secondary']['robust_kind'] == 'chi2' and doc['primary']['robust_kind'] != 'chi2'
 
 

@@ -127,7 +127,7 @@ def test_damping_modes_navigate(sim, ref_short, mode):
     assert h < 1.5 * h_ref + 0.5
     assert np.all(np.isfinite(dvel)) and np.all(np.isfinite(datt))
     lam_t, lam = sec.lambda_trace()
-    assert lam.shape == (lam_t.size, 15)
+    assert lam.shape == (lam_t.size, sec.n_nav) and sec.n_nav == 21     # scale factors by default
     if mode == 'open_loop':
         assert np.all(lam == 1.0)
         # nothing fed back: the SINS's own biases stay at zero, the estimate lives in x
@@ -241,3 +241,38 @@ def test_tight_coupling_applies_every_correction_once(sim, ref_short, latency, d
                                atol=np.radians(0.005) / 3600)
     if drop:
         assert sec.counts['feedback_timeouts'] >= 1 or sec.counts['late_echo_fixups'] >= 1
+
+
+def test_scale_factor_states_estimate_large_scale_factors():
+    """21 states on a drive with large scale factors (accelerometers x, y: 3000, -2000 ppm; gyro z:
+    1000 ppm, seen in the turns): the estimates converge to the truth within 3 sigma, the sigmas shrink
+    from the prior, and navigation beats the 15-state filter. Measured: s_a = 3417 +- 659,
+    -2184 +- 802 ppm, s_g,z = 934 +- 944 ppm (prior 2000); horizontal RMS 1.51 vs 1.80 m, 60 s outage
+    drift 4.4 vs 6.0 m. About 15 s."""
+    cfg = simulator_config({'scenario': 'vehicle', 'duration_s': DURATION, 'seed': 3,
+                            'gps_outage_windows_s': [OUTAGE[0], OUTAGE[1], 0.0, 0.0],
+                            'accel_scale_factor_ppm': [3000.0, -2000.0, 0.0],
+                            'gyro_scale_factor_ppm': [0.0, 0.0, 1000.0]})
+    sim = simulate_all(cfg)
+    prior = {'initial_sigma_accel_scale_ppm': 5000.0, 'initial_sigma_gyro_scale_ppm': 2000.0}
+    res = {}
+    for states in (15, 21):
+        sec = _run(sim, _cfg(sim, scale_factor_states=states == 21, **prior))
+        t, dpos, _, _, _ = _errors(sim, sec.outputs())
+        outage = (t >= OUTAGE[0]) & (t <= OUTAGE[0] + OUTAGE[1])
+        with_gps = (t > 180.0) & ~outage
+        res[states] = (_rms(np.linalg.norm(dpos[with_gps, :2], axis=1)),
+                       np.linalg.norm(dpos[outage, :2], axis=1).max(), sec)
+    sec = res[21][2]
+    assert sec.n_nav == 21 and res[15][2].n_nav == 15
+    ep = sec.epoch_solutions()
+    assert ep['P_nav'].shape[1:] == (21, 21) and ep['scale_b'].shape[1] == 6
+    est = ep['scale_b'][-1]
+    sig = np.sqrt(np.diag(ep['P_nav'][-1])[15:21])
+    true = np.concatenate([cfg['accel_scale_factor'], cfg['gyro_scale_factor']])
+    for j in (0, 1, 5):                   # the observable ones (x, y accelerations; yaw rate)
+        assert abs(est[j] - true[j]) < 3.0 * sig[j], (j, est, sig)
+    assert sig[0] < 0.3 * 5000e-6 and sig[1] < 0.3 * 5000e-6 and sig[5] < 0.7 * 2000e-6
+    assert res[21][0] < res[15][0] and res[21][1] < res[15][1]
+    d = sec.diagnostics()
+    assert np.allclose(d['accel_scale_b'], est[:3]) and len(d['gyro_scale_b']) == 3

@@ -16,9 +16,10 @@ Modes
 ``open_loop``  Lambda = Phi.
 ``full``       Lambda = 0.
 ``partial``    Lambda = diag(lambda_j) per state group (position, velocity, attitude, accelerometer
-               bias, gyro bias), given for an epoch of ``t_ref_s``; an epoch of length T uses
-               ``lambda_j^(T / t_ref_s)`` so that the damping per second does not depend on the GPS
-               rate; clamped into ``[0, Phi_jj]``.
+               bias, gyro bias; with 21 states also accelerometer and gyro scale factor, which
+               take the bias groups' values unless given), given for an epoch of ``t_ref_s``; an
+               epoch of length T uses ``lambda_j^(T / t_ref_s)`` so that the damping per second
+               does not depend on the GPS rate; clamped into ``[0, Phi_jj]``.
 ``adaptive``   Lambda_j adapted on line per state by the corrected eqs 8-11 (scalar, diagonal Lambda,
                regressor X = x_{i-1/i-1, j}, noise P = the **posterior** P_jj, our choice)::
 
@@ -35,24 +36,30 @@ from __future__ import annotations
 
 import numpy as np
 
-from limu_damping.core.error_model import N_STATES
+from limu_damping.core.error_model import N_STATES, N_STATES_SF
 
-__all__ = ['MODES', 'GROUPS', 'Damping']
+__all__ = ['MODES', 'GROUPS', 'GROUPS_SF', 'Damping']
 
 MODES = ('open_loop', 'full', 'partial', 'adaptive')
 GROUPS = ('pos', 'vel', 'att', 'accel_bias', 'gyro_bias')
+GROUPS_SF = GROUPS + ('accel_scale', 'gyro_scale')
 
 
-def _per_state(values) -> np.ndarray:
-    """Expand 5 per-group values (or a scalar, or 15 per-state values) to 15 per-state values."""
+def _per_state(values, n: int = N_STATES) -> np.ndarray:
+    """Expand per-group values (a scalar, 5 groups, 7 groups for 21 states, or n per-state values)
+    to n per-state values; with 21 states and 5 groups the scale factors take the bias values."""
     v = np.atleast_1d(np.asarray(values, float))
     if v.size == 1:
-        return np.full(N_STATES, float(v[0]))
-    if v.size == len(GROUPS):
+        return np.full(n, float(v[0]))
+    if n == N_STATES_SF and v.size == len(GROUPS):
+        v = np.concatenate([v, v[3:5]])
+    if v.size == n // 3 and n in (N_STATES, N_STATES_SF):
         return np.repeat(v, 3)
-    if v.size == N_STATES:
+    if v.size == n:
         return v.copy()
-    raise ValueError(f'damping coefficients need 1, {len(GROUPS)} or {N_STATES} values, got {v.size}')
+    raise ValueError(f'damping coefficients for {n} states need 1, {len(GROUPS)}'
+                     + (f', {len(GROUPS_SF)}' if n == N_STATES_SF else '') + f' or {n} values, '
+                     f'got {v.size}')
 
 
 class Damping:
@@ -74,12 +81,16 @@ class Damping:
         Adaptive: bounds that keep S positive and finite.
     mean_reversion : float
         Adaptive: rho in [0, 1] (0 = none).
+    n_states : {15, 21}
+        Model states fed back (extra GPS error states beyond them are never fed back).
     """
 
     def __init__(self, mode: str = 'full', lambdas=0.5, t_ref_s: float = 1.0,
                  lambda_min: float = 0.0, lambda_max: float = 1.0, s0: float = 0.1,
                  m_process: float = 1e-3, s_min: float = 1e-8, s_max: float = 10.0,
-                 mean_reversion: float = 0.0):
+                 mean_reversion: float = 0.0, n_states: int = N_STATES):
+        if n_states not in (N_STATES, N_STATES_SF):
+            raise ValueError(f'n_states must be {N_STATES} or {N_STATES_SF}, got {n_states!r}')
         if mode not in MODES:
             raise ValueError(f"damping mode {mode!r} is not one of {', '.join(MODES)}")
         if not 0.0 <= lambda_min <= lambda_max <= 1.0:
@@ -89,17 +100,18 @@ class Damping:
         if not 0.0 <= mean_reversion <= 1.0:
             raise ValueError('mean_reversion must be in [0, 1]')
         self.mode = mode
-        self.lambda0 = np.clip(_per_state(lambdas), 0.0, 1.0)
+        self.n = n = int(n_states)
+        self.lambda0 = np.clip(_per_state(lambdas, n), 0.0, 1.0)
         self.lam = self.lambda0.copy()
         self.t_ref_s = float(t_ref_s)
         self.lambda_min, self.lambda_max = float(lambda_min), float(lambda_max)
-        self.S = np.full(N_STATES, float(s0))
+        self.S = np.full(n, float(s0))
         self.m_process = float(m_process)
         self.s_min, self.s_max = float(s_min), float(s_max)
         self.mean_reversion = float(mean_reversion)
-        self.n_adapted = np.zeros(N_STATES, np.int64)
-        self._x_prev = np.zeros(N_STATES)
-        self._p_prev = np.zeros(N_STATES)
+        self.n_adapted = np.zeros(n, np.int64)
+        self._x_prev = np.zeros(n)
+        self._p_prev = np.zeros(n)
 
     def lambda_matrix(self, Phi: np.ndarray, T: float) -> np.ndarray:
         """Lambda used over an epoch of length ``T`` with transition ``Phi``."""
@@ -116,37 +128,38 @@ class Damping:
 
         Parameters
         ----------
-        x : ndarray (15,)
-            ``x_{i-1/i-1}``.
-        Phi : ndarray (15, 15)
+        x : ndarray (n,)
+            ``x_{i-1/i-1}`` (``n >= n_states``: extra GPS error states are not fed back).
+        Phi : ndarray (n, n)
             Transition over the epoch.
         T : float
             Epoch length, s.
-        P_diag : ndarray (15,), optional
+        P_diag : ndarray (n,), optional
             Posterior variances at ``i-1`` (kept for the adaptive regression).
 
         Returns
         -------
-        x_prior : ndarray (15,)
+        x_prior : ndarray (n,)
             ``x_{i/i-1} = Lambda x_{i-1/i-1}``.
-        u : ndarray (15,)
+        u : ndarray (n,)
             Correction to subtract from the propagated SINS state, ``(Phi - Lambda) x_{i-1/i-1}``.
         """
-        n = x.size
-        if n > N_STATES:
+        n, m = x.size, self.n
+        if n < m:
+            raise ValueError(f'state has {n} elements, the damping feeds back {m}')
+        if n > m:
             # extra states (GPS error) are not navigation errors: never fed back (open loop)
             lam = Phi.copy()
-            lam[:N_STATES, :N_STATES] = self.lambda_matrix(Phi[:N_STATES, :N_STATES], T)
-            lam[:N_STATES, N_STATES:] = 0.0
-            lam[N_STATES:, :N_STATES] = 0.0
-            self._x_prev = x[:N_STATES].copy()
-            self._p_prev = np.zeros(N_STATES) if P_diag is None else \
-                np.asarray(P_diag, float)[:N_STATES].copy()
-            self._phi_d = np.diag(Phi)[:N_STATES].copy()
+            lam[:m, :m] = self.lambda_matrix(Phi[:m, :m], T)
+            lam[:m, m:] = 0.0
+            lam[m:, :m] = 0.0
+            self._x_prev = x[:m].copy()
+            self._p_prev = np.zeros(m) if P_diag is None else np.asarray(P_diag, float)[:m].copy()
+            self._phi_d = np.diag(Phi)[:m].copy()
             return lam @ x, (Phi - lam) @ x
         lam = self.lambda_matrix(Phi, T)
         self._x_prev = x.copy()
-        self._p_prev = np.zeros(N_STATES) if P_diag is None else np.asarray(P_diag, float).copy()
+        self._p_prev = np.zeros(m) if P_diag is None else np.asarray(P_diag, float).copy()
         self._phi_d = np.diag(Phi).copy()
         return lam @ x, (Phi - lam) @ x
 
@@ -155,9 +168,9 @@ class Damping:
 
         Parameters
         ----------
-        x_post : ndarray (15,)
+        x_post : ndarray (n,)
             ``x_{i/i}``.
-        P_post_diag : ndarray (15,)
+        P_post_diag : ndarray (n,)
             Posterior variances ``P_{i/i, jj}``.
         flagged : bool
             The robust update down-weighted or rejected something this epoch: skip.
@@ -165,8 +178,8 @@ class Damping:
         if self.mode != 'adaptive' or flagged:
             return
         X = self._x_prev
-        x_post = np.asarray(x_post, float)[:N_STATES]
-        p = np.maximum(np.asarray(P_post_diag, float)[:N_STATES], 1e-300)
+        x_post = np.asarray(x_post, float)[:self.n]
+        p = np.maximum(np.asarray(P_post_diag, float)[:self.n], 1e-300)
         use = np.abs(X) >= 2.0 * np.sqrt(np.maximum(self._p_prev, 0.0))
         use &= np.abs(X) > 0.0
         if not use.any():
@@ -185,7 +198,7 @@ class Damping:
     def current_lambda(self) -> np.ndarray:
         """Per-state Lambda for a reference epoch (what diagnostics and the trace show)."""
         if self.mode == 'open_loop':
-            return np.ones(N_STATES)
+            return np.ones(self.n)
         if self.mode == 'full':
-            return np.zeros(N_STATES)
+            return np.zeros(self.n)
         return self.lam.copy()

@@ -1,7 +1,7 @@
-"""15-state SINS error model in the ENU navigation frame and its discretisation.
+"""15- or 21-state SINS error model in the ENU navigation frame and its discretisation.
 
-State ``x = [dr_n (3), dv_n (3), psi_n (3), b_a (3), b_g (3)]``, every error defined as
-*computed minus true*:
+State ``x = [dr_n (3), dv_n (3), psi_n (3), b_a (3), b_g (3)]`` (15), optionally followed by the
+scale-factor errors ``[s_a (3), s_g (3)]`` (21 states), every error defined as *computed minus true*:
 
 * ``dr_n`` position error in **ENU metres** (choice made: metres rather than lat/lon/h keep the states
   of one scale and the GPS observation matrix an identity), ``dr_E = (R_N + h) cos(lat) dlon``,
@@ -10,15 +10,24 @@ State ``x = [dr_n (3), dv_n (3), psi_n (3), b_a (3), b_g (3)]``, every error def
 * ``psi_n`` attitude (phi-angle) error, rad: ``C_nb_computed = (I - [psi x]) C_nb_true``, i.e.
   ``C_nb_true = exp([psi x]) C_nb_computed`` (how corrections are applied, multiplicatively);
 * ``b_a`` accelerometer error (measured minus true specific force, body, m/s^2) left after the
-  compensation the SINS applies; ``b_g`` the same for the gyros (rad/s).
+  compensation the SINS applies; ``b_g`` the same for the gyros (rad/s);
+* ``s_a``, ``s_g`` (21 states) relative scale-factor errors left after compensation, per body axis
+  (dimensionless): the sensor error is ``b + s * f_b`` (accelerometers) and ``b + s * omega_ib_b``
+  (gyros), elementwise, with the true specific force / rate (the measured one to first order).
 
 Continuous dynamics ``dx/dt = F x + G w`` with ``w = [w_a, w_g, w_ba, w_bg]`` (12) and
 ``E[w w^T] = Qc delta(t)``::
 
     d(dr)/dt  = dv + F_rr dr
-    d(dv)/dt  = f_n x psi + C_nb b_a - (2 w_ie + w_en) x dv - (2 dw_ie + dw_en) x v + dg
-    d(psi)/dt = -w_in x psi + dw_in - C_nb b_g
+    d(dv)/dt  = f_n x psi + C_nb (b_a + diag(f_b) s_a) - (2 w_ie + w_en) x dv - (2 dw_ie + dw_en) x v
+                + dg
+    d(psi)/dt = -w_in x psi + dw_in - C_nb (b_g + diag(omega_ib_b) s_g)
     d(b)/dt   = -b / tau + w_b           (tau = inf: random constant driven by w_b)
+    d(s)/dt   = w_s                      (random constant, optionally a slow random walk)
+
+The scale-factor columns ``C_nb diag(f_b)`` and ``C_nb diag(omega_ib_b)`` change with every
+manoeuvre; :func:`system_matrices` takes their means over the filter epoch (``C_f``, ``C_w``) the way
+it takes the mean ``C_nb`` for the bias columns.
 
 Sensor biases: random constant plus first-order Gauss-Markov is carried by one state per axis:
 ``bias_model='random_walk'`` (default) keeps ``F_bb = 0`` and drives the state with the GM's
@@ -36,12 +45,20 @@ from scipy.linalg import expm
 
 from limu_damping.core import earth
 
-__all__ = ['N_STATES', 'POS', 'VEL', 'ATT', 'BA', 'BG', 'GPS', 'NoiseModel', 'system_matrices',
-           'augment_gps', 'discretize', 'position_error_enu', 'lla_add_enu', 'lla_remove_error']
+__all__ = ['N_STATES', 'N_STATES_SF', 'POS', 'VEL', 'ATT', 'BA', 'BG', 'SA', 'SG', 'GPS',
+           'NoiseModel', 'system_matrices', 'augment_gps', 'discretize', 'position_error_enu',
+           'lla_add_enu', 'lla_remove_error', 'gps_slice']
 
-N_STATES = 15
+N_STATES = 15           # navigation + bias states (what NEES and the outputs' sigmas cover)
+N_STATES_SF = 21        # with the scale-factor states
 POS, VEL, ATT, BA, BG = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15))
-GPS = slice(15, 18)     # optional GPS position Gauss-Markov error states (see augment_gps)
+SA, SG = slice(15, 18), slice(18, 21)     # scale-factor errors (21-state model)
+GPS = slice(15, 18)     # optional GPS position Gauss-Markov error states of the 15-state model
+
+
+def gps_slice(n_nav: int) -> slice:
+    """The GPS Gauss-Markov error states, appended after the ``n_nav`` (15 or 21) model states."""
+    return slice(n_nav, n_nav + 3)
 
 
 @dataclass
@@ -60,6 +77,8 @@ class NoiseModel:
         The same for the gyro drift (rad/s, s).
     bias_model : {'random_walk', 'gauss_markov'}
         See the module docstring.
+    accel_sf_rw, gyro_sf_rw : float
+        21 states: random-walk density of the scale-factor errors, 1/sqrt(s) (0 = random constants).
     """
 
     accel_vrw: float = 20e-6 * 9.80665
@@ -69,26 +88,33 @@ class NoiseModel:
     gyro_bias_sigma: float = np.radians(0.01) / 3600.0
     gyro_bias_tau: float = 1800.0
     bias_model: str = 'random_walk'
+    accel_sf_rw: float = 0.0
+    gyro_sf_rw: float = 0.0
 
     def __post_init__(self):
         if self.bias_model not in ('random_walk', 'gauss_markov'):
             raise ValueError(f"bias_model {self.bias_model!r} is not 'random_walk' or 'gauss_markov'")
-        for name in ('accel_vrw', 'gyro_arw', 'accel_bias_sigma', 'gyro_bias_sigma'):
+        for name in ('accel_vrw', 'gyro_arw', 'accel_bias_sigma', 'gyro_bias_sigma', 'accel_sf_rw',
+                     'gyro_sf_rw'):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f'{name} must be >= 0')
         for name in ('accel_bias_tau', 'gyro_bias_tau'):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f'{name} must be > 0')
 
-    def qc(self) -> np.ndarray:
-        """Diagonal of the continuous noise density ``Qc`` (12,)."""
+    def qc(self, scale_factors: bool = False) -> np.ndarray:
+        """Diagonal of the continuous noise density ``Qc``: (12,), or (18,) with the scale factors."""
         q_ba = 2.0 * self.accel_bias_sigma ** 2 / self.accel_bias_tau
         q_bg = 2.0 * self.gyro_bias_sigma ** 2 / self.gyro_bias_tau
-        return np.repeat([self.accel_vrw ** 2, self.gyro_arw ** 2, q_ba, q_bg], 3)
+        q = [self.accel_vrw ** 2, self.gyro_arw ** 2, q_ba, q_bg]
+        if scale_factors:
+            q += [self.accel_sf_rw ** 2, self.gyro_sf_rw ** 2]
+        return np.repeat(q, 3)
 
 
-def system_matrices(lla, vel_n, C_nb, f_n, noise: NoiseModel):
-    """Continuous-time ``F`` (15x15) and ``G`` (15x12) at a linearisation point.
+def system_matrices(lla, vel_n, C_nb, f_n, noise: NoiseModel, C_f=None, C_w=None):
+    """Continuous-time ``F`` and ``G`` at a linearisation point: 15x15 and 15x12, or with the
+    scale-factor columns ``C_f``, ``C_w`` given, 21x21 and 21x18.
 
     Parameters
     ----------
@@ -101,6 +127,9 @@ def system_matrices(lla, vel_n, C_nb, f_n, noise: NoiseModel):
     f_n : array_like (3,)
         Specific force in ENU, m/s^2.
     noise : NoiseModel
+    C_f, C_w : ndarray (3, 3), optional
+        21-state model: ``C_nb diag(f_b)`` (m/s^2) and ``C_nb diag(omega_ib_b)`` (rad/s), or their
+        means over the interval (both or neither).
 
     Returns
     -------
@@ -124,7 +153,10 @@ def system_matrices(lla, vel_n, C_nb, f_n, noise: NoiseModel):
     vel = np.array([ve, vn, vu])
     sk_v = earth.skew(vel)
 
-    F = np.zeros((N_STATES, N_STATES))
+    if (C_f is None) != (C_w is None):
+        raise ValueError('give both scale-factor columns C_f and C_w, or neither')
+    n = N_STATES if C_f is None else N_STATES_SF
+    F = np.zeros((n, n))
     # position (metres): d(dr_E) and d(dr_N) carry the curvature terms of the lat/lon kinematics
     F[0, 0] = vu / rn - vn * tl / rm
     F[0, 1] = ve * tl / rm
@@ -148,12 +180,18 @@ def system_matrices(lla, vel_n, C_nb, f_n, noise: NoiseModel):
     if noise.bias_model == 'gauss_markov':
         F[BA, BA] = -np.eye(3) / noise.accel_bias_tau
         F[BG, BG] = -np.eye(3) / noise.gyro_bias_tau
+    if C_f is not None:
+        F[VEL, SA] = C_f
+        F[ATT, SG] = -np.asarray(C_w, float)
 
-    G = np.zeros((N_STATES, 12))
+    G = np.zeros((n, 12 if n == N_STATES else 18))
     G[VEL, 0:3] = C_nb
     G[ATT, 3:6] = -C_nb
     G[BA, 6:9] = np.eye(3)
     G[BG, 9:12] = np.eye(3)
+    if n > N_STATES:
+        G[SA, 12:15] = np.eye(3)
+        G[SG, 15:18] = np.eye(3)
     return F, G
 
 
@@ -166,7 +204,7 @@ def augment_gps(F, G, qc, tau_s: float, sigma_enu):
 
     Parameters
     ----------
-    F, G, qc : the 15-state model from :func:`system_matrices` and ``NoiseModel.qc()``.
+    F, G, qc : the 15- or 21-state model from :func:`system_matrices` and ``NoiseModel.qc()``.
     tau_s : float
         Correlation time, s (> 0).
     sigma_enu : array_like (3,)
@@ -174,7 +212,7 @@ def augment_gps(F, G, qc, tau_s: float, sigma_enu):
 
     Returns
     -------
-    F (18, 18), G (18, 15), qc (15,)
+    F (n + 3, n + 3), G (n + 3, p + 3), qc (p + 3,)
     """
     if not tau_s > 0.0:
         raise ValueError('GPS Gauss-Markov tau must be > 0')

@@ -1,19 +1,21 @@
 """Error-state Kalman filter of the SINS: covariance propagation and robust GPS updates.
 
-The state ``x`` and its covariance follow :mod:`limu_damping.core.error_model` (15 states, ENU metres,
-errors = computed - true). What happens to ``x`` between epochs (open loop, reset, partial feedback) is
-the business of :mod:`limu_damping.core.damping`; this module only propagates the covariance and
-processes measurements through the shared robust sequential update
-(:mod:`limu_damping.core.robust_update`: Huber / Hampel / chi-square gate, Joseph or U-D, MAD scale guard,
-re-acquisition after a run of rejections).
+The state ``x`` and its covariance follow :mod:`limu_damping.core.error_model` (15 states, or 21 with
+the scale factors; ENU metres, errors = computed - true), optionally followed by 3 GPS error states.
+What happens to ``x`` between epochs (open loop, reset, partial feedback) is the business of
+:mod:`limu_damping.core.damping`; this module only propagates the covariance and processes
+measurements through the shared robust sequential update (:mod:`limu_damping.core.robust_update`:
+Huber / Hampel / chi-square gate, Joseph or U-D, MAD scale guard, re-acquisition after a run of
+rejections).
 
 GPS observations with an antenna lever arm ``l_b`` (body, m):
 
 * position: ``z = r_ant(computed) - r_gps`` in ENU metres; ``r_ant = r + C_nb l_b`` so
   ``H = [I, 0, [C_nb l_b x], 0, 0]`` (``C_hat l = (I - [psi x]) C l``), with ``-I`` on the optional
-  GPS Gauss-Markov error states (18-state filter, :func:`limu_damping.core.error_model.augment_gps`);
+  GPS Gauss-Markov error states (18- or 24-state filter, :func:`limu_damping.core.error_model.augment_gps`);
 * velocity: ``z = v_ant(computed) - v_gps``; ``v_ant = v + C_nb (omega_ib_b x l_b)`` so
-  ``H = [0, I, [C_nb (omega x l) x], 0, -C_nb [l x]]`` (the gyro error enters the lever-arm rate).
+  ``H = [0, I, [C_nb (omega x l) x], 0, -C_nb [l x]]`` (the gyro error enters the lever-arm rate;
+  with scale factors also ``-C_nb [l x] diag(omega)`` on ``s_g``).
 
 Invalid fixes (NaN, non-positive sigma, ``status < 0`` = NO_FIX) are ignored and counted.
 """
@@ -24,7 +26,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from limu_damping.core import earth
-from limu_damping.core.error_model import ATT, BG, GPS, N_STATES, POS, VEL, position_error_enu
+from limu_damping.core.error_model import (ATT, BG, N_STATES, N_STATES_SF, POS, SG, VEL, gps_slice,
+                                           position_error_enu)
 from limu_damping.core.robust_update import Covariance, RobustScheme, update_vector
 
 __all__ = ['ErrorStateFilter', 'MeasurementReport']
@@ -68,12 +71,13 @@ class MeasurementReport:
 
 
 class ErrorStateFilter:
-    """15-state error-state filter with robust GPS position/velocity updates.
+    """15- or 21-state error-state filter with robust GPS position/velocity updates.
 
     Parameters
     ----------
-    P0 : array_like (15,) or (15, 15)
-        Initial covariance (diagonal given as variances, or full).
+    P0 : array_like (n,) or (n, n)
+        Initial covariance (diagonal given as variances, or full); ``n = n_nav`` or ``n_nav + 3``
+        (GPS error states).
     form : {'joseph', 'ud'}
         Covariance representation.
     robust : dict
@@ -81,14 +85,20 @@ class ErrorStateFilter:
         ``max_rejections``, ``inflate_factor``, ``mad_window``); one scheme per GPS component.
     lever_arm_b : array_like (3,)
         GPS antenna position in the body frame, m.
+    n_nav : {15, 21}
+        Model states (21: with the scale factors), before the optional GPS error states.
     """
 
-    def __init__(self, P0, form: str = 'joseph', robust: dict | None = None, lever_arm_b=(0, 0, 0)):
+    def __init__(self, P0, form: str = 'joseph', robust: dict | None = None, lever_arm_b=(0, 0, 0),
+                 n_nav: int = N_STATES):
+        if n_nav not in (N_STATES, N_STATES_SF):
+            raise ValueError(f'n_nav must be {N_STATES} or {N_STATES_SF}, got {n_nav!r}')
         P0 = np.asarray(P0, float)
         P0 = np.diag(P0) if P0.ndim == 1 else P0
-        if P0.shape not in ((N_STATES, N_STATES), (N_STATES + 3, N_STATES + 3)):
-            raise ValueError(f'P0 must be ({N_STATES},) or ({N_STATES}, {N_STATES}) (or 18 with the '
+        if P0.shape not in ((n_nav, n_nav), (n_nav + 3, n_nav + 3)):
+            raise ValueError(f'P0 must be ({n_nav},) or ({n_nav}, {n_nav}) (or {n_nav + 3} with the '
                              'GPS error states)')
+        self.n_nav = int(n_nav)
         self.n = P0.shape[0]
         self.x = np.zeros(self.n)
         self.cov = Covariance(P0, form=form)
@@ -137,8 +147,8 @@ class ErrorStateFilter:
         H = np.zeros((3, self.n))
         H[:, POS] = np.eye(3)
         H[:, ATT] = earth.skew(arm_n)
-        if self.n > N_STATES:
-            H[:, GPS] = -np.eye(3)          # z = dr - e_gps: the correlated GPS error is a state
+        if self.n > self.n_nav:
+            H[:, gps_slice(self.n_nav)] = -np.eye(3)    # z = dr - e_gps: the correlated GPS error
         return self._update('pos', H, z, sigma ** 2, self.rob_pos)
 
     def update_velocity(self, vel_nav, C_nb, omega_ib_b, vel_gps, sigma, status: int = 0
@@ -156,6 +166,8 @@ class ErrorStateFilter:
         H[:, VEL] = np.eye(3)
         H[:, ATT] = earth.skew(arm_rate_n)
         H[:, BG] = -C_nb @ earth.skew(self.lever_arm_b)
+        if self.n_nav == N_STATES_SF:
+            H[:, SG] = H[:, BG] * np.asarray(omega_ib_b, float)[None, :]
         return self._update('vel', H, z, sigma ** 2, self.rob_vel)
 
     def _update(self, kind, H, z, r, robs) -> MeasurementReport:

@@ -6,6 +6,7 @@ Data flow (all times int64 ns of the IMU/GPS stamps; an IMU sample covers (t_{k-
     add_imu(t_ns, dtheta_b, dv_b)
         -> stationary alignment (or the initial state from parameters)
         -> bias compensation (what the primary did not already apply, see "Integrated processing")
+           and, with ``scale_factor_states``, scale-factor compensation ``(inc - b dt) / (1 + s)``
         -> Strapdown (two-speed, K samples per major update)
         -> at each filter epoch (every ``filter_period_s`` and at every GPS stamp, on a major
            boundary): covariance predict, damping (Y -= (Phi - Lambda) x, x = Lambda x), the GPS
@@ -45,9 +46,9 @@ from scipy.spatial.transform import Rotation
 from limu_damping.core import earth
 from limu_damping.core.alignment import StationaryAligner, attitude_from_euler
 from limu_damping.core.damping import Damping
-from limu_damping.core.error_model import (ATT, BA, BG, N_STATES, POS, VEL, NoiseModel,
-                                           augment_gps, discretize, lla_add_enu, lla_remove_error,
-                                           system_matrices)
+from limu_damping.core.error_model import (ATT, BA, BG, N_STATES, N_STATES_SF, POS, SA, SG, VEL,
+                                           NoiseModel, augment_gps, discretize, lla_add_enu,
+                                           lla_remove_error, system_matrices)
 from limu_damping.core.error_state_filter import ErrorStateFilter
 from limu_damping.core.mechanization import Strapdown
 
@@ -63,6 +64,8 @@ DEFAULT_CONFIG = {
     'covariance_form': 'joseph', 'use_gps_velocity': True, 'lever_arm_b': [0.0, 0.0, 0.0],
     'gps_gm_tau_s': 60.0, 'gps_gm_sigma_enu_m': [1.77, 1.77, 2.83],
     'noise': {},
+    # 21-state model: accelerometer and gyro scale-factor error states (initial sigmas, relative)
+    'scale_factor_states': False, 'sigma_accel_scale': 100e-6, 'sigma_gyro_scale': 20e-6,
     'alignment': 'stationary', 'alignment_duration_s': 60.0,
     'initial_lla': [np.radians(earth.DEFAULT_LAT_DEG), np.radians(earth.DEFAULT_LON_DEG), 150.0],
     'initial_rpy': [0.0, 0.0, 0.0], 'initial_vel_n': [0.0, 0.0, 0.0],
@@ -111,10 +114,12 @@ class SecondaryProcessor:
             raise ValueError(f"coupling {c['coupling']!r} is not 'loose' or 'tight'")
         self.cfg = c
         self.noise = NoiseModel(**c['noise'])
+        self._sf = bool(c['scale_factor_states'])
+        self.n_nav = N_STATES_SF if self._sf else N_STATES
         self.damping = Damping(c['damping_mode'], c['lambdas'], t_ref_s=c['filter_period_s'],
                                lambda_min=c['lambda_min'], lambda_max=c['lambda_max'],
                                s0=c['adapt_s0'], m_process=c['adapt_m'],
-                               mean_reversion=c['adapt_mean_reversion'])
+                               mean_reversion=c['adapt_mean_reversion'], n_states=self.n_nav)
         self.k = int(c['minor_per_major'])
         self._epoch_ns = int(round(c['filter_period_s'] * 1e9))
         self._out_ns = int(round(c['output_period_s'] * 1e9))
@@ -138,6 +143,8 @@ class SecondaryProcessor:
         self.kf: ErrorStateFilter | None = None
         self.b_g = np.zeros(3)          # total gyro-drift estimate applied (SINS + primary), rad/s
         self.b_a = np.zeros(3)
+        self.s_g = np.zeros(3)          # total scale-factor estimates applied in the SINS (21 states)
+        self.s_a = np.zeros(3)
         self._t_last_ns: int | None = None
         self._last_in: int | None = None
         self._stage: list = []
@@ -155,7 +162,7 @@ class SecondaryProcessor:
         self._epochs: list = []
         self._innov: list = []
         self._next_out_ns = None
-        n = N_STATES + (3 if self.cfg['gps_gm_tau_s'] > 0.0 else 0)
+        n = self.n_nav + (3 if self.cfg['gps_gm_tau_s'] > 0.0 else 0)
         self._F = np.zeros((n, n))
         self._t_epoch_ns = None
 
@@ -167,14 +174,22 @@ class SecondaryProcessor:
                              [sig_tilt ** 2, sig_tilt ** 2, sig_head ** 2],
                              np.full(3, c['sigma_accel_bias'] ** 2),
                              np.full(3, c['sigma_gyro_bias'] ** 2)])
+        if self._sf:
+            P0 = np.concatenate([P0, np.full(3, c['sigma_accel_scale'] ** 2),
+                                 np.full(3, c['sigma_gyro_scale'] ** 2)])
         self._gps_states = c['gps_gm_tau_s'] > 0.0
         if self._gps_states:
             self._gps_gm_sigma = np.asarray(c['gps_gm_sigma_enu_m'], float)
             P0 = np.concatenate([P0, self._gps_gm_sigma ** 2])
-        self.kf = ErrorStateFilter(P0, c['covariance_form'], c['robust'], c['lever_arm_b'])
+        self.kf = ErrorStateFilter(P0, c['covariance_form'], c['robust'], c['lever_arm_b'],
+                                   n_nav=self.n_nav)
         self._t_epoch_ns = int(t_ns)
         self._t_major_ns = int(t_ns)
         self._c_sum, self._c_count = np.zeros((3, 3)), 0
+        # 21 states: epoch sums of C_nb diag(dv_b), C_nb diag(dtheta_b) per major interval, and the
+        # increments of a major interval not yet completed (carried into the next segment)
+        self._cf_sum, self._cw_sum = np.zeros((3, 3)), np.zeros((3, 3))
+        self._sf_carry = np.zeros((2, 3))
         self._epoch_state = (self.sd.lla, self.sd.vel_n)
         self._next_out_ns = int(t_ns)
 
@@ -434,6 +449,10 @@ class SecondaryProcessor:
         seg_dt = dt[i:j]
         th_c = th[i:j] - comp_g * seg_dt[:, None]
         dv_c = dv[i:j] - comp_a * seg_dt[:, None]
+        if self._sf:
+            # measured = (1 + s) true + b dt  ->  true = (measured - b dt) / (1 + s)
+            th_c /= 1.0 + self.s_g
+            dv_c /= 1.0 + self.s_a
         if gaps[i:j].any():
             # samples were lost: widen the attitude/velocity uncertainty by the missing interval
             lost = float(seg_dt[gaps[i:j]].sum())
@@ -447,13 +466,28 @@ class SecondaryProcessor:
             stamps = seg_t[out.sample_index - 1 - base]
             # mean attitude matrix over the epoch: the sensor-error columns of Phi integrate C_nb,
             # which turns by up to 15 deg within an epoch in a bend
-            self._c_sum += Rotation.from_quat(out.quat_nb).as_matrix().sum(axis=0)
+            C_m = Rotation.from_quat(out.quat_nb).as_matrix()
+            self._c_sum += C_m.sum(axis=0)
             self._c_count += out.t.size
+            if self._sf:
+                self._accumulate_sf(C_m, out.sample_index - 1 - base, th_c, dv_c)
             self._record_outputs(stamps, out)
             self._t_major_ns = int(stamps[-1])
             if self._t_major_ns >= t_next:
                 self._epoch(self._t_major_ns)
+        elif self._sf:
+            self._sf_carry += np.stack([th_c.sum(axis=0), dv_c.sum(axis=0)])
         return j
+
+    def _accumulate_sf(self, C_m, ends, th_c, dv_c) -> None:
+        """Add ``sum_m C_m diag(increment_m)`` of the major intervals ending at segment rows ``ends``
+        (the scale-factor columns of F are their epoch means)."""
+        cs = np.cumsum(np.stack([th_c, dv_c], axis=1), axis=0) + self._sf_carry[None]
+        at = cs[ends]
+        inc = np.diff(at, axis=0, prepend=np.zeros((1, 2, 3)))
+        self._cw_sum += np.einsum('mij,mj->ij', C_m, inc[:, 0])
+        self._cf_sum += np.einsum('mij,mj->ij', C_m, inc[:, 1])
+        self._sf_carry = cs[-1] - at[-1]
 
     def _record_outputs(self, stamps, out) -> None:
         """Output-grid solutions within this segment, corrected by x(t) = x + (t - t_i) F x."""
@@ -489,8 +523,13 @@ class SecondaryProcessor:
         cor = np.cross(2.0 * earth.omega_ie_n(lla_m[0]) + earth.omega_en_n(lla_m[0], lla_m[2], vel_m),
                        vel_m)
         f_n = (vel1 - vel0) / T - earth.gravity_n(lla_m[0], lla_m[2]) + cor
-        F, G = system_matrices(lla_m, vel_m, C_mean, f_n, self.noise)
-        qc = self.noise.qc()
+        if self._sf:
+            C_f, C_w = self._cf_sum / T, self._cw_sum / T
+            self._cf_sum, self._cw_sum = np.zeros((3, 3)), np.zeros((3, 3))
+        else:
+            C_f = C_w = None
+        F, G = system_matrices(lla_m, vel_m, C_mean, f_n, self.noise, C_f, C_w)
+        qc = self.noise.qc(self._sf)
         if self._gps_states:
             F, G, qc = augment_gps(F, G, qc, self.cfg['gps_gm_tau_s'], self._gps_gm_sigma)
         Phi, Qd = discretize(F, G, qc, T)
@@ -537,8 +576,11 @@ class SecondaryProcessor:
         """Corrected solution and 15-state covariance after the epoch's updates (for NEES)."""
         x = self.kf.x
         q = (Rotation.from_rotvec(x[ATT]) * Rotation.from_quat(self.sd.quat_nb)).as_quat()
+        P = self.kf.P
+        sf = np.concatenate([self.s_a + x[SA], self.s_g + x[SG]]) if self._sf else np.zeros(6)
         self._epochs.append((t_ns, lla_remove_error(self.sd.lla, x[POS]), self.sd.vel_n - x[VEL], q,
-                             self.b_g + x[BG], self.b_a + x[BA], self.kf.P[:N_STATES, :N_STATES]))
+                             self.b_g + x[BG], self.b_a + x[BA], P[:N_STATES, :N_STATES], sf,
+                             P[:self.n_nav, :self.n_nav]))
 
     def _apply_correction(self, u: np.ndarray) -> None:
         lla = lla_remove_error(self.sd.lla, u[POS])
@@ -547,6 +589,9 @@ class SecondaryProcessor:
         self.sd.set_state(lla, vel, q)
         self.b_a = self.b_a + u[BA]
         self.b_g = self.b_g + u[BG]
+        if self._sf:
+            self.s_a = self.s_a + u[SA]
+            self.s_g = self.s_g + u[SG]
 
     # -- outputs -----------------------------------------------------------------------------------
     def outputs(self, clear: bool = True) -> NavOutputs:
@@ -562,12 +607,12 @@ class SecondaryProcessor:
         return NavOutputs(cols[0].astype(np.int64), *cols[1:], P=self.kf.P)
 
     def lambda_trace(self, clear: bool = True):
-        """``(t_ns (m,), Lambda (m, 15))`` at every filter epoch."""
+        """``(t_ns (m,), Lambda (m, n))`` at every filter epoch (n = 15, or 21 with scale factors)."""
         rows = self._lam_trace
         if clear:
             self._lam_trace = []
         if not rows:
-            return np.zeros(0, np.int64), np.zeros((0, N_STATES))
+            return np.zeros(0, np.int64), np.zeros((0, self.n_nav))
         return np.array([r[0] for r in rows], np.int64), np.array([r[1] for r in rows])
 
     def epoch_solutions(self, clear: bool = True) -> dict:
@@ -578,11 +623,14 @@ class SecondaryProcessor:
         by :func:`~limu_damping.core.error_model.position_error_enu`, m/s, ``psi`` with
         ``C_corr = exp(-[psi x]) C_true``), and the sensor part is **true minus estimated** bias
         (the error states are residual sensor errors): mixing the two conventions inflates the NEES
-        through the attitude/bias correlations."""
+        through the attitude/bias correlations. Also ``scale_b`` (m, 6): the total accelerometer and
+        gyro scale-factor estimates (zeros without the 21-state model), and ``P_nav`` (m, n, n): the
+        covariance of all n (15 or 21) model states, same order as the error-state vector."""
         rows = self._epochs
         if clear:
             self._epochs = []
-        keys = ('t_ns', 'lla', 'vel_n', 'quat_nb', 'gyro_bias_b', 'accel_bias_b', 'P')
+        keys = ('t_ns', 'lla', 'vel_n', 'quat_nb', 'gyro_bias_b', 'accel_bias_b', 'P', 'scale_b',
+                'P_nav')
         if not rows:
             return {k: np.zeros((0,)) for k in keys}
         out = {k: np.array(v) for k, v in zip(keys, zip(*rows))}
@@ -611,5 +659,8 @@ class SecondaryProcessor:
             d['sigma_pos_m'] = np.sqrt(self.kf.cov.diag[POS]).tolist()
             d['gyro_bias_b'] = (self.b_g + self.kf.x[BG]).tolist()
             d['accel_bias_b'] = (self.b_a + self.kf.x[BA]).tolist()
+            if self._sf:
+                d['accel_scale_b'] = (self.s_a + self.kf.x[SA]).tolist()
+                d['gyro_scale_b'] = (self.s_g + self.kf.x[SG]).tolist()
             d['feedback_seq'] = self._feedback_seq
         return d

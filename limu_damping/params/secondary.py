@@ -19,6 +19,7 @@ DEG = math.pi / 180.0
 DEG_PER_H = DEG / 3600.0
 DEG_PER_SQRT_H = DEG / 60.0
 UG = 1e-6 * 9.80665
+PPM = 1e-6
 
 _P = ParamSpec
 _MODES = ('open_loop', 'full', 'partial', 'adaptive')
@@ -60,6 +61,8 @@ SECONDARY_SPECS = [
     _P('damping_lambda_accel_bias', 0.9, 'Partial/adaptive initial Lambda, accelerometer bias',
        low=0.0, high=1.0),
     _P('damping_lambda_gyro_bias', 0.9, 'Partial/adaptive initial Lambda, gyro drift', low=0.0, high=1.0),
+    _P('damping_lambda_scale_factor', 0.9, 'Partial/adaptive initial Lambda, accelerometer and gyro '
+       'scale factors (scale_factor_states)', low=0.0, high=1.0),
     _P('adaptive_lambda_min', 0.0, 'Adaptive: lower clamp of Lambda', low=0.0, high=1.0),
     _P('adaptive_lambda_max', 0.99, 'Adaptive: upper clamp of Lambda (also <= Phi_jj)', low=0.0, high=1.0),
     _P('adaptive_s0', 0.1, 'Adaptive: initial S (covariance of Lambda)', low=0.0, low_open=True),
@@ -93,6 +96,12 @@ SECONDARY_SPECS = [
     _P('gyro_drift_tau_s', 1800.0, 'Gyro drift correlation time, s', low=0.0, low_open=True),
     _P('bias_model', 'random_walk', 'Bias states: random constant + random walk (q = 2 sigma^2/tau) '
        'or first-order Gauss-Markov', choices=('random_walk', 'gauss_markov')),
+    _P('scale_factor_states', True, '21-state model: also estimate the accelerometer and gyro '
+       'scale-factor errors (false: 15 states)'),
+    _P('accel_scale_rw_ppm_per_sqrt_h', 0.0, 'Accelerometer scale-factor random walk (0 = random '
+       'constant), ppm/sqrt(h)', low=0.0),
+    _P('gyro_scale_rw_ppm_per_sqrt_h', 0.0, 'Gyro scale-factor random walk (0 = random constant), '
+       'ppm/sqrt(h)', low=0.0),
     # initial state
     _P('alignment', 'stationary', 'Initial attitude from a stationary alignment or from parameters',
        choices=('stationary', 'parameters')),
@@ -114,6 +123,10 @@ SECONDARY_SPECS = [
        low_open=True),
     _P('initial_sigma_gyro_drift_deg_per_h', 0.5, 'Initial gyro drift sigma, deg/h', low=0.0,
        low_open=True),
+    _P('initial_sigma_accel_scale_ppm', 100.0, 'Initial accelerometer scale-factor sigma '
+       '(scale_factor_states), ppm', low=0.0, low_open=True),
+    _P('initial_sigma_gyro_scale_ppm', 20.0, 'Initial gyro scale-factor sigma (scale_factor_states), ppm',
+       low=0.0, low_open=True),
     # integrated processing
     _P('coupling', 'loose', 'loose: biases applied in the SINS only; tight: also fed back to the '
        'primary level', choices=('loose', 'tight')),
@@ -145,7 +158,8 @@ def to_core(values: Mapping[str, Any]) -> dict[str, Any]:
         'nominal_dt_s': 1.0 / v['nominal_imu_rate_hz'], 'max_gap_s': v['max_gap_s'],
         'damping_mode': v['damping_mode'],
         'lambdas': [v['damping_lambda_pos'], v['damping_lambda_vel'], v['damping_lambda_att'],
-                    v['damping_lambda_accel_bias'], v['damping_lambda_gyro_bias']],
+                    v['damping_lambda_accel_bias'], v['damping_lambda_gyro_bias']]
+        + ([v['damping_lambda_scale_factor']] * 2 if v['scale_factor_states'] else []),
         'lambda_min': v['adaptive_lambda_min'], 'lambda_max': v['adaptive_lambda_max'],
         'adapt_s0': v['adaptive_s0'], 'adapt_m': v['adaptive_process_noise'],
         'adapt_mean_reversion': v['adaptive_mean_reversion'],
@@ -161,7 +175,12 @@ def to_core(values: Mapping[str, Any]) -> dict[str, Any]:
                   'accel_bias_sigma': v['accel_bias_gm_sigma_ug'] * UG,
                   'accel_bias_tau': v['accel_bias_tau_s'],
                   'gyro_bias_sigma': v['gyro_drift_gm_sigma_deg_per_h'] * DEG_PER_H,
-                  'gyro_bias_tau': v['gyro_drift_tau_s'], 'bias_model': v['bias_model']},
+                  'gyro_bias_tau': v['gyro_drift_tau_s'], 'bias_model': v['bias_model'],
+                  'accel_sf_rw': v['accel_scale_rw_ppm_per_sqrt_h'] * PPM / 60.0,
+                  'gyro_sf_rw': v['gyro_scale_rw_ppm_per_sqrt_h'] * PPM / 60.0},
+        'scale_factor_states': v['scale_factor_states'],
+        'sigma_accel_scale': v['initial_sigma_accel_scale_ppm'] * PPM,
+        'sigma_gyro_scale': v['initial_sigma_gyro_scale_ppm'] * PPM,
         'alignment': v['alignment'], 'alignment_duration_s': v['alignment_duration_s'],
         'initial_lla': [v['initial_lat_deg'] * DEG, v['initial_lon_deg'] * DEG, v['initial_alt_m']],
         'initial_rpy': [v['initial_roll_deg'] * DEG, v['initial_pitch_deg'] * DEG,
