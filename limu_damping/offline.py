@@ -320,6 +320,8 @@ def write_secondary(writer: BagWriter, values: dict[str, Any], result, imu_t_ns,
 def read_float64_records(reader: BagReader, topic: str) -> tuple[np.ndarray, np.ndarray]:
     """``(bag times (m,), rows (m, k))`` of a Float64MultiArray topic written above."""
     rows, ts = [], []
+    if topic not in reader.topics:              # e.g. a live recording: the nodes do not publish it
+        return np.zeros(0, np.int64), np.zeros((0, 0))
     for _, t, msg in reader.messages([topic]):
         ts.append(t)
         rows.append(np.asarray(msg.data, np.float64))
