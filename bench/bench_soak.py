@@ -179,6 +179,7 @@ class _Listener:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from rclpy.experimental import EventsExecutor
+        from rclpy.signals import SignalHandlerOptions
 
         from limu_damping.io.bag import TOPICS
         from limu_damping.nodes.common import low_rate_qos
@@ -186,7 +187,10 @@ class _Listener:
 
         self.rclpy = rclpy
         self.ctx = rclpy.Context()
-        rclpy.init(context=self.ctx)
+        # No rclpy signal handler: Ctrl-C must raise KeyboardInterrupt here so that the nodes are
+        # stopped and the bag closed (rclpy's handler only shut the context down and the run went
+        # on until the replayer ended).
+        rclpy.init(context=self.ctx, signal_handler_options=SignalHandlerOptions.NO)
         # KEEP_ALL resource depth 20 000: the recorder never drops, it throttles the writer.
         self.rec = Recorder(context=self.ctx, parameter_overrides=[
             rclpy.parameter.Parameter('bag', value=str(bag)),
@@ -234,9 +238,12 @@ def _replay_counts(text: str) -> dict[str, int]:
 
 def soak(duration_s: float, rate: float, work: Path, *, warmup_s: float = 120.0,
          sample_period_s: float = 5.0, seed: int = 3, domain: int | None = None,
-         log=print) -> dict:
+         reuse: bool = False, log=print) -> dict:
     """Simulate ``duration_s`` of vehicle data, process it offline, replay it live at ``rate``;
-    returns the RSS samples and growth, the hop counts and drops, and the comparison."""
+    returns the RSS samples and growth, the hop counts and drops, and the comparison.
+
+    ``reuse``: take the bag, params file and offline reference already in ``work`` (from an
+    earlier run with the same duration and seed) instead of making them again."""
     from limu_damping.io.bag import BagReader
     from limu_damping.offline import process_bag
 
@@ -245,22 +252,25 @@ def soak(duration_s: float, rate: float, work: Path, *, warmup_s: float = 120.0,
     os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID',
                                            'ROS_LOG_DIR')})
     work.mkdir(parents=True, exist_ok=True)
-    bag = work / 'sim'
+    bag, offline, params_file = work / 'sim', work / 'offline', work / 'params.yaml'
+    reuse = reuse and bag.exists() and offline.exists() and params_file.exists()
     t = time.perf_counter()
-    simulate(bag, duration_s, ALIGNMENT_S + 4.0, seed=seed)
-    params_file = write_params(bag, work / 'params.yaml')
+    if not reuse:
+        simulate(bag, duration_s, ALIGNMENT_S + 4.0, seed=seed)
+        write_params(bag, params_file)
     with BagReader(bag) as r:
         n_in = {tp: r.topics[tp].count for tp in IN_TOPICS}
         t_last_imu = int(r.read_imu('/limu/imu/raw').t_ns[-1])
-    log(f'  simulated {duration_s:g} s ({n_in["/limu/imu/raw"]} Imu) in '
-        f'{time.perf_counter() - t:.1f} s', flush=True)
-    t = time.perf_counter()
-    offline = work / 'offline'
-    process_bag(bag, offline, params_file=params_file, variants=False, progress=False)
-    log(f'  offline reference (limu-damping process, no variants) in '
-        f'{time.perf_counter() - t:.1f} s', flush=True)
+    log(f"  {'reused' if reuse else 'simulated'} {duration_s:g} s ({n_in['/limu/imu/raw']} Imu) "
+        f'in {time.perf_counter() - t:.1f} s', flush=True)
+    if not reuse:
+        t = time.perf_counter()
+        process_bag(bag, offline, params_file=params_file, variants=False, progress=False)
+        log(f'  offline reference (limu-damping process, no variants) in '
+            f'{time.perf_counter() - t:.1f} s', flush=True)
 
     live = work / 'live'
+    shutil.rmtree(live, ignore_errors=True)          # this run's scratch output
     listener = _Listener(live)
     files = {k: open(work / f'{k}.log', 'w+') for k in (*NODES, 'replay')}
     procs = {k: subprocess.Popen([sys.executable, '-m', m, '--ros-args', '--params-file',
@@ -418,6 +428,8 @@ def main() -> int:
     ap.add_argument('--domain', type=int, default=int(os.environ.get('ROS_DOMAIN_ID', '20')))
     ap.add_argument('--work', help='scratch directory (default: a new one under /tmp, removed)')
     ap.add_argument('--csv', help='write the RSS samples (wall s, simulated s, MiB per process)')
+    ap.add_argument('--reuse', action='store_true',
+                    help='with --work: reuse the bag and offline reference of an earlier run')
     args = ap.parse_args()
     os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
     work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix='bench_soak_'))
@@ -427,7 +439,8 @@ def main() -> int:
           'secondary (separate processes)', flush=True)
     try:
         res = soak(args.duration, args.rate, work, warmup_s=args.warmup,
-                   sample_period_s=args.sample_period, seed=args.seed, domain=args.domain)
+                   sample_period_s=args.sample_period, seed=args.seed, domain=args.domain,
+                   reuse=args.reuse)
         if args.csv:
             keys = list(res['rss_mib'])
             rows = np.column_stack([res['wall'], res['sim']] + [res['rss_mib'][k] for k in keys])

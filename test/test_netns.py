@@ -165,13 +165,24 @@ def netns_pair():
                 print(f'test_netns skipped: {reason}')
                 pytest.skip(reason)
             made.append(ns)
-        _ip('link', 'add', veth_a, 'type', 'veth', 'peer', 'name', veth_b)
+        res = _ip('link', 'add', veth_a, 'type', 'veth', 'peer', 'name', veth_b, check=False)
+        if res.returncode:
+            reason = f'cannot make a veth pair: {res.stderr.strip()}'
+            print(f'test_netns skipped: {reason}')
+            pytest.skip(reason)
         _ip('link', 'set', veth_a, 'netns', ns_a)
         _ip('link', 'set', veth_b, 'netns', ns_b)
         for ns, dev, addr in ((ns_a, veth_a, ADDR_A), (ns_b, veth_b, ADDR_B)):
             _ip('-n', ns, 'addr', 'add', f'{addr}/{PREFIX}', 'dev', dev)
             _ip('-n', ns, 'link', 'set', 'lo', 'up')
             _ip('-n', ns, 'link', 'set', dev, 'up')
+        # `ip netns exec` remounts /sys for the namespace: some containers refuse that.
+        res = subprocess.run(['ip', 'netns', 'exec', ns_a, 'true'], capture_output=True,
+                             text=True)
+        if res.returncode:
+            reason = f'ip netns exec failed: {res.stderr.strip()}'
+            print(f'test_netns skipped: {reason}')
+            pytest.skip(reason)
         yield ns_a, ns_b, veth_a
     finally:
         for ns in made:
@@ -185,6 +196,7 @@ def netns_pair():
         if res.returncode == 0:                       # not moved yet when setup failed
             _ip('link', 'del', veth_a, check=False)
 
+
 def _veth_bytes(ns: str, dev: str) -> tuple[int, int]:
     out = []
     for kind in ('tx_bytes', 'rx_bytes'):
@@ -193,6 +205,7 @@ def _veth_bytes(ns: str, dev: str) -> tuple[int, int]:
                              capture_output=True, text=True, check=True)
         out.append(int(res.stdout))
     return out[0], out[1]
+
 
 def _stop(procs, timeout=10.0):
     for p in procs:
