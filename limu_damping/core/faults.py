@@ -143,8 +143,9 @@ def _in_window(t_ns, fault: Fault, t0_ns: int) -> np.ndarray:
 
 # ------------------------------------------------------------------------------------------ IMU
 
-def apply_imu(t_ns, dtheta_b, dv_b, fault: Fault, t0_ns: int | None = None):
-    """IMU arrays with ``fault`` applied: ``(t_ns, dtheta_b, dv_b)`` (new arrays).
+def apply_imu(t_ns, dtheta_b, dv_b, fault: Fault, t0_ns: int | None = None, wall_ns=None):
+    """IMU arrays with ``fault`` applied: ``(t_ns, dtheta_b, dv_b)`` (new arrays), and ``wall_ns``
+    (when given) with the same rows added, removed or swapped but its values unchanged.
 
     Parameters
     ----------
@@ -156,10 +157,21 @@ def apply_imu(t_ns, dtheta_b, dv_b, fault: Fault, t0_ns: int | None = None):
         An ``'imu'`` fault (others return the arrays unchanged, copied).
     t0_ns : int, optional
         Origin of the fault's times (default ``t_ns[0]``).
+    wall_ns : (n,) int64, optional
+        When each sample reaches the node (the original stamps): a stamp fault changes ``t_ns`` only.
     """
+    if wall_ns is not None:
+        # the wall clock rides along as a 4th column of dv (exact: ns < 2^53)
+        extra = np.column_stack([np.asarray(dv_b, float).reshape(-1, 3), np.asarray(wall_ns, float)])
+        t, th, wl = _apply_imu(t_ns, dtheta_b, extra, fault, t0_ns)
+        return t, th, wl[:, :3].copy(), np.rint(wl[:, 3]).astype(np.int64)
+    return _apply_imu(t_ns, dtheta_b, np.asarray(dv_b, float).reshape(-1, 3), fault, t0_ns)
+
+
+def _apply_imu(t_ns, dtheta_b, dv_b, fault: Fault, t0_ns):
     t = np.array(t_ns, dtype=np.int64)
     th = np.array(dtheta_b, dtype=float).reshape(-1, 3)
-    dv = np.array(dv_b, dtype=float).reshape(-1, 3)
+    dv = np.array(dv_b, dtype=float)            # (n, 3), or (n, 4) with the wall clock
     if fault.target != 'imu' or t.size == 0:
         return t, th, dv
     t0 = int(t[0]) if t0_ns is None else int(t0_ns)
@@ -173,7 +185,10 @@ def apply_imu(t_ns, dtheta_b, dv_b, fault: Fault, t0_ns: int | None = None):
         for j, k in enumerate(idx):
             ch = j % 6
             val = np.nan if name == 'imu_nan' else (np.inf if j % 2 == 0 else -np.inf)
-            (th if ch < 3 else dv)[k, ch % 3] = val
+            if ch < 3:
+                th[k, ch] = val
+            else:
+                dv[k, ch - 3] = val
     elif name == 'dt_zero':
         t[idx] = t[idx[0]]
     elif name == 'dt_negative':
@@ -364,9 +379,11 @@ class FaultedStreams:
     dv_b: np.ndarray
     gps: GpsStream
     msg_faults: list = field(default_factory=list)      # [(Fault, mask over the final samples)]
+    wall_ns: np.ndarray | None = None                   # arrival of each sample (see apply_imu)
 
 
-def combine(t_ns, dtheta_b, dv_b, gps: GpsStream, faults, t0_ns: int | None = None) -> FaultedStreams:
+def combine(t_ns, dtheta_b, dv_b, gps: GpsStream, faults, t0_ns: int | None = None,
+            wall_ns=None) -> FaultedStreams:
     """Apply several faults in order (IMU stamp/value faults, then message masks, then GPS).
 
     Message masks are computed on the final IMU stamps, so they stay aligned with the samples when
@@ -374,9 +391,13 @@ def combine(t_ns, dtheta_b, dv_b, gps: GpsStream, faults, t0_ns: int | None = No
     """
     t0 = int(np.asarray(t_ns)[0]) if t0_ns is None else int(t0_ns)
     t, th, dv = np.asarray(t_ns, np.int64), np.asarray(dtheta_b, float), np.asarray(dv_b, float)
+    wall = None if wall_ns is None else np.asarray(wall_ns, np.int64)
     for f in faults:
         if f.target == 'imu':
-            t, th, dv = apply_imu(t, th, dv, f, t0)
+            if wall is None:
+                t, th, dv = apply_imu(t, th, dv, f, t0)
+            else:
+                t, th, dv, wall = apply_imu(t, th, dv, f, t0, wall_ns=wall)
     g = gps
     for f in faults:
         if f.target == 'gps':
@@ -384,7 +405,8 @@ def combine(t_ns, dtheta_b, dv_b, gps: GpsStream, faults, t0_ns: int | None = No
     if not any(f.target == 'gps' for f in faults):
         g = gps.copy()
     msgs = [(f, imu_message_mask(t, f, t0)) for f in faults if f.target in ('imu_msg', 'wire')]
-    return FaultedStreams(np.array(t), np.array(th), np.array(dv), g, msgs)
+    return FaultedStreams(np.array(t), np.array(th), np.array(dv), g, msgs,
+                          None if wall is None else np.array(wall))
 
 
 def default_fault(name: str, start_s: float) -> Fault:

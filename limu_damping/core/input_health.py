@@ -40,6 +40,8 @@ DEFAULT_CONFIG = {
     'jump_back_s': 0.5,                    # backwards jumps beyond this too
     'gps_expected_frame_id': '',
     'gps_outage_s': 5.0,
+    'gps_max_late_s': 0.5,                 # GPS older than the newest IMU - imu_lag_s by more: dropped
+    'imu_lag_s': 0.0,
 }
 
 #: what each fault name means (the nodes' /diagnostics messages and logs use the names)
@@ -325,6 +327,7 @@ class GpsInputCheck:
         self.frame_id = str(c['gps_expected_frame_id'])
         self.max_len = int(c['max_frame_id_length'])
         self.outage_ns = int(round(c['gps_outage_s'] * 1e9))
+        self.late_ns = int(round((c['gps_max_late_s'] + c['imu_lag_s']) * 1e9))
         self.counts: dict[str, int] = {}
         self.t_last_fix: int | None = None
         self.t_first_imu: int | None = None
@@ -345,13 +348,25 @@ class GpsInputCheck:
             return False
         return True
 
+    def _late(self, t_ns, newest_imu_ns, kinds: list) -> bool:
+        """A message this much older than the IMU already received is dropped: the processor would
+        apply it at the current epoch with the position moved back along the velocity only (no
+        curvature, the velocity itself not corrected), which in a turn is an error of metres."""
+        if newest_imu_ns is not None and t_ns is not None and int(newest_imu_ns) - int(t_ns) > self.late_ns:
+            kinds.append('gps_late')
+            return True
+        return False
+
     def check_fix(self, t_ns: int, lla, pos_var_enu, status: int, frame_id: str = '',
-                  fallback_sigma=(5.0, 5.0, 8.0)):
+                  fallback_sigma=(5.0, 5.0, 8.0), newest_imu_ns: int | None = None):
         """``(accept, sigma_enu (3,), kinds)`` for one fix; ``lla`` rad/rad/m, ``pos_var_enu`` the
-        covariance diagonal (m^2), ``status`` NavSatStatus (-1 NO_FIX)."""
+        covariance diagonal (m^2), ``status`` NavSatStatus (-1 NO_FIX); ``newest_imu_ns``: the newest
+        IMU stamp received (late check, ``gps_max_late_s`` beyond ``imu_lag_s``)."""
         kinds: list = []
         sigma = np.asarray(fallback_sigma, float)
         ok = self._frame(frame_id, kinds)
+        if ok and self._late(t_ns, newest_imu_ns, kinds):
+            ok = False
         if ok:
             lla = np.asarray(lla, float)
             if int(status) < 0:
@@ -379,13 +394,17 @@ class GpsInputCheck:
             self._count(k)
         return ok, sigma, kinds
 
-    def check_vel(self, vel_n, vel_var, frame_id: str | None = None, fallback_sigma=0.2):
+    def check_vel(self, vel_n, vel_var, frame_id: str | None = None, fallback_sigma=0.2,
+                  t_ns: int | None = None, newest_imu_ns: int | None = None):
         """``(accept, sigma (3,), kinds)`` for one velocity message (ENU m/s, variances (m/s)^2);
-        ``frame_id`` None skips the frame check (velocity frames are ENU, not the antenna)."""
+        ``frame_id`` None skips the frame check (velocity frames are ENU, not the antenna); ``t_ns``
+        and ``newest_imu_ns`` as in :meth:`check_fix`."""
         kinds: list = []
         vel = np.asarray(vel_n, float)
         ok = True
-        if frame_id is not None and len(frame_id) > self.max_len:
+        if self._late(t_ns, newest_imu_ns, kinds):
+            ok = False
+        elif frame_id is not None and len(frame_id) > self.max_len:
             kinds.append('oversized_message')
             ok = False
         elif not np.all(np.isfinite(vel)):
@@ -419,3 +438,64 @@ class GpsInputCheck:
             return 0.0
         ref = self.t_last_fix if self.t_last_fix is not None else self.t_first_imu
         return (int(t_ns) - ref) * 1e-9
+
+
+# ------------------------------------------------------------------------------ IMU gaps (secondary)
+
+def bridged_interval_ns(t_ns: int, prev_t_ns: int | None, nominal_dt_ns: int, gap_ns: int,
+                        bridge_ns: int) -> int:
+    """Interval for the increments of the sample after a gap: the real interval when it is a gap of at
+    most ``bridge_ns`` (the sample's average rate and specific force are held over the gap: constant
+    turn rate and acceleration), else the Imu rule of :mod:`limu_damping.core.imu_stream`.
+
+    Without it the navigation integrates one nominal interval of rotation and specific force over the
+    whole gap while gravity acts over all of it (about ``g * gap`` of vertical velocity error and the
+    turn of the gap lost).
+    """
+    if prev_t_ns is not None:
+        d = t_ns - prev_t_ns
+        if gap_ns < d <= bridge_ns:
+            return d
+        if 0 < d <= gap_ns:
+            return d
+    return nominal_dt_ns
+
+
+def bridged_intervals_ns(t_ns, nominal_dt_ns: int, gap_ns: int, bridge_ns: int,
+                         prev_t_ns: int | None = None) -> np.ndarray:
+    """Array form of :func:`bridged_interval_ns`."""
+    t = np.asarray(t_ns, np.int64)
+    d = np.empty(t.shape, np.int64)
+    if t.size:
+        d[0] = nominal_dt_ns if prev_t_ns is None else t[0] - prev_t_ns
+        d[1:] = np.diff(t)
+    ok = (d > 0) & (d <= max(gap_ns, bridge_ns))
+    return np.where(ok, d, nominal_dt_ns)
+
+
+#: unmodelled motion over an IMU gap (one sigma per second of gap): rate change (rad/s) for the
+#: heading and the tilt, acceleration change (m/s^2). In the fault suite's vehicle run 1 deg/s,
+#: 0.1 deg/s, 0.5 m/s^2 left a 1 s gap at 10 m error for > 60 s (GPS rejected as outliers, then
+#: re-acquired); 3/0.3/0.5 and 5/0.5/1 and 10/1/2 all recovered at once (2.3 m, the clean run's)
+GAP_SIGMA_HEADING_RATE = math.radians(5.0)
+GAP_SIGMA_TILT_RATE = math.radians(0.5)
+GAP_SIGMA_ACCEL = 1.0
+
+
+def widen_for_gap(proc, lost_s: float) -> bool:
+    """Add the uncertainty of ``lost_s`` seconds of unobserved motion to a
+    :class:`~limu_damping.core.secondary.SecondaryProcessor`'s filter covariance (attitude
+    ``(sigma_rate * lost)^2``, velocity ``(sigma_a * lost)^2``, position ``(sigma_a * lost^2 / 2)^2``),
+    so that the GPS after the gap is weighed against a realistic error instead of being rejected as an
+    outlier. Returns False when the filter is not running yet."""
+    kf = getattr(proc, 'kf', None)
+    if kf is None or lost_s <= 0.0:
+        return False
+    from limu_damping.core.error_model import ATT, POS, VEL
+    P = np.array(kf.cov.P)
+    ia, iv, ip = (np.arange(s.start, s.stop) for s in (ATT, VEL, POS))
+    P[ia, ia] += np.array([GAP_SIGMA_TILT_RATE, GAP_SIGMA_TILT_RATE, GAP_SIGMA_HEADING_RATE]) ** 2 * lost_s ** 2
+    P[iv, iv] += (GAP_SIGMA_ACCEL * lost_s) ** 2
+    P[ip, ip] += (0.5 * GAP_SIGMA_ACCEL * lost_s ** 2) ** 2
+    kf.cov.P = P
+    return True

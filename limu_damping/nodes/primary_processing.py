@@ -217,8 +217,7 @@ class PrimaryProcessing(Node):
         reason = self.health.check_one(w, a)
         if reason:
             self._input_fault(reason, f'stamp {t_ns} ns, rate {[round(x, 6) for x in w]} rad/s')
-            self.n_in += 1
-            self.prev_t_ns = t_ns               # the interval rule counts every message
+            self.n_in += 1                      # treated as lost (the core sees a gap)
             return
         n_out = self.guard.counts['stamp_outlier']
         released = self.guard.push(t_ns, (src, w, a))

@@ -23,9 +23,9 @@ from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Imu, NavSatFix
 
 from limu_damping.core.earth import lla_to_enu
-from limu_damping.core.imu_stream import interval_ns
 from limu_damping.core.input_health import (FAULT_TEXT, GpsInputCheck, ImuInputCheck,
-                                            StampGuard, diagnostic_level, diagnostic_message)
+                                            StampGuard, bridged_interval_ns, diagnostic_level,
+                                            diagnostic_message, widen_for_gap)
 from limu_damping.core.secondary import SecondaryProcessor
 from limu_damping.nodes import common, imu_wire
 from limu_damping.nodes.burst_log import BurstLog
@@ -79,10 +79,12 @@ class SecondaryProcessing(Node):
         self.n_gps_rejected_input = 0
         self.log = BurstLog(self.get_logger())
         # input checks the core does not make: limu_damping/core/input_health.py
-        hcfg = health_params.to_core(p, 1.0 / p['nominal_imu_rate_hz'], 1.0)
+        hcfg = health_params.to_core(p, 1.0 / p['nominal_imu_rate_hz'], 1.0)    # p has imu_lag_s
         self.health = ImuInputCheck(hcfg)
         self.guard = StampGuard(hcfg)
         self.gps_check = GpsInputCheck(hcfg)
+        self.bridge_ns = int(round(p['gap_bridge_s'] * 1e9))
+        self.n_gaps_widened = 0
         self.n_malformed = 0
         self._frame_ok_raw = None
         self._epochs_seen = -1
@@ -239,8 +241,7 @@ class SecondaryProcessing(Node):
         """Saturated/stuck axis (rejected), the stamp guard, then :meth:`_imu_process`."""
         reason = self.health.check_one(omega, a)
         if reason:
-            self.n_imu += 1
-            self.prev_t_ns = t_ns                  # the interval rule counts every message
+            self.n_imu += 1                        # treated as lost: the next sample bridges it
             self._input_fault(reason, f'IMU stamp {t_ns} ns')
             return
         n_out = self.guard.counts['stamp_outlier']
@@ -272,7 +273,10 @@ class SecondaryProcessing(Node):
         """One IMU sample: rates ``omega`` (rad/s), ``a`` (m/s^2) as 3 floats each. Python floats per
         scalar (the same IEEE products as numpy, cheaper per call)."""
         self.n_imu += 1
-        dt = interval_ns(t_ns, self.prev_t_ns, self.nominal_dt_ns, self.gap_ns) * 1e-9
+        prev = self.prev_t_ns
+        dt = bridged_interval_ns(t_ns, prev, self.nominal_dt_ns, self.gap_ns, self.bridge_ns) * 1e-9
+        if prev is not None and t_ns - prev > self.gap_ns and widen_for_gap(self.proc, (t_ns - prev) * 1e-9):
+            self.n_gaps_widened += 1               # unobserved motion: realistic uncertainty
         self.prev_t_ns = t_ns
         counts = self.proc.counts
         before = (counts['imu_nonfinite'], counts['imu_dropped_bad_dt'], counts['imu_gaps'],
@@ -298,7 +302,8 @@ class SecondaryProcessing(Node):
         self.n_fix += 1
         t_ns, lla, cov, status = common.navsatfix_to_arrays(msg)
         ok, sigma, kinds = self.gps_check.check_fix(t_ns, lla, np.diagonal(cov), status,
-                                                    msg.header.frame_id, FALLBACK_SIGMA_ENU_M)
+                                                    msg.header.frame_id, FALLBACK_SIGMA_ENU_M,
+                                                    newest_imu_ns=self.prev_t_ns)
         for k in kinds:
             self._input_fault(k, f'GPS fix at {t_ns} ns (status {status})')
         if not ok:
@@ -310,7 +315,8 @@ class SecondaryProcessing(Node):
         self.n_vel += 1
         t_ns, vel, cov = common.twist_cov_to_arrays(msg)
         ok, sigma, kinds = self.gps_check.check_vel(vel, np.diagonal(cov)[:3], msg.header.frame_id,
-                                                    FALLBACK_SIGMA_VEL_MPS)
+                                                    FALLBACK_SIGMA_VEL_MPS, t_ns=t_ns,
+                                                    newest_imu_ns=self.prev_t_ns)
         for k in kinds:
             self._input_fault(k, f'GPS velocity at {t_ns} ns')
         if not ok:
@@ -385,7 +391,7 @@ class SecondaryProcessing(Node):
         values = {'imu_in': self.n_imu, 'gps_fix_in': self.n_fix, 'gps_vel_in': self.n_vel,
                   'outputs': self.n_out, 'gps_invalid_input': self.n_gps_rejected_input,
                   'mode': d['mode'], 'lambda': d['lambda'], 'alignment': state,
-                  'malformed_messages': self.n_malformed,
+                  'malformed_messages': self.n_malformed, 'gaps_widened': self.n_gaps_widened,
                   'gps_outage_s': self.gps_check.outage_s(self.prev_t_ns or 0)}
         values.update({f'input_{k}': v for k, v in {**self.health.counts, **self.guard.counts,
                                                      **self.gps_check.counts}.items()})
