@@ -196,3 +196,65 @@ def test_refuses_unreadable_bags_with_one_line(ros_env, sim_bag, tmp_path):
         assert 'error' in lines[0] and str(cases[key]) in lines[0], (key, lines[0])
         if key != 'truncated':
             assert key in lines[0], (key, lines[0])
+
+
+class _Log:
+    def __init__(self):
+        self.lines = []
+
+    def warning(self, text):
+        self.lines.append(text)
+
+
+def test_flow_gate_holds_the_lead_to_the_window():
+    """FlowGate (pure Python): a message waits while it leads the slowest flow topic that has
+    published by more than the window; progress from another thread releases it; stamps above the
+    pass' newest published time (a previous pass) are ignored; no progress -> opens with a warning."""
+    import threading
+
+    from limu_damping.nodes.bag_replay import FlowGate
+
+    s = 1_000_000_000
+    stop, log = threading.Event(), _Log()
+    gate = FlowGate(3 * s, timeout_s=2.0, stop=stop, logger=log)
+    gate.new_pass()
+    gate.published(100 * s)                      # first message of the pass: no progress yet
+    t0 = time.monotonic()
+    gate.wait_until(103 * s)                     # within the window of the start: no wait
+    assert gate.n_waits == 0
+    gate.published(103 * s)
+    gate.on_stamp('/limu/drift', 500 * s)        # above the newest published: previous pass
+    assert gate.progress() == 100 * s
+    gate.on_stamp('/limu/drift', 102 * s)
+    gate.on_stamp('/limu/nav/odometry', 101 * s)
+    assert gate.progress() == 101 * s            # the slowest topic paces
+    done = []
+
+    def release():
+        time.sleep(0.3)
+        gate.on_stamp('/limu/nav/odometry', 102 * s)     # still 3.5 s behind 105.5: keep waiting
+        time.sleep(0.3)
+        done.append(time.monotonic())
+        gate.on_stamp('/limu/nav/odometry', 103 * s)     # drift 102 is now the slowest: 3.5 s
+        time.sleep(0.3)
+        done.append(time.monotonic())
+        gate.on_stamp('/limu/drift', 103 * s)            # both at 103: 105.5 is within 3 s
+    th = threading.Thread(target=release)
+    th.start()
+    gate.wait_until(int(105.5 * s))
+    t_released = time.monotonic()
+    th.join()
+    assert gate.n_waits == 1 and len(done) == 2 and t_released >= done[1]
+    assert not gate.open and log.lines == []
+    # no progress at all for timeout_s: the gate opens for good, with one warning
+    gate.published(int(105.5 * s))
+    t1 = time.monotonic()
+    gate.wait_until(200 * s)
+    assert gate.open and len(log.lines) == 1 and 'no progress' in log.lines[0]
+    assert time.monotonic() - t1 >= 2.0
+    gate.wait_until(300 * s)                     # open: no further wait
+    assert gate.n_waits == 2
+    # a new pass forgets the old progress
+    gate.new_pass()
+    assert gate.progress() is None and gate.latest == {}
+    assert time.monotonic() - t0 < 30.0

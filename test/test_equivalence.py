@@ -5,11 +5,13 @@
 The chain: ``limu-damping replay`` (process) -> primary (process) -> secondary (process); a
 :class:`~limu_damping.nodes.recorder.Recorder` in this process writes what the nodes publish to a
 bag, which is read back with the same :class:`~limu_damping.io.bag.BagReader` calls as the offline
-output. Replay at real time (rate 1): every hop is RELIABLE + KEEP_LAST (10 s deep), so a lossless
-run needs the chain to keep up on average. At 1x the primary takes ~40 % of a core and the secondary
-~30 %; bench/bench_offline.py found 2x lossless and 2.5x lossy on this loaded 2-core machine. Rate 0
-is not flow control through this chain (the nodes' KEEP_LAST readers acknowledge what their callbacks
-have not yet taken, and the replayer then outruns the primary): it lost samples in the bench.
+output. Replay at rate 0 = as fast as the chain sustains without loss: the replayer's flow control
+(:class:`~limu_damping.nodes.bag_replay.FlowGate`) holds its lead over the chain's stamped outputs
+(/limu/drift, /limu/nav/odometry) to 3 s of bag time, within the nodes' 10 s input queues. Without
+it rate 0 lost most of the corrected stream (the primary's KEEP_LAST reader acknowledges into its
+queue, so KEEP_ALL throttles nothing further down), and a fixed rate is lossless only while the
+machine keeps up with it (2x lossless / 3x lossy on this loaded 2-core machine). So this test also
+shows rate 0 lossless through the chain, whatever the load.
 
 The bag is short (32 s) and the secondary's stationary alignment is shortened to 8 s (the vehicle
 rests 12 s) so that the secondary aligns and then navigates ~20 s of driving (turns and speed
@@ -34,7 +36,7 @@ ALIGNMENT_S = 8.0
 # replayer and the corrected IMU from the primary). With 0 (config/secondary.yaml) a fix that loses
 # that race is applied at the next epoch instead of at its stamp: mm-level differences, seen here.
 IMU_LAG_S = 0.3
-REPLAY_RATE = 1.0
+REPLAY_RATE = 0.0            # as fast as lossless (flow control)
 OUT_TOPICS = ('/limu/imu/corrected', '/limu/drift', '/limu/nav/odometry')
 NODES = ('limu_damping.nodes.primary_processing', 'limu_damping.nodes.secondary_processing')
 # Tolerances. Corrected rates: the node forms rate = increment / dt per message, the offline writer
@@ -137,7 +139,8 @@ def _run_live(bag, live, params_file, env):
              # the secondary's GPS readers match in parallel; give discovery a second
              '--ros-args', '-p', 'start_delay_s:=1.0'],
             env=env, stdout=rep_log, stderr=subprocess.STDOUT, text=True)
-        t_end = time.monotonic() + DURATION_S / REPLAY_RATE + 40.0
+        # generous: the chain's own speed on a shared, loaded machine sets the duration
+        t_end = time.monotonic() + DURATION_S * 4 + 60.0
         while time.monotonic() < t_end and rep.poll() is None:
             ex.spin_once(timeout_sec=0.02)
         rc['replay'] = rep.poll()

@@ -2,8 +2,10 @@
 
 The flags map one to one onto the node's parameters
 (:data:`limu_damping.nodes.bag_replay.REPLAY_SPECS`); anything after ``--ros-args`` is passed to
-rclpy as it is (e.g. ``-p qos_depth:=5000``). Ends when the bag is played (or after ``--loops``
-passes with ``--loop``; Ctrl-C stops an endless loop) and prints the messages published per topic.
+rclpy as it is (e.g. ``-p qos_depth:=5000``). ``--rate 0`` plays as fast as the chain downstream
+sustains without loss (flow control, see :mod:`limu_damping.nodes.bag_replay`). Ends when the bag
+is played (or after ``--loops`` passes with ``--loop``; Ctrl-C stops an endless loop) and prints the
+messages published per topic.
 """
 from __future__ import annotations
 
@@ -33,6 +35,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         'do not wait)')
     p.add_argument('--wait-timeout', type=float, metavar='S',
                    help='longest wait for them, s (then start anyway)')
+    p.add_argument('--flow', choices=('auto', 'on', 'off'), default=None,
+                   help='hold the playback to the progress of the chain (flow_topics, default '
+                        '/limu/drift and /limu/nav/odometry): lossless through primary -> '
+                        'secondary at any rate; auto (default) = on at --rate 0 only')
+    p.add_argument('--flow-window', type=float, metavar='S',
+                   help='largest lead of the playback over the chain, bag s (default 3)')
     p.add_argument('--ros-args', dest='ros_args', nargs=argparse.REMAINDER, default=None,
                    help='further rclpy arguments (-p name:=value ...)')
 
@@ -45,7 +53,9 @@ def overrides_from_args(args: argparse.Namespace) -> list:
               'loops': int(args.loops), 'topics': ' '.join(args.topics),
               'remap': ' '.join(args.remap), 'clock': not args.no_clock}
     optional = {'qos_depth': args.qos_depth, 'wait_for_subscribers': args.wait_for_subscribers,
-                'wait_timeout_s': None if args.wait_timeout is None else float(args.wait_timeout)}
+                'wait_timeout_s': None if args.wait_timeout is None else float(args.wait_timeout),
+                'flow_control': args.flow,
+                'flow_window_s': None if args.flow_window is None else float(args.flow_window)}
     values.update({k: v for k, v in optional.items() if v is not None})
     return [Parameter(name, value=value) for name, value in values.items()]
 

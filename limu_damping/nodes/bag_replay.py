@@ -17,6 +17,19 @@ Topics are selected with ``topics`` (comma or space separated; empty = all) and 
 ``remap`` (``FROM:=TO`` pairs, comma or space separated). ROS string arrays do not fit the shared
 ParamSpec tables (lists are float lists there), hence plain strings.
 
+Flow control through a chain (``flow_control``; on by default at ``rate = 0``): KEEP_ALL only
+throttles the replayer against its *direct* readers; a node that acknowledges a sample into its own
+10 s input queue lets the replayer run on, and a slower node further down then loses samples when
+its queue overflows (measured: rate 0 into primary -> secondary lost most of the corrected stream).
+With flow control the replayer also subscribes to ``flow_topics`` -- stamped outputs at the end of
+the chain, by default /limu/drift (primary, every epoch) and /limu/nav/odometry (secondary, 10 Hz)
+-- and holds a message while its bag time is more than ``flow_window_s`` ahead of the slowest of
+those topics that has published yet (auto: only when one of them has a publisher when the
+playback starts; ``on``: always). Every queue in the chain then holds at most that window (3 s,
+against 10 s queues): lossless at whatever speed the chain sustains. If no progress arrives for
+``flow_timeout_s`` (a topic that never publishes, a node that died) the gate opens for good, with a
+warning. With ``loop`` the gate restarts with every pass.
+
 A bag that cannot be read (no metadata.yaml, unknown storage, truncated file) is refused at start-up
 with one line on stderr and exit code 2. At the end the node prints one line per topic with the
 number of messages published.
@@ -25,6 +38,7 @@ from __future__ import annotations
 
 import importlib
 import re
+import struct
 import sys
 import threading
 import time
@@ -67,9 +81,99 @@ REPLAY_SPECS = (
               '(with a warning).', low=0.0),
     ParamSpec('start_delay_s', 0.3, 'Pause after the subscribers matched, s (lets the other side '
               'of discovery finish).', low=0.0, high=60.0),
+    ParamSpec('flow_control', 'auto', 'Hold the playback to the progress of the chain (see the '
+              'module docstring): auto = on at rate 0 only.', choices=('auto', 'on', 'off')),
+    ParamSpec('flow_topics', '/limu/drift /limu/nav/odometry', 'Stamped output topics whose '
+              'progress paces the playback (comma or space separated).'),
+    ParamSpec('flow_window_s', 3.0, 'Largest lead of the playback over the slowest flow topic, bag '
+              's (must stay below the nodes\' 10 s input queues).', low=0.1, high=60.0),
+    ParamSpec('flow_timeout_s', 10.0, 'Wall seconds without progress after which the gate opens for '
+              'good (with a warning).', low=0.1, high=3600.0),
 )
 
 _IMU_TYPE = 'sensor_msgs/msg/Imu'
+_TIME = struct.Struct('<iI')     # CDR little-endian int32 sec, uint32 nanosec after the header
+
+
+def stamp_from_cdr(data: bytes) -> int | None:
+    """int64 ns of the ``builtin_interfaces/Time`` that opens a CDR message (None if too short).
+
+    Valid for every message type whose first field is a header or a Time (all of the package's
+    topics).
+    """
+    if len(data) < 12 or data[1] != 1:           # 4-byte encapsulation header: CDR_LE only
+        return None
+    sec, nsec = _TIME.unpack_from(data, 4)
+    return sec * _NS + nsec
+
+
+class FlowGate:
+    """Holds the playback while it leads the slowest flow topic by more than ``window_ns``.
+
+    ``on_stamp`` runs in the executor thread (raw subscriptions), ``wait_until`` in the playback
+    thread; a :class:`threading.Event` passes the news.
+    """
+
+    def __init__(self, window_ns: int, timeout_s: float, stop: threading.Event, logger) -> None:
+        self.window_ns = window_ns
+        self.timeout_s = timeout_s
+        self.stop = stop
+        self.logger = logger
+        self.latest: dict[str, int] = {}
+        self.ceiling: int | None = None   # newest bag time published in this pass
+        self.start: int | None = None     # first bag time of this pass
+        self.event = threading.Event()
+        self.open = False                 # opened for good after a timeout
+        self.n_waits = 0
+        self.wait_s = 0.0
+
+    def new_pass(self) -> None:
+        """Forget the progress of the previous pass (bag time starts again)."""
+        self.latest = {}
+        self.ceiling = self.start = None
+
+    def on_stamp(self, topic: str, t_ns: int | None) -> None:
+        ceiling = self.ceiling
+        if t_ns is None or ceiling is None or t_ns > ceiling:
+            return                        # not ours, or from a previous pass
+        if t_ns > self.latest.get(topic, -1):
+            self.latest[topic] = t_ns
+            self.event.set()
+
+    def published(self, t_ns: int) -> None:
+        if self.start is None:
+            self.start = t_ns
+        if self.ceiling is None or t_ns > self.ceiling:
+            self.ceiling = t_ns
+
+    def progress(self) -> int | None:
+        latest = self.latest
+        return min(latest.values()) if latest else self.start
+
+    def wait_until(self, t_ns: int) -> None:
+        """Return when ``t_ns`` is within the window of the chain's progress (or the gate opened)."""
+        if self.open:
+            return
+        prog = self.progress()
+        if prog is None or t_ns - prog <= self.window_ns:
+            return
+        self.n_waits += 1
+        t0 = time.monotonic()
+        last_news = t0
+        while not self.stop.is_set():
+            self.event.clear()
+            prog = self.progress()
+            if prog is None or t_ns - prog <= self.window_ns:
+                break
+            if self.event.wait(0.05):
+                last_news = time.monotonic()
+            elif time.monotonic() - last_news > self.timeout_s:
+                self.open = True
+                self.logger.warning(
+                    f'flow control: no progress on the flow topics for {self.timeout_s:g} s '
+                    f'(latest {self.latest or "none"}); playing on without it')
+                break
+        self.wait_s += time.monotonic() - t0
 
 
 def message_class(msgtype: str):
@@ -159,12 +263,27 @@ class BagReplay(Node):
         self.passes = 0
         self.done = Future()
         self._stop = threading.Event()
+        self.gate = None
+        if p['flow_control'] == 'on' or (p['flow_control'] == 'auto' and p['rate'] == 0.0):
+            self._start_flow_gate(p)
         self._thread = threading.Thread(target=self._play_safe, name='bag_replay', daemon=True)
         self._thread.start()
         self.get_logger().info(
             f"replaying {p['bag']}: {len(self.in_topics)} topics, "
             f"{sum(bag_topics[t].count for t in self.in_topics)} messages, rate {p['rate']:g}"
             f"{', loop' if p['loop'] else ''}")
+
+    def _start_flow_gate(self, p) -> None:
+        from limu_damping.io.bag import TOPICS
+        self.gate = FlowGate(int(p['flow_window_s'] * _NS), p['flow_timeout_s'], self._stop,
+                             self.get_logger())
+        for topic in parse_topics(p['flow_topics']):
+            cls = message_class(TOPICS.get(topic, ''))
+            if cls is None:
+                raise ParameterError(f"parameter 'flow_topics': no known message type for {topic!r}")
+            self.create_subscription(
+                cls, topic, lambda data, _t=topic, _on=self.gate.on_stamp: _on(_t, stamp_from_cdr(data)),
+                common.low_rate_qos(), raw=True)
 
     # -- playback (own thread: sleeping to the schedule must not hold the executor) --------------
     def _play_safe(self) -> None:
@@ -203,9 +322,16 @@ class BagReplay(Node):
     def _play(self) -> int:
         p = self.params.values
         self._wait_for_subscribers()
+        if self.gate is not None and p['flow_control'] == 'auto' and not any(
+                self.count_publishers(t) for t in parse_topics(p['flow_topics'])):
+            # nothing downstream publishes progress (e.g. a plain subscriber): KEEP_ALL alone
+            self.get_logger().info('flow control off: no publisher on ' + p['flow_topics'])
+            self.gate = None
         rate = p['rate']
         clock_period_ns = int(_NS / p['clock_rate_hz'])
         while not self._stop.is_set():
+            if self.gate is not None:
+                self.gate.new_pass()
             self._play_pass(rate, clock_period_ns)
             if self._stop.is_set():
                 break
@@ -221,7 +347,7 @@ class BagReplay(Node):
         clock = self.pub_clock
         last_clock = None
         t0 = wall0 = None
-        sleep, now, stop = time.sleep, time.monotonic, self._stop
+        sleep, now, stop, gate = time.sleep, time.monotonic, self._stop, self.gate
         for topic, _msgtype, t_ns, raw in self.reader.raw_messages(self.in_topics):
             if stop.is_set():
                 return
@@ -231,6 +357,9 @@ class BagReplay(Node):
                 delay = wall0 + (t_ns - t0) / (rate * _NS) - now()
                 if delay > 0.0:
                     sleep(delay)
+            if gate is not None:
+                gate.wait_until(t_ns)
+                gate.published(t_ns)
             if clock is not None and (last_clock is None or t_ns - last_clock >= clock_period_ns
                                       or t_ns < last_clock):
                 clock.publish(Clock(clock=common.time_from_ns(t_ns)))
@@ -245,6 +374,10 @@ class BagReplay(Node):
             pub.wait_for_all_acked(Duration(seconds=2.0))
         self.get_logger().info(f'finished after {self.passes} pass(es): ' + ', '.join(
             f'{t} {n}' for t, n in self.published.items()))
+        if self.gate is not None:
+            self.get_logger().info(f'flow control: held {self.gate.n_waits} time(s), '
+                                   f'{self.gate.wait_s:.1f} s in all'
+                                   + (' (opened after a timeout)' if self.gate.open else ''))
 
     def summary_lines(self) -> list[str]:
         """One line per output topic: ``published <count> <topic>``."""

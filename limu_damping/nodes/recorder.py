@@ -17,18 +17,15 @@ The bag is finalized (MCAP summary, ``metadata.yaml``) by :meth:`Recorder.close`
 """
 from __future__ import annotations
 
-import struct
 import sys
 
 from limu_damping.io.bag import TOPICS, BagWriter
 from limu_damping.nodes import common
-from limu_damping.nodes.bag_replay import message_class, parse_topics
+from limu_damping.nodes.bag_replay import message_class, parse_topics, stamp_from_cdr
 from limu_damping.params.spec import ParameterError, ParamSpec
 from rclpy.node import Node
 
 NODE_NAME = 'recorder'
-_NS = 1_000_000_000
-_TIME = struct.Struct('<iI')     # CDR little-endian int32 sec, uint32 nanosec after the header
 
 RECORDER_SPECS = (
     ParamSpec('bag', '', 'Output bag directory (must not exist unless overwrite).'),
@@ -40,17 +37,6 @@ RECORDER_SPECS = (
     ParamSpec('qos_depth', 1000, 'Resource depth of the RELIABLE + KEEP_ALL subscriptions.',
               low=100, high=1000000),
 )
-
-
-def stamp_from_cdr(data: bytes) -> int | None:
-    """int64 ns of the ``builtin_interfaces/Time`` that opens a CDR message (None if too short).
-
-    Valid for every message type whose first field is a header or a Time (all of TOPICS).
-    """
-    if len(data) < 12 or data[1] != 1:           # 4-byte encapsulation header: CDR_LE only
-        return None
-    sec, nsec = _TIME.unpack_from(data, 4)
-    return sec * _NS + nsec
 
 
 class Recorder(Node):
