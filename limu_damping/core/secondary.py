@@ -125,7 +125,7 @@ class SecondaryProcessor:
         self._out_ns = int(round(c['output_period_s'] * 1e9))
         self._lag_ns = int(round(c['imu_lag_s'] * 1e9))
         self.counts = {'imu': 0, 'imu_dropped_bad_dt': 0, 'imu_nonfinite': 0, 'imu_gaps': 0,
-                       'resets': 0, 'epochs': 0, 'gps_late': 0, 'gps_stale_dropped': 0,
+                       'resets': 0, 'epochs': 0, 'gps_late': 0, 'gps_stale_dropped': 0, 'gps_in_imu_gap': 0,
                        'late_echo_fixups': 0, 'feedback_timeouts': 0}
         self._gps_pos: deque = deque()
         self._gps_vel: deque = deque()
@@ -165,6 +165,7 @@ class SecondaryProcessor:
         n = self.n_nav + (3 if self.cfg['gps_gm_tau_s'] > 0.0 else 0)
         self._F = np.zeros((n, n))
         self._t_epoch_ns = None
+        self._gap_spans: deque = deque(maxlen=16)     # (last stamp before, first after) IMU gaps
 
     def _start_nav(self, t_ns: int, lla, vel_n, quat_nb, sig_tilt, sig_head, sig_pos) -> None:
         c = self.cfg
@@ -379,6 +380,13 @@ class SecondaryProcessor:
         gaps = dt > self.cfg['max_gap_s']
         if gaps.any():
             self.counts['imu_gaps'] += int(gaps.sum())
+            # a gap sample's increments cover one nominal interval (imu_stream rule), its dt the
+            # whole gap: hold its specific force over the gap, or gravity alone is integrated over
+            # it (-g * gap of vertical velocity: 100 m/s after a 10 s restart of the primary)
+            dv = dv.copy()
+            dv[gaps] *= (dt[gaps] / self.cfg['nominal_dt_s'])[:, None]
+            before = np.concatenate([[t[0] if prev is None else prev], t[:-1]])
+            self._gap_spans.extend(zip(before[gaps].tolist(), t[gaps].tolist()))
         i = 0
         if self.sd is None:
             i = self._align(t, th, dv, dt)
@@ -459,6 +467,11 @@ class SecondaryProcessor:
             Pm = self.kf.P
             Pm[ATT, ATT] += np.eye(3) * (np.radians(1.0) / 3600.0 * lost) ** 2
             Pm[VEL, VEL] += np.eye(3) * (0.01 * lost) ** 2
+            if lost > 1.0:
+                # a vehicle's unseen motion over a long gap (restarted node): 1 m/s^2, 10 deg/s
+                Pm[VEL, VEL] += np.eye(3) * lost ** 2
+                Pm[POS, POS] += np.eye(3) * (0.5 * lost ** 2) ** 2
+                Pm[ATT.start + 2, ATT.start + 2] += min(np.radians(10.0) * lost, 1.0) ** 2
             self.kf.cov.P = Pm
         base = self.sd.samples + self.sd.pending
         out = self.sd.run(th_c, dv_c, seg_dt)
@@ -546,6 +559,9 @@ class SecondaryProcessor:
         for q, kind in ((self._gps_pos, 'pos'), (self._gps_vel, 'vel')):
             while q and q[0][0] <= t_ns:
                 ts, val, sig, status = q.popleft()
+                if any(a < ts < b for a, b in self._gap_spans):
+                    self.counts['gps_in_imu_gap'] += 1   # no SINS state to compare it with
+                    continue
                 back = (t_ns - ts) * 1e-9
                 if back > self.cfg['filter_period_s'] + 1e-9:
                     self.counts['gps_late'] += 1
