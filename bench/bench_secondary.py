@@ -289,35 +289,55 @@ def anees_band(n_epochs, dim=15):
     return tuple(float(v) for v in chi2.ppf([0.025, 0.975], dim * n_epochs) / n_epochs)
 
 
-def table(seeds, duration, json_path=None):
-    """The issue's table (module docstring): runs, prints Markdown, writes JSON."""
+def table(seeds, duration, json_path=None, extra_seeds=None):
+    """The issue's table (module docstring): runs, prints Markdown, writes JSON (after every run, so
+    that an interrupted run keeps what it did). ``extra_seeds``: the seeds that also get the 15-state
+    and the heading-mismatch runs (default: all)."""
     rows = []
     t_start = time.perf_counter()
+    extra = set(seeds if extra_seeds is None else extra_seeds)
+
+    def dump():
+        if json_path:
+            with open(json_path, 'w') as f:
+                json.dump({'seeds': list(seeds), 'duration_s': duration, 'outages': outages(duration),
+                           'heading_err_deg': HEADING_ERR_DEG,
+                           'mismatch_heading_deg': MISMATCH_HEADING_DEG, 'runs': rows}, f, indent=1)
     for seed in seeds:
         for case in ('dirty', 'clean'):
             sim = simulate(duration, seed, outliers=case == 'dirty')
             k0 = start_index(sim)
             t_from = k0 * 1e-3 + 60.0
             plan = [(case, mode, kind, 21, HEADING_ERR_DEG) for mode in MODES for kind in KINDS]
-            if case == 'clean':
+            if seed in extra and case == 'clean':
                 plan.append((case, 'full', 'robust', 15, HEADING_ERR_DEG))
-            else:
+            elif seed in extra:
                 plan += [('mismatch', mode, 'robust', 21, MISMATCH_HEADING_DEG) for mode in MODES]
             for c, mode, kind, states, head in plan:
                 m = run_one(sim, k0, c, mode, kind, states, head, t_from)
                 m['seed'] = seed
                 rows.append(m)
+                dump()
                 print(f"  seed {seed} {c:8s} {mode:9s} {kind:6s} {states} states: horiz "
                       f"{m['horiz_rms_m']:.2f} m, drifts {np.round(m['outage_drifts_m'], 1).tolist()} m, "
                       f"ANEES {m['anees_effective']:.1f} (plain truth {m['anees_plain']:.1f}), "
                       f"{m['x_rt']:.0f}x rt, {time.perf_counter() - t_start:.0f} s", flush=True)
             del sim
-    if json_path:
-        with open(json_path, 'w') as f:
-            json.dump({'seeds': list(seeds), 'duration_s': duration, 'outages': outages(duration),
-                       'heading_err_deg': HEADING_ERR_DEG, 'mismatch_heading_deg': MISMATCH_HEADING_DEG,
-                       'runs': rows}, f, indent=1)
+    dump()
     print_tables(rows, seeds, duration)
+
+
+def tables_from_json(paths):
+    """Print the tables of one or more ``--json`` files (e.g. seeds run in parallel processes)."""
+    rows, seeds, duration = [], [], None
+    for p in paths:
+        with open(p) as f:
+            doc = json.load(f)
+        rows += doc['runs']
+        seeds += sorted({r['seed'] for r in doc['runs']})
+        duration = doc['duration_s']
+        globals()['OUTAGES'] = [tuple(w) for w in doc['outages']]
+    print_tables(rows, sorted(set(seeds)), duration)
 
 
 def _pool(rows, key):
@@ -412,6 +432,9 @@ def main():
                     help='initial heading error of both filters, deg (model-mismatch case: 20)')
     ap.add_argument('--table', default='', help='comma-separated seeds: the modes x robust/plain table')
     ap.add_argument('--json', default='', help='--table: write every per-run figure here')
+    ap.add_argument('--extra-seeds', default=None,
+                    help='--table: seeds that also get the 15-state and mismatch runs (default all)')
+    ap.add_argument('--tables-from', default='', help='comma-separated --json files: print their tables')
     ap.add_argument('--states', type=int, choices=(15, 21), default=21,
                     help='error states of our filter (21: with scale factors)')
     ap.add_argument('--outages', default='', help='flat start_s,duration_s list (default: 60 s mid-run)')
@@ -420,8 +443,12 @@ def main():
     if a.outages:
         flat = [float(v) for v in a.outages.split(',')]
         globals()['OUTAGES'] = [(flat[i], flat[i + 1]) for i in range(0, len(flat), 2)]
+    if a.tables_from:
+        tables_from_json(a.tables_from.split(','))
+        return
     if a.table:
-        table([int(v) for v in a.table.split(',')], a.duration, a.json or None)
+        extra = None if a.extra_seeds is None else [int(v) for v in a.extra_seeds.split(',') if v]
+        table([int(v) for v in a.table.split(',')], a.duration, a.json or None, extra)
         return
     print(f'simulating vehicle {a.duration:.0f} s, seed {a.seed}, outliers {not a.clean}, '
           f'initial heading error {a.heading_error} deg ...')

@@ -426,3 +426,145 @@ def test_live_nodes_tight_coupling(ros_env):
     print(f'live tight vs loose core: max |dpos| = {np.abs(dpos).max():.2e} m over {common_t.size} '
           f'outputs; {len(requests)} requests, {len(history)} applied steps')
     assert np.abs(dpos).max() < 0.05
+
+
+# -- tight coupling across a looped bag ------------------------------------------------------------
+
+def _run_tight_looped(sim, passes, imu_delay_blocks=0, drop_echo=None):
+    """The exchange over a stream made of ``passes`` = [(first_sample, latency_blocks), ...], each pass
+    the simulated data from ``first_sample`` to the end (a looped bag: the stamps jump back). The primary resets
+    on the jump and the harness does what the primary node does then (``PrimaryFeedback.on_reset`` and
+    an echo at once). The corrected IMU reaches the secondary ``imu_delay_blocks`` after the primary
+    produced it (messages on different topics are not ordered); ``drop_echo(echo)`` loses an echo."""
+    prim = PrimaryProcessor(default_core_config())
+    pf = fb.PrimaryFeedback()
+    sec = SecondaryProcessor(_sec_cfg(sim, coupling='tight', feedback_period_s=5.0))
+    g, imu = sim.gps, sim.imu
+    to_primary, to_secondary, imu_q = [], [], []
+    history = [[]]                             # per pass: (t_from_ns, applied totals) of the primary
+    outs_per_pass, nav_per_pass, pass_of_block = [], [[]], []
+    n = imu.t_ns.size
+    for p, (a0, latency) in enumerate(passes):
+        pass_of_block += [(p, a, min(a + BLOCK, n), latency) for a in range(a0, n, BLOCK)]
+
+    def add_gps(a0):
+        m = g.t_ns >= imu.t_ns[a0]
+        sec.add_gps_fix(g.t_ns[m], g.lla[m], g.sigma_pos_enu[m], g.status[m])
+        sec.add_gps_vel(g.t_ns[m], g.vel_n[m], g.sigma_vel[m])
+
+    def send_echo(k, latency):
+        e = pf.echo()
+        if drop_echo is None or not drop_echo(e):
+            to_secondary.append((k + latency, fb.encode_echo(e)))
+
+    add_gps(passes[0][0])
+    gps_pass = -1
+    n_steps = len(pass_of_block)
+    latency = passes[0][1]
+    send_echo(0, latency)
+    for k in range(n_steps + 4 * max(lat for _, lat in passes) + imu_delay_blocks + 25):
+        if k < n_steps:
+            p, a, b, latency = pass_of_block[k]
+            if p != gps_pass:                  # a bag's GPS replays with it (after our reset)
+                gps_pass = p
+                pending_gps = True
+        for q, handler in ((to_primary, 'p'), (to_secondary, 's')):
+            for m in [m for m in q if m[0] <= k]:
+                q.remove(m)
+                if handler == 'p':
+                    pf.on_request(*fb.decode_request(m[1]))
+                else:
+                    fb.feed_echo(sec, fb.decode_echo(m[1]), SESSION)
+        for m in [m for m in imu_q if m[0] <= k]:
+            imu_q.remove(m)
+            out, p_out, first = m[1], m[2], m[3]
+            nav_per_pass[-1].append(sec.outputs())    # as the node: drained after every message
+            if first:                          # the jumped sample reaches us: we reset, GPS again
+                nav_per_pass.append([])
+                sec.add_imu(out.t_ns[:1], out.dtheta_b[:1], out.dv_b[:1])
+                add_gps(passes[p_out][0])
+                sec.add_imu(out.t_ns[1:], out.dtheta_b[1:], out.dv_b[1:])
+            else:
+                sec.add_imu(out.t_ns, out.dtheta_b, out.dv_b)
+            outs_per_pass[p_out].append(out.dtheta_b)
+        if k >= n_steps:
+            if k % 10 == 0:
+                send_echo(k, latency)
+            continue
+        t = imu.t_ns[a:b]
+        cut = b - a
+        if pf.newest is not None and (pf.newest[0], pf.newest[1].seq) != pf.applied_id:
+            cut = int(np.searchsorted(t, pf.newest[1].t_apply_ns, side='left'))
+        for lo, hi in ((0, cut), (cut, b - a)):
+            if hi <= lo:
+                continue
+            resets = prim.n_resets
+            delta = pf.before_sample(int(t[lo]))
+            if delta is not None:
+                prim.apply_external_drift(delta)
+                history[-1].append((int(t[lo]), pf.applied_g.copy()))
+                send_echo(k, latency)
+            out = prim.process(t[lo:hi], imu.dtheta_b[a + lo:a + hi], imu.dv_b[a + lo:a + hi])
+            if prim.n_resets != resets:        # the node: forget the external part, echo at once
+                pf.on_reset(int(t[lo]))
+                history.append([])
+                send_echo(k, latency)
+            if pending_gps:
+                outs_per_pass.append([])
+            imu_q.append((k + imu_delay_blocks, out, p, pending_gps and p > 0))
+            pending_gps = False
+        if k % 10 == 0:
+            send_echo(k, latency)
+        req = sec.feedback_request()
+        if req is not None:
+            to_primary.append((k + latency, fb.encode_request(req, SESSION)))
+    sec.flush()
+    nav_per_pass[-1].append(sec.outputs())
+    nav = [{k: np.concatenate([getattr(o, k) for o in parts]) for k in ('t_ns', 'lla', 'gyro_bias_b')}
+           for parts in nav_per_pass]
+    return {'sec': sec, 'prim': prim, 'pf': pf, 'history': history,
+            'dtheta': [np.concatenate(o) for o in outs_per_pass], 'nav': nav}
+
+
+@pytest.mark.parametrize('case', ['echo_overtakes_imu', 'reset_echoes_lost_partial_loop'])
+def test_tight_across_a_looped_bag(sim, case):
+    """Across a backwards jump both levels reset and each pass is exactly a fresh run: for every
+    sample the secondary's view of the primary's compensation is what the primary applied (nothing
+    twice, nothing lost), and the navigation of each pass equals a single tight run of the same data
+    with the same timing. Cases: the primary's reset echo arrives before the jumped IMU (IMU 2 blocks
+    late: it must not be reconciled into the old pass); the loop goes back to 20 s (the old pass's
+    corrections at 65..145 s are ahead), every echo of the primary's reset state is lost and the
+    delivery latency changes from 100 to 500 ms (the old pass's echoes must not be used: the old
+    code assumed its 75 s correction over 75..80 s of the new pass). About 40 s (4 runs of 150-280 s
+    of data)."""
+    if case == 'echo_overtakes_imu':
+        passes, delay, drop = [(0, 1), (0, 1)], 2, None
+    else:
+        passes, delay = [(0, 1), (20_000, 5)], 0
+        drop = lambda e: e.seq == 0 and e.t_from_ns > 0          # noqa: E731 - the reset state
+    r = _run_tight_looped(sim, passes, delay, drop)
+    sec, imu = r['sec'], sim.imu
+    assert r['prim'].n_resets == 1 and sec.counts['resets'] == 1 and len(r['history']) == 2
+    assert all(len(h) >= 10 for h in r['history'])             # corrections applied in both passes
+    t = imu.t_ns[::7]
+    # what the secondary now assumes for the stamps of the second pass = what the primary applied
+    np.testing.assert_array_equal(_applied_per_secondary(sec, t), _applied_by_primary(r['history'][1], t))
+    refs = [_run_tight_looped(sim, [p], delay, drop) for p in
+            ([passes[0]] if passes[0] == passes[1] else passes)]
+    refs = refs * (3 - len(refs))
+    from limu_damping.core.error_model import position_error_enu
+    assert len(r['nav']) == 2
+    for p, nav in enumerate(r['nav']):
+        ref = refs[p]['nav'][0]
+        m = min(nav['t_ns'].size, ref['t_ns'].size)    # pass 1: samples still staged at the jump are lost
+        assert m > 600 and ref['t_ns'].size - m <= 1
+        assert np.array_equal(nav['t_ns'][:m], ref['t_ns'][:m])
+        assert np.abs(position_error_enu(nav['lla'][:m], ref['lla'][:m])).max() < 1e-9, p
+        np.testing.assert_allclose(nav['gyro_bias_b'][:m], ref['gyro_bias_b'][:m], rtol=0,
+                                   atol=1e-12 * DEG_H)
+        # the primary's output of the pass equals the single run's, sample by sample
+        np.testing.assert_array_equal(r['dtheta'][p], refs[p]['dtheta'][0])
+    assert sec.counts['late_echo_fixups'] == refs[0]['sec'].counts['late_echo_fixups'] + \
+        refs[1]['sec'].counts['late_echo_fixups']
+    if case == 'echo_overtakes_imu':
+        assert sec.counts['echo_skipped_jump'] >= 1

@@ -33,6 +33,15 @@ echo (or ``feedback_timeout_s`` of IMU data, after which the old value is assume
 arrives for samples already processed is reconciled by correcting the SINS attitude/velocity by the
 rotation/velocity the primary removed in addition (``late_echo_fixups``). After a restart of either side
 the echo (the primary re-echoes its state periodically) re-establishes ``b_applied``.
+
+Across a backwards time jump (looped bag) both levels reset: the primary's jump threshold
+(``time_jump_back_s``, 0.5 s by default) must not exceed ours (:data:`JUMP_BACK_NS`, 1 s) so that it
+resets on every jump we reset on. The echoes of the old pass describe stamps of the old pass, which
+the new pass repeats: :meth:`reset` forgets them and assumes what a reset primary applies (nothing,
+until our next request), and the primary's reset echo ("nothing from the jump stamp on") confirms
+it. That echo may overtake the jumped IMU: an echo of zero totals from more than :data:`JUMP_BACK_NS`
+behind the processed IMU is such a one (or a stale start-up echo) and leaves the old pass alone
+(``echo_skipped_jump``) instead of being reconciled into it.
 """
 from __future__ import annotations
 
@@ -52,7 +61,10 @@ from limu_damping.core.error_model import (ATT, BA, BG, N_STATES, N_STATES_SF, P
 from limu_damping.core.error_state_filter import ErrorStateFilter
 from limu_damping.core.mechanization import Strapdown
 
-__all__ = ['SecondaryProcessor', 'FeedbackRequest', 'NavOutputs', 'DEFAULT_CONFIG']
+__all__ = ['SecondaryProcessor', 'FeedbackRequest', 'NavOutputs', 'DEFAULT_CONFIG', 'JUMP_BACK_NS']
+
+#: A stamp this far behind the newest one is a backwards time jump (looped bag): reset.
+JUMP_BACK_NS = 1_000_000_000
 
 DEFAULT_CONFIG = {
     'minor_per_major': 10, 'filter_period_s': 1.0, 'output_period_s': 0.1, 'imu_lag_s': 0.0,
@@ -126,13 +138,13 @@ class SecondaryProcessor:
         self._lag_ns = int(round(c['imu_lag_s'] * 1e9))
         self.counts = {'imu': 0, 'imu_dropped_bad_dt': 0, 'imu_nonfinite': 0, 'imu_gaps': 0,
                        'resets': 0, 'epochs': 0, 'gps_late': 0, 'gps_stale_dropped': 0, 'gps_in_imu_gap': 0,
-                       'late_echo_fixups': 0, 'feedback_timeouts': 0}
+                       'late_echo_fixups': 0, 'feedback_timeouts': 0, 'echo_skipped_jump': 0}
         self._gps_pos: deque = deque()
         self._gps_vel: deque = deque()
         self._feedback_seq = 0
         self._next_feedback_ns: int | None = None
         self._pending_request: FeedbackRequest | None = None
-        self._echo = [(-(2 ** 62), 0, np.zeros(3), np.zeros(3))]   # (t_from_ns, seq, b_g, b_a)
+        self._echo = self._echo_initial()         # [(t_from_ns, seq, b_g, b_a)], t_from increasing
         self._echo_seen = c['coupling'] == 'loose'
         self._reset_nav()
 
@@ -232,7 +244,7 @@ class SecondaryProcessor:
             # node path: scalar checks into a staging list (numpy per call costs more than the work)
             for k in range(t_ns.size):
                 tk = int(t_ns[k])
-                if self._last_in is not None and tk < self._last_in - 1_000_000_000:
+                if self._last_in is not None and tk < self._last_in - JUMP_BACK_NS:
                     self.reset()
                 row_t, row_v = th[k].tolist(), dv[k].tolist()
                 if not all(map(math.isfinite, row_t + row_v)):
@@ -248,7 +260,7 @@ class SecondaryProcessor:
             return
         self._flush_stage()
         last = self._last_in
-        if last is not None and t_ns.size and t_ns[0] < last - 1_000_000_000:
+        if last is not None and t_ns.size and t_ns[0] < last - JUMP_BACK_NS:
             self.reset()
             last = None
         # per-sample validity: finite, strictly increasing stamps (against the running maximum)
@@ -284,6 +296,13 @@ class SecondaryProcessor:
         """Tight coupling: the primary applied these totals to its samples from ``t_from_ns`` on."""
         g, a = np.asarray(gyro_drift_b, float), np.asarray(accel_bias_b, float)
         t_from_ns = int(t_from_ns)
+        if (self._t_last_ns is not None and t_from_ns < self._t_last_ns - JUMP_BACK_NS
+                and not np.any(g) and not np.any(a)):
+            # "nothing applied" from well before what we processed: the primary reset on a
+            # backwards jump not yet seen here (our reset assumes the same), or a stale start-up
+            # echo (superseded): reconciling it would rotate the old pass by the whole jump
+            self.counts['echo_skipped_jump'] += 1
+            return
         if self._t_last_ns is not None and self.sd is not None and t_from_ns <= self._t_last_ns:
             # samples (t_from, t_last] were processed assuming the previous value: reconcile
             old_g, old_a = self._applied_at(t_from_ns)
@@ -325,13 +344,24 @@ class SecondaryProcessor:
         self.damping.mode = mode
         self.cfg['damping_mode'] = mode
 
+    @staticmethod
+    def _echo_initial() -> list:
+        """What a fresh (or reset) primary applies: nothing, for every stamp."""
+        return [(-(2 ** 62), 0, np.zeros(3), np.zeros(3))]
+
     def reset(self) -> None:
-        """Forget the navigation state (backwards time jump: looped bag)."""
+        """Forget the navigation state (backwards time jump: looped bag).
+
+        Tight coupling: the primary resets on the same jump (module docstring), so the echoes of the
+        old pass no longer describe what it applies to the stamps coming now: they are forgotten and
+        nothing is assumed applied until its next echo. The request sequence number keeps counting
+        (the primary obeys only newer requests of this session)."""
         self.counts['resets'] += 1
         self._gps_pos.clear()
         self._gps_vel.clear()
         self._next_feedback_ns = None
         self._pending_request = None
+        self._echo = self._echo_initial()
         self._reset_nav()
 
     # -- the processing pump ------------------------------------------------------------------------
