@@ -215,9 +215,16 @@ def split_overrides(overrides) -> tuple[dict, dict]:
 
 
 def secondary_values(params_file=None, overrides=None, gps_lla0=None) -> dict[str, Any]:
-    """Validated secondary parameters (defaults <- config/secondary.yaml <- file <- overrides); the
-    initial position defaults to the first valid GPS fix ``gps_lla0`` (rad, rad, m) when it is not set
-    explicitly (the aligner's gyrocompassing needs the latitude)."""
+    """Validated secondary parameters (defaults <- config/secondary.yaml <- file <- overrides).
+
+    The initial position, per parameter (``initial_lat_deg``, ``initial_lon_deg``,
+    ``initial_alt_m``): a value set in ``params_file`` (its ``secondary_processing`` or ``/**``
+    section) or in ``overrides`` wins; otherwise the first valid GPS fix ``gps_lla0`` (rad, rad, m)
+    replaces the shipped default (the gyrocompassing needs the latitude of the bag, not of the
+    config file). What the processor then starts from depends on ``alignment``: ``parameters``
+    starts exactly there; ``stationary`` starts at the mean of the valid fixes received during the
+    alignment when there are any (the parameters are then only the latitude of the gyrocompassing
+    and the fallback without fixes), see :meth:`SecondaryProcessor._align`."""
     from limu_damping.params.secondary import SECONDARY_SPECS
     from limu_damping.params.spec import load_yaml_params
     over = dict(overrides or {})

@@ -142,3 +142,35 @@ def test_params_file_secondary_section(tmp_path):
     assert v['initial_lon_deg'] == pytest.approx(20.0) and v['initial_alt_m'] == pytest.approx(300.0)
     with pytest.raises(ParameterError):
         secondary_values(None, {'damping_mode': 'sideways'})
+
+
+def test_initial_position_rule_from_params_to_the_processor():
+    """The documented rule end to end: per parameter, an explicit value (file or --set) wins over the
+    first GPS fix; alignment=parameters starts exactly at the resolved position; a stationary
+    alignment starts at the mean of the fixes it received (the parameter is the fallback)."""
+    from limu_damping.core.error_model import position_error_enu
+    from limu_damping.core.mechanization import stationary_increments
+    from limu_damping.core.secondary import SecondaryProcessor
+    from limu_damping.offline import secondary_values
+    from limu_damping.params.secondary import to_core
+    lla_gps = np.array([np.radians(40.0), np.radians(20.0), 300.0])
+    v = secondary_values(None, {'alignment': 'parameters'}, lla_gps)
+    assert (v['initial_lat_deg'], v['initial_lon_deg']) == pytest.approx((40.0, 20.0))
+    v = secondary_values(None, {'alignment': 'parameters', 'initial_alt_m': 12.0}, lla_gps)
+    assert v['initial_alt_m'] == 12.0 and v['initial_lat_deg'] == pytest.approx(40.0)
+    q = Rotation.from_euler('ZYX', [90.0, 0.0, 0.0], degrees=True).as_quat()   # heading 0 (North)
+    lla_par = np.array([np.radians(v['initial_lat_deg']), np.radians(v['initial_lon_deg']), 12.0])
+    th, dv = stationary_increments(lla_par, q, 1e-3, 61_000)
+    t = np.arange(1, th.shape[0] + 1, dtype=np.int64) * 1_000_000
+    sec = SecondaryProcessor(to_core(v))
+    sec.add_imu(t[:20], th[:20], dv[:20])
+    assert np.allclose(sec.sd.lla, lla_par, rtol=0, atol=1e-12)        # parameters: exactly there
+    # stationary alignment with fixes 5 m north of the parameter position: their mean wins
+    v = secondary_values(None, {'alignment': 'stationary', 'initial_alt_m': 12.0}, lla_gps)
+    sec = SecondaryProcessor(to_core(v))
+    fixes = np.tile(lla_par + [5.0 / 6.36e6, 0.0, 0.0], (50, 1))
+    sec.add_gps_fix(np.arange(1, 51, dtype=np.int64) * 1_000_000_000, fixes, [2.5, 2.5, 4.0])
+    sec.add_imu(t, th, dv)
+    assert sec.alignment['state'] == 'aligned' and sec.alignment['gps_fixes_used'] == 50
+    assert np.linalg.norm(position_error_enu(sec.sd.lla, fixes[0])) < 0.01
+    assert np.linalg.norm(position_error_enu(sec.sd.lla, lla_par)) > 4.9

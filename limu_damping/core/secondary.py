@@ -451,6 +451,8 @@ class SecondaryProcessor:
         res = self._aligner.result()
         lla = np.asarray(c['initial_lla'], float)
         sig_pos = c['sigma_pos_m']
+        # the rule (limu_damping.offline.secondary_values): fixes received during the alignment give
+        # the start position; the parameter is the gyrocompassing latitude and the fallback
         if self._align_gps:
             lla = np.mean(self._align_gps, axis=0)
             sig_pos = max(sig_pos / np.sqrt(len(self._align_gps)), 1.0)
