@@ -70,9 +70,15 @@ def ros_env(domain: int) -> dict:
 
 
 class Probe:
-    """Raw subscriptions recording (stamp ns, receive monotonic s) per probe topic."""
+    """Raw subscriptions recording (stamp ns, receive monotonic s) per probe topic.
 
-    def __init__(self):
+    ``keys`` selects the PROBE_TOPICS subscribed (default all); each 1 kHz subscription costs this
+    process ~0.1 ms of CPU per message, taken from the same 2 cores as the chain, and adds a reader
+    the publisher serves. ``diagnostics``: also keep the newest /diagnostics values per status
+    name (``self.diag``), e.g. the nodes' own input/output counters.
+    """
+
+    def __init__(self, keys=None, diagnostics: bool = False):
         import rclpy
         from rclpy.experimental import EventsExecutor
 
@@ -85,7 +91,18 @@ class Probe:
         rclpy.init(context=self.ctx)
         self.node = rclpy.create_node('bench_probe', context=self.ctx)
         self.log = {k: ([], []) for k in PROBE_TOPICS}
+        self.diag: dict[str, dict[str, str]] = {}
+        if diagnostics:
+            from diagnostic_msgs.msg import DiagnosticArray
+
+            def on_diag(msg):
+                for st in msg.status:
+                    self.diag[st.name] = {kv.key: kv.value for kv in st.values}
+            self.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag,
+                                          stream_qos(50))
         for key, (topic, msgtype) in PROBE_TOPICS.items():
+            if keys is not None and key not in keys:
+                continue
             stamps, times = self.log[key]
 
             def cb(data, _s=stamps.append, _t=times.append, _now=time.monotonic):

@@ -18,10 +18,16 @@ Part 1 (offline, issue 5 target >= 20x real time):
 Part 2 (replay, target >= 3x real time for the full pipeline): a ``--replay-duration`` s vehicle bag
 (secondary alignment shortened to 8 s, as in test/test_equivalence.py) is replayed by ``bag_replay``
 at each ``--rates`` factor into ``primary_processing`` and ``secondary_processing`` (each its own
-process). A probe in this process counts the corrected Imu stamps and the odometry stamps; zero drops
-means every raw sample came out corrected and the secondary published exactly the odometry stamps
-``process_bag`` computes on the same bag (minus the ``imu_lag_s`` tail the node holds at the end).
-The achieved rate (bag span / wall span of the raw arrivals) is printed with the requested one.
+process); rate 0 = as fast as lossless (the replayer's flow control). The probe in this process
+subscribes only to the odometry (10 Hz) and /diagnostics (1 Hz) by default: a probe on the 1 kHz
+streams would take ~0.1 ms of CPU per message from the same 2 cores and add a reader to serve
+(``--full-probe`` subscribes to the raw and corrected IMU too). Zero drops means: the primary's
+own counters (/diagnostics ``samples_in``, ``samples_out``) and the secondary's (``imu_in``) equal
+the bag's IMU count, and the secondary published exactly the odometry stamps ``process_bag``
+computes on the same bag (minus the ``imu_lag_s`` tail the node holds at the end). Achieved rate:
+the replayer's own figure (bag time played / wall time from its first to its last message), and
+for the whole chain bag span / (that wall time + how long the last odometry came after the
+replayer's end).
 
 The machine has 2 cores shared with other jobs: figures are noisy, compare runs made back to back.
 """
@@ -236,7 +242,7 @@ def replay_part(args, work: Path) -> None:
     n_imu = t_imu.size
     best = None
     for rate in args.rates:
-        probe = Probe()
+        probe = Probe(keys=None if args.full_probe else ('nav',), diagnostics=True)
         logs = [open(work / f'{m}_{rate:g}.log', 'w') for m in ('primary', 'secondary')]
         procs = [subprocess.Popen([sys.executable, '-m', f'limu_damping.nodes.{m}_processing',
                                    '--ros-args', '--params-file', str(params_file)], env=env,
@@ -246,30 +252,39 @@ def replay_part(args, work: Path) -> None:
             probe.node.count_publishers(t) for t in ('/limu/imu/corrected', '/limu/nav/odometry')))
         rep = subprocess.Popen(
             [sys.executable, '-m', 'limu_damping.cli', 'replay', str(bag), '--rate', str(rate),
-             '--topics', '/limu/imu/raw', '/gps/fix', '/gps/vel', '--wait-for-subscribers', '2',
+             '--topics', '/limu/imu/raw', '/gps/fix', '/gps/vel', '--wait-for-subscribers',
+             '2' if args.full_probe else '1',
              '--wait-timeout', '30',
              *(['--qos-depth', str(args.replay_qos_depth)] if args.replay_qos_depth else []),
              '--ros-args', '-p', 'start_delay_s:=1.0'],
-            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            env=env, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
         t_end = time.monotonic() + (args.replay_duration / rate if rate > 0 else
-                                    args.replay_duration) + 90.0
+                                    args.replay_duration * 3) + 90.0
         cpu0 = last = None
+        cpu_start = [cpu_s(p.pid) for p in procs]          # nodes idle, before the playback
+        rep_cpu = 0.0
         while rep.poll() is None and time.monotonic() < t_end:
             probe.spin_for(0.25, until=lambda: rep.poll() is not None)
             try:
                 c = (time.monotonic(), [cpu_s(p.pid) for p in procs])
+                rep_cpu = cpu_s(rep.pid)
             except (FileNotFoundError, ProcessLookupError):
                 continue
-            if cpu0 is None and probe.log['raw'][0]:
+            if cpu0 is None and (probe.log['raw'][0] or not args.full_probe):
                 cpu0 = c
             last = c
-        # Drain the chain's backlog: until no new output for 2 s (or 60 s).
+        t_rep_end = time.monotonic()
+        rep_out = rep.stdout.read() if rep.poll() is not None else ''
+        played = [ln for ln in rep_out.splitlines() if ln.startswith('played ')]
+        # Drain the chain's backlog: until no new output or counter change for 2.5 s (or 60 s).
         n_last, quiet, t_stop = -1, time.monotonic(), time.monotonic() + 60.0
-        while time.monotonic() - quiet < 2.0 and time.monotonic() < t_stop:
+        while time.monotonic() - quiet < 2.5 and time.monotonic() < t_stop:
             probe.spin_for(0.2)
-            k = len(probe.log['corrected'][0]) + len(probe.log['nav'][0])
+            k = (len(probe.log['corrected'][0]), len(probe.log['nav'][0]),
+                 json.dumps(probe.diag, sort_keys=True))
             if k != n_last:
                 n_last, quiet = k, time.monotonic()
+        cpu_end = [cpu_s(p.pid) for p in procs]
         stop(procs)
         if rep.poll() is None:
             rep.kill()
@@ -279,11 +294,20 @@ def replay_part(args, work: Path) -> None:
         cor_s, cor_t = probe.arrays('corrected')
         nav_s, nav_t = probe.arrays('nav')
         probe.close()
-        achieved = ((raw_s.max() - raw_s.min()) / 1e9 / (raw_t.max() - raw_t.min())
-                    if raw_s.size > 1 else float('nan'))
-        chain = ((raw_s.max() - raw_s.min()) / 1e9 / (nav_t.max() - raw_t.min())
-                 if nav_s.size and raw_s.size > 1 else float('nan'))
-        lost_imu = n_imu - np.unique(cor_s).size
+        diag = probe.diag
+        prim = next((v for k, v in diag.items() if k.startswith('primary_processing')), {})
+        sec = next((v for k, v in diag.items() if k.startswith('secondary_processing')), {})
+        p_in, p_out = int(prim.get('samples_in', -1)), int(prim.get('samples_out', -1))
+        s_in = int(sec.get('imu_in', -1))
+        if played:                              # 'played B s of bag time in W s wall (Fx real time)'
+            words = played[-1].split()
+            bag_s, wall_s = float(words[1]), float(words[7])
+            achieved = bag_s / wall_s
+            tail = max(0.0, nav_t.max() - t_rep_end) if nav_s.size else float('nan')
+            chain = bag_s / (wall_s + tail)
+        else:
+            achieved = chain = float('nan')
+        lost_imu = max(n_imu - p_out, n_imu - s_in, n_imu - p_in)
         nav_u = np.unique(nav_s)
         lost_nav = np.setdiff1d(nav_ref, nav_u).size
         extra_nav = np.setdiff1d(nav_u, nav_ref).size
@@ -292,11 +316,18 @@ def replay_part(args, work: Path) -> None:
             dt = last[0] - cpu0[0]
             cpu = (f', CPU primary {100 * (last[1][0] - cpu0[1][0]) / dt:.0f} %, secondary '
                    f'{100 * (last[1][1] - cpu0[1][1]) / dt:.0f} %')
+        per_msg = ', CPU per IMU message (whole run, incl. the drain): ' + ', '.join(
+            f'{label} {1e6 * (b - a) / n_imu:.0f} us' for label, a, b in
+            zip(('primary', 'secondary'), cpu_start, cpu_end)) + \
+            f', replay {1e6 * rep_cpu / n_imu:.0f} us (incl. its start-up)'
+        cpu += per_msg
         zero = lost_imu == 0 and lost_nav == 0 and extra_nav == 0
+        probe_txt = (f'; the probe saw raw {np.unique(raw_s).size}, corrected '
+                     f'{np.unique(cor_s).size}' if args.full_probe else '')
         print(f'  rate {rate:4g}x: replay achieved {achieved:.2f}x, whole chain {chain:.2f}x; '
-              f'raw seen by the probe {np.unique(raw_s).size}/{n_imu}, corrected {np.unique(cor_s).size}/{n_imu} (lost {lost_imu}), odometry '
-              f'{nav_u.size}/{nav_ref.size} (lost {lost_nav}, unexpected {extra_nav}){cpu}'
-              f"{'' if zero else '  <- drops'}", flush=True)
+              f'IMU {n_imu}: primary in {p_in} out {p_out}, secondary in {s_in} (lost {lost_imu}); '
+              f'odometry {nav_u.size}/{nav_ref.size} (lost {lost_nav}, unexpected {extra_nav})'
+              f"{cpu}{probe_txt}{'' if zero else '  <- drops'}", flush=True)
         if zero and (best is None or min(achieved, chain) > best):
             best = min(achieved, chain)
         if not zero and args.stop_at_first_drop:
@@ -319,6 +350,8 @@ def main() -> int:
     ap.add_argument('--replay-qos-depth', type=int, default=None,
                     help="bag_replay's writer history (default: the replayer's own default)")
     ap.add_argument('--stop-at-first-drop', action='store_true')
+    ap.add_argument('--full-probe', action='store_true',
+                    help='the probe also subscribes to the raw and corrected IMU (costs CPU)')
     ap.add_argument('--domain', type=int, default=int(os.environ.get('ROS_DOMAIN_ID', '20')))
     ap.add_argument('--work', help='scratch directory (default: a new one under /tmp, removed)')
     args = ap.parse_args()

@@ -261,6 +261,10 @@ class BagReplay(Node):
             self.pub_clock = self.create_publisher(Clock, '/clock', common.clock_qos())
             self.published.setdefault('/clock', 0)
         self.passes = 0
+        self.played_bag_s = 0.0           # bag time played, s (all passes)
+        self.pass_bag_s: float | None = None
+        self.wall_play_s = 0.0            # wall time from the first to the last message, s
+        self._wall_start: float | None = None
         self.done = Future()
         self._stop = threading.Event()
         self.gate = None
@@ -333,6 +337,8 @@ class BagReplay(Node):
             if self.gate is not None:
                 self.gate.new_pass()
             self._play_pass(rate, clock_period_ns)
+            if self.pass_bag_s is not None:
+                self.played_bag_s += self.pass_bag_s
             if self._stop.is_set():
                 break
             self.passes += 1
@@ -353,6 +359,8 @@ class BagReplay(Node):
                 return
             if t0 is None:
                 t0, wall0 = t_ns, now()
+                if self._wall_start is None:
+                    self._wall_start = wall0
             if rate > 0.0:
                 delay = wall0 + (t_ns - t0) / (rate * _NS) - now()
                 if delay > 0.0:
@@ -367,6 +375,9 @@ class BagReplay(Node):
                 last_clock = t_ns
             pubs[topic].publish(bytes(raw))
             counts[out_name[topic]] += 1
+            self.pass_bag_s = (t_ns - t0) / _NS
+        if self._wall_start is not None:
+            self.wall_play_s = now() - self._wall_start
 
     def _finish(self) -> None:
         # Reliable readers get the tail before the process exits.
@@ -380,8 +391,13 @@ class BagReplay(Node):
                                    + (' (opened after a timeout)' if self.gate.open else ''))
 
     def summary_lines(self) -> list[str]:
-        """One line per output topic: ``published <count> <topic>``."""
-        return [f'published {n:9d} {t}' for t, n in self.published.items()]
+        """One line per output topic: ``published <count> <topic>``; then ``played <bag s> s of bag
+        time in <wall s> s wall (<factor>x real time)``."""
+        lines = [f'published {n:9d} {t}' for t, n in self.published.items()]
+        if self.wall_play_s > 0.0:
+            lines.append(f'played {self.played_bag_s:.3f} s of bag time in {self.wall_play_s:.3f} s '
+                         f'wall ({self.played_bag_s / self.wall_play_s:.2f}x real time)')
+        return lines
 
     def destroy_node(self) -> None:
         """Stop the playback thread first (SIGINT), then close the bag and the node."""
