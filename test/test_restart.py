@@ -289,3 +289,114 @@ def test_imu_gap_while_driving_core():
     settled = nav.t_ns >= g1 + 5_000_000_000
     print(f'3 s IMU gap while driving: horizontal error after 5 s {err[settled].max():.2f} m')
     assert err[settled].max() < 10.0, err[settled].max()
+
+
+# --------------------------------------------------------------------------- secondary restart
+
+def test_secondary_killed_and_restarted_tight_coupling_applied_once(ros_env):
+    """coupling: tight. The secondary is SIGKILLed after its requests were applied; the restarted
+    one (a new session) re-aligns on the resting vehicle and takes over. The primary applies every
+    request once with the requested totals (a new session's totals replace the old ones: never
+    summed), and its output is the batch core minus exactly the echoed totals, sample by sample.
+    ~25 s wall unloaded."""
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    from sensor_msgs.msg import Imu, NavSatFix
+
+    from limu_damping.core.imu_stream import increments_from_rates
+    from limu_damping.core.primary import PrimaryProcessor
+    from limu_damping.nodes import common
+    from limu_damping.nodes import feedback as fb
+    from limu_damping.offline import primary_values, stream_intervals
+    from limu_damping.params import primary as primary_params
+
+    sim = _simulate(90.0, 45.0, seed=32)
+    prim_p = {**PRIMARY, 'feedback_enabled': True}
+    sec_p = {'coupling': 'tight', 'alignment_duration_s': 8.0, 'feedback_period_s': 2.0,
+             'nominal_imu_rate_hz': float(RATE_HZ), 'imu_lag_s': 0.3, 'feedback_timeout_s': 5.0}
+    probe = Probe('restart_tight_probe')
+    keep_all = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    got = probe.subscribe(Imu, '/limu/imu/corrected', common.stream_qos(20000))
+    reqs = probe.subscribe(DiagnosticStatus, '/limu/feedback/request', keep_all)
+    echoes = probe.subscribe(DiagnosticStatus, '/limu/feedback/applied', keep_all)
+    fixes = probe.subscribe(NavSatFix, '/limu/nav/fix', common.stream_qos(2000))
+    diags = probe.subscribe(DiagnosticArray, '/diagnostics', common.stream_qos(1000))
+    feed = _Feed(probe, sim)
+    prim = start('primary_processing', prim_p, ros_env)
+    sec = start('secondary_processing', sec_p, ros_env)
+    logs = {}
+    k_kill = 18 * RATE_HZ
+    try:
+        _wait_ready(probe, [prim, sec], [('/limu/imu/raw', 'sub', 1), ('/gps/fix', 'sub', 1),
+                                         ('/limu/imu/corrected', 'sub', 2),
+                                         ('/limu/feedback/request', 'sub', 2),
+                                         ('/limu/feedback/applied', 'sub', 2),
+                                         ('/limu/nav/fix', 'pub', 1)])
+        feed.run(lambda k: k >= k_kill)
+        n_req_1 = len(reqs)
+        known = _gids(probe, '/limu/imu/corrected')
+        sec.kill()
+        logs['secondary_1'] = stop(sec)
+        sec = start('secondary_processing', sec_p, ros_env)
+        feed.run(lambda k: _new_endpoint(probe, '/limu/imu/corrected', 'secondary_processing', known)
+                 or sec.poll() is not None, pace=OUTAGE_PACE)
+        assert sec.poll() is None, stop(sec)
+        feed.run(lambda k, k_end=feed.k + RATE_HZ: k >= k_end, pace=OUTAGE_PACE)
+        k_restart = feed.k
+        feed.run(lambda k, k_end=feed.k + 22 * RATE_HZ: k >= k_end)
+        probe.spin(2.5)                                  # held samples, periodic echoes (1 s)
+    finally:
+        logs['secondary_2'] = stop(sec)
+        logs['primary'] = stop(prim)
+        probe.close()
+    imu = sim.imu
+    n_sent = feed.k
+
+    requests = [fb.decode_request(m) for m in reqs]
+    sessions = list(dict.fromkeys(s for s, _ in requests))
+    assert len(sessions) == 2 and n_req_1 >= 3, (sessions, n_req_1, logs['secondary_1'][-2000:])
+    by_id = {(s, r.seq): r for s, r in requests}
+    assert sum(s == sessions[1] for s, _ in requests) >= 3, logs['secondary_2'][-3000:]
+    # what the primary applied, from its echoes (exact floats): one step per (session, seq)
+    steps = {}
+    for e in (fb.decode_echo(m) for m in echoes):
+        for st in e.steps():
+            steps[st.t_from_ns] = (st.session, st.seq, st.gyro_drift_b)
+    history = sorted(steps.items())
+    applied = [(t, s, q, g) for t, (s, q, g) in history if q > 0]
+    ids = [(s, q) for _, s, q, _ in applied]
+    assert len(ids) == len(set(ids)), ids                       # each request applied at most once
+    for t_from, s, q, g in applied:
+        req = by_id[(s, q)]
+        # the primary's total after applying a request is that request's total: never old + new
+        assert t_from >= req.t_apply_ns and np.array_equal(g, req.gyro_drift_b), (s, q)
+    new_applied = [a for a in applied if a[1] == sessions[1]]
+    assert len(new_applied) >= 2 and any(a[1] == sessions[0] for a in applied)
+    # the primary's output = the batch core on the same input minus exactly those totals
+    vals = primary_values(overrides=prim_p)
+    nominal, gap = stream_intervals(vals)
+    dt = 1.0 / RATE_HZ
+    t_in = imu.t_ns[:n_sent]
+    th = increments_from_rates(t_in, imu.dtheta_b[:n_sent] / dt, nominal, gap)
+    dv = increments_from_rates(t_in, imu.dv_b[:n_sent] / dt, nominal, gap)
+    ref = PrimaryProcessor(primary_params.to_core(vals)).process(t_in, th, dv)
+    stamps = np.array([common.ns_from_time(m.header.stamp) for m in got], np.int64)
+    assert np.array_equal(stamps, t_in), (stamps.size, t_in.size)
+    rates = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z] for m in got])
+    ext = np.zeros((stamps.size, 3))
+    for t_from, (_, _, g) in history:
+        ext[stamps >= t_from] = g
+    np.testing.assert_allclose(rates * dt + ext * dt, ref.dtheta_b, rtol=0, atol=1e-15)
+    assert np.abs(ext).max() > 0
+    # the restarted secondary re-aligned and navigates: finite, within 10 m of truth
+    sd = diag_values(diags, 'secondary_processing')
+    assert sd[-1][2]['alignment'] == 'aligned', sd[-1]
+    t_fix, lla = _fix_arrays(fixes)
+    assert np.all(np.isfinite(lla))
+    new = t_fix > imu.t_ns[k_restart]
+    assert new.sum() > 50, new.sum()
+    err = _horizontal_error(sim, t_fix[new], lla[new])
+    print(f'secondary restart: {len(new_applied)} requests of the new session applied once; '
+          f'horizontal error after re-alignment {err.max():.2f} m')
+    assert err.max() < 10.0, err.max()
