@@ -377,7 +377,16 @@ class SecondaryProcessing(Node):
         r.x, r.y, r.z, r.w = (float(v) for v in q)
         self.tf.sendTransform(tr)
 
+    def _discard_offline_records(self) -> None:
+        """Drop the per-epoch records the core keeps for ``limu-damping process`` (epoch solutions
+        with covariances, Lambda trace, innovations): the node never reads them, and kept they grew
+        its memory without bound (bench/bench_soak.py, ~30 MB per hour of data)."""
+        self.proc.epoch_solutions()
+        self.proc.lambda_trace()
+        self.proc.innovations()
+
     def _publish_diagnostics(self) -> None:
+        self._discard_offline_records()
         d = self.proc.diagnostics()
         state = d['alignment'].get('state', '')
         level, message = 'OK', f"navigating ({d['mode']}, {d['coupling']})"
