@@ -1,17 +1,19 @@
-"""Shortened soak (bench/bench_soak.py): 60 s of simulated vehicle data through the live pipeline
+"""Shortened soak (bench/bench_soak.py): 45 s of simulated vehicle data through the live pipeline
 (``limu-damping replay`` -> ``primary_processing`` -> ``secondary_processing``, one OS process each)
 loses nothing on any hop, gives the offline outputs (``limu-damping process``), and the nodes'
 resident memory stays flat after warm-up.
 
-Rate 1.5x, below the ~2x the full pipeline was measured to take without drops on the loaded
-development machine, for margin under load (every hop is RELIABLE + KEEP_LAST 10 s: a node that
-falls more than 10 s of data behind loses samples). About 55 s wall on an unloaded machine (40 s of
-replay, node start-up, simulation, offline reference and comparison): the slowest test of the file.
+Replay at 1x. Every hop is RELIABLE + KEEP_LAST 10 s: a node that falls more than 10 s of data
+behind loses samples. On the shared development machine (load average 9-14) 1.5x lost 2/3 of the
+raw Imu and 2x lost half, while 1x lost nothing over 15 min (bench_soak): 1x is the rate that stays
+lossless under load. About 60 s wall (45 s of replay, node start-up, simulation, offline reference
+and comparison): the slowest test of the file.
 
-RSS bound: after 20 s of simulated warm-up (the smoother's and filters' buffers, DDS histories and
-lazily compiled kernels are in place), growth over the remaining 40 s (40 000 Imu messages per node)
-must stay under 4 MiB; a leak of 100 bytes per message would show as 4 MB. The issue's target for the
-one-hour soak is 5 MB.
+RSS bound: after 15 s of simulated warm-up (the smoother's and filters' buffers, DDS histories and
+lazily compiled kernels are in place), growth over the remaining 30 s (30 000 Imu messages per node)
+must stay under 3 MiB: a leak of 100 bytes per message shows. Slower leaks need the long run: the
+secondary node's per-epoch records (26 MiB/h, fixed) grew only 0.2 MiB in 30 s; bench_soak's hour
+resolves them (the issue's target there is < 5 MB).
 """
 import sys
 from pathlib import Path
@@ -25,10 +27,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'bench'))
 
 import bench_soak  # noqa: E402
 
-DURATION_S = 60.0
-RATE = 1.5
-WARMUP_S = 20.0
-RSS_GROWTH_BOUND_MIB = 4.0
+DURATION_S = 45.0
+RATE = 1.0
+WARMUP_S = 15.0
+RSS_GROWTH_BOUND_MIB = 3.0
 
 
 @pytest.fixture(scope='module')
@@ -65,14 +67,14 @@ def test_soak_output_equals_offline(soak_run):
     assert cmp_['drift_ok'], _why(soak_run)
     # Aligned after 8 s, navigating at 10 Hz to the end, over a real drive.
     assert cmp_['nav_counts'][1] >= (DURATION_S - bench_soak.ALIGNMENT_S) * 10 - 10
-    assert cmp_['travel_m'] > 50.0
+    assert cmp_['travel_m'] > 100.0                      # observed 291 m
     assert cmp_['nav_ok'], _why(soak_run)
 
 
 def test_soak_rss_flat_after_warmup(soak_run):
     res = soak_run
     for node, g in res['growth'].items():
-        # Samples every second over the 40 s after warm-up (~27 s wall at 1.5x).
+        # Samples every second over the 30 s after warm-up.
         assert g['n'] >= 10, (node, g, _why(res))
         assert np.isfinite(g['growth_max']), (node, g)
         assert g['growth_max'] < RSS_GROWTH_BOUND_MIB, (node, g, _why(res))
