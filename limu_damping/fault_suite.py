@@ -30,9 +30,9 @@ import numpy as np
 
 from limu_damping.core.error_model import position_error_enu
 from limu_damping.core.faults import FAULTS, Fault, GpsStream, combine, mutate_imu_fields
+from limu_damping.core.imu_stream import sample_intervals_ns
 from limu_damping.core.input_health import (GpsInputCheck, ImuInputCheck, StampGuard,
-                                            bridged_intervals_ns, diagnostic_level,
-                                            diagnostic_message, widen_for_gap)
+                                            diagnostic_level, diagnostic_message, widen_for_gap)
 from limu_damping.core.primary import PrimaryProcessor
 from limu_damping.core.secondary import SecondaryProcessor
 from limu_damping.nodes.burst_log import BurstLog
@@ -55,7 +55,8 @@ EXPECTED = {
     'malformed': {'malformed_message'}, 'gps_no_fix': {'gps_no_fix'}, 'gps_nan': {'gps_nonfinite'},
     'gps_jump_100m': {'gps_outlier'}, 'gps_step_20s': {'gps_outlier'},
     'gps_outage_300s': {'gps_outage'}, 'gps_late': {'gps_late'},
-    'gps_out_of_order': {'gps_out_of_order'}, 'gps_cov_nan': {'gps_bad_covariance'},
+    # a fix more than gps_max_late_s behind the IMU is dropped as late (and named out of order)
+    'gps_out_of_order': {'gps_out_of_order', 'gps_late'}, 'gps_cov_nan': {'gps_bad_covariance'},
     'gps_cov_negative': {'gps_bad_covariance'},
 }
 #: combinations run after the single faults: (label, [fault names]) all starting together
@@ -97,6 +98,7 @@ class FaultResult:
     recovery_s: float | None
     error: str = ''
     expected: set = field(default_factory=set)
+    note: str = ''                       # e.g. 're-aligning' (no output yet after a reset)
 
     @property
     def detected(self) -> bool:
@@ -111,7 +113,7 @@ class FaultResult:
                 'events': self.events, 'worst_err_m': round(self.worst_err_m, 3),
                 'clean_worst_err_m': round(self.clean_worst_err_m, 3),
                 'recovery_s': None if self.recovery_s is None else round(self.recovery_s, 2),
-                'error': self.error}
+                'error': self.error, 'note': self.note}
 
 
 class _Lines:
@@ -156,7 +158,6 @@ class _Pipeline:
         self.h2 = ImuInputCheck({**health_cfg, 'jump_back_s': 1.0})
         self.g2 = StampGuard({**health_cfg, 'jump_back_s': 1.0})
         self.gps = GpsInputCheck(health_cfg)
-        self.bridge_ns = int(round(health_cfg.get('gap_bridge_s', 0.0) * _NS))
         self.nom = int(nominal_dt_ns)
         self.gap1, self.gap2 = int(prim_gap_ns), int(sec_gap_ns)
         self.prev1 = self.prev2 = None
@@ -220,8 +221,7 @@ class _Pipeline:
         t, w, f = t[ok], w[ok], f[ok]
         if t.size == 0:
             return
-        tp, wp, fp, dtp, self.prev1 = self._node_input(self.h1, self.g1, t, w, f, self.prev1, self.gap1,
-                                                       0)
+        tp, wp, fp, dtp, self.prev1 = self._node_input(self.h1, self.g1, t, w, f, self.prev1, self.gap1)
         if tp.size == 0:
             return
         before = dict(self.prim.counts)
@@ -250,8 +250,7 @@ class _Pipeline:
         ts, rs, as_ = out.t_ns[good], rate[good], acc[good]
         # secondary node: values, stamp guard, interval rule, core
         prev2 = self.prev2
-        t2, w2, f2, d2, self.prev2 = self._node_input(self.h2, self.g2, ts, rs, as_, self.prev2, self.gap2,
-                                                      self.bridge_ns)
+        t2, w2, f2, d2, self.prev2 = self._node_input(self.h2, self.g2, ts, rs, as_, self.prev2, self.gap2)
         if t2.size:
             c = self.sec.counts
             before = {k: c[k] for k in ('imu_nonfinite', 'imu_dropped_bad_dt', 'imu_gaps', 'resets')}
@@ -278,7 +277,7 @@ class _Pipeline:
                 self._event('nonfinite_output')
             self.outs.append((o.t_ns[fin], o.lla[fin]))
 
-    def _node_input(self, health, guard, t, w, f, prev, gap_ns, bridge_ns):
+    def _node_input(self, health, guard, t, w, f, prev, gap_ns):
         """A node's value checks, stamp guard and interval rule on one block: the samples that reach
         the core ``(t, w, f, dt_s)`` and the new ``prev`` stamp. Value-rejected and guard-dropped
         messages are treated as lost (the next sample's interval spans them)."""
@@ -315,7 +314,7 @@ class _Pipeline:
             chain_keep = np.array([c[1] for c in chain], bool)
             rows_w = np.array([c[2] for c in chain if c[1]]).reshape(-1, 3)
             rows_f = np.array([c[3] for c in chain if c[1]]).reshape(-1, 3)
-        dt = bridged_intervals_ns(chain_t, self.nom, gap_ns, bridge_ns, prev)
+        dt = sample_intervals_ns(chain_t, self.nom, gap_ns, prev)
         if chain_t.size:
             prev = int(chain_t[-1])
         return chain_t[chain_keep], rows_w, rows_f, dt[chain_keep] * 1e-9, prev
@@ -446,7 +445,6 @@ class FaultSuite:
 
     def run(self) -> list:
         """Run the clean reference and every fault; returns the :class:`FaultResult` rows."""
-        c = self.cfg
         imu = self.sim.imu
         t_all, th_all, dv_all = imu.t_ns, imu.dtheta_b, imu.dv_b
         wall_all = t_all.copy()
@@ -505,8 +503,13 @@ class FaultSuite:
             survived, err = False, f'{type(exc).__name__}: {exc}'
         t_ns, lla = pipe.solution()
         t_ns, h = self._h_error(t_ns, lla)
+        # survived: no exception, and the navigation output goes on after the fault (or the
+        # secondary is re-aligning after a reset: no output until it is done, by design)
         after = t_ns > int(round(end * _NS))
-        survived = survived and bool(after.any())
+        note = ''
+        if survived and not after.any() and pipe.sec.alignment.get('state') == 'aligning':
+            note = 're-aligning'
+        survived = survived and (bool(after.any()) or note == 're-aligning')
         nan_free = pipe.nan_outputs == 0 and pipe.n_withheld == 0
         a_ns, b_ns = int(round(start * _NS)), int(round(t_eval_end * _NS))
         win = (t_ns >= a_ns) & (t_ns <= b_ns)
@@ -529,7 +532,7 @@ class FaultSuite:
         kinds = sorted(set(ev))
         return FaultResult(label, start, end, survived, nan_free, kinds, diagnostic_level(kinds),
                            diagnostic_message(kinds), len(lines), len(ev), worst, clean_worst, rec,
-                           err, expected)
+                           err, expected, note)
 
 
 def markdown_table(results, cfg: SuiteConfig, extra: str = '') -> str:
@@ -547,6 +550,7 @@ def markdown_table(results, cfg: SuiteConfig, extra: str = '') -> str:
             '|---|---|---|---|---|---|---|---|---|---|---|']
     for r in results:
         rec = 'no' if r.recovery_s is None else f'{r.recovery_s:.1f}'
+        rec += f' ({r.note})' if r.note else ''
         out.append(f'| {r.name} | {r.start_s:g}–{r.end_s:g} | {"yes" if r.survived else "NO"} | '
                    f'{"yes" if r.nan_free else "NO"} | {"yes" if r.detected else "NO"} | {r.level} | '
                    f'{", ".join(r.flagged) or "-"} | {r.log_lines} | {r.worst_err_m:.2f} | '

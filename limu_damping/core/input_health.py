@@ -367,6 +367,8 @@ class GpsInputCheck:
         ok = self._frame(frame_id, kinds)
         if ok and self._late(t_ns, newest_imu_ns, kinds):
             ok = False
+            if self.t_last_fix is not None and int(t_ns) < self.t_last_fix:
+                kinds.append('gps_out_of_order')
         if ok:
             lla = np.asarray(lla, float)
             if int(status) < 0:
@@ -442,41 +444,11 @@ class GpsInputCheck:
 
 # ------------------------------------------------------------------------------ IMU gaps (secondary)
 
-def bridged_interval_ns(t_ns: int, prev_t_ns: int | None, nominal_dt_ns: int, gap_ns: int,
-                        bridge_ns: int) -> int:
-    """Interval for the increments of the sample after a gap: the real interval when it is a gap of at
-    most ``bridge_ns`` (the sample's average rate and specific force are held over the gap: constant
-    turn rate and acceleration), else the Imu rule of :mod:`limu_damping.core.imu_stream`.
-
-    Without it the navigation integrates one nominal interval of rotation and specific force over the
-    whole gap while gravity acts over all of it (about ``g * gap`` of vertical velocity error and the
-    turn of the gap lost).
-    """
-    if prev_t_ns is not None:
-        d = t_ns - prev_t_ns
-        if gap_ns < d <= bridge_ns:
-            return d
-        if 0 < d <= gap_ns:
-            return d
-    return nominal_dt_ns
-
-
-def bridged_intervals_ns(t_ns, nominal_dt_ns: int, gap_ns: int, bridge_ns: int,
-                         prev_t_ns: int | None = None) -> np.ndarray:
-    """Array form of :func:`bridged_interval_ns`."""
-    t = np.asarray(t_ns, np.int64)
-    d = np.empty(t.shape, np.int64)
-    if t.size:
-        d[0] = nominal_dt_ns if prev_t_ns is None else t[0] - prev_t_ns
-        d[1:] = np.diff(t)
-    ok = (d > 0) & (d <= max(gap_ns, bridge_ns))
-    return np.where(ok, d, nominal_dt_ns)
-
-
 #: unmodelled motion over an IMU gap (one sigma per second of gap): rate change (rad/s) for the
-#: heading and the tilt, acceleration change (m/s^2). In the fault suite's vehicle run 1 deg/s,
-#: 0.1 deg/s, 0.5 m/s^2 left a 1 s gap at 10 m error for > 60 s (GPS rejected as outliers, then
-#: re-acquired); 3/0.3/0.5 and 5/0.5/1 and 10/1/2 all recovered at once (2.3 m, the clean run's)
+#: heading and the tilt, acceleration change (m/s^2). Added by the secondary node before the sample
+#: after a gap, on top of the core's own widening (which holds the specific force over the gap and
+#: widens only gaps > 1 s): in the fault suite's vehicle run a 1 s / 3 s gap in motion gave 18.9 m /
+#: 46.7 m and ~55 s to recover without it, 2.4 m / 3.7 m and 0 / 1 s with it
 GAP_SIGMA_HEADING_RATE = math.radians(5.0)
 GAP_SIGMA_TILT_RATE = math.radians(0.5)
 GAP_SIGMA_ACCEL = 1.0

@@ -23,9 +23,10 @@ from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Imu, NavSatFix
 
 from limu_damping.core.earth import lla_to_enu
+from limu_damping.core.imu_stream import interval_ns
 from limu_damping.core.input_health import (FAULT_TEXT, GpsInputCheck, ImuInputCheck,
-                                            StampGuard, bridged_interval_ns, diagnostic_level,
-                                            diagnostic_message, widen_for_gap)
+                                            StampGuard, diagnostic_level, diagnostic_message,
+                                            widen_for_gap)
 from limu_damping.core.secondary import SecondaryProcessor
 from limu_damping.nodes import common, imu_wire
 from limu_damping.nodes.burst_log import BurstLog
@@ -83,7 +84,6 @@ class SecondaryProcessing(Node):
         self.health = ImuInputCheck(hcfg)
         self.guard = StampGuard(hcfg)
         self.gps_check = GpsInputCheck(hcfg)
-        self.bridge_ns = int(round(p['gap_bridge_s'] * 1e9))
         self.n_gaps_widened = 0
         self.n_malformed = 0
         self._frame_ok_raw = None
@@ -241,7 +241,7 @@ class SecondaryProcessing(Node):
         """Saturated/stuck axis (rejected), the stamp guard, then :meth:`_imu_process`."""
         reason = self.health.check_one(omega, a)
         if reason:
-            self.n_imu += 1                        # treated as lost: the next sample bridges it
+            self.n_imu += 1                        # treated as lost (the core sees a gap)
             self._input_fault(reason, f'IMU stamp {t_ns} ns')
             return
         n_out = self.guard.counts['stamp_outlier']
@@ -274,7 +274,7 @@ class SecondaryProcessing(Node):
         scalar (the same IEEE products as numpy, cheaper per call)."""
         self.n_imu += 1
         prev = self.prev_t_ns
-        dt = bridged_interval_ns(t_ns, prev, self.nominal_dt_ns, self.gap_ns, self.bridge_ns) * 1e-9
+        dt = interval_ns(t_ns, prev, self.nominal_dt_ns, self.gap_ns) * 1e-9
         if prev is not None and t_ns - prev > self.gap_ns and widen_for_gap(self.proc, (t_ns - prev) * 1e-9):
             self.n_gaps_widened += 1               # unobserved motion: realistic uncertainty
         self.prev_t_ns = t_ns

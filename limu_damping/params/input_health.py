@@ -27,9 +27,6 @@ IMU_HEALTH_SPECS = [
        low_open=True),
 ]
 GPS_HEALTH_SPECS = [
-    _P('gap_bridge_s', 2.0, 'IMU gaps up to this long are bridged: the sample after the gap covers it '
-                            'at its average rate and specific force (0 = off: one nominal interval)',
-       low=0.0, high=60.0),
     _P('gps_frame_id', '', "Expected frame_id of /gps/fix; '' = the first one received"),
     _P('gps_max_late_s', 0.5, 'GPS messages older than the newest IMU stamp by more than imu_lag_s + '
                               'this are dropped as late (counted), s', low=0.0),
@@ -49,7 +46,7 @@ def to_core(v: Mapping[str, Any], nominal_dt_s: float, jump_back_s: float = 0.5)
            'jump_back_s': float(jump_back_s)}
     if 'gps_outage_s' in v:
         out.update({'gps_expected_frame_id': v['gps_frame_id'], 'gps_outage_s': v['gps_outage_s'],
-                    'gap_bridge_s': v['gap_bridge_s'], 'gps_max_late_s': v['gps_max_late_s'],
+                    'gps_max_late_s': v['gps_max_late_s'],
                     'imu_lag_s': float(v.get('imu_lag_s', 0.0))})
     return out
 
