@@ -61,10 +61,11 @@ def vehicle_params(out: Path, duration_s: float, stationary_s: float, outage: tu
                'vehicle_initial_stationary_s': float(stationary_s),
                'gps_outage_windows_s': [float(outage[0]), float(outage[1])]}},
            'primary_processing': {'ros__parameters': {}},
-           # alignment within the stationary start; the IMU held 0.3 s behind the newest sample so
+           # alignment within the stationary start; the IMU held 1 s behind the newest sample so
            # that a GPS fix racing the corrected IMU over DDS is still applied at its own stamp
+           # (0.3 s, as in test_equivalence, let one fix through late on the loaded machine)
            'secondary_processing': {'ros__parameters': {
-               'alignment_duration_s': float(stationary_s - 5.0), 'imu_lag_s': 0.3}}}
+               'alignment_duration_s': float(stationary_s - 5.0), 'imu_lag_s': 1.0}}}
     path = out / 'vehicle_params.yaml'
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
     return path
@@ -130,10 +131,13 @@ def run_live(bag: Path, rec_bag: Path, params: Path, rate: float, logdir: Path) 
             procs.append(subprocess.Popen(
                 [sys.executable, '-m', module, '--ros-args', '--params-file', str(params)],
                 env=env, stdout=f, stderr=subprocess.STDOUT, text=True))
-        # both nodes up and matched to the recorder before the replay starts
+        # both nodes up (their publishers, and the secondary's GPS readers besides the recorder's,
+        # in the graph) before the replay starts
         t_end = time.monotonic() + 60.0
-        while time.monotonic() < t_end and not all(
-                rec.count_publishers(t) >= 1 for t in ('/limu/imu/corrected', '/limu/nav/odometry')):
+        while time.monotonic() < t_end and not (
+                all(rec.count_publishers(t) >= 1 for t in ('/limu/imu/corrected',
+                                                           '/limu/nav/odometry'))
+                and all(rec.count_subscribers(t) >= 2 for t in ('/gps/fix', '/gps/vel'))):
             ex.spin_once(timeout_sec=0.05)
             if any(p.poll() is not None for p in procs):
                 raise RuntimeError(f'a node exited at start-up; see {logdir}/*.log')

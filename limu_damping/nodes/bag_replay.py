@@ -75,8 +75,8 @@ REPLAY_SPECS = (
               'queues; 1000 lost 40 % of a 2x replay into the live primary).', low=100,
               high=1000000),
     ParamSpec('wait_for_subscribers', 1, 'Subscribers each Imu topic (every topic if the selection '
-              'has none) must have matched before playback starts; 0 = do not wait.', low=0,
-              high=100),
+              'has none) must have matched before playback starts, and every subscriber the graph '
+              'shows on a replayed topic; 0 = do not wait.', low=0, high=100),
     ParamSpec('wait_timeout_s', 20.0, 'Longest wait for those subscribers, s; then start anyway '
               '(with a warning).', low=0.0),
     ParamSpec('start_delay_s', 0.3, 'Pause after the subscribers matched, s (lets the other side '
@@ -311,9 +311,14 @@ class BagReplay(Node):
         if need <= 0:
             return
         watched = [self._pubs[t] for t in (self._imu_topics or self.in_topics)]
+        pubs = list(self._pubs.values())
         t_end = time.monotonic() + p['wait_timeout_s']
         while not self._stop.is_set():
-            if all(pub.get_subscription_count() >= need for pub in watched):
+            # and every subscriber the graph knows of on any replayed topic has matched our writer
+            # (a GPS reader of the secondary matched late lost or delayed the first fixes)
+            if (all(pub.get_subscription_count() >= need for pub in watched)
+                    and all(pub.get_subscription_count() >= self.count_subscribers(pub.topic_name)
+                            for pub in pubs)):
                 self._stop.wait(p['start_delay_s'])
                 return
             if time.monotonic() >= t_end:
