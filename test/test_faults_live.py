@@ -1,0 +1,233 @@
+"""Fault injection into the live nodes (issue 6, issue 4 "bad input"): primary_processing and
+secondary_processing as separate OS processes over DDS, fed by a publisher in this test.
+
+A simulated vehicle run at 50 Hz (stationary start, 10 s alignment) is published ~16x faster than
+real time (lossless writer), so that a 300 s GPS outage takes ~19 s of wall time. Injected: IMU
+messages with NaN/Inf data, a wrong frame_id, NaN and negative covariances, a NaN orientation, an
+oversized (1 MiB frame_id) and a malformed (truncated) record; GPS fixes with NaN position, NO_FIX,
+NaN/negative covariances, a 100 m jump, a 20 m step lasting 20 s and a 300 s outage. Asserted: both
+nodes stay up (and exit 0 on SIGINT), nothing they publish holds NaN/Inf, their /diagnostics carry
+WARN/ERROR messages naming each fault, each fault is logged once per burst (not per message), and
+GPS is used again after the outage. Takes ~35-45 s wall on the loaded development machine.
+"""
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+rclpy = pytest.importorskip('rclpy')
+
+from limu_damping.core.faults import Fault, GpsStream, apply_gps, malformed_cdr  # noqa: E402
+from limu_damping.core.faults import imu_message_mask, mutate_imu_fields  # noqa: E402
+from limu_damping.core.simulator import simulate_all  # noqa: E402
+from limu_damping.params.simulator import core_config as simulator_config  # noqa: E402
+
+RATE_HZ = 50
+DURATION_S = 380.0
+STATIONARY_S = 15.0
+MSG_PER_S = 1000.0               # publishing pace (IMU messages per wall second)
+IMU_FAULTS = [Fault('imu_nan', 16.0, 0.2), Fault('imu_inf', 16.5, 0.2)]
+MSG_FAULTS = [Fault('wrong_frame_id', 17.0, 0.3), Fault('imu_cov_nan', 17.5, 0.3),
+              Fault('imu_cov_negative', 18.0, 0.3), Fault('imu_orientation_nan', 18.5, 0.3),
+              Fault('oversized', 19.0, 0.3), Fault('malformed', 19.5, 0.3)]
+GPS_FAULTS = [Fault('gps_nan', 22.0, 3.0), Fault('gps_no_fix', 26.0, 3.0),
+              Fault('gps_cov_nan', 30.0, 2.0), Fault('gps_cov_negative', 33.0, 2.0),
+              Fault('gps_jump_100m', 37.0), Fault('gps_step_20s', 40.0, 20.0),
+              Fault('gps_outage_300s', 65.0, 300.0)]
+PRIMARY_NAMES = {'nonfinite', 'wrong_frame_id', 'bad_covariance', 'nonfinite_orientation',
+                 'oversized_message', 'malformed_message'}
+SECONDARY_NAMES = {'gps_nonfinite', 'gps_no_fix', 'gps_bad_covariance', 'gps_outlier', 'gps_outage'}
+
+
+def _finite_msg(m) -> bool:
+    """Every float of an Imu / Odometry / NavSatFix message is finite."""
+    from nav_msgs.msg import Odometry
+    from sensor_msgs.msg import Imu, NavSatFix
+    if isinstance(m, Imu):
+        o, w, a = m.orientation, m.angular_velocity, m.linear_acceleration
+        vals = [o.x, o.y, o.z, o.w, w.x, w.y, w.z, a.x, a.y, a.z, *m.orientation_covariance,
+                *m.angular_velocity_covariance, *m.linear_acceleration_covariance]
+    elif isinstance(m, Odometry):
+        p, q, v, r = m.pose.pose.position, m.pose.pose.orientation, m.twist.twist.linear, m.twist.twist.angular
+        vals = [p.x, p.y, p.z, q.x, q.y, q.z, q.w, v.x, v.y, v.z, r.x, r.y, r.z, *m.pose.covariance,
+                *m.twist.covariance]
+    elif isinstance(m, NavSatFix):
+        vals = [m.latitude, m.longitude, m.altitude, *m.position_covariance]
+    else:
+        vals = [m.vector.x, m.vector.y, m.vector.z]
+    return bool(np.all(np.isfinite(vals)))
+
+
+def test_live_nodes_survive_and_flag_injected_faults(ros_env):
+    from diagnostic_msgs.msg import DiagnosticArray
+    from geometry_msgs.msg import TwistWithCovarianceStamped, Vector3Stamped
+    from nav_msgs.msg import Odometry
+    from rclpy.experimental import EventsExecutor
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import Imu, NavSatFix
+
+    from limu_damping.nodes import common
+
+    sim = simulate_all(simulator_config({
+        'scenario': 'vehicle', 'duration_s': DURATION_S, 'seed': 5, 'imu_rate_hz': RATE_HZ,
+        'vehicle_initial_stationary_s': STATIONARY_S, 'gps_outlier_probability': 0.0,
+        'gps_outage_windows_s': [0.0, 0.0]}))
+    imu = sim.imu
+    dt = 1.0 / RATE_HZ
+    w, f = imu.dtheta_b / dt, imu.dv_b / dt
+    t_ns = imu.t_ns
+    for fl in IMU_FAULTS:                       # NaN / Inf in the data fields (rates = increments)
+        from limu_damping.core.faults import apply_imu
+        t_ns, th, dvv = apply_imu(t_ns, w * dt, f * dt, fl, 0)
+        w, f = th / dt, dvv / dt
+    masks = [(fl, imu_message_mask(t_ns, fl, 0)) for fl in MSG_FAULTS]
+    gps = GpsStream.from_simulator(sim.gps)
+    for fl in GPS_FAULTS:
+        gps = apply_gps(gps, fl, 0)
+
+    prim_cmd = [sys.executable, '-m', 'limu_damping.nodes.primary_processing', '--ros-args',
+                '-p', f'imu_rate_hz:={float(RATE_HZ)}']
+    sec_cmd = [sys.executable, '-m', 'limu_damping.nodes.secondary_processing', '--ros-args',
+               '-p', 'alignment_duration_s:=10.0', '-p', f'nominal_imu_rate_hz:={float(RATE_HZ)}',
+               '-p', 'gps_outage_s:=5.0']
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node('fault_injector', context=ctx)
+    got = {'imu': [], 'odom': [], 'fix': [], 'bias': []}
+    diags = []
+    node.create_subscription(Imu, '/limu/imu/corrected', got['imu'].append, common.lossless_qos(20000))
+    node.create_subscription(Odometry, '/limu/nav/odometry', got['odom'].append, common.lossless_qos(5000))
+    node.create_subscription(NavSatFix, '/limu/nav/fix', got['fix'].append, common.lossless_qos(5000))
+    node.create_subscription(Vector3Stamped, '/limu/nav/gyro_bias', got['bias'].append,
+                             common.lossless_qos(5000))
+    node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, common.lossless_qos(1000))
+    pub_imu = node.create_publisher(Imu, '/limu/imu/raw', common.lossless_qos(20000))
+    pub_fix = node.create_publisher(NavSatFix, '/gps/fix', common.low_rate_qos())
+    pub_vel = node.create_publisher(TwistWithCovarianceStamped, '/gps/vel', common.low_rate_qos())
+    ex = EventsExecutor(context=ctx)
+    ex.add_node(node)
+    procs = [subprocess.Popen(cmd, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                              text=True) for cmd in (prim_cmd, sec_cmd)]
+    logs, codes = [], []
+    alive = []
+    try:
+        t_end = time.monotonic() + 40
+        while time.monotonic() < t_end and not (
+                pub_imu.get_subscription_count() and pub_fix.get_subscription_count()
+                and pub_vel.get_subscription_count()
+                and node.get_publishers_info_by_topic('/limu/nav/fix')
+                and len(node.get_subscriptions_info_by_topic('/limu/imu/corrected')) >= 2):
+            ex.spin_once(timeout_sec=0.05)
+        for p in procs:
+            assert p.poll() is None, p.stdout.read()
+        t_settle = time.monotonic() + 1.5      # endpoint matching between the two nodes
+        while time.monotonic() < t_settle:
+            ex.spin_once(timeout_sec=0.05)
+        t0 = time.monotonic()
+        k_gps = 0
+        for k in range(t_ns.size):
+            t = int(t_ns[k])
+            m = common.imu_msg(t, w[k], f[k])
+            data = None
+            for fl, mask in masks:
+                if mask[k]:
+                    if fl.name == 'malformed':
+                        data = malformed_cdr(serialize_message(m), k)
+                        continue
+                    fields = mutate_imu_fields({'frame_id': m.header.frame_id,
+                                                'orientation': [0.0, 0.0, 0.0, 1.0],
+                                                'orientation_covariance': m.orientation_covariance,
+                                                'angular_velocity_covariance': m.angular_velocity_covariance,
+                                                'linear_acceleration_covariance':
+                                                    m.linear_acceleration_covariance}, fl)
+                    m.header.frame_id = fields['frame_id']
+                    o = fields['orientation']
+                    m.orientation.x, m.orientation.y, m.orientation.z, m.orientation.w = (float(v) for v in o)
+                    m.orientation_covariance = [float(v) for v in fields['orientation_covariance']]
+                    m.angular_velocity_covariance = [float(v) for v in fields['angular_velocity_covariance']]
+                    m.linear_acceleration_covariance = [
+                        float(v) for v in fields['linear_acceleration_covariance']]
+            pub_imu.publish(data if data is not None else m)
+            # a receiver's fix arrives just after the IMU sample of its stamp
+            while k_gps < gps.t_ns.size and gps.t_ns[k_gps] <= t:
+                g = k_gps
+                fx = common.navsatfix_msg(int(gps.t_ns[g]), gps.lla[g], 1.0, status=int(gps.status[g]))
+                fx.position_covariance = [float(gps.pos_var_enu[g, 0]), 0.0, 0.0, 0.0,
+                                          float(gps.pos_var_enu[g, 1]), 0.0, 0.0, 0.0,
+                                          float(gps.pos_var_enu[g, 2])]
+                pub_fix.publish(fx)
+                if gps.has_vel[g]:
+                    pub_vel.publish(common.twist_cov_msg(int(gps.t_ns[g]), gps.vel_n[g],
+                                                         np.sqrt(np.abs(gps.vel_var[g]))))
+                k_gps += 1
+            while time.monotonic() - t0 < (k + 1) / MSG_PER_S:
+                ex.spin_once(timeout_sec=0.0005)
+        t_end = time.monotonic() + 3.0         # the nodes drain their queues; last diagnostics
+        while time.monotonic() < t_end:
+            ex.spin_once(timeout_sec=0.05)
+        alive = [p.poll() is None for p in procs]
+    finally:
+        for p in procs:
+            p.send_signal(2)
+        for p in procs:
+            try:
+                logs.append(p.communicate(timeout=10)[0])
+            except subprocess.TimeoutExpired:
+                p.kill()
+                logs.append(p.communicate()[0])
+            codes.append(p.returncode)
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    log = '\n'.join(logs)
+    print(f'published {t_ns.size} IMU messages in {time.monotonic() - t0:.1f} s wall; received '
+          f'{len(got["imu"])} corrected, {len(got["fix"])} nav fixes, {len(diags)} diagnostics')
+    # the nodes stayed up and exit cleanly
+    assert alive == [True, True], log
+    assert codes == [0, 0], (codes, log)
+    assert 'Traceback' not in log and 'internal error' not in log, log
+    # nothing published holds NaN/Inf
+    for key, msgs in got.items():
+        assert msgs, key
+        assert all(_finite_msg(m) for m in msgs), key
+    # the corrected stream went on through the IMU faults (the bad ones are missing, not garbled)
+    assert len(got['imu']) > 0.9 * t_ns.size, (len(got['imu']), t_ns.size)
+    # /diagnostics named every fault at WARN/ERROR
+    named = {'primary_processing': set(), 'secondary_processing': set()}
+    final = {}
+    for d in diags:
+        for st in d.status:
+            who = st.name.split(':')[0]
+            lvl = st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
+            final[who] = {kv.key: kv.value for kv in st.values}
+            if lvl >= 1 and st.message.startswith('input faults: '):
+                named.setdefault(who, set()).update(st.message[len('input faults: '):].split(', '))
+    assert PRIMARY_NAMES <= named['primary_processing'], named
+    assert SECONDARY_NAMES <= named['secondary_processing'], named
+    # once per burst: each fault name appears in a handful of log lines, not once per message
+    for name in PRIMARY_NAMES | SECONDARY_NAMES:
+        n_lines = sum(f'({name})' in line for line in log.splitlines())
+        assert 1 <= n_lines <= 4, (name, n_lines)
+    sec = final['secondary_processing']
+    prim = final['primary_processing']
+    # counted (exactly, when no message was lost on the way: the writer is lossless, the node's
+    # queue 10 s deep; measured equal)
+    assert 1 <= int(prim['input_wrong_frame_id']) <= masks[0][1].sum() == 15
+    assert 1 <= int(prim['malformed_messages']) <= masks[5][1].sum() == 3
+    assert 1 <= int(prim['rejected_nonfinite']) <= 20     # 0.2 s NaN + 0.2 s Inf at 50 Hz
+    print({k: prim[k] for k in ('input_wrong_frame_id', 'malformed_messages', 'rejected_nonfinite',
+                                'input_bad_covariance', 'input_nonfinite_orientation',
+                                'input_oversized_message') if k in prim})
+    assert int(sec['gps_invalid_input']) >= 6                # NaN and NO_FIX fixes ignored
+    # GPS used again after the 300 s outage: fixes after it were applied, position back near truth
+    t_last = int(got['fix'][-1].header.stamp.sec) * 10 ** 9 + got['fix'][-1].header.stamp.nanosec
+    assert t_last > 370 * 10 ** 9
+    last = got['fix'][-1]
+    from limu_damping.core.error_model import position_error_enu
+    truth_lla = np.array([np.interp(t_last, sim.truth.t_ns, sim.truth.lla[:, i]) for i in range(3)])
+    err = position_error_enu(np.array([[np.radians(last.latitude), np.radians(last.longitude),
+                                        last.altitude]]), truth_lla[None, :])[0]
+    print(f'horizontal error {np.hypot(err[0], err[1]):.1f} m at {t_last / 1e9:.1f} s (15 s after the outage)')
+    assert np.hypot(err[0], err[1]) < 30.0, err
