@@ -276,3 +276,22 @@ def test_scale_factor_states_estimate_large_scale_factors():
     assert res[21][0] < res[15][0] and res[21][1] < res[15][1]
     d = sec.diagnostics()
     assert np.allclose(d['accel_scale_b'], est[:3]) and len(d['gyro_scale_b']) == 3
+
+
+def test_gyro_misalignment_noise_widens_the_attitude_sigma_in_turns(sim, ref_short):
+    """The optional unmodelled-misalignment noise: the attitude sigma grows where the body turns and
+    not at rest; the solution stays as accurate (measured: same horizontal RMS to 1 %)."""
+    from limu_damping.params.spec import ParameterError
+    base = ref_short.outputs(clear=False)
+    sec = _run(sim, _cfg(sim, gyro_misalignment_noise_arcsec=20.0), N_SHORT)
+    out = sec.outputs()
+    assert np.array_equal(out.t_ns, base.t_ns)
+    t = out.t_ns * 1e-9
+    ratio = out.sigma[:, 6:9] / base.sigma[:, 6:9]
+    assert np.all(ratio >= 1.0 - 1e-9)                        # only ever adds uncertainty
+    assert ratio[t > 200.0].max() > 1.1                       # after the turns of the drive
+    assert ratio[t < 61.0].max() < 1.0 + 1e-6                 # at rest: the Earth rate only
+    h = [_rms(np.linalg.norm(_errors(sim, o)[1][:, :2], axis=1)) for o in (out, base)]
+    assert h[0] < 1.1 * h[1]
+    with pytest.raises(ParameterError, match='gyro_misalignment_noise_arcsec'):
+        _cfg(sim, gyro_misalignment_noise_arcsec=-1.0)

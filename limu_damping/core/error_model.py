@@ -79,6 +79,9 @@ class NoiseModel:
         See the module docstring.
     accel_sf_rw, gyro_sf_rw : float
         21 states: random-walk density of the scale-factor errors, 1/sqrt(s) (0 = random constants).
+    gyro_misalignment_sigma : float
+        Unmodelled gyro misalignment, rad: the processor adds its effect on the attitude over each
+        epoch as white noise proportional to the body rotation (0 = off); not part of ``qc``.
     """
 
     accel_vrw: float = 20e-6 * 9.80665
@@ -90,12 +93,13 @@ class NoiseModel:
     bias_model: str = 'random_walk'
     accel_sf_rw: float = 0.0
     gyro_sf_rw: float = 0.0
+    gyro_misalignment_sigma: float = 0.0
 
     def __post_init__(self):
         if self.bias_model not in ('random_walk', 'gauss_markov'):
             raise ValueError(f"bias_model {self.bias_model!r} is not 'random_walk' or 'gauss_markov'")
         for name in ('accel_vrw', 'gyro_arw', 'accel_bias_sigma', 'gyro_bias_sigma', 'accel_sf_rw',
-                     'gyro_sf_rw'):
+                     'gyro_sf_rw', 'gyro_misalignment_sigma'):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f'{name} must be >= 0')
         for name in ('accel_bias_tau', 'gyro_bias_tau'):

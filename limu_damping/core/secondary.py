@@ -203,6 +203,7 @@ class SecondaryProcessor:
         # increments of a major interval not yet completed (carried into the next segment)
         self._cf_sum, self._cw_sum = np.zeros((3, 3)), np.zeros((3, 3))
         self._sf_carry = np.zeros((2, 3))
+        self._th_epoch = np.zeros(3)        # body rotation over the epoch (misalignment noise)
         self._epoch_state = (self.sd.lla, self.sd.vel_n)
         self._next_out_ns = int(t_ns)
 
@@ -506,6 +507,7 @@ class SecondaryProcessor:
                 Pm[ATT.start + 2, ATT.start + 2] += min(np.radians(10.0) * lost, 1.0) ** 2
             self.kf.cov.P = Pm
         base = self.sd.samples + self.sd.pending
+        self._th_epoch += th_c.sum(axis=0)
         out = self.sd.run(th_c, dv_c, seg_dt)
         if out.t.size:
             stamps = seg_t[out.sample_index - 1 - base]
@@ -578,6 +580,14 @@ class SecondaryProcessor:
         if self._gps_states:
             F, G, qc = augment_gps(F, G, qc, self.cfg['gps_gm_tau_s'], self._gps_gm_sigma)
         Phi, Qd = discretize(F, G, qc, T)
+        sig_m = self.noise.gyro_misalignment_sigma
+        if sig_m > 0.0:
+            # unmodelled gyro misalignment: axis i sees sum_j m_ij dtheta_j (j != i); taken as white
+            # per epoch with m_ij ~ N(0, sig_m^2): the attitude uncertainty grows in the turns
+            d2 = self._th_epoch ** 2
+            var = sig_m ** 2 * (d2.sum() - d2)
+            Qd[ATT, ATT] += (C_mean * var[None, :]) @ C_mean.T
+        self._th_epoch = np.zeros(3)
         p_prev = self.kf.cov.diag
         self.kf.predict(Phi, Qd)
         x_prior, u = self.damping.propagate(self.kf.x, Phi, T, p_prev)

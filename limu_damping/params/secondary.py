@@ -102,6 +102,8 @@ SECONDARY_SPECS = [
        'constant), ppm/sqrt(h)', low=0.0),
     _P('gyro_scale_rw_ppm_per_sqrt_h', 0.0, 'Gyro scale-factor random walk (0 = random constant), '
        'ppm/sqrt(h)', low=0.0),
+    _P('gyro_misalignment_noise_arcsec', 0.0, 'Unmodelled gyro misalignment taken as attitude noise '
+       'proportional to the body rotation in each epoch (0 = off), arcsec', low=0.0, high=3600.0),
     # initial state
     _P('alignment', 'stationary', 'Initial attitude from a stationary alignment or from parameters',
        choices=('stationary', 'parameters')),
@@ -177,7 +179,8 @@ def to_core(values: Mapping[str, Any]) -> dict[str, Any]:
                   'gyro_bias_sigma': v['gyro_drift_gm_sigma_deg_per_h'] * DEG_PER_H,
                   'gyro_bias_tau': v['gyro_drift_tau_s'], 'bias_model': v['bias_model'],
                   'accel_sf_rw': v['accel_scale_rw_ppm_per_sqrt_h'] * PPM / 60.0,
-                  'gyro_sf_rw': v['gyro_scale_rw_ppm_per_sqrt_h'] * PPM / 60.0},
+                  'gyro_sf_rw': v['gyro_scale_rw_ppm_per_sqrt_h'] * PPM / 60.0,
+                  'gyro_misalignment_sigma': v['gyro_misalignment_noise_arcsec'] * DEG / 3600.0},
         'scale_factor_states': v['scale_factor_states'],
         'sigma_accel_scale': v['initial_sigma_accel_scale_ppm'] * PPM,
         'sigma_gyro_scale': v['initial_sigma_gyro_scale_ppm'] * PPM,
