@@ -345,3 +345,24 @@ def test_fault_effects_against_numbers(suite):
     # the backwards clock jump resets the navigation (named at ERROR, no NaN): re-aligning
     assert {'time_jump', 'resets'} <= set(res['time_jump_back'].flagged)
     assert res['time_jump_back'].note == 're-aligning'
+
+
+def test_faults_command_writes_the_table_and_refuses_to_overwrite(tmp_path, capsys):
+    """``limu-damping faults`` end to end on one fault and a short run (~5 s)."""
+    import json
+
+    from limu_damping.cli import main
+    md, js = tmp_path / 'f.md', tmp_path / 'f.json'
+    args = ['faults', '--only', 'gps_jump_100m', '--start', '62', '--recovery-window', '3',
+            '--out', str(md), '--json', str(js), '--no-plot']
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert 'gps_jump_100m' in out and 'gps_outlier' in out
+    rows = json.loads(js.read_text())
+    assert [r['fault'] for r in rows] == ['gps_jump_100m']
+    assert rows[0]['survived'] and rows[0]['nan_free'] and rows[0]['detected']
+    assert '| gps_jump_100m |' in md.read_text()
+    assert main(args) == 1                                   # no overwrite without --force
+    assert 'exists' in capsys.readouterr().err
+    assert main(['faults', '--only', 'gremlins']) == 1
+    assert 'unknown fault' in capsys.readouterr().err

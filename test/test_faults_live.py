@@ -231,3 +231,14 @@ def test_live_nodes_survive_and_flag_injected_faults(ros_env):
                                         last.altitude]]), truth_lla[None, :])[0]
     print(f'horizontal error {np.hypot(err[0], err[1]):.1f} m at {t_last / 1e9:.1f} s (15 s after the outage)')
     assert np.hypot(err[0], err[1]) < 30.0, err
+
+
+@pytest.mark.parametrize('node,param', [('primary_processing', 'stuck_window_s:=-1.0'),
+                                        ('secondary_processing', 'gps_outage_s:=0.0')])
+def test_input_check_parameters_out_of_range_exit_naming_them(ros_env, node, param):
+    """The input-check parameters (params/input_health.py) are validated like the others."""
+    proc = subprocess.run([sys.executable, '-m', f'limu_damping.nodes.{node}', '--ros-args', '-p', param],
+                          env=ros_env, capture_output=True, text=True, timeout=60)
+    name = param.split(':=')[0]
+    assert proc.returncode == 2 and name in proc.stderr, (proc.returncode, proc.stderr)
+    assert 'Traceback' not in proc.stderr
