@@ -18,8 +18,6 @@ while the node restarts: the outage in data time is the restart time, ~2-5 s).
   the samples beyond its depth, and that loss is visible (stamps gap) and counted.
 """
 import json
-import os
-import signal
 import subprocess
 import sys
 import textwrap
@@ -178,7 +176,6 @@ def test_primary_killed_and_restarted_secondary_holds_and_reconverges(ros_env):
                  or prim.poll() is not None, pace=OUTAGE_PACE)
         assert prim.poll() is None, stop(prim)
         feed.run(lambda k, k_end=feed.k + RATE_HZ: k >= k_end, pace=OUTAGE_PACE)   # matching: 1 s
-        k_resume = feed.k
         feed.run(lambda k, k_end=feed.k + 20 * RATE_HZ: k >= k_end)
         probe.spin(2.0)
     finally:
@@ -220,9 +217,10 @@ def test_primary_killed_and_restarted_secondary_holds_and_reconverges(ros_env):
     assert err[settled].max() < 10.0, err[settled].max()
     ref_t, ref_lla = _uninterrupted(sim)
     from limu_damping.core.error_model import position_error_enu
-    common_t, i_live, i_ref = np.intersect1d(t_fix[settled], ref_t, return_indices=True)
-    assert common_t.size > 0.9 * settled.sum()
-    d_ref = np.linalg.norm(position_error_enu(lla[settled][i_live], ref_lla[i_ref])[:, :2], axis=1)
+    # (the live output grid starts at the first sample the secondary received: interpolate the
+    # reference, 10 Hz, to the live stamps; the interpolation error is centimetres)
+    ref_at = np.stack([np.interp(t_fix[settled], ref_t, ref_lla[:, i]) for i in range(3)], axis=1)
+    d_ref = np.linalg.norm(position_error_enu(lla[settled], ref_at)[:, :2], axis=1)
     print(f'after 10 s: {d_ref.max():.2f} m from the uninterrupted run')
     assert d_ref.max() < 5.0, d_ref.max()
 
@@ -400,3 +398,142 @@ def test_secondary_killed_and_restarted_tight_coupling_applied_once(ros_env):
     print(f'secondary restart: {len(new_applied)} requests of the new session applied once; '
           f'horizontal error after re-alignment {err.max():.2f} m')
     assert err.max() < 10.0, err.max()
+
+
+# ------------------------------------------------------------------------------- slow consumer
+
+SLOW_RATE_HZ = 500
+# A stalled consumer, its own process: one reader of /limu/imu/corrected of a given depth whose
+# callback of message STALL_AT sleeps 1 s; writes what it received to a JSON file when quiet for 2 s.
+# (Two such readers in one process, stalled together, delayed the primary's delivery to a third
+# subscriber until the stall ended -- median 0.48 s -- while one reader per process did not: 0.5 ms.
+# The secondary node has one IMU reader.)
+_CONSUMER = textwrap.dedent('''
+    import json, sys, time
+    import rclpy
+    from rclpy.event_handler import SubscriptionEventCallbacks
+    from rclpy.experimental import EventsExecutor
+    from sensor_msgs.msg import Imu
+    from limu_damping.nodes import common
+    out_path, stall_at, name, depth = sys.argv[1], int(sys.argv[2]), sys.argv[3], int(sys.argv[4])
+    rclpy.init()
+    node = rclpy.create_node('slow_consumer')
+    res = {name: [], 'lost': {name: 0}, 'stall': None}
+    def on(name):
+        def cb(m):
+            res[name].append(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
+            if len(res[name]) == stall_at and res['stall'] is None:
+                t = time.time()
+                time.sleep(1.0)                   # the stall: this executor serves nothing
+                res['stall'] = [t, time.time()]
+        return cb
+    def lost(name):
+        def cb(status):
+            res['lost'][name] = int(status.total_count)
+        return cb
+    for name, depth in ((name, depth),):
+        try:
+            ev = SubscriptionEventCallbacks(message_lost=lost(name))
+            node.create_subscription(Imu, '/limu/imu/corrected', on(name), common.stream_qos(depth),
+                                     event_callbacks=ev)
+        except Exception:                         # event not supported by the RMW: stamps only
+            res['lost'][name] = None
+            node.create_subscription(Imu, '/limu/imu/corrected', on(name), common.stream_qos(depth))
+    ex = EventsExecutor()
+    ex.add_node(node)
+    last = time.monotonic()
+    n_prev = 0
+    print('ready', flush=True)
+    while time.monotonic() - last < (2.0 if n_prev else 60.0):
+        ex.spin_once(timeout_sec=0.05)
+        if len(res[name]) != n_prev:
+            n_prev = len(res[name])
+            last = time.monotonic()
+    json.dump(res, open(out_path, 'w'))
+''')
+
+
+def test_slow_consumer_does_not_make_the_primary_drop_input(ros_env, tmp_path):
+    """QoS (nodes/common.py stream_qos): RELIABLE + KEEP_LAST(qos_depth = 10000) on the primary's
+    input and output. A KEEP_LAST writer never blocks on a slow reader (it would overwrite its oldest
+    unacknowledged sample once 10000 are outstanding, 10 s at 1 kHz), so a consumer stalled 1 s
+    delays nobody else: the primary takes every input (samples_in == sent), publishes every one
+    in time to the other subscriber (this process), and a stalled reader at the secondary's depth
+    (10000) gets everything after the stall. What is lost is lost at a slow reader, beyond its own
+    depth: a 100-deep reader (another process, stalled at the same time) keeps the newest 100 of
+    the ~500 that came during the stall and misses the rest (measured 405), which shows only as a
+    hole in its stamps -- Fast DDS reports no message_lost event for it (0) -- and the secondary
+    node counts such a hole as imu_gaps and warns. ~12 s wall unloaded."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sensor_msgs.msg import Imu
+
+    from limu_damping.nodes import common
+    n, stall_at = 4 * SLOW_RATE_HZ, SLOW_RATE_HZ          # 4 s of 500 Hz; the stall at 1 s
+    dt_ns = 1_000_000_000 // SLOW_RATE_HZ
+    rng = np.random.default_rng(7)
+    t_ns = np.arange(1, n + 1, dtype=np.int64) * dt_ns
+    w = np.array([2.3e-5, 3.1e-5, 6.0e-5]) + rng.standard_normal((n, 3)) * 1e-5
+    f = np.array([0.0, 0.0, 9.8155]) + rng.standard_normal((n, 3)) * 1e-3
+    probe = Probe('slow_consumer_probe')
+    arrivals = {}
+    sent_at = {}
+
+    def on_corrected(m):
+        arrivals[common.ns_from_time(m.header.stamp)] = time.time()
+    probe.node.create_subscription(Imu, '/limu/imu/corrected', on_corrected, common.stream_qos(10000))
+    diags = probe.subscribe(DiagnosticArray, '/diagnostics', common.stream_qos(100))
+    pub = probe.node.create_publisher(Imu, '/limu/imu/raw', common.stream_qos(10000))
+    prim = start('primary_processing', {'imu_rate_hz': float(SLOW_RATE_HZ),
+                                        'diagnostics_period_s': 0.25}, ros_env)
+    cons = {name: subprocess.Popen([sys.executable, '-c', _CONSUMER, str(tmp_path / f'{name}.json'),
+                                    str(stall_at), name, str(depth)], env=ros_env,
+                                   stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            for name, depth in (('deep', 10000), ('shallow', 100))}
+    logs = {}
+    try:
+        _wait_ready(probe, [prim, *cons.values()], [('/limu/imu/raw', 'sub', 1),
+                                                    ('/limu/imu/corrected', 'sub', 3)])
+        t0 = time.monotonic()
+        for k in range(n):
+            pub.publish(common.imu_msg(int(t_ns[k]), w[k], f[k]))
+            sent_at[int(t_ns[k])] = time.time()
+            while time.monotonic() - t0 < (k + 1) / SLOW_RATE_HZ:
+                probe.ex.spin_once(timeout_sec=0.0005)
+        probe.spin(1.5)
+        for name, c in cons.items():
+            logs[name] = c.communicate(timeout=60)[0]
+    finally:
+        logs['primary'] = stop(prim)
+        for name, c in cons.items():
+            if c.poll() is None:
+                logs[name] = stop(c)
+        probe.close()
+    res = {}
+    for name in cons:
+        r = json.loads((tmp_path / f'{name}.json').read_text())
+        res[name], res.setdefault('lost', {})[name] = r[name], r['lost'][name]
+        res.setdefault('stall', {})[name] = r['stall']
+    assert all(v is not None for v in res['stall'].values()), logs
+    # the primary took and published every input
+    last = diag_values(diags, 'primary_processing')[-1][2]
+    assert int(last['samples_in']) == n and int(last['samples_out']) == n, last
+    assert sorted(arrivals) == t_ns.tolist()
+    # ... in time while the consumer stalled: samples sent in the first 0.5 s of the stall reached
+    # this process with a median delay far below the stall (a writer blocked by the stalled reader
+    # would deliver them only after it, ~0.75 s late on average)
+    s0, s1 = res['stall']['deep']
+    during = [t for t, ts in sent_at.items() if s0 <= ts <= s0 + 0.5]
+    delay = np.array([arrivals[t] - sent_at[t] for t in during])
+    assert len(during) > 0.3 * SLOW_RATE_HZ and np.median(delay) < 0.4, (len(during), np.median(delay))
+    # the reader at the secondary's depth lost nothing, in order
+    assert res['deep'] == t_ns.tolist()
+    # the 100-deep one lost the samples beyond its depth during the stall: a hole in its stamps
+    shallow = np.array(res['shallow'], np.int64)
+    missing = n - shallow.size
+    holes = int((np.diff(shallow) > dt_ns).sum())
+    print(f'slow consumer (1 s stall at {SLOW_RATE_HZ} Hz): depth 10000 lost 0; depth 100 lost '
+          f'{missing} in {holes} hole(s); message_lost reported: {res["lost"]}; median delay to the '
+          f'other subscriber during the stall {np.median(delay) * 1e3:.1f} ms')
+    assert np.all(np.diff(shallow) > 0) and 0.5 * SLOW_RATE_HZ - 150 < missing < SLOW_RATE_HZ + 100
+    assert 1 <= holes <= 3
+    assert res['lost']['deep'] in (0, None)
