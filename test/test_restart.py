@@ -208,6 +208,9 @@ def test_primary_killed_and_restarted_secondary_holds_and_reconverges(ros_env):
     later = [(lvl, msg, v) for lvl, msg, v in sd if int(v['imu_in']) > before.size + 2 * RATE_HZ]
     assert later and int(later[-1][2]['count_imu_gaps']) >= 1, sd[-1]
     assert any(lvl == 1 and 'imu_gaps' in msg for lvl, msg, _ in later), [s[:2] for s in later]
+    # ... and while it lasts: no IMU for > 1 s is a WARN naming it (diagnostics every 1 s wall)
+    silent = [(lvl, msg) for lvl, msg, v in sd if float(v.get('imu_silent_s', 0)) > 1.0]
+    assert silent and all(lvl == 1 and 'imu_silent' in msg for lvl, msg in silent), sd[-1]
     # reconverges: within 10 s of data after the IMU resumed, back within 10 m of truth horizontally
     # and 5 m of the uninterrupted core run, and stays there to the end
     settled = t_fix >= t_back + 10_000_000_000

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import struct
 import sys
+import time
 from collections import deque
 
 import numpy as np
@@ -78,6 +79,7 @@ class SecondaryProcessing(Node):
         self.origin_lla: np.ndarray | None = None
         self.n_imu = self.n_fix = self.n_vel = self.n_out = 0
         self.n_gps_rejected_input = 0
+        self._imu_wall: float | None = None     # monotonic time of the last IMU message
         self.log = BurstLog(self.get_logger())
         # input checks the core does not make: limu_damping/core/input_health.py
         hcfg = health_params.to_core(p, 1.0 / p['nominal_imu_rate_hz'], 1.0)    # p has imu_lag_s
@@ -273,6 +275,7 @@ class SecondaryProcessing(Node):
         """One IMU sample: rates ``omega`` (rad/s), ``a`` (m/s^2) as 3 floats each. Python floats per
         scalar (the same IEEE products as numpy, cheaper per call)."""
         self.n_imu += 1
+        self._imu_wall = time.monotonic()
         prev = self.prev_t_ns
         dt = interval_ns(t_ns, prev, self.nominal_dt_ns, self.gap_ns) * 1e-9
         if prev is not None and t_ns - prev > self.gap_ns and widen_for_gap(self.proc, (t_ns - prev) * 1e-9):
@@ -397,11 +400,16 @@ class SecondaryProcessing(Node):
             level, message = diagnostic_level(recent), diagnostic_message(recent)
         elif self.gps_check.in_outage and state not in ('aligning',):
             level, message = 'WARN', 'input faults: gps_outage'
+        # no IMU for a while (e.g. the primary died): nothing is integrated or published meanwhile
+        silent_s = 0.0 if self._imu_wall is None else time.monotonic() - self._imu_wall
+        if silent_s > 1.0:
+            level, message = 'WARN', 'input faults: imu_silent'     # seconds in imu_silent_s
         values = {'imu_in': self.n_imu, 'gps_fix_in': self.n_fix, 'gps_vel_in': self.n_vel,
                   'outputs': self.n_out, 'gps_invalid_input': self.n_gps_rejected_input,
                   'mode': d['mode'], 'lambda': d['lambda'], 'alignment': state,
                   'malformed_messages': self.n_malformed, 'gaps_widened': self.n_gaps_widened,
-                  'gps_outage_s': self.gps_check.outage_s(self.prev_t_ns or 0)}
+                  'gps_outage_s': self.gps_check.outage_s(self.prev_t_ns or 0),
+                  'imu_silent_s': round(silent_s, 3)}
         values.update({f'input_{k}': v for k, v in {**self.health.counts, **self.guard.counts,
                                                      **self.gps_check.counts}.items()})
         values.update({f'logged_{k}': v for k, v in self.log.counts.items()})
