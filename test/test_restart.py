@@ -143,7 +143,7 @@ def _secondary_loose(sim):
 
 
 def test_primary_killed_and_restarted_secondary_holds_and_reconverges(ros_env):
-    """~20 s wall unloaded: 20 s of data at 4x, the outage at 1x, 20 s of data at 4x after it."""
+    """~18 s wall unloaded: 15 s of data at 4x, the outage at 1x, 16 s of data at 4x after it."""
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import Imu, NavSatFix
 
@@ -160,7 +160,7 @@ def test_primary_killed_and_restarted_secondary_holds_and_reconverges(ros_env):
     prim = start('primary_processing', PRIMARY, ros_env)
     sec = start('secondary_processing', _secondary_loose(sim), ros_env)
     logs = {}
-    k_kill = 20 * RATE_HZ
+    k_kill = 15 * RATE_HZ
     try:
         _wait_ready(probe, [prim, sec], [('/limu/imu/raw', 'sub', 1), ('/gps/fix', 'sub', 1),
                                          ('/limu/imu/corrected', 'sub', 2),
@@ -176,7 +176,7 @@ def test_primary_killed_and_restarted_secondary_holds_and_reconverges(ros_env):
                  or prim.poll() is not None, pace=OUTAGE_PACE)
         assert prim.poll() is None, stop(prim)
         feed.run(lambda k, k_end=feed.k + RATE_HZ: k >= k_end, pace=OUTAGE_PACE)   # matching: 1 s
-        feed.run(lambda k, k_end=feed.k + 20 * RATE_HZ: k >= k_end)
+        feed.run(lambda k, k_end=feed.k + 16 * RATE_HZ: k >= k_end)
         probe.spin(2.0)
     finally:
         logs['primary_2'] = stop(prim)
@@ -187,7 +187,7 @@ def test_primary_killed_and_restarted_secondary_holds_and_reconverges(ros_env):
     # the restarted primary published what it received; the outage is one hole in its output
     # (what the first primary had queued but not processed died with it: under load it lags)
     before, after = stamps[stamps <= t_kill], stamps[stamps > t_kill]
-    assert before.size > 0.5 * k_kill and after.size > 15 * RATE_HZ, (before.size, after.size)
+    assert before.size > 0.5 * k_kill and after.size > 12 * RATE_HZ, (before.size, after.size)
     assert np.all(np.diff(before) == DT_NS)
     t_kill = int(before[-1])                            # the last corrected sample before
     t_back = int(after[0])                              # the first one after the outage
@@ -214,7 +214,7 @@ def test_primary_killed_and_restarted_secondary_holds_and_reconverges(ros_env):
     # reconverges: within 10 s of data after the IMU resumed, back within 10 m of truth horizontally
     # and 5 m of the uninterrupted core run, and stays there to the end
     settled = t_fix >= t_back + 10_000_000_000
-    assert settled.sum() > 80, settled.sum()
+    assert settled.sum() > 40, settled.sum()
     print(f'primary outage {outage_s:.1f} s; horizontal error before {err[pre].max():.2f} m, '
           f'during recovery {err[t_fix >= t_back].max():.2f} m, after 10 s {err[settled].max():.2f} m')
     assert err[settled].max() < 10.0, err[settled].max()

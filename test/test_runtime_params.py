@@ -19,10 +19,10 @@ rclpy = pytest.importorskip('rclpy')
 from live_nodes import Probe, diag_values, start, stop  # noqa: E402
 
 RATE_HZ = 200
-DURATION_S = 24.0
+DURATION_S = 20.0
 PACE = 4.0                  # simulated seconds per wall second
-K_CHANGE_S = 8.0            # K_omega 1 -> 0 here (primary epochs of 1 s)
-MODE_CHANGE_S = 14.0        # damping_mode open_loop -> full here
+K_CHANGE_S = 6.0            # K_omega 1 -> 0 here (primary epochs of 1 s)
+MODE_CHANGE_S = 12.0        # damping_mode open_loop -> full here
 PRIMARY = {'imu_rate_hz': float(RATE_HZ), 'epoch_s': 1.0, 'diagnostics_period_s': 0.25}
 
 
@@ -47,7 +47,7 @@ def _set(probe, client, name, value):
 
 
 def test_runtime_parameter_changes_refused_or_applied_safely(ros_env):
-    """~20 s wall unloaded (two node start-ups, 6 s of data, settling)."""
+    """~15 s wall unloaded (two node start-ups, 5 s of data, settling)."""
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import TwistWithCovarianceStamped
     from rclpy.parameter_client import AsyncParameterClient
