@@ -166,8 +166,13 @@ def _node_tables():
     from limu_damping.params.primary import PRIMARY_SPECS
     from limu_damping.params.secondary import SECONDARY_SPECS
     from limu_damping.params.simulator import SIMULATOR_SPECS
-    tables = {'primary_processing': list(PRIMARY_SPECS),
-              'secondary_processing': list(SECONDARY_SPECS),
+    try:                     # input checks of both processing nodes (params/input_health.py)
+        from limu_damping.params.input_health import GPS_HEALTH_SPECS, IMU_HEALTH_SPECS
+    except ImportError:
+        IMU_HEALTH_SPECS = GPS_HEALTH_SPECS = []
+    tables = {'primary_processing': list(PRIMARY_SPECS) + list(IMU_HEALTH_SPECS),
+              'secondary_processing': (list(SECONDARY_SPECS) + list(IMU_HEALTH_SPECS)
+                                       + list(GPS_HEALTH_SPECS)),
               'rlg_simulator': list(SIMULATOR_SPECS)}
     try:                     # node-only tables live in the node modules (they import rclpy)
         from limu_damping.nodes.bag_replay import REPLAY_SPECS
