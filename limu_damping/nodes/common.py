@@ -159,7 +159,13 @@ def _plain(value: Any) -> Any:
 # ------------------------------------------------------------------------------------------- QoS
 
 def stream_qos(depth: int = 100) -> QoSProfile:
-    """Reliable, keep-last ``depth``: 1 kHz streams (sensor-data QoS, depth 5, drops in bursts)."""
+    """Reliable, keep-last ``depth``: 1 kHz streams (sensor-data QoS, depth 5, drops in bursts).
+
+    A KEEP_LAST writer does not wait for a slow reader: a subscriber that stalls delays nobody else
+    and loses nothing while fewer than ``depth`` samples queue for it (primary/secondary: 10000, 10 s
+    at 1 kHz); beyond that it misses the oldest (a hole in its stamps, which the secondary counts
+    as ``imu_gaps``; Fast DDS raises no message-lost event for it). test_restart.py measures this.
+    """
     return QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
                       depth=int(depth), durability=DurabilityPolicy.VOLATILE)
 
