@@ -59,10 +59,13 @@ EXPECTED = {
     'gps_out_of_order': {'gps_out_of_order', 'gps_late'}, 'gps_cov_nan': {'gps_bad_covariance'},
     'gps_cov_negative': {'gps_bad_covariance'},
 }
-#: combinations run after the single faults: (label, [fault names]) all starting together
+#: combinations run after the single faults: (label, ['name[:duration_s][@offset_s]', ...]),
+#: overlapping but staggered so that no fault removes the samples of another (and the spikes come
+#: first: after a gap the primary's spike rejection is off for 3-5 s while its windows warm up)
 COMBINATIONS = [
-    ('combo_imu_nan+spikes+gps_jump+gap_1s', ['imu_nan', 'spike_burst', 'gps_jump_100m', 'gap_1s']),
-    ('combo_gps_outage_60s+stuck_axis', ['gps_outage_300s:60', 'stuck_axis']),
+    ('combo_spikes+imu_nan+gps_jump+gap_1s', ['spike_burst', 'gps_jump_100m@0.5', 'imu_nan@1.2',
+                                              'gap_1s@2']),
+    ('combo_gps_outage_60s+stuck_axis', ['gps_outage_300s:60', 'stuck_axis@10']),
 ]
 
 
@@ -367,11 +370,15 @@ def _match_dt(tp, dtp, t_out):
 
 
 def _parse(name: str, start_s: float) -> Fault:
-    """``'name'`` or ``'name:duration_s'``."""
+    """``'name'``, ``'name:duration_s'``, either with ``'@offset_s'`` after ``start_s``."""
+    off = 0.0
+    if '@' in name:
+        name, o = name.split('@')
+        off = float(o)
     if ':' in name:
         n, d = name.split(':')
-        return Fault(n, start_s, float(d))
-    return Fault(name, start_s)
+        return Fault(n, start_s + off, float(d))
+    return Fault(name, start_s + off)
 
 
 def default_faults(start_s: float) -> list:

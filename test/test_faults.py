@@ -342,6 +342,10 @@ def test_fault_effects_against_numbers(suite):
     # the (shortened, 30 s) GPS outage: inertial drift stays bounded and GPS pulls it back
     r = res['gps_outage_300s']
     assert 'gps_outage' in r.flagged and r.worst_err_m < 50.0 and r.recovery_s <= 15.0
+    # the staggered combination: every part named, and the navigation as after the 1 s gap alone
+    combo = res['combo_spikes+imu_nan+gps_jump+gap_1s']
+    assert {'spike', 'nonfinite', 'gps_outlier', 'gap'} <= set(combo.flagged), combo.flagged
+    assert combo.worst_err_m < combo.clean_worst_err_m + 0.5
     # the backwards clock jump resets the navigation (named at ERROR, no NaN): re-aligning
     assert {'time_jump', 'resets'} <= set(res['time_jump_back'].flagged)
     assert res['time_jump_back'].note == 're-aligning'
