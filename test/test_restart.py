@@ -299,7 +299,7 @@ def test_secondary_killed_and_restarted_tight_coupling_applied_once(ros_env):
     one (a new session) re-aligns on the resting vehicle and takes over. The primary applies every
     request once with the requested totals (a new session's totals replace the old ones: never
     summed), and its output is the batch core minus exactly the echoed totals, sample by sample.
-    ~25 s wall unloaded."""
+    ~20 s wall unloaded."""
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Imu, NavSatFix
@@ -311,9 +311,9 @@ def test_secondary_killed_and_restarted_tight_coupling_applied_once(ros_env):
     from limu_damping.offline import primary_values, stream_intervals
     from limu_damping.params import primary as primary_params
 
-    sim = _simulate(90.0, 45.0, seed=32)
+    sim = _simulate(90.0, 40.0, seed=32)
     prim_p = {**PRIMARY, 'feedback_enabled': True}
-    sec_p = {'coupling': 'tight', 'alignment_duration_s': 8.0, 'feedback_period_s': 2.0,
+    sec_p = {'coupling': 'tight', 'alignment_duration_s': 6.0, 'feedback_period_s': 2.0,
              'nominal_imu_rate_hz': float(RATE_HZ), 'imu_lag_s': 0.3, 'feedback_timeout_s': 5.0}
     probe = Probe('restart_tight_probe')
     keep_all = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
@@ -327,7 +327,7 @@ def test_secondary_killed_and_restarted_tight_coupling_applied_once(ros_env):
     prim = start('primary_processing', prim_p, ros_env)
     sec = start('secondary_processing', sec_p, ros_env)
     logs = {}
-    k_kill = 18 * RATE_HZ
+    k_kill = 13 * RATE_HZ
     try:
         _wait_ready(probe, [prim, sec], [('/limu/imu/raw', 'sub', 1), ('/gps/fix', 'sub', 1),
                                          ('/limu/imu/corrected', 'sub', 2),
@@ -345,7 +345,7 @@ def test_secondary_killed_and_restarted_tight_coupling_applied_once(ros_env):
         assert sec.poll() is None, stop(sec)
         feed.run(lambda k, k_end=feed.k + RATE_HZ: k >= k_end, pace=OUTAGE_PACE)
         k_restart = feed.k
-        feed.run(lambda k, k_end=feed.k + 22 * RATE_HZ: k >= k_end)
+        feed.run(lambda k, k_end=feed.k + 17 * RATE_HZ: k >= k_end)
         probe.spin(2.5)                                  # held samples, periodic echoes (1 s)
     finally:
         logs['secondary_2'] = stop(sec)
