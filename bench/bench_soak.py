@@ -118,28 +118,33 @@ def rss_growth(sim_s: np.ndarray, rss_mib: np.ndarray, warmup_s: float) -> dict:
 
 def compare_outputs(offline: Path, live: Path, t_last_imu_ns: int) -> dict:
     """Largest live-minus-offline differences of the outputs, and whether each is within the
-    tolerances above. Offline odometry later than ``t_last_imu_ns - imu_lag_s`` (still held by
-    the node when the input ended) is left out."""
+    tolerances above, up to the last raw Imu stamp the live chain was given, ``t_last_imu_ns`` (the
+    bag's last one, or earlier for a run stopped early): offline corrected Imu and drift after it
+    and odometry later than ``t_last_imu_ns - imu_lag_s`` (still held by the node when the input
+    ended) are left out."""
     from limu_damping.io.bag import BagReader
 
     res: dict = {}
     with BagReader(offline) as r:
         off_imu = r.read_imu('/limu/imu/corrected')
         off_drift = r.read_vector3('/limu/drift')
+        keep = off_imu.t_ns <= t_last_imu_ns
+        off_t, off_w, off_f = (off_imu.t_ns[keep], off_imu.angular_velocity[keep],
+                               off_imu.linear_acceleration[keep])
+        off_drift = {k: v[off_drift['t_ns'] <= t_last_imu_ns] for k, v in off_drift.items()}
         off_nav = r.read_odometry('/limu/nav/odometry')
     with BagReader(live) as r:
         live_imu = r.read_imu('/limu/imu/corrected')
         live_drift = r.read_vector3('/limu/drift')
         live_nav = r.read_odometry('/limu/nav/odometry')
-    res['imu_counts'] = (int(live_imu.t_ns.size), int(off_imu.t_ns.size))
-    same = live_imu.t_ns.size == off_imu.t_ns.size and np.array_equal(live_imu.t_ns, off_imu.t_ns)
+    res['imu_counts'] = (int(live_imu.t_ns.size), int(off_t.size))
+    same = live_imu.t_ns.size == off_t.size and np.array_equal(live_imu.t_ns, off_t)
     if same:
-        d = np.abs(live_imu.angular_velocity - off_imu.angular_velocity)
-        scale = np.abs(off_imu.angular_velocity)
+        d = np.abs(live_imu.angular_velocity - off_w)
+        scale = np.abs(off_w)
         res['imu_rate_max_rel'] = float(np.max(d / np.maximum(scale, 1e-300)))
         res['imu_ok'] = bool(np.all(d <= RATE_RTOL * scale)
-                             and np.array_equal(live_imu.linear_acceleration,
-                                                off_imu.linear_acceleration))
+                             and np.array_equal(live_imu.linear_acceleration, off_f))
     else:
         res['imu_ok'] = False
     res['drift_counts'] = (int(live_drift['t_ns'].size), int(off_drift['t_ns'].size))
@@ -260,7 +265,7 @@ def soak(duration_s: float, rate: float, work: Path, *, warmup_s: float = 120.0,
         write_params(bag, params_file)
     with BagReader(bag) as r:
         n_in = {tp: r.topics[tp].count for tp in IN_TOPICS}
-        t_last_imu = int(r.read_imu('/limu/imu/raw').t_ns[-1])
+        t_imu = r.read_imu('/limu/imu/raw').t_ns
     log(f"  {'reused' if reuse else 'simulated'} {duration_s:g} s ({n_in['/limu/imu/raw']} Imu) "
         f'in {time.perf_counter() - t:.1f} s', flush=True)
     if not reuse:
@@ -353,7 +358,10 @@ def soak(duration_s: float, rate: float, work: Path, *, warmup_s: float = 120.0,
     drops = sum(max(0, s - r) for _, s, r in hops if s is not None and r is not None)
     unknown = [h for h, s, r in hops if s is None or r is None]
     t0 = time.perf_counter()
-    comparison = compare_outputs(offline, live, t_last_imu)
+    # A run stopped early (Ctrl-C on the replayer) is compared up to the last sample played.
+    n_played = published.get('/limu/imu/raw') or t_imu.size
+    truncated = n_played < t_imu.size
+    comparison = compare_outputs(offline, live, int(t_imu[min(n_played, t_imu.size) - 1]))
     t_cmp = time.perf_counter() - t0
     wall_s = np.array([s[0] for s in samples])
     sim_s = np.array([s[1] for s in samples])
@@ -362,7 +370,8 @@ def soak(duration_s: float, rate: float, work: Path, *, warmup_s: float = 120.0,
     growth = {k: rss_growth(sim_s, v, warmup_s) for k, v in rss.items() if k in NODES}
     return {'duration_s': duration_s, 'rate': rate, 'warmup_s': warmup_s, 'wall_s': wall,
             'achieved_rate': sim_s[-1] / wall_s[-1] if wall_s[-1] > 0 else np.nan,
-            'replay_rc': rc, 'n_in': n_in, 'published': published, 'received': received,
+            'replay_rc': rc, 'n_in': n_in, 'truncated': truncated, 'published': published,
+            'received': received,
             'diag': listener.diag, 'hops': hops, 'drops': drops, 'unknown_hops': unknown,
             'comparison': comparison, 'compare_s': t_cmp, 'wall': wall_s, 'sim': sim_s,
             'rss_mib': rss, 'growth': growth, 'logs': logs}
@@ -399,6 +408,9 @@ def report(res: dict, log=print) -> None:
         + (f" (hops without a counter: {', '.join(res['unknown_hops'])})"
            if res['unknown_hops'] else ''))
     cmp_ = res['comparison']
+    if res['truncated']:
+        log(f"  replay stopped early: {res['published'].get('/limu/imu/raw')} of "
+            f"{res['n_in']['/limu/imu/raw']} raw Imu played; compared up to the last one played")
     log(f"  live vs offline ({res['compare_s']:.0f} s to compare): corrected Imu "
         f"{cmp_['imu_counts'][0]}/{cmp_['imu_counts'][1]} "
         f"{'equal' if cmp_['imu_ok'] else 'DIFFERENT'}"
@@ -410,7 +422,7 @@ def report(res: dict, log=print) -> None:
         + (f" (max |dpos| {cmp_['pos_max_m']:.1e} m, |dvel| {cmp_['vel_max_mps']:.1e} m/s, "
            f"|dq| {cmp_['quat_max']:.1e}; travelled {cmp_['travel_m']:.0f} m)"
            if 'pos_max_m' in cmp_ else ''))
-    ok = (res['drops'] == 0 and not res['unknown_hops'] and cmp_['equal']
+    ok = (res['drops'] == 0 and not res['unknown_hops'] and cmp_['equal'] and not res['truncated']
           and all(g['growth_max'] < RSS_TARGET_MB for g in res['growth'].values()))
     log(f"  verdict: {'PASS' if ok else 'FAIL'} (no drops, output equal to offline, RSS growth "
         f'< {RSS_TARGET_MB:g} MB after warm-up)')

@@ -15,13 +15,13 @@ Processes (``ip netns exec``, one OS process each):
 
 Discovery (rmw_fastrtps_cpp, Jazzy): ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET`` (multicast on the
 namespace's own interfaces) plus ``ROS_STATIC_PEERS=<the other end's address>`` (unicast discovery
-to the peer). Tried here: SUBNET alone works; ``LOCALHOST`` + static peers and ``OFF`` + static peers
-do not discover across the link (LOCALHOST confines the participants to loopback). Fast DDS could
-still pick its shared-memory transport between the namespaces (/dev/shm is shared): the veth byte
-counters show that the corrected stream did cross the link.
+to the peer). Tried here: SUBNET alone works; ``LOCALHOST`` + static peers and ``OFF`` + static
+peers do not discover across the link (LOCALHOST confines the participants to loopback). Fast DDS
+could still pick its shared-memory transport between the namespaces (/dev/shm is shared): the veth
+byte counters show that the corrected stream did cross the link (~20 MB for 20 000 Imu messages).
 
 The secondary's alignment is shortened to 8 s (the vehicle rests 12 s) as in test_equivalence.py;
-replay at 1x. About 35 s wall on an unloaded machine. Skipped, with the reason, where namespaces
+replay at 1x. 46-52 s wall measured at load average 4-15 (expected ~35 s unloaded). Skipped, with the reason, where namespaces
 cannot be made (not root, no ``ip``, no netns support). The namespaces (and with them the veth pair
 and anything still running inside) are removed in the fixture's teardown, also on failure.
 """
