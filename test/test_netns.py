@@ -21,9 +21,10 @@ could still pick its shared-memory transport between the namespaces (/dev/shm is
 byte counters show that the corrected stream did cross the link (~20 MB for 20 000 Imu messages).
 
 The secondary's alignment is shortened to 8 s (the vehicle rests 12 s) as in test_equivalence.py;
-replay at 1x. 46-52 s wall measured at load average 4-15 (expected ~35 s unloaded). Skipped, with the reason, where namespaces
-cannot be made (not root, no ``ip``, no netns support). The namespaces (and with them the veth pair
-and anything still running inside) are removed in the fixture's teardown, also on failure.
+replay at 1x. 46-52 s wall measured at load average 4-15 (expected ~35 s unloaded). Skipped, with
+the reason, where namespaces cannot be made (not root, no ``ip``, no netns support). The namespaces
+(and with them the veth pair and anything still running inside) are removed in the fixture's
+teardown, also on failure.
 """
 from __future__ import annotations
 
