@@ -5,19 +5,21 @@ pipeline, and the paper's bench test.
    stationary start for the secondary's alignment, turns and speed changes, GPS outliers and one
    GPS outage.
 2. LIVE, over real DDS topics, one OS process per node: ``limu-damping replay`` (the ``bag_replay``
-   node, ``--rate`` x real time) -> ``primary_processing`` -> ``secondary_processing``; a
+   node; by default rate 0 = as fast as the chain sustains without loss, its flow control; ``--rate
+   R`` for a fixed factor) -> ``primary_processing`` -> ``secondary_processing``; a
    :class:`~limu_damping.nodes.recorder.Recorder` in this process records what the nodes publish
-   (corrected IMU, drift, navigation, sensor errors, diagnostics) and the GPS they consumed. The
+   (corrected IMU, drift, navigation, sensor errors) and the GPS they consumed. The
    input side (raw IMU, truth) is the replayed bag itself, bit for bit: the evaluation bag is the
    simulated bag plus the recorded outputs, with the parameters the nodes ran with in its metadata
    (what ``evaluate`` reads). Recording the 1 kHz raw stream a second time would cost the recorder
    as much CPU as a node on this 2-core machine and add nothing.
 3. ``limu-damping report`` on that bag: metrics, plots, one page. The live nodes do not publish the
    secondary's per-epoch covariance, Λ and innovation records (offline ``process`` writes them),
-   so ANEES and the Λ plot are absent from the live report; step 4 has them.
-4. The paper's bench test, offline: a static scenario simulated, processed by the same core
-   objects (``limu-damping process``) and reported: angular-error reduction, free-run reduction,
-   drift error over the optimal bound, Allan deviation, and the secondary level.
+   so ANEES, the Λ plot and the outlier markers are absent from the live report. (The live outputs
+   equal ``limu-damping process`` on the same bag: test/test_equivalence.py.)
+4. The paper's bench test, offline: a 900 s static scenario simulated, processed by the same core
+   objects (``limu-damping process``, primary level) and reported: angular-error reduction, free-run
+   reduction, drift error over the optimal bound, Allan deviation.
 
     python -m limu_damping.demo --out out/demo [--overwrite] [--quick] [--rate R]
 """
