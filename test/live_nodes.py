@@ -71,6 +71,15 @@ class Probe:
                 raise AssertionError(f'timed out after {timeout} s waiting for {what}')
             self.ex.spin_once(timeout_sec=0.05)
 
+    def drain(self, msgs: list, last_stamp_ns: int, timeout: float = 60.0, then: float = 2.0):
+        """Spin until the newest of ``msgs`` (header-stamped) is ``last_stamp_ns`` -- a node under
+        load may lag the feed by seconds -- then ``then`` seconds more (downstream outputs)."""
+        def stamp(m):
+            return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
+        self.spin_until(lambda: bool(msgs) and stamp(msgs[-1]) >= last_stamp_ns, timeout,
+                        f'the message stamped {last_stamp_ns} ns')
+        self.spin(then)
+
     def wait_future(self, fut, timeout: float = 30.0):
         self.spin_until(fut.done, timeout, 'a service response')
         return fut.result()

@@ -177,7 +177,7 @@ def test_primary_killed_and_restarted_secondary_holds_and_reconverges(ros_env):
         assert prim.poll() is None, stop(prim)
         feed.run(lambda k, k_end=feed.k + RATE_HZ: k >= k_end, pace=OUTAGE_PACE)   # matching: 1 s
         feed.run(lambda k, k_end=feed.k + 16 * RATE_HZ: k >= k_end)
-        probe.spin(2.0)
+        probe.drain(got, int(sim.imu.t_ns[feed.k - 1]))
     finally:
         logs['primary_2'] = stop(prim)
         logs['secondary'] = stop(sec)
@@ -346,7 +346,8 @@ def test_secondary_killed_and_restarted_tight_coupling_applied_once(ros_env):
         feed.run(lambda k, k_end=feed.k + RATE_HZ: k >= k_end, pace=OUTAGE_PACE)
         k_restart = feed.k
         feed.run(lambda k, k_end=feed.k + 17 * RATE_HZ: k >= k_end)
-        probe.spin(2.5)                                  # held samples, periodic echoes (1 s)
+        # then held samples and the periodic echoes (1 s)
+        probe.drain(got, int(sim.imu.t_ns[feed.k - 1]), then=2.5)
     finally:
         logs['secondary_2'] = stop(sec)
         logs['primary'] = stop(prim)
@@ -502,7 +503,10 @@ def test_slow_consumer_does_not_make_the_primary_drop_input(ros_env, tmp_path):
             sent_at[int(t_ns[k])] = time.time()
             while time.monotonic() - t0 < (k + 1) / SLOW_RATE_HZ:
                 probe.ex.spin_once(timeout_sec=0.0005)
-        probe.spin(1.5)
+        t_end = time.monotonic() + 60.0
+        while len(arrivals) < n and time.monotonic() < t_end:
+            probe.ex.spin_once(timeout_sec=0.05)
+        probe.spin(1.0)
         for name, c in cons.items():
             logs[name] = c.communicate(timeout=60)[0]
     finally:

@@ -109,7 +109,7 @@ def test_runtime_parameter_changes_refused_or_applied_safely(ros_env):
                 ok_mode = _set(probe, sc, 'damping_mode', 'full')
             while time.monotonic() - t0 < (k + 1) * dt / PACE:
                 probe.ex.spin_once(timeout_sec=0.0005)
-        probe.spin(2.0)                                # the tail and two diagnostics periods
+        probe.drain(got, int(imu.t_ns[-1]))            # the tail and diagnostics periods
         now = probe.wait_future(pc.get_parameters(['K_omega', 'window_length']))
         now_s = probe.wait_future(sc.get_parameters(['damping_mode']))
     finally:
@@ -179,7 +179,8 @@ def test_runtime_parameter_changes_refused_or_applied_safely(ros_env):
     lam_before, lam_after = json.loads(sd[i - 1][2]['lambda']), json.loads(sd[-1][2]['lambda'])
     assert len(lam_before) >= 15 and set(lam_before) == {1.0} and set(lam_after) == {0.0}
     t_mode = int(sd[-1][2]['damping_mode_from_ns'])
-    assert abs(t_mode - MODE_CHANGE_S * 1e9) < 2e9
+    # (the newest IMU stamp the secondary had when the change came: at most the one just sent)
+    assert (MODE_CHANGE_S - 10.0) * 1e9 < t_mode <= imu.t_ns[int(MODE_CHANGE_S * RATE_HZ)]
     t_fix = np.array([common.ns_from_time(m.header.stamp) for m in fixes], np.int64)
     lla = np.array([[np.radians(m.latitude), np.radians(m.longitude), m.altitude] for m in fixes])
     # (its first outputs may come late: matching of the primary -> secondary endpoints under load)
