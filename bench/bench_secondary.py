@@ -289,10 +289,11 @@ def anees_band(n_epochs, dim=15):
     return tuple(float(v) for v in chi2.ppf([0.025, 0.975], dim * n_epochs) / n_epochs)
 
 
-def table(seeds, duration, json_path=None, extra_seeds=None):
+def table(seeds, duration, json_path=None, extra_seeds=None, only=None):
     """The issue's table (module docstring): runs, prints Markdown, writes JSON (after every run, so
     that an interrupted run keeps what it did). ``extra_seeds``: the seeds that also get the 15-state
-    and the heading-mismatch runs (default: all)."""
+    and the heading-mismatch runs (default: all). ``only``: run just these ``(case, mode, kind,
+    states)`` of the plan (e.g. the rest of an interrupted table)."""
     rows = []
     t_start = time.perf_counter()
     extra = set(seeds if extra_seeds is None else extra_seeds)
@@ -305,6 +306,9 @@ def table(seeds, duration, json_path=None, extra_seeds=None):
                            'mismatch_heading_deg': MISMATCH_HEADING_DEG, 'runs': rows}, f, indent=1)
     for seed in seeds:
         for case in ('dirty', 'clean'):
+            if only is not None and not any(o[0] == case or (o[0] == 'mismatch' and case == 'dirty')
+                                            for o in only):
+                continue
             sim = simulate(duration, seed, outliers=case == 'dirty')
             k0 = start_index(sim)
             t_from = k0 * 1e-3 + 60.0
@@ -313,6 +317,9 @@ def table(seeds, duration, json_path=None, extra_seeds=None):
                 plan.append((case, 'full', 'robust', 15, HEADING_ERR_DEG))
             elif seed in extra:
                 plan += [('mismatch', mode, 'robust', 21, MISMATCH_HEADING_DEG) for mode in MODES]
+            if only is not None:
+                plan = [(c, m_, k_, st, HEADING_ERR_DEG if c != 'mismatch' else MISMATCH_HEADING_DEG)
+                        for c, m_, k_, st in only if c == case or (c == 'mismatch' and case == 'dirty')]
             for c, mode, kind, states, head in plan:
                 m = run_one(sim, k0, c, mode, kind, states, head, t_from)
                 m['seed'] = seed
@@ -327,8 +334,9 @@ def table(seeds, duration, json_path=None, extra_seeds=None):
     print_tables(rows, seeds, duration)
 
 
-def tables_from_json(paths):
-    """Print the tables of one or more ``--json`` files (e.g. seeds run in parallel processes)."""
+def tables_from_json(paths, only_seeds=None):
+    """Print the tables of one or more ``--json`` files (e.g. seeds run in parallel processes),
+    optionally of ``only_seeds``."""
     rows, seeds, duration = [], [], None
     for p in paths:
         with open(p) as f:
@@ -337,6 +345,9 @@ def tables_from_json(paths):
         seeds += sorted({r['seed'] for r in doc['runs']})
         duration = doc['duration_s']
         globals()['OUTAGES'] = [tuple(w) for w in doc['outages']]
+    if only_seeds:
+        rows = [r for r in rows if r['seed'] in only_seeds]
+        seeds = [s for s in seeds if s in only_seeds]
     print_tables(rows, sorted(set(seeds)), duration)
 
 
@@ -358,20 +369,30 @@ def print_tables(rows, seeds, duration):
           'error inside each outage (GPS data); ANEES (15 = consistent): clean data, mean over seeds, '
           'accelerometer-bias truth incl. the misalignment x f_b part (plain-bias truth in brackets).\n')
     print('| mode | filter | horiz RMS (GPS) | horiz RMS (clean) | GPS / clean | vert RMS (GPS) | '
-          'vert RMS (clean) | ' + ' | '.join(dnames) + ' | ANEES clean |')
-    print('|' + '---|' * (7 + len(dnames)))
+          'vert RMS (clean) | ' + ' | '.join(dnames) + ' | ANEES clean | seeds (GPS) |')
+    print('|' + '---|' * (8 + len(dnames)))
     for mode in MODES:
         for kind in KINDS:
             d, c = sel('dirty', mode, kind), sel('clean', mode, kind)
-            if not d or not c:
+            if not d:
                 continue
-            hd, hc = _pool(d, 'horiz_rms_m'), _pool(c, 'horiz_rms_m')
+            # clean figures over the seeds that have both runs (an interrupted table may lack some)
+            sd = {r['seed'] for r in c}
+            dc = [r for r in d if r['seed'] in sd]
+            hd, vd = _pool(d, 'horiz_rms_m'), _pool(d, 'vert_rms_m')
             drifts = _pool(d, 'outage_drifts_m')
-            an = np.mean([r['anees_effective'] for r in c])
-            anp = np.mean([r['anees_plain'] for r in c])
-            print(f'| {mode} | {kind} | {hd:.2f} m | {hc:.2f} m | {hd / hc:.3f} | '
-                  f"{_pool(d, 'vert_rms_m'):.2f} m | {_pool(c, 'vert_rms_m'):.2f} m | "
-                  + ' | '.join(f'{x:.1f} m' for x in np.atleast_1d(drifts)) + f' | {an:.1f} ({anp:.1f}) |')
+            seeds_d = ','.join(str(r['seed']) for r in d)
+            if c and dc:
+                hc = _pool(c, 'horiz_rms_m')
+                an = np.mean([r['anees_effective'] for r in c])
+                anp = np.mean([r['anees_plain'] for r in c])
+                clean = (f"{hc:.2f} m | {_pool(dc, 'horiz_rms_m') / hc:.3f} | {vd:.2f} m | "
+                         f"{_pool(c, 'vert_rms_m'):.2f} m")
+                an_s = f'{an:.1f} ({anp:.1f})'
+            else:
+                clean, an_s = f'— | — | {vd:.2f} m | —', '—'
+            print(f'| {mode} | {kind} | {hd:.2f} m | {clean} | '
+                  + ' | '.join(f'{x:.1f} m' for x in np.atleast_1d(drifts)) + f' | {an_s} | {seeds_d} |')
     c = sel('clean', 'full', 'robust')
     if c:
         n = sum(r['anees_epochs'] for r in c)
@@ -434,7 +455,10 @@ def main():
     ap.add_argument('--json', default='', help='--table: write every per-run figure here')
     ap.add_argument('--extra-seeds', default=None,
                     help='--table: seeds that also get the 15-state and mismatch runs (default all)')
-    ap.add_argument('--tables-from', default='', help='comma-separated --json files: print their tables')
+    ap.add_argument('--tables-from', default='', help='comma-separated --json files: print their tables '
+                    '(of the --table seeds if given)')
+    ap.add_argument('--only', default='', help='--table: comma-separated case:mode:kind:states '
+                    '(case dirty|clean|mismatch) to run instead of the whole plan')
     ap.add_argument('--states', type=int, choices=(15, 21), default=21,
                     help='error states of our filter (21: with scale factors)')
     ap.add_argument('--outages', default='', help='flat start_s,duration_s list (default: 60 s mid-run)')
@@ -444,11 +468,14 @@ def main():
         flat = [float(v) for v in a.outages.split(',')]
         globals()['OUTAGES'] = [(flat[i], flat[i + 1]) for i in range(0, len(flat), 2)]
     if a.tables_from:
-        tables_from_json(a.tables_from.split(','))
+        tables_from_json(a.tables_from.split(','), [int(v) for v in a.table.split(',')] if a.table else None)
         return
     if a.table:
         extra = None if a.extra_seeds is None else [int(v) for v in a.extra_seeds.split(',') if v]
-        table([int(v) for v in a.table.split(',')], a.duration, a.json or None, extra)
+        only = None
+        if a.only:
+            only = [(c, m, k, int(st)) for c, m, k, st in (e.split(':') for e in a.only.split(','))]
+        table([int(v) for v in a.table.split(',')], a.duration, a.json or None, extra, only)
         return
     print(f'simulating vehicle {a.duration:.0f} s, seed {a.seed}, outliers {not a.clean}, '
           f'initial heading error {a.heading_error} deg ...')
