@@ -17,9 +17,12 @@ monotonic receive time of every stamp. Printed:
 * drops: raw stamps missing inside the received range (gaps of the 1 ms grid), and raw samples
   with no corrected counterpart after the first corrected one.
 
-Part 2 (replay): a bag simulated in process is replayed by ``bag_replay`` (a process) into the
-primary (and secondary) processes at increasing rate factors; for each, the raw samples that came
-out corrected at the end of the chain. The highest rate with zero drops is printed.
+Part 2 (replay): a static bag simulated in process is replayed by ``bag_replay`` (a process) into
+the primary (and secondary) processes at increasing rate factors; for each, the raw samples that
+came out corrected at the primary (the probe subscribes to the raw and corrected streams, for the
+latency). The highest rate with zero drops is printed. The full-pipeline figure (a vehicle bag, the
+secondary navigating, the nodes' own counters, odometry checked against ``process``, rate 0 = as
+fast as lossless with the replayer's flow control) is ``bench/bench_offline.py --skip-offline``.
 
 Figures on this 2-core machine shared with other jobs are noisy: compare runs made back to back.
 The issue asks for 10 minutes (``--duration 600``); the default is 60 s.
