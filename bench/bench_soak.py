@@ -26,8 +26,11 @@ still holds when the input ends (that lag) is excluded from the comparison.
 
 Every hop is RELIABLE + KEEP_LAST 10 000 (10 s at 1 kHz): a consumer more than 10 s behind loses
 samples, so zero drops needs the chain to keep up with ``--rate`` on average. bench_offline.py found
-2x lossless on this shared 2-core machine. Usage: ``python bench/bench_soak.py --duration 3600
---rate 2`` (one hour of data, ~30 min wall); test/test_soak.py runs :func:`soak` on 60 s.
+2x lossless on this shared 2-core machine at load average 3-7; at load 9-14 (other jobs) 2x lost
+55 % of the raw Imu, 1x lost none over 873 s in one run and 22 % over 780 s in another, 0.6x none:
+choose the rate for the machine's load. Ctrl-C on the replayer ends a run early; it is then compared
+up to the last sample played. Usage: ``python bench/bench_soak.py --duration 3600 --rate 2`` (one
+hour of data, ~30 min wall at 2x); test/test_soak.py runs :func:`soak` on 45 s at 1x.
 """
 from __future__ import annotations
 
