@@ -164,7 +164,13 @@ def test_live_nodes_survive_and_flag_injected_faults(ros_env):
                 k_gps += 1
             while time.monotonic() - t0 < (k + 1) / MSG_PER_S:
                 ex.spin_once(timeout_sec=0.0005)
-        t_end = time.monotonic() + 3.0         # the nodes drain their queues; last diagnostics
+        # the nodes drain their queues (under load the secondary may lag the publisher by many
+        # seconds of data): wait for its output to reach the end, then for a last diagnostics round
+        t_end = time.monotonic() + 60.0
+        while time.monotonic() < t_end and not (
+                got['fix'] and common.ns_from_time(got['fix'][-1].header.stamp) > 370 * 10 ** 9):
+            ex.spin_once(timeout_sec=0.05)
+        t_end = time.monotonic() + 2.5
         while time.monotonic() < t_end:
             ex.spin_once(timeout_sec=0.05)
         alive = [p.poll() is None for p in procs]
@@ -217,9 +223,10 @@ def test_live_nodes_survive_and_flag_injected_faults(ros_env):
     assert 1 <= int(prim['input_wrong_frame_id']) <= masks[0][1].sum() == 15
     assert 1 <= int(prim['malformed_messages']) <= masks[5][1].sum() == 3
     assert 1 <= int(prim['rejected_nonfinite']) <= 20     # 0.2 s NaN + 0.2 s Inf at 50 Hz
+    assert 1 <= int(prim['oversized_messages']) <= masks[4][1].sum() == 3
     print({k: prim[k] for k in ('input_wrong_frame_id', 'malformed_messages', 'rejected_nonfinite',
                                 'input_bad_covariance', 'input_nonfinite_orientation',
-                                'input_oversized_message') if k in prim})
+                                'oversized_messages') if k in prim})
     assert int(sec['gps_invalid_input']) >= 6                # NaN and NO_FIX fixes ignored
     # GPS used again after the 300 s outage: fixes after it were applied, position back near truth
     t_last = int(got['fix'][-1].header.stamp.sec) * 10 ** 9 + got['fix'][-1].header.stamp.nanosec

@@ -219,21 +219,34 @@ class ImuInputCheck:
 
     def check_one(self, w, f) -> str:
         """Scalar form of :meth:`check_values` for one sample (3 + 3 floats): the fault name or ''."""
-        stuck = False
-        for a in range(3):
-            x = w[a]
-            if x == self._last[a]:
-                self._run[a] += 1
-            else:
-                self._last[a], self._run[a] = x, 1
-            if self.n_stuck and self._run[a] >= self.n_stuck and x != 0.0:
-                stuck = True
-        # non-finite values are left to the processors (counted there as nonfinite)
-        if any(self.w_max <= abs(v) < math.inf for v in w) or any(self.f_max <= abs(v) < math.inf
-                                                                     for v in f):
-            self._count('saturated')
-            return 'saturated'
-        if stuck:
+        # per-message path of the nodes: unrolled float operations, no generators or lists
+        x0, x1, x2 = w
+        last, run, n = self._last, self._run, self.n_stuck
+        if x0 == last[0]:
+            run[0] += 1
+        else:
+            last[0] = x0
+            run[0] = 1
+        if x1 == last[1]:
+            run[1] += 1
+        else:
+            last[1] = x1
+            run[1] = 1
+        if x2 == last[2]:
+            run[2] += 1
+        else:
+            last[2] = x2
+            run[2] = 1
+        wm, fm = self.w_max, self.f_max
+        f0, f1, f2 = f
+        if not (-wm < x0 < wm and -wm < x1 < wm and -wm < x2 < wm
+                and -fm < f0 < fm and -fm < f1 < fm and -fm < f2 < fm):
+            # at full scale, or not finite (left to the processors, counted there as nonfinite)
+            if any(wm <= abs(v) < math.inf for v in w) or any(fm <= abs(v) < math.inf for v in f):
+                self._count('saturated')
+                return 'saturated'
+        if n and ((run[0] >= n and x0 != 0.0) or (run[1] >= n and x1 != 0.0)
+                  or (run[2] >= n and x2 != 0.0)):
             self._count('stuck_axis')
             return 'stuck_axis'
         return ''
@@ -260,6 +273,16 @@ class StampGuard:
 
     def _jump(self, t: int, ref: int | None) -> bool:
         return ref is not None and (t - ref > self.fwd_ns or ref - t > self.back_ns)
+
+    def passes(self, t_ns: int) -> bool:
+        """The usual case, without allocation: nothing held and ``t_ns`` no jump from the last
+        released stamp; then the sample is released (as :meth:`push` would) and True returned."""
+        ref = self.t_ref
+        if self.held is None and ref is not None and -self.back_ns <= t_ns - ref <= self.fwd_ns:
+            if t_ns > ref:
+                self.t_ref = t_ns
+            return True
+        return False
 
     def push(self, t_ns: int, item=None) -> list:
         """Released ``(t_ns, item)`` pairs (0, 1 or 2) after receiving ``(t_ns, item)``."""

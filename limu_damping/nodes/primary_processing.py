@@ -69,7 +69,10 @@ class PrimaryProcessing(Node):
         self.health = ImuInputCheck(hcfg)
         self.guard = StampGuard(hcfg)
         self.n_malformed = 0
+        self.n_oversized = 0
         self._frame_ok_raw = None
+        self._fields_ok_raw = None
+        self._n_since_spikes = 0
         self._spikes = 0
         qos = common.stream_qos(p['qos_depth'])
         self.pub_imu = self.create_publisher(Imu, p['output_topic'], qos)
@@ -142,6 +145,7 @@ class PrimaryProcessing(Node):
     def _on_imu_raw(self, data: bytes) -> None:
         try:
             if len(data) > MAX_IMU_BYTES:
+                self.n_oversized += 1
                 self._input_fault('oversized_message', f'{len(data)} bytes')
                 return
             view = imu_wire.parse(data)
@@ -195,10 +199,17 @@ class PrimaryProcessing(Node):
             if not ok:
                 return None
             self._frame_ok_raw = view.frame_id_raw       # the expected (or first) frame_id
-        v = _D37.unpack_from(view.data, view.offset)
+        data, o = view.data, view.offset
+        # orientation, its covariance and both data covariances, as bytes: the same as the last
+        # good message's (the usual case) means nothing to check
+        key = data[o:o + 104] + data[o + 128:o + 200] + data[o + 224:o + 296]
+        if key == self._fields_ok_raw:
+            return view
+        v = _D37.unpack_from(data, o)
         s = sum(v)
         if s - s == 0.0 and min(v[8], v[12], v[16], v[20], v[24], v[28], v[32], v[36]) >= 0.0 \
                 and (v[4] >= 0.0 or v[4] == -1.0):
+            self._fields_ok_raw = key
             return view
         msg = deserialize_message(view.data, Imu)
         ok, kinds = self.health.check_fields(self.frame_id, list(_quat(msg.orientation)),
@@ -218,6 +229,9 @@ class PrimaryProcessing(Node):
         if reason:
             self._input_fault(reason, f'stamp {t_ns} ns, rate {[round(x, 6) for x in w]} rad/s')
             self.n_in += 1                      # treated as lost (the core sees a gap)
+            return
+        if self.guard.passes(t_ns):
+            self._handle_fields(t_ns, src, w, a)
             return
         n_out = self.guard.counts['stamp_outlier']
         released = self.guard.push(t_ns, (src, w, a))
@@ -245,7 +259,12 @@ class PrimaryProcessing(Node):
             self._apply_feedback(t_ns)
         out = self.proc.process([t_ns], dtheta, dv)
         self._log_input_events(before, resets, gaps, t_ns)
-        spikes = sum(s.n_spikes for s in self.proc.sm)
+        self._n_since_spikes += 1
+        if self._n_since_spikes < 16:            # spike counts read every 16 samples (~1 us each)
+            spikes = self._spikes
+        else:
+            self._n_since_spikes = 0
+            spikes = sum(s.n_spikes for s in self.proc.sm)
         if spikes != self._spikes:
             if spikes > self._spikes:
                 self._input_fault('spike', f'{spikes - self._spikes} discordant sample(s) at {t_ns} ns')
@@ -319,6 +338,7 @@ class PrimaryProcessing(Node):
             'drift_sigma_rad_s': st['drift_sigma_rad_s'], 'stationary': st['stationary'],
             'attitude_source': st['attitude_source'], 'smoothing_bypass': st['smoothing_bypass'],
             'resets': st['resets'], 'gaps': st['gaps'], 'malformed_messages': self.n_malformed,
+            'oversized_messages': self.n_oversized,
             'K_omega': self.proc.cfg['K_omega'], 'compensation_rad_s': st['compensation_rad_s'],
         }
         values.update({f'{k}_from_ns': v for k, v in self.param_from_ns.items()})

@@ -88,7 +88,9 @@ class SecondaryProcessing(Node):
         self.gps_check = GpsInputCheck(hcfg)
         self.n_gaps_widened = 0
         self.n_malformed = 0
+        self.n_oversized = 0
         self._frame_ok_raw = None
+        self._fields_ok_raw = None
         self._epochs_seen = -1
         self._gps_seen = (0, 0, 0, 0)
         qos = common.stream_qos(IMU_QUEUE_DEPTH)
@@ -177,6 +179,7 @@ class SecondaryProcessing(Node):
     def _on_imu_raw(self, data: bytes) -> None:
         try:
             if len(data) > MAX_IMU_BYTES:
+                self.n_oversized += 1
                 self._input_fault('oversized_message', f'IMU record of {len(data)} bytes')
                 return
             view = imu_wire.parse(data)
@@ -229,10 +232,15 @@ class SecondaryProcessing(Node):
             if not ok:
                 return False
             self._frame_ok_raw = view.frame_id_raw
-        v = _D37.unpack_from(view.data, view.offset)
+        data, o = view.data, view.offset
+        key = data[o:o + 104] + data[o + 128:o + 200] + data[o + 224:o + 296]
+        if key == self._fields_ok_raw:            # the same fields as the last good message
+            return True
+        v = _D37.unpack_from(data, o)
         s = sum(v)
         if s - s == 0.0 and min(v[8], v[12], v[16], v[20], v[24], v[28], v[32], v[36]) >= 0.0 \
                 and (v[4] >= 0.0 or v[4] == -1.0):
+            self._fields_ok_raw = key
             return True
         _, kinds = self.health.check_fields(self.health.frame_id, v[0:4], v[4:13], v[16:25], v[28:37])
         for k in kinds:
@@ -245,6 +253,9 @@ class SecondaryProcessing(Node):
         if reason:
             self.n_imu += 1                        # treated as lost (the core sees a gap)
             self._input_fault(reason, f'IMU stamp {t_ns} ns')
+            return
+        if self.guard.passes(t_ns):
+            self._imu_process(t_ns, omega, a)
             return
         n_out = self.guard.counts['stamp_outlier']
         released = self.guard.push(t_ns, (omega, a))
@@ -408,6 +419,7 @@ class SecondaryProcessing(Node):
                   'outputs': self.n_out, 'gps_invalid_input': self.n_gps_rejected_input,
                   'mode': d['mode'], 'lambda': d['lambda'], 'alignment': state,
                   'malformed_messages': self.n_malformed, 'gaps_widened': self.n_gaps_widened,
+                  'oversized_messages': self.n_oversized,
                   'gps_outage_s': self.gps_check.outage_s(self.prev_t_ns or 0),
                   'imu_silent_s': round(silent_s, 3)}
         values.update({f'input_{k}': v for k, v in {**self.health.counts, **self.guard.counts,
