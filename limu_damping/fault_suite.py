@@ -102,6 +102,8 @@ class FaultResult:
     error: str = ''
     expected: set = field(default_factory=set)
     note: str = ''                       # e.g. 're-aligning' (no output yet after a reset)
+    t_ns: np.ndarray = field(default=None, repr=False)      # output stamps and horizontal error
+    h_err_m: np.ndarray = field(default=None, repr=False)   # (for the plot)
 
     @property
     def detected(self) -> bool:
@@ -539,7 +541,7 @@ class FaultSuite:
         kinds = sorted(set(ev))
         return FaultResult(label, start, end, survived, nan_free, kinds, diagnostic_level(kinds),
                            diagnostic_message(kinds), len(lines), len(ev), worst, clean_worst, rec,
-                           err, expected, note)
+                           err, expected, note, t_ns, h)
 
 
 def markdown_table(results, cfg: SuiteConfig, extra: str = '') -> str:

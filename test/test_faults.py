@@ -358,7 +358,7 @@ def test_faults_command_writes_the_table_and_refuses_to_overwrite(tmp_path, caps
     from limu_damping.cli import main
     md, js = tmp_path / 'f.md', tmp_path / 'f.json'
     args = ['faults', '--only', 'gps_jump_100m', '--start', '62', '--recovery-window', '3',
-            '--out', str(md), '--json', str(js), '--no-plot']
+            '--out', str(md), '--json', str(js)]
     assert main(args) == 0
     out = capsys.readouterr().out
     assert 'gps_jump_100m' in out and 'gps_outlier' in out
@@ -366,6 +366,7 @@ def test_faults_command_writes_the_table_and_refuses_to_overwrite(tmp_path, caps
     assert [r['fault'] for r in rows] == ['gps_jump_100m']
     assert rows[0]['survived'] and rows[0]['nan_free'] and rows[0]['detected']
     assert '| gps_jump_100m |' in md.read_text()
+    assert md.with_suffix('.png').stat().st_size > 10000
     assert main(args) == 1                                   # no overwrite without --force
     assert 'exists' in capsys.readouterr().err
     assert main(['faults', '--only', 'gremlins']) == 1

@@ -12,6 +12,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 
 def add_arguments(p) -> None:
     p.add_argument('--only', action='append', metavar='NAME',
@@ -88,23 +90,28 @@ def run(args) -> int:
 
 
 def _plot(suite, results, path) -> None:
-    """Horizontal error of the clean run, with each fault window marked (one row per fault kind)."""
+    """Horizontal error against truth: the clean run, and every fault whose error left the clean
+    run's by more than the tolerance, with its window shaded in its colour."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(10, 4))
-    ax.plot(suite.clean_t * 1e-9, suite.clean_h, 'k-', lw=0.8, label='clean run')
-    for i, r in enumerate(results):
-        ax.axvspan(r.start_s, max(r.end_s, r.start_s + 0.5), ymin=0.0, ymax=1.0, alpha=0.04,
-                   color='C3')
-        if r.recovery_s is not None:
-            ax.plot([r.end_s + r.recovery_s], [r.worst_err_m], '.', ms=3, color='C0')
+    fig, ax = plt.subplots(figsize=(11, 5))
+    ax.plot(suite.clean_t * 1e-9, suite.clean_h, 'k-', lw=1.2, label='clean run')
+    shown = [r for r in results if r.t_ns is not None and r.t_ns.size
+             and r.worst_err_m > r.clean_worst_err_m + suite.cfg.tol_m]
+    for i, r in enumerate(shown):
+        c = f'C{i % 10}'
+        ax.axvspan(r.start_s, max(r.end_s, r.start_s + 0.3), alpha=0.08, color=c)
+        rec = 'not recovered' if r.recovery_s is None else f'recovered {r.recovery_s:.0f} s'
+        ax.plot(r.t_ns * 1e-9, np.maximum(r.h_err_m, 1e-2), '-', lw=0.8, color=c,
+                label=f'{r.name} ({rec})')
     ax.set_yscale('log')
     ax.set_xlabel('time (s)')
     ax.set_ylabel('horizontal error (m)')
-    ax.set_title('fault windows (shaded); dots: worst error at recovery time of each fault')
-    ax.legend(loc='upper left')
+    ax.set_title(f'{len(results)} fault runs from t = {suite.cfg.fault_start_s:g} s: the '
+                 f'{len(results) - len(shown)} not shown stayed within {suite.cfg.tol_m:g} m of the clean run')
+    ax.legend(loc='upper right', fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
