@@ -8,7 +8,8 @@ oversized (1 MiB frame_id) and a malformed (truncated) record; GPS fixes with Na
 NaN/negative covariances, a 100 m jump, a 20 m step lasting 20 s and a 300 s outage. Asserted: both
 nodes stay up (and exit 0 on SIGINT), nothing they publish holds NaN/Inf, their /diagnostics carry
 WARN/ERROR messages naming each fault, each fault is logged once per burst (not per message), and
-GPS is used again after the outage. Takes ~35-45 s wall on the loaded development machine.
+GPS is used again after the outage. Measured 29-37 s wall per run (publishing ~23 s) on the loaded
+development machine: the slowest test of the fault suite.
 """
 import subprocess
 import sys
