@@ -403,6 +403,7 @@ def print_tables(rows, seeds, duration):
         per = ', '.join(f"{r['anees_effective']:.1f}" for r in c)
         print(f'Full robust, 21 states, per seed: {per}.')
     c15 = sel('clean', 'full', 'robust', 15)
+    c = [r for r in c if r['seed'] in {q['seed'] for q in c15}]      # the same seeds
     if c15 and c:
         w21 = np.mean([r['wall_s'] for r in c])
         w15 = np.mean([r['wall_s'] for r in c15])
@@ -410,7 +411,8 @@ def print_tables(rows, seeds, duration):
               f"(plain truth {np.mean([r['anees_plain'] for r in c15]):.1f}), horiz RMS "
               f"{_pool(c15, 'horiz_rms_m'):.2f} m; 21 states: ANEES "
               f"{np.mean([r['anees_effective'] for r in c]):.1f} (plain {np.mean([r['anees_plain'] for r in c]):.1f}), "
-              f"horiz {_pool(c, 'horiz_rms_m'):.2f} m; wall per 1 h run 21 / 15 states: {w21 / w15:.2f}")
+              f"horiz {_pool(c, 'horiz_rms_m'):.2f} m (seeds {','.join(str(r['seed']) for r in c)}); "
+              f"wall per 1 h run 21 / 15 states: {w21 / w15:.2f}")
     print(f'\n### Model mismatch: {MISMATCH_HEADING_DEG:.0f} deg initial heading error (GPS with outliers, '
           'robust)\n')
     print('| mode | horiz RMS first 300 s | max horiz error | horiz RMS (GPS) | heading RMS | '
