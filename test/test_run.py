@@ -163,3 +163,60 @@ def _zero(store, kind, arg):
             return np.zeros(0, dtype=np.float64 if sub_arg[0].startswith('float') else np.uint8)
         return []
     raise TypeError(kind)
+
+
+def test_demo_evaluation_bag_merges_inputs_outputs_and_parameters(tmp_path):
+    """demo.evaluation_bag: the simulated bag's topics, the live outputs (they win over a topic of
+    the same name), the simulator parameters and the nodes' parameters + nav origin; evaluate reads
+    it (the live nodes publish no evaluation records: those metrics are absent, not an error)."""
+    import json
+
+    import yaml
+
+    from limu_damping import demo
+    from limu_damping.commands.simulate import write_bag
+    from limu_damping.evaluate_secondary import evaluate_secondary
+    from limu_damping.io.bag import BagWriter
+    from limu_damping.offline import PROCESSING_KEY, SIMULATOR_KEY, process_bag
+    from limu_damping.params.simulator import SIMULATOR_SPECS
+    from limu_damping.params.spec import config_dir, load_yaml_params, resolve
+
+    values = load_yaml_params(config_dir() / 'simulator.yaml', 'rlg_simulator')
+    values.update({'scenario': 'vehicle', 'duration_s': 20.0, 'seed': 2,
+                   'vehicle_initial_stationary_s': 8.0})
+    sim = tmp_path / 'sim'
+    write_bag(resolve(SIMULATOR_SPECS, values), sim, progress=False)
+    params = tmp_path / 'params.yaml'
+    params.write_text(yaml.safe_dump({'primary_processing': {'ros__parameters': {}},
+                                      'secondary_processing': {'ros__parameters': {
+                                          'alignment_duration_s': 5.0}}}))
+    demo.add_initial_position(params, sim)
+    # stand-in for the live recording: the offline outputs, written as the recorder would
+    off = tmp_path / 'offline'
+    process_bag(sim, off, params_file=params, variants=False, progress=False)
+    rec = tmp_path / 'recorded'
+    with BagReader(off) as r, BagWriter(rec) as w:
+        for topic in ('/limu/imu/corrected', '/limu/drift', '/limu/nav/odometry', '/gps/fix'):
+            t, raws = r.read_raw(topic)
+            for k, data in zip(t, raws):
+                w.write_raw(topic, int(k), data, r.topics[topic].msgtype)
+        origin = json.loads(r.custom_data[PROCESSING_KEY])['nav_origin_lla']
+    live = {'rate': 0.0, 'received': {}, 'published': {}, 'nav_origin_lla': origin}
+    out = tmp_path / 'eval'
+    demo.evaluation_bag(sim, rec, out, params, live)
+    with BagReader(sim) as s, BagReader(out) as e, BagReader(off) as o:
+        assert set(s.topics) | {'/limu/imu/corrected', '/limu/drift', '/limu/nav/odometry'} \
+            == set(e.topics)
+        for topic in s.topics:                          # inputs and truth copied unchanged
+            assert e.topics[topic].count == s.topics[topic].count, topic
+        np.testing.assert_array_equal(e.read_imu('/limu/imu/corrected').angular_velocity,
+                                      o.read_imu('/limu/imu/corrected').angular_velocity)
+        assert e.custom_data[SIMULATOR_KEY] == s.custom_data[SIMULATOR_KEY]
+        doc = json.loads(e.custom_data[PROCESSING_KEY])
+        assert doc['nav_origin_lla'] == origin
+        assert doc['secondary']['alignment_duration_s'] == 5.0
+        m = evaluate_secondary(e, None)
+        m_off = evaluate_secondary(o, None)
+    assert m['secondary.outputs'] == m_off['secondary.outputs'] > 50
+    assert m['secondary.horizontal_rms_m'] == m_off['secondary.horizontal_rms_m']
+    assert np.isnan(m['secondary.anees']) and np.isfinite(m_off['secondary.anees'])
