@@ -3,8 +3,9 @@
 The bag's CDR bytes are published as they are (``Publisher.publish(bytes)`` is rclpy's raw path:
 no deserialization and no re-serialization), so header stamps and every field on the wire are
 bit-identical to the recording. Timing: message ``k`` with bag time ``t_k`` goes out at wall time
-``wall_0 + (t_k - t_0) / rate``; the schedule is absolute, so a late message does not delay the
-others. ``rate = 0`` publishes as fast as the subscribers accept (RELIABLE + KEEP_ALL writers:
+``wall_0 + (t_k - t_0) / rate`` (at most ``schedule_slack_s`` = 2 ms early: messages due that soon
+go out together instead of one sleep each); the schedule is absolute, so a late message does not
+delay the others. ``rate = 0`` publishes as fast as the subscribers accept (RELIABLE + KEEP_ALL writers:
 ``publish()`` blocks while a reader has not acknowledged, which is DDS' own flow control).
 
 /clock (``rosgraph_msgs/Clock``) is published from the bag time, at most ``clock_rate_hz`` per
@@ -81,6 +82,10 @@ REPLAY_SPECS = (
               '(with a warning).', low=0.0),
     ParamSpec('start_delay_s', 0.3, 'Pause after the subscribers matched, s (lets the other side '
               'of discovery finish).', low=0.0, high=60.0),
+    ParamSpec('schedule_slack_s', 0.002, 'A message due within this many wall seconds goes out now '
+              'instead of after a sleep: at 3x a sleep per message (a wake-up every 0.33 ms) cost '
+              'the replayer about as much CPU as the publishing; messages leave at most this early, '
+              'in short bursts.', low=0.0, high=0.1),
     ParamSpec('flow_control', 'auto', 'Hold the playback to the progress of the chain (see the '
               'module docstring): auto = on at rate 0 only.', choices=('auto', 'on', 'off')),
     ParamSpec('flow_topics', '/limu/drift /limu/nav/odometry', 'Stamped output topics whose '
@@ -359,6 +364,7 @@ class BagReplay(Node):
         last_clock = None
         t0 = wall0 = None
         sleep, now, stop, gate = time.sleep, time.monotonic, self._stop, self.gate
+        slack = self.params.values['schedule_slack_s']
         for topic, _msgtype, t_ns, raw in self.reader.raw_messages(self.in_topics):
             if stop.is_set():
                 return
@@ -368,7 +374,7 @@ class BagReplay(Node):
                     self._wall_start = wall0
             if rate > 0.0:
                 delay = wall0 + (t_ns - t0) / (rate * _NS) - now()
-                if delay > 0.0:
+                if delay > slack:
                     sleep(delay)
             if gate is not None:
                 gate.wait_until(t_ns)
