@@ -111,7 +111,7 @@ secondary_processing:
     # Gyro scale-factor random walk (0 = random constant), ppm/sqrt(h) ([0.0, inf])
     gyro_scale_rw_ppm_per_sqrt_h: 0.0
     # Unmodelled gyro misalignment taken as attitude noise proportional to the body rotation in each epoch (0 = off), arcsec ([0.0, 3600.0])
-    gyro_misalignment_noise_arcsec: 0.0
+    gyro_misalignment_noise_arcsec: 20.0
     # Initial attitude from a stationary alignment or from parameters (one of 'stationary', 'parameters')
     alignment: 'stationary'
     # Stationary alignment length, s ([1.0, 3600.0])

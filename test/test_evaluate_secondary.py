@@ -68,12 +68,16 @@ def test_metrics_against_truth_and_plots(processed, tmp_path):
     assert roll < 0.05 and pitch < 0.05 and heading < 1.0
     assert m['secondary.outages_s'] == [pytest.approx(31.0, abs=0.01)]
     assert 0.0 < m['secondary.max_outage_drift_m'] < 15.0
-    # measured 16.1 (15 when consistent); with the plain accel-bias truth 30 (the simulated
-    # misalignments are unmodelled). The 15-state filter: 16.2 and 58 (scale factors unmodelled too)
+    # measured 7.3 (15 when consistent: conservative over 300 s with the default 20 arcsec
+    # misalignment noise, which makes the 1 h runs consistent); plain accel-bias truth 8.3. Without
+    # that noise 16.1 and 30; the 15-state filter without it 16.2 and 58 (scale factors unmodelled)
     assert 15.0 / 3 < m['secondary.anees'] < 15.0 * 3
     assert m['secondary.anees_plain_bias_truth'] < 45.0
     for block in ('pos', 'vel', 'att', 'accel_bias', 'gyro_bias'):
-        assert 3.0 / 4 < m['secondary.anees_blocks'][block] < 3.0 * 4, m['secondary.anees_blocks']
+        # gyro drift: measured 0.31 (0.98 without the misalignment noise: the attitude noise in the
+        # turns leaves the drift less observable within 300 s, the filter says so)
+        low = 3.0 / 20 if block == 'gyro_bias' else 3.0 / 4
+        assert low < m['secondary.anees_blocks'][block] < 3.0 * 4, m['secondary.anees_blocks']
     # the navigation states are consistent to a factor ~2 (9 for a consistent filter)
     assert 9.0 / 3 < m['secondary.anees_nav9'] < 9.0 * 3
     for name in ('position', 'velocity', 'attitude'):

@@ -279,12 +279,13 @@ def test_scale_factor_states_estimate_large_scale_factors():
 
 
 def test_gyro_misalignment_noise_widens_the_attitude_sigma_in_turns(sim, ref_short):
-    """The optional unmodelled-misalignment noise: the attitude sigma grows where the body turns and
-    not at rest; the solution stays as accurate (measured: same horizontal RMS to 1 %)."""
+    """The unmodelled-misalignment noise (default 20 arcsec) against none: the attitude sigma grows
+    where the body turns and not at rest; the solution stays as accurate (measured: same horizontal
+    RMS to 1 %)."""
     from limu_damping.params.spec import ParameterError
-    base = ref_short.outputs(clear=False)
-    sec = _run(sim, _cfg(sim, gyro_misalignment_noise_arcsec=20.0), N_SHORT)
-    out = sec.outputs()
+    out = ref_short.outputs(clear=False)
+    assert ref_short.noise.gyro_misalignment_sigma == pytest.approx(np.radians(20.0 / 3600.0))
+    base = _run(sim, _cfg(sim, gyro_misalignment_noise_arcsec=0.0), N_SHORT).outputs()
     assert np.array_equal(out.t_ns, base.t_ns)
     t = out.t_ns * 1e-9
     ratio = out.sigma[:, 6:9] / base.sigma[:, 6:9]

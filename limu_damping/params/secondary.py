@@ -102,7 +102,9 @@ SECONDARY_SPECS = [
        'constant), ppm/sqrt(h)', low=0.0),
     _P('gyro_scale_rw_ppm_per_sqrt_h', 0.0, 'Gyro scale-factor random walk (0 = random constant), '
        'ppm/sqrt(h)', low=0.0),
-    _P('gyro_misalignment_noise_arcsec', 0.0, 'Unmodelled gyro misalignment taken as attitude noise '
+    # 20: ~3x the simulated misalignments, for the coherent build-up over a turn that the white
+    # per-epoch model misses (1 h vehicle, 5 seeds, clean GPS: ANEES 35.6 -> 14.9)
+    _P('gyro_misalignment_noise_arcsec', 20.0, 'Unmodelled gyro misalignment taken as attitude noise '
        'proportional to the body rotation in each epoch (0 = off), arcsec', low=0.0, high=3600.0),
     # initial state
     _P('alignment', 'stationary', 'Initial attitude from a stationary alignment or from parameters',
