@@ -32,7 +32,7 @@ from limu_damping.core.error_model import position_error_enu
 from limu_damping.core.faults import FAULTS, Fault, GpsStream, combine, mutate_imu_fields
 from limu_damping.core.imu_stream import sample_intervals_ns
 from limu_damping.core.input_health import (GpsInputCheck, ImuInputCheck, StampGuard,
-                                            diagnostic_level, diagnostic_message, widen_for_gap)
+                                            diagnostic_level, diagnostic_message)
 from limu_damping.core.primary import PrimaryProcessor
 from limu_damping.core.secondary import SecondaryProcessor
 from limu_damping.nodes.burst_log import BurstLog
@@ -254,21 +254,11 @@ class _Pipeline:
             self._event('nonfinite_output')
         ts, rs, as_ = out.t_ns[good], rate[good], acc[good]
         # secondary node: values, stamp guard, interval rule, core
-        prev2 = self.prev2
         t2, w2, f2, d2, self.prev2 = self._node_input(self.h2, self.g2, ts, rs, as_, self.prev2, self.gap2)
         if t2.size:
             c = self.sec.counts
             before = {k: c[k] for k in ('imu_nonfinite', 'imu_dropped_bad_dt', 'imu_gaps', 'resets')}
-            # the node widens the filter covariance before the sample after a gap
-            gaps = np.flatnonzero(np.diff(np.concatenate([[t2[0] if prev2 is None else prev2], t2]))
-                                  > self.gap2)
-            cuts = np.unique(np.concatenate([[0], gaps, [t2.size]]))
-            for lo, hi in zip(cuts[:-1], cuts[1:]):
-                if lo in gaps:
-                    before_t = prev2 if lo == 0 else int(t2[lo - 1])
-                    widen_for_gap(self.sec, (int(t2[lo]) - before_t) * 1e-9)
-                if hi > lo:
-                    self.sec.add_imu(t2[lo:hi], w2[lo:hi] * d2[lo:hi, None], f2[lo:hi] * d2[lo:hi, None])
+            self.sec.add_imu(t2, w2 * d2[:, None], f2 * d2[:, None])    # gaps widened in the core
             self._counted(before, self.sec.counts, {k: k for k in before})
             for k in self.gps.on_imu(int(t2.max())):
                 self._event(k)

@@ -468,10 +468,10 @@ class GpsInputCheck:
 # ------------------------------------------------------------------------------ IMU gaps (secondary)
 
 #: unmodelled motion over an IMU gap (one sigma per second of gap): rate change (rad/s) for the
-#: heading and the tilt, acceleration change (m/s^2). Added by the secondary node before the sample
-#: after a gap, on top of the core's own widening (which holds the specific force over the gap and
-#: widens only gaps > 1 s): in the fault suite's vehicle run a 1 s / 3 s gap in motion gave 18.9 m /
-#: 46.7 m and ~55 s to recover without it, 2.4 m / 3.7 m and 0 / 1 s with it
+#: heading and the tilt, acceleration change (m/s^2). Added by
+#: :class:`~limu_damping.core.secondary.SecondaryProcessor` for every gap (the node and the offline
+#: tool alike): in the fault suite's vehicle run a 1 s / 3 s gap in motion gave 18.9 m / 46.7 m and
+#: ~55 s to recover without it
 GAP_SIGMA_HEADING_RATE = math.radians(5.0)
 GAP_SIGMA_TILT_RATE = math.radians(0.5)
 GAP_SIGMA_ACCEL = 1.0

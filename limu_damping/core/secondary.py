@@ -59,6 +59,7 @@ from limu_damping.core.error_model import (ATT, BA, BG, N_STATES, N_STATES_SF, P
                                            NoiseModel, augment_gps, discretize, lla_add_enu,
                                            lla_remove_error, system_matrices)
 from limu_damping.core.error_state_filter import ErrorStateFilter
+from limu_damping.core.input_health import widen_for_gap
 from limu_damping.core.mechanization import Strapdown
 
 __all__ = ['SecondaryProcessor', 'FeedbackRequest', 'NavOutputs', 'DEFAULT_CONFIG', 'JUMP_BACK_NS']
@@ -138,7 +139,8 @@ class SecondaryProcessor:
         self._lag_ns = int(round(c['imu_lag_s'] * 1e9))
         self.counts = {'imu': 0, 'imu_dropped_bad_dt': 0, 'imu_nonfinite': 0, 'imu_gaps': 0,
                        'resets': 0, 'epochs': 0, 'gps_late': 0, 'gps_stale_dropped': 0, 'gps_in_imu_gap': 0,
-                       'late_echo_fixups': 0, 'feedback_timeouts': 0, 'echo_skipped_jump': 0}
+                       'late_echo_fixups': 0, 'feedback_timeouts': 0, 'echo_skipped_jump': 0,
+                       'gaps_widened': 0}
         self._gps_pos: deque = deque()
         self._gps_vel: deque = deque()
         self._feedback_seq = 0
@@ -500,12 +502,12 @@ class SecondaryProcessor:
             Pm = self.kf.P
             Pm[ATT, ATT] += np.eye(3) * (np.radians(1.0) / 3600.0 * lost) ** 2
             Pm[VEL, VEL] += np.eye(3) * (0.01 * lost) ** 2
-            if lost > 1.0:
-                # a vehicle's unseen motion over a long gap (restarted node): 1 m/s^2, 10 deg/s
-                Pm[VEL, VEL] += np.eye(3) * lost ** 2
-                Pm[POS, POS] += np.eye(3) * (0.5 * lost ** 2) ** 2
-                Pm[ATT.start + 2, ATT.start + 2] += min(np.radians(10.0) * lost, 1.0) ** 2
             self.kf.cov.P = Pm
+            # and the vehicle's unseen motion over each gap (lost samples, a restarted primary): one
+            # model, here, for the node and the offline tool alike
+            for gap_s in seg_dt[gaps[i:j]].tolist():
+                widen_for_gap(self, gap_s)
+            self.counts['gaps_widened'] += int(gaps[i:j].sum())
         base = self.sd.samples + self.sd.pending
         self._th_epoch += th_c.sum(axis=0)
         out = self.sd.run(th_c, dv_c, seg_dt)

@@ -26,8 +26,7 @@ from sensor_msgs.msg import Imu, NavSatFix
 from limu_damping.core.earth import lla_to_enu
 from limu_damping.core.imu_stream import interval_ns
 from limu_damping.core.input_health import (FAULT_TEXT, GpsInputCheck, ImuInputCheck,
-                                            StampGuard, diagnostic_level, diagnostic_message,
-                                            widen_for_gap)
+                                            StampGuard, diagnostic_level, diagnostic_message)
 from limu_damping.core.secondary import SecondaryProcessor
 from limu_damping.nodes import common, imu_wire
 from limu_damping.nodes.burst_log import BurstLog
@@ -86,7 +85,6 @@ class SecondaryProcessing(Node):
         self.health = ImuInputCheck(hcfg)
         self.guard = StampGuard(hcfg)
         self.gps_check = GpsInputCheck(hcfg)
-        self.n_gaps_widened = 0
         self.n_malformed = 0
         self.n_oversized = 0
         self._frame_ok_raw = None
@@ -289,8 +287,6 @@ class SecondaryProcessing(Node):
         self._imu_wall = time.monotonic()
         prev = self.prev_t_ns
         dt = interval_ns(t_ns, prev, self.nominal_dt_ns, self.gap_ns) * 1e-9
-        if prev is not None and t_ns - prev > self.gap_ns and widen_for_gap(self.proc, (t_ns - prev) * 1e-9):
-            self.n_gaps_widened += 1               # unobserved motion: realistic uncertainty
         self.prev_t_ns = t_ns
         counts = self.proc.counts
         before = (counts['imu_nonfinite'], counts['imu_dropped_bad_dt'], counts['imu_gaps'],
@@ -418,7 +414,7 @@ class SecondaryProcessing(Node):
         values = {'imu_in': self.n_imu, 'gps_fix_in': self.n_fix, 'gps_vel_in': self.n_vel,
                   'outputs': self.n_out, 'gps_invalid_input': self.n_gps_rejected_input,
                   'mode': d['mode'], 'lambda': d['lambda'], 'alignment': state,
-                  'malformed_messages': self.n_malformed, 'gaps_widened': self.n_gaps_widened,
+                  'malformed_messages': self.n_malformed, 'gaps_widened': self.proc.counts['gaps_widened'],
                   'oversized_messages': self.n_oversized,
                   'gps_outage_s': self.gps_check.outage_s(self.prev_t_ns or 0),
                   'imu_silent_s': round(silent_s, 3)}
