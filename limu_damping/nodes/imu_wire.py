@@ -80,3 +80,27 @@ def parse(data: bytes) -> ImuView | None:
         return None
     return ImuView(data, 4 + body, offset, sec * _NS + nsec, data[16:16 + length - 1],
                    _DOUBLES.unpack_from(data, offset))
+
+
+#: larger Imu records are refused as oversized (a normal one is about 330 bytes)
+MAX_IMU_BYTES = 4096
+
+
+def decode(data: bytes, max_bytes: int = MAX_IMU_BYTES):
+    """One raw Imu record as a subscriber callback takes it.
+
+    Returns ``(view, msg, fault, detail)``: an :class:`ImuView` for the little-endian layout; else
+    the message decoded by rclpy; else neither, with ``fault`` ``'oversized_message'`` or
+    ``'malformed_message'`` and a detail for the log.
+    """
+    if len(data) > max_bytes:
+        return None, None, 'oversized_message', f'IMU record of {len(data)} bytes'
+    view = parse(data)
+    if view is not None:
+        return view, None, '', ''
+    from rclpy.serialization import deserialize_message       # only for the rare other layout
+    from sensor_msgs.msg import Imu
+    try:
+        return None, deserialize_message(data, Imu), '', ''
+    except Exception as exc:  # noqa: BLE001 - a truncated/garbled record
+        return None, None, 'malformed_message', f'IMU record of {len(data)} bytes: {exc}'

@@ -35,7 +35,7 @@ from limu_damping.params.spec import specs_with_yaml_defaults
 
 NODE_NAME = 'primary_processing'
 #: a serialized Imu larger than this is oversized (rejected before parsing); 37 doubles + header
-MAX_IMU_BYTES = 4096
+MAX_IMU_BYTES = imu_wire.MAX_IMU_BYTES
 _D37 = struct.Struct('<37d')
 
 
@@ -144,19 +144,14 @@ class PrimaryProcessing(Node):
 
     def _on_imu_raw(self, data: bytes) -> None:
         try:
-            if len(data) > MAX_IMU_BYTES:
-                self.n_oversized += 1
-                self._input_fault('oversized_message', f'{len(data)} bytes')
-                return
-            view = imu_wire.parse(data)
-            if view is None:                   # not the little-endian layout: rclpy decodes it
-                try:
-                    msg = deserialize_message(data, Imu)
-                except Exception as exc:  # noqa: BLE001 - a truncated/garbled record
-                    self.n_malformed += 1
-                    self._input_fault('malformed_message', f'{len(data)} bytes: {exc}')
-                    return
-                self._handle(msg)
+            view, msg, fault, detail = imu_wire.decode(data, MAX_IMU_BYTES)
+            if view is None:
+                if msg is not None:            # not the little-endian layout: decoded by rclpy
+                    self._handle(msg)
+                else:
+                    self.n_oversized += fault == 'oversized_message'
+                    self.n_malformed += fault == 'malformed_message'
+                    self._input_fault(fault, detail)
                 return
             if view.frame_id_raw != self._frame_raw:
                 self._frame_raw = view.frame_id_raw

@@ -19,7 +19,6 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistWithCovarianceStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from rclpy.serialization import deserialize_message
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Imu, NavSatFix
 
@@ -41,7 +40,7 @@ FALLBACK_SIGMA_VEL_MPS = 0.2
 #: Depth of the IMU subscription: 10 s at 1 kHz (an overrun KEEP_LAST history loses and reorders).
 IMU_QUEUE_DEPTH = 10000
 #: a serialized Imu larger than this is oversized (rejected before parsing)
-MAX_IMU_BYTES = 4096
+MAX_IMU_BYTES = imu_wire.MAX_IMU_BYTES
 _D37 = struct.Struct('<37d')
 #: filter counters whose increase names a GPS fault in the log and /diagnostics
 _GPS_EVENTS = (('gps_late', 'gps_late'), ('gps_stale_dropped', 'gps_stale_dropped'))
@@ -176,20 +175,16 @@ class SecondaryProcessing(Node):
 
     def _on_imu_raw(self, data: bytes) -> None:
         try:
-            if len(data) > MAX_IMU_BYTES:
-                self.n_oversized += 1
-                self._input_fault('oversized_message', f'IMU record of {len(data)} bytes')
+            view, msg, fault, detail = imu_wire.decode(data, MAX_IMU_BYTES)
+            if view is None:
+                if msg is not None:            # not the little-endian layout: decoded by rclpy
+                    self._handle_imu(msg)
+                else:
+                    self.n_oversized += fault == 'oversized_message'
+                    self.n_malformed += fault == 'malformed_message'
+                    self._input_fault(fault, detail)
                 return
-            view = imu_wire.parse(data)
-            if view is None:                   # not the little-endian layout: rclpy decodes it
-                try:
-                    msg = deserialize_message(data, Imu)
-                except Exception as exc:  # noqa: BLE001 - a truncated/garbled record
-                    self.n_malformed += 1
-                    self._input_fault('malformed_message', f'IMU record of {len(data)} bytes: {exc}')
-                    return
-                self._handle_imu(msg)
-            elif self._wire_fields_ok(view):
+            if self._wire_fields_ok(view):
                 self._imu_sample(view.t_ns, view.gyro, view.accel)
         except Exception as exc:  # noqa: BLE001 - a message must never take the node down
             self.log.event('internal_error', f'message dropped after an internal error: {exc!r}',
