@@ -263,8 +263,10 @@ def evaluate_secondary(reader: BagReader, plots_dir: Path | None) -> dict:
                             np.hypot(sig_att[:, 0], sig_att[:, 1]) / np.sqrt(2.0), sig_att[:, 2]],
                            axis=1)
         mk = (flagged_t - t0) * 1e-9
-        plots.error_with_bounds(ts, dpos, sig_pos, ('E', 'N', 'U'), 'm',
-                                'Secondary: position error with ±3σ (x: GPS fix flagged as outlier)',
+        # a live recording has no innovation records: no markers, and the title does not promise any
+        title = ('Secondary: position error with ±3σ (x: GPS fix flagged as outlier)' if mk.size
+                 else 'Secondary: position error with ±3σ')
+        plots.error_with_bounds(ts, dpos, sig_pos, ('E', 'N', 'U'), 'm', title,
                                 plots_dir / 'secondary_position_error.png', mk, 'GPS outlier flagged')
         plots.error_with_bounds(ts, dvel, sig_vel, ('vE', 'vN', 'vU'), 'm/s',
                                 'Secondary: velocity error with ±3σ',

@@ -253,7 +253,8 @@ FIGURES: tuple[Figure, ...] = (
     Figure('secondary_position_error.png', 'secondary', 'Position error with ±3σ bounds',
            'Error of the navigation position (E, N, U) against truth; grey is the filter\'s own ±3σ. '
            'The error should stay inside the grey band, which widens during GPS outages. '
-           'Red crosses: GPS fixes the robust update flagged as outliers.'),
+           'Red crosses: GPS fixes the robust update flagged as outliers (an offline-processed bag; a '
+           'live recording has no innovation records).'),
     Figure('secondary_velocity_error.png', 'secondary', 'Velocity error with ±3σ bounds',
            'As above for velocity (E, N, U): inside the grey band when the filter is consistent.'),
     Figure('secondary_attitude_error.png', 'secondary', 'Attitude error with ±3σ bounds',
