@@ -648,20 +648,8 @@ class PrimaryProcessor:
                 base[a] = q * (dyc + dde) + frac[a]
             st._yc_arr, st._de_arr = yc, de
             st.yc, st.delta = int(yc[-1]), float(de[-1])
-        # epoch segments [a0, b): each ends at the first stamp >= next epoch boundary
-        segs = []
-        a0 = 0
-        nxt = self.next_epoch
-        while a0 < n:
-            k = int(np.searchsorted(t[a0:], nxt, side='left')) + a0
-            segs.append((a0, min(k, n - 1) + 1, k < n))
-            if k >= n:
-                break
-            nxt = _next_boundary(nxt, int(t[k]), self.epoch_ns)
-            a0 = k + 1
+        segs = self._segments(t)              # epoch segments [a0, b)
         sums = np.add.reduceat(I, [sg[0] for sg in segs], axis=1).T
-        if self._kern is not None:
-            self._fold_acc()
         out = np.empty((3, n))
         for (a0, b, closes), S in zip(segs, sums):
             for a in range(3):
@@ -735,7 +723,9 @@ class PrimaryProcessor:
         yc_k = [self.ax[a]._yc_arr[k] for a in range(3)]
         de_k = [self.ax[a]._de_arr[k] for a in range(3)]
         deg = degree_k.tolist() if isinstance(degree_k, np.ndarray) else [int(m) for m in degree_k]
-        # the smoothed-angle variance of the epoch end (:meth:`_angle_variance`), per axis
+        # variance of the smoothed angle at the epoch end (rad^2), per axis: the epoch's residual MSE
+        # / (1 + prediction gain) estimates the per-sample noise; times the window-end gain ~(m+1)^2/N
+        # it is the smoothed-angle error. Raw quantization when the window is not warm.
         floor = c['angle_noise_floor'] ** 2
         n_act = self.e_act
         raw = self.bypass or n_act < n // 2 or n_act < 32
@@ -766,20 +756,6 @@ class PrimaryProcessor:
         self.t_epoch_start = t_end
         self.next_epoch = _next_boundary(self.next_epoch, t_end, self.epoch_ns)
         self.epoch_clean = True
-
-    def _angle_variance(self, a: int, m: int) -> float:
-        """Variance of the smoothed angle at the epoch end (rad^2), from the epoch's one-step residuals.
-
-        Residual MSE / (1 + prediction gain) estimates the per-sample noise; times the window-end gain
-        ~(m+1)^2/N it is the smoothed-angle error. Raw quantization when the window is not warm.
-        """
-        floor = self.cfg['angle_noise_floor'] ** 2
-        n_act = self.e_act
-        if self.bypass or n_act < self.e_n // 2 or n_act < 32:
-            return self.q ** 2 / 12.0 + floor
-        w = self.sm[a].w
-        var_y = (self.e_res2[a] / n_act) / (1.0 + w.gain_pred[m])       # per-sample noise, counts^2
-        return self.q ** 2 * var_y * w.gain_end[m] + floor
 
     # ---------------------------------------------------------------------------------------------
     def smoothing_variance(self) -> np.ndarray:
