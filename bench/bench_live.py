@@ -40,6 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
+from limu_damping.subprocesses import stop_processes
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
@@ -165,14 +167,7 @@ def start(module: str, env: dict, params: list[str]) -> subprocess.Popen:
 
 
 def stop(procs) -> None:
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(2)
-    for p in procs:
-        try:
-            p.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            p.kill()
+    stop_processes(procs)
 
 
 def live(args, env, chain) -> None:

@@ -35,6 +35,8 @@ import sys
 import time
 from pathlib import Path
 
+from limu_damping.subprocesses import stop_processes
+
 HEADLINE = ('primary.angular_error_reduction', 'primary.free_run_reduction',
             'primary.drift_error_over_bound', 'primary.allan_quantization_ratio',
             'primary.allan_arw_ratio', 'secondary.horizontal_rms_m', 'secondary.vertical_rms_m',
@@ -169,15 +171,7 @@ def run_live(bag: Path, rec_bag: Path, params: Path, rate: float, logdir: Path) 
                                 for line in rep_log.read().splitlines()
                                 if line.startswith('published ')}
     finally:
-        for p in procs:
-            if p.poll() is None:
-                p.send_signal(2)
-        for p in procs:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop_processes(procs)
         ex.shutdown()
         rec.destroy_node()
         rclpy.try_shutdown(context=ctx)

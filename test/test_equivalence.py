@@ -27,6 +27,7 @@ import pytest
 rclpy = pytest.importorskip('rclpy')
 
 from limu_damping.io.bag import BagReader  # noqa: E402
+from limu_damping.subprocesses import stop_processes  # noqa: E402
 
 DURATION_S = 32.0
 STATIONARY_S = 12.0
@@ -153,15 +154,7 @@ def _run_live(bag, live, params_file, env):
             if n != last:
                 last, quiet_since = n, time.monotonic()
     finally:
-        for p in nodes:
-            if p.poll() is None:
-                p.send_signal(2)
-        for p in nodes:
-            try:
-                p.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
+        stop_processes(nodes)
         if 'rep' in locals() and rep.poll() is None:
             rep.kill()
             rep.wait()

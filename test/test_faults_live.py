@@ -24,6 +24,7 @@ from limu_damping.core.faults import Fault, GpsStream, apply_gps, malformed_cdr 
 from limu_damping.core.faults import imu_message_mask, mutate_imu_fields  # noqa: E402
 from limu_damping.core.simulator import simulate_all  # noqa: E402
 from limu_damping.params.simulator import core_config as simulator_config  # noqa: E402
+from limu_damping.subprocesses import stop_processes  # noqa: E402
 
 RATE_HZ = 50
 DURATION_S = 380.0
@@ -176,15 +177,8 @@ def test_live_nodes_survive_and_flag_injected_faults(ros_env):
             ex.spin_once(timeout_sec=0.05)
         alive = [p.poll() is None for p in procs]
     finally:
-        for p in procs:
-            p.send_signal(2)
-        for p in procs:
-            try:
-                logs.append(p.communicate(timeout=10)[0])
-            except subprocess.TimeoutExpired:
-                p.kill()
-                logs.append(p.communicate()[0])
-            codes.append(p.returncode)
+        logs += stop_processes(procs)
+        codes += [p.returncode for p in procs]
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)

@@ -16,6 +16,7 @@ from limu_damping.nodes import feedback as fb
 from limu_damping.params.primary import default_core_config
 from limu_damping.params.secondary import core_config as secondary_config
 from limu_damping.params.simulator import core_config as simulator_config
+from limu_damping.subprocesses import stop_processes
 
 DURATION = 150.0
 STATIONARY = 90.0          # the secondary aligns over the first 60 s; requests start at ~60 s
@@ -362,14 +363,7 @@ def test_live_nodes_tight_coupling(ros_env):
         while time.monotonic() < t_end:
             ex.spin_once(timeout_sec=0.05)
     finally:
-        for p in procs:
-            p.send_signal(2)
-        for p in procs:
-            try:
-                logs.append(p.communicate(timeout=10)[0])
-            except subprocess.TimeoutExpired:
-                p.kill()
-                logs.append(p.communicate()[0])
+        logs += stop_processes(procs)
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
