@@ -303,7 +303,8 @@ def soak(duration_s: float, rate: float, work: Path, *, warmup_s: float = 120.0,
             env=env, stdout=files['replay'], stderr=subprocess.STDOUT, text=True)
         rec = listener.rec.received
         t_wall0 = time.monotonic()
-        t_end = t_wall0 + duration_s / rate * 1.5 + 120.0
+        # rate 0 (flow-controlled, as fast as the chain goes) runs at >= 1x on this machine
+        t_end = t_wall0 + duration_s / (rate if rate > 0 else 1.0) * 1.5 + 120.0
         next_sample = t_wall0
         while time.monotonic() < t_end:
             if time.monotonic() >= next_sample:
@@ -435,7 +436,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument('--duration', type=float, default=3600.0, help='simulated drive, s')
     ap.add_argument('--rate', type=float, default=2.0,
-                    help='replay rate factor (the fastest zero-drop one; ~2 here)')
+                    help='replay rate factor (the fastest zero-drop one; ~2 here); 0 = as fast as the '
+                         'chain goes (the replayer\'s flow control)')
     ap.add_argument('--warmup', type=float, default=300.0,
                     help='simulated seconds before the RSS reference sample')
     ap.add_argument('--sample-period', type=float, default=5.0, help='RSS sampling period, wall s')
