@@ -43,7 +43,7 @@ HEADLINE = ('primary.angular_error_reduction', 'primary.free_run_reduction',
             'secondary.max_outage_drift_m', 'secondary.anees')
 #: What the recorder records live: the nodes' outputs and the GPS the secondary consumed.
 LIVE_TOPICS = ('/limu/imu/corrected', '/limu/drift', '/limu/nav/odometry', '/limu/nav/fix',
-               '/limu/nav/gyro_bias', '/limu/nav/accel_bias', '/gps/fix', '/gps/vel')
+               '/limu/nav/gyro_bias', '/limu/nav/accel_bias', '/gps/fix', '/gps/vel', '/diagnostics')
 #: Topics the replayer publishes (the nodes' inputs, and truth for the recorder's bag time line).
 REPLAY_TOPICS = ('/limu/imu/raw', '/gps/fix', '/gps/vel')
 NODES = ('limu_damping.nodes.primary_processing', 'limu_damping.nodes.secondary_processing')

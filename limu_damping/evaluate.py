@@ -14,8 +14,9 @@ from scipy.optimize import nnls
 
 from limu_damping import plots
 from limu_damping.core import evaluation as ev
-from limu_damping.io.bag import BagReader
 from limu_damping.core.imu_stream import increments_from_rates
+from limu_damping.fault_events import fault_events
+from limu_damping.io.bag import BagReader
 from limu_damping.offline import (FREE_RUN_PREFIX, OPEN_LOOP_PREFIX, PROCESSING_KEY, SIMULATOR_KEY,
                                   read_custom_json)
 
@@ -175,8 +176,13 @@ def evaluate_run(path: str | Path, plots_dir: str | Path | None = None) -> dict:
             from limu_damping.evaluate_secondary import evaluate_secondary
         except ImportError:
             evaluate_secondary = None
+        events = fault_events(reader)
         if evaluate_secondary is not None and '/limu/nav/odometry' in reader.topics:
-            metrics.update(evaluate_secondary(reader, plots_dir))
+            metrics.update(evaluate_secondary(reader, plots_dir, fault_events=events))
+        if '/diagnostics' in reader.topics:
+            # what the nodes flagged (live recordings); times from the start of the bag
+            metrics['faults.flagged'] = len(events)
+            metrics['faults.events'] = [e.as_row(reader.start_ns) for e in events]
     return metrics
 
 

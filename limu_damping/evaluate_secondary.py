@@ -157,9 +157,11 @@ def _rms(x, axis=0):
     return np.sqrt(np.mean(np.square(x), axis=axis)) if x.size else np.full(x.shape[1:], np.nan)
 
 
-def evaluate_secondary(reader: BagReader, plots_dir: Path | None) -> dict:
+def evaluate_secondary(reader: BagReader, plots_dir: Path | None, fault_events=()) -> dict:
     """``secondary.*`` metrics of a processed bag and, with ``plots_dir``, the error/bound and Lambda
-    plots (see the module docstring)."""
+    plots (see the module docstring). ``fault_events``
+    (:class:`~limu_damping.fault_events.FaultEvent` s, from the recorded /diagnostics) are shaded
+    on the position-error plot."""
     cfg = read_custom_json(reader, PROCESSING_KEY)
     sim = read_custom_json(reader, SIMULATOR_KEY)
     sec_cfg = cfg.get('secondary', {})
@@ -266,8 +268,13 @@ def evaluate_secondary(reader: BagReader, plots_dir: Path | None) -> dict:
         # a live recording has no innovation records: no markers, and the title does not promise any
         title = ('Secondary: position error with ±3σ (x: GPS fix flagged as outlier)' if mk.size
                  else 'Secondary: position error with ±3σ')
+        # the nodes' flagged faults (not the alignment / waiting states: those precede the outputs)
+        spans = [((e.t_first_report_ns - t0) * 1e-9, (e.t_last_report_ns - t0) * 1e-9, e.kind)
+                 for e in fault_events if e.level in ('WARN', 'ERROR') and e.t_last_report_ns > t0
+                 and not e.kind.startswith(('aligning', 'waiting'))]
         plots.error_with_bounds(ts, dpos, sig_pos, ('E', 'N', 'U'), 'm', title,
-                                plots_dir / 'secondary_position_error.png', mk, 'GPS outlier flagged')
+                                plots_dir / 'secondary_position_error.png', mk, 'GPS outlier flagged',
+                                spans=spans)
         plots.error_with_bounds(ts, dvel, sig_vel, ('vE', 'vN', 'vU'), 'm/s',
                                 'Secondary: velocity error with ±3σ',
                                 plots_dir / 'secondary_velocity_error.png')

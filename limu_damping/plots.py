@@ -134,13 +134,23 @@ def angular_error(t_s, err_raw_b, err_corr_b, path):
     return _finish(fig, path)
 
 
-def error_with_bounds(t_s, err, sigma, labels, unit, title, path, markers_t_s=None, marker_label=None):
-    """Rows of (error, ±3σ) against time: ``err``/``sigma`` of shape (n, k), one subplot per column."""
+def error_with_bounds(t_s, err, sigma, labels, unit, title, path, markers_t_s=None, marker_label=None,
+                      spans=()):
+    """Rows of (error, ±3σ) against time: ``err``/``sigma`` of shape (n, k), one subplot per column.
+    ``spans``: ``(start_s, end_s, name)`` stretches shaded on every row (faults the nodes flagged),
+    named on the top row."""
     k = err.shape[1]
     fig, axs = plt.subplots(k, 1, figsize=(9, 2.2 * k + 0.6), sharex=True)
     axs = np.atleast_1d(axs)
     for j in range(k):
         ax = axs[j]
+        for n_span, (a, b, name) in enumerate(spans):
+            # a report a second: a one-report event still gets a visible second
+            ax.axvspan(a / 60.0, max(b, a + 1.0) / 60.0, color='tab:orange', alpha=0.18, lw=0,
+                       label='fault flagged (/diagnostics)' if n_span == 0 else None)
+            if j == 0:
+                ax.annotate(name, (a / 60.0, 1.0), xycoords=('data', 'axes fraction'), fontsize=6,
+                            rotation=90, va='top', ha='right', color='tab:orange')
         ax.plot(t_s / 60.0, err[:, j], color=COLORS[j % 3], lw=1, label=f'{labels[j]} error')
         if sigma is not None:
             ax.fill_between(t_s / 60.0, -3 * sigma[:, j], 3 * sigma[:, j], color='0.85', label='±3σ')

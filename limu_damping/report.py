@@ -35,6 +35,8 @@ ENU = ('E', 'N', 'U')
 
 #: name -> (meaning, unit). Names not listed get their unit from the suffix (:func:`unit_of`).
 METRIC_INFO: dict[str, tuple[str, str]] = {
+    'faults.flagged': ('stretches of /diagnostics reports naming a fault or a non-OK state '
+                       '(table "Faults flagged by the nodes")', '—'),
     'primary.angular_error_reduction': (
         'smallest over the axes of |raw final angular error| / |corrected final angular error|', '×'),
     'primary.angular_error_reduction_per_axis': ('the same ratio per axis (x, y, z)', '×'),
@@ -125,7 +127,7 @@ def metric_rows(metrics: dict) -> list[tuple[str, str, str, str]]:
     (``name[key]``). The ``bag`` entry (a path, not a metric) is left to the description."""
     rows = []
     for name in sorted(metrics):
-        if name == 'bag':
+        if name in ('bag', 'faults.events'):      # a path; the events get their own table
             continue
         v = metrics[name]
         meaning, unit = METRIC_INFO.get(name, ('', unit_of(name)))
@@ -441,6 +443,20 @@ def build_report(metrics: dict, sim: dict, processing: dict, image_files, title:
     for t in targets(metrics, sim.get('scenario')):
         trows.append((t.metric, _fmt(t.value), t.rule, t.verdict, t.note))
     rep.table(('metric', 'value', 'target', 'verdict', 'note'), trows)
+
+    events = metrics.get('faults.events')
+    if events is not None:
+        rep.h(1, 'Faults flagged by the nodes')
+        if events:
+            rep.p('From the /diagnostics the run recorded (a report a second per node, stamped with '
+                  'the data time). A fault stays named for 10 s after its last event, so the end is '
+                  'late by up to that; times in s from the start of the bag. The position-error plot '
+                  'shades the same stretches.')
+            rep.table(('node', 'fault or state', 'level', 'from (s)', 'to (s)', 'reports'),
+                      [(e['node'], e['kind'], e['level'], _fmt(e['start_s']), _fmt(e['end_s']),
+                        str(e['reports'])) for e in events])
+        else:
+            rep.p('The run recorded /diagnostics and no node reported a fault (every report OK).')
 
     rep.h(1, 'All metrics')
     rep.p('Every figure `limu-damping evaluate` produced for this run (n/a: not computable here).')
