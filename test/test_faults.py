@@ -367,7 +367,7 @@ def test_faults_command_writes_the_table_and_refuses_to_overwrite(tmp_path, caps
     assert rows[0]['survived'] and rows[0]['nan_free'] and rows[0]['detected']
     assert '| gps_jump_100m |' in md.read_text()
     assert md.with_suffix('.png').stat().st_size > 10000
-    assert main(args) == 1                                   # no overwrite without --force
+    assert main(args) == 1                                   # no overwrite without --overwrite
     assert 'exists' in capsys.readouterr().err
     assert main(['faults', '--only', 'gremlins']) == 1
     assert 'unknown fault' in capsys.readouterr().err

@@ -3,7 +3,7 @@
 Runs every fault of :data:`limu_damping.core.faults.FAULTS` (one at a time, then the combinations of
 :data:`limu_damping.fault_suite.COMBINATIONS`) through the node emulation of
 :mod:`limu_damping.fault_suite` on one simulated vehicle run, prints the table, and writes it as
-Markdown (``--out``, default ``out/faults/faults.md``, not overwritten without ``--force``), with a
+Markdown (``--out``, default ``out/faults/faults.md``, not overwritten without ``--overwrite``), with a
 plot of the horizontal error with the fault windows marked, and optionally JSON.
 """
 from __future__ import annotations
@@ -20,7 +20,9 @@ def add_arguments(p) -> None:
                    help='run only this fault (repeatable; a combination by its label)')
     p.add_argument('--json', metavar='FILE', help='also write the rows as JSON')
     p.add_argument('--out', default='out/faults/faults.md', help='Markdown report (and a PNG beside it)')
-    p.add_argument('--force', action='store_true', help='overwrite existing report files')
+    # --overwrite like every other sub-command; --force kept as its alias
+    p.add_argument('--overwrite', '--force', dest='force', action='store_true',
+                   help='overwrite existing report files')
     p.add_argument('--duration', type=float, default=None,
                    help='length of the simulated run, s (default: the last fault end + the recovery '
                         'window)')
@@ -35,7 +37,7 @@ def add_arguments(p) -> None:
 
 def _check_out(path: Path, force: bool) -> None:
     if path.exists() and not force:
-        raise FileExistsError(f'{path} exists (use --force to overwrite)')
+        raise FileExistsError(f'{path} exists (use --overwrite)')
 
 
 def run(args) -> int:
