@@ -180,9 +180,13 @@ def evaluate_run(path: str | Path, plots_dir: str | Path | None = None) -> dict:
         if evaluate_secondary is not None and '/limu/nav/odometry' in reader.topics:
             metrics.update(evaluate_secondary(reader, plots_dir, fault_events=events))
         if '/diagnostics' in reader.topics:
-            # what the nodes flagged (live recordings); times from the start of the bag
+            # what the nodes flagged (live recordings); times from the first raw Imu (the bag may
+            # start earlier: a node's stamp-0 report before its first input)
+            t0 = reader.start_ns
+            if '/limu/imu/raw' in reader.topics:
+                t0 = next(reader.raw_messages(['/limu/imu/raw']))[2]
             metrics['faults.flagged'] = len(events)
-            metrics['faults.events'] = [e.as_row(reader.start_ns) for e in events]
+            metrics['faults.events'] = [e.as_row(t0) for e in events]
     return metrics
 
 

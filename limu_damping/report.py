@@ -450,7 +450,7 @@ def build_report(metrics: dict, sim: dict, processing: dict, image_files, title:
         if events:
             rep.p('From the /diagnostics the run recorded (a report a second per node, stamped with '
                   'the data time). A fault stays named for 10 s after its last event, so the end is '
-                  'late by up to that; times in s from the start of the bag. The position-error plot '
+                  'late by up to that; times in s from the first raw Imu sample. The position-error plot '
                   'shades the same stretches.')
             rep.table(('node', 'fault or state', 'level', 'from (s)', 'to (s)', 'reports'),
                       [(e['node'], e['kind'], e['level'], _fmt(e['start_s']), _fmt(e['end_s']),
