@@ -205,6 +205,29 @@ class BagReader:
         # One channel in one file keeps file order = time order; more need a global sort.
         return pairs if len(pairs) == 1 else None
 
+    def iter_records(self, topic: str) -> Iterator[tuple[np.ndarray, np.ndarray | list[bytes]]]:
+        """``(log_t_ns, records)`` of one topic in blocks, in file order: ``(m, size)`` uint8 arrays
+        one MCAP chunk at a time (constant memory), or one block of :meth:`read_records` when the
+        bulk path does not apply. Raises :class:`~limu_damping.io.mcap_fast.NotBulk` when the
+        records change size after the first block (then use :meth:`read_records`)."""
+        pairs = self._bulk_channels(topic)
+        if pairs is not None:
+            st, cid = pairs[0]
+            started = False
+            try:
+                for log_t, rec in mcap_fast.iter_channel_records(st, cid):
+                    started = True
+                    yield log_t, rec
+                return
+            except mcap_fast.NotBulk:
+                if started:
+                    raise
+            except BagError:
+                raise
+            except Exception as exc:  # noqa: BLE001 - damaged data: one line naming the bag
+                raise BagError(f'cannot read bag {self.path}: {_one_line(exc)}') from None
+        yield self.read_records(topic)
+
     def iter_imu(self, topic: str = '/limu/imu/raw') -> Iterator[imu_cdr.ImuArrays]:
         """Imu messages of ``topic`` as arrays, one block per MCAP chunk (constant memory).
 
