@@ -18,9 +18,28 @@ GPS observations with an antenna lever arm ``l_b`` (body, m):
   with scale factors also ``-C_nb [l x] diag(omega)`` on ``s_g``).
 
 Invalid fixes (NaN, non-positive sigma, ``status < 0`` = NO_FIX) are ignored and counted.
+
+Re-acquisition (``reacquire='targeted'``, the default). After ``max_rejections`` consecutive
+same-sign outliers of one component the filter accepts the disagreement, but widens only the states it
+is about (:class:`~limu_damping.core.robust_update.Reacquisition`):
+
+* a run of GPS *position* outliers while the GPS *velocity* still agrees with the SINS (fewer than half
+  of the recent velocity updates were outliers) is a GPS position fault -- the SINS position cannot
+  jump while its velocity is right: a jump of the GPS error state of that axis (or, without GPS error
+  states, of the position alone) is added, sized from the innovation. Velocity, attitude and sensor
+  errors keep their covariance, so the step neither pulls them nor, when it ends and is re-acquired
+  back, overshoots;
+* otherwise (velocity outliers too, no velocity updates, or a run of velocity outliers) the SINS itself
+  has diverged beyond its covariance: the navigation states (not the GPS error states) are scaled by
+  ``max(inflate_factor, what makes the innovation a one-sigma event)``, keeping their correlations.
+
+``reacquire='scale_all'`` is the earlier rule (all of ``P`` times ``max(inflate_factor, v^2/hPh^T)``).
+A genuine large error after an outage or an IMU gap needs neither: the covariance has grown with it
+and the first fixes are accepted.
 """
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -28,7 +47,8 @@ import numpy as np
 from limu_damping.core import earth
 from limu_damping.core.error_model import (ATT, BG, N_STATES, N_STATES_SF, POS, SG, VEL, gps_slice,
                                            position_error_enu)
-from limu_damping.core.robust_update import Covariance, RobustScheme, update_vector
+from limu_damping.core.robust_update import (SCALE_ALL, Covariance, Reacquisition, RobustScheme,
+                                             update_vector)
 
 __all__ = ['ErrorStateFilter', 'MeasurementReport']
 
@@ -50,6 +70,8 @@ class MeasurementReport:
         Components the robust scheme gave zero weight.
     outlier : ndarray (3,) bool
     reacquired : bool
+    reacquire_rule : str
+        Label of the widening rule a re-acquisition used ('' when none).
     nis : float
         Normalised innovation squared ``v^T (H P H^T + R)^-1 v`` (chi-square with 3 dof when
         consistent).
@@ -63,6 +85,7 @@ class MeasurementReport:
     outlier: np.ndarray = field(default_factory=lambda: np.zeros(3, bool))
     reacquired: bool = False
     nis: float = float('nan')
+    reacquire_rule: str = ''
 
     @property
     def flagged(self) -> bool:
@@ -82,7 +105,9 @@ class ErrorStateFilter:
         Covariance representation.
     robust : dict
         Keyword arguments of :class:`RobustScheme` (``kind``, ``c``, ``hampel``, ``chi2_gate``,
-        ``max_rejections``, ``inflate_factor``, ``mad_window``); one scheme per GPS component.
+        ``max_rejections``, ``inflate_factor``, ``mad_window``, ``same_sign_run`` -- True unless
+        given); one scheme per GPS component. Also ``reacquire``: ``'targeted'`` (default) or
+        ``'scale_all'`` (module docstring).
     lever_arm_b : array_like (3,)
         GPS antenna position in the body frame, m.
     n_nav : {15, 21}
@@ -103,13 +128,25 @@ class ErrorStateFilter:
         self.x = np.zeros(self.n)
         self.cov = Covariance(P0, form=form)
         robust = dict(robust or {})
+        self.reacquire = robust.pop('reacquire', 'targeted')
+        if self.reacquire not in ('targeted', 'scale_all'):
+            raise ValueError(f"robust reacquire {self.reacquire!r} is not 'targeted' or 'scale_all'")
+        robust.setdefault('same_sign_run', True)
         self.rob_pos = [RobustScheme(**robust) for _ in range(3)]
         self.rob_vel = [RobustScheme(**robust) for _ in range(3)]
         self.lever_arm_b = np.asarray(lever_arm_b, float)
         self.counts = {'pos_updates': 0, 'vel_updates': 0, 'pos_invalid': 0, 'vel_invalid': 0,
                        'pos_rejected': 0, 'vel_rejected': 0, 'pos_outliers': 0, 'vel_outliers': 0,
-                       'reacquisitions': 0}
+                       'reacquisitions': 0, 'reacq_gps_fault': 0, 'reacq_nav_scaled': 0}
         self._nis_sum = {'pos': 0.0, 'vel': 0.0}
+        # velocity agreement over about one run of position outliers (GPS fault vs SINS divergence)
+        self._vel_window = max(int(self.rob_pos[0].max_rejections) + 1, 3)
+        self._vel_outlier = deque(maxlen=self._vel_window)    # per velocity update: any outlier
+        self._pos_since_vel = 0
+        nav = slice(0, self.n_nav)
+        self._rule_nav = Reacquisition('scale', nav, 'nav_scaled')
+        self._rule_gps = Reacquisition('jump', gps_slice(self.n_nav) if self.n > self.n_nav else POS,
+                                       'gps_fault')
 
     @property
     def P(self) -> np.ndarray:
@@ -170,6 +207,21 @@ class ErrorStateFilter:
             H[:, SG] = H[:, BG] * np.asarray(omega_ib_b, float)[None, :]
         return self._update('vel', H, z, sigma ** 2, self.rob_vel)
 
+    def velocity_agrees(self) -> bool:
+        """True when GPS velocity is in use and recent (a velocity update since about one run of
+        position outliers) and fewer than half of the recent velocity updates were outliers."""
+        n = len(self._vel_outlier)
+        return (n > 0 and self._pos_since_vel <= self._vel_window
+                and 2 * sum(self._vel_outlier) < n)
+
+    def _reacquire_rule(self, kind) -> Reacquisition:
+        """The widening rule a re-acquisition of this update would use (module docstring)."""
+        if self.reacquire == 'scale_all':
+            return SCALE_ALL
+        if kind == 'pos' and self.velocity_agrees():
+            return self._rule_gps
+        return self._rule_nav
+
     def _update(self, kind, H, z, r, robs) -> MeasurementReport:
         innov = z - H @ self.x
         S = H @ self.cov.P @ H.T + np.diag(r)
@@ -177,16 +229,28 @@ class ErrorStateFilter:
             nis = float(innov @ np.linalg.solve(S, innov))
         except np.linalg.LinAlgError:
             nis = float('nan')
-        res = update_vector(self.x, self.cov, H, z, r, robs)
+        rule = self._reacquire_rule(kind)
+        res = update_vector(self.x, self.cov, H, z, r, robs, rule)
         rep = MeasurementReport(kind, True, innov,
                                 np.array([u.beta for u in res]),
                                 np.array([u.rejected for u in res]),
                                 np.array([u.outlier for u in res]),
                                 any(u.reacquired for u in res), nis)
+        if kind == 'vel':
+            self._vel_outlier.append(bool(rep.outlier.any()))
+            self._pos_since_vel = 0
+        else:
+            self._pos_since_vel += 1
         self.counts[f'{kind}_updates'] += 1
         self.counts[f'{kind}_rejected'] += int(rep.rejected.any())
         self.counts[f'{kind}_outliers'] += int(rep.outlier.any())
-        self.counts['reacquisitions'] += int(rep.reacquired)
+        if rep.reacquired:
+            rep.reacquire_rule = rule.label
+            self.counts['reacquisitions'] += 1
+            if rule is self._rule_gps:
+                self.counts['reacq_gps_fault'] += 1
+            elif rule is self._rule_nav:
+                self.counts['reacq_nav_scaled'] += 1
         self._nis_sum[kind] += nis if np.isfinite(nis) else 0.0
         return rep
 

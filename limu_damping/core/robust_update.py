@@ -15,9 +15,19 @@ Two guards keep a robust filter from locking itself out:
 * a running MAD of ``beta`` over the last ``mad_window`` updates: when the innovations are consistently
   wider than ``alpha`` predicts (MAD sigma above ``mad_trigger``: an over-confident ``P``), ``alpha``
   is scaled up by that factor (it is never scaled down);
-* consecutive outliers are counted; after ``max_rejections`` of them ``P`` is inflated by
-  ``max(inflate_factor, v^2 / h P h^T)`` and the current measurement is re-processed (re-acquisition
-  after a true jump).
+* consecutive outliers are counted (with ``same_sign_run``, only a run of one sign: a jump is a
+  persistent offset, a burst of scattered outliers is not); after ``max_rejections`` of them ``P`` is
+  widened and the current measurement is re-processed (re-acquisition after a true jump). How ``P`` is
+  widened is a :class:`Reacquisition` chosen by the caller per update (the default: all of ``P``
+  scaled by ``max(inflate_factor, v^2 / h P h^T)``):
+
+  - ``'scale'`` on a set of states ``J``: the congruence ``P <- S P S``, ``S = diag(sqrt(k)`` on
+    ``J``, 1 elsewhere), which keeps ``P`` positive semi-definite and the correlations within ``J``,
+    with ``k >= inflate_factor`` just large enough that the innovation is a one-sigma event;
+  - ``'jump'`` on ``J``: a jump of unknown size in the direction of ``J`` the measurement sees,
+    ``P <- P + s2 u u^T`` with ``u = h_J / |h_J|^2`` and ``s2 = v^2 - alpha^2`` (the one-sample
+    maximum-likelihood jump variance: the innovation becomes a one-sigma event). The other states keep
+    their covariance, so a jump of the GPS error is not explained by the velocity or attitude.
 
 State (MAD buffer, rejection counter) lives in the :class:`RobustScheme` instance: use one instance per
 independent measurement stream.
@@ -62,6 +72,9 @@ class RobustScheme:
     mad_trigger : float
         The guard scales ``alpha`` only when the MAD sigma of ``beta`` exceeds this (a consistent
         filter is then left untouched: the MAD of a short window scatters by ~20 % around 1).
+    same_sign_run : bool
+        Count only consecutive outliers of one sign towards ``max_rejections`` (an outlier of the
+        other sign starts a new run): a true jump is a persistent offset.
     """
 
     kind: str = 'huber'
@@ -72,7 +85,9 @@ class RobustScheme:
     inflate_factor: float = 100.0
     mad_window: int = 0
     mad_trigger: float = 1.5
+    same_sign_run: bool = False
     consecutive_outliers: int = field(default=0, init=False)
+    run_sign: float = field(default=0.0, init=False)      # sign of the current run of outliers
     n_outliers: int = field(default=0, init=False)
     n_reacquisitions: int = field(default=0, init=False)
     n_updates: int = field(default=0, init=False)
@@ -93,6 +108,7 @@ class RobustScheme:
     def reset(self) -> None:
         """Forget the guard state (after a filter reset)."""
         self.consecutive_outliers = 0
+        self.run_sign = 0.0
         self.clear_abs_beta()
 
     def push_abs_beta(self, value: float) -> None:
@@ -143,6 +159,78 @@ class RobustScheme:
         med = srt[k] if len(srt) % 2 else 0.5 * (srt[k - 1] + srt[k])
         s = _MAD_TO_SIGMA * med
         return s if s > self.mad_trigger else 1.0
+
+
+@dataclass(frozen=True)
+class Reacquisition:
+    """How a re-acquisition widens ``P`` (module docstring).
+
+    Parameters
+    ----------
+    mode : {'scale', 'jump'}
+        ``scale``: congruence scaling of ``states`` by ``k >= inflate_factor``; ``jump``: add the
+        one-sample maximum-likelihood variance of a jump in ``states``.
+    states : slice, sequence of int or None
+        The states the persistent disagreement is about (None: all).
+    label : str
+        Name of the rule (for counts and diagnostics).
+    """
+
+    mode: str = 'scale'
+    states: object = None
+    label: str = 'scale_all'
+
+    def __post_init__(self):
+        if self.mode not in ('scale', 'jump'):
+            raise ValueError(f"reacquisition mode {self.mode!r} is not 'scale' or 'jump'")
+
+
+#: the rule of the earlier versions (and the default): all of ``P`` scaled
+SCALE_ALL = Reacquisition()
+
+
+def _state_mask(n: int, states) -> np.ndarray:
+    m = np.zeros(n, bool)
+    if states is None:
+        m[:] = True
+    else:
+        m[states] = True
+    return m
+
+
+def widen(cov: 'Covariance', h: np.ndarray, v: float, r: float, rule: Reacquisition,
+          inflate_factor: float) -> float:
+    """Widen ``cov`` for a re-acquisition of innovation ``v`` on row ``h`` (noise ``r``) by ``rule``.
+
+    Returns the factor applied (``scale``) or the jump variance added (``jump``). A rule whose states
+    the row does not see (``h_J = 0``) cannot explain the innovation: all of ``P`` is scaled instead.
+    """
+    h = np.asarray(h, dtype=float)
+    mask = _state_mask(cov.n, rule.states)
+    hJ = np.where(mask, h, 0.0)
+    hO = h - hJ
+    PhJ = cov.Ph(hJ)
+    a = float(hJ @ PhJ)
+    n2 = float(hJ @ hJ)
+    if n2 == 0.0 or (rule.mode == 'scale' and a <= 0.0):
+        return widen(cov, h, v, r, SCALE_ALL, inflate_factor)
+    if rule.mode == 'jump':
+        PhO = cov.Ph(hO)
+        alpha2 = a + 2.0 * float(hJ @ PhO) + float(hO @ PhO) + r
+        s2 = max(v * v - alpha2, 0.0)
+        # P += s2 u u^T, u = h_J / |h_J|^2: h u = 1, so h P h^T grows by exactly s2
+        cov.add_outer(hJ / n2, s2)
+        return s2
+    # scale: h S P S h^T = s^2 a + 2 s b + c (s = sqrt(k)); the smallest s with that >= v^2 - r
+    PhO = cov.Ph(hO)
+    b = float(hJ @ PhO)
+    c = float(hO @ PhO)
+    target = v * v - r
+    disc = b * b - a * (c - target)
+    s_need = (-b + np.sqrt(disc)) / a if disc > 0.0 else 1.0
+    k = max(float(inflate_factor), s_need * s_need)
+    cov.scale_states(mask, k)
+    return k
 
 
 @dataclass
@@ -246,6 +334,27 @@ class Covariance:
             self._P *= factor
         else:
             self._d *= factor
+
+    def scale_states(self, mask, factor: float) -> None:
+        """``P <- S P S`` with ``S = diag(sqrt(factor)`` where ``mask``, 1 elsewhere): the variances
+        of the masked states grow by ``factor``, their correlations with each other and with the rest
+        are kept. Exact in U-D form (``S U S^-1`` is still unit upper triangular)."""
+        sc = np.where(np.asarray(mask, bool), np.sqrt(float(factor)), 1.0)
+        if self.form == 'joseph':
+            self._P = sc[:, None] * self._P * sc[None, :]
+        else:
+            self._U = sc[:, None] * self._U / sc[None, :]
+            self._d = self._d * sc * sc
+
+    def add_outer(self, u, var: float) -> None:
+        """``P <- P + var u u^T`` (a jump of variance ``var`` along ``u``; ``var >= 0``)."""
+        u = np.asarray(u, dtype=float)
+        if self.form == 'joseph':
+            P = self._P + float(var) * np.outer(u, u)
+            self._P = 0.5 * (P + P.T)
+        else:
+            # rare (a re-acquisition): refactor rather than an Agee-Turner rank-one update
+            self.P = self.P + float(var) * np.outer(u, u)
 
     def Ph(self, h: np.ndarray) -> np.ndarray:
         """``P h^T`` for a row ``h``."""
@@ -370,7 +479,7 @@ class Covariance:
 
 
 def scalar_update(x: np.ndarray, cov: Covariance, h, z: float, r: float,
-                  rob: RobustScheme) -> UpdateResult:
+                  rob: RobustScheme, reacquire: Reacquisition | None = None) -> UpdateResult:
     """Robust scalar update of ``x`` (in place) and ``cov`` with ``z = h x + e``, ``var e = r``.
 
     Parameters
@@ -385,6 +494,9 @@ def scalar_update(x: np.ndarray, cov: Covariance, h, z: float, r: float,
         Observation and its noise variance (``r >= 0``; ``h P h^T + r`` must be positive).
     rob : RobustScheme
         Influence function and guard state of this measurement stream.
+    reacquire : Reacquisition, optional
+        How ``P`` is widened if this update ends a run of ``max_rejections`` outliers (default
+        :data:`SCALE_ALL`).
 
     Returns
     -------
@@ -410,16 +522,24 @@ def scalar_update(x: np.ndarray, cov: Covariance, h, z: float, r: float,
     rob.n_updates += 1
     if outlier:
         rob.n_outliers += 1
+        sign = 1.0 if v > 0.0 else -1.0
+        if rob.same_sign_run and sign != rob.run_sign:
+            rob.consecutive_outliers = 0            # a scattered burst, not a persistent offset
+        rob.run_sign = sign
         rob.consecutive_outliers += 1
         if rob.max_rejections > 0 and rob.consecutive_outliers > rob.max_rejections:
             # a run of outliers is evidence of a real change: widen P and accept this measurement
             # widen at least enough that the jump itself is a one-sigma event of the prior
-            factor = rob.inflate_factor
-            if hPh > 0.0:
-                factor = max(factor, v * v / hPh)
-            cov.inflate(factor)
+            if reacquire is None or reacquire is SCALE_ALL:
+                factor = rob.inflate_factor
+                if hPh > 0.0:
+                    factor = max(factor, v * v / hPh)
+                cov.inflate(factor)
+            else:
+                widen(cov, h, v, float(r), reacquire, rob.inflate_factor)
             rob.n_reacquisitions += 1
             rob.consecutive_outliers = 0
+            rob.run_sign = 0.0
             rob.clear_abs_beta()
             reacquired = True
             Ph = cov.Ph(h)
@@ -431,6 +551,7 @@ def scalar_update(x: np.ndarray, cov: Covariance, h, z: float, r: float,
             s = 1.0
     else:
         rob.consecutive_outliers = 0
+        rob.run_sign = 0.0
     if w <= 0.0:
         return UpdateResult(v, alpha_s, beta, 0.0, True, outlier, reacquired, s)
     # psi-weighted update == Kalman update with r_eff = alpha_s^2 / w - h P h^T (module docstring)
@@ -440,7 +561,8 @@ def scalar_update(x: np.ndarray, cov: Covariance, h, z: float, r: float,
     return UpdateResult(v, alpha_s, beta, w, False, outlier, reacquired, s)
 
 
-def update_vector(x: np.ndarray, cov: Covariance, H, z, R, rob) -> list[UpdateResult]:
+def update_vector(x: np.ndarray, cov: Covariance, H, z, R, rob,
+                  reacquire: Reacquisition | None = None) -> list[UpdateResult]:
     """Vector update processed as decorrelated scalar updates.
 
     ``R = L L^T`` (Cholesky); ``L^-1 z = L^-1 H x + e'`` has unit, uncorrelated noise, and its rows are
@@ -456,6 +578,8 @@ def update_vector(x: np.ndarray, cov: Covariance, H, z, R, rob) -> list[UpdateRe
         Noise covariance, or its diagonal.
     rob : RobustScheme or sequence of RobustScheme
         One scheme for all components, or one per component.
+    reacquire : Reacquisition, optional
+        Widening rule of a re-acquisition (:func:`scalar_update`), the same for every component.
 
     Returns
     -------
@@ -475,4 +599,4 @@ def update_vector(x: np.ndarray, cov: Covariance, H, z, R, rob) -> list[UpdateRe
     robs = [rob] * m if isinstance(rob, RobustScheme) else list(rob)
     if len(robs) != m:
         raise ValueError(f'{len(robs)} robust schemes for {m} components')
-    return [scalar_update(x, cov, Hd[j], zd[j], 1.0, robs[j]) for j in range(m)]
+    return [scalar_update(x, cov, Hd[j], zd[j], 1.0, robs[j], reacquire) for j in range(m)]
