@@ -126,6 +126,12 @@ def _cov_ok(c: np.ndarray) -> bool:
     return bool(np.all(d >= 0.0))
 
 
+def _cov_ok_rows(c: np.ndarray) -> np.ndarray:
+    """:func:`_cov_ok` per row of an (n, 9) array."""
+    d = c[:, [0, 4, 8]]
+    return np.isfinite(c).all(axis=1) & ((d[:, 0] == -1.0) | (d >= 0.0).all(axis=1))
+
+
 class ImuInputCheck:
     """Field and value checks of one IMU stream (see the module docstring).
 
@@ -181,6 +187,49 @@ class ImuInputCheck:
             self._count(k)
         return accept, kinds
 
+    def check_fields_arrays(self, frame_ids, frame_index, orientation=None,
+                            orientation_covariance=None, angular_velocity_covariance=None,
+                            linear_acceleration_covariance=None) -> np.ndarray:
+        """Array form of :meth:`check_fields` over ``n`` messages in arrival order: the accept mask
+        (n,), with the same decisions and counts as calling :meth:`check_fields` per message.
+
+        Parameters
+        ----------
+        frame_ids : sequence of str
+            The distinct frame_id strings.
+        frame_index : (n,) int
+            Each message's frame_id as an index into ``frame_ids``.
+        orientation : (n, 4) float, optional
+            Quaternions (flagged when not finite).
+        orientation_covariance, angular_velocity_covariance, linear_acceleration_covariance : (n, 9)
+            Row-major covariances (flagged when :func:`sanitize_covariance` would replace them).
+        """
+        code = np.asarray(frame_index, np.int64).reshape(-1)
+        n = code.size
+        if n == 0:
+            return np.zeros(0, bool)
+        oversized = np.array([len(f) > self.max_len for f in frame_ids], bool)
+        big = oversized[code]
+        self._count('oversized_message', int(big.sum()))
+        if not self.frame_id:
+            ok_idx = np.flatnonzero(~big)
+            if ok_idx.size:
+                self.frame_id = str(frame_ids[int(code[ok_idx[0]])])   # latch the first one
+        expected = np.array([f == self.frame_id for f in frame_ids], bool)
+        accept = expected[code] & ~big
+        self._count('wrong_frame_id', int((~big & ~accept).sum()))
+        bad_cov = np.zeros(n, bool)
+        for cov in (orientation_covariance, angular_velocity_covariance,
+                    linear_acceleration_covariance):
+            if cov is not None:
+                bad_cov |= ~_cov_ok_rows(np.asarray(cov, float).reshape(n, 9))
+        self._count('bad_covariance', int((bad_cov & accept).sum()))
+        if orientation is not None:
+            q_bad = ~np.isfinite(np.asarray(orientation, float).reshape(n, 4)).all(axis=1)
+            self._count('nonfinite_orientation', int((q_bad & accept).sum()))
+        self.counts = {k: v for k, v in self.counts.items() if v}
+        return accept
+
     # -- values ---------------------------------------------------------------------------------
     def check_values(self, rate_b, accel_b):
         """Per-sample accept mask for rates (n, 3) rad/s and specific forces (n, 3) m/s^2, and the
@@ -194,6 +243,18 @@ class ImuInputCheck:
         if n <= 8:
             res = [self.check_one(w[i].tolist(), f[i].tolist()) for i in range(n)]
             return np.array([r == '' for r in res], bool), res
+        sat, stuck = self.value_masks(w, f)
+        reasons = np.where(sat, 'saturated', np.where(stuck, 'stuck_axis', ''))
+        return reasons == '', reasons.tolist()
+
+    def value_masks(self, rate_b, accel_b):
+        """``(saturated, stuck)`` bool masks (n,) of :meth:`check_values` (stuck only where not
+        saturated), counted; the array path's form (no per-sample strings)."""
+        w = np.asarray(rate_b, float).reshape(-1, 3)
+        f = np.asarray(accel_b, float).reshape(-1, 3)
+        n = w.shape[0]
+        if n == 0:
+            return np.zeros(0, bool), np.zeros(0, bool)
         with np.errstate(invalid='ignore'):
             aw, af = np.abs(w), np.abs(f)
             sat = (((aw >= self.w_max) & (aw < np.inf)).any(axis=1)
@@ -211,11 +272,11 @@ class ImuInputCheck:
                 stuck |= (run >= self.n_stuck) & (x != 0.0)
             self._last[a] = float(x[-1])
             self._run[a] = int(run[-1])
-        reasons = np.where(sat, 'saturated', np.where(stuck, 'stuck_axis', ''))
+        stuck &= ~sat
         self._count('saturated', int(sat.sum()))
-        self._count('stuck_axis', int((stuck & ~sat).sum()))
+        self._count('stuck_axis', int(stuck.sum()))
         self.counts = {k: v for k, v in self.counts.items() if v}
-        return reasons == '', reasons.tolist()
+        return sat, stuck
 
     def check_one(self, w, f) -> str:
         """Scalar form of :meth:`check_values` for one sample (3 + 3 floats): the fault name or ''."""
@@ -456,6 +517,86 @@ class GpsInputCheck:
             self._count('gps_outage')
             return ['gps_outage']
         return []
+
+    def on_imu_arrays(self, t_ns) -> list:
+        """:meth:`on_imu` over the IMU stamps ``t_ns`` processed between two GPS messages (the
+        reference stamp cannot change in between, so one comparison per sample)."""
+        t = np.asarray(t_ns, np.int64).reshape(-1)
+        if t.size == 0:
+            return []
+        if self.t_first_imu is None:
+            self.t_first_imu = int(t[0])
+        if self.in_outage:
+            return []
+        ref = self.t_last_fix if self.t_last_fix is not None else self.t_first_imu
+        if np.any(t - ref > self.outage_ns):
+            self.in_outage = True
+            self.outages += 1
+            self._count('gps_outage')
+            return ['gps_outage']
+        return []
+
+    def check_stream(self, imu_t_ns, imu_arrival_ns, fix: dict | None, vel: dict | None = None,
+                     fallback_sigma=(5.0, 5.0, 8.0), fallback_sigma_vel=0.2):
+        """The node's per-message checks over recorded streams: accept masks and sigmas of every
+        fix and velocity message, with the same decisions and counts as the node.
+
+        Arrival order is the record (log) time order of the messages: a GPS message logged at
+        ``L`` arrives after every IMU sample released at a log time ``<= L`` (``imu_arrival_ns``,
+        non-decreasing; a tie puts the IMU first), so its ``newest_imu_ns`` (late check) is the
+        stamp of the last such sample, and the outage monitor sees the IMU stamps in between.
+
+        Parameters
+        ----------
+        imu_t_ns, imu_arrival_ns : (m,) int64
+            Stamps of the IMU samples the secondary node processes, in processing order, and the
+            log time of the message whose arrival released each.
+        fix : dict or None
+            ``t_ns``, ``log_ns``, ``lla`` (n, 3) rad/rad/m, ``pos_var_enu`` (n, 3) m^2, ``status``,
+            ``frame_id`` (n str).
+        vel : dict or None
+            ``t_ns``, ``log_ns``, ``vel_n`` (k, 3) m/s, ``vel_var`` (k, 3), ``frame_id`` (k str).
+
+        Returns
+        -------
+        dict
+            ``fix_ok`` (n,) bool, ``fix_sigma`` (n, 3) m, ``vel_ok`` (k,), ``vel_sigma`` (k, 3) m/s.
+        """
+        imu_t = np.asarray(imu_t_ns, np.int64).reshape(-1)
+        arr = np.asarray(imu_arrival_ns, np.int64).reshape(-1)
+
+        def newest(pos):
+            return int(imu_t[pos - 1]) if pos > 0 else None
+
+        out = {}
+        if fix is not None:
+            n = len(fix['t_ns'])
+            ok, sig = np.zeros(n, bool), np.zeros((n, 3))
+            order = np.argsort(np.asarray(fix['log_ns'], np.int64), kind='stable')
+            pos = np.searchsorted(arr, np.asarray(fix['log_ns'], np.int64)[order], side='right')
+            done = 0
+            for k, p in zip(order.tolist(), pos.tolist()):
+                self.on_imu_arrays(imu_t[done:p])
+                done = max(done, p)
+                ok[k], sig[k], _ = self.check_fix(int(fix['t_ns'][k]), fix['lla'][k],
+                                                  fix['pos_var_enu'][k], int(fix['status'][k]),
+                                                  fix['frame_id'][k], fallback_sigma,
+                                                  newest_imu_ns=newest(p))
+            self.on_imu_arrays(imu_t[done:])
+            out['fix_ok'], out['fix_sigma'] = ok, sig
+        else:
+            self.on_imu_arrays(imu_t)
+        if vel is not None:
+            k_n = len(vel['t_ns'])
+            ok, sig = np.zeros(k_n, bool), np.zeros((k_n, 3))
+            pos = np.searchsorted(arr, np.asarray(vel['log_ns'], np.int64), side='right')
+            for k in range(k_n):
+                ok[k], sig[k], _ = self.check_vel(vel['vel_n'][k], vel['vel_var'][k],
+                                                  vel['frame_id'][k], fallback_sigma_vel,
+                                                  t_ns=int(vel['t_ns'][k]),
+                                                  newest_imu_ns=newest(int(pos[k])))
+            out['vel_ok'], out['vel_sigma'] = ok, sig
+        return out
 
     def outage_s(self, t_ns: int) -> float:
         """Seconds without a valid fix at IMU time ``t_ns`` (0 when not in an outage)."""
