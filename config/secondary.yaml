@@ -112,10 +112,32 @@ secondary_processing:
     gyro_scale_rw_ppm_per_sqrt_h: 0.0
     # Unmodelled gyro misalignment taken as attitude noise proportional to the body rotation in each epoch (0 = off), arcsec ([0.0, 3600.0])
     gyro_misalignment_noise_arcsec: 20.0
-    # Initial attitude from a stationary alignment or from parameters (one of 'stationary', 'parameters')
-    alignment: 'stationary'
+    # Initial attitude: auto (stationary alignment at a standstill, in-motion alignment from GPS velocity when
+    # moving), stationary (levelling + gyrocompassing whatever the motion), in_motion (GPS velocity only) or
+    # parameters (one of 'auto', 'stationary', 'in_motion', 'parameters')
+    alignment: 'auto'
     # Stationary alignment length, s ([1.0, 3600.0])
     alignment_duration_s: 60.0
+    # In-motion alignment: shortest window (first GPS velocity to the end), s ([2.0, 600.0])
+    motion_alignment_min_s: 10.0
+    # In-motion alignment: longest window; without heading by then: GPS course (if fast enough) or a new
+    # window, s ([2.0, 3600.0])
+    motion_alignment_max_s: 60.0
+    # In-motion alignment: accept once the heading sigma (from the fit geometry, residuals and sensor-error
+    # sigmas) is at most this, deg ([0.01, 30.0])
+    motion_alignment_heading_sigma_deg: 1.0
+    # In-motion alignment: a window whose IMU/GPS velocity fit leaves a larger RMS residual is inconsistent
+    # and restarts, m/s ([0.01, 10.0])
+    motion_alignment_max_residual_mps: 0.5
+    # In-motion alignment, last resort at the longest window: heading from the GPS course above this speed
+    # (assumes body x along the direction of travel; 0 = off), m/s ([0.0, 100.0])
+    motion_alignment_course_min_speed_mps: 5.0
+    # In-motion alignment: heading sigma of the GPS-course fallback (side-slip, mounting yaw), deg ([0.1,
+    # 90.0])
+    motion_alignment_course_sigma_deg: 5.0
+    # An IMU gap longer than this while moving (> 0.5 m/s) resets the navigation state, keeps the
+    # sensor-error estimates and re-aligns (auto, in_motion; 0 = never), s ([0.0, 3600.0])
+    realign_gap_s: 5.0
     # Initial latitude (used until GPS fixes), deg ([-89.0, 89.0])
     initial_lat_deg: 55.75
     # Initial longitude, deg ([-180.0, 180.0])

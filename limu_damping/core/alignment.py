@@ -113,6 +113,7 @@ class StationaryAligner:
         # window means for the motion test
         self._win_th, self._win_dv, self._win_t = np.zeros(3), np.zeros(3), 0.0
         self._windows: list[tuple[np.ndarray, np.ndarray]] = []
+        self._checked = 0
 
     @property
     def duration_s(self) -> float:
@@ -148,6 +149,18 @@ class StationaryAligner:
                 self._win_th, self._win_dv, self._win_t = np.zeros(3), np.zeros(3), 0.0
             self._n += j - i
             i = j
+
+    def moving(self) -> bool:
+        """True when a window completed since the last call deviates from the mean of the complete
+        windows by more than the motion thresholds (the test :meth:`result` applies at the end,
+        applied as the windows come, so that a caller can stop waiting for a standstill early)."""
+        if len(self._windows) <= self._checked or self._t <= 0.0:
+            return False
+        omega_b, f_b = self._sum_th / self._t, self._sum_dv / self._t
+        new = self._windows[self._checked:]
+        self._checked = len(self._windows)
+        return any(float(np.abs(w - omega_b).max()) > self.rate_threshold
+                   or float(np.abs(f - f_b).max()) > self.force_threshold for w, f in new)
 
     def result(self) -> AlignmentResult:
         """Align from the complete windows accumulated so far."""

@@ -61,8 +61,17 @@ from limu_damping.core.error_model import (ATT, BA, BG, N_STATES, N_STATES_SF, P
 from limu_damping.core.error_state_filter import ErrorStateFilter
 from limu_damping.core.input_health import widen_for_gap
 from limu_damping.core.mechanization import Strapdown
+from limu_damping.core.motion_alignment import MotionAligner
 
-__all__ = ['SecondaryProcessor', 'FeedbackRequest', 'NavOutputs', 'DEFAULT_CONFIG', 'JUMP_BACK_NS']
+__all__ = ['SecondaryProcessor', 'FeedbackRequest', 'NavOutputs', 'DEFAULT_CONFIG', 'JUMP_BACK_NS',
+           'ALIGNMENTS', 'MOTION_SPEED_MPS']
+
+#: alignment kinds: auto (stationary at a standstill, in motion from GPS velocity otherwise),
+#: stationary (levelling + gyrocompassing whatever the data), in_motion, parameters
+ALIGNMENTS = ('auto', 'stationary', 'in_motion', 'parameters')
+#: a horizontal speed above this (GPS velocity, or the navigation before an IMU gap) is motion: 10x
+#: the receiver's velocity noise (0.05 m/s), well below any drive
+MOTION_SPEED_MPS = 0.5
 
 #: A stamp this far behind the newest one is a backwards time jump (looped bag): reset.
 JUMP_BACK_NS = 1_000_000_000
@@ -79,7 +88,12 @@ DEFAULT_CONFIG = {
     'noise': {},
     # 21-state model: accelerometer and gyro scale-factor error states (initial sigmas, relative)
     'scale_factor_states': False, 'sigma_accel_scale': 100e-6, 'sigma_gyro_scale': 20e-6,
-    'alignment': 'stationary', 'alignment_duration_s': 60.0,
+    'alignment': 'auto', 'alignment_duration_s': 60.0,
+    # in-motion alignment (core/motion_alignment.py) and re-alignment after a long IMU gap in motion
+    'motion_min_window_s': 10.0, 'motion_max_window_s': 60.0,
+    'motion_heading_sigma_rad': np.radians(1.0), 'motion_max_residual_mps': 0.5,
+    'motion_course_min_speed_mps': 5.0, 'motion_course_sigma_rad': np.radians(5.0),
+    'realign_gap_s': 5.0,
     'initial_lla': [np.radians(earth.DEFAULT_LAT_DEG), np.radians(earth.DEFAULT_LON_DEG), 150.0],
     'initial_rpy': [0.0, 0.0, 0.0], 'initial_vel_n': [0.0, 0.0, 0.0],
     'sigma_pos_m': 5.0, 'sigma_vel_mps': 0.1, 'sigma_tilt_rad': np.radians(0.05),
@@ -121,8 +135,8 @@ class SecondaryProcessor:
         c = dict(DEFAULT_CONFIG)
         c.update(cfg or {})
         c['robust'] = {**DEFAULT_CONFIG['robust'], **(cfg or {}).get('robust', {})}
-        if c['alignment'] not in ('stationary', 'parameters'):
-            raise ValueError(f"alignment {c['alignment']!r} is not 'stationary' or 'parameters'")
+        if c['alignment'] not in ALIGNMENTS:
+            raise ValueError(f"alignment {c['alignment']!r} is not one of {', '.join(ALIGNMENTS)}")
         if c['coupling'] not in ('loose', 'tight'):
             raise ValueError(f"coupling {c['coupling']!r} is not 'loose' or 'tight'")
         self.cfg = c
@@ -140,7 +154,7 @@ class SecondaryProcessor:
         self.counts = {'imu': 0, 'imu_dropped_bad_dt': 0, 'imu_nonfinite': 0, 'imu_gaps': 0,
                        'resets': 0, 'epochs': 0, 'gps_late': 0, 'gps_stale_dropped': 0, 'gps_in_imu_gap': 0,
                        'late_echo_fixups': 0, 'feedback_timeouts': 0, 'echo_skipped_jump': 0,
-                       'gaps_widened': 0}
+                       'gaps_widened': 0, 'realigns': 0, 'alignment_restarts': 0}
         self._gps_pos: deque = deque()
         self._gps_vel: deque = deque()
         self._feedback_seq = 0
@@ -165,11 +179,8 @@ class SecondaryProcessor:
         self._in_t = np.zeros(0, np.int64)
         self._in_th = np.zeros((0, 3))
         self._in_dv = np.zeros((0, 3))
-        self._aligner = StationaryAligner(c['initial_lla'][0], c['initial_lla'][2],
-                                          accel_bias_sigma=self.noise.accel_bias_sigma * 5,
-                                          gyro_bias_sigma=c['sigma_gyro_bias'],
-                                          accel_vrw=self.noise.accel_vrw, gyro_arw=self.noise.gyro_arw)
-        self.alignment = {'state': 'aligning' if c['alignment'] == 'stationary' else 'parameters'}
+        self._kept = None               # sensor errors carried over a re-alignment
+        self._new_aligners()
         self._align_gps: list = []
         self._outs: list = []
         self._lam_trace: list = []
@@ -181,11 +192,62 @@ class SecondaryProcessor:
         self._t_epoch_ns = None
         self._gap_spans: deque = deque(maxlen=16)     # (last stamp before, first after) IMU gaps
 
-    def _start_nav(self, t_ns: int, lla, vel_n, quat_nb, sig_tilt, sig_head, sig_pos) -> None:
+    def _new_aligners(self, reason: str = '') -> None:
+        """Fresh alignment state (start, reset, re-alignment after a gap). The residual sensor-error
+        sigmas of the in-motion covariance are the initial ones, or the kept filter's."""
+        c = self.cfg
+        self._aligner = StationaryAligner(c['initial_lla'][0], c['initial_lla'][2],
+                                          accel_bias_sigma=self.noise.accel_bias_sigma * 5,
+                                          gyro_bias_sigma=c['sigma_gyro_bias'],
+                                          accel_vrw=self.noise.accel_vrw, gyro_arw=self.noise.gyro_arw)
+        sig_a, sig_g = c['sigma_accel_bias'], c['sigma_gyro_bias']
+        if self._kept is not None:
+            d = np.diag(self._kept['P'])
+            sig_a, sig_g = float(np.sqrt(d[0:3].max())), float(np.sqrt(d[3:6].max()))
+        self._motion = MotionAligner(
+            c['initial_lla'][0], c['initial_lla'][2], minor_per_major=self.k,
+            min_window_s=c['motion_min_window_s'], max_window_s=c['motion_max_window_s'],
+            heading_sigma_rad=c['motion_heading_sigma_rad'],
+            max_residual_mps=c['motion_max_residual_mps'],
+            course_min_speed_mps=c['motion_course_min_speed_mps'],
+            course_sigma_rad=c['motion_course_sigma_rad'], accel_bias_sigma=sig_a, gyro_bias_sigma=sig_g)
+        self._moving = False
+        self._align_gps = []
+        self.alignment = {'state': 'parameters' if c['alignment'] == 'parameters' else 'aligning',
+                          'kind': c['alignment']}
+        if reason:
+            self.alignment['reason'] = reason
+
+    def _sensor_state(self) -> dict:
+        """Total sensor-error estimates and their covariance block (kept over a re-alignment)."""
+        x, P = self.kf.x, self.kf.P
+        idx = np.r_[BA, BG, SA, SG] if self._sf else np.r_[BA, BG]
+        return {'b_a': self.b_a + x[BA], 'b_g': self.b_g + x[BG],
+                's_a': self.s_a + x[SA] if self._sf else self.s_a,
+                's_g': self.s_g + x[SG] if self._sf else self.s_g,
+                'idx': idx, 'P': P[np.ix_(idx, idx)].copy()}
+
+    def _begin_realign(self, t_ns: int) -> None:
+        """An IMU gap in motion too long for the filter to bridge: drop the navigation state, keep
+        the sensor errors (estimates and covariance) and align again (in motion, or at a standstill)."""
+        keep = self._sensor_state()
+        self.counts['realigns'] += 1
+        self.b_a, self.b_g, self.s_a, self.s_g = keep['b_a'], keep['b_g'], keep['s_a'], keep['s_g']
+        self.sd = None
+        self.kf = None
+        self._kept = keep
+        self._next_out_ns = None
+        self._t_epoch_ns = None
+        self._new_aligners('imu_gap')
+        self.alignment['gap_end_s'] = int(t_ns) * 1e-9
+
+    def _start_nav(self, t_ns: int, lla, vel_n, quat_nb, sig_tilt, sig_head, sig_pos,
+                   sig_vel: float | None = None) -> None:
         c = self.cfg
         self.sd = Strapdown(lla, vel_n, quat_nb, self.k)
+        sig_vel = c['sigma_vel_mps'] if sig_vel is None else sig_vel
         P0 = np.concatenate([np.full(2, sig_pos) ** 2, [max(sig_pos, c['sigma_pos_m']) ** 2],
-                             np.full(3, c['sigma_vel_mps'] ** 2),
+                             np.full(3, sig_vel ** 2),
                              [sig_tilt ** 2, sig_tilt ** 2, sig_head ** 2],
                              np.full(3, c['sigma_accel_bias'] ** 2),
                              np.full(3, c['sigma_gyro_bias'] ** 2)])
@@ -196,6 +258,12 @@ class SecondaryProcessor:
         if self._gps_states:
             self._gps_gm_sigma = np.asarray(c['gps_gm_sigma_enu_m'], float)
             P0 = np.concatenate([P0, self._gps_gm_sigma ** 2])
+        if self._kept is not None:
+            # re-alignment: the sensor errors are what the filter had learnt, not the start values
+            idx = self._kept['idx']
+            P0 = np.diag(P0)
+            P0[np.ix_(idx, idx)] = self._kept['P']
+            self._kept = None
         self.kf = ErrorStateFilter(P0, c['covariance_form'], c['robust'], c['lever_arm_b'],
                                    n_nav=self.n_nav)
         self._t_epoch_ns = int(t_ns)
@@ -420,11 +488,53 @@ class SecondaryProcessor:
             dv[gaps] *= (dt[gaps] / self.cfg['nominal_dt_s'])[:, None]
             before = np.concatenate([[t[0] if prev is None else prev], t[:-1]])
             self._gap_spans.extend(zip(before[gaps].tolist(), t[gaps].tolist()))
+        # gaps too long for the filter to bridge in motion: re-align there (auto / in_motion)
+        rg = self.cfg['realign_gap_s']
+        long_gaps = (np.flatnonzero(dt > rg) if rg > 0.0 and self.cfg['alignment'] in ('auto', 'in_motion')
+                     else np.zeros(0, np.int64))
         i = 0
-        if self.sd is None:
-            i = self._align(t, th, dv, dt)
         while i < n:
-            i = self._run_segment(t, th, dv, dt, gaps, i)
+            if self.sd is None:
+                i += self._align(t[i:], th[i:], dv[i:], dt[i:], gaps[i:])
+                continue
+            if long_gaps.size and long_gaps[0] == i:
+                long_gaps = long_gaps[1:]
+                if self._speed() > MOTION_SPEED_MPS:
+                    self._begin_realign(int(t[i]))
+                    continue
+            end = int(long_gaps[0]) if long_gaps.size else n
+            if end < i:
+                long_gaps = long_gaps[1:]
+                continue
+            if end == n:
+                i = self._run_segment(t, th, dv, dt, gaps, i)
+            else:
+                i = self._run_segment(t[:end], th[:end], dv[:end], dt[:end], gaps[:end], i)
+
+    def _speed(self) -> float:
+        """Horizontal speed of the corrected solution, m/s."""
+        v = self.sd.vel_n - self.kf.x[VEL]
+        return float(math.hypot(v[0], v[1]))
+
+    def _compensated(self, seg_t, th, dv, seg_dt):
+        """Increments with the sensor errors the SINS must remove (bias not applied by the primary,
+        scale factors)."""
+        comp_g, comp_a = self.b_g, self.b_a
+        if self.cfg['coupling'] == 'tight':
+            applied = [self._applied_at(int(s)) for s in (seg_t[0], seg_t[-1])]
+            if any(np.any(a[0] != applied[0][0]) for a in applied):
+                ag = np.array([self._applied_at(int(s))[0] for s in seg_t])
+                aa = np.array([self._applied_at(int(s))[1] for s in seg_t])
+            else:
+                ag, aa = applied[0]
+            comp_g, comp_a = self.b_g - ag, self.b_a - aa
+        th_c = th - comp_g * seg_dt[:, None]
+        dv_c = dv - comp_a * seg_dt[:, None]
+        if self._sf:
+            # measured = (1 + s) true + b dt  ->  true = (measured - b dt) / (1 + s)
+            th_c /= 1.0 + self.s_g
+            dv_c /= 1.0 + self.s_a
+        return th_c, dv_c
 
     def _drop_gps_until(self, t_end_ns: int, keep_fixes: bool) -> None:
         """Discard GPS up to the navigation start (fixes kept for the initial position)."""
@@ -435,7 +545,8 @@ class SecondaryProcessor:
         while self._gps_vel and self._gps_vel[0][0] <= t_end_ns:
             self._gps_vel.popleft()
 
-    def _align(self, t, th, dv, dt) -> int:
+    def _align(self, t, th, dv, dt, gaps) -> int:
+        """Initial state from samples ``t`` on; returns how many samples it consumed."""
         c = self.cfg
         if c['alignment'] == 'parameters':
             t0 = int(t[0] - int(round(dt[0] * 1e9)))
@@ -444,6 +555,12 @@ class SecondaryProcessor:
             self._start_nav(t0, c['initial_lla'], c['initial_vel_n'], q,
                             c['sigma_tilt_rad'], c['sigma_heading_rad'], c['sigma_pos_m'])
             return 0
+        if c['alignment'] == 'stationary':
+            return self._align_stationary(t, th, dv, dt)
+        return self._align_auto(t, th, dv, dt, gaps)
+
+    def _align_stationary(self, t, th, dv, dt) -> int:
+        c = self.cfg
         need = c['alignment_duration_s'] - self._aligner.accumulated_s
         cum = np.cumsum(dt)
         j = min(int(np.searchsorted(cum, need - 1e-9)) + 1, t.size)
@@ -451,6 +568,11 @@ class SecondaryProcessor:
         self._drop_gps_until(int(t[j - 1]), True)
         if self._aligner.duration_s < c['alignment_duration_s'] - 1e-6:
             return t.size
+        self._start_stationary(int(t[j - 1]))
+        return j
+
+    def _start_stationary(self, t_ns: int) -> None:
+        c = self.cfg
         res = self._aligner.result()
         lla = np.asarray(c['initial_lla'], float)
         sig_pos = c['sigma_pos_m']
@@ -459,13 +581,118 @@ class SecondaryProcessor:
         if self._align_gps:
             lla = np.mean(self._align_gps, axis=0)
             sig_pos = max(sig_pos / np.sqrt(len(self._align_gps)), 1.0)
-        self.alignment = {'state': 'aligned', 'duration_s': res.duration_s,
+        self.alignment = {'state': 'aligned', 'kind': c['alignment'], 'method': 'stationary',
+                          'duration_s': res.duration_s,
                           'sigma_tilt_rad': res.sigma_tilt_rad,
                           'sigma_heading_rad': res.sigma_heading_rad, 'stationary': res.stationary,
-                          'gps_fixes_used': len(self._align_gps)}
-        self._start_nav(t[j - 1], lla, np.zeros(3), res.quat_nb, max(res.sigma_tilt_rad, 1e-5),
+                          'gps_fixes_used': len(self._align_gps),
+                          'kept_sensor_errors': self._kept is not None}
+        self._start_nav(t_ns, lla, np.zeros(3), res.quat_nb, max(res.sigma_tilt_rad, 1e-5),
                         max(res.sigma_heading_rad, 1e-4), sig_pos)
-        return j
+
+    def _restart_alignment(self, reason: str) -> None:
+        """An IMU gap (or motion for the stationary aligner): what was accumulated cannot be chained
+        to what follows."""
+        self.counts['alignment_restarts'] += 1
+        if reason == 'gap':
+            self._motion.restarts['gap'] += 1
+            self._motion._restart_here()
+        self._aligner.reset()
+        self._align_gps = []
+
+    def _take_fixes(self, t_end_ns: int) -> None:
+        """GPS fixes up to the processed IMU: the stationary mean and the in-motion start position."""
+        q = self._gps_pos
+        while q and q[0][0] <= t_end_ns:
+            ts, lla, sig, status = q.popleft()
+            if status >= 0 and np.all(np.isfinite(lla)):
+                self._align_gps.append(lla)
+                self._motion.add_gps_fix(ts, lla, sig)
+
+    def _align_auto(self, t, th, dv, dt, gaps) -> int:
+        """``auto``: the stationary aligner while nothing moves, the in-motion aligner (GPS velocity)
+        when something does; ``in_motion``: the latter only. Windows restart after an IMU gap."""
+        c = self.cfg
+        auto = c['alignment'] == 'auto'
+        n = t.size
+        th_c, dv_c = self._compensated(t, th, dv, dt)
+        ma, q = self._motion, self._gps_vel
+        i = 0
+        while i < n:
+            if gaps[i]:
+                # the gap sample's interval is the whole gap: a new window starts after it
+                self._restart_alignment('gap')
+                self._drop_gps_until(int(t[i]), False)
+                i += 1
+                continue
+            g = np.flatnonzero(gaps[i:])
+            end = i + int(g[0]) if g.size else n
+            j = end
+            if auto:
+                need = c['alignment_duration_s'] - self._aligner.accumulated_s
+                cum = np.cumsum(dt[i:end])
+                j = min(j, i + int(np.searchsorted(cum, need - 1e-9)) + 1)
+            if q and q[0][0] <= t[end - 1]:
+                # stop at the first major-interval end at or after the next GPS velocity: the solves
+                # happen there, whatever the chunking
+                m = int(np.searchsorted(t[i:end], q[0][0], side='left')) + 1
+                pend = ma.pending
+                m = -(-(m + pend) // self.k) * self.k - pend
+                j = min(j, i + m)
+            ma.add_imu(t[i:j], th_c[i:j], dv_c[i:j], dt[i:j])
+            if auto:
+                self._aligner.add(th_c[i:j], dv_c[i:j], dt[i:j])
+            self._take_fixes(int(t[j - 1]))
+            i = j
+            solve = False
+            t_e = ma.t_end_ns
+            while q and ma.pending == 0 and t_e is not None and q[0][0] <= t_e:
+                ts, v, sig, _ = q.popleft()
+                # the newest GPS speed says whether the vehicle moves now
+                self._moving = math.hypot(v[0], v[1]) > MOTION_SPEED_MPS
+                ma.add_gps_vel(ts, v, sig)
+                solve = True
+            if auto:
+                if self._aligner.moving() or (self._moving and self._aligner.accumulated_s > 0.0):
+                    # not a standstill: waiting for the full stationary window is pointless
+                    self._aligner.reset()
+                    self._align_gps = []
+                elif self._aligner.duration_s >= c['alignment_duration_s'] - 1e-6:
+                    res = self._aligner.result()
+                    if res.stationary:
+                        self._start_stationary(int(t[i - 1]))
+                        self._drop_gps_until(int(t[i - 1]), False)
+                        return i
+                    self._aligner.reset()
+                    self._align_gps = []
+            if solve:
+                res = ma.try_align()
+                if res is not None:
+                    self._start_motion(res)
+                    return i
+                self.alignment = {'state': 'aligning', 'kind': c['alignment'],
+                                  'moving': self._moving, **ma.status()}
+                if self._kept is not None:
+                    self.alignment['reason'] = 'imu_gap'
+        return n
+
+    def _start_motion(self, res) -> None:
+        c = self.cfg
+        lla, sig_pos = res.lla, res.sigma_pos_m
+        if lla is None:
+            lla, sig_pos = np.asarray(c['initial_lla'], float), c['sigma_pos_m']
+        self.alignment = {'state': 'aligned', 'kind': c['alignment'], 'method': res.method,
+                          'duration_s': res.duration_s, 'sigma_tilt_rad': res.sigma_tilt_rad,
+                          'sigma_heading_rad': res.sigma_heading_rad, 'stationary': False,
+                          'residual_rms_mps': res.solution.residual_rms_mps,
+                          'excitation_mps': res.solution.excitation_mps,
+                          'gps_vel_used': res.solution.n_pairs + 1,
+                          'kept_sensor_errors': self._kept is not None,
+                          'restarts': dict(self._motion.restarts)}
+        self._drop_gps_until(res.t_ns, False)
+        self._start_nav(res.t_ns, lla, res.vel_n, res.quat_nb, max(res.sigma_tilt_rad, 1e-5),
+                        max(res.sigma_heading_rad, 1e-4), max(sig_pos, 1.0),
+                        max(res.sigma_vel_mps, c['sigma_vel_mps']))
 
     def _run_segment(self, t, th, dv, dt, gaps, i) -> int:
         """Integrate from sample i up to the next epoch (or the end); returns the next index."""
@@ -479,23 +706,9 @@ class SecondaryProcessor:
         pend = self.sd.pending
         m = -(-(m + pend) // self.k) * self.k - pend
         j = min(i + m, n)
-        comp_g, comp_a = self.b_g, self.b_a
         seg_t = t[i:j]
-        if self.cfg['coupling'] == 'tight':
-            applied = [self._applied_at(int(s)) for s in (seg_t[0], seg_t[-1])]
-            if any(np.any(a[0] != applied[0][0]) for a in applied):
-                ag = np.array([self._applied_at(int(s))[0] for s in seg_t])
-                aa = np.array([self._applied_at(int(s))[1] for s in seg_t])
-            else:
-                ag, aa = applied[0]
-            comp_g, comp_a = self.b_g - ag, self.b_a - aa
         seg_dt = dt[i:j]
-        th_c = th[i:j] - comp_g * seg_dt[:, None]
-        dv_c = dv[i:j] - comp_a * seg_dt[:, None]
-        if self._sf:
-            # measured = (1 + s) true + b dt  ->  true = (measured - b dt) / (1 + s)
-            th_c /= 1.0 + self.s_g
-            dv_c /= 1.0 + self.s_a
+        th_c, dv_c = self._compensated(seg_t, th[i:j], dv[i:j], seg_dt)
         if gaps[i:j].any():
             # samples were lost: widen the attitude/velocity uncertainty by the missing interval
             lost = float(seg_dt[gaps[i:j]].sum())

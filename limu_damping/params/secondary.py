@@ -107,9 +107,33 @@ SECONDARY_SPECS = [
     _P('gyro_misalignment_noise_arcsec', 20.0, 'Unmodelled gyro misalignment taken as attitude noise '
        'proportional to the body rotation in each epoch (0 = off), arcsec', low=0.0, high=3600.0),
     # initial state
-    _P('alignment', 'stationary', 'Initial attitude from a stationary alignment or from parameters',
-       choices=('stationary', 'parameters')),
+    _P('alignment', 'auto', 'Initial attitude: auto (stationary alignment at a standstill, in-motion '
+       'alignment from GPS velocity when moving), stationary (levelling + gyrocompassing whatever the '
+       'motion), in_motion (GPS velocity only) or parameters',
+       choices=('auto', 'stationary', 'in_motion', 'parameters')),
     _P('alignment_duration_s', 60.0, 'Stationary alignment length, s', low=1.0, high=3600.0),
+    # in-motion alignment (limu_damping/core/motion_alignment.py)
+    _P('motion_alignment_min_s', 10.0, 'In-motion alignment: shortest window (first GPS velocity to '
+       'the end), s', low=2.0, high=600.0),
+    _P('motion_alignment_max_s', 60.0, 'In-motion alignment: longest window; without heading by then: '
+       'GPS course (if fast enough) or a new window, s', low=2.0, high=3600.0),
+    # 1 deg: what a turn or a speed change gives within 10-40 s; a stationary gyrocompassing gives
+    # 0.7-3.4 deg with this gyro, and the filter refines heading in the manoeuvres that follow
+    _P('motion_alignment_heading_sigma_deg', 1.0, 'In-motion alignment: accept once the heading sigma '
+       '(from the fit geometry, residuals and sensor-error sigmas) is at most this, deg', low=0.01,
+       high=30.0),
+    _P('motion_alignment_max_residual_mps', 0.5, 'In-motion alignment: a window whose IMU/GPS velocity '
+       'fit leaves a larger RMS residual is inconsistent and restarts, m/s', low=0.01, high=10.0),
+    _P('motion_alignment_course_min_speed_mps', 5.0, 'In-motion alignment, last resort at the longest '
+       'window: heading from the GPS course above this speed (assumes body x along the direction of '
+       'travel; 0 = off), m/s', low=0.0, high=100.0),
+    _P('motion_alignment_course_sigma_deg', 5.0, 'In-motion alignment: heading sigma of the GPS-course '
+       'fallback (side-slip, mounting yaw), deg', low=0.1, high=90.0),
+    # 5 s: the gap widening (input_health.widen_for_gap, 5 deg/s of heading) has put 25 deg of
+    # heading sigma on the filter by then, beyond what its linearised updates pull in reliably
+    _P('realign_gap_s', 5.0, 'An IMU gap longer than this while moving (> 0.5 m/s) resets the '
+       'navigation state, keeps the sensor-error estimates and re-aligns (auto, in_motion; 0 = never), s',
+       low=0.0, high=3600.0),
     _P('initial_lat_deg', 55.75, 'Initial latitude (used until GPS fixes), deg', low=-89.0, high=89.0),
     _P('initial_lon_deg', 37.62, 'Initial longitude, deg', low=-180.0, high=180.0),
     _P('initial_alt_m', 150.0, 'Initial ellipsoidal height, m', low=-1000.0, high=10000.0),
@@ -156,6 +180,8 @@ def to_core(values: Mapping[str, Any]) -> dict[str, Any]:
         raise ParameterError(f"parameter 'hampel_abc' must satisfy 0 < a <= b < c, got {[a, b, c]!r}")
     if v['adaptive_lambda_min'] > v['adaptive_lambda_max']:
         raise ParameterError("parameter 'adaptive_lambda_min' must be <= 'adaptive_lambda_max'")
+    if v['motion_alignment_min_s'] > v['motion_alignment_max_s']:
+        raise ParameterError("parameter 'motion_alignment_min_s' must be <= 'motion_alignment_max_s'")
     return {
         'minor_per_major': v['minor_per_major'], 'filter_period_s': v['filter_period_s'],
         'output_period_s': 1.0 / v['output_rate_hz'], 'imu_lag_s': v['imu_lag_s'],
@@ -187,6 +213,13 @@ def to_core(values: Mapping[str, Any]) -> dict[str, Any]:
         'sigma_accel_scale': v['initial_sigma_accel_scale_ppm'] * PPM,
         'sigma_gyro_scale': v['initial_sigma_gyro_scale_ppm'] * PPM,
         'alignment': v['alignment'], 'alignment_duration_s': v['alignment_duration_s'],
+        'motion_min_window_s': v['motion_alignment_min_s'],
+        'motion_max_window_s': v['motion_alignment_max_s'],
+        'motion_heading_sigma_rad': v['motion_alignment_heading_sigma_deg'] * DEG,
+        'motion_max_residual_mps': v['motion_alignment_max_residual_mps'],
+        'motion_course_min_speed_mps': v['motion_alignment_course_min_speed_mps'],
+        'motion_course_sigma_rad': v['motion_alignment_course_sigma_deg'] * DEG,
+        'realign_gap_s': v['realign_gap_s'],
         'initial_lla': [v['initial_lat_deg'] * DEG, v['initial_lon_deg'] * DEG, v['initial_alt_m']],
         'initial_rpy': [v['initial_roll_deg'] * DEG, v['initial_pitch_deg'] * DEG,
                         (90.0 - v['initial_heading_deg']) * DEG],
