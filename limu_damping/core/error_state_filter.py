@@ -24,14 +24,20 @@ same-sign outliers of one component the filter accepts the disagreement, but wid
 is about (:class:`~limu_damping.core.robust_update.Reacquisition`):
 
 * a run of GPS *position* outliers while the GPS *velocity* still agrees with the SINS (fewer than half
-  of the recent velocity updates were outliers) is a GPS position fault -- the SINS position cannot
-  jump while its velocity is right: a jump of the GPS error state of that axis (or, without GPS error
-  states, of the position alone) is added, sized from the innovation. Velocity, attitude and sensor
-  errors keep their covariance, so the step neither pulls them nor, when it ends and is re-acquired
-  back, overshoots;
-* otherwise (velocity outliers too, no velocity updates, or a run of velocity outliers) the SINS itself
-  has diverged beyond its covariance: the navigation states (not the GPS error states) are scaled by
-  ``max(inflate_factor, what makes the innovation a one-sigma event)``, keeping their correlations.
+  of the recent velocity updates were outliers) and the position was confirmed by GPS shortly before
+  the run (no outage: at most ``2 (max_rejections + 1)`` filter epochs since the last inlier fix) is a
+  GPS position fault -- the SINS position cannot jump while its velocity is right: a jump of the GPS
+  error state of that axis (or, without GPS error states, of the position alone) is added, sized from
+  the innovation. Velocity, attitude and sensor errors keep their covariance, so the step neither
+  pulls them nor, when it ends and is re-acquired back, overshoots;
+* otherwise (velocity outliers too, no velocity updates, or the first fixes after an outage) the SINS
+  itself has diverged beyond its covariance: the navigation states (not the GPS error states) are
+  scaled by ``max(inflate_factor, what makes the innovation a one-sigma event)``, keeping their
+  correlations;
+* a run of GPS *velocity* outliers while the GPS position agrees (an attitude or sensor error the
+  filter was too sure of, seen in a turn): the same scaling of every navigation state but the
+  position, which the fixes confirm (scaling it too lets the velocity innovation drag it through
+  their correlation); with position outliers too, all navigation states.
 
 ``reacquire='scale_all'`` is the earlier rule (all of ``P`` times ``max(inflate_factor, v^2/hPh^T)``).
 A genuine large error after an outage or an IMU gap needs neither: the covariance has grown with it
@@ -51,6 +57,8 @@ from limu_damping.core.robust_update import (SCALE_ALL, Covariance, Reacquisitio
                                              update_vector)
 
 __all__ = ['ErrorStateFilter', 'MeasurementReport']
+
+COASTED_RUN = 1
 
 
 @dataclass
@@ -143,8 +151,13 @@ class ErrorStateFilter:
         self._vel_window = max(int(self.rob_pos[0].max_rejections) + 1, 3)
         self._vel_outlier = deque(maxlen=self._vel_window)    # per velocity update: any outlier
         self._pos_since_vel = 0
+        self._pos_outlier = deque(maxlen=self._vel_window)    # per position update: any outlier
+        self._epochs_since_pos_inlier = 0      # predicts since a position update without outlier
         nav = slice(0, self.n_nav)
         self._rule_nav = Reacquisition('scale', nav, 'nav_scaled')
+        # after an outage: the SINS has coasted, two same-sign outliers are enough
+        self._rule_coasted = Reacquisition('scale', nav, 'nav_scaled', max_run=COASTED_RUN)
+        self._rule_nav_no_pos = Reacquisition('scale', np.arange(POS.stop, self.n_nav), 'nav_scaled')
         self._rule_gps = Reacquisition('jump', gps_slice(self.n_nav) if self.n > self.n_nav else POS,
                                        'gps_fault')
 
@@ -155,6 +168,7 @@ class ErrorStateFilter:
     def predict(self, Phi, Qd) -> None:
         """Covariance time update ``P <- Phi P Phi^T + Qd`` (the state is the damping's business)."""
         self.cov.predict(Phi, Qd)
+        self._epochs_since_pos_inlier += 1
 
     # -- measurements ----------------------------------------------------------------------------
     def update_position(self, lla_nav, C_nb, lla_gps, sigma_enu, status: int = 0) -> MeasurementReport:
@@ -218,8 +232,15 @@ class ErrorStateFilter:
         """The widening rule a re-acquisition of this update would use (module docstring)."""
         if self.reacquire == 'scale_all':
             return SCALE_ALL
-        if kind == 'pos' and self.velocity_agrees():
-            return self._rule_gps
+        if kind == 'pos':
+            if self._epochs_since_pos_inlier > 2 * self._vel_window:
+                return self._rule_coasted if COASTED_RUN is not None else self._rule_nav
+            if self.velocity_agrees():
+                return self._rule_gps
+            return self._rule_nav
+        n = len(self._pos_outlier)
+        if n > 0 and 2 * sum(self._pos_outlier) < n:
+            return self._rule_nav_no_pos
         return self._rule_nav
 
     def _update(self, kind, H, z, r, robs) -> MeasurementReport:
@@ -241,6 +262,9 @@ class ErrorStateFilter:
             self._pos_since_vel = 0
         else:
             self._pos_since_vel += 1
+            self._pos_outlier.append(bool(rep.outlier.any()))
+            if not rep.outlier.any():
+                self._epochs_since_pos_inlier = 0
         self.counts[f'{kind}_updates'] += 1
         self.counts[f'{kind}_rejected'] += int(rep.rejected.any())
         self.counts[f'{kind}_outliers'] += int(rep.outlier.any())
@@ -249,7 +273,7 @@ class ErrorStateFilter:
             self.counts['reacquisitions'] += 1
             if rule is self._rule_gps:
                 self.counts['reacq_gps_fault'] += 1
-            elif rule is self._rule_nav:
+            elif rule.label == 'nav_scaled':
                 self.counts['reacq_nav_scaled'] += 1
         self._nis_sum[kind] += nis if np.isfinite(nis) else 0.0
         return rep

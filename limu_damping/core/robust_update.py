@@ -174,11 +174,16 @@ class Reacquisition:
         The states the persistent disagreement is about (None: all).
     label : str
         Name of the rule (for counts and diagnostics).
+    max_run : int or None
+        Re-acquire after this many consecutive outliers instead of the scheme's ``max_rejections``
+        when that is smaller (None: the scheme's; a scheme with ``max_rejections = 0`` never
+        re-acquires).
     """
 
     mode: str = 'scale'
     states: object = None
     label: str = 'scale_all'
+    max_run: int | None = None
 
     def __post_init__(self):
         if self.mode not in ('scale', 'jump'):
@@ -527,7 +532,10 @@ def scalar_update(x: np.ndarray, cov: Covariance, h, z: float, r: float,
             rob.consecutive_outliers = 0            # a scattered burst, not a persistent offset
         rob.run_sign = sign
         rob.consecutive_outliers += 1
-        if rob.max_rejections > 0 and rob.consecutive_outliers > rob.max_rejections:
+        limit = rob.max_rejections
+        if reacquire is not None and reacquire.max_run is not None and limit > 0:
+            limit = min(limit, max(int(reacquire.max_run), 0))
+        if rob.max_rejections > 0 and rob.consecutive_outliers > limit:
             # a run of outliers is evidence of a real change: widen P and accept this measurement
             # widen at least enough that the jump itself is a one-sigma event of the prior
             if reacquire is None or reacquire is SCALE_ALL:
