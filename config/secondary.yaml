@@ -76,6 +76,8 @@ secondary_processing:
     max_rejections: 5
     # P inflation factor on re-acquisition ([1.0, inf])
     reacquire_inflate: 100.0
+    # Re-acquisition widens: targeted = the GPS error states for a GPS position fault (GPS velocity agrees), else the navigation states; scale_all = all of P (one of 'targeted', 'scale_all')
+    reacquire_rule: 'targeted'
     # Running-MAD scale guard length (0 = off) ([0, inf])
     mad_window: 0
     # Covariance representation (one of 'joseph', 'ud')

@@ -79,6 +79,9 @@ SECONDARY_SPECS = [
     _P('max_rejections', 5, 'Consecutive outliers before P is inflated and the filter re-acquires '
        '(0 = never)', low=0),
     _P('reacquire_inflate', 100.0, 'P inflation factor on re-acquisition', low=1.0),
+    _P('reacquire_rule', 'targeted', 'Re-acquisition widens: targeted = the GPS error states for a GPS '
+       'position fault (GPS velocity agrees), else the navigation states; scale_all = all of P',
+       choices=('targeted', 'scale_all')),
     _P('mad_window', 0, 'Running-MAD scale guard length (0 = off)', low=0),
     _P('covariance_form', 'joseph', 'Covariance representation', choices=('joseph', 'ud')),
     _P('use_gps_velocity', True, 'Use /gps/vel as well as /gps/fix'),
@@ -195,7 +198,8 @@ def to_core(values: Mapping[str, Any]) -> dict[str, Any]:
         'adapt_mean_reversion': v['adaptive_mean_reversion'],
         'robust': {'kind': v['robust_kind'], 'c': v['huber_c'], 'hampel': (a, b, c),
                    'chi2_gate': v['chi2_gate'], 'max_rejections': v['max_rejections'],
-                   'inflate_factor': v['reacquire_inflate'], 'mad_window': v['mad_window']},
+                   'inflate_factor': v['reacquire_inflate'], 'mad_window': v['mad_window'],
+                   'reacquire': v['reacquire_rule']},
         'covariance_form': v['covariance_form'], 'use_gps_velocity': v['use_gps_velocity'],
         'lever_arm_b': list(v['gps_lever_arm_b_m']),
         'gps_gm_tau_s': v['gps_pos_gm_tau_s'],
