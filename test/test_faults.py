@@ -278,10 +278,10 @@ def test_gap_covariance_widening():
 
 #: stated recovery (s after the fault end) per fault; None: not expected to recover in the window
 #: (a backwards clock jump resets the navigation, which re-aligns only at a standstill)
-#: a 60 s IMU gap in motion needs an in-motion re-alignment (not implemented); a 20 s GPS step is
-#: re-acquired after 5 rejections with the covariance inflated x100, overshoots (~60 m) and returns
-#: slowly (measured by ``limu-damping faults``: no recovery within 60 s)
-RECOVERY_BOUND_S = {'time_jump_back': None, 'gap_60s': None, 'gps_step_20s': None}
+#: a 60 s IMU gap in motion needs an in-motion re-alignment (not implemented). A 20 s GPS step is
+#: re-acquired into the GPS error states (GPS velocity agrees: a GPS fault) and back when it ends,
+#: within the default bound (``limu-damping faults``: 0 s, worst 2.16 m, clean 2.31 m)
+RECOVERY_BOUND_S = {'time_jump_back': None, 'gap_60s': None}
 DEFAULT_RECOVERY_BOUND_S = 15.0
 
 
