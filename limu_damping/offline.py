@@ -196,27 +196,37 @@ def read_imu_messages(reader: BagReader, topic: str) -> ImuMessages:
         raise BagError(f'bag {reader.path} has no Imu topic {topic!r} '
                        f'(topics: {", ".join(sorted(reader.topics))})')
     counts: dict = {}
-    try:
-        parts = [p for lt, rec in reader.iter_records(topic)
-                 for p in _decode_imu_block(lt, rec, counts)]
-    except mcap_fast.NotBulk:                      # records change size in the file: per message
-        counts = {}
-        lt, rec = reader.read_records(topic)
-        parts = _decode_imu_block(lt, rec, counts)
+    n = info.count
+    cols = {k: np.empty((n,) + getattr(imu_cdr.decode_imu([]), k).shape[1:],
+                        np.int64 if k == 't_ns' else float) for k in _IMU_FIELDS}
+    log_ns, code = np.empty(n, np.int64), np.empty(n, np.int64)
     frame_ids: list = []
-    codes = []
-    for _, a in parts:
-        if a.frame_id not in frame_ids:
-            frame_ids.append(a.frame_id)
-        codes.append(np.full(len(a), frame_ids.index(a.frame_id), np.int64))
-    if parts:
-        cols = {k: np.concatenate([getattr(a, k) for _, a in parts]) for k in _IMU_FIELDS}
-        log_ns = np.concatenate([lt for lt, _ in parts])
-        code = np.concatenate(codes)
-    else:
-        cols = {k: np.zeros((0,) + getattr(imu_cdr.decode_imu([]), k).shape[1:]) for k in _IMU_FIELDS}
-        cols['t_ns'] = cols['t_ns'].astype(np.int64)
-        log_ns, code = np.zeros(0, np.int64), np.zeros(0, np.int64)
+
+    def fill(blocks):
+        i = 0
+        for lt, rec in blocks:
+            for lt_k, a in _decode_imu_block(lt, rec, counts):
+                m = len(a)
+                if i + m > n:
+                    raise BagError(f'bag {reader.path}: more {topic} messages than metadata counts')
+                if a.frame_id not in frame_ids:
+                    frame_ids.append(a.frame_id)
+                for k in _IMU_FIELDS:
+                    cols[k][i:i + m] = getattr(a, k)
+                log_ns[i:i + m] = lt_k
+                code[i:i + m] = frame_ids.index(a.frame_id)
+                i += m
+        return i
+
+    try:
+        i = fill(reader.iter_records(topic))
+    except mcap_fast.NotBulk:                      # records change size in the file: per message
+        counts.clear()
+        frame_ids.clear()
+        i = fill([reader.read_records(topic)])
+    if i < n:                                      # undecodable records left out
+        cols = {k: v[:i] for k, v in cols.items()}
+        log_ns, code = log_ns[:i], code[:i]
     if log_ns.size > 1 and np.any(np.diff(log_ns) < 0):
         order = np.argsort(log_ns, kind='stable')
         log_ns, code = log_ns[order], code[order]
@@ -309,7 +319,11 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
                                           msgs.orientation_covariance,
                                           msgs.angular_velocity_covariance,
                                           msgs.linear_acceleration_covariance)
-        released = path.process(msgs.t_ns, msgs.angular_velocity, msgs.linear_acceleration, accept)
+        released = path.process(msgs.t_ns, msgs.angular_velocity, msgs.linear_acceleration,
+                                None if accept.all() else accept)
+        # only the field checks read these (31 float64 per message): free them now
+        msgs.orientation = msgs.orientation_covariance = None
+        msgs.angular_velocity_covariance = msgs.linear_acceleration_covariance = None
         dtheta, dv = released.increments()
         frame_id = path.health.frame_id or msgs.frame_id
         passes = [('main', values)]

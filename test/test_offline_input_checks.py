@@ -323,3 +323,34 @@ def test_array_path_equals_per_message_path_for_any_split(seed):
         assert arr.prev_t_ns == ref.prev_t_ns
     assert ref.counts['stamp_outlier'] == 2 and ref.counts['saturated'] == 5
     assert ref.counts['stuck_axis'] > 100
+
+
+def test_reader_keeps_log_order_frames_and_counts_undecodable_records(tmp_path):
+    """Records of several sizes and frame_ids are read per message in log-time order (not sorted by
+    stamp); oversized and truncated records are counted as the nodes count them, not decoded."""
+    from limu_damping.core.faults import malformed_cdr
+    from limu_damping.offline import read_imu_messages
+
+    n = 3000
+    t = np.arange(1, n + 1, dtype=np.int64) * 1_000_000
+    stamps = t.copy()
+    stamps[100] += 10**12                                  # header stamp out of order
+    w = np.zeros((n, 3))
+    a = np.tile([0.0, 0.0, 9.8], (n, 1))
+    rec = imu_cdr.encode_imu(stamps, w, a)
+    other = imu_cdr.encode_imu(stamps, w, a, frame_id='other')
+    big = imu_cdr.encode_imu(stamps[:1], w[:1], a[:1], frame_id='x' * 5000)[0].tobytes()
+    with BagWriter(tmp_path / 'b') as wr:
+        for k in range(n):
+            data = other[k] if 2000 <= k < 2010 else rec[k]
+            data = big if k == 1500 else malformed_cdr(data.tobytes(), k) if k == 1600 else data
+            wr.write_raw('/limu/imu/raw', int(t[k]), bytes(data), imu_cdr.IMU_MSGTYPE)
+    with BagReader(tmp_path / 'b') as r:
+        m = read_imu_messages(r, '/limu/imu/raw')
+    assert m.counts == {'oversized_message': 1, 'malformed_message': 1}
+    keep = np.setdiff1d(np.arange(n), [1500, 1600])
+    np.testing.assert_array_equal(m.log_ns, t[keep])
+    np.testing.assert_array_equal(m.t_ns, stamps[keep])     # arrival order, not stamp order
+    frames = np.array(m.frame_ids)[m.frame_index]
+    assert (frames == 'other').sum() == 10 and m.frame_id == 'limu_link'
+    assert frames[np.searchsorted(t[keep], t[2005])] == 'other'

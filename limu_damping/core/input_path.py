@@ -147,9 +147,12 @@ class ImuInputPath:
             pos = pos[~bad]
             t, w, a = t[~bad], w[~bad], a[~bad]
         keep, arrival, carried = self._guard_arrays(t, w, a)
-        kp = np.flatnonzero(keep)
-        rt, rw, ra = t[kp], w[kp], a[kp]
-        index, arr = pos[kp], pos[arrival[kp]]
+        if keep.all():                      # the usual case: no copies of the rows
+            rt, rw, ra, index, arr = t, w, a, pos, pos[arrival]
+        else:
+            kp = np.flatnonzero(keep)
+            rt, rw, ra = t[kp], w[kp], a[kp]
+            index, arr = pos[kp], pos[arrival[kp]]
         if carried is not None:
             ct, cw, ca = carried
             rt = np.concatenate([[ct], rt])
