@@ -242,7 +242,7 @@ class SecondaryProcessor:
         self.alignment['gap_end_s'] = int(t_ns) * 1e-9
 
     def _start_nav(self, t_ns: int, lla, vel_n, quat_nb, sig_tilt, sig_head, sig_pos,
-                   sig_vel: float | None = None) -> None:
+                   sig_vel: float | None = None, cov_att=None) -> None:
         c = self.cfg
         self.sd = Strapdown(lla, vel_n, quat_nb, self.k)
         sig_vel = c['sigma_vel_mps'] if sig_vel is None else sig_vel
@@ -258,10 +258,14 @@ class SecondaryProcessor:
         if self._gps_states:
             self._gps_gm_sigma = np.asarray(c['gps_gm_sigma_enu_m'], float)
             P0 = np.concatenate([P0, self._gps_gm_sigma ** 2])
+        if cov_att is not None:
+            # in-motion alignment: tilt and heading errors are correlated (the fit's covariance)
+            P0 = np.diag(P0)
+            P0[ATT, ATT] = 0.5 * (cov_att + cov_att.T) + np.eye(3) * 1e-12
         if self._kept is not None:
             # re-alignment: the sensor errors are what the filter had learnt, not the start values
             idx = self._kept['idx']
-            P0 = np.diag(P0)
+            P0 = np.diag(P0) if P0.ndim == 1 else P0
             P0[np.ix_(idx, idx)] = self._kept['P']
             self._kept = None
         self.kf = ErrorStateFilter(P0, c['covariance_form'], c['robust'], c['lever_arm_b'],
@@ -692,7 +696,8 @@ class SecondaryProcessor:
         self._drop_gps_until(res.t_ns, False)
         self._start_nav(res.t_ns, lla, res.vel_n, res.quat_nb, max(res.sigma_tilt_rad, 1e-5),
                         max(res.sigma_heading_rad, 1e-4), max(sig_pos, 1.0),
-                        max(res.sigma_vel_mps, c['sigma_vel_mps']))
+                        max(res.sigma_vel_mps, c['sigma_vel_mps']),
+                        None if res.method == 'gps_course' else res.solution.cov_att)
 
     def _run_segment(self, t, th, dv, dt, gaps, i) -> int:
         """Integrate from sample i up to the next epoch (or the end); returns the next index."""
