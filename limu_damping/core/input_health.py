@@ -2,8 +2,10 @@
 
 The processors already reject and count non-finite and out-of-range samples, duplicated and
 out-of-order stamps, backwards jumps (reset) and gaps (``PrimaryProcessor._classify``,
-``SecondaryProcessor.add_imu``); the primary's smoother replaces spikes. This module adds, for the
-nodes (and the ``faults`` runner, which emulates them on arrays):
+``SecondaryProcessor.add_imu``); the primary's smoother replaces spikes. This module adds the
+checks of the nodes' input path (:class:`~limu_damping.core.input_path.ImuInputPath` puts the IMU
+ones together, per message for the nodes and over arrays for ``limu-damping process`` and the
+``faults`` runner):
 
 * :class:`ImuInputCheck` -- message fields: an oversized or unexpected ``frame_id`` (rejected), NaN
   or negative covariances and a non-finite orientation (flagged; the node publishes its own or
@@ -15,7 +17,8 @@ nodes (and the ``faults`` runner, which emulates them on arrays):
   followed by a time jump back (which would reset the filters).
 * :class:`GpsInputCheck` -- NO_FIX, non-finite or out-of-range fixes (rejected), NaN/negative
   variances (fallback sigma, flagged), an unexpected or oversized frame_id (rejected), fixes out of
-  order, and an outage (no valid fix for ``gps_outage_s`` of IMU time).
+  order, and an outage (no valid fix for ``gps_outage_s`` of IMU time); per message, and over
+  recorded streams (:meth:`GpsInputCheck.check_stream`, arrival = log-time order).
 
 Every check returns the names of the faults it saw (:data:`FAULT_TEXT` keys); the nodes count them,
 log them once per burst and name them in /diagnostics (:func:`diagnostic_level`).
