@@ -1,8 +1,10 @@
 """The fault-injection suite (issue 6) behind ``limu-damping faults`` and ``test/test_faults.py``.
 
 One short simulated vehicle run (stationary start for the alignment, clean GPS) goes through an
-emulation of the two nodes built from the *same* objects the nodes use -- the input checks of
-:mod:`limu_damping.core.input_health`, the Imu interval rule, :class:`PrimaryProcessor`,
+emulation of the two nodes built from the *same* objects the nodes use -- their input paths
+(:class:`~limu_damping.core.input_path.ImuInputPath`: the checks of
+:mod:`limu_damping.core.input_health`, the stamp guard, the Imu interval rule; what the primary
+publishes, :func:`~limu_damping.core.input_path.primary_published`), :class:`PrimaryProcessor`,
 :class:`SecondaryProcessor` and the nodes' once-per-burst log (:class:`BurstLog`, on simulated time)
 -- fed in blocks of ``block_s`` with GPS messages interleaved by their arrival time. The clean run is
 computed once; every fault starts from a deep copy of the pipeline just before its window
@@ -30,9 +32,8 @@ import numpy as np
 
 from limu_damping.core.error_model import position_error_enu
 from limu_damping.core.faults import FAULTS, Fault, GpsStream, combine, mutate_imu_fields
-from limu_damping.core.imu_stream import sample_intervals_ns
-from limu_damping.core.input_health import (GpsInputCheck, ImuInputCheck, StampGuard,
-                                            diagnostic_level, diagnostic_message)
+from limu_damping.core.input_health import GpsInputCheck, diagnostic_level, diagnostic_message
+from limu_damping.core.input_path import ImuInputPath, primary_published
 from limu_damping.core.primary import PrimaryProcessor
 from limu_damping.core.secondary import SecondaryProcessor
 from limu_damping.nodes.burst_log import BurstLog
@@ -158,14 +159,12 @@ class _Pipeline:
         self.events: list = []                       # (t_s, kind)
         self.prim = PrimaryProcessor(prim_cfg)
         self.sec = SecondaryProcessor(sec_cfg)
-        self.h1 = ImuInputCheck(health_cfg)
-        self.g1 = StampGuard(health_cfg)
-        self.h2 = ImuInputCheck({**health_cfg, 'jump_back_s': 1.0})
-        self.g2 = StampGuard({**health_cfg, 'jump_back_s': 1.0})
+        # the nodes' input paths (limu_damping/core/input_path.py): the primary's on the raw Imu,
+        # the secondary's (stamp guard jump back 1 s) on the corrected one
+        self.p1 = ImuInputPath(health_cfg, nominal_dt_ns, prim_gap_ns)
+        self.p2 = ImuInputPath({**health_cfg, 'jump_back_s': 1.0}, nominal_dt_ns, sec_gap_ns)
+        self.h1 = self.p1.health
         self.gps = GpsInputCheck(health_cfg)
-        self.nom = int(nominal_dt_ns)
-        self.gap1, self.gap2 = int(prim_gap_ns), int(sec_gap_ns)
-        self.prev1 = self.prev2 = None
         self.spikes = 0
         self.epochs = -1
         self.gps_seen = (0, 0, 0, 0)
@@ -226,12 +225,13 @@ class _Pipeline:
         t, w, f = t[ok], w[ok], f[ok]
         if t.size == 0:
             return
-        tp, wp, fp, dtp, self.prev1 = self._node_input(self.h1, self.g1, t, w, f, self.prev1, self.gap1)
-        if tp.size == 0:
+        r1 = self._node_input(self.p1, t, w, f)
+        if len(r1) == 0:
             return
+        dth, dv = r1.increments()
         before = dict(self.prim.counts)
         resets, gaps = self.prim.n_resets, self.prim.n_gaps
-        out = self.prim.process(tp, wp * dtp[:, None], fp * dtp[:, None])
+        out = self.prim.process(r1.t_ns, dth, dv)
         self._counted(before, self.prim.counts, {k: k for k in before})
         if self.prim.n_resets != resets:
             self._event('time_jump')
@@ -244,23 +244,19 @@ class _Pipeline:
         if out.t_ns.size == 0:
             return
         # published: rate = corrected increment / the same interval; non-finite withheld
-        pos = np.searchsorted(tp, out.t_ns) if np.all(np.diff(tp) > 0) else None
-        dt_out = dtp[pos] if pos is not None else _match_dt(tp, dtp, out.t_ns)
-        rate = out.dtheta_b / dt_out[:, None]
-        acc = out.dv_b / dt_out[:, None]
-        good = np.isfinite(rate).all(axis=1) & np.isfinite(acc).all(axis=1)
-        if not good.all():
-            self.n_withheld += int((~good).sum())
+        ts, rs, as_, _, n_bad = primary_published(out.t_ns, out.dtheta_b, r1)
+        if n_bad:
+            self.n_withheld += n_bad
             self._event('nonfinite_output')
-        ts, rs, as_ = out.t_ns[good], rate[good], acc[good]
         # secondary node: values, stamp guard, interval rule, core
-        t2, w2, f2, d2, self.prev2 = self._node_input(self.h2, self.g2, ts, rs, as_, self.prev2, self.gap2)
-        if t2.size:
+        r2 = self._node_input(self.p2, ts, rs, as_)
+        if len(r2):
             c = self.sec.counts
             before = {k: c[k] for k in ('imu_nonfinite', 'imu_dropped_bad_dt', 'imu_gaps', 'resets')}
-            self.sec.add_imu(t2, w2 * d2[:, None], f2 * d2[:, None])    # gaps widened in the core
+            d2th, d2v = r2.increments()
+            self.sec.add_imu(r2.t_ns, d2th, d2v)    # gaps widened in the core
             self._counted(before, self.sec.counts, {k: k for k in before})
-            for k in self.gps.on_imu(int(t2.max())):
+            for k in self.gps.on_imu_arrays(r2.t_ns):
                 self._event(k)
             self._gps_counters()
         o = self.sec.outputs()
@@ -272,47 +268,16 @@ class _Pipeline:
                 self._event('nonfinite_output')
             self.outs.append((o.t_ns[fin], o.lla[fin]))
 
-    def _node_input(self, health, guard, t, w, f, prev, gap_ns):
-        """A node's value checks, stamp guard and interval rule on one block: the samples that reach
-        the core ``(t, w, f, dt_s)`` and the new ``prev`` stamp. Value-rejected and guard-dropped
-        messages are treated as lost (the next sample's interval spans them)."""
-        keep_v, reasons = health.check_values(w, f)
-        for r in sorted(set(reasons) - {''}):
-            self._event(r)
-        ref = guard.t_ref
-        fast = guard.held is None
-        if fast and ref is not None:
-            tk = t[keep_v]
-            if tk.size:
-                run = np.maximum.accumulate(np.concatenate([[ref], tk]))[:-1]
-                d = tk - run
-                fast = not ((d > guard.fwd_ns) | (d < -guard.back_ns)).any()
-        if fast and ref is None:
-            fast = False
-        if fast:
-            tk = t[keep_v]
-            if tk.size:
-                guard.t_ref = int(max(ref, tk.max()))
-            chain_t, chain_keep = t[keep_v], np.ones(int(keep_v.sum()), bool)
-            rows_w, rows_f = w[keep_v], f[keep_v]
-        else:
-            n_out = guard.counts['stamp_outlier']
-            chain = []                     # (t, reaches the core, w row, f row) in release order
-            for i in range(t.size):
-                if not keep_v[i]:
-                    continue
-                for tt, (wr, fr) in guard.push(int(t[i]), (w[i], f[i])):
-                    chain.append((tt, True, wr, fr))
-            if guard.counts['stamp_outlier'] != n_out:
-                self._event('stamp_outlier')
-            chain_t = np.array([c[0] for c in chain], np.int64)
-            chain_keep = np.array([c[1] for c in chain], bool)
-            rows_w = np.array([c[2] for c in chain if c[1]]).reshape(-1, 3)
-            rows_f = np.array([c[3] for c in chain if c[1]]).reshape(-1, 3)
-        dt = sample_intervals_ns(chain_t, self.nom, gap_ns, prev)
-        if chain_t.size:
-            prev = int(chain_t[-1])
-        return chain_t[chain_keep], rows_w, rows_f, dt[chain_keep] * 1e-9, prev
+    def _node_input(self, path: ImuInputPath, t, w, f):
+        """A node's value checks, stamp guard and interval rule on one block
+        (:meth:`ImuInputPath.process`): the released samples; the faults it counted are events."""
+        before = path.counts
+        rel = path.process(t, w, f)
+        after = path.counts
+        for k in sorted(after):
+            if after[k] != before.get(k, 0):
+                self._event(k)
+        return rel
 
     def _gps_counters(self) -> None:
         c = self.sec.counts
@@ -331,13 +296,13 @@ class _Pipeline:
     def _gps_message(self, g: GpsStream, k: int) -> None:
         t = int(g.t_ns[k])
         ok, sigma, kinds = self.gps.check_fix(t, g.lla[k], g.pos_var_enu[k], int(g.status[k]),
-                                              newest_imu_ns=self.prev2)
+                                              newest_imu_ns=self.p2.prev_t_ns)
         for kd in kinds:
             self._event(kd)
         if ok:
             self.sec.add_gps_fix(t, g.lla[k][None, :], sigma[None, :], int(max(g.status[k], 0)))
         if g.has_vel[k]:
-            okv, sv, kinds = self.gps.check_vel(g.vel_n[k], g.vel_var[k], t_ns=t, newest_imu_ns=self.prev2)
+            okv, sv, kinds = self.gps.check_vel(g.vel_n[k], g.vel_var[k], t_ns=t, newest_imu_ns=self.p2.prev_t_ns)
             for kd in kinds:
                 self._event(kd)
             if okv:
@@ -347,18 +312,6 @@ class _Pipeline:
         if not self.outs:
             return np.zeros(0, np.int64), np.zeros((0, 3))
         return (np.concatenate([o[0] for o in self.outs]), np.concatenate([o[1] for o in self.outs]))
-
-
-def _match_dt(tp, dtp, t_out):
-    """Interval of each output sample by its stamp (stamps not increasing: first match in order)."""
-    out = np.empty(t_out.size)
-    j = 0
-    for i, t in enumerate(t_out):
-        while tp[j] != t:
-            j += 1
-        out[i] = dtp[j]
-        j += 1
-    return out
 
 
 def _parse(name: str, start_s: float) -> Fault:

@@ -22,10 +22,9 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 
-from limu_damping.core.imu_stream import interval_ns
-from limu_damping.core.input_health import (FAULT_TEXT, ImuInputCheck, StampGuard,
-                                            diagnostic_level, diagnostic_message,
+from limu_damping.core.input_health import (FAULT_TEXT, diagnostic_level, diagnostic_message,
                                             sanitize_covariance)
+from limu_damping.core.input_path import ImuInputPath
 from limu_damping.core.primary import PrimaryProcessor
 from limu_damping.nodes import common, imu_wire
 from limu_damping.nodes.burst_log import BurstLog
@@ -65,9 +64,10 @@ class PrimaryProcessing(Node):
         self.log = BurstLog(self.get_logger())
         # input checks the core does not make (frame_id, size, covariances, stuck/saturated axis,
         # a lone corrupt stamp): limu_damping/core/input_health.py
+        # (the same path limu-damping process runs over a bag: limu_damping/core/input_path.py)
         hcfg = health_params.to_core(p, 1.0 / p['imu_rate_hz'], p['time_jump_back_s'])
-        self.health = ImuInputCheck(hcfg)
-        self.guard = StampGuard(hcfg)
+        self.imu_path = ImuInputPath(hcfg, self.nominal_dt_ns, self.gap_ns)
+        self.health, self.guard = self.imu_path.health, self.imu_path.guard
         self.n_malformed = 0
         self.n_oversized = 0
         self._frame_ok_raw = None
@@ -219,28 +219,23 @@ class PrimaryProcessing(Node):
         return msg
 
     def _check_sample(self, t_ns: int, src, w, a) -> None:
-        """Saturated/stuck axis (rejected), then the stamp guard, then the core."""
-        reason = self.health.check_one(w, a)
-        if reason:
-            self._input_fault(reason, f'stamp {t_ns} ns, rate {[round(x, 6) for x in w]} rad/s')
+        """Saturated/stuck axis (rejected), the stamp guard and the interval rule
+        (:meth:`ImuInputPath.push`), then the core."""
+        fault, released = self.imu_path.push(t_ns, w, a, src)
+        if fault:
             self.n_in += 1                      # treated as lost (the core sees a gap)
-            return
-        if self.guard.passes(t_ns):
-            self._handle_fields(t_ns, src, w, a)
-            return
-        n_out = self.guard.counts['stamp_outlier']
-        released = self.guard.push(t_ns, (src, w, a))
-        if self.guard.counts['stamp_outlier'] != n_out:
-            self.n_in += 1
-            self._input_fault('stamp_outlier', f'lone stamp before {t_ns} ns dropped')
-        for t, (s_, w_, a_) in released:
-            self._handle_fields(t, s_, w_, a_)
+            if fault == 'stamp_outlier':
+                self._input_fault(fault, f'lone stamp before {t_ns} ns dropped')
+            else:
+                self._input_fault(fault, f'stamp {t_ns} ns, rate {[round(x, 6) for x in w]} rad/s')
+        for t, dt_ns, s_, w_, a_ in released:
+            self._handle_fields(t, dt_ns, s_, w_, a_)
 
-    def _handle_fields(self, t_ns: int, src, w, a) -> None:
+    def _handle_fields(self, t_ns: int, dt_ns: int, src, w, a) -> None:
         """One sample: ``src`` is the Imu message or its :class:`imu_wire.ImuView`; ``w``, ``a``
-        its rates as floats. Python floats per scalar (same IEEE products as numpy)."""
+        its rates as floats; ``dt_ns`` its interval. Python floats per scalar (same IEEE products
+        as numpy)."""
         self.n_in += 1
-        dt_ns = interval_ns(t_ns, self.prev_t_ns, self.nominal_dt_ns, self.gap_ns)
         dt = dt_ns * 1e-9
         dtheta = [[w[0] * dt, w[1] * dt, w[2] * dt]]
         dv = [[a[0] * dt, a[1] * dt, a[2] * dt]]
@@ -267,7 +262,8 @@ class PrimaryProcessing(Node):
         if self.feedback is not None and self.proc.n_resets != resets:
             self.feedback.on_reset(t_ns)                 # the reset forgot the external compensation
             self._publish_echo()
-        # Intervals come from consecutive message stamps, accepted or not (the offline rule).
+        # Intervals come from consecutive released stamps, accepted by the core or not (the
+        # offline rule): ImuInputPath.push
         self.prev_t_ns = t_ns
         if out.t_ns.size:
             self.last_t_ns = t_ns

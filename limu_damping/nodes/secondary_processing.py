@@ -23,9 +23,9 @@ from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Imu, NavSatFix
 
 from limu_damping.core.earth import lla_to_enu
-from limu_damping.core.imu_stream import interval_ns
-from limu_damping.core.input_health import (FAULT_TEXT, GpsInputCheck, ImuInputCheck,
-                                            StampGuard, diagnostic_level, diagnostic_message)
+from limu_damping.core.input_health import (FAULT_TEXT, GpsInputCheck, diagnostic_level,
+                                            diagnostic_message)
+from limu_damping.core.input_path import ImuInputPath
 from limu_damping.core.secondary import SecondaryProcessor
 from limu_damping.nodes import common, imu_wire
 from limu_damping.nodes.burst_log import BurstLog
@@ -80,9 +80,10 @@ class SecondaryProcessing(Node):
         self._imu_wall: float | None = None     # monotonic time of the last IMU message
         self.log = BurstLog(self.get_logger())
         # input checks the core does not make: limu_damping/core/input_health.py
+        # (the same path limu-damping process runs over a bag: limu_damping/core/input_path.py)
         hcfg = health_params.to_core(p, 1.0 / p['nominal_imu_rate_hz'], 1.0)    # p has imu_lag_s
-        self.health = ImuInputCheck(hcfg)
-        self.guard = StampGuard(hcfg)
+        self.imu_path = ImuInputPath(hcfg, self.nominal_dt_ns, self.gap_ns)
+        self.health, self.guard = self.imu_path.health, self.imu_path.guard
         self.gps_check = GpsInputCheck(hcfg)
         self.n_malformed = 0
         self.n_oversized = 0
@@ -241,22 +242,17 @@ class SecondaryProcessing(Node):
         return True
 
     def _imu_sample(self, t_ns: int, omega, a) -> None:
-        """Saturated/stuck axis (rejected), the stamp guard, then :meth:`_imu_process`."""
-        reason = self.health.check_one(omega, a)
-        if reason:
+        """Saturated/stuck axis (rejected), the stamp guard and the interval rule
+        (:meth:`ImuInputPath.push`), then :meth:`_imu_process`."""
+        fault, released = self.imu_path.push(t_ns, omega, a)
+        if fault:
             self.n_imu += 1                        # treated as lost (the core sees a gap)
-            self._input_fault(reason, f'IMU stamp {t_ns} ns')
-            return
-        if self.guard.passes(t_ns):
-            self._imu_process(t_ns, omega, a)
-            return
-        n_out = self.guard.counts['stamp_outlier']
-        released = self.guard.push(t_ns, (omega, a))
-        if self.guard.counts['stamp_outlier'] != n_out:
-            self.n_imu += 1
-            self._input_fault('stamp_outlier', f'lone IMU stamp before {t_ns} ns dropped')
-        for t, (w_, a_) in released:
-            self._imu_process(t, w_, a_)
+            if fault == 'stamp_outlier':
+                self._input_fault(fault, f'lone IMU stamp before {t_ns} ns dropped')
+            else:
+                self._input_fault(fault, f'IMU stamp {t_ns} ns')
+        for t, dt_ns, _, w_, a_ in released:
+            self._imu_process(t, dt_ns, w_, a_)
 
     def _check_gps_events(self, t_ns: int) -> None:
         """Outage start, and (once per filter epoch) late/stale GPS and robust rejections."""
@@ -275,13 +271,12 @@ class SecondaryProcessing(Node):
                 self._input_fault(kind, f'{a - b} at IMU time {t_ns} ns (total {a})')
         self._gps_seen = now
 
-    def _imu_process(self, t_ns: int, omega, a) -> None:
-        """One IMU sample: rates ``omega`` (rad/s), ``a`` (m/s^2) as 3 floats each. Python floats per
-        scalar (the same IEEE products as numpy, cheaper per call)."""
+    def _imu_process(self, t_ns: int, dt_ns: int, omega, a) -> None:
+        """One IMU sample: rates ``omega`` (rad/s), ``a`` (m/s^2) as 3 floats each, its interval
+        ``dt_ns``. Python floats per scalar (the same IEEE products as numpy, cheaper per call)."""
         self.n_imu += 1
         self._imu_wall = time.monotonic()
-        prev = self.prev_t_ns
-        dt = interval_ns(t_ns, prev, self.nominal_dt_ns, self.gap_ns) * 1e-9
+        dt = dt_ns * 1e-9
         self.prev_t_ns = t_ns
         counts = self.proc.counts
         before = (counts['imu_nonfinite'], counts['imu_dropped_bad_dt'], counts['imu_gaps'],
