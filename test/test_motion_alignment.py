@@ -261,3 +261,78 @@ def test_reset_and_gap_in_motion_recover_in_the_fault_suite():
         assert r.recovery_s is not None, r.row()
         assert max(first, r.recovery_s) <= RECOVERY_S, (r.name, first, r.recovery_s)
         assert r.worst_err_m < r.clean_worst_err_m + 2.0, r.row()
+
+
+def test_tight_coupling_bookkeeping_across_a_realignment():
+    """Tight coupling (the request/echo messages of nodes/feedback.py, 100 ms latency, the primary's
+    periodic re-echo) with a 10 s IMU gap in motion (110-120 s): the secondary re-aligns, and for
+    every sample its view of what the primary applied equals what the primary applied (exact, no
+    correction lost or doubled); requests stop while aligning and resume after it with the kept
+    drift estimate. ~5 s CPU."""
+    from limu_damping.core.primary import PrimaryProcessor
+    from limu_damping.nodes import feedback as fb
+    from limu_damping.params.primary import default_core_config
+    block, session, lat = 100, 'test-session', 1
+    s = simulate_all(simulator_config({**SIM_CFG, 'duration_s': 200.0, 'seed': 11}))
+    imu, g = s.imu, s.gps
+    keep = (imu.t_ns <= 110 * NS) | (imu.t_ns > 120 * NS)
+    T, TH, DV = imu.t_ns[keep], imu.dtheta_b[keep], imu.dv_b[keep]
+    prim, pf = PrimaryProcessor(default_core_config()), fb.PrimaryFeedback()
+    sec = SecondaryProcessor(_sec_cfg(s, coupling='tight', feedback_period_s=5.0))
+    sec.add_gps_fix(g.t_ns, g.lla, g.sigma_pos_enu, g.status)
+    sec.add_gps_vel(g.t_ns, g.vel_n, g.sigma_vel)
+    to_p, to_s, history, reqs = [], [], [], []
+
+    def send_echo(k):
+        to_s.append((k + lat, fb.encode_echo(pf.echo())))
+
+    send_echo(0)
+    n_blocks = -(-T.size // block)
+    for k in range(n_blocks + 25):
+        for q, side in ((to_p, 'p'), (to_s, 's')):
+            for m in [m for m in q if m[0] <= k]:
+                q.remove(m)
+                if side == 'p':
+                    pf.on_request(*fb.decode_request(m[1]))
+                else:
+                    fb.feed_echo(sec, fb.decode_echo(m[1]), session)
+        if k >= n_blocks:
+            if k % 10 == 0:
+                send_echo(k)
+            continue
+        a, b = k * block, min((k + 1) * block, T.size)
+        t = T[a:b]
+        cut = b - a
+        if pf.newest is not None and (pf.newest[0], pf.newest[1].seq) != pf.applied_id:
+            cut = int(np.searchsorted(t, pf.newest[1].t_apply_ns, side='left'))
+        for lo, hi in ((0, cut), (cut, b - a)):
+            if hi <= lo:
+                continue
+            delta = pf.before_sample(int(t[lo]))
+            if delta is not None:
+                prim.apply_external_drift(delta)
+                history.append((int(t[lo]), pf.applied_g.copy()))
+                send_echo(k)
+            out = prim.process(t[lo:hi], TH[a + lo:a + hi], DV[a + lo:a + hi])
+            sec.add_imu(out.t_ns, out.dtheta_b, out.dv_b)
+        if k % 10 == 0:
+            send_echo(k)
+        req = sec.feedback_request()
+        if req is not None:
+            to_p.append((k + lat, fb.encode_request(req, session)))
+            reqs.append(req)
+    sec.flush()
+    a = sec.alignment
+    assert sec.counts['realigns'] == 1 and a['state'] == 'aligned' and a['kept_sensor_errors'], a
+    t_aligned = 120.0 + a['duration_s']
+    tt = T[::7]
+    applied = np.zeros((tt.size, 3))
+    for t_from, gg in history:
+        applied[tt >= t_from] = gg
+    np.testing.assert_array_equal(np.array([sec._applied_at(int(x))[0] for x in tt]), applied)
+    # no request while re-aligning; the first after it continues from the last before the gap
+    t_req = np.array([r.t_apply_ns for r in reqs]) * 1e-9
+    assert not np.any((t_req > 111.0) & (t_req < t_aligned)), t_req
+    before, after = reqs[int(np.flatnonzero(t_req < 111.0)[-1])], reqs[int(np.flatnonzero(t_req > t_aligned)[0])]
+    assert np.abs(after.gyro_drift_b - before.gyro_drift_b).max() < np.radians(0.05) / 3600.0
+    assert pf.n_applied == len(reqs) and sec.counts['late_echo_fixups'] == 0
