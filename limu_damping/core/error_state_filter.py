@@ -30,16 +30,17 @@ is about (:class:`~limu_damping.core.robust_update.Reacquisition`):
   error state of that axis (or, without GPS error states, of the position alone) is added, sized from
   the innovation. Velocity, attitude and sensor errors keep their covariance, so the step neither
   pulls them nor, when it ends and is re-acquired back, overshoots;
-* otherwise (velocity outliers too, no velocity updates, or the first fixes after an outage) the SINS
-  itself has diverged beyond its covariance: the navigation states (not the GPS error states) are
-  scaled by ``max(inflate_factor, what makes the innovation a one-sigma event)``, keeping their
-  correlations;
+* otherwise (velocity outliers too, no velocity updates, or the first fixes after an outage, where
+  two same-sign outliers suffice: :data:`COASTED_MAX_RUN`) the SINS itself has diverged beyond its
+  covariance: the navigation states (not the GPS error states) are scaled by
+  ``max(inflate_factor, what makes the innovation a one-sigma event)``, keeping their correlations;
 * a run of GPS *velocity* outliers while the GPS position agrees (an attitude or sensor error the
   filter was too sure of, seen in a turn): the same scaling of every navigation state but the
   position, which the fixes confirm (scaling it too lets the velocity innovation drag it through
   their correlation); with position outliers too, all navigation states.
 
-``reacquire='scale_all'`` is the earlier rule (all of ``P`` times ``max(inflate_factor, v^2/hPh^T)``).
+``reacquire='scale_all'`` is the earlier rule (all of ``P`` times ``max(inflate_factor, v^2/hPh^T)``
+after ``max_rejections`` outliers of any sign).
 A genuine large error after an outage or an IMU gap needs neither: the covariance has grown with it
 and the first fixes are accepted.
 """
@@ -58,7 +59,11 @@ from limu_damping.core.robust_update import (SCALE_ALL, Covariance, Reacquisitio
 
 __all__ = ['ErrorStateFilter', 'MeasurementReport']
 
-COASTED_RUN = 1
+#: After an outage (no inlier fix for more than ``2 (max_rejections + 1)`` filter epochs) the SINS
+#: has coasted and its covariance may not cover what it accumulated (an unmodelled sensor error): a run
+#: of more than this many same-sign position outliers re-acquires, instead of ``max_rejections``
+#: (waiting longer lets the Huber-weighted fixes push part of the error into the GPS error states).
+COASTED_MAX_RUN = 1
 
 
 @dataclass
@@ -113,8 +118,8 @@ class ErrorStateFilter:
         Covariance representation.
     robust : dict
         Keyword arguments of :class:`RobustScheme` (``kind``, ``c``, ``hampel``, ``chi2_gate``,
-        ``max_rejections``, ``inflate_factor``, ``mad_window``, ``same_sign_run`` -- True unless
-        given); one scheme per GPS component. Also ``reacquire``: ``'targeted'`` (default) or
+        ``max_rejections``, ``inflate_factor``, ``mad_window``, ``same_sign_run`` -- by default True
+        with the targeted rule); one scheme per GPS component. Also ``reacquire``: ``'targeted'`` (default) or
         ``'scale_all'`` (module docstring).
     lever_arm_b : array_like (3,)
         GPS antenna position in the body frame, m.
@@ -139,7 +144,7 @@ class ErrorStateFilter:
         self.reacquire = robust.pop('reacquire', 'targeted')
         if self.reacquire not in ('targeted', 'scale_all'):
             raise ValueError(f"robust reacquire {self.reacquire!r} is not 'targeted' or 'scale_all'")
-        robust.setdefault('same_sign_run', True)
+        robust.setdefault('same_sign_run', self.reacquire == 'targeted')
         self.rob_pos = [RobustScheme(**robust) for _ in range(3)]
         self.rob_vel = [RobustScheme(**robust) for _ in range(3)]
         self.lever_arm_b = np.asarray(lever_arm_b, float)
@@ -155,8 +160,7 @@ class ErrorStateFilter:
         self._epochs_since_pos_inlier = 0      # predicts since a position update without outlier
         nav = slice(0, self.n_nav)
         self._rule_nav = Reacquisition('scale', nav, 'nav_scaled')
-        # after an outage: the SINS has coasted, two same-sign outliers are enough
-        self._rule_coasted = Reacquisition('scale', nav, 'nav_scaled', max_run=COASTED_RUN)
+        self._rule_coasted = Reacquisition('scale', nav, 'nav_scaled', max_run=COASTED_MAX_RUN)
         self._rule_nav_no_pos = Reacquisition('scale', np.arange(POS.stop, self.n_nav), 'nav_scaled')
         self._rule_gps = Reacquisition('jump', gps_slice(self.n_nav) if self.n > self.n_nav else POS,
                                        'gps_fault')
@@ -234,7 +238,7 @@ class ErrorStateFilter:
             return SCALE_ALL
         if kind == 'pos':
             if self._epochs_since_pos_inlier > 2 * self._vel_window:
-                return self._rule_coasted if COASTED_RUN is not None else self._rule_nav
+                return self._rule_coasted
             if self.velocity_agrees():
                 return self._rule_gps
             return self._rule_nav
