@@ -276,9 +276,9 @@ def test_gap_covariance_widening():
 
 # ------------------------------------------------------------------------ the suite, every fault
 
-#: stated recovery (s after the fault end) per fault; None: not expected to recover in the window
-#: (a backwards clock jump resets the navigation, which re-aligns only at a standstill)
-#: a 60 s IMU gap in motion needs an in-motion re-alignment (not implemented). A 20 s GPS step is
+#: stated recovery (s after the fault end) per fault; None: not measured in this 20 s window: a
+#: backwards clock jump and a 60 s IMU gap in motion re-align in motion first (no output until then:
+#: 12 s and 33 s after the fault end; test_motion_alignment.py states their recovery over 60 s). A 20 s GPS step is
 #: re-acquired into the GPS error states (GPS velocity agrees: a GPS fault) and back when it ends,
 #: within the default bound (``limu-damping faults``: 0 s, worst 2.16 m, clean 2.31 m)
 RECOVERY_BOUND_S = {'time_jump_back': None, 'gap_60s': None}
@@ -346,9 +346,12 @@ def test_fault_effects_against_numbers(suite):
     combo = res['combo_spikes+imu_nan+gps_jump+gap_1s']
     assert {'spike', 'nonfinite', 'gps_outlier', 'gap'} <= set(combo.flagged), combo.flagged
     assert combo.worst_err_m < combo.clean_worst_err_m + 0.5
-    # the backwards clock jump resets the navigation (named at ERROR, no NaN): re-aligning
+    # the backwards clock jump resets the navigation (named at ERROR, no NaN) and re-aligns in
+    # motion within the window (output again, within 1 m of the clean run); the 60 s gap is still
+    # re-aligning at the end of this 20 s window
     assert {'time_jump', 'resets'} <= set(res['time_jump_back'].flagged)
-    assert res['time_jump_back'].note == 're-aligning'
+    assert res['time_jump_back'].note == '' and res['time_jump_back'].recovery_s is not None
+    assert res['gap_60s'].note == 're-aligning'
 
 
 def test_faults_command_writes_the_table_and_refuses_to_overwrite(tmp_path, capsys):
