@@ -278,9 +278,9 @@ def test_gap_covariance_widening():
 
 #: stated recovery (s after the fault end) per fault; None: not measured in this 20 s window: a
 #: backwards clock jump and a 60 s IMU gap in motion re-align in motion first (no output until then:
-#: 12 s and 33 s after the fault end; test_motion_alignment.py states their recovery over 60 s). A 20 s GPS step is
-#: re-acquired into the GPS error states (GPS velocity agrees: a GPS fault) and back when it ends,
-#: within the default bound (``limu-damping faults``: 0 s, worst 2.16 m, clean 2.31 m)
+#: 12 s and 33 s after the fault end; test_motion_alignment.py states their recovery over 60 s).
+#: A 20 s GPS step is re-acquired into the GPS error states (GPS velocity agrees: a GPS fault) and
+#: back when it ends, within the default bound (``limu-damping faults``: 0 s, worst 2.16 m, clean 2.31 m)
 RECOVERY_BOUND_S = {'time_jump_back': None, 'gap_60s': None}
 DEFAULT_RECOVERY_BOUND_S = 15.0
 
