@@ -390,8 +390,14 @@ class SecondaryProcessing(Node):
         d = self.proc.diagnostics()
         state = d['alignment'].get('state', '')
         level, message = 'OK', f"navigating ({d['mode']}, {d['coupling']})"
+        align = d['alignment']
         if state in ('aligning',):
-            level, message = 'WARN', 'aligning (stationary levelling + gyrocompassing)'
+            # a fixed text per kind (the report groups statuses by message); numbers in the values
+            how = ('in motion: GPS velocity integration'
+                   if align.get('kind') == 'in_motion' or align.get('moving')
+                   else 'stationary levelling + gyrocompassing')
+            again = 're-' if align.get('reason') == 'imu_gap' else ''
+            level, message = 'WARN', f'{again}aligning ({how})'
         recent = self.log.recent()
         if recent:
             level, message = diagnostic_level(recent), diagnostic_message(recent)
@@ -412,6 +418,13 @@ class SecondaryProcessing(Node):
                                                      **self.gps_check.counts}.items()})
         values.update({f'logged_{k}': v for k, v in self.log.counts.items()})
         values.update({f'count_{k}': v for k, v in d['counts'].items()})
+        # the alignment's kind, method, window, sigmas, residual (SecondaryProcessor.alignment)
+        for k, v in align.items():
+            if k == 'state':
+                continue
+            for kk, vv in (v.items() if isinstance(v, dict) else [('', v)]):
+                values[f"alignment_{k}{'_' + kk if kk else ''}"] = (
+                    'nan' if isinstance(vv, float) and math.isnan(vv) else vv)
         values.update({f'{k}_from_ns': v for k, v in self.param_from_ns.items()})
         if self.pub_request is not None:
             values.update({'feedback_requests_sent': self.n_requests,
