@@ -25,11 +25,16 @@ from limu_damping.io.bag_format import TYPESTORE, stamp_ns
 DURATION_S = 40.0
 STATIONARY_S = 12.0
 SEC_PARAMS = {'secondary.alignment_duration_s': 8.0}
+#: how late the late fixes arrive (s): more than the replayer's flow-control lead (3 s at rate 0) +
+#: imu_lag_s + gps_max_late_s, so that the live secondary, which lags the replay by up to that lead,
+#: also finds them late (a fix 2 s late was applied live and dropped offline: the lateness of a
+#: message is relative to the receiving node's own progress)
+LATE_S = 6.0
 #: faults (seconds from the first stamp), staggered so that none hides another
 FAULTS = [Fault('imu_nan', 18.0, 0.2), Fault('dt_huge', 19.0), Fault('duplicate', 20.0, 0.05),
           Fault('saturated_axis', 21.0, 0.03), Fault('wrong_frame_id', 22.0, 0.2),
           Fault('imu_cov_nan', 23.0, 0.1), Fault('gps_no_fix', 24.5, 3.0),
-          Fault('gps_nan', 28.5, 3.0), Fault('gps_late', 32.5, 2.0)]
+          Fault('gps_nan', 27.5, 3.0), Fault('gps_late', 30.5, 2.0, magnitude=LATE_S)]
 _D37 = struct.Struct('<37d')
 
 
@@ -187,7 +192,7 @@ def processed(faulty_bag):
 
 def test_faults_are_counted_by_name(faulty_bag, processed):
     """Each injected fault shows up under its name, as many times as it was injected."""
-    masks, fs = faulty_bag['masks'], faulty_bag['streams']
+    masks = faulty_bag['masks']
     prim = processed['summary']['input_checks']['primary']
     sec = processed['summary']['input_checks']['secondary']
     assert prim['wrong_frame_id'] == int(masks['wrong_frame_id'].sum()) > 100
@@ -197,7 +202,7 @@ def test_faults_are_counted_by_name(faulty_bag, processed):
     # NaN samples and duplicated stamps pass the input checks and are rejected by the processor
     assert processed['summary']['rejected'] >= 200 + 50
     assert sec['gps_no_fix'] == 3 and sec['gps_nonfinite'] == 3
-    assert sec['gps_late'] >= 2                             # fixes (and velocities) 2 s late
+    assert sec['gps_late'] >= 2                             # fixes (and velocities) 6 s late
     assert sec['gps_fix_rejected'] == sec['gps_no_fix'] + sec['gps_nonfinite'] + 2
     # recorded in the output bag's metadata, as printed
     import json
@@ -354,3 +359,53 @@ def test_reader_keeps_log_order_frames_and_counts_undecodable_records(tmp_path):
     frames = np.array(m.frame_ids)[m.frame_index]
     assert (frames == 'other').sum() == 10 and m.frame_id == 'limu_link'
     assert frames[np.searchsorted(t[keep], t[2005])] == 'other'
+
+
+def test_live_nodes_equal_offline_on_the_faulty_bag(faulty_bag, tmp_path):
+    """The faulty bag replayed through the two nodes (OS processes, DDS, rate 0): the corrected Imu
+    and the navigation equal :func:`process_bag`'s, with the tolerances of ``test_equivalence.py``
+    (the chain of that test, reused). The slowest test here: ~30 s on a quiet machine."""
+    pytest.importorskip('rclpy')
+    import os
+
+    import yaml
+
+    import test_equivalence as eq
+    from limu_damping.offline import process_bag, read_gps_messages
+
+    with BagReader(faulty_bag['bag']) as r:
+        fix, _ = read_gps_messages(r)
+    good = np.flatnonzero(np.isfinite(fix['lla']).all(axis=1) & (fix['status'] >= 0))
+    lla0 = fix['lla'][good[0]]
+    params = {'primary_processing': {'ros__parameters': {}},
+              'secondary_processing': {'ros__parameters': {
+                  'alignment_duration_s': 8.0, 'imu_lag_s': eq.IMU_LAG_S,
+                  'initial_lat_deg': float(np.degrees(lla0[0])),
+                  'initial_lon_deg': float(np.degrees(lla0[1])), 'initial_alt_m': float(lla0[2])}}}
+    params_file = tmp_path / 'params.yaml'
+    params_file.write_text(yaml.safe_dump(params))
+    summary = process_bag(faulty_bag['bag'], tmp_path / 'offline', params_file=params_file,
+                          variants=False, progress=False)
+    assert summary['input_checks']['primary']['wrong_frame_id'] > 0
+    logs, rc = eq._run_live(faulty_bag['bag'], tmp_path / 'live', params_file, dict(os.environ))
+    text = '\n'.join(f'--- {k}\n{v[-3000:]}' for k, v in logs.items())
+    assert rc.get('replay') == 0, text
+    with BagReader(tmp_path / 'offline') as r:
+        off_imu = r.read_imu('/limu/imu/corrected')
+        off = r.read_odometry('/limu/nav/odometry')
+    with BagReader(tmp_path / 'live') as r:
+        live_imu = r.read_imu('/limu/imu/corrected')
+        live = r.read_odometry('/limu/nav/odometry')
+    # the same samples rejected live and offline: equal corrected streams
+    np.testing.assert_array_equal(live_imu.t_ns, off_imu.t_ns)
+    np.testing.assert_allclose(live_imu.angular_velocity, off_imu.angular_velocity,
+                               rtol=eq.RATE_RTOL, atol=0.0)
+    np.testing.assert_array_equal(live_imu.linear_acceleration, off_imu.linear_acceleration)
+    # navigation: the node holds the last imu_lag_s of the stream when the input ends
+    t_end = int(live_imu.t_ns.max()) - int(round(eq.IMU_LAG_S * 1e9))
+    off = {k: v[off['t_ns'] <= t_end] for k, v in off.items()}
+    live = {k: v[live['t_ns'] <= t_end] for k, v in live.items()}
+    assert off['t_ns'].size > 200
+    np.testing.assert_array_equal(live['t_ns'], off['t_ns'])
+    np.testing.assert_allclose(live['pos_n'], off['pos_n'], rtol=0, atol=eq.POS_ATOL_M)
+    np.testing.assert_allclose(live['vel_b'], off['vel_b'], rtol=0, atol=eq.VEL_ATOL_MPS)

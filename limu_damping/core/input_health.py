@@ -548,6 +548,10 @@ class GpsInputCheck:
         ``L`` arrives after every IMU sample released at a log time ``<= L`` (``imu_arrival_ns``,
         non-decreasing; a tie puts the IMU first), so its ``newest_imu_ns`` (late check) is the
         stamp of the last such sample, and the outage monitor sees the IMU stamps in between.
+        Live, lateness is relative to the secondary node's own progress, which trails a replay by
+        the chain's latency (up to the replayer's flow-control lead at rate 0, 3 s): a message late
+        by less than that + ``imu_lag_s`` + ``gps_max_late_s`` may be accepted live and dropped
+        here.
 
         Parameters
         ----------

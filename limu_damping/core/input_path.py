@@ -29,6 +29,8 @@ __all__ = ['ImuInputPath', 'Released', 'primary_published', 'match_subsequence']
 
 #: first look-ahead of the array guard (samples); doubled per clean stretch
 _RUN0 = 8192
+#: samples per call of the value checks (their scratch is ~20 arrays of this length)
+_VALUE_BLOCK = 1 << 18
 
 
 @dataclass
@@ -141,8 +143,10 @@ class ImuInputPath:
         pos = np.arange(t.size) if accept is None else np.flatnonzero(accept)
         if accept is not None:
             t, w, a = t[pos], w[pos], a[pos]
-        sat, stuck = self.health.value_masks(w, a)
-        bad = sat | stuck
+        bad = np.zeros(t.size, bool)
+        for lo in range(0, t.size, _VALUE_BLOCK):       # bounded scratch (split-invariant)
+            sat, stuck = self.health.value_masks(w[lo:lo + _VALUE_BLOCK], a[lo:lo + _VALUE_BLOCK])
+            bad[lo:lo + _VALUE_BLOCK] = sat | stuck
         if bad.any():
             pos = pos[~bad]
             t, w, a = t[~bad], w[~bad], a[~bad]
