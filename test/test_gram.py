@@ -201,3 +201,56 @@ def test_compiled_median_equals_partition_median():
             b = a.copy()
             assert _gk._median_of(a) == ref, (L, kind)
             assert np.array_equal(a, b)                          # the buffer is left untouched
+
+
+@pytest.mark.parametrize('kw', [dict(N=257, degree_min=1, degree_max=3),
+                                dict(N=101, degree_min=0, degree_max=4, degree_block=16, mad_block=1024,
+                                     spike_max_run=1)])
+def test_warm_up_after_a_gap_rejects_glitches_kernel_equals_reference(kw):
+    # reset(keep_scale=True) (a gap) keeps the spike threshold: glitches in the N samples of the
+    # warm-up are replaced by the median of the recent increments from the 5th sample on (odd and even
+    # median lengths, a burst of 3 for the run limit); the compiled kernel equals the numpy reference
+    # bit for bit, in one-sample steps and in arrays; a plain reset() is still blind (no scale)
+    y, _ = _turntable_counts(40_000, seed=13, spikes=0)
+    y_glitch = y.copy()
+    restarts = (12_000, 20_000, 30_000)
+    offs = np.array([2, 5, 8, 11, 14, 30, 60, 61, 62, 90])       # samples after the restart (2: blind)
+    rng = np.random.default_rng(17)
+    idx = np.concatenate([r + offs for r in restarts])
+    y_glitch[idx] += rng.choice([-1, 1], idx.size) * rng.integers(40, 300, idx.size)
+    classes = [AdaptiveSmootherNumpy] + ([AdaptiveSmootherKernel] if _gk.HAVE_NUMBA else [])
+    res = []
+    for cls in classes:
+        for feed in ('run', 'step'):
+            sm = cls(**kw)
+            parts = []
+            for a, b in zip((0,) + restarts, restarts + (y.size,)):
+                if a:
+                    sm.reset(keep_scale=a != restarts[-1])           # the last restart: plain reset
+                if feed == 'run' or a == 0:
+                    parts.append(sm.run(y_glitch[a:b]))
+                else:
+                    st = [sm.step(int(v)) for v in y_glitch[a:b]]
+                    parts.append({k: np.array([s[i] for s in st])
+                                  for i, k in enumerate(('delta', 'y_clean', 'degree', 'residual', 'spike'))})
+            out = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+            res.append((out, sm.n_spikes, sm.n_accepted, sm.thr, sm.E))
+    for out, *rest in res[1:]:
+        for k in out:
+            assert np.array_equal(out[k].astype(res[0][0][k].dtype), res[0][0][k]), k
+        assert tuple(rest) == tuple(res[0][1:])
+    out = res[0][0]
+    kept = np.concatenate([r + offs[1:] for r in restarts[:2]])      # testable: from the 5th sample
+    if kw.get('spike_max_run', 3) >= 3:
+        assert out['spike'][kept].all()
+    else:                                            # run limit 1: inside the burst only the first
+        assert out['spike'][kept[~np.isin(kept % 1000, (61, 62))]].all()
+    assert not out['spike'][restarts[-1] + offs].any()               # plain reset: no scale yet
+    if kw.get('spike_max_run', 3) < 3:
+        return                   # the accepted burst is smoothed into the output (by design)
+    # off the glitches, the output angle stays within the quantization of the glitch-free input
+    err = (out['y_clean'] + out['delta']) - y.astype(float)
+    off = np.ones(y.size, bool)
+    off[idx] = False                                 # incl. the untested glitch at sample 2
+    off[restarts[-1]:] = False
+    assert np.max(np.abs(err[off])) < 4.0                            # counts

@@ -324,3 +324,38 @@ def test_epoch_segments_vectorised_equal_the_boundary_loop():
         assert segs == p._segments_loop(t)
         n_multi += len(segs) > 2
     assert n_multi > 500
+
+
+def test_spike_burst_right_after_a_gap_rejected():
+    # a 1 s gap at 6 s (the spike threshold is known by then), then a burst of 10 readout glitches
+    # (40-300 pulses on the accumulated angle, random axes) 50-500 ms after it, inside the windows'
+    # warm-up: the spikes are replaced and the corrected angle stays within 3 pulses of the
+    # glitch-free run (without the kept scale it was off by the glitch, up to 300 pulses); the
+    # compiled and the numpy reference paths, batch and one-sample calls, give the same numbers
+    t, dth, dv, _, _ = synthetic_imu(21, 9.0)
+    keep = np.ones(t.size, bool)
+    keep[6000:7000] = False
+    rng = np.random.default_rng(8)
+    k = 7000 + np.sort(rng.choice(np.arange(50, 500), 10, replace=False))
+    g = PULSE * rng.choice([-1, 1], 10) * rng.integers(40, 300, 10)
+    ax = rng.integers(0, 3, 10)
+    spiky = dth.copy()
+    spiky[k, ax] += g                                  # the accumulated angle glitches at sample k
+    spiky[k + 1, ax] -= g
+    t, dth, spiky, dv = t[keep], dth[keep], spiky[keep], dv[keep]
+
+    class Reference(PrimaryProcessor):
+        _smoother_cls = AdaptiveSmootherNumpy
+
+    clean = PrimaryProcessor(_cfg()).process(t, dth, dv).dtheta_b
+    runs = []
+    for cls in (PrimaryProcessor, Reference) if _gk.HAVE_NUMBA else (PrimaryProcessor,):
+        for pattern in ('one', 'mixed'):
+            p = cls(_cfg())
+            runs.append((_feed(p, t, spiky, dv, pattern, seed=1)[1], p.status()))
+    for out, st in runs[1:]:
+        assert np.array_equal(out, runs[0][0]) and st == runs[0][1]
+    out, st = runs[0]
+    assert st['gaps'] == 1 and sum(st['spikes']) >= 10
+    err = np.abs(np.cumsum(out - clean, axis=0)).max() / PULSE
+    assert err < 3.0, err

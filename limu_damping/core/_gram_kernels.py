@@ -26,6 +26,11 @@ import numpy as np
 
 _MAD_TO_SIGMA = 1.482602218505602
 R_SLOTS = 5                       # moments 0..4 (degree_max <= 4)
+# warm-up spike test after a gap (limu_damping.core.gram.AdaptiveSmootherNumpy notes): median of the
+# last min(c - 1, WARM_LEN) increments, from WARM_MIN increments on, threshold x WARM_FACTOR
+WARM_LEN = 15
+WARM_MIN = 3
+WARM_FACTOR = 2.0
 
 # I (int64) layout
 I_N, I_MMIN, I_MMAX, I_B, I_LMAD, I_MAXRUN = 0, 1, 2, 3, 4, 5
@@ -205,6 +210,7 @@ def run(I, F, y, delta, y_clean, degree, residual, spike):
     Gp = F[F_GPRED:F_GPRED + R_SLOTS * R_SLOTS].copy()
     mad = F[F_MAD:F_MAD + L_mad]
     inv_B = 1.0 / B
+    winc = np.empty(WARM_LEN, dtype=np.int64)    # warm-up test: the recent increments, sorted
     for i in range(y.size):
         yi = y[i]
         spk = False
@@ -267,6 +273,35 @@ def run(I, F, y, delta, y_clean, degree, residual, spike):
                     thr = max(spike_k * _MAD_TO_SIGMA * med, floor)
                     thr_valid = 1
                     madlen = 0
+            elif thr_valid != 0 and c > WARM_MIN:
+                # warm-up after a gap with the kept scale: the median of the window's last L
+                # increments (ring buffer, newest at head - 1) predicts; insertion sort of <= 15
+                L = min(c - 1, WARM_LEN)
+                i1 = head - 1 if head > 0 else N - 1
+                for j in range(L):
+                    i0 = i1 - 1 if i1 > 0 else N - 1
+                    x = hist[i1] - hist[i0]
+                    k = j
+                    while k > 0 and winc[k - 1] > x:
+                        winc[k] = winc[k - 1]
+                        k -= 1
+                    winc[k] = x
+                    i1 = i0
+                h2 = L // 2
+                if L % 2 == 1:
+                    med = float(winc[h2])
+                else:
+                    med = (winc[h2 - 1] + winc[h2]) / 2.0
+                if abs(float(yi - y_last) - med) > WARM_FACTOR * thr:
+                    if consec < max_run:
+                        yi = y_last + np.int64(np.rint(med))
+                        spk = True
+                        n_spk += 1
+                    else:
+                        n_acc += 1
+                    consec += 1
+                else:
+                    consec = 0
             # slide the window (ring buffer: the oldest sample is replaced by the newest)
             y_old = hist[head]
             hist[head] = yi

@@ -34,6 +34,12 @@ from scipy.signal import lfilter
 from . import _gram_kernels as _gk
 
 _MAD_TO_SIGMA = 1.482602218505602
+# warm-up spike test (a window restarted after a gap, with the robust scale kept): the increment of a
+# sample is compared with the median of the last min(c - 1, WARM_LEN) increments of the window (c real
+# samples in it), from WARM_MIN increments on, against WARM_FACTOR x the kept threshold
+WARM_LEN = _gk.WARM_LEN
+WARM_MIN = _gk.WARM_MIN
+WARM_FACTOR = _gk.WARM_FACTOR
 
 
 # ------------------------------------------------------------------------------------------------
@@ -220,6 +226,15 @@ class AdaptiveSmootherNumpy:
     -----
     Warm-up: after :meth:`reset` the window is pre-filled with the first sample; the output is the
     raw sample until ``N`` real samples are in (``delta = 0``) and predictions start at sample ``N``.
+    After ``reset(keep_scale=True)`` (a gap: the same sensor, so the same residual scale) the window
+    restarts but the threshold and the MAD buffer are kept, and a warm-up test rejects spikes from the
+    ``WARM_MIN + 2``-th sample on: a sample whose increment differs from the median of the window's
+    last ``min(c - 1, WARM_LEN)`` increments by more than ``WARM_FACTOR`` times the threshold is
+    replaced by that median (the same run limit; counted; its residual is not part of the scale
+    estimate). The first ``WARM_MIN + 1`` samples cannot be tested: the first has no increment
+    inside the window, and a median of fewer than three increments is not robust to one spike among
+    them. ``WARM_FACTOR = 2``: against a median the residual of angle-quantization noise has about
+    sqrt(2 (1 + pi / (2 L))) (<= 1.75 for L >= 3 increments) times the full-window residual scale.
     """
 
     def __init__(self, N: int, degree_min: int = 1, degree_max: int = 3, degree_block: int = 32,
@@ -243,10 +258,19 @@ class AdaptiveSmootherNumpy:
     def _init_state(self) -> None:
         self.n_spikes = 0
         self.n_accepted = 0
+        self.thr = None
         self.reset()
 
-    def reset(self) -> None:
-        """Empty the window (next sample restarts the warm-up); counters are kept."""
+    def reset(self, keep_scale: bool = False) -> None:
+        """Empty the window (next sample restarts the warm-up); counters are kept.
+
+        ``keep_scale``: keep the discordance threshold and the MAD buffer (a gap in the same sensor's
+        stream), so spikes are tested during the warm-up too (class notes).
+        """
+        if keep_scale and self.thr is not None:
+            thr, buf = self.thr, self.mad_buf
+        else:
+            thr, buf = None, []
         self.c = 0
         self.hist = None
         self.S = [0] * (self.m_max + 1)
@@ -256,8 +280,8 @@ class AdaptiveSmootherNumpy:
         self.blk_pos = 0
         self.blk_acc = [0.0] * (self.m_max + 1)
         self.E = None
-        self.mad_buf = []
-        self.thr = None
+        self.mad_buf = buf
+        self.thr = thr
         self.consec = 0
         self.last_residual = 0.0
 
@@ -313,6 +337,22 @@ class AdaptiveSmootherNumpy:
             if len(self.mad_buf) == self.L_mad:
                 self.thr = self._threshold(float(np.median(np.array(self.mad_buf))))
                 self.mad_buf = []
+        elif self.thr is not None and self.c > WARM_MIN:
+            # warm-up after a gap, with the kept scale: the median of the recent increments predicts
+            h = self.hist
+            L = min(self.c - 1, WARM_LEN)
+            inc = sorted(h[-1 - j] - h[-2 - j] for j in range(L))
+            med = float(inc[L // 2]) if L % 2 else (inc[L // 2 - 1] + inc[L // 2]) / 2.0
+            if abs(float(y - self.y_last) - med) > WARM_FACTOR * self.thr:
+                if self.consec < self.max_run:
+                    y = self.y_last + int(round(med))
+                    spike = True
+                    self.n_spikes += 1
+                else:
+                    self.n_accepted += 1
+                self.consec += 1
+            else:
+                self.consec = 0
         # slide the window
         y_old = self.hist[0]
         self.hist.append(y)
@@ -610,15 +650,21 @@ class AdaptiveSmootherKernel(AdaptiveSmootherNumpy):
         self._step_fn, self._run_fn = _gk.step, _gk.run
         self.reset()
 
-    def reset(self) -> None:
-        """Empty the window (next sample restarts the warm-up); counters are kept."""
+    def reset(self, keep_scale: bool = False) -> None:
+        """Empty the window (next sample restarts the warm-up); counters are kept.
+
+        ``keep_scale``: keep the discordance threshold and the MAD buffer (see the reference class).
+        """
         K, I, F = _gk, self._I, self._F
-        for k in (K.I_C, K.I_YLAST, K.I_BLKPOS, K.I_CONSEC, K.I_HEAD, K.I_MADLEN, K.I_EVALID,
-                  K.I_THRVALID):
+        keep = keep_scale and I[K.I_THRVALID] != 0
+        for k in (K.I_C, K.I_YLAST, K.I_BLKPOS, K.I_CONSEC, K.I_HEAD, K.I_EVALID):
             I[k] = 0
+        if not keep:
+            I[K.I_MADLEN] = I[K.I_THRVALID] = 0
+            F[K.F_THR] = 0.0
         I[K.I_MSEL] = self.m_max
         I[K.I_S:K.I_S + K.R_SLOTS] = 0
-        F[K.F_THR] = F[K.F_LASTRES] = 0.0
+        F[K.F_LASTRES] = 0.0
         F[K.F_DPRED:K.F_GEND] = 0.0                     # dpred, blk_acc, E
 
     # state views with the names of the reference class

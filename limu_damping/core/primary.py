@@ -256,9 +256,13 @@ class PrimaryProcessor(ChannelMixin, EpochMixin):
         return classify_block(t_ns, dth, dv, self.t_last, self.gap_ns, self.jump_ns, self.counts)
 
     def _resync(self) -> None:
-        """A gap: restart the smoothing windows and the stationary references, keep the estimates."""
+        """A gap: restart the smoothing windows and the stationary references, keep the estimates.
+
+        The windows keep their spike threshold (the residual scale is the sensor's, not the
+        window's): spikes are rejected during the warm-up too, from the fifth sample after the gap.
+        """
         for s in self.sm:
-            s.reset()
+            s.reset(keep_scale=True)
         for f in self.df:
             f.restart_reference()
         self.epoch_clean = False
