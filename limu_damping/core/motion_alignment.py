@@ -79,7 +79,7 @@ class MotionSolution:
     n_pairs: int
 
 
-def solve_velocity_integration(alpha_b0, beta_n0, S_extra=None):
+def solve_velocity_integration(alpha_b0, beta_n0):
     """Wahba solve of ``beta = C_n0_b0 alpha`` (equal weights) and the rotation-error map.
 
     Parameters
@@ -199,17 +199,22 @@ class MotionAligner:
         self._n_rec = 0
         self._vel: list = []                     # (t_ns, v_n, sigma (3,))
         self._fix = None                         # latest (t_ns, lla, sigma_enu)
+        # samples added but not integrated yet (integration waits for a solve: a node adds a few
+        # samples per call, and numpy per call costs more than the arithmetic)
+        self._buf: list = []
+        self._n_samples = 0
+        self._t_end = None
         self._fixes: list = []                   # (t_ns, lla, sigma_enu) inside the window
 
     @property
     def pending(self) -> int:
         """IMU samples waiting for their major interval to complete."""
-        return self._carry_t.size
+        return self._n_samples % self.k
 
     @property
     def t_end_ns(self) -> int | None:
         """Stamp of the last completed major interval (None before the first)."""
-        return int(self._rec_t[self._n_rec - 1]) if self._n_rec else None
+        return self._t_end
 
     @property
     def window_s(self) -> float:
@@ -229,10 +234,24 @@ class MotionAligner:
             self.t0_ns = int(t_ns[0]) - int(round(float(dt[0]) * 1e9))
             self._append(np.array([self.t0_ns], np.int64),
                          np.concatenate([np.zeros(21), [0.0, 0.0, 0.0, 1.0]])[None])
-        th = np.concatenate([self._carry_th, np.asarray(dtheta_b, float).reshape(-1, 3)])
-        dv = np.concatenate([self._carry_dv, np.asarray(dv_b, float).reshape(-1, 3)])
-        dts = np.concatenate([self._carry_dt, dt])
-        ts = np.concatenate([self._carry_t, t_ns])
+        self._buf.append((t_ns.copy(), np.asarray(dtheta_b, float).reshape(-1, 3).copy(),
+                          np.asarray(dv_b, float).reshape(-1, 3).copy(), np.array(dt, float)))
+        n0 = self._n_samples
+        self._n_samples += t_ns.size
+        last = (self._n_samples // self.k) * self.k - 1      # index of the last major end
+        if last >= n0:
+            self._t_end = int(t_ns[last - n0])
+
+    def _integrate(self) -> None:
+        """Integrate the buffered samples (complete major intervals; the rest stays as carry)."""
+        if not self._buf:
+            return
+        parts = self._buf
+        self._buf = []
+        th = np.concatenate([self._carry_th] + [p[1] for p in parts])
+        dv = np.concatenate([self._carry_dv] + [p[2] for p in parts])
+        dts = np.concatenate([self._carry_dt] + [p[3] for p in parts])
+        ts = np.concatenate([self._carry_t] + [p[0] for p in parts])
         m = th.shape[0] // self.k
         n = m * self.k
         self._carry_th, self._carry_dv, self._carry_dt, self._carry_t = th[n:], dv[n:], dts[n:], ts[n:]
@@ -294,6 +313,7 @@ class MotionAligner:
     # -- solving --------------------------------------------------------------------------------
     def _at(self, t_ns):
         """Interpolated records (alpha, A, G) at stamps ``t_ns`` inside the recorded span."""
+        self._integrate()
         rt = self._rec_t[:self._n_rec]
         rec = self._rec[:self._n_rec]
         t_ns = np.asarray(t_ns, np.int64)
@@ -307,12 +327,13 @@ class MotionAligner:
             return self._fix[1][0], self._fix[1][2]
         return self.lat0, self.h0
 
-    def solve(self, force: bool = False) -> MotionSolution | None:
+    def solve(self) -> MotionSolution | None:
         """Solve over the GPS velocities up to the last major end (None when fewer than 3)."""
         t_e = self.t_end_ns
         vel = [v for v in self._vel if t_e is not None and v[0] <= t_e]
         if len(vel) < 3:
             return None
+        self._integrate()
         lat, h = self._position()
         t = np.array([v[0] for v in vel], np.int64)
         V = np.array([v[1] for v in vel])
