@@ -4,7 +4,7 @@ Data flow (all times int64 ns of the IMU/GPS stamps; an IMU sample covers (t_{k-
 
     add_gps_fix / add_gps_vel  -> time-ordered queues
     add_imu(t_ns, dtheta_b, dv_b)
-        -> stationary alignment (or the initial state from parameters)
+        -> alignment (below), or the initial state from parameters
         -> bias compensation (what the primary did not already apply, see "Integrated processing")
            and, with ``scale_factor_states``, scale-factor compensation ``(inc - b dt) / (1 + s)``
         -> Strapdown (two-speed, K samples per major update)
@@ -18,6 +18,21 @@ The IMU is processed up to ``imu_lag_s`` behind the newest IMU stamp so that GPS
 late (live nodes) are still applied at their own stamp in time order; batch callers add the GPS first
 (or use lag 0). A GPS stamp older than the processed IMU is applied at the current epoch with the SINS
 extrapolated back by the velocity (counted as ``gps_late``).
+
+Alignment (``alignment``)
+-------------------------
+``auto`` (default) runs the stationary aligner (levelling + gyrocompassing over
+``alignment_duration_s``) and the in-motion aligner (:mod:`limu_damping.core.motion_alignment`, GPS
+velocity integration) side by side: the stationary one restarts whenever its 1 s windows or the GPS
+speed (> :data:`MOTION_SPEED_MPS`) show motion, so it finishes only at a standstill; the in-motion one
+finishes once its heading sigma is small enough (a turn or a speed change). Without GPS velocity,
+``auto`` waits for a standstill. ``stationary`` is the stationary aligner alone, whatever the motion
+(``alignment['stationary']`` flags it); ``in_motion`` the in-motion one alone. An IMU gap restarts
+both windows. After a reset (backwards time jump) the processor aligns again from scratch; after an
+IMU gap longer than ``realign_gap_s`` while moving it drops the navigation state but keeps the
+sensor-error estimates and their covariance block (``b_g``, ``b_a``, ``s_g``, ``s_a``) and aligns again
+(``counts['realigns']``); the feedback exchange goes on untouched (no request while aligning). No
+output until aligned; :attr:`alignment` (diagnostics) says which aligner, its window and sigmas.
 
 Integrated processing (``coupling``)
 ------------------------------------
