@@ -336,3 +336,18 @@ def test_tight_coupling_bookkeeping_across_a_realignment():
     before, after = reqs[int(np.flatnonzero(t_req < 111.0)[-1])], reqs[int(np.flatnonzero(t_req > t_aligned)[0])]
     assert np.abs(after.gyro_drift_b - before.gyro_drift_b).max() < np.radians(0.05) / 3600.0
     assert pf.n_applied == len(reqs) and sec.counts['late_echo_fixups'] == 0
+
+
+def test_auto_without_gps_velocity_waits_for_a_standstill(sim):
+    """Moving from the start and no GPS velocity: ``auto`` has no in-motion alignment and its
+    stationary aligner restarts on the motion, so it waits (no output) instead of levelling and
+    gyrocompassing on a moving vehicle, which ``stationary`` still does when asked (flagged
+    ``stationary: False``). ~2 s CPU."""
+    cut = 100.0
+    keep = sim.imu.t_ns > int(cut * NS)
+    sec = _run(sim, _sec_cfg(sim, use_gps_velocity=False), keep_imu=keep, gps_from_s=cut)
+    assert sec.alignment['state'] == 'aligning' and sec.kf is None
+    assert sec.outputs().t_ns.size == 0
+    sec = _run(sim, _sec_cfg(sim, use_gps_velocity=False, alignment='stationary'), keep_imu=keep,
+               gps_from_s=cut)
+    assert sec.alignment['state'] == 'aligned' and sec.alignment['stationary'] is False
