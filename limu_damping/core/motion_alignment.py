@@ -435,7 +435,7 @@ class MotionAligner:
         if sol.residual_rms_mps > self.max_residual_mps:
             # IMU and GPS disagree (wrong stamps after a time jump, a bad GPS): start again
             self.restarts['residual'] += 1
-            self._restart_here()
+            self.restart()
             return None
         method = 'velocity_integration'
         quat, sig_tilt, sig_head = sol.quat_nb, sol.sigma_tilt_rad, sol.sigma_heading_rad
@@ -448,7 +448,7 @@ class MotionAligner:
             if speed < self.course_min_speed_mps or self.course_min_speed_mps <= 0.0 \
                     or course_sig >= sig_head:
                 self.restarts['unobservable'] += 1
-                self._restart_here()
+                self.restart()
                 return None
             # last resort: rotate about Up so that body x points along the horizontal velocity
             C = Rotation.from_quat(quat).as_matrix()
@@ -461,8 +461,9 @@ class MotionAligner:
         return MotionAlignmentResult(int(self.t_end_ns), quat, vel, lla, sig_tilt, sig_head, sig_v,
                                      sig_p, method, win, sol)
 
-    def _restart_here(self) -> None:
-        """A new window from the current end (the IMU propagation continues from here)."""
+    def restart(self) -> None:
+        """Forget the window, keep the newest fix and the counters: a new window starts with the
+        next IMU sample."""
         fix = self._fix
         restarts, last = self.restarts, self.last
         self.reset()

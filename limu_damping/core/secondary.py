@@ -615,7 +615,7 @@ class SecondaryProcessor:
         self.counts['alignment_restarts'] += 1
         if reason == 'gap':
             self._motion.restarts['gap'] += 1
-            self._motion._restart_here()
+            self._motion.restart()
         self._aligner.reset()
         self._align_gps = []
 
