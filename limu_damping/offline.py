@@ -23,7 +23,7 @@ import json
 import numpy as np
 
 from limu_damping.core.input_health import GpsInputCheck
-from limu_damping.core.input_path import ImuInputPath, Released, primary_published
+from limu_damping.core.input_path import ImuInputPath, primary_published
 from limu_damping.core.primary import PrimaryProcessor
 from limu_damping.io import imu_cdr
 from limu_damping.io.bag import BagError, BagReader, BagWriter
@@ -106,17 +106,16 @@ def run_primary(values: dict[str, Any], t_ns, dtheta_b, dv_b, progress=None) -> 
         status=proc.status(), n_rejected=rejected)
 
 
-def write_primary(writer: BagWriter, run: PrimaryRun, released: Released, *, imu_topic: str,
-                  drift_topic: str, frame_id: str) -> tuple:
-    """Write the corrected Imu as the node publishes it (:func:`primary_published`: rate =
-    corrected increment / the sample's own interval, the input's specific force) and the drift
-    estimates; returns the published ``(t_ns, rate_b, accel_b, source, n_withheld)``."""
-    pub = primary_published(run.t_ns, run.dtheta_b, released)
-    if pub[0].size:
-        writer.write_imu(pub[0], pub[1], pub[2], topic=imu_topic, frame_id=frame_id)
+def write_primary(writer: BagWriter, run: PrimaryRun, published: tuple, *, imu_topic: str,
+                  drift_topic: str, frame_id: str) -> None:
+    """Write the corrected Imu as the node publishes it (``published``: the ``(t_ns, rate_b,
+    accel_b, ...)`` of :func:`primary_published` for ``run``: rate = corrected increment / the
+    sample's own interval, the input's specific force) and the drift estimates."""
+    if published[0].size:
+        writer.write_imu(published[0], published[1], published[2], topic=imu_topic,
+                         frame_id=frame_id)
     if run.drift_t_ns.size:
         writer.write_vector3(run.drift_t_ns, run.drift_b, topic=drift_topic, frame_id=frame_id)
-    return pub
 
 
 def copy_topics(reader: BagReader, writer: BagWriter, topics=None) -> None:
@@ -312,7 +311,6 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
     values = primary_values(params_file, overrides)
     with BagReader(bag) as reader:
         msgs = read_imu_messages(reader, values['input_topic'])
-        nominal_dt_ns, gap_ns = stream_intervals(values)
         # the primary node's input path: fields, values, stamp guard, interval rule
         path = primary_input_path(values)
         accept = path.check_fields_arrays(msgs.frame_ids, msgs.frame_index, msgs.orientation,
@@ -337,35 +335,38 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
             runs[name] = run_primary(vals, released.t_ns, dtheta, dv, progress=bar)
         bar.close()
         main = runs['main']
+        # what the primary node publishes (the secondary's input and the written corrected Imu)
+        pubs = {name: primary_published(run.t_ns, run.dtheta_b, released)
+                for name, run in runs.items()}
         checks = {'primary': {**msgs.counts, **path.counts}}
+        if pubs['main'][4]:
+            checks['primary']['nonfinite_output'] = pubs['main'][4]
         secondary = None
+        if secondary_enabled and '/gps/fix' in reader.topics:
+            # the secondary level over what the primary node publishes + the GPS
+            fix, vel = read_gps_messages(reader)
+            ok = np.flatnonzero(np.all(np.isfinite(fix['lla']), axis=1) & (fix['status'] >= 0))
+            sec_values = secondary_values(params_file, sec_overrides,
+                                          fix['lla'][ok[0]] if ok.size else None)
+            t_c, rate_c, accel_c, src, _ = pubs['main']
+            result, sec_in, checks['secondary'] = run_secondary(
+                sec_values, t_c, rate_c, accel_c, msgs.log_ns[released.arrival[src]], fix, vel)
+            secondary = (sec_values, result, sec_in)
         with BagWriter(out, overwrite=overwrite) as writer:
             copy_topics(reader, writer)
-            pub = write_primary(writer, main, released, imu_topic=values['output_topic'],
-                                drift_topic=values['drift_topic'], frame_id=frame_id)
-            if pub[4]:
-                checks['primary']['nonfinite_output'] = pub[4]
+            write_primary(writer, main, pubs['main'], imu_topic=values['output_topic'],
+                          drift_topic=values['drift_topic'], frame_id=frame_id)
             for name, prefix in (('free_run', FREE_RUN_PREFIX), ('open_loop', OPEN_LOOP_PREFIX)):
                 if name in runs:
-                    write_primary(writer, runs[name], released, imu_topic=prefix + '/imu/corrected',
+                    write_primary(writer, runs[name], pubs[name], imu_topic=prefix + '/imu/corrected',
                                   drift_topic=prefix + '/drift', frame_id=frame_id)
-            if secondary_enabled and '/gps/fix' in reader.topics:
-                # the secondary level over what the primary node publishes + the GPS
-                fix, vel = read_gps_messages(reader)
-                ok = np.flatnonzero(np.all(np.isfinite(fix['lla']), axis=1) & (fix['status'] >= 0))
-                sec_values = secondary_values(params_file, sec_overrides,
-                                              fix['lla'][ok[0]] if ok.size else None)
-                arrival_ns = msgs.log_ns[released.arrival[pub[3]]]
-                result, sec_in, sec_checks = run_secondary(sec_values, pub[0], pub[1], pub[2],
-                                                           arrival_ns, fix, vel)
-                checks['secondary'] = sec_checks
-                secondary = (sec_values, result)
-                origin = write_secondary(writer, sec_values, result, sec_in.t_ns, sec_in.rate_b)
             for key, value in reader.custom_data.items():
                 writer.set_custom_data(key, value)
             doc = {'primary': values, 'calibration_s': float(calibration_s), 'source_bag': str(bag),
                    'input_checks': checks}
             if secondary is not None:
+                origin = write_secondary(writer, secondary[0], secondary[1], secondary[2].t_ns,
+                                         secondary[2].rate_b)
                 doc['secondary'] = secondary[0]
                 doc['nav_origin_lla'] = None if origin is None else origin.tolist()
             writer.set_custom_data(PROCESSING_KEY, json.dumps(doc, sort_keys=True))
@@ -458,8 +459,8 @@ def run_secondary(values: dict[str, Any], t_ns, rate_b, accel_b, arrival_ns, fix
     first (batch use, see the core's docstring), then the IMU in blocks.
 
     Returns ``((outputs, epochs, (lam_t, lam), innovations, diagnostics), released, counts)``:
-    ``released`` the IMU samples the processor got (:class:`Released`), ``counts`` the input
-    checks' counts."""
+    ``released`` the IMU samples the processor got
+    (:class:`~limu_damping.core.input_path.Released`), ``counts`` the input checks' counts."""
     from limu_damping.core.secondary import SecondaryProcessor
     from limu_damping.params import secondary as secondary_params
     sec = SecondaryProcessor(secondary_params.to_core(values))
