@@ -24,9 +24,9 @@ same-sign outliers of one component the filter accepts the disagreement, but wid
 is about (:class:`~limu_damping.core.robust_update.Reacquisition`):
 
 * a run of GPS *position* outliers while the GPS *velocity* still agrees with the SINS (fewer than half
-  of the recent velocity updates were outliers) and the position was confirmed by GPS shortly before
-  the run (no outage: at most ``2 (max_rejections + 1)`` filter epochs since the last inlier fix) is a
-  GPS position fault -- the SINS position cannot jump while its velocity is right: a jump of the GPS
+  of the recent velocity updates were outliers) and the SINS had not coasted when the run began (its
+  horizontal position variance had not grown :data:`COASTED_VAR_RATIO` times since the last inlier
+  fix, as in an outage) is a GPS position fault -- the SINS position cannot jump while its velocity is right: a jump of the GPS
   error state of that axis (or, without GPS error states, of the position alone) is added, sized from
   the innovation. Velocity, attitude and sensor errors keep their covariance, so the step neither
   pulls them nor, when it ends and is re-acquired back, overshoots;
@@ -59,10 +59,13 @@ from limu_damping.core.robust_update import (SCALE_ALL, Covariance, Reacquisitio
 
 __all__ = ['ErrorStateFilter', 'MeasurementReport']
 
-#: After an outage (no inlier fix for more than ``2 (max_rejections + 1)`` filter epochs) the SINS
-#: has coasted and its covariance may not cover what it accumulated (an unmodelled sensor error): a run
-#: of more than this many same-sign position outliers re-acquires, instead of ``max_rejections``
-#: (waiting longer lets the Huber-weighted fixes push part of the error into the GPS error states).
+#: The SINS has coasted (an outage, an IMU gap) when its horizontal position variance exceeds this
+#: many times its value after the last inlier fix, judged when a run of outliers begins: whatever the
+#: fix rate. Its covariance may then not cover what it accumulated (an unmodelled sensor error) ...
+COASTED_VAR_RATIO = 4.0
+#: ... and a run of more than this many same-sign position outliers re-acquires, instead of
+#: ``max_rejections`` (waiting longer lets the Huber-weighted fixes push part of the error into the GPS
+#: error states, from which it leaves only with their correlation time).
 COASTED_MAX_RUN = 1
 
 
@@ -157,7 +160,9 @@ class ErrorStateFilter:
         self._vel_outlier = deque(maxlen=self._vel_window)    # per velocity update: any outlier
         self._pos_since_vel = 0
         self._pos_outlier = deque(maxlen=self._vel_window)    # per position update: any outlier
-        self._epochs_since_pos_inlier = 0      # predicts since a position update without outlier
+        self._var_h_inlier = float('inf')      # horizontal position variance after an inlier fix
+        self._run_coasted = False              # coasted() when the current run of outliers began
+        self._in_pos_run = False
         nav = slice(0, self.n_nav)
         self._rule_nav = Reacquisition('scale', nav, 'nav_scaled')
         self._rule_coasted = Reacquisition('scale', nav, 'nav_scaled', max_run=COASTED_MAX_RUN)
@@ -172,7 +177,6 @@ class ErrorStateFilter:
     def predict(self, Phi, Qd) -> None:
         """Covariance time update ``P <- Phi P Phi^T + Qd`` (the state is the damping's business)."""
         self.cov.predict(Phi, Qd)
-        self._epochs_since_pos_inlier += 1
 
     # -- measurements ----------------------------------------------------------------------------
     def update_position(self, lla_nav, C_nb, lla_gps, sigma_enu, status: int = 0) -> MeasurementReport:
@@ -232,12 +236,17 @@ class ErrorStateFilter:
         return (n > 0 and self._pos_since_vel <= self._vel_window
                 and 2 * sum(self._vel_outlier) < n)
 
+    def coasted(self) -> bool:
+        """True when the horizontal position variance (E + N) has grown :data:`COASTED_VAR_RATIO`
+        times since the last position update without outliers (False before the first one)."""
+        return float(self.cov.diag[0:2].sum()) > COASTED_VAR_RATIO * self._var_h_inlier
+
     def _reacquire_rule(self, kind) -> Reacquisition:
         """The widening rule a re-acquisition of this update would use (module docstring)."""
         if self.reacquire == 'scale_all':
             return SCALE_ALL
         if kind == 'pos':
-            if self._epochs_since_pos_inlier > 2 * self._vel_window:
+            if self._run_coasted:
                 return self._rule_coasted
             if self.velocity_agrees():
                 return self._rule_gps
@@ -254,6 +263,8 @@ class ErrorStateFilter:
             nis = float(innov @ np.linalg.solve(S, innov))
         except np.linalg.LinAlgError:
             nis = float('nan')
+        if kind == 'pos' and not self._in_pos_run:
+            self._run_coasted = self.coasted()
         rule = self._reacquire_rule(kind)
         res = update_vector(self.x, self.cov, H, z, r, robs, rule)
         rep = MeasurementReport(kind, True, innov,
@@ -267,8 +278,9 @@ class ErrorStateFilter:
         else:
             self._pos_since_vel += 1
             self._pos_outlier.append(bool(rep.outlier.any()))
-            if not rep.outlier.any():
-                self._epochs_since_pos_inlier = 0
+            self._in_pos_run = bool(rep.outlier.any())
+            if not self._in_pos_run:
+                self._var_h_inlier = float(self.cov.diag[0:2].sum())
         self.counts[f'{kind}_updates'] += 1
         self.counts[f'{kind}_rejected'] += int(rep.rejected.any())
         self.counts[f'{kind}_outliers'] += int(rep.outlier.any())
