@@ -96,29 +96,40 @@ def _static_filter(with_vel, gm):
     return kf, Phi, Q
 
 
-@pytest.mark.parametrize('with_vel, gm, rule', [(True, True, 'reacq_gps_fault'),
-                                                (True, False, 'reacq_gps_fault'),
-                                                (False, True, 'reacq_nav_scaled')])
-def test_filter_picks_the_rule_from_the_velocity_agreement(with_vel, gm, rule):
-    """A 20 m step of the GPS position for 20 epochs: with GPS velocity agreeing it is a GPS fault
-    (a jump of the GPS error state, or of the position without those states); the velocity estimate
-    is not dragged. Without velocity updates the SINS may have diverged: navigation states scaled."""
+@pytest.mark.parametrize('vel, gm', [('agrees', True), ('agrees', False), (None, True),
+                                     ('steps too', True)])
+def test_filter_picks_the_rule_from_the_velocity_agreement(vel, gm):
+    """A 20 m step of the GPS position for 20 epochs. GPS velocity agreeing, or no GPS velocity at
+    all (the SINS, not coasted, cannot jump): a GPS fault, a jump of the GPS error state (or of the
+    position without those states), and the velocity estimate is not dragged. GPS velocity stepping
+    (1 m/s) at the same time: the SINS may have diverged, navigation states scaled."""
     rng = np.random.default_rng(4)
-    kf, Phi, Q = _static_filter(with_vel, gm)
+    kf, Phi, Q = _static_filter(vel is not None, gm)
     lla = np.array([np.radians(55.75), np.radians(37.62), 150.0])
-    vel_err = []
+    vel_err, pos_rules = [], []
     for i in range(60):
         kf.predict(Phi, Q)
         kf.x = Phi @ kf.x
-        step = np.array([20.0, 0.0, 0.0]) if 20 <= i < 40 else np.zeros(3)
-        kf.update_position(lla, np.eye(3), lla_add_enu(lla, -step + rng.normal(0, 1.0, 3)), [1.0] * 3)
-        if with_vel:
-            kf.update_velocity(np.zeros(3), np.eye(3), np.zeros(3), rng.normal(0, 0.05, 3), [0.05] * 3)
+        on = 20 <= i < 40
+        step = np.array([20.0, 0.0, 0.0]) if on else np.zeros(3)
+        rep = kf.update_position(lla, np.eye(3), lla_add_enu(lla, -step + rng.normal(0, 1.0, 3)),
+                                 [1.0] * 3)
+        if rep.reacquired:
+            pos_rules.append(rep.reacquire_rule)
+        if vel is not None:
+            v_gps = rng.normal(0, 0.05, 3) - (1.0 if on and vel == 'steps too' else 0.0)
+            kf.update_velocity(np.zeros(3), np.eye(3), np.zeros(3), v_gps, [0.05] * 3)
             vel_err.append(np.abs(kf.x[VEL]).max())
-    assert kf.counts[rule] == 2 and kf.counts['reacquisitions'] == 2, kf.counts
-    if with_vel:
+    c = kf.counts
+    if vel == 'steps too':
+        # both streams disagree when the step begins: the SINS is suspected first (once the velocity
+        # stream has re-acquired the stepped velocity, the two agree again)
+        assert pos_rules[0] == 'nav_scaled' and c['reacq_nav_scaled'] >= 2, (pos_rules, c)
+        return
+    assert c['reacq_gps_fault'] == 2 and c['reacquisitions'] == 2, c
+    assert np.abs(kf.x[POS]).max() < 3.0         # the position is back (truth: 0)
+    if vel is not None:
         assert max(vel_err) < 0.1                # the step never reaches the velocity (0.05 m/s noise)
-        assert np.abs(kf.x[POS]).max() < 3.0     # and the position is back (truth: 0)
 
 
 # ---------------------------------------------------------------------------------- vehicle level

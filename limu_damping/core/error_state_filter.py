@@ -24,15 +24,16 @@ same-sign outliers of one component the filter accepts the disagreement, but wid
 is about (:class:`~limu_damping.core.robust_update.Reacquisition`):
 
 * a run of GPS *position* outliers while the GPS *velocity* still agrees with the SINS (fewer than half
-  of the recent velocity updates were outliers) and the SINS had not coasted when the run began (its
-  horizontal position variance had not grown :data:`COASTED_VAR_RATIO` times since the last inlier
-  fix, as in an outage) is a GPS position fault -- the SINS position cannot jump while its velocity is right: a jump of the GPS
-  error state of that axis (or, without GPS error states, of the position alone) is added, sized from
-  the innovation. Velocity, attitude and sensor errors keep their covariance, so the step neither
-  pulls them nor, when it ends and is re-acquired back, overshoots;
-* otherwise (velocity outliers too, no velocity updates, or the first fixes after an outage, where
-  two same-sign outliers suffice: :data:`COASTED_MAX_RUN`) the SINS itself has diverged beyond its
-  covariance: the navigation states (not the GPS error states) are scaled by
+  of the recent velocity updates were outliers, or no velocity updates at all) and the SINS had not
+  coasted when the run began (its horizontal position variance had not grown
+  :data:`COASTED_VAR_RATIO` times since the last inlier fix, as in an outage) is a GPS position
+  fault -- the SINS position cannot jump while its velocity is right: a jump of the GPS error state of
+  that axis (or, without GPS error states, of the position alone) is added, sized from the
+  innovation. Velocity, attitude and sensor errors keep their covariance, so the step neither pulls
+  them nor, when it ends and is re-acquired back, overshoots;
+* otherwise (velocity outliers too, a velocity stream that stopped, or the first fixes after an
+  outage, where two same-sign outliers suffice: :data:`COASTED_MAX_RUN`) the SINS itself has diverged
+  beyond its covariance: the navigation states (not the GPS error states) are scaled by
   ``max(inflate_factor, what makes the innovation a one-sigma event)``, keeping their correlations;
 * a run of GPS *velocity* outliers while the GPS position agrees (an attitude or sensor error the
   filter was too sure of, seen in a turn): the same scaling of every navigation state but the
@@ -248,7 +249,7 @@ class ErrorStateFilter:
         if kind == 'pos':
             if self._run_coasted:
                 return self._rule_coasted
-            if self.velocity_agrees():
+            if self.velocity_agrees() or not self._vel_outlier:
                 return self._rule_gps
             return self._rule_nav
         n = len(self._pos_outlier)
