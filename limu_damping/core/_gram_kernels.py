@@ -210,7 +210,6 @@ def run(I, F, y, delta, y_clean, degree, residual, spike):
     Gp = F[F_GPRED:F_GPRED + R_SLOTS * R_SLOTS].copy()
     mad = F[F_MAD:F_MAD + L_mad]
     inv_B = 1.0 / B
-    winc = np.empty(WARM_LEN, dtype=np.int64)    # warm-up test: the recent increments, sorted
     for i in range(y.size):
         yi = y[i]
         spk = False
@@ -277,6 +276,7 @@ def run(I, F, y, delta, y_clean, degree, residual, spike):
                 # warm-up after a gap with the kept scale: the median of the window's last L
                 # increments (ring buffer, newest at head - 1) predicts; insertion sort of <= 15
                 L = min(c - 1, WARM_LEN)
+                winc = np.empty(WARM_LEN, dtype=np.int64)      # here: no cost per call elsewhere
                 i1 = head - 1 if head > 0 else N - 1
                 for j in range(L):
                     i0 = i1 - 1 if i1 > 0 else N - 1
