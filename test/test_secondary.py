@@ -109,10 +109,12 @@ def test_streaming_equals_batch(sim):
         sec.add_imu(imu.t_ns[i:j], imu.dtheta_b[i:j], imu.dv_b[i:j])
         i = j
     stream = sec.outputs()
+    # bit for bit: every sum that spans calls runs in sample order (core.accumulate); a rounding
+    # difference would grow through the robust filter's decisions over an hour (the 1 h soak:
+    # 4 cm / 0.19 m/s live vs offline before)
     assert np.array_equal(stream.t_ns, batch.t_ns)
-    np.testing.assert_allclose(stream.lla, batch.lla, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(stream.vel_n, batch.vel_n, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(stream.quat_nb, batch.quat_nb, rtol=0, atol=1e-12)
+    for name in ('lla', 'vel_n', 'quat_nb', 'sigma', 'gyro_bias_b', 'accel_bias_b'):
+        assert np.array_equal(getattr(stream, name), getattr(batch, name)), name
 
 
 @pytest.mark.parametrize('mode', ['open_loop', 'partial', 'adaptive'])

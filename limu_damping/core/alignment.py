@@ -26,6 +26,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from limu_damping.core import earth
+from limu_damping.core.accumulate import running_sum
 
 __all__ = ['AlignmentResult', 'StationaryAligner', 'align_stationary', 'attitude_from_euler',
            'euler_from_quat']
@@ -134,13 +135,13 @@ class StationaryAligner:
         i = 0
         n = th.shape[0]
         while i < n:
-            need = self.window_s - self._win_t
-            cum = np.cumsum(dts[i:])
-            j = i + int(np.searchsorted(cum, need - 1e-12)) + 1
+            # running sums in sample order: the same bits for any chunking (core.accumulate)
+            cum = np.cumsum(np.concatenate([[self._win_t], dts[i:]]))[1:]
+            j = i + int(np.searchsorted(cum, self.window_s - 1e-12)) + 1
             j = min(j, n)
-            self._win_th = self._win_th + th[i:j].sum(axis=0)
-            self._win_dv = self._win_dv + dv[i:j].sum(axis=0)
-            self._win_t += float(cum[j - i - 1])
+            self._win_th = running_sum(self._win_th, th[i:j])
+            self._win_dv = running_sum(self._win_dv, dv[i:j])
+            self._win_t = float(cum[j - i - 1])
             if self._win_t >= self.window_s - 1e-12:
                 self._windows.append((self._win_th / self._win_t, self._win_dv / self._win_t))
                 self._sum_th += self._win_th

@@ -68,6 +68,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from limu_damping.core import earth
+from limu_damping.core.accumulate import running_sum
 from limu_damping.core.alignment import StationaryAligner, attitude_from_euler
 from limu_damping.core.damping import Damping
 from limu_damping.core.error_model import (ATT, BA, BG, N_STATES, N_STATES_SF, POS, SA, SG, VEL,
@@ -742,14 +743,14 @@ class SecondaryProcessor:
                 widen_for_gap(self, gap_s)
             self.counts['gaps_widened'] += int(gaps[i:j].sum())
         base = self.sd.samples + self.sd.pending
-        self._th_epoch += th_c.sum(axis=0)
+        self._th_epoch = running_sum(self._th_epoch, th_c)
         out = self.sd.run(th_c, dv_c, seg_dt)
         if out.t.size:
             stamps = seg_t[out.sample_index - 1 - base]
             # mean attitude matrix over the epoch: the sensor-error columns of Phi integrate C_nb,
             # which turns by up to 15 deg within an epoch in a bend
             C_m = Rotation.from_quat(out.quat_nb).as_matrix()
-            self._c_sum += C_m.sum(axis=0)
+            self._c_sum = running_sum(self._c_sum, C_m)
             self._c_count += out.t.size
             if self._sf:
                 self._accumulate_sf(C_m, out.sample_index - 1 - base, th_c, dv_c)
@@ -758,18 +759,24 @@ class SecondaryProcessor:
             if self._t_major_ns >= t_next:
                 self._epoch(self._t_major_ns)
         elif self._sf:
-            self._sf_carry += np.stack([th_c.sum(axis=0), dv_c.sum(axis=0)])
+            self._sf_carry = running_sum(self._sf_carry, np.stack([th_c, dv_c], axis=1))
         return j
 
     def _accumulate_sf(self, C_m, ends, th_c, dv_c) -> None:
         """Add ``sum_m C_m diag(increment_m)`` of the major intervals ending at segment rows ``ends``
         (the scale-factor columns of F are their epoch means)."""
-        cs = np.cumsum(np.stack([th_c, dv_c], axis=1), axis=0) + self._sf_carry[None]
-        at = cs[ends]
-        inc = np.diff(at, axis=0, prepend=np.zeros((1, 2, 3)))
-        self._cw_sum += np.einsum('mij,mj->ij', C_m, inc[:, 0])
-        self._cf_sum += np.einsum('mij,mj->ij', C_m, inc[:, 1])
-        self._sf_carry = cs[-1] - at[-1]
+        # increments of each major interval, summed in sample order from the carried part of the
+        # interval the previous segment left open (core.accumulate: the same bits for any chunking)
+        inc_rows = np.stack([th_c, dv_c], axis=1)
+        inc = np.empty((ends.size, 2, 3))
+        inc[0] = running_sum(self._sf_carry, inc_rows[:ends[0] + 1])
+        if ends.size > 1:
+            # the later intervals are whole: k consecutive rows each, summed along the interval
+            whole = inc_rows[ends[0] + 1:ends[-1] + 1].reshape(ends.size - 1, self.k, 2, 3)
+            inc[1:] = np.cumsum(whole, axis=1)[:, -1]
+        self._cw_sum = running_sum(self._cw_sum, C_m * inc[:, 0][:, None, :])
+        self._cf_sum = running_sum(self._cf_sum, C_m * inc[:, 1][:, None, :])
+        self._sf_carry = running_sum(np.zeros((2, 3)), inc_rows[ends[-1] + 1:])
 
     def _record_outputs(self, stamps, out) -> None:
         """Output-grid solutions within this segment, corrected by x(t) = x + (t - t_i) F x."""
