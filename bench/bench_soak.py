@@ -426,6 +426,13 @@ def report(res: dict, log=print) -> None:
         + (f" (max |dpos| {cmp_['pos_max_m']:.1e} m, |dvel| {cmp_['vel_max_mps']:.1e} m/s, "
            f"|dq| {cmp_['quat_max']:.1e}; travelled {cmp_['travel_m']:.0f} m)"
            if 'pos_max_m' in cmp_ else ''))
+    sd = res['diag'].get('secondary', {})
+    late = {k: sd[k] for k in sorted(sd) if 'late' in k or 'stale' in k or 'reacq' in k
+            or k in ('count_gaps_widened', 'count_imu_gaps', 'count_resets')}
+    if late:
+        # a GPS message that reaches the node after the IMU passed its stamp + imu_lag_s is applied
+        # at a later epoch (gps_late): the one way live can differ from offline on clean input
+        log('  secondary counters: ' + ', '.join(f'{k} {v}' for k, v in late.items()))
     ok = (res['drops'] == 0 and not res['unknown_hops'] and cmp_['equal'] and not res['truncated']
           and all(g['growth_max'] < RSS_TARGET_MB for g in res['growth'].values()))
     log(f"  verdict: {'PASS' if ok else 'FAIL'} (no drops, output equal to offline, RSS growth "
@@ -442,12 +449,16 @@ def main() -> int:
                     help='simulated seconds before the RSS reference sample')
     ap.add_argument('--sample-period', type=float, default=5.0, help='RSS sampling period, wall s')
     ap.add_argument('--seed', type=int, default=3)
+    ap.add_argument('--imu-lag', type=float, default=0.3,
+                    help='secondary imu_lag_s: how late a GPS message may reach the node and still '
+                         'be applied at its own stamp, s of data (default %(default)s)')
     ap.add_argument('--domain', type=int, default=int(os.environ.get('ROS_DOMAIN_ID', '20')))
     ap.add_argument('--work', help='scratch directory (default: a new one under /tmp, removed)')
     ap.add_argument('--csv', help='write the RSS samples (wall s, simulated s, MiB per process)')
     ap.add_argument('--reuse', action='store_true',
                     help='with --work: reuse the bag and offline reference of an earlier run')
     args = ap.parse_args()
+    globals()['IMU_LAG_S'] = args.imu_lag      # read by params_file() and compare_outputs()
     os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
     work = Path(args.work) if args.work else Path(tempfile.mkdtemp(prefix='bench_soak_'))
     print(f'load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores '
