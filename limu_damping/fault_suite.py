@@ -42,6 +42,8 @@ __all__ = ['SuiteConfig', 'FaultResult', 'FaultSuite', 'default_faults', 'EXPECT
            'markdown_table']
 
 _NS = 1_000_000_000
+#: a stretch longer than this without navigation output (10 Hz) after the fault end is a hole
+_OUTPUT_HOLE_NS = 1_000_000_000
 
 #: fault names the nodes must log for each fault (any one of them)
 EXPECTED = {
@@ -61,8 +63,8 @@ EXPECTED = {
     'gps_cov_negative': {'gps_bad_covariance'},
 }
 #: combinations run after the single faults: (label, ['name[:duration_s][@offset_s]', ...]),
-#: overlapping but staggered so that no fault removes the samples of another (and the spikes come
-#: first: after a gap the primary's spike rejection is off for 3-5 s while its windows warm up)
+#: overlapping but staggered so that no fault removes the samples of another (the spikes first:
+#: after a gap the primary tests spikes against a short median only from the 5th sample on)
 COMBINATIONS = [
     ('combo_spikes+imu_nan+gps_jump+gap_1s', ['spike_burst', 'gps_jump_100m@0.5', 'imu_nan@1.2',
                                               'gap_1s@2']),
@@ -478,6 +480,15 @@ class FaultSuite:
                 rec = 0.0
             elif t_ns[bad[-1]] < tp[-1]:
                 rec = (t_ns[bad[-1] + 1] - end * _NS) * 1e-9
+            # no output is not "within tolerance": a hole in the output after the fault end (the
+            # secondary re-aligning after a reset or a long gap) counts until the output is back
+            seq = np.concatenate([[int(round(end * _NS))], tp])
+            holes = np.flatnonzero(np.diff(seq) > _OUTPUT_HOLE_NS)
+            if holes.size and rec is not None:
+                back_s = (seq[holes[-1] + 1] - end * _NS) * 1e-9
+                rec = max(rec, back_s)
+                hole_s = (seq[holes[-1] + 1] - seq[holes[-1]]) * 1e-9
+                note = (note + '; ' if note else '') + f'no output for {hole_s:.1f} s (re-aligning)'
         # what the nodes said from the fault start to flag_after_s after its end
         ev = [k for (t, k) in pipe.events[n_ev0:] if start - 1e-9 <= t <= end + c.flag_after_s]
         lines = [ln for ln in pipe.lines.lines[n_lines0:] if start - 1e-9 <= ln[0] <= end + c.flag_after_s]

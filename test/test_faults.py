@@ -349,8 +349,10 @@ def test_fault_effects_against_numbers(suite):
     # the backwards clock jump resets the navigation (named at ERROR, no NaN) and re-aligns in
     # motion within the window (output again, within 1 m of the clean run); the 60 s gap is still
     # re-aligning at the end of this 20 s window
-    assert {'time_jump', 'resets'} <= set(res['time_jump_back'].flagged)
-    assert res['time_jump_back'].note == '' and res['time_jump_back'].recovery_s is not None
+    # the time without output counts in the recovery (12 s here: the in-motion alignment window)
+    r = res['time_jump_back']
+    assert {'time_jump', 'resets'} <= set(r.flagged)
+    assert 'no output for' in r.note and r.recovery_s is not None and 8.0 <= r.recovery_s <= 20.0
     assert res['gap_60s'].note == 're-aligning'
 
 
