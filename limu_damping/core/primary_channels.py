@@ -65,14 +65,19 @@ class ChannelMixin:
     reset or gap inside (except possibly at its first sample); epochs are closed as their last sample
     passes (:meth:`~limu_damping.core.primary_epoch.EpochMixin._close_epoch`)."""
 
-    def _one_compiled(self, t: int, dth, dv, events) -> list:
-        """:meth:`_one` through the compiled step (same numbers)."""
+    def _previous_stamp(self, t: int) -> int:
+        """The stamp before sample ``t`` (one nominal interval back for the first sample, which
+        also opens the epoch grid)."""
         if self.t0 is None:
             self.t0 = t
             self.t_epoch_start = t - self.dt_nom_ns
             self.next_epoch = self.t_epoch_start + self.epoch_ns
             self.epoch_clean = True
-        prev = self.t_last if self.t_last is not None and t > self.t_last else t - self.dt_nom_ns
+        return self.t_last if self.t_last is not None and t > self.t_last else t - self.dt_nom_ns
+
+    def _one_compiled(self, t: int, dth, dv, events) -> list:
+        """:meth:`_one` through the compiled step (same numbers)."""
+        prev = self._previous_stamp(t)
         sm0 = self.sm[0]
         k = self._kern
         _pk.sample3(k[0], k[1], k[2], k[3], k[4], k[5], dth, dv, self._ax_i, self._ax_f, self._acc_k,
@@ -86,12 +91,7 @@ class ChannelMixin:
 
     def _one(self, t: int, dth, dv, events) -> list:
         """One accepted sample (stamp ``t`` ns, increments as lists): its corrected ``dtheta``."""
-        if self.t0 is None:
-            self.t0 = t
-            self.t_epoch_start = t - self.dt_nom_ns
-            self.next_epoch = self.t_epoch_start + self.epoch_ns
-            self.epoch_clean = True
-        prev = self.t_last if self.t_last is not None and t > self.t_last else t - self.dt_nom_ns
+        prev = self._previous_stamp(t)
         dt = (t - prev) * 1e-9
         q = self.q
         acc = self.acc
@@ -125,15 +125,11 @@ class ChannelMixin:
         if t >= self.next_epoch:
             self._close_epoch(t, 0, events, degs)
         return out
+
     def _run_compiled(self, t, dth, dv, events, out) -> np.ndarray:
         """:meth:`_run` with the per-sample arithmetic in compiled loops (same numbers)."""
         n = t.size
-        if self.t0 is None:
-            self.t0 = int(t[0])
-            self.t_epoch_start = int(t[0]) - self.dt_nom_ns
-            self.next_epoch = self.t_epoch_start + self.epoch_ns
-            self.epoch_clean = True
-        prev = self.t_last if self.t_last is not None and t[0] > self.t_last else int(t[0]) - self.dt_nom_ns
+        prev = self._previous_stamp(int(t[0]))
         segs = self._segments(t)
         nseg = len(segs)
         starts = np.array([sg[0] for sg in segs], dtype=np.int64)
@@ -179,12 +175,7 @@ class ChannelMixin:
             return self._run_compiled(t, dth, dv, events, out)
         dst = out
         n = t.size
-        if self.t0 is None:
-            self.t0 = int(t[0])
-            self.t_epoch_start = int(t[0]) - self.dt_nom_ns
-            self.next_epoch = self.t_epoch_start + self.epoch_ns
-            self.epoch_clean = True
-        prev = self.t_last if self.t_last is not None and t[0] > self.t_last else int(t[0]) - self.dt_nom_ns
+        prev = self._previous_stamp(int(t[0]))
         dt = np.diff(np.concatenate(([prev], t))) * 1e-9
         q = self.q
         dthT = np.ascontiguousarray(dth.T)             # (3, n): per-axis contiguous rows
