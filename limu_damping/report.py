@@ -458,6 +458,19 @@ def build_report(metrics: dict, sim: dict, processing: dict, image_files, title:
         else:
             rep.p('The run recorded /diagnostics and no node reported a fault (every report OK).')
 
+    checks = processing.get('input_checks')
+    if checks is not None:
+        rep.h(1, 'Input checks (limu-damping process)')
+        rows = [(level, kind, str(n)) for level, counts in checks.items()
+                for kind, n in sorted(counts.items()) if n]
+        if rows:
+            rep.p('What the nodes\' input checks rejected, replaced or flagged in this bag, counted by '
+                  '`process` over the same input path the live nodes run (README, "Running the '
+                  'nodes").')
+            rep.table(('level', 'check', 'count'), rows)
+        else:
+            rep.p('Every input message passed the nodes\' input checks.')
+
     rep.h(1, 'All metrics')
     rep.p('Every figure `limu-damping evaluate` produced for this run (n/a: not computable here).')
     rep.table(('metric', 'value', 'unit', 'meaning'), metric_rows(metrics))

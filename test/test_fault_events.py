@@ -94,3 +94,14 @@ def test_no_diagnostics_topic_gives_no_events(tmp_path):
         w.write_imu(np.array([NS]), np.zeros((1, 3)), np.zeros((1, 3)))
     with BagReader(bag) as r:
         assert fault_events(r) == []
+
+
+def test_report_lists_the_input_checks_process_counted():
+    processing = {'input_checks': {'primary': {'wrong_frame_id': 200, 'gap': 0},
+                                   'secondary': {'gps_late': 4}}}
+    md = build_report({}, {}, processing, []).to_markdown()
+    assert '# Input checks (limu-damping process)' in md
+    assert '| primary | wrong_frame_id | 200 |' in md and '| secondary | gps_late | 4 |' in md
+    assert '| gap |' not in md                      # zero counts are not listed
+    md = build_report({}, {}, {'input_checks': {'primary': {'gap': 0}}}, []).to_markdown()
+    assert 'Every input message passed' in md
