@@ -271,7 +271,8 @@ def evaluate_secondary(reader: BagReader, plots_dir: Path | None, fault_events=(
         # the nodes' flagged faults (not the alignment / waiting states: those precede the outputs)
         spans = [((e.t_first_report_ns - t0) * 1e-9, (e.t_last_report_ns - t0) * 1e-9, e.kind)
                  for e in fault_events if e.level in ('WARN', 'ERROR') and e.t_last_report_ns > t0
-                 and not e.kind.startswith(('aligning', 'waiting'))]
+                 and not e.kind.startswith(('aligning', 'waiting'))
+                 and (e.t_first_report_ns - t0) * 1e-9 <= ts[-1]]   # not after the outputs end
         plots.error_with_bounds(ts, dpos, sig_pos, ('E', 'N', 'U'), 'm', title,
                                 plots_dir / 'secondary_position_error.png', mk, 'GPS outlier flagged',
                                 spans=spans)
