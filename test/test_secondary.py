@@ -88,33 +88,56 @@ def test_vehicle_accuracy_against_truth(sim):
     assert np.all(np.linalg.eigvalsh(ep['P']) > 0)
 
 
-def test_streaming_equals_batch(sim):
-    n = 150_000
-    cfg = _cfg(sim)
-    batch = _run(sim, cfg, n).outputs()
+def _stream_and_batch(sim, cfg, keep):
+    """The same samples (``keep``: indices into the simulated IMU) fed once as whole arrays and once
+    in random chunks (with a stretch of one-sample calls), GPS arriving before the IMU passes it."""
+    g = sim.gps
+    t_all, th_all, dv_all = sim.imu.t_ns[keep], sim.imu.dtheta_b[keep], sim.imu.dv_b[keep]
+    batch = SecondaryProcessor(cfg)
+    batch.add_gps_fix(g.t_ns, g.lla, g.sigma_pos_enu, g.status)
+    batch.add_gps_vel(g.t_ns, g.vel_n, g.sigma_vel)
+    batch.add_imu(t_all, th_all, dv_all)
     sec = SecondaryProcessor(cfg)
-    g, imu = sim.gps, sim.imu
     rng = np.random.default_rng(0)
+    n = t_all.size
     i, k_gps = 0, 0
     while i < n:
         size = 1 if 100_000 <= i < 101_500 else int(rng.integers(1, 3000))
         j = min(i + size, n)
         # a live receiver's fix arrives before the IMU samples that pass its stamp
-        k_end = int(np.searchsorted(g.t_ns, imu.t_ns[j - 1], side='right'))
+        k_end = int(np.searchsorted(g.t_ns, t_all[j - 1], side='right'))
         if k_end > k_gps:
             sec.add_gps_fix(g.t_ns[k_gps:k_end], g.lla[k_gps:k_end], g.sigma_pos_enu[k_gps:k_end],
                             g.status[k_gps:k_end])
             sec.add_gps_vel(g.t_ns[k_gps:k_end], g.vel_n[k_gps:k_end], g.sigma_vel[k_gps:k_end])
             k_gps = k_end
-        sec.add_imu(imu.t_ns[i:j], imu.dtheta_b[i:j], imu.dv_b[i:j])
+        sec.add_imu(t_all[i:j], th_all[i:j], dv_all[i:j])
         i = j
-    stream = sec.outputs()
-    # bit for bit: every sum that spans calls runs in sample order (core.accumulate); a rounding
-    # difference would grow through the robust filter's decisions over an hour (the 1 h soak:
-    # 4 cm / 0.19 m/s live vs offline before)
+    return sec, batch
+
+
+def _assert_identical(stream, batch):
     assert np.array_equal(stream.t_ns, batch.t_ns)
     for name in ('lla', 'vel_n', 'quat_nb', 'sigma', 'gyro_bias_b', 'accel_bias_b'):
         assert np.array_equal(getattr(stream, name), getattr(batch, name)), name
+
+
+def test_streaming_equals_batch(sim):
+    # bit for bit: every sum that spans calls runs in sample order (core.accumulate); a rounding
+    # difference would grow through the robust filter's decisions over an hour (the 1 h soak:
+    # 4 cm / 0.19 m/s live vs offline before)
+    sec, batch = _stream_and_batch(sim, _cfg(sim), np.arange(150_000))
+    _assert_identical(sec.outputs(), batch.outputs())
+
+
+def test_streaming_equals_batch_across_imu_gaps(sim):
+    """A 60 ms and a 1 s IMU gap in motion: the covariance widening for the unseen motion happens at
+    the gap sample whatever the chunking (it used to apply from the start of the batch's segment,
+    so the recorded sigmas before the gap differed for up to an epoch)."""
+    keep = np.r_[0:100_030, 100_090:125_000, 126_000:150_000]
+    sec, batch = _stream_and_batch(sim, _cfg(sim), keep)
+    assert batch.counts['gaps_widened'] == 2 and sec.counts['gaps_widened'] == 2
+    _assert_identical(sec.outputs(), batch.outputs())
 
 
 @pytest.mark.parametrize('mode', ['open_loop', 'partial', 'adaptive'])
