@@ -269,6 +269,8 @@ def test_tight_coupling_bookkeeping_across_a_realignment():
     every sample its view of what the primary applied equals what the primary applied (exact, no
     correction lost or doubled); requests stop while aligning and resume after it with the kept
     drift estimate. ~5 s CPU."""
+    from feedback_harness import primary_block_with_feedback
+
     from limu_damping.core.primary import PrimaryProcessor
     from limu_damping.nodes import feedback as fb
     from limu_damping.params.primary import default_core_config
@@ -301,19 +303,10 @@ def test_tight_coupling_bookkeeping_across_a_realignment():
                 send_echo(k)
             continue
         a, b = k * block, min((k + 1) * block, T.size)
-        t = T[a:b]
-        cut = b - a
-        if pf.newest is not None and (pf.newest[0], pf.newest[1].seq) != pf.applied_id:
-            cut = int(np.searchsorted(t, pf.newest[1].t_apply_ns, side='left'))
-        for lo, hi in ((0, cut), (cut, b - a)):
-            if hi <= lo:
-                continue
-            delta = pf.before_sample(int(t[lo]))
-            if delta is not None:
-                prim.apply_external_drift(delta)
-                history.append((int(t[lo]), pf.applied_g.copy()))
+        for applied, out in primary_block_with_feedback(prim, pf, T[a:b], TH[a:b], DV[a:b]):
+            if applied is not None:
+                history.append(applied)
                 send_echo(k)
-            out = prim.process(t[lo:hi], TH[a + lo:a + hi], DV[a + lo:a + hi])
             sec.add_imu(out.t_ns, out.dtheta_b, out.dv_b)
         if k % 10 == 0:
             send_echo(k)

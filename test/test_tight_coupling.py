@@ -9,6 +9,8 @@ base moves and its drift is held). Checked against the loose-coupling run of the
 import numpy as np
 import pytest
 
+from feedback_harness import primary_block_with_feedback
+
 from limu_damping.core.primary import PrimaryProcessor
 from limu_damping.core.secondary import FeedbackRequest, SecondaryProcessor
 from limu_damping.core.simulator import simulate_all
@@ -99,21 +101,13 @@ def _run_tight(sim, latency_blocks, drop_echoes):
                 send_echo(k)
             continue
         a, b = k * BLOCK, min((k + 1) * BLOCK, imu.t_ns.size)
-        t = imu.t_ns[a:b]
-        # the first sample at or after t_apply gets the new totals (split the block there)
-        cut = b - a
-        if pf.newest is not None and (pf.newest[0], pf.newest[1].seq) != pf.applied_id:
-            cut = int(np.searchsorted(t, pf.newest[1].t_apply_ns, side='left'))
+        # the first sample at or after t_apply gets the new totals (the block is split there)
         parts = []
-        for lo, hi in ((0, cut), (cut, b - a)):
-            if hi <= lo:
-                continue
-            delta = pf.before_sample(int(t[lo]))
-            if delta is not None:
-                prim.apply_external_drift(delta)
-                history.append((int(t[lo]), pf.applied_g.copy()))
+        for applied, out in primary_block_with_feedback(prim, pf, imu.t_ns[a:b], imu.dtheta_b[a:b],
+                                                         imu.dv_b[a:b]):
+            if applied is not None:
+                history.append(applied)
                 send_echo(k)
-            out = prim.process(t[lo:hi], imu.dtheta_b[a + lo:a + hi], imu.dv_b[a + lo:a + hi])
             parts.append(out)
             drift.extend(e.drift_b for e in out.drift_events)
         for out in parts:
