@@ -24,7 +24,7 @@ $(STAMP): requirements.txt setup.py
 	$(PY) -m pip install -q -r requirements.txt
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
 	@# compile the numba kernels once (15-30 s) so that a node does not pay it at start-up
-	$(PY) -m limu_damping.precompile
+	$(PY) -m limu_damping.cli.precompile
 	rm -f $(VENV)/.installed-*
 	touch $(STAMP)
 
@@ -32,7 +32,7 @@ test: $(STAMP)
 	$(PY) -m pytest -q -p no:cacheprovider test
 
 demo: $(STAMP)
-	$(PY) -m limu_damping.demo --out $(DEMO_OUT) --overwrite
+	$(PY) -m limu_damping.cli.demo --out $(DEMO_OUT) --overwrite
 
 bench: $(STAMP)
 	for b in bench/bench_*.py; do $(PY) $$b || exit 1; done

@@ -28,7 +28,7 @@ setup(
             'primary_processing = limu_damping.nodes.primary_processing:main',
             'secondary_processing = limu_damping.nodes.secondary_processing:main',
             'bag_replay = limu_damping.nodes.bag_replay:main',
-            'limu-damping = limu_damping.cli:main',
+            'limu-damping = limu_damping.cli.main:main',
         ],
     },
 )

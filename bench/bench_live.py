@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from limu_damping.subprocesses import stop_processes
+from limu_damping.cli.subprocesses import stop_processes
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -230,7 +230,7 @@ def live(args, env, chain) -> None:
 
 
 def replay(args, env, chain) -> None:
-    from limu_damping.core.simulator import simulate_all
+    from limu_damping.core.sim.simulator import simulate_all
     from limu_damping.io.bag import BagWriter
     from limu_damping.params.simulator import core_config
 
@@ -252,7 +252,7 @@ def replay(args, env, chain) -> None:
         procs = [start(m, env, []) for _, m in downstream]
         # The primary subscribes to the IMU topic, and so does the probe.
         rep = subprocess.Popen(
-            [sys.executable, '-m', 'limu_damping.cli', 'replay', str(bag), '--rate', str(rate),
+            [sys.executable, '-m', 'limu_damping.cli.main', 'replay', str(bag), '--rate', str(rate),
              '--wait-for-subscribers', str(1 + bool(downstream)), '--wait-timeout', '30'],
             env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True)
         t0 = time.monotonic()

@@ -8,11 +8,11 @@ Part 1 (offline, issue 5 target >= 20x real time):
 * **end to end**: ``limu-damping process BAG --out DIR --quiet`` as its own process (read, primary
   main + free-run + open-loop variants, secondary, write), wall time and x real time; the same with
   ``--no-variants`` (main pass + secondary only);
-* **breakdown**: the steps of :func:`limu_damping.offline.process_bag` timed one by one in this
+* **breakdown**: the steps of :func:`limu_damping.offline.process.process_bag` timed one by one in this
   process with the same functions (read Imu + GPS / primary main / primary variants / secondary /
   write);
 * **decode**: the first ``--decode-n`` Imu records decoded by the bulk numpy path
-  (:func:`limu_damping.io.imu_cdr.decode_imu`) and by rosbags' per-message ``deserialize_cdr``, in
+  (:func:`limu_damping.io.cdr.imu_bulk.decode_imu`) and by rosbags' per-message ``deserialize_cdr``, in
   the same run on the same bytes; messages/s and the ratio, and the two results compared.
 
 Part 2 (replay, target >= 3x real time for the full pipeline): a ``--replay-duration`` s vehicle bag
@@ -56,7 +56,7 @@ ALIGNMENT_S = 8.0
 
 def simulate(out: Path, duration_s: float, stationary_s: float, seed: int = 1) -> float:
     """Write a vehicle bag; returns the wall time, s."""
-    from limu_damping.commands.simulate import write_bag
+    from limu_damping.cli.commands.simulate import write_bag
     from limu_damping.params.simulator import SIMULATOR_SPECS
     from limu_damping.params.spec import config_dir, load_yaml_params, resolve
 
@@ -78,7 +78,7 @@ def bag_span_s(bag: Path) -> tuple[float, int]:
 def end_to_end(bag: Path, work: Path, span_s: float, extra=()) -> float:
     out = work / 'processed'
     t0 = time.perf_counter()
-    res = subprocess.run([sys.executable, '-m', 'limu_damping.cli', 'process', str(bag), '--out',
+    res = subprocess.run([sys.executable, '-m', 'limu_damping.cli.main', 'process', str(bag), '--out',
                           str(out), '--quiet', '--overwrite', *extra],
                          capture_output=True, text=True)
     wall = time.perf_counter() - t0
@@ -96,8 +96,8 @@ def end_to_end(bag: Path, work: Path, span_s: float, extra=()) -> float:
 
 def breakdown(bag: Path, work: Path, span_s: float) -> None:
     """The steps of process_bag, timed one by one (same functions, same order)."""
-    from limu_damping import offline
-    from limu_damping.core.imu_stream import increments_from_rates
+    from limu_damping.offline import process as offline
+    from limu_damping.core.common.imu_stream import increments_from_rates
     from limu_damping.io.bag import BagReader, BagWriter
 
     values = offline.primary_values()
@@ -153,7 +153,7 @@ def breakdown(bag: Path, work: Path, span_s: float) -> None:
 
 def decode(bag: Path, n: int) -> None:
     """Bulk numpy decode vs rosbags per-message deserialization on the same records."""
-    from limu_damping.io import imu_cdr
+    from limu_damping.io.cdr import imu_bulk
     from limu_damping.io.bag import TYPESTORE, BagReader
 
     with BagReader(bag) as r:
@@ -164,7 +164,7 @@ def decode(bag: Path, n: int) -> None:
     best_bulk = best_ros = np.inf
     for _ in range(3):                          # best of 3: the machine is shared
         t = time.perf_counter()
-        bulk = imu_cdr.decode_imu(raws)
+        bulk = imu_bulk.decode_imu(raws)
         best_bulk = min(best_bulk, time.perf_counter() - t)
     m = min(n, 50_000)                          # rosbags is slow: a subset, same records
     for _ in range(2):
@@ -213,7 +213,7 @@ def replay_part(args, work: Path) -> None:
 
     from bench_live import Probe, cpu_s, ros_env, stop
     from limu_damping.io.bag import BagReader
-    from limu_damping.offline import process_bag
+    from limu_damping.offline.process import process_bag
 
     env = ros_env(args.domain)
     os.environ.update({k: env[k] for k in ('ROS_AUTOMATIC_DISCOVERY_RANGE', 'ROS_DOMAIN_ID',
@@ -251,7 +251,7 @@ def replay_part(args, work: Path) -> None:
         probe.spin_for(30.0, until=lambda: all(
             probe.node.count_publishers(t) for t in ('/limu/imu/corrected', '/limu/nav/odometry')))
         rep = subprocess.Popen(
-            [sys.executable, '-m', 'limu_damping.cli', 'replay', str(bag), '--rate', str(rate),
+            [sys.executable, '-m', 'limu_damping.cli.main', 'replay', str(bag), '--rate', str(rate),
              '--topics', '/limu/imu/raw', '/gps/fix', '/gps/vel', '--wait-for-subscribers',
              '2' if args.full_probe else '1',
              '--wait-timeout', '30',

@@ -17,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from limu_damping.commands.simulate import write_bag
-from limu_damping.evaluate import evaluate_run
-from limu_damping.offline import process_bag
+from limu_damping.cli.commands.simulate import write_bag
+from limu_damping.offline.evaluate import evaluate_run
+from limu_damping.offline.process import process_bag
 from limu_damping.params.simulator import SIMULATOR_SPECS
 from limu_damping.params.spec import load_params
 

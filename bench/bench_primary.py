@@ -21,9 +21,10 @@ import time
 import numpy as np
 from scipy.signal import savgol_filter
 
-from limu_damping.core import _gram_kernels as _gk, earth
-from limu_damping.core.gram import AdaptiveSmoother
-from limu_damping.core.primary import PrimaryProcessor, bench_C_nb
+from limu_damping.core.primary import kernels as _gk
+from limu_damping.core.common import earth
+from limu_damping.core.primary.gram import AdaptiveSmoother
+from limu_damping.core.primary.processor import PrimaryProcessor, bench_C_nb
 from limu_damping.params.primary import default_core_config
 
 ARCSEC = np.pi / 180 / 3600

@@ -4,7 +4,7 @@ Both navigate the same simulated vehicle drive (IMU 1 kHz, GPS 1 Hz with outlier
 starting from the same initial state (truth at the end of the rest period with a heading error) and
 the same sensor-noise model; both solutions are compared with the truth at 10 Hz.
 
-* ours: :class:`limu_damping.core.secondary.SecondaryProcessor`, alignment from parameters, each
+* ours: :class:`limu_damping.core.secondary.processor.SecondaryProcessor`, alignment from parameters, each
   damping mode; robust (Huber) and plain;
 * pyins 1.0 (PyPI ``python-ins``): ``pyins.filters.run_feedback_filter`` (EKF with feedback, plain
   Kalman update, NED/FRD, pandas + numba), and ``pyins.strapdown.Integrator`` alone.
@@ -41,12 +41,12 @@ import numpy as np  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
 from scipy.stats import chi2  # noqa: E402
 
-from limu_damping.core import earth  # noqa: E402
-from limu_damping.core.alignment import euler_from_quat  # noqa: E402
-from limu_damping.core.imu_model import misalignment_matrix  # noqa: E402
-from limu_damping.core.mechanization import Strapdown  # noqa: E402
-from limu_damping.core.secondary import SecondaryProcessor  # noqa: E402
-from limu_damping.core.simulator import simulate_all  # noqa: E402
+from limu_damping.core.common import earth  # noqa: E402
+from limu_damping.core.secondary.alignment import euler_from_quat  # noqa: E402
+from limu_damping.core.sim.imu_model import misalignment_matrix  # noqa: E402
+from limu_damping.core.secondary.mechanization import Strapdown  # noqa: E402
+from limu_damping.core.secondary.processor import SecondaryProcessor  # noqa: E402
+from limu_damping.core.sim.simulator import simulate_all  # noqa: E402
 from limu_damping.params.secondary import core_config as secondary_config  # noqa: E402
 from limu_damping.params.simulator import core_config as simulator_config  # noqa: E402
 
@@ -97,7 +97,7 @@ def anees(sim, ep, t_from_s, effective=False, scale_factor_states=True):
     errors the filter has no states for (as ``limu-damping evaluate`` does): ``(M_a - I) f_b`` with
     15 states, its misalignment part alone with 21 (f_b: the measured specific force averaged over
     the epoch). Needs ``sim.cfg`` (:func:`simulate`)."""
-    from limu_damping.core.error_model import position_error_enu
+    from limu_damping.core.secondary.error_model import position_error_enu
     tr = sim.truth
     idx = np.searchsorted(tr.t_ns, ep['t_ns'])
     ok = (idx < tr.t_ns.size) & (ep['t_ns'] * 1e-9 > t_from_s)
@@ -234,7 +234,7 @@ def run_pyins(sim, k0):
 
 def our_strapdown_time(sim, k0, k=10):
     lla, vel, rpy = initial_state(sim, k0)
-    from limu_damping.core.alignment import attitude_from_euler
+    from limu_damping.core.secondary.alignment import attitude_from_euler
     sd = Strapdown(lla, vel, attitude_from_euler(*rpy), k)
     t0 = time.perf_counter()
     sd.run(sim.imu.dtheta_b[k0 + 1:], sim.imu.dv_b[k0 + 1:], 1e-3)

@@ -21,8 +21,8 @@ import numpy as np
 
 
 def _simulate(duration_s: float, out: Path) -> tuple[float, float]:
-    from limu_damping.commands.simulate import write_bag
-    from limu_damping.core.simulator import Simulator
+    from limu_damping.cli.commands.simulate import write_bag
+    from limu_damping.core.sim.simulator import Simulator
     from limu_damping.params.simulator import SIMULATOR_SPECS, to_core
     from limu_damping.params.spec import resolve
 
@@ -43,7 +43,7 @@ def _write_rates(n: int, tmp: Path) -> tuple[float, float]:
     from rosbags.rosbag2 import StoragePlugin, Writer
 
     from limu_damping.io.bag import TYPESTORE, BagWriter
-    from limu_damping.io.imu_cdr import encode_imu
+    from limu_damping.io.cdr.imu_bulk import encode_imu
 
     rng = np.random.default_rng(0)
     t_ns = np.arange(1, n + 1, dtype=np.int64) * 1_000_000

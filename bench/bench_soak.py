@@ -16,7 +16,7 @@ subscription keeps the latest /diagnostics of each node. Printed:
   the primary (``samples_out``) against received by the secondary and the recorder, odometry
   published by the secondary (``outputs``) against recorded; and the recorded outputs against
   the offline run's.
-* **live == offline**: ``limu-damping process`` (:func:`limu_damping.offline.process_bag`, same
+* **live == offline**: ``limu-damping process`` (:func:`limu_damping.offline.process.process_bag`, same
   params file) on the same bag is the reference; corrected Imu, drift and odometry are compared
   with the tolerances of test/test_equivalence.py, and the largest differences are printed.
 
@@ -253,7 +253,7 @@ def soak(duration_s: float, rate: float, work: Path, *, warmup_s: float = 120.0,
     ``reuse``: take the bag, params file and offline reference already in ``work`` (from an
     earlier run with the same duration and seed) instead of making them again."""
     from limu_damping.io.bag import BagReader
-    from limu_damping.offline import process_bag
+    from limu_damping.offline.process import process_bag
 
     env = ros_env(int(domain if domain is not None else os.environ.get('ROS_DOMAIN_ID', '20')))
     # This process's own context joins the same domain.
@@ -296,7 +296,7 @@ def soak(duration_s: float, rate: float, work: Path, *, warmup_s: float = 120.0,
         if any(p.poll() is not None for p in procs.values()):
             raise RuntimeError('a node exited at start-up: ' + _tail(files))
         procs['replay'] = subprocess.Popen(
-            [sys.executable, '-m', 'limu_damping.cli', 'replay', str(bag), '--rate', str(rate),
+            [sys.executable, '-m', 'limu_damping.cli.main', 'replay', str(bag), '--rate', str(rate),
              '--topics', *IN_TOPICS, '--wait-for-subscribers', '1', '--wait-timeout', '30',
              # the secondary's GPS readers match in parallel with the primary's; give them a second
              '--ros-args', '-p', 'start_delay_s:=1.0'],

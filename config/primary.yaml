@@ -1,4 +1,4 @@
-# Primary processing (limu_damping.core.primary): adaptive Gram smoothing of the accumulated gyro
+# Primary processing (limu_damping.core.primary.processor): adaptive Gram smoothing of the accumulated gyro
 # angle, spike rejection, per-axis drift filter with the stationary Earth-rate invariant, damping K_omega.
 # Units are in the names; every parameter is listed with its default and allowed range
 # (limu_damping/params/primary.py). dv_b is passed through unchanged.

@@ -10,7 +10,7 @@ import numpy as np
 
 
 def primary_block_with_feedback(prim, pf, t, th, dv) -> list:
-    """Run ``prim`` (a :class:`~limu_damping.core.primary.PrimaryProcessor`) over one block with the
+    """Run ``prim`` (a :class:`~limu_damping.core.primary.processor.PrimaryProcessor`) over one block with the
     feedback of ``pf`` (:class:`~limu_damping.nodes.feedback.PrimaryFeedback`).
 
     Returns ``[(applied, out), ...]`` per part of the block, in order: ``applied`` is

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 
-from limu_damping.io import imu_cdr
+from limu_damping.io.cdr import imu_bulk
 from limu_damping.io.bag import TOPICS, TYPESTORE, BagError, BagReader, BagWriter
 
 N_IMU = 5000
@@ -96,7 +96,7 @@ def test_bulk_read_equals_rosbags_per_message_decode(tmp_path):
     assert [r.tobytes() for r in rec_fast] == [bytes(r) for r in raws]
     for i in (0, 1, 2500, N_IMU - 1):
         m = TYPESTORE.deserialize_cdr(raws[i], 'sensor_msgs/msg/Imu')
-        assert m.angular_velocity.y == imu_cdr.decode_imu(rec_fast[i:i + 1]).angular_velocity[0, 1]
+        assert m.angular_velocity.y == imu_bulk.decode_imu(rec_fast[i:i + 1]).angular_velocity[0, 1]
 
 
 def test_bulk_writer_equals_rosbags_writer(tmp_path):
@@ -104,7 +104,7 @@ def test_bulk_writer_equals_rosbags_writer(tmp_path):
     rng = np.random.default_rng(9)
     n = 3000
     t = np.sort(rng.integers(0, 10**10, size=n))
-    rec = imu_cdr.encode_imu(t, rng.normal(size=(n, 3)), rng.normal(size=(n, 3)))
+    rec = imu_bulk.encode_imu(t, rng.normal(size=(n, 3)), rng.normal(size=(n, 3)))
     ref = tmp_path / 'ref'
     with Writer(ref, version=9, storage_plugin=StoragePlugin.MCAP) as w:
         c = w.add_connection('/limu/imu/raw', 'sensor_msgs/msg/Imu', typestore=TYPESTORE)
@@ -216,9 +216,9 @@ def test_compressed_bag_round_trip(tmp_path):
         _, raws = br.read_raw('/limu/imu/raw')
     assert np.array_equal(imu.t_ns, t) and np.array_equal(imu.angular_velocity, w)
     assert np.array_equal(odo['pos_n'], w[::100]) and np.all(odo['quat_nb'][:, 3] == 1)
-    assert imu_cdr.decode_imu(raws).angular_velocity.tobytes() == w.tobytes()
+    assert imu_bulk.decode_imu(raws).angular_velocity.tobytes() == w.tobytes()
     size = sum(p.stat().st_size for p in (tmp_path / 'z').iterdir())
-    assert size < 0.5 * n * imu_cdr.imu_record_size('limu_link')
+    assert size < 0.5 * n * imu_bulk.imu_record_size('limu_link')
 
 
 def test_iter_imu_streams_chunks_equal_to_per_message_decode(tmp_path):
@@ -230,7 +230,7 @@ def test_iter_imu_streams_chunks_equal_to_per_message_decode(tmp_path):
         _, raws = br.read_raw('/limu/imu/raw')
     assert len(blocks) > 10                                   # one per chunk: bounded memory
     assert max(len(b) for b in blocks) < N_IMU / 5
-    ref = imu_cdr.decode_imu(raws)                            # rosbags' per-message reader
+    ref = imu_bulk.decode_imu(raws)                            # rosbags' per-message reader
     assert np.array_equal(np.concatenate([b.t_ns for b in blocks]), ref.t_ns)
     assert np.array_equal(np.concatenate([b.linear_acceleration for b in blocks]),
                           ref.linear_acceleration)

@@ -11,7 +11,7 @@ rclpy = pytest.importorskip('rclpy')
 
 from limu_damping.io.bag import BagReader, BagWriter  # noqa: E402
 
-REPLAY = [sys.executable, '-m', 'limu_damping.cli', 'replay']
+REPLAY = [sys.executable, '-m', 'limu_damping.cli.main', 'replay']
 IMU_RATE_HZ = 200            # a short, low-rate bag keeps the test process' subscriber well ahead
 DURATION_S = 3.0
 TOPICS = ('/limu/imu/raw', '/gps/fix', '/gps/vel', '/limu/truth/drift')
@@ -20,7 +20,7 @@ TOPICS = ('/limu/imu/raw', '/gps/fix', '/gps/vel', '/limu/truth/drift')
 @pytest.fixture(scope='module')
 def sim_bag(tmp_path_factory):
     """A bag written like ``limu-damping simulate`` does: Imu, GPS fix/vel, truth drift, /clock."""
-    from limu_damping.core.simulator import simulate_all
+    from limu_damping.core.sim.simulator import simulate_all
     from limu_damping.params.simulator import core_config
 
     ch = simulate_all(core_config({'duration_s': DURATION_S, 'imu_rate_hz': IMU_RATE_HZ,

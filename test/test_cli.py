@@ -5,7 +5,7 @@ import sys
 import numpy as np
 import pytest
 
-from limu_damping.cli import main
+from limu_damping.cli.main import main
 from limu_damping.io.bag import SIMULATOR_TOPICS, TOPICS, BagReader
 
 
@@ -101,7 +101,7 @@ def test_params_file_is_applied(tmp_path):
 
 def test_console_script_exit_codes(tmp_path):
     """As a process: argparse errors exit 2, runtime errors 1 with one line, success 0."""
-    cmd = [sys.executable, '-m', 'limu_damping.cli', 'simulate']
+    cmd = [sys.executable, '-m', 'limu_damping.cli.main', 'simulate']
     r = subprocess.run(cmd + ['--scenario', 'moon', '--out', str(tmp_path / 'x')],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and 'invalid choice' in r.stderr

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from limu_damping.core import earth
+from limu_damping.core.common import earth
 
 
 def test_normal_gravity_at_equator_and_pole_matches_wgs84():

@@ -1,6 +1,6 @@
 """Live == offline: a simulated vehicle bag replayed over DDS through ``primary_processing`` and
 ``secondary_processing`` (each its own OS process) gives the outputs of
-:func:`limu_damping.offline.process_bag` on the same bag, with no message lost.
+:func:`limu_damping.offline.process.process_bag` on the same bag, with no message lost.
 
 The chain: ``limu-damping replay`` (process) -> primary (process) -> secondary (process); a
 :class:`~limu_damping.nodes.recorder.Recorder` in this process writes what the nodes publish to a
@@ -27,7 +27,7 @@ import pytest
 rclpy = pytest.importorskip('rclpy')
 
 from limu_damping.io.bag import BagReader  # noqa: E402
-from limu_damping.subprocesses import stop_processes  # noqa: E402
+from limu_damping.cli.subprocesses import stop_processes  # noqa: E402
 
 DURATION_S = 32.0
 STATIONARY_S = 12.0
@@ -61,8 +61,8 @@ def equivalence_run(tmp_path_factory):
 
     import yaml
 
-    from limu_damping.commands.simulate import write_bag
-    from limu_damping.offline import process_bag
+    from limu_damping.cli.commands.simulate import write_bag
+    from limu_damping.offline.process import process_bag
     from limu_damping.params.simulator import SIMULATOR_SPECS
     from limu_damping.params.spec import config_dir, load_yaml_params, resolve
 
@@ -134,7 +134,7 @@ def _run_live(bag, live, params_file, env):
         assert all(p.poll() is None for p in nodes), 'a node exited at start-up'
         # The replayer waits for the primary's IMU subscription, then plays the input topics.
         rep = subprocess.Popen(
-            [sys.executable, '-m', 'limu_damping.cli', 'replay', str(bag), '--rate',
+            [sys.executable, '-m', 'limu_damping.cli.main', 'replay', str(bag), '--rate',
              str(REPLAY_RATE), '--topics', '/limu/imu/raw', '/gps/fix', '/gps/vel',
              '--wait-for-subscribers', '1', '--wait-timeout', '30',
              # the secondary's GPS readers match in parallel; give discovery a second

@@ -3,11 +3,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from limu_damping.core import earth
-from limu_damping.core.error_model import (ATT, BA, BG, N_STATES, N_STATES_SF, POS, SA, SG, VEL,
+from limu_damping.core.common import earth
+from limu_damping.core.secondary.error_model import (ATT, BA, BG, N_STATES, N_STATES_SF, POS, SA, SG, VEL,
                                            NoiseModel, augment_gps, discretize, lla_add_enu,
                                            lla_remove_error, position_error_enu, system_matrices)
-from limu_damping.core.mechanization import Strapdown
+from limu_damping.core.secondary.mechanization import Strapdown
 
 LLA0 = np.array([np.radians(55.75), np.radians(37.62), 200.0])
 VEL0 = np.array([15.0, 10.0, 0.5])

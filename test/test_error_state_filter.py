@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from limu_damping.core.error_model import ATT, BG, N_STATES, POS, VEL, lla_add_enu
-from limu_damping.core.error_state_filter import ErrorStateFilter
+from limu_damping.core.secondary.error_model import ATT, BG, N_STATES, POS, VEL, lla_add_enu
+from limu_damping.core.secondary.error_state_filter import ErrorStateFilter
 
 LLA = np.array([np.radians(55.75), np.radians(37.62), 150.0])
 P0 = np.concatenate([[100.0] * 3, [1.0] * 3, [1e-4] * 3, [1e-6] * 3, [1e-10] * 3])
@@ -31,7 +31,7 @@ def test_lever_arm_observations_match_the_geometry():
     rep = kf.update_position(lla_hat, c_hat, gps_lla, [1.0, 1.0, 1.0])
     H = np.zeros((3, N_STATES))
     H[:, POS] = np.eye(3)
-    from limu_damping.core.earth import skew
+    from limu_damping.core.common.earth import skew
     H[:, ATT] = skew(c_hat @ ARM)
     np.testing.assert_allclose(rep.innovation, H @ dx, atol=2e-3)   # second order: |psi|^2 |l|
     kf = ErrorStateFilter(P0, lever_arm_b=ARM, robust={'kind': 'none'})
@@ -111,8 +111,8 @@ def test_invalid_fixes_are_ignored_and_counted():
 
 
 def test_21_states_gyro_scale_factor_in_the_lever_arm_rate_and_gps_states_after_them():
-    from limu_damping.core.earth import skew
-    from limu_damping.core.error_model import N_STATES_SF
+    from limu_damping.core.common.earth import skew
+    from limu_damping.core.secondary.error_model import N_STATES_SF
     q = Rotation.from_euler('ZYX', [40.0, 2.0, -3.0], degrees=True)
     c = q.as_matrix()
     omega_true = np.array([0.1, -0.2, 0.3])

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from limu_damping.evaluate_secondary import (attitude_errors_rph, evaluate_secondary, gps_outages,
+from limu_damping.offline.evaluate_secondary import (attitude_errors_rph, evaluate_secondary, gps_outages,
                                              in_windows, nees)
 from limu_damping.io.bag import BagReader
-from limu_damping.offline import (PROCESSING_KEY, SECONDARY_EPOCH_TOPIC, SECONDARY_LAMBDA_TOPIC,
+from limu_damping.offline.process import (PROCESSING_KEY, SECONDARY_EPOCH_TOPIC, SECONDARY_LAMBDA_TOPIC,
                                   process_bag, read_float64_records, split_overrides)
 
 SIM = {'scenario': 'vehicle', 'duration_s': 300.0, 'seed': 5, 'vehicle_initial_stationary_s': 70.0,
@@ -21,7 +21,7 @@ SIM = {'scenario': 'vehicle', 'duration_s': 300.0, 'seed': 5, 'vehicle_initial_s
 
 @pytest.fixture(scope='module')
 def sim_bag(tmp_path_factory):
-    from limu_damping.commands.simulate import write_bag
+    from limu_damping.cli.commands.simulate import write_bag
     from limu_damping.params.simulator import SIMULATOR_SPECS
     from limu_damping.params.spec import resolve
     path = tmp_path_factory.mktemp('sec') / 'sim'
@@ -133,7 +133,7 @@ def test_nees_of_consistent_samples_averages_the_dimension():
 def test_params_file_secondary_section(tmp_path):
     """A --params file's secondary_processing section reaches the secondary level; the initial
     position defaults to the first GPS fix unless set."""
-    from limu_damping.offline import secondary_values
+    from limu_damping.offline.process import secondary_values
     from limu_damping.params.spec import ParameterError
     f = tmp_path / 'p.yaml'
     f.write_text('primary_processing:\n  ros__parameters:\n    K_omega: 0.5\n'
@@ -152,10 +152,10 @@ def test_initial_position_rule_from_params_to_the_processor():
     """The documented rule end to end: per parameter, an explicit value (file or --set) wins over the
     first GPS fix; alignment=parameters starts exactly at the resolved position; a stationary
     alignment starts at the mean of the fixes it received (the parameter is the fallback)."""
-    from limu_damping.core.error_model import position_error_enu
-    from limu_damping.core.mechanization import stationary_increments
-    from limu_damping.core.secondary import SecondaryProcessor
-    from limu_damping.offline import secondary_values
+    from limu_damping.core.secondary.error_model import position_error_enu
+    from limu_damping.core.secondary.mechanization import stationary_increments
+    from limu_damping.core.secondary.processor import SecondaryProcessor
+    from limu_damping.offline.process import secondary_values
     from limu_damping.params.secondary import to_core
     lla_gps = np.array([np.radians(40.0), np.radians(20.0), 300.0])
     v = secondary_values(None, {'alignment': 'parameters'}, lla_gps)

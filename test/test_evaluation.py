@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from limu_damping.core import evaluation as ev
+from limu_damping.offline import metrics as ev
 
 N_ARW = 0.003 * np.pi / 180 / 60          # 0.003 deg/sqrt(h) in rad/sqrt(s)
 

@@ -1,6 +1,6 @@
 """Fault injection (issue 6) at the core level: the injector does exactly what each fault says, the
 input checks detect what the processors do not, and every fault of the list, run through the node
-emulation of :mod:`limu_damping.fault_suite` on a simulated vehicle run, is survived without NaN,
+emulation of :mod:`limu_damping.offline.fault_suite` on a simulated vehicle run, is survived without NaN,
 named at WARN/ERROR, logged once per burst and recovered from within the stated time.
 
 The suite test (``suite`` fixture) takes ~25 s on an unloaded machine (~60 s here under load).
@@ -10,11 +10,11 @@ import math
 import numpy as np
 import pytest
 
-from limu_damping.core.error_model import position_error_enu
-from limu_damping.core.faults import (FAULTS, GYRO_FULL_SCALE_RAD_S, OVERSIZED_FRAME_ID_BYTES, Fault,
+from limu_damping.core.secondary.error_model import position_error_enu
+from limu_damping.core.sim.faults import (FAULTS, GYRO_FULL_SCALE_RAD_S, OVERSIZED_FRAME_ID_BYTES, Fault,
                                       GpsStream, apply_gps, apply_imu, combine, imu_message_mask,
                                       malformed_cdr, mutate_imu_fields)
-from limu_damping.core.input_health import (GpsInputCheck, ImuInputCheck, StampGuard,
+from limu_damping.core.input.health import (GpsInputCheck, ImuInputCheck, StampGuard,
                                             diagnostic_level, diagnostic_message, sanitize_covariance,
                                             widen_for_gap)
 
@@ -184,7 +184,7 @@ def test_stuck_and_saturated_axis_detection_same_for_any_split():
 
 def test_no_false_alarm_on_clean_simulated_streams():
     """The stuck/saturation checks on the simulator's quantized RLG at rest and in a drive."""
-    from limu_damping.core.simulator import simulate_all
+    from limu_damping.core.sim.simulator import simulate_all
     from limu_damping.params.simulator import core_config
     for scenario in ('static', 'vehicle'):
         sim = simulate_all(core_config({'scenario': scenario, 'duration_s': 150.0, 'seed': 2,
@@ -260,7 +260,7 @@ def test_gps_checks_and_outage_monitor():
 
 
 def test_gap_covariance_widening():
-    from limu_damping.core.secondary import SecondaryProcessor
+    from limu_damping.core.secondary.processor import SecondaryProcessor
     sec = SecondaryProcessor({'alignment': 'parameters'})
     assert not widen_for_gap(sec, 1.0)                     # not navigating yet
     sec.add_imu(np.arange(1, 101, dtype=np.int64) * MS, np.zeros((100, 3)),
@@ -289,7 +289,7 @@ DEFAULT_RECOVERY_BOUND_S = 15.0
 def suite():
     """Every fault once (the 300 s outage shortened to 30 s), evaluated 20 s after its end.
     ~20 s CPU (~60-90 s wall here under load): the slowest test of this file."""
-    from limu_damping.fault_suite import COMBINATIONS, FaultSuite, SuiteConfig, _parse
+    from limu_damping.offline.fault_suite import COMBINATIONS, FaultSuite, SuiteConfig, _parse
     cfg = SuiteConfig(recovery_window_s=20.0)
     runs = [(n, [Fault(n, cfg.fault_start_s, 30.0 if n == 'gps_outage_300s' else None)]) for n in FAULTS]
     runs += [(label, [_parse(n, cfg.fault_start_s) for n in names]) for label, names in COMBINATIONS]
@@ -360,7 +360,7 @@ def test_faults_command_writes_the_table_and_refuses_to_overwrite(tmp_path, caps
     """``limu-damping faults`` end to end on one fault and a short run (~5 s)."""
     import json
 
-    from limu_damping.cli import main
+    from limu_damping.cli.main import main
     md, js = tmp_path / 'f.md', tmp_path / 'f.json'
     args = ['faults', '--only', 'gps_jump_100m', '--start', '62', '--recovery-window', '3',
             '--out', str(md), '--json', str(js)]

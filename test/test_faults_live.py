@@ -20,11 +20,11 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy')
 
-from limu_damping.core.faults import Fault, GpsStream, apply_gps, malformed_cdr  # noqa: E402
-from limu_damping.core.faults import imu_message_mask, mutate_imu_fields  # noqa: E402
-from limu_damping.core.simulator import simulate_all  # noqa: E402
+from limu_damping.core.sim.faults import Fault, GpsStream, apply_gps, malformed_cdr  # noqa: E402
+from limu_damping.core.sim.faults import imu_message_mask, mutate_imu_fields  # noqa: E402
+from limu_damping.core.sim.simulator import simulate_all  # noqa: E402
 from limu_damping.params.simulator import core_config as simulator_config  # noqa: E402
-from limu_damping.subprocesses import stop_processes  # noqa: E402
+from limu_damping.cli.subprocesses import stop_processes  # noqa: E402
 
 RATE_HZ = 50
 DURATION_S = 380.0
@@ -81,7 +81,7 @@ def test_live_nodes_survive_and_flag_injected_faults(ros_env):
     w, f = imu.dtheta_b / dt, imu.dv_b / dt
     t_ns = imu.t_ns
     for fl in IMU_FAULTS:                       # NaN / Inf in the data fields (rates = increments)
-        from limu_damping.core.faults import apply_imu
+        from limu_damping.core.sim.faults import apply_imu
         t_ns, th, dvv = apply_imu(t_ns, w * dt, f * dt, fl, 0)
         w, f = th / dt, dvv / dt
     masks = [(fl, imu_message_mask(t_ns, fl, 0)) for fl in MSG_FAULTS]
@@ -227,7 +227,7 @@ def test_live_nodes_survive_and_flag_injected_faults(ros_env):
     t_last = int(got['fix'][-1].header.stamp.sec) * 10 ** 9 + got['fix'][-1].header.stamp.nanosec
     assert t_last > 370 * 10 ** 9
     last = got['fix'][-1]
-    from limu_damping.core.error_model import position_error_enu
+    from limu_damping.core.secondary.error_model import position_error_enu
     truth_lla = np.array([np.interp(t_last, sim.truth.t_ns, sim.truth.lla[:, i]) for i in range(3)])
     err = position_error_enu(np.array([[np.radians(last.latitude), np.radians(last.longitude),
                                         last.altitude]]), truth_lla[None, :])[0]

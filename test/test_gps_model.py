@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from limu_damping.core import earth
-from limu_damping.core.gps_model import NOISE_SOURCES, STATUS_FIX, GpsModel, in_windows
-from limu_damping.core.simulator import simulate_all
+from limu_damping.core.common import earth
+from limu_damping.core.sim.gps_model import NOISE_SOURCES, STATUS_FIX, GpsModel, in_windows
+from limu_damping.core.sim.simulator import simulate_all
 from limu_damping.params.simulator import core_config
 
 LLA0 = np.array([np.deg2rad(55.75), np.deg2rad(37.62), 150.0])

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from scipy.signal import savgol_coeffs
 
-from limu_damping.core import _gram_kernels as _gk
-from limu_damping.core.gram import (AdaptiveSmoother, AdaptiveSmootherKernel, AdaptiveSmootherNumpy,
+from limu_damping.core.primary import kernels as _gk
+from limu_damping.core.primary.gram import (AdaptiveSmoother, AdaptiveSmootherKernel, AdaptiveSmootherNumpy,
                                    fir_weights, gram_basis, noise_gain)
 
 

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from rosbags.typesys import Stores, get_typestore
 
-from limu_damping.io.imu_cdr import decode_imu, encode_imu, imu_record_size, stamp_split
+from limu_damping.io.cdr.imu_bulk import decode_imu, encode_imu, imu_record_size, stamp_split
 
 TS = get_typestore(Stores.ROS2_JAZZY)
 IMU = 'sensor_msgs/msg/Imu'
@@ -141,7 +141,7 @@ def test_bulk_is_much_faster_than_per_message_rosbags():
 
 @pytest.mark.parametrize('frame_id', ['', 'ab', 'enu', 'limu_link'])
 def test_stamped_doubles_equal_rosbags_for_vector3_and_twist(frame_id):
-    from limu_damping.io.imu_cdr import decode_stamped_doubles, encode_stamped_doubles
+    from limu_damping.io.cdr.imu_bulk import decode_stamped_doubles, encode_stamped_doubles
     c = TS.types
     rng = np.random.default_rng(2)
     n = 10
@@ -171,7 +171,7 @@ def test_stamped_doubles_equal_rosbags_for_vector3_and_twist(frame_id):
 @pytest.mark.parametrize('frame_id, child', [('', ''), ('map', 'limu_link'), ('enu', 'a'),
                                              ('abcd', 'abcde')])
 def test_stamped_doubles_equal_rosbags_for_odometry(frame_id, child):
-    from limu_damping.io.imu_cdr import decode_stamped_doubles, encode_stamped_doubles
+    from limu_damping.io.cdr.imu_bulk import decode_stamped_doubles, encode_stamped_doubles
     c = TS.types
     rng = np.random.default_rng(4)
     n = 6
@@ -201,7 +201,7 @@ def test_stamped_doubles_equal_rosbags_for_odometry(frame_id, child):
 @pytest.mark.parametrize('little_endian', [True, False])
 @pytest.mark.parametrize('frame_id', ['', 'g', 'gp', 'gps', 'gps_', 'gps_l', 'gps_link1'])
 def test_navsatfix_encode_equals_rosbags(frame_id, little_endian):
-    from limu_damping.io.imu_cdr import encode_navsatfix
+    from limu_damping.io.cdr.imu_bulk import encode_navsatfix
     c = TS.types
     rng = np.random.default_rng(3)
     n = 5
@@ -223,7 +223,7 @@ def test_navsatfix_encode_equals_rosbags(frame_id, little_endian):
 
 
 def test_navsatfix_decode_inverts_encode():
-    from limu_damping.io.imu_cdr import decode_navsatfix, encode_navsatfix
+    from limu_damping.io.cdr.imu_bulk import decode_navsatfix, encode_navsatfix
     rng = np.random.default_rng(5)
     n = 7
     t_ns, lla, cov = np.arange(n) * 10**8, rng.normal(size=(n, 3)), rng.normal(size=(n, 9))

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from limu_damping.core import earth
-from limu_damping.core.imu_model import GaussMarkov, ImuModel, misalignment_matrix
-from limu_damping.core.simulator import simulate_all
+from limu_damping.core.common import earth
+from limu_damping.core.sim.imu_model import GaussMarkov, ImuModel, misalignment_matrix
+from limu_damping.core.sim.simulator import simulate_all
 from limu_damping.params.simulator import ARCSEC, DEG_PER_H, core_config
 
 

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from limu_damping.core import earth
-from limu_damping.core.mechanization import Strapdown, coning_sculling, stationary_increments
+from limu_damping.core.common import earth
+from limu_damping.core.secondary.mechanization import Strapdown, coning_sculling, stationary_increments
 
 LLA0 = np.array([np.radians(55.75), np.radians(37.62), 150.0])
 
@@ -130,7 +130,7 @@ def test_bad_input():
 def test_simulator_vehicle_truth_is_reproduced():
     """Error-free increments of the simulator's vehicle drive (turns, stops, rocking) integrate to
     its truth: measured 1.7 mm and < 1 urad after 600 s with K = 10; here 240 s."""
-    from limu_damping.core.simulator import simulate_all
+    from limu_damping.core.sim.simulator import simulate_all
     from limu_damping.params.simulator import core_config
     sim = simulate_all(core_config({'scenario': 'vehicle', 'duration_s': 240.0, 'seed': 2,
                                     'gps_enabled': False}), full_rate_truth=True)

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation, Slerp
 
-from limu_damping.core import earth
-from limu_damping.core.motion_alignment import MotionAligner
-from limu_damping.core.secondary import SecondaryProcessor
-from limu_damping.core.simulator import Simulator, simulate_all
+from limu_damping.core.common import earth
+from limu_damping.core.secondary.motion_alignment import MotionAligner
+from limu_damping.core.secondary.processor import SecondaryProcessor
+from limu_damping.core.sim.simulator import Simulator, simulate_all
 from limu_damping.params.secondary import core_config as secondary_config
 from limu_damping.params.simulator import core_config as simulator_config
 
@@ -248,7 +248,7 @@ def test_reset_and_gap_in_motion_recover_in_the_fault_suite():
     named, and back to normal accuracy (within the suite's 1 m of the clean run, counting the
     re-alignment without output as not recovered) within RECOVERY_S of the fault end. Before the
     in-motion alignment: 464 m and 933 m worst, never recovered. The slowest test here: ~15 s CPU."""
-    from limu_damping.fault_suite import FaultSuite, SuiteConfig, default_faults
+    from limu_damping.offline.fault_suite import FaultSuite, SuiteConfig, default_faults
     RECOVERY_S = 45.0
     cfg = SuiteConfig(recovery_window_s=60.0)
     runs = [r for r in default_faults(cfg.fault_start_s) if r[0] in ('time_jump_back', 'gap_60s')]
@@ -271,7 +271,7 @@ def test_tight_coupling_bookkeeping_across_a_realignment():
     drift estimate. ~5 s CPU."""
     from feedback_harness import primary_block_with_feedback
 
-    from limu_damping.core.primary import PrimaryProcessor
+    from limu_damping.core.primary.processor import PrimaryProcessor
     from limu_damping.nodes import feedback as fb
     from limu_damping.params.primary import default_core_config
     block, session, lat = 100, 'test-session', 1

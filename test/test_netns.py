@@ -277,7 +277,7 @@ def test_primary_and_secondary_in_two_namespaces_equal_single_host(netns_pair, t
             *node, 'limu_damping.nodes.primary_processing', '--ros-args', '--params-file',
             str(params)]))
         # Single-host reference while the nodes start: the offline tool, same bag and params.
-        res = subprocess.run([py, '-m', 'limu_damping.cli', 'process', str(bag), '--out',
+        res = subprocess.run([py, '-m', 'limu_damping.cli.main', 'process', str(bag), '--out',
                               str(offline), '--params', str(params), '--no-variants',
                               '--quiet'], capture_output=True, text=True)
         assert res.returncode == 0, res.stderr
@@ -293,7 +293,7 @@ def test_primary_and_secondary_in_two_namespaces_equal_single_host(netns_pair, t
                                            'other\n' + why()
         assert all(p.poll() is None for p in procs), why()
         rep = start(ns_a, env_a, 'replay', [
-            py, '-m', 'limu_damping.cli', 'replay', str(bag), '--rate', str(REPLAY_RATE),
+            py, '-m', 'limu_damping.cli.main', 'replay', str(bag), '--rate', str(REPLAY_RATE),
             '--topics', '/limu/imu/raw', '/gps/fix', '/gps/vel', '--wait-for-subscribers',
             '1', '--wait-timeout', '30', '--ros-args', '-p', f'start_delay_s:={START_DELAY_S}'])
         procs.append(rep)

@@ -1,5 +1,5 @@
 """``limu-damping process`` applies the nodes' input checks (issue 6): on a bag with injected faults
-(:mod:`limu_damping.core.faults`) :func:`limu_damping.offline.process_bag` gives the same accepted
+(:mod:`limu_damping.core.sim.faults`) :func:`limu_damping.offline.process.process_bag` gives the same accepted
 samples, the same counts and the same outputs as the nodes' per-message input path
 (:meth:`ImuInputPath.push`, :meth:`GpsInputCheck.check_fix` ... called as the nodes call them) run
 over the same records in log-time order.
@@ -16,11 +16,11 @@ import struct
 import numpy as np
 import pytest
 
-from limu_damping.core.faults import Fault, GpsStream, combine
-from limu_damping.core.input_path import ImuInputPath
-from limu_damping.io import imu_cdr
+from limu_damping.core.sim.faults import Fault, GpsStream, combine
+from limu_damping.core.input.path import ImuInputPath
+from limu_damping.io.cdr import imu_bulk
 from limu_damping.io.bag import BagReader, BagWriter
-from limu_damping.io.bag_format import TYPESTORE, stamp_ns
+from limu_damping.io.bag.topics import TYPESTORE, stamp_ns
 
 DURATION_S = 40.0
 STATIONARY_S = 12.0
@@ -42,7 +42,7 @@ _D37 = struct.Struct('<37d')
 def faulty_bag(tmp_path_factory):
     """A simulated vehicle bag with :data:`FAULTS` injected, written message by message with the
     header stamp of the faulted stream and the log time of its arrival."""
-    from limu_damping.core.simulator import simulate_all
+    from limu_damping.core.sim.simulator import simulate_all
     from limu_damping.params.simulator import SIMULATOR_SPECS, core_config
     from limu_damping.params.spec import config_dir, load_yaml_params, resolve
 
@@ -58,24 +58,24 @@ def faulty_bag(tmp_path_factory):
     n = fs.t_ns.size
     rate, accel = fs.dtheta_b / dt_s, fs.dv_b / dt_s         # what the simulator publishes
     masks = {f.name: m for f, m in fs.msg_faults}
-    rec = imu_cdr.encode_imu(fs.t_ns, rate, accel)
-    wrong = imu_cdr.encode_imu(fs.t_ns, rate, accel, frame_id='wrong_frame')
-    cov_nan = imu_cdr.encode_imu(fs.t_ns, rate, accel,
+    rec = imu_bulk.encode_imu(fs.t_ns, rate, accel)
+    wrong = imu_bulk.encode_imu(fs.t_ns, rate, accel, frame_id='wrong_frame')
+    cov_nan = imu_bulk.encode_imu(fs.t_ns, rate, accel,
                                  angular_velocity_covariance=np.full((n, 9), np.nan))
     g = fs.gps
     msgs = []                                  # (log time, order, topic, record, type)
     for k in range(n):
         r = wrong[k] if masks['wrong_frame_id'][k] else cov_nan[k] if masks['imu_cov_nan'][k] else rec[k]
-        msgs.append((int(fs.wall_ns[k]), 0, '/limu/imu/raw', r.tobytes(), imu_cdr.IMU_MSGTYPE))
+        msgs.append((int(fs.wall_ns[k]), 0, '/limu/imu/raw', r.tobytes(), imu_bulk.IMU_MSGTYPE))
     cov = np.zeros((g.t_ns.size, 9))
     cov[:, [0, 4, 8]] = g.pos_var_enu
     lla_deg = np.c_[np.degrees(g.lla[:, 0]), np.degrees(g.lla[:, 1]), g.lla[:, 2]]
-    fixes = imu_cdr.encode_navsatfix(g.t_ns, 'gps_link', g.status.astype(np.int8), 1, lla_deg, cov, 2)
+    fixes = imu_bulk.encode_navsatfix(g.t_ns, 'gps_link', g.status.astype(np.int8), 1, lla_deg, cov, 2)
     dbl = np.zeros((g.t_ns.size, 42))
     dbl[:, 0:3] = g.vel_n
     dbl[:, [6, 13, 20]] = g.vel_var
     dbl[:, [27, 34, 41]] = 1e12
-    vels = imu_cdr.encode_stamped_doubles(g.t_ns, 'enu', dbl)
+    vels = imu_bulk.encode_stamped_doubles(g.t_ns, 'enu', dbl)
     for k in range(g.t_ns.size):
         msgs.append((int(g.arrival_ns[k]), 1, '/gps/fix', fixes[k].tobytes(),
                      'sensor_msgs/msg/NavSatFix'))
@@ -93,10 +93,10 @@ def faulty_bag(tmp_path_factory):
 def _reference(bag, pv, sv):
     """The nodes' input path, one message at a time in log-time order (IMU before GPS at equal log
     times), as ``primary_processing`` / ``secondary_processing`` call it."""
-    from limu_damping.core.primary import PrimaryProcessor
-    from limu_damping.core.input_path import primary_published, Released
-    from limu_damping.nodes import imu_wire
-    from limu_damping.offline import primary_input_path, secondary_input_path
+    from limu_damping.core.primary.processor import PrimaryProcessor
+    from limu_damping.core.input.path import primary_published, Released
+    from limu_damping.io.cdr import imu_wire
+    from limu_damping.offline.process import primary_input_path, secondary_input_path
     from limu_damping.params import primary as primary_params
 
     p1 = primary_input_path(pv)
@@ -176,14 +176,14 @@ def _reference(bag, pv, sv):
 
 @pytest.fixture(scope='module')
 def processed(faulty_bag):
-    from limu_damping.offline import (primary_values, process_bag, secondary_values,
+    from limu_damping.offline.process import (primary_values, process_bag, secondary_values,
                                       split_overrides)
     out = faulty_bag['bag'].parent / 'processed'
     summary = process_bag(faulty_bag['bag'], out, overrides=SEC_PARAMS, variants=False,
                           progress=False)
     prim_o, sec_o = split_overrides(SEC_PARAMS)
     with BagReader(faulty_bag['bag']) as r:
-        from limu_damping.offline import read_gps_messages
+        from limu_damping.offline.process import read_gps_messages
         fix, _ = read_gps_messages(r)
     good = np.flatnonzero(np.isfinite(fix['lla']).all(axis=1) & (fix['status'] >= 0))
     pv, sv = primary_values(None, prim_o), secondary_values(None, sec_o, fix['lla'][good[0]])
@@ -207,7 +207,7 @@ def test_faults_are_counted_by_name(faulty_bag, processed):
     # recorded in the output bag's metadata, as printed
     import json
 
-    from limu_damping.offline import PROCESSING_KEY, input_checks_line
+    from limu_damping.offline.process import PROCESSING_KEY, input_checks_line
     with BagReader(processed['out']) as r:
         doc = json.loads(r.custom_data[PROCESSING_KEY])
     assert doc['input_checks'] == processed['summary']['input_checks']
@@ -248,8 +248,8 @@ def test_same_accepted_samples_and_primary_outputs(faulty_bag, processed):
 def test_same_secondary_inputs_and_navigation(processed):
     """The GPS decisions, the IMU the secondary processor got and its navigation output equal the
     node path's (the written fix to its last bit)."""
-    from limu_damping.core.secondary import SecondaryProcessor
-    from limu_damping.offline import BLOCK
+    from limu_damping.core.secondary.processor import SecondaryProcessor
+    from limu_damping.offline.process import BLOCK
     from limu_damping.params import secondary as secondary_params
 
     ref = processed['ref']
@@ -261,7 +261,7 @@ def test_same_secondary_inputs_and_navigation(processed):
     sec = SecondaryProcessor(secondary_params.to_core(processed['sv']))
     fixes = [(t, s) for t, ok, s in ref['fix_ok'] if ok]
     with BagReader(processed['out']) as r:
-        from limu_damping.offline import read_gps_messages
+        from limu_damping.offline.process import read_gps_messages
         fix, vel = read_gps_messages(r)
         nav = r.read_navsatfix('/limu/nav/fix')
     ok = np.array([o for _, o, _ in ref['fix_ok']])
@@ -302,7 +302,7 @@ def _stream(seed: int, n: int = 6000):
 
 @pytest.mark.parametrize('seed', [1, 2])
 def test_array_path_equals_per_message_path_for_any_split(seed):
-    from limu_damping.core.input_health import DEFAULT_CONFIG
+    from limu_damping.core.input.health import DEFAULT_CONFIG
     t, w, a = _stream(seed)
     cfg = dict(DEFAULT_CONFIG)
     ref = ImuInputPath(cfg, 1_000_000, 5_000_000)
@@ -333,8 +333,8 @@ def test_array_path_equals_per_message_path_for_any_split(seed):
 def test_reader_keeps_log_order_frames_and_counts_undecodable_records(tmp_path):
     """Records of several sizes and frame_ids are read per message in log-time order (not sorted by
     stamp); oversized and truncated records are counted as the nodes count them, not decoded."""
-    from limu_damping.core.faults import malformed_cdr
-    from limu_damping.offline import read_imu_messages
+    from limu_damping.core.sim.faults import malformed_cdr
+    from limu_damping.offline.process import read_imu_messages
 
     n = 3000
     t = np.arange(1, n + 1, dtype=np.int64) * 1_000_000
@@ -342,14 +342,14 @@ def test_reader_keeps_log_order_frames_and_counts_undecodable_records(tmp_path):
     stamps[100] += 10**12                                  # header stamp out of order
     w = np.zeros((n, 3))
     a = np.tile([0.0, 0.0, 9.8], (n, 1))
-    rec = imu_cdr.encode_imu(stamps, w, a)
-    other = imu_cdr.encode_imu(stamps, w, a, frame_id='other')
-    big = imu_cdr.encode_imu(stamps[:1], w[:1], a[:1], frame_id='x' * 5000)[0].tobytes()
+    rec = imu_bulk.encode_imu(stamps, w, a)
+    other = imu_bulk.encode_imu(stamps, w, a, frame_id='other')
+    big = imu_bulk.encode_imu(stamps[:1], w[:1], a[:1], frame_id='x' * 5000)[0].tobytes()
     with BagWriter(tmp_path / 'b') as wr:
         for k in range(n):
             data = other[k] if 2000 <= k < 2010 else rec[k]
             data = big if k == 1500 else malformed_cdr(data.tobytes(), k) if k == 1600 else data
-            wr.write_raw('/limu/imu/raw', int(t[k]), bytes(data), imu_cdr.IMU_MSGTYPE)
+            wr.write_raw('/limu/imu/raw', int(t[k]), bytes(data), imu_bulk.IMU_MSGTYPE)
     with BagReader(tmp_path / 'b') as r:
         m = read_imu_messages(r, '/limu/imu/raw')
     assert m.counts == {'oversized_message': 1, 'malformed_message': 1}
@@ -372,7 +372,7 @@ def test_live_nodes_equal_offline_on_the_faulty_bag(faulty_bag, tmp_path):
     import yaml
 
     import test_equivalence as eq
-    from limu_damping.offline import process_bag, read_gps_messages
+    from limu_damping.offline.process import process_bag, read_gps_messages
 
     with BagReader(faulty_bag['bag']) as r:
         fix, _ = read_gps_messages(r)

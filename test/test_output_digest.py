@@ -22,7 +22,7 @@ import pytest
 import scipy
 from rosbags.rosbag2 import Reader
 
-from limu_damping.cli import main
+from limu_damping.cli.main import main
 
 DIGESTS = Path(__file__).parent / 'data' / 'output_digests.json'
 

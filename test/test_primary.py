@@ -3,10 +3,10 @@ angular-error reduction, rotation preservation, bypass, self-alignment, paramete
 import numpy as np
 import pytest
 
-from limu_damping.core import earth
-from limu_damping.core import _gram_kernels as _gk
-from limu_damping.core.gram import AdaptiveSmootherNumpy
-from limu_damping.core.primary import PrimaryProcessor, bench_C_nb
+from limu_damping.core.common import earth
+from limu_damping.core.primary import kernels as _gk
+from limu_damping.core.primary.gram import AdaptiveSmootherNumpy
+from limu_damping.core.primary.processor import PrimaryProcessor, bench_C_nb
 from limu_damping.params.primary import PRIMARY_SPECS, default_core_config, to_core
 from limu_damping.params.spec import ParameterError, load_yaml_params, resolve, config_dir
 
@@ -291,7 +291,7 @@ def test_parameters_yaml_and_validation():
 
 
 def test_on_simulator_static_scenario():
-    from limu_damping.core.simulator import simulate_all
+    from limu_damping.core.sim.simulator import simulate_all
     from limu_damping.params.simulator import SIMULATOR_SPECS, to_core as sim_to_core
     run = simulate_all(sim_to_core(resolve(SIMULATOR_SPECS, {'scenario': 'static', 'duration_s': 300.0,
                                                              'seed': 2})))

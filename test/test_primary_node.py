@@ -8,9 +8,9 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy')
 
-from limu_damping.core.imu_stream import increments_from_rates  # noqa: E402
-from limu_damping.core.primary import PrimaryProcessor  # noqa: E402
-from limu_damping.offline import primary_values  # noqa: E402
+from limu_damping.core.common.imu_stream import increments_from_rates  # noqa: E402
+from limu_damping.core.primary.processor import PrimaryProcessor  # noqa: E402
+from limu_damping.offline.process import primary_values  # noqa: E402
 from limu_damping.params import primary as primary_params  # noqa: E402
 
 NODE = [sys.executable, '-m', 'limu_damping.nodes.primary_processing', '--ros-args']

@@ -1,10 +1,10 @@
 """Re-acquisition after a run of GPS outliers (issue 6): the robust filter widens only the states the
-persistent disagreement is about (:mod:`limu_damping.core.error_state_filter`, module docstring).
+persistent disagreement is about (:mod:`limu_damping.core.secondary.error_state_filter`, module docstring).
 
-* unit level: the two widening rules of :func:`~limu_damping.core.robust_update.widen` (a jump of the
+* unit level: the two widening rules of :func:`~limu_damping.core.common.robust.update.widen` (a jump of the
   states seen by the row, sized so the innovation is a one-sigma event; a congruence scaling of a
   subset), Joseph == U-D, the same-sign run rule, and which rule the error-state filter picks;
-* vehicle level (one 240 s simulation, :class:`~limu_damping.core.secondary.SecondaryProcessor` on the
+* vehicle level (one 240 s simulation, :class:`~limu_damping.core.secondary.processor.SecondaryProcessor` on the
   simulated IMU, no primary): a 20 m GPS step of 20 s is absorbed by the GPS error states and the
   error stays at the clean run's level (the old rule, all of P x100, overshoots to ~60 m); a genuine
   large INS error (60 s outage with an unmodelled gyro bias: ~34 m, heading 7 deg) is re-acquired
@@ -17,9 +17,9 @@ being the module fixture's simulation and clean run.
 import numpy as np
 import pytest
 
-from limu_damping.core.error_model import N_STATES, POS, VEL, gps_slice, lla_add_enu, position_error_enu
-from limu_damping.core.error_state_filter import ErrorStateFilter
-from limu_damping.core.robust_update import (Covariance, Reacquisition, RobustScheme, scalar_update,
+from limu_damping.core.secondary.error_model import N_STATES, POS, VEL, gps_slice, lla_add_enu, position_error_enu
+from limu_damping.core.secondary.error_state_filter import ErrorStateFilter
+from limu_damping.core.common.robust.update import (Covariance, Reacquisition, RobustScheme, scalar_update,
                                              widen)
 
 S = 1_000_000_000
@@ -136,7 +136,7 @@ def test_filter_picks_the_rule_from_the_velocity_agreement(vel, gm):
 
 @pytest.fixture(scope='module')
 def veh():
-    from limu_damping.core.simulator import simulate_all
+    from limu_damping.core.sim.simulator import simulate_all
     from limu_damping.params.secondary import core_config as secondary_config
     from limu_damping.params.simulator import core_config as simulator_config
     sim = simulate_all(simulator_config({'scenario': 'vehicle', 'duration_s': 240.0, 'seed': 1,
@@ -152,7 +152,7 @@ def veh():
 
 
 def _run(sim, base, reacquire='targeted', gps_lla=None, keep=None, gyro_bias=None):
-    from limu_damping.core.secondary import SecondaryProcessor
+    from limu_damping.core.secondary.processor import SecondaryProcessor
     cfg = dict(base)
     cfg['robust'] = {**base['robust'], 'reacquire': reacquire}
     g = sim.gps

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from limu_damping.report import anees_band, metric_rows, targets, write_report
+from limu_damping.offline.report import anees_band, metric_rows, targets, write_report
 
 SIMS = {
     'static': ({'scenario': 'static', 'duration_s': 60.0, 'seed': 3}, {'calibration_s': 20.0}),
@@ -28,8 +28,8 @@ IMG_HTML = re.compile(r'<img src="([^"]+)"')
 @pytest.fixture(scope='module')
 def runs(tmp_path_factory):
     """name -> (processed bag, report folder) for both scenarios."""
-    from limu_damping.commands.simulate import write_bag
-    from limu_damping.offline import process_bag
+    from limu_damping.cli.commands.simulate import write_bag
+    from limu_damping.offline.process import process_bag
     from limu_damping.params.simulator import SIMULATOR_SPECS
     from limu_damping.params.spec import resolve
     root = tmp_path_factory.mktemp('report')
@@ -92,7 +92,7 @@ def test_targets_on_the_page(runs):
 
 
 def test_refuses_to_overwrite(runs, capsys):
-    from limu_damping.cli import main
+    from limu_damping.cli.main import main
     bag, rep = runs['static']
     before = (rep / 'report.md').read_bytes()
     with pytest.raises(FileExistsError, match='--overwrite'):
@@ -109,7 +109,7 @@ def test_refuses_to_overwrite(runs, capsys):
 
 def test_reusing_an_evaluation_gives_the_same_page(runs, tmp_path):
     """--metrics/--plots (an earlier `evaluate`) and evaluating here give the same page."""
-    from limu_damping.cli import main
+    from limu_damping.cli.main import main
     bag, rep = runs['vehicle']
     out = tmp_path / 'again'
     assert main(['report', str(bag), '--out', str(out), '--metrics', str(rep / 'metrics.json'),

@@ -37,7 +37,7 @@ OUTAGE_PACE = 1.0
 
 
 def _simulate(duration_s, stationary_s, seed):
-    from limu_damping.core.simulator import simulate_all
+    from limu_damping.core.sim.simulator import simulate_all
     from limu_damping.params.simulator import core_config
     return simulate_all(core_config({'scenario': 'vehicle', 'duration_s': duration_s, 'seed': seed,
                                      'imu_rate_hz': RATE_HZ,
@@ -113,7 +113,7 @@ def _truth_at(sim, t_ns):
 
 
 def _horizontal_error(sim, t_ns, lla):
-    from limu_damping.core.error_model import position_error_enu
+    from limu_damping.core.secondary.error_model import position_error_enu
     return np.linalg.norm(position_error_enu(lla, _truth_at(sim, t_ns))[:, :2], axis=1)
 
 
@@ -219,7 +219,7 @@ def test_primary_killed_and_restarted_secondary_holds_and_reconverges(ros_env):
           f'during recovery {err[t_fix >= t_back].max():.2f} m, after 10 s {err[settled].max():.2f} m')
     assert err[settled].max() < 10.0, err[settled].max()
     ref_t, ref_lla = _uninterrupted(sim)
-    from limu_damping.core.error_model import position_error_enu
+    from limu_damping.core.secondary.error_model import position_error_enu
     # (the live output grid starts at the first sample the secondary received: interpolate the
     # reference, 10 Hz, to the live stamps; the interpolation error is centimetres)
     ref_at = np.stack([np.interp(t_fix[settled], ref_t, ref_lla[:, i]) for i in range(3)], axis=1)
@@ -230,10 +230,10 @@ def test_primary_killed_and_restarted_secondary_holds_and_reconverges(ros_env):
 
 def _uninterrupted(sim):
     """The batch core pipeline over the same data without an outage: (t_ns, lla) at the outputs."""
-    from limu_damping.core.imu_stream import increments_from_rates
-    from limu_damping.core.primary import PrimaryProcessor
-    from limu_damping.core.secondary import SecondaryProcessor
-    from limu_damping.offline import primary_values, stream_intervals
+    from limu_damping.core.common.imu_stream import increments_from_rates
+    from limu_damping.core.primary.processor import PrimaryProcessor
+    from limu_damping.core.secondary.processor import SecondaryProcessor
+    from limu_damping.offline.process import primary_values, stream_intervals
     from limu_damping.params import primary as primary_params
     from limu_damping.params import secondary as secondary_params
     from limu_damping.params.spec import load_params
@@ -262,7 +262,7 @@ def test_imu_gap_while_driving_core():
     horizontal error is back within 10 m (measured 3.6 m; 22 m before the
     fix). Longer gaps while driving recover less well (measured up to ~40 m 10-20 s after a 1.5 s
     gap in a turn): the heading is not observed over the gap. ~2 s."""
-    from limu_damping.core.secondary import SecondaryProcessor
+    from limu_damping.core.secondary.processor import SecondaryProcessor
     from limu_damping.params import secondary as secondary_params
     from limu_damping.params.spec import load_params
     sim = _simulate(90.0, 10.0, seed=31)
@@ -304,11 +304,11 @@ def test_secondary_killed_and_restarted_tight_coupling_applied_once(ros_env):
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Imu, NavSatFix
 
-    from limu_damping.core.imu_stream import increments_from_rates
-    from limu_damping.core.primary import PrimaryProcessor
+    from limu_damping.core.common.imu_stream import increments_from_rates
+    from limu_damping.core.primary.processor import PrimaryProcessor
     from limu_damping.nodes import common
     from limu_damping.nodes import feedback as fb
-    from limu_damping.offline import primary_values, stream_intervals
+    from limu_damping.offline.process import primary_values, stream_intervals
     from limu_damping.params import primary as primary_params
 
     sim = _simulate(90.0, 40.0, seed=32)

@@ -3,7 +3,7 @@ scale guard and re-acquisition."""
 import numpy as np
 import pytest
 
-from limu_damping.core.robust_update import (Covariance, RobustScheme, scalar_update, ud_factor,
+from limu_damping.core.common.robust.update import (Covariance, RobustScheme, scalar_update, ud_factor,
                                              update_vector)
 
 

@@ -9,7 +9,7 @@ pytest.importorskip('rclpy')
 
 from limu_damping.io.bag import BagReader  # noqa: E402
 
-RUN = [sys.executable, '-m', 'limu_damping.cli', 'run']
+RUN = [sys.executable, '-m', 'limu_damping.cli.main', 'run']
 
 
 @pytest.fixture(scope='module')
@@ -173,11 +173,11 @@ def test_demo_evaluation_bag_merges_inputs_outputs_and_parameters(tmp_path):
 
     import yaml
 
-    from limu_damping import demo
-    from limu_damping.commands.simulate import write_bag
-    from limu_damping.evaluate_secondary import evaluate_secondary
+    from limu_damping.cli import demo
+    from limu_damping.cli.commands.simulate import write_bag
+    from limu_damping.offline.evaluate_secondary import evaluate_secondary
     from limu_damping.io.bag import BagWriter
-    from limu_damping.offline import PROCESSING_KEY, SIMULATOR_KEY, process_bag
+    from limu_damping.offline.process import PROCESSING_KEY, SIMULATOR_KEY, process_bag
     from limu_damping.params.simulator import SIMULATOR_SPECS
     from limu_damping.params.spec import config_dir, load_yaml_params, resolve
 

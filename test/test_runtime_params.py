@@ -27,7 +27,7 @@ PRIMARY = {'imu_rate_hz': float(RATE_HZ), 'epoch_s': 1.0, 'diagnostics_period_s'
 
 
 def _simulate():
-    from limu_damping.core.simulator import simulate_all
+    from limu_damping.core.sim.simulator import simulate_all
     from limu_damping.params.simulator import core_config
     return simulate_all(core_config({'scenario': 'static', 'duration_s': DURATION_S, 'seed': 21,
                                      'imu_rate_hz': RATE_HZ}))
@@ -53,7 +53,7 @@ def test_runtime_parameter_changes_refused_or_applied_safely(ros_env):
     from rclpy.parameter_client import AsyncParameterClient
     from sensor_msgs.msg import Imu, NavSatFix
 
-    from limu_damping.core.error_model import position_error_enu
+    from limu_damping.core.secondary.error_model import position_error_enu
     from limu_damping.nodes import common
 
     sim = _simulate()
@@ -133,9 +133,9 @@ def test_runtime_parameter_changes_refused_or_applied_safely(ros_env):
     i_change = int(np.searchsorted(imu.t_ns, t_change))
     assert imu.t_ns[i_change] == t_change and i_change >= int(K_CHANGE_S * RATE_HZ)
     # the batch core with K_omega set to 0 before the same sample gives the node's output exactly
-    from limu_damping.core.imu_stream import increments_from_rates
-    from limu_damping.core.primary import PrimaryProcessor
-    from limu_damping.offline import primary_values, stream_intervals
+    from limu_damping.core.common.imu_stream import increments_from_rates
+    from limu_damping.core.primary.processor import PrimaryProcessor
+    from limu_damping.offline.process import primary_values, stream_intervals
     from limu_damping.params import primary as primary_params
     vals = primary_values(overrides=PRIMARY)
     nominal, gap = stream_intervals(vals)

@@ -4,9 +4,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from limu_damping.core import earth
-from limu_damping.core.secondary import SecondaryProcessor
-from limu_damping.core.simulator import simulate_all
+from limu_damping.core.common import earth
+from limu_damping.core.secondary.processor import SecondaryProcessor
+from limu_damping.core.sim.simulator import simulate_all
 from limu_damping.params.secondary import core_config as secondary_config
 from limu_damping.params.simulator import core_config as simulator_config
 

@@ -4,7 +4,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from limu_damping.core.simulator import Simulator, concat, simulate_all
+from limu_damping.core.sim.simulator import Simulator, concat, simulate_all
 from limu_damping.params.simulator import SIMULATOR_SPECS, core_config, to_core
 from limu_damping.params.spec import ParameterError, load_yaml_params, resolve, config_dir
 

@@ -11,14 +11,14 @@ import pytest
 
 from feedback_harness import primary_block_with_feedback
 
-from limu_damping.core.primary import PrimaryProcessor
-from limu_damping.core.secondary import FeedbackRequest, SecondaryProcessor
-from limu_damping.core.simulator import simulate_all
+from limu_damping.core.primary.processor import PrimaryProcessor
+from limu_damping.core.secondary.processor import FeedbackRequest, SecondaryProcessor
+from limu_damping.core.sim.simulator import simulate_all
 from limu_damping.nodes import feedback as fb
 from limu_damping.params.primary import default_core_config
 from limu_damping.params.secondary import core_config as secondary_config
 from limu_damping.params.simulator import core_config as simulator_config
-from limu_damping.subprocesses import stop_processes
+from limu_damping.cli.subprocesses import stop_processes
 
 DURATION = 150.0
 STATIONARY = 90.0          # the secondary aligns over the first 60 s; requests start at ~60 s
@@ -172,7 +172,7 @@ def test_tight_applies_each_correction_once_and_equals_loose(sim, loose, latency
     # an echo came after the samples it covers were processed)
     nav, ref = r['nav'], loose['nav']
     assert np.array_equal(nav.t_ns, ref.t_ns)
-    from limu_damping.core.error_model import position_error_enu
+    from limu_damping.core.secondary.error_model import position_error_enu
     dpos = position_error_enu(nav.lla, ref.lla)
     tol_m = 1e-6 if sec.counts['late_echo_fixups'] == 0 else 0.05
     assert np.abs(dpos).max() < tol_m, (np.abs(dpos).max(), sec.counts)
@@ -286,8 +286,8 @@ def test_live_nodes_tight_coupling(ros_env):
     from diagnostic_msgs.msg import DiagnosticStatus
     from sensor_msgs.msg import Imu, NavSatFix
 
-    from limu_damping.core.error_model import position_error_enu
-    from limu_damping.core.imu_stream import increments_from_rates
+    from limu_damping.core.secondary.error_model import position_error_enu
+    from limu_damping.core.common.imu_stream import increments_from_rates
     from limu_damping.nodes import common
 
     sim = _live_stream()
@@ -383,7 +383,7 @@ def test_live_nodes_tight_coupling(ros_env):
         assert t_from >= req.t_apply_ns and np.array_equal(g, req.gyro_drift_b)
 
     # the primary's output: the batch core on the same messages minus exactly the echoed totals
-    from limu_damping.offline import primary_values
+    from limu_damping.offline.process import primary_values
     from limu_damping.params import primary as primary_params
     vals = primary_values(overrides={'imu_rate_hz': float(LIVE_RATE_HZ)})
     nominal = int(round(1e9 / LIVE_RATE_HZ))
@@ -540,7 +540,7 @@ def test_tight_across_a_looped_bag(sim, case):
     refs = [_run_tight_looped(sim, [p], delay, drop) for p in
             ([passes[0]] if passes[0] == passes[1] else passes)]
     refs = refs * (3 - len(refs))
-    from limu_damping.core.error_model import position_error_enu
+    from limu_damping.core.secondary.error_model import position_error_enu
     assert len(r['nav']) == 2
     for p, nav in enumerate(r['nav']):
         ref = refs[p]['nav'][0]

@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from limu_damping.core import earth
-from limu_damping.core.trajectory import (StaticTrajectory, TurntableTrajectory, VehicleTrajectory,
+from limu_damping.core.common import earth
+from limu_damping.core.sim.trajectory import (StaticTrajectory, TurntableTrajectory, VehicleTrajectory,
                                           euler_rates_to_body, euler_to_matrix, euler_to_quat,
                                           smooth_step)
 
@@ -125,7 +125,7 @@ def test_vehicle_profile_has_turns_stops_speed_changes_and_is_seeded():
 
 @pytest.fixture(scope='module')
 def strapdown():
-    mech = pytest.importorskip('limu_damping.core.mechanization')
+    mech = pytest.importorskip('limu_damping.core.secondary.mechanization')
     return mech.Strapdown
 
 

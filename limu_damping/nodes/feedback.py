@@ -1,5 +1,5 @@
 """Tight coupling between the two live nodes: the request/echo messages and the primary's side of the
-exchange (protocol: :mod:`limu_damping.core.secondary` module docstring).
+exchange (protocol: :mod:`limu_damping.core.secondary.processor` module docstring).
 
 Both messages are ``diagnostic_msgs/msg/DiagnosticStatus`` with key/value pairs, self-describing and
 exact (floats as ``repr``, stamps as integer nanoseconds):
@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
-from limu_damping.core.secondary import FeedbackRequest
+from limu_damping.core.secondary.processor import FeedbackRequest
 
 __all__ = ['REQUEST_NAME', 'ECHO_NAME', 'FeedbackEcho', 'encode_request', 'decode_request',
            'encode_echo', 'decode_echo', 'feedback_qos', 'PrimaryFeedback']

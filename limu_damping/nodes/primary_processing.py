@@ -1,7 +1,7 @@
 """``primary_processing`` node: smoothed, drift-compensated gyro stream from the raw LIMU stream.
 
-Thin shell over :class:`limu_damping.core.primary.PrimaryProcessor` (the same object ``limu-damping
-process`` runs over bags). Per message: Imu -> increments (rule of :mod:`limu_damping.core.imu_stream`)
+Thin shell over :class:`limu_damping.core.primary.processor.PrimaryProcessor` (the same object ``limu-damping
+process`` runs over bags). Per message: Imu -> increments (rule of :mod:`limu_damping.core.common.imu_stream`)
 -> ``process`` -> corrected Imu with the same stamp; per epoch: /limu/drift; periodically:
 /diagnostics. Parameters: ``PRIMARY_SPECS`` with defaults from ``config/primary.yaml``.
 
@@ -22,12 +22,13 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 
-from limu_damping.core.input_health import (FAULT_TEXT, diagnostic_level, diagnostic_message,
+from limu_damping.core.input.health import (FAULT_TEXT, diagnostic_level, diagnostic_message,
                                             sanitize_covariance)
-from limu_damping.core.input_path import ImuInputPath
-from limu_damping.core.primary import PrimaryProcessor
-from limu_damping.nodes import common, imu_wire
-from limu_damping.nodes.burst_log import BurstLog
+from limu_damping.core.input.path import ImuInputPath
+from limu_damping.core.primary.processor import PrimaryProcessor
+from limu_damping.nodes import common
+from limu_damping.io.cdr import imu_wire
+from limu_damping.core.common.burst_log import BurstLog
 from limu_damping.params import input_health as health_params
 from limu_damping.params import primary as primary_params
 from limu_damping.params.spec import specs_with_yaml_defaults
@@ -63,8 +64,8 @@ class PrimaryProcessing(Node):
         self.frame_id = ''
         self.log = BurstLog(self.get_logger())
         # input checks the core does not make (frame_id, size, covariances, stuck/saturated axis,
-        # a lone corrupt stamp): limu_damping/core/input_health.py
-        # (the same path limu-damping process runs over a bag: limu_damping/core/input_path.py)
+        # a lone corrupt stamp): limu_damping/core/input/health.py
+        # (the same path limu-damping process runs over a bag: limu_damping/core/input/path.py)
         hcfg = health_params.to_core(p, 1.0 / p['imu_rate_hz'], p['time_jump_back_s'])
         self.imu_path = ImuInputPath(hcfg, self.nominal_dt_ns, self.gap_ns)
         self.health, self.guard = self.imu_path.health, self.imu_path.guard
@@ -179,7 +180,7 @@ class PrimaryProcessing(Node):
         self._check_sample(common.ns_from_time(msg.header.stamp), msg, (w.x, w.y, w.z),
                            (a.x, a.y, a.z))
 
-    # -- input checks (limu_damping/core/input_health.py) -----------------------------------------
+    # -- input checks (limu_damping/core/input/health.py) -----------------------------------------
     def _input_fault(self, kind: str, detail: str) -> None:
         self.log.event(kind, f'{FAULT_TEXT.get(kind, kind)} ({kind}): {detail}',
                        level='error' if diagnostic_level([kind]) == 'ERROR' else 'warn')

@@ -1,6 +1,6 @@
 """``rlg_simulator`` node: publishes the simulated LIMU, GPS and truth on live topics.
 
-Thin shell over :class:`limu_damping.core.simulator.Simulator`. Parameters: ``SIMULATOR_SPECS``
+Thin shell over :class:`limu_damping.core.sim.simulator.Simulator`. Parameters: ``SIMULATOR_SPECS``
 (the physics, shared with ``limu-damping simulate``) plus :data:`NODE_SPECS` (pacing, QoS, topics).
 Defaults come from ``config/simulator.yaml``; ``--ros-args --params-file FILE`` and ``-p`` override.
 
@@ -82,7 +82,7 @@ class RlgSimulator(Node):
         forever = sim_values.get('duration_s', 0.0) == 0.0
         if forever:
             sim_values['duration_s'] = FOREVER_S
-        from limu_damping.core.simulator import Simulator
+        from limu_damping.core.sim.simulator import Simulator
         try:
             self.sim = Simulator(to_core(sim_values))
         except ValueError as exc:   # cross-parameter checks of the core (e.g. rate ratios)

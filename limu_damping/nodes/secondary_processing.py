@@ -1,6 +1,6 @@
 """``secondary_processing`` node: SINS/GPS robust error-state filter with closed-loop damping.
 
-Thin shell over :class:`limu_damping.core.secondary.SecondaryProcessor` (the object ``limu-damping
+Thin shell over :class:`limu_damping.core.secondary.processor.SecondaryProcessor` (the object ``limu-damping
 process`` runs over bags). Inputs: the corrected Imu, /gps/fix, /gps/vel. Outputs at ``output_rate_hz``:
 /limu/nav/odometry (pose in the local ENU frame about the first solution, twist in the body frame,
 REP-105), /limu/nav/fix, the sensor-error estimates and /diagnostics. Parameters: ``SECONDARY_SPECS``
@@ -22,13 +22,14 @@ from rclpy.node import Node
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Imu, NavSatFix
 
-from limu_damping.core.earth import lla_to_enu
-from limu_damping.core.input_health import (FAULT_TEXT, GpsInputCheck, diagnostic_level,
+from limu_damping.core.common.earth import lla_to_enu
+from limu_damping.core.input.health import (FAULT_TEXT, GpsInputCheck, diagnostic_level,
                                             diagnostic_message)
-from limu_damping.core.input_path import ImuInputPath
-from limu_damping.core.secondary import SecondaryProcessor
-from limu_damping.nodes import common, imu_wire
-from limu_damping.nodes.burst_log import BurstLog
+from limu_damping.core.input.path import ImuInputPath
+from limu_damping.core.secondary.processor import SecondaryProcessor
+from limu_damping.nodes import common
+from limu_damping.io.cdr import imu_wire
+from limu_damping.core.common.burst_log import BurstLog
 from limu_damping.params import input_health as health_params
 from limu_damping.params import secondary as secondary_params
 from limu_damping.params.spec import specs_with_yaml_defaults
@@ -79,8 +80,8 @@ class SecondaryProcessing(Node):
         self.n_gps_rejected_input = 0
         self._imu_wall: float | None = None     # monotonic time of the last IMU message
         self.log = BurstLog(self.get_logger())
-        # input checks the core does not make: limu_damping/core/input_health.py
-        # (the same path limu-damping process runs over a bag: limu_damping/core/input_path.py)
+        # input checks the core does not make: limu_damping/core/input/health.py
+        # (the same path limu-damping process runs over a bag: limu_damping/core/input/path.py)
         hcfg = health_params.to_core(p, 1.0 / p['nominal_imu_rate_hz'], 1.0)    # p has imu_lag_s
         self.imu_path = ImuInputPath(hcfg, self.nominal_dt_ns, self.gap_ns)
         self.health, self.guard = self.imu_path.health, self.imu_path.guard
@@ -210,7 +211,7 @@ class SecondaryProcessing(Node):
         w, a = msg.angular_velocity, msg.linear_acceleration
         self._imu_sample(common.ns_from_time(msg.header.stamp), (w.x, w.y, w.z), (a.x, a.y, a.z))
 
-    # -- input checks (limu_damping/core/input_health.py) -----------------------------------------
+    # -- input checks (limu_damping/core/input/health.py) -----------------------------------------
     def _input_fault(self, kind: str, detail: str) -> None:
         self.log.event(kind, f'{FAULT_TEXT.get(kind, kind)} ({kind}): {detail}',
                        level='error' if diagnostic_level([kind]) == 'ERROR' else 'warn')

@@ -1,4 +1,4 @@
-"""Parameters of the input checks (:mod:`limu_damping.core.input_health`), shared by the primary and
+"""Parameters of the input checks (:mod:`limu_damping.core.input.health`), shared by the primary and
 secondary nodes: IMU checks in both (:data:`IMU_HEALTH_SPECS`), GPS checks in the secondary
 (:data:`GPS_HEALTH_SPECS`). :func:`to_core` converts validated values to the core's SI dict."""
 from __future__ import annotations
@@ -36,8 +36,8 @@ GPS_HEALTH_SPECS = [
 
 
 def to_core(v: Mapping[str, Any], nominal_dt_s: float, jump_back_s: float = 0.5) -> dict:
-    """SI config of :class:`~limu_damping.core.input_health.ImuInputCheck` /
-    :class:`~limu_damping.core.input_health.StampGuard` / ``GpsInputCheck`` from validated values
+    """SI config of :class:`~limu_damping.core.input.health.ImuInputCheck` /
+    :class:`~limu_damping.core.input.health.StampGuard` / ``GpsInputCheck`` from validated values
     (GPS keys only when present)."""
     out = {'expected_frame_id': v['input_frame_id'], 'max_frame_id_length': v['max_frame_id_length'],
            'gyro_full_scale_rad_s': math.radians(v['gyro_full_scale_deg_s']),

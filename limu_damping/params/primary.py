@@ -1,4 +1,4 @@
-"""Parameters of the primary-processing node and core (:class:`limu_damping.core.primary.PrimaryProcessor`).
+"""Parameters of the primary-processing node and core (:class:`limu_damping.core.primary.processor.PrimaryProcessor`).
 
 Units are in the names (``*_deg_per_h``, ``*_arcsec``, ...); :func:`to_core` converts to the SI dict the
 core consumes.
@@ -96,7 +96,7 @@ PRIMARY_SPECS = [
 
 
 def to_core(values: Mapping[str, Any]) -> dict:
-    """SI config dict for :class:`~limu_damping.core.primary.PrimaryProcessor` from resolved values."""
+    """SI config dict for :class:`~limu_damping.core.primary.processor.PrimaryProcessor` from resolved values."""
     v = dict(values)
     if v['degree_min'] > v['degree_max']:
         raise ParameterError("parameter 'degree_min' must not exceed 'degree_max'")

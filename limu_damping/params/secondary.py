@@ -1,7 +1,7 @@
 """Parameters of the secondary processing (node ``secondary_processing``, ``limu-damping process``).
 
 Names carry their units at this edge (deg, deg/h, ug, ...); :func:`to_core` converts validated values
-to the SI dict :class:`limu_damping.core.secondary.SecondaryProcessor` takes. Heading follows the
+to the SI dict :class:`limu_damping.core.secondary.processor.SecondaryProcessor` takes. Heading follows the
 simulator's convention (body x clockwise from North); the core's yaw is about Up from East.
 """
 from __future__ import annotations
@@ -115,7 +115,7 @@ SECONDARY_SPECS = [
        'motion), in_motion (GPS velocity only) or parameters',
        choices=('auto', 'stationary', 'in_motion', 'parameters')),
     _P('alignment_duration_s', 60.0, 'Stationary alignment length, s', low=1.0, high=3600.0),
-    # in-motion alignment (limu_damping/core/motion_alignment.py)
+    # in-motion alignment (limu_damping/core/secondary/motion_alignment.py)
     _P('motion_alignment_min_s', 10.0, 'In-motion alignment: shortest window (first GPS velocity to '
        'the end), s', low=2.0, high=600.0),
     _P('motion_alignment_max_s', 60.0, 'In-motion alignment: longest window; without heading by then: '

@@ -1,7 +1,7 @@
 """Parameters of the simulator (node ``rlg_simulator`` and ``limu-damping simulate``).
 
 Names carry their units (deg/h, arcsec, ug, ppm at this edge); :func:`to_core` converts a validated
-value dict to the SI dict that :class:`limu_damping.core.simulator.Simulator` takes. Window lists are
+value dict to the SI dict that :class:`limu_damping.core.sim.simulator.Simulator` takes. Window lists are
 flat ``[start_s, duration_s, start_s, duration_s, ...]`` (ROS parameters cannot be nested lists); a
 window of duration 0 is ignored, so ``[0.0, 0.0]`` means "none".
 """

@@ -1,0 +1,52 @@
+"""``limu-damping`` console script: dispatches to one module per sub-command.
+
+Each module in :mod:`limu_damping.cli.commands` defines ``add_arguments(parser)`` and ``run(args) -> int``.
+Errors exit non-zero with one clear line; ``--debug`` shows the traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+COMMANDS = {
+    'simulate': 'Simulate a scenario and write a rosbag2 (MCAP) bag.',
+    'process': 'Run the primary (and secondary) processing over a bag and write the outputs to a bag.',
+    'evaluate': 'Compare a processed bag against its truth topics: metrics JSON and plots.',
+    'report': 'Write a one-page report (Markdown + PNG) of an evaluated run.',
+    'run': 'Run simulator, primary and secondary composed in one process over real topics.',
+    'replay': 'Replay a rosbag2 bag onto live topics with its original timing.',
+    'faults': 'Run the fault-injection suite and print a table.',
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog='limu-damping', description=__doc__.splitlines()[0])
+    parser.add_argument('--debug', action='store_true', help='show tracebacks on errors')
+    sub = parser.add_subparsers(dest='command', required=True)
+    loaded = {}
+    argv = sys.argv[1:] if argv is None else argv
+    for name, help_text in COMMANDS.items():
+        try:
+            module = importlib.import_module(f'limu_damping.cli.commands.{name}')
+        except ModuleNotFoundError as exc:
+            if exc.name != f'limu_damping.cli.commands.{name}':
+                raise
+            continue  # not built yet
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        module.add_arguments(p)
+        loaded[name] = module
+    args = parser.parse_args(argv)
+    try:
+        return int(loaded[args.command].run(args) or 0)
+    except KeyboardInterrupt:
+        return 130
+    except Exception as exc:  # noqa: BLE001 - one clear line unless --debug
+        if args.debug:
+            raise
+        print(f'limu-damping {args.command}: error: {exc}', file=sys.stderr)
+        return 1
+
+
+if __name__ == '__main__':
+    sys.exit(main())

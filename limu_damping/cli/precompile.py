@@ -1,0 +1,32 @@
+"""Compile (and cache) the primary level's numba kernels once, at set-up time.
+
+The first ``PrimaryProcessor`` built on a machine compiles them (15-30 s); afterwards they load from the
+cache in under a second. ``make`` runs this after installing; on a ROS machine run
+``python3 -m limu_damping.cli.precompile`` once after ``colcon build``. Without numba it does nothing.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+
+def main() -> int:
+    from limu_damping.core.primary import kernels
+    if not kernels.HAVE_NUMBA:
+        print('precompile: numba not available, the numpy path is used')
+        return 0
+    from limu_damping.core.primary.processor import PrimaryProcessor
+    from limu_damping.params.primary import default_core_config
+    t0 = time.perf_counter()
+    proc = PrimaryProcessor(default_core_config())
+    n = 3000
+    t_ns = np.arange(1, n + 1, dtype=np.int64) * 1_000_000
+    proc.process(t_ns[:1], np.zeros((1, 3)), np.zeros((1, 3)))          # node path
+    proc.process(t_ns[1:], np.zeros((n - 1, 3)), np.zeros((n - 1, 3)))  # batch path
+    print(f'precompile: primary kernels ready in {time.perf_counter() - t0:.1f} s')
+    return 0
+
+
+if __name__ == '__main__':
+    raise SystemExit(main())

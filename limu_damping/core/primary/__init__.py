@@ -1,0 +1,1 @@
+"""Primary processing of the three gyro channels: classification, Gram smoothing, drift filters, epochs."""

@@ -1,0 +1,1 @@
+"""Secondary processing: SINS mechanization, alignment, error model, error-state filter, damping."""

@@ -1,0 +1,227 @@
+"""Writing rosbag2 (MCAP) bags: :class:`BagWriter` (bulk Imu records, typed low-rate messages).
+
+High-rate Imu streams go through the numpy CDR codec (:mod:`limu_damping.io.cdr.imu_bulk`) and bulk MCAP
+records (:mod:`limu_damping.io.bag.mcap_fast`); low-rate topics use rosbags' per-message serializer.
+"""
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+from rosbags.rosbag2 import StoragePlugin
+
+from limu_damping.io.cdr import imu_bulk
+from limu_damping.io.bag import mcap_fast
+from limu_damping.io.bag.topics import (GPS_FRAME, IMU_FRAME, NAVSAT_COVARIANCE_TYPE_DIAGONAL_KNOWN,
+                                        NAVSAT_SERVICE_GPS, TOPICS, TYPESTORE, WORLD_FRAME, BagError,
+                                        _cov_rows, _header, _one_line, _T)
+
+__all__ = ['BagWriter']
+
+
+class BagWriter:
+    """Write a rosbag2 bag (MCAP storage, ``metadata.yaml``) from whole arrays.
+
+    Parameters
+    ----------
+    path : str or Path
+        Output directory (the bag). It must not exist unless ``overwrite``.
+    overwrite : bool
+        Remove an existing ``path`` first. Only a directory that looks like a bag (has a
+        ``metadata.yaml`` or ``*.mcap``/``*.db3``) or is empty is removed; anything else is refused.
+    chunk_bytes : int
+        MCAP chunk size (uncompressed).
+    compress : bool
+        zstd-compress the MCAP chunks (rosbags "storage" compression; ``ros2 bag`` reads it).
+
+    Use as a context manager; the bag is finalized (summary, metadata.yaml) on exit, also after an
+    exception so that what was written stays readable.
+    """
+
+    def __init__(self, path: str | Path, *, overwrite: bool = False,
+                 chunk_bytes: int = 4 * 2**20, compress: bool = False) -> None:
+        self.path = Path(path)
+        if self.path.exists() or self.path.is_symlink():
+            if not overwrite:
+                raise BagError(f'output {self.path} exists; not overwriting (use --overwrite)')
+            _remove_bag_dir(self.path)
+        if not self.path.parent.is_dir():
+            raise BagError(f'parent directory {self.path.parent} does not exist')
+        self._writer = mcap_fast.BulkWriter(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self._chunk_bytes = int(chunk_bytes)
+        if compress:
+            from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
+            self._writer.set_compression(CompressionMode.STORAGE, CompressionFormat.ZSTD)
+        self._conns: dict[str, Any] = {}
+        self._open = False
+
+    # context management ------------------------------------------------------------------------
+    def open(self) -> 'BagWriter':
+        """Create the bag directory and storage file."""
+        try:
+            self._writer.open()
+        except Exception as exc:  # noqa: BLE001 - e.g. the directory appeared meanwhile
+            raise BagError(f'cannot create bag {self.path}: {_one_line(exc)}') from None
+        self._writer.storage.chunk_bytes = self._chunk_bytes
+        self._open = True
+        return self
+
+    def close(self) -> None:
+        """Write the MCAP summary and ``metadata.yaml``."""
+        if self._open:
+            self._open = False
+            self._writer.close()
+
+    def __enter__(self) -> 'BagWriter':
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # low level ---------------------------------------------------------------------------------
+    def set_custom_data(self, key: str, value: str) -> None:
+        """A string in metadata.yaml ``custom_data`` (e.g. the parameters that made the bag)."""
+        self._writer.set_custom_data(key, str(value))
+
+    def connection(self, topic: str, msgtype: str | None = None):
+        """The rosbags connection of ``topic`` (created on first use; type from :data:`TOPICS`)."""
+        conn = self._conns.get(topic)
+        if conn is None:
+            if msgtype is None:
+                if topic not in TOPICS:
+                    raise BagError(f'unknown topic {topic!r}: give its message type')
+                msgtype = TOPICS[topic]
+            conn = self._writer.add_connection(topic, msgtype, typestore=TYPESTORE)
+            self._conns[topic] = conn
+        elif msgtype is not None and conn.msgtype != msgtype:
+            raise BagError(f'topic {topic!r} already has type {conn.msgtype}, not {msgtype}')
+        return conn
+
+    def write_raw(self, topic: str, t_ns: int, data: bytes, msgtype: str | None = None) -> None:
+        """One pre-serialized CDR message at bag time ``t_ns``."""
+        self._writer.write(self.connection(topic, msgtype), int(t_ns), data)
+
+    def write_records(self, topic: str, t_ns: np.ndarray, records: np.ndarray,
+                      msgtype: str | None = None) -> None:
+        """Equal-size pre-serialized records ``(n, size)`` uint8 at bag times ``t_ns`` (bulk)."""
+        self._writer.write_many(self.connection(topic, msgtype), np.asarray(t_ns, np.int64),
+                                records)
+
+    def write_msg(self, topic: str, t_ns: int, msg: Any) -> None:
+        """One rosbags message object (its type from the object)."""
+        msgtype = msg.__msgtype__
+        self.write_raw(topic, t_ns, bytes(TYPESTORE.serialize_cdr(msg, msgtype)), msgtype)
+
+    # typed bulk writers ------------------------------------------------------------------------
+    def write_imu(self, t_ns, angular_velocity, linear_acceleration, *, topic='/limu/imu/raw',
+                  frame_id=IMU_FRAME, angular_velocity_covariance=None,
+                  linear_acceleration_covariance=None) -> None:
+        """Imu messages stamped ``t_ns`` (header = bag time), rates in rad/s and m/s^2.
+
+        Orientation is identity with ``orientation_covariance[0] = -1`` (REP-145: not provided).
+        """
+        rec = imu_bulk.encode_imu(t_ns, angular_velocity, linear_acceleration, frame_id=frame_id,
+                                 angular_velocity_covariance=angular_velocity_covariance,
+                                 linear_acceleration_covariance=linear_acceleration_covariance)
+        self.write_records(topic, t_ns, rec, imu_bulk.IMU_MSGTYPE)
+
+    def write_imu_increments(self, t_ns, dtheta_b, dv_b, dt_s: float, **kw) -> None:
+        """Imu messages from increments: rates = increment / ``dt_s`` (nominal sample interval)."""
+        self.write_imu(t_ns, np.asarray(dtheta_b) / dt_s, np.asarray(dv_b) / dt_s, **kw)
+
+    def write_navsatfix(self, t_ns, lla, sigma_enu, status=None, *, topic='/gps/fix',
+                        frame_id=GPS_FRAME) -> None:
+        """NavSatFix: ``lla`` (rad, rad, m) written in degrees; covariance diag(sigma_enu^2)."""
+        t_ns = np.asarray(t_ns, np.int64)
+        n = t_ns.size
+        lla = np.asarray(lla, np.float64).reshape(n, 3)
+        sigma = _cov_rows(sigma_enu, n, 3, 'sigma_enu')
+        status = np.zeros(n, np.int8) if status is None else np.broadcast_to(status, (n,))
+        cov = np.zeros((n, 9))
+        cov[:, [0, 4, 8]] = sigma ** 2
+        lla_deg = np.c_[np.degrees(lla[:, 0]), np.degrees(lla[:, 1]), lla[:, 2]]
+        rec = imu_bulk.encode_navsatfix(t_ns, frame_id, np.asarray(status, np.int8),
+                                       NAVSAT_SERVICE_GPS, lla_deg, cov,
+                                       NAVSAT_COVARIANCE_TYPE_DIAGONAL_KNOWN)
+        self.write_records(topic, t_ns, rec, 'sensor_msgs/msg/NavSatFix')
+
+    def write_twist_cov(self, t_ns, vel_n, sigma_vel, *, topic='/gps/vel',
+                        frame_id=WORLD_FRAME) -> None:
+        """TwistWithCovarianceStamped with linear = ``vel_n`` (ENU, m/s), angular = 0.
+
+        The angular part is not measured: its variances are set to 1e12 (rad/s)^2 ("unknown").
+        """
+        t_ns = np.asarray(t_ns, np.int64)
+        n = t_ns.size
+        vel_n = np.asarray(vel_n, np.float64).reshape(n, 3)
+        sigma = _cov_rows(sigma_vel, n, 3, 'sigma_vel')
+        doubles = np.zeros((n, 42))
+        doubles[:, 0:3] = vel_n                       # twist.linear; twist.angular stays 0
+        doubles[:, 6 + 0] = sigma[:, 0] ** 2          # covariance (6x6 row-major) diagonal
+        doubles[:, 6 + 7] = sigma[:, 1] ** 2
+        doubles[:, 6 + 14] = sigma[:, 2] ** 2
+        doubles[:, 6 + 21] = doubles[:, 6 + 28] = doubles[:, 6 + 35] = 1e12
+        self.write_records(topic, t_ns, imu_bulk.encode_stamped_doubles(t_ns, frame_id, doubles),
+                           'geometry_msgs/msg/TwistWithCovarianceStamped')
+
+    def write_odometry(self, t_ns, pos_n, quat_nb, vel_b, omega_b, *, topic='/limu/truth/odometry',
+                       frame_id=WORLD_FRAME, child_frame_id=IMU_FRAME, pose_covariance=None,
+                       twist_covariance=None) -> None:
+        """Odometry: pose = ENU position (m) and ``quat_nb`` (xyzw); twist in the body frame."""
+        t_ns = np.asarray(t_ns, np.int64)
+        n = t_ns.size
+        pos_n, quat_nb = _cov_rows(pos_n, n, 3, 'pos_n'), _cov_rows(quat_nb, n, 4, 'quat_nb')
+        vel_b, omega_b = _cov_rows(vel_b, n, 3, 'vel_b'), _cov_rows(omega_b, n, 3, 'omega_b')
+        pc = _cov_rows(np.zeros(36) if pose_covariance is None else pose_covariance, n, 36,
+                       'pose_covariance')
+        tc = _cov_rows(np.zeros(36) if twist_covariance is None else twist_covariance, n, 36,
+                       'twist_covariance')
+        doubles = np.empty((n, 85))
+        doubles[:, 0:3], doubles[:, 3:7], doubles[:, 7:43] = pos_n, quat_nb, pc
+        doubles[:, 43:46], doubles[:, 46:49], doubles[:, 49:85] = vel_b, omega_b, tc
+        self.write_records(topic, t_ns, imu_bulk.encode_stamped_doubles(
+            t_ns, frame_id, doubles, child_frame_id=child_frame_id), 'nav_msgs/msg/Odometry')
+
+    def write_vector3(self, t_ns, xyz, *, topic: str, frame_id=IMU_FRAME) -> None:
+        """Vector3Stamped messages (e.g. drift in rad/s, angle in rad)."""
+        t_ns = np.asarray(t_ns, np.int64)
+        xyz = np.asarray(xyz, np.float64).reshape(t_ns.size, 3)
+        self.write_records(topic, t_ns, imu_bulk.encode_stamped_doubles(t_ns, frame_id, xyz),
+                           'geometry_msgs/msg/Vector3Stamped')
+
+    def write_clock(self, t_ns) -> None:
+        """rosgraph_msgs/Clock messages at each ``t_ns``."""
+        t_ns = np.asarray(t_ns, np.int64).reshape(-1)
+        sec, nsec = imu_bulk.stamp_split(t_ns)
+        rec = np.zeros((t_ns.size, 12), np.uint8)    # CDR_LE header, int32 sec, uint32 nanosec
+        rec[:, 1] = 1
+        rec[:, 4:8] = sec.astype('<i4').view(np.uint8).reshape(-1, 4)
+        rec[:, 8:12] = nsec.astype('<u4').view(np.uint8).reshape(-1, 4)
+        self.write_records('/clock', t_ns, rec, 'rosgraph_msgs/msg/Clock')
+
+    def write_diagnostics(self, t_ns: int, statuses: Sequence[Mapping[str, Any]], *,
+                          topic='/diagnostics') -> None:
+        """One DiagnosticArray; each status a mapping with name, level (0..3), message, values."""
+        DA = _T['diagnostic_msgs/msg/DiagnosticArray']
+        DS, KV = _T['diagnostic_msgs/msg/DiagnosticStatus'], _T['diagnostic_msgs/msg/KeyValue']
+        status_msgs = [DS(level=int(s.get('level', 0)), name=str(s['name']),
+                          message=str(s.get('message', '')),
+                          hardware_id=str(s.get('hardware_id', '')),
+                          values=[KV(key=str(k), value=str(v)) for k, v in
+                                  dict(s.get('values', {})).items()])
+                       for s in statuses]
+        self.write_msg(topic, t_ns, DA(header=_header(t_ns, ''), status=status_msgs))
+
+
+def _remove_bag_dir(path: Path) -> None:
+    """Remove an existing output for ``overwrite``, refusing to delete what is not a bag."""
+    if path.is_symlink() or path.is_file():
+        raise BagError(f'output {path} exists and is not a bag directory; not removing it')
+    entries = list(path.iterdir())
+    looks_like_bag = (path / 'metadata.yaml').exists() or any(
+        e.suffix in ('.mcap', '.db3') for e in entries)
+    if entries and not looks_like_bag:
+        raise BagError(f'output {path} exists and does not look like a bag; not removing it')
+    shutil.rmtree(path)
