@@ -105,3 +105,22 @@ def test_report_lists_the_input_checks_process_counted():
     assert '| gap |' not in md                      # zero counts are not listed
     md = build_report({}, {}, {'input_checks': {'primary': {'gap': 0}}}, []).to_markdown()
     assert 'Every input message passed' in md
+
+
+def test_a_fast_replay_reports_one_state_as_one_stretch():
+    """A live run replayed at ~7x: a report a second of wall time is one every ~7 s of data time.
+    Six consecutive 'aligning' reports are one stretch (they were six one-report rows); an OK
+    report or another state of the same node ends it; a silence longer than 3 report intervals
+    ends it too; another node's reports do not."""
+    aligning = 'aligning (stationary levelling + gyrocompassing)'
+    reports = [(t * NS, SEC, 'WARN', aligning) for t in range(0, 42, 7)]               # 0..35
+    reports += [(t * NS, PRI, 'OK', 'processing') for t in range(1, 120, 7)]
+    reports += [(t * NS, SEC, 'OK', 'navigating (full, loose)') for t in (42, 49)]
+    reports += [(t * NS, SEC, 'WARN', diagnostic_message(['gps_outage'])) for t in (56, 63, 70)]
+    reports += [(77 * NS, SEC, 'WARN', diagnostic_message(['gps_outlier']))]
+    reports += [(84 * NS, SEC, 'WARN', diagnostic_message(['gps_outage']))]           # new stretch
+    reports += [(200 * NS, SEC, 'WARN', diagnostic_message(['gps_outage']))]          # after silence
+    got = [(e.kind, e.t_first_report_ns // NS, e.t_last_report_ns // NS, e.reports)
+           for e in events_from_reports(reports)]
+    assert got == [(aligning, 0, 35, 6), ('gps_outage', 56, 70, 3), ('gps_outlier', 77, 77, 1),
+                   ('gps_outage', 84, 84, 1), ('gps_outage', 200, 200, 1)]

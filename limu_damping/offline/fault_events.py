@@ -5,8 +5,9 @@ input (the IMU stamp), so the events line up with the navigation outputs. A stat
 ERROR whose message is ``'input faults: a, b'`` names the faults with an event in the last 10 s
 (:meth:`~limu_damping.core.common.burst_log.BurstLog.recent`); other WARN messages (``aligning ...``,
 ``waiting for attitude ...``) are states, reported under their own text. :func:`fault_events` turns
-the sequence of reports into one :class:`FaultEvent` per node, kind and contiguous stretch of
-reports naming it. Resolution: a report a second, and a fault stays named for 10 s after its last
+the sequence of reports into one :class:`FaultEvent` per node, kind and stretch of consecutive
+reports of that node naming it (a fast replay spaces the reports seconds apart in data time; they
+still make one stretch). Resolution: a report a second, and a fault stays named for 10 s after its last
 event, so ``end_s`` is late by up to that much (``t_last_report_ns`` - 10 s is the last event, at
 the earliest).
 
@@ -16,6 +17,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+import numpy as np
+
 from limu_damping.core.input.health import diagnostic_level
 
 __all__ = ['FaultEvent', 'fault_events', 'parse_status', 'events_from_reports', 'FAULT_PREFIX',
@@ -23,7 +26,8 @@ __all__ = ['FaultEvent', 'fault_events', 'parse_status', 'events_from_reports', 
 
 #: The message prefix of a status that names input faults (core.input_health.diagnostic_message).
 FAULT_PREFIX = 'input faults: '
-#: Reports naming the same fault further apart than this start a new event (reports come at 1 Hz).
+#: A node silent for longer than this (and than 3 of its median report intervals) ends its
+#: stretches (reports come at 1 Hz of wall time).
 MERGE_GAP_NS = 3_000_000_000
 _LEVELS = {0: 'OK', 1: 'WARN', 2: 'ERROR', 3: 'STALE'}
 
@@ -62,30 +66,50 @@ def parse_status(message: str) -> list[str]:
     return [message.strip()] if message.strip() else []
 
 
+def _break_gaps(reports) -> dict[str, int]:
+    """Per node: a silence between two of its reports longer than this ends a stretch: three of
+    its median report intervals (in data time, which a fast replay stretches: a report a second of
+    wall time is one every few seconds of data), at least :data:`MERGE_GAP_NS`."""
+    times: dict[str, list[int]] = {}
+    for t_ns, node, _, _ in reports:
+        times.setdefault(node, []).append(int(t_ns))
+    out = {}
+    for node, ts in times.items():
+        d = np.diff(np.unique(ts))
+        out[node] = max(MERGE_GAP_NS, int(3 * np.median(d))) if d.size else MERGE_GAP_NS
+    return out
+
+
 def events_from_reports(reports) -> list[FaultEvent]:
     """Group ``(t_ns, node, level_name, message)`` reports (any order) into :class:`FaultEvent` s:
-    OK reports are skipped; a kind reported again within :data:`MERGE_GAP_NS` continues its event."""
+    one per node, kind and stretch of consecutive reports of that node naming the kind. A report of
+    the node that does not name it (OK or another state) ends the stretch, and so does a silence of
+    the node longer than :func:`_break_gaps` says."""
+    reports = sorted(reports, key=lambda r: r[0])
+    gap = _break_gaps(reports)
     open_: dict[tuple[str, str], FaultEvent] = {}
+    last_report: dict[str, int] = {}
     done: list[FaultEvent] = []
     rank = {'WARN': 1, 'ERROR': 2, 'STALE': 3}
-    for t_ns, node, level, message in sorted(reports, key=lambda r: r[0]):
-        if level == 'OK':
-            continue
+    for t_ns, node, level, message in reports:
+        t_ns = int(t_ns)
+        silent = node in last_report and t_ns - last_report[node] > gap[node]
+        last_report[node] = t_ns
         faults = message.startswith(FAULT_PREFIX)
-        for kind in parse_status(message):
+        kinds = [] if level == 'OK' else parse_status(message)
+        for key in [k for k in open_ if k[0] == node and (k[1] not in kinds or silent)]:
+            done.append(open_.pop(key))
+        for kind in kinds:
             # one status names several faults at the level of the worst: give each its own
             level_k = diagnostic_level([kind]) if faults else level
-            key = (node, kind)
-            ev = open_.get(key)
-            if ev is not None and t_ns - ev.t_last_report_ns <= MERGE_GAP_NS:
-                ev.t_last_report_ns = int(t_ns)
-                ev.reports += 1
-                if rank.get(level_k, 0) > rank.get(ev.level, 0):
-                    ev.level = level_k
+            ev = open_.get((node, kind))
+            if ev is None:
+                open_[(node, kind)] = FaultEvent(node, kind, level_k, t_ns, t_ns, 1)
                 continue
-            if ev is not None:
-                done.append(ev)
-            open_[key] = FaultEvent(node, kind, level_k, int(t_ns), int(t_ns), 1)
+            ev.t_last_report_ns = t_ns
+            ev.reports += 1
+            if rank.get(level_k, 0) > rank.get(ev.level, 0):
+                ev.level = level_k
     done.extend(open_.values())
     return sorted(done, key=lambda e: (e.t_first_report_ns, e.node, e.kind))
 
