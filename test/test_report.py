@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from limu_damping.offline.report import anees_band, metric_rows, targets, write_report
+from limu_damping.offline.report import NOT_METRICS, anees_band, metric_rows, targets, write_report
 
 SIMS = {
     'static': ({'scenario': 'static', 'duration_s': 60.0, 'seed': 3}, {'calibration_s': 20.0}),
@@ -48,8 +48,8 @@ def test_page_names_every_metric_and_only_existing_pngs(runs, name):
     md = (rep / 'report.md').read_text(encoding='utf-8')
     page_html = (rep / 'report.html').read_text(encoding='utf-8')
     metrics = json.loads((rep / 'metrics.json').read_text())
-    for key in metrics:
-        if key != 'bag':
+    for key in list(metrics) + list(metrics['not_available']):
+        if key not in NOT_METRICS:
             assert key in md, key
             assert key in page_html, key
     refs_md, refs_html = IMG_MD.findall(md), IMG_HTML.findall(page_html)

@@ -215,8 +215,12 @@ def test_demo_evaluation_bag_merges_inputs_outputs_and_parameters(tmp_path):
         doc = json.loads(e.custom_data[PROCESSING_KEY])
         assert doc['nav_origin_lla'] == origin
         assert doc['secondary']['alignment_duration_s'] == 5.0
-        m = evaluate_secondary(e, None)
-        m_off = evaluate_secondary(o, None)
+        na, na_off = {}, {}
+        m = evaluate_secondary(e, None, na=na)
+        m_off = evaluate_secondary(o, None, na=na_off)
     assert m['secondary.outputs'] == m_off['secondary.outputs'] > 50
     assert m['secondary.horizontal_rms_m'] == m_off['secondary.horizontal_rms_m']
-    assert np.isnan(m['secondary.anees']) and np.isfinite(m_off['secondary.anees'])
+    # the live recording has no per-epoch records: no ANEES, with the reason, never NaN or 0
+    assert 'secondary.anees' not in m and np.isfinite(m_off['secondary.anees'])
+    assert 'only `limu-damping process` writes' in na['secondary.anees'] and not na_off.get(
+        'secondary.anees')

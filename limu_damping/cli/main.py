@@ -17,7 +17,11 @@ COMMANDS = {
     'run': 'Run simulator, primary and secondary composed in one process over real topics.',
     'replay': 'Replay a rosbag2 bag onto live topics with its original timing.',
     'faults': 'Run the fault-injection suite and print a table.',
+    'import': 'Write a bag in the package\'s layout from IMU and GNSS text files (KF-GINS or CSV).',
+    'export': 'Write a bag\'s IMU, GNSS and trajectory as text files (CSV or KF-GINS).',
 }
+#: Sub-commands whose module name differs from the command (``import`` is a Python keyword).
+MODULES = {'import': 'import_data', 'export': 'export_data'}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -27,10 +31,11 @@ def main(argv: list[str] | None = None) -> int:
     loaded = {}
     argv = sys.argv[1:] if argv is None else argv
     for name, help_text in COMMANDS.items():
+        module_name = f'limu_damping.cli.commands.{MODULES.get(name, name)}'
         try:
-            module = importlib.import_module(f'limu_damping.cli.commands.{name}')
+            module = importlib.import_module(module_name)
         except ModuleNotFoundError as exc:
-            if exc.name != f'limu_damping.cli.commands.{name}':
+            if exc.name != module_name:
                 raise
             continue  # not built yet
         p = sub.add_parser(name, help=help_text, description=help_text)

@@ -1,9 +1,13 @@
-"""Evaluate a processed bag against its truth topics: metrics (JSON-ready dict) and plots.
+"""Evaluate a processed bag against a reference: metrics (JSON-ready dict) and plots.
 
-Reads what ``limu-damping process`` wrote (:mod:`limu_damping.offline.process`): raw and corrected IMU, the drift
-estimates, the free-run and open-loop variants, the truth topics and the simulator
-parameters (metadata.yaml custom_data, for the optimal bound). Metric names follow issue 3 (``primary.*``) and issue 4
-(``secondary.*``).
+Reads what ``limu-damping process`` wrote (:mod:`limu_damping.offline.process`): raw and corrected
+IMU, the drift estimates, the free-run and open-loop variants, and, in a simulated bag, the truth
+topics and the simulator parameters (metadata.yaml custom_data, for the optimal bound). The
+navigation is compared with a reference (:mod:`limu_damping.offline.reference`: the simulator's
+truth, a topic of the bag or a file). What needs an input the bag lacks (the simulator's truth for
+the primary's angular and drift errors and the optimal bound, a reference velocity or attitude, the
+per-epoch records only ``process`` writes) is listed under ``not_available`` with the reason
+(docs/evaluation.md). Metric names: ``primary.*`` and ``secondary.*``.
 """
 from __future__ import annotations
 
@@ -15,7 +19,9 @@ from scipy.optimize import nnls
 from limu_damping.offline import plots
 from limu_damping.offline import metrics as ev
 from limu_damping.core.common.imu_stream import increments_from_rates
+from limu_damping.offline.evaluate_secondary import evaluate_secondary
 from limu_damping.offline.fault_events import fault_events
+from limu_damping.offline.reference import ReferenceOptions, load_reference
 from limu_damping.io.bag import BagReader
 from limu_damping.offline.process import (FREE_RUN_PREFIX, OPEN_LOOP_PREFIX, PROCESSING_KEY, SIMULATOR_KEY,
                                   read_custom_json)
@@ -63,8 +69,20 @@ def truth_model_from_sim(sim: dict, epoch_s: float, imu_rate_hz: float) -> ev.Dr
         angle_noise_rad=float(np.sqrt(readout_var / samples_per_epoch)))
 
 
-def evaluate_primary(reader: BagReader, plots_dir: Path | None) -> dict:
-    """``primary.*`` metrics and the paper's Figs. 4-7 analogues."""
+def _missing(reader: BagReader, *topics: str) -> str | None:
+    """'the bag has no T' for the first absent topic, or None when all are there."""
+    absent = [t for t in topics if t not in reader.topics]
+    if not absent:
+        return None
+    return (f'the bag has no {absent[0]} (simulator truth)' if absent[0].startswith('/limu/truth/')
+            else f'the bag has no {absent[0]}')
+
+
+def evaluate_primary(reader: BagReader, plots_dir: Path | None, na: dict | None = None) -> dict:
+    """``primary.*`` metrics and the paper's Figs. 4-7 analogues. What needs the simulator's truth
+    (angular and drift errors, the optimal bound) is computed only when the bag has it; otherwise
+    its names go into ``na`` with the reason (:data:`NEEDS`)."""
+    na = {} if na is None else na
     cfg = read_custom_json(reader, PROCESSING_KEY)
     prim = cfg.get('primary', {})
     sim = read_custom_json(reader, SIMULATOR_KEY)
@@ -75,25 +93,37 @@ def evaluate_primary(reader: BagReader, plots_dir: Path | None) -> dict:
     drift_topic = prim.get('drift_topic', '/limu/drift')
     epoch_s = float(prim.get('epoch_s', 2.0))
     cal_s = float(cfg.get('calibration_s', 600.0))
+    m: dict = {}
+    why = _missing(reader, in_topic, out_topic)
+    if why is not None:
+        na['primary.*'] = why
+        return m
 
     t_raw, th_raw = _imu_increments(reader, in_topic, nominal_dt_ns)
     t_cor, th_cor = _imu_increments(reader, out_topic, nominal_dt_ns)
-    truth_angle = reader.read_vector3('/limu/truth/angle')
-    truth_drift = reader.read_vector3('/limu/truth/drift')
-    est = reader.read_vector3(drift_topic)
     t0 = int(t_raw[0] - nominal_dt_ns)           # start of the first interval
-    tt = truth_angle['t_ns']
-    e_raw = ev.angular_error(t_raw, th_raw, tt, truth_angle['xyz'])
-    e_cor = ev.angular_error(t_cor, th_cor, tt, truth_angle['xyz'])
-    m: dict = {}
-    red = ev.error_reduction(e_raw, e_cor)
-    m['primary.angular_error_reduction'] = float(np.min(red))
-    m['primary.angular_error_reduction_per_axis'] = red.tolist()
-    m['primary.final_angular_error_raw_arcsec'] = (e_raw[-1] / ARCSEC).tolist()
-    m['primary.final_angular_error_corrected_arcsec'] = (e_cor[-1] / ARCSEC).tolist()
+    no_angle = _missing(reader, '/limu/truth/angle')
+    e_raw = e_cor = tt = None
+    if no_angle is None:
+        truth_angle = reader.read_vector3('/limu/truth/angle')
+        tt = truth_angle['t_ns']
+        e_raw = ev.angular_error(t_raw, th_raw, tt, truth_angle['xyz'])
+        e_cor = ev.angular_error(t_cor, th_cor, tt, truth_angle['xyz'])
+        red = ev.error_reduction(e_raw, e_cor)
+        m['primary.angular_error_reduction'] = float(np.min(red))
+        m['primary.angular_error_reduction_per_axis'] = red.tolist()
+        m['primary.final_angular_error_raw_arcsec'] = (e_raw[-1] / ARCSEC).tolist()
+        m['primary.final_angular_error_corrected_arcsec'] = (e_cor[-1] / ARCSEC).tolist()
+    else:
+        for name in NEEDS['truth_angle']:
+            na[name] = no_angle
 
     fr_topic = FREE_RUN_PREFIX + '/imu/corrected'
-    if fr_topic in reader.topics and (tt[-1] - t0) * 1e-9 > cal_s:
+    fr_why = (no_angle or (None if fr_topic in reader.topics else
+                           'processed without the free-run variant (process --no-variants)'))
+    if fr_why is None and (tt[-1] - t0) * 1e-9 <= cal_s:
+        fr_why = f'the run is not longer than the calibration window ({cal_s:g} s)'
+    if fr_why is None:
         t_fr, th_fr = _imu_increments(reader, fr_topic, nominal_dt_ns)
         e_fr = ev.angular_error(t_fr, th_fr, tt, truth_angle['xyz'])
         k_cal = int(np.searchsorted(tt, t0 + int(cal_s * 1e9)))
@@ -101,12 +131,25 @@ def evaluate_primary(reader: BagReader, plots_dir: Path | None) -> dict:
         m['primary.free_run_reduction'] = float(np.min(fr))
         m['primary.free_run_reduction_per_axis'] = fr.tolist()
         m['primary.calibration_s'] = cal_s
+    else:
+        for name in NEEDS['free_run']:
+            na[name] = fr_why
 
-    de = ev.drift_error_at_horizons(est['t_ns'], est['xyz'], truth_drift['t_ns'], truth_drift['xyz'],
-                                    t0, HORIZONS_S)
-    m['primary.drift_error_deg_per_h'] = {f'{int(h)}s': (v / DEG_PER_H).tolist() for h, v in de.items()}
-    sigma_t = err_t = None
-    if sim:
+    no_drift = _missing(reader, '/limu/truth/drift', drift_topic)
+    sigma_t = err_t = truth_drift = est = None
+    if no_drift is None:
+        truth_drift = reader.read_vector3('/limu/truth/drift')
+        est = reader.read_vector3(drift_topic)
+        de = ev.drift_error_at_horizons(est['t_ns'], est['xyz'], truth_drift['t_ns'],
+                                        truth_drift['xyz'], t0, HORIZONS_S)
+        m['primary.drift_error_deg_per_h'] = {f'{int(h)}s': (v / DEG_PER_H).tolist()
+                                              for h, v in de.items()}
+    else:
+        for name in NEEDS['truth_drift']:
+            na[name] = no_drift
+    bound_why = no_drift or (None if sim else 'the bag has no simulator parameters (the optimal '
+                             'bound needs the simulated noise model)')
+    if bound_why is None:
         model = truth_model_from_sim(sim, epoch_s, rate_hz)
         bound_h = [h for h in BOUND_HORIZONS_S if h in de]
         if bound_h:
@@ -114,17 +157,68 @@ def evaluate_primary(reader: BagReader, plots_dir: Path | None) -> dict:
             ratios = np.array([de[h] / sig[h] for h in bound_h])
             m['primary.drift_error_over_bound'] = float(np.sqrt(np.mean(ratios ** 2)))
             m['primary.sigma_opt_deg_per_h'] = {f'{int(h)}s': sig[h] / DEG_PER_H for h in bound_h}
+        else:
+            bound_why = f'the run is shorter than {BOUND_HORIZONS_S[0]:g} s'
         T = (est['t_ns'] - t0) * 1e-9
-        grid = np.unique(np.clip(np.geomspace(epoch_s, max(T[-1], epoch_s), 60), epoch_s, None))
-        sig = ev.optimal_drift_sigma(model, epoch_s, list(grid))
-        sigma_t, err_t = grid, np.array([sig[g] for g in grid])
+        if T.size:
+            grid = np.unique(np.clip(np.geomspace(epoch_s, max(T[-1], epoch_s), 60), epoch_s, None))
+            sig = ev.optimal_drift_sigma(model, epoch_s, list(grid))
+            sigma_t, err_t = grid, np.array([sig[g] for g in grid])
+    if bound_why is not None:
+        for name in NEEDS['bound']:
+            na[name] = bound_why
 
     # Allan deviation before/after smoothing: the open-loop variant is smoothed but not compensated.
     ol_topic = OPEN_LOOP_PREFIX + '/imu/corrected'
     sm_topic = ol_topic if ol_topic in reader.topics else out_topic
     t_sm, th_sm = (t_cor, th_cor) if sm_topic == out_topic else _imu_increments(reader, sm_topic,
                                                                                nominal_dt_ns)
-    curves, allan = [], {}
+    allan_m, curves = _allan_metrics(th_raw, th_sm, rate_hz, na)
+    m.update(allan_m)
+
+    if plots_dir is not None:
+        ts = (t_raw - t0) * 1e-9
+        dt = np.diff(t_raw, prepend=t0) * 1e-9
+        n_sm = min(len(t_sm), len(t_raw))
+        plots.raw_vs_smoothed(ts[:n_sm], th_raw[:n_sm] / dt[:n_sm, None],
+                              th_sm[:n_sm] / dt[:n_sm, None], plots_dir / 'fig4_raw_vs_smoothed.png')
+        plots.allan(curves, plots_dir / 'allan.png',
+                        title='Allan deviation, gyro z: raw vs smoothed (before drift compensation)')
+        if truth_drift is not None:
+            plots.true_drift((truth_drift['t_ns'] - t0) * 1e-9, truth_drift['xyz'],
+                             plots_dir / 'fig5_true_drift.png', (est['t_ns'] - t0) * 1e-9,
+                             est['xyz'])
+            err_d = _drift_error_series(est, truth_drift)
+            ol_drift = OPEN_LOOP_PREFIX + '/drift'
+            err_o = (_drift_error_series(reader.read_vector3(ol_drift), truth_drift)
+                     if ol_drift in reader.topics else err_d)
+            n_e = min(len(err_d), len(err_o))
+            plots.drift_error((est['t_ns'][:n_e] - t0) * 1e-9, err_d[:n_e], err_o[:n_e], sigma_t,
+                              err_t, plots_dir / 'fig6_7_drift_error.png')
+        if e_raw is not None:
+            plots.angular_error((tt - t0) * 1e-9, e_raw, e_cor, plots_dir / 'angular_error.png')
+    return m
+
+
+#: Metric names per requirement (what is listed as not available when the requirement is missing).
+NEEDS = {
+    'truth_angle': ('primary.angular_error_reduction', 'primary.angular_error_reduction_per_axis',
+                    'primary.final_angular_error_raw_arcsec',
+                    'primary.final_angular_error_corrected_arcsec'),
+    'free_run': ('primary.free_run_reduction', 'primary.free_run_reduction_per_axis'),
+    'truth_drift': ('primary.drift_error_deg_per_h',),
+    'bound': ('primary.drift_error_over_bound', 'primary.sigma_opt_deg_per_h'),
+    'allan': ('primary.allan_quantization_ratio', 'primary.allan_arw_ratio',
+              'primary.allan_arw_deg_per_sqrt_h', 'primary.allan_quantization_arcsec'),
+}
+
+
+def _allan_metrics(th_raw, th_sm, rate_hz: float, na: dict) -> tuple[dict, list]:
+    """Allan quantization and ARW figures of gyro z, raw vs smoothed, and the curves; a ratio whose
+    fit has no term (N fitted as 0, or too few points at tau >= 1 s) is NaN and listed in ``na``."""
+    m: dict = {}
+    curves = []
+    allan = {}
     for label, th in (('raw', th_raw), ('smoothed', th_sm)):
         rate = th[:, 2] * rate_hz
         tau, adev = ev.allan_deviation(rate, rate_hz)
@@ -135,30 +229,23 @@ def evaluate_primary(reader: BagReader, plots_dir: Path | None) -> dict:
         curves.append((f'{label} gyro z', tau, adev))
     # Quantization: Allan deviation at the shortest tau (1 sample), where quantization dominates;
     # ARW: the fitted N of the two curves (same data: the ratio should be 1 if nothing leaks).
-    m['primary.allan_quantization_ratio'] = allan['raw'][2] / max(allan['smoothed'][2], 1e-30)
-    m['primary.allan_arw_ratio'] = allan['smoothed'][1] / max(allan['raw'][1], 1e-30)
+    n_raw, n_sm = allan['raw'][1], allan['smoothed'][1]
+    m['primary.allan_quantization_ratio'] = (allan['raw'][2] / allan['smoothed'][2]
+                                             if allan['smoothed'][2] > 0 else float('nan'))
+    if np.isfinite(n_raw) and np.isfinite(n_sm) and n_raw > 0 and n_sm > 0:
+        m['primary.allan_arw_ratio'] = n_sm / n_raw
+    else:
+        m['primary.allan_arw_ratio'] = float('nan')
+        which = [lab for lab, v in (('raw', n_raw), ('smoothed', n_sm)) if not v > 0]
+        na['primary.allan_arw_ratio'] = (
+            'the run is too short for an Allan fit at tau >= 1 s' if not np.isfinite(n_raw) else
+            f'the Allan fit found no angle-random-walk term in the {" and ".join(which)} gyro z '
+            'curve (at tau >= 1 s another term dominates, e.g. the motion of a moving base)')
+    if not np.isfinite(m['primary.allan_quantization_ratio']):
+        na['primary.allan_quantization_ratio'] = 'the smoothed gyro z output is constant'
     m['primary.allan_arw_deg_per_sqrt_h'] = {k: v[1] * 180.0 / np.pi * 60.0 for k, v in allan.items()}
     m['primary.allan_quantization_arcsec'] = {k: v[0] / ARCSEC for k, v in allan.items()}
-
-    if plots_dir is not None:
-        ts = (t_raw - t0) * 1e-9
-        dt = np.diff(t_raw, prepend=t0) * 1e-9
-        n_sm = min(len(t_sm), len(t_raw))
-        plots.raw_vs_smoothed(ts[:n_sm], th_raw[:n_sm] / dt[:n_sm, None],
-                              th_sm[:n_sm] / dt[:n_sm, None], plots_dir / 'fig4_raw_vs_smoothed.png')
-        plots.true_drift((truth_drift['t_ns'] - t0) * 1e-9, truth_drift['xyz'],
-                         plots_dir / 'fig5_true_drift.png', (est['t_ns'] - t0) * 1e-9, est['xyz'])
-        err_d = _drift_error_series(est, truth_drift)
-        ol_drift = OPEN_LOOP_PREFIX + '/drift'
-        err_o = (_drift_error_series(reader.read_vector3(ol_drift), truth_drift)
-                 if ol_drift in reader.topics else err_d)
-        n_e = min(len(err_d), len(err_o))
-        plots.drift_error((est['t_ns'][:n_e] - t0) * 1e-9, err_d[:n_e], err_o[:n_e], sigma_t, err_t,
-                          plots_dir / 'fig6_7_drift_error.png')
-        plots.allan(curves, plots_dir / 'allan.png',
-                    title='Allan deviation, gyro z: raw vs smoothed (before drift compensation)')
-        plots.angular_error((tt - t0) * 1e-9, e_raw, e_cor, plots_dir / 'angular_error.png')
-    return m
+    return m, curves
 
 
 def _drift_error_series(est, truth_drift):
@@ -166,19 +253,29 @@ def _drift_error_series(est, truth_drift):
                                   for a in range(3)], axis=1)
 
 
-def evaluate_run(path: str | Path, plots_dir: str | Path | None = None) -> dict:
-    """All metrics of a processed bag (see the module docstring)."""
+def evaluate_run(path: str | Path, plots_dir: str | Path | None = None,
+                 reference: ReferenceOptions = ReferenceOptions()) -> dict:
+    """All metrics of a processed bag (see the module docstring) against the reference chosen by
+    ``reference`` (default: the simulator's truth when the bag has it).
+
+    Besides the metrics the dict holds ``bag`` (the path), ``reference`` (what the navigation was
+    compared with, or None) and ``not_available`` (metric name -> why it could not be computed):
+    a metric is either a finite number (or list/dict of them) or named there, never NaN or 0 in its
+    place."""
     plots_dir = None if plots_dir is None else Path(plots_dir)
+    na: dict = {}
     with BagReader(path) as reader:
+        ref = load_reference(reader, reference)
         metrics = {'bag': str(path)}
-        metrics.update(evaluate_primary(reader, plots_dir))
-        try:
-            from limu_damping.offline.evaluate_secondary import evaluate_secondary
-        except ImportError:
-            evaluate_secondary = None
+        metrics.update(evaluate_primary(reader, plots_dir, na))
         events = fault_events(reader)
-        if evaluate_secondary is not None and '/limu/nav/odometry' in reader.topics:
-            metrics.update(evaluate_secondary(reader, plots_dir, fault_events=events))
+        metrics.update(evaluate_secondary(reader, plots_dir, fault_events=events, reference=ref,
+                                          na=na))
+        metrics['reference'] = None if ref is None or 'secondary.*' in na else {
+            'source': ref.source, 'samples': len(ref),
+            'start_s': ref.t_ns[0] * 1e-9 if len(ref) else None,
+            'end_s': ref.t_ns[-1] * 1e-9 if len(ref) else None,
+            'velocity': ref.vel_enu is not None, 'attitude': ref.quat_nb is not None}
         if '/diagnostics' in reader.topics:
             # what the nodes flagged (live recordings); times from the first raw Imu (the bag may
             # start earlier: a node's stamp-0 report before its first input)
@@ -187,6 +284,12 @@ def evaluate_run(path: str | Path, plots_dir: str | Path | None = None) -> dict:
                 t0 = next(reader.raw_messages(['/limu/imu/raw']))[2]
             metrics['faults.flagged'] = len(events)
             metrics['faults.events'] = [e.as_row(t0) for e in events]
+    for name in list(metrics):
+        v = metrics[name]
+        if isinstance(v, (float, np.floating)) and not np.isfinite(v):
+            del metrics[name]
+            na.setdefault(name, 'not computable on this run (the value is not finite)')
+    metrics['not_available'] = {k: na[k] for k in sorted(na) if k not in metrics}
     return metrics
 
 

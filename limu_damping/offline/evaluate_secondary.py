@@ -1,34 +1,41 @@
-"""Evaluation of the secondary level (issue 4): navigation errors against truth, NEES, plots.
+"""Evaluation of the secondary level: navigation errors against a reference, NEES, plots.
 
-Reads what :func:`limu_damping.offline.process.process_bag` wrote: /limu/nav/odometry (ENU about the first
-solution, origin in the processing metadata), the per-epoch corrected state + 15-state covariance
-(:data:`~limu_damping.offline.process.SECONDARY_EPOCH_TOPIC`), the Lambda trace and the GPS innovations; and
-the simulator's truth (/limu/truth/odometry ENU about the simulator start, /limu/truth/drift,
-/limu/truth/accel_bias, /limu/drift for what the primary already compensated).
+Reads what :func:`limu_damping.offline.process.process_bag` wrote: /limu/nav/odometry (ENU about the
+first solution, origin in the processing metadata), the per-epoch corrected state + 15-state
+covariance (:data:`~limu_damping.offline.process.SECONDARY_EPOCH_TOPIC`), the Lambda trace and the
+GPS innovations. The reference (:mod:`limu_damping.offline.reference`) is the simulator's truth
+(/limu/truth/odometry) by default, or a topic or file the user names; it is interpolated at the
+navigation output stamps (:class:`~limu_damping.offline.reference.ReferenceTrack`). The sensor
+states' truth exists only in a simulated bag (/limu/truth/drift, /limu/truth/accel_bias, and
+/limu/drift for what the primary already compensated).
 
 Metrics (``secondary.*``): horizontal / vertical position RMS and velocity RMS over the time GPS is
 available (outside outages; the outputs start after the alignment), attitude RMS (roll, pitch,
 heading), the largest horizontal error inside a GPS outage (a gap in /gps/fix longer than
-:data:`OUTAGE_PERIODS` GPS periods) and the ANEES (time average of the 15-state NEES; 15 when
-consistent, not divided by the dimension). Truth of the sensor states: the gyro drift left in the
-stream the secondary saw (true drift minus the primary's compensation, /limu/drift held between its
-epochs) and the accelerometer bias plus the quasi-constant part of the errors the filter has no
-states for: ``(M_a - I) f_b`` with the 15-state model, its misalignment (off-diagonal) part alone with
-the 21-state model, whose scale-factor states carry the diagonal (with the plain bias truth the ANEES
-is reported as ``secondary.anees_plain_bias_truth``). Per-block ANEES (3 each when consistent) show where an
-inconsistency sits.
+:data:`OUTAGE_PERIODS` GPS periods), the ANEES of the 9 navigation states against the reference and
+the ANEES of all 15 (time average of the NEES; 15 when consistent, not divided by the dimension).
+Truth of the sensor states: the gyro drift left in the stream the secondary saw (true drift minus
+the primary's compensation, /limu/drift held between its epochs) and the accelerometer bias plus the
+quasi-constant part of the errors the filter has no states for: ``(M_a - I) f_b`` with the 15-state
+model, its misalignment (off-diagonal) part alone with the 21-state model, whose scale-factor
+states carry the diagonal (with the plain bias truth the ANEES is reported as
+``secondary.anees_plain_bias_truth``). Per-block ANEES (3 each when consistent) show where an
+inconsistency sits. A metric whose input is missing is left out and named, with the reason, in the
+``na`` dict the caller passes (docs/evaluation.md lists them).
 """
 from __future__ import annotations
 
 from pathlib import Path
 
 import numpy as np
-from scipy.spatial.transform import Rotation, Slerp
+from scipy.spatial.transform import Rotation
 
 from limu_damping.offline import plots
 from limu_damping.core.common import earth
 from limu_damping.core.secondary.error_model import position_error_enu
 from limu_damping.io.bag import BagReader
+from limu_damping.io.text.series import ReferenceSeries
+from limu_damping.offline.reference import ReferenceError, ReferenceTrack, simulator_truth_reference
 from limu_damping.offline.process import (PROCESSING_KEY, SECONDARY_EPOCH_TOPIC, SECONDARY_INNOVATION_TOPIC,
                                   SECONDARY_LAMBDA_TOPIC, SIMULATOR_KEY, read_custom_json,
                                   read_float64_records)
@@ -90,34 +97,6 @@ def nees(err: np.ndarray, P: np.ndarray) -> np.ndarray:
     return out
 
 
-class _Truth:
-    """Truth interpolated at arbitrary stamps: ENU about the simulator start -> lla, vel_n, quat."""
-
-    def __init__(self, reader: BagReader, lla0):
-        od = reader.read_odometry('/limu/truth/odometry')
-        self.t = od['t_ns']
-        self.lla0 = np.asarray(lla0, float)
-        self.pos_n = od['pos_n']
-        self.rot = Rotation.from_quat(od['quat_nb'])
-        self.vel_n = self.rot.apply(od['vel_b'])
-        self._slerp = Slerp(self.t.astype(float), self.rot)
-        self.drift = reader.read_vector3('/limu/truth/drift')
-        self.accel_bias = reader.read_vector3('/limu/truth/accel_bias')
-
-    def covers(self, t_ns) -> np.ndarray:
-        return (t_ns >= self.t[0]) & (t_ns <= self.t[-1])
-
-    @staticmethod
-    def _interp(t_ns, t_ref, y):
-        return np.stack([np.interp(t_ns, t_ref, y[:, j]) for j in range(y.shape[1])], axis=1)
-
-    def at(self, t_ns):
-        pos = self._interp(t_ns, self.t, self.pos_n)
-        lla = np.asarray(earth.enu_to_lla(pos, self.lla0)).reshape(-1, 3)
-        return (pos, lla, self._interp(t_ns, self.t, self.vel_n),
-                self._slerp(np.asarray(t_ns, float)).as_quat())
-
-
 def _hold(t_ns, t_ref, y, default):
     """Zero-order hold of ``y`` (value from each stamp on); ``default`` before the first stamp."""
     k = np.searchsorted(t_ref, t_ns, side='right') - 1
@@ -157,97 +136,205 @@ def _rms(x, axis=0):
     return np.sqrt(np.mean(np.square(x), axis=axis)) if x.size else np.full(x.shape[1:], np.nan)
 
 
-def evaluate_secondary(reader: BagReader, plots_dir: Path | None, fault_events=()) -> dict:
-    """``secondary.*`` metrics of a processed bag and, with ``plots_dir``, the error/bound and Lambda
-    plots (see the module docstring). ``fault_events``
-    (:class:`~limu_damping.offline.fault_events.FaultEvent` s, from the recorded /diagnostics) are shaded
-    on the position-error plot."""
+def _interp(t_ns, t_ref, y):
+    return np.stack([np.interp(t_ns, t_ref, y[:, j]) for j in range(y.shape[1])], axis=1)
+
+
+#: Metric names per requirement (listed as not available, with the reason, when it is missing).
+NEEDS = {
+    'velocity': ('secondary.velocity_rms_mps', 'secondary.velocity_rms_enu_mps'),
+    'attitude': ('secondary.attitude_rms_deg', 'secondary.heading_rms_deg'),
+    'outage': ('secondary.max_outage_drift_m',),
+    'epochs': ('secondary.anees_nav9', 'secondary.epochs'),
+    'sensor_truth': ('secondary.anees', 'secondary.anees_plain_bias_truth',
+                     'secondary.anees_blocks'),
+    'innovations': ('secondary.gps_flagged',),
+    'lambda': ('secondary.lambda_final',),
+}
+NEEDS['reference'] = (('secondary.horizontal_rms_m', 'secondary.vertical_rms_m')
+                      + NEEDS['velocity'] + NEEDS['attitude'] + NEEDS['outage'] + NEEDS['epochs']
+                      + NEEDS['sensor_truth'])
+LIVE_RECORDS = 'only `limu-damping process` writes the secondary\'s per-epoch records ({})'
+
+
+def _sensor_truth(reader: BagReader, sim: dict):
+    """The simulator's /limu/truth/drift and /limu/truth/accel_bias, or a reason they are missing."""
+    for topic in ('/limu/truth/drift', '/limu/truth/accel_bias'):
+        if topic not in reader.topics:
+            return None, f'the bag has no {topic} (simulator truth)'
+    if not sim:
+        return None, 'the bag has no simulator parameters'
+    return (reader.read_vector3('/limu/truth/drift'),
+            reader.read_vector3('/limu/truth/accel_bias')), None
+
+
+def _record_metrics(reader: BagReader, m: dict, na: dict):
+    """GPS updates flagged and the final Lambda from the evaluation records of ``process`` (absent
+    from a live recording: named in ``na``); returns the Lambda trace and the flagged stamps."""
+    lam_t, lam = read_float64_records(reader, SECONDARY_LAMBDA_TOPIC)
+    in_t, inn = read_float64_records(reader, SECONDARY_INNOVATION_TOPIC)
+    flagged_t = in_t[(inn[:, 0] == 0) & (inn[:, 1] > 0)] if in_t.size else np.zeros(0, np.int64)
+    if SECONDARY_INNOVATION_TOPIC in reader.topics:
+        m['secondary.gps_flagged'] = int(flagged_t.size)
+    else:
+        na['secondary.gps_flagged'] = LIVE_RECORDS.format(SECONDARY_INNOVATION_TOPIC)
+    if lam.size:
+        m['secondary.lambda_final'] = lam[-1].tolist()
+    else:
+        na['secondary.lambda_final'] = LIVE_RECORDS.format(SECONDARY_LAMBDA_TOPIC)
+    return lam_t, lam, flagged_t
+
+
+def _plot_lambda(lam_t, lam, sec_cfg: dict, t0: int, plots_dir: Path) -> None:
+    plots.traces((lam_t - t0) * 1e-9, lam, LAMBDA_LABELS[:lam.shape[1]], 'Λ (per filter period)',
+                 f"Damping coefficients Λ ({sec_cfg.get('damping_mode', '?')})",
+                 plots_dir / 'secondary_lambda.png')
+
+
+def evaluate_secondary(reader: BagReader, plots_dir: Path | None, fault_events=(),
+                       reference: ReferenceSeries | None = None, na: dict | None = None) -> dict:
+    """``secondary.*`` metrics of a processed bag against ``reference`` (default: the simulator's
+    truth, :func:`~limu_damping.offline.reference.simulator_truth_reference`) and, with
+    ``plots_dir``, the error/bound, Lambda and NEES plots (see the module docstring). What cannot be
+    computed (no velocity or attitude in the reference, no sensor truth, no per-epoch records of a
+    live recording, no GPS outage) is left out and named in ``na`` with the reason (:data:`NEEDS`).
+    ``fault_events`` (:class:`~limu_damping.offline.fault_events.FaultEvent` s, from the recorded
+    /diagnostics) are shaded on the position-error plot."""
+    na = {} if na is None else na
     cfg = read_custom_json(reader, PROCESSING_KEY)
     sim = read_custom_json(reader, SIMULATOR_KEY)
     sec_cfg = cfg.get('secondary', {})
     odom_topic = sec_cfg.get('odometry_topic', '/limu/nav/odometry')
     origin = cfg.get('nav_origin_lla')
     m: dict = {}
-    if origin is None or '/limu/truth/odometry' not in reader.topics:
+    if odom_topic not in reader.topics or origin is None:
+        na['secondary.*'] = (f'the bag has no {odom_topic} (processed without the secondary level)'
+                             if odom_topic not in reader.topics else
+                             'the bag has no navigation origin (nav_origin_lla: not written by '
+                             '`limu-damping process`)')
         return m
-    lla0_sim = np.array([np.radians(sim.get('lat0_deg', earth.DEFAULT_LAT_DEG)),
-                         np.radians(sim.get('lon0_deg', earth.DEFAULT_LON_DEG)),
-                         float(sim.get('alt0_m', 150.0))])
-    truth = _Truth(reader, lla0_sim)
+    lam_t, lam, flagged_t = _record_metrics(reader, m, na)
     fix_t = reader.read_navsatfix('/gps/fix')['t_ns'] if '/gps/fix' in reader.topics else np.zeros(0)
     outages = gps_outages(fix_t)
+    m['secondary.outages_s'] = [(b - a) * 1e-9 for a, b in outages]
+    if reference is None:
+        reference = simulator_truth_reference(reader)
+    if reference is None:
+        for name in NEEDS['reference']:
+            na[name] = ('no reference: the bag has no simulator truth; give --reference-topic or '
+                        '--reference-file')
+        od_t = reader.read_odometry(odom_topic)['t_ns']
+        m['secondary.outputs'] = int(od_t.size)
+        if plots_dir is not None and lam.size and od_t.size:
+            _plot_lambda(lam_t, lam, sec_cfg, int(od_t[0]), Path(plots_dir))
+        return m
+    track = ReferenceTrack(reference)
 
-    # -- output-rate solutions (what the node publishes)
+    # -- output-rate solutions (what the node publishes), at the reference interpolated to them
     od = reader.read_odometry(odom_topic)
-    keep = truth.covers(od['t_ns'])
+    keep = track.covers(od['t_ns'])
+    if not keep.any():
+        raise ReferenceError(
+            f'the reference ({reference.source}: {track.t[0] * 1e-9:.3f} .. {track.t[-1] * 1e-9:.3f} s)'
+            f' does not overlap the navigation outputs ({od["t_ns"][0] * 1e-9:.3f} .. '
+            f'{od["t_ns"][-1] * 1e-9:.3f} s): check the time base (--reference-time-offset)')
     t = od['t_ns'][keep]
     lla_est = np.asarray(earth.enu_to_lla(od['pos_n'][keep], np.asarray(origin))).reshape(-1, 3)
     rot_est = Rotation.from_quat(od['quat_nb'][keep])
     vel_est = rot_est.apply(od['vel_b'][keep])
-    _, lla_true, vel_true, q_true = truth.at(t)
+    lla_true, vel_true, q_true = track.at(t)
     dpos = position_error_enu(lla_est, lla_true)
-    dvel = vel_est - vel_true
-    datt = attitude_errors_rph(od['quat_nb'][keep], q_true)
+    dvel = None if vel_true is None else vel_est - vel_true
+    datt = None if q_true is None else attitude_errors_rph(od['quat_nb'][keep], q_true)
     inside = in_windows(t, outages)
     gps_ok = ~inside
     hor = np.linalg.norm(dpos[:, :2], axis=1)
     m['secondary.horizontal_rms_m'] = float(_rms(hor[gps_ok]))
     m['secondary.vertical_rms_m'] = float(_rms(dpos[gps_ok, 2]))
-    m['secondary.velocity_rms_mps'] = float(_rms(np.linalg.norm(dvel[gps_ok], axis=1)))
-    m['secondary.velocity_rms_enu_mps'] = _rms(dvel[gps_ok]).tolist()
-    m['secondary.attitude_rms_deg'] = np.degrees(_rms(datt[gps_ok])).tolist()
-    m['secondary.max_outage_drift_m'] = float(hor[inside].max()) if inside.any() else float('nan')
-    m['secondary.outages_s'] = [(b - a) * 1e-9 for a, b in outages]
+    if dvel is not None:
+        m['secondary.velocity_rms_mps'] = float(_rms(np.linalg.norm(dvel[gps_ok], axis=1)))
+        m['secondary.velocity_rms_enu_mps'] = _rms(dvel[gps_ok]).tolist()
+    else:
+        for name in NEEDS['velocity']:
+            na[name] = f'the reference ({reference.source}) has no velocity'
+    if datt is not None:
+        m['secondary.attitude_rms_deg'] = np.degrees(_rms(datt[gps_ok])).tolist()
+        m['secondary.heading_rms_deg'] = m['secondary.attitude_rms_deg'][2]
+    else:
+        for name in NEEDS['attitude']:
+            na[name] = f'the reference ({reference.source}) has no attitude'
+    if inside.any():
+        m['secondary.max_outage_drift_m'] = float(hor[inside].max())
+    else:
+        na['secondary.max_outage_drift_m'] = ('no GPS outage (a gap in /gps/fix longer than '
+                                              f'{OUTAGE_PERIODS:g} fix intervals) while navigating')
     m['secondary.outputs'] = int(t.size)
+    m['secondary.outputs_outside_reference'] = int(np.count_nonzero(~keep))
 
-    # -- per-epoch state + covariance: NEES against truth
+    # -- per-epoch state + covariance: NEES against the reference (navigation states) and the
+    # simulator's sensor truth (all 15)
     ep_t, ep = read_float64_records(reader, SECONDARY_EPOCH_TOPIC)
     anees, nees_t = float('nan'), None
+    sensor, sensor_why = _sensor_truth(reader, sim)
     if ep_t.size:
-        sel = truth.covers(ep_t)
+        sel = track.covers(ep_t)
         ep_t, ep = ep_t[sel], ep[sel]
-        _, lla_tr, vel_tr, q_tr = truth.at(ep_t)
+    if not ep_t.size:
+        why = (LIVE_RECORDS.format(SECONDARY_EPOCH_TOPIC)
+               if SECONDARY_EPOCH_TOPIC not in reader.topics
+               else 'no filter epoch inside the reference')
+        for name in NEEDS['epochs'] + NEEDS['sensor_truth']:
+            na[name] = why
+    elif vel_true is None or q_true is None:
+        for name in NEEDS['epochs'] + NEEDS['sensor_truth']:
+            na[name] = f'the reference ({reference.source}) has no velocity or attitude'
+    else:
+        lla_tr, vel_tr, q_tr = track.at(ep_t)
         P = ep[:, 16:16 + 225].reshape(-1, N_STATES, N_STATES)
-        # the stream the secondary saw was compensated by the primary: its true gyro drift is the
-        # truth minus the compensation (the primary's published total estimate, held between epochs;
-        # exact for K_omega = 1 where the residual is zero after each update)
-        drift_true = _Truth._interp(ep_t, truth.drift['t_ns'], truth.drift['xyz'])
-        prim_topic = cfg.get('primary', {}).get('drift_topic', '/limu/drift')
-        if prim_topic in reader.topics:
-            pd = reader.read_vector3(prim_topic)
-            drift_true = drift_true - _hold(ep_t, pd['t_ns'], pd['xyz'], np.zeros(3))
-        ba_true = _Truth._interp(ep_t, truth.accel_bias['t_ns'], truth.accel_bias['xyz'])
-        # navigation part: corrected minus true; sensor part: true minus estimated (core docstring)
-        err = np.concatenate([position_error_enu(ep[:, 0:3], lla_tr), ep[:, 3:6] - vel_tr,
-                              psi_error(ep[:, 6:10], q_tr), ba_true - ep[:, 13:16],
-                              drift_true - ep[:, 10:13]], axis=1)
-        m['secondary.anees_plain_bias_truth'] = float(np.nanmean(nees(err, P)))
-        # The filter has no scale-factor/misalignment states: its accelerometer-bias states carry the
-        # quasi-constant (M_a - I) f_b (gravity dominates f_b) on top of b: that is the truth they
-        # estimate. Not so for the gyros: (M_g - I) omega_b changes with every turn, faster than the
-        # bias states follow (it goes into psi instead), so the gyro truth stays the drift (measured
-        # on a 300 s vehicle run: accel-bias block ANEES 8.0 -> 2.2; gyro block 1.0, 23 if folded in).
-        eff = _effective_sensor_errors(reader, sim, ep_t, bool(sec_cfg.get('scale_factor_states')))
-        if eff is not None:
-            err[:, 9:12] += eff[0]
-        nees_t = nees(err, P)
-        anees = float(np.nanmean(nees_t))
+        # navigation part: corrected minus true
+        err = np.zeros((ep_t.size, N_STATES))
+        err[:, :9] = np.concatenate([position_error_enu(ep[:, 0:3], lla_tr), ep[:, 3:6] - vel_tr,
+                                     psi_error(ep[:, 6:10], q_tr)], axis=1)
         m['secondary.anees_nav9'] = float(np.nanmean(nees(err[:, :9], P[:, :9, :9])))
-        # per block (3 when consistent): shows which states carry an inconsistency; the simulated
-        # scale-factor and misalignment errors enter the bias states but not the bias truth
-        m['secondary.anees_blocks'] = {
-            name: float(np.nanmean(nees(err[:, sl], P[:, sl, sl])))
-            for name, sl in (('pos', slice(0, 3)), ('vel', slice(3, 6)), ('att', slice(6, 9)),
-                             ('accel_bias', slice(9, 12)), ('gyro_bias', slice(12, 15)))}
         m['secondary.epochs'] = int(ep_t.size)
-    m['secondary.anees'] = anees
-
-    lam_t, lam = read_float64_records(reader, SECONDARY_LAMBDA_TOPIC)
-    in_t, inn = read_float64_records(reader, SECONDARY_INNOVATION_TOPIC)
-    flagged_t = in_t[(inn[:, 0] == 0) & (inn[:, 1] > 0)] if in_t.size else np.zeros(0, np.int64)
-    m['secondary.gps_flagged'] = int(flagged_t.size)
-    if lam.size:
-        m['secondary.lambda_final'] = lam[-1].tolist()
+        if sensor is None:
+            for name in NEEDS['sensor_truth']:
+                na[name] = sensor_why
+        else:
+            truth_drift, truth_ba = sensor
+            # the stream the secondary saw was compensated by the primary: its true gyro drift is
+            # the truth minus the compensation (the primary's published total estimate, held
+            # between its epochs; exact for K_omega = 1 where the residual is zero after each update)
+            drift_true = _interp(ep_t, truth_drift['t_ns'], truth_drift['xyz'])
+            prim_topic = cfg.get('primary', {}).get('drift_topic', '/limu/drift')
+            if prim_topic in reader.topics:
+                pd = reader.read_vector3(prim_topic)
+                drift_true = drift_true - _hold(ep_t, pd['t_ns'], pd['xyz'], np.zeros(3))
+            ba_true = _interp(ep_t, truth_ba['t_ns'], truth_ba['xyz'])
+            # sensor part: true minus estimated (core docstring)
+            err[:, 9:15] = np.concatenate([ba_true - ep[:, 13:16], drift_true - ep[:, 10:13]],
+                                          axis=1)
+            m['secondary.anees_plain_bias_truth'] = float(np.nanmean(nees(err, P)))
+            # The filter has no scale-factor/misalignment states: its accelerometer-bias states
+            # carry the quasi-constant (M_a - I) f_b (gravity dominates f_b) on top of b: that is
+            # the truth they estimate. Not so for the gyros: (M_g - I) omega_b changes with every
+            # turn, faster than the bias states follow (it goes into psi instead), so the gyro
+            # truth stays the drift (measured on a 300 s vehicle run: accel-bias block ANEES 8.0 ->
+            # 2.2; gyro block 1.0, 23 if folded in).
+            eff = _effective_sensor_errors(reader, sim, ep_t,
+                                           bool(sec_cfg.get('scale_factor_states')))
+            if eff is not None:
+                err[:, 9:12] += eff[0]
+            nees_t = nees(err, P)
+            anees = float(np.nanmean(nees_t))
+            m['secondary.anees'] = anees
+            # per block (3 when consistent): shows which states carry an inconsistency; the
+            # simulated scale-factor and misalignment errors enter the bias states but not the
+            # bias truth
+            m['secondary.anees_blocks'] = {
+                name: float(np.nanmean(nees(err[:, sl], P[:, sl, sl])))
+                for name, sl in (('pos', slice(0, 3)), ('vel', slice(3, 6)), ('att', slice(6, 9)),
+                                 ('accel_bias', slice(9, 12)), ('gyro_bias', slice(12, 15)))}
 
     if plots_dir is not None and t.size:
         plots_dir = Path(plots_dir)
@@ -276,17 +363,17 @@ def evaluate_secondary(reader: BagReader, plots_dir: Path | None, fault_events=(
         plots.error_with_bounds(ts, dpos, sig_pos, ('E', 'N', 'U'), 'm', title,
                                 plots_dir / 'secondary_position_error.png', mk, 'GPS outlier flagged',
                                 spans=spans)
-        plots.error_with_bounds(ts, dvel, sig_vel, ('vE', 'vN', 'vU'), 'm/s',
-                                'Secondary: velocity error with ±3σ',
-                                plots_dir / 'secondary_velocity_error.png')
-        plots.error_with_bounds(ts, np.degrees(datt), np.degrees(sig_rph),
-                                ('roll', 'pitch', 'heading'), 'deg',
-                                'Secondary: attitude error with ±3σ',
-                                plots_dir / 'secondary_attitude_error.png')
+        if dvel is not None:
+            plots.error_with_bounds(ts, dvel, sig_vel, ('vE', 'vN', 'vU'), 'm/s',
+                                    'Secondary: velocity error with ±3σ',
+                                    plots_dir / 'secondary_velocity_error.png')
+        if datt is not None:
+            plots.error_with_bounds(ts, np.degrees(datt), np.degrees(sig_rph),
+                                    ('roll', 'pitch', 'heading'), 'deg',
+                                    'Secondary: attitude error with ±3σ',
+                                    plots_dir / 'secondary_attitude_error.png')
         if lam.size:
-            plots.traces((lam_t - t0) * 1e-9, lam, LAMBDA_LABELS[:lam.shape[1]], 'Λ (per filter period)',
-                         f"Damping coefficients Λ ({sec_cfg.get('damping_mode', '?')})",
-                         plots_dir / 'secondary_lambda.png')
+            _plot_lambda(lam_t, lam, sec_cfg, t0, plots_dir)
         if nees_t is not None:
             plots.traces((ep_t - t0) * 1e-9, np.stack([nees_t, np.full(nees_t.size, 15.0)], axis=1),
                          ('NEES (15 states)', 'consistent mean = 15'), 'NEES',

@@ -65,6 +65,10 @@ METRIC_INFO: dict[str, tuple[str, str]] = {
     'secondary.velocity_rms_mps': ('velocity error RMS (norm) while GPS is available', 'm/s'),
     'secondary.velocity_rms_enu_mps': ('velocity error RMS per axis (E, N, U)', 'm/s'),
     'secondary.attitude_rms_deg': ('attitude error RMS (roll, pitch, heading)', 'deg'),
+    'secondary.heading_rms_deg': ('heading error RMS while GPS is available', 'deg'),
+    'secondary.outputs_outside_reference': (
+        'navigation outputs left out: outside the reference\'s time span or inside a hole of it',
+        'count'),
     'secondary.max_outage_drift_m': ('largest horizontal error reached inside a GPS outage', 'm'),
     'secondary.outages_s': ('GPS outages found in /gps/fix (gap lengths)', 's'),
     'secondary.outputs': ('navigation outputs evaluated', 'count'),
@@ -72,7 +76,8 @@ METRIC_INFO: dict[str, tuple[str, str]] = {
     'secondary.anees_plain_bias_truth': (
         'ANEES with the plain accelerometer-bias truth (scale factor/misalignment not folded in)',
         '—'),
-    'secondary.anees_nav9': ('ANEES of the 9 navigation states (9 when consistent)', '—'),
+    'secondary.anees_nav9': ('ANEES of the 9 navigation states against the reference (9 when '
+                             'consistent)', '—'),
     'secondary.anees_blocks': ('ANEES per 3-state block (3 when consistent)', '—'),
     'secondary.epochs': ('filter epochs in the ANEES', 'count'),
     'secondary.gps_flagged': ('GPS position/velocity updates flagged as outliers by the robust update',
@@ -122,12 +127,17 @@ def _fmt_labelled(name: str, v: Any) -> str:
     return _fmt(v)
 
 
+#: Entries of the metrics dict that are not metrics: the bag's path, the reference, the fault
+#: events and the metrics not available (each has a section of its own).
+NOT_METRICS = ('bag', 'reference', 'faults.events', 'not_available')
+
+
 def metric_rows(metrics: dict) -> list[tuple[str, str, str, str]]:
     """``(name, value, unit, meaning)`` for every metric; dict-valued metrics give one row per key
     (``name[key]``). The ``bag`` entry (a path, not a metric) is left to the description."""
     rows = []
     for name in sorted(metrics):
-        if name in ('bag', 'faults.events'):      # a path; the events get their own table
+        if name in NOT_METRICS:                   # described in sections of their own
             continue
         v = metrics[name]
         meaning, unit = METRIC_INFO.get(name, ('', unit_of(name)))
@@ -186,10 +196,12 @@ def targets(metrics: dict, scenario: str | None = None) -> list[Target]:
     out = []
     primary_judged = scenario is None or scenario in PRIMARY_TARGET_SCENARIOS
 
+    na = metrics.get('not_available') or {}
+
     def add(name, rule, test, note='', missing='not measured in this run', judged=True):
         v = val(name)
         if v is None:
-            out.append(Target(name, rule, None, None, missing))
+            out.append(Target(name, rule, None, None, na.get(name, missing)))
         elif not judged:
             out.append(Target(name, rule, v, None,
                               f'target set for the static bench test, this run is {scenario}'))
@@ -215,7 +227,8 @@ def targets(metrics: dict, scenario: str | None = None) -> list[Target]:
             'it, and the issue sets it for clean GPS data')
     else:
         out.append(Target('secondary.anees', 'near 15 (95 % χ² band)', val('secondary.anees'), None,
-                          'no secondary level (or no epochs) in this run'))
+                          na.get('secondary.anees', na.get('secondary.*', 'no secondary level (or '
+                                                                           'no epochs) in this run'))))
     return out
 
 
@@ -390,10 +403,11 @@ def _param_rows(values: dict, keys, where: str) -> list[tuple[str, str, str]]:
 
 
 def build_report(metrics: dict, sim: dict, processing: dict, image_files, title: str | None = None,
-                 source: str = '', topics=None) -> Report:
+                 source: str = '', topics=None, imported: dict | None = None) -> Report:
     """The page for ``metrics`` (``evaluate_run`` output), the simulator and processing parameters
     (metadata custom_data documents, possibly empty) and the PNG names present (``image_files``).
-    ``topics`` (the bag's topic names, optional) lets a caption say when a variant is missing."""
+    ``topics`` (the bag's topic names, optional) lets a caption say when a variant is missing;
+    ``imported`` (the ``limu-damping import`` document, optional) describes data not simulated."""
     from limu_damping.offline.process import OPEN_LOOP_PREFIX
     images = set(image_files)
     notes = {}
@@ -404,12 +418,25 @@ def build_report(metrics: dict, sim: dict, processing: dict, image_files, title:
         notes['allan.png'] = (' Without the open-loop variant the "smoothed" curve is the '
                               'drift-compensated output.')
     scenario = sim.get('scenario', 'unknown scenario')
-    rep = Report(title or f'limu_damping evaluation: {scenario} run')
+    if not sim and imported:
+        default_title = f'limu_damping evaluation: imported {imported.get("format", "")} data'
+    else:
+        default_title = f'limu_damping evaluation: {scenario} run'
+    rep = Report(title or default_title)
 
     rep.h(1, 'Run')
     dur = sim.get('duration_s')
-    desc = (f'Scenario {scenario}, {_fmt(dur)} s simulated, seed {_fmt(sim.get("seed"))}. '
-            if sim else 'No simulator parameters in the bag (not a simulated run?). ')
+    if sim:
+        desc = f'Scenario {scenario}, {_fmt(dur)} s simulated, seed {_fmt(sim.get("seed"))}. '
+    elif imported:
+        desc = (f'Data imported by `limu-damping import {imported.get("format", "?")}` from '
+                f'{imported.get("imu_file", "?")}'
+                + (f' and {imported["gnss_file"]}' if imported.get('gnss_file') else '')
+                + f': {_fmt(imported.get("duration_s"))} s of IMU data at '
+                f'{_fmt(imported.get("imu_rate_hz"))} Hz, {_fmt(imported.get("gnss_fixes"))} GNSS '
+                'fixes. ')
+    else:
+        desc = 'No simulator parameters in the bag (not a simulated run?). '
     sec = processing.get('secondary')
     has_secondary = any(k.startswith('secondary.') for k in metrics)
     if not processing:
@@ -428,6 +455,16 @@ def build_report(metrics: dict, sim: dict, processing: dict, image_files, title:
     evaluated = metrics.get('bag')
     if evaluated and (not source or Path(evaluated).resolve() != Path(source).resolve()):
         rep.p(f'Metrics and plots were computed from: {evaluated} (a separate `evaluate`).')
+    ref = metrics.get('reference')
+    if ref:
+        has = [w for w, k in (('position', True), ('velocity', ref.get('velocity')),
+                              ('attitude', ref.get('attitude'))) if k]
+        rep.p(f'Navigation compared with: {ref.get("source", "?")} ({", ".join(has)}; '
+              f'{_fmt(ref.get("samples"))} samples), interpolated at the navigation output stamps '
+              '(docs/evaluation.md).')
+    elif 'reference' in metrics:
+        rep.p('No reference trajectory: the navigation errors are not available (give '
+              '`--reference-topic` or `--reference-file`).')
     rows = (_param_rows(sim, _SIM_KEYS, 'simulator') + _param_rows(processing.get('primary', {}),
             _PRIMARY_KEYS, 'primary') +
             ([('primary', 'calibration_s (free-run variant)', f'{_fmt(processing["calibration_s"])} s')]
@@ -472,17 +509,26 @@ def build_report(metrics: dict, sim: dict, processing: dict, image_files, title:
             rep.p('Every input message passed the nodes\' input checks.')
 
     rep.h(1, 'All metrics')
-    rep.p('Every figure `limu-damping evaluate` produced for this run (n/a: not computable here).')
+    rep.p('Every figure `limu-damping evaluate` produced for this run; what it could not compute is '
+          'in the next table.')
     rep.table(('metric', 'value', 'unit', 'meaning'), metric_rows(metrics))
+    missing = metrics.get('not_available') or {}
+    if missing:
+        rep.h(1, 'Not available')
+        rep.p('Figures `limu-damping evaluate` could not compute for this run, and why (n/a on '
+              'this page; left out of metrics.json\'s figures and listed under not_available).')
+        rep.table(('metric', 'why not', 'meaning'),
+                  [(name, why, METRIC_INFO.get(name, ('', ''))[0]) for name, why in
+                   sorted(missing.items())])
 
     for section, heading, intro in (
             ('primary', 'Primary level (gyro channels)',
              'The paper\'s bench-test figures: smoothing of the quantized output, drift estimation and '
              'the angular error it removes.'),
             ('secondary', 'Secondary level (SINS/GPS filter)',
-             f'Navigation errors against truth with the filter\'s ±3σ bounds; time counts from the '
-             f'first navigation output (after the stationary alignment); '
-             f'{_fmt(metrics.get("secondary.gps_flagged", 0))} GPS updates flagged as outliers.')):
+             f'Navigation errors against the reference with the filter\'s ±3σ bounds; time counts '
+             f'from the first navigation output (after the alignment); '
+             f'{_fmt(metrics.get("secondary.gps_flagged"))} GPS updates flagged as outliers.')):
         figs = [f for f in FIGURES if f.section == section and f.file in images]
         if not figs:
             continue
@@ -504,17 +550,18 @@ def build_report(metrics: dict, sim: dict, processing: dict, image_files, title:
 
 # ----------------------------------------------------------------------------- entry point
 
-def _read_custom(bag: Path) -> tuple[dict, dict, list[str]]:
+def _read_custom(bag: Path) -> tuple[dict, dict, dict, list[str]]:
     from limu_damping.io.bag import BagReader
+    from limu_damping.offline.import_data import IMPORT_KEY
     from limu_damping.offline.process import PROCESSING_KEY, SIMULATOR_KEY, read_custom_json
     with BagReader(bag) as reader:
         return (read_custom_json(reader, SIMULATOR_KEY), read_custom_json(reader, PROCESSING_KEY),
-                list(reader.topics))
+                read_custom_json(reader, IMPORT_KEY), list(reader.topics))
 
 
 def write_report(bag: str | Path, out: str | Path, *, metrics_file: str | Path | None = None,
                  plots_dir: str | Path | None = None, overwrite: bool = False,
-                 title: str | None = None, html_page: bool = True) -> Path:
+                 title: str | None = None, html_page: bool = True, reference=None) -> Path:
     """Write ``out/report.md`` (and ``out/report.html``) for the processed bag ``bag``.
 
     Parameters
@@ -528,6 +575,9 @@ def write_report(bag: str | Path, out: str | Path, *, metrics_file: str | Path |
         Without ``metrics_file`` the bag is evaluated here and ``out/metrics.json`` written.
     title : str, optional
         Page title (default: from the scenario).
+    reference : ReferenceOptions, optional
+        The reference to evaluate against (:mod:`limu_damping.offline.reference`; default: the
+        simulator's truth in the bag). Not used with ``metrics_file``.
 
     Returns
     -------
@@ -545,7 +595,7 @@ def write_report(bag: str | Path, out: str | Path, *, metrics_file: str | Path |
             raise FileExistsError(f'{out} exists; not overwriting (use --overwrite)')
         if (out / 'metadata.yaml').exists() or out.resolve() in (bag.resolve(), *bag.resolve().parents):
             raise ValueError(f'refusing to replace {out}: it holds a bag')
-    sim, processing, topics = _read_custom(bag)
+    sim, processing, imported, topics = _read_custom(bag)
     # read a reused evaluation before ``out`` is replaced: it may live inside ``out`` (re-rendering)
     reused = None
     if metrics_file is not None:
@@ -557,7 +607,8 @@ def write_report(bag: str | Path, out: str | Path, *, metrics_file: str | Path |
     out.mkdir(parents=True)
     if reused is None:
         from limu_damping.offline.evaluate import dump_metrics, evaluate_run
-        metrics = evaluate_run(bag, out)
+        from limu_damping.offline.reference import ReferenceOptions
+        metrics = evaluate_run(bag, out, reference or ReferenceOptions())
         dump_metrics(metrics, out / 'metrics.json')
     else:
         metrics, text, pngs = reused
@@ -566,7 +617,7 @@ def write_report(bag: str | Path, out: str | Path, *, metrics_file: str | Path |
             (out / name).write_bytes(data)
     images = sorted(p.name for p in out.glob('*.png'))
     rep = build_report(metrics, sim, processing, images, title=title, source=str(bag),
-                       topics=topics)
+                       topics=topics, imported=imported)
     page = out / 'report.md'
     page.write_text(rep.to_markdown(), encoding='utf-8')
     if html_page:

@@ -2,7 +2,8 @@
 
 ``DIR`` is a processed bag (the output of ``limu-damping process``). By default it is evaluated here
 (``REPORT_DIR/metrics.json`` and the PNGs written next to the page); ``--metrics FILE --plots DIR``
-reuse an earlier ``limu-damping evaluate`` instead (the PNGs are copied). See :mod:`limu_damping.offline.report`.
+reuse an earlier ``limu-damping evaluate`` instead (the PNGs are copied). The reference options are
+those of ``evaluate``. See :mod:`limu_damping.offline.report`.
 """
 from __future__ import annotations
 
@@ -16,11 +17,19 @@ def add_arguments(p):
                    help='metrics JSON of an earlier `evaluate` of DIR (skip evaluating again)')
     p.add_argument('--plots', default=None, help='PNG folder of that `evaluate` (needs --metrics)')
     p.add_argument('--no-html', action='store_true', help='write report.md only')
+    from limu_damping.cli.commands.evaluate import add_reference_arguments
+    add_reference_arguments(p)
 
 
 def run(args):
+    from limu_damping.cli.commands.evaluate import reference_options
     from limu_damping.offline.report import write_report
+    reference = reference_options(args)
+    if reference.given and args.metrics:
+        raise ValueError('--reference-* options evaluate the bag; with --metrics the evaluation is '
+                         'reused as it is')
     page = write_report(args.dir, args.out, metrics_file=args.metrics, plots_dir=args.plots,
-                        overwrite=args.overwrite, title=args.title, html_page=not args.no_html)
+                        overwrite=args.overwrite, title=args.title, html_page=not args.no_html,
+                        reference=reference)
     print(f'report written to {page}' + ('' if args.no_html else f' and {page.with_suffix(".html")}'))
     return 0

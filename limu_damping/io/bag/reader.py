@@ -289,8 +289,8 @@ class BagReader:
         return result
 
     def read_navsatfix(self, topic: str = '/gps/fix') -> dict[str, np.ndarray]:
-        """NavSatFix as arrays: t_ns, lla (rad, rad, m), position_covariance (n, 9, ENU m^2),
-        covariance_type, status."""
+        """NavSatFix as arrays: t_ns, lla (rad, rad, m), lat_lon_alt_deg (as the messages hold it),
+        position_covariance (n, 9, ENU m^2), covariance_type, status."""
         self._check_type(topic, 'sensor_msgs/msg/NavSatFix')
         _, rec = self.read_records(topic)
         if not isinstance(rec, list):
@@ -299,6 +299,7 @@ class BagReader:
                 lla = np.c_[np.radians(d['lat_lon_alt_deg'][:, 0]),
                             np.radians(d['lat_lon_alt_deg'][:, 1]), d['lat_lon_alt_deg'][:, 2]]
                 return {'t_ns': d['t_ns'], 'lla': lla.reshape(-1, 3),
+                        'lat_lon_alt_deg': d['lat_lon_alt_deg'].reshape(-1, 3),
                         'position_covariance': d['position_covariance'],
                         'covariance_type': d['covariance_type'], 'status': d['status']}
             except ValueError:
@@ -308,6 +309,8 @@ class BagReader:
             't_ns': np.array([stamp_ns(m.header.stamp) for m in msgs], np.int64),
             'lla': np.array([[np.radians(m.latitude), np.radians(m.longitude), m.altitude]
                              for m in msgs]).reshape(-1, 3),
+            'lat_lon_alt_deg': np.array([[m.latitude, m.longitude, m.altitude]
+                                         for m in msgs]).reshape(-1, 3),
             'position_covariance': np.array([m.position_covariance for m in msgs]).reshape(-1, 9),
             'covariance_type': np.array([m.position_covariance_type for m in msgs], np.uint8),
             'status': np.array([m.status.status for m in msgs], np.int8),

@@ -134,14 +134,21 @@ class BagWriter:
     def write_navsatfix(self, t_ns, lla, sigma_enu, status=None, *, topic='/gps/fix',
                         frame_id=GPS_FRAME) -> None:
         """NavSatFix: ``lla`` (rad, rad, m) written in degrees; covariance diag(sigma_enu^2)."""
+        lla = np.asarray(lla, np.float64).reshape(-1, 3)
+        self.write_navsatfix_deg(t_ns, np.c_[np.degrees(lla[:, 0]), np.degrees(lla[:, 1]), lla[:, 2]],
+                                 sigma_enu, status, topic=topic, frame_id=frame_id)
+
+    def write_navsatfix_deg(self, t_ns, lat_lon_alt_deg, sigma_enu, status=None, *,
+                            topic='/gps/fix', frame_id=GPS_FRAME) -> None:
+        """NavSatFix from (deg, deg, m) as the message holds them (no radian round trip: an
+        imported fix keeps its bits); covariance diag(sigma_enu^2)."""
         t_ns = np.asarray(t_ns, np.int64)
         n = t_ns.size
-        lla = np.asarray(lla, np.float64).reshape(n, 3)
+        lla_deg = np.asarray(lat_lon_alt_deg, np.float64).reshape(n, 3)
         sigma = _cov_rows(sigma_enu, n, 3, 'sigma_enu')
         status = np.zeros(n, np.int8) if status is None else np.broadcast_to(status, (n,))
         cov = np.zeros((n, 9))
         cov[:, [0, 4, 8]] = sigma ** 2
-        lla_deg = np.c_[np.degrees(lla[:, 0]), np.degrees(lla[:, 1]), lla[:, 2]]
         rec = imu_bulk.encode_navsatfix(t_ns, frame_id, np.asarray(status, np.int8),
                                        NAVSAT_SERVICE_GPS, lla_deg, cov,
                                        NAVSAT_COVARIANCE_TYPE_DIAGONAL_KNOWN)
