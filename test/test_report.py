@@ -6,6 +6,7 @@ checks: the page exists in both forms, names every metric ``evaluate`` produced,
 that exist (and the ones the run must have), describes the run, refuses to overwrite, and reusing an
 earlier evaluation gives the same page. The ANEES band is checked against a Monte Carlo.
 """
+import html
 import json
 import re
 from pathlib import Path
@@ -177,3 +178,116 @@ def test_captions_say_when_the_open_loop_variant_is_missing(runs):
         md = (runs[name][1] / 'report.md').read_text(encoding='utf-8')
         notes[name] = 'it is not an open-loop run' in md
     assert notes == {'static': False, 'vehicle': True}
+
+
+def test_a_metric_that_cannot_be_computed_is_na_with_its_reason_never_zero():
+    """not_available (evaluate's list) gives n/a rows with the reason, the target notes it, and a
+    missing count in a sentence is n/a, not 0."""
+    from limu_damping.offline.report import build_report
+    m = {'primary.allan_quantization_ratio': 80.0,
+         'secondary.horizontal_rms_m': 1.2, 'secondary.outputs': 10,
+         'reference': {'source': 'file ref.csv', 'samples': 100, 'velocity': True,
+                       'attitude': False},
+         'not_available': {'primary.allan_arw_ratio': 'the Allan fit found no angle-random-walk '
+                                                      'term in the smoothed gyro z curve',
+                           'secondary.gps_flagged': 'only `limu-damping process` writes ...'}}
+    md = build_report(m, {}, {}, ['secondary_position_error.png']).to_markdown()
+    assert '| primary.allan_arw_ratio | n/a | 0.9 … 1.1 | not measured | the Allan fit found' in md
+    assert '## Not available' in md
+    assert '| primary.allan_arw_ratio | the Allan fit found no angle-random-walk term' in md
+    assert 'n/a GPS updates flagged as outliers' in md and ' 0 GPS updates' not in md
+    assert 'Navigation compared with: file ref.csv (position, velocity; 100 samples)' in md
+    assert 'primary.allan_arw_ratio | 0 |' not in md
+
+
+def _chromium() -> str | None:
+    import os
+    import shutil
+    names = (os.environ.get('LIMU_CHROMIUM', ''), 'chromium', 'chromium-browser', 'google-chrome')
+    return next((p for p in map(shutil.which, filter(None, names)) if p), None)
+
+
+#: Appended to a copy of the page: once everything has loaded, what the browser made of it (each
+#: image's decoded size and laid-out width, the tables, the page height) goes into the DOM, which
+#: ``--dump-dom`` prints.
+_PROBE = """<script>
+window.addEventListener('load', function () {
+  var r = {images: Array.prototype.map.call(document.images, function (i) {
+             return {src: i.getAttribute('src'), complete: i.complete, width: i.naturalWidth,
+                     height: i.naturalHeight, shown: i.getBoundingClientRect().width}; }),
+           tables: document.querySelectorAll('table').length,
+           headings: Array.prototype.map.call(document.querySelectorAll('h2'),
+                                              function (h) { return h.textContent; }),
+           title: document.title, height: document.body.scrollHeight};
+  var pre = document.createElement('pre'); pre.id = 'limu-probe';
+  pre.textContent = JSON.stringify(r); document.body.appendChild(pre);
+});
+</script>"""
+
+
+def _render_in_chromium(chromium: str, folder: Path, page: str, extra_html: str = '') -> dict:
+    """Serve ``folder`` on loopback, load ``page`` (with the probe) in headless Chromium and return
+    the probe's findings."""
+    import functools
+    import http.server
+    import subprocess
+    import tempfile
+    import threading
+    html_text = (folder / page).read_text(encoding='utf-8')
+    probed = html_text.replace('</body></html>', extra_html + _PROBE + '</body></html>')
+    assert probed != html_text
+    (folder / 'probe.html').write_text(probed, encoding='utf-8')
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(folder))
+    handler.log_message = lambda *a, **k: None
+    server = http.server.ThreadingHTTPServer(('127.0.0.1', 0), handler)
+    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread.start()
+    try:
+        with tempfile.TemporaryDirectory() as profile:
+            # flags of /work/.library/env/machines/python.md: no sandbox as root, no background
+            # network (closed network here), a fresh profile
+            proc = subprocess.run(
+                [chromium, '--headless', '--no-sandbox', '--disable-gpu', '--disable-quic',
+                 '--no-first-run', '--disable-background-networking', '--disable-component-update',
+                 '--disable-sync', f'--user-data-dir={profile}', '--window-size=1200,900',
+                 '--virtual-time-budget=20000', '--dump-dom',
+                 f'http://127.0.0.1:{server.server_address[1]}/probe.html'],
+                capture_output=True, text=True, timeout=120)
+    finally:
+        server.shutdown()
+        server.server_close()
+        (folder / 'probe.html').unlink()
+    found = re.search(r'<pre id="limu-probe">(.*?)</pre>', proc.stdout, re.S)
+    assert found, f'no probe output (exit {proc.returncode}): {proc.stderr[-500:]}'
+    return json.loads(html.unescape(found.group(1)))
+
+
+def _png_size(path: Path) -> tuple[int, int]:
+    data = path.read_bytes()[:24]
+    assert data[:8] == b'\x89PNG\r\n\x1a\n'
+    return int.from_bytes(data[16:20], 'big'), int.from_bytes(data[20:24], 'big')
+
+
+def test_report_page_renders_in_a_real_browser_with_every_image(runs):
+    """report.html in headless Chromium (Debian's package; .ci/run installs it): the page lays out,
+    every figure is fetched and decoded at the PNG's own size and shown; a missing image is caught
+    by the same probe (so the check can fail)."""
+    chromium = _chromium()
+    if chromium is None:
+        pytest.skip('Chromium not found (apt-get install chromium; .ci/run installs it; or set '
+                    'LIMU_CHROMIUM=/path/to/chromium)')
+    _, rep = runs['vehicle']
+    got = _render_in_chromium(chromium, rep, 'report.html',
+                              extra_html='<img src="no_such_figure.png" alt="control">')
+    assert got['title'] == 'limu_damping evaluation: vehicle run'
+    assert got['tables'] >= 4 and got['height'] > 3000
+    assert {'Run', 'Targets', 'All metrics', 'Secondary level (SINS/GPS filter)'} <= set(
+        got['headings'])
+    figures = [i for i in got['images'] if i['src'] != 'no_such_figure.png']
+    refs = IMG_HTML.findall((rep / 'report.html').read_text(encoding='utf-8'))
+    assert [i['src'] for i in figures] == refs and len(refs) >= 10
+    for img in figures:
+        assert img['complete'] and (img['width'], img['height']) == _png_size(rep / img['src']), img
+        assert img['shown'] > 300, img                      # laid out, scaled to the page
+    control = next(i for i in got['images'] if i['src'] == 'no_such_figure.png')
+    assert control['width'] == 0                            # a broken image is seen as broken
