@@ -296,10 +296,13 @@ def main(argv=None) -> int:
     print('\n== headline figures ==')
     for name, label in (('vehicle', 'vehicle (live)'), ('static', 'static (offline)')):
         m = json.loads((out / f'{name}_report' / 'metrics.json').read_text())
+        na = m.get('not_available', {})
         for key in HEADLINE:
             v = m.get(key)
             if isinstance(v, (int, float)) and math.isfinite(v):
                 print(f'  {label:17s} {key:40s} {v:.4g}')
+            elif key in na:
+                print(f'  {label:17s} {key:40s} n/a ({na[key]})')
     for line in live_summary(live, n_imu):
         print('  live: ' + line)
     print('\ntime per step (wall):')

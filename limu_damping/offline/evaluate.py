@@ -243,8 +243,14 @@ def _allan_metrics(th_raw, th_sm, rate_hz: float, na: dict) -> tuple[dict, list]
             'curve (at tau >= 1 s another term dominates, e.g. the motion of a moving base)')
     if not np.isfinite(m['primary.allan_quantization_ratio']):
         na['primary.allan_quantization_ratio'] = 'the smoothed gyro z output is constant'
-    m['primary.allan_arw_deg_per_sqrt_h'] = {k: v[1] * 180.0 / np.pi * 60.0 for k, v in allan.items()}
-    m['primary.allan_quantization_arcsec'] = {k: v[0] / ARCSEC for k, v in allan.items()}
+    # the fitted terms per curve; a term the fit set to 0 (or could not fit) is left out
+    for name, k, scale in (('primary.allan_arw_deg_per_sqrt_h', 1, 180.0 / np.pi * 60.0),
+                           ('primary.allan_quantization_arcsec', 0, 1.0 / ARCSEC)):
+        fitted = {lab: v[k] * scale for lab, v in allan.items() if np.isfinite(v[k]) and v[k] > 0}
+        if fitted:
+            m[name] = fitted
+        else:
+            na[name] = 'the Allan fit found no such term in either gyro z curve (or none could be fitted)'
     return m, curves
 
 
