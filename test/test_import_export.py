@@ -318,3 +318,40 @@ def test_read_table_counts_lines_past_comments_and_blank_lines(tmp_path):
     p.write_text('# a: 1\n\n# note\n1 2\n\n# mid\n3 4\n5 inf\n')
     with pytest.raises(TableError, match=r't.txt:8: column c2: not a finite number \(inf\)'):
         read_table(p, header=False)
+
+
+def test_reference_topics_navsatfix_and_odometry(sim_run, tmp_path, capsys):
+    """--reference-topic: a NavSatFix gives position only (the rest listed with the reason); the
+    processed /limu/nav/odometry as its own reference (origin from the processing metadata) gives
+    zero errors; an Odometry topic whose origin the bag does not state asks for
+    --reference-origin, in one line."""
+    from limu_damping.io.bag import BagWriter
+    from limu_damping.offline.evaluate import evaluate_run
+    from limu_damping.offline.reference import ReferenceError, ReferenceOptions, reference_from_topic
+    _, proc, _ = sim_run
+    m = evaluate_run(proc, reference=ReferenceOptions(topic='/gps/fix'))
+    assert 1.0 < m['secondary.horizontal_rms_m'] < 10.0          # against the noisy fixes
+    assert 'has no velocity' in m['not_available']['secondary.velocity_rms_mps']
+    assert 'has no attitude' in m['not_available']['secondary.heading_rms_deg']
+    m = evaluate_run(proc, reference=ReferenceOptions(topic='/limu/nav/odometry'))
+    assert m['secondary.horizontal_rms_m'] < 1e-6 and m['secondary.heading_rms_deg'] < 1e-6
+    bag = tmp_path / 'odo'
+    with BagWriter(bag) as w:
+        w.write_odometry(np.array([NS, 2 * NS]), np.zeros((2, 3)), [0.0, 0.0, 0.0, 1.0],
+                         np.zeros(3), np.zeros(3), topic='/ins/odometry')
+    with BagReader(bag) as r:
+        with pytest.raises(ReferenceError, match='give --reference-origin LAT,LON,H'):
+            reference_from_topic(r, '/ins/odometry')
+        ref = reference_from_topic(r, '/ins/odometry', np.radians([30.0, 114.0, 0.0]) * [1, 1, 0])
+    np.testing.assert_allclose(np.degrees(ref.lla[:, :2]), [[30.0, 114.0]] * 2)
+    assert main(['evaluate', str(proc), '--json', str(tmp_path / 'x.json'), '--reference-topic',
+                 '/no/such']) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "has no topic '/no/such'" in err
+    # a reference that does not overlap the outputs in time: one line naming both spans
+    ref_csv = tmp_path / 'late.csv'
+    ref_csv.write_text('time_s,lat_deg,lon_deg,h_m\n1000,55.75,37.62,150\n1001,55.75,37.62,150\n')
+    assert main(['evaluate', str(proc), '--json', str(tmp_path / 'y.json'),
+                 '--reference-file', str(ref_csv)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and 'does not overlap the navigation outputs' in err
