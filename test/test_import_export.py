@@ -165,6 +165,15 @@ def test_evaluate_an_imported_bag_lists_what_needs_the_simulator(sim_run, tmp_pa
     assert 'secondary.anees' in m['not_available'] and 'secondary.anees_nav9' in m
     printed = capsys.readouterr().out
     assert 'secondary.anees = n/a (the bag has no /limu/truth/drift (simulator truth))' in printed
+    # report likewise: described from the import metadata, the reference named, n/a listed
+    assert main(['report', str(tmp_path / 'proc'), '--out', str(tmp_path / 'rep'),
+                 '--reference-file', str(tmp_path / 'f' / 'reference.csv')]) == 0
+    md = (tmp_path / 'rep' / 'report.md').read_text(encoding='utf-8')
+    assert md.startswith('# limu_damping evaluation: imported csv data')
+    assert 'Data imported by `limu-damping import csv` from' in md
+    assert 'Navigation compared with: file ' in md and '## Not available' in md
+    assert '| primary.angular_error_reduction | the bag has no /limu/truth/angle' in md
+    assert '(secondary_position_error.png)' in md and '(fig5_true_drift.png)' not in md
 
 
 def test_csv_increments_become_rates_over_each_interval(tmp_path):
