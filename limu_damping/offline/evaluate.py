@@ -120,7 +120,8 @@ def evaluate_primary(reader: BagReader, plots_dir: Path | None, na: dict | None 
 
     fr_topic = FREE_RUN_PREFIX + '/imu/corrected'
     fr_why = (no_angle or (None if fr_topic in reader.topics else
-                           'processed without the free-run variant (process --no-variants)'))
+                           f'the bag has no {fr_topic} (the free-run variant `process` writes '
+                           'unless --no-variants)'))
     if fr_why is None and (tt[-1] - t0) * 1e-9 <= cal_s:
         fr_why = f'the run is not longer than the calibration window ({cal_s:g} s)'
     if fr_why is None:
