@@ -154,7 +154,8 @@ NEEDS = {
 NEEDS['reference'] = (('secondary.horizontal_rms_m', 'secondary.vertical_rms_m')
                       + NEEDS['velocity'] + NEEDS['attitude'] + NEEDS['outage'] + NEEDS['epochs']
                       + NEEDS['sensor_truth'])
-LIVE_RECORDS = 'only `limu-damping process` writes the secondary\'s per-epoch records ({})'
+LIVE_RECORDS = ('the bag has no {} (the evaluation records only `limu-damping process` writes; a '
+                'live recording has none)')
 
 
 def _sensor_truth(reader: BagReader, sim: dict):
