@@ -23,7 +23,8 @@ import pytest
 from limu_damping.cli.main import main
 
 RATE_HZ = 200.0
-PROCESS_SETS = ['--set', f'imu_rate_hz={RATE_HZ:g}', '--set', f'secondary.nominal_imu_rate_hz={RATE_HZ:g}',
+PROCESS_SETS = ['--set', f'imu_rate_hz={RATE_HZ:g}',
+                '--set', f'secondary.nominal_imu_rate_hz={RATE_HZ:g}',
                 '--set', 'attitude_source=self_alignment', '--no-variants', '--quiet']
 
 

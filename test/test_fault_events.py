@@ -119,7 +119,7 @@ def test_a_fast_replay_reports_one_state_as_one_stretch():
     reports += [(t * NS, SEC, 'WARN', diagnostic_message(['gps_outage'])) for t in (56, 63, 70)]
     reports += [(77 * NS, SEC, 'WARN', diagnostic_message(['gps_outlier']))]
     reports += [(84 * NS, SEC, 'WARN', diagnostic_message(['gps_outage']))]           # new stretch
-    reports += [(200 * NS, SEC, 'WARN', diagnostic_message(['gps_outage']))]          # after silence
+    reports += [(200 * NS, SEC, 'WARN', diagnostic_message(['gps_outage']))]        # after silence
     got = [(e.kind, e.t_first_report_ns // NS, e.t_last_report_ns // NS, e.reports)
            for e in events_from_reports(reports)]
     assert got == [(aligning, 0, 35, 6), ('gps_outage', 56, 70, 3), ('gps_outlier', 77, 77, 1),

@@ -187,7 +187,8 @@ def test_csv_increments_become_rates_over_each_interval(tmp_path):
     # through a CSV file with time in ms, gyro in deg/s (rates) and accel increments
     path = tmp_path / 'imu.csv'
     path.write_text('# body_frame: FLU\n'
-                    'time_ms,gyro_x_deg_s,gyro_y_deg_s,gyro_z_deg_s,dv_x_m_s,dv_y_m_s,dv_z_m_s,temp\n'
+                    'time_ms,gyro_x_deg_s,gyro_y_deg_s,gyro_z_deg_s,dv_x_m_s,dv_y_m_s,dv_z_m_s,'
+                    'temp\n'
                     '1.5,180,0,-90,0.01,0,-0.0098,25\n2.5,0,0,0,0.01,0,-0.0098,25\n')
     s, info = csv_format.read_imu_csv(path)
     assert s.t_ns.tolist() == [1_500_000, 2_500_000]
@@ -336,7 +337,8 @@ def test_reference_topics_navsatfix_and_odometry(sim_run, tmp_path, capsys):
     --reference-origin, in one line."""
     from limu_damping.io.bag import BagWriter
     from limu_damping.offline.evaluate import evaluate_run
-    from limu_damping.offline.reference import ReferenceError, ReferenceOptions, reference_from_topic
+    from limu_damping.offline.reference import (ReferenceError, ReferenceOptions,
+                                                reference_from_topic)
     _, proc, _ = sim_run
     m = evaluate_run(proc, reference=ReferenceOptions(topic='/gps/fix'))
     assert 1.0 < m['secondary.horizontal_rms_m'] < 10.0          # against the noisy fixes

@@ -222,5 +222,5 @@ def test_demo_evaluation_bag_merges_inputs_outputs_and_parameters(tmp_path):
     assert m['secondary.horizontal_rms_m'] == m_off['secondary.horizontal_rms_m']
     # the live recording has no per-epoch records: no ANEES, with the reason, never NaN or 0
     assert 'secondary.anees' not in m and np.isfinite(m_off['secondary.anees'])
-    assert 'only `limu-damping process` writes; a live recording has none' in na['secondary.anees'] and not na_off.get(
-        'secondary.anees')
+    assert 'a live recording has none' in na['secondary.anees']
+    assert 'secondary.anees' not in na_off

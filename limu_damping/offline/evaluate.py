@@ -183,8 +183,8 @@ def evaluate_primary(reader: BagReader, plots_dir: Path | None, na: dict | None 
         n_sm = min(len(t_sm), len(t_raw))
         plots.raw_vs_smoothed(ts[:n_sm], th_raw[:n_sm] / dt[:n_sm, None],
                               th_sm[:n_sm] / dt[:n_sm, None], plots_dir / 'fig4_raw_vs_smoothed.png')
-        plots.allan(curves, plots_dir / 'allan.png',
-                        title='Allan deviation, gyro z: raw vs smoothed (before drift compensation)')
+        plots.allan(curves, plots_dir / 'allan.png', title='Allan deviation, gyro z: raw vs '
+                    'smoothed (before drift compensation)')
         if truth_drift is not None:
             plots.true_drift((truth_drift['t_ns'] - t0) * 1e-9, truth_drift['xyz'],
                              plots_dir / 'fig5_true_drift.png', (est['t_ns'] - t0) * 1e-9,
@@ -251,7 +251,8 @@ def _allan_metrics(th_raw, th_sm, rate_hz: float, na: dict) -> tuple[dict, list]
         if fitted:
             m[name] = fitted
         else:
-            na[name] = 'the Allan fit found no such term in either gyro z curve (or none could be fitted)'
+            na[name] = ('the Allan fit found no such term in either gyro z curve (or none could '
+                        'be fitted)')
     return m, curves
 
 

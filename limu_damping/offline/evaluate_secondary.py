@@ -159,7 +159,7 @@ LIVE_RECORDS = ('the bag has no {} (the evaluation records only `limu-damping pr
 
 
 def _sensor_truth(reader: BagReader, sim: dict):
-    """The simulator's /limu/truth/drift and /limu/truth/accel_bias, or a reason they are missing."""
+    """The simulator's /limu/truth/drift and /limu/truth/accel_bias, or why they are missing."""
     for topic in ('/limu/truth/drift', '/limu/truth/accel_bias'):
         if topic not in reader.topics:
             return None, f'the bag has no {topic} (simulator truth)'
@@ -236,9 +236,10 @@ def evaluate_secondary(reader: BagReader, plots_dir: Path | None, fault_events=(
     keep = track.covers(od['t_ns'])
     if not keep.any():
         raise ReferenceError(
-            f'the reference ({reference.source}: {track.t[0] * 1e-9:.3f} .. {track.t[-1] * 1e-9:.3f} s)'
-            f' does not overlap the navigation outputs ({od["t_ns"][0] * 1e-9:.3f} .. '
-            f'{od["t_ns"][-1] * 1e-9:.3f} s): check the time base (--reference-time-offset)')
+            f'the reference ({reference.source}: {track.t[0] * 1e-9:.3f} .. '
+            f'{track.t[-1] * 1e-9:.3f} s) does not overlap the navigation outputs '
+            f'({od["t_ns"][0] * 1e-9:.3f} .. {od["t_ns"][-1] * 1e-9:.3f} s): check the time '
+            'base (--reference-time-offset)')
     t = od['t_ns'][keep]
     lla_est = np.asarray(earth.enu_to_lla(od['pos_n'][keep], np.asarray(origin))).reshape(-1, 3)
     rot_est = Rotation.from_quat(od['quat_nb'][keep])
@@ -305,7 +306,8 @@ def evaluate_secondary(reader: BagReader, plots_dir: Path | None, fault_events=(
             truth_drift, truth_ba = sensor
             # the stream the secondary saw was compensated by the primary: its true gyro drift is
             # the truth minus the compensation (the primary's published total estimate, held
-            # between its epochs; exact for K_omega = 1 where the residual is zero after each update)
+            # between its epochs; exact for K_omega = 1, where the residual is zero after each
+            # update)
             drift_true = _interp(ep_t, truth_drift['t_ns'], truth_drift['xyz'])
             prim_topic = cfg.get('primary', {}).get('drift_topic', '/limu/drift')
             if prim_topic in reader.topics:

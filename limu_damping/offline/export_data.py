@@ -60,7 +60,8 @@ def export_bag(bag, fmt: str, out, *, body_frame: str = 'FLU', nav_frame: str = 
     if fmt not in FORMATS:
         raise ValueError(f'unknown format {fmt!r} (known: {", ".join(FORMATS)})')
     if fmt == 'kf-gins' and (body_frame, nav_frame) != ('FLU', 'ENU'):
-        raise ValueError('the KF-GINS layout has fixed frames; --body-frame/--nav-frame are for csv')
+        raise ValueError('the KF-GINS layout has fixed frames; --body-frame/--nav-frame are for '
+                         'csv')
     out = Path(out)
     names = FILES[fmt]
     if out.exists() and not overwrite and any((out / n).exists() for n in names):

@@ -7,9 +7,9 @@ ERROR whose message is ``'input faults: a, b'`` names the faults with an event i
 ``waiting for attitude ...``) are states, reported under their own text. :func:`fault_events` turns
 the sequence of reports into one :class:`FaultEvent` per node, kind and stretch of consecutive
 reports of that node naming it (a fast replay spaces the reports seconds apart in data time; they
-still make one stretch). Resolution: a report a second, and a fault stays named for 10 s after its last
-event, so ``end_s`` is late by up to that much (``t_last_report_ns`` - 10 s is the last event, at
-the earliest).
+still make one stretch). Resolution: a report a second, and a fault stays named for 10 s after
+its last event, so ``end_s`` is late by up to that much (``t_last_report_ns`` - 10 s is the last
+event, at the earliest).
 
 Pure: reads a :class:`~limu_damping.io.bag.BagReader`; no rclpy.
 """

@@ -1,4 +1,4 @@
-"""The reference trajectory ``evaluate`` compares the navigation outputs with, and its interpolation.
+"""The reference trajectory ``evaluate`` compares the navigation with, and its interpolation.
 
 Three sources (docs/evaluation.md):
 
@@ -110,7 +110,7 @@ def reference_from_topic(reader: BagReader, topic: str, origin=None) -> Referenc
 
 
 def simulator_truth_reference(reader: BagReader) -> ReferenceSeries | None:
-    """The simulator's truth trajectory, or None when the bag has no truth or no simulator origin."""
+    """The simulator's truth trajectory, or None without truth or a simulator origin."""
     if TRUTH_ODOMETRY_TOPIC not in reader.topics or simulator_origin(reader) is None:
         return None
     ref = reference_from_topic(reader, TRUTH_ODOMETRY_TOPIC)
@@ -127,7 +127,8 @@ def reference_from_file(path, fmt: str = 'csv', *, nav_frame=None, body_frame=No
         return csv_format.read_reference_csv(path, nav_frame, body_frame, offset)
     if fmt == 'kf-gins':
         return kfgins.read_nav(path, offset)
-    raise ReferenceError(f'unknown reference format {fmt!r} (known: {", ".join(REFERENCE_FORMATS)})')
+    raise ReferenceError(f'unknown reference format {fmt!r} '
+                         f'(known: {", ".join(REFERENCE_FORMATS)})')
 
 
 class ReferenceTrack:
@@ -186,7 +187,7 @@ class ReferenceOptions:
     file: str | None = None
     file_format: str = 'csv'
     origin: str | None = None                 # 'LAT,LON,H' (deg, deg, m) of an Odometry topic
-    nav_frame: str | None = None              # a CSV file's frames, when its metadata lines lack them
+    nav_frame: str | None = None              # a CSV file's frames, when its lines lack them
     body_frame: str | None = None
     time_offset_s: float = 0.0                # added to the file's times
 

@@ -226,9 +226,10 @@ def targets(metrics: dict, scenario: str | None = None) -> list[Target]:
             f'95 % band of the mean of {int(epochs)} independent χ²(15); correlated epochs widen '
             'it, and the issue sets it for clean GPS data')
     else:
+        why = na.get('secondary.anees',
+                     na.get('secondary.*', 'no secondary level (or no epochs) in this run'))
         out.append(Target('secondary.anees', 'near 15 (95 % χ² band)', val('secondary.anees'), None,
-                          na.get('secondary.anees', na.get('secondary.*', 'no secondary level (or '
-                                                                           'no epochs) in this run'))))
+                          why))
     return out
 
 
@@ -509,8 +510,8 @@ def build_report(metrics: dict, sim: dict, processing: dict, image_files, title:
             rep.p('Every input message passed the nodes\' input checks.')
 
     rep.h(1, 'All metrics')
-    rep.p('Every figure `limu-damping evaluate` produced for this run; what it could not compute is '
-          'in the next table.')
+    rep.p('Every figure `limu-damping evaluate` produced for this run; what it could not compute '
+          'is in the next table.')
     rep.table(('metric', 'value', 'unit', 'meaning'), metric_rows(metrics))
     missing = metrics.get('not_available') or {}
     if missing:

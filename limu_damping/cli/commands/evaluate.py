@@ -23,8 +23,8 @@ def add_reference_arguments(p) -> None:
     g.add_argument('--reference-topic', metavar='TOPIC',
                    help='a sensor_msgs/NavSatFix or nav_msgs/Odometry topic of the bag')
     g.add_argument('--reference-origin', metavar='LAT,LON,H',
-                   help='ENU origin (deg, deg, m) of an Odometry reference topic, when the bag does '
-                        'not say')
+                   help='ENU origin (deg, deg, m) of an Odometry reference topic, when the bag '
+                        'does not say')
     g.add_argument('--reference-file', metavar='FILE',
                    help='a reference trajectory file (docs/evaluation.md)')
     g.add_argument('--reference-format', choices=REFERENCE_FORMATS, default='csv',

@@ -18,7 +18,8 @@ def add_arguments(p):
     p.add_argument('--increments', action='store_true',
                    help='csv: write increments (dtheta, dv) instead of rates')
     p.add_argument('--reference-topic', metavar='TOPIC',
-                   help='trajectory to export (Odometry or NavSatFix; default: the simulator truth)')
+                   help='trajectory to export (Odometry or NavSatFix; default: the simulator '
+                        'truth)')
     p.add_argument('--overwrite', action='store_true', help='replace exported files in DIR')
 
 

@@ -1,11 +1,11 @@
-"""Frame conventions at the data edge: FRD/NED (aerospace, KF-GINS, pyins) to FLU/ENU (this package).
+"""Frame conventions at the data edge: FRD/NED (aerospace, KF-GINS, pyins) to FLU/ENU (ours).
 
 The package computes in n = ENU and b = FLU (REP-103; :mod:`limu_damping.core.common.earth`). Data
 from elsewhere often comes in body FRD (forward-right-down) and navigation NED. This module is the
 one place that converts between the two, so no reader or writer carries its own sign rule:
 
 * body vectors: ``v_flu = D v_frd`` with ``D = diag(1, -1, -1)``;
-* navigation vectors: ``v_enu = T v_ned`` with ``T`` swapping the first two axes and negating the third;
+* navigation vectors: ``v_enu = T v_ned``, ``T`` swapping the first two axes, negating the third;
 * attitude ``C_nb`` (body to navigation): ``C_enu_flu = T C_ned_frd D``;
 * Euler angles, intrinsic Z-Y-X (``C_nb = Rz(yaw) Ry(pitch) Rx(roll)``) in either frame pair: in
   NED/FRD yaw is the heading clockwise from North and pitch is positive nose up; in ENU/FLU yaw is
@@ -72,8 +72,8 @@ def enu_to_nav(v, frame: str) -> np.ndarray:
 
 def quat_nb_from_euler(roll, pitch, yaw, nav_frame: str = 'ENU', body_frame: str = 'FLU',
                        degrees: bool = False) -> np.ndarray:
-    """``quat_nb`` (ENU/FLU, scipy xyzw, ``(n, 4)``) from Z-Y-X Euler angles of ``C_nb`` in the given
-    frame pair (see the module docstring for the angles' meaning in each)."""
+    """``quat_nb`` (ENU/FLU, scipy xyzw, ``(n, 4)``) from Z-Y-X Euler angles of ``C_nb`` in the
+    given frame pair (see the module docstring for the angles' meaning in each)."""
     nav_frame, body_frame = check_frame(nav_frame, 'nav'), check_frame(body_frame, 'body')
     ypr = np.stack(np.broadcast_arrays(np.asarray(yaw, float), np.asarray(pitch, float),
                                        np.asarray(roll, float)), axis=-1).reshape(-1, 3)

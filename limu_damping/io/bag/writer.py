@@ -135,8 +135,8 @@ class BagWriter:
                         frame_id=GPS_FRAME) -> None:
         """NavSatFix: ``lla`` (rad, rad, m) written in degrees; covariance diag(sigma_enu^2)."""
         lla = np.asarray(lla, np.float64).reshape(-1, 3)
-        self.write_navsatfix_deg(t_ns, np.c_[np.degrees(lla[:, 0]), np.degrees(lla[:, 1]), lla[:, 2]],
-                                 sigma_enu, status, topic=topic, frame_id=frame_id)
+        lla_deg = np.c_[np.degrees(lla[:, 0]), np.degrees(lla[:, 1]), lla[:, 2]]
+        self.write_navsatfix_deg(t_ns, lla_deg, sigma_enu, status, topic=topic, frame_id=frame_id)
 
     def write_navsatfix_deg(self, t_ns, lat_lon_alt_deg, sigma_enu, status=None, *,
                             topic='/gps/fix', frame_id=GPS_FRAME) -> None:

@@ -172,8 +172,8 @@ def _check_position(table: Table) -> None:
         v = table.column(name)
         bad = np.flatnonzero(np.abs(v) > limit)
         if bad.size:
-            raise table.error(int(bad[0]), name, f'{float(v[bad[0]])!r} is out of range (|value| <= '
-                              f'{limit:g} degrees)')
+            raise table.error(int(bad[0]), name, f'{float(v[bad[0]])!r} is out of range '
+                              f'(|value| <= {limit:g} degrees)')
 
 
 def read_reference_csv(path: str | Path, nav_frame: str | None = None,

@@ -1,6 +1,6 @@
-"""What the text readers return and the writers take: IMU, GNSS and reference series in the package's
-frames (body FLU, navigation ENU; :mod:`limu_damping.core.common.frames` converts at the reader),
-times as int64 nanoseconds.
+"""What the text readers return and the writers take: IMU, GNSS and reference series in the
+package's frames (body FLU, navigation ENU; :mod:`limu_damping.core.common.frames` converts at
+the reader), times as int64 nanoseconds.
 
 The IMU series keeps what the file held per sensor, an average rate or an increment over the
 interval ending at the stamp; :meth:`ImuSeries.rates` turns it into the bag's form (average rates,
@@ -63,7 +63,8 @@ class ImuSeries:
 @dataclass
 class GnssSeries:
     """GNSS fixes (and optionally velocities): ``lat_lon_h_deg`` (deg, deg, m ellipsoidal) as the
-    file and NavSatFix hold them, ``sigma_enu`` (m), ``vel_enu`` / ``sigma_vel_enu`` (m/s) or None."""
+    file and NavSatFix hold them, ``sigma_enu`` (m), ``vel_enu`` / ``sigma_vel_enu`` (m/s) or
+    None."""
 
     t_ns: np.ndarray
     lat_lon_h_deg: np.ndarray

@@ -1,4 +1,4 @@
-"""Numeric text tables (CSV or whitespace-separated) with errors that name the file, line and column.
+"""Numeric text tables (CSV or whitespace-separated), errors naming the file, line and column.
 
 :func:`read_table` reads a whole table through numpy's C parser (``numpy.loadtxt``: a million lines
 in about a second) and, only when that fails or a value is not finite, scans the file in Python to
@@ -146,7 +146,8 @@ def _scan_for_error(path: Path, first_data_line: int, names: Sequence[str],
                 try:
                     float(tok)
                 except ValueError:
-                    return TableError(f'{path}:{no}: column {name}: cannot read {tok!r} as a number')
+                    return TableError(f'{path}:{no}: column {name}: cannot read {tok!r} as a '
+                                      'number')
     return TableError(f'{path}: cannot read the table')
 
 
@@ -258,5 +259,6 @@ def read_table(path: str | Path, *, header: bool, names: Sequence[str] | None = 
     bad = ~np.isfinite(data)
     if bad.any():
         row, col = np.argwhere(bad)[0]
-        raise table.error(int(row), col_names[col], f'not a finite number ({float(data[row, col])!r})')
+        raise table.error(int(row), col_names[col],
+                          f'not a finite number ({float(data[row, col])!r})')
     return table, texts
