@@ -81,7 +81,7 @@ def test_csv_round_trip_gives_bit_identical_process_output(sim_run, tmp_path):
         np.testing.assert_array_equal(a[1], b[1], err_msg=topic)
 
 
-def test_kfgins_round_trip_through_increments(sim_run, tmp_path):
+def test_kfgins_round_trip_through_increments(sim_run, tmp_path, capsys):
     """KF-GINS holds increments and no GNSS velocity: compared with the simulated bag processed
     without GPS velocity (and a 30 s stationary alignment)."""
     from limu_damping.offline.process import process_bag
@@ -90,8 +90,14 @@ def test_kfgins_round_trip_through_increments(sim_run, tmp_path):
     line = (tmp_path / 'kf' / 'imu.txt').read_text().splitlines()[0].split()
     assert len(line) == 7 and line[0] == '0.001000000'
     assert len((tmp_path / 'kf' / 'gnss.txt').read_text().splitlines()[0].split()) == 7
-    import_files('kf-gins', tmp_path / 'kf' / 'imu.txt', tmp_path / 'kf' / 'gnss.txt',
-                 tmp_path / 'bag')
+    capsys.readouterr()
+    assert main(['import', 'kf-gins', '--imu', str(tmp_path / 'kf' / 'imu.txt'), '--gnss',
+                 str(tmp_path / 'kf' / 'gnss.txt'), '--out', str(tmp_path / 'bag'),
+                 '--lever-arm', '0.136,-0.301,-0.184']) == 0
+    printed = capsys.readouterr().out
+    # the antenna given in FRD, printed as the secondary's FLU parameter; 1 kHz is the default
+    assert '--set secondary.gps_lever_arm_b_m=[0.136,0.301,0.184]' in printed
+    assert 'imu_rate_hz' not in printed and 'body FRD -> FLU' in printed
     process_bag(tmp_path / 'bag', tmp_path / 'proc', variants=False, progress=False,
                 overrides=NO_GPS_VELOCITY)
     with BagReader(proc_novel) as a, BagReader(tmp_path / 'proc') as b:

@@ -12,7 +12,8 @@ import sys
 COMMANDS = {
     'simulate': 'Simulate a scenario and write a rosbag2 (MCAP) bag.',
     'process': 'Run the primary (and secondary) processing over a bag and write the outputs to a bag.',
-    'evaluate': 'Compare a processed bag against its truth topics: metrics JSON and plots.',
+    'evaluate': 'Compare a processed bag with a reference (its simulator truth by default): '
+                'metrics JSON and plots.',
     'report': 'Write a one-page report (Markdown + PNG) of an evaluated run.',
     'run': 'Run simulator, primary and secondary composed in one process over real topics.',
     'replay': 'Replay a rosbag2 bag onto live topics with its original timing.',
