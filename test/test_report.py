@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from limu_damping.offline.report import NOT_METRICS, anees_band, metric_rows, targets, write_report
+from limu_damping.offline.evaluate import NOT_METRICS
+from limu_damping.offline.report import anees_band, metric_rows, targets, write_report
 
 SIMS = {
     'static': ({'scenario': 'static', 'duration_s': 60.0, 'seed': 3}, {'calibration_s': 20.0}),

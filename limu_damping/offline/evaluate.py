@@ -261,6 +261,11 @@ def _drift_error_series(est, truth_drift):
                                   for a in range(3)], axis=1)
 
 
+#: Entries of :func:`evaluate_run`'s dict that are not per-run figures: the bag's path, the
+#: reference, the fault events and the metrics not available.
+NOT_METRICS = ('bag', 'reference', 'faults.events', 'not_available')
+
+
 def evaluate_run(path: str | Path, plots_dir: str | Path | None = None,
                  reference: ReferenceOptions = ReferenceOptions()) -> dict:
     """All metrics of a processed bag (see the module docstring) against the reference chosen by

@@ -25,6 +25,8 @@ from typing import Any
 import numpy as np
 from scipy.stats import chi2
 
+from limu_damping.offline.evaluate import NOT_METRICS
+
 __all__ = ['write_report', 'build_report', 'targets', 'anees_band', 'metric_rows', 'Report',
            'FIGURES', 'METRIC_INFO']
 
@@ -127,17 +129,12 @@ def _fmt_labelled(name: str, v: Any) -> str:
     return _fmt(v)
 
 
-#: Entries of the metrics dict that are not metrics: the bag's path, the reference, the fault
-#: events and the metrics not available (each has a section of its own).
-NOT_METRICS = ('bag', 'reference', 'faults.events', 'not_available')
-
-
 def metric_rows(metrics: dict) -> list[tuple[str, str, str, str]]:
     """``(name, value, unit, meaning)`` for every metric; dict-valued metrics give one row per key
     (``name[key]``). The ``bag`` entry (a path, not a metric) is left to the description."""
     rows = []
     for name in sorted(metrics):
-        if name in NOT_METRICS:                   # described in sections of their own
+        if name in NOT_METRICS:                   # sections of their own on the page
             continue
         v = metrics[name]
         meaning, unit = METRIC_INFO.get(name, ('', unit_of(name)))
