@@ -109,9 +109,9 @@ def test_report_lists_the_input_checks_process_counted():
 
 def test_a_fast_replay_reports_one_state_as_one_stretch():
     """A live run replayed at ~7x: a report a second of wall time is one every ~7 s of data time.
-    Six consecutive 'aligning' reports are one stretch (they were six one-report rows); an OK
-    report or another state of the same node ends it; a silence longer than 3 report intervals
-    ends it too; another node's reports do not."""
+    Six consecutive 'aligning' reports are one stretch; an OK report or another state of the same
+    node ends it; a silence longer than 3 report intervals ends it too; another node's reports do
+    not."""
     aligning = 'aligning (stationary levelling + gyrocompassing)'
     reports = [(t * NS, SEC, 'WARN', aligning) for t in range(0, 42, 7)]               # 0..35
     reports += [(t * NS, PRI, 'OK', 'processing') for t in range(1, 120, 7)]
