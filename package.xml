@@ -24,7 +24,8 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-tqdm</exec_depend>
   <!-- Not in rosdep's default keys: install with pip (see README). -->
-  <!-- rosbags, pymap3d, allantools; numba optional (compiled primary loops, numpy fallback) -->
+  <!-- rosbags, pymap3d, allantools, dask + distributed (>= 2023.12), pyarrow (>= 14);
+       numba optional (compiled primary loops, numpy fallback) -->
 
   <test_depend>ament_copyright</test_depend>
   <test_depend>ament_flake8</test_depend>

@@ -20,6 +20,7 @@ COMMANDS = {
     'faults': 'Run the fault-injection suite and print a table.',
     'import': 'Write a bag in the package\'s layout from IMU and GNSS text files (KF-GINS or CSV).',
     'export': 'Write a bag\'s IMU, GNSS and trajectory as text files (CSV or KF-GINS).',
+    'campaign': 'Monte-Carlo campaign: scenarios x seeds x parameter grids on Dask; one results table.',
 }
 #: Sub-commands whose module name differs from the command (``import`` is a Python keyword).
 MODULES = {'import': 'import_data', 'export': 'export_data'}
