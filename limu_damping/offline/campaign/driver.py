@@ -40,9 +40,11 @@ class Outcome:
 def run_campaign(plan, out_dir: str | Path, executor, *, keep_bags: bool = False,
                  retry_failed: bool = False, progress: bool = True, summary: bool = True,
                  log=None) -> Outcome:
-    """Run the ``plan``'s unfinished runs on ``executor`` (an entered
-    :class:`~limu_damping.offline.campaign.executor.DaskExecutor` or ``SerialExecutor``, or a
-    callable returning one, entered here only when there is work) and write ``out_dir``."""
+    """Run the ``plan``'s unfinished runs and write ``out_dir``.
+
+    ``executor``: a :class:`~limu_damping.offline.campaign.executor.DaskExecutor` or
+    ``SerialExecutor`` (entered here), or a callable returning one, called only when there is work
+    (no cluster is started to find that everything is done)."""
     from tqdm import tqdm
     log = log or (lambda msg: print(msg, file=sys.stderr))
     out_dir = Path(out_dir)
