@@ -282,12 +282,12 @@ def test_interrupt_leaves_a_consistent_partial_table(tmp_path, executed):
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err
     assert 'interrupted' in err and 'Traceback' not in err
-    finished = [json.loads(ln) for ln in ledger.read_text().splitlines()]
+    finished = Ledger(ledger).load()
     assert 2 <= len(finished) < 8
     table = _table(out)
     plan_keys = [r['key'] for r in json.loads((out / 'plan.json').read_text())['runs']]
     keys = table.column('key').to_pylist()
-    assert sorted(keys) == sorted(r['key'] for r in finished)         # every finished row, no other
+    assert sorted(keys) == sorted(finished)                           # every finished row, no other
     assert keys == [k for k in plan_keys if k in keys]                # in plan order
     assert set(table.column('status').to_pylist()) == {'ok'}
     assert (out / 'results.csv').read_text().count('\n') == table.num_rows + 1

@@ -1,8 +1,9 @@
 """The campaign loop: plan -> the runs not yet in the ledger -> executor -> ledger, table, summary.
 
-Finished runs are appended to the ledger as they arrive and the table is rewritten from it (at most
-every :data:`TABLE_EVERY_S`, and always on the way out, Ctrl-C included), so an interrupted campaign
-leaves a consistent table of the runs that finished, and the same command resumes it.
+Finished runs are appended to the ledger as they arrive and the table is rewritten (at most every
+:data:`TABLE_EVERY_S`, and on the way out, Ctrl-C included, from the ledger as written), so an
+interrupted campaign leaves a table of exactly the runs the ledger holds, and the same command
+resumes it.
 """
 from __future__ import annotations
 
@@ -96,6 +97,8 @@ def run_campaign(plan, out_dir: str | Path, executor, *, keep_bags: bool = False
         outcome.interrupted = True
         raise
     finally:
+        # From the ledger itself: a Ctrl-C may fall between a record's append and its entry above.
+        records = ledger.load()
         outcome.rows = write_table(plan, records, out_dir)
         rows = table_rows(plan, records)
         outcome.failed = sum(1 for r in rows if r['status'] != 'ok')
