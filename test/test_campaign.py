@@ -159,7 +159,8 @@ def test_flatten_metrics_names_follow_the_json():
     flat = flatten_metrics({'bag': '/tmp/x', 'secondary.anees': np.float64(15.2),
                             'secondary.attitude_rms_deg': [0.1, 0.2, 0.3],
                             'primary.drift_error_deg_per_h': {'60s': [1.0, 2.0, 3.0]},
-                            'faults.events': [{'kind': 'x'}], 'secondary.outputs': 451})
+                            'faults.events': [{'kind': 'x'}], 'secondary.outputs': 451,
+                            'not_available': {'secondary.max_outage_drift_m': 'no GPS outage'}})
     assert flat == {'secondary.anees': 15.2, 'secondary.attitude_rms_deg[0]': 0.1,
                     'secondary.attitude_rms_deg[1]': 0.2, 'secondary.attitude_rms_deg[2]': 0.3,
                     'primary.drift_error_deg_per_h[60s][0]': 1.0,

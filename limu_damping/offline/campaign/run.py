@@ -19,8 +19,6 @@ from typing import Any
 
 __all__ = ['task_for', 'execute_run', 'flatten_metrics', 'one_line', 'worker_probe']
 
-#: evaluate_run entries that are not per-run figures (a path; a list of event records).
-NOT_METRICS = ('bag', 'faults.events')
 #: What an error message shows instead of the run's (temporary) folder.
 RUN_FOLDER = '<run folder>'
 
@@ -36,14 +34,17 @@ def execute_run(task: dict) -> dict:
     """Simulate, process and evaluate one run; returns its ledger record.
 
     ``{'key', 'status': 'ok' | 'failed', 'error': one line or None, 'metrics': flat dict,
-    'traceback', 'elapsed_s', 'cpu_s', 'host'}``; the error names the run's folder :data:`RUN_FOLDER`.
+    'not_available': metric -> reason, 'traceback', 'elapsed_s', 'cpu_s', 'host'}``; the error
+    names the run's folder :data:`RUN_FOLDER`.
     """
     t0, cpu0 = time.perf_counter(), time.process_time()
     record: dict[str, Any] = {'key': task['key'], 'status': 'ok', 'error': None, 'metrics': {}}
     folder = None
     try:
         with _run_folder(task) as folder:
-            record['metrics'] = flatten_metrics(_simulate_process_evaluate(task, folder))
+            metrics = _simulate_process_evaluate(task, folder)
+            record['metrics'] = flatten_metrics(metrics)
+            record['not_available'] = metrics.get('not_available') or {}
     except Exception as exc:  # noqa: BLE001 - a failed run is a result; the campaign goes on
         error = one_line(exc)
         if folder is not None:          # the table must not depend on where the bags were
@@ -88,7 +89,10 @@ def _run_folder(task: dict):
 
 def flatten_metrics(metrics: dict) -> dict:
     """``evaluate``'s metrics as flat columns: scalars keep their names; list elements become
-    ``name[i]`` and dict entries ``name[key]`` (nested as deep as they go)."""
+    ``name[i]`` and dict entries ``name[key]`` (nested as deep as they go). The entries that are not
+    figures (:data:`limu_damping.offline.evaluate.NOT_METRICS`: the bag's path, the reference, the
+    fault events, the reasons of the metrics not available) are left out."""
+    from limu_damping.offline.evaluate import NOT_METRICS
     out: dict[str, Any] = {}
 
     def put(name, v):

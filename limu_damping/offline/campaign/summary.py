@@ -5,8 +5,8 @@
 A cell is one combination of the scenario and every grid axis except the grouping one (by default the
 axis that sets ``secondary.damping_mode``); its runs differ only by seed. For each cell and group the
 table gives the number of runs and, per metric, the mean over the seeds with the 95 % confidence
-interval of that mean (Student t; n/a below two finite values). Non-finite values (a metric a run
-cannot define, e.g. outage drift without an outage) are left out of the statistics and counted.
+interval of that mean (Student t; n/a below two values). A metric a run could not compute (absent
+from its row; the reason in ``runs.jsonl``) and any non-finite value are left out of the statistics.
 """
 from __future__ import annotations
 
