@@ -6,7 +6,9 @@ from scipy.spatial.transform import Rotation
 
 from limu_damping.core.secondary.damping import Damping
 from limu_damping.core.secondary.error_model import BG, N_STATES, POS, VEL, NoiseModel, discretize, system_matrices
-from limu_damping.core.common.robust.update import Covariance, RobustScheme, update_vector
+from limu_damping.core.common.robust.covariance import Covariance
+from limu_damping.core.common.robust.influence import RobustScheme
+from limu_damping.core.common.robust.update import update_vector
 
 LLA = np.array([np.radians(55.75), np.radians(37.62), 150.0])
 

@@ -19,8 +19,9 @@ import pytest
 
 from limu_damping.core.secondary.error_model import N_STATES, POS, VEL, gps_slice, lla_add_enu, position_error_enu
 from limu_damping.core.secondary.error_state_filter import ErrorStateFilter
-from limu_damping.core.common.robust.update import (Covariance, Reacquisition, RobustScheme, scalar_update,
-                                             widen)
+from limu_damping.core.common.robust.covariance import Covariance
+from limu_damping.core.common.robust.influence import RobustScheme
+from limu_damping.core.common.robust.update import Reacquisition, scalar_update, widen
 
 S = 1_000_000_000
 
@@ -138,7 +139,7 @@ def test_filter_picks_the_rule_from_the_velocity_agreement(vel, gm):
 def veh():
     from limu_damping.core.sim.simulator import simulate_all
     from limu_damping.params.secondary import core_config as secondary_config
-    from limu_damping.params.simulator import core_config as simulator_config
+    from limu_damping.params.simulator import simulator_config
     sim = simulate_all(simulator_config({'scenario': 'vehicle', 'duration_s': 240.0, 'seed': 1,
                                          'vehicle_initial_stationary_s': 70.0,
                                          'gps_outlier_probability': 0.0,

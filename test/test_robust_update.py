@@ -3,8 +3,10 @@ scale guard and re-acquisition."""
 import numpy as np
 import pytest
 
-from limu_damping.core.common.robust.update import (Covariance, RobustScheme, scalar_update, ud_factor,
-                                             update_vector)
+from limu_damping.core.common.robust.covariance import Covariance, ud_factor
+from limu_damping.core.common.robust.influence import (Huber, InfluenceFunction, RobustScheme, influence_kinds,
+                                                       register_influence)
+from limu_damping.core.common.robust.update import scalar_update, update_vector
 
 
 def _random_system(rng, n):
@@ -201,3 +203,51 @@ def test_mad_window_sorted_mirror_gives_the_median_of_the_window():
                 assert rob.scale() == 1.482602218505602 * float(np.median(recent))
             else:
                 assert rob.scale() == 1.0
+
+
+def test_an_influence_function_plugs_in_by_name():
+    # a loss implements psi and is registered under a name: a scheme of that kind uses it, with the
+    # guards of every kind (MAD scale, outlier runs); here Huber's psi written out anew, which must
+    # give the built-in Huber's updates, and a Cauchy loss, which must weight down a large
+    # innovation more than Huber does
+    class HuberAgain(InfluenceFunction):
+        def __init__(self, c):
+            self.c = c
+
+        def psi(self, beta):
+            return float(np.clip(beta, -self.c, self.c))
+
+    class Cauchy(InfluenceFunction):
+        def __init__(self, c):
+            self.c = c
+
+        def psi(self, beta):
+            return beta / (1.0 + (beta / self.c) ** 2)
+
+    register_influence('huber_again', lambda s: HuberAgain(s.c))
+    register_influence('cauchy', lambda s: Cauchy(2.385))
+    assert {'huber_again', 'cauchy'} <= set(influence_kinds())
+    with pytest.raises(ValueError):
+        register_influence('huber', lambda s: HuberAgain(s.c))
+    rng = np.random.default_rng(5)
+    P0, Phi, Q = _random_system(rng, 4)
+    runs = {}
+    for kind in ('huber', 'huber_again', 'cauchy'):
+        cov, x, rob = Covariance(P0, 'joseph'), np.zeros(4), RobustScheme(kind, mad_window=7)
+        rng = np.random.default_rng(9)
+        ws = []
+        for _ in range(40):
+            cov.predict(Phi, Q)
+            x = Phi @ x
+            h = rng.standard_normal(4)
+            z = rng.standard_normal() * (20.0 if rng.random() < 0.2 else 1.0)
+            ws.append(scalar_update(x, cov, h, z, 1.0, rob).weight)
+        runs[kind] = (x.copy(), cov.P.copy(), np.array(ws), rob.n_outliers)
+    assert isinstance(RobustScheme('huber').influence, Huber)
+    hx, hP, hw, hn = runs['huber']
+    ax, aP, aw, an = runs['huber_again']
+    np.testing.assert_allclose(ax, hx, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(aP, hP, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(aw, hw, rtol=1e-12) and an == hn
+    cw = runs['cauchy'][2]
+    assert np.all(cw <= 1.0) and np.any(cw < hw - 0.05)       # redescending: outliers count less

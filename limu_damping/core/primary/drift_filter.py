@@ -1,4 +1,5 @@
-"""Per-axis gyro drift filter with the stationary Earth-rate invariant and damping (DESIGN.md 5.2).
+"""Per-axis gyro drift filter with the stationary Earth-rate invariant and damping (docs/algorithms.md,
+Drift filter).
 
 State ``x = [dTheta, domega]``: the angle error of the (compensated, smoothed) channel accumulated since
 the reference time ``t0`` (rad) and the residual drift (rad/s). Epoch ``T`` (default 2 s):
@@ -25,7 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from limu_damping.core.common.robust.update import Covariance, RobustScheme, UpdateResult, scalar_update
+from limu_damping.core.common.robust.covariance import Covariance
+from limu_damping.core.common.robust.influence import RobustScheme
+from limu_damping.core.common.robust.update import UpdateResult, scalar_update
 
 _H_ANGLE = np.array([1.0, 0.0])          # z = dTheta (read only)
 _H_ANGLE.flags.writeable = False
@@ -273,7 +276,7 @@ def _robust_update_h10(x0, x1, p00, p01, p10, p11, z, r, rob):
         w = 1.0 if ab <= rob.c else rob.c / ab
     else:
         w = rob.weight(beta)
-    outlier = abs(beta) > rob._gate_sigma
+    outlier = abs(beta) > rob.gate_sigma
     reacquired = False
     rob.n_updates += 1
     if outlier:

@@ -55,8 +55,9 @@ import numpy as np
 from limu_damping.core.common import earth
 from limu_damping.core.secondary.error_model import (ATT, BG, N_STATES, N_STATES_SF, POS, SG, VEL, gps_slice,
                                            position_error_enu)
-from limu_damping.core.common.robust.update import (SCALE_ALL, Covariance, Reacquisition, RobustScheme,
-                                             update_vector)
+from limu_damping.core.common.robust.covariance import Covariance
+from limu_damping.core.common.robust.influence import RobustScheme
+from limu_damping.core.common.robust.update import SCALE_ALL, Reacquisition, update_vector
 
 __all__ = ['ErrorStateFilter', 'MeasurementReport']
 
