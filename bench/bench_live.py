@@ -232,13 +232,13 @@ def live(args, env, chain) -> None:
 def replay(args, env, chain) -> None:
     from limu_damping.core.sim.simulator import simulate_all
     from limu_damping.io.bag import BagWriter
-    from limu_damping.params.simulator import core_config
+    from limu_damping.params.simulator import simulator_config
 
     downstream = [] if args.no_chain else [(label, m) for label, m in chain
                                            if label != 'simulator']
     print(f'== replay of a {args.replay_duration:g} s bag into '
           f"{' -> '.join(label for label, _ in downstream) or 'the probe only'}")
-    ch = simulate_all(core_config({'duration_s': args.replay_duration, 'scenario': 'static'}))
+    ch = simulate_all(simulator_config({'duration_s': args.replay_duration, 'scenario': 'static'}))
     bag = Path(tempfile.mkdtemp(prefix='bench_live_bag_')) / 'sim'
     with BagWriter(bag) as w:
         w.write_imu_increments(ch.imu.t_ns, ch.imu.dtheta_b, ch.imu.dv_b, 1e-3)

@@ -21,11 +21,11 @@ import time
 import numpy as np
 from scipy.signal import savgol_filter
 
-from limu_damping.core.primary import kernels as _gk
 from limu_damping.core.common import earth
-from limu_damping.core.primary.gram import AdaptiveSmoother
+from limu_damping.core.primary import jit
+from limu_damping.core.primary.gram.compiled import AdaptiveSmoother
 from limu_damping.core.primary.processor import PrimaryProcessor, bench_C_nb
-from limu_damping.params.primary import default_core_config
+from limu_damping.params.primary import primary_config
 
 ARCSEC = np.pi / 180 / 3600
 
@@ -62,8 +62,8 @@ def main(argv=None) -> None:
     ap.add_argument('--stream-samples', type=int, default=5000)
     args = ap.parse_args(argv)
     w0 = time.perf_counter()
-    PrimaryProcessor(default_core_config())        # loads (first time: compiles) the numba kernels
-    print(f'numba kernels: {"yes" if _gk.HAVE_NUMBA else "no (numpy fallback)"}; '
+    PrimaryProcessor(primary_config())        # loads (first time: compiles) the numba kernels
+    print(f'numba kernels: {"yes" if jit.HAVE_NUMBA else "no (numpy fallback)"}; '
           f'first PrimaryProcessor incl. kernel load {time.perf_counter() - w0:.2f} s')
     t_ns, dth, dv, th_q = synthetic(args.duration)
     n = t_ns.size
@@ -75,11 +75,12 @@ def main(argv=None) -> None:
         methods = [('savgol_filter m=2 (baseline)', lambda: savgol_filter(th_q, N, 2, axis=0))]
         for label, kw in (('PrimaryProcessor batch, m=2', dict(degree_min=2, degree_max=2)),
                           ('PrimaryProcessor batch, m=1..3', dict(degree_min=1, degree_max=3))):
-            cfg = default_core_config(window_length=N, bench_heading_deg=float(np.degrees(0.3)), **kw)
+            cfg = primary_config({'window_length': N, 'bench_heading_deg': float(np.degrees(0.3)), **kw})
             methods.append((label, lambda cfg=cfg: PrimaryProcessor(cfg).process(t_ns, dth, dv)))
         y = np.rint(th_q / (3.3 * ARCSEC)).astype(np.int64)
+        sm_cfg = primary_config({'window_length': N, 'degree_min': 1, 'degree_max': 3}).smoothing
         methods.append(('AdaptiveSmoother.run x3, m=1..3', lambda: [
-            AdaptiveSmoother(N, 1, 3).run(y[:, a]) for a in range(3)]))
+            AdaptiveSmoother(sm_cfg).run(y[:, a]) for a in range(3)]))
         best = {label: [np.inf, np.inf] for label, _ in methods}
         for _ in range(args.repeat):
             for label, fn in methods:
@@ -91,7 +92,7 @@ def main(argv=None) -> None:
                   f'{args.duration / c:10.0f} {w_sg / w:9.2f} {c_sg / c:9.2f}')
     # per-epoch work in situ (batch run, N=257, m=1..3): thread CPU of _close_epoch (3 drift filters,
     # stationarity, events) incl. ~2 us of timer calls; the cold-cache cost, higher than a hot loop's
-    cfg = default_core_config(bench_heading_deg=float(np.degrees(0.3)))
+    cfg = primary_config({'bench_heading_deg': float(np.degrees(0.3))})
     spent = [0.0, 0]
     close = PrimaryProcessor._close_epoch
 
@@ -110,10 +111,10 @@ def main(argv=None) -> None:
             per_epoch = min(per_epoch, spent[0] / spent[1])
     finally:
         PrimaryProcessor._close_epoch = close
-    print(f'per-epoch work (batch, 3 axes): {per_epoch * 1e6:.1f} us cpu per {cfg["epoch_s"]:g} s epoch '
+    print(f'per-epoch work (batch, 3 axes): {per_epoch * 1e6:.1f} us cpu per {cfg.drift.epoch_s:g} s epoch '
           f'({spent[1]} epochs; best of {args.repeat})')
     # streaming: one-sample calls, after the warm-up
-    cfg = default_core_config(bench_heading_deg=float(np.degrees(0.3)))
+    cfg = primary_config({'bench_heading_deg': float(np.degrees(0.3))})
     proc = PrimaryProcessor(cfg)
     proc.process(t_ns[:3000], dth[:3000], dv[:3000])
     k = min(args.stream_samples, n - 3000)

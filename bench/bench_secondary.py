@@ -48,7 +48,7 @@ from limu_damping.core.secondary.mechanization import Strapdown  # noqa: E402
 from limu_damping.core.secondary.processor import SecondaryProcessor  # noqa: E402
 from limu_damping.core.sim.simulator import simulate_all  # noqa: E402
 from limu_damping.params.secondary import core_config as secondary_config  # noqa: E402
-from limu_damping.params.simulator import core_config as simulator_config  # noqa: E402
+from limu_damping.params.simulator import simulator_config  # noqa: E402
 
 T_NE = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])   # ENU -> NED
 D_BF = np.diag([1.0, -1.0, -1.0])                                          # FLU -> FRD
@@ -106,8 +106,8 @@ def anees(sim, ep, t_from_s, effective=False, scale_factor_states=True):
     ba_true = tr.accel_bias_b[i]
     if effective:
         c = sim.cfg
-        sf = np.zeros(3) if scale_factor_states else np.asarray(c['accel_scale_factor'], float)
-        dM = misalignment_matrix(sf, c['accel_misalignment_rad']) - np.eye(3)
+        sf = np.zeros(3) if scale_factor_states else np.asarray(c.accel.scale_factor, float)
+        dM = misalignment_matrix(sf, c.accel.misalignment_rad) - np.eye(3)
         t, et = sim.imu.t_ns, ep['t_ns']
         edges = np.searchsorted(t, np.concatenate([[2 * et[0] - et[1]], et]), side='right')
         cdv = np.vstack([np.zeros((1, 3)), np.cumsum(sim.imu.dv_b, axis=0)])

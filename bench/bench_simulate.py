@@ -23,13 +23,13 @@ import numpy as np
 def _simulate(duration_s: float, out: Path) -> tuple[float, float]:
     from limu_damping.cli.commands.simulate import write_bag
     from limu_damping.core.sim.simulator import Simulator
-    from limu_damping.params.simulator import SIMULATOR_SPECS, to_core
+    from limu_damping.params.simulator import SIMULATOR_SPECS, simulator_config
     from limu_damping.params.spec import resolve
 
     values = resolve(SIMULATOR_SPECS, {'scenario': 'static', 'duration_s': duration_s, 'seed': 1,
                                        'imu_rate_hz': 1000})
     t0 = time.perf_counter()
-    sim = Simulator(to_core(values))
+    sim = Simulator(simulator_config(values))
     while sim.next_chunk(10_000) is not None:
         pass
     t_core = time.perf_counter() - t0

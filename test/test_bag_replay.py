@@ -21,9 +21,9 @@ TOPICS = ('/limu/imu/raw', '/gps/fix', '/gps/vel', '/limu/truth/drift')
 def sim_bag(tmp_path_factory):
     """A bag written like ``limu-damping simulate`` does: Imu, GPS fix/vel, truth drift, /clock."""
     from limu_damping.core.sim.simulator import simulate_all
-    from limu_damping.params.simulator import core_config
+    from limu_damping.params.simulator import simulator_config
 
-    ch = simulate_all(core_config({'duration_s': DURATION_S, 'imu_rate_hz': IMU_RATE_HZ,
+    ch = simulate_all(simulator_config({'duration_s': DURATION_S, 'imu_rate_hz': IMU_RATE_HZ,
                                    'seed': 7}))
     path = tmp_path_factory.mktemp('replay') / 'sim'
     dt = 1.0 / IMU_RATE_HZ

@@ -185,9 +185,9 @@ def test_stuck_and_saturated_axis_detection_same_for_any_split():
 def test_no_false_alarm_on_clean_simulated_streams():
     """The stuck/saturation checks on the simulator's quantized RLG at rest and in a drive."""
     from limu_damping.core.sim.simulator import simulate_all
-    from limu_damping.params.simulator import core_config
+    from limu_damping.params.simulator import simulator_config
     for scenario in ('static', 'vehicle'):
-        sim = simulate_all(core_config({'scenario': scenario, 'duration_s': 150.0, 'seed': 2,
+        sim = simulate_all(simulator_config({'scenario': scenario, 'duration_s': 150.0, 'seed': 2,
                                         'vehicle_initial_stationary_s': 60.0}))
         chk = ImuInputCheck({'nominal_dt_s': 1e-3})
         keep, _ = chk.check_values(sim.imu.dtheta_b / 1e-3, sim.imu.dv_b / 1e-3)

@@ -23,7 +23,7 @@ rclpy = pytest.importorskip('rclpy')
 from limu_damping.core.sim.faults import Fault, GpsStream, apply_gps, malformed_cdr  # noqa: E402
 from limu_damping.core.sim.faults import imu_message_mask, mutate_imu_fields  # noqa: E402
 from limu_damping.core.sim.simulator import simulate_all  # noqa: E402
-from limu_damping.params.simulator import core_config as simulator_config  # noqa: E402
+from limu_damping.params.simulator import simulator_config  # noqa: E402
 from limu_damping.cli.subprocesses import stop_processes  # noqa: E402
 
 RATE_HZ = 50

@@ -5,15 +5,15 @@ import pytest
 from limu_damping.core.common import earth
 from limu_damping.core.sim.gps_model import NOISE_SOURCES, STATUS_FIX, GpsModel, in_windows
 from limu_damping.core.sim.simulator import simulate_all
-from limu_damping.params.simulator import core_config
+from limu_damping.params.simulator import simulator_config
 
 LLA0 = np.array([np.deg2rad(55.75), np.deg2rad(37.62), 150.0])
 
 
 def _model(overrides, seed=0):
-    cfg = core_config(overrides)
+    cfg = simulator_config(overrides)
     seqs = np.random.SeedSequence(seed).spawn(len(NOISE_SOURCES))
-    return cfg, GpsModel(cfg, {k: np.random.default_rng(s) for k, s in zip(NOISE_SOURCES, seqs)})
+    return cfg, GpsModel(cfg.gps, {k: np.random.default_rng(s) for k, s in zip(NOISE_SOURCES, seqs)})
 
 
 def _static_fixes(model, n, rate_hz):
@@ -104,7 +104,7 @@ def test_lever_arm_offsets_position_by_c_nb_l():
 def test_simulator_gps_rate_truth_and_outages(rate_hz):
     """Through the simulator: fixes on the grid at the configured rate, none in the outage, the
     non-outlier fixes within 5 sigma of the true vehicle position."""
-    cfg = core_config({'scenario': 'vehicle', 'duration_s': 200.0, 'gps_rate_hz': rate_hz,
+    cfg = simulator_config({'scenario': 'vehicle', 'duration_s': 200.0, 'gps_rate_hz': rate_hz,
                        'gps_outage_windows_s': [150.0, 20.0], 'vehicle_initial_stationary_s': 10.0,
                        'seed': 9})
     run = simulate_all(cfg)

@@ -1,13 +1,22 @@
 """Gram polynomials, FIR weights, the exact sliding smoother (streaming == batch), adaptation, spikes."""
+import dataclasses
 from fractions import Fraction
 
 import numpy as np
 import pytest
 from scipy.signal import savgol_coeffs
 
-from limu_damping.core.primary import kernels as _gk
-from limu_damping.core.primary.gram import (AdaptiveSmoother, AdaptiveSmootherKernel, AdaptiveSmootherNumpy,
-                                   fir_weights, gram_basis, noise_gain)
+from limu_damping.core.primary import jit
+from limu_damping.core.primary.gram import kernels as _gk
+from limu_damping.core.primary.gram.basis import fir_weights, gram_basis, noise_gain
+from limu_damping.core.primary.gram.compiled import AdaptiveSmoother, AdaptiveSmootherKernel
+from limu_damping.core.primary.gram.reference import AdaptiveSmootherNumpy
+from limu_damping.params.primary import primary_config
+
+
+def smoothing(**kw):
+    """The smoothing configuration with parameter-table overrides."""
+    return primary_config(kw).smoothing
 
 
 @pytest.mark.parametrize('N,m', [(5, 0), (11, 2), (31, 4), (101, 3), (257, 2), (257, 3)])
@@ -79,10 +88,10 @@ def _turntable_counts(n, seed, spikes=40):
 
 def test_streaming_equals_batch_bit_for_bit_over_1e6_samples():
     y, _ = _turntable_counts(1_000_000, seed=3)
-    kw = dict(N=257, degree_min=1, degree_max=3, degree_block=32, mad_block=4096)
-    ref_sm = AdaptiveSmoother(**kw)
+    kw = smoothing(window_length=257, degree_min=1, degree_max=3, degree_block_samples=32, mad_block_samples=4096)
+    ref_sm = AdaptiveSmoother(kw)
     ref = ref_sm.run(y)
-    mixed = AdaptiveSmoother(**kw)
+    mixed = AdaptiveSmoother(kw)
     rng = np.random.default_rng(0)
     parts = {k: [] for k in ref}
     j = 0
@@ -111,7 +120,7 @@ def test_moment_smoother_equals_direct_fir():
     rng = np.random.default_rng(2)
     N, n = 257, 50_000
     y = np.floor(0.7 * np.arange(n) + rng.random(n)).astype(np.int64)
-    sm = AdaptiveSmoother(N=N, degree_min=2, degree_max=2)
+    sm = AdaptiveSmoother(smoothing(window_length=N, degree_min=2, degree_max=2))
     r = sm.run(y)
     w = fir_weights(N, 2, N - 1)
     direct = np.convolve((y - y[0]).astype(float), w[::-1], mode='valid') + y[0]
@@ -122,7 +131,7 @@ def test_moment_smoother_equals_direct_fir():
 def test_spikes_detected_replaced_and_integral_bounded():
     n = 1_000_000
     y, idx = _turntable_counts(n, seed=5, spikes=40)
-    sm = AdaptiveSmoother(N=257, degree_min=1, degree_max=3)
+    sm = AdaptiveSmoother(smoothing(window_length=257, degree_min=1, degree_max=3))
     r = sm.run(y)
     found = np.flatnonzero(r['spike'])
     assert set(idx.tolist()) <= set(found.tolist())               # every glitch replaced
@@ -139,7 +148,7 @@ def test_spikes_detected_replaced_and_integral_bounded():
 
 def test_degree_follows_motion():
     y, _ = _turntable_counts(600_000, seed=7, spikes=0)
-    sm = AdaptiveSmoother(N=257, degree_min=1, degree_max=3)
+    sm = AdaptiveSmoother(smoothing(window_length=257, degree_min=1, degree_max=3))
     deg = sm.run(y)['degree']
     static = deg[50_000:140_000]
     turning = deg[int(451.0e3):int(453.0e3)]
@@ -148,22 +157,28 @@ def test_degree_follows_motion():
 
 
 def test_bad_arguments():
+    # the smoother's own checks, below the parameter table's
     with pytest.raises(ValueError):
-        AdaptiveSmoother(N=5, degree_min=2, degree_max=5)
+        AdaptiveSmoother(dataclasses.replace(smoothing(window_length=5, degree_min=2, degree_max=4),
+                                             degree_max=5))
     with pytest.raises(ValueError):
-        AdaptiveSmoother(N=101, degree_block=32, mad_block=100)
+        AdaptiveSmoother(dataclasses.replace(smoothing(window_length=101, degree_block_samples=32),
+                                             mad_block_samples=100))
 
 
-@pytest.mark.skipif(not _gk.HAVE_NUMBA, reason='numba not available: the numpy reference is in use')
-@pytest.mark.parametrize('kw', [dict(N=257, degree_min=1, degree_max=3),
-                                dict(N=101, degree_min=0, degree_max=4, degree_block=16, mad_block=1024,
-                                     spike_max_run=1)])
+_KW = [dict(window_length=257, degree_min=1, degree_max=3),
+       dict(window_length=101, degree_min=0, degree_max=4, degree_block_samples=16, mad_block_samples=1024,
+            spike_max_run=1)]
+
+
+@pytest.mark.skipif(not jit.HAVE_NUMBA, reason='numba not available: the numpy reference is in use')
+@pytest.mark.parametrize('kw', _KW)
 def test_compiled_kernel_equals_numpy_reference_bit_for_bit(kw):
     # glitch bursts longer than spike_max_run exercise the accepted-discordant branch, a reset the
     # warm-up, and the degree switches the block logic
     y, idx = _turntable_counts(400_000, seed=11, spikes=60)
     y[200_000:200_006] += 500
-    ref, ker = AdaptiveSmootherNumpy(**kw), AdaptiveSmootherKernel(**kw)
+    ref, ker = AdaptiveSmootherNumpy(smoothing(**kw)), AdaptiveSmootherKernel(smoothing(**kw))
     for a, b in ((0, 150_000), (150_000, 150_007), (150_007, 400_000)):
         if a == 150_007:
             ref.reset(), ker.reset()
@@ -176,7 +191,7 @@ def test_compiled_kernel_equals_numpy_reference_bit_for_bit(kw):
     assert ker.step(int(y[-1]) + 1) == ref.step(int(y[-1]) + 1)
 
 
-@pytest.mark.skipif(not _gk.HAVE_NUMBA, reason='numba not available: the numpy reference is in use')
+@pytest.mark.skipif(not jit.HAVE_NUMBA, reason='numba not available: the numpy reference is in use')
 def test_compiled_median_equals_partition_median():
     """The histogram + selection median of the MAD buffer gives exactly the np.partition formula
     it replaced (odd and even lengths, ties, all-equal, values over 600 decades, negatives)."""
@@ -203,9 +218,7 @@ def test_compiled_median_equals_partition_median():
             assert np.array_equal(a, b)                          # the buffer is left untouched
 
 
-@pytest.mark.parametrize('kw', [dict(N=257, degree_min=1, degree_max=3),
-                                dict(N=101, degree_min=0, degree_max=4, degree_block=16, mad_block=1024,
-                                     spike_max_run=1)])
+@pytest.mark.parametrize('kw', _KW)
 def test_warm_up_after_a_gap_rejects_glitches_kernel_equals_reference(kw):
     # reset(keep_scale=True) (a gap) keeps the spike threshold: glitches in the N samples of the
     # warm-up are replaced by the median of the recent increments from the 5th sample on (odd and even
@@ -218,11 +231,11 @@ def test_warm_up_after_a_gap_rejects_glitches_kernel_equals_reference(kw):
     rng = np.random.default_rng(17)
     idx = np.concatenate([r + offs for r in restarts])
     y_glitch[idx] += rng.choice([-1, 1], idx.size) * rng.integers(40, 300, idx.size)
-    classes = [AdaptiveSmootherNumpy] + ([AdaptiveSmootherKernel] if _gk.HAVE_NUMBA else [])
+    classes = [AdaptiveSmootherNumpy] + ([AdaptiveSmootherKernel] if jit.HAVE_NUMBA else [])
     res = []
     for cls in classes:
         for feed in ('run', 'step'):
-            sm = cls(**kw)
+            sm = cls(smoothing(**kw))
             parts = []
             for a, b in zip((0,) + restarts, restarts + (y.size,)):
                 if a:

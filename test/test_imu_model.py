@@ -7,7 +7,7 @@ from scipy.spatial.transform import Rotation
 from limu_damping.core.common import earth
 from limu_damping.core.sim.imu_model import GaussMarkov, ImuModel, misalignment_matrix
 from limu_damping.core.sim.simulator import simulate_all
-from limu_damping.params.simulator import ARCSEC, DEG_PER_H, core_config
+from limu_damping.params.simulator import ARCSEC, DEG_PER_H, simulator_config
 
 
 def _gm_allan_var(tau, sigma, tc):
@@ -20,7 +20,7 @@ def _gm_allan_var(tau, sigma, tc):
 @pytest.fixture(scope='module')
 def static_hour():
     """1 h static at 1 kHz with the default error model (seed 2), full-rate truth."""
-    cfg = core_config({'duration_s': 3600.0, 'seed': 2, 'gps_enabled': False})
+    cfg = simulator_config({'duration_s': 3600.0, 'seed': 2, 'gps_enabled': False})
     return cfg, simulate_all(cfg, full_rate_truth=True)
 
 
@@ -33,7 +33,7 @@ def test_allan_deviation_recovers_quantization_and_arw(static_hour):
     20 % (about 3 sigma) and every axis within 35 %.
     """
     cfg, run = static_hour
-    delta, n_arw = cfg['gyro_pulse_weight_rad'], cfg['gyro_arw_rad_sqrt_s']
+    delta, n_arw = cfg.gyro.pulse_weight_rad, cfg.gyro.arw_rad_sqrt_s
     q_expected = delta / np.sqrt(6.0)
     theta = np.cumsum(run.imu.dtheta_b, axis=0)
     taus = np.logspace(-3, np.log10(600.0), 25)
@@ -42,7 +42,7 @@ def test_allan_deviation_recovers_quantization_and_arw(static_hour):
         tau, adev, _, n = allantools.oadev(theta[:, ax], rate=1000.0, data_type='phase', taus=taus)
         # at 1-10 ms the quantization alone: sigma = sqrt(3) Q / tau
         assert abs(adev[0] / (np.sqrt(3.0) * q_expected / tau[0]) - 1.0) < 0.01
-        avar = adev ** 2 - _gm_allan_var(tau, cfg['gyro_gm_sigma_rad_s'], cfg['gyro_gm_tau_s'])
+        avar = adev ** 2 - _gm_allan_var(tau, cfg.gyro.gm_sigma_rad_s, cfg.gyro.gm_tau_s)
         w = np.sqrt(n) / adev ** 2              # ~ inverse standard error of each avar point
         a = np.stack([3.0 / tau ** 2, 1.0 / tau], axis=1)
         (q2x3, n2), *_ = np.linalg.lstsq(a * w[:, None], avar * w, rcond=None)
@@ -56,7 +56,7 @@ def test_allan_deviation_recovers_quantization_and_arw(static_hour):
 def test_arw_alone_scales_with_sqrt_tau():
     """A tiny pulse weight and no GM: sigma_A(tau) = N / sqrt(tau) at 0.01, 0.1 and 1 s within 7 %
     (about 3 sigma of a 600 s overlapping estimate at 1 s: edf ~ 900)."""
-    cfg = core_config({'duration_s': 600.0, 'seed': 5, 'gps_enabled': False,
+    cfg = simulator_config({'duration_s': 600.0, 'seed': 5, 'gps_enabled': False,
                        'gyro_pulse_weight_arcsec': 1e-4, 'gyro_gm_sigma_deg_per_h': 0.0,
                        'gyro_arw_deg_per_sqrt_h': 0.01})
     run = simulate_all(cfg)
@@ -64,7 +64,7 @@ def test_arw_alone_scales_with_sqrt_tau():
     for ax in range(3):
         tau, adev, _, _ = allantools.oadev(theta[:, ax], rate=1000.0, data_type='phase',
                                            taus=[0.01, 0.1, 1.0])
-        ratio = adev * np.sqrt(tau) / cfg['gyro_arw_rad_sqrt_s']
+        ratio = adev * np.sqrt(tau) / cfg.gyro.arw_rad_sqrt_s
         assert np.all(np.abs(ratio - 1.0) < 0.07), ratio
 
 
@@ -78,20 +78,20 @@ def test_mean_rate_is_earth_rate_projection_plus_drift(static_hour):
     T = 3600.0
     mean_rate = run.imu.dtheta_b.sum(axis=0) / T
     c_bn = Rotation.from_quat(run.truth.quat_nb[0]).inv()
-    m_g = misalignment_matrix(cfg['gyro_scale_factor'], cfg['gyro_misalignment_rad'])
-    expected = m_g @ c_bn.apply(earth.omega_ie_n(cfg['lla0'][0])) + run.full.gyro_drift_b.mean(axis=0)
-    tol = 5.0 * cfg['gyro_arw_rad_sqrt_s'] / np.sqrt(T) + 2.0 * cfg['gyro_pulse_weight_rad'] / T
+    m_g = misalignment_matrix(cfg.gyro.scale_factor, cfg.gyro.misalignment_rad)
+    expected = m_g @ c_bn.apply(earth.omega_ie_n(cfg.lla0[0])) + run.full.gyro_drift_b.mean(axis=0)
+    tol = 5.0 * cfg.gyro.arw_rad_sqrt_s / np.sqrt(T) + 2.0 * cfg.gyro.pulse_weight_rad / T
     assert np.all(np.abs(mean_rate - expected) < tol), (mean_rate - expected) / DEG_PER_H
     drift = run.full.gyro_drift_b.mean(axis=0)
     assert np.all(np.abs(drift) > 0.05 * DEG_PER_H)     # the drift is really in there
 
 
 def _model(overrides=None, seed=0):
-    cfg = core_config(overrides or {})
+    cfg = simulator_config(overrides or {})
     seqs = np.random.SeedSequence(seed).spawn(7)
     names = ('gyro_turn_on', 'gyro_gm', 'gyro_arw', 'gyro_readout', 'accel_turn_on', 'accel_gm',
              'accel_vrw')
-    return cfg, ImuModel(cfg, {k: np.random.default_rng(s) for k, s in zip(names, seqs)}, 1e-3)
+    return cfg, ImuModel(cfg.gyro, cfg.accel, {k: np.random.default_rng(s) for k, s in zip(names, seqs)}, 1e-3)
 
 
 @pytest.mark.parametrize('random_readout,offset', [(True, 0.5), (False, 0.5), (False, 0.0)])
@@ -103,7 +103,7 @@ def test_quantization_error_bounded_and_not_accumulating(random_readout, offset)
     n = 1_000_000
     true = np.tile([3e-5, -1e-5, 7e-5], (n, 1)) * 1e-3 + 1e-7 * rng.standard_normal((n, 3))
     out = model.apply(np.arange(1, n + 1) * 1e-3, true, np.zeros((n, 3)))
-    delta = cfg['gyro_pulse_weight_rad']
+    delta = cfg.gyro.pulse_weight_rad
     err = delta * out.count_b - out.theta_cont_b
     if random_readout:
         assert np.all(np.abs(err) < delta)
@@ -124,7 +124,7 @@ def test_ripple_stays_in_the_angle_and_is_bounded():
     cfg, model = _model({'gyro_ripple_arcsec': 1.0})
     n = 200_000
     out = model.apply(np.arange(1, n + 1) * 1e-3, np.full((n, 3), 2e-8), np.zeros((n, 3)))
-    delta = cfg['gyro_pulse_weight_rad']
+    delta = cfg.gyro.pulse_weight_rad
     err = delta * out.count_b - out.theta_cont_b
     assert np.all(np.abs(err) < delta + ARCSEC)
     _, plain = _model({})
@@ -159,7 +159,7 @@ def test_gyro_drift_truth_gm_statistics_through_the_simulator():
     """Truth drift = explicit turn-on + GM: with tau 1 s over 600 s its variance is sigma^2 (15 %,
     ~5 sigma for 600 correlation times pooled over 3 axes) and its mean the turn-on."""
     turn_on = [0.3, -0.2, 0.4]
-    cfg = core_config({'duration_s': 600.0, 'seed': 3, 'gps_enabled': False,
+    cfg = simulator_config({'duration_s': 600.0, 'seed': 3, 'gps_enabled': False,
                        'gyro_turn_on_drift_explicit': True, 'gyro_turn_on_drift_b_deg_per_h': turn_on,
                        'gyro_gm_sigma_deg_per_h': 1.0, 'gyro_gm_tau_s': 1.0})
     run = simulate_all(cfg, full_rate_truth=True)
@@ -200,18 +200,18 @@ def test_warmup_transient_decays_exponentially():
 def test_misalignment_and_scale_factor_act_on_true_rotation():
     """Turntable, no noise: each output axis integrates M_g times the true rotation (to one pulse),
     e.g. x picks up M_xz * theta_z from the indexing about z."""
-    cfg = core_config({'scenario': 'turntable', 'duration_s': 130.0, 'turntable_dwell_s': 1.0,
+    cfg = simulator_config({'scenario': 'turntable', 'duration_s': 130.0, 'turntable_dwell_s': 1.0,
                        'gyro_arw_deg_per_sqrt_h': 0.0, 'gyro_gm_sigma_deg_per_h': 0.0,
                        'gyro_turn_on_drift_explicit': True,
                        'gyro_turn_on_drift_b_deg_per_h': [0.0, 0.0, 0.0],
                        'gyro_misalignment_arcsec': [0.0, 300.0, 0.0, -200.0, 0.0, 0.0],
                        'gyro_scale_factor_ppm': [0.0, 0.0, 1000.0], 'gps_enabled': False})
     run = simulate_all(cfg, full_rate_truth=True)
-    m_g = misalignment_matrix(cfg['gyro_scale_factor'], cfg['gyro_misalignment_rad'])
+    m_g = misalignment_matrix(cfg.gyro.scale_factor, cfg.gyro.misalignment_rad)
     measured = run.imu.dtheta_b.sum(axis=0)
     expected = m_g @ run.full.angle_b[-1]
     assert abs(run.full.angle_b[-1, 2]) > 20.0            # ~26 index steps of 90 deg
-    assert np.all(np.abs(measured - expected) < cfg['gyro_pulse_weight_rad'])
+    assert np.all(np.abs(measured - expected) < cfg.gyro.pulse_weight_rad)
     assert abs(measured[0] - run.full.angle_b[-1, 0] - 300 * ARCSEC * run.full.angle_b[-1, 2]) < 1e-4
 
 
@@ -219,14 +219,14 @@ def test_accelerometer_bias_vrw_and_scale_factor(static_hour):
     """dv_out - M_a dv_true - bias dt is white with sigma VRW sqrt(dt) (1 %), mean zero; the bias
     has the configured turn-on magnitude (random sign)."""
     cfg, run = static_hour
-    m_a = misalignment_matrix(cfg['accel_scale_factor'], cfg['accel_misalignment_rad'])
+    m_a = misalignment_matrix(cfg.accel.scale_factor, cfg.accel.misalignment_rad)
     resid = run.imu.dv_b - run.full.dv_b @ m_a.T - run.full.accel_bias_b * 1e-3
-    sigma = cfg['accel_vrw_mps_sqrt_s'] * np.sqrt(1e-3)
+    sigma = cfg.accel.vrw_mps_sqrt_s * np.sqrt(1e-3)
     assert np.all(np.abs(resid.std(axis=0) / sigma - 1.0) < 0.01)
     assert np.all(np.abs(resid.mean(axis=0)) < 5 * sigma / np.sqrt(resid.shape[0]))
     lag1 = np.sum(resid[1:] * resid[:-1], axis=0) / np.sum(resid * resid, axis=0)
     assert np.all(np.abs(lag1) < 5 / np.sqrt(resid.shape[0]))
     bias = run.full.accel_bias_b
     turn_on = bias.mean(axis=0)
-    assert np.all(np.abs(np.abs(turn_on) - cfg['accel_bias_range_mps2'][0])
-                  < 5 * cfg['accel_gm_sigma_mps2'])
+    assert np.all(np.abs(np.abs(turn_on) - cfg.accel.turn_on_bias_mps2)
+                  < 5 * cfg.accel.gm_sigma_mps2)

@@ -131,8 +131,8 @@ def test_simulator_vehicle_truth_is_reproduced():
     """Error-free increments of the simulator's vehicle drive (turns, stops, rocking) integrate to
     its truth: measured 1.7 mm and < 1 urad after 600 s with K = 10; here 240 s."""
     from limu_damping.core.sim.simulator import simulate_all
-    from limu_damping.params.simulator import core_config
-    sim = simulate_all(core_config({'scenario': 'vehicle', 'duration_s': 240.0, 'seed': 2,
+    from limu_damping.params.simulator import simulator_config
+    sim = simulate_all(simulator_config({'scenario': 'vehicle', 'duration_s': 240.0, 'seed': 2,
                                     'gps_enabled': False}), full_rate_truth=True)
     tr, ft = sim.truth, sim.full
     # the vehicle rests at the start, so the truth at its first stamp is the state at t = 0

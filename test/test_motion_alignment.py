@@ -15,7 +15,7 @@ from limu_damping.core.secondary.motion_alignment import MotionAligner
 from limu_damping.core.secondary.processor import SecondaryProcessor
 from limu_damping.core.sim.simulator import Simulator, simulate_all
 from limu_damping.params.secondary import core_config as secondary_config
-from limu_damping.params.simulator import core_config as simulator_config
+from limu_damping.params.simulator import simulator_config
 
 SEED, REST_S, DURATION_S = 1, 70.0, 260.0
 SIM_CFG = {'scenario': 'vehicle', 'duration_s': DURATION_S, 'seed': SEED,
@@ -273,13 +273,13 @@ def test_tight_coupling_bookkeeping_across_a_realignment():
 
     from limu_damping.core.primary.processor import PrimaryProcessor
     from limu_damping.nodes import feedback as fb
-    from limu_damping.params.primary import default_core_config
+    from limu_damping.params.primary import primary_config
     block, session, lat = 100, 'test-session', 1
     s = simulate_all(simulator_config({**SIM_CFG, 'duration_s': 200.0, 'seed': 11}))
     imu, g = s.imu, s.gps
     keep = (imu.t_ns <= 110 * NS) | (imu.t_ns > 120 * NS)
     T, TH, DV = imu.t_ns[keep], imu.dtheta_b[keep], imu.dv_b[keep]
-    prim, pf = PrimaryProcessor(default_core_config()), fb.PrimaryFeedback()
+    prim, pf = PrimaryProcessor(primary_config()), fb.PrimaryFeedback()
     sec = SecondaryProcessor(_sec_cfg(s, coupling='tight', feedback_period_s=5.0))
     sec.add_gps_fix(g.t_ns, g.lla, g.sigma_pos_enu, g.status)
     sec.add_gps_vel(g.t_ns, g.vel_n, g.sigma_vel)

@@ -43,14 +43,14 @@ def faulty_bag(tmp_path_factory):
     """A simulated vehicle bag with :data:`FAULTS` injected, written message by message with the
     header stamp of the faulted stream and the log time of its arrival."""
     from limu_damping.core.sim.simulator import simulate_all
-    from limu_damping.params.simulator import SIMULATOR_SPECS, core_config
+    from limu_damping.params.simulator import SIMULATOR_SPECS, simulator_config
     from limu_damping.params.spec import config_dir, load_yaml_params, resolve
 
     values = load_yaml_params(config_dir() / 'simulator.yaml', 'rlg_simulator')
     values.update({'scenario': 'vehicle', 'duration_s': DURATION_S, 'seed': 7,
                    'vehicle_initial_stationary_s': STATIONARY_S, 'gps_outlier_probability': 0.0,
                    'gps_outage_windows_s': [0.0, 0.0]})
-    sim = simulate_all(core_config(resolve(SIMULATOR_SPECS, values)))
+    sim = simulate_all(simulator_config(resolve(SIMULATOR_SPECS, values)))
     imu = sim.imu
     dt_s = float(imu.t_ns[1] - imu.t_ns[0]) * 1e-9
     fs = combine(imu.t_ns, imu.dtheta_b, imu.dv_b, GpsStream.from_simulator(sim.gps), FAULTS,
@@ -96,8 +96,7 @@ def _reference(bag, pv, sv):
     from limu_damping.core.primary.processor import PrimaryProcessor
     from limu_damping.core.input.path import primary_published, Released
     from limu_damping.io.cdr import imu_wire
-    from limu_damping.offline.process import primary_input_path, secondary_input_path
-    from limu_damping.params import primary as primary_params
+    from limu_damping.offline.process import primary_config_of, primary_input_path, secondary_input_path
 
     p1 = primary_input_path(pv)
     p2, gps = secondary_input_path(sv)
@@ -127,7 +126,7 @@ def _reference(bag, pv, sv):
                   np.array([x[2] for x in rel1], float), np.array([x[3] for x in rel1], float),
                   np.arange(len(rel1)), np.arange(len(rel1)))
     # 2. the primary processor over its released input (split-invariant), published as the node
-    prim = PrimaryProcessor(primary_params.to_core(pv))
+    prim = PrimaryProcessor(primary_config_of(pv))
     dth, dv = r1.increments()
     out = prim.process(r1.t_ns, dth, dv)
     pub_t, pub_rate, pub_acc, src, _ = primary_published(out.t_ns, out.dtheta_b, r1)

@@ -4,11 +4,12 @@ import numpy as np
 import pytest
 
 from limu_damping.core.common import earth
-from limu_damping.core.primary import kernels as _gk
-from limu_damping.core.primary.gram import AdaptiveSmootherNumpy
+from limu_damping.core.primary import jit
+from limu_damping.core.primary.classify import REJECT_REASONS, classify_block
+from limu_damping.core.primary.epoch import EpochClock
 from limu_damping.core.primary.processor import PrimaryProcessor, bench_C_nb
-from limu_damping.params.primary import PRIMARY_SPECS, default_core_config, to_core
-from limu_damping.params.spec import ParameterError, load_yaml_params, resolve, config_dir
+from limu_damping.params.primary import PRIMARY_SPECS, primary_config
+from limu_damping.params.spec import ParameterError, load_yaml_params, config_dir
 
 DEG_H = np.pi / 180 / 3600
 ARCSEC = np.pi / 180 / 3600
@@ -50,7 +51,7 @@ def synthetic_imu(seed, dur_s, drift_deg_h=(0.3, -0.2, 0.4), heading=0.3, turns=
 def _cfg(**kw):
     base = dict(bench_heading_deg=float(np.degrees(0.3)))
     base.update(kw)
-    return default_core_config(**base)
+    return primary_config(base)
 
 
 def _feed(proc, t, dth, dv, pattern, seed=0):
@@ -113,18 +114,15 @@ def test_identical_numbers_for_any_chunking(corrupted):
         assert a.t_ns == b.t_ns and np.array_equal(a.drift_b, b.drift_b) and a.stationary == b.stationary
 
 
-@pytest.mark.skipif(not _gk.HAVE_NUMBA, reason='numba not available: only the numpy path exists')
+@pytest.mark.skipif(not jit.HAVE_NUMBA, reason='numba not available: only the numpy path exists')
 def test_compiled_paths_equal_numpy_reference(corrupted):
     # batch and one-sample calls through the compiled kernels == the pure-numpy/Python reference,
     # bit for bit, through bad input, a gap, a reset, spikes and an external drift request
-    class Reference(PrimaryProcessor):
-        _smoother_cls = AdaptiveSmootherNumpy
-
     t, dth, dv = corrupted
     outs = []
-    for cls in (PrimaryProcessor, Reference):
-        p = cls(_cfg())
-        assert (p._kern is not None) == (cls is PrimaryProcessor)
+    for compiled in (True, False):
+        p = PrimaryProcessor(_cfg(), compiled=compiled)
+        assert p.channels.compiled == compiled
         a = _feed(p, t[:30_000], dth[:30_000], dv[:30_000], 'mixed', seed=2)
         p.apply_external_drift([1e-6, -2e-6, 3e-7])
         b = _feed(p, t[30_000:], dth[30_000:], dv[30_000:], 'mixed', seed=3)
@@ -134,7 +132,7 @@ def test_compiled_paths_equal_numpy_reference(corrupted):
     assert outs[0][2] == outs[1][2]
 
 
-@pytest.mark.skipif(not _gk.HAVE_NUMBA, reason='numba not available: only the numpy path exists')
+@pytest.mark.skipif(not jit.HAVE_NUMBA, reason='numba not available: only the numpy path exists')
 def test_compiled_classify_equals_numpy_classify(monkeypatch):
     # the compiled one-pass check accepts exactly the inputs the numpy path keeps whole, with the
     # same gap marks; anything else is left to the numpy path (which counts the bad samples)
@@ -159,18 +157,46 @@ def test_compiled_classify_equals_numpy_classify(monkeypatch):
     for name, tc, a, b, t_last in cases:
         got = []
         for compiled in (True, False):
-            monkeypatch.setattr(_gk, 'HAVE_NUMBA', compiled)
-            p = PrimaryProcessor.__new__(PrimaryProcessor)
-            p.t_last, p.gap_ns, p.jump_ns = t_last, 2_500_000, 10**9
-            p.counts = {r: 0 for r in ('nonfinite', 'out_of_range', 'duplicate', 'out_of_order')}
-            keep, kind = p._classify(tc, a, b)
+            monkeypatch.setattr(jit, 'HAVE_NUMBA', compiled)
+            counts = {r: 0 for r in REJECT_REASONS}
+            keep, kind = classify_block(tc, a, b, t_last, 2_500_000, 10**9, counts)
             if keep is None:                           # None: every sample accepted
                 keep = np.ones(tc.size, dtype=bool)
-            got.append((keep.tolist(), kind.tolist(), p.counts))
+            got.append((keep.tolist(), kind.tolist(), counts))
         assert got[0] == got[1], name
         accepted += all(got[0][0])
     # all kept: clean, after last, both gap cases, and the far jump back (a reset keeps its sample)
     assert accepted == 5
+
+
+@pytest.mark.skipif(not jit.HAVE_NUMBA, reason='numba not available: only the numpy path exists')
+def test_compiled_paths_equal_numpy_reference_through_bypass_switches():
+    # smoothing switched off and on at run time, in one-sample calls and blocks: the compiled bank
+    # (which takes the Python step while bypassed) equals the reference bit for bit
+    t, dth, dv, _, _ = synthetic_imu(12, 26.0, spikes=3)
+    outs = []
+    for compiled in (True, False):
+        p = PrimaryProcessor(_cfg(), compiled=compiled)
+        parts = []
+        for j, (a, b) in enumerate(((0, 3000), (3000, 3005), (3005, 9000), (9000, 9004), (9004, 26_000))):
+            p.set_bypass(j in (1, 2))
+            o = _feed(p, t[a:b], dth[a:b], dv[a:b], 'mixed', seed=j)
+            parts.append((o[1], [e.drift_b for e in o[2]]))
+        outs.append((np.vstack([x[0] for x in parts]), [d for x in parts for d in x[1]], p.status()))
+    assert np.array_equal(outs[0][0], outs[1][0])
+    assert np.array_equal(np.array(outs[0][1]), np.array(outs[1][1])) and len(outs[0][1]) >= 12
+    assert outs[0][2] == outs[1][2]
+
+
+def test_channel_kernels_record_the_sources_compiled_into_them():
+    # numba checks a cached function against its own source file only, and the channel loops have
+    # the smoother loop and the sum layout compiled into them: the digest they record must be the
+    # current one, so that an edit of those sources is also an edit of channel_kernels.py (which
+    # renews their cache)
+    from limu_damping.core.primary import channel_kernels as ck
+    assert ck.dependencies_digest() == ck.DEPENDENCIES_SHA256, (
+        'gram/kernels.py or epoch_sums.py changed: set DEPENDENCIES_SHA256 in channel_kernels.py to '
+        f'{ck.dependencies_digest()!r}')
 
 
 def test_bad_input_counted_and_never_nan(corrupted):
@@ -282,21 +308,20 @@ def test_parameters_yaml_and_validation():
     vals = load_yaml_params(path, 'primary_processing')
     names = {s.name for s in PRIMARY_SPECS}
     assert set(vals) == names                                     # every parameter, nothing else
-    cfg = to_core(resolve(PRIMARY_SPECS, vals))
-    assert cfg['angle_quantum'] == pytest.approx(3.3 * ARCSEC)
+    cfg = primary_config(vals)
+    assert cfg.smoothing.angle_quantum_rad == pytest.approx(3.3 * ARCSEC)
     with pytest.raises(ParameterError):
-        default_core_config(degree_min=3, degree_max=2)
+        primary_config({'degree_min': 3, 'degree_max': 2})
     with pytest.raises(ParameterError):
-        default_core_config(K_omega=1.5)
+        primary_config({'K_omega': 1.5})
 
 
 def test_on_simulator_static_scenario():
     from limu_damping.core.sim.simulator import simulate_all
-    from limu_damping.params.simulator import SIMULATOR_SPECS, to_core as sim_to_core
-    run = simulate_all(sim_to_core(resolve(SIMULATOR_SPECS, {'scenario': 'static', 'duration_s': 300.0,
-                                                             'seed': 2})))
+    from limu_damping.params.simulator import simulator_config
+    run = simulate_all(simulator_config({'scenario': 'static', 'duration_s': 300.0, 'seed': 2}))
     imu, truth = run.imu, run.truth
-    proc = PrimaryProcessor(default_core_config())               # defaults match the simulator's bench
+    proc = PrimaryProcessor(primary_config())               # defaults match the simulator's bench
     o = proc.process(imu.t_ns, imu.dtheta_b, imu.dv_b)
     ev = o.drift_events[-1]
     assert ev.stationary and ev.updated
@@ -310,7 +335,7 @@ def test_on_simulator_static_scenario():
 def test_epoch_segments_vectorised_equal_the_boundary_loop():
     # one searchsorted over the epoch grid == the boundary-by-boundary rule, for irregular strictly
     # increasing stamps, boundaries before/inside/after the run, long intervals skipping boundaries
-    p = PrimaryProcessor(default_core_config())
+    clock = EpochClock(2.0, 1_000_000)
     rng = np.random.default_rng(3)
     n_multi = 0
     for _ in range(2000):
@@ -318,10 +343,10 @@ def test_epoch_segments_vectorised_equal_the_boundary_loop():
         steps = rng.choice([1, 2, 5, 999, 1000, 1001, 3000, 7000], size=n,
                            p=[.05, .05, .05, .25, .3, .2, .05, .05])
         t = np.cumsum(steps).astype(np.int64) + int(rng.integers(0, 10000))
-        p.epoch_ns = int(rng.choice([1000, 2000, 2001, 50000]))
-        p.next_epoch = int(t[0]) + int(rng.integers(-5000, 20000))
-        segs = p._segments(t)
-        assert segs == p._segments_loop(t)
+        clock.epoch_ns = int(rng.choice([1000, 2000, 2001, 50000]))
+        clock.next_epoch = int(t[0]) + int(rng.integers(-5000, 20000))
+        segs = clock.segments(t)
+        assert segs == clock.segments_loop(t)
         n_multi += len(segs) > 2
     assert n_multi > 500
 
@@ -344,14 +369,11 @@ def test_spike_burst_right_after_a_gap_rejected():
     spiky[k + 1, ax] -= g
     t, dth, spiky, dv = t[keep], dth[keep], spiky[keep], dv[keep]
 
-    class Reference(PrimaryProcessor):
-        _smoother_cls = AdaptiveSmootherNumpy
-
     clean = PrimaryProcessor(_cfg()).process(t, dth, dv).dtheta_b
     runs = []
-    for cls in (PrimaryProcessor, Reference) if _gk.HAVE_NUMBA else (PrimaryProcessor,):
+    for compiled in (True, False) if jit.HAVE_NUMBA else (False,):
         for pattern in ('one', 'mixed'):
-            p = cls(_cfg())
+            p = PrimaryProcessor(_cfg(), compiled=compiled)
             runs.append((_feed(p, t, spiky, dv, pattern, seed=1)[1], p.status()))
     for out, st in runs[1:]:
         assert np.array_equal(out, runs[0][0]) and st == runs[0][1]

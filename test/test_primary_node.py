@@ -10,8 +10,7 @@ rclpy = pytest.importorskip('rclpy')
 
 from limu_damping.core.common.imu_stream import increments_from_rates  # noqa: E402
 from limu_damping.core.primary.processor import PrimaryProcessor  # noqa: E402
-from limu_damping.offline.process import primary_values  # noqa: E402
-from limu_damping.params import primary as primary_params  # noqa: E402
+from limu_damping.offline.process import primary_config_of, primary_values  # noqa: E402
 
 NODE = [sys.executable, '-m', 'limu_damping.nodes.primary_processing', '--ros-args']
 ARCSEC = np.pi / 180 / 3600
@@ -106,7 +105,7 @@ def test_node_equals_batch_core_and_survives_bad_input(ros_env):
     got, drift, diags, out = _run_node(ros_env, t_in, w_in, f_in, {})
 
     values = primary_values()
-    proc = PrimaryProcessor(primary_params.to_core(values))
+    proc = PrimaryProcessor(primary_config_of(values))
     nominal, gap = 1_000_000, int(values['gap_factor'] * 1_000_000)
     ref = proc.process(t_in, increments_from_rates(t_in, w_in, nominal, gap),
                        increments_from_rates(t_in, f_in, nominal, gap))

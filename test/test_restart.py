@@ -38,8 +38,8 @@ OUTAGE_PACE = 1.0
 
 def _simulate(duration_s, stationary_s, seed):
     from limu_damping.core.sim.simulator import simulate_all
-    from limu_damping.params.simulator import core_config
-    return simulate_all(core_config({'scenario': 'vehicle', 'duration_s': duration_s, 'seed': seed,
+    from limu_damping.params.simulator import simulator_config
+    return simulate_all(simulator_config({'scenario': 'vehicle', 'duration_s': duration_s, 'seed': seed,
                                      'imu_rate_hz': RATE_HZ,
                                      'vehicle_initial_stationary_s': stationary_s}))
 
@@ -233,8 +233,7 @@ def _uninterrupted(sim):
     from limu_damping.core.common.imu_stream import increments_from_rates
     from limu_damping.core.primary.processor import PrimaryProcessor
     from limu_damping.core.secondary.processor import SecondaryProcessor
-    from limu_damping.offline.process import primary_values, stream_intervals
-    from limu_damping.params import primary as primary_params
+    from limu_damping.offline.process import primary_config_of, primary_values, stream_intervals
     from limu_damping.params import secondary as secondary_params
     from limu_damping.params.spec import load_params
     vals = primary_values(overrides=PRIMARY)
@@ -243,7 +242,7 @@ def _uninterrupted(sim):
     dt = 1.0 / RATE_HZ
     th = increments_from_rates(imu.t_ns, imu.dtheta_b / dt, nominal, gap)
     dv = increments_from_rates(imu.t_ns, imu.dv_b / dt, nominal, gap)
-    out = PrimaryProcessor(primary_params.to_core(vals)).process(imu.t_ns, th, dv)
+    out = PrimaryProcessor(primary_config_of(vals)).process(imu.t_ns, th, dv)
     sv = load_params(secondary_params.SECONDARY_SPECS, 'secondary_processing', 'secondary.yaml',
                      overrides={**_secondary_loose(sim), 'imu_lag_s': 0.0})
     sec = SecondaryProcessor(secondary_params.to_core(sv))
@@ -308,8 +307,7 @@ def test_secondary_killed_and_restarted_tight_coupling_applied_once(ros_env):
     from limu_damping.core.primary.processor import PrimaryProcessor
     from limu_damping.nodes import common
     from limu_damping.nodes import feedback as fb
-    from limu_damping.offline.process import primary_values, stream_intervals
-    from limu_damping.params import primary as primary_params
+    from limu_damping.offline.process import primary_config_of, primary_values, stream_intervals
 
     sim = _simulate(90.0, 40.0, seed=32)
     prim_p = {**PRIMARY, 'feedback_enabled': True}
@@ -382,7 +380,7 @@ def test_secondary_killed_and_restarted_tight_coupling_applied_once(ros_env):
     t_in = imu.t_ns[:n_sent]
     th = increments_from_rates(t_in, imu.dtheta_b[:n_sent] / dt, nominal, gap)
     dv = increments_from_rates(t_in, imu.dv_b[:n_sent] / dt, nominal, gap)
-    ref = PrimaryProcessor(primary_params.to_core(vals)).process(t_in, th, dv)
+    ref = PrimaryProcessor(primary_config_of(vals)).process(t_in, th, dv)
     stamps = np.array([common.ns_from_time(m.header.stamp) for m in got], np.int64)
     assert np.array_equal(stamps, t_in), (stamps.size, t_in.size)
     rates = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z] for m in got])

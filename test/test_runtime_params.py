@@ -28,8 +28,8 @@ PRIMARY = {'imu_rate_hz': float(RATE_HZ), 'epoch_s': 1.0, 'diagnostics_period_s'
 
 def _simulate():
     from limu_damping.core.sim.simulator import simulate_all
-    from limu_damping.params.simulator import core_config
-    return simulate_all(core_config({'scenario': 'static', 'duration_s': DURATION_S, 'seed': 21,
+    from limu_damping.params.simulator import simulator_config
+    return simulate_all(simulator_config({'scenario': 'static', 'duration_s': DURATION_S, 'seed': 21,
                                      'imu_rate_hz': RATE_HZ}))
 
 
@@ -135,13 +135,12 @@ def test_runtime_parameter_changes_refused_or_applied_safely(ros_env):
     # the batch core with K_omega set to 0 before the same sample gives the node's output exactly
     from limu_damping.core.common.imu_stream import increments_from_rates
     from limu_damping.core.primary.processor import PrimaryProcessor
-    from limu_damping.offline.process import primary_values, stream_intervals
-    from limu_damping.params import primary as primary_params
+    from limu_damping.offline.process import primary_config_of, primary_values, stream_intervals
     vals = primary_values(overrides=PRIMARY)
     nominal, gap = stream_intervals(vals)
     th = increments_from_rates(imu.t_ns, w, nominal, gap)
     dv = increments_from_rates(imu.t_ns, f, nominal, gap)
-    cfg = primary_params.to_core(vals)
+    cfg = primary_config_of(vals)
 
     def run(change):
         proc, outs, comp = PrimaryProcessor(cfg), [], []

@@ -8,7 +8,7 @@ from limu_damping.core.common import earth
 from limu_damping.core.secondary.processor import SecondaryProcessor
 from limu_damping.core.sim.simulator import simulate_all
 from limu_damping.params.secondary import core_config as secondary_config
-from limu_damping.params.simulator import core_config as simulator_config
+from limu_damping.params.simulator import simulator_config
 
 DURATION = 420.0
 OUTAGE = (300.0, 60.0)

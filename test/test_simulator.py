@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from limu_damping.core.sim.simulator import Simulator, concat, simulate_all
-from limu_damping.params.simulator import SIMULATOR_SPECS, core_config, to_core
+from limu_damping.params.simulator import SIMULATOR_SPECS, simulator_config
 from limu_damping.params.spec import ParameterError, load_yaml_params, resolve, config_dir
 
 
@@ -19,7 +19,7 @@ def _equal(a, b):
 
 @pytest.mark.parametrize('scenario', ['static', 'turntable', 'vehicle'])
 def test_chunk_size_does_not_change_the_numbers(scenario):
-    cfg = core_config({'scenario': scenario, 'duration_s': 45.0, 'seed': 4, 'gps_rate_hz': 10.0,
+    cfg = simulator_config({'scenario': scenario, 'duration_s': 45.0, 'seed': 4, 'gps_rate_hz': 10.0,
                        'vehicle_initial_stationary_s': 5.0, 'turntable_dwell_s': 5.0,
                        'gyro_ripple_arcsec': 1.0, 'gyro_warmup_deg_per_h': 1.0})
     one = simulate_all(cfg, full_rate_truth=True)
@@ -37,7 +37,7 @@ def test_chunk_size_does_not_change_the_numbers(scenario):
 def test_internal_block_size_does_not_change_the_numbers(scenario):
     """Beyond the fixed-block guarantee: every stage is itself chunk-invariant, so a node may use
     small blocks (short generation stalls) and still get the bag writer's numbers."""
-    cfg = core_config({'scenario': scenario, 'duration_s': 30.0, 'seed': 2, 'gps_rate_hz': 10.0,
+    cfg = simulator_config({'scenario': scenario, 'duration_s': 30.0, 'seed': 2, 'gps_rate_hz': 10.0,
                        'vehicle_initial_stationary_s': 5.0, 'gps_outlier_probability': 0.3})
     ref = Simulator(cfg, full_rate_truth=True).next_chunk(30000)
     for block in (1000, 777):
@@ -45,10 +45,10 @@ def test_internal_block_size_does_not_change_the_numbers(scenario):
 
 
 def test_same_seed_same_output_other_seed_differs():
-    cfg = core_config({'duration_s': 20.0, 'seed': 8, 'scenario': 'vehicle'})
+    cfg = simulator_config({'duration_s': 20.0, 'seed': 8, 'scenario': 'vehicle'})
     a, b = simulate_all(cfg), simulate_all(cfg)
     assert _equal(a, b)
-    c = simulate_all(core_config({'duration_s': 20.0, 'seed': 9, 'scenario': 'vehicle'}))
+    c = simulate_all(simulator_config({'duration_s': 20.0, 'seed': 9, 'scenario': 'vehicle'}))
     assert not np.array_equal(a.imu.dtheta_b, c.imu.dtheta_b)
     assert not np.array_equal(a.gps.lla, c.gps.lla)
 
@@ -56,15 +56,15 @@ def test_same_seed_same_output_other_seed_differs():
 def test_noise_sources_are_independent_streams():
     """Switching one source off leaves the others' numbers unchanged (one generator per source)."""
     base = {'duration_s': 10.0, 'seed': 3}
-    a = simulate_all(core_config(base), full_rate_truth=True)
-    b = simulate_all(core_config({**base, 'gyro_arw_deg_per_sqrt_h': 0.0}), full_rate_truth=True)
+    a = simulate_all(simulator_config(base), full_rate_truth=True)
+    b = simulate_all(simulator_config({**base, 'gyro_arw_deg_per_sqrt_h': 0.0}), full_rate_truth=True)
     np.testing.assert_array_equal(a.imu.dv_b, b.imu.dv_b)
     np.testing.assert_array_equal(a.full.gyro_drift_b, b.full.gyro_drift_b)
     np.testing.assert_array_equal(a.gps.lla, b.gps.lla)
 
 
 def test_grids_and_interface_fields():
-    cfg = core_config({'duration_s': 12.5, 'truth_rate_hz': 20.0, 'gps_rate_hz': 2.0,
+    cfg = simulator_config({'duration_s': 12.5, 'truth_rate_hz': 20.0, 'gps_rate_hz': 2.0,
                        'gps_outage_windows_s': [0.0, 0.0]})
     sim = Simulator(cfg)
     assert sim.duration_s == 12.5 and sim.imu_rate_hz == 1000.0 and sim.dt_ns == 1_000_000
@@ -101,29 +101,29 @@ def test_yaml_file_lists_every_parameter_with_the_defaults():
     ('imu_rate_hz', 999), ('gyro_scale_factor_ppm', [1.0, 2.0]), ('seed', 1.5)])
 def test_bad_parameters_raise_parameter_error_naming_the_parameter(name, value):
     with pytest.raises(ParameterError, match=name):
-        to_core(resolve(SIMULATOR_SPECS, {name: value}))
+        simulator_config({name: value})
 
 
 def test_unknown_parameter_is_rejected():
     with pytest.raises(ParameterError, match='gyro_arw_deg_per_h'):
-        core_config({'gyro_arw_deg_per_h': 0.003})
+        simulator_config({'gyro_arw_deg_per_h': 0.003})
 
 
-def test_to_core_converts_units_to_si():
-    cfg = core_config({'gyro_arw_deg_per_sqrt_h': 0.003, 'gyro_pulse_weight_arcsec': 3.3,
-                       'accel_bias_ug': 50.0, 'gyro_gm_sigma_deg_per_h': 0.01, 'heading_deg': 90.0})
-    assert cfg['gyro_arw_rad_sqrt_s'] == pytest.approx(np.deg2rad(0.003) / 60.0, rel=1e-14)
-    assert cfg['gyro_pulse_weight_rad'] == pytest.approx(np.deg2rad(3.3 / 3600.0), rel=1e-14)
-    assert cfg['accel_bias_range_mps2'][0] == pytest.approx(50e-6 * 9.80665, rel=1e-14)
-    assert cfg['gyro_gm_sigma_rad_s'] == pytest.approx(np.deg2rad(0.01) / 3600.0, rel=1e-14)
-    assert cfg['heading_rad'] == pytest.approx(np.pi / 2)
-    assert cfg['gps_outage_windows_s'] == [(600.0, 60.0), (1800.0, 300.0)]
-    assert cfg['gps_step_windows_s'] == []
+def test_simulator_config_converts_units_to_si():
+    cfg = simulator_config({'gyro_arw_deg_per_sqrt_h': 0.003, 'gyro_pulse_weight_arcsec': 3.3,
+                            'accel_bias_ug': 50.0, 'gyro_gm_sigma_deg_per_h': 0.01, 'heading_deg': 90.0})
+    assert cfg.gyro.arw_rad_sqrt_s == pytest.approx(np.deg2rad(0.003) / 60.0, rel=1e-14)
+    assert cfg.gyro.pulse_weight_rad == pytest.approx(np.deg2rad(3.3 / 3600.0), rel=1e-14)
+    assert cfg.accel.turn_on_bias_mps2 == pytest.approx(50e-6 * 9.80665, rel=1e-14)
+    assert cfg.gyro.gm_sigma_rad_s == pytest.approx(np.deg2rad(0.01) / 3600.0, rel=1e-14)
+    assert cfg.trajectory.heading_rad == pytest.approx(np.pi / 2)
+    assert cfg.gps.outage_windows_s == ((600.0, 60.0), (1800.0, 300.0))
+    assert cfg.gps.step_windows_s == ()
 
 
 def test_heading_parameter_points_body_x():
     """heading 90 deg (clockwise from North) puts body x East: the x gyro sees no Earth rate."""
-    cfg = core_config({'duration_s': 1.0, 'heading_deg': 90.0, 'gps_enabled': False})
+    cfg = simulator_config({'duration_s': 1.0, 'heading_deg': 90.0, 'gps_enabled': False})
     run = simulate_all(cfg, full_rate_truth=True)
     w = run.full.dtheta_b[0] * 1000.0
     assert abs(w[0]) < 1e-18 and w[1] > 4e-5          # y = North: Omega cos(lat)

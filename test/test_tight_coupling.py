@@ -15,9 +15,9 @@ from limu_damping.core.primary.processor import PrimaryProcessor
 from limu_damping.core.secondary.processor import FeedbackRequest, SecondaryProcessor
 from limu_damping.core.sim.simulator import simulate_all
 from limu_damping.nodes import feedback as fb
-from limu_damping.params.primary import default_core_config
+from limu_damping.params.primary import primary_config
 from limu_damping.params.secondary import core_config as secondary_config
-from limu_damping.params.simulator import core_config as simulator_config
+from limu_damping.params.simulator import simulator_config
 from limu_damping.cli.subprocesses import stop_processes
 
 DURATION = 150.0
@@ -50,7 +50,7 @@ def _primary_blocks(proc, imu):
 @pytest.fixture(scope='module')
 def loose(sim):
     """Primary alone and the loose-coupled secondary over its output."""
-    prim = PrimaryProcessor(default_core_config())
+    prim = PrimaryProcessor(primary_config())
     sec = SecondaryProcessor(_sec_cfg(sim))
     g = sim.gps
     sec.add_gps_fix(g.t_ns, g.lla, g.sigma_pos_enu, g.status)
@@ -68,7 +68,7 @@ def loose(sim):
 def _run_tight(sim, latency_blocks, drop_echoes):
     """The exchange as the nodes do it, through encoded messages; ``drop_echoes(k, echo)`` says
     whether the k-th echo message is lost."""
-    prim = PrimaryProcessor(default_core_config())
+    prim = PrimaryProcessor(primary_config())
     pf = fb.PrimaryFeedback()
     sec = SecondaryProcessor(_sec_cfg(sim, coupling='tight', feedback_period_s=5.0))
     g, imu = sim.gps, sim.imu
@@ -191,7 +191,7 @@ def test_primary_external_drift_survives_its_own_damping(sim, loose):
     the own filter does not see it as a drift change (the old implementation moved it into the
     filter's residual, which the next stationary update then compensated away)."""
     imu = sim.imu
-    prim = PrimaryProcessor(default_core_config())
+    prim = PrimaryProcessor(primary_config())
     d = np.array([0.05, -0.03, 0.02]) * DEG_H
     k_apply = int(70.3e3)                     # mid-epoch, stationary (invariant epochs around it)
     out1 = prim.process(imu.t_ns[:k_apply], imu.dtheta_b[:k_apply], imu.dv_b[:k_apply])
@@ -202,7 +202,7 @@ def test_primary_external_drift_survives_its_own_damping(sim, loose):
     assert sum(e.updated for e in out2.drift_events) > 5    # the invariant was used after the apply
     np.testing.assert_array_equal(prim.external_drift_b, 2 * d)
     comp = np.array(prim.status()['compensation_rad_s'])
-    own = np.array([f.compensation for f in prim.df])
+    own = np.array([f.compensation for f in prim.drift.filters])
     np.testing.assert_allclose(comp - own, 2 * d, rtol=0, atol=1e-12 * DEG_H)
     # the output over the stationary span equals the uncoupled one minus 2 d dt
     dt = 1e-3
@@ -383,14 +383,13 @@ def test_live_nodes_tight_coupling(ros_env):
         assert t_from >= req.t_apply_ns and np.array_equal(g, req.gyro_drift_b)
 
     # the primary's output: the batch core on the same messages minus exactly the echoed totals
-    from limu_damping.offline.process import primary_values
-    from limu_damping.params import primary as primary_params
+    from limu_damping.offline.process import primary_config_of, primary_values
     vals = primary_values(overrides={'imu_rate_hz': float(LIVE_RATE_HZ)})
     nominal = int(round(1e9 / LIVE_RATE_HZ))
     gap = int(vals['gap_factor'] * nominal)
     th_in = increments_from_rates(imu.t_ns, w, nominal, gap)
     dv_in = increments_from_rates(imu.t_ns, f, nominal, gap)
-    ref = PrimaryProcessor(primary_params.to_core(vals)).process(imu.t_ns, th_in, dv_in)
+    ref = PrimaryProcessor(primary_config_of(vals)).process(imu.t_ns, th_in, dv_in)
     stamps = np.array([common.ns_from_time(m.header.stamp) for m in got], np.int64)
     assert np.array_equal(stamps, imu.t_ns), (stamps.size, imu.t_ns.size)
     rates = np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z] for m in got])
@@ -424,7 +423,7 @@ def _run_tight_looped(sim, passes, imu_delay_blocks=0, drop_echo=None):
     on the jump and the harness does what the primary node does then (``PrimaryFeedback.on_reset`` and
     an echo at once). The corrected IMU reaches the secondary ``imu_delay_blocks`` after the primary
     produced it (messages on different topics are not ordered); ``drop_echo(echo)`` loses an echo."""
-    prim = PrimaryProcessor(default_core_config())
+    prim = PrimaryProcessor(primary_config())
     pf = fb.PrimaryFeedback()
     sec = SecondaryProcessor(_sec_cfg(sim, coupling='tight', feedback_period_s=5.0))
     g, imu = sim.gps, sim.imu

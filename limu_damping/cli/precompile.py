@@ -12,14 +12,13 @@ import numpy as np
 
 
 def main() -> int:
-    from limu_damping.core.primary import kernels
-    if not kernels.HAVE_NUMBA:
+    from limu_damping.core.primary import jit
+    if not jit.HAVE_NUMBA:
         print('precompile: numba not available, the numpy path is used')
         return 0
     from limu_damping.core.primary.processor import PrimaryProcessor
-    from limu_damping.params.primary import default_core_config
     t0 = time.perf_counter()
-    proc = PrimaryProcessor(default_core_config())
+    proc = PrimaryProcessor()
     n = 3000
     t_ns = np.arange(1, n + 1, dtype=np.int64) * 1_000_000
     proc.process(t_ns[:1], np.zeros((1, 3)), np.zeros((1, 3)))          # node path

@@ -31,7 +31,7 @@ from limu_damping.io.cdr import imu_wire
 from limu_damping.core.common.burst_log import BurstLog
 from limu_damping.params import input_health as health_params
 from limu_damping.params import primary as primary_params
-from limu_damping.params.spec import specs_with_yaml_defaults
+from limu_damping.params.spec import select_values, specs_with_yaml_defaults
 
 NODE_NAME = 'primary_processing'
 #: a serialized Imu larger than this is oversized (rejected before parsing); 37 doubles + header
@@ -48,8 +48,8 @@ class PrimaryProcessing(Node):
                                          + health_params.IMU_HEALTH_SPECS, NODE_NAME, 'primary.yaml')
         self.params = common.NodeParams(self, specs, on_change=self._on_param_change)
         p = self.params.values
-        self.core_cfg = primary_params.to_core(p)
-        self.proc = PrimaryProcessor(self.core_cfg)
+        self.proc = PrimaryProcessor(primary_params.primary_config(
+            select_values(primary_params.PRIMARY_SPECS, p)))
         self._warm_up()
         self.nominal_dt_ns = int(round(1e9 / p['imu_rate_hz']))
         self.gap_ns = int(round(p['gap_factor'] * self.nominal_dt_ns))
@@ -95,7 +95,7 @@ class PrimaryProcessing(Node):
     def _warm_up(self) -> None:
         """Build the smoother's cached weights now: the first sample would otherwise take ~1 s, a
         backlog of 1000 messages at 1 kHz."""
-        spare = PrimaryProcessor(self.core_cfg)
+        spare = PrimaryProcessor(self.proc.config)
         spare.process(np.array([1], np.int64), np.zeros((1, 3)), np.zeros((1, 3)))
 
     # -- tight coupling (limu_damping/nodes/feedback.py) ---------------------------------------------
@@ -255,7 +255,7 @@ class PrimaryProcessing(Node):
             spikes = self._spikes
         else:
             self._n_since_spikes = 0
-            spikes = sum(s.n_spikes for s in self.proc.sm)
+            spikes = self.proc.n_spikes_since_reset
         if spikes != self._spikes:
             if spikes > self._spikes:
                 self._input_fault('spike', f'{spikes - self._spikes} discordant sample(s) at {t_ns} ns')
@@ -331,7 +331,7 @@ class PrimaryProcessing(Node):
             'attitude_source': st['attitude_source'], 'smoothing_bypass': st['smoothing_bypass'],
             'resets': st['resets'], 'gaps': st['gaps'], 'malformed_messages': self.n_malformed,
             'oversized_messages': self.n_oversized,
-            'K_omega': self.proc.cfg['K_omega'], 'compensation_rad_s': st['compensation_rad_s'],
+            'K_omega': self.proc.config.drift.K_omega, 'compensation_rad_s': st['compensation_rad_s'],
         }
         values.update({f'{k}_from_ns': v for k, v in self.param_from_ns.items()})
         if self.feedback is not None:

@@ -60,16 +60,16 @@ NODE_SPECS = (
 
 
 def _simulator_params():
-    """SIMULATOR_SPECS and to_core (imported late: the module belongs to the simulator core)."""
+    """SIMULATOR_SPECS and simulator_config (imported late: the module belongs to the simulator core)."""
     from limu_damping.params import simulator as sim_params
-    return sim_params.SIMULATOR_SPECS, sim_params.to_core
+    return sim_params.SIMULATOR_SPECS, sim_params.simulator_config
 
 
 class RlgSimulator(Node):
     """Publishes /limu/imu/raw at the IMU rate and GPS/truth at their rates; see module doc."""
 
     def __init__(self, **node_kwargs) -> None:
-        specs, to_core = _simulator_params()
+        specs, simulator_config = _simulator_params()
         super().__init__(NODE_NAME, **node_kwargs)
         # config/simulator.yaml gives the defaults; --params-file / -p override them.
         # The simulator table wins where it already holds a node-side name (e.g. publish_clock).
@@ -84,7 +84,7 @@ class RlgSimulator(Node):
             sim_values['duration_s'] = FOREVER_S
         from limu_damping.core.sim.simulator import Simulator
         try:
-            self.sim = Simulator(to_core(sim_values))
+            self.sim = Simulator(simulator_config(sim_values))
         except ValueError as exc:   # cross-parameter checks of the core (e.g. rate ratios)
             raise ParameterError(str(exc)) from None
         self.done = Future()

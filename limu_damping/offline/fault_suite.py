@@ -35,6 +35,7 @@ from limu_damping.core.sim.faults import FAULTS, Fault, GpsStream, combine, muta
 from limu_damping.core.input.health import GpsInputCheck, diagnostic_level, diagnostic_message
 from limu_damping.core.input.path import ImuInputPath, primary_published
 from limu_damping.core.primary.processor import PrimaryProcessor
+from limu_damping.params.primary import PrimaryConfig
 from limu_damping.core.secondary.processor import SecondaryProcessor
 from limu_damping.core.common.burst_log import BurstLog
 
@@ -153,7 +154,7 @@ class _Pipeline:
     """Both nodes' input paths on arrays (the per-message logic of ``primary_processing`` and
     ``secondary_processing``, applied block by block), with their events on one burst log."""
 
-    def __init__(self, prim_cfg: dict, sec_cfg: dict, health_cfg: dict, nominal_dt_ns: int,
+    def __init__(self, prim_cfg: PrimaryConfig, sec_cfg: dict, health_cfg: dict, nominal_dt_ns: int,
                  prim_gap_ns: int, sec_gap_ns: int):
         self.clock = _Clock()
         self.lines = _Lines(self.clock)
@@ -239,7 +240,7 @@ class _Pipeline:
             self._event('time_jump')
         if self.prim.n_gaps != gaps:
             self._event('gap')
-        spikes = sum(s.n_spikes for s in self.prim.sm)
+        spikes = self.prim.n_spikes_since_reset
         if spikes > self.spikes:
             self._event('spike')
         self.spikes = spikes
@@ -341,11 +342,10 @@ class FaultSuite:
 
     def __init__(self, cfg: SuiteConfig | None = None, duration_s: float | None = None,
                  faults=None, progress=None):
-        from limu_damping.offline.process import primary_values, secondary_values
+        from limu_damping.offline.process import primary_config_of, primary_values, secondary_values
         from limu_damping.params import input_health as health_params
-        from limu_damping.params import primary as primary_params
         from limu_damping.params import secondary as secondary_params
-        from limu_damping.params.simulator import core_config as simulator_config
+        from limu_damping.params.simulator import simulator_config
         from limu_damping.core.sim.simulator import simulate_all
 
         self.cfg = cfg or SuiteConfig()
@@ -370,7 +370,7 @@ class FaultSuite:
         sv = secondary_values(gps_lla0=lla0)
         hv = health_params.default_values(gps=True)
         hv['imu_lag_s'] = sv['imu_lag_s']
-        self._mk = (primary_params.to_core(pv), secondary_params.to_core(sv),
+        self._mk = (primary_config_of(pv), secondary_params.to_core(sv),
                     health_params.to_core(hv, self.dt_ns * 1e-9, pv['time_jump_back_s']),
                     self.dt_ns, int(round(pv['gap_factor'] * self.dt_ns)),
                     int(round(sv['max_gap_s'] * 1e9)))

@@ -29,7 +29,7 @@ from limu_damping.io.cdr import imu_bulk
 from limu_damping.io.bag import BagError, BagReader, BagWriter
 from limu_damping.params import input_health as health_params
 from limu_damping.params import primary as primary_params
-from limu_damping.params.spec import load_params
+from limu_damping.params.spec import load_params, select_values
 
 #: Extra topics written by ``process`` for evaluation only (not published by the nodes).
 FREE_RUN_PREFIX = '/limu/eval/free_run'
@@ -46,6 +46,12 @@ def primary_values(params_file=None, overrides=None) -> dict[str, Any]:
     <- file <- overrides."""
     return load_params(list(primary_params.PRIMARY_SPECS) + health_params.IMU_HEALTH_SPECS,
                        'primary_processing', 'primary.yaml', params_file, overrides)
+
+
+def primary_config_of(values: dict[str, Any]) -> primary_params.PrimaryConfig:
+    """The :class:`~limu_damping.params.primary.PrimaryConfig` of primary parameter ``values`` (the
+    node's set, :func:`primary_values`)."""
+    return primary_params.primary_config(select_values(primary_params.PRIMARY_SPECS, values))
 
 
 def primary_input_path(values: dict[str, Any]) -> ImuInputPath:
@@ -85,7 +91,7 @@ class PrimaryRun:
 
 def run_primary(values: dict[str, Any], t_ns, dtheta_b, dv_b, progress=None) -> PrimaryRun:
     """Run :class:`PrimaryProcessor` over whole arrays in blocks (``progress``: a tqdm or None)."""
-    proc = PrimaryProcessor(primary_params.to_core(values))
+    proc = PrimaryProcessor(primary_config_of(values))
     outs, events, rejected = [], [], 0
     for a in range(0, len(t_ns), BLOCK):
         out = proc.process(t_ns[a:a + BLOCK], dtheta_b[a:a + BLOCK], dv_b[a:a + BLOCK])

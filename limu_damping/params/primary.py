@@ -1,14 +1,20 @@
 """Parameters of the primary-processing node and core (:class:`limu_damping.core.primary.processor.PrimaryProcessor`).
 
-Units are in the names (``*_deg_per_h``, ``*_arcsec``, ...); :func:`to_core` converts to the SI dict the
-core consumes.
+Units are in the parameter names (``*_deg_per_h``, ``*_arcsec``, ...). :func:`primary_config` validates
+values against :data:`PRIMARY_SPECS` and converts them into the frozen :class:`PrimaryConfig` in SI
+units, the only form the core takes; the topic, QoS, diagnostics and feedback parameters concern the
+node and stay out of it.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any, Mapping
 
-from .spec import ParamSpec, ParameterError
+from .spec import ParamSpec, ParameterError, resolve
+
+__all__ = ['PRIMARY_SPECS', 'PrimaryConfig', 'SmoothingConfig', 'StreamConfig', 'RobustConfig',
+           'DriftFilterConfig', 'AttitudeConfig', 'StationarityConfig', 'primary_config']
 
 DEG = math.pi / 180.0
 ARCSEC = DEG / 3600.0
@@ -85,7 +91,7 @@ PRIMARY_SPECS = [
     ParamSpec('qos_depth', 10000, 'queue depth of the IMU subscription and publication (10 s at 1 kHz: '
               'an overrun KEEP_LAST history loses and reorders samples)', 1, 1000000),
     ParamSpec('diagnostics_period_s', 1.0, 'period of /diagnostics', 0.05, 3600.0),
-    # --- tight coupling with the secondary level (issue 4; limu_damping/nodes/feedback.py) ----------
+    # --- tight coupling with the secondary level (limu_damping/nodes/feedback.py) -------------------
     ParamSpec('feedback_enabled', False, 'apply the secondary level\'s cumulative drift requests at the '
               'sensor level and echo what is applied (secondary coupling = tight)'),
     ParamSpec('feedback_request_topic', '/limu/feedback/request',
@@ -95,58 +101,152 @@ PRIMARY_SPECS = [
 ]
 
 
-def to_core(values: Mapping[str, Any]) -> dict:
-    """SI config dict for :class:`~limu_damping.core.primary.processor.PrimaryProcessor` from resolved values."""
-    v = dict(values)
+@dataclass(frozen=True)
+class SmoothingConfig:
+    """Adaptive Gram smoothing of each channel's accumulated angle (docs/algorithms.md, Gram smoothing)."""
+
+    window_length: int               # N, samples
+    degree_min: int
+    degree_max: int                  # <= 4: the int64 moments cannot overflow
+    degree_block_samples: int        # samples per degree decision
+    degree_memory_blocks: float      # time constant of the weighted prediction MSE, in blocks
+    spike_threshold_mad: float       # discordance threshold, MAD-sigmas of the one-step residual
+    spike_floor_pulses: float        # threshold floor, angle quanta
+    spike_max_run: int               # consecutive discordant samples replaced at most
+    mad_block_samples: int           # samples per MAD scale estimate (a multiple of degree_block_samples)
+    angle_quantum_rad: float         # integer angle unit of the smoother
+    bypass: bool                     # output the raw increments (compensation still applied)
+
+
+@dataclass(frozen=True)
+class StreamConfig:
+    """Timing of the input stream: what is a gap, what is a time jump."""
+
+    imu_rate_hz: float               # nominal rate (the first interval after a reset)
+    gap_factor: float                # an interval beyond gap_factor / imu_rate_hz is a gap
+    time_jump_back_s: float          # a stamp this far behind the last one is a reset
+
+
+@dataclass(frozen=True)
+class RobustConfig:
+    """Robust update of the drift filters (docs/algorithms.md, Robust sequential update)."""
+
+    kind: str                        # influence function: huber, hampel, chi2 or none
+    huber_c: float
+    chi2_gate: float                 # gate / outlier threshold on beta^2
+    max_rejections: int              # consecutive outliers before the re-acquisition
+    mad_window: int                  # running-MAD scale guard length (0: off)
+
+
+@dataclass(frozen=True)
+class DriftFilterConfig:
+    """Per-axis drift filters and the damping (docs/algorithms.md, Drift filter)."""
+
+    epoch_s: float
+    invariant_until_s: float         # > 0: use the Earth-rate invariant only up to this time
+    K_omega: float                   # damping coefficient in [0, 1]
+    gauss_markov: bool               # False: random constant + random walk
+    gm_sigma_rad_s: float
+    gm_tau_s: float
+    arw_rad_sqrt_s: float
+    initial_sigma_rad_s: float
+    angle_noise_floor_rad: float     # floor of the smoothed-angle error sigma
+    covariance_form: str             # joseph or ud
+    robust: RobustConfig
+
+
+@dataclass(frozen=True)
+class AttitudeConfig:
+    """Where the attitude of the Earth-rate projection comes from (docs/algorithms.md, Stationarity and
+    the Earth-rate invariant)."""
+
+    source: str                      # parameters (known bench) or self_alignment
+    bench_heading_rad: float         # clockwise from North
+    bench_roll_rad: float
+    bench_pitch_rad: float
+    alignment_s: float               # stationary time averaged by the self-alignment
+
+
+@dataclass(frozen=True)
+class StationarityConfig:
+    """Per-epoch stationarity test."""
+
+    max_rate_rad_s: float            # epoch-mean |gyro rate|
+    max_accel_std_mps2: float        # std of the specific force
+    max_gravity_dev_mps2: float      # | |f_mean| - g |
+
+
+@dataclass(frozen=True)
+class PrimaryConfig:
+    """Everything :class:`~limu_damping.core.primary.processor.PrimaryProcessor` runs with, in SI units."""
+
+    latitude_rad: float
+    smoothing: SmoothingConfig
+    stream: StreamConfig
+    drift: DriftFilterConfig
+    attitude: AttitudeConfig
+    stationarity: StationarityConfig
+
+
+def primary_config(values: Mapping[str, Any] | None = None) -> PrimaryConfig:
+    """The primary configuration from parameter values (:data:`PRIMARY_SPECS` names; defaults for the
+    rest), validated, in SI units.
+
+    Raises
+    ------
+    ParameterError
+        On an unknown name, a value out of range or a combination the ranges cannot express.
+    """
+    v = resolve(PRIMARY_SPECS, values)
     if v['degree_min'] > v['degree_max']:
         raise ParameterError("parameter 'degree_min' must not exceed 'degree_max'")
     if v['window_length'] <= v['degree_max']:
         raise ParameterError("parameter 'window_length' must exceed 'degree_max'")
     if v['mad_block_samples'] % v['degree_block_samples']:
         raise ParameterError("parameter 'mad_block_samples' must be a multiple of 'degree_block_samples'")
-    return {
-        'window_length': int(v['window_length']),
-        'degree_min': int(v['degree_min']),
-        'degree_max': int(v['degree_max']),
-        'degree_block': int(v['degree_block_samples']),
-        'degree_memory_blocks': float(v['degree_memory_blocks']),
-        'spike_k': float(v['spike_threshold_mad']),
-        'spike_floor': float(v['spike_floor_pulses']),
-        'spike_max_run': int(v['spike_max_run']),
-        'mad_block': int(v['mad_block_samples']),
-        'angle_quantum': v['angle_quantum_arcsec'] * ARCSEC,
-        'smoothing_bypass': bool(v['smoothing_bypass']),
-        'imu_rate_hz': float(v['imu_rate_hz']),
-        'gap_factor': float(v['gap_factor']),
-        'time_jump_back_s': float(v['time_jump_back_s']),
-        'epoch_s': float(v['epoch_s']),
-        'K_omega': float(v['K_omega']),
-        'invariant_until_s': float(v['invariant_until_s']),
-        'gauss_markov': v['drift_model'] == 'gauss_markov',
-        'gm_sigma': v['drift_gm_sigma_deg_per_h'] * DEG_PER_H,
-        'gm_tau': float(v['drift_gm_tau_s']),
-        'arw': v['arw_deg_per_sqrt_h'] * DEG_PER_SQRT_H,
-        'initial_sigma': v['drift_initial_sigma_deg_per_h'] * DEG_PER_H,
-        'angle_noise_floor': v['angle_noise_floor_arcsec'] * ARCSEC,
-        'robust_kind': v['robust_kind'],
-        'robust_c': float(v['robust_c']),
-        'robust_chi2_gate': float(v['robust_chi2_gate']),
-        'robust_max_rejections': int(v['robust_max_rejections']),
-        'robust_mad_window': int(v['robust_mad_window']),
-        'cov_form': v['covariance_form'],
-        'attitude_source': v['attitude_source'],
-        'heading': v['bench_heading_deg'] * DEG,
-        'roll': v['bench_roll_deg'] * DEG,
-        'pitch': v['bench_pitch_deg'] * DEG,
-        'latitude': v['latitude_deg'] * DEG,
-        'alignment_s': float(v['alignment_s']),
-        'stat_max_rate': v['stationary_max_rate_deg_per_s'] * DEG,
-        'stat_max_accel_std': float(v['stationary_max_accel_std_mps2']),
-        'stat_max_gravity_dev': float(v['stationary_max_gravity_dev_mps2']),
-    }
-
-
-def default_core_config(**overrides) -> dict:
-    """Core config from the defaults updated by ``overrides`` (parameter names), for tests and tools."""
-    from .spec import resolve
-    return to_core(resolve(PRIMARY_SPECS, overrides))
+    return PrimaryConfig(
+        latitude_rad=v['latitude_deg'] * DEG,
+        smoothing=SmoothingConfig(
+            window_length=int(v['window_length']),
+            degree_min=int(v['degree_min']),
+            degree_max=int(v['degree_max']),
+            degree_block_samples=int(v['degree_block_samples']),
+            degree_memory_blocks=float(v['degree_memory_blocks']),
+            spike_threshold_mad=float(v['spike_threshold_mad']),
+            spike_floor_pulses=float(v['spike_floor_pulses']),
+            spike_max_run=int(v['spike_max_run']),
+            mad_block_samples=int(v['mad_block_samples']),
+            angle_quantum_rad=v['angle_quantum_arcsec'] * ARCSEC,
+            bypass=bool(v['smoothing_bypass'])),
+        stream=StreamConfig(
+            imu_rate_hz=float(v['imu_rate_hz']),
+            gap_factor=float(v['gap_factor']),
+            time_jump_back_s=float(v['time_jump_back_s'])),
+        drift=DriftFilterConfig(
+            epoch_s=float(v['epoch_s']),
+            invariant_until_s=float(v['invariant_until_s']),
+            K_omega=float(v['K_omega']),
+            gauss_markov=v['drift_model'] == 'gauss_markov',
+            gm_sigma_rad_s=v['drift_gm_sigma_deg_per_h'] * DEG_PER_H,
+            gm_tau_s=float(v['drift_gm_tau_s']),
+            arw_rad_sqrt_s=v['arw_deg_per_sqrt_h'] * DEG_PER_SQRT_H,
+            initial_sigma_rad_s=v['drift_initial_sigma_deg_per_h'] * DEG_PER_H,
+            angle_noise_floor_rad=v['angle_noise_floor_arcsec'] * ARCSEC,
+            covariance_form=v['covariance_form'],
+            robust=RobustConfig(
+                kind=v['robust_kind'],
+                huber_c=float(v['robust_c']),
+                chi2_gate=float(v['robust_chi2_gate']),
+                max_rejections=int(v['robust_max_rejections']),
+                mad_window=int(v['robust_mad_window']))),
+        attitude=AttitudeConfig(
+            source=v['attitude_source'],
+            bench_heading_rad=v['bench_heading_deg'] * DEG,
+            bench_roll_rad=v['bench_roll_deg'] * DEG,
+            bench_pitch_rad=v['bench_pitch_deg'] * DEG,
+            alignment_s=float(v['alignment_s'])),
+        stationarity=StationarityConfig(
+            max_rate_rad_s=v['stationary_max_rate_deg_per_s'] * DEG,
+            max_accel_std_mps2=float(v['stationary_max_accel_std_mps2']),
+            max_gravity_dev_mps2=float(v['stationary_max_gravity_dev_mps2'])),
+    )

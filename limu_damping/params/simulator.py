@@ -1,19 +1,23 @@
 """Parameters of the simulator (node ``rlg_simulator`` and ``limu-damping simulate``).
 
-Names carry their units (deg/h, arcsec, ug, ppm at this edge); :func:`to_core` converts a validated
-value dict to the SI dict that :class:`limu_damping.core.sim.simulator.Simulator` takes. Window lists are
-flat ``[start_s, duration_s, start_s, duration_s, ...]`` (ROS parameters cannot be nested lists); a
-window of duration 0 is ignored, so ``[0.0, 0.0]`` means "none".
+Names carry their units (deg/h, arcsec, ug, ppm at this edge); :func:`simulator_config` validates
+values against :data:`SIMULATOR_SPECS` and converts them into the frozen :class:`SimulatorConfig` in SI
+units, the only form :class:`limu_damping.core.sim.simulator.Simulator` takes (the topic, frame and
+publishing parameters concern the node and the bag writer and stay out of it). Window lists are flat
+``[start_s, duration_s, start_s, duration_s, ...]`` (ROS parameters cannot be nested lists); a window of
+duration 0 is ignored, so ``[0.0, 0.0]`` means "none".
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any, Mapping
 
 from limu_damping.params.spec import ParamSpec, ParameterError, resolve
 
-__all__ = ['SIMULATOR_SPECS', 'WindowListSpec', 'NODE_NAME', 'to_core', 'core_config', 'DEG_PER_H',
-           'ARCSEC', 'UG']
+__all__ = ['SIMULATOR_SPECS', 'WindowListSpec', 'NODE_NAME', 'SimulatorConfig', 'TrajectoryConfig',
+           'StaticConfig', 'TurntableConfig', 'VehicleConfig', 'GyroConfig', 'AccelConfig', 'GpsConfig',
+           'simulator_config', 'DEG_PER_H', 'ARCSEC', 'UG']
 
 NODE_NAME = 'rlg_simulator'
 
@@ -159,13 +163,13 @@ SIMULATOR_SPECS = [
 ]
 
 
-def _windows(values: Mapping[str, Any], name: str) -> list[tuple[float, float]]:
+def _windows(values: Mapping[str, Any], name: str) -> tuple[tuple[float, float], ...]:
     flat = values[name]
     if len(flat) % 2:
         raise ParameterError(f"parameter '{name}' must hold [start_s, duration_s] pairs, "
                              f'got {len(flat)} numbers')
-    return [(float(flat[i]), float(flat[i + 1])) for i in range(0, len(flat), 2)
-            if flat[i + 1] > 0.0]
+    return tuple((float(flat[i]), float(flat[i + 1])) for i in range(0, len(flat), 2)
+                 if flat[i + 1] > 0.0)
 
 
 def _divides(values: Mapping[str, Any], name: str) -> None:
@@ -175,16 +179,124 @@ def _divides(values: Mapping[str, Any], name: str) -> None:
                              f"{values['imu_rate_hz']!r} (integer number of IMU samples)")
 
 
-def to_core(values: Mapping[str, Any]) -> dict[str, Any]:
-    """Convert validated parameter values (from :func:`resolve`) to the SI config of the core.
+@dataclass(frozen=True)
+class StaticConfig:
+    """Static bench attitude."""
+
+    roll_rad: float
+    pitch_rad: float
+
+
+@dataclass(frozen=True)
+class TurntableConfig:
+    """Turntable indexing about body z: dwell, then a raised-cosine rotation of ``step_rad``."""
+
+    step_rad: float
+    rotate_s: float
+    dwell_s: float
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """Vehicle drive: limits of the random speed and turn profile, rest at the start, body rocking."""
+
+    max_speed_mps: float
+    max_accel_mps2: float
+    max_yaw_rate_rad_s: float
+    max_lat_accel_mps2: float
+    initial_stationary_s: float
+    body_rock_rad: float             # roll/pitch rocking amplitude at the maximum speed
+
+
+@dataclass(frozen=True)
+class TrajectoryConfig:
+    """The truth trajectory: ``scenario`` (static, turntable, vehicle) and its parameters."""
+
+    scenario: str
+    heading_rad: float               # initial heading of body x, clockwise from North
+    static: StaticConfig
+    turntable: TurntableConfig
+    vehicle: VehicleConfig
+
+
+@dataclass(frozen=True)
+class GyroConfig:
+    """Ring-laser gyro errors, per axis."""
+
+    turn_on_range_rad_s: tuple       # (min, max) magnitude of the turn-on drift, drawn with a random sign
+    turn_on_b_rad_s: tuple | None    # explicit signed turn-on drift per axis instead (None: drawn)
+    gm_sigma_rad_s: float
+    gm_tau_s: float
+    warmup_rad_s: float              # warm-up transient amplitude (random sign per axis)
+    warmup_tau_s: float
+    arw_rad_sqrt_s: float
+    pulse_weight_rad: float          # quantum of the accumulated angle
+    random_readout: bool             # dithered readout: random quantizer phase per sample
+    readout_offset: float            # constant quantizer phase otherwise, in [0, 1)
+    ripple_rad: float                # bias-switching ripple amplitude on the angle (0: off)
+    ripple_hz: float
+    scale_factor: tuple              # relative scale-factor errors x, y, z
+    misalignment_rad: tuple          # xy, xz, yx, yz, zx, zy
+
+
+@dataclass(frozen=True)
+class AccelConfig:
+    """Accelerometer errors, per axis."""
+
+    turn_on_bias_mps2: float         # magnitude, random sign per axis
+    gm_sigma_mps2: float
+    gm_tau_s: float
+    vrw_mps_sqrt_s: float
+    scale_factor: tuple
+    misalignment_rad: tuple
+
+
+@dataclass(frozen=True)
+class GpsConfig:
+    """GPS receiver: noise, outliers, position steps, outages, antenna lever arm."""
+
+    enabled: bool
+    rate_hz: float
+    pos_sigma_h_m: float             # per horizontal axis, white + Gauss-Markov
+    pos_sigma_v_m: float
+    pos_gm_fraction: float           # share of the position noise variance that is Gauss-Markov
+    pos_gm_tau_s: float
+    vel_sigma_mps: float             # per ENU axis
+    outlier_probability: float       # per fix
+    outlier_magnitude_m: float
+    step_windows_s: tuple            # ((start_s, duration_s), ...)
+    step_magnitude_enu_m: tuple
+    outage_windows_s: tuple          # ((start_s, duration_s), ...): no fix sent
+    lever_arm_b_m: tuple             # antenna position in the body frame (FLU)
+
+
+@dataclass(frozen=True)
+class SimulatorConfig:
+    """Everything :class:`~limu_damping.core.sim.simulator.Simulator` runs with, in SI units."""
+
+    duration_s: float
+    seed: int
+    imu_rate_hz: float
+    truth_rate_hz: float
+    lla0: tuple                      # start (lat rad, lon rad, h m)
+    trajectory: TrajectoryConfig
+    gyro: GyroConfig
+    accel: AccelConfig
+    gps: GpsConfig
+
+
+def simulator_config(values: Mapping[str, Any] | None = None) -> SimulatorConfig:
+    """The simulator configuration from parameter values (:data:`SIMULATOR_SPECS` names; defaults for
+    the rest), validated, in SI units.
 
     Raises
     ------
     ParameterError
-        On combinations the per-parameter ranges cannot express (rates that do not divide the IMU
-        rate, odd-length window lists, an inverted drift range), naming the parameter.
+        On an unknown name, a value out of range, or a combination the per-parameter ranges cannot
+        express (rates that do not divide the IMU rate, odd-length window lists, an inverted drift
+        range), naming the parameter.
     """
-    v = dict(values)
+    v = resolve(SIMULATOR_SPECS, values)
     if (1e9 / v['imu_rate_hz']) % 1.0:
         raise ParameterError(f"parameter 'imu_rate_hz' = {v['imu_rate_hz']!r} must give an integer "
                              'number of nanoseconds per sample')
@@ -195,53 +307,53 @@ def to_core(values: Mapping[str, Any]) -> dict[str, Any]:
         raise ParameterError("parameter 'gyro_turn_on_drift_deg_per_h' must be [min, max] with "
                              f'min <= max, got {[lo, hi]!r}')
     deg = math.pi / 180.0
-    return {
-        'scenario': v['scenario'], 'duration_s': v['duration_s'], 'seed': v['seed'],
-        'imu_rate_hz': float(v['imu_rate_hz']), 'truth_rate_hz': v['truth_rate_hz'],
-        'lla0': [v['lat0_deg'] * deg, v['lon0_deg'] * deg, v['alt0_m']],
-        'heading_rad': v['heading_deg'] * deg,
-        'static_roll_rad': v['static_roll_deg'] * deg, 'static_pitch_rad': v['static_pitch_deg'] * deg,
-        'turntable_step_rad': v['turntable_step_deg'] * deg,
-        'turntable_rotate_s': v['turntable_rotate_s'], 'turntable_dwell_s': v['turntable_dwell_s'],
-        'vehicle_max_speed_mps': v['vehicle_max_speed_mps'],
-        'vehicle_max_accel_mps2': v['vehicle_max_accel_mps2'],
-        'vehicle_max_yaw_rate_rad_s': v['vehicle_max_yaw_rate_deg_s'] * deg,
-        'vehicle_max_lat_accel_mps2': v['vehicle_max_lat_accel_mps2'],
-        'vehicle_initial_stationary_s': v['vehicle_initial_stationary_s'],
-        'vehicle_body_rock_rad': v['vehicle_body_rock_deg'] * deg,
-        'gyro_turn_on_range_rad_s': [lo * DEG_PER_H, hi * DEG_PER_H],
-        'gyro_turn_on_b_rad_s': ([x * DEG_PER_H for x in v['gyro_turn_on_drift_b_deg_per_h']]
-                                 if v['gyro_turn_on_drift_explicit'] else None),
-        'gyro_gm_sigma_rad_s': v['gyro_gm_sigma_deg_per_h'] * DEG_PER_H,
-        'gyro_gm_tau_s': v['gyro_gm_tau_s'],
-        'gyro_warmup_rad_s': v['gyro_warmup_deg_per_h'] * DEG_PER_H,
-        'gyro_warmup_tau_s': v['gyro_warmup_tau_s'],
-        'gyro_arw_rad_sqrt_s': v['gyro_arw_deg_per_sqrt_h'] * DEG_PER_SQRT_H,
-        'gyro_pulse_weight_rad': v['gyro_pulse_weight_arcsec'] * ARCSEC,
-        'gyro_random_readout': v['gyro_random_readout'],
-        'gyro_readout_offset': v['gyro_readout_offset'],
-        'gyro_ripple_rad': v['gyro_ripple_arcsec'] * ARCSEC, 'gyro_ripple_hz': v['gyro_ripple_hz'],
-        'gyro_scale_factor': [x * PPM for x in v['gyro_scale_factor_ppm']],
-        'gyro_misalignment_rad': [x * ARCSEC for x in v['gyro_misalignment_arcsec']],
-        'accel_bias_range_mps2': [v['accel_bias_ug'] * UG, v['accel_bias_ug'] * UG],
-        'accel_bias_b_mps2': None,
-        'accel_gm_sigma_mps2': v['accel_gm_sigma_ug'] * UG, 'accel_gm_tau_s': v['accel_gm_tau_s'],
-        'accel_vrw_mps_sqrt_s': v['accel_vrw_ug_per_sqrt_hz'] * UG,
-        'accel_scale_factor': [x * PPM for x in v['accel_scale_factor_ppm']],
-        'accel_misalignment_rad': [x * ARCSEC for x in v['accel_misalignment_arcsec']],
-        'gps_enabled': v['gps_enabled'], 'gps_rate_hz': v['gps_rate_hz'],
-        'gps_pos_sigma_h_m': v['gps_pos_sigma_h_m'], 'gps_pos_sigma_v_m': v['gps_pos_sigma_v_m'],
-        'gps_pos_gm_fraction': v['gps_pos_gm_fraction'], 'gps_pos_gm_tau_s': v['gps_pos_gm_tau_s'],
-        'gps_vel_sigma_mps': v['gps_vel_sigma_mps'],
-        'gps_outlier_probability': v['gps_outlier_probability'],
-        'gps_outlier_magnitude_m': v['gps_outlier_magnitude_m'],
-        'gps_step_windows_s': _windows(v, 'gps_step_windows_s'),
-        'gps_step_magnitude_enu_m': list(v['gps_step_magnitude_enu_m']),
-        'gps_outage_windows_s': _windows(v, 'gps_outage_windows_s'),
-        'gps_lever_arm_b_m': list(v['gps_lever_arm_b_m']),
-    }
-
-
-def core_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """``to_core(resolve(SIMULATOR_SPECS, overrides))``: the SI config from parameter-name overrides."""
-    return to_core(resolve(SIMULATOR_SPECS, overrides))
+    return SimulatorConfig(
+        duration_s=v['duration_s'], seed=v['seed'],
+        imu_rate_hz=float(v['imu_rate_hz']), truth_rate_hz=v['truth_rate_hz'],
+        lla0=(v['lat0_deg'] * deg, v['lon0_deg'] * deg, v['alt0_m']),
+        trajectory=TrajectoryConfig(
+            scenario=v['scenario'],
+            heading_rad=v['heading_deg'] * deg,
+            static=StaticConfig(roll_rad=v['static_roll_deg'] * deg, pitch_rad=v['static_pitch_deg'] * deg),
+            turntable=TurntableConfig(step_rad=v['turntable_step_deg'] * deg,
+                                      rotate_s=v['turntable_rotate_s'], dwell_s=v['turntable_dwell_s']),
+            vehicle=VehicleConfig(
+                max_speed_mps=v['vehicle_max_speed_mps'],
+                max_accel_mps2=v['vehicle_max_accel_mps2'],
+                max_yaw_rate_rad_s=v['vehicle_max_yaw_rate_deg_s'] * deg,
+                max_lat_accel_mps2=v['vehicle_max_lat_accel_mps2'],
+                initial_stationary_s=v['vehicle_initial_stationary_s'],
+                body_rock_rad=v['vehicle_body_rock_deg'] * deg)),
+        gyro=GyroConfig(
+            turn_on_range_rad_s=(lo * DEG_PER_H, hi * DEG_PER_H),
+            turn_on_b_rad_s=(tuple(x * DEG_PER_H for x in v['gyro_turn_on_drift_b_deg_per_h'])
+                             if v['gyro_turn_on_drift_explicit'] else None),
+            gm_sigma_rad_s=v['gyro_gm_sigma_deg_per_h'] * DEG_PER_H,
+            gm_tau_s=v['gyro_gm_tau_s'],
+            warmup_rad_s=v['gyro_warmup_deg_per_h'] * DEG_PER_H,
+            warmup_tau_s=v['gyro_warmup_tau_s'],
+            arw_rad_sqrt_s=v['gyro_arw_deg_per_sqrt_h'] * DEG_PER_SQRT_H,
+            pulse_weight_rad=v['gyro_pulse_weight_arcsec'] * ARCSEC,
+            random_readout=v['gyro_random_readout'],
+            readout_offset=v['gyro_readout_offset'],
+            ripple_rad=v['gyro_ripple_arcsec'] * ARCSEC, ripple_hz=v['gyro_ripple_hz'],
+            scale_factor=tuple(x * PPM for x in v['gyro_scale_factor_ppm']),
+            misalignment_rad=tuple(x * ARCSEC for x in v['gyro_misalignment_arcsec'])),
+        accel=AccelConfig(
+            turn_on_bias_mps2=v['accel_bias_ug'] * UG,
+            gm_sigma_mps2=v['accel_gm_sigma_ug'] * UG, gm_tau_s=v['accel_gm_tau_s'],
+            vrw_mps_sqrt_s=v['accel_vrw_ug_per_sqrt_hz'] * UG,
+            scale_factor=tuple(x * PPM for x in v['accel_scale_factor_ppm']),
+            misalignment_rad=tuple(x * ARCSEC for x in v['accel_misalignment_arcsec'])),
+        gps=GpsConfig(
+            enabled=v['gps_enabled'], rate_hz=v['gps_rate_hz'],
+            pos_sigma_h_m=v['gps_pos_sigma_h_m'], pos_sigma_v_m=v['gps_pos_sigma_v_m'],
+            pos_gm_fraction=v['gps_pos_gm_fraction'], pos_gm_tau_s=v['gps_pos_gm_tau_s'],
+            vel_sigma_mps=v['gps_vel_sigma_mps'],
+            outlier_probability=v['gps_outlier_probability'],
+            outlier_magnitude_m=v['gps_outlier_magnitude_m'],
+            step_windows_s=_windows(v, 'gps_step_windows_s'),
+            step_magnitude_enu_m=tuple(v['gps_step_magnitude_enu_m']),
+            outage_windows_s=_windows(v, 'gps_outage_windows_s'),
+            lever_arm_b_m=tuple(v['gps_lever_arm_b_m'])),
+    )

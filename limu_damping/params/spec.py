@@ -223,3 +223,9 @@ def specs_with_yaml_defaults(specs: Sequence[ParamSpec], node_name: str,
         raise ParameterError(f"unknown parameter '{unknown[0]}' in {path}")
     return tuple(replace(s, default=s.validate(defaults[s.name])) if s.name in defaults else s
                  for s in specs)
+
+
+def select_values(specs: Sequence[ParamSpec], values: Mapping[str, Any]) -> dict[str, Any]:
+    """The entries of ``values`` that ``specs`` name (a node's values span several tables)."""
+    names = {s.name for s in specs}
+    return {k: v for k, v in values.items() if k in names}

@@ -80,12 +80,12 @@ def write_bag(values: dict, out: Path, *, overwrite: bool = False, chunk_s: floa
     """
     from limu_damping.core.sim.simulator import Simulator
     from limu_damping.io.bag import BagWriter, truth_odometry_arrays
-    from limu_damping.params.simulator import to_core
+    from limu_damping.params.simulator import simulator_config
 
     # Refuses an existing DIR before any work is done.
     writer = BagWriter(out, overwrite=overwrite, compress=compress)
     try:
-        sim = Simulator(to_core(values))
+        sim = Simulator(simulator_config(values))
     except ValueError as exc:
         raise ParameterError(str(exc)) from None
     dt = sim.dt

@@ -1,4 +1,5 @@
-"""Input checks and stamp classification of the primary level (:mod:`limu_damping.core.primary.processor`).
+"""Input checks and stamp classification of the primary level (:mod:`limu_damping.core.primary.processor`;
+docs/algorithms.md, Input checks).
 
 A sample is rejected (and counted by reason, :data:`REJECT_REASONS`) when a field is not finite, when
 an increment is beyond what motion can produce (a corrupt record), or when its stamp repeats or steps
@@ -6,7 +7,8 @@ back by less than ``jump_ns`` (out of order). An accepted sample is *normal*, st
 is more than ``gap_ns`` after the last accepted one: the smoothing windows resynchronise) or a *reset*
 (its stamp is more than ``jump_ns`` behind the last one: a looped bag, the processor starts afresh).
 :func:`classify_sample` (one sample, the node path) and :func:`classify_block` (arrays) apply the same
-rules in the same order.
+rules in the same order; :func:`classify_clean` is the compiled one-pass check of the usual case that
+:func:`classify_block` tries first (its numpy path is the reference).
 """
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ import math
 
 import numpy as np
 
-from limu_damping.core.primary import kernels as _pk
+from limu_damping.core.primary import jit
 
 REJECT_REASONS = ('nonfinite', 'out_of_range', 'duplicate', 'out_of_order')
 # a sample beyond these is a corrupt record, not motion (10^4 rad/s or ~10^5 g at 1 kHz)
@@ -69,9 +71,9 @@ def classify_block(t_ns, dth, dv, t_last, gap_ns: int, jump_ns: int, counts: dic
     compared with the latest accepted one before it); the arguments as there."""
     n = t_ns.size
     kind = np.zeros(n, dtype=np.int8)
-    if _pk.HAVE_NUMBA:
+    if jit.HAVE_NUMBA:
         # the usual case (all sane, stamps increasing) in one compiled pass; else the numpy path
-        if _pk.classify_clean(np.ascontiguousarray(t_ns), np.ascontiguousarray(dth),
+        if classify_clean(np.ascontiguousarray(t_ns), np.ascontiguousarray(dth),
                               np.ascontiguousarray(dv), MAX_DTHETA_RAD, MAX_DV_M_S,
                               0 if t_last is None else t_last, t_last is not None, gap_ns, kind):
             return None, kind                  # None: every sample accepted
@@ -127,3 +129,29 @@ def classify_block(t_ns, dth, dv, t_last, gap_ns: int, jump_ns: int, counts: dic
         else:
             j = fi.size
     return keep, kind
+
+
+@jit.njit(cache=True)
+def classify_clean(t_ns, dth, dv, max_dth, max_dv, t_last, has_last, gap_ns, kind):
+    """The usual case of :func:`classify_block` in one pass: every ``|dth| <= max_dth`` and
+    ``|dv| <= max_dv`` (False for NaN and inf) and the stamps strictly increasing after ``t_last``
+    (when ``has_last``). Then marks gaps (step ``> gap_ns``) with 2 in ``kind`` (zeros on entry) and
+    returns True; otherwise returns False and leaves ``kind`` untouched (the caller's numpy path
+    classifies and counts the bad samples).
+    """
+    n = t_ns.size
+    for i in range(n):
+        for a in range(3):
+            if not (abs(dth[i, a]) <= max_dth) or not (abs(dv[i, a]) <= max_dv):
+                return False
+        if i > 0:
+            if not (t_ns[i] - t_ns[i - 1] > 0):
+                return False
+        elif has_last and not (t_ns[0] > t_last):
+            return False
+    if n > 0 and has_last and t_ns[0] - t_last > gap_ns:
+        kind[0] = 2
+    for i in range(1, n):
+        if t_ns[i] - t_ns[i - 1] > gap_ns:
+            kind[i] = 2
+    return True

@@ -1,47 +1,49 @@
-"""Primary processing of the three gyro channels (DESIGN.md 5.2, paper Fig. 1).
+"""Primary processing of the three gyro channels (docs/algorithms.md, Gram smoothing; Drift filter).
 
-Per sample: input checks -> integer angle counts -> adaptive Gram smoothing of the accumulated angle
-(:class:`~limu_damping.core.primary.gram.AdaptiveSmoother`) -> drift compensation. Per epoch (``epoch_s``):
-stationarity detection -> per-axis :class:`~limu_damping.core.primary.drift_filter.DriftFilter` with the
-Earth-rate invariant -> new compensation (``K_omega``).
+Per sample: input checks (:mod:`~limu_damping.core.primary.classify`) -> the channels
+(:mod:`~limu_damping.core.primary.channels`: integer angle counts, adaptive Gram smoothing, drift
+compensation) -> corrected increments; ``dv_b`` is passed through unchanged. Per epoch (the
+:class:`~limu_damping.core.primary.epoch.EpochClock`): stationarity
+(:mod:`~limu_damping.core.primary.stationarity`), the attitude of the Earth-rate projection
+(:mod:`~limu_damping.core.primary.attitude`), one epoch of the per-axis drift filters with the Earth-rate
+invariant (:mod:`~limu_damping.core.primary.drift_bank`) -> the new compensation (``K_omega``).
 
-Corrected increment of axis ``a`` at sample ``k``::
-
-    dtheta_out = q * ((y_k - y_{k-1}) + (delta_k - delta_{k-1})) + frac_k - c_a * dt_k
-
-``y`` = cleaned angle counts, ``delta`` = smoothed minus cleaned angle (counts), ``frac`` = the part of
-the raw increment below one quantum ``q`` (passed through, so nothing is lost), ``c_a`` = compensation
-rate applied so far. Sums of output increments telescope: the output angle stays within the smoothing
-error of the raw angle minus the compensation (bounded, not accumulating). ``dv_b`` is passed through
-unchanged. :meth:`PrimaryProcessor.process` gives identical numbers for any split of the input into
-calls (one sample or 10^6).
-
-Layout: this module is the façade (construction, state resets, :meth:`PrimaryProcessor.process`,
-runtime setters, diagnostics); :mod:`~limu_damping.core.primary.classify` checks and classifies the input
-samples, :mod:`~limu_damping.core.primary.channels` does the per-sample channel arithmetic (compiled
-and reference forms) and :mod:`~limu_damping.core.primary.epoch` the per-epoch work (stationarity,
-alignment, drift filters).
+:class:`PrimaryProcessor` is the façade that wires these parts; :meth:`PrimaryProcessor.process` gives
+identical numbers for any split of the input into calls (one sample or 10^6).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from limu_damping.core.common import earth
-from limu_damping.core.primary import kernels as _pk
-from limu_damping.core.primary.drift_filter import DriftFilter, DriftModel
-from limu_damping.core.primary.gram import AdaptiveSmoother, AdaptiveSmootherKernel, fir_weights
-from limu_damping.core.primary.channels import ChannelMixin, _Axis, _warm_up_kernels
-from limu_damping.core.primary.epoch import N_SUMS, DriftEpoch, EpochMixin, bench_C_nb, coarse_alignment
-from limu_damping.core.primary.classify import KIND_GAP, KIND_RESET, REJECT_REASONS, REJECTED, classify_block, classify_sample
-from limu_damping.core.common.robust.update import RobustScheme
+from limu_damping.core.primary.attitude import AttitudeSource, bench_C_nb, coarse_alignment
+from limu_damping.core.primary.channels import channel_bank
+from limu_damping.core.primary.classify import (KIND_GAP, KIND_RESET, REJECT_REASONS, REJECTED, classify_block,
+                                                classify_sample)
+from limu_damping.core.primary.drift_bank import DriftFilterBank
+from limu_damping.core.primary.epoch import EpochClock
+from limu_damping.core.primary.epoch_sums import EpochSums
+from limu_damping.core.primary.stationarity import StationarityTest
+from limu_damping.params.primary import PrimaryConfig, primary_config
 
 __all__ = ['PrimaryProcessor', 'PrimaryOutput', 'DriftEpoch', 'REJECT_REASONS', 'bench_C_nb',
            'coarse_alignment']
 
 _CHUNK = 1 << 16           # samples per internal batch (bounded memory; larger is not faster)
 _SCALAR_MAX = 8            # calls with at most this many samples take the per-sample path
+
+
+@dataclass
+class DriftEpoch:
+    """Drift estimate at the end of one epoch (what /limu/drift publishes)."""
+
+    t_ns: int
+    drift_b: np.ndarray          # total drift estimate, rad/s (compensation applied + residual)
+    sigma_b: np.ndarray          # its standard deviation, rad/s
+    stationary: bool
+    updated: bool                # the invariant was used at this epoch
+    omega_axis_b: np.ndarray     # Earth rate projected on the axes (nan before alignment)
 
 
 @dataclass
@@ -55,94 +57,61 @@ class PrimaryOutput:
     n_rejected: int = 0
 
 
-class PrimaryProcessor(ChannelMixin, EpochMixin):
+class PrimaryProcessor:
     """Three-channel primary processing: smoothing, spike rejection, drift estimation and damping.
 
     Parameters
     ----------
-    cfg : dict
-        SI config from :func:`limu_damping.params.primary.to_core`.
+    config : PrimaryConfig, optional
+        From :func:`limu_damping.params.primary.primary_config`; None: its defaults.
+    compiled : bool, optional
+        Run the channels through the compiled loops (True), the Python/numpy reference (False), or
+        the compiled ones where numba is available (None). The numbers are the same.
+
+    Attributes
+    ----------
+    config : PrimaryConfig
+        The configuration in force (``K_omega`` follows :meth:`set_K_omega`, ``smoothing.bypass``
+        :meth:`set_bypass`).
+    channels, clock, attitude, drift, stationarity_test
+        The parts (see the module docstring).
     """
 
-    # the compiled smoother where numba is available; a subclass may set AdaptiveSmootherNumpy to run
-    # the pure-numpy reference path (same numbers: tested)
-    _smoother_cls = AdaptiveSmoother
-
-    def __init__(self, cfg: dict):
-        self.cfg = dict(cfg)
-        c = self.cfg
-        self.q = float(c['angle_quantum'])
-        self.bypass = bool(c['smoothing_bypass'])
-        self.epoch_ns = int(round(c['epoch_s'] * 1e9))
-        self.dt_nom_ns = int(round(1e9 / c['imu_rate_hz']))
-        self.gap_ns = int(round(c['gap_factor'] * 1e9 / c['imu_rate_hz']))
-        self.jump_ns = int(round(c['time_jump_back_s'] * 1e9))
-        self.g = float(earth.gravity_magnitude(c['latitude'], 0.0))
-        self.omega_ie_n = earth.omega_ie_n(c['latitude'])
-        self._sm_kw = dict(N=c['window_length'], degree_min=c['degree_min'], degree_max=c['degree_max'],
-                           degree_block=c['degree_block'], degree_memory_blocks=c['degree_memory_blocks'],
-                           spike_k=c['spike_k'], spike_floor=c['spike_floor'],
-                           spike_max_run=c['spike_max_run'], mad_block=c['mad_block'])
-        N, M = c['window_length'], c['degree_max']
-        # variance gain of one output increment (difference of consecutive window-end fits)
-        self._inc_gain = []
-        for m in range(M + 1):
-            w = fir_weights(N, m, N - 1)
-            d = np.concatenate((w, [0.0])) - np.concatenate(([0.0], w))
-            self._inc_gain.append(float(np.sum(d ** 2)))
+    def __init__(self, config: PrimaryConfig | None = None, *, compiled: bool | None = None):
+        self.config = config if config is not None else primary_config()
+        c = self.config
+        rate = c.stream.imu_rate_hz
+        self.gap_ns = int(round(c.stream.gap_factor * 1e9 / rate))
+        self.jump_ns = int(round(c.stream.time_jump_back_s * 1e9))
         self.counts = {r: 0 for r in REJECT_REASONS}
         self.n_resets = 0
         self.n_gaps = 0
         self.n_samples = 0
         self.n_epochs = 0
-        self._spikes_prev = np.zeros(3, dtype=np.int64)
-        self._accepted_prev = np.zeros(3, dtype=np.int64)
-        self.C_nb = None
-        self._omega_axis = None          # cached C_nb^T omega_ie^n once the attitude is known
-        if c['attitude_source'] == 'parameters':
-            self.C_nb = bench_C_nb(c['heading'], c['roll'], c['pitch'])
-        self._reset_state()
-
-    # ---------------------------------------------------------------------------------------------
-    def _reset_state(self) -> None:
-        c = self.cfg
-        if hasattr(self, 'sm'):
-            self._spikes_prev += [s.n_spikes for s in self.sm]
-            self._accepted_prev += [s.n_accepted for s in self.sm]
-        self.sm = [self._smoother_cls(**self._sm_kw) for _ in range(3)]
-        model = DriftModel(c['arw'], c['gm_sigma'], c['gm_tau'], c['initial_sigma'], c['gauss_markov'])
-        rob = dict(c=c['robust_c'], chi2_gate=c['robust_chi2_gate'],
-                   max_rejections=c['robust_max_rejections'], mad_window=c['robust_mad_window'])
-        self.df = [DriftFilter(model, c['K_omega'], RobustScheme(c['robust_kind'], **rob), c['cov_form'])
-                   for _ in range(3)]
-        self._ax_i = np.zeros((3, 2), dtype=np.int64)
-        self._ax_f = np.zeros((3, 2))
-        self.ax = [_Axis(self._ax_i, self._ax_f, a) for a in range(3)]
-        # compiled per-sample step (numba): the smoothers' state arrays and scratch outputs
-        self._kern = None
-        if _pk.HAVE_NUMBA and all(isinstance(s, AdaptiveSmootherKernel) for s in self.sm):
-            self._kern = [x for s in self.sm for x in (s._I, s._F)]
-            self._acc_k = np.zeros(N_SUMS, dtype=np.int64)     # sums not yet folded into self.acc
-            self._out3 = np.zeros(3)
-            self._deg3 = np.zeros(3, dtype=np.int64)
-            _warm_up_kernels(self)
-        self._scratch = None
-        self.t_last = None            # last accepted stamp
-        self.t0 = None                # origin of this run
-        self.t_epoch_start = None
-        self.next_epoch = None
-        self.epoch_clean = False      # no gap/reset inside the current epoch
-        self._zero_epoch_acc()
-        # tight coupling: drift compensated on the secondary level's request (rad/s per axis),
-        # included in ``comp`` (the output) but not in the own filter's view (``C``)
-        self._ext = np.zeros(3)
+        self.channels = channel_bank(c.smoothing, compiled)
+        self.clock = EpochClock(c.drift.epoch_s, int(round(1e9 / rate)))
+        self.attitude = AttitudeSource(c.attitude, c.latitude_rad)
+        self.drift = DriftFilterBank(c.drift)
+        self.stationarity_test = StationarityTest(c.stationarity, c.latitude_rad)
         self.stationary = False
         self.last_event = None
-        if self.cfg['attitude_source'] == 'self_alignment':
-            self.C_nb = None
-            self._omega_axis = None
-            self._align = [0.0, np.zeros(3), np.zeros(3)]      # time, sum dtheta, sum dv
 
+    def _reset_state(self) -> None:
+        """A time jump back: a new run (the counters and a known bench attitude are kept)."""
+        self.channels.reset()
+        self.drift.reset()
+        self.clock.reset()
+        self.attitude.reset()
+        self.stationary = False
+        self.last_event = None
+
+    def _resync(self) -> None:
+        """A gap: restart the smoothing windows and the stationary references, keep the estimates."""
+        self.channels.resync()
+        self.drift.restart_reference()
+        self.clock.gap()
+
+    # -- processing --------------------------------------------------------------------------------
     def process(self, t_ns, dtheta_b, dv_b) -> PrimaryOutput:
         """Process ``n >= 1`` samples; returns the accepted ones, corrected, and the epochs closed.
 
@@ -184,7 +153,7 @@ class PrimaryProcessor(ChannelMixin, EpochMixin):
     def _process_block(self, t_ns, dth, dv, dst, m: int, events: list) -> int:
         """At most ``_CHUNK`` samples: the accepted ones, corrected, go to ``dst`` (``t, dtheta,
         dv`` arrays) from row ``m`` on; returns the next free row."""
-        keep, kind = self._classify(t_ns, dth, dv)
+        keep, kind = classify_block(t_ns, dth, dv, self.clock.t_last, self.gap_ns, self.jump_ns, self.counts)
         if keep is None and not kind.any():
             # the usual case: every sample accepted, no reset or gap: one contiguous clean run
             k = t_ns.size
@@ -225,11 +194,12 @@ class PrimaryProcessor(ChannelMixin, EpochMixin):
         events = []
         rows, outs = [], []
         dth, dv = np.ascontiguousarray(dth), np.ascontiguousarray(dv)   # one compiled signature
+        clock, channels = self.clock, self.channels
         for i in range(t_ns.size):
             th_row = dth[i].tolist()
             dv_row = dv[i].tolist()
             t = int(t_ns[i])
-            kind = classify_sample(t, th_row, dv_row, self.t_last, self.gap_ns, self.jump_ns, self.counts)
+            kind = classify_sample(t, th_row, dv_row, clock.t_last, self.gap_ns, self.jump_ns, self.counts)
             if kind == REJECTED:
                 continue
             if kind == KIND_RESET:
@@ -238,10 +208,11 @@ class PrimaryProcessor(ChannelMixin, EpochMixin):
             elif kind == KIND_GAP:
                 self.n_gaps += 1
                 self._resync()
-            if self._kern is not None and not self.bypass:
-                outs.append(self._one_compiled(t, dth[i], dv[i], events))
-            else:
-                outs.append(self._one(t, th_row, dv_row, events))
+            prev = clock.previous_stamp(t)
+            outs.append(channels.step(th_row, dv_row, (t - prev) * 1e-9, dth[i], dv[i]))
+            clock.t_last = t
+            if t >= clock.next_epoch:
+                self._close_epoch(t, channels.state(), events)
             rows.append(i)
         self.n_samples += len(rows)
         if len(rows) == t_ns.size:
@@ -250,37 +221,55 @@ class PrimaryProcessor(ChannelMixin, EpochMixin):
             return PrimaryOutput(t_ns[rows], np.array(outs), dv[rows], events, t_ns.size - len(rows))
         return PrimaryOutput(np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)), events, t_ns.size)
 
-    def _classify(self, t_ns, dth, dv):
-        """Accept mask (``None``: all accepted) and per-sample kind: 0 normal, 1 reset (time jump
-        back), 2 gap (resync); rejections counted (:func:`~limu_damping.core.primary.classify.classify_block`)."""
-        return classify_block(t_ns, dth, dv, self.t_last, self.gap_ns, self.jump_ns, self.counts)
+    def _run(self, t, dth, dv, events, out) -> None:
+        """A clean run of accepted samples (no reset/gap inside except possibly at its first sample);
+        the corrected increments are written to ``out`` (n, 3)."""
+        clock, channels = self.clock, self.channels
+        prev = clock.previous_stamp(int(t[0]))
+        segs = clock.segments(t)
+        starts = np.array([sg[0] for sg in segs], dtype=np.int64)
+        ends = channels.run(t, dth, dv, starts, out)
+        comp_seg = np.empty((len(segs), 3))             # compensation in force in each segment
+        for s, (a0, b, closes) in enumerate(segs):
+            comp_seg[s] = channels.compensation_rates
+            clock.add(ends.sums[s])
+            if closes:
+                self._close_epoch(int(t[b - 1]), ends.state(s), events)
+        channels.subtract_compensation(out, t, prev, starts, comp_seg)
+        clock.t_last = int(t[-1])
 
-    def _resync(self) -> None:
-        """A gap: restart the smoothing windows and the stationary references, keep the estimates.
+    def _close_epoch(self, t_end: int, state: tuple, events: list) -> None:
+        """Close the epoch ending at stamp ``t_end`` (``state``: the channels' ``(y_clean, delta,
+        degree)`` at that sample): stationarity, attitude, one drift-filter epoch per axis, the new
+        compensation; appends a :class:`DriftEpoch` to ``events``."""
+        clock, channels = self.clock, self.channels
+        T = (t_end - clock.t_epoch_start) * 1e-9
+        channels.drain_sums(clock.sums)
+        sums = EpochSums.from_integers(clock.take_sums(), channels.q, T)
+        y_clean, delta, degree = state
+        angles = channels.smoothed_angles(sums, y_clean, delta)
+        stationary = self.stationarity_test(sums)
+        t_s = (t_end - clock.t0) * 1e-9
+        # invariant_until_s > 0: the invariant is used only in that calibration window, then the
+        # estimate is held (the free-run test of the drift estimate itself)
+        until = self.config.drift.invariant_until_s
+        usable = stationary and clock.clean and (until <= 0.0 or t_s <= until)
+        om_b = self.attitude.epoch(sums, usable)
+        variances = channels.angle_variances(sums, degree, self.config.drift.angle_noise_floor_rad)
+        comp = channels.compensation_rates
+        try:
+            updated, drift, sigma = self.drift.epoch(t_s, T, angles, variances, usable, om_b.tolist(), comp)
+        finally:
+            channels.set_compensation_rates(comp)
+        self.stationary = stationary
+        ds = np.array((drift, sigma))
+        ev = DriftEpoch(t_end, ds[0], ds[1], stationary, updated, om_b)
+        events.append(ev)
+        self.last_event = ev
+        self.n_epochs += 1
+        clock.advance(t_end)
 
-        The windows keep their spike threshold (the residual scale is the sensor's, not the
-        window's): spikes are rejected during the warm-up too, from the fifth sample after the gap.
-        """
-        for s in self.sm:
-            s.reset(keep_scale=True)
-        for f in self.df:
-            f.restart_reference()
-        self.epoch_clean = False
-
-
-    # ---------------------------------------------------------------------------------------------
-    def smoothing_variance(self) -> np.ndarray:
-        """Variance (rad^2) of one corrected increment per axis, for the output covariance."""
-        out = np.empty(3)
-        for a, sm in enumerate(self.sm):
-            if self.bypass or not sm.warm or sm.E is None:
-                out[a] = self.q ** 2 / 6.0            # difference of two independent quantization errors
-            else:
-                m = sm.m_sel
-                var_y = sm.E[m] / (1.0 + sm.w.gain_pred[m])
-                out[a] = self.q ** 2 * var_y * self._inc_gain[m]
-        return out
-
+    # -- run-time changes ------------------------------------------------------------------------------
     def set_bypass(self, bypass: bool) -> None:
         """Switch smoothing off/on at run time (e.g. ``ros2 param set``).
 
@@ -288,12 +277,10 @@ class PrimaryProcessor(ChannelMixin, EpochMixin):
         jump accumulates); re-enabling restarts the windows (warm-up).
         """
         bypass = bool(bypass)
-        if bypass == self.bypass:
+        if bypass == self.channels.bypass:
             return
-        self.bypass = bypass
-        for st, sm in zip(self.ax, self.sm):
-            st.yc, st.delta = st.y, 0.0
-            sm.reset()
+        self.channels.set_bypass(bypass)
+        self.config = replace(self.config, smoothing=replace(self.config.smoothing, bypass=bypass))
 
     def set_K_omega(self, K_omega: float) -> None:
         """Change the damping coefficient at run time (``ros2 param set``), between samples.
@@ -305,46 +292,52 @@ class PrimaryProcessor(ChannelMixin, EpochMixin):
         k = float(K_omega)
         if not 0.0 <= k <= 1.0:
             raise ValueError(f'K_omega must lie in [0, 1], got {k!r}')
-        self.cfg['K_omega'] = k
-        for f in self.df:
-            f.K_omega = k
+        self.config = replace(self.config, drift=replace(self.config.drift, K_omega=k))
+        self.drift.set_K_omega(k)
 
     def apply_external_drift(self, delta_drift_b) -> None:
         """Integrated mode: compensate an extra drift (rad/s, per axis) from the next sample on.
 
-        The extra compensation is applied to the output only: the own drift filter keeps estimating
-        from the channel without it (its measurement excludes the external part, its compensation and
-        residual are untouched), so its K_omega damping cannot undo the correction, nothing is counted
-        twice, and the own estimate (/limu/drift) is the same as without the request. The total
-        applied is :attr:`external_drift_b` (zero again after a reset).
+        The extra compensation is applied to the output only (:mod:`~limu_damping.core.primary.drift_bank`):
+        the own drift filters and their estimate (/limu/drift) are the same as without the request.
+        The total applied is :attr:`external_drift_b` (zero again after a reset).
         """
         d = np.asarray(delta_drift_b, dtype=float).reshape(3)
-        for a in range(3):
-            self.ax[a].comp += float(d[a])
-            self._ext[a] += float(d[a])
+        self.channels.add_compensation(d)
+        self.drift.add_external(d)
 
+    # -- outputs and diagnostics ---------------------------------------------------------------------
     @property
     def external_drift_b(self) -> np.ndarray:
         """Total external drift compensation applied (rad/s per axis) since the last reset."""
-        return self._ext.copy()
+        return self.drift.external.copy()
+
+    @property
+    def omega_axis_b(self) -> np.ndarray:
+        """Earth rate in body axes (rad/s), nan until the attitude is known."""
+        return self.attitude.omega_axis_b
+
+    @property
+    def n_spikes_since_reset(self) -> int:
+        """Discordant samples replaced since the last reset (all axes)."""
+        return self.channels.n_spikes_since_reset
+
+    def smoothing_variance(self) -> np.ndarray:
+        """Variance (rad^2) of one corrected increment per axis, for the output covariance."""
+        return self.channels.smoothing_variance()
 
     def status(self) -> dict:
         """Diagnostics: degree, residual RMS, spikes, drift and sigma, stationary flag, rejections."""
-        q = self.q
+        ch = self.channels.status()
         return {
-            'degree': [s.m_sel for s in self.sm],
-            'residual_rms_rad': [q * float(np.sqrt(s.E[s.m_sel])) if s.E is not None else float('nan')
-                                 for s in self.sm],
-            'spikes': (self._spikes_prev + [s.n_spikes for s in self.sm]).tolist(),
-            'discordant_accepted': (self._accepted_prev + [s.n_accepted for s in self.sm]).tolist(),
-            'drift_rad_s': [f.drift for f in self.df],
-            'drift_sigma_rad_s': [f.sigma for f in self.df],
-            'compensation_rad_s': [s.comp for s in self.ax],
-            'external_drift_rad_s': self._ext.tolist(),
+            **ch,
+            **self.drift.status(),
+            'compensation_rad_s': self.channels.compensation_rates,
+            'external_drift_rad_s': self.drift.external.tolist(),
             'stationary': self.stationary,
-            'attitude_known': self.C_nb is not None,
-            'attitude_source': self.cfg['attitude_source'],
-            'smoothing_bypass': self.bypass,
+            'attitude_known': self.attitude.known,
+            'attitude_source': self.config.attitude.source,
+            'smoothing_bypass': self.channels.bypass,
             'rejected': dict(self.counts),
             'resets': self.n_resets,
             'gaps': self.n_gaps,

@@ -1,4 +1,4 @@
-"""Fault injection between the simulator (or a bag) and the nodes (issue 6). Pure numpy.
+"""Fault injection between the simulator (or a bag) and the nodes. Pure numpy.
 
 A :class:`Fault` names one entry of :data:`FAULTS` with a start time and a duration (seconds from
 the first IMU stamp of the stream). It is applied at three levels:

@@ -29,6 +29,7 @@ import numpy as np
 
 from limu_damping.core.common import earth
 from limu_damping.core.sim.imu_model import GaussMarkov
+from limu_damping.params.simulator import GpsConfig
 
 __all__ = ['GpsFixes', 'GpsModel', 'in_windows', 'NOISE_SOURCES', 'STATUS_FIX']
 
@@ -90,27 +91,25 @@ class GpsModel:
 
     Parameters
     ----------
-    cfg : dict
-        Core (SI) simulator config, keys ``gps_*``.
+    gps : GpsConfig
     rngs : dict[str, numpy.random.Generator]
         One generator per name in :data:`NOISE_SOURCES`.
     """
 
-    def __init__(self, cfg: dict, rngs: dict):
-        self.rate_hz = float(cfg['gps_rate_hz'])
-        sig = np.array([cfg['gps_pos_sigma_h_m'], cfg['gps_pos_sigma_h_m'], cfg['gps_pos_sigma_v_m']])
-        frac = float(cfg['gps_pos_gm_fraction'])
+    def __init__(self, gps: GpsConfig, rngs: dict):
+        self.rate_hz = float(gps.rate_hz)
+        sig = np.array([gps.pos_sigma_h_m, gps.pos_sigma_h_m, gps.pos_sigma_v_m])
+        frac = float(gps.pos_gm_fraction)
         self.sigma_pos = sig
         self.sigma_white = sig * np.sqrt(1.0 - frac)
-        self.gm = GaussMarkov(rngs['gps_gm'], sig * np.sqrt(frac), cfg['gps_pos_gm_tau_s'],
-                              1.0 / self.rate_hz)
-        self.sigma_vel = np.full(3, float(cfg['gps_vel_sigma_mps']))
-        self.p_outlier = float(cfg['gps_outlier_probability'])
-        self.outlier_m = float(cfg['gps_outlier_magnitude_m'])
-        self.steps = [tuple(w) for w in cfg['gps_step_windows_s']]
-        self.step_enu = np.asarray(cfg['gps_step_magnitude_enu_m'], dtype=float)
-        self.outages = [tuple(w) for w in cfg['gps_outage_windows_s']]
-        self.lever_b = np.asarray(cfg.get('gps_lever_arm_b_m', (0.0, 0.0, 0.0)), dtype=float)
+        self.gm = GaussMarkov(rngs['gps_gm'], sig * np.sqrt(frac), gps.pos_gm_tau_s, 1.0 / self.rate_hz)
+        self.sigma_vel = np.full(3, float(gps.vel_sigma_mps))
+        self.p_outlier = float(gps.outlier_probability)
+        self.outlier_m = float(gps.outlier_magnitude_m)
+        self.steps = [tuple(w) for w in gps.step_windows_s]
+        self.step_enu = np.asarray(gps.step_magnitude_enu_m, dtype=float)
+        self.outages = [tuple(w) for w in gps.outage_windows_s]
+        self.lever_b = np.asarray(gps.lever_arm_b_m, dtype=float)
         self.rng_white = rngs['gps_white']
         self.rng_vel = rngs['gps_vel']
         self.rng_outlier = rngs['gps_outlier']

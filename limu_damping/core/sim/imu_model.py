@@ -37,6 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
+from limu_damping.params.simulator import AccelConfig, GyroConfig
+
 __all__ = ['ImuOutput', 'GaussMarkov', 'ImuModel', 'misalignment_matrix', 'quantize_accumulated',
            'NOISE_SOURCES']
 
@@ -138,43 +140,39 @@ class ImuModel:
 
     Parameters
     ----------
-    cfg : dict
-        Core (SI) simulator config; keys ``gyro_*`` and ``accel_*`` of
-        :func:`limu_damping.params.simulator.to_core`.
+    gyro : GyroConfig
+    accel : AccelConfig
     rngs : dict[str, numpy.random.Generator]
         One generator per name in :data:`NOISE_SOURCES`.
     dt : float
         Sample interval, s.
     """
 
-    def __init__(self, cfg: dict, rngs: dict, dt: float):
+    def __init__(self, gyro: GyroConfig, accel: AccelConfig, rngs: dict, dt: float):
         self.dt = float(dt)
-        self.pulse = float(cfg['gyro_pulse_weight_rad'])
+        self.pulse = float(gyro.pulse_weight_rad)
         if not self.pulse > 0:
-            raise ValueError('gyro_pulse_weight_rad must be > 0')
-        self.m_g = misalignment_matrix(cfg['gyro_scale_factor'], cfg['gyro_misalignment_rad'])
-        self.m_a = misalignment_matrix(cfg['accel_scale_factor'], cfg['accel_misalignment_rad'])
-        self.gyro_turn_on_b = self._turn_on(rngs['gyro_turn_on'], cfg['gyro_turn_on_range_rad_s'],
-                                            cfg.get('gyro_turn_on_b_rad_s'))
+            raise ValueError('gyro pulse weight must be > 0')
+        self.m_g = misalignment_matrix(gyro.scale_factor, gyro.misalignment_rad)
+        self.m_a = misalignment_matrix(accel.scale_factor, accel.misalignment_rad)
+        self.gyro_turn_on_b = self._turn_on(rngs['gyro_turn_on'], gyro.turn_on_range_rad_s,
+                                            gyro.turn_on_b_rad_s)
         # warm-up amplitude per axis: given magnitude, random sign (drawn after the turn-on values)
         signs = rngs['gyro_turn_on'].choice([-1.0, 1.0], size=3)
-        self.gyro_warmup_b = signs * float(cfg.get('gyro_warmup_rad_s', 0.0))
-        self.gyro_warmup_tau = float(cfg.get('gyro_warmup_tau_s', 300.0))
-        self.gyro_gm = GaussMarkov(rngs['gyro_gm'], cfg['gyro_gm_sigma_rad_s'],
-                                   cfg['gyro_gm_tau_s'], self.dt)
-        self.arw_step = float(cfg['gyro_arw_rad_sqrt_s']) * np.sqrt(self.dt)
+        self.gyro_warmup_b = signs * float(gyro.warmup_rad_s)
+        self.gyro_warmup_tau = float(gyro.warmup_tau_s)
+        self.gyro_gm = GaussMarkov(rngs['gyro_gm'], gyro.gm_sigma_rad_s, gyro.gm_tau_s, self.dt)
+        self.arw_step = float(gyro.arw_rad_sqrt_s) * np.sqrt(self.dt)
         self.rng_arw = rngs['gyro_arw']
         self.rng_readout = rngs['gyro_readout']
-        self.random_readout = bool(cfg['gyro_random_readout'])
-        self.readout_offset = float(cfg.get('gyro_readout_offset', 0.5))
-        self.ripple_rad = float(cfg.get('gyro_ripple_rad', 0.0))
-        self.ripple_hz = float(cfg.get('gyro_ripple_hz', 400.0))
-        a_lo, a_hi = cfg['accel_bias_range_mps2']
-        self.accel_turn_on_b = self._turn_on(rngs['accel_turn_on'], (a_lo, a_hi),
-                                             cfg.get('accel_bias_b_mps2'))
-        self.accel_gm = GaussMarkov(rngs['accel_gm'], cfg['accel_gm_sigma_mps2'],
-                                    cfg['accel_gm_tau_s'], self.dt)
-        self.vrw_step = float(cfg['accel_vrw_mps_sqrt_s']) * np.sqrt(self.dt)
+        self.random_readout = bool(gyro.random_readout)
+        self.readout_offset = float(gyro.readout_offset)
+        self.ripple_rad = float(gyro.ripple_rad)
+        self.ripple_hz = float(gyro.ripple_hz)
+        b = accel.turn_on_bias_mps2
+        self.accel_turn_on_b = self._turn_on(rngs['accel_turn_on'], (b, b), None)
+        self.accel_gm = GaussMarkov(rngs['accel_gm'], accel.gm_sigma_mps2, accel.gm_tau_s, self.dt)
+        self.vrw_step = float(accel.vrw_mps_sqrt_s) * np.sqrt(self.dt)
         self.rng_vrw = rngs['accel_vrw']
         self._theta = np.zeros(3)                 # accumulated continuous angle, carried
         self._count = np.zeros(3, dtype=np.int64)  # Theta_0 = 0 reads 0 pulses for any u in [0, 1)

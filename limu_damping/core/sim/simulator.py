@@ -1,8 +1,9 @@
 """LIMU + GPS simulator: chunked, deterministic generation of IMU samples, GPS fixes and truth.
 
-``Simulator(cfg)`` takes the core (SI) config built by :func:`limu_damping.params.simulator.to_core`.
-``next_chunk(n)`` returns the next ``n`` IMU samples with the truth and GPS fixes that fall in them;
-``simulate_all(cfg)`` returns the whole run at once.
+``Simulator(config)`` takes the :class:`~limu_damping.params.simulator.SimulatorConfig` of
+:func:`limu_damping.params.simulator.simulator_config` (docs/algorithms.md, Simulator). ``next_chunk(n)``
+returns the next ``n`` IMU samples with the truth and GPS fixes that fall in them; ``simulate_all(config)``
+returns the whole run at once.
 
 Determinism: one ``numpy.random.SeedSequence(seed)`` is spawned into one Generator per noise source
 (:data:`NOISE_SOURCES`, in a fixed order; new sources are only ever appended). Generation runs
@@ -26,6 +27,7 @@ from limu_damping.core.common import earth
 from limu_damping.core.sim import gps_model as gps_mod
 from limu_damping.core.sim import imu_model as imu_mod
 from limu_damping.core.sim.trajectory import make_trajectory
+from limu_damping.params.simulator import SimulatorConfig, simulator_config
 
 __all__ = ['ImuSamples', 'Truth', 'FullTruth', 'SimChunk', 'Simulator', 'simulate_all',
            'NOISE_SOURCES', 'concat']
@@ -114,8 +116,8 @@ class Simulator:
 
     Parameters
     ----------
-    cfg : dict
-        Core config from :func:`limu_damping.params.simulator.to_core`.
+    config : SimulatorConfig, optional
+        From :func:`limu_damping.params.simulator.simulator_config`; None: its defaults.
     full_rate_truth : bool
         Also return :class:`FullTruth` (true increments and errors of every sample) in each chunk.
     block_samples : int
@@ -124,32 +126,35 @@ class Simulator:
 
     Attributes
     ----------
-    duration_s, imu_rate_hz, lla0, dt_ns, n_samples, truth_rate_hz, gps_rate_hz
+    config, duration_s, imu_rate_hz, lla0, dt_ns, n_samples, truth_rate_hz, gps_rate_hz
     """
 
-    def __init__(self, cfg: dict, full_rate_truth: bool = False, block_samples: int = 20000):
-        self.cfg = dict(cfg)
-        self.imu_rate_hz = float(cfg['imu_rate_hz'])
+    def __init__(self, config: SimulatorConfig | None = None, full_rate_truth: bool = False,
+                 block_samples: int = 20000):
+        self.config = config if config is not None else simulator_config()
+        c = self.config
+        self.imu_rate_hz = float(c.imu_rate_hz)
         dt_ns = 1e9 / self.imu_rate_hz
         if abs(dt_ns - round(dt_ns)) > 1e-6:
             raise ValueError(f'imu_rate_hz = {self.imu_rate_hz} does not give an integer ns period')
         self.dt_ns = int(round(dt_ns))
         self.dt = self.dt_ns * 1e-9
-        self.duration_s = float(cfg['duration_s'])
+        self.duration_s = float(c.duration_s)
         self.n_samples = int(round(self.duration_s * self.imu_rate_hz))
-        self.lla0 = np.asarray(cfg['lla0'], dtype=float).copy()
-        self.truth_rate_hz = float(cfg['truth_rate_hz'])
-        self.gps_rate_hz = float(cfg['gps_rate_hz'])
-        self.gps_enabled = bool(cfg.get('gps_enabled', True))
+        self.lla0 = np.asarray(c.lla0, dtype=float).copy()
+        self.truth_rate_hz = float(c.truth_rate_hz)
+        self.gps_rate_hz = float(c.gps.rate_hz)
+        self.gps_enabled = bool(c.gps.enabled)
         self._d_truth = _decimation(self.truth_rate_hz, self.imu_rate_hz, 'truth_rate_hz')
         self._d_gps = _decimation(self.gps_rate_hz, self.imu_rate_hz, 'gps_rate_hz')
         self.full_rate_truth = bool(full_rate_truth)
         self.block = int(block_samples)
-        seqs = np.random.SeedSequence(int(cfg['seed'])).spawn(len(NOISE_SOURCES))
+        seqs = np.random.SeedSequence(int(c.seed)).spawn(len(NOISE_SOURCES))
         rngs = {name: np.random.Generator(np.random.PCG64(s)) for name, s in zip(NOISE_SOURCES, seqs)}
-        self.trajectory = make_trajectory(self.cfg, rngs['trajectory'])
-        self.imu = imu_mod.ImuModel(self.cfg, rngs, self.dt)
-        self.gps = gps_mod.GpsModel(self.cfg, rngs)
+        self.trajectory = make_trajectory(c.trajectory, c.lla0, c.imu_rate_hz, c.duration_s,
+                                          rngs['trajectory'])
+        self.imu = imu_mod.ImuModel(c.gyro, c.accel, rngs, self.dt)
+        self.gps = gps_mod.GpsModel(c.gps, rngs)
         self._generated = 0
         self._delivered = 0
         self._pending: SimChunk | None = None
@@ -232,9 +237,9 @@ class Simulator:
         return SimChunk(ImuSamples(t_ns=t_ns, dtheta_b=out.dtheta_b, dv_b=out.dv_b), truth, gps, full)
 
 
-def simulate_all(cfg: dict, full_rate_truth: bool = False) -> SimChunk:
+def simulate_all(config: SimulatorConfig | None = None, full_rate_truth: bool = False) -> SimChunk:
     """The whole run as one :class:`SimChunk` (equal to the concatenation of any chunking)."""
-    sim = Simulator(cfg, full_rate_truth=full_rate_truth)
+    sim = Simulator(config, full_rate_truth=full_rate_truth)
     chunk = sim.next_chunk(sim.n_samples)
     if chunk is None:
         raise ValueError('duration_s gives no IMU sample')

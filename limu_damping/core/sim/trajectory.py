@@ -30,6 +30,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from limu_damping.core.common import earth
+from limu_damping.params.simulator import StaticConfig, TrajectoryConfig, TurntableConfig, VehicleConfig
 
 __all__ = ['TrajectoryChunk', 'Trajectory', 'StaticTrajectory', 'TurntableTrajectory',
            'VehicleTrajectory', 'make_trajectory', 'smooth_step', 'euler_rates_to_body',
@@ -267,21 +268,20 @@ class Trajectory:
 
 
 class StaticTrajectory(Trajectory):
-    """Bench test: body fixed with respect to the Earth (level by default), heading given.
+    """Bench test: body fixed with respect to the Earth, heading and tilt given.
 
     Parameters
     ----------
     heading : float
         Heading of body x, clockwise from North, rad.
-    roll, pitch : float
-        Optional constant tilt, rad.
+    static : StaticConfig
+        Constant roll and pitch, rad.
     """
 
     moves_position = False
 
-    def __init__(self, lla0, imu_rate_hz: float, heading: float = 0.0, roll: float = 0.0,
-                 pitch: float = 0.0):
-        self.euler0 = np.array([roll, pitch, np.pi / 2 - heading], dtype=float)
+    def __init__(self, lla0, imu_rate_hz: float, heading: float, static: StaticConfig):
+        self.euler0 = np.array([static.roll_rad, static.pitch_rad, np.pi / 2 - heading], dtype=float)
         super().__init__(lla0, imu_rate_hz)
 
     def kinematics(self, t):
@@ -319,8 +319,8 @@ class TurntableTrajectory(Trajectory):
 
     moves_position = False
 
-    def __init__(self, lla0, imu_rate_hz: float, heading: float = 0.0, step: float = np.pi / 2,
-                 rotate_s: float = 4.0, dwell_s: float = 60.0):
+    def __init__(self, lla0, imu_rate_hz: float, heading: float, turntable: TurntableConfig):
+        step, rotate_s, dwell_s = turntable.step_rad, turntable.rotate_s, turntable.dwell_s
         if not rotate_s > 0 or not dwell_s >= 0:
             raise ValueError('rotate_s must be > 0 and dwell_s >= 0')
         self.yaw0 = np.pi / 2 - heading
@@ -348,7 +348,7 @@ class VehicleTrajectory(Trajectory):
 
     The drive is a list of segments, each a smooth (``smooth_step``) change of speed ``s`` and yaw
     ``psi`` over an integer number of seconds; velocity ``v_n = s (cos psi, sin psi, 0)`` (no
-    side-slip). The body also rocks in roll and pitch (amplitude ``body_rock`` scaled by
+    side-slip). The body also rocks in roll and pitch (amplitude ``body_rock_rad`` scaled by
     ``s / max_speed``, so it is still when stopped). The run starts with ``initial_stationary_s`` at
     rest (for alignment). The profile is drawn from ``rng`` (deterministic per seed) up to
     ``duration_s``; beyond that the last segment's end state continues.
@@ -361,23 +361,17 @@ class VehicleTrajectory(Trajectory):
         Length of the generated profile, s.
     heading : float
         Initial heading (clockwise from North), rad.
-    max_speed_mps, max_accel_mps2, max_yaw_rate, max_lat_accel_mps2 : float
-        Limits of the profile (yaw rate in rad/s).
-    initial_stationary_s : float
-        Rest at the start, s.
-    body_rock : float
-        Roll/pitch rocking amplitude at ``max_speed``, rad.
+    vehicle : VehicleConfig
+        Limits of the profile, the rest at the start and the rocking amplitude at ``max_speed_mps``.
     """
 
     def __init__(self, lla0, imu_rate_hz: float, rng: np.random.Generator, duration_s: float,
-                 heading: float = 0.0, max_speed_mps: float = 20.0, max_accel_mps2: float = 1.5,
-                 max_yaw_rate: float = np.deg2rad(15.0), max_lat_accel_mps2: float = 2.0,
-                 initial_stationary_s: float = 120.0, body_rock: float = np.deg2rad(0.5)):
-        self.max_speed = float(max_speed_mps)
-        self.body_rock = float(body_rock)
+                 heading: float, vehicle: VehicleConfig):
+        self.max_speed = float(vehicle.max_speed_mps)
+        self.body_rock = float(vehicle.body_rock_rad)
         self.segments = self._profile(rng, float(duration_s), np.pi / 2 - heading, self.max_speed,
-                                      float(max_accel_mps2), float(max_yaw_rate),
-                                      float(max_lat_accel_mps2), float(initial_stationary_s))
+                                      float(vehicle.max_accel_mps2), float(vehicle.max_yaw_rate_rad_s),
+                                      float(vehicle.max_lat_accel_mps2), float(vehicle.initial_stationary_s))
         super().__init__(lla0, imu_rate_hz)
 
     @staticmethod
@@ -440,28 +434,15 @@ class VehicleTrajectory(Trajectory):
         return euler, rate, vel, acc
 
 
-def make_trajectory(cfg: dict, rng: np.random.Generator) -> Trajectory:
-    """Build the trajectory named by ``cfg['scenario']`` from a core (SI) simulator config.
-
-    Uses the keys ``scenario``, ``lla0``, ``imu_rate_hz``, ``heading_rad`` and the ``static_*``,
-    ``turntable_*`` / ``vehicle_*`` keys of :func:`limu_damping.params.simulator.to_core`.
-    """
-    scenario = cfg['scenario']
-    lla0, rate, heading = cfg['lla0'], cfg['imu_rate_hz'], cfg.get('heading_rad', 0.0)
+def make_trajectory(trajectory: TrajectoryConfig, lla0, imu_rate_hz: float, duration_s: float,
+                    rng: np.random.Generator) -> Trajectory:
+    """The trajectory named by ``trajectory.scenario`` (profile drawn from ``rng`` up to
+    ``duration_s`` for a vehicle)."""
+    scenario, heading = trajectory.scenario, trajectory.heading_rad
     if scenario == 'static':
-        return StaticTrajectory(lla0, rate, heading, roll=cfg.get('static_roll_rad', 0.0),
-                                pitch=cfg.get('static_pitch_rad', 0.0))
+        return StaticTrajectory(lla0, imu_rate_hz, heading, trajectory.static)
     if scenario == 'turntable':
-        return TurntableTrajectory(lla0, rate, heading, step=cfg.get('turntable_step_rad', np.pi / 2),
-                                   rotate_s=cfg.get('turntable_rotate_s', 4.0),
-                                   dwell_s=cfg.get('turntable_dwell_s', 60.0))
+        return TurntableTrajectory(lla0, imu_rate_hz, heading, trajectory.turntable)
     if scenario == 'vehicle':
-        return VehicleTrajectory(
-            lla0, rate, rng, cfg['duration_s'], heading,
-            max_speed_mps=cfg.get('vehicle_max_speed_mps', 20.0),
-            max_accel_mps2=cfg.get('vehicle_max_accel_mps2', 1.5),
-            max_yaw_rate=cfg.get('vehicle_max_yaw_rate_rad_s', np.deg2rad(15.0)),
-            max_lat_accel_mps2=cfg.get('vehicle_max_lat_accel_mps2', 2.0),
-            initial_stationary_s=cfg.get('vehicle_initial_stationary_s', 120.0),
-            body_rock=cfg.get('vehicle_body_rock_rad', np.deg2rad(0.5)))
+        return VehicleTrajectory(lla0, imu_rate_hz, rng, duration_s, heading, trajectory.vehicle)
     raise ValueError(f'unknown scenario {scenario!r} (static, turntable, vehicle)')

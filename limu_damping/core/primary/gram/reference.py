@@ -1,37 +1,32 @@
-"""Gram (discrete Chebyshev) polynomial smoothing of an accumulated angle (DESIGN.md 5.2).
+"""The adaptive sliding Gram smoother in Python/numpy: the reference of the compiled loop
+(:mod:`limu_damping.core.primary.gram.kernels`) and the fallback without numba (docs/algorithms.md, Gram
+smoothing).
 
-Basis: on a window of ``N`` equally spaced samples ``i = 0..N-1`` with ``t = i - (N-1)/2``,
-``P_0 = 1, P_1 = t, P_{k+1} = t P_k - beta_k P_{k-1}``, ``beta_k = k^2 (N^2 - k^2) / (4 (4k^2 - 1))``,
-norms ``h_0 = N, h_k = beta_k h_{k-1}``, orthonormal ``p_k = P_k / sqrt(h_k)``. The least-squares fit of
-degree ``m`` evaluated at ``s`` is the FIR ``y_hat(s) = sum_i w_i y_i`` with
-``w_i = sum_{k<=m} p_k(s) p_k(i)``;
-``s = N-1`` is the window-end (smoothed) value, ``s = N`` the one-step prediction.
+:class:`AdaptiveSmootherNumpy` runs degrees ``m_min..m_max`` side by side on one channel, selects the
+degree with the smallest exponentially weighted one-step prediction MSE (decided every
+``degree_block_samples`` samples), replaces discordant samples (prediction residual beyond a MAD-scaled
+threshold) by the prediction and outputs the smoothed accumulated angle. Smoothing the angle and
+differencing keeps the integral of the output within a bounded distance of the input's (the sums
+telescope), through degree switches and replacements.
 
-Sliding form. The binomial moments ``S_r = sum_i C(i, r) y_i`` obey the exact recurrence
-``S_0 += y_new - y_old``, ``S_r(n+1) = S_r(n) + C(N, r) y_new - S_{r-1}(n+1)`` (r >= 1). With *integer*
-``y`` (angle counts; RLG increments are multiples of the pulse weight) it is exact, O(m) per sample, and
-its batch form is an integer cumulative sum -- so the streaming and the batch paths give bit-identical
-moments. Each fitted value is a fixed rational combination ``sum_r G_r S_r`` of the moments (the
-``G_r`` are computed in exact rational arithmetic, rounded once); both paths evaluate it relative to
-the newest sample with the same float operations in the same order, so they agree bit for bit.
-
-:class:`AdaptiveSmoother` runs degrees ``m_min..m_max`` side by side on one channel, selects the degree
-with the smallest exponentially weighted one-step prediction MSE (decided every ``degree_block``
-samples), replaces discordant samples (prediction residual beyond a MAD-scaled threshold) by the
-prediction and outputs the smoothed accumulated angle. Smoothing the angle and differencing keeps the
-integral of the output within a bounded distance of the input's (the sums telescope), through degree
-switches and replacements.
+With *integer* ``y`` (angle counts; RLG increments are multiples of the pulse weight) the moment
+recurrence (:mod:`~limu_damping.core.primary.gram.basis`) is exact, O(m) per sample, and its batch form
+is an integer cumulative sum -- so the streaming (:meth:`AdaptiveSmootherNumpy.step`) and the batch
+(:meth:`AdaptiveSmootherNumpy.run`) paths give bit-identical moments; both evaluate every fit relative to
+the newest sample with the same float operations in the same order.
 """
 from __future__ import annotations
 
-from fractions import Fraction
-from functools import lru_cache
-from math import comb
+from collections import deque
 
 import numpy as np
 from scipy.signal import lfilter
 
-from limu_damping.core.primary import kernels as _gk
+from limu_damping.core.primary.gram import kernels as _gk
+from limu_damping.core.primary.gram.basis import MomentWeights, combine
+from limu_damping.params.primary import SmoothingConfig
+
+__all__ = ['AdaptiveSmootherNumpy', 'WARM_LEN', 'WARM_MIN', 'WARM_FACTOR', 'wrap64']
 
 _MAD_TO_SIGMA = 1.482602218505602
 # warm-up spike test (a window restarted after a gap, with the robust scale kept): the increment of a
@@ -40,108 +35,6 @@ _MAD_TO_SIGMA = 1.482602218505602
 WARM_LEN = _gk.WARM_LEN
 WARM_MIN = _gk.WARM_MIN
 WARM_FACTOR = _gk.WARM_FACTOR
-
-
-# ------------------------------------------------------------------------------------------------
-# basis, FIR weights
-# ------------------------------------------------------------------------------------------------
-def gram_beta(N: int, k: int) -> float:
-    """Recurrence coefficient ``beta_k = k^2 (N^2 - k^2) / (4 (4 k^2 - 1))``."""
-    return k * k * (N * N - k * k) / (4.0 * (4.0 * k * k - 1.0))
-
-
-def gram_basis(N: int, m: int, s=None) -> np.ndarray:
-    """Orthonormal Gram polynomials ``p_k(s)``, ``k = 0..m``, shape ``(m+1, len(s))``.
-
-    Parameters
-    ----------
-    N : int
-        Window length (``N > m``).
-    m : int
-        Highest degree.
-    s : array_like, optional
-        Sample positions (window index, may lie outside ``0..N-1``); default ``0..N``, i.e. the window
-        plus the one-step prediction point.
-    """
-    if not (0 <= m < N):
-        raise ValueError(f'need 0 <= m < N, got m={m}, N={N}')
-    s = np.arange(N + 1, dtype=float) if s is None else np.atleast_1d(np.asarray(s, dtype=float))
-    t = s - (N - 1) / 2.0
-    P = np.empty((m + 1, t.size))
-    P[0] = 1.0
-    h = [float(N)]
-    if m >= 1:
-        P[1] = t
-    for k in range(1, m + 1):
-        bk = gram_beta(N, k)
-        h.append(h[-1] * bk)
-        if k < m:
-            P[k + 1] = t * P[k] - bk * P[k - 1]
-    return P / np.sqrt(np.array(h))[:, None]
-
-
-def fir_weights(N: int, m: int, s: float) -> np.ndarray:
-    """FIR weights ``w_i`` (oldest sample first) of the degree-``m`` fit evaluated at ``s``.
-
-    ``s = N-1``: window end (equals ``scipy.signal.savgol_coeffs(N, m, pos=N-1, use='dot')``);
-    ``s = N``: one-step prediction.
-    """
-    p = gram_basis(N, m, np.arange(N))
-    ps = gram_basis(N, m, [s])[:, 0]
-    return ps @ p
-
-
-def noise_gain(N: int, m: int, s: float) -> float:
-    """White-noise variance gain ``sum_i w_i^2 = sum_k p_k(s)^2`` of the fit at ``s``.
-
-    About ``(m+1)^2/N`` at the window end.
-    """
-    return float(np.sum(gram_basis(N, m, [s])[:, 0] ** 2))
-
-
-@lru_cache(maxsize=256)       # the three axes' smoothers (and every new processor) share them
-def _exact_moment_weights(N: int, m: int, s: int) -> tuple[Fraction, ...]:
-    """Rationals ``G_r`` with ``y_hat(s) = sum_{r<=m} G_r S_r`` for binomial moments ``S_r``
-    (a tuple: cached, immutable)."""
-    t0 = Fraction(-(N - 1), 2)
-    # unnormalised P_k at i = 0..m (for the Newton series) and at s, exactly
-    pts = list(range(m + 1)) + [s]
-    P = [[Fraction(1)] * len(pts)]
-    h = [Fraction(N)]
-    if m >= 1:
-        P.append([t0 + i for i in pts])
-    for k in range(1, m + 1):
-        bk = Fraction(k * k * (N * N - k * k), 4 * (4 * k * k - 1))
-        h.append(h[-1] * bk)
-        if k < m:
-            P.append([(t0 + i) * P[k][j] - bk * P[k - 1][j] for j, i in enumerate(pts)])
-    G = [Fraction(0)] * (m + 1)
-    for k in range(m + 1):
-        # Newton forward differences at 0: P_k(i) = sum_r D_r C(i, r)  =>  q_k = sum_r D_r S_r
-        vals = P[k][:m + 1]
-        for r in range(m + 1):
-            G[r] += P[k][-1] * vals[0] / h[k]
-            vals = [vals[j + 1] - vals[j] for j in range(len(vals) - 1)]
-            if not vals:
-                break
-    return tuple(G)
-
-
-class MomentWeights:
-    """Float moment weights for degrees 0..M at the window end and the prediction point.
-
-    ``end[m]`` and ``pred[m]`` are tuples of ``m+1`` floats; ``binom_N[r] = C(N, r)`` and
-    ``binom_N1[r] = C(N, r+1) = sum_i C(i, r)`` (the moment of a constant).
-    """
-
-    def __init__(self, N: int, M: int):
-        self.N, self.M = N, M
-        self.end = [tuple(float(g) for g in _exact_moment_weights(N, m, N - 1)) for m in range(M + 1)]
-        self.pred = [tuple(float(g) for g in _exact_moment_weights(N, m, N)) for m in range(M + 1)]
-        self.binom_N = [comb(N, r) for r in range(M + 1)]
-        self.binom_N1 = [comb(N, r + 1) for r in range(M + 1)]
-        self.gain_end = [noise_gain(N, m, N - 1) for m in range(M + 1)]
-        self.gain_pred = [noise_gain(N, m, N) for m in range(M + 1)]
 
 
 def _combine_into(G, Sf):
@@ -170,22 +63,11 @@ def _select(deg, degs, arrays):
     return np.choose(np.searchsorted(degs, deg), [arrays[d] for d in degs])
 
 
-def combine(G, Sf):
-    """``sum_r G_r Sf_r`` accumulated left to right (scalars or arrays: the same float operations)."""
-    acc = G[0] * Sf[0]
-    for r in range(1, len(G)):
-        acc = acc + G[r] * Sf[r]
-    return acc
-
-
-# ------------------------------------------------------------------------------------------------
-# adaptive sliding smoother (one channel, integer angle counts)
-# ------------------------------------------------------------------------------------------------
 _TWO64 = 1 << 64
 _TWO63 = 1 << 63
 
 
-def _wrap64(v: int) -> int:
+def wrap64(v: int) -> int:
     """Python int reduced to the signed 64-bit range (matches numpy int64 wrap-around)."""
     return ((v + _TWO63) % _TWO64) - _TWO63
 
@@ -193,8 +75,13 @@ def _wrap64(v: int) -> int:
 class AdaptiveSmootherNumpy:
     """Sliding Gram smoother of an integer accumulated-angle stream with adaptive degree and spike rejection.
 
-    Pure Python/numpy reference (and the fallback when numba is missing): :class:`AdaptiveSmoother` is
-    the compiled form of the same loop where numba is available, bit-identical to this class.
+    Over the size guide on purpose: the per-sample form (:meth:`step`) and the vectorised batch form
+    (:meth:`run` and its helpers) work on one state and must give the same numbers bit for bit, so
+    they are kept together to be read and changed together.
+
+    Pure Python/numpy reference (and the fallback when numba is missing):
+    :class:`~limu_damping.core.primary.gram.compiled.AdaptiveSmootherKernel` is the compiled form of the
+    same loop, bit-identical to this class.
 
     Feed cleaned-or-not accumulated angle counts ``y_k`` (int). Per sample it returns the window-end fit
     relative to the (cleaned) sample, ``delta_k = y_s(k) - y_clean(k)`` (float counts), so the smoothed
@@ -203,24 +90,16 @@ class AdaptiveSmootherNumpy:
 
     Parameters
     ----------
-    N : int
-        Window length (samples).
-    degree_min, degree_max : int
-        Degree range; all are fitted side by side.
-    degree_block : int
-        Samples per degree decision.
-    degree_memory_blocks : float
-        Time constant (in blocks) of the exponentially weighted prediction MSE.
-    spike_k : float
-        Discordance threshold in MAD-sigmas of the one-step residual.
-    spike_floor : float
-        Threshold floor (counts) -- keeps quantization steps from being called spikes.
-    spike_max_run : int
-        At most this many consecutive discordant samples are replaced; further ones are accepted as
-        real (a step or the onset of motion must not be smoothed away).
-    mad_block : int
-        Samples per MAD scale estimate; the threshold of a block comes from the previous block. No
-        sample is rejected before the first block is complete.
+    smoothing : SmoothingConfig
+        ``window_length`` N (samples); ``degree_min..degree_max``, all fitted side by side;
+        ``degree_block_samples`` per degree decision; ``degree_memory_blocks``, the time constant (in
+        blocks) of the exponentially weighted prediction MSE; ``spike_threshold_mad``, the discordance
+        threshold in MAD-sigmas of the one-step residual; ``spike_floor_pulses``, its floor (counts),
+        which keeps quantization steps from being called spikes; ``spike_max_run``: at most this many
+        consecutive discordant samples are replaced, further ones are accepted as real (a step or the
+        onset of motion must not be smoothed away); ``mad_block_samples`` per MAD scale estimate: the
+        threshold of a block comes from the previous block, and no sample is rejected before the
+        first block is complete.
 
     Notes
     -----
@@ -237,20 +116,22 @@ class AdaptiveSmootherNumpy:
     sqrt(2 (1 + pi / (2 L))) (<= 1.75 for L >= 3 increments) times the full-window residual scale.
     """
 
-    def __init__(self, N: int, degree_min: int = 1, degree_max: int = 3, degree_block: int = 32,
-                 degree_memory_blocks: float = 8.0, spike_k: float = 8.0, spike_floor: float = 3.0,
-                 spike_max_run: int = 3, mad_block: int = 4096):
+    def __init__(self, smoothing: SmoothingConfig):
+        N, degree_min, degree_max = smoothing.window_length, smoothing.degree_min, smoothing.degree_max
+        degree_block, mad_block = smoothing.degree_block_samples, smoothing.mad_block_samples
         if not (0 <= degree_min <= degree_max < N):
             raise ValueError('need 0 <= degree_min <= degree_max < N')
         if degree_max > 4:
             raise ValueError('degree_max > 4 risks int64 overflow of the moments')
         if degree_block < 1 or mad_block < degree_block or mad_block % degree_block:
-            raise ValueError('mad_block must be a positive multiple of degree_block')
+            raise ValueError('mad_block_samples must be a positive multiple of degree_block_samples')
         self.N, self.m_min, self.m_max = int(N), int(degree_min), int(degree_max)
         self.B, self.L_mad = int(degree_block), int(mad_block)
-        self.lam = float(np.exp(-1.0 / degree_memory_blocks))
+        self.lam = float(np.exp(-1.0 / smoothing.degree_memory_blocks))
         self.one_minus_lam = 1.0 - self.lam
-        self.spike_k, self.spike_floor, self.max_run = float(spike_k), float(spike_floor), int(spike_max_run)
+        self.spike_k = float(smoothing.spike_threshold_mad)
+        self.spike_floor = float(smoothing.spike_floor_pulses)
+        self.max_run = int(smoothing.spike_max_run)
         self.w = MomentWeights(self.N, self.m_max)
         self.degrees = list(range(self.m_min, self.m_max + 1))
         self._init_state()
@@ -300,9 +181,8 @@ class AdaptiveSmootherNumpy:
         y = int(y)
         N, w = self.N, self.w
         if self.c == 0:
-            from collections import deque
             self.hist = deque([y] * N, maxlen=N)
-            self.S = [_wrap64(y * w.binom_N1[r]) for r in range(self.m_max + 1)]
+            self.S = [wrap64(y * w.binom_N1[r]) for r in range(self.m_max + 1)]
             self.y_last = y
             self.c = 1
             if N == 1:
@@ -361,7 +241,7 @@ class AdaptiveSmootherNumpy:
         for r in range(1, self.m_max + 1):
             S[r] = S[r] + w.binom_N[r] * y - S[r - 1]
         if self.c % 4096 == 0:
-            self.S = [_wrap64(s) for s in S]
+            self.S = [wrap64(s) for s in S]
         self.y_last = y
         self.c += 1
         self.last_residual = residual
@@ -373,7 +253,7 @@ class AdaptiveSmootherNumpy:
         Sf = []
         for S_r, c_r in zip(self.S, w.binom_N1):
             v = S_r - y * c_r
-            Sf.append(float(v if -_TWO63 <= v < _TWO63 else _wrap64(v)))
+            Sf.append(float(v if -_TWO63 <= v < _TWO63 else wrap64(v)))
         for d in self.degrees:
             self.dpred[d] = combine(w.pred[d], Sf)
         return combine(w.end[self.m_sel], Sf)
@@ -439,7 +319,7 @@ class AdaptiveSmootherNumpy:
         L = Y0.size
         Y = Y0.copy()
         hist = np.fromiter(self.hist, dtype=np.int64, count=N)
-        S_init = [np.int64(_wrap64(s)) for s in self.S]
+        S_init = [np.int64(wrap64(s)) for s in self.S]
         degs = self.degrees
         ext = np.concatenate((hist, Y))
         R = self.m_max + 1
@@ -488,7 +368,6 @@ class AdaptiveSmootherNumpy:
         self.consec = disc_run
         for r in range(self.m_max + 1):
             self.S[r] = int(S[r][-1])
-        from collections import deque
         self.hist = deque(ext[-N:].tolist(), maxlen=N)
         self.y_last = int(Y[-1])
         for d in degs:
@@ -618,99 +497,3 @@ class AdaptiveSmootherNumpy:
         if disc.all():
             return self.consec + disc.size
         return int(np.flatnonzero(~disc[::-1])[0])
-
-
-# ------------------------------------------------------------------------------------------------
-# compiled form (numba): one exact per-sample loop for streaming and batch
-# ------------------------------------------------------------------------------------------------
-class AdaptiveSmootherKernel(AdaptiveSmootherNumpy):
-    """:class:`AdaptiveSmootherNumpy` with its state in two flat arrays and its loop compiled.
-
-    Same parameters, attributes and results (bit for bit); :meth:`step` and :meth:`run` call one
-    compiled per-sample function (:mod:`limu_damping.core.primary.kernels`), so they agree by
-    construction. Requires numba (``_gram_kernels.HAVE_NUMBA``).
-    """
-
-    def _init_state(self) -> None:
-        K = _gk
-        w = self.w
-        self._I = np.zeros(K.I_HIST + self.N, dtype=np.int64)
-        self._F = np.zeros(K.F_MAD + self.L_mad)
-        I, F = self._I, self._F
-        I[K.I_N], I[K.I_MMIN], I[K.I_MMAX] = self.N, self.m_min, self.m_max
-        I[K.I_B], I[K.I_LMAD], I[K.I_MAXRUN] = self.B, self.L_mad, self.max_run
-        for r in range(self.m_max + 1):
-            I[K.I_BINOM_N + r] = _wrap64(w.binom_N[r])
-            I[K.I_BINOM_N1 + r] = _wrap64(w.binom_N1[r])
-        F[K.F_LAM], F[K.F_OML] = self.lam, self.one_minus_lam
-        F[K.F_SPIKEK], F[K.F_FLOOR] = self.spike_k, self.spike_floor
-        for m in range(self.m_max + 1):
-            F[K.F_GEND + m * K.R_SLOTS:K.F_GEND + m * K.R_SLOTS + m + 1] = w.end[m]
-            F[K.F_GPRED + m * K.R_SLOTS:K.F_GPRED + m * K.R_SLOTS + m + 1] = w.pred[m]
-        self._step_fn, self._run_fn = _gk.step, _gk.run
-        self.reset()
-
-    def reset(self, keep_scale: bool = False) -> None:
-        """Empty the window (next sample restarts the warm-up); counters are kept.
-
-        ``keep_scale``: keep the discordance threshold and the MAD buffer (see the reference class).
-        """
-        K, I, F = _gk, self._I, self._F
-        keep = keep_scale and I[K.I_THRVALID] != 0
-        for k in (K.I_C, K.I_YLAST, K.I_BLKPOS, K.I_CONSEC, K.I_HEAD, K.I_EVALID):
-            I[k] = 0
-        if not keep:
-            I[K.I_MADLEN] = I[K.I_THRVALID] = 0
-            F[K.F_THR] = 0.0
-        I[K.I_MSEL] = self.m_max
-        I[K.I_S:K.I_S + K.R_SLOTS] = 0
-        F[K.F_LASTRES] = 0.0
-        F[K.F_DPRED:K.F_GEND] = 0.0                     # dpred, blk_acc, E
-
-    # state views with the names of the reference class
-    c = property(lambda self: int(self._I[_gk.I_C]))
-    m_sel = property(lambda self: int(self._I[_gk.I_MSEL]))
-    last_residual = property(lambda self: float(self._F[_gk.F_LASTRES]))
-    n_spikes = property(lambda self: int(self._I[_gk.I_NSPIKES]),
-                        lambda self, v: self._I.__setitem__(_gk.I_NSPIKES, v))
-    n_accepted = property(lambda self: int(self._I[_gk.I_NACC]),
-                          lambda self, v: self._I.__setitem__(_gk.I_NACC, v))
-
-    @property
-    def E(self):
-        """EW prediction MSE per degree (list indexed by degree), None before the first block."""
-        if not self._I[_gk.I_EVALID]:
-            return None
-        return self._F[_gk.F_E:_gk.F_E + self.m_max + 1].tolist()
-
-    @property
-    def thr(self):
-        """Current discordance threshold (counts), None before the first MAD block."""
-        return float(self._F[_gk.F_THR]) if self._I[_gk.I_THRVALID] else None
-
-    def mse(self) -> float:
-        """Exponentially weighted one-step prediction MSE of the degree in use (counts^2), nan if none."""
-        E = self.E
-        return float('nan') if E is None else E[self.m_sel]
-
-    def step(self, y: int):
-        """Process one sample; returns ``(delta, y_clean, degree, residual, spike)``."""
-        d, yc, m, v, s = self._step_fn(self._I, self._F, int(y))
-        return d, int(yc), int(m), v, bool(s)
-
-    def run(self, y, segment: int = 65536) -> dict:
-        """Process an array of counts; returns arrays ``delta, y_clean, degree, residual, spike``.
-
-        Bit-identical to calling :meth:`step` on every element (``segment`` is ignored).
-        """
-        y = np.ascontiguousarray(y, dtype=np.int64)
-        n = y.size
-        out = {'delta': np.empty(n), 'y_clean': np.empty(n, dtype=np.int64),
-               'degree': np.empty(n, dtype=np.int8), 'residual': np.empty(n),
-               'spike': np.empty(n, dtype=bool)}
-        self._run_fn(self._I, self._F, y, out['delta'], out['y_clean'], out['degree'], out['residual'],
-                     out['spike'])
-        return out
-
-
-AdaptiveSmoother = AdaptiveSmootherKernel if _gk.HAVE_NUMBA else AdaptiveSmootherNumpy

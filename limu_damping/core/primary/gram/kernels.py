@@ -1,32 +1,25 @@
-"""Compiled per-sample loops (numba): the adaptive Gram smoother and the primary channels around it.
+"""The adaptive Gram smoother's per-sample loop compiled with numba (docs/algorithms.md, Gram smoothing).
 
-:class:`~limu_damping.core.primary.gram.AdaptiveSmoother` keeps its whole state in two flat arrays, ``I``
-(int64) and ``F`` (float64), laid out below. :func:`step` (one sample) is :func:`run` (an array) on a
-one-element array, so streaming and batch are bit-identical by construction. The operations
-are those of :class:`~limu_damping.core.primary.gram.AdaptiveSmootherNumpy` (the pure-numpy reference and
-fallback) in the same order: int64 moments (wrap-around modulo 2^64 is harmless, only small
+:class:`~limu_damping.core.primary.gram.compiled.AdaptiveSmootherKernel` keeps its whole state in two
+flat arrays, ``I`` (int64) and ``F`` (float64), laid out below. :func:`step` (one sample) is :func:`run`
+(an array) on a one-element array, so streaming and batch are bit-identical by construction. The
+operations are those of :class:`~limu_damping.core.primary.gram.reference.AdaptiveSmootherNumpy` (the
+reference) in the same order: int64 moments (wrap-around modulo 2^64 is harmless, only small
 window-relative values are converted to float), left-to-right moment combinations, block-wise
-exponentially weighted MSE, MAD threshold from the median of the previous block. No fast-math: IEEE
-results equal the Python ones.
+exponentially weighted MSE, MAD threshold from the median of the previous block.
 
-``HAVE_NUMBA`` is False when numba is not importable or ``LIMU_DAMPING_NO_NUMBA=1`` is set; the
-callers then use the numpy reference. Compiled code is cached in ``__pycache__`` (``cache=True``):
-the first import on a machine compiles (about 20-30 s on this loaded 2-core machine), later processes
-load the cache (about 0.5 s, done when a ``PrimaryProcessor`` is constructed).
-
-:func:`sample3` and :func:`chunk3` do the per-sample arithmetic of
-:class:`~limu_damping.core.primary.processor.PrimaryProcessor` (integer counts, corrected increments, exact
-integer epoch sums) with the float operations of its Python path; epochs stay in Python.
+The channel loops of :mod:`limu_damping.core.primary.channel_kernels` compile :func:`run` into
+themselves: they record the digest of this file and must be told of an edit here.
 """
 from __future__ import annotations
 
-import os
-
 import numpy as np
+
+from limu_damping.core.primary.jit import njit
 
 _MAD_TO_SIGMA = 1.482602218505602
 R_SLOTS = 5                       # moments 0..4 (degree_max <= 4)
-# warm-up spike test after a gap (limu_damping.core.primary.gram.AdaptiveSmootherNumpy notes): median of the
+# warm-up spike test after a gap (AdaptiveSmootherNumpy notes): median of the
 # last min(c - 1, WARM_LEN) increments, from WARM_MIN increments on, threshold x WARM_FACTOR
 WARM_LEN = 15
 WARM_MIN = 3
@@ -48,25 +41,6 @@ F_E = F_BLKACC + R_SLOTS
 F_GEND = F_E + R_SLOTS            # R_SLOTS x R_SLOTS, row m = window-end weights of degree m
 F_GPRED = F_GEND + R_SLOTS * R_SLOTS
 F_MAD = F_GPRED + R_SLOTS * R_SLOTS   # L_mad slots
-
-
-def _disabled() -> bool:
-    return os.environ.get('LIMU_DAMPING_NO_NUMBA', '') not in ('', '0')
-
-
-try:
-    if _disabled():
-        raise ImportError('disabled by LIMU_DAMPING_NO_NUMBA')
-    from numba import njit
-    HAVE_NUMBA = True
-except ImportError:          # a ROS machine without numba: the numpy reference is used instead
-    HAVE_NUMBA = False
-
-    def njit(*args, **kwargs):
-        """Identity decorator (the functions are not called without numba)."""
-        if args and callable(args[0]):
-            return args[0]
-        return lambda f: f
 
 
 @njit(cache=True)
@@ -118,7 +92,7 @@ _MED_BUCKETS = 4096
 @njit(cache=True)
 def _median_of(a):
     """``numpy.median`` of a full buffer: the middle value, or the mean of the two middle values for
-    an even length (``(max(s[:h]) + s[h]) / 2``, as before).
+    an even length (``(max(s[:h]) + s[h]) / 2``, the ``np.partition`` formula).
 
     Order statistics are unique values, so the algorithm does not change the result. For the
     non-negative finite values of the MAD buffer the IEEE bit patterns order like the values: one
@@ -358,202 +332,3 @@ def step(I, F, y):
     s = np.empty(1, dtype=np.bool_)
     run(I, F, ya, d, yc, m, v, s)
     return d[0], yc[0], m[0], v[0], s[0]
-
-
-# ------------------------------------------------------------------------------------------------
-# the three primary channels around the smoother (limu_damping.core.primary.processor). Kept in this file on
-# purpose: numba's cache is invalidated per source file, and sample3 inlines run -- in two files an
-# edit of run would leave a stale compiled sample3 (streaming != batch).
-# ------------------------------------------------------------------------------------------------
-# fixed-point units of the epoch sums: must equal those of limu_damping.core.primary.processor
-FRAC_Q = 1e-15
-DV_Q = 1e-9
-DV2_Q = 1e-15
-RES2_SCALE = 2.0 ** 16
-
-@njit(cache=True)
-def sample3(I0, F0, I1, F1, I2, F2, th, dv, ax_i, ax_f, acc, q, dt, active, out, deg):
-    """One accepted 3-axis sample.
-
-    Parameters
-    ----------
-    I0, F0, I1, F1, I2, F2 : ndarray
-        State arrays of the three smoothers (``AdaptiveSmootherKernel._I``, ``._F``).
-    th, dv : (3,) float64
-        Angle (rad) and velocity (m/s) increments.
-    ax_i : (3, 2) int64
-        Per axis ``[y, yc]``: accumulated raw counts, last cleaned counts (updated).
-    ax_f : (3, 2) float64
-        Per axis ``[delta, comp]``: last smoothed-minus-cleaned (counts), compensation rate (rad/s).
-    acc : (15,) int64
-        Epoch sums, incremented.
-    q, dt : float
-        Angle quantum (rad), sample interval (s).
-    active : bool
-        The windows are warm (counted in ``acc[13]``).
-    out : (3,) float64
-        Corrected increments (written).
-    deg : (3,) int64
-        Degree in use per axis (written).
-    """
-    ya = np.empty(1, dtype=np.int64)
-    d1 = np.empty(1)
-    yc1 = np.empty(1, dtype=np.int64)
-    m1 = np.empty(1, dtype=np.int8)
-    v1 = np.empty(1)
-    s1 = np.empty(1, dtype=np.bool_)
-    for a in range(3):
-        cf = np.rint(th[a] / q)
-        cnt = np.int64(cf)
-        frac = th[a] - cf * q
-        y = ax_i[a, 0] + cnt
-        ax_i[a, 0] = y
-        ya[0] = y
-        if a == 0:
-            run(I0, F0, ya, d1, yc1, m1, v1, s1)
-        elif a == 1:
-            run(I1, F1, ya, d1, yc1, m1, v1, s1)
-        else:
-            run(I2, F2, ya, d1, yc1, m1, v1, s1)
-        delta, yc, v = d1[0], yc1[0], v1[0]
-        base = q * (float(yc - ax_i[a, 1]) + (delta - ax_f[a, 0])) + frac
-        out[a] = base - ax_f[a, 1] * dt
-        ax_i[a, 1] = yc
-        ax_f[a, 0] = delta
-        deg[a] = m1[0]
-        acc[a] += cnt
-        acc[3 + a] += np.int64(np.rint(frac / FRAC_Q))
-        acc[6 + a] += np.int64(np.rint(dv[a] / DV_Q))
-        acc[10 + a] += np.int64(np.rint(v * v * RES2_SCALE))
-    acc[9] += np.int64(np.rint((dv[0] * dv[0] + dv[1] * dv[1] + dv[2] * dv[2]) / DV2_Q))
-    if active:
-        acc[13] += 1
-    acc[14] += 1
-
-
-@njit(cache=True)
-def chunk3(I0, F0, I1, F1, I2, F2, dth, dv, q, ax_i, ax_f, starts, bypass, out, seg_yc, seg_de, seg_deg,
-           sums, y, de, yc, deg, res, spk):
-    """Batch counterpart of :func:`sample3` over a clean run of ``n`` samples, one pass per axis.
-
-    ``dth, dv`` (n, 3); ``starts`` ascending first samples of the epoch segments (``starts[0] = 0``).
-    Writes ``out`` (n, 3) the corrected increments before the compensation, ``seg_yc, seg_de,
-    seg_deg`` (nseg, 3) cleaned counts, smoothed - cleaned and degree at each segment's last sample,
-    updates ``ax_i`` ``[y, yc]`` and ``ax_f[:, 0]`` and adds the per-segment epoch sums to ``sums``
-    (nseg, 15). ``y, de, yc, deg, res, spk`` (n,) are scratch, reused by the three axes (no per-call
-    temporaries). With ``bypass`` the smoother is skipped: ``out = dth``, ``yc = y``, ``delta = 0``.
-    """
-    n = dth.shape[0]
-    nseg = starts.size
-    N = I0[I_N]
-    c0 = I0[I_C]                  # the three windows restart together: axis 0 counts warm samples
-    for a in range(3):
-        # integer counts; the sub-quantum remainder is parked in out[:, a] until the base is formed
-        s = 0
-        nxt = starts[1] if nseg > 1 else n
-        ya = ax_i[a, 0]
-        for i in range(n):
-            if i == nxt:
-                s += 1
-                nxt = starts[s + 1] if s + 1 < nseg else n
-            x = dth[i, a]
-            cf = np.rint(x / q)
-            cnt = np.int64(cf)
-            fr = x - cf * q
-            ya += cnt
-            y[i] = ya
-            out[i, a] = fr
-            sums[s, a] += cnt
-            sums[s, 3 + a] += np.int64(np.rint(fr / FRAC_Q))
-            sums[s, 6 + a] += np.int64(np.rint(dv[i, a] / DV_Q))
-            if a == 0:
-                d0, d1, d2 = dv[i, 0], dv[i, 1], dv[i, 2]
-                sums[s, 9] += np.int64(np.rint((d0 * d0 + d1 * d1 + d2 * d2) / DV2_Q))
-                sums[s, 14] += 1
-        ax_i[a, 0] = ya
-        if bypass:
-            for i in range(n):
-                out[i, a] = dth[i, a]
-            for k in range(nseg):
-                e = starts[k + 1] - 1 if k + 1 < nseg else n - 1
-                seg_yc[k, a] = y[e]
-                seg_de[k, a] = 0.0
-                seg_deg[k, a] = 0
-            ax_i[a, 1] = y[n - 1]
-            ax_f[a, 0] = 0.0
-            continue
-        if a == 0:
-            run(I0, F0, y, de, yc, deg, res, spk)
-        elif a == 1:
-            run(I1, F1, y, de, yc, deg, res, spk)
-        else:
-            run(I2, F2, y, de, yc, deg, res, spk)
-        s = 0
-        nxt = starts[1] if nseg > 1 else n
-        yp, dp = ax_i[a, 1], ax_f[a, 0]
-        for i in range(n):
-            if i == nxt:
-                seg_yc[s, a], seg_de[s, a], seg_deg[s, a] = yp, dp, deg[i - 1]
-                s += 1
-                nxt = starts[s + 1] if s + 1 < nseg else n
-            yi, di = yc[i], de[i]
-            out[i, a] = q * (float(yi - yp) + (di - dp)) + out[i, a]
-            yp, dp = yi, di
-            v = res[i]
-            sums[s, 10 + a] += np.int64(np.rint(v * v * RES2_SCALE))
-            if a == 0 and c0 + i >= N:
-                sums[s, 13] += 1
-        seg_yc[s, a], seg_de[s, a], seg_deg[s, a] = yp, dp, deg[n - 1]
-        ax_i[a, 1] = yp
-        ax_f[a, 0] = dp
-
-
-@njit(cache=True)
-def subtract_comp(out, t_ns, t_prev, starts, comp_seg):
-    """``out[i, a] -= comp_seg[s, a] * dt_i`` with ``s`` the epoch segment of sample ``i`` (first
-    samples ``starts``) and ``dt_i = (t_i - t_{i-1}) * 1e-9`` (``t_{-1} = t_prev``): the compensation
-    of a run in one pass, the float operations of ``base - comp * np.diff(t, prepend=t_prev) * 1e-9``.
-    """
-    n = t_ns.size
-    nseg = starts.size
-    s = 0
-    nxt = starts[1] if nseg > 1 else n
-    tp = t_prev
-    c0, c1, c2 = comp_seg[0, 0], comp_seg[0, 1], comp_seg[0, 2]
-    for i in range(n):
-        if i == nxt:
-            s += 1
-            nxt = starts[s + 1] if s + 1 < nseg else n
-            c0, c1, c2 = comp_seg[s, 0], comp_seg[s, 1], comp_seg[s, 2]
-        ti = t_ns[i]
-        dt = float(ti - tp) * 1e-9
-        tp = ti
-        out[i, 0] = out[i, 0] - c0 * dt
-        out[i, 1] = out[i, 1] - c1 * dt
-        out[i, 2] = out[i, 2] - c2 * dt
-
-
-@njit(cache=True)
-def classify_clean(t_ns, dth, dv, max_dth, max_dv, t_last, has_last, gap_ns, kind):
-    """The usual case of ``PrimaryProcessor._classify`` in one pass: every ``|dth| <= max_dth`` and
-    ``|dv| <= max_dv`` (False for NaN and inf) and the stamps strictly increasing after ``t_last``
-    (when ``has_last``). Then marks gaps (step ``> gap_ns``) with 2 in ``kind`` (zeros on entry) and
-    returns True; otherwise returns False and leaves ``kind`` untouched (the caller's numpy path
-    classifies and counts the bad samples).
-    """
-    n = t_ns.size
-    for i in range(n):
-        for a in range(3):
-            if not (abs(dth[i, a]) <= max_dth) or not (abs(dv[i, a]) <= max_dv):
-                return False
-        if i > 0:
-            if not (t_ns[i] - t_ns[i - 1] > 0):
-                return False
-        elif has_last and not (t_ns[0] > t_last):
-            return False
-    if n > 0 and has_last and t_ns[0] - t_last > gap_ns:
-        kind[0] = 2
-    for i in range(1, n):
-        if t_ns[i] - t_ns[i - 1] > gap_ns:
-            kind[i] = 2
-    return True

@@ -1,0 +1,104 @@
+"""The three per-axis drift filters of the primary level and the compensation they set (docs/algorithms.md,
+Drift filter; Damping).
+
+At each epoch close the bank turns the smoothed channel angles into the filters' measurement (the own
+compensation integrated so far is taken off), runs one epoch of each
+:class:`~limu_damping.core.primary.drift_filter.DriftFilter` and raises the channels' compensation rates
+by what the damping asks for.
+
+Compensation asked for by the secondary level (tight coupling) is applied to the channels' output as
+well, but kept out of the filters' view: their measurement excludes it, so their ``K_omega`` damping
+cannot undo it, nothing is counted twice, and the own estimate is the same as without the request.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from limu_damping.core.common.robust.influence import RobustScheme
+from limu_damping.core.primary.drift_filter import DriftFilter, DriftModel
+from limu_damping.params.primary import DriftFilterConfig
+
+__all__ = ['DriftFilterBank']
+
+
+class DriftFilterBank:
+    """Drift filters of the three axes, the own compensation integrals and the external compensation.
+
+    Parameters
+    ----------
+    drift : DriftFilterConfig
+    """
+
+    def __init__(self, drift: DriftFilterConfig):
+        self.config = drift
+        self.K_omega = float(drift.K_omega)
+        self.reset()
+
+    def reset(self) -> None:
+        """A new run: fresh filters, no compensation."""
+        d = self.config
+        model = DriftModel(d.arw_rad_sqrt_s, d.gm_sigma_rad_s, d.gm_tau_s, d.initial_sigma_rad_s,
+                           d.gauss_markov)
+        r = d.robust
+        self.filters = [DriftFilter(model, self.K_omega,
+                                    RobustScheme(r.kind, c=r.huber_c, chi2_gate=r.chi2_gate,
+                                                 max_rejections=r.max_rejections, mad_window=r.mad_window),
+                                    d.covariance_form)
+                        for _ in range(3)]
+        self.own_angle = [0.0, 0.0, 0.0]     # integral of the own compensation (rad) per axis
+        self.external = np.zeros(3)          # external compensation in force (rad/s) per axis
+
+    def restart_reference(self) -> None:
+        """A gap: the stationary references restart, the estimates are kept."""
+        for f in self.filters:
+            f.restart_reference()
+
+    def set_K_omega(self, K_omega: float) -> None:
+        self.K_omega = float(K_omega)
+        for f in self.filters:
+            f.K_omega = self.K_omega
+
+    def add_external(self, delta_b: np.ndarray) -> None:
+        """The secondary level's extra compensation ``delta_b`` (rad/s per axis)."""
+        for a in range(3):
+            self.external[a] += float(delta_b[a])
+
+    def epoch(self, t_s: float, duration_s: float, angles: list, variances: list, usable: bool,
+              omega_axis: list, comp: list) -> tuple[bool, list, list]:
+        """One epoch of the three filters.
+
+        Parameters
+        ----------
+        t_s, duration_s : float
+            Epoch end (s since the run's origin) and length (s).
+        angles, variances : list of 3 float
+            Smoothed angle of each channel at the epoch end (rad, before compensation) and its variance.
+        usable : bool
+            The invariant may be used (stationary, clean epoch, inside the calibration window).
+        omega_axis : list of 3 float
+            Earth rate on the axes (rad/s; nan while the attitude is unknown).
+        comp : list of 3 float
+            Compensation rates in force (rad/s); raised in place by the damping.
+
+        Returns
+        -------
+        (updated, drift, sigma)
+            Whether any filter used the invariant; total drift estimate and its sigma per axis (rad/s).
+        """
+        ext = self.external.tolist()
+        C = self.own_angle
+        updated = False
+        drift, sigma = [0.0] * 3, [0.0] * 3
+        for a in range(3):
+            f = self.filters[a]
+            # the own compensation's integral over this epoch; the external part is left out so that
+            # the filter neither sees it as a drift change nor damps it away
+            C[a] += (comp[a] - ext[a]) * duration_s
+            comp[a] += f.epoch(t_s, angles[a] - C[a], usable, omega_axis[a], variances[a])
+            updated = updated or f.last is not None
+            drift[a], sigma[a] = f.drift, f.sigma
+        return updated, drift, sigma
+
+    def status(self) -> dict:
+        return {'drift_rad_s': [f.drift for f in self.filters],
+                'drift_sigma_rad_s': [f.sigma for f in self.filters]}
