@@ -24,7 +24,8 @@ from scipy.signal import savgol_filter
 from limu_damping.core.common import earth
 from limu_damping.core.primary import jit
 from limu_damping.core.primary.gram.compiled import AdaptiveSmoother
-from limu_damping.core.primary.processor import PrimaryProcessor, bench_C_nb
+from limu_damping.core.primary.attitude import bench_C_nb
+from limu_damping.core.primary.processor import PrimaryProcessor
 from limu_damping.params.primary import primary_config
 
 ARCSEC = np.pi / 180 / 3600

@@ -7,7 +7,8 @@ from limu_damping.core.common import earth
 from limu_damping.core.primary import jit
 from limu_damping.core.primary.classify import REJECT_REASONS, classify_block
 from limu_damping.core.primary.epoch import EpochClock
-from limu_damping.core.primary.processor import PrimaryProcessor, bench_C_nb
+from limu_damping.core.primary.attitude import bench_C_nb
+from limu_damping.core.primary.processor import PrimaryProcessor
 from limu_damping.params.primary import PRIMARY_SPECS, primary_config
 from limu_damping.params.spec import ParameterError, load_yaml_params, config_dir
 

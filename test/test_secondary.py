@@ -294,7 +294,7 @@ def test_scale_factor_states_estimate_large_scale_factors():
     assert ep['P_nav'].shape[1:] == (21, 21) and ep['scale_b'].shape[1] == 6
     est = ep['scale_b'][-1]
     sig = np.sqrt(np.diag(ep['P_nav'][-1])[15:21])
-    true = np.concatenate([cfg['accel_scale_factor'], cfg['gyro_scale_factor']])
+    true = np.concatenate([cfg.accel.scale_factor, cfg.gyro.scale_factor])
     for j in (0, 1, 5):                   # the observable ones (x, y accelerations; yaw rate)
         assert abs(est[j] - true[j]) < 3.0 * sig[j], (j, est, sig)
     assert sig[0] < 0.3 * 5000e-6 and sig[1] < 0.3 * 5000e-6 and sig[5] < 0.7 * 2000e-6

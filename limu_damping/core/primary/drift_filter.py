@@ -151,7 +151,7 @@ class DriftFilter:
         float
             The compensation-rate increment (rad/s) to apply to the channel from ``t`` on.
         """
-        if self.cov.form == 'joseph' and self.cov._n == 2:
+        if self.cov.form == 'joseph' and self.cov.n == 2:
             return self._epoch_joseph2(t, theta_c, stationary, omega_axis, R)
         return self._epoch_general(t, theta_c, stationary, omega_axis, R)
 

@@ -17,7 +17,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from limu_damping.core.primary.attitude import AttitudeSource, bench_C_nb, coarse_alignment
+from limu_damping.core.primary.attitude import AttitudeSource
 from limu_damping.core.primary.channels import channel_bank
 from limu_damping.core.primary.classify import (KIND_GAP, KIND_RESET, REJECT_REASONS, REJECTED, classify_block,
                                                 classify_sample)
@@ -27,8 +27,7 @@ from limu_damping.core.primary.epoch_sums import EpochSums
 from limu_damping.core.primary.stationarity import StationarityTest
 from limu_damping.params.primary import PrimaryConfig, primary_config
 
-__all__ = ['PrimaryProcessor', 'PrimaryOutput', 'DriftEpoch', 'REJECT_REASONS', 'bench_C_nb',
-           'coarse_alignment']
+__all__ = ['PrimaryProcessor', 'PrimaryOutput', 'DriftEpoch']
 
 _CHUNK = 1 << 16           # samples per internal batch (bounded memory; larger is not faster)
 _SCALAR_MAX = 8            # calls with at most this many samples take the per-sample path
