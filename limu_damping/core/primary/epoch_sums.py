@@ -23,7 +23,7 @@ The compiled loops read these constants at compile time: an edit here is an edit
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from typing import NamedTuple
 
 COUNTS, FRAC, DV, DV2, RES2, WARM, SAMPLES = 0, 3, 6, 9, 10, 13, 14
 N_SUMS = 15
@@ -36,13 +36,13 @@ DV2_Q = 1e-15
 RES2_SCALE = 2.0 ** 16
 
 
-@dataclass(frozen=True)
-class EpochSums:
+class EpochSums(NamedTuple):
     """One closed epoch in physical units, from its integer sums ``E`` and the angle quantum ``q``.
 
     Per axis: ``dtheta_rad`` (the raw angle over the epoch), ``dv_mps``, ``frac_units`` (the
     sub-quantum remainder, units of ``FRAC_Q``) and ``res2_counts2`` (the sum of squared one-step
-    residuals); ``dv2_m2ps2`` is the sum of squared velocity increments.
+    residuals); ``dv2_m2ps2`` is the sum of squared velocity increments. (A named tuple: built once
+    per epoch on the processing path, cheaply.)
     """
 
     duration_s: float
