@@ -9,7 +9,7 @@ from limu_damping.core.common import earth
 from limu_damping.core.sim.trajectory import (StaticTrajectory, TurntableTrajectory, VehicleTrajectory,
                                           euler_rates_to_body, euler_to_matrix, euler_to_quat,
                                           smooth_step)
-from limu_damping.params.simulator import StaticConfig, TurntableConfig, simulator_config
+from limu_damping.params.simulator import simulator_config
 
 LLA0 = np.array([np.deg2rad(55.75), np.deg2rad(37.62), 150.0])
 RATE = 1000.0
@@ -17,10 +17,13 @@ RATE = 1000.0
 
 def _make(kind, duration=300.0, seed=7):
     if kind == 'static':
-        return StaticTrajectory(LLA0, RATE, np.deg2rad(30.0), StaticConfig(roll_rad=0.01, pitch_rad=-0.02))
+        tr = simulator_config({'static_roll_deg': float(np.degrees(0.01)),
+                               'static_pitch_deg': float(np.degrees(-0.02))}).trajectory
+        return StaticTrajectory(LLA0, RATE, np.deg2rad(30.0), tr.static)
     if kind == 'turntable':
-        return TurntableTrajectory(LLA0, RATE, 0.2, TurntableConfig(step_rad=np.pi / 2, rotate_s=4.0,
-                                                                    dwell_s=20.0))
+        tr = simulator_config({'turntable_step_deg': 90.0, 'turntable_rotate_s': 4.0,
+                               'turntable_dwell_s': 20.0}).trajectory
+        return TurntableTrajectory(LLA0, RATE, 0.2, tr.turntable)
     vehicle = simulator_config({'vehicle_initial_stationary_s': 10.0}).trajectory.vehicle
     return VehicleTrajectory(LLA0, RATE, np.random.default_rng(seed), duration, 0.5, vehicle)
 
