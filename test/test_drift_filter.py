@@ -19,13 +19,13 @@ def _epoch_angles(seed, n_epochs, T, drift, r_sigma):
 
 
 def _model(**kw):
-    base = dict(arw=ARW, gm_sigma=0.01 * DEG_H, gm_tau=1800.0, initial_sigma=1.0 * DEG_H)
+    base = dict(arw=ARW, gm_sigma=0.01 * DEG_H, gm_tau=1800.0, initial_sigma=1.0 * DEG_H, gauss_markov=False)
     base.update(kw)
     return DriftModel(**base)
 
 
 def _run(t, theta, K, kind='huber', r_sigma=1e-6, stationary=None):
-    f = DriftFilter(_model(), K_omega=K, robust=RobustScheme(kind))
+    f = DriftFilter(_model(), K, RobustScheme(kind), 'joseph')
     applied = 0.0                     # integral of the compensation already applied to the channel
     comp = 0.0
     totals = []
@@ -93,7 +93,7 @@ def test_gauss_markov_transition():
     assert Phi[1, 1] == pytest.approx(np.exp(-2.0 / 1800.0))
     assert np.all(np.linalg.eigvalsh(Q) > 0)
     with pytest.raises(ValueError):
-        DriftFilter(m, K_omega=1.5)
+        DriftFilter(m, 1.5, RobustScheme('huber'), 'joseph')
 
 
 def _state(f):
@@ -123,8 +123,8 @@ def test_joseph_fast_path_bit_identical_to_scalar_update(kind, gm):
     stationary[120:130] = False
     omega = np.full(t.size, OMEGA_AXIS)
     omega[250] = np.nan
-    fast, ref = [DriftFilter(_model(gauss_markov=gm), K_omega=0.7,
-                             robust=RobustScheme(kind, mad_window=15, max_rejections=3))
+    fast, ref = [DriftFilter(_model(gauss_markov=gm), 0.7,
+                             RobustScheme(kind, mad_window=15, max_rejections=3), 'joseph')
                  for _ in range(2)]
     R = (1e-6 * (1.0 + 0.5 * np.sin(t))) ** 2
     seen = set()
@@ -146,7 +146,7 @@ def test_joseph_fast_path_bad_R_matches_general():
     # a non-finite R: the general path raises in the reference reset, the fast path does the same;
     # a negative R after the reference: both skip the update identically
     for R_bad, at in ((np.nan, 0), (-1.0, 3)):
-        fast, ref = DriftFilter(_model()), DriftFilter(_model())
+        fast, ref = [DriftFilter(_model(), 1.0, RobustScheme('huber'), 'joseph') for _ in range(2)]
         for k in range(6):
             R = R_bad if k == at else 1e-12
             outs = []

@@ -88,7 +88,8 @@ def _turntable_counts(n, seed, spikes=40):
 
 def test_streaming_equals_batch_bit_for_bit_over_1e6_samples():
     y, _ = _turntable_counts(1_000_000, seed=3)
-    kw = smoothing(window_length=257, degree_min=1, degree_max=3, degree_block_samples=32, mad_block_samples=4096)
+    kw = smoothing(window_length=257, degree_min=1, degree_max=3, degree_block_samples=32,
+                   mad_block_samples=4096)
     ref_sm = AdaptiveSmoother(kw)
     ref = ref_sm.run(y)
     mixed = AdaptiveSmoother(kw)

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from limu_damping.core.common.robust.covariance import Covariance, ud_factor
-from limu_damping.core.common.robust.influence import (Huber, InfluenceFunction, RobustScheme, influence_kinds,
-                                                       register_influence)
+from limu_damping.core.common.robust.influence import (Huber, InfluenceFunction, RobustScheme,
+                                                       influence_kinds, register_influence)
 from limu_damping.core.common.robust.update import scalar_update, update_vector
 
 

@@ -1,4 +1,5 @@
-"""Parameters of the primary-processing node and core (:class:`limu_damping.core.primary.processor.PrimaryProcessor`).
+"""Parameters of the primary-processing node and core
+(:class:`limu_damping.core.primary.processor.PrimaryProcessor`).
 
 Units are in the parameter names (``*_deg_per_h``, ``*_arcsec``, ...). :func:`primary_config` validates
 values against :data:`PRIMARY_SPECS` and converts them into the frozen :class:`PrimaryConfig` in SI

@@ -3,8 +3,8 @@ smoother (:func:`limu_damping.core.primary.gram.kernels.run`), corrected increme
 sums (:mod:`limu_damping.core.primary.epoch_sums`).
 
 The Python/numpy reference of the same operations, in the same order, is
-:class:`limu_damping.core.primary.channels.ChannelBank`; :class:`~limu_damping.core.primary.channels.CompiledChannelBank`
-calls these. :func:`sample3` is one sample (the node path), :func:`chunk3` a clean run of samples
+:class:`limu_damping.core.primary.channels.ChannelBank`;
+:class:`~limu_damping.core.primary.channels.CompiledChannelBank` calls these. :func:`sample3` is one sample (the node path), :func:`chunk3` a clean run of samples
 (batch); epochs stay in Python.
 
 These functions have the smoother loop and the sum layout compiled into them, while numba checks

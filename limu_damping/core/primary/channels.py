@@ -259,7 +259,8 @@ class ChannelBank:
         out = [0.0, 0.0, 0.0]
         for a in range(3):
             m, w = degree[a], self.smoothers[a].w
-            out[a] = q ** 2 * ((sums.res2_counts2[a] / n_act) / (1.0 + w.gain_pred[m])) * w.gain_end[m] + floor
+            var_y = (sums.res2_counts2[a] / n_act) / (1.0 + w.gain_pred[m])
+            out[a] = q ** 2 * var_y * w.gain_end[m] + floor
         return out
 
     # -- diagnostics -----------------------------------------------------------------------------
@@ -380,8 +381,8 @@ class CompiledChannelBank(ChannelBank):
         sc = (np.zeros(2, np.int64), np.zeros(2), np.zeros(2, np.int64), np.zeros(2, np.int8), np.zeros(2),
               np.zeros(2, np.bool_))
         ck.chunk3(k[0], k[1], k[2], k[3], k[4], k[5], z2, z2, self.q, self._y.copy(), self._f.copy(),
-                  np.zeros(1, np.int64), False, np.zeros((2, 3)), np.zeros((1, 3), np.int64), np.zeros((1, 3)),
-                  np.zeros((1, 3), np.int64), np.zeros((1, N_SUMS), np.int64), *sc)
+                  np.zeros(1, np.int64), False, np.zeros((2, 3)), np.zeros((1, 3), np.int64),
+                  np.zeros((1, 3)), np.zeros((1, 3), np.int64), np.zeros((1, N_SUMS), np.int64), *sc)
         ck.subtract_comp(np.zeros((2, 3)), np.arange(1, 3, dtype=np.int64), 0, np.zeros(1, np.int64),
                          np.zeros((1, 3)))
         classify_clean(np.zeros(2, dtype=np.int64), np.zeros((2, 3)), np.zeros((2, 3)), 1.0, 1.0, 0, False,

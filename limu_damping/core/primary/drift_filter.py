@@ -47,7 +47,7 @@ class DriftModel:
     initial_sigma : float
         Prior sigma of the drift (rad/s) (turn-on constant).
     gauss_markov : bool
-        ``False`` (default): random constant + random walk ``q_b = 2 sigma^2/tau``, ``phi = 1``;
+        ``False``: random constant + random walk ``q_b = 2 sigma^2/tau``, ``phi = 1``;
         ``True``: first-order Gauss-Markov, ``phi = exp(-T/tau)``.
     """
 
@@ -55,7 +55,7 @@ class DriftModel:
     gm_sigma: float
     gm_tau: float
     initial_sigma: float
-    gauss_markov: bool = False
+    gauss_markov: bool
 
     def transition(self, T: float):
         """``Phi, Q`` over an interval ``T`` (s) (cached for the last ``T``: epochs repeat it)."""
@@ -94,13 +94,12 @@ class DriftFilter:
     cov_form : {'joseph', 'ud'}
     """
 
-    def __init__(self, model: DriftModel, K_omega: float = 1.0, robust: RobustScheme | None = None,
-                 cov_form: str = 'joseph'):
+    def __init__(self, model: DriftModel, K_omega: float, robust: RobustScheme, cov_form: str):
         if not 0.0 <= K_omega <= 1.0:
             raise ValueError('K_omega must lie in [0, 1]')
         self.model = model
         self.K_omega = float(K_omega)
-        self.robust = robust if robust is not None else RobustScheme('huber')
+        self.robust = robust
         self.cov_form = cov_form
         self.x = np.zeros(2)
         self.cov = Covariance(np.diag([0.0, model.initial_sigma ** 2]), cov_form)

@@ -19,8 +19,8 @@ import numpy as np
 
 from limu_damping.core.primary.attitude import AttitudeSource
 from limu_damping.core.primary.channels import channel_bank
-from limu_damping.core.primary.classify import (KIND_GAP, KIND_RESET, REJECT_REASONS, REJECTED, classify_block,
-                                                classify_sample)
+from limu_damping.core.primary.classify import (KIND_GAP, KIND_RESET, REJECT_REASONS, REJECTED,
+                                                classify_block, classify_sample)
 from limu_damping.core.primary.drift_bank import DriftFilterBank
 from limu_damping.core.primary.epoch import EpochClock
 from limu_damping.core.primary.epoch_sums import EpochSums
