@@ -5,7 +5,8 @@ name, description and allowed range. The same table
 
 * declares ROS parameters with descriptors in the nodes (:mod:`limu_damping.nodes.common`),
 * validates values from YAML files, the command line or ``ros2 param set``,
-* builds the plain ``dict`` the pure core consumes (no rclpy here).
+* feeds the frozen configuration each table module builds for the pure core (``primary_config``,
+  ``simulator_config``, ...; no rclpy here).
 
 A bad value raises :class:`ParameterError` whose message names the parameter and the allowed range.
 """
