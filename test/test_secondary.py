@@ -8,7 +8,7 @@ from limu_damping.core.common import earth
 from limu_damping.core.secondary.processor import SecondaryProcessor
 from limu_damping.core.sim.simulator import simulate_all
 from limu_damping.params.secondary import core_config as secondary_config
-from limu_damping.params.simulator import core_config as simulator_config
+from limu_damping.params.simulator import simulator_config
 
 DURATION = 420.0
 OUTAGE = (300.0, 60.0)
@@ -294,7 +294,7 @@ def test_scale_factor_states_estimate_large_scale_factors():
     assert ep['P_nav'].shape[1:] == (21, 21) and ep['scale_b'].shape[1] == 6
     est = ep['scale_b'][-1]
     sig = np.sqrt(np.diag(ep['P_nav'][-1])[15:21])
-    true = np.concatenate([cfg['accel_scale_factor'], cfg['gyro_scale_factor']])
+    true = np.concatenate([cfg.accel.scale_factor, cfg.gyro.scale_factor])
     for j in (0, 1, 5):                   # the observable ones (x, y accelerations; yaw rate)
         assert abs(est[j] - true[j]) < 3.0 * sig[j], (j, est, sig)
     assert sig[0] < 0.3 * 5000e-6 and sig[1] < 0.3 * 5000e-6 and sig[5] < 0.7 * 2000e-6

@@ -5,7 +5,8 @@ name, description and allowed range. The same table
 
 * declares ROS parameters with descriptors in the nodes (:mod:`limu_damping.nodes.common`),
 * validates values from YAML files, the command line or ``ros2 param set``,
-* builds the plain ``dict`` the pure core consumes (no rclpy here).
+* feeds the frozen configuration each table module builds for the pure core (``primary_config``,
+  ``simulator_config``, ...; no rclpy here).
 
 A bad value raises :class:`ParameterError` whose message names the parameter and the allowed range.
 """
@@ -223,3 +224,9 @@ def specs_with_yaml_defaults(specs: Sequence[ParamSpec], node_name: str,
         raise ParameterError(f"unknown parameter '{unknown[0]}' in {path}")
     return tuple(replace(s, default=s.validate(defaults[s.name])) if s.name in defaults else s
                  for s in specs)
+
+
+def select_values(specs: Sequence[ParamSpec], values: Mapping[str, Any]) -> dict[str, Any]:
+    """The entries of ``values`` that ``specs`` name (a node's values span several tables)."""
+    names = {s.name for s in specs}
+    return {k: v for k, v in values.items() if k in names}

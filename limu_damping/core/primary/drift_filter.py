@@ -1,4 +1,5 @@
-"""Per-axis gyro drift filter with the stationary Earth-rate invariant and damping (DESIGN.md 5.2).
+"""Per-axis gyro drift filter with the stationary Earth-rate invariant and damping (docs/algorithms.md,
+Drift filter).
 
 State ``x = [dTheta, domega]``: the angle error of the (compensated, smoothed) channel accumulated since
 the reference time ``t0`` (rad) and the residual drift (rad/s). Epoch ``T`` (default 2 s):
@@ -25,7 +26,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from limu_damping.core.common.robust.update import Covariance, RobustScheme, UpdateResult, scalar_update
+from limu_damping.core.common.robust.covariance import Covariance
+from limu_damping.core.common.robust.influence import RobustScheme
+from limu_damping.core.common.robust.update import UpdateResult, scalar_update
 
 _H_ANGLE = np.array([1.0, 0.0])          # z = dTheta (read only)
 _H_ANGLE.flags.writeable = False
@@ -44,7 +47,7 @@ class DriftModel:
     initial_sigma : float
         Prior sigma of the drift (rad/s) (turn-on constant).
     gauss_markov : bool
-        ``False`` (default): random constant + random walk ``q_b = 2 sigma^2/tau``, ``phi = 1``;
+        ``False``: random constant + random walk ``q_b = 2 sigma^2/tau``, ``phi = 1``;
         ``True``: first-order Gauss-Markov, ``phi = exp(-T/tau)``.
     """
 
@@ -52,7 +55,7 @@ class DriftModel:
     gm_sigma: float
     gm_tau: float
     initial_sigma: float
-    gauss_markov: bool = False
+    gauss_markov: bool
 
     def transition(self, T: float):
         """``Phi, Q`` over an interval ``T`` (s) (cached for the last ``T``: epochs repeat it)."""
@@ -91,13 +94,12 @@ class DriftFilter:
     cov_form : {'joseph', 'ud'}
     """
 
-    def __init__(self, model: DriftModel, K_omega: float = 1.0, robust: RobustScheme | None = None,
-                 cov_form: str = 'joseph'):
+    def __init__(self, model: DriftModel, K_omega: float, robust: RobustScheme, cov_form: str):
         if not 0.0 <= K_omega <= 1.0:
             raise ValueError('K_omega must lie in [0, 1]')
         self.model = model
         self.K_omega = float(K_omega)
-        self.robust = robust if robust is not None else RobustScheme('huber')
+        self.robust = robust
         self.cov_form = cov_form
         self.x = np.zeros(2)
         self.cov = Covariance(np.diag([0.0, model.initial_sigma ** 2]), cov_form)
@@ -148,7 +150,7 @@ class DriftFilter:
         float
             The compensation-rate increment (rad/s) to apply to the channel from ``t`` on.
         """
-        if self.cov.form == 'joseph' and self.cov._n == 2:
+        if self.cov.form == 'joseph' and self.cov.n == 2:
             return self._epoch_joseph2(t, theta_c, stationary, omega_axis, R)
         return self._epoch_general(t, theta_c, stationary, omega_axis, R)
 
@@ -273,7 +275,7 @@ def _robust_update_h10(x0, x1, p00, p01, p10, p11, z, r, rob):
         w = 1.0 if ab <= rob.c else rob.c / ab
     else:
         w = rob.weight(beta)
-    outlier = abs(beta) > rob._gate_sigma
+    outlier = abs(beta) > rob.gate_sigma
     reacquired = False
     rob.n_updates += 1
     if outlier:

@@ -219,12 +219,12 @@ def _check_combination(level: str, values: dict) -> None:
     """The cross-parameter rules the per-parameter ranges cannot express (rates that must divide
     the IMU rate, degree_min <= degree_max, ...): the conversions the processors start from."""
     if level == 'simulator':
-        from limu_damping.params.simulator import to_core
+        from limu_damping.params.simulator import simulator_config as build
     elif level == 'primary':
-        from limu_damping.params.primary import to_core
+        from limu_damping.offline.process import primary_config_of as build
     else:
-        from limu_damping.params.secondary import to_core
-    to_core(values)
+        from limu_damping.params.secondary import to_core as build
+    build(values)
 
 
 def _canonical(value: Any) -> str:
