@@ -11,6 +11,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from limu_damping.core.common import earth
+from limu_damping.core.common.attitude import triad
 from limu_damping.core.primary.epoch_sums import EpochSums
 from limu_damping.params.primary import AttitudeConfig
 
@@ -26,13 +27,10 @@ def bench_C_nb(heading: float, roll: float, pitch: float) -> np.ndarray:
 def coarse_alignment(f_b: np.ndarray, omega_b: np.ndarray, lat: float) -> np.ndarray:
     """``C_nb`` from mean specific force and rate on a stationary base (levelling + gyrocompassing).
 
-    The specific force is matched exactly (levelling); the Earth rate fixes heading.
+    The specific force is matched exactly (levelling); the Earth rate fixes heading (TRIAD).
     """
     g = earth.gravity_magnitude(lat, 0.0)
-    a = np.array([[0.0, 0.0, g], earth.omega_ie_n(lat)])
-    b = np.array([f_b, omega_b])
-    rot, _ = Rotation.align_vectors(a, b, weights=[np.inf, 1.0])
-    return rot.as_matrix()
+    return triad(np.array([0.0, 0.0, g]), earth.omega_ie_n(lat), f_b, omega_b)
 
 
 class AttitudeSource:

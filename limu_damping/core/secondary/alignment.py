@@ -2,9 +2,9 @@
 
 Over a stationary interval the mean specific force is ``f_b = C_bn [0, 0, g]`` and the mean body rate
 ``omega_b = C_bn omega_ie^n``. ``C_nb`` is the rotation that maps the measured pair onto the known ENU
-pair with the gravity pair matched exactly (scipy ``Rotation.align_vectors`` with an infinite weight on
-the first pair: levelling) and the Earth-rate pair used for the remaining degree of freedom, heading
-(gyrocompassing). Sums are accumulated sample by sample, so streaming and batch give the same result.
+pair with the gravity pair matched exactly (levelling) and the Earth-rate pair used for the remaining
+degree of freedom, heading (gyrocompassing): TRIAD, :func:`limu_damping.core.common.attitude.triad`.
+Sums are accumulated sample by sample, so streaming and batch give the same result.
 
 Accuracy (first order, ENU attitude error ``psi``, errors = computed - true):
 
@@ -26,6 +26,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from limu_damping.core.common import earth
+from limu_damping.core.common.attitude import triad
 from limu_damping.core.common.accumulate import running_sum
 
 __all__ = ['AlignmentResult', 'StationaryAligner', 'align_stationary', 'attitude_from_euler',
@@ -171,7 +172,7 @@ class StationaryAligner:
         f_b = self._sum_dv / self._t
         f_n = -earth.gravity_n(self.lat, self.h)
         w_n = earth.omega_ie_n(self.lat)
-        rot, _ = Rotation.align_vectors([f_n, w_n], [f_b, omega_b], weights=[np.inf, 1.0])
+        quat_nb = Rotation.from_matrix(triad(f_n, w_n, f_b, omega_b)).as_quat()
         wins = np.array([w for w, _ in self._windows])
         fins = np.array([f for _, f in self._windows])
         rate_dev = float(np.abs(wins - omega_b).max())
@@ -183,7 +184,7 @@ class StationaryAligner:
         sig_head = float(np.sqrt((sg / om_h) ** 2 + (arw / (np.sqrt(self._t) * om_h)) ** 2
                                  + (np.tan(self.lat) * sig_tilt) ** 2))
         stationary = rate_dev <= self.rate_threshold and force_dev <= self.force_threshold
-        return AlignmentResult(rot.as_quat(), self._t, self._n, sig_tilt, sig_head, stationary,
+        return AlignmentResult(quat_nb, self._t, self._n, sig_tilt, sig_head, stationary,
                                rate_dev, force_dev)
 
 
