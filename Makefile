@@ -3,6 +3,11 @@ SHELL := /bin/bash
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-$(shell cat requirements.txt setup.py | md5sum | cut -c1-12)
+# The second environment: Ubuntu 24.04's Python stack (Python 3.12, numpy 1.26.4, scipy 1.11.4, ...).
+VENV312 := .venv312
+PY312 := $(VENV312)/bin/python
+PYTHON312 ?= env PYENV_VERSION=3.12.1 python3.12
+STAMP312 := $(VENV312)/.installed-$(shell cat requirements-ubuntu2404.txt setup.py | md5sum | cut -c1-12)
 
 # DDS stays on this machine; each make run gets its own domain and log folder.
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
@@ -14,7 +19,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 
 DEMO_OUT ?= out/demo
 
-.PHONY: setup test demo bench clean
+.PHONY: setup test demo bench clean setup312 test312
 
 setup: $(STAMP)
 
@@ -30,6 +35,22 @@ $(STAMP): requirements.txt setup.py
 
 test: $(STAMP)
 	$(PY) -m pytest -q -p no:cacheprovider test
+
+setup312: $(STAMP312)
+
+$(STAMP312): requirements-ubuntu2404.txt setup.py
+	test -x $(PY312) || $(PYTHON312) -m venv $(VENV312)
+	@# Ubuntu 24.04's pip (python3-pip 24.0)
+	$(PY312) -m pip install -q pip==24.0
+	$(PY312) -m pip install -q -r requirements-ubuntu2404.txt
+	$(PY312) -m pip install -q --no-deps --no-build-isolation -e .
+	$(PY312) -m limu_damping.cli.precompile
+	rm -f $(VENV312)/.installed-*
+	touch $(STAMP312)
+
+# The fast tier on Ubuntu 24.04's stack (.ci/run runs it after `make test`).
+test312: $(STAMP312)
+	$(PY312) -m pytest -q -p no:cacheprovider -m "not live and not slow" test
 
 demo: $(STAMP)
 	$(PY) -m limu_damping.cli.demo --out $(DEMO_OUT) --overwrite

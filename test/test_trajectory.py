@@ -3,6 +3,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from scipy.integrate import trapezoid
 from scipy.spatial.transform import Rotation
 
 from limu_damping.core.common import earth
@@ -62,7 +63,7 @@ def test_smooth_step_ends_and_integral():
     s, ds = smooth_step(x)
     assert s[0] == 0.0 and abs(s[-1] - 1.0) < 1e-15 and ds[0] == 0.0 and abs(ds[-1]) < 1e-15
     # dS/dx integrates to S (trapezoid error ~1e-10 on this grid)
-    assert abs(np.trapezoid(ds, x) - 1.0) < 1e-9
+    assert abs(trapezoid(ds, x) - 1.0) < 1e-9
 
 
 def test_static_increments_are_earth_rate_and_gravity():
