@@ -16,7 +16,21 @@ setup(
         ('share/' + package_name + '/config/campaigns', glob('config/campaigns/*.yaml')),
         ('share/' + package_name + '/launch', glob('launch/*.py')),
     ],
-    install_requires=['setuptools'],
+    # Minimums: Ubuntu 24.04's versions (package.xml says the same; test_package checks they agree).
+    # colcon does not install these: apt (rosdep) and pip into a venv do (docs/jazzy.md).
+    python_requires='>=3.11',
+    install_requires=[
+        'setuptools',
+        'numpy>=1.26.4',
+        'scipy>=1.11.4',
+        'PyYAML>=6.0.1',
+        'matplotlib>=3.6.3',
+        'tqdm>=4.66.2',
+        'rosbags>=0.11.9',
+        'pymap3d>=3.2.0',
+        'AllanTools>=2024.6',
+    ],
+    extras_require={'numba': ['numba>=0.59.1']},
     zip_safe=True,
     maintainer='limu_damping developers',
     maintainer_email='limu-damping@example.com',
@@ -30,6 +44,7 @@ setup(
             'secondary_processing = limu_damping.nodes.secondary_processing:main',
             'bag_replay = limu_damping.nodes.bag_replay:main',
             'limu-damping = limu_damping.cli.main:main',
+            'precompile = limu_damping.cli.precompile:main',
         ],
     },
 )

@@ -1,8 +1,9 @@
 """Compile (and cache) the primary level's numba kernels once, at set-up time.
 
-The first ``PrimaryProcessor`` built on a machine compiles them (15-30 s); afterwards they load from the
-cache in under a second. ``make`` runs this after installing; on a ROS machine run
-``python3 -m limu_damping.cli.precompile`` once after ``colcon build``. Without numba it does nothing.
+The first ``PrimaryProcessor`` built on a machine compiles them (15-50 s); afterwards they load from the
+cache (numba's, next to the installed modules) in a few seconds. ``make setup`` runs this after
+installing; on a ROS machine run ``ros2 run limu_damping precompile`` once after each ``colcon build``
+(the console script ``precompile``). Without numba it does nothing.
 """
 from __future__ import annotations
 
