@@ -66,11 +66,16 @@ def test_simulate_refuses_to_overwrite(tmp_path, capsys):
     (['--params', 'PARAMS_UNKNOWN'], "'gyro_arw_typo'"),
     (['--params', 'PARAMS_BADTYPE'], "'seed'"),
     (['--params', 'PARAMS_MISSING'], 'does not exist'),
+    (['--params', 'PARAMS_MALFORMED'], 'PARAMS_MALFORMED.yaml: is not valid YAML (line 3'),
+    (['--params', 'PARAMS_SECTION_TYPO'], "'rlg_simulatr' applies to no node of limu_damping "
+                                          "(did you mean 'rlg_simulator'?)"),
 ])
 def test_simulate_errors_are_one_line(tmp_path, capsys, extra, needle):
     files = {
         'PARAMS_UNKNOWN': 'rlg_simulator:\n  ros__parameters:\n    gyro_arw_typo: 1.0\n',
         'PARAMS_BADTYPE': 'rlg_simulator:\n  ros__parameters:\n    seed: "one"\n',
+        'PARAMS_MALFORMED': 'rlg_simulator:\n  ros__parameters:\n    seed: [1\n',
+        'PARAMS_SECTION_TYPO': 'rlg_simulatr:\n  ros__parameters:\n    seed: 2\n',
     }
     extra = list(extra)
     for i, a in enumerate(extra):
@@ -80,7 +85,7 @@ def test_simulate_errors_are_one_line(tmp_path, capsys, extra, needle):
                 path.write_text(files[a])
             extra[i] = str(path)
     out = tmp_path / 'bag'
-    assert main(['simulate', '--out', str(out), '--no-progress'] + extra) == 1
+    assert main(['simulate', '--out', str(out), '--no-progress'] + extra) == 2    # usage error
     lines = _err_lines(capsys)
     assert len(lines) == 1, lines
     assert lines[0].startswith('limu-damping simulate: error:') and needle in lines[0]

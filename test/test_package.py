@@ -130,8 +130,8 @@ def _copy_sources(dest: Path) -> None:
 
 #: what the nested ``colcon test`` runs: the package's own checks, the parameter and launch-file tests
 #: (the whole suite under colcon test is the same suite as here, minutes longer)
-COLCON_TEST_SELECTION = ['test/test_package.py', 'test/test_params.py', 'test/test_launch.py',
-                         '-k', 'not colcon']
+COLCON_TEST_SELECTION = ['-m', 'not live and not slow', 'test/test_package.py', 'test/test_params.py',
+                         'test/test_params_files.py', 'test/test_launch.py']
 
 
 @pytest.mark.slow

@@ -64,12 +64,13 @@ def test_yaml_loading(tmp_path):
     # YAML safe_load: no arbitrary objects
     f.write_text('my_node:\n  ros__parameters:\n'
                  '    rate_hz: !!python/object/apply:os.system ["true"]\n')
-    with pytest.raises(ParameterError, match='cannot read parameter file'):
+    with pytest.raises(ParameterError, match=r'p\.yaml: is not valid YAML \(line 3, column 14: '
+                                             r'.*constructor'):
         load_yaml_params(f, 'my_node')
     f.write_text('- just\n- a list\n')
     with pytest.raises(ParameterError, match='not a mapping'):
         load_yaml_params(f, 'my_node')
-    with pytest.raises(ParameterError, match='cannot read'):
+    with pytest.raises(ParameterError, match='missing.yaml: does not exist'):
         load_yaml_params(tmp_path / 'missing.yaml', 'my_node')
     # Wrong types in YAML are caught by resolve with the parameter named.
     f.write_text('my_node:\n  ros__parameters:\n    depth: "ten"\n')
@@ -118,6 +119,21 @@ def test_descriptors_carry_range_units_and_read_only():
     d = descriptor(t['rate_hz'])          # open bound: no ROS range, stated in the constraints
     assert not d.floating_point_range and d.additional_constraints == '(0.0, 100000.0]'
     assert descriptor(t['mode']).additional_constraints == "one of 'a', 'b'"
+    # one-sided: no ROS range either (it would show the largest double or int64 as the other end)
+    for spec in (ParamSpec('x', 1.0, 'x', low=0.0), ParamSpec('n', 1, 'n', high=5)):
+        d = descriptor(spec)
+        assert not d.floating_point_range and not d.integer_range
+        assert d.additional_constraints == spec.range_text()
+
+
+def test_no_descriptor_shows_an_infinite_bound():
+    """Every parameter of every node: a ROS range has two finite ends of the spec's own."""
+    from limu_damping.nodes.common import descriptor
+    for node, s in _all_specs():
+        d = descriptor(s)
+        for r in list(d.floating_point_range) + list(d.integer_range):
+            assert (r.from_value, r.to_value) == (s.low, s.high), (node, s.name)
+        assert '1.79769' not in d.description + d.additional_constraints, (node, s.name)
 
 
 def test_node_params_startup_validation(ros_context):
@@ -155,6 +171,33 @@ def test_node_params_runtime_changes(ros_context):
         ro, = node.set_parameters([Parameter('depth', value=5)])
         assert not ro.successful and p['depth'] == 100
         assert seen == [('k', 0.25)]
+        # an integer for a double stays a double (ros2 param set /node k 1)
+        ok, = node.set_parameters([Parameter('k', value=1)])
+        assert ok.successful and p['k'] == 1.0 and seen[-1] == ('k', 1.0)
+        assert node.get_parameter('k').type_ == Parameter.Type.DOUBLE
+        assert isinstance(node.get_parameter('k').value, float)
+        bad, = node.set_parameters([Parameter('k', value='high')])          # our check names it
+        assert not bad.successful and "'k' must be a number" in bad.reason
+    finally:
+        node.destroy_node()
+
+
+@pytest.mark.live
+def test_an_integer_given_for_a_double_is_declared_a_double(ros_context):
+    """``-p rate_hz:=500`` or ``rate_hz: 500`` in YAML: the parameter is a double (describe and
+    get agree; ``dynamic_typing`` alone would make it an integer parameter)."""
+    from rcl_interfaces.msg import ParameterType
+    from rclpy.parameter import Parameter
+
+    from limu_damping.nodes.common import NodeParams
+    node = _node(ros_context, [('rate_hz', 500), ('gain', [1, 2, 3])])
+    try:
+        p = NodeParams(node, SPECS)
+        assert p['rate_hz'] == 500.0 and p['gain'] == [1.0, 2.0, 3.0]
+        assert node.get_parameter('rate_hz').type_ == Parameter.Type.DOUBLE
+        assert node.get_parameter('gain').type_ == Parameter.Type.DOUBLE_ARRAY
+        assert node.describe_parameter('rate_hz').type == ParameterType.PARAMETER_DOUBLE
+        assert node.get_parameter('depth').type_ == Parameter.Type.INTEGER
     finally:
         node.destroy_node()
 

@@ -1,7 +1,8 @@
 """``limu-damping`` console script: dispatches to one module per sub-command.
 
 Each module in :mod:`limu_damping.cli.commands` defines ``add_arguments(parser)`` and ``run(args) -> int``.
-Errors exit non-zero with one clear line; ``--debug`` shows the traceback.
+Errors exit non-zero with one clear line (2 for a usage error: a bad parameter or parameter file, as
+argparse and the nodes; 1 otherwise); ``--debug`` shows the traceback.
 """
 from __future__ import annotations
 
@@ -44,10 +45,16 @@ def main(argv: list[str] | None = None) -> int:
         module.add_arguments(p)
         loaded[name] = module
     args = parser.parse_args(argv)
+    from limu_damping.params.spec import ParameterError
     try:
         return int(loaded[args.command].run(args) or 0)
     except KeyboardInterrupt:
         return 130
+    except ParameterError as exc:
+        if args.debug:
+            raise
+        print(f'limu-damping {args.command}: error: {exc}', file=sys.stderr)
+        return 2
     except Exception as exc:  # noqa: BLE001 - one clear line unless --debug
         if args.debug:
             raise

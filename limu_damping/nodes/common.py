@@ -9,7 +9,10 @@ and turns a bad parameter into one line on stderr and a non-zero exit.
 from __future__ import annotations
 
 import math
+import os
+import re
 import sys
+import tempfile
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
@@ -22,14 +25,19 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 ParameterType, SetParametersResult)
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, NavSatFix, NavSatStatus
 
+from limu_damping.params.files import check_sections_for_node, params_files_in_args, read_params_file
 from limu_damping.params.spec import ParameterError, ParamSpec, spec_table
 
 _NS = 1_000_000_000
 # Parameters every rclpy node has, or that ROS tooling sets, which are not in our tables.
 _ROS_OWN_PARAMS = ('use_sim_time', 'start_type_description_service')
+# The parameter files of this process's command line (read by run_node), checked by NodeParams
+# against the node's fully qualified name.
+_COMMAND_LINE_PARAMS_FILES: list = []
 
 # ------------------------------------------------------------------------------------ parameters
 
@@ -42,27 +50,37 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
     """ROS ParameterDescriptor for one spec: description with the allowed range, range, read_only.
 
     ROS ranges are closed and need both ends; an open or one-sided bound is stated in
-    ``additional_constraints`` and enforced by :class:`NodeParams` (the ROS range then spans the
-    representable values so it never contradicts the spec).
+    ``additional_constraints`` only (and enforced by :class:`NodeParams`), so that ``ros2 param
+    describe`` never shows the largest double as a bound.
     """
     d = ParameterDescriptor(name=spec.name, type=_ROS_TYPE[spec.kind],
                             description=f'{spec.description} Allowed: {spec.range_text()}.',
                             read_only=spec.read_only,
-                            # YAML writes 1000 for a double: accept ints and let the spec coerce.
+                            # the type is the spec's: NodeParams turns an integer given for a double
+                            # into a double before ROS sees it (YAML and -p write 60 for 60.0), and a
+                            # wrong type reaches NodeParams' check, whose message names the parameter
                             dynamic_typing=True)
-    if spec.choices is not None:
+    if spec.choices is not None or spec.low is not None or spec.high is not None:
         d.additional_constraints = spec.range_text()
-    elif spec.low is not None or spec.high is not None:
-        d.additional_constraints = spec.range_text()
-        if spec.kind is int and not (spec.low_open or spec.high_open):
-            lo = int(spec.low) if spec.low is not None else -(2**63)
-            hi = int(spec.high) if spec.high is not None else 2**63 - 1
-            d.integer_range = [IntegerRange(from_value=lo, to_value=hi, step=0)]
-        elif spec.kind is float and not (spec.low_open or spec.high_open):
-            lo = float(spec.low) if spec.low is not None else -sys.float_info.max
-            hi = float(spec.high) if spec.high is not None else sys.float_info.max
-            d.floating_point_range = [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
+    two_sided = (spec.low is not None and spec.high is not None
+                 and not (spec.low_open or spec.high_open))
+    if two_sided and spec.kind is int:
+        d.integer_range = [IntegerRange(from_value=int(spec.low), to_value=int(spec.high), step=0)]
+    elif two_sided and spec.kind is float:
+        d.floating_point_range = [FloatingPointRange(from_value=float(spec.low),
+                                                     to_value=float(spec.high), step=0.0)]
     return d
+
+
+def _as_spec_type(spec: ParamSpec, param: Parameter) -> Parameter:
+    """``param`` with an integer (array) value as the double (array) a float spec declares; other
+    values unchanged (validation is NodeParams' job)."""
+    value = param.value
+    if spec.kind is float and param.type_ == Parameter.Type.INTEGER:
+        return Parameter(param.name, Parameter.Type.DOUBLE, float(value))
+    if spec.kind is list and param.type_ == Parameter.Type.INTEGER_ARRAY:
+        return Parameter(param.name, Parameter.Type.DOUBLE_ARRAY, [float(v) for v in value])
+    return param
 
 
 class NodeParams:
@@ -76,7 +94,8 @@ class NodeParams:
         The node's table(s) concatenated.
     strict : bool
         Refuse overrides naming no parameter of the table (a typo in a YAML file must not pass
-        silently). Turn off for processes composing several nodes under ``/**``.
+        silently), and parameter files of the command line (:func:`run_node`) without a section
+        for this node. Turn off for processes composing several nodes under ``/**``.
     on_change : callable(name, value), optional
         Called after a valid runtime change of a writable parameter.
 
@@ -97,8 +116,10 @@ class NodeParams:
         self._node = node
         self.table = spec_table(specs)
         self.on_change = on_change
+        overrides = getattr(node, '_parameter_overrides', None)
+        overrides = overrides if overrides is not None else {}
         if strict:
-            overrides = getattr(node, '_parameter_overrides', {}) or {}
+            check_sections_for_node(_COMMAND_LINE_PARAMS_FILES, node.get_fully_qualified_name())
             unknown = sorted(n for n in overrides
                              if n not in self.table and n not in _ROS_OWN_PARAMS
                              and not n.startswith('qos_overrides.'))
@@ -107,22 +128,27 @@ class NodeParams:
                 raise ParameterError(f"unknown parameter '{unknown[0]}' for node "
                                      f"'{node.get_name()}' (known: {known})")
         self.values: dict[str, Any] = {}
-        overrides = getattr(node, '_parameter_overrides', {}) or {}
         for name, spec in self.table.items():
             default = list(spec.default) if spec.kind is list else spec.default
             if name in overrides:
                 # our message first: rclpy's own range check (descriptor) would raise a
                 # multi-line InvalidParameterValueException that does not read as a usage error
                 spec.validate(_plain(overrides[name].value))
+                overrides[name] = _as_spec_type(spec, overrides[name])
             try:
                 param = node.declare_parameter(name, default, descriptor(spec))
             except ParameterException as exc:
                 raise ParameterError(f"parameter '{name}': {exc}") from None
             self.values[name] = spec.validate(_plain(param.value))
+        node.add_pre_set_parameters_callback(self._to_spec_types)
         node.add_on_set_parameters_callback(self._on_set)
 
     def __getitem__(self, name: str) -> Any:
         return self.values[name]
+
+    def _to_spec_types(self, params: list[Parameter]) -> list[Parameter]:
+        return [_as_spec_type(self.table[p.name], p) if p.name in self.table else p
+                for p in params]
 
     def _on_set(self, params) -> SetParametersResult:
         checked = {}
@@ -361,14 +387,50 @@ def _fmt(v: Any) -> str:
 
 # ------------------------------------------------------------------------------------------ main
 
+_RCL_PROBLEM = re.compile(r"Couldn't parse params file: '--params-file (?P<file>.*?)'\. "
+                          r'Error: (?P<problem>.*?)(?:, at /[^,]*)*$', re.S)
+
+
+def init_ros(args: Sequence[str], **kwargs) -> list:
+    """``rclpy.init`` after reading the ``--params-file`` files of ``args`` ourselves.
+
+    Returns the parsed files (:class:`~limu_damping.params.files.ParamsFile`). A missing or
+    malformed file, or any argument rcl refuses, raises :class:`ParameterError` with one line
+    (rcl's own multi-line error and its log line are not shown).
+    """
+    files = [read_params_file(f) for f in params_files_in_args(list(args))]
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as rcl_log:
+        os.dup2(rcl_log.fileno(), 2)          # rcl logs its refusal to fd 2 before raising
+        try:
+            rclpy.init(args=list(args), **kwargs)
+        except Exception as exc:  # noqa: BLE001 - rclpy raises RCLError (not importable portably)
+            text = ' '.join(str(exc).split())
+            m = _RCL_PROBLEM.search(text)
+            if m:
+                raise ParameterError(f"params file {m['file']}: {m['problem']}") from None
+            raise ParameterError('invalid ROS arguments: '
+                                 + re.sub(r'(, at /\S+)+$', '', text)) from None
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            rcl_log.seek(0)
+            captured = rcl_log.read()
+        if captured and rclpy.ok(context=kwargs.get('context')):
+            sys.stderr.buffer.write(captured)      # a successful init's warnings stay visible
+            sys.stderr.flush()
+    return files
+
+
 def run_node(node_factory: Callable[[], Node], args: list[str] | None = None, *,
              name: str | None = None) -> int:
     """Create the node, spin it with an EventsExecutor, return the process exit code.
 
     The node may end the run itself by completing ``node.done`` (an ``rclpy.task.Future``) with an
     integer exit code (e.g. the simulator after ``duration_s``). SIGINT/SIGTERM shut down cleanly
-    (exit 0). A :class:`ParameterError` at start-up prints one line ``<name>: error: ...`` and
-    returns 2 (``name`` defaults to the factory's ``__name__``).
+    (exit 0). A :class:`ParameterError` at start-up -- a bad value, a missing or malformed
+    parameter file, a file without a section for this node -- prints one line
+    ``<name>: error: ...`` and returns 2 (``name`` defaults to the factory's ``__name__``).
     """
     import signal
 
@@ -379,8 +441,13 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None, *,
     prog = name or getattr(node_factory, '__name__', 'node')
     # Our own Python handlers only set a flag: rclpy's would raise KeyboardInterrupt (or
     # invalidate the context) inside whichever callback happens to run, mid-publish.
-    rclpy.init(args=args if args is not None else sys.argv,
-               signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        files = init_ros(args if args is not None else sys.argv,
+                         signal_handler_options=SignalHandlerOptions.NO)
+    except ParameterError as exc:
+        print(f'{prog}: error: {exc}', file=sys.stderr, flush=True)
+        return 2
+    _COMMAND_LINE_PARAMS_FILES[:] = files
     stop = []        # set by the handler; the spin loop below sees it within 0.1 s
     previous = {sig: signal.signal(sig, lambda *_: stop.append(True))
                 for sig in (signal.SIGINT, signal.SIGTERM)}

@@ -138,34 +138,15 @@ def resolve(specs: Sequence[ParamSpec], overrides: Mapping[str, Any] | None = No
 
 
 def load_yaml_params(path: str | Path, node_name: str) -> dict[str, Any]:
-    """Read ``node_name: ros__parameters: {...}`` from a ROS 2 parameter file (``yaml.safe_load``).
+    """The parameters for ``node_name`` in a ROS 2 parameter file (``yaml.safe_load``).
 
-    Also accepts the wildcard key ``/**``. Nested dicts are flattened with dots, as ROS does.
+    Sections apply by the last token of their node pattern (``/**``, ``node_name``,
+    ``/**/node_name``, ``/ns/node_name``; see :mod:`limu_damping.params.files`). Nested dicts are
+    flattened with dots, as ROS does. A missing or malformed file raises :class:`ParameterError`
+    with one line naming it.
     """
-    path = Path(path)
-    try:
-        doc = yaml.safe_load(path.read_text()) or {}
-    except (OSError, yaml.YAMLError) as exc:
-        raise ParameterError(f'cannot read parameter file {path}: {exc}') from None
-    if not isinstance(doc, dict):
-        raise ParameterError(f'parameter file {path} is not a mapping')
-    params: dict[str, Any] = {}
-    for key in ('/**', node_name, '/' + node_name):
-        block = doc.get(key)
-        if isinstance(block, dict) and isinstance(block.get('ros__parameters'), dict):
-            params.update(_flatten(block['ros__parameters']))
-    return params
-
-
-def _flatten(d: Mapping[str, Any], prefix: str = '') -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for k, v in d.items():
-        name = f'{prefix}{k}'
-        if isinstance(v, dict):
-            out.update(_flatten(v, name + '.'))
-        else:
-            out[name] = v
-    return out
+    from limu_damping.params.files import read_params_file
+    return read_params_file(path).parameters_for_name(node_name)
 
 
 def config_dir() -> Path:
@@ -192,13 +173,17 @@ def load_params(specs: Sequence[ParamSpec], node_name: str, config_file: str | N
     Defaults of ``specs`` <- the package's ``config/<config_file>`` <- ``params_file`` <- ``overrides``.
     Unknown names raise :class:`ParameterError` (a typo must not pass silently).
     """
+    from limu_damping.params.files import check_sections_known, read_params_file
+
     merged: dict[str, Any] = {}
     if config_file:
         path = config_dir() / config_file
         if path.is_file():
             merged.update(load_yaml_params(path, node_name))
     if params_file:
-        merged.update(load_yaml_params(params_file, node_name))
+        user = read_params_file(params_file)
+        check_sections_known(user)
+        merged.update(user.parameters_for_name(node_name))
     merged.update(overrides or {})
     for name in ROS_OWN_PARAMS:
         merged.pop(name, None)

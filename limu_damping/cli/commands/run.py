@@ -170,19 +170,19 @@ def run(args: argparse.Namespace) -> int:
     from rclpy.experimental import EventsExecutor
     from rclpy.parameter import Parameter
 
+    from limu_damping.nodes.common import init_ros
     from limu_damping.nodes.rlg_simulator import RlgSimulator
+    from limu_damping.params.files import check_sections_known
     from limu_damping.params.spec import ParameterError
 
-    for f in args.params:
-        if not f.is_file():
-            raise ParameterError(f'parameter file {f} does not exist')
     ros_args = ['limu-damping']
     if args.params:
         ros_args += ['--ros-args'] + [a for f in args.params for a in ('--params-file', str(f))]
     ctx = rclpy.Context()
     # Our own handlers only set a flag (as nodes.common.run_node does): rclpy's would raise
     # KeyboardInterrupt inside whichever callback runs, mid-publish or mid-write of the bag.
-    rclpy.init(args=ros_args, context=ctx, signal_handler_options=SignalHandlerOptions.NO)
+    for params_file in init_ros(ros_args, context=ctx, signal_handler_options=SignalHandlerOptions.NO):
+        check_sections_known(params_file)
     stop: list[bool] = []
     previous = {sig: signal.signal(sig, lambda *_: stop.append(True))
                 for sig in (signal.SIGINT, signal.SIGTERM)}
