@@ -57,14 +57,12 @@ ALIGNMENT_S = 8.0
 def simulate(out: Path, duration_s: float, stationary_s: float, seed: int = 1) -> float:
     """Write a vehicle bag; returns the wall time, s."""
     from limu_damping.cli.commands.simulate import write_bag
-    from limu_damping.params.simulator import SIMULATOR_SPECS
-    from limu_damping.params.spec import config_dir, load_yaml_params, resolve
+    from limu_damping.params.simulator import simulator_values
 
-    values = load_yaml_params(config_dir() / 'simulator.yaml', 'rlg_simulator')
-    values.update({'scenario': 'vehicle', 'duration_s': duration_s, 'seed': seed,
-                   'vehicle_initial_stationary_s': stationary_s})
+    values = simulator_values(overrides={'scenario': 'vehicle', 'duration_s': duration_s,
+                                         'seed': seed, 'vehicle_initial_stationary_s': stationary_s})
     t0 = time.perf_counter()
-    write_bag(resolve(SIMULATOR_SPECS, values), out, progress=False)
+    write_bag(values, out, progress=False)
     return time.perf_counter() - t0
 
 

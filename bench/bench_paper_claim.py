@@ -20,13 +20,12 @@ import numpy as np
 from limu_damping.cli.commands.simulate import write_bag
 from limu_damping.offline.evaluate import evaluate_run
 from limu_damping.offline.process import process_bag
-from limu_damping.params.simulator import SIMULATOR_SPECS
-from limu_damping.params.spec import load_params
+from limu_damping.params.simulator import simulator_values
 
 
 def one_run(tmp: Path, tag: str, sim_overrides: dict, prim_overrides: dict | None = None,
             calibration_s: float = 600.0) -> dict:
-    values = load_params(SIMULATOR_SPECS, 'rlg_simulator', 'simulator.yaml', None, sim_overrides)
+    values = simulator_values(overrides=sim_overrides)
     sim_dir, proc_dir = tmp / f'{tag}_sim', tmp / f'{tag}_proc'
     t0 = time.perf_counter()
     write_bag(values, sim_dir, progress=False)

@@ -1,101 +1,129 @@
-# Primary processing (limu_damping.core.primary.processor): adaptive Gram smoothing of the accumulated gyro
-# angle, spike rejection, per-axis drift filter with the stationary Earth-rate invariant, damping K_omega.
-# Units are in the names; every parameter is listed with its default and allowed range
-# (limu_damping/params/primary.py). dv_b is passed through unchanged.
-primary_processing:
+# Primary processing (limu_damping.core.primary.processor): adaptive Gram smoothing of the
+# accumulated gyro angle, spike rejection, per-axis drift filter with the stationary Earth-rate
+# invariant, damping K_omega; the input checks (params/input_health.py). dv_b is passed through
+# unchanged. Units are in the names (limu_damping/params/primary.py).
+# Generated from the parameter tables by `python -m limu_damping.cli.config_files`; every parameter
+# of the node is listed (a name not listed is rejected at start-up).
+/**/primary_processing:
   ros__parameters:
-    # Gram smoothing window N (samples); noise gain ~(m+1)^2/N ([3, 4001])
+    # Gram smoothing window N (samples); noise gain ~(m+1)^2/N. Allowed: [3, 4001].
     window_length: 257
-    # lowest polynomial degree the adaptation may choose ([0, 4])
+    # lowest polynomial degree the adaptation may choose. Allowed: [0, 4].
     degree_min: 1
-    # highest polynomial degree (<= 4: int64 moments) ([0, 4])
+    # highest polynomial degree (<= 4: int64 moments). Allowed: [0, 4].
     degree_max: 3
-    # samples per degree decision ([1, 100000])
+    # samples per degree decision. Allowed: [1, 100000].
     degree_block_samples: 32
-    # time constant (blocks) of the weighted prediction MSE ([0.5, 1000000.0])
+    # time constant (blocks) of the weighted prediction MSE. Allowed: [0.5, 1000000.0].
     degree_memory_blocks: 8.0
-    # discordance threshold in MAD-sigmas of the one-step residual ([1.0, 1000.0])
+    # discordance threshold in MAD-sigmas of the one-step residual. Allowed: [1.0, 1000.0].
     spike_threshold_mad: 8.0
-    # threshold floor in angle quanta (quantization is not a spike) ([0.5, 1000000000.0])
+    # threshold floor in angle quanta (quantization is not a spike). Allowed: [0.5, 1000000000.0].
     spike_floor_pulses: 3.0
-    # at most this many consecutive discordant samples are replaced ([0, 1000])
+    # at most this many consecutive discordant samples are replaced. Allowed: [0, 1000].
     spike_max_run: 3
-    # samples per MAD scale estimate (multiple of degree_block_samples) ([1, 10000000])
+    # samples per MAD scale estimate (multiple of degree_block_samples). Allowed: [1, 10000000].
     mad_block_samples: 4096
-    # integer angle unit of the smoother: the RLG pulse weight (or an integer fraction of it); finer input is split into counts + a passed-through remainder ((1e-09, 10000.0])
+    # integer angle unit of the smoother: the RLG pulse weight (or an integer fraction of it); finer
+    # input is split into counts + a passed-through remainder. Allowed: (1e-09, 10000.0].
     angle_quantum_arcsec: 3.3
-    # output raw increments (drift compensation still applied): use under vibration/coning where smoothing would cost accuracy (any bool)
+    # output raw increments (drift compensation still applied): use under vibration/coning where
+    # smoothing would cost accuracy. Allowed: any bool. Writable at run time.
     smoothing_bypass: false
-    # nominal IMU rate (first interval after a reset) ([1.0, 100000.0])
+    # nominal IMU rate (first interval after a reset). Allowed: [1.0, 100000.0].
     imu_rate_hz: 1000.0
-    # an interval longer than gap_factor / imu_rate_hz is a gap: resynchronise ([1.5, 1000000.0])
+    # an interval longer than gap_factor / imu_rate_hz is a gap: resynchronise. Allowed: [1.5,
+    # 1000000.0].
     gap_factor: 5.0
-    # a stamp this far behind the last one is a time jump (looped bag): reset; smaller steps back are rejected as out of order ((0.0, 1000000.0])
+    # a stamp this far behind the last one is a time jump (looped bag): reset; smaller steps back
+    # are rejected as out of order. Allowed: (0.0, 1000000.0].
     time_jump_back_s: 0.5
-    # drift-filter epoch T_s (s) ([0.01, 3600.0])
+    # drift-filter epoch T_s (s). Allowed: [0.01, 3600.0].
     epoch_s: 2.0
-    # use the Earth-rate invariant only during the first S seconds (calibration window), then hold the
-    # estimate; 0 = wherever the base is stationary ([0.0, 1e9])
+    # use the Earth-rate invariant only during the first S seconds (calibration window), then hold
+    # the estimate; 0 = wherever the base is stationary. Allowed: [0.0, 1000000000.0].
     invariant_until_s: 0.0
-    # damping coefficient: 0 open loop, 1 full compensation ([0.0, 1.0])
+    # damping coefficient: 0 open loop, 1 full compensation (runtime: from the next epoch; the
+    # compensation applied so far is kept). Allowed: [0.0, 1.0]. Writable at run time.
     K_omega: 1.0
-    # random_constant (+ random walk 2 sigma^2/tau) or gauss_markov (phi = exp(-T/tau)) (one of 'random_constant', 'gauss_markov')
-    drift_model: "random_constant"
-    # Gauss-Markov drift sigma ([0.0, 100.0])
+    # random_constant (+ random walk 2 sigma^2/tau) or gauss_markov (phi = exp(-T/tau)). Allowed:
+    # one of 'random_constant', 'gauss_markov'.
+    drift_model: 'random_constant'
+    # Gauss-Markov drift sigma. Allowed: [0.0, 100.0].
     drift_gm_sigma_deg_per_h: 0.01
-    # Gauss-Markov correlation time ([1.0, 100000000.0])
+    # Gauss-Markov correlation time. Allowed: [1.0, 100000000.0].
     drift_gm_tau_s: 1800.0
-    # angle random walk N ([0.0, 100.0])
+    # angle random walk N. Allowed: [0.0, 100.0].
     arw_deg_per_sqrt_h: 0.003
-    # prior sigma of the drift ((0.0, 10000.0])
+    # prior sigma of the drift. Allowed: (0.0, 10000.0].
     drift_initial_sigma_deg_per_h: 1.0
-    # floor of the smoothed-angle error sigma (R) ([0.0, 1000.0])
+    # floor of the smoothed-angle error sigma (R). Allowed: [0.0, 1000.0].
     angle_noise_floor_arcsec: 0.01
-    # robust update (one of 'huber', 'hampel', 'chi2', 'none')
-    robust_kind: "huber"
-    # Huber constant ([0.1, 10.0])
+    # robust update. Allowed: one of 'huber', 'hampel', 'chi2', 'none'.
+    robust_kind: 'huber'
+    # Huber constant. Allowed: [0.1, 10.0].
     robust_c: 1.345
-    # chi-square gate / outlier threshold on beta^2 ([1.0, 10000.0])
+    # chi-square gate / outlier threshold on beta^2. Allowed: [1.0, 10000.0].
     robust_chi2_gate: 9.0
-    # consecutive outliers before P is inflated (re-acquisition) ([0, 10000])
+    # consecutive outliers before P is inflated (re-acquisition). Allowed: [0, 10000].
     robust_max_rejections: 5
-    # running-MAD scale guard length on beta (0 off); acts when the MAD sigma of beta exceeds 1.5 ([0, 10000])
+    # running-MAD scale guard length on beta (0 off); acts when the MAD sigma of beta exceeds 1.5.
+    # Allowed: [0, 10000].
     robust_mad_window: 31
-    # covariance form of the drift filter (one of 'joseph', 'ud')
-    covariance_form: "joseph"
-    # parameters (known bench orientation) or self_alignment (levelling + gyrocompassing; horizontal drifts are then absorbed into heading) (one of 'parameters', 'self_alignment')
-    attitude_source: "parameters"
-    # bench heading, clockwise from North ([-360.0, 360.0])
+    # covariance form of the drift filter. Allowed: one of 'joseph', 'ud'.
+    covariance_form: 'joseph'
+    # parameters (known bench orientation) or self_alignment (levelling + gyrocompassing; horizontal
+    # drifts are then absorbed into heading). Allowed: one of 'parameters', 'self_alignment'.
+    attitude_source: 'parameters'
+    # bench heading, clockwise from North. Allowed: [-360.0, 360.0].
     bench_heading_deg: 0.0
-    # bench roll ([-180.0, 180.0])
+    # bench roll. Allowed: [-180.0, 180.0].
     bench_roll_deg: 0.0
-    # bench pitch ([-90.0, 90.0])
+    # bench pitch. Allowed: [-90.0, 90.0].
     bench_pitch_deg: 0.0
-    # site latitude ([-90.0, 90.0])
+    # site latitude. Allowed: [-90.0, 90.0].
     latitude_deg: 55.75
-    # stationary time averaged by the self-alignment ([1.0, 100000.0])
+    # stationary time averaged by the self-alignment. Allowed: [1.0, 100000.0].
     alignment_s: 60.0
-    # epoch-mean |gyro rate| below this (Earth rate is 0.004 deg/s) ((0.0, 1000.0])
+    # epoch-mean |gyro rate| below this (Earth rate is 0.004 deg/s). Allowed: (0.0, 1000.0].
     stationary_max_rate_deg_per_s: 0.05
-    # std of the specific force over the epoch ((0.0, 100.0])
+    # std of the specific force over the epoch. Allowed: (0.0, 100.0].
     stationary_max_accel_std_mps2: 0.05
-    # | |f_mean| - g | over the epoch ((0.0, 100.0])
+    # | |f_mean| - g | over the epoch. Allowed: (0.0, 100.0].
     stationary_max_gravity_dev_mps2: 0.1
-    # raw IMU (Imu, increments as rates) (any str)
-    input_topic: "/limu/imu/raw"
-    # corrected IMU (any str)
-    output_topic: "/limu/imu/corrected"
-    # total drift estimate (Vector3Stamped, rad/s) each epoch (any str)
-    drift_topic: "/limu/drift"
-    # queue depth of the IMU subscription and publication; 10 s at 1 kHz, since an overrun
-    # KEEP_LAST history loses and reorders samples ([1, 1000000])
+    # raw IMU (Imu, increments as rates). Allowed: any str.
+    input_topic: '/limu/imu/raw'
+    # corrected IMU. Allowed: any str.
+    output_topic: '/limu/imu/corrected'
+    # total drift estimate (Vector3Stamped, rad/s) each epoch. Allowed: any str.
+    drift_topic: '/limu/drift'
+    # queue depth of the IMU subscription and publication (10 s at 1 kHz: an overrun KEEP_LAST
+    # history loses and reorders samples). Allowed: [1, 1000000].
     qos_depth: 10000
-    # period of /diagnostics ([0.05, 3600.0])
+    # period of /diagnostics. Allowed: [0.05, 3600.0].
     diagnostics_period_s: 1.0
     # apply the secondary level's cumulative drift requests at the sensor level and echo what is
-    # applied (secondary coupling = tight) (any bool)
+    # applied (secondary coupling = tight). Allowed: any bool.
     feedback_enabled: false
-    # requests from the secondary (DiagnosticStatus: session, seq, t_apply_ns, totals) (any str)
-    feedback_request_topic: "/limu/feedback/request"
-    # echo of the applied totals (DiagnosticStatus: session, seq, t_from_ns, totals, prev.*) (any str)
-    feedback_echo_topic: "/limu/feedback/applied"
+    # requests from the secondary (DiagnosticStatus: session, seq, t_apply_ns, totals). Allowed: any
+    # str.
+    feedback_request_topic: '/limu/feedback/request'
+    # echo of the applied totals (DiagnosticStatus: session, seq, t_from_ns, totals, prev.*).
+    # Allowed: any str.
+    feedback_echo_topic: '/limu/feedback/applied'
+    # Expected frame_id of the IMU input; '' = the first one received (a message with another
+    # frame_id is rejected and counted). Allowed: any str.
+    input_frame_id: ''
+    # Longer frame_id strings make a message oversized (rejected). Allowed: [1, 65536].
+    max_frame_id_length: 256
+    # Gyro range, deg/s: a rate at or beyond it is saturated (sample rejected). Allowed: (0.0, inf].
+    gyro_full_scale_deg_s: 400.0
+    # Accelerometer range, m/s^2 (default 20 g): at or beyond it is saturated (sample rejected).
+    # Allowed: (0.0, inf].
+    accel_full_scale_mps2: 196.133
+    # A gyro axis repeating the same non-zero value this long is stuck (samples rejected while it
+    # lasts); 0 = off. Allowed: [0.0, 60.0].
+    stuck_window_s: 0.5
+    # A stamp jumping further ahead waits one sample: dropped as a corrupt stamp if the next one
+    # continues the old timeline. Allowed: (0.0, inf].
+    stamp_hold_s: 1.0

@@ -53,8 +53,9 @@ def _same_cdr(received, recorded):
     return True
 
 
-def _replay_into_probe(ros_env, argv, listen, timeout_s=40.0):
-    """Run ``limu-damping replay`` while raw subscriptions in this process collect ``listen``.
+def _replay_into_probe(ros_env, argv, listen, timeout_s=40.0, subscribe_after_s=0.0):
+    """Run ``limu-damping replay`` while raw subscriptions in this process collect ``listen``
+    (created ``subscribe_after_s`` after the replayer logged that it waits for subscribers).
 
     Returns ({topic: [bytes]}, {topic: [arrival monotonic s]}, [clock ns], returncode, output).
     """
@@ -65,6 +66,14 @@ def _replay_into_probe(ros_env, argv, listen, timeout_s=40.0):
     from limu_damping.nodes.bag_replay import message_class
     from limu_damping.nodes.common import ns_from_time, stream_qos
 
+    proc, head = None, ''
+    if subscribe_after_s:
+        proc = subprocess.Popen(REPLAY + argv, env=ros_env, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+        while 'waiting for' not in head and proc.poll() is None:
+            head += proc.stdout.readline()
+        time.sleep(subscribe_after_s)
+        assert proc.poll() is None, head + proc.stdout.read()
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     node = rclpy.create_node('replay_probe', context=ctx)
@@ -85,8 +94,9 @@ def _replay_into_probe(ros_env, argv, listen, timeout_s=40.0):
     assert set(listen.values()) <= set(TYPES.values())
     ex = EventsExecutor(context=ctx)
     ex.add_node(node)
-    proc = subprocess.Popen(REPLAY + argv, env=ros_env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    if proc is None:
+        proc = subprocess.Popen(REPLAY + argv, env=ros_env, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
     try:
         t_end = time.monotonic() + timeout_s
         while time.monotonic() < t_end and proc.poll() is None:
@@ -97,7 +107,7 @@ def _replay_into_probe(ros_env, argv, listen, timeout_s=40.0):
     finally:
         if proc.poll() is None:
             proc.kill()
-        out = proc.stdout.read()
+        out = head + proc.stdout.read()
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
@@ -130,6 +140,22 @@ def test_replay_delivers_every_message_bit_identical_with_clock(ros_env, sim_bag
     span_bag_s = (len(expected['/limu/imu/raw']) - 1) / IMU_RATE_HZ
     span_wall = arrival['/limu/imu/raw'][-1] - arrival['/limu/imu/raw'][0]
     assert span_bag_s / rate - 0.05 <= span_wall <= span_bag_s / rate * 1.5 + 0.3, span_wall
+
+
+@pytest.mark.slow
+def test_replay_waits_for_a_late_first_subscriber(ros_env, sim_bag):
+    """The primary of a first start subscribes after compiling its kernels (49 s measured): by
+    default the replayer waits as long as it takes (it used to start after 20 s and lose the
+    beginning); then every message from the first one. ~30 s wall."""
+    from limu_damping.io.bag import TOPICS as TYPES
+
+    expected = _bag_raw(sim_bag)
+    got, _, _, rc, out = _replay_into_probe(
+        ros_env, [str(sim_bag), '--rate', '5.0', '--topics', '/limu/imu/raw'],
+        {'/limu/imu/raw': TYPES['/limu/imu/raw']}, subscribe_after_s=21.0)
+    assert rc == 0, out
+    assert 'starting anyway' not in out, out
+    assert _same_cdr(got['/limu/imu/raw'], expected['/limu/imu/raw']), out
 
 
 def test_replay_selection_remap_and_loop_jump(ros_env, sim_bag):

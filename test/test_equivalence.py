@@ -63,15 +63,13 @@ def equivalence_run(tmp_path_factory):
 
     from limu_damping.cli.commands.simulate import write_bag
     from limu_damping.offline.process import process_bag
-    from limu_damping.params.simulator import SIMULATOR_SPECS
-    from limu_damping.params.spec import config_dir, load_yaml_params, resolve
+    from limu_damping.params.simulator import simulator_values
 
     root = tmp_path_factory.mktemp('equivalence')
-    values = load_yaml_params(config_dir() / 'simulator.yaml', 'rlg_simulator')
-    values.update({'scenario': 'vehicle', 'duration_s': DURATION_S, 'seed': 11,
-                   'vehicle_initial_stationary_s': STATIONARY_S})
+    values = simulator_values(overrides={'scenario': 'vehicle', 'duration_s': DURATION_S, 'seed': 11,
+                                         'vehicle_initial_stationary_s': STATIONARY_S})
     bag = root / 'sim'
-    write_bag(resolve(SIMULATOR_SPECS, values), bag, progress=False)
+    write_bag(values, bag, progress=False)
 
     # The offline secondary takes its initial position from the first valid fix; the node from
     # its parameters: give the node exactly that fix (repr round-trips a float through YAML).

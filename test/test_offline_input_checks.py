@@ -43,14 +43,13 @@ def faulty_bag(tmp_path_factory):
     """A simulated vehicle bag with :data:`FAULTS` injected, written message by message with the
     header stamp of the faulted stream and the log time of its arrival."""
     from limu_damping.core.sim.simulator import simulate_all
-    from limu_damping.params.simulator import SIMULATOR_SPECS, simulator_config
-    from limu_damping.params.spec import config_dir, load_yaml_params, resolve
+    from limu_damping.params.simulator import simulator_config, simulator_values
 
-    values = load_yaml_params(config_dir() / 'simulator.yaml', 'rlg_simulator')
-    values.update({'scenario': 'vehicle', 'duration_s': DURATION_S, 'seed': 7,
-                   'vehicle_initial_stationary_s': STATIONARY_S, 'gps_outlier_probability': 0.0,
-                   'gps_outage_windows_s': [0.0, 0.0]})
-    sim = simulate_all(simulator_config(resolve(SIMULATOR_SPECS, values)))
+    values = simulator_values(overrides={
+        'scenario': 'vehicle', 'duration_s': DURATION_S, 'seed': 7,
+        'vehicle_initial_stationary_s': STATIONARY_S, 'gps_outlier_probability': 0.0,
+        'gps_outage_windows_s': [0.0, 0.0]})
+    sim = simulate_all(simulator_config(values))
     imu = sim.imu
     dt_s = float(imu.t_ns[1] - imu.t_ns[0]) * 1e-9
     fs = combine(imu.t_ns, imu.dtheta_b, imu.dv_b, GpsStream.from_simulator(sim.gps), FAULTS,

@@ -78,12 +78,40 @@ def test_yaml_loading(tmp_path):
         resolve(SPECS, load_yaml_params(f, 'my_node'))
 
 
-def test_shipped_simulator_yaml_is_complete_and_valid():
-    from limu_damping.params.simulator import SIMULATOR_SPECS
-    values = load_yaml_params(config_dir() / 'simulator.yaml', 'rlg_simulator')
-    resolved = resolve(SIMULATOR_SPECS, values)             # strict: no unknown names
-    assert set(values) == {s.name for s in SIMULATOR_SPECS}
-    assert resolved['scenario'] in ('static', 'turntable', 'vehicle')
+CONFIGS = [('rlg_simulator', 'simulator.yaml'), ('primary_processing', 'primary.yaml'),
+           ('secondary_processing', 'secondary.yaml')]
+
+
+@pytest.mark.parametrize('node, name', CONFIGS)
+def test_shipped_config_lists_every_parameter_of_its_node(node, name):
+    """Both ways: every parameter of the node's table is in config/<file> with its default, and
+    the file names nothing else; the file is the rendering of the table (description, allowed
+    range, default), so config, ``ros2 param describe`` and the code agree."""
+    from limu_damping.cli.config_files import node_specs, render
+    specs = node_specs(node)
+    values = load_yaml_params(config_dir() / name, node)
+    assert set(values) == {s.name for s in specs}
+    resolved = resolve(specs, values)                        # strict: no unknown names, all valid
+    assert resolved == resolve(specs, {})                    # the defaults are the table's
+    assert (config_dir() / name).read_text() == render(node), (
+        f'config/{name} is out of date: python -m limu_damping.cli.config_files')
+
+
+def test_config_numbers_read_alike_in_pyyaml_and_rcl(tmp_path):
+    """A float without a dot ('1e-09') is a string to PyYAML's YAML 1.1 and a double to rcl
+    (rclpy 7.1.6 reads 1e-09, 1e9 and 1.5e+20 as DOUBLE): the rendering always writes the dot, and
+    the parameter-file reader takes the exponent form as rcl does."""
+    import yaml
+
+    from limu_damping.cli.config_files import yaml_value
+    from limu_damping.params.files import read_params_file
+    for v in (1e-09, 1e9, 2.5, 0.0, -3.0e-12, 1.5e+20, math.inf, -math.inf, 7, True, 'x',
+              [1e-9, 2.0]):
+        text = yaml_value(v)
+        assert yaml.safe_load(text) == v and type(yaml.safe_load(text)) is type(v), (v, text)
+    f = tmp_path / 'p.yaml'
+    f.write_text('n:\n  ros__parameters:\n    a: 1e-09\n    b: 1e9\n    c: [1e-9, 2.0]\n    d: 10\n')
+    assert read_params_file(f).sections['n'] == {'a': 1e-09, 'b': 1e9, 'c': [1e-9, 2.0], 'd': 10}
 
 
 # ------------------------------------------------------------------------------- ROS side
@@ -205,26 +233,12 @@ def test_an_integer_given_for_a_double_is_declared_a_double(ros_context):
 # --------------------------------------------------------- every spec of every node, rejected
 
 def _node_tables():
-    """``{node: specs}`` for every node and the core tables behind them (limu_damping/params/*)."""
-    from limu_damping.params.primary import PRIMARY_SPECS
-    from limu_damping.params.secondary import SECONDARY_SPECS
-    from limu_damping.params.simulator import SIMULATOR_SPECS
-    try:                     # input checks of both processing nodes (params/input_health.py)
-        from limu_damping.params.input_health import GPS_HEALTH_SPECS, IMU_HEALTH_SPECS
-    except ImportError:
-        IMU_HEALTH_SPECS = GPS_HEALTH_SPECS = []
-    tables = {'primary_processing': list(PRIMARY_SPECS) + list(IMU_HEALTH_SPECS),
-              'secondary_processing': (list(SECONDARY_SPECS) + list(IMU_HEALTH_SPECS)
-                                       + list(GPS_HEALTH_SPECS)),
-              'rlg_simulator': list(SIMULATOR_SPECS)}
-    try:                     # node-only tables live in the node modules (they import rclpy)
-        from limu_damping.nodes.bag_replay import REPLAY_SPECS
-        from limu_damping.nodes.recorder import RECORDER_SPECS
-        from limu_damping.nodes.rlg_simulator import NODE_SPECS
-    except ImportError:
-        return tables
-    names = {s.name for s in SIMULATOR_SPECS}
-    tables['rlg_simulator'] += [s for s in NODE_SPECS if s.name not in names]
+    """``{node: specs}`` for every node (limu_damping/params/* and the node-only tables)."""
+    from limu_damping.cli.config_files import node_specs
+    from limu_damping.nodes.bag_replay import REPLAY_SPECS
+    from limu_damping.nodes.recorder import RECORDER_SPECS
+    tables = {node: list(node_specs(node))
+              for node in ('primary_processing', 'secondary_processing', 'rlg_simulator')}
     tables['bag_replay'] = list(REPLAY_SPECS)
     tables['recorder'] = list(RECORDER_SPECS)
     return tables
@@ -283,7 +297,7 @@ def test_every_spec_rejects_out_of_range_and_wrong_type_naming_it():
     """resolve (what the nodes' start-up and load_params use) refuses, for every parameter of every
     node, each value just outside each bound (and an open bound itself) and each value of a wrong
     type; the one-line message names the parameter."""
-    from limu_damping.params.simulator import SIMULATOR_SPECS
+    from limu_damping.params.simulator import NODE_ONLY, SIMULATOR_SPECS
     from limu_damping.params.spec import load_params
     n_range = n_type = 0
     for node, s in _all_specs():
@@ -302,15 +316,17 @@ def test_every_spec_rejects_out_of_range_and_wrong_type_naming_it():
     for node, cfg in (('primary_processing', 'primary.yaml'), ('secondary_processing', 'secondary.yaml'),
                       ('rlg_simulator', 'simulator.yaml')):
         core = SIMULATOR_SPECS if node == 'rlg_simulator' else _node_tables()[node]
-        load_params(core, node, cfg)                            # the shipped file is valid
-        shipped = load_yaml_params(config_dir() / cfg, node)
+        ignore = NODE_ONLY if node == 'rlg_simulator' else ()
+        load_params(core, node, cfg, ignore=ignore)             # the shipped file is valid
+        shipped = {k: v for k, v in load_yaml_params(config_dir() / cfg, node).items()
+                   if k not in ignore}
         for i, s in enumerate(core):
             for bad in _out_of_range(s)[:1] + _wrong_type(s)[:1]:
                 with pytest.raises(ParameterError, match=f"'{s.name}'"):
                     resolve(core, {**shipped, s.name: bad})     # what load_params resolves
                 if i % 10 == 0:                                 # (it re-reads the YAML: ~10 ms)
                     with pytest.raises(ParameterError, match=f"'{s.name}'"):
-                        load_params(core, node, cfg, overrides={s.name: bad})
+                        load_params(core, node, cfg, overrides={s.name: bad}, ignore=ignore)
 
 
 @pytest.mark.parametrize('node', ['primary_processing', 'secondary_processing', 'rlg_simulator'])

@@ -11,8 +11,10 @@ rclpy = pytest.importorskip('rclpy')
 NODE = [sys.executable, '-m', 'limu_damping.nodes.rlg_simulator', '--ros-args']
 
 
-def _collect(ros_env, extra, wait_s, depth=1000, keep_all=False, callback_s=0.0):
-    """Start the node, subscribe to /limu/imu/raw in this process, return (stamps, arrival, rc)."""
+def _collect(ros_env, extra, wait_s, depth=1000, keep_all=False, callback_s=0.0,
+             subscribe_after_s=0.0):
+    """Start the node, subscribe to /limu/imu/raw in this process (``subscribe_after_s`` after the
+    node logged that it waits for a subscriber), return (stamps, arrival, rc, output)."""
     from rclpy.experimental import EventsExecutor
     from sensor_msgs.msg import Imu
 
@@ -29,11 +31,20 @@ def _collect(ros_env, extra, wait_s, depth=1000, keep_all=False, callback_s=0.0)
         if callback_s:
             time.sleep(callback_s)                 # a deliberately slow consumer
     qos = lossless_qos(depth) if keep_all else stream_qos(depth)
+    proc, head = None, ''
+    if subscribe_after_s:
+        proc = subprocess.Popen(NODE + extra, env=ros_env, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+        while 'waiting for' not in head and proc.poll() is None:
+            head += proc.stdout.readline()
+        time.sleep(subscribe_after_s)
+        assert proc.poll() is None, head + proc.stdout.read()
     node.create_subscription(Imu, '/limu/imu/raw', cb, qos)
     ex = EventsExecutor(context=ctx)
     ex.add_node(node)
-    proc = subprocess.Popen(NODE + extra, env=ros_env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    if proc is None:
+        proc = subprocess.Popen(NODE + extra, env=ros_env, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
     try:
         t_end = time.monotonic() + wait_s
         while time.monotonic() < t_end and proc.poll() is None:
@@ -49,7 +60,7 @@ def _collect(ros_env, extra, wait_s, depth=1000, keep_all=False, callback_s=0.0)
     finally:
         if proc.poll() is None:
             proc.kill()
-        out = proc.stdout.read()
+        out = head + proc.stdout.read()
         ex.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=ctx)
@@ -92,6 +103,20 @@ def test_lossless_mode_delivers_every_sample(ros_env):
     assert stamps.size == int(duration * 1000), (stamps.size, out)
     assert stamps[0] == 1_000_000 and np.all(np.diff(stamps) == 1_000_000)
     assert arrival[-1] - arrival[0] > 1.4           # the consumer really was the slow end
+
+
+def test_waits_for_its_first_subscriber_at_real_time(ros_env):
+    """real_time_factor 1 (the launch default), nothing subscribed for 3 s after the node is up (the
+    primary compiling its kernels at a first start): nothing is published meanwhile, then every
+    sample from the first one (without the wait the 2 s run would be over, all of it lost)."""
+    duration = 2.0
+    stamps, _, rc, out = _collect(ros_env, ['-p', f'duration_s:={duration}', '-p',
+                                            'publish_truth:=false'],
+                                  wait_s=60, keep_all=True, subscribe_after_s=3.0)
+    assert rc == 0, out
+    assert 'waiting for 1 subscriber(s) on /limu/imu/raw' in out, out
+    assert stamps.size == int(duration * 1000), (stamps.size, out)
+    assert stamps[0] == 1_000_000 and np.all(np.diff(stamps) == 1_000_000)
 
 
 @pytest.mark.parametrize('arg, name', [
@@ -193,7 +218,7 @@ def test_runtime_parameter_changes_in_process():
     from limu_damping.nodes.rlg_simulator import RlgSimulator
     ctx = rclpy.Context()
     rclpy.init(context=ctx, args=['x', '--ros-args', '-p', 'duration_s:=1.0',
-                                  '-p', 'use_sim_time:=true'])
+                                  '-p', 'use_sim_time:=true', '-p', 'min_subscribers:=0'])
     try:
         node = RlgSimulator(context=ctx)
         try:

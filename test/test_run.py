@@ -178,14 +178,12 @@ def test_demo_evaluation_bag_merges_inputs_outputs_and_parameters(tmp_path):
     from limu_damping.offline.evaluate_secondary import evaluate_secondary
     from limu_damping.io.bag import BagWriter
     from limu_damping.offline.process import PROCESSING_KEY, SIMULATOR_KEY, process_bag
-    from limu_damping.params.simulator import SIMULATOR_SPECS
-    from limu_damping.params.spec import config_dir, load_yaml_params, resolve
+    from limu_damping.params.simulator import simulator_values
 
-    values = load_yaml_params(config_dir() / 'simulator.yaml', 'rlg_simulator')
-    values.update({'scenario': 'vehicle', 'duration_s': 20.0, 'seed': 2,
-                   'vehicle_initial_stationary_s': 8.0})
+    values = simulator_values(overrides={'scenario': 'vehicle', 'duration_s': 20.0, 'seed': 2,
+                                         'vehicle_initial_stationary_s': 8.0})
     sim = tmp_path / 'sim'
-    write_bag(resolve(SIMULATOR_SPECS, values), sim, progress=False)
+    write_bag(values, sim, progress=False)
     params = tmp_path / 'params.yaml'
     params.write_text(yaml.safe_dump({'primary_processing': {'ros__parameters': {}},
                                       'secondary_processing': {'ros__parameters': {

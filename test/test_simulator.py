@@ -88,9 +88,10 @@ def test_grids_and_interface_fields():
 
 
 def test_yaml_file_lists_every_parameter_with_the_defaults():
+    from limu_damping.params.simulator import NODE_ONLY, simulator_values
     params = load_yaml_params(config_dir() / 'simulator.yaml', 'rlg_simulator')
-    assert set(params) == {s.name for s in SIMULATOR_SPECS}
-    assert resolve(SIMULATOR_SPECS, params) == resolve(SIMULATOR_SPECS)
+    assert set(params) == {s.name for s in SIMULATOR_SPECS} | set(NODE_ONLY)
+    assert simulator_values() == resolve(SIMULATOR_SPECS)
 
 
 @pytest.mark.parametrize('name,value', [

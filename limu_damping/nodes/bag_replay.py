@@ -38,6 +38,7 @@ number of messages published.
 from __future__ import annotations
 
 import importlib
+import math
 import re
 import struct
 import sys
@@ -75,11 +76,12 @@ REPLAY_SPECS = (
               'cover the largest backlog of a subscriber (10 s at 1 kHz, as the nodes\' input '
               'queues; 1000 lost 40 % of a 2x replay into the live primary).', low=100,
               high=1000000),
-    ParamSpec('wait_for_subscribers', 1, 'Subscribers each Imu topic (every topic if the selection '
+    ParamSpec('min_subscribers', 1, 'Subscribers each Imu topic (every topic if the selection '
               'has none) must have matched before playback starts, and every subscriber the graph '
-              'shows on a replayed topic; 0 = do not wait.', low=0, high=100),
-    ParamSpec('wait_timeout_s', 20.0, 'Longest wait for those subscribers, s; then start anyway '
-              '(with a warning).', low=0.0),
+              'shows on a replayed topic: the primary subscribes once it is ready (numba kernels '
+              'compiled), so a first start loses nothing; 0 = do not wait.', low=0, high=100),
+    ParamSpec('wait_timeout_s', 0.0, 'Longest wait for those subscribers, wall s; then start '
+              'anyway (with a warning); 0 = as long as it takes.', low=0.0),
     ParamSpec('start_delay_s', 0.3, 'Pause after the subscribers matched, s (lets the other side '
               'of discovery finish).', low=0.0, high=60.0),
     ParamSpec('schedule_slack_s', 0.002, 'A message due within this many wall seconds goes out now '
@@ -312,12 +314,13 @@ class BagReplay(Node):
 
     def _wait_for_subscribers(self) -> None:
         p = self.params.values
-        need = p['wait_for_subscribers']
+        need = p['min_subscribers']
         if need <= 0:
             return
         watched = [self._pubs[t] for t in (self._imu_topics or self.in_topics)]
         pubs = list(self._pubs.values())
-        t_end = time.monotonic() + p['wait_timeout_s']
+        t_end = time.monotonic() + p['wait_timeout_s'] if p['wait_timeout_s'] > 0 else math.inf
+        logged = False
         while not self._stop.is_set():
             # and every subscriber the graph knows of on any replayed topic has matched our writer
             # (a GPS reader of the secondary matched late lost or delayed the first fixes)
@@ -331,6 +334,12 @@ class BagReplay(Node):
                     f"{p['wait_timeout_s']:g} s without {need} subscriber(s) on "
                     f"{', '.join(pub.topic_name for pub in watched)}; starting anyway")
                 return
+            if not logged:
+                logged = True
+                self.get_logger().info(
+                    f"waiting for {need} subscriber(s) on "
+                    f"{', '.join(pub.topic_name for pub in watched)} (min_subscribers; 0 = do "
+                    'not wait)')
             self._stop.wait(0.01)
 
     def _play(self) -> int:

@@ -39,13 +39,17 @@ MAX_IMU_BYTES = imu_wire.MAX_IMU_BYTES
 _D37 = struct.Struct('<37d')
 
 
+def node_specs() -> list:
+    """The node's whole table with the spec defaults: the primary level's and the IMU input checks."""
+    return list(primary_params.PRIMARY_SPECS) + list(health_params.IMU_HEALTH_SPECS)
+
+
 class PrimaryProcessing(Node):
     """Subscribes the raw Imu, publishes the corrected Imu, the drift and diagnostics."""
 
     def __init__(self, **node_kwargs) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
-        specs = specs_with_yaml_defaults(list(primary_params.PRIMARY_SPECS)
-                                         + health_params.IMU_HEALTH_SPECS, NODE_NAME, 'primary.yaml')
+        specs = specs_with_yaml_defaults(node_specs(), NODE_NAME, 'primary.yaml')
         self.params = common.NodeParams(self, specs, on_change=self._on_param_change)
         p = self.params.values
         self.proc = PrimaryProcessor(primary_params.primary_config(

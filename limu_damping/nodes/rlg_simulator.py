@@ -1,16 +1,19 @@
 """``rlg_simulator`` node: publishes the simulated LIMU, GPS and truth on live topics.
 
 Thin shell over :class:`limu_damping.core.sim.simulator.Simulator`. Parameters: ``SIMULATOR_SPECS``
-(the physics, shared with ``limu-damping simulate``) plus :data:`NODE_SPECS` (pacing, QoS, topics).
+(the physics, shared with ``limu-damping simulate``) plus ``NODE_SPECS`` (QoS, start-up), both in
+:mod:`limu_damping.params.simulator`.
 Defaults come from ``config/simulator.yaml``; ``--ros-args --params-file FILE`` and ``-p`` override.
 
 Pacing: a timer ticks every ``publish_batch`` samples of simulated time divided by
 ``real_time_factor`` (10 ms at 1 kHz, clamped to [0.5 ms, 100 ms]); each tick publishes every sample
 whose simulated stamp is due by the wall clock schedule ``t_sim = real_time_factor * (wall -
 wall_0)``.
-The schedule is absolute, so late ticks catch up and the rate does not drift. With
-``real_time_factor = 0`` the node waits for ``min_subscribers`` subscribers on the IMU topic, then
-publishes bursts of ``qos_depth / 2`` IMU messages every 0.5 ms on a RELIABLE + KEEP_ALL writer: the
+The schedule is absolute, so late ticks catch up and the rate does not drift; it starts when the
+IMU topic has ``min_subscribers`` subscribers (and every subscriber the graph shows on an output topic
+has matched): the primary subscribes only once its kernels are compiled, so nothing published is
+lost to a node still starting. With ``real_time_factor = 0`` the node publishes bursts of
+``min(qos_depth, 100) / 2`` IMU messages every 0.5 ms on a RELIABLE + KEEP_ALL writer: the
 writer may never drop a sample that a reader has not acknowledged, so ``publish()`` blocks while
 its history is full -- DDS' own flow control is the credit scheme, and the pace is that of the
 slowest reader. End to end this is lossless only for readers with a KEEP_ALL history
@@ -42,27 +45,19 @@ from limu_damping.params.spec import ParameterError, ParamSpec, specs_with_yaml_
 NODE_NAME = 'rlg_simulator'
 FOREVER_S = 7 * 86400.0           # duration_s = 0: a week of simulated time is "forever" here
 
-NODE_SPECS = (
-    ParamSpec('qos_depth', 100, 'History depth of the reliable QoS of every topic.', low=1,
-              high=100000),
-    ParamSpec('min_subscribers', 1, 'With real_time_factor 0: IMU subscribers to wait for.',
-              low=0, high=100),
-    ParamSpec('publish_clock', True, 'Publish /clock with the simulated time every tick.'),
-    ParamSpec('imu_topic', '/limu/imu/raw', 'Imu output topic.'),
-    ParamSpec('gps_fix_topic', '/gps/fix', 'NavSatFix output topic.'),
-    ParamSpec('gps_vel_topic', '/gps/vel', 'TwistWithCovarianceStamped output topic (ENU).'),
-    ParamSpec('truth_odometry_topic', '/limu/truth/odometry', 'Truth Odometry topic.'),
-    ParamSpec('truth_drift_topic', '/limu/truth/drift', 'True gyro drift topic (rad/s).'),
-    ParamSpec('truth_accel_bias_topic', '/limu/truth/accel_bias', 'True accel bias (m/s^2).'),
-    ParamSpec('truth_angle_topic', '/limu/truth/angle', 'Integral of true omega_ib_b (rad).'),
-    ParamSpec('gps_frame_id', 'gps', 'Frame id of NavSatFix.'),
-)
 
 
 def _simulator_params():
     """SIMULATOR_SPECS and simulator_config (imported late: the module belongs to the simulator core)."""
     from limu_damping.params import simulator as sim_params
     return sim_params.SIMULATOR_SPECS, sim_params.simulator_config
+
+
+def node_specs() -> tuple[ParamSpec, ...]:
+    """The node's whole table with the spec defaults: the simulator's (shared with ``limu-damping
+    simulate``), then the node's own (QoS, start-up)."""
+    from limu_damping.params import simulator as sim_params
+    return tuple(sim_params.SIMULATOR_SPECS) + tuple(sim_params.NODE_SPECS)
 
 
 class RlgSimulator(Node):
@@ -72,10 +67,7 @@ class RlgSimulator(Node):
         specs, simulator_config = _simulator_params()
         super().__init__(NODE_NAME, **node_kwargs)
         # config/simulator.yaml gives the defaults; --params-file / -p override them.
-        # The simulator table wins where it already holds a node-side name (e.g. publish_clock).
-        names = {sp.name for sp in specs}
-        table = tuple(specs) + tuple(sp for sp in NODE_SPECS if sp.name not in names)
-        self.params = common.NodeParams(self, specs_with_yaml_defaults(table, NODE_NAME,
+        self.params = common.NodeParams(self, specs_with_yaml_defaults(node_specs(), NODE_NAME,
                                                                          'simulator.yaml'))
         p = self.params.values
         sim_values = {s.name: p[s.name] for s in specs}
@@ -121,6 +113,8 @@ class RlgSimulator(Node):
         self._wall0 = None
         self._published_at_anchor = 0
         self._last_stamp = 0
+        self._started = False            # min_subscribers reached (or waited wait_timeout_s)
+        self._wait_since: float | None = None
         # The simulator *is* the time source: its timers run on the steady clock even when a
         # launch file sets use_sim_time for every node (on sim time they would wait for the
         # /clock that only they publish).
@@ -149,8 +143,37 @@ class RlgSimulator(Node):
             self._timer.timer_period_ns = int(self._tick_period() * 1e9)
             self._timer.reset()
 
+    def _subscribers_ready(self) -> bool:
+        """``min_subscribers`` on the IMU topic and every subscriber the graph shows on an output
+        topic matched (a GPS reader of the secondary matched late would miss the first fixes);
+        True for good once it was, or after ``wait_timeout_s`` (with a warning)."""
+        if self._started:
+            return True
+        p = self.params.values
+        pubs = [self.pub_imu, self.pub_fix, self.pub_vel]
+        if (self.pub_imu.get_subscription_count() >= p['min_subscribers']
+                and all(pub.get_subscription_count() >= self.count_subscribers(pub.topic_name)
+                        for pub in pubs)):
+            self._started = True
+            if p['min_subscribers'] > 0:
+                self.get_logger().info(f"{self.pub_imu.get_subscription_count()} subscriber(s) on "
+                                       f'{self.pub_imu.topic_name}: publishing')
+            return True
+        now = time.monotonic()
+        if self._wait_since is None:
+            self._wait_since = now
+            self.get_logger().info(
+                f"waiting for {p['min_subscribers']} subscriber(s) on {self.pub_imu.topic_name} "
+                '(min_subscribers; 0 = do not wait)')
+        if p['wait_timeout_s'] > 0.0 and now - self._wait_since >= p['wait_timeout_s']:
+            self.get_logger().warning(
+                f"{p['wait_timeout_s']:g} s without {p['min_subscribers']} subscriber(s) on "
+                f'{self.pub_imu.topic_name}; publishing anyway')
+            self._started = True
+        return self._started
+
     def _tick(self) -> None:
-        if self.done.done():
+        if self.done.done() or not self._subscribers_ready():
             return
         if self._rtf == 0.0:
             self._tick_lossless()
@@ -167,9 +190,7 @@ class RlgSimulator(Node):
             self._publish(n_due)
 
     def _tick_lossless(self) -> None:
-        if self.pub_imu.get_subscription_count() < self.params['min_subscribers']:
-            return
-        burst = max(1, self.params['qos_depth'] // 2)
+        burst = max(1, min(self.params['qos_depth'], 100) // 2)
         t0 = time.monotonic()
         self._publish(burst)
         self._lossless_stats.append(time.monotonic() - t0)

@@ -54,15 +54,19 @@ def gps_sigma_from_covariance(cov, fallback) -> np.ndarray:
     return np.where(ok, np.sqrt(np.where(ok, d, 1.0)), np.asarray(fallback, float))
 
 
+def node_specs() -> list:
+    """The node's whole table with the spec defaults: the secondary level's and the IMU and GPS
+    input checks."""
+    return (list(secondary_params.SECONDARY_SPECS) + list(health_params.IMU_HEALTH_SPECS)
+            + list(health_params.GPS_HEALTH_SPECS))
+
+
 class SecondaryProcessing(Node):
     """Fuses the corrected IMU with GPS; publishes navigation, sensor errors and diagnostics."""
 
     def __init__(self, **node_kwargs) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
-        specs = specs_with_yaml_defaults(list(secondary_params.SECONDARY_SPECS)
-                                         + health_params.IMU_HEALTH_SPECS
-                                         + health_params.GPS_HEALTH_SPECS,
-                                         NODE_NAME, 'secondary.yaml')
+        specs = specs_with_yaml_defaults(node_specs(), NODE_NAME, 'secondary.yaml')
         self.params = common.NodeParams(self, specs, on_change=self._on_param_change)
         self.param_from_ns: dict[str, int] = {}  # name -> newest IMU stamp received at the change
         p = self.params.values

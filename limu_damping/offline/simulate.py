@@ -15,31 +15,16 @@ from pathlib import Path
 
 import numpy as np
 
-from limu_damping.params.spec import ParameterError, config_dir, load_yaml_params, resolve
-
-NODE_NAME = 'rlg_simulator'
-# Node-only parameters (limu_damping.nodes.rlg_simulator.NODE_SPECS) that a parameter file written
-# for the node may hold; they mean nothing offline and are ignored here.
-NODE_ONLY = ('qos_depth', 'min_subscribers')
+from limu_damping.params.spec import ParameterError
 
 
 def resolve_simulator_values(overrides: dict | None = None, params_file: Path | None = None) -> dict:
     """Validated SIMULATOR_SPECS values: ``config/simulator.yaml`` <- ``params_file`` <-
-    ``overrides`` (parameter names), as ``simulate`` layers them; a bag needs ``duration_s`` > 0."""
-    from limu_damping.params.simulator import SIMULATOR_SPECS
+    ``overrides`` (parameter names), as ``simulate`` layers them (the live node's own parameters
+    ignored); a bag needs ``duration_s`` > 0."""
+    from limu_damping.params.simulator import simulator_values
 
-    merged: dict = {}
-    default_file = config_dir() / 'simulator.yaml'
-    if default_file.is_file():
-        merged.update(load_yaml_params(default_file, NODE_NAME))
-    if params_file is not None:
-        if not Path(params_file).is_file():
-            raise ParameterError(f'parameter file {params_file} does not exist')
-        merged.update(load_yaml_params(params_file, NODE_NAME))
-    for name in NODE_ONLY:
-        merged.pop(name, None)
-    merged.update(overrides or {})
-    values = resolve(SIMULATOR_SPECS, merged)
+    values = simulator_values(params_file, overrides)
     if values['duration_s'] <= 0:
         raise ParameterError("parameter 'duration_s' must be > 0 for a bag (0 = unbounded is "
                              'for the live node only)')

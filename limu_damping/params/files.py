@@ -27,6 +27,16 @@ PACKAGE_NODES = ('rlg_simulator', 'primary_processing', 'secondary_processing', 
                  'recorder')
 
 
+class _RosYamlLoader(yaml.SafeLoader):
+    """``yaml.safe_load`` that reads numbers as rcl does: ``1e-9`` and ``1e9`` are doubles (PyYAML's
+    YAML 1.1 rules make them strings; rcl's parser, and YAML 1.2, make them numbers)."""
+
+
+_RosYamlLoader.add_implicit_resolver(
+    'tag:yaml.org,2002:float',
+    re.compile(r'^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9_]+)[eE][-+]?[0-9]+$'),
+    list('-+0123456789.'))
+
 #: one token of a section's node-name pattern, as rcl accepts it
 _TOKEN = re.compile(r'[A-Za-z_][A-Za-z0-9_]*|\*|\*\*')
 
@@ -81,7 +91,7 @@ def read_params_file(path: str | Path) -> ParamsFile:
     except (OSError, UnicodeDecodeError) as exc:
         raise ParameterError(f'params file {path}: cannot be read ({exc})') from None
     try:
-        doc = yaml.safe_load(text)
+        doc = yaml.load(text, Loader=_RosYamlLoader)  # noqa: S506 - a SafeLoader
     except yaml.YAMLError as exc:
         raise ParameterError(f'params file {path}: {_yaml_problem(exc)}') from None
     if doc is None:

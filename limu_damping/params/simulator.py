@@ -13,9 +13,9 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from limu_damping.params.spec import ParamSpec, ParameterError, resolve
+from limu_damping.params.spec import ParamSpec, ParameterError, load_params, resolve
 
-__all__ = ['SIMULATOR_SPECS', 'WindowListSpec', 'NODE_NAME', 'SimulatorConfig', 'TrajectoryConfig',
+__all__ = ['SIMULATOR_SPECS', 'NODE_SPECS', 'NODE_ONLY', 'simulator_values', 'WindowListSpec', 'NODE_NAME', 'SimulatorConfig', 'TrajectoryConfig',
            'StaticConfig', 'TurntableConfig', 'VehicleConfig', 'GyroConfig', 'AccelConfig', 'GpsConfig',
            'simulator_config', 'DEG_PER_H', 'ARCSEC', 'UG']
 
@@ -161,6 +161,22 @@ SIMULATOR_SPECS = [
     _P('gps_frame_id', 'gps_link', 'GPS antenna frame id'),
     _P('world_frame_id', 'map', 'Local ENU frame id (origin at the start point)'),
 ]
+
+#: Parameters of the live node only (QoS, start-up), listed in config/simulator.yaml with the rest;
+#: the offline tools (``limu-damping simulate``, bag writing) ignore them (:func:`simulator_values`).
+NODE_SPECS = [
+    _P('qos_depth', 10000, 'History depth of the reliable writers of every topic: a KEEP_LAST '
+       'writer drops samples a reader has not acknowledged once this many are newer, so it covers '
+       'a reader that stalls for 10 s at 1 kHz, as the processing nodes\' input queues', low=1,
+       high=1000000),
+    _P('min_subscribers', 1, 'Subscribers the IMU topic must have matched (and every subscriber '
+       'the graph shows on an output topic) before the first sample is published, at any '
+       'real_time_factor: the primary subscribes once it is ready (numba kernels compiled), so a '
+       'first start loses nothing; 0 = publish at once', low=0, high=100),
+    _P('wait_timeout_s', 0.0, 'Longest wait for min_subscribers, wall s, then start anyway with a '
+       'warning; 0 = as long as it takes', low=0.0),
+]
+NODE_ONLY = tuple(s.name for s in NODE_SPECS)
 
 
 def _windows(values: Mapping[str, Any], name: str) -> tuple[tuple[float, float], ...]:
@@ -357,3 +373,10 @@ def simulator_config(values: Mapping[str, Any] | None = None) -> SimulatorConfig
             outage_windows_s=_windows(v, 'gps_outage_windows_s'),
             lever_arm_b_m=tuple(v['gps_lever_arm_b_m'])),
     )
+
+
+def simulator_values(params_file=None, overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Validated :data:`SIMULATOR_SPECS` values for an offline tool: config/simulator.yaml <- the
+    parameter file <- ``overrides``, the live node's own parameters (:data:`NODE_ONLY`) ignored."""
+    return load_params(SIMULATOR_SPECS, NODE_NAME, 'simulator.yaml', params_file, overrides,
+                       ignore=NODE_ONLY)

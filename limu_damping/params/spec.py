@@ -167,11 +167,13 @@ ROS_OWN_PARAMS = ('use_sim_time', 'start_type_description_service')
 
 def load_params(specs: Sequence[ParamSpec], node_name: str, config_file: str | None = None,
                 params_file: str | Path | None = None,
-                overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
+                overrides: Mapping[str, Any] | None = None,
+                ignore: Sequence[str] = ()) -> dict[str, Any]:
     """Resolved values for an offline tool, layered as a node would see them.
 
     Defaults of ``specs`` <- the package's ``config/<config_file>`` <- ``params_file`` <- ``overrides``.
-    Unknown names raise :class:`ParameterError` (a typo must not pass silently).
+    Unknown names raise :class:`ParameterError` (a typo must not pass silently), except ``ignore``:
+    parameters of the node that the tool has no use for.
     """
     from limu_damping.params.files import check_sections_known, read_params_file
 
@@ -185,7 +187,7 @@ def load_params(specs: Sequence[ParamSpec], node_name: str, config_file: str | N
         check_sections_known(user)
         merged.update(user.parameters_for_name(node_name))
     merged.update(overrides or {})
-    for name in ROS_OWN_PARAMS:
+    for name in (*ROS_OWN_PARAMS, *ignore):
         merged.pop(name, None)
     return resolve(specs, merged)
 

@@ -30,11 +30,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='publish topic FROM under the name TO')
     p.add_argument('--no-clock', action='store_true', help='do not publish /clock')
     p.add_argument('--qos-depth', type=int, metavar='N', help='RELIABLE history depth (>= 100)')
-    p.add_argument('--wait-for-subscribers', type=int, metavar='N',
-                   help='subscribers each Imu topic needs before playback starts (default 1; 0 = '
-                        'do not wait)')
+    p.add_argument('--min-subscribers', '--wait-for-subscribers', dest='min_subscribers', type=int,
+                   metavar='N', help='subscribers each Imu topic needs before playback starts '
+                                     '(default 1; 0 = do not wait)')
     p.add_argument('--wait-timeout', type=float, metavar='S',
-                   help='longest wait for them, s (then start anyway)')
+                   help='longest wait for them, s, then start anyway (default 0: no limit)')
     p.add_argument('--flow', choices=('auto', 'on', 'off'), default=None,
                    help='hold the playback to the progress of the chain (flow_topics, default '
                         '/limu/drift and /limu/nav/odometry): lossless through primary -> '
@@ -52,7 +52,7 @@ def overrides_from_args(args: argparse.Namespace) -> list:
     values = {'bag': str(args.bag), 'rate': float(args.rate), 'loop': bool(args.loop),
               'loops': int(args.loops), 'topics': ' '.join(args.topics),
               'remap': ' '.join(args.remap), 'clock': not args.no_clock}
-    optional = {'qos_depth': args.qos_depth, 'wait_for_subscribers': args.wait_for_subscribers,
+    optional = {'qos_depth': args.qos_depth, 'min_subscribers': args.min_subscribers,
                 'wait_timeout_s': None if args.wait_timeout is None else float(args.wait_timeout),
                 'flow_control': args.flow,
                 'flow_window_s': None if args.flow_window is None else float(args.flow_window)}

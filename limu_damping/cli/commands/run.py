@@ -127,10 +127,14 @@ def _simulator_overrides(args: argparse.Namespace) -> list:
     from limu_damping.params.spec import load_yaml_params
 
     values: dict[str, Any] = {}
+    from_files = {k for f in args.params for k in load_yaml_params(f, 'rlg_simulator')}
     duration = args.duration
-    if duration is None and not any('duration_s' in load_yaml_params(f, 'rlg_simulator')
-                                    for f in args.params):
+    if duration is None and 'duration_s' not in from_files:
         duration = DEFAULT_DURATION_S
+    if 'min_subscribers' not in from_files:
+        # the composed nodes' own subscriptions are waited for before the simulator spins
+        # (_wait_matched); none besides them are expected
+        values['min_subscribers'] = 0
     for name, value in (('scenario', args.scenario), ('duration_s', duration),
                         ('seed', args.seed), ('real_time_factor', args.real_time_factor)):
         if value is not None:
