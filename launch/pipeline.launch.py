@@ -2,52 +2,105 @@
 
     ros2 launch limu_damping pipeline.launch.py scenario:=vehicle duration_s:=600
     ros2 launch limu_damping pipeline.launch.py source:=bag bag:=/path/to/bag rate:=1.0
+    ros2 launch limu_damping pipeline.launch.py namespace:=robot1      # a second pipeline beside
 
-Each node runs as its own process with its YAML parameters from share/limu_damping/config.
+Each node runs as its own process with its YAML parameters from share/limu_damping/config, in the
+namespace ``namespace``. The input node (simulator or replayer) waits for the primary to subscribe
+before it publishes anything, so a first start that compiles the kernels loses no data. When the
+input node ends (the simulated duration or the bag is over) or dies, the launch shuts the others
+down (``end_with_input:=false`` keeps them running). A wrong ``source`` or a missing ``bag`` ends
+the launch at once with one line saying so.
 """
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument
-from launch.conditions import LaunchConfigurationEquals
+from launch.actions import (DeclareLaunchArgument, EmitEvent, LogInfo, OpaqueFunction,
+                            RegisterEventHandler)
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 PACKAGE = 'limu_damping'
+SOURCES = ('simulator', 'bag')
+BOOLEANS = {'true': True, 'false': False}
+
+
+def _flag(context, name):
+    value = LaunchConfiguration(name).perform(context).strip().lower()
+    if value not in BOOLEANS:
+        raise ValueError(f"{name}:={value!r} is not 'true' or 'false'")
+    return BOOLEANS[value]
+
+
+def _pipeline(context):
+    """The nodes for the arguments' values (checked here: the launch stops with one line)."""
+    config = os.path.join(get_package_share_directory(PACKAGE), 'config')
+    source = LaunchConfiguration('source').perform(context)
+    if source not in SOURCES:
+        raise ValueError(f"source:={source!r} is not one of {', '.join(SOURCES)}")
+    namespace = LaunchConfiguration('namespace').perform(context).strip('/')
+    use_sim_time = _flag(context, 'use_sim_time')
+    end_with_input = _flag(context, 'end_with_input')
+    if source == 'simulator':
+        source_node = Node(
+            package=PACKAGE, executable='rlg_simulator', name='rlg_simulator', output='screen',
+            namespace=namespace,
+            parameters=[os.path.join(config, 'simulator.yaml'),
+                        {'scenario': LaunchConfiguration('scenario'),
+                         'duration_s': LaunchConfiguration('duration_s'),
+                         'seed': LaunchConfiguration('seed')}])
+    else:
+        bag = LaunchConfiguration('bag').perform(context)
+        if not bag:
+            raise ValueError('source:=bag needs bag:=/path/to/bag (a rosbag2 folder)')
+        if not os.path.isdir(bag):
+            raise ValueError(f'bag:={bag} is not a rosbag2 folder')
+        source_node = Node(
+            package=PACKAGE, executable='bag_replay', name='bag_replay', output='screen',
+            namespace=namespace,
+            parameters=[{'bag': bag, 'rate': LaunchConfiguration('rate')}])
+    processing = [
+        Node(package=PACKAGE, executable='primary_processing', name='primary_processing',
+             output='screen', namespace=namespace,
+             parameters=[os.path.join(config, 'primary.yaml'), {'use_sim_time': use_sim_time}]),
+        Node(package=PACKAGE, executable='secondary_processing', name='secondary_processing',
+             output='screen', namespace=namespace,
+             parameters=[os.path.join(config, 'secondary.yaml'), {'use_sim_time': use_sim_time}]),
+    ]
+    actions = [source_node, *processing]
+    if end_with_input:
+        actions.append(RegisterEventHandler(OnProcessExit(
+            target_action=source_node,
+            on_exit=[LogInfo(msg=f'{source_node.node_name} ended: shutting the pipeline down '
+                                 '(end_with_input:=false keeps it running)'),
+                     EmitEvent(event=Shutdown(reason='the input node ended'))])))
+    return actions
 
 
 def generate_launch_description():
-    config = os.path.join(get_package_share_directory(PACKAGE), 'config')
-    use_sim_time = LaunchConfiguration('use_sim_time')
     args = [
         DeclareLaunchArgument('source', default_value='simulator',
-                              description='simulator | bag: where /limu/imu/raw and /gps/* come from'),
+                              description='where the IMU and GPS come from: ' + ' | '.join(SOURCES)),
+        DeclareLaunchArgument('namespace', default_value='',
+                              description='namespace of the nodes (a second pipeline beside the '
+                                          'first: namespace:=robot2)'),
         DeclareLaunchArgument('scenario', default_value='vehicle',
                               description='simulator scenario: static | turntable | vehicle'),
         DeclareLaunchArgument('duration_s', default_value='600.0',
                               description='simulated duration in seconds (0 = run until stopped)'),
         DeclareLaunchArgument('seed', default_value='1', description='simulator random seed'),
-        DeclareLaunchArgument('bag', default_value='', description='rosbag2 folder to replay (source:=bag)'),
-        DeclareLaunchArgument('rate', default_value='1.0', description='bag replay rate factor'),
+        DeclareLaunchArgument('bag', default_value='',
+                              description='rosbag2 folder to replay (source:=bag)'),
+        DeclareLaunchArgument('rate', default_value='1.0',
+                              description='bag replay rate factor (0 = as fast as the chain '
+                                          'accepts, lossless)'),
         DeclareLaunchArgument('use_sim_time', default_value='true',
-                              description='follow /clock from the simulator or the replayer'),
+                              description='processing nodes follow /clock from the simulator or '
+                                          'the replayer: true | false'),
+        DeclareLaunchArgument('end_with_input', default_value='true',
+                              description='shut everything down when the simulator or replayer '
+                                          'ends or dies: true | false'),
     ]
-    simulator = Node(
-        package=PACKAGE, executable='rlg_simulator', name='rlg_simulator', output='screen',
-        parameters=[os.path.join(config, 'simulator.yaml'),
-                    {'scenario': LaunchConfiguration('scenario'),
-                     'duration_s': LaunchConfiguration('duration_s'),
-                     'seed': LaunchConfiguration('seed')}],
-        condition=LaunchConfigurationEquals('source', 'simulator'))
-    replay = Node(
-        package=PACKAGE, executable='bag_replay', name='bag_replay', output='screen',
-        parameters=[{'bag': LaunchConfiguration('bag'), 'rate': LaunchConfiguration('rate')}],
-        condition=LaunchConfigurationEquals('source', 'bag'))
-    primary = Node(
-        package=PACKAGE, executable='primary_processing', name='primary_processing', output='screen',
-        parameters=[os.path.join(config, 'primary.yaml'), {'use_sim_time': use_sim_time}])
-    secondary = Node(
-        package=PACKAGE, executable='secondary_processing', name='secondary_processing', output='screen',
-        parameters=[os.path.join(config, 'secondary.yaml'), {'use_sim_time': use_sim_time}])
-    return LaunchDescription(args + [simulator, replay, primary, secondary])
+    return LaunchDescription(args + [OpaqueFunction(function=_pipeline)])

@@ -96,6 +96,12 @@ class PrimaryProcessing(Node):
             f"degree {p['degree_min']}..{p['degree_max']}, epoch {p['epoch_s']} s, "
             f"K_omega={p['K_omega']}, attitude from {p['attitude_source']}")
 
+    def destroy_node(self) -> None:
+        # the run's counts in the log: a launch (or its test) sees what went through
+        self.get_logger().info(f'primary processing: samples in {self.n_in}, out {self.n_out}, '
+                               f'drift epochs {self.n_drift}')
+        super().destroy_node()
+
     def _warm_up(self) -> None:
         """Build the smoother's cached weights now: the first sample would otherwise take ~1 s, a
         backlog of 1000 messages at 1 kHz."""

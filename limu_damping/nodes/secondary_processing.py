@@ -119,6 +119,12 @@ class SecondaryProcessing(Node):
                                f"damping {p['damping_mode']}, robust {p['robust_kind']}, "
                                f"coupling {p['coupling']}, alignment {p['alignment']}")
 
+    def destroy_node(self) -> None:
+        # the run's counts in the log: a launch (or its test) sees what went through
+        self.get_logger().info(f'secondary processing: IMU in {self.n_imu}, fixes {self.n_fix}, '
+                               f'velocities {self.n_vel}, navigation out {self.n_out}')
+        super().destroy_node()
+
     def _on_param_change(self, name, value) -> None:
         # Validated by NodeParams (only read_only=False specs reach here); runs in the executor
         # between two message callbacks, so the next filter epoch is the first with the new value.
