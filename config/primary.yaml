@@ -127,3 +127,7 @@
     # A stamp jumping further ahead waits one sample: dropped as a corrupt stamp if the next one
     # continues the old timeline. Allowed: (0.0, inf].
     stamp_hold_s: 1.0
+    # Exit (code 0) once every publisher of the IMU input is gone and no message arrived for this
+    # long, wall s: the queue is drained, so the node ends after its input with nothing lost (the
+    # launch file sets it); 0 = run until stopped. Allowed: [0.0, 3600.0].
+    end_with_input_s: 0.0

@@ -220,3 +220,7 @@
     gps_max_late_s: 0.5
     # No valid fix for this long (IMU time) is reported as a GPS outage, s. Allowed: (0.0, inf].
     gps_outage_s: 5.0
+    # Exit (code 0) once every publisher of the IMU input is gone and no message arrived for this
+    # long, wall s: the queue is drained, so the node ends after its input with nothing lost (the
+    # launch file sets it); 0 = run until stopped. Allowed: [0.0, 3600.0].
+    end_with_input_s: 0.0

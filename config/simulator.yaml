@@ -161,3 +161,6 @@
     # Longest wait for min_subscribers, wall s, then start anyway with a warning; 0 = as long as it
     # takes. Allowed: [0.0, inf].
     wait_timeout_s: 0.0
+    # Pause after the subscribers matched, wall s: the other side of discovery finishes (a volatile
+    # reader drops what a writer sent before the reader matched it). Allowed: [0.0, 60.0].
+    start_delay_s: 0.5

@@ -7,24 +7,24 @@
 Each node runs as its own process with its YAML parameters from share/limu_damping/config, in the
 namespace ``namespace``. The input node (simulator or replayer) waits for the primary to subscribe
 before it publishes anything, so a first start that compiles the kernels loses no data. When the
-input node ends (the simulated duration or the bag is over) or dies, the launch shuts the others
-down (``end_with_input:=false`` keeps them running). A wrong ``source`` or a missing ``bag`` ends
+input node ends (the simulated duration or the bag is over) or dies, the primary and then the
+secondary finish what they received and exit, and the launch ends (``end_with_input:=false`` keeps
+them running). A wrong ``source`` or a missing ``bag`` ends
 the launch at once with one line saying so.
 """
 import os
 
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
-from launch.actions import (DeclareLaunchArgument, EmitEvent, LogInfo, OpaqueFunction,
-                            RegisterEventHandler)
+from launch.actions import DeclareLaunchArgument, LogInfo, OpaqueFunction, RegisterEventHandler
 from launch.event_handlers import OnProcessExit
-from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
 PACKAGE = 'limu_damping'
 SOURCES = ('simulator', 'bag')
 BOOLEANS = {'true': True, 'false': False}
+END_IDLE_S = 2.0        # end_with_input: a node exits this long after the last message of its ended input
 
 
 def _flag(context, name):
@@ -43,6 +43,7 @@ def _pipeline(context):
     namespace = LaunchConfiguration('namespace').perform(context).strip('/')
     use_sim_time = _flag(context, 'use_sim_time')
     end_with_input = _flag(context, 'end_with_input')
+    source_name = 'rlg_simulator' if source == 'simulator' else 'bag_replay'
     if source == 'simulator':
         source_node = Node(
             package=PACKAGE, executable='rlg_simulator', name='rlg_simulator', output='screen',
@@ -61,21 +62,26 @@ def _pipeline(context):
             package=PACKAGE, executable='bag_replay', name='bag_replay', output='screen',
             namespace=namespace,
             parameters=[{'bag': bag, 'rate': LaunchConfiguration('rate')}])
+    # end_with_input: each processing node exits once its input's publishers are gone and it has
+    # taken everything they sent (end_with_input_s), the primary after the input node, the
+    # secondary after the primary; the launch ends when no process is left
+    ending = {'end_with_input_s': END_IDLE_S if end_with_input else 0.0}
     processing = [
         Node(package=PACKAGE, executable='primary_processing', name='primary_processing',
              output='screen', namespace=namespace,
-             parameters=[os.path.join(config, 'primary.yaml'), {'use_sim_time': use_sim_time}]),
+             parameters=[os.path.join(config, 'primary.yaml'),
+                         {'use_sim_time': use_sim_time, **ending}]),
         Node(package=PACKAGE, executable='secondary_processing', name='secondary_processing',
              output='screen', namespace=namespace,
-             parameters=[os.path.join(config, 'secondary.yaml'), {'use_sim_time': use_sim_time}]),
+             parameters=[os.path.join(config, 'secondary.yaml'),
+                         {'use_sim_time': use_sim_time, **ending}]),
     ]
     actions = [source_node, *processing]
     if end_with_input:
         actions.append(RegisterEventHandler(OnProcessExit(
             target_action=source_node,
-            on_exit=[LogInfo(msg=f'{source_node.node_name} ended: shutting the pipeline down '
-                                 '(end_with_input:=false keeps it running)'),
-                     EmitEvent(event=Shutdown(reason='the input node ended'))])))
+            on_exit=[LogInfo(msg=f'{source_name} ended: the processing nodes finish its data, then '
+                                 'exit (end_with_input:=false keeps them running)')])))
     return actions
 
 

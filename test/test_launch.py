@@ -138,7 +138,8 @@ def test_launch_runs_the_pipeline_to_the_end_of_the_input(ros_env):
     out = r.stdout + r.stderr
     assert r.returncode == 0, out
     assert f'finished: {duration * 1000} IMU samples published' in out, out
-    assert 'rlg_simulator ended: shutting the pipeline down' in out, out
+    assert 'rlg_simulator ended: the processing nodes finish its data' in out, out
+    assert out.count('ended (') == 2, out           # primary, then secondary: input ended, exiting
     m = re.search(r'primary processing: samples in (\d+), out (\d+)', out)
     assert m and int(m.group(1)) == int(m.group(2)) == duration * 1000, out
     assert 'secondary processing' in out, out

@@ -13,6 +13,7 @@ import os
 import re
 import sys
 import tempfile
+import time
 from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
@@ -53,8 +54,10 @@ def descriptor(spec: ParamSpec) -> ParameterDescriptor:
     ``additional_constraints`` only (and enforced by :class:`NodeParams`), so that ``ros2 param
     describe`` never shows the largest double as a bound.
     """
+    text = spec.description.rstrip()
     d = ParameterDescriptor(name=spec.name, type=_ROS_TYPE[spec.kind],
-                            description=f'{spec.description} Allowed: {spec.range_text()}.',
+                            description=(f"{text}{'' if text.endswith('.') else '.'} "
+                                         f'Allowed: {spec.range_text()}.'),
                             read_only=spec.read_only,
                             # the type is the spec's: NodeParams turns an integer given for a double
                             # into a double before ROS sees it (YAML and -p write 60 for 60.0), and a
@@ -383,6 +386,36 @@ def _fmt(v: Any) -> str:
     if isinstance(v, np.ndarray):
         return np.array2string(v, precision=6, separator=',')
     return str(v)
+
+
+class EndWithInput:
+    """Completes :attr:`done` (exit code 0 through :func:`run_node`) once the ``topic`` had a
+    publisher, has none left, and ``count()`` (the node's input messages) has not moved for
+    ``idle_s`` wall seconds: the node has taken everything its input sent (a reader's history keeps
+    the samples its writer delivered after the writer is gone). Checked 4 times a second on the
+    steady clock (sim time stops with its source)."""
+
+    def __init__(self, node: Node, topic: str, idle_s: float, count: Callable[[], int]) -> None:
+        from rclpy.clock import Clock, ClockType
+        from rclpy.task import Future
+
+        self.done = Future()
+        self._node, self._topic, self._idle_s, self._count = node, topic, idle_s, count
+        self._had_publisher = False
+        self._last = (count(), time.monotonic())
+        node.create_timer(0.25, self._check, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def _check(self) -> None:
+        if self.done.done():
+            return
+        now, n = time.monotonic(), self._count()
+        if n != self._last[0]:
+            self._last = (n, now)
+        if self._node.count_publishers(self._topic) > 0:
+            self._had_publisher = True
+        elif self._had_publisher and now - self._last[1] >= self._idle_s:
+            self._node.get_logger().info(f'input {self._topic} ended ({n} messages): exiting')
+            self.done.set_result(0)
 
 
 # ------------------------------------------------------------------------------------------ main

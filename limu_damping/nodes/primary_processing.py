@@ -31,6 +31,7 @@ from limu_damping.io.cdr import imu_wire
 from limu_damping.core.common.burst_log import BurstLog
 from limu_damping.params import input_health as health_params
 from limu_damping.params import primary as primary_params
+from limu_damping.params.lifetime import LIFETIME_SPECS
 from limu_damping.params.spec import select_values, specs_with_yaml_defaults
 
 NODE_NAME = 'primary_processing'
@@ -41,7 +42,8 @@ _D37 = struct.Struct('<37d')
 
 def node_specs() -> list:
     """The node's whole table with the spec defaults: the primary level's and the IMU input checks."""
-    return list(primary_params.PRIMARY_SPECS) + list(health_params.IMU_HEALTH_SPECS)
+    return (list(primary_params.PRIMARY_SPECS) + list(health_params.IMU_HEALTH_SPECS)
+            + list(LIFETIME_SPECS))
 
 
 class PrimaryProcessing(Node):
@@ -88,6 +90,9 @@ class PrimaryProcessing(Node):
         self.sub = self.create_subscription(Imu, p['input_topic'], self._on_imu_raw, qos, raw=True)
         self._frame_raw = None
         self.diag_timer = self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
+        if p['end_with_input_s'] > 0.0:
+            self.done = common.EndWithInput(self, self.sub.topic_name, p['end_with_input_s'],
+                                            lambda: self.n_in).done
         self.feedback = None
         if p['feedback_enabled']:
             self._start_feedback(p)

@@ -115,6 +115,7 @@ class RlgSimulator(Node):
         self._last_stamp = 0
         self._started = False            # min_subscribers reached (or waited wait_timeout_s)
         self._wait_since: float | None = None
+        self._start_at = 0.0             # monotonic s: start_delay_s after the subscribers matched
         # The simulator *is* the time source: its timers run on the steady clock even when a
         # launch file sets use_sim_time for every node (on sim time they would wait for the
         # /clock that only they publish).
@@ -148,7 +149,7 @@ class RlgSimulator(Node):
         topic matched (a GPS reader of the secondary matched late would miss the first fixes);
         True for good once it was, or after ``wait_timeout_s`` (with a warning)."""
         if self._started:
-            return True
+            return time.monotonic() >= self._start_at
         p = self.params.values
         pubs = [self.pub_imu, self.pub_fix, self.pub_vel]
         if (self.pub_imu.get_subscription_count() >= p['min_subscribers']
@@ -156,9 +157,10 @@ class RlgSimulator(Node):
                         for pub in pubs)):
             self._started = True
             if p['min_subscribers'] > 0:
+                self._start_at = time.monotonic() + p['start_delay_s']
                 self.get_logger().info(f"{self.pub_imu.get_subscription_count()} subscriber(s) on "
                                        f'{self.pub_imu.topic_name}: publishing')
-            return True
+            return time.monotonic() >= self._start_at
         now = time.monotonic()
         if self._wait_since is None:
             self._wait_since = now

@@ -32,6 +32,7 @@ from limu_damping.io.cdr import imu_wire
 from limu_damping.core.common.burst_log import BurstLog
 from limu_damping.params import input_health as health_params
 from limu_damping.params import secondary as secondary_params
+from limu_damping.params.lifetime import LIFETIME_SPECS
 from limu_damping.params.spec import specs_with_yaml_defaults
 
 NODE_NAME = 'secondary_processing'
@@ -58,7 +59,7 @@ def node_specs() -> list:
     """The node's whole table with the spec defaults: the secondary level's and the IMU and GPS
     input checks."""
     return (list(secondary_params.SECONDARY_SPECS) + list(health_params.IMU_HEALTH_SPECS)
-            + list(health_params.GPS_HEALTH_SPECS))
+            + list(health_params.GPS_HEALTH_SPECS) + list(LIFETIME_SPECS))
 
 
 class SecondaryProcessing(Node):
@@ -105,10 +106,13 @@ class SecondaryProcessing(Node):
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', low)
         # raw: the 1 kHz input read straight from the CDR bytes (nodes/imu_wire.py): no rclpy message
         # objects per sample (~54 us each); same numbers as _on_imu
-        self.create_subscription(Imu, p['imu_topic'], self._on_imu_raw, qos, raw=True)
+        imu_sub = self.create_subscription(Imu, p['imu_topic'], self._on_imu_raw, qos, raw=True)
         self.create_subscription(NavSatFix, p['gps_fix_topic'], self._on_fix, low)
         self.create_subscription(TwistWithCovarianceStamped, p['gps_vel_topic'], self._on_vel, low)
         self.create_timer(1.0, self._publish_diagnostics)
+        if p['end_with_input_s'] > 0.0:
+            self.done = common.EndWithInput(self, imu_sub.topic_name, p['end_with_input_s'],
+                                            lambda: self.n_imu).done
         self.pub_request = None
         if p['coupling'] == 'tight':
             self._start_feedback(p)

@@ -175,6 +175,9 @@ NODE_SPECS = [
        'first start loses nothing; 0 = publish at once', low=0, high=100),
     _P('wait_timeout_s', 0.0, 'Longest wait for min_subscribers, wall s, then start anyway with a '
        'warning; 0 = as long as it takes', low=0.0),
+    _P('start_delay_s', 0.5, 'Pause after the subscribers matched, wall s: the other side of '
+       'discovery finishes (a volatile reader drops what a writer sent before the reader matched '
+       'it)', low=0.0, high=60.0),
 ]
 NODE_ONLY = tuple(s.name for s in NODE_SPECS)
 
