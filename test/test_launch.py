@@ -81,7 +81,11 @@ def test_launch_description_loads_without_deprecation_warnings():
         warnings.simplefilter('always')
         spec.loader.exec_module(module)
         description = module.generate_launch_description()
-    assert not [w for w in caught if issubclass(w.category, DeprecationWarning)], caught
+    # launch's own deprecations (LaunchConfigurationEquals and the like) are attributed to the
+    # caller; lark, which launch imports, warns about Python 3.12's sre_parse on its own account
+    ours = [f'{w.filename}: {w.message}' for w in caught
+            if issubclass(w.category, DeprecationWarning) and '/lark/' not in w.filename]
+    assert not ours, ours
     from launch.actions import DeclareLaunchArgument
     names = {e.name for e in description.entities if isinstance(e, DeclareLaunchArgument)}
     assert names == ARGUMENTS
