@@ -153,13 +153,13 @@
     # reader has not acknowledged once this many are newer, so it covers a reader that stalls for 10
     # s at 1 kHz, as the processing nodes' input queues. Allowed: [1, 1000000].
     qos_depth: 10000
-    # Subscribers the IMU topic must have matched (and every subscriber the graph shows on an output
-    # topic) before the first sample is published, at any real_time_factor: the primary subscribes
-    # once it is ready (numba kernels compiled), so a first start loses nothing; 0 = publish at
-    # once. Allowed: [0, 100].
+    # Subscribers each IMU topic must have matched (and every subscriber the graph shows on an
+    # output topic) before the first message is published, at any rate: the primary subscribes once
+    # it is ready (numba kernels compiled), so a first start loses nothing; 0 = publish at once.
+    # Allowed: [0, 100].
     min_subscribers: 1
-    # Longest wait for min_subscribers, wall s, then start anyway with a warning; 0 = as long as it
-    # takes. Allowed: [0.0, inf].
+    # Longest wait for those subscribers, wall s, then start anyway with a warning; 0 = as long as
+    # it takes. Allowed: [0.0, inf].
     wait_timeout_s: 0.0
     # Pause after the subscribers matched, wall s: the other side of discovery finishes (a volatile
     # reader drops what a writer sent before the reader matched it). Allowed: [0.0, 60.0].

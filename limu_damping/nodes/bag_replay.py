@@ -54,6 +54,7 @@ from rosgraph_msgs.msg import Clock
 
 from limu_damping.io.bag import BagError, BagReader
 from limu_damping.nodes import common
+from limu_damping.params.lifetime import start_specs
 from limu_damping.params.spec import ParameterError, ParamSpec
 
 NODE_NAME = 'bag_replay'
@@ -76,14 +77,7 @@ REPLAY_SPECS = (
               'cover the largest backlog of a subscriber (10 s at 1 kHz, as the nodes\' input '
               'queues; 1000 lost 40 % of a 2x replay into the live primary).', low=100,
               high=1000000),
-    ParamSpec('min_subscribers', 1, 'Subscribers each Imu topic (every topic if the selection '
-              'has none) must have matched before playback starts, and every subscriber the graph '
-              'shows on a replayed topic: the primary subscribes once it is ready (numba kernels '
-              'compiled), so a first start loses nothing; 0 = do not wait.', low=0, high=100),
-    ParamSpec('wait_timeout_s', 0.0, 'Longest wait for those subscribers, wall s; then start '
-              'anyway (with a warning); 0 = as long as it takes.', low=0.0),
-    ParamSpec('start_delay_s', 0.3, 'Pause after the subscribers matched, s (lets the other side '
-              'of discovery finish).', low=0.0, high=60.0),
+    *start_specs(0.3),
     ParamSpec('schedule_slack_s', 0.002, 'A message due within this many wall seconds goes out now '
               'instead of after a sleep: at 3x a sleep per message (a wake-up every 0.33 ms) cost '
               'the replayer about as much CPU as the publishing; messages leave at most this early, '

@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
+from limu_damping.params.lifetime import start_specs
 from limu_damping.params.spec import ParamSpec, ParameterError, load_params, resolve
 
 __all__ = ['SIMULATOR_SPECS', 'NODE_SPECS', 'NODE_ONLY', 'simulator_values', 'WindowListSpec', 'NODE_NAME', 'SimulatorConfig', 'TrajectoryConfig',
@@ -169,15 +170,7 @@ NODE_SPECS = [
        'writer drops samples a reader has not acknowledged once this many are newer, so it covers '
        'a reader that stalls for 10 s at 1 kHz, as the processing nodes\' input queues', low=1,
        high=1000000),
-    _P('min_subscribers', 1, 'Subscribers the IMU topic must have matched (and every subscriber '
-       'the graph shows on an output topic) before the first sample is published, at any '
-       'real_time_factor: the primary subscribes once it is ready (numba kernels compiled), so a '
-       'first start loses nothing; 0 = publish at once', low=0, high=100),
-    _P('wait_timeout_s', 0.0, 'Longest wait for min_subscribers, wall s, then start anyway with a '
-       'warning; 0 = as long as it takes', low=0.0),
-    _P('start_delay_s', 0.5, 'Pause after the subscribers matched, wall s: the other side of '
-       'discovery finishes (a volatile reader drops what a writer sent before the reader matched '
-       'it)', low=0.0, high=60.0),
+    *start_specs(0.5),
 ]
 NODE_ONLY = tuple(s.name for s in NODE_SPECS)
 
