@@ -306,10 +306,13 @@ def test_stationarity_detected_not_assumed():
 
 def test_parameters_yaml_and_validation():
     path = config_dir() / 'primary.yaml'
+    from limu_damping.params.input_health import IMU_HEALTH_SPECS
+    from limu_damping.params.lifetime import LIFETIME_SPECS
     vals = load_yaml_params(path, 'primary_processing')
-    names = {s.name for s in PRIMARY_SPECS}
-    assert set(vals) == names                                     # every parameter, nothing else
-    cfg = primary_config(vals)
+    node_table = [*PRIMARY_SPECS, *IMU_HEALTH_SPECS, *LIFETIME_SPECS]
+    assert set(vals) == {s.name for s in node_table}             # every parameter, nothing else
+    primary = {s.name for s in PRIMARY_SPECS}
+    cfg = primary_config({k: v for k, v in vals.items() if k in primary})
     assert cfg.smoothing.angle_quantum_rad == pytest.approx(3.3 * ARCSEC)
     with pytest.raises(ParameterError):
         primary_config({'degree_min': 3, 'degree_max': 2})

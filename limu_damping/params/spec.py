@@ -172,10 +172,12 @@ def load_params(specs: Sequence[ParamSpec], node_name: str, config_file: str | N
     """Resolved values for an offline tool, layered as a node would see them.
 
     Defaults of ``specs`` <- the package's ``config/<config_file>`` <- ``params_file`` <- ``overrides``.
-    Unknown names raise :class:`ParameterError` (a typo must not pass silently), except ``ignore``:
-    parameters of the node that the tool has no use for.
+    Unknown names raise :class:`ParameterError` (a typo must not pass silently), except ``ignore``
+    and the processing nodes' lifetime (:mod:`limu_damping.params.lifetime`): parameters of the
+    node that the tool has no use for.
     """
     from limu_damping.params.files import check_sections_known, read_params_file
+    from limu_damping.params.lifetime import LIFETIME_SPECS
 
     merged: dict[str, Any] = {}
     if config_file:
@@ -187,7 +189,7 @@ def load_params(specs: Sequence[ParamSpec], node_name: str, config_file: str | N
         check_sections_known(user)
         merged.update(user.parameters_for_name(node_name))
     merged.update(overrides or {})
-    for name in (*ROS_OWN_PARAMS, *ignore):
+    for name in (*ROS_OWN_PARAMS, *ignore, *(s.name for s in LIFETIME_SPECS)):
         merged.pop(name, None)
     return resolve(specs, merged)
 
