@@ -233,9 +233,9 @@ def _uninterrupted(sim):
     from limu_damping.core.common.imu_stream import increments_from_rates
     from limu_damping.core.primary.processor import PrimaryProcessor
     from limu_damping.core.secondary.processor import SecondaryProcessor
-    from limu_damping.offline.process import primary_config_of, primary_values, stream_intervals
+    from limu_damping.offline.process import (primary_config_of, primary_values, secondary_values,
+                                              stream_intervals)
     from limu_damping.params import secondary as secondary_params
-    from limu_damping.params.spec import load_params
     vals = primary_values(overrides=PRIMARY)
     nominal, gap = stream_intervals(vals)
     imu, gps = sim.imu, sim.gps
@@ -243,8 +243,7 @@ def _uninterrupted(sim):
     th = increments_from_rates(imu.t_ns, imu.dtheta_b / dt, nominal, gap)
     dv = increments_from_rates(imu.t_ns, imu.dv_b / dt, nominal, gap)
     out = PrimaryProcessor(primary_config_of(vals)).process(imu.t_ns, th, dv)
-    sv = load_params(secondary_params.SECONDARY_SPECS, 'secondary_processing', 'secondary.yaml',
-                     overrides={**_secondary_loose(sim), 'imu_lag_s': 0.0})
+    sv = secondary_values(overrides={**_secondary_loose(sim), 'imu_lag_s': 0.0})
     sec = SecondaryProcessor(secondary_params.to_core(sv))
     sec.add_gps_fix(gps.t_ns, gps.lla, gps.sigma_pos_enu, gps.status)
     sec.add_gps_vel(gps.t_ns, gps.vel_n, gps.sigma_vel)
@@ -262,14 +261,13 @@ def test_imu_gap_while_driving_core():
     fix). Longer gaps while driving recover less well (measured up to ~40 m 10-20 s after a 1.5 s
     gap in a turn): the heading is not observed over the gap. ~2 s."""
     from limu_damping.core.secondary.processor import SecondaryProcessor
+    from limu_damping.offline.process import secondary_values
     from limu_damping.params import secondary as secondary_params
-    from limu_damping.params.spec import load_params
     sim = _simulate(90.0, 10.0, seed=31)
     imu, gps = sim.imu, sim.gps
     g0, g1 = 20_000_000_000, 23_000_000_000
     keep = (imu.t_ns <= g0) | (imu.t_ns > g1)
-    vals = load_params(secondary_params.SECONDARY_SPECS, 'secondary_processing', 'secondary.yaml',
-                       overrides={**_secondary_loose(sim), 'imu_lag_s': 0.0})
+    vals = secondary_values(overrides={**_secondary_loose(sim), 'imu_lag_s': 0.0})
     sec = SecondaryProcessor(secondary_params.to_core(vals))
     sec.add_gps_fix(gps.t_ns, gps.lla, gps.sigma_pos_enu, gps.status)
     sec.add_gps_vel(gps.t_ns, gps.vel_n, gps.sigma_vel)
