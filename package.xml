@@ -33,8 +33,8 @@
   <exec_depend version_gte="3.6.3">python3-matplotlib</exec_depend>
   <exec_depend version_gte="4.66.2">python3-tqdm</exec_depend>
   <!-- Not in rosdep's default keys: install with pip into a venv (docs/jazzy.md). -->
-  <!-- pip-only: rosbags>=0.11.9 pymap3d>=3.2.0 allantools>=2024.6 dask>=2023.12.1
-       distributed>=2023.12.1 pyarrow>=14.0.2 (the campaign runner) -->
+  <!-- pip-only: rosbags>=0.11.9 pymap3d>=3.2.0 allantools>=2024.6 -->
+  <!-- pip-only, the campaign runner: dask>=2023.12.1 distributed>=2023.12.1 pyarrow>=14.0.2 -->
   <!-- pip-only, optional: numba>=0.59.1 (compiled primary loops; numpy fallback without it) -->
 
   <test_depend>ament_copyright</test_depend>

@@ -22,7 +22,7 @@ EXECUTABLES = ['rlg_simulator', 'primary_processing', 'secondary_processing', 'b
 ROSDEP_KEY = {'numpy': 'python3-numpy', 'scipy': 'python3-scipy', 'yaml': 'python3-yaml',
               'matplotlib': 'python3-matplotlib', 'tqdm': 'python3-tqdm'}
 #: imported, without a rosdep key: pip (named in package.xml's comments and docs/jazzy.md)
-PIP_ONLY = {'rosbags', 'pymap3d', 'allantools', 'numba'}
+PIP_ONLY = {'rosbags', 'pymap3d', 'allantools', 'numba', 'dask', 'distributed', 'pyarrow'}
 #: rosdep key -> PyPI distribution (setup.py install_requires)
 PYPI_NAME = {'python3-numpy': 'numpy', 'python3-scipy': 'scipy', 'python3-yaml': 'PyYAML',
              'python3-matplotlib': 'matplotlib', 'python3-tqdm': 'tqdm'}
