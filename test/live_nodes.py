@@ -1,8 +1,27 @@
-"""Helpers for tests that run the nodes as OS processes over DDS (not a test module itself).
+"""The live-test harness: nodes as OS processes over DDS, fed and observed from this process.
 
-A :class:`Probe` is this process's own rclpy context and node (publishers feeding the nodes,
-subscriptions recording what they publish) spun by an EventsExecutor; :func:`start` launches a node
-module with ``-p`` overrides; :func:`stop` ends it with SIGINT and returns its log.
+Not a test module. What every live test uses:
+
+* :func:`start` / :func:`stop` / :func:`stop_all`: a node module with ``-p`` overrides as a process,
+  ended with SIGINT (or SIGKILL) and its log returned.
+* :class:`Probe`: this process's own rclpy context, node and EventsExecutor; subscriptions that
+  record (``rec[topic]``), publishers, and the waits:
+
+  - :meth:`Probe.wait_matched`: our publishers until their readers have matched, our subscriptions
+    until their writers have (counted on the endpoint itself, not in the graph);
+  - :meth:`Probe.wait_node_outputs`: the nodes' own handshake -- each node reports in /diagnostics
+    how many readers its output writer has matched (``output_subscribers``,
+    ``odometry_subscribers``): a link between two nodes is ready only when the writer says so;
+  - :meth:`Probe.drain_quiet` (until nothing new arrives for a while) and :meth:`Probe.drain`
+    (until a given stamp arrived): the tail of a chain that lags its feed under load.
+
+* :class:`Feed`: publishes stamped messages in data-time order at an *acknowledged pace*: at most
+  ``lead_s`` of data ahead of what the chain has output (:meth:`Probe.progress`), optionally also
+  capped to ``pace`` data seconds per wall second. A loaded machine slows the feed instead of
+  overflowing a node's queue, so what a test asserts about loss does not depend on the load.
+
+Real-time windows left (a node killed while the data flows on, a consumer stalled for a given wall
+time) are stated in the docstrings of their tests and sized for a load average of 15 on 2 cores.
 """
 from __future__ import annotations
 
@@ -13,6 +32,17 @@ import time
 
 import rclpy
 from rclpy.experimental import EventsExecutor
+
+# Longest wall wait for a node to start and its endpoints to match: a Python node with numba and
+# rclpy imports takes 2-4 s unloaded and up to ~8x that at load 15 on 2 cores.
+START_TIMEOUT_S = 90.0
+# Progress of primary -> secondary, for Feed: each node's newest stamped output, its diagnostics
+# included (they go on while the secondary aligns and publishes no navigation).
+PRIMARY_PROGRESS = ('/limu/imu/corrected', 'diag:primary_processing')
+SECONDARY_PROGRESS = ('/limu/nav/fix', '/limu/nav/odometry', 'diag:secondary_processing')
+CHAIN_PROGRESS = (PRIMARY_PROGRESS, SECONDARY_PROGRESS)
+# Longest wall wait without any progress of the chain before a feed or a drain gives up.
+STALL_TIMEOUT_S = 90.0
 
 
 def node_cmd(module: str, params: dict | None = None) -> list[str]:
@@ -25,10 +55,10 @@ def node_cmd(module: str, params: dict | None = None) -> list[str]:
     return cmd
 
 
-def start(module: str, params: dict | None, env: dict) -> subprocess.Popen:
+def start(module: str, params: dict | None, env: dict, extra: list[str] | tuple = ()) -> subprocess.Popen:
     """Start a node process; stdout and stderr merged into one text pipe."""
-    return subprocess.Popen(node_cmd(module, params), env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(node_cmd(module, params) + list(extra), env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
 def stop(proc: subprocess.Popen, sig=signal.SIGINT, timeout: float = 20.0) -> str:
@@ -42,6 +72,24 @@ def stop(proc: subprocess.Popen, sig=signal.SIGINT, timeout: float = 20.0) -> st
         return proc.communicate()[0] or ''
 
 
+def stop_all(procs: dict) -> dict:
+    """SIGINT to every process of ``{name: Popen}`` first (they shut down in parallel), then
+    collect each one's log: ``{name: text}``."""
+    for p in procs.values():
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)
+    return {name: stop(p) for name, p in procs.items()}
+
+
+def stamp_ns(msg) -> int:
+    """Header stamp of a message, int64 ns."""
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
+class NodeExited(AssertionError):
+    """A node process ended while the test waited for it (its log is the message)."""
+
+
 class Probe:
     """This process's context + node + executor; ``rec[topic]`` lists the messages received."""
 
@@ -52,48 +100,265 @@ class Probe:
         self.ex = EventsExecutor(context=self.ctx)
         self.ex.add_node(self.node)
         self.rec: dict[str, list] = {}
+        self.subs: dict[str, object] = {}
+        self.pubs: dict[str, object] = {}
 
-    def subscribe(self, msg_type, topic: str, qos) -> list:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # -- endpoints ----------------------------------------------------------------------------
+    def subscribe(self, msg_type, topic: str, qos, callback=None) -> list:
+        """Record ``topic`` into ``rec[topic]`` (and call ``callback(msg)`` if given)."""
         got = self.rec.setdefault(topic, [])
-        self.node.create_subscription(msg_type, topic, got.append, qos)
+        cb = got.append if callback is None else (lambda m: (got.append(m), callback(m)))
+        self.subs[topic] = self.node.create_subscription(msg_type, topic, cb, qos)
         return got
 
+    def subscribe_diagnostics(self, qos=None) -> list:
+        """Record /diagnostics into ``rec['/diagnostics']``, and each array also under
+        ``rec['diag:<node>']`` for every node (status name before ':') it reports: a node stamps
+        its diagnostics with the newest input sample it has processed, which makes them a measure
+        of its progress that goes on while its other outputs pause (an alignment, a re-alignment)."""
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        from limu_damping.nodes import common
+
+        def by_node(m):
+            if stamp_ns(m) > 0:
+                for st in m.status:
+                    self.rec.setdefault('diag:' + st.name.split(':')[0], []).append(m)
+        return self.subscribe(DiagnosticArray, '/diagnostics', qos or common.stream_qos(1000),
+                              by_node)
+
+    def publisher(self, msg_type, topic: str, qos):
+        pub = self.node.create_publisher(msg_type, topic, qos)
+        self.pubs[topic] = pub
+        return pub
+
+    # -- spinning -----------------------------------------------------------------------------
     def spin(self, seconds: float) -> None:
         t_end = time.monotonic() + seconds
         while time.monotonic() < t_end:
             self.ex.spin_once(timeout_sec=min(0.05, max(t_end - time.monotonic(), 0.0)))
 
-    def spin_until(self, cond, timeout: float, what: str = 'condition') -> None:
-        """Spin until ``cond()``; AssertionError naming ``what`` after ``timeout`` seconds."""
+    def spin_until(self, cond, timeout: float, what: str = 'condition', procs=None) -> None:
+        """Spin until ``cond()``; AssertionError naming ``what`` after ``timeout`` seconds, or
+        :class:`NodeExited` with its log when one of ``procs`` (``{name: Popen}``) has ended."""
         t_end = time.monotonic() + timeout
         while not cond():
+            self._check_alive(procs)
             if time.monotonic() > t_end:
-                raise AssertionError(f'timed out after {timeout} s waiting for {what}')
+                raise AssertionError(f'timed out after {timeout:g} s waiting for {what}')
             self.ex.spin_once(timeout_sec=0.05)
 
-    def drain(self, msgs: list, last_stamp_ns: int, timeout: float = 60.0, then: float = 2.0):
+    @staticmethod
+    def _check_alive(procs) -> None:
+        for name, p in (procs or {}).items():
+            if p.poll() is not None:
+                raise NodeExited(f'{name} exited with {p.returncode}:\n{stop(p)[-3000:]}')
+
+    # -- ready handshakes ---------------------------------------------------------------------
+    def wait_matched(self, need: dict, procs=None, timeout: float = START_TIMEOUT_S) -> None:
+        """Until each endpoint of ``need`` (``{topic or endpoint: n}``; a topic names our own
+        publisher on it if we have one, else our subscription) has matched ``n`` remote endpoints:
+        a publisher counts matched readers (``get_subscription_count``), a subscription matched
+        writers (``get_publisher_count``). A writer delivers reliably to a reader it has matched
+        (a sample waits in its history until the reader has matched it too), so a publisher that
+        passed this loses nothing to discovery."""
+        def endpoint(key):
+            if isinstance(key, str):
+                return self.pubs.get(key) or self.subs[key]
+            return key
+
+        def count(ep):
+            return ep.get_subscription_count() if hasattr(ep, 'get_subscription_count') \
+                else ep.get_publisher_count()
+        eps = [(endpoint(k), n, k) for k, n in need.items()]
+        self.spin_until(lambda: all(count(ep) >= n for ep, n, _ in eps), timeout,
+                        'matched endpoints ' + ', '.join(
+                            f'{getattr(ep, "topic_name", k)} >= {n} (now {count(ep)})'
+                            for ep, n, k in eps), procs)
+
+    def wait_node_outputs(self, diags: list, need: dict, procs=None,
+                          timeout: float = START_TIMEOUT_S) -> None:
+        """Until the /diagnostics recorded in ``diags`` show, for each ``{status name prefix:
+        (key, n)}``, a status whose value ``key`` is >= n: the node's own count of the readers its
+        output writer has matched (the handshake for a link between two nodes, which this process
+        cannot observe on an endpoint of its own)."""
+        def ok(prefix, key, n):
+            return any(int(v.get(key, -1)) >= n for _, _, v in diag_values(diags[-20:], prefix))
+        self.spin_until(lambda: all(ok(p, k, n) for p, (k, n) in need.items()), timeout,
+                        'node outputs matched: ' + ', '.join(f'{p} {k} >= {n}'
+                                                            for p, (k, n) in need.items()), procs)
+
+    # -- progress and draining ----------------------------------------------------------------
+    def progress(self, nodes) -> int | None:
+        """Data time the slowest of ``nodes`` has reached: each entry is a topic or a tuple of
+        topics (``rec`` keys, e.g. ``('/limu/nav/odometry', 'diag:secondary_processing')``) whose
+        newest header stamp is that node's progress; entries that have received nothing yet are
+        left out (None before anything arrived)."""
+        newest = []
+        for group in nodes:
+            stamps = [stamp_ns(self.rec[t][-1]) for t in ((group,) if isinstance(group, str)
+                                                         else group) if self.rec.get(t)]
+            if stamps:
+                newest.append(max(stamps))
+        return min(newest) if newest else None
+
+    def drain(self, msgs: list, last_stamp_ns: int, timeout: float = STALL_TIMEOUT_S,
+              then: float = 2.0, procs=None):
         """Spin until the newest of ``msgs`` (header-stamped) is ``last_stamp_ns`` -- a node under
-        load may lag the feed by seconds -- then ``then`` seconds more (downstream outputs)."""
-        def stamp(m):
-            return m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
-        self.spin_until(lambda: bool(msgs) and stamp(msgs[-1]) >= last_stamp_ns, timeout,
-                        f'the message stamped {last_stamp_ns} ns')
+        load may lag the feed by many seconds -- then ``then`` seconds more (downstream outputs)."""
+        self.spin_until(lambda: bool(msgs) and stamp_ns(msgs[-1]) >= last_stamp_ns, timeout,
+                        f'the message stamped {last_stamp_ns} ns', procs)
         self.spin(then)
 
-    def wait_future(self, fut, timeout: float = 30.0):
+    def drain_quiet(self, count=None, quiet_s: float = 2.0, timeout: float = STALL_TIMEOUT_S) -> int:
+        """Spin until ``count()`` (default: every message recorded) has not changed for ``quiet_s``
+        seconds, at most ``timeout`` seconds in all; returns the final count."""
+        count = count or (lambda: sum(len(v) for v in self.rec.values()))
+        last, quiet_since = count(), time.monotonic()
+        t_end = time.monotonic() + timeout
+        while time.monotonic() - quiet_since < quiet_s and time.monotonic() < t_end:
+            self.ex.spin_once(timeout_sec=0.05)
+            n = count()
+            if n != last:
+                last, quiet_since = n, time.monotonic()
+        return last
+
+    def wait_future(self, fut, timeout: float = 60.0):
         self.spin_until(fut.done, timeout, 'a service response')
         return fut.result()
 
+    # -- graph --------------------------------------------------------------------------------
     def subscribers(self, topic: str) -> int:
         return len(self.node.get_subscriptions_info_by_topic(topic))
 
     def publishers(self, topic: str) -> int:
         return len(self.node.get_publishers_info_by_topic(topic))
 
+    def endpoint_gids(self, topic: str, kind: str = 'sub') -> set:
+        infos = (self.node.get_subscriptions_info_by_topic(topic) if kind == 'sub'
+                 else self.node.get_publishers_info_by_topic(topic))
+        return {bytes(i.endpoint_gid) for i in infos}
+
+    def new_endpoint(self, topic: str, node_name: str, known: set, kind: str = 'sub') -> bool:
+        """True when ``node_name`` has an endpoint on ``topic`` whose gid is not in ``known``."""
+        infos = (self.node.get_subscriptions_info_by_topic(topic) if kind == 'sub'
+                 else self.node.get_publishers_info_by_topic(topic))
+        return any(i.node_name == node_name and bytes(i.endpoint_gid) not in known for i in infos)
+
     def close(self) -> None:
         self.ex.shutdown()
         self.node.destroy_node()
         rclpy.shutdown(context=self.ctx)
+
+
+class Feed:
+    """Publishes ``items`` -- ``(t_ns, publisher, message or CDR bytes)`` in stamp order -- from
+    ``probe`` at an acknowledged pace.
+
+    ``progress()`` (e.g. ``lambda: probe.progress(['/limu/imu/corrected', '/limu/nav/fix'])``)
+    is the newest data time the chain has output; a message more than ``lead_s`` of data ahead of
+    it waits (before the first output: ahead of the first stamp sent). ``lead_s`` must stay well
+    inside the nodes' input queues (10 000 IMU samples; 20 GPS messages) and above what a node
+    holds back on purpose (smoother delay, ``imu_lag_s``, a feedback wait). ``pace`` (data s per
+    wall s) caps the speed on top; ``pace=None`` and ``progress=None`` publish as fast as possible.
+    """
+
+    def __init__(self, probe: Probe, items, progress=None, lead_s: float = 3.0):
+        self.probe = probe
+        self.items = iter(items)
+        self.progress = progress
+        self.lead_ns = int(lead_s * 1e9)
+        self.next = next(self.items, None)
+        self.count: dict = {}              # publisher -> messages sent
+        self.t_first: int | None = None
+        self.t_last: int | None = None     # stamp of the last message sent
+        self.n_waits = 0
+
+    def sent(self, pub) -> int:
+        return self.count.get(pub, 0)
+
+    @property
+    def done(self) -> bool:
+        return self.next is None
+
+    def _gate(self, t_ns: int, procs) -> None:
+        prog = self.progress()
+        prog = self.t_first if prog is None else prog
+        if prog is None or t_ns - prog <= self.lead_ns:
+            return
+        self.n_waits += 1
+        last, t_news = prog, time.monotonic()
+        while True:
+            self.probe.ex.spin_once(timeout_sec=0.005)
+            prog = self.progress()
+            prog = self.t_first if prog is None else prog
+            if t_ns - prog <= self.lead_ns:
+                return
+            if prog != last:
+                last, t_news = prog, time.monotonic()
+            elif time.monotonic() - t_news > STALL_TIMEOUT_S:
+                raise AssertionError(f'the chain made no progress for {STALL_TIMEOUT_S:g} s '
+                                     f'(at {prog} ns, feed at {t_ns} ns)')
+            Probe._check_alive(procs)
+
+    def run(self, until=None, pace: float | None = None, gated: bool = True, procs=None) -> bool:
+        """Publish until ``until(self)`` is true before the next message (or the end); returns
+        whether messages remain. ``gated=False`` ignores the progress (data flows on while a node
+        is down: a real-time window, ``pace`` then sets it)."""
+        t0 = k0_t = None
+        while self.next is not None and not (until and until(self)):
+            t_ns, pub, msg = self.next
+            if self.t_first is None:
+                self.t_first = t_ns
+            if gated and self.progress is not None:
+                self._gate(t_ns, procs)
+            if pace:
+                if t0 is None:
+                    t0, k0_t = time.monotonic(), t_ns
+                target = t0 + (t_ns - k0_t) * 1e-9 / pace
+                if time.monotonic() - target > 0.25:   # fell behind (load): no catch-up burst
+                    t0, k0_t = time.monotonic(), t_ns
+                while time.monotonic() < target:
+                    self.probe.ex.spin_once(timeout_sec=0.0005)
+            pub.publish(msg)
+            self.count[pub] = self.count.get(pub, 0) + 1
+            self.t_last = t_ns
+            self.next = next(self.items, None)
+            if not pace:
+                self.probe.ex.spin_once(timeout_sec=0.0)
+        return self.next is not None
+
+
+def imu_gps_items(probe: Probe, t_ns, omega_b, f_b, gps=None, imu_qos=None):
+    """``(t_ns, publisher, message)`` of an IMU stream (rates, /limu/imu/raw) and, if ``gps`` (the
+    simulator's GPS record) is given, its fixes and velocities (/gps/fix, /gps/vel), each just after
+    the IMU sample of its stamp (as a receiver delivers them). Creates the publishers on ``probe``."""
+    from geometry_msgs.msg import TwistWithCovarianceStamped
+    from sensor_msgs.msg import Imu, NavSatFix
+
+    from limu_damping.nodes import common
+    pub = probe.publisher(Imu, '/limu/imu/raw', imu_qos or common.stream_qos(10000))
+    if gps is not None:
+        pub_fix = probe.publisher(NavSatFix, '/gps/fix', common.low_rate_qos())
+        pub_vel = probe.publisher(TwistWithCovarianceStamped, '/gps/vel', common.low_rate_qos())
+
+    def items():
+        j = 0
+        for k in range(len(t_ns)):
+            t = int(t_ns[k])
+            yield t, pub, common.imu_msg(t, omega_b[k], f_b[k])
+            while gps is not None and j < gps.t_ns.size and gps.t_ns[j] <= t:
+                tg = int(gps.t_ns[j])
+                yield tg, pub_fix, common.navsatfix_msg(tg, gps.lla[j], gps.sigma_pos_enu[j])
+                yield tg, pub_vel, common.twist_cov_msg(tg, gps.vel_n[j], gps.sigma_vel[j])
+                j += 1
+    return items()
 
 
 def diag_values(msgs, name_prefix: str) -> list[tuple[int, str, dict]]:

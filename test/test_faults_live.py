@@ -1,8 +1,9 @@
 """Fault injection into the live nodes (issue 6, issue 4 "bad input"): primary_processing and
 secondary_processing as separate OS processes over DDS, fed by a publisher in this test.
 
-A simulated vehicle run at 50 Hz (stationary start, 10 s alignment) is published ~16x faster than
-real time (lossless writer), so that a 300 s GPS outage takes ~19 s of wall time. Injected: IMU
+A simulated vehicle run at 50 Hz (stationary start, 10 s alignment) is published at up to 20x real
+time (1000 messages per wall second; lossless writer) at an acknowledged pace (at most 15 s of data
+ahead of the nodes' progress), so that a 300 s GPS outage takes ~19 s of wall time unloaded. Injected: IMU
 messages with NaN/Inf data, a wrong frame_id, NaN and negative covariances, a NaN orientation, an
 oversized (1 MiB frame_id) and a malformed (truncated) record; GPS fixes with NaN position, NO_FIX,
 NaN/negative covariances, a 100 m jump, a 20 m step lasting 20 s and a 300 s outage. Asserted: both
@@ -24,7 +25,8 @@ from limu_damping.core.sim.faults import Fault, GpsStream, apply_gps, malformed_
 from limu_damping.core.sim.faults import imu_message_mask, mutate_imu_fields  # noqa: E402
 from limu_damping.core.sim.simulator import simulate_all  # noqa: E402
 from limu_damping.params.simulator import core_config as simulator_config  # noqa: E402
-from limu_damping.cli.subprocesses import stop_processes  # noqa: E402
+
+from live_nodes import CHAIN_PROGRESS, Feed, Probe, start, stop_all  # noqa: E402
 
 RATE_HZ = 50
 DURATION_S = 380.0
@@ -66,7 +68,6 @@ def test_live_nodes_survive_and_flag_injected_faults(ros_env):
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import TwistWithCovarianceStamped, Vector3Stamped
     from nav_msgs.msg import Odometry
-    from rclpy.experimental import EventsExecutor
     from rclpy.serialization import serialize_message
     from sensor_msgs.msg import Imu, NavSatFix
 
@@ -89,45 +90,17 @@ def test_live_nodes_survive_and_flag_injected_faults(ros_env):
     for fl in GPS_FAULTS:
         gps = apply_gps(gps, fl, 0)
 
-    prim_cmd = [sys.executable, '-m', 'limu_damping.nodes.primary_processing', '--ros-args',
-                '-p', f'imu_rate_hz:={float(RATE_HZ)}']
-    sec_cmd = [sys.executable, '-m', 'limu_damping.nodes.secondary_processing', '--ros-args',
-               '-p', 'alignment_duration_s:=10.0', '-p', f'nominal_imu_rate_hz:={float(RATE_HZ)}',
-               '-p', 'gps_outage_s:=5.0']
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node('fault_injector', context=ctx)
-    got = {'imu': [], 'odom': [], 'fix': [], 'bias': []}
-    diags = []
-    node.create_subscription(Imu, '/limu/imu/corrected', got['imu'].append, common.lossless_qos(20000))
-    node.create_subscription(Odometry, '/limu/nav/odometry', got['odom'].append, common.lossless_qos(5000))
-    node.create_subscription(NavSatFix, '/limu/nav/fix', got['fix'].append, common.lossless_qos(5000))
-    node.create_subscription(Vector3Stamped, '/limu/nav/gyro_bias', got['bias'].append,
-                             common.lossless_qos(5000))
-    node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, common.lossless_qos(1000))
-    pub_imu = node.create_publisher(Imu, '/limu/imu/raw', common.lossless_qos(20000))
-    pub_fix = node.create_publisher(NavSatFix, '/gps/fix', common.low_rate_qos())
-    pub_vel = node.create_publisher(TwistWithCovarianceStamped, '/gps/vel', common.low_rate_qos())
-    ex = EventsExecutor(context=ctx)
-    ex.add_node(node)
-    procs = [subprocess.Popen(cmd, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                              text=True) for cmd in (prim_cmd, sec_cmd)]
-    logs, codes = [], []
-    alive = []
-    try:
-        t_end = time.monotonic() + 40
-        while time.monotonic() < t_end and not (
-                pub_imu.get_subscription_count() and pub_fix.get_subscription_count()
-                and pub_vel.get_subscription_count()
-                and node.get_publishers_info_by_topic('/limu/nav/fix')
-                and len(node.get_subscriptions_info_by_topic('/limu/imu/corrected')) >= 2):
-            ex.spin_once(timeout_sec=0.05)
-        for p in procs:
-            assert p.poll() is None, p.stdout.read()
-        t_settle = time.monotonic() + 1.5      # endpoint matching between the two nodes
-        while time.monotonic() < t_settle:
-            ex.spin_once(timeout_sec=0.05)
-        t0 = time.monotonic()
+    probe = Probe('fault_injector')
+    got = {'imu': probe.subscribe(Imu, '/limu/imu/corrected', common.lossless_qos(20000)),
+           'odom': probe.subscribe(Odometry, '/limu/nav/odometry', common.lossless_qos(5000)),
+           'fix': probe.subscribe(NavSatFix, '/limu/nav/fix', common.lossless_qos(5000)),
+           'bias': probe.subscribe(Vector3Stamped, '/limu/nav/gyro_bias', common.lossless_qos(5000))}
+    diags = probe.subscribe_diagnostics(common.lossless_qos(1000))
+    pub_imu = probe.publisher(Imu, '/limu/imu/raw', common.lossless_qos(20000))
+    pub_fix = probe.publisher(NavSatFix, '/gps/fix', common.low_rate_qos())
+    pub_vel = probe.publisher(TwistWithCovarianceStamped, '/gps/vel', common.low_rate_qos())
+
+    def items():
         k_gps = 0
         for k in range(t_ns.size):
             t = int(t_ns[k])
@@ -151,37 +124,45 @@ def test_live_nodes_survive_and_flag_injected_faults(ros_env):
                     m.angular_velocity_covariance = [float(v) for v in fields['angular_velocity_covariance']]
                     m.linear_acceleration_covariance = [
                         float(v) for v in fields['linear_acceleration_covariance']]
-            pub_imu.publish(data if data is not None else m)
+            yield t, pub_imu, data if data is not None else m
             # a receiver's fix arrives just after the IMU sample of its stamp
             while k_gps < gps.t_ns.size and gps.t_ns[k_gps] <= t:
                 g = k_gps
-                fx = common.navsatfix_msg(int(gps.t_ns[g]), gps.lla[g], 1.0, status=int(gps.status[g]))
+                tg = int(gps.t_ns[g])
+                fx = common.navsatfix_msg(tg, gps.lla[g], 1.0, status=int(gps.status[g]))
                 fx.position_covariance = [float(gps.pos_var_enu[g, 0]), 0.0, 0.0, 0.0,
                                           float(gps.pos_var_enu[g, 1]), 0.0, 0.0, 0.0,
                                           float(gps.pos_var_enu[g, 2])]
-                pub_fix.publish(fx)
+                yield tg, pub_fix, fx
                 if gps.has_vel[g]:
-                    pub_vel.publish(common.twist_cov_msg(int(gps.t_ns[g]), gps.vel_n[g],
-                                                         np.sqrt(np.abs(gps.vel_var[g]))))
+                    yield tg, pub_vel, common.twist_cov_msg(tg, gps.vel_n[g],
+                                                            np.sqrt(np.abs(gps.vel_var[g])))
                 k_gps += 1
-            while time.monotonic() - t0 < (k + 1) / MSG_PER_S:
-                ex.spin_once(timeout_sec=0.0005)
-        # the nodes drain their queues (under load the secondary may lag the publisher by many
-        # seconds of data): wait for its output to reach the end, then for a last diagnostics round
-        t_end = time.monotonic() + 60.0
-        while time.monotonic() < t_end and not (
-                got['fix'] and common.ns_from_time(got['fix'][-1].header.stamp) > 370 * 10 ** 9):
-            ex.spin_once(timeout_sec=0.05)
-        t_end = time.monotonic() + 2.5
-        while time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.05)
-        alive = [p.poll() is None for p in procs]
+
+    # Acknowledged pace: at most 15 s of data ahead of the slower node's progress (its outputs and
+    # its 1 Hz diagnostics), within the nodes' GPS queues (20 fixes at 1 Hz)
+    feed = Feed(probe, items(), progress=lambda: probe.progress(CHAIN_PROGRESS), lead_s=15.0)
+    procs = {'primary': start('primary_processing', {'imu_rate_hz': float(RATE_HZ)}, ros_env),
+             'secondary': start('secondary_processing', {
+                 'alignment_duration_s': 10.0, 'nominal_imu_rate_hz': float(RATE_HZ),
+                 'gps_outage_s': 5.0}, ros_env)}
+    alive = []
+    try:
+        probe.wait_matched({'/limu/imu/raw': 1, '/gps/fix': 1, '/gps/vel': 1,
+                            '/limu/imu/corrected': 1, '/limu/nav/odometry': 1}, procs)
+        probe.wait_node_outputs(diags, {'primary_processing': ('output_subscribers', 2),
+                                        'secondary_processing': ('odometry_subscribers', 1)}, procs)
+        t0 = time.monotonic()
+        feed.run(pace=MSG_PER_S / RATE_HZ, procs=procs)
+        # the nodes drain their queues: the secondary's output reaches the end, then a last
+        # diagnostics round
+        probe.drain(got['fix'], 370 * 10 ** 9, then=2.5, procs=procs)
+        alive = [p.poll() is None for p in procs.values()]
     finally:
-        logs += stop_processes(procs)
-        codes += [p.returncode for p in procs]
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
+        logs = stop_all(procs)
+        probe.close()
+    codes = [p.returncode for p in procs.values()]
+    logs = list(logs.values())
     log = '\n'.join(logs)
     print(f'published {t_ns.size} IMU messages in {time.monotonic() - t0:.1f} s wall; received '
           f'{len(got["imu"])} corrected, {len(got["fix"])} nav fixes, {len(diags)} diagnostics')

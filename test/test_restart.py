@@ -28,7 +28,7 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy')
 
-from live_nodes import Probe, diag_values, start, stop  # noqa: E402
+from live_nodes import CHAIN_PROGRESS, Feed, Probe, diag_values, imu_gps_items, start, stop  # noqa: E402
 
 RATE_HZ = 200
 DT_NS = 1_000_000_000 // RATE_HZ
@@ -44,60 +44,20 @@ def _simulate(duration_s, stationary_s, seed):
                                      'vehicle_initial_stationary_s': stationary_s}))
 
 
-class _Feed:
-    """Publishes the simulated IMU (raw) and GPS at a pace; GPS just after the IMU of its stamp."""
-
-    def __init__(self, probe, sim):
-        from geometry_msgs.msg import TwistWithCovarianceStamped
-        from sensor_msgs.msg import Imu, NavSatFix
-
-        from limu_damping.nodes import common
-        self.c = common
-        self.probe, self.sim = probe, sim
-        self.pub = probe.node.create_publisher(Imu, '/limu/imu/raw', common.stream_qos(10000))
-        self.pub_fix = probe.node.create_publisher(NavSatFix, '/gps/fix', common.low_rate_qos())
-        self.pub_vel = probe.node.create_publisher(TwistWithCovarianceStamped, '/gps/vel',
-                                                   common.low_rate_qos())
-        dt = 1.0 / RATE_HZ
-        self.w, self.f = sim.imu.dtheta_b / dt, sim.imu.dv_b / dt
-        self.k = 0
-        self.k_gps = 0
-        self.sent = 0
-
-    def run(self, until, pace=PACE):
-        """Publish from the current sample until ``until(k)`` (or the end); True if not at the end."""
-        imu, gps, c = self.sim.imu, self.sim.gps, self.c
-        t0, k0 = time.monotonic(), self.k
-        dt = 1.0 / RATE_HZ
-        while self.k < imu.t_ns.size and not until(self.k):
-            k = self.k
-            t = int(imu.t_ns[k])
-            self.pub.publish(c.imu_msg(t, self.w[k], self.f[k]))
-            while self.k_gps < gps.t_ns.size and gps.t_ns[self.k_gps] <= t:
-                j = self.k_gps
-                self.pub_fix.publish(c.navsatfix_msg(int(gps.t_ns[j]), gps.lla[j], gps.sigma_pos_enu[j]))
-                self.pub_vel.publish(c.twist_cov_msg(int(gps.t_ns[j]), gps.vel_n[j], gps.sigma_vel[j]))
-                self.k_gps += 1
-            self.k += 1
-            target = t0 + (self.k - k0) * dt / pace
-            if time.monotonic() - target > 0.25:        # fell behind (load): no catch-up burst
-                t0, k0 = time.monotonic(), self.k
-            while time.monotonic() < target:
-                self.probe.ex.spin_once(timeout_sec=0.0005)
-        return self.k < imu.t_ns.size
+def _feed(probe, sim, lead_s=6.0):
+    """The simulated IMU (raw, rates) and GPS at an acknowledged pace: at most ``lead_s`` of data
+    ahead of the slower node's progress (its outputs and its diagnostics, 1 Hz wall: 4 s of data
+    at PACE, hence 6 s)."""
+    dt = 1.0 / RATE_HZ
+    feed = Feed(probe, imu_gps_items(probe, sim.imu.t_ns, sim.imu.dtheta_b / dt, sim.imu.dv_b / dt,
+                                     sim.gps), progress=lambda: probe.progress(CHAIN_PROGRESS), lead_s=lead_s)
+    feed.imu = probe.pubs['/limu/imu/raw']
+    return feed
 
 
-def _new_endpoint(probe, topic, node_name, known, kind='sub'):
-    """True when ``node_name`` has an endpoint on ``topic`` whose gid is not in ``known``."""
-    infos = (probe.node.get_subscriptions_info_by_topic(topic) if kind == 'sub'
-             else probe.node.get_publishers_info_by_topic(topic))
-    return any(i.node_name == node_name and bytes(i.endpoint_gid) not in known for i in infos)
-
-
-def _gids(probe, topic, kind='sub'):
-    infos = (probe.node.get_subscriptions_info_by_topic(topic) if kind == 'sub'
-             else probe.node.get_publishers_info_by_topic(topic))
-    return {bytes(i.endpoint_gid) for i in infos}
+def _imu_sent(n):
+    """``until`` of :meth:`Feed.run`: stop once ``n`` IMU samples have been sent."""
+    return lambda f: f.sent(f.imu) >= n
 
 
 def _fix_arrays(fixes):
@@ -117,19 +77,6 @@ def _horizontal_error(sim, t_ns, lla):
     return np.linalg.norm(position_error_enu(lla, _truth_at(sim, t_ns))[:, :2], axis=1)
 
 
-def _wait_ready(probe, procs, topics, timeout=90):
-    """Every (topic, kind) endpoint is in the graph, or a process ended (its log in the error)."""
-    def ready():
-        if any(p.poll() is not None for p in procs):
-            return True
-        return all((probe.subscribers(t) if kind == 'sub' else probe.publishers(t)) >= n
-                   for t, kind, n in topics)
-    probe.spin_until(ready, timeout, 'the nodes')
-    dead = [p for p in procs if p.poll() is not None]
-    assert not dead, [stop(p) for p in dead]
-    probe.spin(1.0)                      # graph discovery precedes endpoint matching between nodes
-
-
 # ----------------------------------------------------------------------------- primary restart
 
 PRIMARY = {'imu_rate_hz': float(RATE_HZ)}
@@ -143,7 +90,11 @@ def _secondary_loose(sim):
 
 
 def test_primary_killed_and_restarted_secondary_holds_and_reconverges(ros_env):
-    """~18 s wall unloaded: 15 s of data at 4x, the outage at 1x, 16 s of data at 4x after it."""
+    """~18 s wall unloaded: 15 s of data at 4x, the outage at 1x, 16 s of data at 4x after it.
+
+    Acknowledged pace (at most 6 s of data ahead of the nodes' progress) except while the primary is down:
+    then the data flows at 1x, so the outage in data time is the restart's wall time (~3 s
+    unloaded; ~30 s at load 15, within the 0.5-60 s the test allows and the 90 s of data)."""
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import Imu, NavSatFix
 
@@ -155,29 +106,39 @@ def test_primary_killed_and_restarted_secondary_holds_and_reconverges(ros_env):
     probe = Probe('restart_probe')
     got = probe.subscribe(Imu, '/limu/imu/corrected', common.stream_qos(10000))
     fixes = probe.subscribe(NavSatFix, '/limu/nav/fix', common.stream_qos(2000))
-    diags = probe.subscribe(DiagnosticArray, '/diagnostics', common.stream_qos(1000))
-    feed = _Feed(probe, sim)
+    diags = probe.subscribe_diagnostics(common.stream_qos(1000))
+    feed = _feed(probe, sim)
     prim = start('primary_processing', PRIMARY, ros_env)
     sec = start('secondary_processing', _secondary_loose(sim), ros_env)
     logs = {}
     k_kill = 15 * RATE_HZ
     try:
-        _wait_ready(probe, [prim, sec], [('/limu/imu/raw', 'sub', 1), ('/gps/fix', 'sub', 1),
-                                         ('/limu/imu/corrected', 'sub', 2),
-                                         ('/limu/nav/fix', 'pub', 1)])
-        feed.run(lambda k: k >= k_kill)
+        procs = {'primary': prim, 'secondary': sec}
+        probe.wait_matched({'/limu/imu/raw': 1, '/gps/fix': 1, '/gps/vel': 1,
+                            '/limu/imu/corrected': 1, '/limu/nav/fix': 1}, procs)
+        probe.wait_node_outputs(diags, {'primary_processing': ('output_subscribers', 2),
+                                        'secondary_processing': ('fix_subscribers', 1)}, procs)
+        feed.run(_imu_sent(k_kill), pace=PACE)
         t_kill = int(sim.imu.t_ns[k_kill - 1])          # the last sample sent to the first primary
-        known = _gids(probe, '/limu/imu/raw')
+        known = probe.endpoint_gids('/limu/imu/raw')
         prim.kill()                                      # SIGKILL: no clean-up, no goodbye
         logs['primary_1'] = stop(prim)
         prim = start('primary_processing', PRIMARY, ros_env)
-        # the data keeps flowing in real time until the new primary's input is in the graph
-        feed.run(lambda k: _new_endpoint(probe, '/limu/imu/raw', 'primary_processing', known)
-                 or prim.poll() is not None, pace=OUTAGE_PACE)
+        n_diag = len(diags)
+        # the data keeps flowing in real time (a real-time window: the outage in data time is the
+        # restart's wall time) until our writer has matched the new primary's reader (the killed
+        # one stays in the graph and matched until its lease expires: count against the graph)
+        # and the new primary's output writer has matched the secondary and this probe
+        feed.run(lambda f: prim.poll() is not None or (
+            probe.new_endpoint('/limu/imu/raw', 'primary_processing', known)
+            and f.imu.get_subscription_count() >= probe.subscribers('/limu/imu/raw')
+            and any(int(v.get('output_subscribers', 0)) >= 2
+                    for _, _, v in diag_values(diags[n_diag:], 'primary_processing'))),
+            pace=OUTAGE_PACE, gated=False)
         assert prim.poll() is None, stop(prim)
-        feed.run(lambda k, k_end=feed.k + RATE_HZ: k >= k_end, pace=OUTAGE_PACE)   # matching: 1 s
-        feed.run(lambda k, k_end=feed.k + 16 * RATE_HZ: k >= k_end)
-        probe.drain(got, int(sim.imu.t_ns[feed.k - 1]))
+        feed.run(_imu_sent(feed.sent(feed.imu) + 16 * RATE_HZ), pace=PACE,
+                 procs={'primary': prim, 'secondary': sec})
+        probe.drain(got, feed.t_last)
     finally:
         logs['primary_2'] = stop(prim)
         logs['secondary'] = stop(sec)
@@ -192,7 +153,7 @@ def test_primary_killed_and_restarted_secondary_holds_and_reconverges(ros_env):
     t_kill = int(before[-1])                            # the last corrected sample before
     t_back = int(after[0])                              # the first one after the outage
     outage_s = (t_back - t_kill) * 1e-9
-    assert np.all(np.diff(after) == DT_NS) and after[-1] == sim.imu.t_ns[feed.k - 1]
+    assert np.all(np.diff(after) == DT_NS) and after[-1] == sim.imu.t_ns[feed.sent(feed.imu) - 1]
     assert 0.5 < outage_s < 60.0, outage_s
 
     t_fix, lla = _fix_arrays(fixes)
@@ -322,38 +283,47 @@ def test_secondary_killed_and_restarted_tight_coupling_applied_once(ros_env):
     reqs = probe.subscribe(DiagnosticStatus, '/limu/feedback/request', keep_all)
     echoes = probe.subscribe(DiagnosticStatus, '/limu/feedback/applied', keep_all)
     fixes = probe.subscribe(NavSatFix, '/limu/nav/fix', common.stream_qos(2000))
-    diags = probe.subscribe(DiagnosticArray, '/diagnostics', common.stream_qos(1000))
-    feed = _Feed(probe, sim)
+    diags = probe.subscribe_diagnostics(common.stream_qos(1000))
+    # lead 8 s of data: above what the secondary holds back waiting for an echo (feedback_timeout_s
+    # 5 s + imu_lag_s), so that the pace never waits on a wait of its own making
+    feed = _feed(probe, sim, lead_s=8.0)
     prim = start('primary_processing', prim_p, ros_env)
     sec = start('secondary_processing', sec_p, ros_env)
     logs = {}
     k_kill = 13 * RATE_HZ
     try:
-        _wait_ready(probe, [prim, sec], [('/limu/imu/raw', 'sub', 1), ('/gps/fix', 'sub', 1),
-                                         ('/limu/imu/corrected', 'sub', 2),
-                                         ('/limu/feedback/request', 'sub', 2),
-                                         ('/limu/feedback/applied', 'sub', 2),
-                                         ('/limu/nav/fix', 'pub', 1)])
-        feed.run(lambda k: k >= k_kill)
+        procs = {'primary': prim, 'secondary': sec}
+        probe.wait_matched({'/limu/imu/raw': 1, '/gps/fix': 1, '/gps/vel': 1,
+                            '/limu/imu/corrected': 1, '/limu/nav/fix': 1,
+                            '/limu/feedback/request': 1, '/limu/feedback/applied': 1}, procs)
+        probe.wait_node_outputs(diags, {'primary_processing': ('output_subscribers', 2),
+                                        'secondary_processing': ('fix_subscribers', 1)}, procs)
+        feed.run(_imu_sent(k_kill), pace=PACE)
         n_req_1 = len(reqs)
-        known = _gids(probe, '/limu/imu/corrected')
+        known = probe.endpoint_gids('/limu/imu/corrected')
         sec.kill()
         logs['secondary_1'] = stop(sec)
         sec = start('secondary_processing', sec_p, ros_env)
-        feed.run(lambda k: _new_endpoint(probe, '/limu/imu/corrected', 'secondary_processing', known)
-                 or sec.poll() is not None, pace=OUTAGE_PACE)
+        n_diag = len(diags)
+        # real-time window while the secondary is down (as in the primary restart above), until the
+        # new secondary's reader is in the graph and the primary's writer has matched it
+        feed.run(lambda f: sec.poll() is not None or (
+            probe.new_endpoint('/limu/imu/corrected', 'secondary_processing', known)
+            and any(int(v.get('output_subscribers', 0)) >= probe.subscribers('/limu/imu/corrected')
+                    for _, _, v in diag_values(diags[n_diag:], 'primary_processing'))),
+            pace=OUTAGE_PACE, gated=False)
         assert sec.poll() is None, stop(sec)
-        feed.run(lambda k, k_end=feed.k + RATE_HZ: k >= k_end, pace=OUTAGE_PACE)
-        k_restart = feed.k
-        feed.run(lambda k, k_end=feed.k + 17 * RATE_HZ: k >= k_end)
+        k_restart = feed.sent(feed.imu)
+        feed.run(_imu_sent(k_restart + 17 * RATE_HZ), pace=PACE,
+                 procs={'primary': prim, 'secondary': sec})
         # then held samples and the periodic echoes (1 s)
-        probe.drain(got, int(sim.imu.t_ns[feed.k - 1]), then=2.5)
+        probe.drain(got, feed.t_last, then=2.5)
     finally:
         logs['secondary_2'] = stop(sec)
         logs['primary'] = stop(prim)
         probe.close()
     imu = sim.imu
-    n_sent = feed.k
+    n_sent = feed.sent(feed.imu)
 
     requests = [fb.decode_request(m) for m in reqs]
     sessions = list(dict.fromkeys(s for s, _ in requests))
@@ -407,8 +377,9 @@ def test_secondary_killed_and_restarted_tight_coupling_applied_once(ros_env):
 # ------------------------------------------------------------------------------- slow consumer
 
 SLOW_RATE_HZ = 500
+STALL_S = 2.0
 # A stalled consumer, its own process: one reader of /limu/imu/corrected of a given depth whose
-# callback of message STALL_AT sleeps 1 s; writes what it received to a JSON file when quiet for 2 s.
+# callback of message STALL_AT sleeps STALL_S; writes what it received to a JSON file when quiet for 2 s.
 # (Two such readers in one process, stalled together, delayed the primary's delivery to a third
 # subscriber until the stall ended -- median 0.48 s -- while one reader per process did not: 0.5 ms.
 # The secondary node has one IMU reader.)
@@ -420,6 +391,7 @@ _CONSUMER = textwrap.dedent('''
     from sensor_msgs.msg import Imu
     from limu_damping.nodes import common
     out_path, stall_at, name, depth = sys.argv[1], int(sys.argv[2]), sys.argv[3], int(sys.argv[4])
+    stall_s = float(sys.argv[5])
     rclpy.init()
     node = rclpy.create_node('slow_consumer')
     res = {name: [], 'lost': {name: 0}, 'stall': None}
@@ -428,7 +400,7 @@ _CONSUMER = textwrap.dedent('''
             res[name].append(m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec)
             if len(res[name]) == stall_at and res['stall'] is None:
                 t = time.time()
-                time.sleep(1.0)                   # the stall: this executor serves nothing
+                time.sleep(stall_s)               # the stall: this executor serves nothing
                 res['stall'] = [t, time.time()]
         return cb
     def lost(name):
@@ -447,7 +419,6 @@ _CONSUMER = textwrap.dedent('''
     ex.add_node(node)
     last = time.monotonic()
     n_prev = 0
-    print('ready', flush=True)
     while time.monotonic() - last < (2.0 if n_prev else 60.0):
         ex.spin_once(timeout_sec=0.05)
         if len(res[name]) != n_prev:
@@ -460,19 +431,26 @@ _CONSUMER = textwrap.dedent('''
 def test_slow_consumer_does_not_make_the_primary_drop_input(ros_env, tmp_path):
     """QoS (nodes/common.py stream_qos): RELIABLE + KEEP_LAST(qos_depth = 10000) on the primary's
     input and output. A KEEP_LAST writer never blocks on a slow reader (it would overwrite its oldest
-    unacknowledged sample once 10000 are outstanding, 10 s at 1 kHz), so a consumer stalled 1 s
+    unacknowledged sample once 10000 are outstanding, 10 s at 1 kHz), so a consumer stalled 2 s
     delays nobody else: the primary takes every input (samples_in == sent), publishes every one
-    in time to the other subscriber (this process), and a stalled reader at the secondary's depth
-    (10000) gets everything after the stall. What is lost is lost at a slow reader, beyond its own
-    depth: a 100-deep reader (another process, stalled at the same time) keeps the newest 100 of
-    the ~500 that came during the stall and misses the rest (measured 405), which shows only as a
-    hole in its stamps -- Fast DDS reports no message_lost event for it (0) -- and the secondary
-    node counts such a hole as imu_gaps and warns. ~12 s wall unloaded."""
+    to the other subscriber (this process) while the stall lasts, and a stalled reader at the
+    secondary's depth (10000) gets everything after the stall. What is lost is lost at a slow
+    reader, beyond its own depth: a 100-deep reader (another process, stalled at the same time)
+    keeps the newest 100 of the ~1000 that came during the stall and misses the rest, which shows
+    only as a hole in its stamps -- Fast DDS reports no message_lost event for it (0) -- and the
+    secondary node counts such a hole as imu_gaps and warns.
+
+    Every reader has matched the primary's writer before the first sample (the primary's
+    ``output_subscribers``), so a missing sample is a loss, not a late join. Real-time window: the
+    feed runs at 1x (500 Hz) and the samples sent in the first second of the 2 s stall must reach
+    this process before the stall ends (a writer blocked by the stalled reader would deliver them
+    only after it); 1 s of margin for the primary and this process, sized for load 15. ~14 s wall
+    unloaded."""
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import Imu
 
     from limu_damping.nodes import common
-    n, stall_at = 4 * SLOW_RATE_HZ, SLOW_RATE_HZ          # 4 s of 500 Hz; the stall at 1 s
+    n, stall_at = 5 * SLOW_RATE_HZ, SLOW_RATE_HZ          # 5 s of 500 Hz; the stall at 1 s
     dt_ns = 1_000_000_000 // SLOW_RATE_HZ
     rng = np.random.default_rng(7)
     t_ns = np.arange(1, n + 1, dtype=np.int64) * dt_ns
@@ -484,31 +462,30 @@ def test_slow_consumer_does_not_make_the_primary_drop_input(ros_env, tmp_path):
 
     def on_corrected(m):
         arrivals[common.ns_from_time(m.header.stamp)] = time.time()
-    probe.node.create_subscription(Imu, '/limu/imu/corrected', on_corrected, common.stream_qos(10000))
-    diags = probe.subscribe(DiagnosticArray, '/diagnostics', common.stream_qos(100))
-    pub = probe.node.create_publisher(Imu, '/limu/imu/raw', common.stream_qos(10000))
+    probe.subscribe(Imu, '/limu/imu/corrected', common.stream_qos(10000), on_corrected)
+    diags = probe.subscribe_diagnostics(common.stream_qos(100))
+    pub = probe.publisher(Imu, '/limu/imu/raw', common.stream_qos(10000))
+
+    def items():
+        for k in range(n):
+            sent_at[int(t_ns[k])] = time.time()
+            yield int(t_ns[k]), pub, common.imu_msg(int(t_ns[k]), w[k], f[k])
     prim = start('primary_processing', {'imu_rate_hz': float(SLOW_RATE_HZ),
                                         'diagnostics_period_s': 0.25}, ros_env)
     cons = {name: subprocess.Popen([sys.executable, '-c', _CONSUMER, str(tmp_path / f'{name}.json'),
-                                    str(stall_at), name, str(depth)], env=ros_env,
+                                    str(stall_at), name, str(depth), str(STALL_S)], env=ros_env,
                                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
             for name, depth in (('deep', 10000), ('shallow', 100))}
     logs = {}
     try:
-        _wait_ready(probe, [prim, *cons.values()], [('/limu/imu/raw', 'sub', 1),
-                                                    ('/limu/imu/corrected', 'sub', 3)])
-        t0 = time.monotonic()
-        for k in range(n):
-            pub.publish(common.imu_msg(int(t_ns[k]), w[k], f[k]))
-            sent_at[int(t_ns[k])] = time.time()
-            while time.monotonic() - t0 < (k + 1) / SLOW_RATE_HZ:
-                probe.ex.spin_once(timeout_sec=0.0005)
-        t_end = time.monotonic() + 60.0
-        while len(arrivals) < n and time.monotonic() < t_end:
-            probe.ex.spin_once(timeout_sec=0.05)
+        procs = {'primary': prim, **cons}
+        probe.wait_matched({'/limu/imu/raw': 1, '/limu/imu/corrected': 1}, procs)
+        probe.wait_node_outputs(diags, {'primary_processing': ('output_subscribers', 3)}, procs)
+        Feed(probe, items()).run(pace=1.0)
+        probe.spin_until(lambda: len(arrivals) >= n, 90, 'every corrected sample', procs={'primary': prim})
         probe.spin(1.0)
         for name, c in cons.items():
-            logs[name] = c.communicate(timeout=60)[0]
+            logs[name] = c.communicate(timeout=90)[0]
     finally:
         logs['primary'] = stop(prim)
         for name, c in cons.items():
@@ -525,23 +502,24 @@ def test_slow_consumer_does_not_make_the_primary_drop_input(ros_env, tmp_path):
     last = diag_values(diags, 'primary_processing')[-1][2]
     assert int(last['samples_in']) == n and int(last['samples_out']) == n, last
     assert sorted(arrivals) == t_ns.tolist()
-    # ... in time while the consumer stalled: samples sent in the first 0.5 s of the stall reached
-    # this process with a median delay far below the stall (a writer blocked by the stalled reader
-    # would deliver them only after it, ~0.75 s late on average)
+    # ... while the consumer stalled: most samples sent in the first second of the stall reached
+    # this process before the stall ended
     s0, s1 = res['stall']['deep']
-    during = [t for t, ts in sent_at.items() if s0 <= ts <= s0 + 0.5]
-    delay = np.array([arrivals[t] - sent_at[t] for t in during])
-    assert len(during) > 0.3 * SLOW_RATE_HZ and np.median(delay) < 0.4, (len(during), np.median(delay))
-    # the reader at the secondary's depth lost nothing, in order
-    assert res['deep'] == t_ns.tolist()
+    during = [t for t, ts in sent_at.items() if s0 <= ts <= s0 + 1.0]
+    arrived = np.array([arrivals[t] for t in during])
+    assert len(during) > 0.3 * SLOW_RATE_HZ, len(during)
+    assert np.median(arrived) < s1, (np.median(arrived) - s0, s1 - s0)
+    # the reader at the secondary's depth lost nothing, in order, from the first sample on
+    assert res['deep'] == t_ns.tolist(), (len(res['deep']), res['deep'][:3])
     # the 100-deep one lost the samples beyond its depth during the stall: a hole in its stamps
     shallow = np.array(res['shallow'], np.int64)
     missing = n - shallow.size
     holes = int((np.diff(shallow) > dt_ns).sum())
-    print(f'slow consumer (1 s stall at {SLOW_RATE_HZ} Hz): depth 10000 lost 0; depth 100 lost '
-          f'{missing} in {holes} hole(s); message_lost reported: {res["lost"]}; median delay to the '
-          f'other subscriber during the stall {np.median(delay) * 1e3:.1f} ms')
-    # (measured 400 in 1 hole; a consumer starved by load beyond the stall loses more, in more holes)
-    assert np.all(np.diff(shallow) > 0) and 0.5 * SLOW_RATE_HZ - 150 < missing < n // 2
+    print(f'slow consumer ({STALL_S:g} s stall at {SLOW_RATE_HZ} Hz): depth 10000 lost 0; depth 100 '
+          f'lost {missing} in {holes} hole(s); message_lost reported: {res["lost"]}; samples sent in '
+          f'the stall reached the other subscriber {np.median(arrived) - s0:.2f} s into it (median)')
+    # (a consumer starved by load beyond the stall loses more, in more holes)
+    assert shallow[0] == t_ns[0] and np.all(np.diff(shallow) > 0)
+    assert 0.5 * (STALL_S * SLOW_RATE_HZ - 100) < missing < n - stall_at
     assert holes >= 1
     assert res['lost']['deep'] in (0, None)

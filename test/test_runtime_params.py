@@ -16,7 +16,7 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy')
 
-from live_nodes import Probe, diag_values, start, stop  # noqa: E402
+from live_nodes import CHAIN_PROGRESS, Feed, Probe, diag_values, imu_gps_items, start, stop  # noqa: E402
 
 RATE_HZ = 200
 DURATION_S = 20.0
@@ -47,9 +47,9 @@ def _set(probe, client, name, value):
 
 
 def test_runtime_parameter_changes_refused_or_applied_safely(ros_env):
-    """~15 s wall unloaded (two node start-ups, 5 s of data, settling)."""
+    """~15 s wall unloaded (two node start-ups, 5 s of data, settling). Acknowledged pace: the feed
+    stays within 6 s of data of the nodes' progress (at most 4x real time)."""
     from diagnostic_msgs.msg import DiagnosticArray
-    from geometry_msgs.msg import TwistWithCovarianceStamped
     from rclpy.parameter_client import AsyncParameterClient
     from sensor_msgs.msg import Imu, NavSatFix
 
@@ -62,11 +62,11 @@ def test_runtime_parameter_changes_refused_or_applied_safely(ros_env):
     w, f = imu.dtheta_b / dt, imu.dv_b / dt
     probe = Probe('runtime_param_probe')
     got = probe.subscribe(Imu, '/limu/imu/corrected', common.lossless_qos(10000))
-    diags = probe.subscribe(DiagnosticArray, '/diagnostics', common.stream_qos(1000))
+    diags = probe.subscribe_diagnostics(common.stream_qos(1000))
     fixes = probe.subscribe(NavSatFix, '/limu/nav/fix', common.stream_qos(1000))
-    pub = probe.node.create_publisher(Imu, '/limu/imu/raw', common.stream_qos(10000))
-    pub_fix = probe.node.create_publisher(NavSatFix, '/gps/fix', common.low_rate_qos())
-    pub_vel = probe.node.create_publisher(TwistWithCovarianceStamped, '/gps/vel', common.low_rate_qos())
+    feed = Feed(probe, imu_gps_items(probe, imu.t_ns, w, f, gps),
+                progress=lambda: probe.progress(CHAIN_PROGRESS), lead_s=6.0)
+    imu_pub = probe.pubs['/limu/imu/raw']
     procs = {'primary': start('primary_processing', PRIMARY, ros_env),
              'secondary': start('secondary_processing', _secondary_params(sim), ros_env)}
     pc = AsyncParameterClient(probe.node, 'primary_processing')
@@ -74,41 +74,25 @@ def test_runtime_parameter_changes_refused_or_applied_safely(ros_env):
     logs = {}
     refused = []
     try:
-        probe.spin_until(lambda: (pub.get_subscription_count() and pub_fix.get_subscription_count()
-                                  and probe.subscribers('/limu/imu/corrected') >= 2
-                                  and probe.publishers('/limu/nav/fix')
-                                  or any(p.poll() is not None for p in procs.values())),
-                         60, 'both nodes')
-        assert all(p.poll() is None for p in procs.values()), {k: stop(p) for k, p in procs.items()}
-        assert pc.wait_for_services(timeout_sec=30) and sc.wait_for_services(timeout_sec=30)
-        probe.spin(1.0)                               # endpoint matching between the two nodes
-        import time
-        t0 = time.monotonic()
-        k_gps = 0
+        probe.wait_matched({'/limu/imu/raw': 1, '/gps/fix': 1, '/gps/vel': 1,
+                            '/limu/imu/corrected': 1, '/limu/nav/fix': 1}, procs)
+        probe.wait_node_outputs(diags, {'primary_processing': ('output_subscribers', 2),
+                                        'secondary_processing': ('fix_subscribers', 1)}, procs)
+        assert pc.wait_for_services(timeout_sec=60) and sc.wait_for_services(timeout_sec=60)
         k_k, k_mode = int(K_CHANGE_S * RATE_HZ), int(MODE_CHANGE_S * RATE_HZ)
-        for k in range(imu.t_ns.size):
-            t = int(imu.t_ns[k])
-            pub.publish(common.imu_msg(t, w[k], f[k]))
-            while k_gps < gps.t_ns.size and gps.t_ns[k_gps] <= t:
-                pub_fix.publish(common.navsatfix_msg(int(gps.t_ns[k_gps]), gps.lla[k_gps],
-                                                     gps.sigma_pos_enu[k_gps]))
-                pub_vel.publish(common.twist_cov_msg(int(gps.t_ns[k_gps]), gps.vel_n[k_gps],
-                                                     gps.sigma_vel[k_gps]))
-                k_gps += 1
-            if k == k_k // 2:
-                # refused: out of range (ROS range / our open bound), wrong type, read-only
-                for client, name, value in ((pc, 'K_omega', 1.5), (pc, 'K_omega', -0.25),
-                                            (pc, 'K_omega', 'half'), (pc, 'window_length', 301),
-                                            (pc, 'epoch_s', 0.5), (sc, 'damping_mode', 'fast'),
-                                            (sc, 'damping_mode', 2), (sc, 'coupling', 'tight'),
-                                            (sc, 'imu_lag_s', 0.0)):
-                    refused.append((name, value, _set(probe, client, name, value)))
-            if k == k_k:
-                ok_k = _set(probe, pc, 'K_omega', 0.0)
-            if k == k_mode:
-                ok_mode = _set(probe, sc, 'damping_mode', 'full')
-            while time.monotonic() - t0 < (k + 1) * dt / PACE:
-                probe.ex.spin_once(timeout_sec=0.0005)
+        feed.run(lambda fd: fd.sent(imu_pub) > k_k // 2, pace=PACE, procs=procs)
+        # refused: out of range (ROS range / our open bound), wrong type, read-only
+        for client, name, value in ((pc, 'K_omega', 1.5), (pc, 'K_omega', -0.25),
+                                    (pc, 'K_omega', 'half'), (pc, 'window_length', 301),
+                                    (pc, 'epoch_s', 0.5), (sc, 'damping_mode', 'fast'),
+                                    (sc, 'damping_mode', 2), (sc, 'coupling', 'tight'),
+                                    (sc, 'imu_lag_s', 0.0)):
+            refused.append((name, value, _set(probe, client, name, value)))
+        feed.run(lambda fd: fd.sent(imu_pub) > k_k, pace=PACE, procs=procs)
+        ok_k = _set(probe, pc, 'K_omega', 0.0)
+        feed.run(lambda fd: fd.sent(imu_pub) > k_mode, pace=PACE, procs=procs)
+        ok_mode = _set(probe, sc, 'damping_mode', 'full')
+        feed.run(pace=PACE, procs=procs)
         probe.drain(got, int(imu.t_ns[-1]))            # the tail and diagnostics periods
         now = probe.wait_future(pc.get_parameters(['K_omega', 'window_length']))
         now_s = probe.wait_future(sc.get_parameters(['damping_mode']))
@@ -183,7 +167,6 @@ def test_runtime_parameter_changes_refused_or_applied_safely(ros_env):
     assert (MODE_CHANGE_S - 10.0) * 1e9 < t_mode <= imu.t_ns[int(MODE_CHANGE_S * RATE_HZ)]
     t_fix = np.array([common.ns_from_time(m.header.stamp) for m in fixes], np.int64)
     lla = np.array([[np.radians(m.latitude), np.radians(m.longitude), m.altitude] for m in fixes])
-    # (its first outputs may come late: matching of the primary -> secondary endpoints under load)
     late = t_fix > (MODE_CHANGE_S - 4.0) * 1e9
     assert np.all(np.isfinite(lla)) and late.sum() > 0.9 * (DURATION_S - MODE_CHANGE_S + 3.0) * 10
     err = np.abs(position_error_enu(lla, np.broadcast_to(sim.truth.lla[0], lla.shape)))

@@ -18,7 +18,6 @@ from limu_damping.nodes import feedback as fb
 from limu_damping.params.primary import default_core_config
 from limu_damping.params.secondary import core_config as secondary_config
 from limu_damping.params.simulator import core_config as simulator_config
-from limu_damping.cli.subprocesses import stop_processes
 
 DURATION = 150.0
 STATIONARY = 90.0          # the secondary aligns over the first 60 s; requests start at ~60 s
@@ -276,91 +275,52 @@ def test_live_nodes_tight_coupling(ros_env):
     each request is applied once with the requested totals; the navigation equals the loose core run
     over the same data within 0.05 m (measured 1.4e-9 m: every echo arrived before the held samples
     were released; a late one would cost a small attitude/velocity fix-up)."""
-    rclpy = pytest.importorskip('rclpy')
-    import subprocess
-    import sys
-    import time
-
-    from rclpy.experimental import EventsExecutor
+    pytest.importorskip('rclpy')
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from live_nodes import CHAIN_PROGRESS, Feed, Probe, imu_gps_items, start, stop_all
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-    from diagnostic_msgs.msg import DiagnosticStatus
     from sensor_msgs.msg import Imu, NavSatFix
 
-    from limu_damping.core.secondary.error_model import position_error_enu
     from limu_damping.core.common.imu_stream import increments_from_rates
+    from limu_damping.core.secondary.error_model import position_error_enu
     from limu_damping.nodes import common
 
     sim = _live_stream()
     imu, gps = sim.imu, sim.gps
     dt = 1.0 / LIVE_RATE_HZ
     w, f = imu.dtheta_b / dt, imu.dv_b / dt
-    prim_cmd = [sys.executable, '-m', 'limu_damping.nodes.primary_processing', '--ros-args',
-                '-p', 'feedback_enabled:=true', '-p', f'imu_rate_hz:={float(LIVE_RATE_HZ)}']
     # feedback_timeout_s 5 s of data (1.25 s wall at 4x): echoes are waited for, not assumed
     sec_over = {'coupling': 'tight', 'alignment_duration_s': 10.0, 'feedback_period_s': 2.0,
                 'nominal_imu_rate_hz': float(LIVE_RATE_HZ), 'imu_lag_s': 0.3, 'feedback_timeout_s': 5.0}
-    sec_cmd = [sys.executable, '-m', 'limu_damping.nodes.secondary_processing', '--ros-args']
-    for k, v in sec_over.items():
-        sec_cmd += ['-p', f'{k}:={v}']
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node('tight_probe', context=ctx)
+    probe = Probe('tight_probe')
     keep = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
-    got, reqs, echoes, fixes = [], [], [], []
-    node.create_subscription(Imu, '/limu/imu/corrected', got.append, common.lossless_qos(20000))
-    node.create_subscription(DiagnosticStatus, '/limu/feedback/request', reqs.append, keep)
-    node.create_subscription(DiagnosticStatus, '/limu/feedback/applied', echoes.append, keep)
-    node.create_subscription(NavSatFix, '/limu/nav/fix', fixes.append, common.lossless_qos(2000))
-    from geometry_msgs.msg import TwistWithCovarianceStamped
-    pub_imu = node.create_publisher(Imu, '/limu/imu/raw', common.lossless_qos(20000))
-    pub_fix = node.create_publisher(NavSatFix, '/gps/fix', common.low_rate_qos())
-    pub_vel = node.create_publisher(TwistWithCovarianceStamped, '/gps/vel', common.low_rate_qos())
-    ex = EventsExecutor(context=ctx)
-    ex.add_node(node)
-    procs = [subprocess.Popen(cmd, env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                              text=True) for cmd in (prim_cmd, sec_cmd)]
-    logs = []
+    got = probe.subscribe(Imu, '/limu/imu/corrected', common.lossless_qos(20000))
+    reqs = probe.subscribe(DiagnosticStatus, '/limu/feedback/request', keep)
+    echoes = probe.subscribe(DiagnosticStatus, '/limu/feedback/applied', keep)
+    fixes = probe.subscribe(NavSatFix, '/limu/nav/fix', common.lossless_qos(2000))
+    diags = probe.subscribe_diagnostics(common.stream_qos(1000))
+    # acknowledged pace, at most 4x: the lead (8 s of data) stays above what the secondary holds
+    # back waiting for an echo (feedback_timeout_s + imu_lag_s), so the pace never waits on it
+    feed = Feed(probe, imu_gps_items(probe, imu.t_ns, w, f, gps, common.lossless_qos(20000)),
+                progress=lambda: probe.progress(CHAIN_PROGRESS),
+                lead_s=8.0)
+    procs = {'primary': start('primary_processing', {'feedback_enabled': True,
+                                                     'imu_rate_hz': float(LIVE_RATE_HZ)}, ros_env),
+             'secondary': start('secondary_processing', sec_over, ros_env)}
+    logs = {}
     try:
-        t_end = time.monotonic() + 40
-        while time.monotonic() < t_end and not (
-                pub_imu.get_subscription_count() and pub_fix.get_subscription_count()
-                and pub_vel.get_subscription_count()
-                and node.get_publishers_info_by_topic('/limu/nav/fix')
-                and node.get_publishers_info_by_topic('/limu/feedback/request')
-                # the secondary's own input (not only ours) and the primary's request input
-                and len(node.get_subscriptions_info_by_topic('/limu/imu/corrected')) >= 2
-                and node.get_subscriptions_info_by_topic('/limu/feedback/request')
-                and node.get_subscriptions_info_by_topic('/limu/feedback/applied')):
-            ex.spin_once(timeout_sec=0.05)
-        for p in procs:
-            assert p.poll() is None, p.stdout.read()
-        # graph discovery precedes endpoint matching between the two nodes: give it time
-        t_settle = time.monotonic() + 2.0
-        while time.monotonic() < t_settle:
-            ex.spin_once(timeout_sec=0.05)
-        t0 = time.monotonic()
-        k_gps = 0
-        for k in range(imu.t_ns.size):
-            t = int(imu.t_ns[k])
-            pub_imu.publish(common.imu_msg(t, w[k], f[k]))
-            # a receiver's fix arrives just after the IMU sample of its stamp
-            while k_gps < gps.t_ns.size and gps.t_ns[k_gps] <= t:
-                pub_fix.publish(common.navsatfix_msg(int(gps.t_ns[k_gps]), gps.lla[k_gps],
-                                                     gps.sigma_pos_enu[k_gps]))
-                pub_vel.publish(common.twist_cov_msg(int(gps.t_ns[k_gps]), gps.vel_n[k_gps],
-                                                     gps.sigma_vel[k_gps]))
-                k_gps += 1
-            while time.monotonic() - t0 < (k + 1) * dt / LIVE_PACE:
-                ex.spin_once(timeout_sec=0.0005)
-        t_end = time.monotonic() + 2.5                 # held samples, periodic echoes (1 s)
-        while time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.05)
+        probe.wait_matched({'/limu/imu/raw': 1, '/gps/fix': 1, '/gps/vel': 1,
+                            '/limu/imu/corrected': 1, '/limu/nav/fix': 1,
+                            '/limu/feedback/request': 1, '/limu/feedback/applied': 1}, procs)
+        probe.wait_node_outputs(diags, {'primary_processing': ('output_subscribers', 2),
+                                        'secondary_processing': ('fix_subscribers', 1)}, procs)
+        feed.run(pace=LIVE_PACE, procs=procs)
+        probe.drain(got, int(imu.t_ns[-1]), then=2.5, procs=procs)   # held samples, echoes (1 s)
     finally:
-        logs += stop_processes(procs)
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
+        logs = stop_all(procs)
+        probe.close()
+    logs = list(logs.values())
     log = '\n'.join(logs)
 
     # what the primary applied, from its echoes (exact: repr floats)

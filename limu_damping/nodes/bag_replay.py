@@ -94,6 +94,11 @@ REPLAY_SPECS = (
               's (must stay below the nodes\' 10 s input queues).', low=0.1, high=60.0),
     ParamSpec('flow_timeout_s', 10.0, 'Wall seconds without progress after which the gate opens for '
               'good (with a warning).', low=0.1, high=3600.0),
+    ParamSpec('ack_timeout_s', 60.0, 'At the end, longest wait for every reliable reader to '
+              'acknowledge the last messages before the node exits, wall s per writer (a reader '
+              'that lags the playback, e.g. a node on a loaded machine, still gets the tail); a '
+              'writer not acknowledged in time is named in a warning and in the summary.',
+              low=0.0, high=3600.0),
 )
 
 _IMU_TYPE = 'sensor_msgs/msg/Imu'
@@ -266,6 +271,7 @@ class BagReplay(Node):
             self.pub_clock = self.create_publisher(Clock, '/clock', common.clock_qos())
             self.published.setdefault('/clock', 0)
         self.passes = 0
+        self.unacknowledged: list[str] = []   # writers whose readers did not all acknowledge the end
         self.played_bag_s = 0.0           # bag time played, s (all passes)
         self.pass_bag_s: float | None = None
         self.wall_play_s = 0.0            # wall time from the first to the last message, s
@@ -391,9 +397,16 @@ class BagReplay(Node):
             self.wall_play_s = now() - self._wall_start
 
     def _finish(self) -> None:
-        # Reliable readers get the tail before the process exits.
+        # Reliable readers get the tail before the process exits: its writers go with it.
+        timeout = Duration(seconds=self.params.values['ack_timeout_s'])
         for pub in list(self._pubs.values()) + ([self.pub_clock] if self.pub_clock else []):
-            pub.wait_for_all_acked(Duration(seconds=2.0))
+            if not pub.wait_for_all_acked(timeout) and not self._stop.is_set():
+                self.unacknowledged.append(pub.topic_name)
+        if self.unacknowledged:
+            self.get_logger().warning(
+                'not acknowledged by every reader within ack_timeout_s '
+                f"({self.params.values['ack_timeout_s']:g} s): {', '.join(self.unacknowledged)}; "
+                'a reader may miss the last messages')
         self.get_logger().info(f'finished after {self.passes} pass(es): ' + ', '.join(
             f'{t} {n}' for t, n in self.published.items()))
         if self.gate is not None:
@@ -402,9 +415,11 @@ class BagReplay(Node):
                                    + (' (opened after a timeout)' if self.gate.open else ''))
 
     def summary_lines(self) -> list[str]:
-        """One line per output topic: ``published <count> <topic>``; then ``played <bag s> s of bag
+        """One line per output topic: ``published <count> <topic>``; ``unacknowledged <topic>`` for a
+        writer whose readers did not all acknowledge the end (see ``ack_timeout_s``); then ``played <bag s> s of bag
         time in <wall s> s wall (<factor>x real time)``."""
         lines = [f'published {n:9d} {t}' for t, n in self.published.items()]
+        lines += [f'unacknowledged {t}' for t in self.unacknowledged]
         if self.wall_play_s > 0.0:
             lines.append(f'played {self.played_bag_s:.3f} s of bag time in {self.wall_play_s:.3f} s '
                          f'wall ({self.played_bag_s / self.wall_play_s:.2f}x real time)')

@@ -332,6 +332,9 @@ class PrimaryProcessing(Node):
             'resets': st['resets'], 'gaps': st['gaps'], 'malformed_messages': self.n_malformed,
             'oversized_messages': self.n_oversized,
             'K_omega': self.proc.cfg['K_omega'], 'compensation_rad_s': st['compensation_rad_s'],
+            # readers matched to the output writer: what a test or an operator waits for before
+            # feeding data (a reader not yet matched misses the samples published before it is)
+            'output_subscribers': self.pub_imu.get_subscription_count(),
         }
         values.update({f'{k}_from_ns': v for k, v in self.param_from_ns.items()})
         if self.feedback is not None:

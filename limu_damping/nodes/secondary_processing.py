@@ -414,7 +414,10 @@ class SecondaryProcessing(Node):
                   'malformed_messages': self.n_malformed, 'gaps_widened': self.proc.counts['gaps_widened'],
                   'oversized_messages': self.n_oversized,
                   'gps_outage_s': self.gps_check.outage_s(self.prev_t_ns or 0),
-                  'imu_silent_s': round(silent_s, 3)}
+                  'imu_silent_s': round(silent_s, 3),
+                  # readers matched to the output writers (the ready handshake of a consumer)
+                  'odometry_subscribers': self.pub_odom.get_subscription_count(),
+                  'fix_subscribers': self.pub_fix.get_subscription_count()}
         values.update({f'input_{k}': v for k, v in {**self.health.counts, **self.guard.counts,
                                                      **self.gps_check.counts}.items()})
         values.update({f'logged_{k}': v for k, v in self.log.counts.items()})
