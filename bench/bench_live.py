@@ -203,11 +203,17 @@ def live(args, env, chain) -> None:
     t1, _, p1 = last[0]
     print(f"  {'probe':10s} {100 * (p1 - p0) / max(t1 - t0, 1e-9):5.1f} %  (this process: 3 raw "
           'subscriptions)')
-    raw_s, _ = probe.arrays('raw')
+    raw_s, raw_t = probe.arrays('raw')
     if raw_s.size:
         span = (raw_s.max() - raw_s.min()) // 1_000_000 + 1
         print(f'raw: {raw_s.size} received, first {raw_s.min() / 1e9:.3f} s, gaps in the 1 ms '
               f'grid: {span - np.unique(raw_s).size}, expected {int(args.duration * 1000)}')
+        # the simulator's rate on the wire: samples over the span of their arrival times (a
+        # starved probe receives in bursts; the span absorbs that, not a slow or drifting node)
+        wall = raw_t.max() - raw_t.min()
+        if wall > 0:
+            print(f'simulator rate on the wire: {(raw_s.size - 1) / wall:.1f} Hz over {wall:.2f} s '
+                  '(target 1000 Hz)')
     for key in ('corrected', 'nav'):
         s, _ = probe.arrays(key)
         if not s.size:

@@ -246,9 +246,13 @@ def _replay_counts(text: str) -> dict[str, int]:
 
 def soak(duration_s: float, rate: float, work: Path, *, warmup_s: float = 120.0,
          sample_period_s: float = 5.0, seed: int = 3, domain: int | None = None,
-         reuse: bool = False, log=print) -> dict:
+         reuse: bool = False, flow_control: str = 'auto', log=print) -> dict:
     """Simulate ``duration_s`` of vehicle data, process it offline, replay it live at ``rate``;
     returns the RSS samples and growth, the hop counts and drops, and the comparison.
+
+    ``flow_control`` is the replayer's (auto: on at rate 0 only; ``on`` at a rate > 0 plays at
+    that rate while the chain keeps up and holds the playback when it falls 3 s of data behind:
+    lossless whatever the load, at the cost of a slower run on a busy machine).
 
     ``reuse``: take the bag, params file and offline reference already in ``work`` (from an
     earlier run with the same duration and seed) instead of making them again."""
@@ -289,17 +293,22 @@ def soak(duration_s: float, rate: float, work: Path, *, warmup_s: float = 120.0,
     rc = None
     t_wall0 = time.monotonic()
     try:
-        listener.spin_for(60.0, until=lambda: all(
-            listener.rec.count_publishers(tp) for tp in ('/limu/imu/corrected',
-                                                        '/limu/nav/odometry'))
-            or any(p.poll() is not None for p in procs.values()))
+        # Ready handshake: both nodes report (/diagnostics) that their output writers have matched
+        # their readers (corrected Imu: the secondary and the recorder; odometry: the recorder).
+        def linked():
+            return ((listener.counter('primary', 'output_subscribers') or 0) >= 2
+                    and (listener.counter('secondary', 'odometry_subscribers') or 0) >= 1)
+        listener.spin_for(120.0, until=lambda: linked()
+                          or any(p.poll() is not None for p in procs.values()))
         if any(p.poll() is not None for p in procs.values()):
             raise RuntimeError('a node exited at start-up: ' + _tail(files))
+        if not linked():
+            raise RuntimeError('the nodes\' outputs did not match their readers in 120 s: '
+                               + _tail(files))
         procs['replay'] = subprocess.Popen(
             [sys.executable, '-m', 'limu_damping.cli.main', 'replay', str(bag), '--rate', str(rate),
-             '--topics', *IN_TOPICS, '--wait-for-subscribers', '1', '--wait-timeout', '30',
-             # the secondary's GPS readers match in parallel with the primary's; give them a second
-             '--ros-args', '-p', 'start_delay_s:=1.0'],
+             '--topics', *IN_TOPICS, '--wait-for-subscribers', '1', '--wait-timeout', '120',
+             '--flow', flow_control],
             env=env, stdout=files['replay'], stderr=subprocess.STDOUT, text=True)
         rec = listener.rec.received
         t_wall0 = time.monotonic()

@@ -110,11 +110,12 @@ class Probe:
         self.close()
 
     # -- endpoints ----------------------------------------------------------------------------
-    def subscribe(self, msg_type, topic: str, qos, callback=None) -> list:
-        """Record ``topic`` into ``rec[topic]`` (and call ``callback(msg)`` if given)."""
+    def subscribe(self, msg_type, topic: str, qos, callback=None, raw: bool = False) -> list:
+        """Record ``topic`` into ``rec[topic]`` (and call ``callback(msg)`` if given); ``raw``:
+        the CDR bytes instead of messages."""
         got = self.rec.setdefault(topic, [])
         cb = got.append if callback is None else (lambda m: (got.append(m), callback(m)))
-        self.subs[topic] = self.node.create_subscription(msg_type, topic, cb, qos)
+        self.subs[topic] = self.node.create_subscription(msg_type, topic, cb, qos, raw=raw)
         return got
 
     def subscribe_diagnostics(self, qos=None) -> list:

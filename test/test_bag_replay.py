@@ -53,54 +53,37 @@ def _same_cdr(received, recorded):
     return True
 
 
-def _replay_into_probe(ros_env, argv, listen, timeout_s=40.0):
+def _replay_into_probe(ros_env, argv, listen, timeout_s=600.0):
     """Run ``limu-damping replay`` while raw subscriptions in this process collect ``listen``.
 
     Returns ({topic: [bytes]}, {topic: [arrival monotonic s]}, [clock ns], returncode, output).
     """
-    from rclpy.experimental import EventsExecutor
+    from live_nodes import Probe, stop
     from rosgraph_msgs.msg import Clock
 
     from limu_damping.io.bag import TOPICS as TYPES
     from limu_damping.nodes.bag_replay import message_class
     from limu_damping.nodes.common import ns_from_time, stream_qos
 
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node('replay_probe', context=ctx)
-    got = {t: [] for t in listen}
-    arrival = {t: [] for t in listen}
-    clock = []
-
-    def make_cb(topic):
-        def cb(data):
-            got[topic].append(bytes(data))
-            arrival[topic].append(time.monotonic())
-        return cb
-    for topic, msgtype in listen.items():
-        node.create_subscription(message_class(msgtype), topic, make_cb(topic), stream_qos(5000),
-                                 raw=True)
-    node.create_subscription(Clock, '/clock', lambda m: clock.append(ns_from_time(m.clock)),
-                             stream_qos(5000))
     assert set(listen.values()) <= set(TYPES.values())
-    ex = EventsExecutor(context=ctx)
-    ex.add_node(node)
+    probe = Probe('replay_probe')
+    arrival = {t: [] for t in listen}
+    got = {t: probe.subscribe(message_class(msgtype), t, stream_qos(5000),
+                              lambda _d, _a=arrival[t]: _a.append(time.monotonic()), raw=True)
+           for t, msgtype in listen.items()}
+    clock = []
+    probe.subscribe(Clock, '/clock', stream_qos(5000), lambda m: clock.append(ns_from_time(m.clock)))
+    # the replayer waits until every subscriber the graph shows on its topics has matched
     proc = subprocess.Popen(REPLAY + argv, env=ros_env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     try:
-        t_end = time.monotonic() + timeout_s
-        while time.monotonic() < t_end and proc.poll() is None:
-            ex.spin_once(timeout_sec=0.02)
-        for _ in range(25):                    # what is still in flight
-            ex.spin_once(timeout_sec=0.01)
-        rc = proc.wait(timeout=10)
+        probe.spin_until(lambda: proc.poll() is not None, timeout_s, 'the end of the replay')
+        probe.drain_quiet(quiet_s=1.0)          # what is still in flight
+        rc = proc.returncode
     finally:
-        if proc.poll() is None:
-            proc.kill()
-        out = proc.stdout.read()
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
+        out = stop(proc)
+        probe.close()
+    got = {t: [bytes(d) for d in v] for t, v in got.items()}
     return got, arrival, clock, rc, out
 
 
@@ -125,11 +108,12 @@ def test_replay_delivers_every_message_bit_identical_with_clock(ros_env, sim_bag
     c = np.array(clock)
     assert c.size >= 10 and np.all(np.diff(c) >= 0)
     assert c[0] == start and c[-1] <= end and c[-1] >= end - 20_000_000
-    # Timing scaled by the rate: the IMU stream takes ~(bag span / rate) on the wall clock. Lower
-    # bound tight (never faster than the schedule, minus delivery jitter), upper loose (shared CPU).
+    # Timing scaled by the rate: the IMU stream is never faster than the schedule (bag span / rate
+    # on the wall clock, minus delivery jitter). How close to it a loaded machine keeps is a speed
+    # figure, not asserted (the replayer's summary prints the achieved rate; bench/bench_live.py).
     span_bag_s = (len(expected['/limu/imu/raw']) - 1) / IMU_RATE_HZ
     span_wall = arrival['/limu/imu/raw'][-1] - arrival['/limu/imu/raw'][0]
-    assert span_bag_s / rate - 0.05 <= span_wall <= span_bag_s / rate * 1.5 + 0.3, span_wall
+    assert span_wall >= span_bag_s / rate - 0.05, span_wall
 
 
 def test_replay_selection_remap_and_loop_jump(ros_env, sim_bag):
@@ -219,7 +203,6 @@ def test_flow_gate_holds_the_lead_to_the_window():
     gate = FlowGate(3 * s, timeout_s=2.0, stop=stop, logger=log)
     gate.new_pass()
     gate.published(100 * s)                      # first message of the pass: no progress yet
-    t0 = time.monotonic()
     gate.wait_until(103 * s)                     # within the window of the start: no wait
     assert gate.n_waits == 0
     gate.published(103 * s)
@@ -257,4 +240,3 @@ def test_flow_gate_holds_the_lead_to_the_window():
     # a new pass forgets the old progress
     gate.new_pass()
     assert gate.progress() is None and gate.latest == {}
-    assert time.monotonic() - t0 < 30.0

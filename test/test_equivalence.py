@@ -19,7 +19,6 @@ changes) within the test budget.
 """
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -27,7 +26,6 @@ import pytest
 rclpy = pytest.importorskip('rclpy')
 
 from limu_damping.io.bag import BagReader  # noqa: E402
-from limu_damping.cli.subprocesses import stop_processes  # noqa: E402
 
 DURATION_S = 32.0
 STATIONARY_S = 12.0
@@ -39,7 +37,7 @@ ALIGNMENT_S = 8.0
 IMU_LAG_S = 0.3
 REPLAY_RATE = 0.0            # as fast as lossless (flow control)
 OUT_TOPICS = ('/limu/imu/corrected', '/limu/drift', '/limu/nav/odometry')
-NODES = ('limu_damping.nodes.primary_processing', 'limu_damping.nodes.secondary_processing')
+NODES = ('primary_processing', 'secondary_processing')
 # Tolerances. Corrected rates: the node forms rate = increment / dt per message, the offline writer
 # the same division over arrays; the increments come from the same core on the same inputs
 # (PrimaryProcessor is split-invariant), so equality to rounding is expected: 1e-12 relative.
@@ -98,75 +96,43 @@ def equivalence_run(tmp_path_factory):
 
 
 def _run_live(bag, live, params_file, env):
-    from rclpy.experimental import EventsExecutor
+    from live_nodes import Probe, start, stop_all
 
     from limu_damping.io.bag import TOPICS
     from limu_damping.nodes.recorder import Recorder
 
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    rec = Recorder(context=ctx, parameter_overrides=[
+    probe = Probe('equivalence_probe')
+    diags = probe.subscribe_diagnostics()
+    rec = Recorder(context=probe.ctx, parameter_overrides=[
         rclpy.parameter.Parameter('bag', value=str(live)),
         rclpy.parameter.Parameter('topics', value=','.join(OUT_TOPICS)),
         rclpy.parameter.Parameter('qos_depth', value=20000)],
         topic_types={t: TOPICS[t] for t in OUT_TOPICS})
-    ex = EventsExecutor(context=ctx)
-    ex.add_node(rec)
-    logdir = bag.parent
-    nodes, files = [], []
-    for module in NODES:
-        f = open(logdir / f"{module.rsplit('.', 1)[1]}.log", 'w+')
-        files.append(f)
-        nodes.append(subprocess.Popen(
-            [sys.executable, '-m', module, '--ros-args', '--params-file', str(params_file)],
-            env=env, stdout=f, stderr=subprocess.STDOUT, text=True))
-    rep_log = open(logdir / 'replay.log', 'w+')
-    files.append(rep_log)
+    probe.ex.add_node(rec)
+    procs = {module: start(module, None, env, ['--params-file', str(params_file)])
+             for module in NODES}
     rc = {}
     try:
-        # Wait until both nodes have matched the recorder (their output publishers exist).
-        t_end = time.monotonic() + 30.0
-        while time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.05)
-            if all(rec.count_publishers(t) >= 1 for t in ('/limu/imu/corrected',
-                                                         '/limu/nav/odometry')):
-                break
-        assert all(p.poll() is None for p in nodes), 'a node exited at start-up'
-        # The replayer waits for the primary's IMU subscription, then plays the input topics.
-        rep = subprocess.Popen(
+        # Ready: both nodes' output writers have matched their readers (corrected Imu: the
+        # secondary and the recorder; odometry: the recorder), as they report in /diagnostics.
+        probe.wait_node_outputs(diags, {'primary_processing': ('output_subscribers', 2),
+                                        'secondary_processing': ('odometry_subscribers', 1)}, procs)
+        # The replayer waits for its own readers (primary, secondary), then plays the input topics.
+        procs['replay'] = subprocess.Popen(
             [sys.executable, '-m', 'limu_damping.cli.main', 'replay', str(bag), '--rate',
              str(REPLAY_RATE), '--topics', '/limu/imu/raw', '/gps/fix', '/gps/vel',
-             '--wait-for-subscribers', '1', '--wait-timeout', '30',
-             # the secondary's GPS readers match in parallel; give discovery a second
-             '--ros-args', '-p', 'start_delay_s:=1.0'],
-            env=env, stdout=rep_log, stderr=subprocess.STDOUT, text=True)
-        # generous: the chain's own speed on a shared, loaded machine sets the duration
-        t_end = time.monotonic() + DURATION_S * 4 + 60.0
-        while time.monotonic() < t_end and rep.poll() is None:
-            ex.spin_once(timeout_sec=0.02)
-        rc['replay'] = rep.poll()
-        # Drain: the chain's tail (smoother delay, secondary backlog) until nothing new for 1.5 s.
-        last, quiet_since = -1, time.monotonic()
-        t_end = time.monotonic() + 20.0
-        while time.monotonic() < t_end and time.monotonic() - quiet_since < 1.5:
-            ex.spin_once(timeout_sec=0.05)
-            n = sum(rec.received.values())
-            if n != last:
-                last, quiet_since = n, time.monotonic()
+             '--wait-for-subscribers', '1', '--wait-timeout', '90'],
+            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        # no wall bound on the replay itself: flow control paces it to the chain, whatever the load
+        probe.spin_until(lambda: procs['replay'].poll() is not None, 1800, 'the end of the replay')
+        rc['replay'] = procs['replay'].returncode
+        # Drain: the chain's tail (smoother delay, secondary backlog) until nothing new for 2 s.
+        probe.drain_quiet(lambda: sum(rec.received.values()))
     finally:
-        stop_processes(nodes)
-        if 'rep' in locals() and rep.poll() is None:
-            rep.kill()
-            rep.wait()
-        ex.shutdown()
+        logs = stop_all(procs)
+        probe.ex.remove_node(rec)
         rec.destroy_node()
-        rclpy.shutdown(context=ctx)
-    logs = {}
-    for f in files:
-        f.flush()
-        f.seek(0)
-        logs[f.name] = f.read()
-        f.close()
+        probe.close()
     return logs, rc
 
 

@@ -1,7 +1,6 @@
 """The primary node as its own OS process over DDS: same numbers as the batch core, bad input survived."""
 import subprocess
 import sys
-import time
 
 import numpy as np
 import pytest
@@ -31,57 +30,37 @@ def _static_stream(n, seed=4):
     return t_ns, dtheta / dt, f
 
 
-def _run_node(ros_env, t_ns, w, f, faults, settle_s=3.0, extra=()):
-    from diagnostic_msgs.msg import DiagnosticArray
+def _run_node(ros_env, t_ns, w, f, extra=()):
+    """Feed the messages to a primary node process at an acknowledged pace (at most 2 s of data
+    ahead of its output); return what it published and its log."""
     from geometry_msgs.msg import Vector3Stamped
-    from rclpy.experimental import EventsExecutor
+    from live_nodes import PRIMARY_PROGRESS, Feed, Probe, diag_values, start, stop_all
     from sensor_msgs.msg import Imu
 
     from limu_damping.nodes import common
 
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node('primary_probe', context=ctx)
-    got, drift, diags = [], [], []
-    node.create_subscription(Imu, '/limu/imu/corrected', got.append, common.stream_qos(5000))
-    node.create_subscription(Vector3Stamped, '/limu/drift', drift.append, common.stream_qos(100))
-    node.create_subscription(DiagnosticArray, '/diagnostics', diags.append, common.stream_qos(100))
-    pub = node.create_publisher(Imu, '/limu/imu/raw', common.stream_qos(5000))
-    ex = EventsExecutor(context=ctx)
-    ex.add_node(node)
-    proc = subprocess.Popen(NODE + list(extra), env=ros_env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
-    sent = []
+    probe = Probe('primary_probe')
+    got = probe.subscribe(Imu, '/limu/imu/corrected', common.stream_qos(5000))
+    drift = probe.subscribe(Vector3Stamped, '/limu/drift', common.stream_qos(100))
+    diags = probe.subscribe_diagnostics(common.stream_qos(100))
+    pub = probe.publisher(Imu, '/limu/imu/raw', common.stream_qos(5000))
+    feed = Feed(probe, ((int(t), pub, common.imu_msg(int(t), w[k], f[k])) for k, t in enumerate(t_ns)),
+                progress=lambda: probe.progress([PRIMARY_PROGRESS]), lead_s=2.0)
+    procs = {'primary': start('primary_processing', None, ros_env, list(extra))}
+
+    def samples_in():
+        d = diag_values(diags[-1:], 'primary_processing')
+        return int(d[-1][2]['samples_in']) if d else -1
     try:
-        t_end = time.monotonic() + 30
-        while time.monotonic() < t_end and (pub.get_subscription_count() == 0
-                                            or not node.get_publishers_info_by_topic(
-                                                '/limu/imu/corrected')):
-            ex.spin_once(timeout_sec=0.05)
-        assert proc.poll() is None, proc.stdout.read()
-        time.sleep(0.5)
-        t0 = time.monotonic()
-        for k in range(t_ns.size):
-            m = common.imu_msg(int(t_ns[k]), w[k], f[k])
-            if k in faults:
-                faults[k](m)
-            pub.publish(m)
-            sent.append(m)
-            while time.monotonic() - t0 < (k + 1) * 1e-3:
-                ex.spin_once(timeout_sec=0.0002)
-        t_end = time.monotonic() + settle_s
-        while time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.05)
+        probe.wait_matched({'/limu/imu/raw': 1, '/limu/imu/corrected': 1}, procs)
+        probe.wait_node_outputs(diags, {'primary_processing': ('output_subscribers', 1)}, procs)
+        feed.run(procs=procs)
+        probe.spin_until(lambda: samples_in() >= len(t_ns), 90, 'the node to take every sample',
+                         procs)
+        probe.drain_quiet(lambda: len(got) + len(drift))
     finally:
-        proc.send_signal(2)
-        try:
-            out = proc.communicate(timeout=10)[0]
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            out = proc.communicate()[0]
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
+        out = stop_all(procs)['primary']
+        probe.close()
     return got, drift, diags, out
 
 
@@ -103,7 +82,7 @@ def test_node_equals_batch_core_and_survives_bad_input(ros_env):
     keep = np.ones(n, bool)
     keep[2100:2200] = False                         # 100 ms gap: window resynchronised
     t_in, w_in, f_in = t_in[keep], w_in[keep], f_in[keep]
-    got, drift, diags, out = _run_node(ros_env, t_in, w_in, f_in, {})
+    got, drift, diags, out = _run_node(ros_env, t_in, w_in, f_in)
 
     values = primary_values()
     proc = PrimaryProcessor(primary_params.to_core(values))

@@ -3,11 +3,17 @@
 loses nothing on any hop, gives the offline outputs (``limu-damping process``), and the nodes'
 resident memory stays flat after warm-up.
 
-Replay at 1x. Every hop is RELIABLE + KEEP_LAST 10 s: a node that falls more than 10 s of data
-behind loses samples. On the shared development machine (load average 9-14) 1.5x lost 2/3 of the
-raw Imu and 2x lost half, while 1x lost nothing over 15 min (bench_soak): 1x is the rate that stays
-lossless under load. About 60 s wall (45 s of replay, node start-up, simulation, offline reference
-and comparison): the slowest test of the file.
+Replay at 1x with the replayer's flow control on (``flow_control:=on``): it plays at 1x while
+the chain keeps up and holds the playback whenever the slowest output (/limu/drift,
+/limu/nav/odometry) is more than 3 s of data behind, so no node ever falls beyond its 10 s input
+queue. Without it 1x was lossless only while the machine kept up (at load 9-14: 1.5x lost 2/3 of
+the raw Imu; a loaded CI run once got 26 510 of 45 000): the outcome depended on the load. Now a
+busy machine makes the run longer, never lossy. Every publisher waits for its readers (the
+replayer counts its matched subscribers; the nodes' output writers report theirs in /diagnostics
+before the replay starts), and the replayer waits for every reader to acknowledge the end before
+it exits (``ack_timeout_s``; it waited at most 2 s, and the last GPS fix of the run was lost at a
+secondary still busy with its backlog). About 60 s wall unloaded (45 s of replay, node start-up,
+simulation, offline reference and comparison): the slowest test of the file.
 
 RSS bound: after 15 s of simulated warm-up (the smoother's and filters' buffers, DDS histories and
 lazily compiled kernels are in place), growth over the remaining 30 s (30 000 Imu messages per node)
@@ -37,7 +43,7 @@ RSS_GROWTH_BOUND_MIB = 3.0
 def soak_run(tmp_path_factory):
     lines = []
     res = bench_soak.soak(DURATION_S, RATE, tmp_path_factory.mktemp('soak'), warmup_s=WARMUP_S,
-                          sample_period_s=1.0, seed=3,
+                          sample_period_s=1.0, seed=3, flow_control='on',
                           log=lambda *a, **_: lines.append(' '.join(map(str, a))))
     bench_soak.report(res, log=lambda *a, **_: lines.append(' '.join(map(str, a))))
     res['text'] = '\n'.join(lines)

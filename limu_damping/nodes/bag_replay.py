@@ -322,7 +322,7 @@ class BagReplay(Node):
         if need <= 0:
             return
         watched = [self._pubs[t] for t in (self._imu_topics or self.in_topics)]
-        pubs = list(self._pubs.values())
+        pubs = list(self._pubs.values()) + ([self.pub_clock] if self.pub_clock else [])
         t_end = time.monotonic() + p['wait_timeout_s']
         while not self._stop.is_set():
             # and every subscriber the graph knows of on any replayed topic has matched our writer
