@@ -1,4 +1,4 @@
-# Two commands for a newcomer: `make demo` and `make test`. Each creates .venv when needed.
+# Two commands for a newcomer: `make demo` and `make test` (`make test-fast`: the one-minute tier). Each creates .venv when needed.
 SHELL := /bin/bash
 VENV := .venv
 PY := $(VENV)/bin/python
@@ -14,7 +14,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 
 DEMO_OUT ?= out/demo
 
-.PHONY: setup test demo bench clean
+.PHONY: setup test test-fast demo bench clean
 
 setup: $(STAMP)
 
@@ -28,8 +28,13 @@ $(STAMP): requirements.txt setup.py
 	rm -f $(VENV)/.installed-*
 	touch $(STAMP)
 
+# Everything (what .ci/run calls). Tiers: docs/testing.md.
 test: $(STAMP)
 	$(PY) -m pytest -q -p no:cacheprovider test
+
+# The developer's loop: no ROS processes or DDS, nothing over ~5 s (lint included).
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -p no:cacheprovider -m "not live and not slow" test
 
 demo: $(STAMP)
 	$(PY) -m limu_damping.cli.demo --out $(DEMO_OUT) --overwrite

@@ -1,6 +1,9 @@
-"""Test environment: DDS confined to this machine, a domain and a log folder of this run's own."""
+"""Test environment: DDS confined to this machine, a domain and a log folder of this run's own;
+the tier markers kept honest (a test that joins DDS or starts a node without ``live`` fails; tests
+over SLOW_S without ``slow`` are listed at the end of the run)."""
 import os
 import random
+import subprocess
 import tempfile
 
 import pytest
@@ -25,3 +28,61 @@ def ros_env():
 def rng():
     import numpy as np
     return np.random.default_rng(12345)
+
+
+SLOW_S = 5.0
+_durations: dict = {}
+
+
+def _starts_a_node(args) -> bool:
+    """A command line that starts a node: ``limu_damping.nodes.*`` or ``limu-damping replay|run``."""
+    argv = [str(a) for a in (args if isinstance(args, (list, tuple)) else str(args).split())]
+    if any('limu_damping.nodes.' in a for a in argv):
+        return True
+    if 'limu_damping.cli.main' in argv or any(a.endswith('limu-damping') for a in argv):
+        return any(a in ('replay', 'run') for a in argv)
+    return False
+
+
+@pytest.fixture(autouse=True)
+def _live_only_when_marked(request, monkeypatch):
+    """Outside ``@pytest.mark.live``: rclpy.init and starting a node process raise."""
+    if request.node.get_closest_marker('live') is not None:
+        yield
+        return
+    name = request.node.nodeid
+
+    def refuse(*_a, **_k):
+        raise RuntimeError(f'{name} joins DDS (rclpy.init) but is not marked @pytest.mark.live')
+    try:
+        import rclpy
+        monkeypatch.setattr(rclpy, 'init', refuse)
+    except ImportError:
+        pass
+
+    class GuardedPopen(subprocess.Popen):
+        def __init__(self, args, *a, **k):
+            if _starts_a_node(args):
+                raise RuntimeError(f'{name} starts a node ({args}) but is not marked '
+                                   '@pytest.mark.live')
+            super().__init__(args, *a, **k)
+    monkeypatch.setattr(subprocess, 'Popen', GuardedPopen)
+    yield
+
+
+def pytest_runtest_logreport(report):
+    if report.when in ('setup', 'call'):
+        _durations[report.nodeid] = _durations.get(report.nodeid, 0.0) + report.duration
+        if report.when == 'setup':
+            _durations.setdefault('marks', {})[report.nodeid] = 'slow' in report.keywords
+
+
+def pytest_terminal_summary(terminalreporter):
+    marks = _durations.get('marks', {})
+    unmarked = sorted(((d, n) for n, d in _durations.items()
+                       if n != 'marks' and not marks.get(n, True) and d > SLOW_S), reverse=True)
+    if unmarked:
+        terminalreporter.write_sep('-', f'over {SLOW_S:g} s without @pytest.mark.slow '
+                                        '(slow here, or only loaded?)')
+        for d, n in unmarked:
+            terminalreporter.write_line(f'{d:6.1f} s  {n}')

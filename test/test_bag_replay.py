@@ -87,6 +87,8 @@ def _replay_into_probe(ros_env, argv, listen, timeout_s=600.0):
     return got, arrival, clock, rc, out
 
 
+@pytest.mark.live
+@pytest.mark.slow
 def test_replay_delivers_every_message_bit_identical_with_clock(ros_env, sim_bag):
     from limu_damping.io.bag import TOPICS as TYPES
 
@@ -116,6 +118,8 @@ def test_replay_delivers_every_message_bit_identical_with_clock(ros_env, sim_bag
     assert span_wall >= span_bag_s / rate - 0.05, span_wall
 
 
+@pytest.mark.live
+@pytest.mark.slow
 def test_replay_selection_remap_and_loop_jump(ros_env, sim_bag):
     expected = _bag_raw(sim_bag)['/limu/imu/raw']
     got, _, clock, rc, out = _replay_into_probe(
@@ -136,6 +140,7 @@ def test_replay_selection_remap_and_loop_jump(ros_env, sim_bag):
     assert 'published' in out and '/replayed/imu' in out
 
 
+@pytest.mark.live
 def test_rate_zero_is_lossless_flow_control(ros_env, sim_bag):
     # rate 0: no schedule, RELIABLE + KEEP_ALL writer; every sample still arrives, in order.
     expected = _bag_raw(sim_bag)['/limu/imu/raw']
@@ -151,6 +156,7 @@ def _refusal(ros_env, bag):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+@pytest.mark.live
 def test_refuses_unreadable_bags_with_one_line(ros_env, sim_bag, tmp_path):
     import shutil
 

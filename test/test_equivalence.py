@@ -23,6 +23,8 @@ import sys
 import numpy as np
 import pytest
 
+pytestmark = [pytest.mark.live, pytest.mark.slow]
+
 rclpy = pytest.importorskip('rclpy')
 
 from limu_damping.io.bag import BagReader  # noqa: E402

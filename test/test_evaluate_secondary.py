@@ -36,6 +36,7 @@ def processed(sim_bag):
     return out, summary
 
 
+@pytest.mark.slow
 def test_process_writes_the_secondary_outputs(processed):
     out, summary = processed
     assert summary['secondary']['outputs'] > 2000          # 10 Hz over the 240 s after alignment
@@ -55,6 +56,7 @@ def test_process_writes_the_secondary_outputs(processed):
         assert np.all(np.linalg.eigvalsh(P) > 0)
 
 
+@pytest.mark.slow
 def test_metrics_against_truth_and_plots(processed, tmp_path):
     """Measured here: horizontal RMS ~1.0 m, vertical ~1.6 m, velocity ~0.02 m/s, heading ~0.2 deg,
     outage drift < 1 m over 31 s. Tolerances: a few times that."""
@@ -85,6 +87,7 @@ def test_metrics_against_truth_and_plots(processed, tmp_path):
     assert (tmp_path / 'secondary_lambda.png').exists() and (tmp_path / 'secondary_nees.png').exists()
 
 
+@pytest.mark.slow
 def test_secondary_overrides_reach_the_secondary_pass(sim_bag, tmp_path):
     """--set damping_mode=open_loop (a secondary-only name) gives Lambda = 1 everywhere."""
     assert split_overrides({'damping_mode': 'open_loop', 'K_omega': 0.5, 'secondary.robust_kind': 'chi2',

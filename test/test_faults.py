@@ -297,6 +297,7 @@ def suite():
     return s, {r.name: r for r in s.run()}
 
 
+@pytest.mark.slow
 def test_every_fault_survived_nan_free_flagged_and_logged_once_per_burst(suite):
     s, res = suite
     assert set(FAULTS) <= set(res) and len(res) == len(FAULTS) + 2
@@ -313,6 +314,7 @@ def test_every_fault_survived_nan_free_flagged_and_logged_once_per_burst(suite):
     assert not s.clean.events[:0] and s.clean_h.max() < 5.0
 
 
+@pytest.mark.slow
 def test_every_fault_recovers_within_the_stated_time(suite):
     s, res = suite
     for name, r in res.items():
@@ -322,6 +324,7 @@ def test_every_fault_recovers_within_the_stated_time(suite):
         assert r.recovery_s is not None and r.recovery_s <= bound, (name, r.recovery_s, r.worst_err_m)
 
 
+@pytest.mark.slow
 def test_fault_effects_against_numbers(suite):
     s, res = suite
     # rejected or replaced at the input: the navigation does not notice (same error as clean, 5 cm)

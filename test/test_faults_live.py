@@ -19,6 +19,8 @@ import time
 import numpy as np
 import pytest
 
+pytestmark = [pytest.mark.live]
+
 rclpy = pytest.importorskip('rclpy')
 
 from limu_damping.core.sim.faults import Fault, GpsStream, apply_gps, malformed_cdr  # noqa: E402
@@ -64,6 +66,7 @@ def _finite_msg(m) -> bool:
     return bool(np.all(np.isfinite(vals)))
 
 
+@pytest.mark.slow
 def test_live_nodes_survive_and_flag_injected_faults(ros_env):
     from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import TwistWithCovarianceStamped, Vector3Stamped

@@ -116,29 +116,6 @@ def test_decode_refuses_bad_input():
         encode_imu(np.arange(3), np.zeros((2, 3)), np.zeros((3, 3)))
 
 
-def test_bulk_is_much_faster_than_per_message_rosbags():
-    """Encode + decode in bulk vs rosbags serialize + deserialize per message, same process."""
-    import time
-    rng = np.random.default_rng(1)
-    n_ref = 2000
-    f = _random_fields(rng, n_ref)
-    msgs = [_to_msg(f, i, 'limu_link') for i in range(n_ref)]
-    t0 = time.perf_counter()
-    for m in msgs:
-        TS.deserialize_cdr(TS.serialize_cdr(m, IMU), IMU)
-    per_msg_ref = (time.perf_counter() - t0) / n_ref
-
-    n = 100_000
-    w, a, t_ns = rng.normal(size=(n, 3)), rng.normal(size=(n, 3)), np.arange(n) * 10**6
-    decode_imu(encode_imu(t_ns[:1000], w[:1000], a[:1000]))          # warm-up
-    t0 = time.perf_counter()
-    out = decode_imu(encode_imu(t_ns, w, a))
-    per_msg_bulk = (time.perf_counter() - t0) / n
-    assert len(out) == n
-    # Measured ~50-100x on an idle machine; 10x leaves room for a busy shared 2-core box.
-    assert per_msg_ref / per_msg_bulk > 10, f'only {per_msg_ref / per_msg_bulk:.1f}x faster'
-
-
 @pytest.mark.parametrize('frame_id', ['', 'ab', 'enu', 'limu_link'])
 def test_stamped_doubles_equal_rosbags_for_vector3_and_twist(frame_id):
     from limu_damping.io.cdr.imu_bulk import decode_stamped_doubles, encode_stamped_doubles

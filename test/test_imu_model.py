@@ -24,6 +24,7 @@ def static_hour():
     return cfg, simulate_all(cfg, full_rate_truth=True)
 
 
+@pytest.mark.slow
 def test_allan_deviation_recovers_quantization_and_arw(static_hour):
     """Allan deviation of the 1 h output, per axis, fitted as 3Q^2/tau^2 + N^2/tau (+ the known GM term).
 
@@ -68,6 +69,7 @@ def test_arw_alone_scales_with_sqrt_tau():
         assert np.all(np.abs(ratio - 1.0) < 0.07), ratio
 
 
+@pytest.mark.slow
 def test_mean_rate_is_earth_rate_projection_plus_drift(static_hour):
     """Hour-mean output rate = M_g C_bn omega_ie_n + mean true drift, to 5 sigma of ARW + 2 pulses/T.
 
@@ -215,6 +217,7 @@ def test_misalignment_and_scale_factor_act_on_true_rotation():
     assert abs(measured[0] - run.full.angle_b[-1, 0] - 300 * ARCSEC * run.full.angle_b[-1, 2]) < 1e-4
 
 
+@pytest.mark.slow
 def test_accelerometer_bias_vrw_and_scale_factor(static_hour):
     """dv_out - M_a dv_true - bias dt is white with sigma VRW sqrt(dt) (1 %), mean zero; the bias
     has the configured turn-on magnitude (random sign)."""

@@ -59,6 +59,7 @@ def test_parse_refuses_other_layouts():
     assert imu_wire.parse(b'') is None
 
 
+@pytest.mark.live
 def test_primary_node_raw_path_equals_typed_path():
     """Same published messages from the raw subscription callback as from the typed one, over clean
     samples and bad ones (NaN, duplicate stamp, out of range)."""

@@ -242,6 +242,7 @@ def test_long_imu_gap_in_motion_realigns_keeping_sensor_errors(sim, reference):
     assert sec.counts['realigns'] == 0 and sec.alignment['method'] == 'stationary'
 
 
+@pytest.mark.slow
 def test_reset_and_gap_in_motion_recover_in_the_fault_suite():
     """The fault suite's reset in motion (clock 5 s back at 130 s, forward again at 140 s) and 60 s
     IMU gap in motion (130-190 s), through both levels as the nodes run them: survived, NaN-free,
@@ -263,6 +264,7 @@ def test_reset_and_gap_in_motion_recover_in_the_fault_suite():
         assert r.worst_err_m < r.clean_worst_err_m + 2.0, r.row()
 
 
+@pytest.mark.slow
 def test_tight_coupling_bookkeeping_across_a_realignment():
     """Tight coupling (the request/echo messages of nodes/feedback.py, 100 ms latency, the primary's
     periodic re-echo) with a 10 s IMU gap in motion (110-120 s): the secondary re-aligns, and for

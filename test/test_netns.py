@@ -21,7 +21,9 @@ could still pick its shared-memory transport between the namespaces (/dev/shm is
 byte counters show that the corrected stream did cross the link (~20 MB for 20 000 Imu messages).
 
 The secondary's alignment is shortened to 8 s (the vehicle rests 12 s) as in test_equivalence.py;
-replay at 1x. 46-52 s wall measured at load average 4-15 (expected ~35 s unloaded). Skipped, with
+replay at 1x with the replayer's flow control on (it holds the playback while the chain lags 3 s of
+data: lossless whatever the load), once both nodes report that their output writers have matched
+their readers. 46-52 s wall measured at load average 4-15 (expected ~35 s unloaded). Skipped, with
 the reason, where namespaces cannot be made (not root, no ``ip``, no netns support). The namespaces
 (and with them the veth pair and anything still running inside) are removed in the fixture's
 teardown, also on failure.
@@ -40,6 +42,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+pytestmark = [pytest.mark.live, pytest.mark.slow]
+
 pytest.importorskip('rclpy')
 
 HERE = Path(__file__).resolve()
@@ -48,9 +52,6 @@ ADDR_A, ADDR_B, PREFIX = '10.213.1.1', '10.213.1.2', 24
 DURATION_S = 20.0
 STATIONARY_S = 12.0
 REPLAY_RATE = 1.0
-# After the graph is complete (see _wait_graph): one Fast DDS heartbeat period (3 s) for the
-# primary's own writer to match B's readers, which a late-joining volatile reader would not see.
-START_DELAY_S = 3.5
 OUT_TOPICS = ('/limu/imu/corrected', '/limu/drift', '/limu/nav/odometry')
 # A sensor_msgs/Imu is ~320 bytes of CDR (three 3x3 covariances, a quaternion, two vectors, header)
 # before RTPS headers: the veth must carry at least that much per corrected sample from A to B.
@@ -59,32 +60,24 @@ IMU_CDR_BYTES_MIN = 300
 
 # ------------------------------------------------------------------------ helpers run inside B / A
 
-def _wait_graph(timeout_s: float) -> int:
-    """Exit 0 once this namespace's DDS graph shows the primary's corrected-Imu publisher and the
-    other side's endpoints (run in A): the secondary and the recorder subscribed to the corrected
-    Imu, the secondary to the GPS topics and publishing odometry, the recorder subscribed to it.
-
-    This participant's view, not the primary's own: the primary's writer may match B's readers a
-    little later (a missed endpoint announcement is repaired at the next heartbeat, 3 s by default
-    in Fast DDS); the replayer's start delay covers that."""
-    import rclpy
-    rclpy.init()
-    node = rclpy.create_node('netns_wait_graph')
-    t_end = time.monotonic() + timeout_s
+def _wait_linked(timeout_s: float) -> int:
+    """Exit 0 once both nodes report (/diagnostics, seen from A) that their output writers have
+    matched their readers: the primary's corrected Imu the secondary and the recorder in B, the
+    secondary's odometry the recorder. The writer's own count, not this participant's view of the
+    graph: a sample published before the writer has matched a reader is never sent to it."""
+    from live_nodes import Probe
+    probe = Probe('netns_wait_linked')
     try:
-        while time.monotonic() < t_end:
-            rclpy.spin_once(node, timeout_sec=0.1)
-            if (node.count_publishers('/limu/imu/corrected') >= 1
-                    and node.count_subscribers('/limu/imu/corrected') >= 2
-                    and node.count_subscribers('/gps/fix') >= 1
-                    and node.count_subscribers('/gps/vel') >= 1
-                    and node.count_publishers('/limu/nav/odometry') >= 1
-                    and node.count_subscribers('/limu/nav/odometry') >= 1):
-                return 0
+        probe.wait_node_outputs(probe.subscribe_diagnostics(),
+                                {'primary_processing': ('output_subscribers', 2),
+                                 'secondary_processing': ('odometry_subscribers', 1)},
+                                timeout=timeout_s)
+        return 0
+    except AssertionError as exc:
+        print(exc, flush=True)
         return 1
     finally:
-        node.destroy_node()
-        rclpy.shutdown()
+        probe.close()
 
 
 def _record(bag: str, expected_file: str, timeout_s: float) -> int:
@@ -288,18 +281,19 @@ def test_primary_and_secondary_in_two_namespaces_equal_single_host(netns_pair, t
         tmp = expected_file.with_suffix('.tmp')         # appears whole (rename is atomic)
         tmp.write_text(' '.join(map(str, expected)))
         tmp.rename(expected_file)
-        wait = start(ns_a, env_a, 'wait_graph', [py, str(HERE), 'wait-graph', '60'])
-        assert wait.wait(timeout=90) == 0, 'the two namespaces did not discover each ' \
-                                           'other\n' + why()
+        wait = start(ns_a, env_a, 'wait_linked', [py, str(HERE), 'wait-linked', '120'])
+        assert wait.wait(timeout=180) == 0, 'the nodes of the two namespaces did not match ' \
+                                            'each other\n' + why()
         assert all(p.poll() is None for p in procs), why()
         rep = start(ns_a, env_a, 'replay', [
             py, '-m', 'limu_damping.cli.main', 'replay', str(bag), '--rate', str(REPLAY_RATE),
             '--topics', '/limu/imu/raw', '/gps/fix', '/gps/vel', '--wait-for-subscribers',
-            '1', '--wait-timeout', '30', '--ros-args', '-p', f'start_delay_s:={START_DELAY_S}'])
+            '1', '--wait-timeout', '60', '--flow', 'on'])
         procs.append(rep)
         # The recorder ends by itself once it has the expected counts (or on a stall).
-        assert procs[0].wait(timeout=DURATION_S / REPLAY_RATE + 120) == 0, why()
-        assert rep.wait(timeout=30) == 0, why()
+        # (liveness bounds only: flow control slows the replay on a loaded machine)
+        assert procs[0].wait(timeout=DURATION_S / REPLAY_RATE * 10 + 300) == 0, why()
+        assert rep.wait(timeout=120) == 0, why()
     finally:
         _stop(procs)
     tx1, rx1 = _veth_bytes(ns_a, veth_a)
@@ -323,8 +317,8 @@ if __name__ == '__main__':
     # Helper modes, run inside a namespace by the test above.
     sys.path.insert(0, str(HERE.parents[1]))
     mode = sys.argv[1]
-    if mode == 'wait-graph':
-        sys.exit(_wait_graph(float(sys.argv[2])))
+    if mode == 'wait-linked':
+        sys.exit(_wait_linked(float(sys.argv[2])))
     if mode == 'record':
         sys.exit(_record(sys.argv[2], sys.argv[3], float(sys.argv[4])))
     sys.exit(f'unknown mode {mode!r}')

@@ -361,6 +361,8 @@ def test_reader_keeps_log_order_frames_and_counts_undecodable_records(tmp_path):
     assert frames[np.searchsorted(t[keep], t[2005])] == 'other'
 
 
+@pytest.mark.live
+@pytest.mark.slow
 def test_live_nodes_equal_offline_on_the_faulty_bag(faulty_bag, tmp_path):
     """The faulty bag replayed through the two nodes (OS processes, DDS, rate 0): the corrected Imu
     and the navigation equal :func:`process_bag`'s, with the tolerances of ``test_equivalence.py``

@@ -19,6 +19,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
+pytestmark = [pytest.mark.slow]
 import scipy
 from rosbags.rosbag2 import Reader
 

@@ -26,6 +26,7 @@ def test_console_scripts_installed_in_venv():
         assert (bindir / name).exists(), f'{name} missing from {bindir}'
 
 
+@pytest.mark.slow
 def test_colcon_build_installs_executables_under_lib(tmp_path):
     colcon = Path(sys.executable).parent / 'colcon'
     if not colcon.exists():

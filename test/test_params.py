@@ -120,6 +120,7 @@ def test_descriptors_carry_range_units_and_read_only():
     assert descriptor(t['mode']).additional_constraints == "one of 'a', 'b'"
 
 
+@pytest.mark.live
 def test_node_params_startup_validation(ros_context):
     from limu_damping.nodes.common import NodeParams
     node = _node(ros_context, [('rate_hz', 500), ('mode', 'b')])   # int for a double is fine
@@ -138,6 +139,7 @@ def test_node_params_startup_validation(ros_context):
             node.destroy_node()
 
 
+@pytest.mark.live
 def test_node_params_runtime_changes(ros_context):
     from rclpy.parameter import Parameter
 
@@ -271,6 +273,7 @@ def test_every_spec_rejects_out_of_range_and_wrong_type_naming_it():
 
 
 @pytest.mark.parametrize('node', ['primary_processing', 'secondary_processing', 'rlg_simulator'])
+@pytest.mark.live
 def test_real_node_startup_refuses_bad_values(node, ros_env, tmp_path):
     """Each node as an OS process: an out-of-range value, a wrong type (command line and parameter
     file) and an unknown name each end the start-up with exit 2 and one line naming the parameter

@@ -5,6 +5,8 @@ import sys
 import numpy as np
 import pytest
 
+pytestmark = [pytest.mark.live]
+
 rclpy = pytest.importorskip('rclpy')
 
 from limu_damping.core.common.imu_stream import increments_from_rates  # noqa: E402
@@ -64,6 +66,7 @@ def _run_node(ros_env, t_ns, w, f, extra=()):
     return got, drift, diags, out
 
 
+@pytest.mark.slow
 def test_node_equals_batch_core_and_survives_bad_input(ros_env):
     """NaN, Inf, zero and negative intervals (duplicate / out-of-order stamps), a 100 ms gap, a spike
     and a backwards time jump of 3 s (looped bag): the node rejects, resynchronises or resets exactly

@@ -174,6 +174,7 @@ def _run(sim, base, reacquire='targeted', gps_lla=None, keep=None, gyro_bias=Non
     return sec, out.t_ns * 1e-9, np.hypot(e[:, 0], e[:, 1])
 
 
+@pytest.mark.slow
 def test_gps_step_is_absorbed_by_the_gps_error_states(veh):
     sim, base, (_, tc, hc) = veh
     g = sim.gps
@@ -191,6 +192,7 @@ def test_gps_step_is_absorbed_by_the_gps_error_states(veh):
     assert h_old[t_old >= 150.0].max() > 20.0
 
 
+@pytest.mark.slow
 def test_genuine_ins_error_after_an_outage_is_reacquired(veh):
     """60 s GPS outage with an unmodelled 0.11 deg/s z-gyro bias inside it (the filter's covariance
     does not cover it): ~34 m and 7 deg of heading at the GPS return, both streams disagree."""
@@ -210,6 +212,7 @@ def test_genuine_ins_error_after_an_outage_is_reacquired(veh):
     assert (h_old - np.interp(t_old, tc, hc))[t_old >= 192.0].max() > 10.0
 
 
+@pytest.mark.slow
 def test_outliers_are_down_weighted_and_never_reacquired(veh):
     """3 % of the fixes displaced 30 m in a random direction (as the simulator's outliers)."""
     sim, base, (_, tc, hc) = veh

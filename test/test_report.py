@@ -45,6 +45,7 @@ def runs(tmp_path_factory):
 
 
 @pytest.mark.parametrize('name', sorted(SIMS))
+@pytest.mark.slow
 def test_page_names_every_metric_and_only_existing_pngs(runs, name):
     bag, rep = runs[name]
     md = (rep / 'report.md').read_text(encoding='utf-8')
@@ -74,6 +75,7 @@ def test_page_names_every_metric_and_only_existing_pngs(runs, name):
     assert '| primary | K_omega |' in md
 
 
+@pytest.mark.slow
 def test_targets_on_the_page(runs):
     _, rep = runs['vehicle']
     md = (rep / 'report.md').read_text(encoding='utf-8')
@@ -93,6 +95,7 @@ def test_targets_on_the_page(runs):
     assert f'{metrics["secondary.gps_flagged"]} GPS updates flagged as outliers' in md
 
 
+@pytest.mark.slow
 def test_refuses_to_overwrite(runs, capsys):
     from limu_damping.cli.main import main
     bag, rep = runs['static']
@@ -109,6 +112,7 @@ def test_refuses_to_overwrite(runs, capsys):
     assert (bag / 'metadata.yaml').is_file()
 
 
+@pytest.mark.slow
 def test_reusing_an_evaluation_gives_the_same_page(runs, tmp_path):
     """--metrics/--plots (an earlier `evaluate`) and evaluating here give the same page."""
     from limu_damping.cli.main import main
@@ -130,6 +134,7 @@ def test_reusing_an_evaluation_gives_the_same_page(runs, tmp_path):
     assert (out / 'report.md').read_text() == (rep / 'report.md').read_text()
 
 
+@pytest.mark.slow
 def test_bad_input_is_one_clear_error(tmp_path, runs):
     with pytest.raises(FileNotFoundError, match='not a bag folder'):
         write_report(tmp_path, tmp_path / 'r')
@@ -172,6 +177,7 @@ def test_targets_and_rows_on_synthetic_metrics():
     assert rows['primary.allan_quantization_ratio'][1] == 'n/a'
 
 
+@pytest.mark.slow
 def test_captions_say_when_the_open_loop_variant_is_missing(runs):
     """The vehicle bag was processed with variants=False: Figs. 6/7's right panel is not open loop."""
     notes = {}

@@ -89,6 +89,8 @@ def _secondary_loose(sim):
             'initial_alt_m': float(alt)}
 
 
+@pytest.mark.live
+@pytest.mark.slow
 def test_primary_killed_and_restarted_secondary_holds_and_reconverges(ros_env):
     """~18 s wall unloaded: 15 s of data at 4x, the outage at 1x, 16 s of data at 4x after it.
 
@@ -255,6 +257,8 @@ def test_imu_gap_while_driving_core():
 
 # --------------------------------------------------------------------------- secondary restart
 
+@pytest.mark.live
+@pytest.mark.slow
 def test_secondary_killed_and_restarted_tight_coupling_applied_once(ros_env):
     """coupling: tight. The secondary is SIGKILLed after its requests were applied; the restarted
     one (a new session) re-aligns on the resting vehicle and takes over. The primary applies every
@@ -428,6 +432,8 @@ _CONSUMER = textwrap.dedent('''
 ''')
 
 
+@pytest.mark.live
+@pytest.mark.slow
 def test_slow_consumer_does_not_make_the_primary_drop_input(ros_env, tmp_path):
     """QoS (nodes/common.py stream_qos): RELIABLE + KEEP_LAST(qos_depth = 10000) on the primary's
     input and output. A KEEP_LAST writer never blocks on a slow reader (it would overwrite its oldest

@@ -41,6 +41,8 @@ def _collect(ros_env, extra, depth=1000, keep_all=False, callback_s=0.0):
     return np.array(stamps, np.int64), np.array(arrival), rc, out
 
 
+@pytest.mark.live
+@pytest.mark.slow
 def test_publishes_1khz_no_gaps_exact_stamps(ros_env):
     """Real time (real_time_factor 1): no gap, no duplicate, no reordering from the first sample
     received to the last one. The node does not wait for subscribers in real time, so discovery may
@@ -61,6 +63,8 @@ def test_publishes_1khz_no_gaps_exact_stamps(ros_env):
     assert stamps[-1] == int(duration * 1e9)
 
 
+@pytest.mark.live
+@pytest.mark.slow
 def test_lossless_mode_delivers_every_sample(ros_env):
     """real_time_factor 0 with a RELIABLE KEEP_ALL reader: a consumer limited to < 2 kHz (0.5 ms per
     callback) still gets every sample (DDS flow control holds them in the reader's history)."""
@@ -81,6 +85,7 @@ def test_lossless_mode_delivers_every_sample(ros_env):
     ('gyro_pulse_weight_arcsec:=0.0', 'gyro_pulse_weight_arcsec'),
     ('no_such_parameter:=1.0', 'no_such_parameter'),
 ])
+@pytest.mark.live
 def test_bad_parameters_exit_nonzero_naming_the_parameter(ros_env, arg, name):
     r = subprocess.run(NODE + ['-p', arg], env=ros_env, capture_output=True, text=True, timeout=60)
     assert r.returncode != 0
@@ -89,6 +94,7 @@ def test_bad_parameters_exit_nonzero_naming_the_parameter(ros_env, arg, name):
     assert f"'{name}'" in lines[0] and 'error' in lines[0]
 
 
+@pytest.mark.live
 def test_params_file_is_read_and_validated(ros_env, tmp_path):
     good = tmp_path / 'good.yaml'
     good.write_text('rlg_simulator:\n  ros__parameters:\n    duration_s: 0.3\n'
@@ -99,6 +105,8 @@ def test_params_file_is_read_and_validated(ros_env, tmp_path):
     assert 'turntable' in r.stderr and 'finished: 300 IMU samples' in r.stderr
 
 
+@pytest.mark.live
+@pytest.mark.slow
 def test_sigterm_shuts_down_cleanly(ros_env):
     """SIGTERM while publishing: exit 0, no traceback (SIGINT takes the same handler)."""
     import signal
@@ -164,6 +172,7 @@ def test_diagnostics_and_qos_helpers():
     assert q.history == HistoryPolicy.KEEP_LAST
 
 
+@pytest.mark.live
 def test_runtime_parameter_changes_in_process():
     """real_time_factor is writable (validated), the physics is read-only; use_sim_time is safe."""
     from rclpy.parameter import Parameter

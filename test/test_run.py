@@ -22,6 +22,8 @@ def recorded(tmp_path_factory):
     return bag, r
 
 
+@pytest.mark.live
+@pytest.mark.slow
 def test_run_records_every_imu_sample_in_order(recorded):
     bag, r = recorded
     assert r.returncode == 0, r.stdout + r.stderr
@@ -50,6 +52,8 @@ def test_run_records_every_imu_sample_in_order(recorded):
     assert 'primary:' in r.stdout and 'secondary:' in r.stdout
 
 
+@pytest.mark.live
+@pytest.mark.slow
 def test_composed_primary_output_covers_every_raw_sample(recorded):
     bag, r = recorded
     line = next(ln for ln in r.stdout.splitlines() if ln.startswith('primary:'))
@@ -62,6 +66,8 @@ def test_composed_primary_output_covers_every_raw_sample(recorded):
     assert np.array_equal(corrected, raw)
 
 
+@pytest.mark.live
+@pytest.mark.slow
 def test_run_refuses_existing_bag_and_missing_params_file(recorded, tmp_path):
     import os
     bag, _ = recorded
@@ -80,6 +86,7 @@ def test_run_refuses_existing_bag_and_missing_params_file(recorded, tmp_path):
         assert reader.topics['/limu/imu/raw'].count == 5000
 
 
+@pytest.mark.live
 def test_sigint_closes_the_bag_cleanly(tmp_path):
     import os
     import signal

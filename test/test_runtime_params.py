@@ -14,6 +14,8 @@ import json
 import numpy as np
 import pytest
 
+pytestmark = [pytest.mark.live, pytest.mark.slow]
+
 rclpy = pytest.importorskip('rclpy')
 
 from live_nodes import CHAIN_PROGRESS, Feed, Probe, diag_values, imu_gps_items, start, stop  # noqa: E402

@@ -27,6 +27,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+pytestmark = [pytest.mark.live, pytest.mark.slow]
+
 pytest.importorskip('rclpy')
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / 'bench'))

@@ -268,6 +268,8 @@ def _live_stream():
                                           'vehicle_initial_stationary_s': 18.0}))
 
 
+@pytest.mark.live
+@pytest.mark.slow
 def test_live_nodes_tight_coupling(ros_env):
     """primary_processing (feedback_enabled) and secondary_processing (coupling tight) as separate OS
     processes over DDS, fed a 30 s simulated vehicle stream at 200 Hz (4x real time) from this
@@ -475,6 +477,7 @@ def _run_tight_looped(sim, passes, imu_delay_blocks=0, drop_echo=None):
 
 
 @pytest.mark.parametrize('case', ['echo_overtakes_imu', 'reset_echoes_lost_partial_loop'])
+@pytest.mark.slow
 def test_tight_across_a_looped_bag(sim, case):
     """Across a backwards jump both levels reset and each pass is exactly a fresh run: for every
     sample the secondary's view of the primary's compensation is what the primary applied (nothing
