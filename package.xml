@@ -27,10 +27,8 @@
   <!-- rosbags, pymap3d, allantools, dask + distributed (>= 2023.12), pyarrow (>= 14);
        numba optional (compiled primary loops, numpy fallback) -->
 
-  <test_depend>ament_copyright</test_depend>
-  <test_depend>ament_flake8</test_depend>
-  <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
+  <!-- The lint test runs ruff (ruff.toml; pinned in requirements.txt): no rosdep key, pip. -->
 
   <export>
     <build_type>ament_python</build_type>
