@@ -217,13 +217,15 @@ class Probe:
                         f'the message stamped {last_stamp_ns} ns', procs)
         self.spin(then)
 
-    def drain_quiet(self, count=None, quiet_s: float = 2.0, timeout: float = STALL_TIMEOUT_S) -> int:
+    def drain_quiet(self, count=None, quiet_s: float = 2.0, timeout: float = STALL_TIMEOUT_S,
+                    until=None) -> int:
         """Spin until ``count()`` (default: every message recorded) has not changed for ``quiet_s``
-        seconds, at most ``timeout`` seconds in all; returns the final count."""
+        seconds (or ``until()`` is true), at most ``timeout`` seconds in all; returns the count."""
         count = count or (lambda: sum(len(v) for v in self.rec.values()))
         last, quiet_since = count(), time.monotonic()
         t_end = time.monotonic() + timeout
-        while time.monotonic() - quiet_since < quiet_s and time.monotonic() < t_end:
+        while (time.monotonic() - quiet_since < quiet_s and time.monotonic() < t_end
+               and not (until and until())):
             self.ex.spin_once(timeout_sec=0.05)
             n = count()
             if n != last:

@@ -86,41 +86,43 @@ def _record(bag: str, expected_file: str, timeout_s: float) -> int:
     or 10 s pass without a new message after the first, or ``timeout_s``, or SIGINT; prints the
     counts."""
     import rclpy
-    from rclpy.experimental import EventsExecutor
+    from live_nodes import Probe
 
     from limu_damping.io.bag import TOPICS
     from limu_damping.nodes.recorder import Recorder
 
-    rclpy.init()
-    rec = Recorder(parameter_overrides=[
+    probe = Probe('netns_recorder')
+    rec = Recorder(context=probe.ctx, parameter_overrides=[
         rclpy.parameter.Parameter('bag', value=bag),
         rclpy.parameter.Parameter('topics', value=','.join(OUT_TOPICS)),
         rclpy.parameter.Parameter('qos_depth', value=20000)],
         topic_types={t: TOPICS[t] for t in OUT_TOPICS})
+    probe.ex.add_node(rec)
     stop = []
     signal.signal(signal.SIGINT, lambda *_: stop.append(1))
-    ex = EventsExecutor()
-    ex.add_node(rec)
+    expected = []
+
+    def done():
+        if not expected and os.path.exists(expected_file):
+            expected.extend(int(x) for x in Path(expected_file).read_text().split())
+        return bool(stop) or bool(expected) and all(rec.received[t] >= e
+                                                    for t, e in zip(OUT_TOPICS, expected))
+
+    def n():
+        return sum(rec.received.values())
     t_end = time.monotonic() + timeout_s
-    last, quiet = 0, time.monotonic()
-    expected = None
     try:
-        while not stop and time.monotonic() < t_end:
-            ex.spin_once(timeout_sec=0.05)
-            n = sum(rec.received.values())
-            if n != last:
-                last, quiet = n, time.monotonic()
-            if expected is None and os.path.exists(expected_file):
-                expected = [int(x) for x in Path(expected_file).read_text().split()]
-            if expected and all(rec.received[t] >= e for t, e in zip(OUT_TOPICS, expected)):
-                break
-            if last and time.monotonic() - quiet > 10.0:
-                break
+        try:
+            probe.spin_until(lambda: done() or n() > 0, timeout_s, 'the first output')
+            probe.drain_quiet(n, quiet_s=10.0, timeout=max(0.0, t_end - time.monotonic()),
+                              until=done)
+        except AssertionError:
+            pass                       # nothing arrived: the test reports the counts
     finally:
         counts = dict(rec.received)
-        ex.shutdown()
+        probe.ex.remove_node(rec)
         rec.destroy_node()           # finalizes the bag
-        rclpy.shutdown()
+        probe.close()
     print('recorded ' + ' '.join(f'{t}={n}' for t, n in counts.items()), flush=True)
     return 0
 
