@@ -423,7 +423,7 @@ _CONSUMER = textwrap.dedent('''
     ex.add_node(node)
     last = time.monotonic()
     n_prev = 0
-    while time.monotonic() - last < (2.0 if n_prev else 60.0):
+    while time.monotonic() - last < (2.0 if n_prev else 300.0):   # start-up under load
         ex.spin_once(timeout_sec=0.05)
         if len(res[name]) != n_prev:
             n_prev = len(res[name])

@@ -18,7 +18,7 @@ def recorded(tmp_path_factory):
     bag = tmp_path_factory.mktemp('run') / 'live'
     r = subprocess.run(RUN + ['--scenario', 'static', '--duration', '5', '--seed', '4',
                               '--record', str(bag)], env=dict(os.environ),
-                       capture_output=True, text=True, timeout=90)
+                       capture_output=True, text=True, timeout=600)
     return bag, r
 
 
@@ -77,7 +77,7 @@ def test_run_refuses_existing_bag_and_missing_params_file(recorded, tmp_path):
              subprocess.Popen(RUN + ['--duration', '1', '--params', str(tmp_path / 'nope.yaml')],
                               env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)]
     for proc, word in zip(procs, ('exists', 'does not exist')):
-        out, err = proc.communicate(timeout=60)
+        out, err = proc.communicate(timeout=300)
         assert proc.returncode != 0, (out, err)
         lines = [ln for ln in err.splitlines() if ln.strip() and not ln.startswith('[INFO]')]
         assert len(lines) == 1 and word in lines[0] and 'error' in lines[0], err
@@ -87,22 +87,23 @@ def test_run_refuses_existing_bag_and_missing_params_file(recorded, tmp_path):
 
 
 @pytest.mark.live
+@pytest.mark.slow
 def test_sigint_closes_the_bag_cleanly(tmp_path):
     import os
     import signal
     import time
 
     bag = tmp_path / 'stopped'
-    proc = subprocess.Popen(RUN + ['--duration', '60', '--no-primary', '--no-secondary',
+    proc = subprocess.Popen(RUN + ['--duration', '600', '--no-primary', '--no-secondary',
                                    '--record', str(bag)], env=dict(os.environ),
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        t_end = time.monotonic() + 40
+        t_end = time.monotonic() + 300     # start-up: seconds unloaded, much more at load 15
         while time.monotonic() < t_end and not any(bag.glob('*.mcap')):
             time.sleep(0.2)            # the recorder has opened the bag: the run is starting
-        time.sleep(2.0)                # a few seconds of recording
+        time.sleep(2.0)                # some recording (how much depends on the load)
         proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=30)
+        out, _ = proc.communicate(timeout=120)
     finally:
         if proc.poll() is None:
             proc.kill()
@@ -111,7 +112,7 @@ def test_sigint_closes_the_bag_cleanly(tmp_path):
     # Readable, and what it holds is contiguous from the first sample: nothing torn at the end.
     with BagReader(bag) as reader:
         t_ns = reader.read_imu('/limu/imu/raw').t_ns
-    assert 500 <= t_ns.size < 60000
+    assert 0 < t_ns.size < 600_000
     assert t_ns[0] == 1_000_000 and np.all(np.diff(t_ns) == 1_000_000)
 
 
