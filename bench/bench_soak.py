@@ -28,9 +28,10 @@ Every hop is RELIABLE + KEEP_LAST 10 000 (10 s at 1 kHz): a consumer more than 1
 samples, so zero drops needs the chain to keep up with ``--rate`` on average. bench_offline.py found
 2x lossless on this shared 2-core machine at load average 3-7; at load 9-14 (other jobs) 2x lost
 55 % of the raw Imu, 1x lost none over 873 s in one run and 22 % over 780 s in another, 0.6x none:
-choose the rate for the machine's load. Ctrl-C on the replayer ends a run early; it is then compared
+choose the rate for the machine's load, or ``--flow on``: the replayer then holds the playback
+whenever the chain lags 3 s of data, lossless at any rate (test/test_soak.py: 1x with it). Ctrl-C on the replayer ends a run early; it is then compared
 up to the last sample played. Usage: ``python bench/bench_soak.py --duration 3600 --rate 2`` (one
-hour of data, ~30 min wall at 2x); test/test_soak.py runs :func:`soak` on 45 s at 1x.
+hour of data, ~30 min wall at 2x); test/test_soak.py runs :func:`soak` on 45 s at 1x, flow on.
 """
 from __future__ import annotations
 
@@ -307,7 +308,8 @@ def soak(duration_s: float, rate: float, work: Path, *, warmup_s: float = 120.0,
                                + _tail(files))
         procs['replay'] = subprocess.Popen(
             [sys.executable, '-m', 'limu_damping.cli.main', 'replay', str(bag), '--rate', str(rate),
-             '--topics', *IN_TOPICS, '--wait-for-subscribers', '1', '--wait-timeout', '120',
+             '--topics', *IN_TOPICS, '--wait-for-subscribers', '1', '--wait-topics', *IN_TOPICS,
+             '--wait-timeout', '120',
              '--flow', flow_control],
             env=env, stdout=files['replay'], stderr=subprocess.STDOUT, text=True)
         rec = listener.rec.received
@@ -457,6 +459,9 @@ def main() -> int:
     ap.add_argument('--warmup', type=float, default=300.0,
                     help='simulated seconds before the RSS reference sample')
     ap.add_argument('--sample-period', type=float, default=5.0, help='RSS sampling period, wall s')
+    ap.add_argument('--flow', choices=('auto', 'on', 'off'), default='auto',
+                    help="the replayer's flow control: on = lossless at any --rate (holds the "
+                         'playback while the chain lags 3 s of data); auto = on at rate 0 only')
     ap.add_argument('--seed', type=int, default=3)
     ap.add_argument('--imu-lag', type=float, default=0.3,
                     help='secondary imu_lag_s: how late a GPS message may reach the node and still '
@@ -477,7 +482,7 @@ def main() -> int:
     try:
         res = soak(args.duration, args.rate, work, warmup_s=args.warmup,
                    sample_period_s=args.sample_period, seed=args.seed, domain=args.domain,
-                   reuse=args.reuse)
+                   reuse=args.reuse, flow_control=args.flow)
         if args.csv:
             keys = list(res['rss_mib'])
             rows = np.column_stack([res['wall'], res['sim']] + [res['rss_mib'][k] for k in keys])

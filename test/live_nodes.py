@@ -15,9 +15,9 @@ Not a test module. What every live test uses:
   - :meth:`Probe.drain_quiet` (until nothing new arrives for a while) and :meth:`Probe.drain`
     (until a given stamp arrived): the tail of a chain that lags its feed under load.
 
-* :class:`Feed`: publishes stamped messages in data-time order at an *acknowledged pace*: at most
-  ``lead_s`` of data ahead of what the chain has output (:meth:`Probe.progress`), optionally also
-  capped to ``pace`` data seconds per wall second. A loaded machine slows the feed instead of
+* :class:`Feed`: publishes stamped messages in data-time order at an *acknowledged pace*: no hop
+  of the chain more than ``lead_s`` of data behind its upstream (:meth:`Probe.progress`),
+  optionally also capped to ``pace`` data seconds per wall second. A loaded machine slows the feed instead of
   overflowing a node's queue, so what a test asserts about loss does not depend on the load.
 
 Real-time windows left (a node killed while the data flows on, a consumer stalled for a given wall
@@ -36,11 +36,15 @@ from rclpy.experimental import EventsExecutor
 # Longest wall wait for a node to start and its endpoints to match: a Python node with numba and
 # rclpy imports takes 2-4 s unloaded and up to ~8x that at load 15 on 2 cores.
 START_TIMEOUT_S = 90.0
-# Progress of primary -> secondary, for Feed: each node's newest stamped output, its diagnostics
-# included (they go on while the secondary aligns and publishes no navigation).
+# The hops of primary -> secondary, for Feed: (upstream output, the node's progress). A node's
+# progress is its newest stamped output or its diagnostics (stamped with the newest sample it
+# processed: they go on while the secondary aligns and publishes no navigation); None upstream is
+# the feed itself. A hop's lag is its upstream's progress minus the node's: a node starved because
+# its upstream has not output yet (a smoother filling after a restart) does not hold the feed.
 PRIMARY_PROGRESS = ('/limu/imu/corrected', 'diag:primary_processing')
 SECONDARY_PROGRESS = ('/limu/nav/fix', '/limu/nav/odometry', 'diag:secondary_processing')
-CHAIN_PROGRESS = (PRIMARY_PROGRESS, SECONDARY_PROGRESS)
+PRIMARY_HOPS = ((None, PRIMARY_PROGRESS),)
+CHAIN_HOPS = ((None, PRIMARY_PROGRESS), (('/limu/imu/corrected',), SECONDARY_PROGRESS))
 # Longest wall wait without any progress of the chain before a feed or a drain gives up.
 STALL_TIMEOUT_S = 90.0
 
@@ -264,19 +268,23 @@ class Feed:
     """Publishes ``items`` -- ``(t_ns, publisher, message or CDR bytes)`` in stamp order -- from
     ``probe`` at an acknowledged pace.
 
-    ``progress()`` (e.g. ``lambda: probe.progress(['/limu/imu/corrected', '/limu/nav/fix'])``)
-    is the newest data time the chain has output; a message more than ``lead_s`` of data ahead of
-    it waits (before the first output: ahead of the first stamp sent). ``lead_s`` must stay well
-    inside the nodes' input queues (10 000 IMU samples; 20 GPS messages) and above what a node
-    holds back on purpose (smoother delay, ``imu_lag_s``, a feedback wait). ``pace`` (data s per
-    wall s) caps the speed on top; ``pace=None`` and ``progress=None`` publish as fast as possible.
+    ``hops`` (e.g. :data:`CHAIN_HOPS`): a message waits while any hop lags more than ``lead_s`` of
+    data -- the first hop's node behind the message, a later node behind its upstream's output
+    (before a node's first output: behind the first stamp sent). ``lead_s`` must stay well inside
+    the nodes' input queues (10 000 IMU samples; 20 GPS messages) and above what a node holds back
+    on purpose (smoother delay, ``imu_lag_s``). While held, the feed does not stop: it trickles at
+    ``hold_pace`` (data s per wall s; None = stop), so that a node never sees its input go silent
+    (the secondary flags ``imu_silent`` after 1 s wall). ``pace`` caps the speed on top; no ``hops``
+    and no ``pace`` publish as fast as possible.
     """
 
-    def __init__(self, probe: Probe, items, progress=None, lead_s: float = 3.0):
+    def __init__(self, probe: Probe, items, hops=(), lead_s: float = 3.0,
+                 hold_pace: float | None = 1.0):
         self.probe = probe
         self.items = iter(items)
-        self.progress = progress
+        self.hops = hops
         self.lead_ns = int(lead_s * 1e9)
+        self.hold_pace = hold_pace
         self.next = next(self.items, None)
         self.count: dict = {}              # publisher -> messages sent
         self.t_first: int | None = None
@@ -290,36 +298,58 @@ class Feed:
     def done(self) -> bool:
         return self.next is None
 
+    def lags(self, t_ns: int) -> list[int]:
+        """Data-time lag of every hop (ns) if the message stamped ``t_ns`` went out now."""
+        out = []
+        for upstream, node in self.hops:
+            up = t_ns if upstream is None else self.probe.progress([upstream])
+            if up is None:
+                out.append(0)
+                continue
+            down = self.probe.progress([node])
+            out.append(up - (self.t_first if down is None else down))
+        return out
+
     def _gate(self, t_ns: int, procs) -> None:
-        prog = self.progress()
-        prog = self.t_first if prog is None else prog
-        if prog is None or t_ns - prog <= self.lead_ns:
+        """Hold while a hop lags more than the lead; trickle at ``hold_pace`` meanwhile."""
+        if max(self.lags(t_ns), default=0) <= self.lead_ns:
             return
         self.n_waits += 1
-        last, t_news = prog, time.monotonic()
+        t_hold = time.monotonic()
+        trickle_at = t_hold + ((t_ns - self.t_last) * 1e-9 / self.hold_pace
+                               if self.hold_pace and self.t_last is not None else float('inf'))
+        last, t_news = self.lags(t_ns), t_hold
         while True:
-            self.probe.ex.spin_once(timeout_sec=0.005)
-            prog = self.progress()
-            prog = self.t_first if prog is None else prog
-            if t_ns - prog <= self.lead_ns:
+            self.probe.ex.spin_once(timeout_sec=0.002)
+            lags = self.lags(t_ns)
+            if max(lags) <= self.lead_ns or time.monotonic() >= trickle_at:
                 return
-            if prog != last:
-                last, t_news = prog, time.monotonic()
+            if lags != last:
+                last, t_news = lags, time.monotonic()
             elif time.monotonic() - t_news > STALL_TIMEOUT_S:
-                raise AssertionError(f'the chain made no progress for {STALL_TIMEOUT_S:g} s '
-                                     f'(at {prog} ns, feed at {t_ns} ns)')
+                raise AssertionError(
+                    f'the chain made no progress for {STALL_TIMEOUT_S:g} s: lags '
+                    f'{[round(v * 1e-9, 2) for v in lags]} s of data at {t_ns} ns '
+                    f'(hops {self.hops})')
             Probe._check_alive(procs)
+
+    def wait_caught_up(self, margin_s: float = 0.5, timeout: float = STALL_TIMEOUT_S,
+                       procs=None) -> None:
+        """Until every hop lags the last message sent by at most ``margin_s`` of data."""
+        margin = int(margin_s * 1e9)
+        self.probe.spin_until(lambda: max(self.lags(self.t_last), default=0) <= margin, timeout,
+                              f'the chain to catch up with {self.t_last} ns', procs)
 
     def run(self, until=None, pace: float | None = None, gated: bool = True, procs=None) -> bool:
         """Publish until ``until(self)`` is true before the next message (or the end); returns
-        whether messages remain. ``gated=False`` ignores the progress (data flows on while a node
+        whether messages remain. ``gated=False`` ignores the hops (data flows on while a node
         is down: a real-time window, ``pace`` then sets it)."""
         t0 = k0_t = None
         while self.next is not None and not (until and until(self)):
             t_ns, pub, msg = self.next
             if self.t_first is None:
                 self.t_first = t_ns
-            if gated and self.progress is not None:
+            if gated and self.hops:
                 self._gate(t_ns, procs)
             if pace:
                 if t0 is None:

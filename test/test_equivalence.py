@@ -119,11 +119,13 @@ def _run_live(bag, live, params_file, env):
         # secondary and the recorder; odometry: the recorder), as they report in /diagnostics.
         probe.wait_node_outputs(diags, {'primary_processing': ('output_subscribers', 2),
                                         'secondary_processing': ('odometry_subscribers', 1)}, procs)
-        # The replayer waits for its own readers (primary, secondary), then plays the input topics.
+        # The replayer waits until its writers have matched their readers (the primary on the IMU,
+        # the secondary on both GPS topics), then plays the input topics.
         procs['replay'] = subprocess.Popen(
             [sys.executable, '-m', 'limu_damping.cli.main', 'replay', str(bag), '--rate',
              str(REPLAY_RATE), '--topics', '/limu/imu/raw', '/gps/fix', '/gps/vel',
-             '--wait-for-subscribers', '1', '--wait-timeout', '90'],
+             '--wait-for-subscribers', '1', '--wait-topics', '/limu/imu/raw', '/gps/fix',
+             '/gps/vel', '--wait-timeout', '90'],
             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         # no wall bound on the replay itself: flow control paces it to the chain, whatever the load
         probe.spin_until(lambda: procs['replay'].poll() is not None, 1800, 'the end of the replay')

@@ -28,7 +28,7 @@ from limu_damping.core.sim.faults import imu_message_mask, mutate_imu_fields  # 
 from limu_damping.core.sim.simulator import simulate_all  # noqa: E402
 from limu_damping.params.simulator import core_config as simulator_config  # noqa: E402
 
-from live_nodes import CHAIN_PROGRESS, Feed, Probe, start, stop_all  # noqa: E402
+from live_nodes import CHAIN_HOPS, Feed, Probe, start, stop_all  # noqa: E402
 
 RATE_HZ = 50
 DURATION_S = 380.0
@@ -144,7 +144,7 @@ def test_live_nodes_survive_and_flag_injected_faults(ros_env):
 
     # Acknowledged pace: at most 15 s of data ahead of the slower node's progress (its outputs and
     # its 1 Hz diagnostics), within the nodes' GPS queues (20 fixes at 1 Hz)
-    feed = Feed(probe, items(), progress=lambda: probe.progress(CHAIN_PROGRESS), lead_s=15.0)
+    feed = Feed(probe, items(), hops=CHAIN_HOPS, lead_s=15.0)
     procs = {'primary': start('primary_processing', {'imu_rate_hz': float(RATE_HZ)}, ros_env),
              'secondary': start('secondary_processing', {
                  'alignment_duration_s': 10.0, 'nominal_imu_rate_hz': float(RATE_HZ),

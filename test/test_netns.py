@@ -290,7 +290,8 @@ def test_primary_and_secondary_in_two_namespaces_equal_single_host(netns_pair, t
         rep = start(ns_a, env_a, 'replay', [
             py, '-m', 'limu_damping.cli.main', 'replay', str(bag), '--rate', str(REPLAY_RATE),
             '--topics', '/limu/imu/raw', '/gps/fix', '/gps/vel', '--wait-for-subscribers',
-            '1', '--wait-timeout', '60', '--flow', 'on'])
+            '1', '--wait-topics', '/limu/imu/raw', '/gps/fix', '/gps/vel', '--wait-timeout', '60',
+            '--flow', 'on'])
         procs.append(rep)
         # The recorder ends by itself once it has the expected counts (or on a stall).
         # (liveness bounds only: flow control slows the replay on a loaded machine)

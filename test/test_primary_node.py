@@ -36,7 +36,7 @@ def _run_node(ros_env, t_ns, w, f, extra=()):
     """Feed the messages to a primary node process at an acknowledged pace (at most 2 s of data
     ahead of its output); return what it published and its log."""
     from geometry_msgs.msg import Vector3Stamped
-    from live_nodes import PRIMARY_PROGRESS, Feed, Probe, diag_values, start, stop_all
+    from live_nodes import PRIMARY_HOPS, Feed, Probe, diag_values, start, stop_all
     from sensor_msgs.msg import Imu
 
     from limu_damping.nodes import common
@@ -47,7 +47,7 @@ def _run_node(ros_env, t_ns, w, f, extra=()):
     diags = probe.subscribe_diagnostics(common.stream_qos(100))
     pub = probe.publisher(Imu, '/limu/imu/raw', common.stream_qos(5000))
     feed = Feed(probe, ((int(t), pub, common.imu_msg(int(t), w[k], f[k])) for k, t in enumerate(t_ns)),
-                progress=lambda: probe.progress([PRIMARY_PROGRESS]), lead_s=2.0)
+                hops=PRIMARY_HOPS, lead_s=2.0)
     procs = {'primary': start('primary_processing', None, ros_env, list(extra))}
 
     def samples_in():

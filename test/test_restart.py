@@ -28,7 +28,7 @@ import pytest
 
 rclpy = pytest.importorskip('rclpy')
 
-from live_nodes import CHAIN_PROGRESS, Feed, Probe, diag_values, imu_gps_items, start, stop  # noqa: E402
+from live_nodes import CHAIN_HOPS, Feed, Probe, diag_values, imu_gps_items, start, stop  # noqa: E402
 
 RATE_HZ = 200
 DT_NS = 1_000_000_000 // RATE_HZ
@@ -50,7 +50,7 @@ def _feed(probe, sim, lead_s=6.0):
     at PACE, hence 6 s)."""
     dt = 1.0 / RATE_HZ
     feed = Feed(probe, imu_gps_items(probe, sim.imu.t_ns, sim.imu.dtheta_b / dt, sim.imu.dv_b / dt,
-                                     sim.gps), progress=lambda: probe.progress(CHAIN_PROGRESS), lead_s=lead_s)
+                                     sim.gps), hops=CHAIN_HOPS, lead_s=lead_s)
     feed.imu = probe.pubs['/limu/imu/raw']
     return feed
 
@@ -120,7 +120,8 @@ def test_primary_killed_and_restarted_secondary_holds_and_reconverges(ros_env):
                             '/limu/imu/corrected': 1, '/limu/nav/fix': 1}, procs)
         probe.wait_node_outputs(diags, {'primary_processing': ('output_subscribers', 2),
                                         'secondary_processing': ('fix_subscribers', 1)}, procs)
-        feed.run(_imu_sent(k_kill), pace=PACE)
+        feed.run(_imu_sent(k_kill), pace=PACE, procs=procs)
+        feed.wait_caught_up(procs=procs)                 # both nodes have the data sent so far
         t_kill = int(sim.imu.t_ns[k_kill - 1])          # the last sample sent to the first primary
         known = probe.endpoint_gids('/limu/imu/raw')
         prim.kill()                                      # SIGKILL: no clean-up, no goodbye
@@ -302,7 +303,9 @@ def test_secondary_killed_and_restarted_tight_coupling_applied_once(ros_env):
                             '/limu/feedback/request': 1, '/limu/feedback/applied': 1}, procs)
         probe.wait_node_outputs(diags, {'primary_processing': ('output_subscribers', 2),
                                         'secondary_processing': ('fix_subscribers', 1)}, procs)
-        feed.run(_imu_sent(k_kill), pace=PACE)
+        feed.run(_imu_sent(k_kill), pace=PACE, procs=procs)
+        feed.wait_caught_up(procs=procs)                 # the requests up to the kill were made
+        probe.spin(1.0)                                  # ... and reached this probe
         n_req_1 = len(reqs)
         known = probe.endpoint_gids('/limu/imu/corrected')
         sec.kill()
@@ -380,8 +383,8 @@ def test_secondary_killed_and_restarted_tight_coupling_applied_once(ros_env):
 
 # ------------------------------------------------------------------------------- slow consumer
 
-SLOW_RATE_HZ = 500
-STALL_S = 2.0
+SLOW_RATE_HZ = 250
+STALL_S = 4.0
 # A stalled consumer, its own process: one reader of /limu/imu/corrected of a given depth whose
 # callback of message STALL_AT sleeps STALL_S; writes what it received to a JSON file when quiet for 2 s.
 # (Two such readers in one process, stalled together, delayed the primary's delivery to a third
@@ -437,7 +440,7 @@ _CONSUMER = textwrap.dedent('''
 def test_slow_consumer_does_not_make_the_primary_drop_input(ros_env, tmp_path):
     """QoS (nodes/common.py stream_qos): RELIABLE + KEEP_LAST(qos_depth = 10000) on the primary's
     input and output. A KEEP_LAST writer never blocks on a slow reader (it would overwrite its oldest
-    unacknowledged sample once 10000 are outstanding, 10 s at 1 kHz), so a consumer stalled 2 s
+    unacknowledged sample once 10000 are outstanding, 10 s at 1 kHz), so a consumer stalled 4 s
     delays nobody else: the primary takes every input (samples_in == sent), publishes every one
     to the other subscriber (this process) while the stall lasts, and a stalled reader at the
     secondary's depth (10000) gets everything after the stall. What is lost is lost at a slow
@@ -448,15 +451,15 @@ def test_slow_consumer_does_not_make_the_primary_drop_input(ros_env, tmp_path):
 
     Every reader has matched the primary's writer before the first sample (the primary's
     ``output_subscribers``), so a missing sample is a loss, not a late join. Real-time window: the
-    feed runs at 1x (500 Hz) and the samples sent in the first second of the 2 s stall must reach
+    feed runs at 1x (250 Hz) and the samples sent in the first second of the 4 s stall must reach
     this process before the stall ends (a writer blocked by the stalled reader would deliver them
-    only after it); 1 s of margin for the primary and this process, sized for load 15. ~14 s wall
-    unloaded."""
+    only after it); 3 s of margin for the primary and this process (1 s was not enough at load
+    21), sized for load 15. ~16 s wall unloaded."""
     from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import Imu
 
     from limu_damping.nodes import common
-    n, stall_at = 5 * SLOW_RATE_HZ, SLOW_RATE_HZ          # 5 s of 500 Hz; the stall at 1 s
+    n, stall_at = 8 * SLOW_RATE_HZ, SLOW_RATE_HZ          # 8 s of 250 Hz; the stall at 1 s
     dt_ns = 1_000_000_000 // SLOW_RATE_HZ
     rng = np.random.default_rng(7)
     t_ns = np.arange(1, n + 1, dtype=np.int64) * dt_ns

@@ -18,7 +18,7 @@ pytestmark = [pytest.mark.live, pytest.mark.slow]
 
 rclpy = pytest.importorskip('rclpy')
 
-from live_nodes import CHAIN_PROGRESS, Feed, Probe, diag_values, imu_gps_items, start, stop  # noqa: E402
+from live_nodes import CHAIN_HOPS, Feed, Probe, diag_values, imu_gps_items, start, stop  # noqa: E402
 
 RATE_HZ = 200
 DURATION_S = 20.0
@@ -67,7 +67,7 @@ def test_runtime_parameter_changes_refused_or_applied_safely(ros_env):
     diags = probe.subscribe_diagnostics(common.stream_qos(1000))
     fixes = probe.subscribe(NavSatFix, '/limu/nav/fix', common.stream_qos(1000))
     feed = Feed(probe, imu_gps_items(probe, imu.t_ns, w, f, gps),
-                progress=lambda: probe.progress(CHAIN_PROGRESS), lead_s=6.0)
+                hops=CHAIN_HOPS, lead_s=6.0)
     imu_pub = probe.pubs['/limu/imu/raw']
     procs = {'primary': start('primary_processing', PRIMARY, ros_env),
              'secondary': start('secondary_processing', _secondary_params(sim), ros_env)}

@@ -279,7 +279,7 @@ def test_live_nodes_tight_coupling(ros_env):
     were released; a late one would cost a small attitude/velocity fix-up)."""
     pytest.importorskip('rclpy')
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-    from live_nodes import CHAIN_PROGRESS, Feed, Probe, imu_gps_items, start, stop_all
+    from live_nodes import CHAIN_HOPS, Feed, Probe, imu_gps_items, start, stop_all
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Imu, NavSatFix
 
@@ -305,7 +305,7 @@ def test_live_nodes_tight_coupling(ros_env):
     # acknowledged pace, at most 4x: the lead (8 s of data) stays above what the secondary holds
     # back waiting for an echo (feedback_timeout_s + imu_lag_s), so the pace never waits on it
     feed = Feed(probe, imu_gps_items(probe, imu.t_ns, w, f, gps, common.lossless_qos(20000)),
-                progress=lambda: probe.progress(CHAIN_PROGRESS),
+                hops=CHAIN_HOPS,
                 lead_s=8.0)
     procs = {'primary': start('primary_processing', {'feedback_enabled': True,
                                                      'imu_rate_hz': float(LIVE_RATE_HZ)}, ros_env),

@@ -78,6 +78,10 @@ REPLAY_SPECS = (
     ParamSpec('wait_for_subscribers', 1, 'Subscribers each Imu topic (every topic if the selection '
               'has none) must have matched before playback starts, and every subscriber the graph '
               'shows on a replayed topic; 0 = do not wait.', low=0, high=100),
+    ParamSpec('wait_topics', '', 'Topics (as in the bag, comma or space separated) that each need '
+              'wait_for_subscribers matched subscribers before playback starts; empty = the Imu '
+              'topics (every topic if the selection has none). A reader that matches after the '
+              'start misses the first messages (volatile QoS).'),
     ParamSpec('wait_timeout_s', 20.0, 'Longest wait for those subscribers, s; then start anyway '
               '(with a warning).', low=0.0),
     ParamSpec('start_delay_s', 0.3, 'Pause after the subscribers matched, s (lets the other side '
@@ -266,6 +270,12 @@ class BagReplay(Node):
         if not self.in_topics:
             raise ParameterError(f"parameter 'topics': nothing to replay in {p['bag']}")
         self._imu_topics = [t for t in self.in_topics if bag_topics[t].msgtype == _IMU_TYPE]
+        wait_topics = parse_topics(p['wait_topics'])
+        unknown = [t for t in wait_topics if t not in self._pubs]
+        if unknown:
+            raise ParameterError(f"parameter 'wait_topics': {unknown[0]!r} is not replayed "
+                                 f"(replayed: {', '.join(self._pubs)})")
+        self._wait_pubs = [self._pubs[t] for t in (wait_topics or self._imu_topics or self.in_topics)]
         self.pub_clock = None
         if p['clock']:
             self.pub_clock = self.create_publisher(Clock, '/clock', common.clock_qos())
@@ -321,7 +331,7 @@ class BagReplay(Node):
         need = p['wait_for_subscribers']
         if need <= 0:
             return
-        watched = [self._pubs[t] for t in (self._imu_topics or self.in_topics)]
+        watched = self._wait_pubs
         pubs = list(self._pubs.values()) + ([self.pub_clock] if self.pub_clock else [])
         t_end = time.monotonic() + p['wait_timeout_s']
         while not self._stop.is_set():

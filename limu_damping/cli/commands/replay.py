@@ -33,6 +33,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--wait-for-subscribers', type=int, metavar='N',
                    help='subscribers each Imu topic needs before playback starts (default 1; 0 = '
                         'do not wait)')
+    p.add_argument('--wait-topics', nargs='+', metavar='T', default=[],
+                   help='topics that each need those subscribers (default: the Imu topics)')
     p.add_argument('--wait-timeout', type=float, metavar='S',
                    help='longest wait for them, s (then start anyway)')
     p.add_argument('--flow', choices=('auto', 'on', 'off'), default=None,
@@ -53,6 +55,7 @@ def overrides_from_args(args: argparse.Namespace) -> list:
               'loops': int(args.loops), 'topics': ' '.join(args.topics),
               'remap': ' '.join(args.remap), 'clock': not args.no_clock}
     optional = {'qos_depth': args.qos_depth, 'wait_for_subscribers': args.wait_for_subscribers,
+                'wait_topics': ' '.join(args.wait_topics) or None,
                 'wait_timeout_s': None if args.wait_timeout is None else float(args.wait_timeout),
                 'flow_control': args.flow,
                 'flow_window_s': None if args.flow_window is None else float(args.flow_window)}
