@@ -199,6 +199,18 @@ class Probe:
                         'node outputs matched: ' + ', '.join(f'{p} {k} >= {n}'
                                                             for p, (k, n) in need.items()), procs)
 
+    def wait_chain_ready(self, diags: list, procs=None, nav_topic: str = '/limu/nav/fix',
+                         extra: dict | None = None) -> None:
+        """primary -> secondary fed by this probe: our IMU and GPS writers have matched the nodes'
+        readers, our subscriptions of the corrected IMU and ``nav_topic`` (and ``extra``) their
+        writers, and the nodes' own output writers their readers (the primary's: the secondary and
+        this probe; the secondary's ``nav_topic``: this probe)."""
+        key = {'/limu/nav/fix': 'fix_subscribers', '/limu/nav/odometry': 'odometry_subscribers'}
+        self.wait_matched({'/limu/imu/raw': 1, '/gps/fix': 1, '/gps/vel': 1,
+                           '/limu/imu/corrected': 1, nav_topic: 1, **(extra or {})}, procs)
+        self.wait_node_outputs(diags, {'primary_processing': ('output_subscribers', 2),
+                                       'secondary_processing': (key[nav_topic], 1)}, procs)
+
     # -- progress and draining ----------------------------------------------------------------
     def progress(self, nodes) -> int | None:
         """Data time the slowest of ``nodes`` has reached: each entry is a topic or a tuple of

@@ -151,10 +151,7 @@ def test_live_nodes_survive_and_flag_injected_faults(ros_env):
                  'gps_outage_s': 5.0}, ros_env)}
     alive = []
     try:
-        probe.wait_matched({'/limu/imu/raw': 1, '/gps/fix': 1, '/gps/vel': 1,
-                            '/limu/imu/corrected': 1, '/limu/nav/odometry': 1}, procs)
-        probe.wait_node_outputs(diags, {'primary_processing': ('output_subscribers', 2),
-                                        'secondary_processing': ('odometry_subscribers', 1)}, procs)
+        probe.wait_chain_ready(diags, procs, nav_topic='/limu/nav/odometry')
         t0 = time.monotonic()
         feed.run(pace=MSG_PER_S / RATE_HZ, procs=procs)
         # the nodes drain their queues: the secondary's output reaches the end, then a last

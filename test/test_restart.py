@@ -116,10 +116,7 @@ def test_primary_killed_and_restarted_secondary_holds_and_reconverges(ros_env):
     k_kill = 15 * RATE_HZ
     try:
         procs = {'primary': prim, 'secondary': sec}
-        probe.wait_matched({'/limu/imu/raw': 1, '/gps/fix': 1, '/gps/vel': 1,
-                            '/limu/imu/corrected': 1, '/limu/nav/fix': 1}, procs)
-        probe.wait_node_outputs(diags, {'primary_processing': ('output_subscribers', 2),
-                                        'secondary_processing': ('fix_subscribers', 1)}, procs)
+        probe.wait_chain_ready(diags, procs)
         feed.run(_imu_sent(k_kill), pace=PACE, procs=procs)
         feed.wait_caught_up(procs=procs)                 # both nodes have the data sent so far
         t_kill = int(sim.imu.t_ns[k_kill - 1])          # the last sample sent to the first primary
@@ -298,11 +295,8 @@ def test_secondary_killed_and_restarted_tight_coupling_applied_once(ros_env):
     k_kill = 13 * RATE_HZ
     try:
         procs = {'primary': prim, 'secondary': sec}
-        probe.wait_matched({'/limu/imu/raw': 1, '/gps/fix': 1, '/gps/vel': 1,
-                            '/limu/imu/corrected': 1, '/limu/nav/fix': 1,
-                            '/limu/feedback/request': 1, '/limu/feedback/applied': 1}, procs)
-        probe.wait_node_outputs(diags, {'primary_processing': ('output_subscribers', 2),
-                                        'secondary_processing': ('fix_subscribers', 1)}, procs)
+        probe.wait_chain_ready(diags, procs,
+                               extra={'/limu/feedback/request': 1, '/limu/feedback/applied': 1})
         feed.run(_imu_sent(k_kill), pace=PACE, procs=procs)
         feed.wait_caught_up(procs=procs)                 # the requests up to the kill were made
         probe.spin(1.0)                                  # ... and reached this probe

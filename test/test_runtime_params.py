@@ -76,10 +76,7 @@ def test_runtime_parameter_changes_refused_or_applied_safely(ros_env):
     logs = {}
     refused = []
     try:
-        probe.wait_matched({'/limu/imu/raw': 1, '/gps/fix': 1, '/gps/vel': 1,
-                            '/limu/imu/corrected': 1, '/limu/nav/fix': 1}, procs)
-        probe.wait_node_outputs(diags, {'primary_processing': ('output_subscribers', 2),
-                                        'secondary_processing': ('fix_subscribers', 1)}, procs)
+        probe.wait_chain_ready(diags, procs)
         assert pc.wait_for_services(timeout_sec=60) and sc.wait_for_services(timeout_sec=60)
         k_k, k_mode = int(K_CHANGE_S * RATE_HZ), int(MODE_CHANGE_S * RATE_HZ)
         feed.run(lambda fd: fd.sent(imu_pub) > k_k // 2, pace=PACE, procs=procs)

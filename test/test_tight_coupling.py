@@ -312,11 +312,8 @@ def test_live_nodes_tight_coupling(ros_env):
              'secondary': start('secondary_processing', sec_over, ros_env)}
     logs = {}
     try:
-        probe.wait_matched({'/limu/imu/raw': 1, '/gps/fix': 1, '/gps/vel': 1,
-                            '/limu/imu/corrected': 1, '/limu/nav/fix': 1,
-                            '/limu/feedback/request': 1, '/limu/feedback/applied': 1}, procs)
-        probe.wait_node_outputs(diags, {'primary_processing': ('output_subscribers', 2),
-                                        'secondary_processing': ('fix_subscribers', 1)}, procs)
+        probe.wait_chain_ready(diags, procs,
+                               extra={'/limu/feedback/request': 1, '/limu/feedback/applied': 1})
         feed.run(pace=LIVE_PACE, procs=procs)
         probe.drain(got, int(imu.t_ns[-1]), then=2.5, procs=procs)   # held samples, echoes (1 s)
     finally:
