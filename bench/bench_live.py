@@ -60,7 +60,7 @@ def available(module: str) -> bool:
 
 
 def cpu_s(pid: int) -> float:
-    """utime + stime of a process, s (fields 14 and 15 of /proc/<pid>/stat)."""
+    """Utime + stime of a process, s (fields 14 and 15 of /proc/<pid>/stat)."""
     with open(f'/proc/{pid}/stat') as f:
         fields = f.read().rsplit(')', 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / CLK_TCK
@@ -265,7 +265,7 @@ def replay(args, env, chain) -> None:
         cpu0 = last = None
         t_end = t0 + (args.replay_duration / rate if rate > 0 else args.replay_duration) + 60.0
         while rep.poll() is None and time.monotonic() < t_end:
-            probe.spin_for(0.25, until=lambda: rep.poll() is not None)
+            probe.spin_for(0.25, until=lambda rep=rep: rep.poll() is not None)
             try:
                 c = (time.monotonic(), cpu_s(rep.pid), [cpu_s(p.pid) for p in procs])
             except (FileNotFoundError, ProcessLookupError):

@@ -96,9 +96,9 @@ def end_to_end(bag: Path, work: Path, span_s: float, extra=()) -> float:
 
 def breakdown(bag: Path, work: Path, span_s: float) -> None:
     """The steps of process_bag, timed one by one (same functions, same order)."""
-    from limu_damping.offline import process as offline
     from limu_damping.core.common.imu_stream import increments_from_rates
     from limu_damping.io.bag import BagReader, BagWriter
+    from limu_damping.offline import process as offline
 
     values = offline.primary_values()
     times = {}
@@ -153,8 +153,8 @@ def breakdown(bag: Path, work: Path, span_s: float) -> None:
 
 def decode(bag: Path, n: int) -> None:
     """Bulk numpy decode vs rosbags per-message deserialization on the same records."""
-    from limu_damping.io.cdr import imu_bulk
     from limu_damping.io.bag import TYPESTORE, BagReader
+    from limu_damping.io.cdr import imu_bulk
 
     with BagReader(bag) as r:
         raws = [raw for _, _, _, raw in itertools.islice(r.raw_messages(['/limu/imu/raw']), n)]
@@ -210,8 +210,8 @@ def offline_part(args, work: Path) -> None:
 
 def replay_part(args, work: Path) -> None:
     import yaml
-
     from bench_live import Probe, cpu_s, ros_env, stop
+
     from limu_damping.io.bag import BagReader
     from limu_damping.offline.process import process_bag
 
@@ -248,7 +248,7 @@ def replay_part(args, work: Path) -> None:
                                    '--ros-args', '--params-file', str(params_file)], env=env,
                                   stdout=log, stderr=subprocess.STDOUT)
                  for m, log in zip(('primary', 'secondary'), logs)]
-        probe.spin_for(30.0, until=lambda: all(
+        probe.spin_for(30.0, until=lambda probe=probe: all(
             probe.node.count_publishers(t) for t in ('/limu/imu/corrected', '/limu/nav/odometry')))
         rep = subprocess.Popen(
             [sys.executable, '-m', 'limu_damping.cli.main', 'replay', str(bag), '--rate', str(rate),
@@ -264,7 +264,7 @@ def replay_part(args, work: Path) -> None:
         cpu_start = [cpu_s(p.pid) for p in procs]          # nodes idle, before the playback
         rep_cpu = 0.0
         while rep.poll() is None and time.monotonic() < t_end:
-            probe.spin_for(0.25, until=lambda: rep.poll() is not None)
+            probe.spin_for(0.25, until=lambda rep=rep: rep.poll() is not None)
             try:
                 c = (time.monotonic(), [cpu_s(p.pid) for p in procs])
                 rep_cpu = cpu_s(rep.pid)

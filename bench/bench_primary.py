@@ -21,8 +21,8 @@ import time
 import numpy as np
 from scipy.signal import savgol_filter
 
-from limu_damping.core.primary import kernels as _gk
 from limu_damping.core.common import earth
+from limu_damping.core.primary import kernels as _gk
 from limu_damping.core.primary.gram import AdaptiveSmoother
 from limu_damping.core.primary.processor import PrimaryProcessor, bench_C_nb
 from limu_damping.params.primary import default_core_config
@@ -72,13 +72,13 @@ def main(argv=None) -> None:
     print(f"{'N':>5} {'method':<36} {'wall s':>7} {'cpu s':>7} {'samples/s':>10} {'x real time':>11} "
           f"{'x rt (cpu)':>10} {'vs savgol':>9} {'cpu vs sg':>9}")
     for N in (257, 513, 1001):
-        methods = [('savgol_filter m=2 (baseline)', lambda: savgol_filter(th_q, N, 2, axis=0))]
+        methods = [('savgol_filter m=2 (baseline)', lambda N=N: savgol_filter(th_q, N, 2, axis=0))]
         for label, kw in (('PrimaryProcessor batch, m=2', dict(degree_min=2, degree_max=2)),
                           ('PrimaryProcessor batch, m=1..3', dict(degree_min=1, degree_max=3))):
             cfg = default_core_config(window_length=N, bench_heading_deg=float(np.degrees(0.3)), **kw)
             methods.append((label, lambda cfg=cfg: PrimaryProcessor(cfg).process(t_ns, dth, dv)))
         y = np.rint(th_q / (3.3 * ARCSEC)).astype(np.int64)
-        methods.append(('AdaptiveSmoother.run x3, m=1..3', lambda: [
+        methods.append(('AdaptiveSmoother.run x3, m=1..3', lambda N=N, y=y: [
             AdaptiveSmoother(N, 1, 3).run(y[:, a]) for a in range(3)]))
         best = {label: [np.inf, np.inf] for label, _ in methods}
         for _ in range(args.repeat):

@@ -32,10 +32,9 @@ for _var in ('OPENBLAS_NUM_THREADS', 'OMP_NUM_THREADS', 'MKL_NUM_THREADS'):
     os.environ.setdefault(_var, '1')
 
 import argparse  # noqa: E402
+import json  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
-
-import json  # noqa: E402
 
 import numpy as np  # noqa: E402
 from scipy.spatial.transform import Rotation  # noqa: E402
@@ -43,9 +42,9 @@ from scipy.stats import chi2  # noqa: E402
 
 from limu_damping.core.common import earth  # noqa: E402
 from limu_damping.core.secondary.alignment import euler_from_quat  # noqa: E402
-from limu_damping.core.sim.imu_model import misalignment_matrix  # noqa: E402
 from limu_damping.core.secondary.mechanization import Strapdown  # noqa: E402
 from limu_damping.core.secondary.processor import SecondaryProcessor  # noqa: E402
+from limu_damping.core.sim.imu_model import misalignment_matrix  # noqa: E402
 from limu_damping.core.sim.simulator import simulate_all  # noqa: E402
 from limu_damping.params.secondary import core_config as secondary_config  # noqa: E402
 from limu_damping.params.simulator import core_config as simulator_config  # noqa: E402
@@ -358,8 +357,9 @@ def _pool(rows, key):
 
 
 def print_tables(rows, seeds, duration):
-    sel = lambda case, mode, kind, states=21: [r for r in rows if (r['case'], r['mode'], r['kind'],  # noqa: E731
-                                                                     r['states']) == (case, mode, kind, states)]
+    def sel(case, mode, kind, states=21):
+        return [r for r in rows if (r['case'], r['mode'], r['kind'], r['states'])
+                == (case, mode, kind, states)]
     outs = outages(duration)
     dnames = [f'{int(w[1])} s outage drift' for w in outs]
     print(f'\n### Vehicle {duration / 3600:.1f} h, GPS 1 Hz, seeds {",".join(map(str, seeds))}, outages '
@@ -410,7 +410,8 @@ def print_tables(rows, seeds, duration):
         print(f"15 states (clean, full robust): ANEES {np.mean([r['anees_effective'] for r in c15]):.1f} "
               f"(plain truth {np.mean([r['anees_plain'] for r in c15]):.1f}), horiz RMS "
               f"{_pool(c15, 'horiz_rms_m'):.2f} m; 21 states: ANEES "
-              f"{np.mean([r['anees_effective'] for r in c]):.1f} (plain {np.mean([r['anees_plain'] for r in c]):.1f}), "
+              f"{np.mean([r['anees_effective'] for r in c]):.1f} "
+              f"(plain {np.mean([r['anees_plain'] for r in c]):.1f}), "
               f"horiz {_pool(c, 'horiz_rms_m'):.2f} m (seeds {','.join(str(r['seed']) for r in c)}); "
               f"wall per 1 h run 21 / 15 states: {w21 / w15:.2f}")
     print(f'\n### Model mismatch: {MISMATCH_HEADING_DEG:.0f} deg initial heading error (GPS with outliers, '
@@ -439,9 +440,11 @@ def print_tables(rows, seeds, duration):
             v = [r['lambda'][g] for r in ad if g in r['lambda']]
             if v:
                 cells.append(f"{np.mean([x['final'] for x in v]):.2f} [{min(x['min'] for x in v):.2f}, "
-                             f"{max(x['max'] for x in v):.2f}] {np.mean([x['adapted_epochs'] for x in v]):.0f}")
+                             f"{max(x['max'] for x in v):.2f}] "
+                             f"{np.mean([x['adapted_epochs'] for x in v]):.0f}")
         print(f'| {case} {kind} | ' + ' | '.join(cells) + ' |')
-    print(f"\nx real time of the runs (wall, loaded machine): median {np.median([r['x_rt'] for r in rows]):.0f}x")
+    print('\nx real time of the runs (wall, loaded machine): median '
+          f"{np.median([r['x_rt'] for r in rows]):.0f}x")
 
 
 def main():
@@ -487,8 +490,8 @@ def main():
     t_from = k0 * 1e-3 + 60.0
     head = ('run', 'wall_s', 'x_rt', 'horizRMS', 'vertRMS', 'velRMS', 'rollpitch', 'heading',
             'outage')
-    print(f"{head[0]:34s} {head[1]:>7s} {head[2]:>7s}   horiz   vert  vel m/s  tilt deg  head deg"
-          "  outage m")
+    print(f'{head[0]:34s} {head[1]:>7s} {head[2]:>7s}   horiz   vert  vel m/s  tilt deg  head deg'
+          '  outage m')
     base = {'scale_factor_states': a.states == 21}
     runs = [(f'ours full robust(huber) {a.states} st', base)]
     if a.modes:

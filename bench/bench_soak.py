@@ -29,7 +29,8 @@ samples, so zero drops needs the chain to keep up with ``--rate`` on average. be
 2x lossless on this shared 2-core machine at load average 3-7; at load 9-14 (other jobs) 2x lost
 55 % of the raw Imu, 1x lost none over 873 s in one run and 22 % over 780 s in another, 0.6x none:
 choose the rate for the machine's load, or ``--flow on``: the replayer then holds the playback
-whenever the chain lags 3 s of data, lossless at any rate (test/test_soak.py: 1x with it). Ctrl-C on the replayer ends a run early; it is then compared
+whenever the chain lags 3 s of data, lossless at any rate (test/test_soak.py: 1x with it). Ctrl-C
+on the replayer ends a run early; it is then compared
 up to the last sample played. Usage: ``python bench/bench_soak.py --duration 3600 --rate 2`` (one
 hour of data, ~30 min wall at 2x); test/test_soak.py runs :func:`soak` on 45 s at 1x, flow on.
 """
@@ -207,7 +208,7 @@ class _Listener:
             rclpy.parameter.Parameter('qos_depth', value=20000)],
             topic_types={t: TOPICS[t] for t in OUT_TOPICS})
         self.diag: dict[str, dict[str, str]] = {}
-        self.n_diag = {k: 0 for k in DIAG_NAMES}
+        self.n_diag = dict.fromkeys(DIAG_NAMES, 0)
         names = {v: k for k, v in DIAG_NAMES.items()}
 
         def on_diag(msg):
@@ -304,7 +305,7 @@ def soak(duration_s: float, rate: float, work: Path, *, warmup_s: float = 120.0,
         if any(p.poll() is not None for p in procs.values()):
             raise RuntimeError('a node exited at start-up: ' + _tail(files))
         if not linked():
-            raise RuntimeError('the nodes\' outputs did not match their readers in 120 s: '
+            raise RuntimeError("the nodes' outputs did not match their readers in 120 s: "
                                + _tail(files))
         procs['replay'] = subprocess.Popen(
             [sys.executable, '-m', 'limu_damping.cli.main', 'replay', str(bag), '--rate', str(rate),
@@ -455,7 +456,7 @@ def main() -> int:
     ap.add_argument('--duration', type=float, default=3600.0, help='simulated drive, s')
     ap.add_argument('--rate', type=float, default=2.0,
                     help='replay rate factor (the fastest zero-drop one; ~2 here); 0 = as fast as the '
-                         'chain goes (the replayer\'s flow control)')
+                         "chain goes (the replayer's flow control)")
     ap.add_argument('--warmup', type=float, default=300.0,
                     help='simulated seconds before the RSS reference sample')
     ap.add_argument('--sample-period', type=float, default=5.0, help='RSS sampling period, wall s')

@@ -201,7 +201,7 @@ class Probe:
 
     def wait_chain_ready(self, diags: list, procs=None, nav_topic: str = '/limu/nav/fix',
                          extra: dict | None = None) -> None:
-        """primary -> secondary fed by this probe: our IMU and GPS writers have matched the nodes'
+        """Primary -> secondary fed by this probe: our IMU and GPS writers have matched the nodes'
         readers, our subscriptions of the corrected IMU and ``nav_topic`` (and ``extra``) their
         writers, and the nodes' own output writers their readers (the primary's: the secondary and
         this probe; the secondary's ``nav_topic``: this probe)."""

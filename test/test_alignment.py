@@ -4,8 +4,12 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from limu_damping.core.common import earth
-from limu_damping.core.secondary.alignment import (StationaryAligner, align_stationary, attitude_from_euler,
-                                         euler_from_quat)
+from limu_damping.core.secondary.alignment import (
+    StationaryAligner,
+    align_stationary,
+    attitude_from_euler,
+    euler_from_quat,
+)
 from limu_damping.core.secondary.mechanization import stationary_increments
 
 LAT, H = np.radians(55.75), 150.0

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 from rosbags.rosbag2 import Reader, StoragePlugin, Writer
 
-from limu_damping.io.cdr import imu_bulk
 from limu_damping.io.bag import TOPICS, TYPESTORE, BagError, BagReader, BagWriter
+from limu_damping.io.cdr import imu_bulk
 
 N_IMU = 5000
 
@@ -154,7 +154,7 @@ def test_reader_refuses_unreadable_bags(tmp_path):
 
     (path / 'metadata.yaml').write_text(meta.replace('storage_identifier: mcap',
                                                      'storage_identifier: parquet'))
-    with pytest.raises(BagError, match="parquet") as exc:
+    with pytest.raises(BagError, match='parquet') as exc:
         BagReader(path)
     assert '\n' not in str(exc.value)
 
@@ -202,7 +202,7 @@ def test_bulk_encoded_low_rate_topics_decode_with_rosbags(tmp_path):
 
 
 def test_compressed_bag_round_trip(tmp_path):
-    """zstd chunk compression: the bulk reader decompresses and equals rosbags' own reading."""
+    """Zstd chunk compression: the bulk reader decompresses and equals rosbags' own reading."""
     rng = np.random.default_rng(12)
     n = 4000
     t = np.arange(1, n + 1, dtype=np.int64) * 1_000_000

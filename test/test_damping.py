@@ -4,9 +4,17 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from limu_damping.core.secondary.damping import Damping
-from limu_damping.core.secondary.error_model import BG, N_STATES, POS, VEL, NoiseModel, discretize, system_matrices
 from limu_damping.core.common.robust.update import Covariance, RobustScheme, update_vector
+from limu_damping.core.secondary.damping import Damping
+from limu_damping.core.secondary.error_model import (
+    BG,
+    N_STATES,
+    POS,
+    VEL,
+    NoiseModel,
+    discretize,
+    system_matrices,
+)
 
 LLA = np.array([np.radians(55.75), np.radians(37.62), 150.0])
 

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from limu_damping.core.primary.drift_filter import DriftFilter, DriftModel
 from limu_damping.core.common.robust.update import RobustScheme
+from limu_damping.core.primary.drift_filter import DriftFilter, DriftModel
 
 DEG_H = np.pi / 180 / 3600
 ARW = 0.003 * np.pi / 180 / 60          # 0.003 deg/sqrt(h) in rad/sqrt(s)

@@ -4,9 +4,24 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from limu_damping.core.common import earth
-from limu_damping.core.secondary.error_model import (ATT, BA, BG, N_STATES, N_STATES_SF, POS, SA, SG, VEL,
-                                           NoiseModel, augment_gps, discretize, lla_add_enu,
-                                           lla_remove_error, position_error_enu, system_matrices)
+from limu_damping.core.secondary.error_model import (
+    ATT,
+    BA,
+    BG,
+    N_STATES,
+    N_STATES_SF,
+    POS,
+    SA,
+    SG,
+    VEL,
+    NoiseModel,
+    augment_gps,
+    discretize,
+    lla_add_enu,
+    lla_remove_error,
+    position_error_enu,
+    system_matrices,
+)
 from limu_damping.core.secondary.mechanization import Strapdown
 
 LLA0 = np.array([np.radians(55.75), np.radians(37.62), 200.0])

@@ -9,11 +9,22 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from limu_damping.offline.evaluate_secondary import (attitude_errors_rph, evaluate_secondary, gps_outages,
-                                             in_windows, nees)
 from limu_damping.io.bag import BagReader
-from limu_damping.offline.process import (PROCESSING_KEY, SECONDARY_EPOCH_TOPIC, SECONDARY_LAMBDA_TOPIC,
-                                  process_bag, read_float64_records, split_overrides)
+from limu_damping.offline.evaluate_secondary import (
+    attitude_errors_rph,
+    evaluate_secondary,
+    gps_outages,
+    in_windows,
+    nees,
+)
+from limu_damping.offline.process import (
+    PROCESSING_KEY,
+    SECONDARY_EPOCH_TOPIC,
+    SECONDARY_LAMBDA_TOPIC,
+    process_bag,
+    read_float64_records,
+    split_overrides,
+)
 
 SIM = {'scenario': 'vehicle', 'duration_s': 300.0, 'seed': 5, 'vehicle_initial_stationary_s': 70.0,
        'gps_outage_windows_s': [200.0, 30.0, 0.0, 0.0]}

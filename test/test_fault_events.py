@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 
 from limu_damping.core.input.health import diagnostic_level, diagnostic_message
-from limu_damping.offline.fault_events import MERGE_GAP_NS, events_from_reports, fault_events, parse_status
 from limu_damping.io.bag import BagReader, BagWriter
+from limu_damping.offline.fault_events import MERGE_GAP_NS, events_from_reports, fault_events, parse_status
 from limu_damping.offline.report import build_report
 
 NS = 1_000_000_000

@@ -10,13 +10,29 @@ import math
 import numpy as np
 import pytest
 
+from limu_damping.core.input.health import (
+    GpsInputCheck,
+    ImuInputCheck,
+    StampGuard,
+    diagnostic_level,
+    diagnostic_message,
+    sanitize_covariance,
+    widen_for_gap,
+)
 from limu_damping.core.secondary.error_model import position_error_enu
-from limu_damping.core.sim.faults import (FAULTS, GYRO_FULL_SCALE_RAD_S, OVERSIZED_FRAME_ID_BYTES, Fault,
-                                      GpsStream, apply_gps, apply_imu, combine, imu_message_mask,
-                                      malformed_cdr, mutate_imu_fields)
-from limu_damping.core.input.health import (GpsInputCheck, ImuInputCheck, StampGuard,
-                                            diagnostic_level, diagnostic_message, sanitize_covariance,
-                                            widen_for_gap)
+from limu_damping.core.sim.faults import (
+    FAULTS,
+    GYRO_FULL_SCALE_RAD_S,
+    OVERSIZED_FRAME_ID_BYTES,
+    Fault,
+    GpsStream,
+    apply_gps,
+    apply_imu,
+    combine,
+    imu_message_mask,
+    malformed_cdr,
+    mutate_imu_fields,
+)
 
 MS = 1_000_000
 S = 1_000_000_000

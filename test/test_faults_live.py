@@ -23,12 +23,18 @@ pytestmark = [pytest.mark.live]
 
 rclpy = pytest.importorskip('rclpy')
 
-from limu_damping.core.sim.faults import Fault, GpsStream, apply_gps, malformed_cdr  # noqa: E402
-from limu_damping.core.sim.faults import imu_message_mask, mutate_imu_fields  # noqa: E402
+from live_nodes import CHAIN_HOPS, Feed, Probe, start, stop_all  # noqa: E402
+
+from limu_damping.core.sim.faults import (  # noqa: E402
+    Fault,
+    GpsStream,
+    apply_gps,
+    imu_message_mask,
+    malformed_cdr,
+    mutate_imu_fields,
+)
 from limu_damping.core.sim.simulator import simulate_all  # noqa: E402
 from limu_damping.params.simulator import core_config as simulator_config  # noqa: E402
-
-from live_nodes import CHAIN_HOPS, Feed, Probe, start, stop_all  # noqa: E402
 
 RATE_HZ = 50
 DURATION_S = 380.0
@@ -56,7 +62,8 @@ def _finite_msg(m) -> bool:
         vals = [o.x, o.y, o.z, o.w, w.x, w.y, w.z, a.x, a.y, a.z, *m.orientation_covariance,
                 *m.angular_velocity_covariance, *m.linear_acceleration_covariance]
     elif isinstance(m, Odometry):
-        p, q, v, r = m.pose.pose.position, m.pose.pose.orientation, m.twist.twist.linear, m.twist.twist.angular
+        p, q = m.pose.pose.position, m.pose.pose.orientation
+        v, r = m.twist.twist.linear, m.twist.twist.angular
         vals = [p.x, p.y, p.z, q.x, q.y, q.z, q.w, v.x, v.y, v.z, r.x, r.y, r.z, *m.pose.covariance,
                 *m.twist.covariance]
     elif isinstance(m, NavSatFix):
@@ -68,7 +75,6 @@ def _finite_msg(m) -> bool:
 
 @pytest.mark.slow
 def test_live_nodes_survive_and_flag_injected_faults(ros_env):
-    from diagnostic_msgs.msg import DiagnosticArray
     from geometry_msgs.msg import TwistWithCovarianceStamped, Vector3Stamped
     from nav_msgs.msg import Odometry
     from rclpy.serialization import serialize_message
@@ -212,7 +218,8 @@ def test_live_nodes_survive_and_flag_injected_faults(ros_env):
     truth_lla = np.array([np.interp(t_last, sim.truth.t_ns, sim.truth.lla[:, i]) for i in range(3)])
     err = position_error_enu(np.array([[np.radians(last.latitude), np.radians(last.longitude),
                                         last.altitude]]), truth_lla[None, :])[0]
-    print(f'horizontal error {np.hypot(err[0], err[1]):.1f} m at {t_last / 1e9:.1f} s (15 s after the outage)')
+    print(f'horizontal error {np.hypot(err[0], err[1]):.1f} m at {t_last / 1e9:.1f} s '
+          '(15 s after the outage)')
     assert np.hypot(err[0], err[1]) < 30.0, err
 
 

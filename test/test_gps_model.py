@@ -42,7 +42,7 @@ def test_white_plus_gm_noise_statistics():
 
 
 def test_outlier_rate_and_magnitude():
-    """p = 0.03 over 36000 fixes: count within 4 binomial sigma; outlier errors are ~30 m in
+    """P = 0.03 over 36000 fixes: count within 4 binomial sigma; outlier errors are ~30 m in
     size (30 m +- the 2.5-4 m noise), the others are not."""
     cfg, model = _model({'gps_outage_windows_s': [0.0, 0.0], 'gps_pos_gm_fraction': 0.0})
     n, p = 36000, 0.03

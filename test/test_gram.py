@@ -6,8 +6,14 @@ import pytest
 from scipy.signal import savgol_coeffs
 
 from limu_damping.core.primary import kernels as _gk
-from limu_damping.core.primary.gram import (AdaptiveSmoother, AdaptiveSmootherKernel, AdaptiveSmootherNumpy,
-                                   fir_weights, gram_basis, noise_gain)
+from limu_damping.core.primary.gram import (
+    AdaptiveSmoother,
+    AdaptiveSmootherKernel,
+    AdaptiveSmootherNumpy,
+    fir_weights,
+    gram_basis,
+    noise_gain,
+)
 
 
 @pytest.mark.parametrize('N,m', [(5, 0), (11, 2), (31, 4), (101, 3), (257, 2), (257, 3)])

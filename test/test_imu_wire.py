@@ -9,8 +9,8 @@ rclpy = pytest.importorskip('rclpy')
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
 
-from limu_damping.nodes import common
 from limu_damping.io.cdr import imu_wire  # noqa: E402
+from limu_damping.nodes import common  # noqa: E402
 
 
 def _random_imu(rng, frame_id):

@@ -24,7 +24,7 @@ def test_ruff_check_is_clean():
 
 
 def test_the_rules_are_the_repository_s():
-    """ruff reads the repository's ruff.toml (not a user's or a parent folder's config)."""
+    """Ruff reads the repository's ruff.toml (not a user's or a parent folder's config)."""
     res = subprocess.run(_ruff() + ['check', '--show-settings', 'test/test_lint.py'], cwd=ROOT,
                          capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr

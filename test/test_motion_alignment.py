@@ -328,7 +328,8 @@ def test_tight_coupling_bookkeeping_across_a_realignment():
     # no request while re-aligning; the first after it continues from the last before the gap
     t_req = np.array([r.t_apply_ns for r in reqs]) * 1e-9
     assert not np.any((t_req > 111.0) & (t_req < t_aligned)), t_req
-    before, after = reqs[int(np.flatnonzero(t_req < 111.0)[-1])], reqs[int(np.flatnonzero(t_req > t_aligned)[0])]
+    before = reqs[int(np.flatnonzero(t_req < 111.0)[-1])]
+    after = reqs[int(np.flatnonzero(t_req > t_aligned)[0])]
     assert np.abs(after.gyro_drift_b - before.gyro_drift_b).max() < np.radians(0.05) / 3600.0
     assert pf.n_applied == len(reqs) and sec.counts['late_echo_fixups'] == 0
 

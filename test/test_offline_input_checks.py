@@ -16,11 +16,11 @@ import struct
 import numpy as np
 import pytest
 
-from limu_damping.core.sim.faults import Fault, GpsStream, combine
 from limu_damping.core.input.path import ImuInputPath
-from limu_damping.io.cdr import imu_bulk
+from limu_damping.core.sim.faults import Fault, GpsStream, combine
 from limu_damping.io.bag import BagReader, BagWriter
 from limu_damping.io.bag.topics import TYPESTORE, stamp_ns
+from limu_damping.io.cdr import imu_bulk
 
 DURATION_S = 40.0
 STATIONARY_S = 12.0
@@ -93,8 +93,8 @@ def faulty_bag(tmp_path_factory):
 def _reference(bag, pv, sv):
     """The nodes' input path, one message at a time in log-time order (IMU before GPS at equal log
     times), as ``primary_processing`` / ``secondary_processing`` call it."""
+    from limu_damping.core.input.path import Released, primary_published
     from limu_damping.core.primary.processor import PrimaryProcessor
-    from limu_damping.core.input.path import primary_published, Released
     from limu_damping.io.cdr import imu_wire
     from limu_damping.offline.process import primary_input_path, secondary_input_path
     from limu_damping.params import primary as primary_params
@@ -176,8 +176,7 @@ def _reference(bag, pv, sv):
 
 @pytest.fixture(scope='module')
 def processed(faulty_bag):
-    from limu_damping.offline.process import (primary_values, process_bag, secondary_values,
-                                      split_overrides)
+    from limu_damping.offline.process import primary_values, process_bag, secondary_values, split_overrides
     out = faulty_bag['bag'].parent / 'processed'
     summary = process_bag(faulty_bag['bag'], out, overrides=SEC_PARAMS, variants=False,
                           progress=False)
@@ -371,9 +370,9 @@ def test_live_nodes_equal_offline_on_the_faulty_bag(faulty_bag, tmp_path):
     pytest.importorskip('rclpy')
     import os
 
+    import test_equivalence as eq
     import yaml
 
-    import test_equivalence as eq
     from limu_damping.offline.process import process_bag, read_gps_messages
 
     with BagReader(faulty_bag['bag']) as r:

@@ -19,12 +19,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-pytestmark = [pytest.mark.slow]
 import scipy
 from rosbags.rosbag2 import Reader
 
 from limu_damping.cli.main import main
+
+pytestmark = [pytest.mark.slow]
 
 DIGESTS = Path(__file__).parent / 'data' / 'output_digests.json'
 

@@ -3,8 +3,14 @@ import math
 
 import pytest
 
-from limu_damping.params.spec import (ParameterError, ParamSpec, config_dir, load_yaml_params,
-                                      resolve, spec_table)
+from limu_damping.params.spec import (
+    ParameterError,
+    ParamSpec,
+    config_dir,
+    load_yaml_params,
+    resolve,
+    spec_table,
+)
 
 SPECS = [
     ParamSpec('rate_hz', 1000.0, 'Sample rate, Hz', low=0.0, low_open=True, high=1e5),
@@ -239,7 +245,7 @@ def test_every_spec_default_is_valid_and_its_range_is_stated():
 
 
 def test_every_spec_rejects_out_of_range_and_wrong_type_naming_it():
-    """resolve (what the nodes' start-up and load_params use) refuses, for every parameter of every
+    """Resolve (what the nodes' start-up and load_params use) refuses, for every parameter of every
     node, each value just outside each bound (and an open bound itself) and each value of a wrong
     type; the one-line message names the parameter."""
     from limu_damping.params.simulator import SIMULATOR_SPECS
@@ -301,7 +307,7 @@ def test_real_node_startup_refuses_bad_values(node, ros_env, tmp_path):
             out, err = p.communicate(timeout=120)
         except subprocess.TimeoutExpired:
             p.kill()
-            raise AssertionError(f'{node} with a bad {name} did not exit')
+            raise AssertionError(f'{node} with a bad {name} did not exit') from None
         lines = [ln for ln in err.splitlines() if ln.strip()]
         assert p.returncode == 2, (name, p.returncode, err)
         assert 'Traceback' not in err and len(lines) == 1, (name, err)

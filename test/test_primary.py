@@ -8,7 +8,7 @@ from limu_damping.core.primary import kernels as _gk
 from limu_damping.core.primary.gram import AdaptiveSmootherNumpy
 from limu_damping.core.primary.processor import PrimaryProcessor, bench_C_nb
 from limu_damping.params.primary import PRIMARY_SPECS, default_core_config, to_core
-from limu_damping.params.spec import ParameterError, load_yaml_params, resolve, config_dir
+from limu_damping.params.spec import ParameterError, config_dir, load_yaml_params, resolve
 
 DEG_H = np.pi / 180 / 3600
 ARCSEC = np.pi / 180 / 3600
@@ -162,7 +162,7 @@ def test_compiled_classify_equals_numpy_classify(monkeypatch):
             monkeypatch.setattr(_gk, 'HAVE_NUMBA', compiled)
             p = PrimaryProcessor.__new__(PrimaryProcessor)
             p.t_last, p.gap_ns, p.jump_ns = t_last, 2_500_000, 10**9
-            p.counts = {r: 0 for r in ('nonfinite', 'out_of_range', 'duplicate', 'out_of_order')}
+            p.counts = dict.fromkeys(('nonfinite', 'out_of_range', 'duplicate', 'out_of_order'), 0)
             keep, kind = p._classify(tc, a, b)
             if keep is None:                           # None: every sample accepted
                 keep = np.ones(tc.size, dtype=bool)
@@ -292,7 +292,8 @@ def test_parameters_yaml_and_validation():
 
 def test_on_simulator_static_scenario():
     from limu_damping.core.sim.simulator import simulate_all
-    from limu_damping.params.simulator import SIMULATOR_SPECS, to_core as sim_to_core
+    from limu_damping.params.simulator import SIMULATOR_SPECS
+    from limu_damping.params.simulator import to_core as sim_to_core
     run = simulate_all(sim_to_core(resolve(SIMULATOR_SPECS, {'scenario': 'static', 'duration_s': 300.0,
                                                              'seed': 2})))
     imu, truth = run.imu, run.truth

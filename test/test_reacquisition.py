@@ -4,8 +4,9 @@ persistent disagreement is about (:mod:`limu_damping.core.secondary.error_state_
 * unit level: the two widening rules of :func:`~limu_damping.core.common.robust.update.widen` (a jump of the
   states seen by the row, sized so the innovation is a one-sigma event; a congruence scaling of a
   subset), Joseph == U-D, the same-sign run rule, and which rule the error-state filter picks;
-* vehicle level (one 240 s simulation, :class:`~limu_damping.core.secondary.processor.SecondaryProcessor` on the
-  simulated IMU, no primary): a 20 m GPS step of 20 s is absorbed by the GPS error states and the
+* vehicle level (one 240 s simulation,
+  :class:`~limu_damping.core.secondary.processor.SecondaryProcessor` on the simulated IMU, no
+  primary): a 20 m GPS step of 20 s is absorbed by the GPS error states and the
   error stays at the clean run's level (the old rule, all of P x100, overshoots to ~60 m); a genuine
   large INS error (60 s outage with an unmodelled gyro bias: ~34 m, heading 7 deg) is re-acquired
   within 2 s of the GPS return and stays within 1.5 m of the clean run; 3 % of 30 m outliers are
@@ -17,10 +18,22 @@ being the module fixture's simulation and clean run.
 import numpy as np
 import pytest
 
-from limu_damping.core.secondary.error_model import N_STATES, POS, VEL, gps_slice, lla_add_enu, position_error_enu
+from limu_damping.core.common.robust.update import (
+    Covariance,
+    Reacquisition,
+    RobustScheme,
+    scalar_update,
+    widen,
+)
+from limu_damping.core.secondary.error_model import (
+    N_STATES,
+    POS,
+    VEL,
+    gps_slice,
+    lla_add_enu,
+    position_error_enu,
+)
 from limu_damping.core.secondary.error_state_filter import ErrorStateFilter
-from limu_damping.core.common.robust.update import (Covariance, Reacquisition, RobustScheme, scalar_update,
-                                             widen)
 
 S = 1_000_000_000
 
@@ -83,7 +96,8 @@ def test_same_sign_run_rule():
 def _static_filter(with_vel, gm):
     """A static SINS error filter with position (and velocity) fixes; GPS error states if ``gm``."""
     n = N_STATES + (3 if gm else 0)
-    P0 = np.concatenate([[4.0] * 3, [0.01] * 3, [1e-6] * 3, [1e-6] * 3, [1e-12] * 3] + ([[3.0] * 3] if gm else []))
+    P0 = np.concatenate([[4.0] * 3, [0.01] * 3, [1e-6] * 3, [1e-6] * 3, [1e-12] * 3]
+                        + ([[3.0] * 3] if gm else []))
     kf = ErrorStateFilter(P0, robust={'kind': 'huber', 'max_rejections': 5})
     Phi = np.eye(n)
     Phi[POS, VEL] = np.eye(3)

@@ -9,7 +9,6 @@ earlier evaluation gives the same page. The ANEES band is checked against a Mont
 import html
 import json
 import re
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -29,7 +28,7 @@ IMG_HTML = re.compile(r'<img src="([^"]+)"')
 
 @pytest.fixture(scope='module')
 def runs(tmp_path_factory):
-    """name -> (processed bag, report folder) for both scenarios."""
+    """Name -> (processed bag, report folder) for both scenarios."""
     from limu_damping.cli.commands.simulate import write_bag
     from limu_damping.offline.process import process_bag
     from limu_damping.params.simulator import SIMULATOR_SPECS

@@ -97,7 +97,6 @@ def test_primary_killed_and_restarted_secondary_holds_and_reconverges(ros_env):
     Acknowledged pace (at most 6 s of data ahead of the nodes' progress) except while the primary is down:
     then the data flows at 1x, so the outage in data time is the restart's wall time (~3 s
     unloaded; ~30 s at load 15, within the 0.5-60 s the test allows and the 90 s of data)."""
-    from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import Imu, NavSatFix
 
     from limu_damping.nodes import common
@@ -263,7 +262,7 @@ def test_secondary_killed_and_restarted_tight_coupling_applied_once(ros_env):
     request once with the requested totals (a new session's totals replace the old ones: never
     summed), and its output is the batch core minus exactly the echoed totals, sample by sample.
     ~20 s wall unloaded."""
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from diagnostic_msgs.msg import DiagnosticStatus
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Imu, NavSatFix
 
@@ -384,7 +383,7 @@ STALL_S = 4.0
 # (Two such readers in one process, stalled together, delayed the primary's delivery to a third
 # subscriber until the stall ended -- median 0.48 s -- while one reader per process did not: 0.5 ms.
 # The secondary node has one IMU reader.)
-_CONSUMER = textwrap.dedent('''
+_CONSUMER = textwrap.dedent("""
     import json, sys, time
     import rclpy
     from rclpy.event_handler import SubscriptionEventCallbacks
@@ -426,7 +425,7 @@ _CONSUMER = textwrap.dedent('''
             n_prev = len(res[name])
             last = time.monotonic()
     json.dump(res, open(out_path, 'w'))
-''')
+""")
 
 
 @pytest.mark.live
@@ -449,7 +448,6 @@ def test_slow_consumer_does_not_make_the_primary_drop_input(ros_env, tmp_path):
     this process before the stall ends (a writer blocked by the stalled reader would deliver them
     only after it); 3 s of margin for the primary and this process (1 s was not enough at load
     21), sized for load 15. ~16 s wall unloaded."""
-    from diagnostic_msgs.msg import DiagnosticArray
     from sensor_msgs.msg import Imu
 
     from limu_damping.nodes import common

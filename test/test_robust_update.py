@@ -3,8 +3,13 @@ scale guard and re-acquisition."""
 import numpy as np
 import pytest
 
-from limu_damping.core.common.robust.update import (Covariance, RobustScheme, scalar_update, ud_factor,
-                                             update_vector)
+from limu_damping.core.common.robust.update import (
+    Covariance,
+    RobustScheme,
+    scalar_update,
+    ud_factor,
+    update_vector,
+)
 
 
 def _random_system(rng, n):
@@ -177,8 +182,9 @@ def test_mad_scale_guard_keeps_overconfident_filter_updating():
     # with the right r the guard stays idle: the filter is untouched
     rob = RobustScheme('huber', mad_window=31)
     scales = []
-    for k in range(600):
-        scalar_update(np.zeros(1), Covariance([[1.0]], 'joseph'), [1.0], rng.normal(0, np.sqrt(2.0)), 1.0, rob)
+    for _ in range(600):
+        scalar_update(np.zeros(1), Covariance([[1.0]], 'joseph'), [1.0], rng.normal(0, np.sqrt(2.0)),
+                      1.0, rob)
         scales.append(rob.scale())
     assert np.mean(np.array(scales) == 1.0) > 0.98
 

@@ -183,8 +183,8 @@ def test_demo_evaluation_bag_merges_inputs_outputs_and_parameters(tmp_path):
 
     from limu_damping.cli import demo
     from limu_damping.cli.commands.simulate import write_bag
-    from limu_damping.offline.evaluate_secondary import evaluate_secondary
     from limu_damping.io.bag import BagWriter
+    from limu_damping.offline.evaluate_secondary import evaluate_secondary
     from limu_damping.offline.process import PROCESSING_KEY, SIMULATOR_KEY, process_bag
     from limu_damping.params.simulator import SIMULATOR_SPECS
     from limu_damping.params.spec import config_dir, load_yaml_params, resolve

@@ -51,7 +51,6 @@ def _set(probe, client, name, value):
 def test_runtime_parameter_changes_refused_or_applied_safely(ros_env):
     """~15 s wall unloaded (two node start-ups, 5 s of data, settling). Acknowledged pace: the feed
     stays within 6 s of data of the nodes' progress (at most 4x real time)."""
-    from diagnostic_msgs.msg import DiagnosticArray
     from rclpy.parameter_client import AsyncParameterClient
     from sensor_msgs.msg import Imu, NavSatFix
 

@@ -6,7 +6,7 @@ import pytest
 
 from limu_damping.core.sim.simulator import Simulator, concat, simulate_all
 from limu_damping.params.simulator import SIMULATOR_SPECS, core_config, to_core
-from limu_damping.params.spec import ParameterError, load_yaml_params, resolve, config_dir
+from limu_damping.params.spec import ParameterError, config_dir, load_yaml_params, resolve
 
 
 def _equal(a, b):
@@ -122,7 +122,7 @@ def test_to_core_converts_units_to_si():
 
 
 def test_heading_parameter_points_body_x():
-    """heading 90 deg (clockwise from North) puts body x East: the x gyro sees no Earth rate."""
+    """Heading 90 deg (clockwise from North) puts body x East: the x gyro sees no Earth rate."""
     cfg = core_config({'duration_s': 1.0, 'heading_deg': 90.0, 'gps_enabled': False})
     run = simulate_all(cfg, full_rate_truth=True)
     w = run.full.dtheta_b[0] * 1000.0

@@ -8,7 +8,6 @@ base moves and its drift is held). Checked against the loose-coupling run of the
 """
 import numpy as np
 import pytest
-
 from feedback_harness import primary_block_with_feedback
 
 from limu_damping.core.primary.processor import PrimaryProcessor
@@ -278,7 +277,7 @@ def test_live_nodes_tight_coupling(ros_env):
     over the same data within 0.05 m (measured 1.4e-9 m: every echo arrived before the held samples
     were released; a late one would cost a small attitude/velocity fix-up)."""
     pytest.importorskip('rclpy')
-    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+    from diagnostic_msgs.msg import DiagnosticStatus
     from live_nodes import CHAIN_HOPS, Feed, Probe, imu_gps_items, start, stop_all
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import Imu, NavSatFix
@@ -379,10 +378,11 @@ def test_live_nodes_tight_coupling(ros_env):
 
 def _run_tight_looped(sim, passes, imu_delay_blocks=0, drop_echo=None):
     """The exchange over a stream made of ``passes`` = [(first_sample, latency_blocks), ...], each pass
-    the simulated data from ``first_sample`` to the end (a looped bag: the stamps jump back). The primary resets
-    on the jump and the harness does what the primary node does then (``PrimaryFeedback.on_reset`` and
-    an echo at once). The corrected IMU reaches the secondary ``imu_delay_blocks`` after the primary
-    produced it (messages on different topics are not ordered); ``drop_echo(echo)`` loses an echo."""
+    the simulated data from ``first_sample`` to the end (a looped bag: the stamps jump back). The
+    primary resets on the jump and the harness does what the primary node does then
+    (``PrimaryFeedback.on_reset`` and an echo at once). The corrected IMU reaches the secondary
+    ``imu_delay_blocks`` after the primary produced it (messages on different topics are not
+    ordered); ``drop_echo(echo)`` loses an echo."""
     prim = PrimaryProcessor(default_core_config())
     pf = fb.PrimaryFeedback()
     sec = SecondaryProcessor(_sec_cfg(sim, coupling='tight', feedback_period_s=5.0))

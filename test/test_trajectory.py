@@ -6,9 +6,15 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from limu_damping.core.common import earth
-from limu_damping.core.sim.trajectory import (StaticTrajectory, TurntableTrajectory, VehicleTrajectory,
-                                          euler_rates_to_body, euler_to_matrix, euler_to_quat,
-                                          smooth_step)
+from limu_damping.core.sim.trajectory import (
+    StaticTrajectory,
+    TurntableTrajectory,
+    VehicleTrajectory,
+    euler_rates_to_body,
+    euler_to_matrix,
+    euler_to_quat,
+    smooth_step,
+)
 
 LLA0 = np.array([np.deg2rad(55.75), np.deg2rad(37.62), 150.0])
 RATE = 1000.0

@@ -113,8 +113,8 @@ def run_live(bag: Path, rec_bag: Path, params: Path, rate: float, logdir: Path) 
     env = dict(os.environ)
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
-    types = dict(TOPICS, **{t: 'geometry_msgs/msg/Vector3Stamped'
-                            for t in ('/limu/nav/gyro_bias', '/limu/nav/accel_bias')})
+    types = dict(TOPICS, **dict.fromkeys(('/limu/nav/gyro_bias', '/limu/nav/accel_bias'),
+                                         'geometry_msgs/msg/Vector3Stamped'))
     rec = Recorder(context=ctx, topic_types={t: types[t] for t in LIVE_TOPICS},
                    parameter_overrides=[Parameter('bag', value=str(rec_bag)),
                                         Parameter('topics', value=' '.join(LIVE_TOPICS)),
@@ -189,8 +189,7 @@ def run_live(bag: Path, rec_bag: Path, params: Path, rate: float, logdir: Path) 
 def evaluation_bag(sim: Path, rec_bag: Path, out: Path, params: Path, live: dict) -> None:
     """The simulated bag's topics + the live outputs, and the parameters the nodes ran with."""
     from limu_damping.io.bag import BagReader, BagWriter
-    from limu_damping.offline.process import (PROCESSING_KEY, copy_topics, primary_values,
-                                      secondary_values)
+    from limu_damping.offline.process import PROCESSING_KEY, copy_topics, primary_values, secondary_values
 
     with BagReader(sim) as src, BagReader(rec_bag) as rec, BagWriter(out) as w:
         produced = [t for t in rec.topics if not t.startswith('/gps/')]

@@ -72,7 +72,7 @@ REPLAY_SPECS = (
               low_open=True, high=100000.0),
     ParamSpec('qos_depth', 10000, 'History depth of the RELIABLE writers: a KEEP_LAST writer '
               'discards samples a reader has not acknowledged once this many are newer, so it must '
-              'cover the largest backlog of a subscriber (10 s at 1 kHz, as the nodes\' input '
+              "cover the largest backlog of a subscriber (10 s at 1 kHz, as the nodes' input "
               'queues; 1000 lost 40 % of a 2x replay into the live primary).', low=100,
               high=1000000),
     ParamSpec('wait_for_subscribers', 1, 'Subscribers each Imu topic (every topic if the selection '
@@ -95,7 +95,7 @@ REPLAY_SPECS = (
     ParamSpec('flow_topics', '/limu/drift /limu/nav/odometry', 'Stamped output topics whose '
               'progress paces the playback (comma or space separated).'),
     ParamSpec('flow_window_s', 3.0, 'Largest lead of the playback over the slowest flow topic, bag '
-              's (must stay below the nodes\' 10 s input queues).', low=0.1, high=60.0),
+              "s (must stay below the nodes' 10 s input queues).", low=0.1, high=60.0),
     ParamSpec('flow_timeout_s', 10.0, 'Wall seconds without progress after which the gate opens for '
               'good (with a warning).', low=0.1, high=3600.0),
     ParamSpec('ack_timeout_s', 60.0, 'At the end, longest wait for every reliable reader to '
@@ -191,7 +191,7 @@ class FlowGate:
 
 
 def message_class(msgtype: str):
-    """rclpy message class of a ``pkg/msg/Name`` type string (None when not importable here)."""
+    """Rclpy message class of a ``pkg/msg/Name`` type string (None when not importable here)."""
     try:
         pkg, kind, name = msgtype.split('/')
         return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
@@ -426,8 +426,8 @@ class BagReplay(Node):
 
     def summary_lines(self) -> list[str]:
         """One line per output topic: ``published <count> <topic>``; ``unacknowledged <topic>`` for a
-        writer whose readers did not all acknowledge the end (see ``ack_timeout_s``); then ``played <bag s> s of bag
-        time in <wall s> s wall (<factor>x real time)``."""
+        writer whose readers did not all acknowledge the end (see ``ack_timeout_s``); then
+        ``played <bag s> s of bag time in <wall s> s wall (<factor>x real time)``."""
         lines = [f'published {n:9d} {t}' for t, n in self.published.items()]
         lines += [f'unacknowledged {t}' for t in self.unacknowledged]
         if self.wall_play_s > 0.0:

@@ -18,8 +18,13 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import TwistWithCovarianceStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType, SetParametersResult)
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
 from rclpy.exceptions import ParameterException
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -145,7 +150,7 @@ class NodeParams:
 
 
 def _plain(value: Any) -> Any:
-    """rclpy parameter value to plain Python (arrays come back as array.array or lists)."""
+    """Rclpy parameter value to plain Python (arrays come back as array.array or lists)."""
     if value is None:
         return None
     if isinstance(value, (bool, int, float, str)):

@@ -22,13 +22,17 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 
-from limu_damping.core.input.health import (FAULT_TEXT, diagnostic_level, diagnostic_message,
-                                            sanitize_covariance)
+from limu_damping.core.common.burst_log import BurstLog
+from limu_damping.core.input.health import (
+    FAULT_TEXT,
+    diagnostic_level,
+    diagnostic_message,
+    sanitize_covariance,
+)
 from limu_damping.core.input.path import ImuInputPath
 from limu_damping.core.primary.processor import PrimaryProcessor
-from limu_damping.nodes import common
 from limu_damping.io.cdr import imu_wire
-from limu_damping.core.common.burst_log import BurstLog
+from limu_damping.nodes import common
 from limu_damping.params import input_health as health_params
 from limu_damping.params import primary as primary_params
 from limu_damping.params.spec import specs_with_yaml_defaults
@@ -101,6 +105,7 @@ class PrimaryProcessing(Node):
     # -- tight coupling (limu_damping/nodes/feedback.py) ---------------------------------------------
     def _start_feedback(self, p) -> None:
         from diagnostic_msgs.msg import DiagnosticStatus
+
         from limu_damping.nodes import feedback
         self._fb_mod = feedback
         self.feedback = feedback.PrimaryFeedback()

@@ -19,11 +19,12 @@ from __future__ import annotations
 
 import sys
 
+from rclpy.node import Node
+
 from limu_damping.io.bag import TOPICS, BagWriter
 from limu_damping.nodes import common
 from limu_damping.nodes.bag_replay import message_class, parse_topics, stamp_from_cdr
 from limu_damping.params.spec import ParameterError, ParamSpec
-from rclpy.node import Node
 
 NODE_NAME = 'recorder'
 
@@ -32,7 +33,7 @@ RECORDER_SPECS = (
     ParamSpec('overwrite', False, 'Replace an existing bag directory.'),
     ParamSpec('topics', '', 'Topics to record, comma or space separated; empty = every topic '
               'of the package topic table.'),
-    ParamSpec('log_time', 'header', "Bag time of a message: its header stamp or its receive time.",
+    ParamSpec('log_time', 'header', 'Bag time of a message: its header stamp or its receive time.',
               choices=('header', 'receive')),
     ParamSpec('qos_depth', 1000, 'Resource depth of the RELIABLE + KEEP_ALL subscriptions.',
               low=100, high=1000000),
@@ -73,7 +74,7 @@ class Recorder(Node):
         except BagError as exc:
             raise ParameterError(f"parameter 'bag': {exc}") from None
         self._header_time = p['log_time'] == 'header'
-        self.received: dict[str, int] = {t: 0 for t in topics}
+        self.received: dict[str, int] = dict.fromkeys(topics, 0)
         self.closed = False
         # KEEP_ALL: a full reader history stops acknowledging (throttling a KEEP_ALL writer)
         # instead of overwriting unread samples, so the recorder itself never drops one.

@@ -24,15 +24,16 @@ import sys
 import time
 
 import numpy as np
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistWithCovarianceStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
-from rclpy.clock import Clock as RosClock, ClockType
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.qos import HistoryPolicy
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
-from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import Imu, NavSatFix
 
 from limu_damping.io.bag import truth_odometry_arrays
@@ -185,7 +186,6 @@ class RlgSimulator(Node):
             imu = self._chunk.imu
             j = min(imu.t_ns.shape[0], self._i_imu + n)
             dt = self.sim.dt
-            p = self.params.values
             for k in range(self._i_imu, j):
                 self.pub_imu.publish(common.imu_msg(
                     int(imu.t_ns[k]), imu.dtheta_b[k] / dt, imu.dv_b[k] / dt,

@@ -22,14 +22,13 @@ from rclpy.node import Node
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Imu, NavSatFix
 
+from limu_damping.core.common.burst_log import BurstLog
 from limu_damping.core.common.earth import lla_to_enu
-from limu_damping.core.input.health import (FAULT_TEXT, GpsInputCheck, diagnostic_level,
-                                            diagnostic_message)
+from limu_damping.core.input.health import FAULT_TEXT, GpsInputCheck, diagnostic_level, diagnostic_message
 from limu_damping.core.input.path import ImuInputPath
 from limu_damping.core.secondary.processor import SecondaryProcessor
-from limu_damping.nodes import common
 from limu_damping.io.cdr import imu_wire
-from limu_damping.core.common.burst_log import BurstLog
+from limu_damping.nodes import common
 from limu_damping.params import input_health as health_params
 from limu_damping.params import secondary as secondary_params
 from limu_damping.params.spec import specs_with_yaml_defaults
@@ -129,6 +128,7 @@ class SecondaryProcessing(Node):
         import time
 
         from diagnostic_msgs.msg import DiagnosticStatus
+
         from limu_damping.nodes import feedback
         self._fb_mod = feedback
         # one session per node run: a restarted secondary (seq from 1) is obeyed by the primary

@@ -30,13 +30,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from limu_damping.core.secondary.error_model import position_error_enu
-from limu_damping.core.sim.faults import FAULTS, Fault, GpsStream, combine, mutate_imu_fields
+from limu_damping.core.common.burst_log import BurstLog
 from limu_damping.core.input.health import GpsInputCheck, diagnostic_level, diagnostic_message
 from limu_damping.core.input.path import ImuInputPath, primary_published
 from limu_damping.core.primary.processor import PrimaryProcessor
+from limu_damping.core.secondary.error_model import position_error_enu
 from limu_damping.core.secondary.processor import SecondaryProcessor
-from limu_damping.core.common.burst_log import BurstLog
+from limu_damping.core.sim.faults import FAULTS, Fault, GpsStream, combine, mutate_imu_fields
 
 __all__ = ['SuiteConfig', 'FaultResult', 'FaultSuite', 'default_faults', 'EXPECTED', 'COMBINATIONS',
            'markdown_table']
@@ -304,7 +304,8 @@ class _Pipeline:
         if ok:
             self.sec.add_gps_fix(t, g.lla[k][None, :], sigma[None, :], int(max(g.status[k], 0)))
         if g.has_vel[k]:
-            okv, sv, kinds = self.gps.check_vel(g.vel_n[k], g.vel_var[k], t_ns=t, newest_imu_ns=self.p2.prev_t_ns)
+            okv, sv, kinds = self.gps.check_vel(g.vel_n[k], g.vel_var[k], t_ns=t,
+                                                newest_imu_ns=self.p2.prev_t_ns)
             for kd in kinds:
                 self._event(kd)
             if okv:
@@ -341,12 +342,12 @@ class FaultSuite:
 
     def __init__(self, cfg: SuiteConfig | None = None, duration_s: float | None = None,
                  faults=None, progress=None):
+        from limu_damping.core.sim.simulator import simulate_all
         from limu_damping.offline.process import primary_values, secondary_values
         from limu_damping.params import input_health as health_params
         from limu_damping.params import primary as primary_params
         from limu_damping.params import secondary as secondary_params
         from limu_damping.params.simulator import core_config as simulator_config
-        from limu_damping.core.sim.simulator import simulate_all
 
         self.cfg = cfg or SuiteConfig()
         c = self.cfg
@@ -503,7 +504,7 @@ def markdown_table(results, cfg: SuiteConfig, extra: str = '') -> str:
     out = ['# Fault-injection suite', '',
            f'Vehicle run, seed {cfg.seed}, stationary {cfg.stationary_s:g} s, every fault from '
            f't = {cfg.fault_start_s:g} s; evaluated up to {cfg.recovery_window_s:g} s after the fault '
-           f'end. Recovered: horizontal error back within {cfg.tol_m:g} m of the clean run\'s and '
+           f"end. Recovered: horizontal error back within {cfg.tol_m:g} m of the clean run's and "
            'staying there. Flagged: fault names the nodes logged up to '
            f'{cfg.flag_after_s:g} s after the fault end (level as in /diagnostics).', '']
     if extra:

@@ -1,4 +1,5 @@
-"""Metrics against truth (pure numpy): angular error, drift-estimate error, its optimal bound, Allan deviation.
+"""Metrics against truth (pure numpy): angular error, drift-estimate error, its optimal bound,
+Allan deviation.
 
 Definitions follow issue 3 and DESIGN.md 6:
 

@@ -14,19 +14,18 @@ metadata.yaml (:data:`PROCESSING_KEY` ``input_checks``).
 """
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
-
-import json
 
 import numpy as np
 
 from limu_damping.core.input.health import GpsInputCheck
 from limu_damping.core.input.path import ImuInputPath, primary_published
 from limu_damping.core.primary.processor import PrimaryProcessor
-from limu_damping.io.cdr import imu_bulk
 from limu_damping.io.bag import BagError, BagReader, BagWriter
+from limu_damping.io.cdr import imu_bulk
 from limu_damping.params import input_health as health_params
 from limu_damping.params import primary as primary_params
 from limu_damping.params.spec import load_params

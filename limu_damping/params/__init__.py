@@ -1,2 +1,2 @@
 """Parameter tables (name, default, range, description) shared by nodes, CLI and core."""
-from .spec import ParamSpec, ParameterError, config_dir, load_yaml_params, resolve  # noqa: F401
+from .spec import ParameterError, ParamSpec, config_dir, load_yaml_params, resolve  # noqa: F401

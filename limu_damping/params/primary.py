@@ -1,4 +1,5 @@
-"""Parameters of the primary-processing node and core (:class:`limu_damping.core.primary.processor.PrimaryProcessor`).
+"""Parameters of the primary-processing node and core
+(:class:`limu_damping.core.primary.processor.PrimaryProcessor`).
 
 Units are in the names (``*_deg_per_h``, ``*_arcsec``, ...); :func:`to_core` converts to the SI dict the
 core consumes.
@@ -8,7 +9,7 @@ from __future__ import annotations
 import math
 from typing import Any, Mapping
 
-from .spec import ParamSpec, ParameterError
+from .spec import ParameterError, ParamSpec
 
 DEG = math.pi / 180.0
 ARCSEC = DEG / 3600.0
@@ -86,7 +87,7 @@ PRIMARY_SPECS = [
               'an overrun KEEP_LAST history loses and reorders samples)', 1, 1000000),
     ParamSpec('diagnostics_period_s', 1.0, 'period of /diagnostics', 0.05, 3600.0),
     # --- tight coupling with the secondary level (issue 4; limu_damping/nodes/feedback.py) ----------
-    ParamSpec('feedback_enabled', False, 'apply the secondary level\'s cumulative drift requests at the '
+    ParamSpec('feedback_enabled', False, "apply the secondary level's cumulative drift requests at the "
               'sensor level and echo what is applied (secondary coupling = tight)'),
     ParamSpec('feedback_request_topic', '/limu/feedback/request',
               'requests from the secondary (DiagnosticStatus: session, seq, t_apply_ns, totals)'),
@@ -96,7 +97,8 @@ PRIMARY_SPECS = [
 
 
 def to_core(values: Mapping[str, Any]) -> dict:
-    """SI config dict for :class:`~limu_damping.core.primary.processor.PrimaryProcessor` from resolved values."""
+    """SI config dict for :class:`~limu_damping.core.primary.processor.PrimaryProcessor` from
+    resolved values."""
     v = dict(values)
     if v['degree_min'] > v['degree_max']:
         raise ParameterError("parameter 'degree_min' must not exceed 'degree_max'")

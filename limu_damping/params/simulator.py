@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from typing import Any, Mapping
 
-from limu_damping.params.spec import ParamSpec, ParameterError, resolve
+from limu_damping.params.spec import ParameterError, ParamSpec, resolve
 
 __all__ = ['SIMULATOR_SPECS', 'WindowListSpec', 'NODE_NAME', 'to_core', 'core_config', 'DEG_PER_H',
            'ARCSEC', 'UG']

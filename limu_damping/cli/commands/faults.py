@@ -112,7 +112,8 @@ def _plot(suite, results, path) -> None:
     ax.set_xlabel('time (s)')
     ax.set_ylabel('horizontal error (m)')
     ax.set_title(f'{len(results)} fault runs from t = {suite.cfg.fault_start_s:g} s: the '
-                 f'{len(results) - len(shown)} not shown stayed within {suite.cfg.tol_m:g} m of the clean run')
+                 f'{len(results) - len(shown)} not shown stayed within {suite.cfg.tol_m:g} m of the '
+                 'clean run')
     ax.legend(loc='upper right', fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

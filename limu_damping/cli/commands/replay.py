@@ -48,7 +48,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def overrides_from_args(args: argparse.Namespace) -> list:
-    """rclpy ``Parameter`` overrides of the ``bag_replay`` node from the parsed flags."""
+    """Rclpy ``Parameter`` overrides of the ``bag_replay`` node from the parsed flags."""
     from rclpy.parameter import Parameter
 
     values = {'bag': str(args.bag), 'rate': float(args.rate), 'loop': bool(args.loop),

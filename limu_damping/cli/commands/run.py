@@ -165,10 +165,10 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     import rclpy
-    from rclpy.signals import SignalHandlerOptions
     from rclpy.executors import ExternalShutdownException
     from rclpy.experimental import EventsExecutor
     from rclpy.parameter import Parameter
+    from rclpy.signals import SignalHandlerOptions
 
     from limu_damping.nodes.rlg_simulator import RlgSimulator
     from limu_damping.params.spec import ParameterError
@@ -281,7 +281,7 @@ def summary(published: dict[str, dict[str, int]], recorder, wall_s: float, sim,
     lines = [f"{'interrupted' if interrupted else 'finished'}: {sim.sim.duration_s:g} s simulated "
              f'in {wall_s:.1f} s wall', f"{'topic':32s} {'published':>10s} {'recorded':>10s} "
              f"{'drops':>6s}"]
-    for topic in sorted(set(total) | set(n for n in received if received[n])):
+    for topic in sorted(set(total) | {n for n in received if received[n]}):
         pub = total.get(topic)
         rec = received.get(topic) if recorder is not None else None
         drops = '' if pub is None or rec is None else str(pub - rec)

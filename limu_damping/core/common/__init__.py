@@ -1,1 +1,2 @@
-"""Shared by every level: Earth model, order-fixed sums, the Imu stream convention, robust updates, burst logging."""
+"""Shared by every level: Earth model, order-fixed sums, the Imu stream convention, robust updates,
+burst logging."""

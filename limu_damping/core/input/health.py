@@ -397,7 +397,7 @@ class StampGuard:
                     self.t_ref = int(max(self.t_ref, t[k:stop].max()))
                     k = stop
                     continue
-            for tt, i in self.push(int(t[k]), k):
+            for _, i in self.push(int(t[k]), k):
                 keep[i] = True
             k += 1
         if final:
@@ -637,7 +637,8 @@ def widen_for_gap(proc, lost_s: float) -> bool:
     from limu_damping.core.secondary.error_model import ATT, POS, VEL
     P = np.array(kf.cov.P)
     ia, iv, ip = (np.arange(s.start, s.stop) for s in (ATT, VEL, POS))
-    P[ia, ia] += np.array([GAP_SIGMA_TILT_RATE, GAP_SIGMA_TILT_RATE, GAP_SIGMA_HEADING_RATE]) ** 2 * lost_s ** 2
+    P[ia, ia] += (np.array([GAP_SIGMA_TILT_RATE, GAP_SIGMA_TILT_RATE, GAP_SIGMA_HEADING_RATE]) ** 2
+                  * lost_s ** 2)
     P[iv, iv] += (GAP_SIGMA_ACCEL * lost_s) ** 2
     P[ip, ip] += (0.5 * GAP_SIGMA_ACCEL * lost_s ** 2) ** 2
     kf.cov.P = P

@@ -1,5 +1,6 @@
-"""Per-sample arithmetic of the primary level's three gyro channels (:mod:`limu_damping.core.primary.processor`):
-integer angle counts, adaptive Gram smoothing, corrected increments and the exact epoch sums.
+"""Per-sample arithmetic of the primary level's three gyro channels
+(:mod:`limu_damping.core.primary.processor`): integer angle counts, adaptive Gram smoothing,
+corrected increments and the exact epoch sums.
 
 Two forms of the same operations: the compiled kernels (:mod:`limu_damping.core.primary.kernels`,
 :func:`~limu_damping.core.primary.kernels.sample3` per sample and
@@ -60,8 +61,9 @@ def _warm_up_kernels(proc) -> None:
 
 
 class ChannelMixin:
-    """The per-sample and per-run channel work of :class:`~limu_damping.core.primary.processor.PrimaryProcessor`
-    (a mixin: it works on the processor's state). A *run* is a stretch of accepted samples with no
+    """The per-sample and per-run channel work of
+    :class:`~limu_damping.core.primary.processor.PrimaryProcessor` (a mixin: it works on the
+    processor's state). A *run* is a stretch of accepted samples with no
     reset or gap inside (except possibly at its first sample); epochs are closed as their last sample
     passes (:meth:`~limu_damping.core.primary.epoch.EpochMixin._close_epoch`)."""
 
@@ -154,7 +156,7 @@ class ChannelMixin:
             self.ax[a]._yc_arr, self.ax[a]._de_arr = seg_yc[:, a], seg_de[:, a]
         self._fold_acc()
         comp_seg = np.empty((nseg, 3))          # compensation in force in each segment
-        for s, ((a0, b, closes), S) in enumerate(zip(segs, sums)):
+        for s, ((_, b, closes), S) in enumerate(zip(segs, sums)):
             comp_seg[s] = self._ax_f[:, 1]
             if s == 0:                  # sums pending from before this call
                 acc = self.acc

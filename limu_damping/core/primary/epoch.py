@@ -21,9 +21,8 @@ index  sum over the epoch's samples
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import math
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -80,8 +79,8 @@ def coarse_alignment(f_b: np.ndarray, omega_b: np.ndarray, lat: float) -> np.nda
 
 
 class EpochMixin:
-    """The epoch work of :class:`~limu_damping.core.primary.processor.PrimaryProcessor` (a mixin: it works on the
-    processor's state -- ``acc``, ``ax``, ``sm``, ``df``, the epoch grid and the attitude)."""
+    """The epoch work of :class:`~limu_damping.core.primary.processor.PrimaryProcessor` (a mixin:
+    it works on the processor's state -- ``acc``, ``ax``, ``sm``, ``df``, the epoch grid and the attitude)."""
 
     def _fold_acc(self) -> None:
         """Add the compiled path's pending epoch sums to ``self.acc`` (integers: order-free)."""

@@ -435,7 +435,7 @@ class AdaptiveSmootherNumpy:
         return out
 
     def _segment(self, Y0: np.ndarray) -> dict:
-        N, w, B = self.N, self.w, self.B
+        N, w = self.N, self.w
         L = Y0.size
         Y = Y0.copy()
         hist = np.fromiter(self.hist, dtype=np.int64, count=N)

@@ -29,13 +29,20 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from limu_damping.core.common import earth
-from limu_damping.core.primary import kernels as _pk
-from limu_damping.core.primary.drift_filter import DriftFilter, DriftModel
-from limu_damping.core.primary.gram import AdaptiveSmoother, AdaptiveSmootherKernel, fir_weights
-from limu_damping.core.primary.channels import ChannelMixin, _Axis, _warm_up_kernels
-from limu_damping.core.primary.epoch import N_SUMS, DriftEpoch, EpochMixin, bench_C_nb, coarse_alignment
-from limu_damping.core.primary.classify import KIND_GAP, KIND_RESET, REJECT_REASONS, REJECTED, classify_block, classify_sample
 from limu_damping.core.common.robust.update import RobustScheme
+from limu_damping.core.primary import kernels as _pk
+from limu_damping.core.primary.channels import ChannelMixin, _Axis, _warm_up_kernels
+from limu_damping.core.primary.classify import (
+    KIND_GAP,
+    KIND_RESET,
+    REJECT_REASONS,
+    REJECTED,
+    classify_block,
+    classify_sample,
+)
+from limu_damping.core.primary.drift_filter import DriftFilter, DriftModel
+from limu_damping.core.primary.epoch import N_SUMS, DriftEpoch, EpochMixin, bench_C_nb, coarse_alignment
+from limu_damping.core.primary.gram import AdaptiveSmoother, AdaptiveSmootherKernel, fir_weights
 
 __all__ = ['PrimaryProcessor', 'PrimaryOutput', 'DriftEpoch', 'REJECT_REASONS', 'bench_C_nb',
            'coarse_alignment']
@@ -90,7 +97,7 @@ class PrimaryProcessor(ChannelMixin, EpochMixin):
             w = fir_weights(N, m, N - 1)
             d = np.concatenate((w, [0.0])) - np.concatenate(([0.0], w))
             self._inc_gain.append(float(np.sum(d ** 2)))
-        self.counts = {r: 0 for r in REJECT_REASONS}
+        self.counts = dict.fromkeys(REJECT_REASONS, 0)
         self.n_resets = 0
         self.n_gaps = 0
         self.n_samples = 0
@@ -252,7 +259,8 @@ class PrimaryProcessor(ChannelMixin, EpochMixin):
 
     def _classify(self, t_ns, dth, dv):
         """Accept mask (``None``: all accepted) and per-sample kind: 0 normal, 1 reset (time jump
-        back), 2 gap (resync); rejections counted (:func:`~limu_damping.core.primary.classify.classify_block`)."""
+        back), 2 gap (resync); rejections counted
+        (:func:`~limu_damping.core.primary.classify.classify_block`)."""
         return classify_block(t_ns, dth, dv, self.t_last, self.gap_ns, self.jump_ns, self.counts)
 
     def _resync(self) -> None:

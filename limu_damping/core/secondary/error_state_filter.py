@@ -1,7 +1,8 @@
 """Error-state Kalman filter of the SINS: covariance propagation and robust GPS updates.
 
-The state ``x`` and its covariance follow :mod:`limu_damping.core.secondary.error_model` (15 states, or 21 with
-the scale factors; ENU metres, errors = computed - true), optionally followed by 3 GPS error states.
+The state ``x`` and its covariance follow :mod:`limu_damping.core.secondary.error_model` (15
+states, or 21 with the scale factors; ENU metres, errors = computed - true), optionally followed by
+3 GPS error states.
 What happens to ``x`` between epochs (open loop, reset, partial feedback) is the business of
 :mod:`limu_damping.core.secondary.damping`; this module only propagates the covariance and processes
 measurements through the shared robust sequential update (:mod:`limu_damping.core.common.robust.update`:
@@ -12,7 +13,8 @@ GPS observations with an antenna lever arm ``l_b`` (body, m):
 
 * position: ``z = r_ant(computed) - r_gps`` in ENU metres; ``r_ant = r + C_nb l_b`` so
   ``H = [I, 0, [C_nb l_b x], 0, 0]`` (``C_hat l = (I - [psi x]) C l``), with ``-I`` on the optional
-  GPS Gauss-Markov error states (18- or 24-state filter, :func:`limu_damping.core.secondary.error_model.augment_gps`);
+  GPS Gauss-Markov error states (18- or 24-state filter,
+  :func:`limu_damping.core.secondary.error_model.augment_gps`);
 * velocity: ``z = v_ant(computed) - v_gps``; ``v_ant = v + C_nb (omega_ib_b x l_b)`` so
   ``H = [0, I, [C_nb (omega x l) x], 0, -C_nb [l x]]`` (the gyro error enters the lever-arm rate;
   with scale factors also ``-C_nb [l x] diag(omega)`` on ``s_g``).
@@ -53,10 +55,24 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from limu_damping.core.common import earth
-from limu_damping.core.secondary.error_model import (ATT, BG, N_STATES, N_STATES_SF, POS, SG, VEL, gps_slice,
-                                           position_error_enu)
-from limu_damping.core.common.robust.update import (SCALE_ALL, Covariance, Reacquisition, RobustScheme,
-                                             update_vector)
+from limu_damping.core.common.robust.update import (
+    SCALE_ALL,
+    Covariance,
+    Reacquisition,
+    RobustScheme,
+    update_vector,
+)
+from limu_damping.core.secondary.error_model import (
+    ATT,
+    BG,
+    N_STATES,
+    N_STATES_SF,
+    POS,
+    SG,
+    VEL,
+    gps_slice,
+    position_error_enu,
+)
 
 __all__ = ['ErrorStateFilter', 'MeasurementReport']
 

@@ -26,7 +26,8 @@ attitude, velocity and position updates then run once per major interval (scalar
 numpy call per scalar costs more than the arithmetic)::
 
     q_nb <- q(-zeta) * q_nb * q(phi),           zeta = (omega_ie^n + omega_en^n)(mid-interval) T
-    v_n  <- v_n + (I - zeta x / 2) C_nb (nu_K + dv_rot + dv_scul) + (g_n - (2 omega_ie^n + omega_en^n) x v_n) T
+    v_n  <- v_n + (I - zeta x / 2) C_nb (nu_K + dv_rot + dv_scul)
+                + (g_n - (2 omega_ie^n + omega_en^n) x v_n) T
     lla  <- lla + lla_rate(mean velocity) T
 
 Choice made: pure numpy/Python, no numba (no compile time per process, no extra dependency on ROS
@@ -61,7 +62,7 @@ def quat_mul(a, b):
 
 
 def quat_from_rotvec(x, y, z):
-    """xyzw quaternion of the rotation vector (x, y, z) rad (series near zero, no 0/0)."""
+    """Xyzw quaternion of the rotation vector (x, y, z) rad (series near zero, no 0/0)."""
     th2 = x * x + y * y + z * z
     if th2 < 1e-12:
         s = 0.5 - th2 / 48.0

@@ -175,7 +175,8 @@ class MotionAligner:
         self.lat0, self.h0 = float(lat), float(h)
         self.min_window_s, self.max_window_s = float(min_window_s), float(max_window_s)
         self.heading_sigma_rad, self.max_residual_mps = float(heading_sigma_rad), float(max_residual_mps)
-        self.course_min_speed_mps, self.course_sigma_rad = float(course_min_speed_mps), float(course_sigma_rad)
+        self.course_min_speed_mps = float(course_min_speed_mps)
+        self.course_sigma_rad = float(course_sigma_rad)
         self.sigma_ba, self.sigma_bg = float(accel_bias_sigma), float(gyro_bias_sigma)
         self.restarts = {'gap': 0, 'residual': 0, 'unobservable': 0}
         self.last: MotionSolution | None = None

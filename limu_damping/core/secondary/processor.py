@@ -69,13 +69,27 @@ from scipy.spatial.transform import Rotation
 
 from limu_damping.core.common import earth
 from limu_damping.core.common.accumulate import running_sum
+from limu_damping.core.input.health import widen_for_gap
 from limu_damping.core.secondary.alignment import StationaryAligner, attitude_from_euler
 from limu_damping.core.secondary.damping import Damping
-from limu_damping.core.secondary.error_model import (ATT, BA, BG, N_STATES, N_STATES_SF, POS, SA, SG, VEL,
-                                           NoiseModel, augment_gps, discretize, lla_add_enu,
-                                           lla_remove_error, system_matrices)
+from limu_damping.core.secondary.error_model import (
+    ATT,
+    BA,
+    BG,
+    N_STATES,
+    N_STATES_SF,
+    POS,
+    SA,
+    SG,
+    VEL,
+    NoiseModel,
+    augment_gps,
+    discretize,
+    lla_add_enu,
+    lla_remove_error,
+    system_matrices,
+)
 from limu_damping.core.secondary.error_state_filter import ErrorStateFilter
-from limu_damping.core.input.health import widen_for_gap
 from limu_damping.core.secondary.mechanization import Strapdown
 from limu_damping.core.secondary.motion_alignment import MotionAligner
 
@@ -182,7 +196,6 @@ class SecondaryProcessor:
 
     # -- state ----------------------------------------------------------------------------------
     def _reset_nav(self) -> None:
-        c = self.cfg
         self.sd: Strapdown | None = None
         self.kf: ErrorStateFilter | None = None
         self.b_g = np.zeros(3)          # total gyro-drift estimate applied (SINS + primary), rad/s

@@ -98,7 +98,7 @@ def euler_rates_to_body(euler, euler_rate):
 
 
 def euler_to_quat(euler):
-    """xyzw quaternion of ``C_nb = Rz(yaw) Ry(pitch) Rx(roll)`` for ``euler = (roll, pitch, yaw)``.
+    """Xyzw quaternion of ``C_nb = Rz(yaw) Ry(pitch) Rx(roll)`` for ``euler = (roll, pitch, yaw)``.
 
     Equals ``Rotation.from_euler('ZYX', [yaw, pitch, roll]).as_quat()`` (tested) at a fraction of
     its cost on large arrays.

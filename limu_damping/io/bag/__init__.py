@@ -6,11 +6,21 @@ live in :mod:`limu_damping.io.bag.topics` (topics, frames, stamps, :class:`BagEr
 :mod:`limu_damping.io.bag.writer` (:class:`BagWriter`) and :mod:`limu_damping.io.bag.reader`
 (:class:`BagReader`).
 """
-from limu_damping.io.bag.topics import (GPS_FRAME, IMU_FRAME, NAVSAT_COVARIANCE_TYPE_DIAGONAL_KNOWN,
-                                        NAVSAT_SERVICE_GPS, SIMULATOR_TOPICS, TOPICS, TYPESTORE,
-                                        WORLD_FRAME, BagError, stamp, stamp_ns,
-                                        truth_odometry_arrays)
 from limu_damping.io.bag.reader import BagReader, TopicInfo
+from limu_damping.io.bag.topics import (
+                                        GPS_FRAME,
+                                        IMU_FRAME,
+                                        NAVSAT_COVARIANCE_TYPE_DIAGONAL_KNOWN,
+                                        NAVSAT_SERVICE_GPS,
+                                        SIMULATOR_TOPICS,
+                                        TOPICS,
+                                        TYPESTORE,
+                                        WORLD_FRAME,
+                                        BagError,
+                                        stamp,
+                                        stamp_ns,
+                                        truth_odometry_arrays,
+)
 from limu_damping.io.bag.writer import BagWriter
 
 __all__ = ['TOPICS', 'SIMULATOR_TOPICS', 'IMU_FRAME', 'WORLD_FRAME', 'GPS_FRAME',

@@ -21,10 +21,9 @@ from collections import defaultdict
 from io import BytesIO
 
 import numpy as np
-
 from rosbags.rosbag2 import Writer
-from rosbags.rosbag2.enums import CompressionMode, StoragePlugin
 from rosbags.rosbag2 import storage_mcap as _sm
+from rosbags.rosbag2.enums import CompressionMode, StoragePlugin
 
 # MCAP Message record: opcode u8, record length u64, channel u16, sequence u32, log_time u64,
 # publish_time u64, data.
@@ -102,7 +101,7 @@ class _BulkMcapWriter(_sm.McapWriter):
         self.chunk.message_end_time = max(t_max, self.chunk.message_end_time)
 
     def close_chunk(self) -> None:
-        """rosbags' close_chunk with the message index built from arrays (sorted by log time)."""
+        """Rosbags' close_chunk with the message index built from arrays (sorted by log time)."""
         w64, w32, w16 = _sm.write_uint64, _sm.write_uint32, _sm.write_uint16
         rec = BytesIO()
         w64(rec, self.chunk.message_start_time)

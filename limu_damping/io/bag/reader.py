@@ -12,9 +12,9 @@ from typing import Any, Iterable, Iterator
 import numpy as np
 from rosbags.rosbag2 import Reader
 
-from limu_damping.io.cdr import imu_bulk
 from limu_damping.io.bag import mcap_fast
 from limu_damping.io.bag.topics import TYPESTORE, BagError, _one_line, stamp_ns
+from limu_damping.io.cdr import imu_bulk
 
 __all__ = ['BagReader', 'TopicInfo']
 

@@ -47,7 +47,7 @@ class BagError(ValueError):
 
 
 def stamp(t_ns: int):
-    """rosbags ``builtin_interfaces/msg/Time`` from int64 nanoseconds (floor semantics)."""
+    """Rosbags ``builtin_interfaces/msg/Time`` from int64 nanoseconds (floor semantics)."""
     sec, nsec = divmod(int(t_ns), 1_000_000_000)
     return _T['builtin_interfaces/msg/Time'](sec=sec, nanosec=nsec)
 

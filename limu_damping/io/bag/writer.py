@@ -12,11 +12,22 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from rosbags.rosbag2 import StoragePlugin
 
-from limu_damping.io.cdr import imu_bulk
 from limu_damping.io.bag import mcap_fast
-from limu_damping.io.bag.topics import (GPS_FRAME, IMU_FRAME, NAVSAT_COVARIANCE_TYPE_DIAGONAL_KNOWN,
-                                        NAVSAT_SERVICE_GPS, TOPICS, TYPESTORE, WORLD_FRAME, BagError,
-                                        _cov_rows, _header, _one_line, _T)
+from limu_damping.io.bag.topics import (
+    _T,
+    GPS_FRAME,
+    IMU_FRAME,
+    NAVSAT_COVARIANCE_TYPE_DIAGONAL_KNOWN,
+    NAVSAT_SERVICE_GPS,
+    TOPICS,
+    TYPESTORE,
+    WORLD_FRAME,
+    BagError,
+    _cov_rows,
+    _header,
+    _one_line,
+)
+from limu_damping.io.cdr import imu_bulk
 
 __all__ = ['BagWriter']
 

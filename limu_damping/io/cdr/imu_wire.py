@@ -98,7 +98,7 @@ def decode(data: bytes, max_bytes: int = MAX_IMU_BYTES):
     view = parse(data)
     if view is not None:
         return view, None, '', ''
-    from rclpy.serialization import deserialize_message       # only for the rare other layout
+    from rclpy.serialization import deserialize_message  # only for the rare other layout
     from sensor_msgs.msg import Imu
     try:
         return None, deserialize_message(data, Imu), '', ''

@@ -1,1 +1,2 @@
-"""The robust sequential Kalman update shared by both levels (influence functions, covariance forms, scalar update)."""
+"""The robust sequential Kalman update shared by both levels (influence functions, covariance
+forms, scalar update)."""
