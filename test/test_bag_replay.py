@@ -104,18 +104,24 @@ def test_replay_delivers_every_message_bit_identical_with_clock(ros_env, sim_bag
     # The summary reports what was published per topic.
     for t in TOPICS:
         assert f'published {len(expected[t]):9d} {t}' in out, out
-    # /clock from bag time: non-decreasing, spanning the bag (the bag's own /clock is not replayed).
+    # /clock from bag time: non-decreasing, within the bag, to its end (the bag's own /clock is not
+    # replayed). /clock is KEEP_LAST 1 (as rclpy's TimeSource reads it): a reader that falls behind
+    # gets the newest, so the first value is not asserted; the last one is acknowledged at the end.
     with BagReader(sim_bag) as r:
         start, end = r.start_ns, r.end_ns
     c = np.array(clock)
-    assert c.size >= 10 and np.all(np.diff(c) >= 0)
-    assert c[0] == start and c[-1] <= end and c[-1] >= end - 20_000_000
-    # Timing scaled by the rate: the IMU stream is never faster than the schedule (bag span / rate
-    # on the wall clock, minus delivery jitter). How close to it a loaded machine keeps is a speed
-    # figure, not asserted (the replayer's summary prints the achieved rate; bench/bench_live.py).
+    assert c.size >= 2 and np.all(np.diff(c) >= 0)
+    assert c[0] >= start and c[-1] <= end and c[-1] >= end - 20_000_000
+    # Timing scaled by the rate: the replayer never plays faster than the schedule (bag span / rate
+    # on its wall clock, at most schedule_slack_s early), from its own summary line -- arrival
+    # times in this process would add its scheduling delays on a loaded machine. How close to the
+    # schedule it keeps is a speed figure (the achieved rate in the same line; bench/bench_live.py).
     span_bag_s = (len(expected['/limu/imu/raw']) - 1) / IMU_RATE_HZ
-    span_wall = arrival['/limu/imu/raw'][-1] - arrival['/limu/imu/raw'][0]
-    assert span_wall >= span_bag_s / rate - 0.05, span_wall
+    played = [ln.split() for ln in out.splitlines() if ln.startswith('played ')]
+    assert played, out
+    wall_s = float(played[-1][played[-1].index('wall') - 2])
+    assert wall_s >= span_bag_s / rate - 0.002, (wall_s, out)
+    assert len(arrival['/limu/imu/raw']) == len(expected['/limu/imu/raw'])
 
 
 @pytest.mark.live
@@ -135,8 +141,11 @@ def test_replay_selection_remap_and_loop_jump(ros_env, sim_bag):
     c = np.array(clock)
     jumps = np.flatnonzero(np.diff(c) < 0)
     assert jumps.size == 1, c
+    # (/clock is KEEP_LAST 1: a reader behind gets the newest, not every value; the jump goes from
+    # the end half of the bag back into its start half)
     with BagReader(sim_bag) as r:
-        assert c[jumps[0] + 1] == r.start_ns
+        mid = (r.start_ns + r.end_ns) // 2
+        assert c[jumps[0]] >= mid and r.start_ns <= c[jumps[0] + 1] < mid
     assert 'published' in out and '/replayed/imu' in out
 
 

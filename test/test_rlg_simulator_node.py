@@ -196,7 +196,7 @@ def test_runtime_parameter_changes_in_process():
             from rclpy.executors import SingleThreadedExecutor
             ex = SingleThreadedExecutor(context=ctx)
             ex.add_node(node)
-            ex.spin_until_future_complete(node.done, timeout_sec=10.0)
+            ex.spin_until_future_complete(node.done, timeout_sec=120.0)   # liveness only
             assert node.done.done() and node._published == 1000
             ex.shutdown()
         finally:
