@@ -51,6 +51,7 @@ def _records(bag, topic):
         return r.read_records(topic)
 
 
+@pytest.mark.slow
 def test_csv_round_trip_gives_bit_identical_process_output(sim_run, tmp_path):
     from limu_damping.offline.process import process_bag
     sim, proc, _ = sim_run
@@ -81,6 +82,7 @@ def test_csv_round_trip_gives_bit_identical_process_output(sim_run, tmp_path):
         np.testing.assert_array_equal(a[1], b[1], err_msg=topic)
 
 
+@pytest.mark.slow
 def test_kfgins_round_trip_through_increments(sim_run, tmp_path, capsys):
     """KF-GINS holds increments and no GNSS velocity: compared with the simulated bag processed
     without GPS velocity (and a 30 s stationary alignment)."""
@@ -111,8 +113,9 @@ def test_kfgins_round_trip_through_increments(sim_run, tmp_path, capsys):
         np.testing.assert_allclose(ob['quat_nb'], oa['quat_nb'], atol=1e-9)
 
 
+@pytest.mark.slow
 def test_exported_reference_file_evaluates_like_the_truth_topic(sim_run, tmp_path):
-    """evaluate --reference-file (the truth exported as CSV, and as KF-GINS .nav) equals evaluate
+    """Evaluate --reference-file (the truth exported as CSV, and as KF-GINS .nav) equals evaluate
     against /limu/truth/odometry to 1e-6 relative (the lla <-> ENU round trips of the files)."""
     from limu_damping.offline.evaluate import evaluate_run
     from limu_damping.offline.export_data import export_bag
@@ -140,6 +143,7 @@ def test_exported_reference_file_evaluates_like_the_truth_topic(sim_run, tmp_pat
     assert m['reference']['source'].startswith('file ')
 
 
+@pytest.mark.slow
 def test_evaluate_an_imported_bag_lists_what_needs_the_simulator(sim_run, tmp_path, capsys):
     from limu_damping.offline.export_data import export_bag
     from limu_damping.offline.process import process_bag
@@ -270,7 +274,7 @@ BAD_IMU = [
     ('1000000,0,0,0,0,0,-9.8\n3000000,0,0,0,0,0,-9.8\n2000000,0,0,0,0,0,-9.8\n',
      'imu.csv:5: column time_ns: time 0.002000000 s is not after the previous'),
     ('1000000,0,0,0,0,0,-9.8\n2000000,0,nan,0,0,0,-9.8\n',
-     "imu.csv:4: column gyro_y_rad_s: not a finite number (nan)"),
+     'imu.csv:4: column gyro_y_rad_s: not a finite number (nan)'),
     ('1000000,0,0,0,0,0,-9.8\n2000000,0,0,0,0,0\n',
      'imu.csv:4: 6 columns, expected 7: missing accel_z_m_s2'),
     ('1000000,0,0,0,0,0,-9.8\n2000000,0,0,x1,0,0,-9.8\n',
@@ -336,6 +340,7 @@ def test_read_table_counts_lines_past_comments_and_blank_lines(tmp_path):
         read_table(p, header=False)
 
 
+@pytest.mark.slow
 def test_reference_topics_navsatfix_and_odometry(sim_run, tmp_path, capsys):
     """--reference-topic: a NavSatFix gives position only (the rest listed with the reason); the
     processed /limu/nav/odometry as its own reference (origin from the processing metadata) gives
@@ -343,8 +348,7 @@ def test_reference_topics_navsatfix_and_odometry(sim_run, tmp_path, capsys):
     --reference-origin, in one line."""
     from limu_damping.io.bag import BagWriter
     from limu_damping.offline.evaluate import evaluate_run
-    from limu_damping.offline.reference import (ReferenceError, ReferenceOptions,
-                                                reference_from_topic)
+    from limu_damping.offline.reference import ReferenceError, ReferenceOptions, reference_from_topic
     _, proc, _ = sim_run
     m = evaluate_run(proc, reference=ReferenceOptions(topic='/gps/fix'))
     assert 1.0 < m['secondary.horizontal_rms_m'] < 10.0          # against the noisy fixes

@@ -9,6 +9,7 @@ earlier evaluation gives the same page. The ANEES band is checked against a Mont
 import html
 import json
 import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -274,6 +275,7 @@ def _png_size(path: Path) -> tuple[int, int]:
     return int.from_bytes(data[16:20], 'big'), int.from_bytes(data[20:24], 'big')
 
 
+@pytest.mark.slow
 def test_report_page_renders_in_a_real_browser_with_every_image(runs):
     """report.html in headless Chromium (Debian's package; .ci/run installs it): the page lays out,
     every figure is fetched and decoded at the PNG's own size and shown; a missing image is caught

@@ -18,8 +18,8 @@ COMMANDS = {
     'run': 'Run simulator, primary and secondary composed in one process over real topics.',
     'replay': 'Replay a rosbag2 bag onto live topics with its original timing.',
     'faults': 'Run the fault-injection suite and print a table.',
-    'import': 'Write a bag in the package\'s layout from IMU and GNSS text files (KF-GINS or CSV).',
-    'export': 'Write a bag\'s IMU, GNSS and trajectory as text files (CSV or KF-GINS).',
+    'import': "Write a bag in the package's layout from IMU and GNSS text files (KF-GINS or CSV).",
+    'export': "Write a bag's IMU, GNSS and trajectory as text files (CSV or KF-GINS).",
     'campaign': 'Monte-Carlo campaign: scenarios x seeds x parameter grids on Dask; one results table.',
 }
 #: Sub-commands whose module name differs from the command (``import`` is a Python keyword).

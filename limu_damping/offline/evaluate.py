@@ -16,15 +16,20 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import nnls
 
-from limu_damping.offline import plots
-from limu_damping.offline import metrics as ev
 from limu_damping.core.common.imu_stream import increments_from_rates
+from limu_damping.io.bag import BagReader
+from limu_damping.offline import metrics as ev
+from limu_damping.offline import plots
 from limu_damping.offline.evaluate_secondary import evaluate_secondary
 from limu_damping.offline.fault_events import fault_events
+from limu_damping.offline.process import (
+    FREE_RUN_PREFIX,
+    OPEN_LOOP_PREFIX,
+    PROCESSING_KEY,
+    SIMULATOR_KEY,
+    read_custom_json,
+)
 from limu_damping.offline.reference import ReferenceOptions, load_reference
-from limu_damping.io.bag import BagReader
-from limu_damping.offline.process import (FREE_RUN_PREFIX, OPEN_LOOP_PREFIX, PROCESSING_KEY, SIMULATOR_KEY,
-                                  read_custom_json)
 
 DEG_PER_H = ev.DEG_PER_H
 ARCSEC = ev.ARCSEC
@@ -267,7 +272,7 @@ NOT_METRICS = ('bag', 'reference', 'faults.events', 'not_available')
 
 
 def evaluate_run(path: str | Path, plots_dir: str | Path | None = None,
-                 reference: ReferenceOptions = ReferenceOptions()) -> dict:
+                 reference: ReferenceOptions = ReferenceOptions()) -> dict:  # noqa: B008 - frozen
     """All metrics of a processed bag (see the module docstring) against the reference chosen by
     ``reference`` (default: the simulator's truth when the bag has it).
 

@@ -30,15 +30,21 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from limu_damping.offline import plots
 from limu_damping.core.common import earth
 from limu_damping.core.secondary.error_model import position_error_enu
 from limu_damping.io.bag import BagReader
 from limu_damping.io.text.series import ReferenceSeries
+from limu_damping.offline import plots
+from limu_damping.offline.process import (
+    PROCESSING_KEY,
+    SECONDARY_EPOCH_TOPIC,
+    SECONDARY_INNOVATION_TOPIC,
+    SECONDARY_LAMBDA_TOPIC,
+    SIMULATOR_KEY,
+    read_custom_json,
+    read_float64_records,
+)
 from limu_damping.offline.reference import ReferenceError, ReferenceTrack, simulator_truth_reference
-from limu_damping.offline.process import (PROCESSING_KEY, SECONDARY_EPOCH_TOPIC, SECONDARY_INNOVATION_TOPIC,
-                                  SECONDARY_LAMBDA_TOPIC, SIMULATOR_KEY, read_custom_json,
-                                  read_float64_records)
 
 __all__ = ['evaluate_secondary', 'gps_outages', 'attitude_errors_rph', 'nees']
 

@@ -25,8 +25,11 @@ from limu_damping.io.text import csv_format, kfgins
 from limu_damping.io.text.series import GnssSeries
 from limu_damping.offline.import_data import FORMATS, bag_defaults
 from limu_damping.offline.process import SIMULATOR_KEY, read_custom_json
-from limu_damping.offline.reference import (TRUTH_ODOMETRY_TOPIC, reference_from_topic,
-                                            simulator_truth_reference)
+from limu_damping.offline.reference import (
+    TRUTH_ODOMETRY_TOPIC,
+    reference_from_topic,
+    simulator_truth_reference,
+)
 
 __all__ = ['export_bag', 'FILES']
 

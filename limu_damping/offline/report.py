@@ -2,7 +2,8 @@
 
 ``limu-damping report DIR --out REPORT_DIR`` calls :func:`write_report`. ``DIR`` is always a processed
 bag (the output of ``limu-damping process``): its metadata.yaml ``custom_data`` gives the run's
-description (:data:`~limu_damping.offline.process.SIMULATOR_KEY`, :data:`~limu_damping.offline.process.PROCESSING_KEY`).
+description (:data:`~limu_damping.offline.process.SIMULATOR_KEY`,
+:data:`~limu_damping.offline.process.PROCESSING_KEY`).
 The metrics and plots are either computed here (:func:`limu_damping.offline.evaluate.evaluate_run` with the
 plots written straight into ``REPORT_DIR``) or, to avoid evaluating twice, taken from an earlier
 ``limu-damping evaluate`` (``--metrics FILE --plots DIR``: the PNGs are copied next to the page).
@@ -69,7 +70,7 @@ METRIC_INFO: dict[str, tuple[str, str]] = {
     'secondary.attitude_rms_deg': ('attitude error RMS (roll, pitch, heading)', 'deg'),
     'secondary.heading_rms_deg': ('heading error RMS while GPS is available', 'deg'),
     'secondary.outputs_outside_reference': (
-        'navigation outputs left out: outside the reference\'s time span or inside a hole of it',
+        "navigation outputs left out: outside the reference's time span or inside a hole of it",
         'count'),
     'secondary.max_outage_drift_m': ('largest horizontal error reached inside a GPS outage', 'm'),
     'secondary.outages_s': ('GPS outages found in /gps/fix (gap lengths)', 's'),
@@ -264,7 +265,7 @@ FIGURES: tuple[Figure, ...] = (
            'At short τ the raw curve falls as 1/τ (quantization); the smoothed curve should sit far '
            'below it there and join the raw curve on the −1/2 slope (angle random walk) at long τ.'),
     Figure('secondary_position_error.png', 'secondary', 'Position error with ±3σ bounds',
-           'Error of the navigation position (E, N, U) against truth; grey is the filter\'s own ±3σ. '
+           "Error of the navigation position (E, N, U) against truth; grey is the filter's own ±3σ. "
            'The error should stay inside the grey band, which widens during GPS outages. '
            'Red crosses: GPS fixes the robust update flagged as outliers (an offline-processed bag; a '
            'live recording has no innovation records).'),
@@ -499,12 +500,12 @@ def build_report(metrics: dict, sim: dict, processing: dict, image_files, title:
         rows = [(level, kind, str(n)) for level, counts in checks.items()
                 for kind, n in sorted(counts.items()) if n]
         if rows:
-            rep.p('What the nodes\' input checks rejected, replaced or flagged in this bag, counted by '
+            rep.p("What the nodes' input checks rejected, replaced or flagged in this bag, counted by "
                   '`process` over the same input path the live nodes run (README, "Running the '
                   'nodes").')
             rep.table(('level', 'check', 'count'), rows)
         else:
-            rep.p('Every input message passed the nodes\' input checks.')
+            rep.p("Every input message passed the nodes' input checks.")
 
     rep.h(1, 'All metrics')
     rep.p('Every figure `limu-damping evaluate` produced for this run; what it could not compute '
@@ -514,17 +515,17 @@ def build_report(metrics: dict, sim: dict, processing: dict, image_files, title:
     if missing:
         rep.h(1, 'Not available')
         rep.p('Figures `limu-damping evaluate` could not compute for this run, and why (n/a on '
-              'this page; left out of metrics.json\'s figures and listed under not_available).')
+              "this page; left out of metrics.json's figures and listed under not_available).")
         rep.table(('metric', 'why not', 'meaning'),
                   [(name, why, METRIC_INFO.get(name, ('', ''))[0]) for name, why in
                    sorted(missing.items())])
 
     for section, heading, intro in (
             ('primary', 'Primary level (gyro channels)',
-             'The paper\'s bench-test figures: smoothing of the quantized output, drift estimation and '
+             "The paper's bench-test figures: smoothing of the quantized output, drift estimation and "
              'the angular error it removes.'),
             ('secondary', 'Secondary level (SINS/GPS filter)',
-             f'Navigation errors against the reference with the filter\'s ±3σ bounds; time counts '
+             f"Navigation errors against the reference with the filter's ±3σ bounds; time counts "
              f'from the first navigation output (after the alignment); '
              f'{_fmt(metrics.get("secondary.gps_flagged"))} GPS updates flagged as outliers.')):
         figs = [f for f in FIGURES if f.section == section and f.file in images]

@@ -25,7 +25,7 @@ def add_arguments(p):
     where.add_argument('--serial', action='store_true',
                        help='run in this process one after another, without Dask (debugging)')
     p.add_argument('--keep-bags', action='store_true',
-                   help='keep each run\'s bags and metrics.json under DIR/bags/KEY')
+                   help="keep each run's bags and metrics.json under DIR/bags/KEY")
     p.add_argument('--retry-failed', action='store_true',
                    help='redo the runs the ledger records as failed (default: keep their error)')
     p.add_argument('--dry-run', action='store_true',

@@ -34,7 +34,7 @@ def add_reference_arguments(p) -> None:
     g.add_argument('--reference-body-frame', metavar='FLU|FRD',
                    help="body frame of a CSV reference's attitude without a '# body_frame:' line")
     g.add_argument('--reference-time-offset', type=float, default=0.0, metavar='SECONDS',
-                   help='added to the reference file\'s times (to match the bag\'s time base)')
+                   help="added to the reference file's times (to match the bag's time base)")
 
 
 def reference_options(args):

@@ -29,7 +29,7 @@ import numpy as np
 
 from limu_damping.core.common import frames
 from limu_damping.io.text.series import GnssSeries, ImuSeries, ReferenceSeries
-from limu_damping.io.text.table import (TIME_UNITS_NS, Table, TableError, read_table, time_to_ns)
+from limu_damping.io.text.table import TIME_UNITS_NS, Table, TableError, read_table, time_to_ns
 
 __all__ = ['read_imu_csv', 'read_gnss_csv', 'read_reference_csv', 'write_imu_csv',
            'write_gnss_csv', 'write_reference_csv', 'STANDARD_GRAVITY']
@@ -119,7 +119,7 @@ def check_increasing(table: Table, t_ns: np.ndarray, column: str) -> None:
         if bad.size:
             k = int(bad[0]) + 1
             raise table.error(k, column, f'time {t_ns[k] * 1e-9:.9f} s is not after the previous '
-                              f'sample\'s {t_ns[k - 1] * 1e-9:.9f} s (times must increase)')
+                              f"sample's {t_ns[k - 1] * 1e-9:.9f} s (times must increase)")
 
 
 def _used(table: Table, used) -> list[str]:

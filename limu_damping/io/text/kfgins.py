@@ -93,7 +93,7 @@ def _read_imu_bin(path: Path, time_offset_ns: int) -> ImuSeries:
     if bad.size:
         k = int(bad[0]) + 1
         raise TableError(f'{path}: record {k + 1}: field time_s: {float(d[k, 0])!r} is not after '
-                         f'the previous record\'s {float(d[k - 1, 0])!r} (times must increase)')
+                         f"the previous record's {float(d[k - 1, 0])!r} (times must increase)")
     return ImuSeries(t_ns + int(time_offset_ns), frames.body_to_flu(d[:, 1:4], 'FRD'),
                      frames.body_to_flu(d[:, 4:7], 'FRD'), 'increment', 'increment')
 

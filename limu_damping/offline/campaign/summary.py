@@ -172,7 +172,7 @@ def _box_plot(plan, rows, metrics, title, path: Path) -> None:
 
 
 def _has_tick_labels() -> bool:
-    """matplotlib >= 3.9 names boxplot's labels ``tick_labels`` (Ubuntu 24.04 ships 3.6)."""
+    """Matplotlib >= 3.9 names boxplot's labels ``tick_labels`` (Ubuntu 24.04 ships 3.6)."""
     import matplotlib
     major, minor = (int(x) for x in matplotlib.__version__.split('.')[:2])
     return (major, minor) >= (3, 9)
