@@ -37,10 +37,8 @@
   <!-- pip-only, the campaign runner: dask>=2023.12.1 distributed>=2023.12.1 pyarrow>=14.0.2 -->
   <!-- pip-only, optional: numba>=0.59.1 (compiled primary loops; numpy fallback without it) -->
 
-  <test_depend>ament_copyright</test_depend>
-  <test_depend>ament_flake8</test_depend>
-  <test_depend>ament_pep257</test_depend>
   <test_depend>python3-pytest</test_depend>
+  <!-- The lint test runs ruff (ruff.toml; pinned in requirements.txt): no rosdep key, pip. -->
 
   <export>
     <build_type>ament_python</build_type>

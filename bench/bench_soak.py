@@ -28,9 +28,11 @@ Every hop is RELIABLE + KEEP_LAST 10 000 (10 s at 1 kHz): a consumer more than 1
 samples, so zero drops needs the chain to keep up with ``--rate`` on average. bench_offline.py found
 2x lossless on this shared 2-core machine at load average 3-7; at load 9-14 (other jobs) 2x lost
 55 % of the raw Imu, 1x lost none over 873 s in one run and 22 % over 780 s in another, 0.6x none:
-choose the rate for the machine's load. Ctrl-C on the replayer ends a run early; it is then compared
+choose the rate for the machine's load, or ``--flow on``: the replayer then holds the playback
+whenever the chain lags 3 s of data, lossless at any rate (test/test_soak.py: 1x with it). Ctrl-C
+on the replayer ends a run early; it is then compared
 up to the last sample played. Usage: ``python bench/bench_soak.py --duration 3600 --rate 2`` (one
-hour of data, ~30 min wall at 2x); test/test_soak.py runs :func:`soak` on 45 s at 1x.
+hour of data, ~30 min wall at 2x); test/test_soak.py runs :func:`soak` on 45 s at 1x, flow on.
 """
 from __future__ import annotations
 
@@ -206,7 +208,7 @@ class _Listener:
             rclpy.parameter.Parameter('qos_depth', value=20000)],
             topic_types={t: TOPICS[t] for t in OUT_TOPICS})
         self.diag: dict[str, dict[str, str]] = {}
-        self.n_diag = {k: 0 for k in DIAG_NAMES}
+        self.n_diag = dict.fromkeys(DIAG_NAMES, 0)
         names = {v: k for k, v in DIAG_NAMES.items()}
 
         def on_diag(msg):
@@ -246,9 +248,13 @@ def _replay_counts(text: str) -> dict[str, int]:
 
 def soak(duration_s: float, rate: float, work: Path, *, warmup_s: float = 120.0,
          sample_period_s: float = 5.0, seed: int = 3, domain: int | None = None,
-         reuse: bool = False, log=print) -> dict:
+         reuse: bool = False, flow_control: str = 'auto', log=print) -> dict:
     """Simulate ``duration_s`` of vehicle data, process it offline, replay it live at ``rate``;
     returns the RSS samples and growth, the hop counts and drops, and the comparison.
+
+    ``flow_control`` is the replayer's (auto: on at rate 0 only; ``on`` at a rate > 0 plays at
+    that rate while the chain keeps up and holds the playback when it falls 3 s of data behind:
+    lossless whatever the load, at the cost of a slower run on a busy machine).
 
     ``reuse``: take the bag, params file and offline reference already in ``work`` (from an
     earlier run with the same duration and seed) instead of making them again."""
@@ -289,17 +295,23 @@ def soak(duration_s: float, rate: float, work: Path, *, warmup_s: float = 120.0,
     rc = None
     t_wall0 = time.monotonic()
     try:
-        listener.spin_for(60.0, until=lambda: all(
-            listener.rec.count_publishers(tp) for tp in ('/limu/imu/corrected',
-                                                        '/limu/nav/odometry'))
-            or any(p.poll() is not None for p in procs.values()))
+        # Ready handshake: both nodes report (/diagnostics) that their output writers have matched
+        # their readers (corrected Imu: the secondary and the recorder; odometry: the recorder).
+        def linked():
+            return ((listener.counter('primary', 'output_subscribers') or 0) >= 2
+                    and (listener.counter('secondary', 'odometry_subscribers') or 0) >= 1)
+        listener.spin_for(120.0, until=lambda: linked()
+                          or any(p.poll() is not None for p in procs.values()))
         if any(p.poll() is not None for p in procs.values()):
             raise RuntimeError('a node exited at start-up: ' + _tail(files))
+        if not linked():
+            raise RuntimeError("the nodes' outputs did not match their readers in 120 s: "
+                               + _tail(files))
         procs['replay'] = subprocess.Popen(
             [sys.executable, '-m', 'limu_damping.cli.main', 'replay', str(bag), '--rate', str(rate),
-             '--topics', *IN_TOPICS, '--wait-for-subscribers', '1', '--wait-timeout', '30',
-             # the secondary's GPS readers match in parallel with the primary's; give them a second
-             '--ros-args', '-p', 'start_delay_s:=1.0'],
+             '--topics', *IN_TOPICS, '--wait-for-subscribers', '1', '--wait-topics', *IN_TOPICS,
+             '--wait-timeout', '120',
+             '--flow', flow_control],
             env=env, stdout=files['replay'], stderr=subprocess.STDOUT, text=True)
         rec = listener.rec.received
         t_wall0 = time.monotonic()
@@ -444,10 +456,13 @@ def main() -> int:
     ap.add_argument('--duration', type=float, default=3600.0, help='simulated drive, s')
     ap.add_argument('--rate', type=float, default=2.0,
                     help='replay rate factor (the fastest zero-drop one; ~2 here); 0 = as fast as the '
-                         'chain goes (the replayer\'s flow control)')
+                         "chain goes (the replayer's flow control)")
     ap.add_argument('--warmup', type=float, default=300.0,
                     help='simulated seconds before the RSS reference sample')
     ap.add_argument('--sample-period', type=float, default=5.0, help='RSS sampling period, wall s')
+    ap.add_argument('--flow', choices=('auto', 'on', 'off'), default='auto',
+                    help="the replayer's flow control: on = lossless at any --rate (holds the "
+                         'playback while the chain lags 3 s of data); auto = on at rate 0 only')
     ap.add_argument('--seed', type=int, default=3)
     ap.add_argument('--imu-lag', type=float, default=0.3,
                     help='secondary imu_lag_s: how late a GPS message may reach the node and still '
@@ -468,7 +483,7 @@ def main() -> int:
     try:
         res = soak(args.duration, args.rate, work, warmup_s=args.warmup,
                    sample_period_s=args.sample_period, seed=args.seed, domain=args.domain,
-                   reuse=args.reuse)
+                   reuse=args.reuse, flow_control=args.flow)
         if args.csv:
             keys = list(res['rss_mib'])
             rows = np.column_stack([res['wall'], res['sim']] + [res['rss_mib'][k] for k in keys])

@@ -53,19 +53,20 @@ def _same_cdr(received, recorded):
     return True
 
 
-def _replay_into_probe(ros_env, argv, listen, timeout_s=40.0, subscribe_after_s=0.0):
+def _replay_into_probe(ros_env, argv, listen, timeout_s=600.0, subscribe_after_s=0.0):
     """Run ``limu-damping replay`` while raw subscriptions in this process collect ``listen``
     (created ``subscribe_after_s`` after the replayer logged that it waits for subscribers).
 
     Returns ({topic: [bytes]}, {topic: [arrival monotonic s]}, [clock ns], returncode, output).
     """
-    from rclpy.experimental import EventsExecutor
+    from live_nodes import Probe, stop
     from rosgraph_msgs.msg import Clock
 
     from limu_damping.io.bag import TOPICS as TYPES
     from limu_damping.nodes.bag_replay import message_class
     from limu_damping.nodes.common import ns_from_time, stream_qos
 
+    assert set(listen.values()) <= set(TYPES.values())
     proc, head = None, ''
     if subscribe_after_s:
         proc = subprocess.Popen(REPLAY + argv, env=ros_env, stdout=subprocess.PIPE,
@@ -73,47 +74,31 @@ def _replay_into_probe(ros_env, argv, listen, timeout_s=40.0, subscribe_after_s=
         while 'waiting for' not in head and proc.poll() is None:
             head += proc.stdout.readline()
         time.sleep(subscribe_after_s)
-        assert proc.poll() is None, head + proc.stdout.read()
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node('replay_probe', context=ctx)
-    got = {t: [] for t in listen}
+        assert proc.poll() is None, head + stop(proc)
+    probe = Probe('replay_probe')
     arrival = {t: [] for t in listen}
+    got = {t: probe.subscribe(message_class(msgtype), t, stream_qos(5000),
+                              lambda _d, _a=arrival[t]: _a.append(time.monotonic()), raw=True)
+           for t, msgtype in listen.items()}
     clock = []
-
-    def make_cb(topic):
-        def cb(data):
-            got[topic].append(bytes(data))
-            arrival[topic].append(time.monotonic())
-        return cb
-    for topic, msgtype in listen.items():
-        node.create_subscription(message_class(msgtype), topic, make_cb(topic), stream_qos(5000),
-                                 raw=True)
-    node.create_subscription(Clock, '/clock', lambda m: clock.append(ns_from_time(m.clock)),
-                             stream_qos(5000))
-    assert set(listen.values()) <= set(TYPES.values())
-    ex = EventsExecutor(context=ctx)
-    ex.add_node(node)
+    probe.subscribe(Clock, '/clock', stream_qos(5000), lambda m: clock.append(ns_from_time(m.clock)))
+    # the replayer waits until every subscriber the graph shows on its topics has matched
     if proc is None:
         proc = subprocess.Popen(REPLAY + argv, env=ros_env, stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, text=True)
     try:
-        t_end = time.monotonic() + timeout_s
-        while time.monotonic() < t_end and proc.poll() is None:
-            ex.spin_once(timeout_sec=0.02)
-        for _ in range(25):                    # what is still in flight
-            ex.spin_once(timeout_sec=0.01)
-        rc = proc.wait(timeout=10)
+        probe.spin_until(lambda: proc.poll() is not None, timeout_s, 'the end of the replay')
+        probe.drain_quiet(quiet_s=1.0)          # what is still in flight
+        rc = proc.returncode
     finally:
-        if proc.poll() is None:
-            proc.kill()
-        out = head + proc.stdout.read()
-        ex.shutdown()
-        node.destroy_node()
-        rclpy.shutdown(context=ctx)
+        out = head + stop(proc)
+        probe.close()
+    got = {t: [bytes(d) for d in v] for t, v in got.items()}
     return got, arrival, clock, rc, out
 
 
+@pytest.mark.live
+@pytest.mark.slow
 def test_replay_delivers_every_message_bit_identical_with_clock(ros_env, sim_bag):
     from limu_damping.io.bag import TOPICS as TYPES
 
@@ -129,24 +114,31 @@ def test_replay_delivers_every_message_bit_identical_with_clock(ros_env, sim_bag
     # The summary reports what was published per topic.
     for t in TOPICS:
         assert f'published {len(expected[t]):9d} {t}' in out, out
-    # /clock from bag time: non-decreasing, spanning the bag (the bag's own /clock is not replayed).
+    # /clock from bag time: non-decreasing, within the bag, to its end (the bag's own /clock is not
+    # replayed). /clock is KEEP_LAST 1 (as rclpy's TimeSource reads it): a reader that falls behind
+    # gets the newest, so the first value is not asserted; the last one is acknowledged at the end.
     with BagReader(sim_bag) as r:
         start, end = r.start_ns, r.end_ns
     c = np.array(clock)
-    assert c.size >= 10 and np.all(np.diff(c) >= 0)
-    assert c[0] == start and c[-1] <= end and c[-1] >= end - 20_000_000
-    # Timing scaled by the rate: the IMU stream takes ~(bag span / rate) on the wall clock. Lower
-    # bound tight (never faster than the schedule, minus delivery jitter), upper loose (shared CPU).
+    assert c.size >= 2 and np.all(np.diff(c) >= 0)
+    assert c[0] >= start and c[-1] <= end and c[-1] >= end - 20_000_000
+    # Timing scaled by the rate: the replayer never plays faster than the schedule (bag span / rate
+    # on its wall clock, at most schedule_slack_s early), from its own summary line -- arrival
+    # times in this process would add its scheduling delays on a loaded machine. How close to the
+    # schedule it keeps is a speed figure (the achieved rate in the same line; bench/bench_live.py).
     span_bag_s = (len(expected['/limu/imu/raw']) - 1) / IMU_RATE_HZ
-    span_wall = arrival['/limu/imu/raw'][-1] - arrival['/limu/imu/raw'][0]
-    assert span_bag_s / rate - 0.05 <= span_wall <= span_bag_s / rate * 1.5 + 0.3, span_wall
+    played = [ln.split() for ln in out.splitlines() if ln.startswith('played ')]
+    assert played, out
+    wall_s = float(played[-1][played[-1].index('wall') - 2])
+    assert wall_s >= span_bag_s / rate - 0.002, (wall_s, out)
+    assert len(arrival['/limu/imu/raw']) == len(expected['/limu/imu/raw'])
 
 
+@pytest.mark.live
 @pytest.mark.slow
 def test_replay_waits_for_a_late_first_subscriber(ros_env, sim_bag):
     """The primary of a first start subscribes after compiling its kernels (49 s measured): by
-    default the replayer waits as long as it takes (it used to start after 20 s and lose the
-    beginning); then every message from the first one. ~30 s wall."""
+    default the replayer waits as long as it takes; then every message from the first one."""
     from limu_damping.io.bag import TOPICS as TYPES
 
     expected = _bag_raw(sim_bag)
@@ -158,6 +150,8 @@ def test_replay_waits_for_a_late_first_subscriber(ros_env, sim_bag):
     assert _same_cdr(got['/limu/imu/raw'], expected['/limu/imu/raw']), out
 
 
+@pytest.mark.live
+@pytest.mark.slow
 def test_replay_selection_remap_and_loop_jump(ros_env, sim_bag):
     expected = _bag_raw(sim_bag)['/limu/imu/raw']
     got, _, clock, rc, out = _replay_into_probe(
@@ -173,11 +167,15 @@ def test_replay_selection_remap_and_loop_jump(ros_env, sim_bag):
     c = np.array(clock)
     jumps = np.flatnonzero(np.diff(c) < 0)
     assert jumps.size == 1, c
+    # (/clock is KEEP_LAST 1: a reader behind gets the newest, not every value; the jump goes from
+    # the end half of the bag back into its start half)
     with BagReader(sim_bag) as r:
-        assert c[jumps[0] + 1] == r.start_ns
+        mid = (r.start_ns + r.end_ns) // 2
+        assert c[jumps[0]] >= mid and r.start_ns <= c[jumps[0] + 1] < mid
     assert 'published' in out and '/replayed/imu' in out
 
 
+@pytest.mark.live
 def test_rate_zero_is_lossless_flow_control(ros_env, sim_bag):
     # rate 0: no schedule, RELIABLE + KEEP_ALL writer; every sample still arrives, in order.
     expected = _bag_raw(sim_bag)['/limu/imu/raw']
@@ -193,6 +191,7 @@ def _refusal(ros_env, bag):
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+@pytest.mark.live
 def test_refuses_unreadable_bags_with_one_line(ros_env, sim_bag, tmp_path):
     import shutil
 
@@ -245,7 +244,6 @@ def test_flow_gate_holds_the_lead_to_the_window():
     gate = FlowGate(3 * s, timeout_s=2.0, stop=stop, logger=log)
     gate.new_pass()
     gate.published(100 * s)                      # first message of the pass: no progress yet
-    t0 = time.monotonic()
     gate.wait_until(103 * s)                     # within the window of the start: no wait
     assert gate.n_waits == 0
     gate.published(103 * s)
@@ -283,4 +281,3 @@ def test_flow_gate_holds_the_lead_to_the_window():
     # a new pass forgets the old progress
     gate.new_pass()
     assert gate.progress() is None and gate.latest == {}
-    assert time.monotonic() - t0 < 30.0

@@ -102,7 +102,7 @@ seeds: [1]
 def test_spec_errors_are_one_line_and_nothing_runs(tmp_path, capsys, text, needle):
     spec = tmp_path / 'missing.yaml' if text is None else _spec(tmp_path, text)
     out = tmp_path / 'out'
-    assert main(['campaign', str(spec), '--out', str(out), '--serial', '--no-progress']) == 1
+    assert main(['campaign', str(spec), '--out', str(out), '--serial', '--no-progress']) == 2
     lines = _err_lines(capsys)
     assert len(lines) == 1, lines
     assert lines[0].startswith('limu-damping campaign: error: ') and 'SPEC' in lines[0]
@@ -213,7 +213,7 @@ def test_failing_run_is_recorded_and_the_others_finish(tmp_path, capsys, execute
     spec = _spec(tmp_path, TINY.replace('SEEDS', '[1, 2]')
                  + 'grid: {primary.input_topic: [/limu/imu/raw, /no/such/topic]}\n')
     args = ['campaign', str(spec), '--out', str(out), '--serial', '--no-progress']
-    assert main(args) == 2                              # some runs failed
+    assert main(args) == 3                              # some runs failed
     err = capsys.readouterr().err
     assert '2 of 4 runs failed' in err
     rows = _table(out).to_pylist()
@@ -228,8 +228,8 @@ def test_failing_run_is_recorded_and_the_others_finish(tmp_path, capsys, execute
     summary = (out / 'summary.md').read_text()
     assert '## Failed runs' in summary and 'primary.input_topic=/no/such/topic seed=2' in summary
     # failures are results: not redone on resume unless asked
-    assert main(args) == 2 and len(executed) == 4
-    assert main(args + ['--retry-failed']) == 2 and len(executed) == 6
+    assert main(args) == 3 and len(executed) == 4
+    assert main(args + ['--retry-failed']) == 3 and len(executed) == 6
 
 
 # ----------------------------------------------------------------------------- Dask

@@ -10,13 +10,29 @@ import math
 import numpy as np
 import pytest
 
+from limu_damping.core.input.health import (
+    GpsInputCheck,
+    ImuInputCheck,
+    StampGuard,
+    diagnostic_level,
+    diagnostic_message,
+    sanitize_covariance,
+    widen_for_gap,
+)
 from limu_damping.core.secondary.error_model import position_error_enu
-from limu_damping.core.sim.faults import (FAULTS, GYRO_FULL_SCALE_RAD_S, OVERSIZED_FRAME_ID_BYTES, Fault,
-                                      GpsStream, apply_gps, apply_imu, combine, imu_message_mask,
-                                      malformed_cdr, mutate_imu_fields)
-from limu_damping.core.input.health import (GpsInputCheck, ImuInputCheck, StampGuard,
-                                            diagnostic_level, diagnostic_message, sanitize_covariance,
-                                            widen_for_gap)
+from limu_damping.core.sim.faults import (
+    FAULTS,
+    GYRO_FULL_SCALE_RAD_S,
+    OVERSIZED_FRAME_ID_BYTES,
+    Fault,
+    GpsStream,
+    apply_gps,
+    apply_imu,
+    combine,
+    imu_message_mask,
+    malformed_cdr,
+    mutate_imu_fields,
+)
 
 MS = 1_000_000
 S = 1_000_000_000
@@ -297,6 +313,7 @@ def suite():
     return s, {r.name: r for r in s.run()}
 
 
+@pytest.mark.slow
 def test_every_fault_survived_nan_free_flagged_and_logged_once_per_burst(suite):
     s, res = suite
     assert set(FAULTS) <= set(res) and len(res) == len(FAULTS) + 2
@@ -313,6 +330,7 @@ def test_every_fault_survived_nan_free_flagged_and_logged_once_per_burst(suite):
     assert not s.clean.events[:0] and s.clean_h.max() < 5.0
 
 
+@pytest.mark.slow
 def test_every_fault_recovers_within_the_stated_time(suite):
     s, res = suite
     for name, r in res.items():
@@ -322,6 +340,7 @@ def test_every_fault_recovers_within_the_stated_time(suite):
         assert r.recovery_s is not None and r.recovery_s <= bound, (name, r.recovery_s, r.worst_err_m)
 
 
+@pytest.mark.slow
 def test_fault_effects_against_numbers(suite):
     s, res = suite
     # rejected or replaced at the input: the navigation does not notice (same error as clean, 5 cm)

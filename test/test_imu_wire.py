@@ -9,8 +9,8 @@ rclpy = pytest.importorskip('rclpy')
 from rclpy.serialization import deserialize_message, serialize_message  # noqa: E402
 from sensor_msgs.msg import Imu  # noqa: E402
 
-from limu_damping.nodes import common
 from limu_damping.io.cdr import imu_wire  # noqa: E402
+from limu_damping.nodes import common  # noqa: E402
 
 
 def _random_imu(rng, frame_id):
@@ -59,6 +59,7 @@ def test_parse_refuses_other_layouts():
     assert imu_wire.parse(b'') is None
 
 
+@pytest.mark.live
 def test_primary_node_raw_path_equals_typed_path():
     """Same published messages from the raw subscription callback as from the typed one, over clean
     samples and bad ones (NaN, duplicate stamp, out of range)."""

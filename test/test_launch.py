@@ -92,7 +92,7 @@ def test_launch_description_loads_without_deprecation_warnings():
 
 
 #: ``ros2 launch`` without ros2cli: the same LaunchService run on the file with ``name:=value``
-RUNNER = '''
+RUNNER = """
 import sys
 from launch import LaunchService
 from launch.actions import IncludeLaunchDescription
@@ -102,7 +102,7 @@ ls = LaunchService(argv=sys.argv[2:])
 ls.include_launch_description(IncludeLaunchDescription(
     PythonLaunchDescriptionSource(sys.argv[1]), launch_arguments=args))
 sys.exit(ls.run())
-'''
+"""
 
 
 def _launch(args, ros_env, timeout):
@@ -131,7 +131,7 @@ def test_bad_launch_arguments_end_the_launch_with_one_line(args, needle, ros_env
 @pytest.mark.live
 @pytest.mark.slow
 def test_launch_runs_the_pipeline_to_the_end_of_the_input(ros_env):
-    """simulator -> primary -> secondary in a namespace, 20 s at real time: the primary corrects
+    """Simulator -> primary -> secondary in a namespace, 20 s at real time: the primary corrects
     every raw sample from the first (the simulator waited for it), the secondary runs, and the
     launch ends by itself when the simulator has finished (end_with_input)."""
     if _installed_prefix() is None:

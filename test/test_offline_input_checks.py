@@ -16,11 +16,11 @@ import struct
 import numpy as np
 import pytest
 
-from limu_damping.core.sim.faults import Fault, GpsStream, combine
 from limu_damping.core.input.path import ImuInputPath
-from limu_damping.io.cdr import imu_bulk
+from limu_damping.core.sim.faults import Fault, GpsStream, combine
 from limu_damping.io.bag import BagReader, BagWriter
 from limu_damping.io.bag.topics import TYPESTORE, stamp_ns
+from limu_damping.io.cdr import imu_bulk
 
 DURATION_S = 40.0
 STATIONARY_S = 12.0
@@ -92,8 +92,8 @@ def faulty_bag(tmp_path_factory):
 def _reference(bag, pv, sv):
     """The nodes' input path, one message at a time in log-time order (IMU before GPS at equal log
     times), as ``primary_processing`` / ``secondary_processing`` call it."""
+    from limu_damping.core.input.path import Released, primary_published
     from limu_damping.core.primary.processor import PrimaryProcessor
-    from limu_damping.core.input.path import primary_published, Released
     from limu_damping.io.cdr import imu_wire
     from limu_damping.offline.process import primary_config_of, primary_input_path, secondary_input_path
 
@@ -174,8 +174,7 @@ def _reference(bag, pv, sv):
 
 @pytest.fixture(scope='module')
 def processed(faulty_bag):
-    from limu_damping.offline.process import (primary_values, process_bag, secondary_values,
-                                      split_overrides)
+    from limu_damping.offline.process import primary_values, process_bag, secondary_values, split_overrides
     out = faulty_bag['bag'].parent / 'processed'
     summary = process_bag(faulty_bag['bag'], out, overrides=SEC_PARAMS, variants=False,
                           progress=False)
@@ -359,6 +358,8 @@ def test_reader_keeps_log_order_frames_and_counts_undecodable_records(tmp_path):
     assert frames[np.searchsorted(t[keep], t[2005])] == 'other'
 
 
+@pytest.mark.live
+@pytest.mark.slow
 def test_live_nodes_equal_offline_on_the_faulty_bag(faulty_bag, tmp_path):
     """The faulty bag replayed through the two nodes (OS processes, DDS, rate 0): the corrected Imu
     and the navigation equal :func:`process_bag`'s, with the tolerances of ``test_equivalence.py``
@@ -367,9 +368,9 @@ def test_live_nodes_equal_offline_on_the_faulty_bag(faulty_bag, tmp_path):
     pytest.importorskip('rclpy')
     import os
 
+    import test_equivalence as eq
     import yaml
 
-    import test_equivalence as eq
     from limu_damping.offline.process import process_bag, read_gps_messages
 
     with BagReader(faulty_bag['bag']) as r:

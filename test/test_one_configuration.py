@@ -34,6 +34,7 @@ def _node_attr(factory, attr, args=()):
         rclpy.shutdown(context=ctx)
 
 
+@pytest.mark.live
 def test_primary_node_process_and_bare_processor_run_one_configuration(tmp_path, monkeypatch, capsys):
     from limu_damping.nodes.primary_processing import PrimaryProcessing
     node_config = _node_attr(PrimaryProcessing, lambda n: n.proc.config)
@@ -62,6 +63,7 @@ def test_primary_node_process_and_bare_processor_run_one_configuration(tmp_path,
                                                                                    K_omega=0.0))
 
 
+@pytest.mark.live
 def test_simulator_node_simulate_and_bare_simulator_run_one_configuration(tmp_path, monkeypatch, capsys):
     from limu_damping.nodes.rlg_simulator import RlgSimulator
     node_config = _node_attr(RlgSimulator, lambda n: n.sim.config, ['-p', 'duration_s:=2.0'])

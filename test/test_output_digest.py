@@ -24,6 +24,8 @@ from rosbags.rosbag2 import Reader
 
 from limu_damping.cli.main import main
 
+pytestmark = [pytest.mark.slow]
+
 DIGESTS = Path(__file__).parent / 'data' / 'output_digests.json'
 
 #: name -> (scenario, duration s, seed, process --set overrides)

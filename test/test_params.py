@@ -3,8 +3,14 @@ import math
 
 import pytest
 
-from limu_damping.params.spec import (ParameterError, ParamSpec, config_dir, load_yaml_params,
-                                      resolve, spec_table)
+from limu_damping.params.spec import (
+    ParameterError,
+    ParamSpec,
+    config_dir,
+    load_yaml_params,
+    resolve,
+    spec_table,
+)
 
 SPECS = [
     ParamSpec('rate_hz', 1000.0, 'Sample rate, Hz', low=0.0, low_open=True, high=1e5),
@@ -164,6 +170,7 @@ def test_no_descriptor_shows_an_infinite_bound():
         assert '1.79769' not in d.description + d.additional_constraints, (node, s.name)
 
 
+@pytest.mark.live
 def test_node_params_startup_validation(ros_context):
     from limu_damping.nodes.common import NodeParams
     node = _node(ros_context, [('rate_hz', 500), ('mode', 'b')])   # int for a double is fine
@@ -182,6 +189,7 @@ def test_node_params_startup_validation(ros_context):
             node.destroy_node()
 
 
+@pytest.mark.live
 def test_node_params_runtime_changes(ros_context):
     from rclpy.parameter import Parameter
 
@@ -294,7 +302,7 @@ def test_every_spec_default_is_valid_and_its_range_is_stated():
 
 
 def test_every_spec_rejects_out_of_range_and_wrong_type_naming_it():
-    """resolve (what the nodes' start-up and load_params use) refuses, for every parameter of every
+    """Resolve (what the nodes' start-up and load_params use) refuses, for every parameter of every
     node, each value just outside each bound (and an open bound itself) and each value of a wrong
     type; the one-line message names the parameter."""
     from limu_damping.params.simulator import NODE_ONLY, SIMULATOR_SPECS
@@ -330,6 +338,7 @@ def test_every_spec_rejects_out_of_range_and_wrong_type_naming_it():
 
 
 @pytest.mark.parametrize('node', ['primary_processing', 'secondary_processing', 'rlg_simulator'])
+@pytest.mark.live
 def test_real_node_startup_refuses_bad_values(node, ros_env, tmp_path):
     """Each node as an OS process: an out-of-range value, a wrong type (command line and parameter
     file) and an unknown name each end the start-up with exit 2 and one line naming the parameter
@@ -357,7 +366,7 @@ def test_real_node_startup_refuses_bad_values(node, ros_env, tmp_path):
             out, err = p.communicate(timeout=120)
         except subprocess.TimeoutExpired:
             p.kill()
-            raise AssertionError(f'{node} with a bad {name} did not exit')
+            raise AssertionError(f'{node} with a bad {name} did not exit') from None
         lines = [ln for ln in err.splitlines() if ln.strip()]
         assert p.returncode == 2, (name, p.returncode, err)
         assert 'Traceback' not in err and len(lines) == 1, (name, err)

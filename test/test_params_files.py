@@ -5,8 +5,13 @@ import sys
 
 import pytest
 
-from limu_damping.params.files import (check_sections_for_node, check_sections_known,
-                                       params_files_in_args, pattern_matches, read_params_file)
+from limu_damping.params.files import (
+    check_sections_for_node,
+    check_sections_known,
+    params_files_in_args,
+    pattern_matches,
+    read_params_file,
+)
 from limu_damping.params.spec import ParameterError
 
 #: (section pattern, node fqn, applies) -- what rclpy 7.1.6 does (checked live below)

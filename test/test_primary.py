@@ -5,12 +5,12 @@ import pytest
 
 from limu_damping.core.common import earth
 from limu_damping.core.primary import jit
+from limu_damping.core.primary.attitude import bench_C_nb
 from limu_damping.core.primary.classify import REJECT_REASONS, classify_block
 from limu_damping.core.primary.epoch import EpochClock
-from limu_damping.core.primary.attitude import bench_C_nb
 from limu_damping.core.primary.processor import PrimaryProcessor
 from limu_damping.params.primary import PRIMARY_SPECS, primary_config
-from limu_damping.params.spec import ParameterError, load_yaml_params, config_dir
+from limu_damping.params.spec import ParameterError, config_dir, load_yaml_params
 
 DEG_H = np.pi / 180 / 3600
 ARCSEC = np.pi / 180 / 3600
@@ -159,7 +159,7 @@ def test_compiled_classify_equals_numpy_classify(monkeypatch):
         got = []
         for compiled in (True, False):
             monkeypatch.setattr(jit, 'HAVE_NUMBA', compiled)
-            counts = {r: 0 for r in REJECT_REASONS}
+            counts = dict.fromkeys(REJECT_REASONS, 0)
             keep, kind = classify_block(tc, a, b, t_last, 2_500_000, 10**9, counts)
             if keep is None:                           # None: every sample accepted
                 keep = np.ones(tc.size, dtype=bool)

@@ -4,9 +4,10 @@ persistent disagreement is about (:mod:`limu_damping.core.secondary.error_state_
 * unit level: the two widening rules of :func:`~limu_damping.core.common.robust.update.widen` (a jump of the
   states seen by the row, sized so the innovation is a one-sigma event; a congruence scaling of a
   subset), Joseph == U-D, the same-sign run rule, and which rule the error-state filter picks;
-* vehicle level (one 240 s simulation, :class:`~limu_damping.core.secondary.processor.SecondaryProcessor` on the
-  simulated IMU, no primary): a 20 m GPS step of 20 s is absorbed by the GPS error states and the
-  error stays at the clean run's level (the old rule, all of P x100, overshoots to ~60 m); a genuine
+* vehicle level (one 240 s simulation,
+  :class:`~limu_damping.core.secondary.processor.SecondaryProcessor` on the simulated IMU, no
+  primary): a 20 m GPS step of 20 s is absorbed by the GPS error states and the error stays at the
+  clean run's level (scaling all of P x100 instead overshoots to ~60 m); a genuine
   large INS error (60 s outage with an unmodelled gyro bias: ~34 m, heading 7 deg) is re-acquired
   within 2 s of the GPS return and stays within 1.5 m of the clean run; 3 % of 30 m outliers are
   each down-weighted and never re-acquired.
@@ -17,11 +18,18 @@ being the module fixture's simulation and clean run.
 import numpy as np
 import pytest
 
-from limu_damping.core.secondary.error_model import N_STATES, POS, VEL, gps_slice, lla_add_enu, position_error_enu
-from limu_damping.core.secondary.error_state_filter import ErrorStateFilter
 from limu_damping.core.common.robust.covariance import Covariance
 from limu_damping.core.common.robust.influence import RobustScheme
 from limu_damping.core.common.robust.update import Reacquisition, scalar_update, widen
+from limu_damping.core.secondary.error_model import (
+    N_STATES,
+    POS,
+    VEL,
+    gps_slice,
+    lla_add_enu,
+    position_error_enu,
+)
+from limu_damping.core.secondary.error_state_filter import ErrorStateFilter
 
 S = 1_000_000_000
 
@@ -84,7 +92,8 @@ def test_same_sign_run_rule():
 def _static_filter(with_vel, gm):
     """A static SINS error filter with position (and velocity) fixes; GPS error states if ``gm``."""
     n = N_STATES + (3 if gm else 0)
-    P0 = np.concatenate([[4.0] * 3, [0.01] * 3, [1e-6] * 3, [1e-6] * 3, [1e-12] * 3] + ([[3.0] * 3] if gm else []))
+    P0 = np.concatenate([[4.0] * 3, [0.01] * 3, [1e-6] * 3, [1e-6] * 3, [1e-12] * 3]
+                        + ([[3.0] * 3] if gm else []))
     kf = ErrorStateFilter(P0, robust={'kind': 'huber', 'max_rejections': 5})
     Phi = np.eye(n)
     Phi[POS, VEL] = np.eye(3)
@@ -175,6 +184,7 @@ def _run(sim, base, reacquire='targeted', gps_lla=None, keep=None, gyro_bias=Non
     return sec, out.t_ns * 1e-9, np.hypot(e[:, 0], e[:, 1])
 
 
+@pytest.mark.slow
 def test_gps_step_is_absorbed_by_the_gps_error_states(veh):
     sim, base, (_, tc, hc) = veh
     g = sim.gps
@@ -192,6 +202,7 @@ def test_gps_step_is_absorbed_by_the_gps_error_states(veh):
     assert h_old[t_old >= 150.0].max() > 20.0
 
 
+@pytest.mark.slow
 def test_genuine_ins_error_after_an_outage_is_reacquired(veh):
     """60 s GPS outage with an unmodelled 0.11 deg/s z-gyro bias inside it (the filter's covariance
     does not cover it): ~34 m and 7 deg of heading at the GPS return, both streams disagree."""
@@ -211,6 +222,7 @@ def test_genuine_ins_error_after_an_outage_is_reacquired(veh):
     assert (h_old - np.interp(t_old, tc, hc))[t_old >= 192.0].max() > 10.0
 
 
+@pytest.mark.slow
 def test_outliers_are_down_weighted_and_never_reacquired(veh):
     """3 % of the fixes displaced 30 m in a random direction (as the simulator's outliers)."""
     sim, base, (_, tc, hc) = veh

@@ -4,8 +4,13 @@ import numpy as np
 import pytest
 
 from limu_damping.core.common.robust.covariance import Covariance, ud_factor
-from limu_damping.core.common.robust.influence import (Huber, InfluenceFunction, RobustScheme,
-                                                       influence_kinds, register_influence)
+from limu_damping.core.common.robust.influence import (
+    Huber,
+    InfluenceFunction,
+    RobustScheme,
+    influence_kinds,
+    register_influence,
+)
 from limu_damping.core.common.robust.update import scalar_update, update_vector
 
 
@@ -179,8 +184,9 @@ def test_mad_scale_guard_keeps_overconfident_filter_updating():
     # with the right r the guard stays idle: the filter is untouched
     rob = RobustScheme('huber', mad_window=31)
     scales = []
-    for k in range(600):
-        scalar_update(np.zeros(1), Covariance([[1.0]], 'joseph'), [1.0], rng.normal(0, np.sqrt(2.0)), 1.0, rob)
+    for _ in range(600):
+        scalar_update(np.zeros(1), Covariance([[1.0]], 'joseph'), [1.0], rng.normal(0, np.sqrt(2.0)), 1.0,
+                      rob)
         scales.append(rob.scale())
     assert np.mean(np.array(scales) == 1.0) > 0.98
 

@@ -74,10 +74,14 @@ REPLAY_SPECS = (
               low_open=True, high=100000.0),
     ParamSpec('qos_depth', 10000, 'History depth of the RELIABLE writers: a KEEP_LAST writer '
               'discards samples a reader has not acknowledged once this many are newer, so it must '
-              'cover the largest backlog of a subscriber (10 s at 1 kHz, as the nodes\' input '
+              "cover the largest backlog of a subscriber (10 s at 1 kHz, as the nodes' input "
               'queues; 1000 lost 40 % of a 2x replay into the live primary).', low=100,
               high=1000000),
     *start_specs(0.3),
+    ParamSpec('wait_topics', '', 'Topics (as in the bag, comma or space separated) that each need '
+              'min_subscribers matched subscribers before playback starts; empty = the Imu '
+              'topics (every topic if the selection has none). A reader that matches after the '
+              'start misses the first messages (volatile QoS).'),
     ParamSpec('schedule_slack_s', 0.002, 'A message due within this many wall seconds goes out now '
               'instead of after a sleep: at 3x a sleep per message (a wake-up every 0.33 ms) cost '
               'the replayer about as much CPU as the publishing; messages leave at most this early, '
@@ -87,9 +91,14 @@ REPLAY_SPECS = (
     ParamSpec('flow_topics', '/limu/drift /limu/nav/odometry', 'Stamped output topics whose '
               'progress paces the playback (comma or space separated).'),
     ParamSpec('flow_window_s', 3.0, 'Largest lead of the playback over the slowest flow topic, bag '
-              's (must stay below the nodes\' 10 s input queues).', low=0.1, high=60.0),
+              "s (must stay below the nodes' 10 s input queues).", low=0.1, high=60.0),
     ParamSpec('flow_timeout_s', 10.0, 'Wall seconds without progress after which the gate opens for '
               'good (with a warning).', low=0.1, high=3600.0),
+    ParamSpec('ack_timeout_s', 60.0, 'At the end, longest wait for every reliable reader to '
+              'acknowledge the last messages before the node exits, wall s per writer (a reader '
+              'that lags the playback, e.g. a node on a loaded machine, still gets the tail); a '
+              'writer not acknowledged in time is named in a warning and in the summary.',
+              low=0.0, high=3600.0),
 )
 
 _IMU_TYPE = 'sensor_msgs/msg/Imu'
@@ -178,7 +187,7 @@ class FlowGate:
 
 
 def message_class(msgtype: str):
-    """rclpy message class of a ``pkg/msg/Name`` type string (None when not importable here)."""
+    """Rclpy message class of a ``pkg/msg/Name`` type string (None when not importable here)."""
     try:
         pkg, kind, name = msgtype.split('/')
         return getattr(importlib.import_module(f'{pkg}.{kind}'), name)
@@ -257,11 +266,18 @@ class BagReplay(Node):
         if not self.in_topics:
             raise ParameterError(f"parameter 'topics': nothing to replay in {p['bag']}")
         self._imu_topics = [t for t in self.in_topics if bag_topics[t].msgtype == _IMU_TYPE]
+        wait_topics = parse_topics(p['wait_topics'])
+        unknown = [t for t in wait_topics if t not in self._pubs]
+        if unknown:
+            raise ParameterError(f"parameter 'wait_topics': {unknown[0]!r} is not replayed "
+                                 f"(replayed: {', '.join(self._pubs)})")
+        self._wait_pubs = [self._pubs[t] for t in (wait_topics or self._imu_topics or self.in_topics)]
         self.pub_clock = None
         if p['clock']:
             self.pub_clock = self.create_publisher(Clock, '/clock', common.clock_qos())
             self.published.setdefault('/clock', 0)
         self.passes = 0
+        self.unacknowledged: list[str] = []   # writers whose readers did not all acknowledge the end
         self.played_bag_s = 0.0           # bag time played, s (all passes)
         self.pass_bag_s: float | None = None
         self.wall_play_s = 0.0            # wall time from the first to the last message, s
@@ -311,8 +327,8 @@ class BagReplay(Node):
         need = p['min_subscribers']
         if need <= 0:
             return
-        watched = [self._pubs[t] for t in (self._imu_topics or self.in_topics)]
-        pubs = list(self._pubs.values())
+        watched = self._wait_pubs
+        pubs = list(self._pubs.values()) + ([self.pub_clock] if self.pub_clock else [])
         t_end = time.monotonic() + p['wait_timeout_s'] if p['wait_timeout_s'] > 0 else math.inf
         logged = False
         while not self._stop.is_set():
@@ -394,9 +410,16 @@ class BagReplay(Node):
             self.wall_play_s = now() - self._wall_start
 
     def _finish(self) -> None:
-        # Reliable readers get the tail before the process exits.
+        # Reliable readers get the tail before the process exits: its writers go with it.
+        timeout = Duration(seconds=self.params.values['ack_timeout_s'])
         for pub in list(self._pubs.values()) + ([self.pub_clock] if self.pub_clock else []):
-            pub.wait_for_all_acked(Duration(seconds=2.0))
+            if not pub.wait_for_all_acked(timeout) and not self._stop.is_set():
+                self.unacknowledged.append(pub.topic_name)
+        if self.unacknowledged:
+            self.get_logger().warning(
+                'not acknowledged by every reader within ack_timeout_s '
+                f"({self.params.values['ack_timeout_s']:g} s): {', '.join(self.unacknowledged)}; "
+                'a reader may miss the last messages')
         self.get_logger().info(f'finished after {self.passes} pass(es): ' + ', '.join(
             f'{t} {n}' for t, n in self.published.items()))
         if self.gate is not None:
@@ -405,9 +428,11 @@ class BagReplay(Node):
                                    + (' (opened after a timeout)' if self.gate.open else ''))
 
     def summary_lines(self) -> list[str]:
-        """One line per output topic: ``published <count> <topic>``; then ``played <bag s> s of bag
-        time in <wall s> s wall (<factor>x real time)``."""
+        """One line per output topic: ``published <count> <topic>``; ``unacknowledged <topic>`` for a
+        writer whose readers did not all acknowledge the end (see ``ack_timeout_s``); then
+        ``played <bag s> s of bag time in <wall s> s wall (<factor>x real time)``."""
         lines = [f'published {n:9d} {t}' for t, n in self.published.items()]
+        lines += [f'unacknowledged {t}' for t in self.unacknowledged]
         if self.wall_play_s > 0.0:
             lines.append(f'played {self.played_bag_s:.3f} s of bag time in {self.wall_play_s:.3f} s '
                          f'wall ({self.played_bag_s / self.wall_play_s:.2f}x real time)')

@@ -22,13 +22,17 @@ from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 
-from limu_damping.core.input.health import (FAULT_TEXT, diagnostic_level, diagnostic_message,
-                                            sanitize_covariance)
+from limu_damping.core.common.burst_log import BurstLog
+from limu_damping.core.input.health import (
+    FAULT_TEXT,
+    diagnostic_level,
+    diagnostic_message,
+    sanitize_covariance,
+)
 from limu_damping.core.input.path import ImuInputPath
 from limu_damping.core.primary.processor import PrimaryProcessor
-from limu_damping.nodes import common
 from limu_damping.io.cdr import imu_wire
-from limu_damping.core.common.burst_log import BurstLog
+from limu_damping.nodes import common
 from limu_damping.params import input_health as health_params
 from limu_damping.params import primary as primary_params
 from limu_damping.params.lifetime import LIFETIME_SPECS
@@ -116,6 +120,7 @@ class PrimaryProcessing(Node):
     # -- tight coupling (limu_damping/nodes/feedback.py) ---------------------------------------------
     def _start_feedback(self, p) -> None:
         from diagnostic_msgs.msg import DiagnosticStatus
+
         from limu_damping.nodes import feedback
         self._fb_mod = feedback
         self.feedback = feedback.PrimaryFeedback()
@@ -347,6 +352,9 @@ class PrimaryProcessing(Node):
             'resets': st['resets'], 'gaps': st['gaps'], 'malformed_messages': self.n_malformed,
             'oversized_messages': self.n_oversized,
             'K_omega': self.proc.config.drift.K_omega, 'compensation_rad_s': st['compensation_rad_s'],
+            # readers matched to the output writer: what a test or an operator waits for before
+            # feeding data (a reader not yet matched misses the samples published before it is)
+            'output_subscribers': self.pub_imu.get_subscription_count(),
         }
         values.update({f'{k}_from_ns': v for k, v in self.param_from_ns.items()})
         if self.feedback is not None:

@@ -22,14 +22,13 @@ from rclpy.node import Node
 from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Imu, NavSatFix
 
+from limu_damping.core.common.burst_log import BurstLog
 from limu_damping.core.common.earth import lla_to_enu
-from limu_damping.core.input.health import (FAULT_TEXT, GpsInputCheck, diagnostic_level,
-                                            diagnostic_message)
+from limu_damping.core.input.health import FAULT_TEXT, GpsInputCheck, diagnostic_level, diagnostic_message
 from limu_damping.core.input.path import ImuInputPath
 from limu_damping.core.secondary.processor import SecondaryProcessor
-from limu_damping.nodes import common
 from limu_damping.io.cdr import imu_wire
-from limu_damping.core.common.burst_log import BurstLog
+from limu_damping.nodes import common
 from limu_damping.params import input_health as health_params
 from limu_damping.params import secondary as secondary_params
 from limu_damping.params.lifetime import LIFETIME_SPECS
@@ -143,6 +142,7 @@ class SecondaryProcessing(Node):
         import time
 
         from diagnostic_msgs.msg import DiagnosticStatus
+
         from limu_damping.nodes import feedback
         self._fb_mod = feedback
         # one session per node run: a restarted secondary (seq from 1) is obeyed by the primary
@@ -428,7 +428,10 @@ class SecondaryProcessing(Node):
                   'malformed_messages': self.n_malformed, 'gaps_widened': self.proc.counts['gaps_widened'],
                   'oversized_messages': self.n_oversized,
                   'gps_outage_s': self.gps_check.outage_s(self.prev_t_ns or 0),
-                  'imu_silent_s': round(silent_s, 3)}
+                  'imu_silent_s': round(silent_s, 3),
+                  # readers matched to the output writers (the ready handshake of a consumer)
+                  'odometry_subscribers': self.pub_odom.get_subscription_count(),
+                  'fix_subscribers': self.pub_fix.get_subscription_count()}
         values.update({f'input_{k}': v for k, v in {**self.health.counts, **self.guard.counts,
                                                      **self.gps_check.counts}.items()})
         values.update({f'logged_{k}': v for k, v in self.log.counts.items()})

@@ -12,7 +12,7 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping
 
-from .spec import ParamSpec, ParameterError, resolve
+from .spec import ParameterError, ParamSpec, resolve
 
 __all__ = ['PRIMARY_SPECS', 'PrimaryConfig', 'SmoothingConfig', 'StreamConfig', 'RobustConfig',
            'DriftFilterConfig', 'AttitudeConfig', 'StationarityConfig', 'primary_config']
@@ -93,7 +93,7 @@ PRIMARY_SPECS = [
               'an overrun KEEP_LAST history loses and reorders samples)', 1, 1000000),
     ParamSpec('diagnostics_period_s', 1.0, 'period of /diagnostics', 0.05, 3600.0),
     # --- tight coupling with the secondary level (limu_damping/nodes/feedback.py) -------------------
-    ParamSpec('feedback_enabled', False, 'apply the secondary level\'s cumulative drift requests at the '
+    ParamSpec('feedback_enabled', False, "apply the secondary level's cumulative drift requests at the "
               'sensor level and echo what is applied (secondary coupling = tight)'),
     ParamSpec('feedback_request_topic', '/limu/feedback/request',
               'requests from the secondary (DiagnosticStatus: session, seq, t_apply_ns, totals)'),

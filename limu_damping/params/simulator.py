@@ -14,9 +14,10 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 from limu_damping.params.lifetime import start_specs
-from limu_damping.params.spec import ParamSpec, ParameterError, load_params, resolve
+from limu_damping.params.spec import ParameterError, ParamSpec, load_params, resolve
 
-__all__ = ['SIMULATOR_SPECS', 'NODE_SPECS', 'NODE_ONLY', 'simulator_values', 'WindowListSpec', 'NODE_NAME', 'SimulatorConfig', 'TrajectoryConfig',
+__all__ = ['SIMULATOR_SPECS', 'NODE_SPECS', 'NODE_ONLY', 'simulator_values', 'WindowListSpec', 'NODE_NAME',
+           'SimulatorConfig', 'TrajectoryConfig',
            'StaticConfig', 'TurntableConfig', 'VehicleConfig', 'GyroConfig', 'AccelConfig', 'GpsConfig',
            'simulator_config', 'DEG_PER_H', 'ARCSEC', 'UG']
 
@@ -168,7 +169,7 @@ SIMULATOR_SPECS = [
 NODE_SPECS = [
     _P('qos_depth', 10000, 'History depth of the reliable writers of every topic: a KEEP_LAST '
        'writer drops samples a reader has not acknowledged once this many are newer, so it covers '
-       'a reader that stalls for 10 s at 1 kHz, as the processing nodes\' input queues', low=1,
+       "a reader that stalls for 10 s at 1 kHz, as the processing nodes' input queues", low=1,
        high=1000000),
     *start_specs(0.5),
 ]

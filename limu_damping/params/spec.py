@@ -17,8 +17,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
-import yaml
-
 
 class ParameterError(ValueError):
     """A parameter value is missing, of the wrong type or out of range."""

@@ -33,6 +33,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--min-subscribers', '--wait-for-subscribers', dest='min_subscribers', type=int,
                    metavar='N', help='subscribers each Imu topic needs before playback starts '
                                      '(default 1; 0 = do not wait)')
+    p.add_argument('--wait-topics', nargs='+', metavar='T', default=[],
+                   help='topics that each need those subscribers (default: the Imu topics)')
     p.add_argument('--wait-timeout', type=float, metavar='S',
                    help='longest wait for them, s, then start anyway (default 0: no limit)')
     p.add_argument('--flow', choices=('auto', 'on', 'off'), default=None,
@@ -46,13 +48,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def overrides_from_args(args: argparse.Namespace) -> list:
-    """rclpy ``Parameter`` overrides of the ``bag_replay`` node from the parsed flags."""
+    """Rclpy ``Parameter`` overrides of the ``bag_replay`` node from the parsed flags."""
     from rclpy.parameter import Parameter
 
     values = {'bag': str(args.bag), 'rate': float(args.rate), 'loop': bool(args.loop),
               'loops': int(args.loops), 'topics': ' '.join(args.topics),
               'remap': ' '.join(args.remap), 'clock': not args.no_clock}
     optional = {'qos_depth': args.qos_depth, 'min_subscribers': args.min_subscribers,
+                'wait_topics': ' '.join(args.wait_topics) or None,
                 'wait_timeout_s': None if args.wait_timeout is None else float(args.wait_timeout),
                 'flow_control': args.flow,
                 'flow_window_s': None if args.flow_window is None else float(args.flow_window)}

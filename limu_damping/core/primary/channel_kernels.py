@@ -4,8 +4,8 @@ sums (:mod:`limu_damping.core.primary.epoch_sums`).
 
 The Python/numpy reference of the same operations, in the same order, is
 :class:`limu_damping.core.primary.channels.ChannelBank`;
-:class:`~limu_damping.core.primary.channels.CompiledChannelBank` calls these. :func:`sample3` is one sample (the node path), :func:`chunk3` a clean run of samples
-(batch); epochs stay in Python.
+:class:`~limu_damping.core.primary.channels.CompiledChannelBank` calls these. :func:`sample3` is
+one sample (the node path), :func:`chunk3` a clean run of samples (batch); epochs stay in Python.
 
 These functions have the smoother loop and the sum layout compiled into them, while numba checks
 their cache against this file's time stamp only. :data:`DEPENDENCIES_SHA256` records the sources they
@@ -18,8 +18,19 @@ from __future__ import annotations
 import numpy as np
 
 from limu_damping.core.primary import epoch_sums as _sums
-from limu_damping.core.primary.epoch_sums import (COUNTS, DV, DV2, DV2_Q, DV_Q, FRAC, FRAC_Q, RES2,
-                                                  RES2_SCALE, SAMPLES, WARM)
+from limu_damping.core.primary.epoch_sums import (
+    COUNTS,
+    DV,
+    DV2,
+    DV2_Q,
+    DV_Q,
+    FRAC,
+    FRAC_Q,
+    RES2,
+    RES2_SCALE,
+    SAMPLES,
+    WARM,
+)
 from limu_damping.core.primary.gram import kernels as _gk
 from limu_damping.core.primary.jit import njit, sources_digest
 

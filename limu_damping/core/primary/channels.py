@@ -29,8 +29,21 @@ import numpy as np
 from limu_damping.core.primary import channel_kernels as ck
 from limu_damping.core.primary import jit
 from limu_damping.core.primary.classify import classify_clean
-from limu_damping.core.primary.epoch_sums import (COUNTS, DV, DV2, DV2_Q, DV_Q, FRAC, FRAC_Q, N_SUMS, RES2,
-                                                  RES2_SCALE, SAMPLES, WARM, EpochSums)
+from limu_damping.core.primary.epoch_sums import (
+    COUNTS,
+    DV,
+    DV2,
+    DV2_Q,
+    DV_Q,
+    FRAC,
+    FRAC_Q,
+    N_SUMS,
+    RES2,
+    RES2_SCALE,
+    SAMPLES,
+    WARM,
+    EpochSums,
+)
 from limu_damping.core.primary.gram.basis import fir_weights
 from limu_damping.core.primary.gram.compiled import AdaptiveSmootherKernel
 from limu_damping.core.primary.gram.reference import AdaptiveSmootherNumpy

@@ -19,8 +19,14 @@ import numpy as np
 
 from limu_damping.core.primary.attitude import AttitudeSource
 from limu_damping.core.primary.channels import channel_bank
-from limu_damping.core.primary.classify import (KIND_GAP, KIND_RESET, REJECT_REASONS, REJECTED,
-                                                classify_block, classify_sample)
+from limu_damping.core.primary.classify import (
+    KIND_GAP,
+    KIND_RESET,
+    REJECT_REASONS,
+    REJECTED,
+    classify_block,
+    classify_sample,
+)
 from limu_damping.core.primary.drift_bank import DriftFilterBank
 from limu_damping.core.primary.epoch import EpochClock
 from limu_damping.core.primary.epoch_sums import EpochSums
@@ -82,7 +88,7 @@ class PrimaryProcessor:
         rate = c.stream.imu_rate_hz
         self.gap_ns = int(round(c.stream.gap_factor * 1e9 / rate))
         self.jump_ns = int(round(c.stream.time_jump_back_s * 1e9))
-        self.counts = {r: 0 for r in REJECT_REASONS}
+        self.counts = dict.fromkeys(REJECT_REASONS, 0)
         self.n_resets = 0
         self.n_gaps = 0
         self.n_samples = 0
@@ -229,7 +235,7 @@ class PrimaryProcessor:
         starts = np.array([sg[0] for sg in segs], dtype=np.int64)
         ends = channels.run(t, dth, dv, starts, out)
         comp_seg = np.empty((len(segs), 3))             # compensation in force in each segment
-        for s, (a0, b, closes) in enumerate(segs):
+        for s, (_a0, b, closes) in enumerate(segs):
             comp_seg[s] = channels.compensation_rates
             clock.add(ends.sums[s])
             if closes:

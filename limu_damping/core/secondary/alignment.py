@@ -26,8 +26,8 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from limu_damping.core.common import earth
-from limu_damping.core.common.attitude import triad
 from limu_damping.core.common.accumulate import running_sum
+from limu_damping.core.common.attitude import triad
 
 __all__ = ['AlignmentResult', 'StationaryAligner', 'align_stationary', 'attitude_from_euler',
            'euler_from_quat']
