@@ -501,8 +501,7 @@ def build_report(metrics: dict, sim: dict, processing: dict, image_files, title:
                 for kind, n in sorted(counts.items()) if n]
         if rows:
             rep.p("What the nodes' input checks rejected, replaced or flagged in this bag, counted by "
-                  '`process` over the same input path the live nodes run (README, "Running the '
-                  'nodes").')
+                  '`process` over the same input path the live nodes run (docs/input_checks.md).')
             rep.table(('level', 'check', 'count'), rows)
         else:
             rep.p("Every input message passed the nodes' input checks.")

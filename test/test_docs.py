@@ -1,0 +1,97 @@
+"""The user documentation holds together: the README stays short and every relative link resolves.
+
+A link is ``[text](target)`` in README.md, CHANGELOG.md and docs/*.md, outside code blocks; a
+target without a scheme must name a file or folder of the repository, and its ``#anchor`` (if any)
+a heading of that Markdown file (GitHub's slugs).
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+README_MAX_BYTES = 10 * 1024
+PAGES = sorted([ROOT / 'README.md', ROOT / 'CHANGELOG.md', *(ROOT / 'docs').glob('*.md')])
+
+_LINK = re.compile(r'(?<!!)\[[^\]]*\]\(([^)\s]+)\)')
+_FENCE = re.compile(r'^```.*?^```', re.S | re.M)
+_INLINE_CODE = re.compile(r'`[^`\n]*`')
+
+
+def _prose(text: str) -> str:
+    """``text`` without fenced code blocks and inline code (links there are not links)."""
+    return _INLINE_CODE.sub('', _FENCE.sub('', text))
+
+
+def _slug(heading: str) -> str:
+    """GitHub's anchor of a heading: lower case, punctuation dropped, spaces to hyphens."""
+    text = re.sub(r'[^\w\- ]', '', heading.strip().lower())
+    return text.replace(' ', '-')
+
+
+def _anchors(page: Path) -> set[str]:
+    """The anchors of ``page``'s headings (a repeated heading gets -1, -2, ... as on GitHub)."""
+    seen: dict[str, int] = {}
+    out = set()
+    for line in _FENCE.sub('', page.read_text(encoding='utf-8')).splitlines():
+        m = re.match(r'#{1,6}\s+(.*)', line)
+        if not m:
+            continue
+        slug = _slug(m.group(1))
+        n = seen.get(slug, 0)
+        seen[slug] = n + 1
+        out.add(slug if n == 0 else f'{slug}-{n}')
+    return out
+
+
+def _relative_links(page: Path) -> list[str]:
+    links = _LINK.findall(_prose(page.read_text(encoding='utf-8')))
+    return [t for t in links if not re.match(r'[a-z][a-z0-9+.-]*:', t)]
+
+
+def test_readme_is_at_most_10_kb():
+    size = (ROOT / 'README.md').stat().st_size
+    assert size <= README_MAX_BYTES, (f'README.md is {size} bytes (at most {README_MAX_BYTES}): '
+                                      'move detail to docs/')
+
+
+def test_the_pages_link_somewhere():
+    assert _relative_links(ROOT / 'README.md'), 'README.md links no docs page'
+
+
+@pytest.mark.parametrize('page', PAGES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_relative_link_resolves(page):
+    broken = []
+    for target in _relative_links(page):
+        path, _, anchor = target.partition('#')
+        dest = (page.parent / path).resolve() if path else page
+        if not dest.exists():
+            broken.append(f'{target}: no such file')
+        elif anchor and dest.suffix == '.md' and anchor not in _anchors(dest):
+            broken.append(f'{target}: no heading with that anchor in {dest.relative_to(ROOT)}')
+    assert not broken, f'{page.relative_to(ROOT)}: ' + '; '.join(broken)
+
+
+def test_input_check_catalogue_names_every_fault():
+    from limu_damping.core.input.health import FAULT_TEXT
+    page = (ROOT / 'docs' / 'input_checks.md').read_text(encoding='utf-8')
+    missing = [name for name in FAULT_TEXT if f'`{name}`' not in page]
+    assert not missing, f'docs/input_checks.md does not list {missing}'
+
+
+def test_a_broken_link_is_caught(tmp_path):
+    page = tmp_path / 'page.md'
+    (tmp_path / 'there.md').write_text('# A heading\n', encoding='utf-8')
+    page.write_text('[ok](there.md#a-heading) [bad](nowhere.md) [anchor](there.md#nope) `[code](x.md)`\n',
+                    encoding='utf-8')
+    links = _relative_links(page)
+    assert links == ['there.md#a-heading', 'nowhere.md', 'there.md#nope']
+    assert 'a-heading' in _anchors(tmp_path / 'there.md')
+
+
+def test_slug_rules():
+    assert _slug('Replaying your own bag') == 'replaying-your-own-bag'
+    assert _slug('Topics (defaults; all are parameters)') == 'topics-defaults-all-are-parameters'
+    assert _slug('Two commands') == 'two-commands'
