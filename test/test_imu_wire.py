@@ -1,4 +1,4 @@
-"""nodes/imu_wire.py: the raw (CDR bytes) Imu path of the 1 kHz nodes equals rclpy's own messages."""
+"""io/cdr/imu_wire.py: the raw (CDR bytes) Imu path of the 1 kHz nodes equals rclpy's own messages."""
 import math
 
 import numpy as np
@@ -49,6 +49,47 @@ def test_parse_and_patch_equal_rclpy(frame_len):
     assert got == msg
     # padding between frame_id and the doubles is zero (serializers may leave garbage)
     assert patched[view.pad:view.offset] == bytes(view.offset - view.pad)
+
+
+@pytest.mark.parametrize('frame_len', [0, 3, 9])
+def test_checked_fields_are_the_typed_fields(frame_len):
+    rng = np.random.default_rng(100 + frame_len)
+    msg = _random_imu(rng, 'f' * frame_len)
+    view = imu_wire.parse(serialize_message(msg))
+    o = msg.orientation
+    ori, ori_cov, gyro_cov, acc_cov = view.checked_fields()
+    assert ori == (o.x, o.y, o.z, o.w)
+    assert ori_cov == tuple(msg.orientation_covariance)
+    assert gyro_cov == tuple(msg.angular_velocity_covariance)
+    assert acc_cov == tuple(msg.linear_acceleration_covariance)
+    # the key covers exactly those fields: new rates leave it, a covariance changes it
+    msg.angular_velocity.x, msg.linear_acceleration.z = 1.0, 2.0
+    same = imu_wire.parse(serialize_message(msg))
+    assert same.checked_fields_key() == view.checked_fields_key()
+    msg.linear_acceleration_covariance[4] += 1.0
+    assert imu_wire.parse(serialize_message(msg)).checked_fields_key() != view.checked_fields_key()
+
+
+def test_fields_plainly_valid():
+    good = common.imu_msg(5, [1, 2, 3], [4, 5, 6], frame_id='limu_link')
+    assert imu_wire.parse(serialize_message(good)).fields_plainly_valid()
+    for field, index, value in (('angular_velocity_covariance', 4, -1.0),
+                                ('linear_acceleration_covariance', 3, math.nan),
+                                ('orientation_covariance', 0, -0.5)):
+        bad = common.imu_msg(5, [1, 2, 3], [4, 5, 6], frame_id='limu_link')
+        cov = list(getattr(bad, field))
+        cov[index] = value
+        setattr(bad, field, cov)
+        assert not imu_wire.parse(serialize_message(bad)).fields_plainly_valid(), field
+
+
+def test_oversized_is_the_record_size_against_the_limit():
+    msg = common.imu_msg(5, [1, 2, 3], [4, 5, 6], frame_id='x' * 100)
+    assert imu_wire.imu_record_size('x' * 100) == len(serialize_message(msg))
+    assert not imu_wire.oversized('limu_link')
+    assert imu_wire.oversized('x' * imu_wire.MAX_IMU_BYTES)
+    big = serialize_message(common.imu_msg(5, [1, 2, 3], [4, 5, 6], frame_id='x' * 5000))
+    assert imu_wire.decode(big)[2] == 'oversized_message'
 
 
 def test_parse_refuses_other_layouts():

@@ -11,8 +11,6 @@ secondary's equal to the last bit of the written navigation fix.
 """
 from __future__ import annotations
 
-import struct
-
 import numpy as np
 import pytest
 
@@ -35,7 +33,6 @@ FAULTS = [Fault('imu_nan', 18.0, 0.2), Fault('dt_huge', 19.0), Fault('duplicate'
           Fault('saturated_axis', 21.0, 0.03), Fault('wrong_frame_id', 22.0, 0.2),
           Fault('imu_cov_nan', 23.0, 0.1), Fault('gps_no_fix', 24.5, 3.0),
           Fault('gps_nan', 27.5, 3.0), Fault('gps_late', 30.5, 2.0, magnitude=LATE_S)]
-_D37 = struct.Struct('<37d')
 
 
 @pytest.fixture(scope='module')
@@ -113,8 +110,7 @@ def _reference(bag, pv, sv):
         if view is None:
             undecodable[fault] = undecodable.get(fault, 0) + 1
             continue
-        v = _D37.unpack_from(view.data, view.offset)
-        ok, _ = p1.check_fields(view.frame_id_raw.decode(), v[0:4], v[4:13], v[16:25], v[28:37])
+        ok, _ = p1.check_fields(view.frame_id_raw.decode(), *view.checked_fields())
         if not ok:
             continue
         _, released = p1.push(view.t_ns, view.gyro, view.accel)

@@ -12,7 +12,6 @@ is published only if it is finite.
 from __future__ import annotations
 
 import math
-import struct
 import sys
 
 import numpy as np
@@ -31,6 +30,7 @@ from limu_damping.core.input.health import (
 )
 from limu_damping.core.input.path import ImuInputPath
 from limu_damping.core.primary.processor import PrimaryProcessor
+from limu_damping.core.stages import PrimaryEvents
 from limu_damping.io.cdr import imu_wire
 from limu_damping.nodes import common
 from limu_damping.params import input_health as health_params
@@ -40,8 +40,6 @@ from limu_damping.params.spec import select_values, specs_with_yaml_defaults
 
 NODE_NAME = 'primary_processing'
 #: a serialized Imu larger than this is oversized (rejected before parsing); 37 doubles + header
-MAX_IMU_BYTES = imu_wire.MAX_IMU_BYTES
-_D37 = struct.Struct('<37d')
 
 
 def node_specs() -> list:
@@ -84,12 +82,12 @@ class PrimaryProcessing(Node):
         self._frame_ok_raw = None
         self._fields_ok_raw = None
         self._n_since_spikes = 0
-        self._spikes = 0
+        self.events = PrimaryEvents()            # fault names of each processor call
         qos = common.stream_qos(p['qos_depth'])
         self.pub_imu = self.create_publisher(Imu, p['output_topic'], qos)
         self.pub_drift = self.create_publisher(Vector3Stamped, p['drift_topic'], common.low_rate_qos())
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', common.low_rate_qos())
-        # raw: the 1 kHz path reads and patches the CDR bytes (nodes/imu_wire.py), ~0.1 ms less CPU
+        # raw: the 1 kHz path reads and patches the CDR bytes (io/cdr/imu_wire.py), ~0.1 ms less CPU
         # per message than rclpy's message objects; same numbers as _on_imu
         self.sub = self.create_subscription(Imu, p['input_topic'], self._on_imu_raw, qos, raw=True)
         self._frame_raw = None
@@ -165,7 +163,7 @@ class PrimaryProcessing(Node):
 
     def _on_imu_raw(self, data: bytes) -> None:
         try:
-            view, msg, fault, detail = imu_wire.decode(data, MAX_IMU_BYTES)
+            view, msg, fault, detail = imu_wire.decode(data)
             if view is None:
                 if msg is not None:            # not the little-endian layout: decoded by rclpy
                     self._handle(msg)
@@ -215,16 +213,10 @@ class PrimaryProcessing(Node):
             if not ok:
                 return None
             self._frame_ok_raw = view.frame_id_raw       # the expected (or first) frame_id
-        data, o = view.data, view.offset
-        # orientation, its covariance and both data covariances, as bytes: the same as the last
-        # good message's (the usual case) means nothing to check
-        key = data[o:o + 104] + data[o + 128:o + 200] + data[o + 224:o + 296]
-        if key == self._fields_ok_raw:
+        key = view.checked_fields_key()
+        if key == self._fields_ok_raw:           # the same fields as the last good message
             return view
-        v = _D37.unpack_from(data, o)
-        s = sum(v)
-        if s - s == 0.0 and min(v[8], v[12], v[16], v[20], v[24], v[28], v[32], v[36]) >= 0.0 \
-                and (v[4] >= 0.0 or v[4] == -1.0):
+        if view.fields_plainly_valid():
             self._fields_ok_raw = key
             return view
         msg = deserialize_message(view.data, Imu)
@@ -264,23 +256,20 @@ class PrimaryProcessing(Node):
             for name in self._param_pending:
                 self.param_from_ns[name] = t_ns
             self._param_pending.clear()
-        before = dict(self.proc.counts)
-        resets, gaps = self.proc.n_resets, self.proc.n_gaps
+        self.events.before(self.proc)
         if self.feedback is not None:
             self._apply_feedback(t_ns)
         out = self.proc.process([t_ns], dtheta, dv)
-        self._log_input_events(before, resets, gaps, t_ns)
+        kinds = self.events.after(self.proc)
+        if kinds:
+            self._log_input_events(kinds, t_ns)
         self._n_since_spikes += 1
-        if self._n_since_spikes < 16:            # spike counts read every 16 samples (~1 us each)
-            spikes = self._spikes
-        else:
+        if self._n_since_spikes >= 16:           # spike counts read every 16 samples (~1 us each)
             self._n_since_spikes = 0
-            spikes = self.proc.n_spikes_since_reset
-        if spikes != self._spikes:
-            if spikes > self._spikes:
-                self._input_fault('spike', f'{spikes - self._spikes} discordant sample(s) at {t_ns} ns')
-            self._spikes = spikes
-        if self.feedback is not None and self.proc.n_resets != resets:
+            spikes = self.events.new_spikes(self.proc)
+            if spikes:
+                self._input_fault('spike', f'{spikes} discordant sample(s) at {t_ns} ns')
+        if self.feedback is not None and 'time_jump' in kinds:
             self.feedback.on_reset(t_ns)                 # the reset forgot the external compensation
             self._publish_echo()
         # Intervals come from consecutive released stamps, accepted by the core or not (the
@@ -292,14 +281,14 @@ class PrimaryProcessing(Node):
         for ev in out.drift_events:
             self._publish_drift(ev)
 
-    def _log_input_events(self, before, resets, gaps, t_ns) -> None:
-        for reason, count in self.proc.counts.items():
-            if count != before.get(reason, 0):
-                self.log.event(reason, f'rejected an input sample ({reason}) at stamp {t_ns} ns')
-        if self.proc.n_resets != resets:
-            self.log.event('time_jump', f'backwards time jump to {t_ns} ns: filters reset')
-        if self.proc.n_gaps != gaps:
-            self.log.event('gap', f'gap in the input before {t_ns} ns: window resynchronised')
+    def _log_input_events(self, kinds, t_ns) -> None:
+        for kind in kinds:
+            if kind == 'time_jump':
+                self.log.event(kind, f'backwards time jump to {t_ns} ns: filters reset')
+            elif kind == 'gap':
+                self.log.event(kind, f'gap in the input before {t_ns} ns: window resynchronised')
+            else:
+                self.log.event(kind, f'rejected an input sample ({kind}) at stamp {t_ns} ns')
 
     def _publish_corrected(self, msg, dtheta_c, dt: float) -> None:
         rate = [dtheta_c[0] / dt, dtheta_c[1] / dt, dtheta_c[2] / dt]

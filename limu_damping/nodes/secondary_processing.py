@@ -9,7 +9,6 @@ with defaults from ``config/secondary.yaml``.
 from __future__ import annotations
 
 import math
-import struct
 import sys
 import time
 from collections import deque
@@ -27,6 +26,7 @@ from limu_damping.core.common.earth import lla_to_enu
 from limu_damping.core.input.health import FAULT_TEXT, GpsInputCheck, diagnostic_level, diagnostic_message
 from limu_damping.core.input.path import ImuInputPath
 from limu_damping.core.secondary.processor import SecondaryProcessor
+from limu_damping.core.stages import GpsEvents, SecondaryImuEvents
 from limu_damping.io.cdr import imu_wire
 from limu_damping.nodes import common
 from limu_damping.params import input_health as health_params
@@ -41,8 +41,6 @@ FALLBACK_SIGMA_VEL_MPS = 0.2
 #: Depth of the IMU subscription: 10 s at 1 kHz (an overrun KEEP_LAST history loses and reorders).
 IMU_QUEUE_DEPTH = 10000
 #: a serialized Imu larger than this is oversized (rejected before parsing)
-MAX_IMU_BYTES = imu_wire.MAX_IMU_BYTES
-_D37 = struct.Struct('<37d')
 #: filter counters whose increase names a GPS fault in the log and /diagnostics
 _GPS_EVENTS = (('gps_late', 'gps_late'), ('gps_stale_dropped', 'gps_stale_dropped'))
 
@@ -94,8 +92,8 @@ class SecondaryProcessing(Node):
         self.n_oversized = 0
         self._frame_ok_raw = None
         self._fields_ok_raw = None
-        self._epochs_seen = -1
-        self._gps_seen = (0, 0, 0, 0)
+        self.gps_events = GpsEvents()              # late/stale GPS, rejections, once per epoch
+        self.imu_events = SecondaryImuEvents()
         qos = common.stream_qos(IMU_QUEUE_DEPTH)
         low = common.low_rate_qos()
         self.pub_odom = self.create_publisher(Odometry, p['odometry_topic'], low)
@@ -103,7 +101,7 @@ class SecondaryProcessing(Node):
         self.pub_bg = self.create_publisher(Vector3Stamped, p['gyro_bias_topic'], low)
         self.pub_ba = self.create_publisher(Vector3Stamped, p['accel_bias_topic'], low)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', low)
-        # raw: the 1 kHz input read straight from the CDR bytes (nodes/imu_wire.py): no rclpy message
+        # raw: the 1 kHz input read straight from the CDR bytes (io/cdr/imu_wire.py): no rclpy message
         # objects per sample (~54 us each); same numbers as _on_imu
         imu_sub = self.create_subscription(Imu, p['imu_topic'], self._on_imu_raw, qos, raw=True)
         self.create_subscription(NavSatFix, p['gps_fix_topic'], self._on_fix, low)
@@ -191,7 +189,7 @@ class SecondaryProcessing(Node):
 
     def _on_imu_raw(self, data: bytes) -> None:
         try:
-            view, msg, fault, detail = imu_wire.decode(data, MAX_IMU_BYTES)
+            view, msg, fault, detail = imu_wire.decode(data)
             if view is None:
                 if msg is not None:            # not the little-endian layout: decoded by rclpy
                     self._handle_imu(msg)
@@ -241,17 +239,14 @@ class SecondaryProcessing(Node):
             if not ok:
                 return False
             self._frame_ok_raw = view.frame_id_raw
-        data, o = view.data, view.offset
-        key = data[o:o + 104] + data[o + 128:o + 200] + data[o + 224:o + 296]
+        key = view.checked_fields_key()
         if key == self._fields_ok_raw:            # the same fields as the last good message
             return True
-        v = _D37.unpack_from(data, o)
-        s = sum(v)
-        if s - s == 0.0 and min(v[8], v[12], v[16], v[20], v[24], v[28], v[32], v[36]) >= 0.0 \
-                and (v[4] >= 0.0 or v[4] == -1.0):
+        v = view.doubles()
+        if view.fields_plainly_valid(v):
             self._fields_ok_raw = key
             return True
-        _, kinds = self.health.check_fields(self.health.frame_id, v[0:4], v[4:13], v[16:25], v[28:37])
+        _, kinds = self.health.check_fields(self.health.frame_id, *view.checked_fields(v))
         for k in kinds:
             self._input_fault(k, f'IMU stamp {view.t_ns} ns')
         return True
@@ -273,18 +268,8 @@ class SecondaryProcessing(Node):
         """Outage start, and (once per filter epoch) late/stale GPS and robust rejections."""
         for k in self.gps_check.on_imu(t_ns):
             self._input_fault(k, f'no valid GPS fix for {self.gps_check.outage_s(t_ns):.1f} s')
-        counts = self.proc.counts
-        if counts['epochs'] == self._epochs_seen:
-            return
-        self._epochs_seen = counts['epochs']
-        fc = self.proc.kf.counts if self.proc.kf is not None else {}
-        now = (counts['gps_late'], counts['gps_stale_dropped'],
-               fc.get('pos_rejected', 0) + fc.get('pos_outliers', 0), fc.get('reacquisitions', 0))
-        for kind, a, b in zip(('gps_late', 'gps_stale_dropped', 'gps_outlier', 'gps_reacquired'),
-                              now, self._gps_seen):
-            if a > b:
-                self._input_fault(kind, f'{a - b} at IMU time {t_ns} ns (total {a})')
-        self._gps_seen = now
+        for kind, new, total in self.gps_events.poll(self.proc):
+            self._input_fault(kind, f'{new} at IMU time {t_ns} ns (total {total})')
 
     def _imu_process(self, t_ns: int, dt_ns: int, omega, a) -> None:
         """One IMU sample: rates ``omega`` (rad/s), ``a`` (m/s^2) as 3 floats each, its interval
@@ -293,16 +278,11 @@ class SecondaryProcessing(Node):
         self._imu_wall = time.monotonic()
         dt = dt_ns * 1e-9
         self.prev_t_ns = t_ns
-        counts = self.proc.counts
-        before = (counts['imu_nonfinite'], counts['imu_dropped_bad_dt'], counts['imu_gaps'],
-                  counts['resets'])
+        self.imu_events.before(self.proc)
         self.proc.add_imu([t_ns], [[omega[0] * dt, omega[1] * dt, omega[2] * dt]],
                           [[a[0] * dt, a[1] * dt, a[2] * dt]])
-        counts = self.proc.counts
-        for key, n_before in zip(('imu_nonfinite', 'imu_dropped_bad_dt', 'imu_gaps', 'resets'),
-                                 before):
-            if counts[key] != n_before:
-                self.log.event(key, f'IMU input event {key} at stamp {t_ns} ns')
+        for key in self.imu_events.after(self.proc):
+            self.log.event(key, f'IMU input event {key} at stamp {t_ns} ns')
         if math.isfinite(omega[0]) and math.isfinite(omega[1]) and math.isfinite(omega[2]):
             self.last_omega_b = omega
             if self._omega_hist and t_ns < self._omega_hist[-1][0]:

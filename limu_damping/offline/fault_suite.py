@@ -37,6 +37,8 @@ from limu_damping.core.primary.processor import PrimaryProcessor
 from limu_damping.core.secondary.error_model import position_error_enu
 from limu_damping.core.secondary.processor import SecondaryProcessor
 from limu_damping.core.sim.faults import FAULTS, Fault, GpsStream, combine, mutate_imu_fields
+from limu_damping.core.stages import GpsEvents, PrimaryEvents, SecondaryImuEvents
+from limu_damping.io.cdr import imu_wire
 from limu_damping.params.primary import PrimaryConfig
 
 __all__ = ['SuiteConfig', 'FaultResult', 'FaultSuite', 'default_faults', 'EXPECTED', 'COMBINATIONS',
@@ -168,9 +170,10 @@ class _Pipeline:
         self.p2 = ImuInputPath({**health_cfg, 'jump_back_s': 1.0}, nominal_dt_ns, sec_gap_ns)
         self.h1 = self.p1.health
         self.gps = GpsInputCheck(health_cfg)
-        self.spikes = 0
-        self.epochs = -1
-        self.gps_seen = (0, 0, 0, 0)
+        # the nodes' stages (limu_damping/core/stages.py): fault names of each processor call
+        self.prim_events = PrimaryEvents()
+        self.sec_events = SecondaryImuEvents()
+        self.gps_events = GpsEvents()
         self.outs: list = []
         self.nan_outputs = 0
         self.n_withheld = 0
@@ -183,11 +186,6 @@ class _Pipeline:
     def _event(self, kind: str) -> None:
         self.events.append((self.clock.t, kind))
         self.log.event(kind, kind, level='error' if diagnostic_level([kind]) == 'ERROR' else 'warn')
-
-    def _counted(self, before: dict, after: dict, names: dict) -> None:
-        for key, kind in names.items():
-            if after.get(key, 0) != before.get(key, 0):
-                self._event(kind)
 
     # -- one block --------------------------------------------------------------------------------
     def feed(self, t, w, f, wall, msg_faults, gps: GpsStream, gps_idx) -> None:
@@ -214,7 +212,7 @@ class _Pipeline:
                                             'orientation_covariance': [-1.0] + [0.0] * 8,
                                             'angular_velocity_covariance': [0.0] * 9,
                                             'linear_acceleration_covariance': [0.0] * 9}, fault)
-                if len(fields['frame_id']) > 4096:      # the node's MAX_IMU_BYTES check
+                if imu_wire.oversized(fields['frame_id']):     # refused before decoding
                     ok[i] = False
                     self._event('oversized_message')
                     continue
@@ -232,18 +230,12 @@ class _Pipeline:
         if len(r1) == 0:
             return
         dth, dv = r1.increments()
-        before = dict(self.prim.counts)
-        resets, gaps = self.prim.n_resets, self.prim.n_gaps
+        self.prim_events.before(self.prim)
         out = self.prim.process(r1.t_ns, dth, dv)
-        self._counted(before, self.prim.counts, {k: k for k in before})
-        if self.prim.n_resets != resets:
-            self._event('time_jump')
-        if self.prim.n_gaps != gaps:
-            self._event('gap')
-        spikes = self.prim.n_spikes_since_reset
-        if spikes > self.spikes:
+        for kind in self.prim_events.after(self.prim):
+            self._event(kind)
+        if self.prim_events.new_spikes(self.prim):
             self._event('spike')
-        self.spikes = spikes
         if out.t_ns.size == 0:
             return
         # published: rate = corrected increment / the same interval; non-finite withheld
@@ -254,14 +246,15 @@ class _Pipeline:
         # secondary node: values, stamp guard, interval rule, core
         r2 = self._node_input(self.p2, ts, rs, as_)
         if len(r2):
-            c = self.sec.counts
-            before = {k: c[k] for k in ('imu_nonfinite', 'imu_dropped_bad_dt', 'imu_gaps', 'resets')}
             d2th, d2v = r2.increments()
+            self.sec_events.before(self.sec)
             self.sec.add_imu(r2.t_ns, d2th, d2v)    # gaps widened in the core
-            self._counted(before, self.sec.counts, {k: k for k in before})
+            for kind in self.sec_events.after(self.sec):
+                self._event(kind)
             for k in self.gps.on_imu_arrays(r2.t_ns):
                 self._event(k)
-            self._gps_counters()
+            for kind, _, _ in self.gps_events.poll(self.sec):
+                self._event(kind)
         o = self.sec.outputs()
         if o.t_ns.size:
             fin = (np.isfinite(o.lla).all(axis=1) & np.isfinite(o.vel_n).all(axis=1)
@@ -281,20 +274,6 @@ class _Pipeline:
             if after[k] != before.get(k, 0):
                 self._event(k)
         return rel
-
-    def _gps_counters(self) -> None:
-        c = self.sec.counts
-        if c['epochs'] == self.epochs:
-            return
-        self.epochs = c['epochs']
-        fc = self.sec.kf.counts if self.sec.kf is not None else {}
-        now = (c['gps_late'], c['gps_stale_dropped'], fc.get('pos_rejected', 0) + fc.get('pos_outliers', 0),
-               fc.get('reacquisitions', 0))
-        for kind, a, b in zip(('gps_late', 'gps_stale_dropped', 'gps_outlier', 'gps_reacquired'), now,
-                              self.gps_seen):
-            if a > b:
-                self._event(kind)
-        self.gps_seen = now
 
     def _gps_message(self, g: GpsStream, k: int) -> None:
         t = int(g.t_ns[k])

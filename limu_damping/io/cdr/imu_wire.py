@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import struct
 
+from limu_damping.io.cdr.imu_bulk import imu_record_size
+
 _NS = 1_000_000_000
 _STAMP = struct.Struct('<iII')          # sec, nanosec, frame_id length (characters + NUL)
 _DOUBLES = struct.Struct('<37d')
@@ -24,6 +26,11 @@ _GYRO_AND_COV = struct.Struct('<12d')   # angular_velocity (3) + angular_velocit
 _GYRO_INDEX = 13                        # first of the angular_velocity doubles
 _ACCEL_INDEX = 25                       # first of the linear_acceleration doubles
 _N_BYTES_DOUBLES = 37 * 8
+# byte spans (from the first double) of the fields the input checks read: orientation and its
+# covariance (doubles 0-12), angular_velocity_covariance (16-24), linear_acceleration_covariance (28-36)
+_CHECKED_SPANS = ((0, 13 * 8), (16 * 8, 25 * 8), (28 * 8, 37 * 8))
+# indices of the covariance diagonals (and orientation_covariance[0] at 4) among the 37 doubles
+_DIAGONALS = (8, 12, 16, 20, 24, 28, 32, 36)
 
 
 class ImuView:
@@ -52,6 +59,33 @@ class ImuView:
         self.frame_id_raw = frame_id_raw
         self.gyro = values[_GYRO_INDEX:_GYRO_INDEX + 3]
         self.accel = values[_ACCEL_INDEX:_ACCEL_INDEX + 3]
+
+    def checked_fields_key(self) -> bytes:
+        """The bytes of the fields the input checks read (orientation, its covariance and both data
+        covariances): equal to the last good message's key means there is nothing to check."""
+        data, o = self.data, self.offset
+        (a0, a1), (b0, b1), (c0, c1) = _CHECKED_SPANS
+        return data[o + a0:o + a1] + data[o + b0:o + b1] + data[o + c0:o + c1]
+
+    def doubles(self) -> tuple:
+        """The 37 float64 of the message body, in layout order (module docstring)."""
+        return _DOUBLES.unpack_from(self.data, self.offset)
+
+    def checked_fields(self, values=None) -> tuple:
+        """``(orientation xyzw, orientation_covariance, angular_velocity_covariance,
+        linear_acceleration_covariance)`` as tuples (from :meth:`doubles` or the given ``values``)."""
+        v = self.doubles() if values is None else values
+        return v[0:4], v[4:13], v[16:25], v[28:37]
+
+    def fields_plainly_valid(self, values=None) -> bool:
+        """Every double finite, every covariance diagonal >= 0 and orientation_covariance[0] >= 0 or
+        -1 (REP-145: no orientation): the usual message, with nothing for the input checks to report.
+        False means the full check (:meth:`~limu_damping.core.input.health.ImuInputCheck.check_fields`)
+        has to look."""
+        v = self.doubles() if values is None else values
+        s = sum(v)
+        return (s - s == 0.0 and min(v[i] for i in _DIAGONALS) >= 0.0
+                and (v[4] >= 0.0 or v[4] == -1.0))
 
     def with_gyro(self, rate_xyz, cov_diag_xyz) -> bytes:
         """The same message with angular_velocity = ``rate_xyz`` and angular_velocity_covariance =
@@ -84,6 +118,11 @@ def parse(data: bytes) -> ImuView | None:
 
 #: larger Imu records are refused as oversized (a normal one is about 330 bytes)
 MAX_IMU_BYTES = 4096
+
+
+def oversized(frame_id: str, max_bytes: int = MAX_IMU_BYTES) -> bool:
+    """Whether an Imu record with this ``frame_id`` is over ``max_bytes`` (refused by :func:`decode`)."""
+    return imu_record_size(frame_id) > max_bytes
 
 
 def decode(data: bytes, max_bytes: int = MAX_IMU_BYTES):
