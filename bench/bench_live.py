@@ -25,7 +25,7 @@ secondary navigating, the nodes' own counters, odometry checked against ``proces
 fast as lossless with the replayer's flow control) is ``bench/bench_offline.py --skip-offline``.
 
 Figures on this 2-core machine shared with other jobs are noisy: compare runs made back to back.
-The issue asks for 10 minutes (``--duration 600``); the default is 60 s.
+The published figures are of 10 minutes (``--duration 600``); the default is 60 s.
 """
 from __future__ import annotations
 
@@ -310,7 +310,7 @@ def replay(args, env, chain) -> None:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument('--duration', type=float, default=60.0, help='live run, s (issue: 600)')
+    ap.add_argument('--duration', type=float, default=60.0, help='live run, s (the published figures: 600)')
     ap.add_argument('--replay-duration', type=float, default=20.0, help='bag length, s')
     ap.add_argument('--rates', type=float, nargs='+', default=[1.0, 2.0, 3.0, 5.0, 8.0],
                     help='rate factors to try; 0 = as fast as the subscribers accept')

@@ -1,7 +1,7 @@
 """Offline and replay throughput: ``limu-damping process`` on a 1 h, 1 kHz bag, and the highest
 replay rate the live primary + secondary (separate processes) take without losing a message.
 
-Part 1 (offline, issue 5 target >= 20x real time):
+Part 1 (offline, target >= 20x real time):
 
 * a vehicle bag of ``--duration`` s (default 3600) at 1 kHz is simulated (``limu-damping simulate``'s
   writer; the time is printed but not counted), or ``--bag`` is used;

@@ -1,4 +1,4 @@
-"""Reproduce the paper's claim on the static bench scenario (issue 3, "What it must show").
+"""Reproduce the paper's claim on the static bench scenario.
 
 For each seed: simulate 1 h static at 1 kHz -> `process` (main, free-run and open-loop variants) ->
 `evaluate`. Prints per-seed and pooled figures: angular-error reduction (min over axes), free-run

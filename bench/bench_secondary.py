@@ -14,7 +14,7 @@ Figures are wall-clock on a shared 2-core machine: noisy (run it twice).
 Usage: ``python bench/bench_secondary.py [--duration 900] [--seed 1] [--no-pyins] [--modes]
 [--states 15|21]``
 
-The issue's table (``--table 1,2,3,4,5 --duration 3600 --outages 600,60,1800,300 --json out.json``):
+The modes x filters table (``--table 1,2,3,4,5 --duration 3600 --outages 600,60,1800,300 --json out.json``):
 per seed, one vehicle simulation with 3 % GPS outliers of 30 m and one without (both with the two
 outages), each navigated by the four damping modes x {robust (Huber), plain KF}; the clean one also by
 the 15-state filter (ANEES 15 vs 21 states), the contaminated one also by the four modes with a
@@ -289,7 +289,7 @@ def anees_band(n_epochs, dim=15):
 
 
 def table(seeds, duration, json_path=None, extra_seeds=None, only=None):
-    """The issue's table (module docstring): runs, prints Markdown, writes JSON (after every run, so
+    """The modes x filters table (module docstring): runs, prints Markdown, writes JSON (after every run, so
     that an interrupted run keeps what it did). ``extra_seeds``: the seeds that also get the 15-state
     and the heading-mismatch runs (default: all). ``only``: run just these ``(case, mode, kind,
     states)`` of the plan (e.g. the rest of an interrupted table)."""

@@ -50,7 +50,8 @@ def test_open_and_closed_loop_agree_on_linear_model(kind):
 
 
 def test_drift_error_near_physical_limit_after_600s():
-    # constant drift under ARW only: sigma_opt = N / sqrt(T) = 0.0073 deg/h at 600 s (DESIGN.md 5.2)
+    # constant drift under ARW only: sigma_opt = N / sqrt(T) = 0.0073 deg/h at 600 s
+    # (docs/algorithms.md, Drift filter)
     bound = ARW / np.sqrt(600.0)
     errs, sigmas = [], []
     for seed in range(60):

@@ -1,4 +1,4 @@
-"""Fault injection (issue 6) at the core level: the injector does exactly what each fault says, the
+"""Fault injection at the core level: the injector does exactly what each fault says, the
 input checks detect what the processors do not, and every fault of the list, run through the node
 emulation of :mod:`limu_damping.offline.fault_suite` on a simulated vehicle run, is survived without NaN,
 named at WARN/ERROR, logged once per burst and recovered from within the stated time.

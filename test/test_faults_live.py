@@ -1,4 +1,4 @@
-"""Fault injection into the live nodes (issue 6, issue 4 "bad input"): primary_processing and
+"""Fault injection into the live nodes (bad input): primary_processing and
 secondary_processing as separate OS processes over DDS, fed by a publisher in this test.
 
 A simulated vehicle run at 50 Hz (stationary start, 10 s alignment) is published at up to 20x real

@@ -1,4 +1,4 @@
-"""``limu-damping process`` applies the nodes' input checks (issue 6): on a bag with injected faults
+"""``limu-damping process`` applies the nodes' input checks: on a bag with injected faults
 (:mod:`limu_damping.core.sim.faults`) :func:`limu_damping.offline.process.process_bag` gives the same accepted
 samples, the same counts and the same outputs as the nodes' per-message input path
 (:meth:`ImuInputPath.push`, :meth:`GpsInputCheck.check_fix` ... called as the nodes call them) run

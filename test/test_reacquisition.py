@@ -1,4 +1,4 @@
-"""Re-acquisition after a run of GPS outliers (issue 6): the robust filter widens only the states the
+"""Re-acquisition after a run of GPS outliers: the robust filter widens only the states the
 persistent disagreement is about (:mod:`limu_damping.core.secondary.error_state_filter`, module docstring).
 
 * unit level: the two widening rules of :func:`~limu_damping.core.common.robust.update.widen` (a jump of the

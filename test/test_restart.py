@@ -1,4 +1,4 @@
-"""Faults in the process graph (issue 6): nodes killed (SIGKILL) and restarted mid-run, a slow consumer.
+"""Faults in the process graph: nodes killed (SIGKILL) and restarted mid-run, a slow consumer.
 
 Real OS processes over DDS. This process plays the sensors: a simulated vehicle (200 Hz IMU, 1 Hz
 GPS) published at 4x real time, and at 1x while a node is down (the data keeps flowing in real time
@@ -220,10 +220,10 @@ def _uninterrupted(sim):
 def test_imu_gap_while_driving_core():
     """The secondary core over a 3 s hole in the corrected IMU while driving (what a restarted primary
     leaves): the gap is counted, the GPS stamped inside it is not applied, the vertical velocity does
-    not pick up gravity over the gap (it did: -g * 3 s before the fix), and within 5 s of data the
-    horizontal error is back within 10 m (measured 3.6 m; 22 m before the
-    fix). Longer gaps while driving recover less well (measured up to ~40 m 10-20 s after a 1.5 s
-    gap in a turn): the heading is not observed over the gap. ~2 s."""
+    not pick up gravity over the gap (-g * 3 s if the gap's specific force were not held), and within
+    5 s of data the horizontal error is back within 10 m (measured 3.6 m). Longer gaps while driving
+    recover less well (measured up to ~40 m 10-20 s after a 1.5 s gap in a turn): the heading is not
+    observed over the gap. ~2 s."""
     from limu_damping.core.secondary.processor import SecondaryProcessor
     from limu_damping.offline.process import secondary_values
     from limu_damping.params import secondary as secondary_params

@@ -132,8 +132,8 @@ def test_streaming_equals_batch(sim):
 
 def test_streaming_equals_batch_across_imu_gaps(sim):
     """A 60 ms and a 1 s IMU gap in motion: the covariance widening for the unseen motion happens at
-    the gap sample whatever the chunking (it used to apply from the start of the batch's segment,
-    so the recorded sigmas before the gap differed for up to an epoch)."""
+    the gap sample whatever the chunking (applied from the start of a batch's segment instead, the
+    recorded sigmas before the gap would differ for up to an epoch)."""
     keep = np.r_[0:100_030, 100_090:125_000, 126_000:150_000]
     sec, batch = _stream_and_batch(sim, _cfg(sim), keep)
     assert batch.counts['gaps_widened'] == 2 and sec.counts['gaps_widened'] == 2

@@ -18,8 +18,8 @@ simulation, offline reference and comparison): the slowest test of the file.
 RSS bound: after 15 s of simulated warm-up (the smoother's and filters' buffers, DDS histories and
 lazily compiled kernels are in place), growth over the remaining 30 s (30 000 Imu messages per node)
 must stay under 3 MiB: a leak of 100 bytes per message shows. Slower leaks need the long run: the
-secondary node's per-epoch records (26 MiB/h, fixed) grew only 0.2 MiB in 30 s; bench_soak's hour
-resolves them (the issue's target there is < 5 MB).
+secondary node keeping per-epoch records (26 MiB/h) would grow only 0.2 MiB in 30 s; bench_soak's
+hour resolves them (its bound: < 5 MB).
 """
 import sys
 from pathlib import Path

@@ -1,4 +1,4 @@
-"""Tight coupling (issue 4): the primary applies the secondary's drift corrections exactly once.
+"""Tight coupling: the primary applies the secondary's drift corrections exactly once.
 
 In process (no DDS): the two core objects (PrimaryProcessor, SecondaryProcessor) exchange the real
 request/echo messages of :mod:`limu_damping.nodes.feedback` (encoded to DiagnosticStatus and decoded
@@ -186,8 +186,8 @@ def test_tight_applies_each_correction_once_and_equals_loose(sim, loose, latency
 
 def test_primary_external_drift_survives_its_own_damping(sim, loose):
     """While stationary with the invariant in use (K_omega = 1), an external correction stays applied:
-    the own filter does not see it as a drift change (the old implementation moved it into the
-    filter's residual, which the next stationary update then compensated away)."""
+    the own filter does not see it as a drift change (moved into the filter's residual, it would be
+    compensated away by the next stationary update)."""
     imu = sim.imu
     prim = PrimaryProcessor(primary_config())
     d = np.array([0.05, -0.03, 0.02]) * DEG_H

@@ -12,7 +12,7 @@ delay the others. ``rate = 0`` publishes as fast as the subscribers accept (RELI
 bag second and always before the message that advances it, so a node on ``use_sim_time`` never
 sees a message from its future. The bag's own ``/clock`` topic is not replayed (the replayer is the
 clock source). With ``loop`` the bag starts again at its first message: bag time, and so /clock and
-every header stamp, jump backwards -- the nodes downstream must handle it (DESIGN.md 2).
+every header stamp, jump backwards -- the nodes downstream must handle it (docs/algorithms.md, Conventions).
 
 Topics are selected with ``topics`` (comma or space separated; empty = all) and renamed with
 ``remap`` (``FROM:=TO`` pairs, comma or space separated). ROS string arrays do not fit the shared

@@ -1,4 +1,4 @@
-"""The fault-injection suite (issue 6) behind ``limu-damping faults`` and ``test/test_faults.py``.
+"""The fault-injection suite behind ``limu-damping faults`` and ``test/test_faults.py``.
 
 One short simulated vehicle run (stationary start for the alignment, clean GPS) goes through an
 emulation of the two nodes built from the *same* objects the nodes use -- their input paths

@@ -1,7 +1,7 @@
 """Metrics against truth (pure numpy): angular error, drift-estimate error, its optimal bound,
 Allan deviation.
 
-Definitions follow issue 3 and DESIGN.md 6:
+Definitions (docs/algorithms.md, Evaluation):
 
 * angular error of a gyro channel = integrated output minus true rotation about that axis, evaluated at the
   truth stamps (``angle_b`` of the truth = integral of the true omega_ib_b since the first IMU sample);
@@ -78,7 +78,7 @@ def optimal_drift_sigma(model: DriftTruthModel, epoch_s: float, horizons_s):
     States [angle error, constant drift, Gauss-Markov drift]; the angle error is observed every
     ``epoch_s`` with noise ``angle_noise_rad``; continuous ARW and GM process noise discretised exactly
     (Van Loan). The total drift is the sum of the two drift states. For a constant drift under ARW alone
-    this reduces to ``N / sqrt(T)`` (DESIGN.md 5.2).
+    this reduces to ``N / sqrt(T)`` (docs/algorithms.md, Drift filter).
     """
     beta = 1.0 / model.gm_tau_s if np.isfinite(model.gm_tau_s) and model.gm_tau_s > 0 else 0.0
     F = np.array([[0.0, 1.0, 1.0], [0.0, 0.0, 0.0], [0.0, 0.0, -beta]])

@@ -394,7 +394,7 @@ def input_checks_line(summary: dict) -> str:
     return 'input checks: ' + ('; '.join(parts) if parts else 'none')
 
 
-# ------------------------------------------------------------------ secondary level (issue 4)
+# ------------------------------------------------------------------ secondary level
 
 #: Evaluation topics of the secondary pass (std_msgs/Float64MultiArray, bag time = the epoch stamp).
 SECONDARY_EPOCH_TOPIC = '/limu/eval/secondary/epoch'
@@ -411,8 +411,8 @@ INNOVATION_FIELDS = 'kind_flagged_nis_innov3_beta3'
 def split_overrides(overrides) -> tuple[dict, dict]:
     """``--set`` overrides -> (primary, secondary). ``primary.X`` / ``secondary.X`` select a level;
     a bare name goes to the secondary level only if it is a secondary parameter and not a primary one
-    (``robust_kind``, ``covariance_form`` and the IMU input checks exist in both: bare means primary,
-    as before; the GPS input checks are secondary only)."""
+    (``robust_kind``, ``covariance_form`` and the IMU input checks exist in both: bare means primary;
+    the GPS input checks are secondary only)."""
     from limu_damping.params.secondary import SECONDARY_SPECS
     prim_names = {s.name for s in list(primary_params.PRIMARY_SPECS) + health_params.IMU_HEALTH_SPECS}
     sec_names = {s.name for s in list(SECONDARY_SPECS) + health_params.IMU_HEALTH_SPECS

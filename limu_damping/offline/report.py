@@ -9,7 +9,7 @@ plots written straight into ``REPORT_DIR``) or, to avoid evaluating twice, taken
 ``limu-damping evaluate`` (``--metrics FILE --plots DIR``: the PNGs are copied next to the page).
 
 The page holds: the run's description and the parameters that matter, a targets table (the figures
-the issues set a target for, with pass/fail), a table of every metric with its unit, and every
+with a target, with pass/fail), a table of every metric with its unit, and every
 figure with a one-line "how to read this". Rendering is from one list of blocks (:class:`Report`), so
 the Markdown and the HTML say the same thing.
 """
@@ -176,13 +176,13 @@ class Target:
         return 'not measured' if self.value is None else 'not judged'
 
 
-#: The issue-3 targets are set for the static bench test; a moving base (vehicle, turntable) rotates
+#: The primary targets are set for the static bench test; a moving base (vehicle, turntable) rotates
 #: the gyro axes, so Allan curves and raw drift accumulation there are not the paper's experiment.
 PRIMARY_TARGET_SCENARIOS = ('static',)
 
 
 def targets(metrics: dict, scenario: str | None = None) -> list[Target]:
-    """The targets the issues set (issue 3 primary, issue 4 secondary), judged on ``metrics``.
+    """The targets of the primary and the secondary level, judged on ``metrics``.
 
     ``scenario`` (the simulator's): primary targets are judged only on the static bench scenario (or
     when unknown); elsewhere the value is shown with verdict 'not judged'.
@@ -207,10 +207,10 @@ def targets(metrics: dict, scenario: str | None = None) -> list[Target]:
             out.append(Target(name, rule, v, bool(test(v)), note))
 
     add('primary.angular_error_reduction', '≥ 10', lambda v: v >= 10.0,
-        'paper claim: an order of magnitude on every axis (issue 3 aims for 30)',
+        'paper claim: at least an order of magnitude on every axis',
         judged=primary_judged)
     add('primary.drift_error_over_bound', '≤ 1.5', lambda v: v <= 1.5,
-        'issue 3 pools 5 seeds of 1 h; one run is indicative only',
+        'the target is for 5 seeds of 1 h pooled; one run is indicative only',
         'needs a run of at least 600 s and the simulator parameters', judged=primary_judged)
     add('primary.allan_quantization_ratio', '≥ 10', lambda v: v >= 10.0,
         'quantization slope lowered about 10x or more', judged=primary_judged)
@@ -222,7 +222,7 @@ def targets(metrics: dict, scenario: str | None = None) -> list[Target]:
         lo, hi = anees_band(int(epochs))
         add('secondary.anees', f'{lo:.2f} … {hi:.2f}', lambda v: lo <= v <= hi,
             f'95 % band of the mean of {int(epochs)} independent χ²(15); correlated epochs widen '
-            'it, and the issue sets it for clean GPS data')
+            'it, and the target is for clean GPS data')
     else:
         why = na.get('secondary.anees',
                      na.get('secondary.*', 'no secondary level (or no epochs) in this run'))
@@ -473,8 +473,8 @@ def build_report(metrics: dict, sim: dict, processing: dict, image_files, title:
         rep.table(('level', 'parameter', 'value'), rows)
 
     rep.h(1, 'Targets')
-    rep.p('The figures the issues set a target for. A single run is one sample: the issues judge '
-          'the primary targets on 1 h static runs (5 seeds) and ANEES on clean-GPS vehicle runs.')
+    rep.p('The figures with a target. A single run is one sample: the primary targets are judged '
+          'on 1 h static runs (5 seeds) and ANEES on clean-GPS vehicle runs.')
     trows = []
     for t in targets(metrics, sim.get('scenario')):
         trows.append((t.metric, _fmt(t.value), t.rule, t.verdict, t.note))

@@ -1,4 +1,4 @@
-"""``limu-damping faults``: the fault-injection suite (issue 6) as a table.
+"""``limu-damping faults``: the fault-injection suite as a table.
 
 Runs every fault of :data:`limu_damping.core.sim.faults.FAULTS` (one at a time, then the combinations of
 :data:`limu_damping.offline.fault_suite.COMBINATIONS`) through the node emulation of

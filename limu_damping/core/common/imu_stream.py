@@ -1,9 +1,10 @@
 """The Imu message convention at the edge: average rates over the interval ending at the stamp.
 
 One rule, shared by the nodes (one message at a time) and the offline tools (whole arrays), so that
-both recover the same increments from the same messages (DESIGN.md 2): ``increment_k = rate_k * dt_k``
-with ``dt_k = t_k - t_{k-1}`` when that is a plausible sample interval, else the nominal interval (the
-first sample, after a lost message or gap, a duplicate or out-of-order stamp, a backwards jump). The
+both recover the same increments from the same messages (docs/algorithms.md, Conventions):
+``increment_k = rate_k * dt_k`` with ``dt_k = t_k - t_{k-1}`` when that is a plausible sample
+interval, else the nominal interval (the first sample, after a lost message or gap, a duplicate or
+out-of-order stamp, a backwards jump). The
 processors classify such stamps themselves; this rule only keeps every increment finite and of one
 sample's size.
 """

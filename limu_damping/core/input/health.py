@@ -1,4 +1,4 @@
-"""Input checks the processors do not make themselves (issue 6): pure Python/numpy, no rclpy.
+"""Input checks the processors do not make themselves: pure Python/numpy, no rclpy.
 
 The processors already reject and count non-finite and out-of-range samples, duplicated and
 out-of-order stamps, backwards jumps (reset) and gaps (``PrimaryProcessor._classify``,

@@ -1,4 +1,4 @@
-"""The processing nodes' IMU input path as one pure object, per message and over arrays (issue 6).
+"""The processing nodes' IMU input path as one pure object, per message and over arrays.
 
 Between a node's subscription and its processor every IMU message goes through the same steps:
 the field checks (frame_id, oversized, covariances, orientation), the value checks (saturated or
