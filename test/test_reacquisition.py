@@ -197,9 +197,9 @@ def test_gps_step_is_absorbed_by_the_gps_error_states(veh):
     excess = h - np.interp(t, tc, hc)
     # during and after the step the horizontal error stays within 0.5 m of the clean run's (1-2.4 m)
     assert excess[t >= 125.0].max() < 0.5, excess[t >= 125.0].max()
-    # the old rule (all of P x100) lets the step into velocity/attitude and overshoots (~60 m)
-    _, t_old, h_old = _run(sim, base, reacquire='scale_all', gps_lla=lla)
-    assert h_old[t_old >= 150.0].max() > 20.0
+    # scale_all (all of P x100) lets the step into velocity/attitude and overshoots (~60 m)
+    _, t_all, h_all = _run(sim, base, reacquire='scale_all', gps_lla=lla)
+    assert h_all[t_all >= 150.0].max() > 20.0
 
 
 @pytest.mark.slow
@@ -217,9 +217,9 @@ def test_genuine_ins_error_after_an_outage_is_reacquired(veh):
     # re-acquired within 2 s of the GPS return (192 s), then within 1.5 m of the clean run to the end
     # (the heading error is observed in the turn at ~220 s and re-acquired from the velocity stream)
     assert excess[t >= 192.0].max() < 1.5, excess[t >= 192.0].max()
-    # the old rule leaves ~5 m for 30 s and then jumps to ~70 m in that turn
-    _, t_old, h_old = _run(sim, base, reacquire='scale_all', keep=keep, gyro_bias=bias)
-    assert (h_old - np.interp(t_old, tc, hc))[t_old >= 192.0].max() > 10.0
+    # scale_all leaves ~5 m for 30 s and then jumps to ~70 m in that turn
+    _, t_all, h_all = _run(sim, base, reacquire='scale_all', keep=keep, gyro_bias=bias)
+    assert (h_all - np.interp(t_all, tc, hc))[t_all >= 192.0].max() > 10.0
 
 
 @pytest.mark.slow

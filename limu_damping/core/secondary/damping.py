@@ -1,6 +1,6 @@
 """Closed-loop damping of SINS errors: open loop, full reset, partial and adaptive Lambda (paper eqs 3-11).
 
-At each filter epoch ``i`` (DESIGN.md 5.4, paper eqs 3-4)::
+At each filter epoch ``i`` (docs/algorithms.md, Damping; paper eqs 3-4)::
 
     Y_{i/i-1} = F(Y_{i-1/i-1}) - (Phi_i - Lambda) x_{i-1/i-1}       (correction u applied to the SINS)
     x_{i/i-1} = Lambda x_{i-1/i-1}

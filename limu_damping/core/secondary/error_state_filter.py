@@ -42,8 +42,8 @@ is about (:class:`~limu_damping.core.common.robust.update.Reacquisition`):
   position, which the fixes confirm (scaling it too lets the velocity innovation drag it through
   their correlation); with position outliers too, all navigation states.
 
-``reacquire='scale_all'`` is the earlier rule (all of ``P`` times ``max(inflate_factor, v^2/hPh^T)``
-after ``max_rejections`` outliers of any sign).
+``reacquire='scale_all'`` widens without looking at what disagrees: all of ``P`` times
+``max(inflate_factor, v^2/hPh^T)`` after ``max_rejections`` outliers of any sign.
 A genuine large error after an outage or an IMU gap needs neither: the covariance has grown with it
 and the first fixes are accepted.
 """

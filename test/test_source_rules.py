@@ -1,0 +1,118 @@
+"""Rules of the source tree that a reader relies on.
+
+* Imports point down the layers: ``params`` (tables, frozen configurations) under ``core`` (pure
+  numpy/scipy) under ``io`` (bags, CDR, text) under ``nodes`` and ``offline`` under ``cli``. Checked
+  on every ``import`` statement of every module, function-level ones included.
+* Nothing points outside the repository or into its history: no module, test, bench or page
+  mentions an issue by number or the design notes kept outside the repository (the algorithms are
+  in docs/algorithms.md), and comments say why, not what the code was.
+"""
+from __future__ import annotations
+
+import ast
+import re
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGE = ROOT / 'limu_damping'
+#: the ROS graph and its messages (ament_index_python, the installed-file lookup, is not one)
+ROS = {'rclpy', 'rosidl_runtime_py', 'launch', 'launch_ros', 'builtin_interfaces', 'sensor_msgs',
+       'geometry_msgs', 'nav_msgs', 'diagnostic_msgs', 'rosgraph_msgs', 'std_msgs', 'tf2_ros'}
+#: layer -> the layers (and 'ros') it must never import
+FORBIDDEN = {
+    'params': {'core', 'io', 'nodes', 'offline', 'cli', 'ros'},
+    'core': {'io', 'nodes', 'offline', 'cli', 'ros'},
+    'io': {'nodes', 'offline', 'cli'},
+    'nodes': {'offline', 'cli'},
+    'offline': {'nodes', 'cli', 'ros'},
+}
+SOURCES = sorted([*PACKAGE.rglob('*.py'), *(ROOT / 'test').glob('*.py'), *(ROOT / 'bench').glob('*.py'),
+                  *(ROOT / 'launch').glob('*.py'), ROOT / 'setup.py', ROOT / 'Makefile'])
+PAGES = sorted([ROOT / 'README.md', ROOT / 'CHANGELOG.md',
+                *(p for p in (ROOT / 'docs').glob('*.md') if p.name != 'architecture.md')])
+THIS = Path(__file__).resolve()
+
+_ISSUE = re.compile(r'\bissues?[\s#-]*\d+', re.I)
+#: phrases that narrate what the code was rather than say what it does
+_HISTORY = re.compile(r'\bwas:|\(was\b|\bthe old (rule|code|implementation|behaviou?r|path|way)\b|'
+                      r'\bpreviously\b|\bthe earlier (rule|code|implementation)\b|\bbefore the fix\b',
+                      re.I)
+
+
+def _rel(path: Path) -> str:
+    return str(path.relative_to(ROOT))
+
+
+def _layer(path: Path) -> str | None:
+    parts = path.relative_to(PACKAGE).parts
+    return parts[0] if len(parts) > 1 else None
+
+
+def _imported(path: Path, text: str | None = None) -> set[tuple[str, int]]:
+    """``(top-level target, line)`` of the module at ``path`` (its text, or ``text``): a layer of the
+    package, or 'ros' for a ROS package."""
+    tree = ast.parse(path.read_text(encoding='utf-8') if text is None else text, str(path))
+    module = '.'.join(path.relative_to(ROOT).with_suffix('').parts)
+    if path.name == '__init__.py':
+        module += '.__init__'
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = module.split('.')[:-node.level]
+                names = ['.'.join(base + ([node.module] if node.module else []))]
+            else:
+                names = [node.module or '']
+        else:
+            continue
+        for name in names:
+            parts = name.split('.')
+            if parts[0] == 'limu_damping' and len(parts) > 1:
+                out.add((parts[1], node.lineno))
+            elif parts[0] in ROS:
+                out.add(('ros', node.lineno))
+    return out
+
+
+@pytest.mark.parametrize('layer', sorted(FORBIDDEN))
+def test_imports_point_down_the_layers(layer):
+    wrong = []
+    for path in sorted((PACKAGE / layer).rglob('*.py')):
+        for target, line in sorted(_imported(path)):
+            if target in FORBIDDEN[layer]:
+                wrong.append(f'{_rel(path)}:{line} imports {target}')
+    assert not wrong, f'{layer} must not import {sorted(FORBIDDEN[layer])}: ' + '; '.join(wrong)
+
+
+def test_the_import_check_sees_relative_and_function_level_imports():
+    at = PACKAGE / 'core' / 'primary' / 'probe.py'
+    assert ('core', 1) in _imported(at, 'from ..common import earth\n')
+    assert ('io', 2) in _imported(at, 'def f():\n    from limu_damping.io.cdr import imu_wire\n')
+    assert ('ros', 1) in _imported(at, 'import rclpy.node\n')
+    assert _imported(at, 'import numpy\nfrom . import epoch\n') == {('core', 2)}
+
+
+def test_every_module_is_in_a_layer():
+    loose = [_rel(p) for p in PACKAGE.glob('*.py') if p.name != '__init__.py']
+    assert not loose, f'modules outside the layers: {loose}'
+    layers = {p.name for p in PACKAGE.iterdir() if p.is_dir() and (p / '__init__.py').exists()}
+    assert layers == set(FORBIDDEN) | {'cli'}
+
+
+@pytest.mark.parametrize('path', SOURCES + PAGES, ids=_rel)
+def test_no_issue_numbers_design_notes_or_history(path):
+    if path == THIS:
+        return
+    bad = []
+    for n, line in enumerate(path.read_text(encoding='utf-8').splitlines(), 1):
+        for rule, pattern in (('an issue number', _ISSUE), ('the design notes outside the repository',
+                                                            re.compile(r'DESIGN\.md|shared/paper')),
+                              ('history', _HISTORY)):
+            m = pattern.search(line)
+            if m and not (rule == 'history' and path.name == 'CHANGELOG.md'):
+                bad.append(f'line {n}: {rule} ({m.group(0)!r})')
+    assert not bad, f'{_rel(path)}: ' + '; '.join(bad)
