@@ -3,6 +3,8 @@
 * Imports point down the layers: ``params`` (tables, frozen configurations) under ``core`` (pure
   numpy/scipy) under ``io`` (bags, CDR, text) under ``nodes`` and ``offline`` under ``cli``. Checked
   on every ``import`` statement of every module, function-level ones included.
+* The Imu CDR layout is known in ``io/cdr`` only: no other module slices a record by byte offsets,
+  unpacks its 37 doubles or repeats the size limit.
 * Nothing points outside the repository or into its history: no module, test, bench or page
   mentions an issue by number or the design notes kept outside the repository (the algorithms are
   in docs/algorithms.md), and comments say why, not what the code was.
@@ -116,3 +118,19 @@ def test_no_issue_numbers_design_notes_or_history(path):
             if m and not (rule == 'history' and path.name == 'CHANGELOG.md'):
                 bad.append(f'line {n}: {rule} ({m.group(0)!r})')
     assert not bad, f'{_rel(path)}: ' + '; '.join(bad)
+
+
+#: a size compared with the record limit, the 37-double struct, the view's body offset, a raw slice
+_CDR_LAYOUT = re.compile(r'[<>]=? *4096\b|MAX_IMU_BYTES *=|<37d|\.offset\b|data\[o\b')
+
+
+def test_the_imu_layout_lives_in_io_cdr():
+    wrong = []
+    for path in sorted(PACKAGE.rglob('*.py')):
+        if path.parent == PACKAGE / 'io' / 'cdr':
+            continue
+        for n, line in enumerate(path.read_text(encoding='utf-8').splitlines(), 1):
+            m = _CDR_LAYOUT.search(line)
+            if m:
+                wrong.append(f'{_rel(path)}:{n} ({m.group(0)!r})')
+    assert not wrong, 'Imu CDR layout outside io/cdr: ' + '; '.join(wrong)
