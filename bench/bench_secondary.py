@@ -46,7 +46,7 @@ from limu_damping.core.secondary.mechanization import Strapdown  # noqa: E402
 from limu_damping.core.secondary.processor import SecondaryProcessor  # noqa: E402
 from limu_damping.core.sim.imu_model import misalignment_matrix  # noqa: E402
 from limu_damping.core.sim.simulator import simulate_all  # noqa: E402
-from limu_damping.params.secondary import core_config as secondary_config  # noqa: E402
+from limu_damping.params.secondary import secondary_config  # noqa: E402
 from limu_damping.params.simulator import simulator_config  # noqa: E402
 
 T_NE = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])   # ENU -> NED
@@ -173,7 +173,7 @@ def run_ours(sim, k0, overrides, heading_err_deg=None):
     g, imu = sim.gps, sim.imu
     m = g.t_ns > imu.t_ns[k0]
     t0 = time.perf_counter()
-    sec = SecondaryProcessor(cfg)
+    sec = SecondaryProcessor(cfg, record=True)
     sec.add_gps_fix(g.t_ns[m], g.lla[m], g.sigma_pos_enu[m], g.status[m])
     sec.add_gps_vel(g.t_ns[m], g.vel_n[m], g.sigma_vel[m])
     sec.add_imu(imu.t_ns[k0 + 1:], imu.dtheta_b[k0 + 1:], imu.dv_b[k0 + 1:])

@@ -24,7 +24,7 @@ LLA = np.array([np.radians(55.75), np.radians(37.62), 150.0])
 def _linear_run(damping, seed=4, n_epochs=300):
     """Linear matched model: the SINS error dY follows Phi exactly, minus the corrections u."""
     rng = np.random.default_rng(seed)
-    noise = NoiseModel()
+    noise = NoiseModel.from_config()
     c_nb = Rotation.from_euler('z', 30, degrees=True).as_matrix()
     F, G = system_matrices(LLA, [10.0, 3.0, 0.0], c_nb, c_nb @ [0.2, -0.1, 9.8], noise)
     Phi, Qd = discretize(F, G, noise.qc(), 1.0)

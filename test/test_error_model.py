@@ -59,7 +59,7 @@ def _error(out, ref, n=N_STATES):
 
 
 def test_F_matches_finite_difference_jacobian():
-    noise = NoiseModel()
+    noise = NoiseModel.from_config()
     ref = _propagate(np.zeros(N_STATES))
     # Phi over the run as the product of the discretised F along the reference
     phi = np.eye(N_STATES)
@@ -104,7 +104,7 @@ def test_F_matches_finite_difference_jacobian():
 def test_F_with_scale_factors_matches_finite_difference_jacobian():
     """21 states: the scale-factor columns C_nb diag(f_b), -C_nb diag(omega_ib_b) against the
     mechanization driven by (1 + s) times the true increments; the 15-state part is unchanged."""
-    noise = NoiseModel()
+    noise = NoiseModel.from_config()
     n = N_STATES_SF
     ref = _propagate(np.zeros(n))
     phi = np.eye(n)
@@ -150,7 +150,7 @@ def test_F_with_scale_factors_matches_finite_difference_jacobian():
 
 
 def test_scale_factor_model_shapes_and_bad_input():
-    noise = NoiseModel(accel_sf_rw=1e-7, gyro_sf_rw=2e-7)
+    noise = NoiseModel.from_config(accel_sf_rw=1e-7, gyro_sf_rw=2e-7)
     c_nb = Rotation.from_quat(Q0).as_matrix()
     F, G = system_matrices(LLA0, VEL0, c_nb, c_nb @ F_B, noise, c_nb, c_nb)
     qc = noise.qc(scale_factors=True)
@@ -163,11 +163,11 @@ def test_scale_factor_model_shapes_and_bad_input():
     with pytest.raises(ValueError, match='C_f and C_w'):
         system_matrices(LLA0, VEL0, c_nb, c_nb @ F_B, noise, C_f=c_nb)
     with pytest.raises(ValueError, match='gyro_sf_rw'):
-        NoiseModel(gyro_sf_rw=-1.0)
+        NoiseModel.from_config(gyro_sf_rw=-1.0)
 
 
 def test_van_loan_against_series_and_simulation():
-    noise = NoiseModel(accel_vrw=1e-3, gyro_arw=1e-5, accel_bias_sigma=1e-3, gyro_bias_sigma=1e-6,
+    noise = NoiseModel.from_config(accel_vrw=1e-3, gyro_arw=1e-5, accel_bias_sigma=1e-3, gyro_bias_sigma=1e-6,
                        accel_bias_tau=100.0, gyro_bias_tau=100.0, bias_model='gauss_markov')
     c_nb = Rotation.from_quat(Q0).as_matrix()
     F, G = system_matrices(LLA0, VEL0, c_nb, c_nb @ F_B, noise)
@@ -195,7 +195,7 @@ def test_position_error_map_roundtrip_and_bad_input():
     with pytest.raises(ValueError):
         discretize(np.zeros((15, 15)), np.zeros((15, 12)), np.ones(12), 0.0)
     with pytest.raises(ValueError):
-        NoiseModel(bias_model='white')
+        NoiseModel.from_config(bias_model='white')
 
 
 def test_removing_a_kilometre_error_uses_the_true_radii():

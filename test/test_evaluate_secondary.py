@@ -169,8 +169,7 @@ def test_initial_position_rule_from_params_to_the_processor():
     from limu_damping.core.secondary.error_model import position_error_enu
     from limu_damping.core.secondary.mechanization import stationary_increments
     from limu_damping.core.secondary.processor import SecondaryProcessor
-    from limu_damping.offline.process import secondary_values
-    from limu_damping.params.secondary import to_core
+    from limu_damping.offline.process import secondary_config_of, secondary_values
     lla_gps = np.array([np.radians(40.0), np.radians(20.0), 300.0])
     v = secondary_values(None, {'alignment': 'parameters'}, lla_gps)
     assert (v['initial_lat_deg'], v['initial_lon_deg']) == pytest.approx((40.0, 20.0))
@@ -180,12 +179,12 @@ def test_initial_position_rule_from_params_to_the_processor():
     lla_par = np.array([np.radians(v['initial_lat_deg']), np.radians(v['initial_lon_deg']), 12.0])
     th, dv = stationary_increments(lla_par, q, 1e-3, 61_000)
     t = np.arange(1, th.shape[0] + 1, dtype=np.int64) * 1_000_000
-    sec = SecondaryProcessor(to_core(v))
+    sec = SecondaryProcessor(secondary_config_of(v))
     sec.add_imu(t[:20], th[:20], dv[:20])
     assert np.allclose(sec.sd.lla, lla_par, rtol=0, atol=1e-12)        # parameters: exactly there
     # stationary alignment with fixes 5 m north of the parameter position: their mean wins
     v = secondary_values(None, {'alignment': 'stationary', 'initial_alt_m': 12.0}, lla_gps)
-    sec = SecondaryProcessor(to_core(v))
+    sec = SecondaryProcessor(secondary_config_of(v))
     fixes = np.tile(lla_par + [5.0 / 6.36e6, 0.0, 0.0], (50, 1))
     sec.add_gps_fix(np.arange(1, 51, dtype=np.int64) * 1_000_000_000, fixes, [2.5, 2.5, 4.0])
     sec.add_imu(t, th, dv)

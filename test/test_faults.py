@@ -17,9 +17,9 @@ from limu_damping.core.input.health import (
     diagnostic_level,
     diagnostic_message,
     sanitize_covariance,
-    widen_for_gap,
 )
 from limu_damping.core.secondary.error_model import position_error_enu
+from limu_damping.core.secondary.gap_model import widen_for_gaps, widen_for_unseen_motion
 from limu_damping.core.sim.faults import (
     FAULTS,
     GYRO_FULL_SCALE_RAD_S,
@@ -277,17 +277,28 @@ def test_gps_checks_and_outage_monitor():
 
 def test_gap_covariance_widening():
     from limu_damping.core.secondary.processor import SecondaryProcessor
-    sec = SecondaryProcessor({'alignment': 'parameters'})
-    assert not widen_for_gap(sec, 1.0)                     # not navigating yet
+    from limu_damping.params.secondary import secondary_config
+    sec = SecondaryProcessor(secondary_config({'alignment': 'parameters'}))
+    assert not widen_for_unseen_motion(sec.kf, 1.0)        # not navigating yet
     sec.add_imu(np.arange(1, 101, dtype=np.int64) * MS, np.zeros((100, 3)),
                 np.tile([0, 0, 9.81e-3], (100, 1)))
     P0 = sec.kf.P.copy()
-    assert widen_for_gap(sec, 2.0)
+    assert widen_for_unseen_motion(sec.kf, 2.0)
     dP = np.diag(sec.kf.P - P0)
     np.testing.assert_allclose(dP[6:9], np.radians([0.5, 0.5, 5.0]) ** 2 * 4.0, rtol=1e-9)
     np.testing.assert_allclose(dP[3:6], 4.0, rtol=1e-9)
     np.testing.assert_allclose(dP[0:3], 4.0, rtol=1e-9)          # (0.5 * 1 * 2^2)^2
     assert np.allclose(sec.kf.P - P0 - np.diag(dP), 0.0)         # correlations untouched
+    # the whole model for one segment's gaps (1 s and 2 s): sensor noise over the 3 s lost, then
+    # the unseen motion of each gap
+    P1 = sec.kf.P.copy()
+    widen_for_gaps(sec.kf, [1.0, 2.0])
+    dP = np.diag(sec.kf.P - P1)
+    rates = np.radians([0.5, 0.5, 5.0])
+    np.testing.assert_allclose(dP[6:9], (np.radians(1.0) / 3600.0 * 3.0) ** 2 + rates ** 2 * 5.0, rtol=1e-9)
+    np.testing.assert_allclose(dP[3:6], (0.01 * 3.0) ** 2 + 5.0, rtol=1e-9)
+    np.testing.assert_allclose(dP[0:3], 0.25 * (1.0 + 16.0), rtol=1e-9)
+    assert np.allclose(sec.kf.P - P1 - np.diag(dP), 0.0)
 
 
 # ------------------------------------------------------------------------ the suite, every fault

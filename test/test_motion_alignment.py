@@ -14,7 +14,7 @@ from limu_damping.core.common import earth
 from limu_damping.core.secondary.motion_alignment import MotionAligner
 from limu_damping.core.secondary.processor import SecondaryProcessor
 from limu_damping.core.sim.simulator import Simulator, simulate_all
-from limu_damping.params.secondary import core_config as secondary_config
+from limu_damping.params.secondary import secondary_config
 from limu_damping.params.simulator import simulator_config
 
 SEED, REST_S, DURATION_S = 1, 70.0, 260.0
@@ -142,7 +142,7 @@ def _sec_cfg(sim, **over):
 
 
 def _run(sim, cfg, keep_imu=None, gps_from_s=0.0):
-    sec = SecondaryProcessor(cfg)
+    sec = SecondaryProcessor(cfg, record=True)
     g = sim.gps
     k = g.t_ns >= int(gps_from_s * NS)
     sec.add_gps_fix(g.t_ns[k], g.lla[k], g.sigma_pos_enu[k], g.status[k])
@@ -324,7 +324,7 @@ def test_tight_coupling_bookkeeping_across_a_realignment():
     applied = np.zeros((tt.size, 3))
     for t_from, gg in history:
         applied[tt >= t_from] = gg
-    np.testing.assert_array_equal(np.array([sec._applied_at(int(x))[0] for x in tt]), applied)
+    np.testing.assert_array_equal(np.array([sec.coupling.applied_at(int(x))[0] for x in tt]), applied)
     # no request while re-aligning; the first after it continues from the last before the gap
     t_req = np.array([r.t_apply_ns for r in reqs]) * 1e-9
     assert not np.any((t_req > 111.0) & (t_req < t_aligned)), t_req

@@ -242,8 +242,7 @@ def test_same_secondary_inputs_and_navigation(processed):
     """The GPS decisions, the IMU the secondary processor got and its navigation output equal the
     node path's (the written fix to its last bit)."""
     from limu_damping.core.secondary.processor import SecondaryProcessor
-    from limu_damping.offline.process import BLOCK
-    from limu_damping.params import secondary as secondary_params
+    from limu_damping.offline.process import BLOCK, secondary_config_of
 
     ref = processed['ref']
     rel2 = ref['rel2']
@@ -251,7 +250,7 @@ def test_same_secondary_inputs_and_navigation(processed):
     dt2 = np.array([x[1] for x in rel2], np.int64)
     w2 = np.array([x[2] for x in rel2], float)
     a2 = np.array([x[3] for x in rel2], float)
-    sec = SecondaryProcessor(secondary_params.to_core(processed['sv']))
+    sec = SecondaryProcessor(secondary_config_of(processed['sv']))
     fixes = [(t, s) for t, ok, s in ref['fix_ok'] if ok]
     with BagReader(processed['out']) as r:
         from limu_damping.offline.process import read_gps_messages

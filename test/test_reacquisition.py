@@ -15,6 +15,8 @@ persistent disagreement is about (:mod:`limu_damping.core.secondary.error_state_
 Six 240 s runs: ~15 s on an unloaded machine (~45 s under heavy load), the slowest test of the file
 being the module fixture's simulation and clean run.
 """
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -147,7 +149,7 @@ def test_filter_picks_the_rule_from_the_velocity_agreement(vel, gm):
 @pytest.fixture(scope='module')
 def veh():
     from limu_damping.core.sim.simulator import simulate_all
-    from limu_damping.params.secondary import core_config as secondary_config
+    from limu_damping.params.secondary import secondary_config
     from limu_damping.params.simulator import simulator_config
     sim = simulate_all(simulator_config({'scenario': 'vehicle', 'duration_s': 240.0, 'seed': 1,
                                          'vehicle_initial_stationary_s': 70.0,
@@ -163,12 +165,11 @@ def veh():
 
 def _run(sim, base, reacquire='targeted', gps_lla=None, keep=None, gyro_bias=None):
     from limu_damping.core.secondary.processor import SecondaryProcessor
-    cfg = dict(base)
-    cfg['robust'] = {**base['robust'], 'reacquire': reacquire}
+    cfg = dataclasses.replace(base, robust=dataclasses.replace(base.robust, reacquire=reacquire))
     g = sim.gps
     lla = g.lla if gps_lla is None else gps_lla
     m = np.ones(g.t_ns.size, bool) if keep is None else keep
-    sec = SecondaryProcessor(cfg)
+    sec = SecondaryProcessor(cfg, record=True)
     sec.add_gps_fix(g.t_ns[m], lla[m], g.sigma_pos_enu[m], g.status[m])
     sec.add_gps_vel(g.t_ns[m], g.vel_n[m], g.sigma_vel[m])
     th = sim.imu.dtheta_b

@@ -196,10 +196,10 @@ def _uninterrupted(sim):
     from limu_damping.offline.process import (
         primary_config_of,
         primary_values,
+        secondary_config_of,
         secondary_values,
         stream_intervals,
     )
-    from limu_damping.params import secondary as secondary_params
     vals = primary_values(overrides=PRIMARY)
     nominal, gap = stream_intervals(vals)
     imu, gps = sim.imu, sim.gps
@@ -208,7 +208,7 @@ def _uninterrupted(sim):
     dv = increments_from_rates(imu.t_ns, imu.dv_b / dt, nominal, gap)
     out = PrimaryProcessor(primary_config_of(vals)).process(imu.t_ns, th, dv)
     sv = secondary_values(overrides={**_secondary_loose(sim), 'imu_lag_s': 0.0})
-    sec = SecondaryProcessor(secondary_params.to_core(sv))
+    sec = SecondaryProcessor(secondary_config_of(sv))
     sec.add_gps_fix(gps.t_ns, gps.lla, gps.sigma_pos_enu, gps.status)
     sec.add_gps_vel(gps.t_ns, gps.vel_n, gps.sigma_vel)
     sec.add_imu(out.t_ns, out.dtheta_b, out.dv_b)
@@ -225,14 +225,13 @@ def test_imu_gap_while_driving_core():
     recover less well (measured up to ~40 m 10-20 s after a 1.5 s gap in a turn): the heading is not
     observed over the gap. ~2 s."""
     from limu_damping.core.secondary.processor import SecondaryProcessor
-    from limu_damping.offline.process import secondary_values
-    from limu_damping.params import secondary as secondary_params
+    from limu_damping.offline.process import secondary_config_of, secondary_values
     sim = _simulate(90.0, 10.0, seed=31)
     imu, gps = sim.imu, sim.gps
     g0, g1 = 20_000_000_000, 23_000_000_000
     keep = (imu.t_ns <= g0) | (imu.t_ns > g1)
     vals = secondary_values(overrides={**_secondary_loose(sim), 'imu_lag_s': 0.0})
-    sec = SecondaryProcessor(secondary_params.to_core(vals))
+    sec = SecondaryProcessor(secondary_config_of(vals))
     sec.add_gps_fix(gps.t_ns, gps.lla, gps.sigma_pos_enu, gps.status)
     sec.add_gps_vel(gps.t_ns, gps.vel_n, gps.sigma_vel)
     sec.add_imu(imu.t_ns[keep], imu.dtheta_b[keep], imu.dv_b[keep])

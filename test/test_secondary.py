@@ -7,7 +7,7 @@ from scipy.spatial.transform import Rotation
 from limu_damping.core.common import earth
 from limu_damping.core.secondary.processor import SecondaryProcessor
 from limu_damping.core.sim.simulator import simulate_all
-from limu_damping.params.secondary import core_config as secondary_config
+from limu_damping.params.secondary import secondary_config
 from limu_damping.params.simulator import simulator_config
 
 DURATION = 420.0
@@ -37,7 +37,7 @@ def _cfg(sim, **over):
 
 
 def _run(sim, cfg, n=None):
-    sec = SecondaryProcessor(cfg)
+    sec = SecondaryProcessor(cfg, record=True)
     g = sim.gps
     sec.add_gps_fix(g.t_ns, g.lla, g.sigma_pos_enu, g.status)
     sec.add_gps_vel(g.t_ns, g.vel_n, g.sigma_vel)

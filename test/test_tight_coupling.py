@@ -15,7 +15,7 @@ from limu_damping.core.secondary.processor import FeedbackRequest, SecondaryProc
 from limu_damping.core.sim.simulator import simulate_all
 from limu_damping.nodes import feedback as fb
 from limu_damping.params.primary import primary_config
-from limu_damping.params.secondary import core_config as secondary_config
+from limu_damping.params.secondary import secondary_config
 from limu_damping.params.simulator import simulator_config
 
 DURATION = 150.0
@@ -129,7 +129,7 @@ def _applied_by_primary(history, t_ns):
 
 
 def _applied_per_secondary(sec, t_ns):
-    return np.array([sec._applied_at(int(t))[0] for t in t_ns])
+    return np.array([sec.coupling.applied_at(int(t))[0] for t in t_ns])
 
 
 @pytest.mark.parametrize('latency_blocks,drop', [

@@ -1,5 +1,5 @@
 """Tight coupling between the two live nodes: the request/echo messages and the primary's side of the
-exchange (protocol: :mod:`limu_damping.core.secondary.processor` module docstring).
+exchange (protocol: :mod:`limu_damping.core.common.coupling`).
 
 Both messages are ``diagnostic_msgs/msg/DiagnosticStatus`` with key/value pairs, self-describing and
 exact (floats as ``repr``, stamps as integer nanoseconds):
@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 
-from limu_damping.core.secondary.processor import FeedbackRequest
+from limu_damping.core.common.coupling import FeedbackRequest
 
 __all__ = ['REQUEST_NAME', 'ECHO_NAME', 'FeedbackEcho', 'encode_request', 'decode_request',
            'encode_echo', 'decode_echo', 'feedback_qos', 'PrimaryFeedback']
@@ -215,16 +215,12 @@ def feed_echo(sec, echo: FeedbackEcho, session: str) -> int:
     steps = [echo]
     prev = echo.previous
     if prev is not None:
-        known_g, _ = sec._applied_at(int(prev.t_from_ns))
-        if np.any(np.asarray(known_g) != prev.gyro_drift_b) or prev.t_from_ns > _newest_from(sec):
+        known_g, _ = sec.coupling.applied_at(int(prev.t_from_ns))
+        if np.any(np.asarray(known_g) != prev.gyro_drift_b) or prev.t_from_ns > sec.coupling.newest_from_ns():
             steps = [prev, echo]
     for st in steps:
         sec.add_primary_echo(echo_seq_for(st, session), st.t_from_ns, st.gyro_drift_b, st.accel_bias_b)
     return len(steps)
-
-
-def _newest_from(sec) -> int:
-    return int(sec._echo[-1][0]) if sec._echo else -(2 ** 62)
 
 
 def is_finite_echo(echo: FeedbackEcho) -> bool:

@@ -32,7 +32,7 @@ from limu_damping.nodes import common
 from limu_damping.params import input_health as health_params
 from limu_damping.params import secondary as secondary_params
 from limu_damping.params.lifetime import LIFETIME_SPECS
-from limu_damping.params.spec import specs_with_yaml_defaults
+from limu_damping.params.spec import select_values, specs_with_yaml_defaults
 
 NODE_NAME = 'secondary_processing'
 #: GPS sigma assumed when a fix carries no usable covariance (m): horizontal, vertical.
@@ -68,7 +68,8 @@ class SecondaryProcessing(Node):
         self.params = common.NodeParams(self, specs, on_change=self._on_param_change)
         self.param_from_ns: dict[str, int] = {}  # name -> newest IMU stamp received at the change
         p = self.params.values
-        self.proc = SecondaryProcessor(secondary_params.to_core(p))
+        self.proc = SecondaryProcessor(secondary_params.secondary_config(
+            select_values(secondary_params.SECONDARY_SPECS, p)))
         self.nominal_dt_ns = int(round(1e9 / p['nominal_imu_rate_hz']))
         self.gap_ns = int(round(p['max_gap_s'] * 1e9))
         self.prev_t_ns: int | None = None
@@ -372,16 +373,7 @@ class SecondaryProcessing(Node):
         r.x, r.y, r.z, r.w = (float(v) for v in q)
         self.tf.sendTransform(tr)
 
-    def _discard_offline_records(self) -> None:
-        """Drop the per-epoch records the core keeps for ``limu-damping process`` (epoch solutions
-        with covariances, Lambda trace, innovations): the node never reads them, and kept they grew
-        its memory without bound (bench/bench_soak.py, ~30 MB per hour of data)."""
-        self.proc.epoch_solutions()
-        self.proc.lambda_trace()
-        self.proc.innovations()
-
     def _publish_diagnostics(self) -> None:
-        self._discard_offline_records()
         d = self.proc.diagnostics()
         state = d['alignment'].get('state', '')
         level, message = 'OK', f"navigating ({d['mode']}, {d['coupling']})"

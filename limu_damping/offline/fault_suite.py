@@ -40,6 +40,7 @@ from limu_damping.core.sim.faults import FAULTS, Fault, GpsStream, combine, muta
 from limu_damping.core.stages import GpsEvents, PrimaryEvents, SecondaryImuEvents
 from limu_damping.io.cdr import imu_wire
 from limu_damping.params.primary import PrimaryConfig
+from limu_damping.params.secondary import SecondaryConfig
 
 __all__ = ['SuiteConfig', 'FaultResult', 'FaultSuite', 'default_faults', 'EXPECTED', 'COMBINATIONS',
            'markdown_table']
@@ -156,8 +157,8 @@ class _Pipeline:
     """Both nodes' input paths on arrays (the per-message logic of ``primary_processing`` and
     ``secondary_processing``, applied block by block), with their events on one burst log."""
 
-    def __init__(self, prim_cfg: PrimaryConfig, sec_cfg: dict, health_cfg: dict, nominal_dt_ns: int,
-                 prim_gap_ns: int, sec_gap_ns: int):
+    def __init__(self, prim_cfg: PrimaryConfig, sec_cfg: SecondaryConfig, health_cfg: dict,
+                 nominal_dt_ns: int, prim_gap_ns: int, sec_gap_ns: int):
         self.clock = _Clock()
         self.lines = _Lines(self.clock)
         self.log = BurstLog(self.lines, quiet_s=2.0, clock=self.clock)
@@ -323,9 +324,13 @@ class FaultSuite:
     def __init__(self, cfg: SuiteConfig | None = None, duration_s: float | None = None,
                  faults=None, progress=None):
         from limu_damping.core.sim.simulator import simulate_all
-        from limu_damping.offline.process import primary_config_of, primary_values, secondary_values
+        from limu_damping.offline.process import (
+            primary_config_of,
+            primary_values,
+            secondary_config_of,
+            secondary_values,
+        )
         from limu_damping.params import input_health as health_params
-        from limu_damping.params import secondary as secondary_params
         from limu_damping.params.simulator import simulator_config
 
         self.cfg = cfg or SuiteConfig()
@@ -350,7 +355,7 @@ class FaultSuite:
         sv = secondary_values(gps_lla0=lla0)
         hv = health_params.default_values(gps=True)
         hv['imu_lag_s'] = sv['imu_lag_s']
-        self._mk = (primary_config_of(pv), secondary_params.to_core(sv),
+        self._mk = (primary_config_of(pv), secondary_config_of(sv),
                     health_params.to_core(hv, self.dt_ns * 1e-9, pv['time_jump_back_s']),
                     self.dt_ns, int(round(pv['gap_factor'] * self.dt_ns)),
                     int(round(sv['max_gap_s'] * 1e9)))

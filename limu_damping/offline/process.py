@@ -53,6 +53,13 @@ def primary_config_of(values: dict[str, Any]) -> primary_params.PrimaryConfig:
     return primary_params.primary_config(select_values(primary_params.PRIMARY_SPECS, values))
 
 
+def secondary_config_of(values: dict[str, Any]):
+    """The :class:`~limu_damping.params.secondary.SecondaryConfig` of secondary parameter ``values``
+    (the node's set, :func:`secondary_values`)."""
+    from limu_damping.params import secondary as secondary_params
+    return secondary_params.secondary_config(select_values(secondary_params.SECONDARY_SPECS, values))
+
+
 def primary_input_path(values: dict[str, Any]) -> ImuInputPath:
     """The primary node's IMU input path for primary parameter ``values`` (as the node builds it)."""
     nominal_dt_ns, gap_ns = stream_intervals(values)
@@ -440,7 +447,8 @@ def secondary_values(params_file=None, overrides=None, gps_lla0=None) -> dict[st
     config file). What the processor then starts from depends on ``alignment``: ``parameters``
     starts exactly there; ``stationary`` starts at the mean of the valid fixes received during the
     alignment when there are any (the parameters are then only the latitude of the gyrocompassing
-    and the fallback without fixes), see :meth:`SecondaryProcessor._align`."""
+    and the fallback without fixes), see
+    :class:`~limu_damping.core.secondary.alignment_supervisor.AlignmentSupervisor`."""
     from limu_damping.params.secondary import SECONDARY_SPECS
     from limu_damping.params.spec import load_yaml_params
     over = dict(overrides or {})
@@ -467,8 +475,7 @@ def run_secondary(values: dict[str, Any], t_ns, rate_b, accel_b, arrival_ns, fix
     ``released`` the IMU samples the processor got
     (:class:`~limu_damping.core.input.path.Released`), ``counts`` the input checks' counts."""
     from limu_damping.core.secondary.processor import SecondaryProcessor
-    from limu_damping.params import secondary as secondary_params
-    sec = SecondaryProcessor(secondary_params.to_core(values))
+    sec = SecondaryProcessor(secondary_config_of(values), record=True)
     path, gps = secondary_input_path(values)
     rel = path.process(t_ns, rate_b, accel_b)
     arrival = np.asarray(arrival_ns, np.int64)

@@ -1,17 +1,22 @@
 """Parameters of the secondary processing (node ``secondary_processing``, ``limu-damping process``).
 
-Names carry their units at this edge (deg, deg/h, ug, ...); :func:`to_core` converts validated values
-to the SI dict :class:`limu_damping.core.secondary.processor.SecondaryProcessor` takes. Heading follows the
-simulator's convention (body x clockwise from North); the core's yaw is about Up from East.
+Names carry their units at this edge (deg, deg/h, ug, ...); :func:`secondary_config` validates values
+against :data:`SECONDARY_SPECS` and converts them into the frozen :class:`SecondaryConfig` in SI units,
+the only form :class:`limu_damping.core.secondary.processor.SecondaryProcessor` takes; the topic and
+frame parameters concern the node and stay out of it. Heading follows the simulator's convention
+(body x clockwise from North); the core's yaw is about Up from East.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any, Mapping
 
 from limu_damping.params.spec import ParameterError, ParamSpec, resolve
 
-__all__ = ['SECONDARY_SPECS', 'NODE_NAME', 'to_core', 'core_config']
+__all__ = ['SECONDARY_SPECS', 'NODE_NAME', 'SecondaryConfig', 'TimingConfig', 'DampingConfig',
+           'RobustUpdateConfig', 'GpsConfig', 'SensorNoiseConfig', 'InitialStateConfig',
+           'AlignmentConfig', 'CouplingConfig', 'secondary_config']
 
 NODE_NAME = 'secondary_processing'
 
@@ -132,7 +137,7 @@ SECONDARY_SPECS = [
        'travel; 0 = off), m/s', low=0.0, high=100.0),
     _P('motion_alignment_course_sigma_deg', 5.0, 'In-motion alignment: heading sigma of the GPS-course '
        'fallback (side-slip, mounting yaw), deg', low=0.1, high=90.0),
-    # 5 s: the gap widening (input_health.widen_for_gap, 5 deg/s of heading) has put 25 deg of
+    # 5 s: the gap widening (core/secondary/gap_model.py, 5 deg/s of heading) has put 25 deg of
     # heading sigma on the filter by then, beyond what its linearised updates pull in reliably
     _P('realign_gap_s', 5.0, 'An IMU gap longer than this while moving (> 0.5 m/s) resets the '
        'navigation state, keeps the sensor-error estimates and re-aligns (auto, in_motion; 0 = never), s',
@@ -169,15 +174,150 @@ SECONDARY_SPECS = [
 ]
 
 
-def to_core(values: Mapping[str, Any]) -> dict[str, Any]:
-    """SI config of :class:`SecondaryProcessor` from validated values (:func:`resolve`).
+@dataclass(frozen=True)
+class TimingConfig:
+    """Rates and intervals of the processing loop."""
+
+    minor_per_major: int             # IMU samples per attitude/velocity/position update
+    filter_period_s: float           # longest filter epoch
+    output_period_s: float           # navigation output grid (0: no outputs)
+    imu_lag_s: float                 # IMU processed this far behind the newest stamp
+    nominal_dt_s: float              # interval assumed before the first sample
+    max_gap_s: float                 # longer sample intervals are IMU gaps
+
+
+@dataclass(frozen=True)
+class DampingConfig:
+    """Closed-loop damping of the error estimates (:class:`~limu_damping.core.secondary.damping.Damping`)."""
+
+    mode: str                        # open_loop, full, partial or adaptive
+    lambdas: tuple[float, ...]       # per state group: 5, or 7 with the scale factors
+    lambda_min: float
+    lambda_max: float
+    s0: float                        # adaptive: initial covariance of Lambda
+    m_process: float                 # adaptive: process noise of Lambda per epoch
+    mean_reversion: float
+
+
+@dataclass(frozen=True)
+class RobustUpdateConfig:
+    """Robust GPS updates (:class:`~limu_damping.core.common.robust.influence.RobustScheme` and the
+    re-acquisition rule)."""
+
+    kind: str                        # huber, hampel, chi2 or none
+    c: float                         # Huber constant
+    hampel: tuple[float, float, float]
+    chi2_gate: float
+    max_rejections: int
+    inflate_factor: float
+    mad_window: int
+    reacquire: str                   # targeted or scale_all
+
+    def as_kwargs(self) -> dict[str, Any]:
+        """The ``robust`` mapping :class:`~limu_damping.core.secondary.error_state_filter.ErrorStateFilter`
+        takes."""
+        return {'kind': self.kind, 'c': self.c, 'hampel': self.hampel, 'chi2_gate': self.chi2_gate,
+                'max_rejections': self.max_rejections, 'inflate_factor': self.inflate_factor,
+                'mad_window': self.mad_window, 'reacquire': self.reacquire}
+
+
+@dataclass(frozen=True)
+class GpsConfig:
+    """How the GPS measurements enter the filter."""
+
+    use_velocity: bool
+    lever_arm_b_m: tuple[float, float, float]     # antenna in the body frame (FLU)
+    gm_tau_s: float                  # correlated position error as 3 filter states (0: white)
+    gm_sigma_enu_m: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class SensorNoiseConfig:
+    """Continuous-time sensor noise of the filter
+    (:class:`~limu_damping.core.secondary.error_model.NoiseModel`, same field names)."""
+
+    accel_vrw: float                 # m/s/sqrt(s)
+    gyro_arw: float                  # rad/sqrt(s)
+    accel_bias_sigma: float          # m/s^2
+    accel_bias_tau: float            # s
+    gyro_bias_sigma: float           # rad/s
+    gyro_bias_tau: float             # s
+    bias_model: str                  # random_walk or gauss_markov
+    accel_sf_rw: float               # 1/sqrt(s)
+    gyro_sf_rw: float                # 1/sqrt(s)
+    gyro_misalignment_sigma: float   # rad
+
+
+@dataclass(frozen=True)
+class InitialStateConfig:
+    """The state and sigmas the navigation starts from (``alignment = parameters``: all of them; an
+    aligner: the position fallback and the sensor-error sigmas)."""
+
+    lla: tuple[float, float, float]  # rad, rad, m
+    rpy_rad: tuple[float, float, float]           # roll, pitch, yaw about Up from East
+    vel_n_mps: tuple[float, float, float]         # ENU
+    sigma_pos_m: float
+    sigma_vel_mps: float
+    sigma_tilt_rad: float
+    sigma_heading_rad: float
+    sigma_accel_bias_mps2: float
+    sigma_gyro_bias_rad_s: float
+    sigma_accel_scale: float         # relative (21 states)
+    sigma_gyro_scale: float
+
+
+@dataclass(frozen=True)
+class AlignmentConfig:
+    """Which aligner starts the navigation, its windows, and the re-alignment after a long IMU gap."""
+
+    kind: str                        # auto, stationary, in_motion or parameters
+    duration_s: float                # stationary window
+    motion_min_window_s: float
+    motion_max_window_s: float
+    motion_heading_sigma_rad: float
+    motion_max_residual_mps: float
+    motion_course_min_speed_mps: float
+    motion_course_sigma_rad: float
+    realign_gap_s: float             # 0: never
+
+
+@dataclass(frozen=True)
+class CouplingConfig:
+    """Integrated processing with the primary level (:mod:`limu_damping.core.common.coupling`)."""
+
+    mode: str                        # loose or tight
+    feedback_period_s: float
+    feedback_latency_s: float        # t_apply ahead of the processed IMU
+    feedback_timeout_s: float        # IMU held at most this long waiting for an echo
+
+
+@dataclass(frozen=True)
+class SecondaryConfig:
+    """Everything :class:`~limu_damping.core.secondary.processor.SecondaryProcessor` runs with, in SI
+    units."""
+
+    timing: TimingConfig
+    damping: DampingConfig
+    robust: RobustUpdateConfig
+    covariance_form: str             # joseph or ud
+    gps: GpsConfig
+    noise: SensorNoiseConfig
+    scale_factor_states: bool        # 21 states instead of 15
+    initial: InitialStateConfig
+    alignment: AlignmentConfig
+    coupling: CouplingConfig
+
+
+def secondary_config(values: Mapping[str, Any] | None = None) -> SecondaryConfig:
+    """The secondary configuration from parameter values (:data:`SECONDARY_SPECS` names; defaults for
+    the rest), validated, in SI units.
 
     Raises
     ------
     ParameterError
-        For combinations the per-parameter ranges cannot express.
+        On an unknown name, a value out of range or a combination the ranges cannot express.
     """
-    v = dict(values)
+    v = resolve(SECONDARY_SPECS, values)
     a, b, c = v['hampel_abc']
     if not 0.0 < a <= b < c:
         raise ParameterError(f"parameter 'hampel_abc' must satisfy 0 < a <= b < c, got {[a, b, c]!r}")
@@ -185,59 +325,75 @@ def to_core(values: Mapping[str, Any]) -> dict[str, Any]:
         raise ParameterError("parameter 'adaptive_lambda_min' must be <= 'adaptive_lambda_max'")
     if v['motion_alignment_min_s'] > v['motion_alignment_max_s']:
         raise ParameterError("parameter 'motion_alignment_min_s' must be <= 'motion_alignment_max_s'")
-    return {
-        'minor_per_major': v['minor_per_major'], 'filter_period_s': v['filter_period_s'],
-        'output_period_s': 1.0 / v['output_rate_hz'], 'imu_lag_s': v['imu_lag_s'],
-        'nominal_dt_s': 1.0 / v['nominal_imu_rate_hz'], 'max_gap_s': v['max_gap_s'],
-        'damping_mode': v['damping_mode'],
-        'lambdas': [v['damping_lambda_pos'], v['damping_lambda_vel'], v['damping_lambda_att'],
-                    v['damping_lambda_accel_bias'], v['damping_lambda_gyro_bias']]
-        + ([v['damping_lambda_scale_factor']] * 2 if v['scale_factor_states'] else []),
-        'lambda_min': v['adaptive_lambda_min'], 'lambda_max': v['adaptive_lambda_max'],
-        'adapt_s0': v['adaptive_s0'], 'adapt_m': v['adaptive_process_noise'],
-        'adapt_mean_reversion': v['adaptive_mean_reversion'],
-        'robust': {'kind': v['robust_kind'], 'c': v['huber_c'], 'hampel': (a, b, c),
-                   'chi2_gate': v['chi2_gate'], 'max_rejections': v['max_rejections'],
-                   'inflate_factor': v['reacquire_inflate'], 'mad_window': v['mad_window'],
-                   'reacquire': v['reacquire_rule']},
-        'covariance_form': v['covariance_form'], 'use_gps_velocity': v['use_gps_velocity'],
-        'lever_arm_b': list(v['gps_lever_arm_b_m']),
-        'gps_gm_tau_s': v['gps_pos_gm_tau_s'],
-        'gps_gm_sigma_enu_m': [v['gps_pos_gm_sigma_h_m']] * 2 + [v['gps_pos_gm_sigma_v_m']],
-        'noise': {'accel_vrw': v['accel_vrw_ug_per_sqrt_hz'] * UG,
-                  'gyro_arw': v['gyro_arw_deg_per_sqrt_h'] * DEG_PER_SQRT_H,
-                  'accel_bias_sigma': v['accel_bias_gm_sigma_ug'] * UG,
-                  'accel_bias_tau': v['accel_bias_tau_s'],
-                  'gyro_bias_sigma': v['gyro_drift_gm_sigma_deg_per_h'] * DEG_PER_H,
-                  'gyro_bias_tau': v['gyro_drift_tau_s'], 'bias_model': v['bias_model'],
-                  'accel_sf_rw': v['accel_scale_rw_ppm_per_sqrt_h'] * PPM / 60.0,
-                  'gyro_sf_rw': v['gyro_scale_rw_ppm_per_sqrt_h'] * PPM / 60.0,
-                  'gyro_misalignment_sigma': v['gyro_misalignment_noise_arcsec'] * DEG / 3600.0},
-        'scale_factor_states': v['scale_factor_states'],
-        'sigma_accel_scale': v['initial_sigma_accel_scale_ppm'] * PPM,
-        'sigma_gyro_scale': v['initial_sigma_gyro_scale_ppm'] * PPM,
-        'alignment': v['alignment'], 'alignment_duration_s': v['alignment_duration_s'],
-        'motion_min_window_s': v['motion_alignment_min_s'],
-        'motion_max_window_s': v['motion_alignment_max_s'],
-        'motion_heading_sigma_rad': v['motion_alignment_heading_sigma_deg'] * DEG,
-        'motion_max_residual_mps': v['motion_alignment_max_residual_mps'],
-        'motion_course_min_speed_mps': v['motion_alignment_course_min_speed_mps'],
-        'motion_course_sigma_rad': v['motion_alignment_course_sigma_deg'] * DEG,
-        'realign_gap_s': v['realign_gap_s'],
-        'initial_lla': [v['initial_lat_deg'] * DEG, v['initial_lon_deg'] * DEG, v['initial_alt_m']],
-        'initial_rpy': [v['initial_roll_deg'] * DEG, v['initial_pitch_deg'] * DEG,
-                        (90.0 - v['initial_heading_deg']) * DEG],
-        'initial_vel_n': list(v['initial_vel_enu_mps']),
-        'sigma_pos_m': v['initial_sigma_pos_m'], 'sigma_vel_mps': v['initial_sigma_vel_mps'],
-        'sigma_tilt_rad': v['initial_sigma_tilt_deg'] * DEG,
-        'sigma_heading_rad': v['initial_sigma_heading_deg'] * DEG,
-        'sigma_accel_bias': v['initial_sigma_accel_bias_ug'] * UG,
-        'sigma_gyro_bias': v['initial_sigma_gyro_drift_deg_per_h'] * DEG_PER_H,
-        'coupling': v['coupling'], 'feedback_period_s': v['feedback_period_s'],
-        'feedback_latency_s': v['feedback_latency_s'], 'feedback_timeout_s': v['feedback_timeout_s'],
-    }
-
-
-def core_config(overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """``to_core(resolve(SECONDARY_SPECS, overrides))``."""
-    return to_core(resolve(SECONDARY_SPECS, overrides))
+    sf = bool(v['scale_factor_states'])
+    return SecondaryConfig(
+        timing=TimingConfig(
+            minor_per_major=int(v['minor_per_major']),
+            filter_period_s=float(v['filter_period_s']),
+            output_period_s=1.0 / v['output_rate_hz'],
+            imu_lag_s=float(v['imu_lag_s']),
+            nominal_dt_s=1.0 / v['nominal_imu_rate_hz'],
+            max_gap_s=float(v['max_gap_s'])),
+        damping=DampingConfig(
+            mode=v['damping_mode'],
+            lambdas=tuple(float(x) for x in
+                          [v['damping_lambda_pos'], v['damping_lambda_vel'], v['damping_lambda_att'],
+                           v['damping_lambda_accel_bias'], v['damping_lambda_gyro_bias']]
+                          + ([v['damping_lambda_scale_factor']] * 2 if sf else [])),
+            lambda_min=float(v['adaptive_lambda_min']),
+            lambda_max=float(v['adaptive_lambda_max']),
+            s0=float(v['adaptive_s0']),
+            m_process=float(v['adaptive_process_noise']),
+            mean_reversion=float(v['adaptive_mean_reversion'])),
+        robust=RobustUpdateConfig(
+            kind=v['robust_kind'], c=float(v['huber_c']), hampel=(float(a), float(b), float(c)),
+            chi2_gate=float(v['chi2_gate']), max_rejections=int(v['max_rejections']),
+            inflate_factor=float(v['reacquire_inflate']), mad_window=int(v['mad_window']),
+            reacquire=v['reacquire_rule']),
+        covariance_form=v['covariance_form'],
+        gps=GpsConfig(
+            use_velocity=bool(v['use_gps_velocity']),
+            lever_arm_b_m=tuple(float(x) for x in v['gps_lever_arm_b_m']),
+            gm_tau_s=float(v['gps_pos_gm_tau_s']),
+            gm_sigma_enu_m=(float(v['gps_pos_gm_sigma_h_m']),) * 2 + (float(v['gps_pos_gm_sigma_v_m']),)),
+        noise=SensorNoiseConfig(
+            accel_vrw=v['accel_vrw_ug_per_sqrt_hz'] * UG,
+            gyro_arw=v['gyro_arw_deg_per_sqrt_h'] * DEG_PER_SQRT_H,
+            accel_bias_sigma=v['accel_bias_gm_sigma_ug'] * UG,
+            accel_bias_tau=float(v['accel_bias_tau_s']),
+            gyro_bias_sigma=v['gyro_drift_gm_sigma_deg_per_h'] * DEG_PER_H,
+            gyro_bias_tau=float(v['gyro_drift_tau_s']),
+            bias_model=v['bias_model'],
+            accel_sf_rw=v['accel_scale_rw_ppm_per_sqrt_h'] * PPM / 60.0,
+            gyro_sf_rw=v['gyro_scale_rw_ppm_per_sqrt_h'] * PPM / 60.0,
+            gyro_misalignment_sigma=v['gyro_misalignment_noise_arcsec'] * DEG / 3600.0),
+        scale_factor_states=sf,
+        initial=InitialStateConfig(
+            lla=(v['initial_lat_deg'] * DEG, v['initial_lon_deg'] * DEG, float(v['initial_alt_m'])),
+            rpy_rad=(v['initial_roll_deg'] * DEG, v['initial_pitch_deg'] * DEG,
+                     (90.0 - v['initial_heading_deg']) * DEG),
+            vel_n_mps=tuple(float(x) for x in v['initial_vel_enu_mps']),
+            sigma_pos_m=float(v['initial_sigma_pos_m']),
+            sigma_vel_mps=float(v['initial_sigma_vel_mps']),
+            sigma_tilt_rad=v['initial_sigma_tilt_deg'] * DEG,
+            sigma_heading_rad=v['initial_sigma_heading_deg'] * DEG,
+            sigma_accel_bias_mps2=v['initial_sigma_accel_bias_ug'] * UG,
+            sigma_gyro_bias_rad_s=v['initial_sigma_gyro_drift_deg_per_h'] * DEG_PER_H,
+            sigma_accel_scale=v['initial_sigma_accel_scale_ppm'] * PPM,
+            sigma_gyro_scale=v['initial_sigma_gyro_scale_ppm'] * PPM),
+        alignment=AlignmentConfig(
+            kind=v['alignment'],
+            duration_s=float(v['alignment_duration_s']),
+            motion_min_window_s=float(v['motion_alignment_min_s']),
+            motion_max_window_s=float(v['motion_alignment_max_s']),
+            motion_heading_sigma_rad=v['motion_alignment_heading_sigma_deg'] * DEG,
+            motion_max_residual_mps=float(v['motion_alignment_max_residual_mps']),
+            motion_course_min_speed_mps=float(v['motion_alignment_course_min_speed_mps']),
+            motion_course_sigma_rad=v['motion_alignment_course_sigma_deg'] * DEG,
+            realign_gap_s=float(v['realign_gap_s'])),
+        coupling=CouplingConfig(
+            mode=v['coupling'],
+            feedback_period_s=float(v['feedback_period_s']),
+            feedback_latency_s=float(v['feedback_latency_s']),
+            feedback_timeout_s=float(v['feedback_timeout_s'])),
+    )

@@ -611,35 +611,3 @@ class GpsInputCheck:
             return 0.0
         ref = self.t_last_fix if self.t_last_fix is not None else self.t_first_imu
         return (int(t_ns) - ref) * 1e-9
-
-
-# ------------------------------------------------------------------------------ IMU gaps (secondary)
-
-#: unmodelled motion over an IMU gap (one sigma per second of gap): rate change (rad/s) for the
-#: heading and the tilt, acceleration change (m/s^2). Added by
-#: :class:`~limu_damping.core.secondary.processor.SecondaryProcessor` for every gap (the node and the offline
-#: tool alike): in the fault suite's vehicle run a 1 s / 3 s gap in motion gave 18.9 m / 46.7 m and
-#: ~55 s to recover without it
-GAP_SIGMA_HEADING_RATE = math.radians(5.0)
-GAP_SIGMA_TILT_RATE = math.radians(0.5)
-GAP_SIGMA_ACCEL = 1.0
-
-
-def widen_for_gap(proc, lost_s: float) -> bool:
-    """Add the uncertainty of ``lost_s`` seconds of unobserved motion to a
-    :class:`~limu_damping.core.secondary.processor.SecondaryProcessor`'s filter covariance (attitude
-    ``(sigma_rate * lost)^2``, velocity ``(sigma_a * lost)^2``, position ``(sigma_a * lost^2 / 2)^2``),
-    so that the GPS after the gap is weighed against a realistic error instead of being rejected as an
-    outlier. Returns False when the filter is not running yet."""
-    kf = getattr(proc, 'kf', None)
-    if kf is None or lost_s <= 0.0:
-        return False
-    from limu_damping.core.secondary.error_model import ATT, POS, VEL
-    P = np.array(kf.cov.P)
-    ia, iv, ip = (np.arange(s.start, s.stop) for s in (ATT, VEL, POS))
-    P[ia, ia] += (np.array([GAP_SIGMA_TILT_RATE, GAP_SIGMA_TILT_RATE, GAP_SIGMA_HEADING_RATE]) ** 2
-                  * lost_s ** 2)
-    P[iv, iv] += (GAP_SIGMA_ACCEL * lost_s) ** 2
-    P[ip, ip] += (0.5 * GAP_SIGMA_ACCEL * lost_s ** 2) ** 2
-    kf.cov.P = P
-    return True

@@ -38,12 +38,13 @@ Discretisation: ``Phi = I + F T + F^2 T^2 / 2`` and ``Q`` by Van Loan (``scipy.l
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 
 import numpy as np
 from scipy.linalg import expm
 
 from limu_damping.core.common import earth
+from limu_damping.params.secondary import SensorNoiseConfig, secondary_config
 
 __all__ = ['N_STATES', 'N_STATES_SF', 'POS', 'VEL', 'ATT', 'BA', 'BG', 'SA', 'SG', 'GPS',
            'NoiseModel', 'system_matrices', 'augment_gps', 'discretize', 'position_error_enu',
@@ -63,7 +64,8 @@ def gps_slice(n_nav: int) -> slice:
 
 @dataclass
 class NoiseModel:
-    """Continuous-time sensor noise of the 15-state model (SI).
+    """Continuous-time sensor noise of the 15-state model (SI); :meth:`from_config` builds it from the
+    parameters (:class:`~limu_damping.params.secondary.SensorNoiseConfig`, same fields).
 
     Attributes
     ----------
@@ -84,16 +86,22 @@ class NoiseModel:
         epoch as white noise proportional to the body rotation (0 = off); not part of ``qc``.
     """
 
-    accel_vrw: float = 20e-6 * 9.80665
-    gyro_arw: float = np.radians(0.003) / 60.0
-    accel_bias_sigma: float = 10e-6 * 9.80665
-    accel_bias_tau: float = 1800.0
-    gyro_bias_sigma: float = np.radians(0.01) / 3600.0
-    gyro_bias_tau: float = 1800.0
-    bias_model: str = 'random_walk'
-    accel_sf_rw: float = 0.0
-    gyro_sf_rw: float = 0.0
-    gyro_misalignment_sigma: float = 0.0
+    accel_vrw: float
+    gyro_arw: float
+    accel_bias_sigma: float
+    accel_bias_tau: float
+    gyro_bias_sigma: float
+    gyro_bias_tau: float
+    bias_model: str
+    accel_sf_rw: float
+    gyro_sf_rw: float
+    gyro_misalignment_sigma: float
+
+    @classmethod
+    def from_config(cls, config: SensorNoiseConfig | None = None, **changes) -> 'NoiseModel':
+        """The model of ``config`` (None: the parameters' defaults), with ``changes`` to its fields."""
+        noise = config if config is not None else secondary_config().noise
+        return cls(**{**asdict(noise), **changes})
 
     def __post_init__(self):
         if self.bias_model not in ('random_walk', 'gauss_markov'):

@@ -223,7 +223,7 @@ def _check_combination(level: str, values: dict) -> None:
     elif level == 'primary':
         from limu_damping.offline.process import primary_config_of as build
     else:
-        from limu_damping.params.secondary import to_core as build
+        from limu_damping.offline.process import secondary_config_of as build
     build(values)
 
 

@@ -1,0 +1,149 @@
+"""Tight coupling between the two levels: the cumulative, idempotent feedback exchange.
+
+The secondary level estimates the stream's gyro drift and accelerometer bias ``b_hat``; with tight
+coupling it also sends them to the primary level, which compensates at the sensor level. The exchange
+is *cumulative and idempotent*:
+
+* a :class:`FeedbackRequest` carries the total ``b_hat`` (not an increment), a sequence number and
+  ``t_apply_ns``, a stamp ahead of the processed IMU;
+* the primary applies the newest request it has from its first sample with stamp ``>= t_apply_ns``
+  and echoes ``(seq, t_from_ns, applied totals)``;
+* the secondary (:class:`CouplingLedger`) keeps the echoed steps, so that for every sample the SINS
+  subtracts ``b_hat - b_applied_by_primary(t)``: a correction is never applied twice and never lost
+  whatever the latency. Samples with stamps ``>= t_apply_ns`` of an un-echoed request are held until
+  the echo (or ``feedback_timeout_s`` of IMU data, after which the previous value is assumed); an echo
+  that arrives for samples already processed is reconciled by the processor (it rotates the SINS by
+  what the primary removed in addition: ``late_echo_fixups``). After a restart of either side the
+  echo (the primary re-echoes its state periodically) re-establishes what is applied.
+
+Across a backwards time jump (looped bag) both levels reset: the primary's jump threshold
+(``time_jump_back_s``, 0.5 s by default) must not exceed the secondary's (:data:`JUMP_BACK_NS`, 1 s)
+so that it resets on every jump the secondary resets on. The echoes of the old pass describe stamps
+of the old pass, which the new pass repeats: :meth:`CouplingLedger.reset` forgets them and assumes
+what a reset primary applies (nothing, until the next request), and the primary's reset echo
+("nothing from the jump stamp on") confirms it. That echo may overtake the jumped IMU: an echo of
+zero totals from more than :data:`JUMP_BACK_NS` behind the processed IMU is such a one (or a stale
+start-up echo) and leaves the old pass alone (``echo_skipped_jump``) instead of being reconciled into
+it (:meth:`CouplingLedger.is_jump_echo`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ['FeedbackRequest', 'CouplingLedger', 'JUMP_BACK_NS']
+
+#: A stamp this far behind the newest one is a backwards time jump (looped bag): both levels reset.
+JUMP_BACK_NS = 1_000_000_000
+
+
+@dataclass
+class FeedbackRequest:
+    """Cumulative sensor-error feedback to the primary level (tight coupling)."""
+
+    seq: int
+    t_apply_ns: int
+    gyro_drift_b: np.ndarray
+    accel_bias_b: np.ndarray
+
+
+def _nothing_applied() -> list:
+    """What a fresh (or reset) primary applies: nothing, for every stamp."""
+    return [(-(2 ** 62), 0, np.zeros(3), np.zeros(3))]
+
+
+class CouplingLedger:
+    """The secondary's end of the exchange: the requests it sends, the primary's echoed steps, and
+    the rule that holds IMU samples an un-echoed request may concern.
+
+    Parameters
+    ----------
+    config : CouplingConfig
+        :class:`limu_damping.params.secondary.CouplingConfig`; ``mode = 'loose'`` makes the ledger
+        inert (no requests, nothing held, nothing applied by the primary).
+    counts : dict
+        The processor's counters (``feedback_timeouts`` is counted here).
+    """
+
+    def __init__(self, config, counts: dict):
+        self.config = config
+        self.tight = config.mode == 'tight'
+        self._counts = counts
+        self._timeout_ns = int(config.feedback_timeout_s * 1e9)
+        self.seq = 0
+        self._next_request_ns: int | None = None
+        self.pending: FeedbackRequest | None = None
+        self._steps = _nothing_applied()          # [(t_from_ns, seq, b_g, b_a)], t_from increasing
+        self._echo_seen = not self.tight
+
+    def reset(self) -> None:
+        """Backwards time jump: the primary resets too and applies nothing until the next request
+        (module docstring). The sequence number keeps counting (the primary obeys only newer
+        requests of this session)."""
+        self._next_request_ns = None
+        self.pending = None
+        self._steps = _nothing_applied()
+
+    # -- what the primary applied --------------------------------------------------------------------
+    def applied_at(self, t_ns: int):
+        """``(gyro_drift_b, accel_bias_b)`` totals the primary applied to its sample stamped ``t_ns``."""
+        g, a = self._steps[0][2], self._steps[0][3]
+        for t_from, _, gg, aa in self._steps:
+            if t_from <= t_ns:
+                g, a = gg, aa
+        return g, a
+
+    def newest_from_ns(self) -> int:
+        """``t_from_ns`` of the newest echoed step."""
+        return int(self._steps[-1][0]) if self._steps else -(2 ** 62)
+
+    @staticmethod
+    def is_jump_echo(t_from_ns: int, gyro_drift_b, accel_bias_b, t_last_ns: int | None) -> bool:
+        """An echo of "nothing applied" from well before the processed IMU ``t_last_ns``: the primary
+        reset on a backwards jump not yet seen here, or a stale start-up echo (superseded)."""
+        return (t_last_ns is not None and int(t_from_ns) < t_last_ns - JUMP_BACK_NS
+                and not np.any(gyro_drift_b) and not np.any(accel_bias_b))
+
+    def record_echo(self, seq: int, t_from_ns: int, gyro_drift_b, accel_bias_b) -> None:
+        """The primary applied these totals from ``t_from_ns`` on (replaces later steps)."""
+        t_from_ns = int(t_from_ns)
+        self._steps = ([e for e in self._steps if e[0] < t_from_ns]
+                       + [(t_from_ns, int(seq), gyro_drift_b, accel_bias_b)])
+        self._echo_seen = True
+        if self.pending is not None and seq >= self.pending.seq:
+            self.pending = None
+
+    # -- requests --------------------------------------------------------------------------------
+    def request(self, t_last_ns: int, gyro_drift_b, accel_bias_b) -> FeedbackRequest | None:
+        """A new cumulative request when one is due at processed stamp ``t_last_ns`` (else None)."""
+        if not self.tight:
+            return None
+        due = self._next_request_ns
+        if due is not None and t_last_ns < due:
+            return None
+        self._next_request_ns = t_last_ns + int(self.config.feedback_period_s * 1e9)
+        self.seq += 1
+        req = FeedbackRequest(self.seq, t_last_ns + int(self.config.feedback_latency_s * 1e9),
+                              gyro_drift_b, accel_bias_b)
+        self.pending = req
+        return req
+
+    def hold_limit(self, first_ns: int, newest_ns: int, limit_ns: int) -> int | None:
+        """The newest stamp that may be processed given buffered IMU stamps ``first_ns`` ..
+        ``newest_ns`` and the lag limit ``limit_ns``; None: nothing yet (waiting for the first echo)."""
+        if not self.tight:
+            return limit_ns
+        if not self._echo_seen:
+            if newest_ns - first_ns < self._timeout_ns:
+                return None
+            self._echo_seen = True
+            self._counts['feedback_timeouts'] += 1
+        req = self.pending
+        if req is not None:
+            if newest_ns - req.t_apply_ns < self._timeout_ns:
+                limit_ns = min(limit_ns, req.t_apply_ns - 1)
+            else:
+                self.pending = None
+                self._counts['feedback_timeouts'] += 1
+        return limit_ns
