@@ -4,7 +4,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from limu_damping.core.primary.processor import PrimaryProcessor
-from limu_damping.core.stages import GPS_KINDS, GpsEvents, PrimaryEvents, SecondaryImuEvents
+from limu_damping.core.stages import GPS_KINDS, GpsEvents, GpsInput, PrimaryEvents, SecondaryImuEvents
 from limu_damping.params.primary import primary_config
 
 DT_NS = 1_000_000
@@ -78,3 +78,36 @@ def test_gps_events_read_once_per_epoch():
     assert ev.poll(proc) == [('gps_stale_dropped', 1, 1)]
     assert [k for k, _, _ in ev.poll(SimpleNamespace(counts={**counts, 'epochs': 3}, kf=kf))] == []
     assert set(GPS_KINDS) == {'gps_late', 'gps_stale_dropped', 'gps_outlier', 'gps_reacquired'}
+
+
+class _Recorder:
+    def __init__(self):
+        self.fixes, self.vels = [], []
+
+    def add_gps_fix(self, t_ns, lla, sigma, status):
+        self.fixes.append((t_ns, lla.copy(), sigma.copy(), status))
+
+    def add_gps_vel(self, t_ns, vel_n, sigma):
+        self.vels.append((t_ns, vel_n.copy(), sigma.copy()))
+
+
+def test_gps_input_passes_accepted_messages_with_their_sigmas():
+    from limu_damping.core.input.health import FALLBACK_SIGMA_ENU_M, FALLBACK_SIGMA_VEL_MPS, GpsInputCheck
+    stage, proc = GpsInput(GpsInputCheck({})), _Recorder()
+    lla = [0.97, 0.66, 150.0]
+    assert stage.fix(proc, 1_000, lla, [4.0, 4.0, 9.0], 0) == (True, [])
+    ok, kinds = stage.fix(proc, 2_000, lla, [np.nan, 4.0, -1.0], 0)
+    assert ok and kinds == ['gps_bad_covariance']
+    assert stage.fix(proc, 3_000, lla, [4.0, 4.0, 9.0], -1) == (False, ['gps_no_fix'])
+    assert stage.fix(proc, 4_000, [np.nan, 0.66, 150.0], [4.0, 4.0, 9.0], 0) == (False, ['gps_nonfinite'])
+    assert [f[0] for f in proc.fixes] == [1_000, 2_000]
+    np.testing.assert_array_equal(proc.fixes[0][2], [[2.0, 2.0, 3.0]])
+    np.testing.assert_array_equal(proc.fixes[1][2], [[FALLBACK_SIGMA_ENU_M[0], 2.0, FALLBACK_SIGMA_ENU_M[2]]])
+    np.testing.assert_array_equal(proc.fixes[0][1], [lla])
+    assert stage.vel(proc, 1_000, [1.0, 2.0, 0.0], [0.01, 0.01, 0.04]) == (True, [])
+    assert stage.vel(proc, 2_000, [np.nan, 2.0, 0.0], [0.01, 0.01, 0.04])[0] is False
+    assert stage.vel(proc, 3_000, [1.0, 2.0, 0.0], [0.01, 0.01, 0.04], frame_id='x' * 300)[1] == \
+        ['oversized_message']
+    assert len(proc.vels) == 1
+    np.testing.assert_allclose(proc.vels[0][2], [[0.1, 0.1, 0.2]])
+    assert FALLBACK_SIGMA_VEL_MPS > 0

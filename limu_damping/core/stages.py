@@ -12,7 +12,10 @@ same input.
 """
 from __future__ import annotations
 
-__all__ = ['PrimaryEvents', 'SecondaryImuEvents', 'GpsEvents', 'SECONDARY_IMU_KINDS', 'GPS_KINDS']
+import numpy as np
+
+__all__ = ['PrimaryEvents', 'SecondaryImuEvents', 'GpsEvents', 'GpsInput', 'SECONDARY_IMU_KINDS',
+           'GPS_KINDS']
 
 #: the secondary processor's IMU counters that are fault names
 SECONDARY_IMU_KINDS = ('imu_nonfinite', 'imu_dropped_bad_dt', 'imu_gaps', 'resets')
@@ -102,3 +105,33 @@ class GpsEvents:
         out = [(kind, a - b, a) for kind, a, b in zip(GPS_KINDS, now, self._seen) if a > b]
         self._seen = now
         return out
+
+
+class GpsInput:
+    """One GPS message from its check (:class:`~limu_damping.core.input.health.GpsInputCheck`) into
+    the secondary processor: accepted messages go in with the sigmas the check settled on (the
+    message's own, or the fallback where its covariance is unusable)."""
+
+    __slots__ = ('check',)
+
+    def __init__(self, check) -> None:
+        self.check = check
+
+    def fix(self, proc, t_ns: int, lla, pos_var_enu, status: int, frame_id: str = '',
+            newest_imu_ns: int | None = None) -> tuple[bool, list]:
+        """``(accepted, fault names)`` of one NavSatFix (``lla`` rad/rad/m, ``pos_var_enu`` m^2)."""
+        ok, sigma, kinds = self.check.check_fix(t_ns, lla, pos_var_enu, status, frame_id,
+                                                newest_imu_ns=newest_imu_ns)
+        if ok:
+            proc.add_gps_fix(t_ns, np.asarray(lla, float)[None, :], sigma[None, :], status)
+        return ok, kinds
+
+    def vel(self, proc, t_ns: int, vel_n, vel_var, frame_id: str | None = None,
+            newest_imu_ns: int | None = None) -> tuple[bool, list]:
+        """``(accepted, fault names)`` of one ENU velocity (m/s, variances (m/s)^2); ``frame_id`` None
+        skips its size check (a stream without frame ids)."""
+        ok, sigma, kinds = self.check.check_vel(vel_n, vel_var, frame_id, t_ns=t_ns,
+                                                newest_imu_ns=newest_imu_ns)
+        if ok:
+            proc.add_gps_vel(t_ns, np.asarray(vel_n, float)[None, :], sigma[None, :])
+        return ok, kinds

@@ -39,7 +39,6 @@ from limu_damping.params.lifetime import LIFETIME_SPECS
 from limu_damping.params.spec import select_values, specs_with_yaml_defaults
 
 NODE_NAME = 'primary_processing'
-#: a serialized Imu larger than this is oversized (rejected before parsing); 37 doubles + header
 
 
 def node_specs() -> list:

@@ -26,7 +26,7 @@ from limu_damping.core.common.earth import lla_to_enu
 from limu_damping.core.input.health import FAULT_TEXT, GpsInputCheck, diagnostic_level, diagnostic_message
 from limu_damping.core.input.path import ImuInputPath
 from limu_damping.core.secondary.processor import SecondaryProcessor
-from limu_damping.core.stages import GpsEvents, SecondaryImuEvents
+from limu_damping.core.stages import GpsEvents, GpsInput, SecondaryImuEvents
 from limu_damping.io.cdr import imu_wire
 from limu_damping.nodes import common
 from limu_damping.params import input_health as health_params
@@ -35,21 +35,8 @@ from limu_damping.params.lifetime import LIFETIME_SPECS
 from limu_damping.params.spec import select_values, specs_with_yaml_defaults
 
 NODE_NAME = 'secondary_processing'
-#: GPS sigma assumed when a fix carries no usable covariance (m): horizontal, vertical.
-FALLBACK_SIGMA_ENU_M = (5.0, 5.0, 8.0)
-FALLBACK_SIGMA_VEL_MPS = 0.2
 #: Depth of the IMU subscription: 10 s at 1 kHz (an overrun KEEP_LAST history loses and reorders).
 IMU_QUEUE_DEPTH = 10000
-#: a serialized Imu larger than this is oversized (rejected before parsing)
-#: filter counters whose increase names a GPS fault in the log and /diagnostics
-_GPS_EVENTS = (('gps_late', 'gps_late'), ('gps_stale_dropped', 'gps_stale_dropped'))
-
-
-def gps_sigma_from_covariance(cov, fallback) -> np.ndarray:
-    """Per-axis sigma from a row-major 3x3 covariance; unusable entries take ``fallback``."""
-    d = np.asarray(cov, float).reshape(3, 3).diagonal()
-    ok = np.isfinite(d) & (d > 0)
-    return np.where(ok, np.sqrt(np.where(ok, d, 1.0)), np.asarray(fallback, float))
 
 
 def node_specs() -> list:
@@ -89,6 +76,7 @@ class SecondaryProcessing(Node):
         self.imu_path = ImuInputPath(hcfg, self.nominal_dt_ns, self.gap_ns)
         self.health, self.guard = self.imu_path.health, self.imu_path.guard
         self.gps_check = GpsInputCheck(hcfg)
+        self.gps_input = GpsInput(self.gps_check)       # check, then into the processor
         self.n_malformed = 0
         self.n_oversized = 0
         self._frame_ok_raw = None
@@ -297,28 +285,22 @@ class SecondaryProcessing(Node):
     def _handle_fix(self, msg: NavSatFix) -> None:
         self.n_fix += 1
         t_ns, lla, cov, status = common.navsatfix_to_arrays(msg)
-        ok, sigma, kinds = self.gps_check.check_fix(t_ns, lla, np.diagonal(cov), status,
-                                                    msg.header.frame_id, FALLBACK_SIGMA_ENU_M,
-                                                    newest_imu_ns=self.prev_t_ns)
+        ok, kinds = self.gps_input.fix(self.proc, t_ns, lla, np.diagonal(cov), status,
+                                       msg.header.frame_id, newest_imu_ns=self.prev_t_ns)
         for k in kinds:
             self._input_fault(k, f'GPS fix at {t_ns} ns (status {status})')
         if not ok:
             self.n_gps_rejected_input += 1
-            return
-        self.proc.add_gps_fix(t_ns, lla[None, :], sigma[None, :], status)
 
     def _handle_vel(self, msg: TwistWithCovarianceStamped) -> None:
         self.n_vel += 1
         t_ns, vel, cov = common.twist_cov_to_arrays(msg)
-        ok, sigma, kinds = self.gps_check.check_vel(vel, np.diagonal(cov)[:3], msg.header.frame_id,
-                                                    FALLBACK_SIGMA_VEL_MPS, t_ns=t_ns,
-                                                    newest_imu_ns=self.prev_t_ns)
+        ok, kinds = self.gps_input.vel(self.proc, t_ns, vel, np.diagonal(cov)[:3], msg.header.frame_id,
+                                       newest_imu_ns=self.prev_t_ns)
         for k in kinds:
             self._input_fault(k, f'GPS velocity at {t_ns} ns')
         if not ok:
             self.n_gps_rejected_input += 1
-            return
-        self.proc.add_gps_vel(t_ns, vel[None, :], sigma[None, :])
 
     # -- outputs ------------------------------------------------------------------------------------
     def _publish_outputs(self) -> None:

@@ -37,7 +37,7 @@ from limu_damping.core.primary.processor import PrimaryProcessor
 from limu_damping.core.secondary.error_model import position_error_enu
 from limu_damping.core.secondary.processor import SecondaryProcessor
 from limu_damping.core.sim.faults import FAULTS, Fault, GpsStream, combine, mutate_imu_fields
-from limu_damping.core.stages import GpsEvents, PrimaryEvents, SecondaryImuEvents
+from limu_damping.core.stages import GpsEvents, GpsInput, PrimaryEvents, SecondaryImuEvents
 from limu_damping.io.cdr import imu_wire
 from limu_damping.params.primary import PrimaryConfig
 from limu_damping.params.secondary import SecondaryConfig
@@ -171,6 +171,7 @@ class _Pipeline:
         self.p2 = ImuInputPath({**health_cfg, 'jump_back_s': 1.0}, nominal_dt_ns, sec_gap_ns)
         self.h1 = self.p1.health
         self.gps = GpsInputCheck(health_cfg)
+        self.gps_input = GpsInput(self.gps)
         # the nodes' stages (limu_damping/core/stages.py): fault names of each processor call
         self.prim_events = PrimaryEvents()
         self.sec_events = SecondaryImuEvents()
@@ -278,19 +279,15 @@ class _Pipeline:
 
     def _gps_message(self, g: GpsStream, k: int) -> None:
         t = int(g.t_ns[k])
-        ok, sigma, kinds = self.gps.check_fix(t, g.lla[k], g.pos_var_enu[k], int(g.status[k]),
-                                              newest_imu_ns=self.p2.prev_t_ns)
+        _, kinds = self.gps_input.fix(self.sec, t, g.lla[k], g.pos_var_enu[k], int(g.status[k]),
+                                      newest_imu_ns=self.p2.prev_t_ns)
         for kd in kinds:
             self._event(kd)
-        if ok:
-            self.sec.add_gps_fix(t, g.lla[k][None, :], sigma[None, :], int(max(g.status[k], 0)))
         if g.has_vel[k]:
-            okv, sv, kinds = self.gps.check_vel(g.vel_n[k], g.vel_var[k], t_ns=t,
-                                                newest_imu_ns=self.p2.prev_t_ns)
+            _, kinds = self.gps_input.vel(self.sec, t, g.vel_n[k], g.vel_var[k],
+                                          newest_imu_ns=self.p2.prev_t_ns)
             for kd in kinds:
                 self._event(kd)
-            if okv:
-                self.sec.add_gps_vel(t, g.vel_n[k][None, :], sv[None, :])
 
     def solution(self):
         if not self.outs:

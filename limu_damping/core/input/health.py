@@ -30,7 +30,8 @@ import math
 import numpy as np
 
 __all__ = ['ImuInputCheck', 'StampGuard', 'GpsInputCheck', 'FAULT_TEXT', 'ERROR_KINDS',
-           'diagnostic_level', 'diagnostic_message', 'sanitize_covariance', 'DEFAULT_CONFIG']
+           'FALLBACK_SIGMA_ENU_M', 'FALLBACK_SIGMA_VEL_MPS', 'diagnostic_level', 'diagnostic_message',
+           'sanitize_covariance', 'DEFAULT_CONFIG']
 
 DEFAULT_CONFIG = {
     'expected_frame_id': '',              # '' = the first frame_id seen
@@ -46,6 +47,10 @@ DEFAULT_CONFIG = {
     'gps_max_late_s': 0.5,                 # GPS older than the newest IMU - imu_lag_s by more: dropped
     'imu_lag_s': 0.0,
 }
+
+#: GPS sigmas used when a message carries no usable covariance: horizontal, vertical (m); velocity (m/s)
+FALLBACK_SIGMA_ENU_M = (5.0, 5.0, 8.0)
+FALLBACK_SIGMA_VEL_MPS = 0.2
 
 #: what each fault name means (the nodes' /diagnostics messages and logs use the names)
 FAULT_TEXT = {
@@ -445,7 +450,7 @@ class GpsInputCheck:
         return False
 
     def check_fix(self, t_ns: int, lla, pos_var_enu, status: int, frame_id: str = '',
-                  fallback_sigma=(5.0, 5.0, 8.0), newest_imu_ns: int | None = None):
+                  fallback_sigma=FALLBACK_SIGMA_ENU_M, newest_imu_ns: int | None = None):
         """``(accept, sigma_enu (3,), kinds)`` for one fix; ``lla`` rad/rad/m, ``pos_var_enu`` the
         covariance diagonal (m^2), ``status`` NavSatStatus (-1 NO_FIX); ``newest_imu_ns``: the newest
         IMU stamp received (late check, ``gps_max_late_s`` beyond ``imu_lag_s``)."""
@@ -483,7 +488,7 @@ class GpsInputCheck:
             self._count(k)
         return ok, sigma, kinds
 
-    def check_vel(self, vel_n, vel_var, frame_id: str | None = None, fallback_sigma=0.2,
+    def check_vel(self, vel_n, vel_var, frame_id: str | None = None, fallback_sigma=FALLBACK_SIGMA_VEL_MPS,
                   t_ns: int | None = None, newest_imu_ns: int | None = None):
         """``(accept, sigma (3,), kinds)`` for one velocity message (ENU m/s, variances (m/s)^2);
         ``frame_id`` None skips the frame check (velocity frames are ENU, not the antenna); ``t_ns``
@@ -540,7 +545,7 @@ class GpsInputCheck:
         return []
 
     def check_stream(self, imu_t_ns, imu_arrival_ns, fix: dict | None, vel: dict | None = None,
-                     fallback_sigma=(5.0, 5.0, 8.0), fallback_sigma_vel=0.2):
+                     fallback_sigma=FALLBACK_SIGMA_ENU_M, fallback_sigma_vel=FALLBACK_SIGMA_VEL_MPS):
         """The node's per-message checks over recorded streams: accept masks and sigmas of every
         fix and velocity message, with the same decisions and counts as the node.
 
