@@ -91,6 +91,30 @@ def test_a_broken_link_is_caught(tmp_path):
     assert 'a-heading' in _anchors(tmp_path / 'there.md')
 
 
+def _module_keys() -> list[str]:
+    """How docs/architecture.md names each module: ``core/stages.py``; a package by its folder."""
+    keys = []
+    for path in sorted((ROOT / 'limu_damping').rglob('*.py')):
+        rel = path.relative_to(ROOT / 'limu_damping')
+        if rel.name == '__init__.py':
+            if rel.parent != Path('.'):
+                keys.append(f'{rel.parent.as_posix()}/')
+        else:
+            keys.append(rel.as_posix())
+    return keys
+
+
+def test_architecture_lists_every_module_and_no_other():
+    page = (ROOT / 'docs' / 'architecture.md').read_text(encoding='utf-8')
+    modules = page[page.index('## Modules'):page.index('## Topics')]
+    layers = '|'.join(sorted({k.split('/')[0] for k in _module_keys()}))
+    listed = set(re.findall(rf'`((?:{layers})/(?:[a-z_]+/)*(?:[a-z_]+\.py)?)`', modules))
+    missing = [k for k in _module_keys() if k not in listed]
+    assert not missing, f'docs/architecture.md does not list {missing}'
+    stale = sorted(k for k in listed if not (ROOT / 'limu_damping' / k).exists())
+    assert not stale, f'docs/architecture.md lists modules that do not exist: {stale}'
+
+
 def test_slug_rules():
     assert _slug('Replaying your own bag') == 'replaying-your-own-bag'
     assert _slug('Topics (defaults; all are parameters)') == 'topics-defaults-all-are-parameters'

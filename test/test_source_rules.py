@@ -32,8 +32,7 @@ FORBIDDEN = {
 }
 SOURCES = sorted([*PACKAGE.rglob('*.py'), *(ROOT / 'test').glob('*.py'), *(ROOT / 'bench').glob('*.py'),
                   *(ROOT / 'launch').glob('*.py'), ROOT / 'setup.py', ROOT / 'Makefile'])
-PAGES = sorted([ROOT / 'README.md', ROOT / 'CHANGELOG.md',
-                *(p for p in (ROOT / 'docs').glob('*.md') if p.name != 'architecture.md')])
+PAGES = sorted([ROOT / 'README.md', ROOT / 'CHANGELOG.md', *(ROOT / 'docs').glob('*.md')])
 THIS = Path(__file__).resolve()
 
 _ISSUE = re.compile(r'\bissues?[\s#-]*\d+', re.I)
