@@ -99,8 +99,11 @@ def _script_dirs() -> list[Path]:
     editable install)."""
     dirs = [Path(sysconfig.get_path('scripts')), Path(sys.executable).parent,
             Path(sys.prefix) / 'lib' / 'limu_damping']
-    site = Path(distribution('limu_damping').locate_file(''))      # <prefix>/lib/pythonX.Y/site-packages
-    dirs.append(site.parents[2] / 'lib' / 'limu_damping')
+    # <prefix>/lib/pythonX.Y/site-packages for an installed copy; the source tree (its egg-info)
+    # when the distribution found is the editable one in the working directory
+    site = Path(distribution('limu_damping').locate_file('')).resolve()
+    if len(site.parents) > 2:
+        dirs.append(site.parents[2] / 'lib' / 'limu_damping')
     try:
         from ament_index_python.packages import get_package_prefix
         dirs.append(Path(get_package_prefix('limu_damping')) / 'lib' / 'limu_damping')
