@@ -65,12 +65,15 @@
     adaptive_lambda_min: 0.0
     # Adaptive: upper clamp of Lambda (also <= Phi_jj). Allowed: [0.0, 1.0].
     adaptive_lambda_max: 0.99
-    # Adaptive: initial S (covariance of Lambda). Allowed: (0.0, inf].
-    adaptive_s0: 0.1
-    # Adaptive: M, process noise of Lambda per epoch. Allowed: [0.0, inf].
-    adaptive_process_noise: 0.001
+    # Adaptive: initial S (variance of Lambda, eq 9). Allowed: [1e-08, 10.0].
+    adaptive_s0: 0.01
+    # Adaptive: M, growth of S per epoch (eq 9). Allowed: [0.0, 1.0].
+    adaptive_process_noise: 0.0001
     # Adaptive: pull towards the initial Lambda per epoch (0 = off). Allowed: [0.0, 1.0].
     adaptive_mean_reversion: 0.0
+    # Adaptive: a state is not adapted in an epoch where its previous estimate |x| is below this
+    # many sigmas of the update increment (cov eta = P- - P+). Allowed: [0.0, 10.0].
+    adaptive_skip_ratio: 1.0
     # Influence function of the GPS updates. Allowed: one of 'huber', 'hampel', 'chi2', 'none'.
     robust_kind: 'huber'
     # Huber constant. Allowed: [0.1, 10.0].

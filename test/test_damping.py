@@ -1,5 +1,6 @@
-"""Damping modes: in a linear matched model Lambda does not change the corrected solution; adaptive
-Lambda honours its safeguards."""
+"""Damping modes: in a linear matched model Lambda does not change the corrected solution; the adaptive
+Lambda (eqs 8-11) is the weighted least-squares estimate of criterion (6), converges to the best Lambda
+of a scalar system that has one, stays where it is on a matched one, and honours its safeguards."""
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -42,9 +43,8 @@ def _linear_run(damping, seed=4, n_epochs=300):
     for _ in range(n_epochs):
         w = Lq @ rng.standard_normal(N_STATES)
         v = np.sqrt(R) * rng.standard_normal(6)
-        p_prev = cov.diag
         cov.predict(Phi, Qd)
-        x, u = damping.propagate(x, Phi, 1.0, p_prev)
+        x, u = damping.propagate(x, Phi, 1.0, cov.diag)
         dY = Phi @ dY + w - u                       # the SINS is corrected by u
         update_vector(x, cov, H, H @ dY + v, R, rob)
         damping.adapt(x, cov.diag, False)
@@ -91,24 +91,117 @@ def test_adaptive_safeguards():
     d = Damping('adaptive', lambdas=0.5, lambda_min=0.2, lambda_max=0.8, m_process=1.0)
     phi = np.eye(N_STATES)
     x_prev = np.full(N_STATES, 10.0)
-    p = np.ones(N_STATES)
-    d.propagate(x_prev, phi, 1.0, p)
-    d.adapt(np.full(N_STATES, 1e3), p, flagged=True)      # robust-flagged epoch: skipped
+    p_prior, p_post = np.full(N_STATES, 2.0), np.ones(N_STATES)     # cov eta = 1
+    d.propagate(x_prev, phi, 1.0, p_prior)
+    d.adapt(np.full(N_STATES, 1e3), p_post, flagged=True)      # robust-flagged epoch: skipped
     np.testing.assert_allclose(d.lam, 0.5)
-    d.adapt(np.full(N_STATES, 1e3), p, flagged=False)     # huge: clamped at lambda_max
+    assert d.stats()['flagged_epochs'] == 1
+    d.adapt(np.full(N_STATES, 1e3), p_post, flagged=False)     # huge: clamped at lambda_max
     np.testing.assert_allclose(d.lam, 0.8)
-    d.propagate(x_prev, phi, 1.0, p)
-    d.adapt(np.full(N_STATES, -1e3), p, flagged=False)    # negative: clamped at lambda_min
+    d.propagate(x_prev, phi, 1.0, p_prior)
+    d.adapt(np.full(N_STATES, -1e3), p_post, flagged=False)    # negative: clamped at lambda_min
     np.testing.assert_allclose(d.lam, 0.2)
     assert np.all(d.S > 0)
-    # |x| < 2 sqrt(P): no information, no change
-    d.propagate(np.full(N_STATES, 0.5), phi, 1.0, p)
-    d.adapt(np.full(N_STATES, 1e3), p, flagged=False)
+    # |X| < sqrt(cov eta): the regressor is below the regression noise, no change
+    d.propagate(np.full(N_STATES, 0.9), phi, 1.0, p_prior)
+    d.adapt(np.full(N_STATES, 1e3), p_post, flagged=False)
     np.testing.assert_allclose(d.lam, 0.2)
+    # the same regressor with a hundred times less increment noise is information
+    d.propagate(np.full(N_STATES, 0.9), phi, 1.0, p_prior)
+    d.adapt(np.full(N_STATES, 1e3), p_prior - 0.01, flagged=False)
+    np.testing.assert_allclose(d.lam, 0.8)
+    # no variance reduction (the measurements say nothing about the state): no change
+    d.propagate(x_prev, phi, 1.0, p_prior)
+    d.adapt(np.full(N_STATES, -1e3), p_prior, flagged=False)
+    np.testing.assert_allclose(d.lam, 0.8)
+    assert d.stats()['skipped_epochs'] == [2] * N_STATES
     # lambda never above Phi_jj
-    d.propagate(x_prev, 0.5 * phi, 1.0, p)
-    d.adapt(np.full(N_STATES, 1e3), p, flagged=False)
+    d.propagate(x_prev, 0.5 * phi, 1.0, p_prior)
+    d.adapt(np.full(N_STATES, 1e3), p_post, flagged=False)
     assert d.lam.max() <= 0.5 + 1e-12
+
+
+def test_adaptive_is_the_weighted_least_squares_of_criterion_6():
+    """Eqs 8-11 with M = 0 are recursive least squares: on data x_{i/i} = lam* X_i + eta_i with
+    cov eta_i = W_i, Lambda equals the batch minimiser of (6) (with the prior S0) to rounding, and lies
+    within 3 sigma = 3 sqrt(S) of lam* (S0 small enough that no step reaches the clamp [0, 1])."""
+    rng = np.random.default_rng(7)
+    n, lam_true = 400, np.linspace(0.3, 0.7, N_STATES)
+    s0, lam0 = 0.02, 0.5
+    d = Damping('adaptive', lambdas=lam0, s0=s0, m_process=0.0, skip_ratio=0.0)
+    X = rng.normal(0.0, 2.0, (n, N_STATES))
+    W = rng.uniform(0.5, 2.0, (n, N_STATES))
+    y = lam_true * X + np.sqrt(W) * rng.standard_normal((n, N_STATES))
+    p_post = np.ones(N_STATES)
+    for i in range(n):
+        d.propagate(X[i], np.eye(N_STATES), 1.0, p_post + W[i])
+        d.adapt(y[i], p_post, False)
+    info = 1.0 / s0 + (X * X / W).sum(axis=0)
+    batch = (lam0 / s0 + (X * y / W).sum(axis=0)) / info
+    np.testing.assert_allclose(d.lam, batch, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(d.S, 1.0 / info, rtol=1e-9)
+    assert np.all(np.abs(d.lam - lam_true) < 3.0 * np.sqrt(d.S))
+
+
+def _scalar_loop(a, phi, kappa, lam0, m_process, n=6000, seed=1, fixed=None):
+    """15 independent copies of a scalar closed loop, q = r = 1: the SINS error ``D`` evolves as
+    ``D <- a D + w - kappa u`` while the filter assumes ``phi`` and feeds back ``u = (phi - Lambda) x``
+    (kappa < 1: the correction reaches the SINS only in part). Returns the Lambda trace and the RMS of
+    the corrected solution error ``D - x`` after the first 200 epochs."""
+    rng = np.random.default_rng(seed)
+    m = N_STATES
+    d = Damping('partial', lambdas=fixed) if fixed is not None else \
+        Damping('adaptive', lambdas=lam0, s0=0.01, m_process=m_process)
+    D, x, P = rng.standard_normal(m), np.zeros(m), np.ones(m)
+    lams, err2 = np.empty((n, m)), 0.0
+    for i in range(n):
+        P_prior = phi * phi * P + 1.0
+        x, u = d.propagate(x, phi * np.eye(m), 1.0, P_prior)
+        D = a * D + rng.standard_normal(m) - kappa * u
+        K = P_prior / (P_prior + 1.0)
+        x = x + K * (D + rng.standard_normal(m) - x)
+        P = (1.0 - K) * P_prior
+        d.adapt(x, P, False)
+        lams[i] = d.current_lambda()
+        if i >= 200:
+            err2 += np.mean((D - x) ** 2)
+    return lams, np.sqrt(err2 / (n - 200))
+
+
+@pytest.mark.slow
+def test_adaptive_converges_to_the_best_lambda_of_a_mismatched_loop():
+    """A random-walk model (phi = 1) of an error that decays (a = 0.95), with a correction that is
+    half effective (kappa = 0.5): the remaining error is ``(a - kappa phi + kappa Lambda) x``, which the
+    prediction ``Lambda x`` matches only at lam* = (a - kappa phi) / (1 - kappa) = 0.9. There the
+    increments are unpredictable from X (the minimum of (6)) and, for this loop, the corrected solution
+    is also the most accurate of the fixed Lambdas (measured: RMS 0.7801 at 0.9 against 0.7814 at 0.8,
+    0.7811 at 0.95, 0.809 at 0). Started at 0.3 and at 0.99, the recursion (M = 1e-5) ends within 0.03
+    of lam* (mean over the 15 copies and the second half of 6000 epochs), every copy within 0.08."""
+    lam_star = (0.95 - 0.5 * 1.0) / (1.0 - 0.5)
+    for lam0 in (0.3, 0.99):
+        lams, _ = _scalar_loop(0.95, 1.0, 0.5, lam0, 1e-5)
+        tail = lams[lams.shape[0] // 2:]
+        assert abs(tail.mean() - lam_star) < 0.03, (lam0, tail.mean())
+        assert np.abs(tail.mean(axis=0) - lam_star).max() < 0.08, (lam0, tail.mean(axis=0))
+    rms = {lam: _scalar_loop(0.95, 1.0, 0.5, None, 0.0, fixed=lam, n=3000)[1] for lam in (0.5, 0.9, 1.0)}
+    assert rms[0.9] < rms[0.5] and rms[0.9] < rms[1.0]
+
+
+@pytest.mark.slow
+def test_adaptive_stays_put_on_a_matched_loop():
+    """Matched loop (a = phi = 1, kappa = 1): the increments are orthogonal to X, Lambda has no drift.
+    With M = 0 it is a martingale: its spread over the copies is at most the prior sigma sqrt(S0) = 0.1
+    and their mean stays within 3 sigma / sqrt(15) = 0.08 of the start; with M = 1e-4 it wanders (not
+    identifiable) but the mean still does not move beyond that band widened by the random walk."""
+    lams, _ = _scalar_loop(1.0, 1.0, 1.0, 0.5, 0.0)
+    end = lams[-1]
+    assert end.std() < 0.1 * 1.2 and abs(end.mean() - 0.5) < 0.08, (end.mean(), end.std())
+    lams, _ = _scalar_loop(1.0, 1.0, 1.0, 0.5, 1e-4)
+    end = lams[-1]
+    assert abs(end.mean() - 0.5) < 3.0 * max(end.std(), 0.1) / np.sqrt(N_STATES), (end.mean(), end.std())
+    # the mismatched loop moves the same recursion far beyond that band
+    lams, _ = _scalar_loop(0.95, 1.0, 0.5, 0.5, 0.0)
+    assert lams[-1].mean() - 0.5 > 0.25
 
 
 def test_bad_parameters():

@@ -70,10 +70,15 @@ SECONDARY_SPECS = [
        'scale factors (scale_factor_states)', low=0.0, high=1.0),
     _P('adaptive_lambda_min', 0.0, 'Adaptive: lower clamp of Lambda', low=0.0, high=1.0),
     _P('adaptive_lambda_max', 0.99, 'Adaptive: upper clamp of Lambda (also <= Phi_jj)', low=0.0, high=1.0),
-    _P('adaptive_s0', 0.1, 'Adaptive: initial S (covariance of Lambda)', low=0.0, low_open=True),
-    _P('adaptive_process_noise', 1e-3, 'Adaptive: M, process noise of Lambda per epoch', low=0.0),
+    # S0 0.01: on a matched model Lambda is a martingale whose spread is at most sqrt(S0) = 0.1
+    _P('adaptive_s0', 0.01, 'Adaptive: initial S (variance of Lambda, eq 9)', low=1e-8, high=10.0),
+    # M 1e-4: a random walk of 0.01 per epoch, Lambda can follow a change within some 100 epochs
+    _P('adaptive_process_noise', 1e-4, 'Adaptive: M, growth of S per epoch (eq 9)', low=0.0, high=1.0),
     _P('adaptive_mean_reversion', 0.0, 'Adaptive: pull towards the initial Lambda per epoch (0 = off)',
        low=0.0, high=1.0),
+    _P('adaptive_skip_ratio', 1.0, 'Adaptive: a state is not adapted in an epoch where its previous '
+       'estimate |x| is below this many sigmas of the update increment (cov eta = P- - P+)',
+       low=0.0, high=10.0),
     # robust update
     _P('robust_kind', 'huber', 'Influence function of the GPS updates',
        choices=('huber', 'hampel', 'chi2', 'none')),
@@ -197,6 +202,7 @@ class DampingConfig:
     s0: float                        # adaptive: initial covariance of Lambda
     m_process: float                 # adaptive: process noise of Lambda per epoch
     mean_reversion: float
+    skip_ratio: float                # adaptive: skip below this many sigmas of the increment (cov eta)
 
 
 @dataclass(frozen=True)
@@ -344,7 +350,8 @@ def secondary_config(values: Mapping[str, Any] | None = None) -> SecondaryConfig
             lambda_max=float(v['adaptive_lambda_max']),
             s0=float(v['adaptive_s0']),
             m_process=float(v['adaptive_process_noise']),
-            mean_reversion=float(v['adaptive_mean_reversion'])),
+            mean_reversion=float(v['adaptive_mean_reversion']),
+            skip_ratio=float(v['adaptive_skip_ratio'])),
         robust=RobustUpdateConfig(
             kind=v['robust_kind'], c=float(v['huber_c']), hampel=(float(a), float(b), float(c)),
             chi2_gate=float(v['chi2_gate']), max_rejections=int(v['max_rejections']),

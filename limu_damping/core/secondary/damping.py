@@ -20,17 +20,41 @@ Modes
                take the bias groups' values unless given), given for an epoch of ``t_ref_s``; an
                epoch of length T uses ``lambda_j^(T / t_ref_s)`` so that the damping per second
                does not depend on the GPS rate; clamped into ``[0, Phi_jj]``.
-``adaptive``   Lambda_j adapted on line per state by the corrected eqs 8-11 (scalar, diagonal Lambda,
-               regressor X = x_{i-1/i-1, j}, noise P = the **posterior** P_jj, our choice)::
+``adaptive``   Lambda_j estimated on line per state (diagonal Lambda) by the Bellman-Sridhar
+               recursion of eqs 8-11, which minimises criterion (6) ``0.5 sum eta^T W^-1 eta``
+               over the residuals (7) ``eta_i = x_{i/i} - X_i Lambda`` of the regression of the
+               posterior estimate on the previous one (docs/algorithms.md, Adaptive Λ: the printed
+               sign of eta, the X missing in eq 10 and Lambda_{i-1} for Lambda_{i/i-1} in eq 11
+               corrected)::
 
-                   S-   = S + M_j
-                   S+   = S- - S- X (X S- X + P_jj)^-1 X S- = S- P_jj / (X^2 S- + P_jj)
-                   Lam+ = Lam + S+ X / P_jj (x_{i/i, j} - X Lam)
+                   (8)  Lam- = Lam                          (Lambda a random walk between epochs)
+                   (9)  S-   = S + M                        every epoch, in propagate()
+                   (10) S+   = S- - S- X (X S- X + W)^-1 X S- = S- W / (X^2 S- + W)
+                   (11) Lam+ = Lam- + S+ X W^-1 (x_{i/i} - X Lam-)
 
-               safeguards: epochs without a measurement or flagged by the robust update are skipped,
-               states with ``|X| < 2 sqrt(P_jj)`` are skipped (no information), Lambda clamped into
-               ``[lambda_min, lambda_max]`` and ``[0, Phi_jj]``, ``S`` kept in ``[s_min, s_max]``,
-               optional mean reversion ``Lam += rho (lambda_0 - Lam)`` per adapted epoch.
+               Choices where the paper is silent or corrected (docs/algorithms.md, Adaptive Λ):
+
+               * regressor ``X = x_{i-1/i-1, j}`` (eq 7's diag of the previous estimate);
+               * weight ``W = cov(eta_j) = P_{i/i-1, jj} - P_{i/i, jj}``, the variance of the
+                 update increment of the epoch (for the filter's gain, ``K S K^T = P- - P+``), in
+                 place of eqs 6, 10, 11's posterior ``P_{i/i}``: with ``Lambda`` used in eq 4,
+                 ``eta`` *is* that increment, and the posterior, far larger once the filter has
+                 converged, freezes the recursion;
+               * skip rule, per state and epoch, on quantities of one kind: the state is not
+                 adapted when ``|X| < skip_ratio * sqrt(W)`` (the regressor below the noise of the
+                 regression: less than ``skip_ratio^2`` of information ``X^2 / W``) or when the
+                 measurements carried no information about it (``W <= 1e-9 P-``); the whole epoch
+                 is skipped when it had no measurement or the robust update down-weighted,
+                 rejected or re-acquired anything (eta is then not the Gaussian increment);
+               * ``Lambda_j`` clamped into ``[lambda_min, lambda_max]`` and ``[0, Phi_jj]``; ``S`` kept
+                 in ``[s_min, s_max]``; optional mean reversion ``Lam += rho (lambda_0 - Lam)``
+                 per adapted epoch.
+
+               On a matched model the increment is orthogonal to ``X``: the recursion has no drift
+               and ``Lambda`` stays where it is, up to its own noise ``sqrt(S)`` (it is not
+               identifiable). It moves only where the posterior estimate is predictable from the
+               previous one beyond ``Lambda`` -- a model that is wrong about how the estimate
+               evolves once fed back (test_damping shows both on a scalar system).
 """
 from __future__ import annotations
 
@@ -76,19 +100,25 @@ class Damping:
     lambda_min, lambda_max : float
         Adaptive clamp (within [0, Phi_jj]).
     s0, m_process : float
-        Adaptive: initial S and its process noise M per epoch.
+        Adaptive: initial S (variance of Lambda) and its growth M per epoch (eq 9).
     s_min, s_max : float
         Adaptive: bounds that keep S positive and finite.
     mean_reversion : float
         Adaptive: rho in [0, 1] (0 = none).
+    skip_ratio : float
+        Adaptive: a state is not adapted in an epoch where ``|X| < skip_ratio sqrt(cov eta)``.
     n_states : {15, 21}
         Model states fed back (extra GPS error states beyond them are never fed back).
     """
 
+    #: cov(eta) at or below this fraction of the prior variance: the epoch's measurements carried no
+    #: information about the state (its increment is rounding noise)
+    W_REL_FLOOR = 1e-9
+
     def __init__(self, mode: str = 'full', lambdas=0.5, t_ref_s: float = 1.0,
                  lambda_min: float = 0.0, lambda_max: float = 1.0, s0: float = 0.1,
                  m_process: float = 1e-3, s_min: float = 1e-8, s_max: float = 10.0,
-                 mean_reversion: float = 0.0, n_states: int = N_STATES):
+                 mean_reversion: float = 0.0, skip_ratio: float = 1.0, n_states: int = N_STATES):
         if n_states not in (N_STATES, N_STATES_SF):
             raise ValueError(f'n_states must be {N_STATES} or {N_STATES_SF}, got {n_states!r}')
         if mode not in MODES:
@@ -99,6 +129,8 @@ class Damping:
             raise ValueError('t_ref_s must be > 0')
         if not 0.0 <= mean_reversion <= 1.0:
             raise ValueError('mean_reversion must be in [0, 1]')
+        if not (skip_ratio >= 0.0 and 0.0 < s_min <= s0 <= s_max and m_process >= 0.0):
+            raise ValueError('need skip_ratio >= 0, 0 < s_min <= s0 <= s_max and m_process >= 0')
         self.mode = mode
         self.n = n = int(n_states)
         self.lambda0 = np.clip(_per_state(lambdas, n), 0.0, 1.0)
@@ -109,9 +141,13 @@ class Damping:
         self.m_process = float(m_process)
         self.s_min, self.s_max = float(s_min), float(s_max)
         self.mean_reversion = float(mean_reversion)
+        self.skip_ratio = float(skip_ratio)
         self.n_adapted = np.zeros(n, np.int64)
+        self.n_skipped = np.zeros(n, np.int64)      # adaptable epochs a state was skipped in
+        self.n_epochs_flagged = 0                   # epochs skipped whole (robust update flagged)
         self._x_prev = np.zeros(n)
-        self._p_prev = np.zeros(n)
+        self._p_prior = np.zeros(n)
+        self._phi_d = np.ones(n)
 
     def lambda_matrix(self, Phi: np.ndarray, T: float) -> np.ndarray:
         """Lambda used over an epoch of length ``T`` with transition ``Phi``."""
@@ -123,8 +159,8 @@ class Damping:
         lam = self.lam if self.mode == 'adaptive' else self.lam ** (T / self.t_ref_s)
         return np.diag(np.clip(lam, 0.0, np.maximum(phi_d, 0.0)))
 
-    def propagate(self, x: np.ndarray, Phi: np.ndarray, T: float, P_diag=None):
-        """One epoch of eqs 3-4.
+    def propagate(self, x: np.ndarray, Phi: np.ndarray, T: float, P_prior_diag=None):
+        """One epoch of eqs 3-4 (and, adaptive, the time update 8-9 of Lambda).
 
         Parameters
         ----------
@@ -134,8 +170,9 @@ class Damping:
             Transition over the epoch.
         T : float
             Epoch length, s.
-        P_diag : ndarray (n,), optional
-            Posterior variances at ``i-1`` (kept for the adaptive regression).
+        P_prior_diag : ndarray (n,), optional
+            Predicted variances ``P_{i/i-1, jj}`` (after the covariance time update): with the
+            posterior ones given to :meth:`adapt` they form ``cov eta``.
 
         Returns
         -------
@@ -147,24 +184,23 @@ class Damping:
         n, m = x.size, self.n
         if n < m:
             raise ValueError(f'state has {n} elements, the damping feeds back {m}')
+        if self.mode == 'adaptive':
+            self.S = np.minimum(self.S + self.m_process, self.s_max)           # eqs 8-9
+        self._x_prev = x[:m].copy()
+        self._p_prior = np.zeros(m) if P_prior_diag is None else np.asarray(P_prior_diag, float)[:m].copy()
+        self._phi_d = np.diag(Phi)[:m].copy()
         if n > m:
             # extra states (GPS error) are not navigation errors: never fed back (open loop)
             lam = Phi.copy()
             lam[:m, :m] = self.lambda_matrix(Phi[:m, :m], T)
             lam[:m, m:] = 0.0
             lam[m:, :m] = 0.0
-            self._x_prev = x[:m].copy()
-            self._p_prev = np.zeros(m) if P_diag is None else np.asarray(P_diag, float)[:m].copy()
-            self._phi_d = np.diag(Phi)[:m].copy()
             return lam @ x, (Phi - lam) @ x
         lam = self.lambda_matrix(Phi, T)
-        self._x_prev = x.copy()
-        self._p_prev = np.zeros(m) if P_diag is None else np.asarray(P_diag, float).copy()
-        self._phi_d = np.diag(Phi).copy()
         return lam @ x, (Phi - lam) @ x
 
     def adapt(self, x_post: np.ndarray, P_post_diag: np.ndarray, flagged: bool) -> None:
-        """Eqs 8-11 after a measurement update at epoch ``i`` (adaptive mode only).
+        """Eqs 10-11 after the measurement updates of epoch ``i`` (adaptive mode only).
 
         Parameters
         ----------
@@ -173,20 +209,26 @@ class Damping:
         P_post_diag : ndarray (n,)
             Posterior variances ``P_{i/i, jj}``.
         flagged : bool
-            The robust update down-weighted or rejected something this epoch: skip.
+            The robust update down-weighted, rejected or re-acquired something this epoch: skip.
         """
-        if self.mode != 'adaptive' or flagged:
+        if self.mode != 'adaptive':
+            return
+        if flagged:
+            self.n_epochs_flagged += 1
             return
         X = self._x_prev
         x_post = np.asarray(x_post, float)[:self.n]
-        p = np.maximum(np.asarray(P_post_diag, float)[:self.n], 1e-300)
-        use = np.abs(X) >= 2.0 * np.sqrt(np.maximum(self._p_prev, 0.0))
-        use &= np.abs(X) > 0.0
+        p_prior = self._p_prior
+        W = p_prior - np.asarray(P_post_diag, float)[:self.n]                 # cov eta
+        informative = W > self.W_REL_FLOOR * np.maximum(p_prior, 0.0)
+        W = np.where(informative, W, 1.0)
+        use = informative & (np.abs(X) >= self.skip_ratio * np.sqrt(W)) & (X != 0.0)
+        self.n_skipped += ~use
         if not use.any():
             return
-        s_pred = np.minimum(self.S + self.m_process, self.s_max)
-        s_post = s_pred * p / (X * X * s_pred + p)
-        lam_new = self.lam + s_post * X / p * (x_post - X * self.lam)
+        s_pred = self.S
+        s_post = s_pred * W / (X * X * s_pred + W)                             # eq 10
+        lam_new = self.lam + s_post * X / W * (x_post - X * self.lam)         # eq 11
         if self.mean_reversion > 0.0:
             lam_new += self.mean_reversion * (self.lambda0 - lam_new)
         hi = np.minimum(self.lambda_max, np.maximum(self._phi_d, 0.0))
@@ -202,3 +244,9 @@ class Damping:
         if self.mode == 'full':
             return np.zeros(self.n)
         return self.lam.copy()
+
+    def stats(self) -> dict:
+        """Adaptive-recursion counters for /diagnostics (per state: adapted / skipped epochs)."""
+        return {'adapted_epochs': self.n_adapted.tolist(), 'skipped_epochs': self.n_skipped.tolist(),
+                'flagged_epochs': int(self.n_epochs_flagged),
+                'lambda_sigma': np.sqrt(self.S).tolist()}

@@ -292,9 +292,9 @@ class EpochFilter:
             var = sig_m ** 2 * (d2.sum() - d2)
             Qd[ATT, ATT] += (C_mean * var[None, :]) @ C_mean.T
         self._th_epoch = np.zeros(3)
-        p_prev = self.kf.cov.diag
         self.kf.predict(Phi, Qd)
-        x_prior, u = self.damping.propagate(self.kf.x, Phi, T, p_prev)
+        # the prior variances: with the posterior ones, the adaptive Lambda's cov(eta) = P- - P+
+        x_prior, u = self.damping.propagate(self.kf.x, Phi, T, self.kf.cov.diag)
         self.kf.x = x_prior
         if np.any(u != 0.0):
             self._apply_correction(u)

@@ -71,7 +71,7 @@ class SecondaryProcessor:
         self.damping = Damping(d.mode, list(d.lambdas), t_ref_s=c.timing.filter_period_s,
                                lambda_min=d.lambda_min, lambda_max=d.lambda_max, s0=d.s0,
                                m_process=d.m_process, mean_reversion=d.mean_reversion,
-                               n_states=self.n_nav)
+                               skip_ratio=d.skip_ratio, n_states=self.n_nav)
         self._lag_ns = int(round(c.timing.imu_lag_s * 1e9))
         self.counts = {'imu': 0, 'imu_dropped_bad_dt': 0, 'imu_nonfinite': 0, 'imu_gaps': 0,
                        'resets': 0, 'epochs': 0, 'gps_late': 0, 'gps_stale_dropped': 0, 'gps_in_imu_gap': 0,
@@ -295,6 +295,8 @@ class SecondaryProcessor:
         d = {'mode': self.damping.mode, 'coupling': self.config.coupling.mode,
              'lambda': self.damping.current_lambda().tolist(), 'alignment': dict(self.alignment),
              'counts': dict(self.counts)}
+        if self.damping.mode == 'adaptive':
+            d['adaptive'] = self.damping.stats()
         kf = self.kf
         if kf is not None:
             d['filter_counts'] = dict(kf.counts)
