@@ -106,6 +106,20 @@
     gps_pos_gm_sigma_h_m: 1.77
     # Correlated GPS position error sigma, vertical, m. Allowed: [0.0, inf].
     gps_pos_gm_sigma_v_m: 2.83
+    # Estimate the GPS position noise level and its correlated share online from the innovations
+    # (false: the reported sigma split by gps_pos_gm_sigma_*). Allowed: any bool.
+    gps_noise_adaptive: true
+    # GPS noise estimate: clean position updates in its sliding window. Allowed: [10, 100000].
+    gps_noise_window: 120
+    # GPS noise estimate: lower bound of the estimated over the reported sigma. Allowed: [0.01,
+    # 1.0].
+    gps_noise_sigma_ratio_min: 0.2
+    # GPS noise estimate: upper bound of the estimated over the reported sigma. Allowed: [1.0,
+    # 100.0].
+    gps_noise_sigma_ratio_max: 5.0
+    # GPS noise estimate: upper bound of the correlated share of the variance (with gps_pos_gm_tau_s
+    # > 0). Allowed: [0.0, 0.99].
+    gps_noise_share_max: 0.9
     # Accelerometer velocity random walk, ug/sqrt(Hz). Allowed: [0.0, inf].
     accel_vrw_ug_per_sqrt_hz: 20.0
     # Gyro angle random walk, deg/sqrt(h). Allowed: [0.0, inf].

@@ -407,6 +407,10 @@ class SecondaryProcessing(Node):
             if key in d:
                 v = d[key]
                 values[key] = v if not (isinstance(v, float) and math.isnan(v)) else 'nan'
+        # the online GPS noise estimate and the adaptive Lambda's counters (docs/algorithms.md)
+        for group in ('gps_noise', 'adaptive'):
+            for k, v in d.get(group, {}).items():
+                values[f'{group}_{k}'] = 'nan' if isinstance(v, float) and math.isnan(v) else v
         status = common.diagnostic_status(f'{NODE_NAME}: navigation', level, message, values)
         self.pub_diag.publish(common.diagnostics_msg(self.prev_t_ns or 0, [status]))
 

@@ -100,6 +100,17 @@ SECONDARY_SPECS = [
        'states (0 = treat the fix noise as white), s', low=0.0),
     _P('gps_pos_gm_sigma_h_m', 1.77, 'Correlated GPS position error sigma, horizontal, m', low=0.0),
     _P('gps_pos_gm_sigma_v_m', 2.83, 'Correlated GPS position error sigma, vertical, m', low=0.0),
+    # online GPS noise estimate (limu_damping/core/secondary/gps_noise.py, docs/algorithms.md)
+    _P('gps_noise_adaptive', True, 'Estimate the GPS position noise level and its correlated share '
+       'online from the innovations (false: the reported sigma split by gps_pos_gm_sigma_*)'),
+    _P('gps_noise_window', 120, 'GPS noise estimate: clean position updates in its sliding window',
+       low=10, high=100000),
+    _P('gps_noise_sigma_ratio_min', 0.2, 'GPS noise estimate: lower bound of the estimated over the '
+       'reported sigma', low=0.01, high=1.0),
+    _P('gps_noise_sigma_ratio_max', 5.0, 'GPS noise estimate: upper bound of the estimated over the '
+       'reported sigma', low=1.0, high=100.0),
+    _P('gps_noise_share_max', 0.9, 'GPS noise estimate: upper bound of the correlated share of the '
+       'variance (with gps_pos_gm_tau_s > 0)', low=0.0, high=0.99),
     # sensor noise model of the filter
     _P('accel_vrw_ug_per_sqrt_hz', 20.0, 'Accelerometer velocity random walk, ug/sqrt(Hz)', low=0.0),
     _P('gyro_arw_deg_per_sqrt_h', 0.003, 'Gyro angle random walk, deg/sqrt(h)', low=0.0),
@@ -235,6 +246,10 @@ class GpsConfig:
     lever_arm_b_m: tuple[float, float, float]     # antenna in the body frame (FLU)
     gm_tau_s: float                  # correlated position error as 3 filter states (0: white)
     gm_sigma_enu_m: tuple[float, float, float]
+    noise_adaptive: bool = True      # online level and correlated share (core/secondary/gps_noise)
+    noise_window: int = 120          # clean position updates in its window
+    noise_sigma_ratio: tuple[float, float] = (0.2, 5.0)   # bounds of estimated / reported sigma
+    noise_share_max: float = 0.9     # upper bound of the correlated share
 
 
 @dataclass(frozen=True)
@@ -362,7 +377,10 @@ def secondary_config(values: Mapping[str, Any] | None = None) -> SecondaryConfig
             use_velocity=bool(v['use_gps_velocity']),
             lever_arm_b_m=tuple(float(x) for x in v['gps_lever_arm_b_m']),
             gm_tau_s=float(v['gps_pos_gm_tau_s']),
-            gm_sigma_enu_m=(float(v['gps_pos_gm_sigma_h_m']),) * 2 + (float(v['gps_pos_gm_sigma_v_m']),)),
+            gm_sigma_enu_m=(float(v['gps_pos_gm_sigma_h_m']),) * 2 + (float(v['gps_pos_gm_sigma_v_m']),),
+            noise_adaptive=bool(v['gps_noise_adaptive']), noise_window=int(v['gps_noise_window']),
+            noise_sigma_ratio=(float(v['gps_noise_sigma_ratio_min']), float(v['gps_noise_sigma_ratio_max'])),
+            noise_share_max=float(v['gps_noise_share_max'])),
         noise=SensorNoiseConfig(
             accel_vrw=v['accel_vrw_ug_per_sqrt_hz'] * UG,
             gyro_arw=v['gyro_arw_deg_per_sqrt_h'] * DEG_PER_SQRT_H,

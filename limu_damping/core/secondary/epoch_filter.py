@@ -44,6 +44,7 @@ from limu_damping.core.secondary.error_model import (
 )
 from limu_damping.core.secondary.error_state_filter import ErrorStateFilter
 from limu_damping.core.secondary.gap_model import widen_for_gaps
+from limu_damping.core.secondary.gps_noise import GpsNoiseEstimator
 from limu_damping.core.secondary.mechanization import Strapdown
 
 __all__ = ['EpochFilter', 'NavStart', 'GPS_STALE_S']
@@ -97,7 +98,6 @@ class EpochFilter:
         self.k = int(config.timing.minor_per_major)
         self._epoch_ns = int(round(config.timing.filter_period_s * 1e9))
         self.gps_states = config.gps.gm_tau_s > 0.0
-        self._gps_gm_sigma = np.asarray(config.gps.gm_sigma_enu_m, float)
         self.clear()
 
     @staticmethod
@@ -117,6 +117,13 @@ class EpochFilter:
         self.F = np.zeros((n, n))
         self.t_epoch_ns = None
         self.gap_spans: deque = deque(maxlen=16)      # (last stamp before, first after) IMU gaps
+        g = self.config.gps
+        lo, hi = g.noise_sigma_ratio
+        self.gps_noise = GpsNoiseEstimator(
+            g.gm_sigma_enu_m if self.gps_states else np.zeros(3),
+            adaptive=g.noise_adaptive, window=g.noise_window,
+            min_samples=min(30, g.noise_window), scale_min=lo ** 2, scale_max=hi ** 2,
+            share_max=g.noise_share_max)
 
     # -- navigation state ---------------------------------------------------------------------------
     def sensor_state(self) -> dict:
@@ -151,7 +158,7 @@ class EpochFilter:
             P0 = np.concatenate([P0, np.full(3, ini.sigma_accel_scale ** 2),
                                  np.full(3, ini.sigma_gyro_scale ** 2)])
         if self.gps_states:
-            P0 = np.concatenate([P0, self._gps_gm_sigma ** 2])
+            P0 = np.concatenate([P0, self.gps_noise.gm_sigma() ** 2])
         if s.cov_att is not None:
             # in-motion alignment: tilt and heading errors are correlated (the fit's covariance)
             P0 = np.diag(P0)
@@ -282,7 +289,7 @@ class EpochFilter:
         F, G = system_matrices(lla_m, vel_m, C_mean, f_n, self.noise, C_f, C_w)
         qc = self.noise.qc(self.sf)
         if self.gps_states:
-            F, G, qc = augment_gps(F, G, qc, self.config.gps.gm_tau_s, self._gps_gm_sigma)
+            F, G, qc = augment_gps(F, G, qc, self.config.gps.gm_tau_s, self.gps_noise.gm_sigma())
         Phi, Qd = discretize(F, G, qc, T)
         sig_m = self.noise.gyro_misalignment_sigma
         if sig_m > 0.0:
@@ -324,14 +331,16 @@ class EpochFilter:
                     self.counts['gps_stale_dropped'] += 1
                     continue
                 if kind == 'pos':
-                    if self.gps_states:
-                        # the fix's sigma is the total; its correlated part is a filter state
-                        sig = np.sqrt(np.maximum(sig ** 2 - self._gps_gm_sigma ** 2, (0.3 * sig) ** 2))
+                    # the fix's sigma is the total; its correlated part is a filter state
+                    sig = self.gps_noise.white_sigma(sig)
                     lla_at = lla_add_enu(self.sd.lla, -self.sd.vel_n * back)
                     rep = self.kf.update_position(lla_at, C_nb, val, sig, status)
                 else:
                     rep = self.kf.update_velocity(self.sd.vel_n, C_nb, self.sd.omega_ib_b, val, sig,
                                                   status)
+                if rep.accepted and kind == 'pos':
+                    self.gps_noise.add(ts, rep.innovation, rep.innovation_sigma,
+                                       rep.outlier | rep.rejected | rep.reacquired)
                 if rep.accepted:
                     updated = True
                     flagged |= rep.flagged

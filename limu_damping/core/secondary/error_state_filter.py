@@ -104,6 +104,8 @@ class MeasurementReport:
     nis : float
         Normalised innovation squared ``v^T (H P H^T + R)^-1 v`` (chi-square with 3 dof when
         consistent).
+    innovation_sigma : ndarray (3,)
+        ``sqrt(diag(H P H^T + R))``: the predicted one-sigma of each innovation component.
     """
 
     kind: str
@@ -115,6 +117,7 @@ class MeasurementReport:
     reacquired: bool = False
     nis: float = float('nan')
     reacquire_rule: str = ''
+    innovation_sigma: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
 
     @property
     def flagged(self) -> bool:
@@ -284,7 +287,8 @@ class ErrorStateFilter:
                                 np.array([u.beta for u in res]),
                                 np.array([u.rejected for u in res]),
                                 np.array([u.outlier for u in res]),
-                                any(u.reacquired for u in res), nis)
+                                any(u.reacquired for u in res), nis,
+                                innovation_sigma=np.sqrt(np.maximum(np.diag(S), 0.0)))
         if kind == 'vel':
             self._vel_outlier.append(bool(rep.outlier.any()))
             self._pos_since_vel = 0

@@ -297,6 +297,7 @@ class SecondaryProcessor:
              'counts': dict(self.counts)}
         if self.damping.mode == 'adaptive':
             d['adaptive'] = self.damping.stats()
+        d['gps_noise'] = self.filter.gps_noise.stats()
         kf = self.kf
         if kf is not None:
             d['filter_counts'] = dict(kf.counts)
