@@ -11,7 +11,7 @@ import numpy as np
 
 def primary_block_with_feedback(prim, pf, t, th, dv) -> list:
     """Run ``prim`` (a :class:`~limu_damping.core.primary.processor.PrimaryProcessor`) over one block with the
-    feedback of ``pf`` (:class:`~limu_damping.nodes.feedback.PrimaryFeedback`).
+    feedback of ``pf`` (:class:`~limu_damping.core.common.coupling.PrimaryFeedback`).
 
     Returns ``[(applied, out), ...]`` per part of the block, in order: ``applied`` is
     ``(t_from_ns, applied totals)`` when a correction took effect at the part's first sample (at

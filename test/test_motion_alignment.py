@@ -273,6 +273,7 @@ def test_tight_coupling_bookkeeping_across_a_realignment():
     drift estimate. ~5 s CPU."""
     from feedback_harness import primary_block_with_feedback
 
+    from limu_damping.core.common.coupling import PrimaryFeedback
     from limu_damping.core.primary.processor import PrimaryProcessor
     from limu_damping.nodes import feedback as fb
     from limu_damping.params.primary import primary_config
@@ -281,7 +282,7 @@ def test_tight_coupling_bookkeeping_across_a_realignment():
     imu, g = s.imu, s.gps
     keep = (imu.t_ns <= 110 * NS) | (imu.t_ns > 120 * NS)
     T, TH, DV = imu.t_ns[keep], imu.dtheta_b[keep], imu.dv_b[keep]
-    prim, pf = PrimaryProcessor(primary_config()), fb.PrimaryFeedback()
+    prim, pf = PrimaryProcessor(primary_config()), PrimaryFeedback()
     sec = SecondaryProcessor(_sec_cfg(s, coupling='tight', feedback_period_s=5.0))
     sec.add_gps_fix(g.t_ns, g.lla, g.sigma_pos_enu, g.status)
     sec.add_gps_vel(g.t_ns, g.vel_n, g.sigma_vel)
@@ -299,7 +300,7 @@ def test_tight_coupling_bookkeeping_across_a_realignment():
                 if side == 'p':
                     pf.on_request(*fb.decode_request(m[1]))
                 else:
-                    fb.feed_echo(sec, fb.decode_echo(m[1]), session)
+                    sec.add_echo(fb.decode_echo(m[1]), session)
         if k >= n_blocks:
             if k % 10 == 0:
                 send_echo(k)

@@ -133,3 +133,17 @@ def test_the_imu_layout_lives_in_io_cdr():
             if m:
                 wrong.append(f'{_rel(path)}:{n} ({m.group(0)!r})')
     assert not wrong, 'Imu CDR layout outside io/cdr: ' + '; '.join(wrong)
+
+
+def test_the_shells_use_public_interfaces_only():
+    """nodes/, offline/, io/ and cli/ drive the core through its public interfaces (for tight
+    coupling: the two ends in core/common/coupling.py): no ``obj._x`` on another object, only an
+    object's own (``self._x``)."""
+    found = []
+    for layer in ('nodes', 'offline', 'io', 'cli'):
+        for path in sorted((PACKAGE / layer).rglob('*.py')):
+            for n in ast.walk(ast.parse(path.read_text(encoding='utf-8'))):
+                if (isinstance(n, ast.Attribute) and n.attr.startswith('_') and not n.attr.startswith('__')
+                        and not (isinstance(n.value, ast.Name) and n.value.id in ('self', 'cls'))):
+                    found.append(f'{_rel(path)}:{n.lineno}: {ast.unparse(n)}')
+    assert not found, found

@@ -10,8 +10,9 @@ import numpy as np
 import pytest
 from feedback_harness import primary_block_with_feedback
 
+from limu_damping.core.common.coupling import FeedbackEcho, FeedbackRequest, PrimaryFeedback
 from limu_damping.core.primary.processor import PrimaryProcessor
-from limu_damping.core.secondary.processor import FeedbackRequest, SecondaryProcessor
+from limu_damping.core.secondary.processor import SecondaryProcessor
 from limu_damping.core.sim.simulator import simulate_all
 from limu_damping.nodes import feedback as fb
 from limu_damping.params.primary import primary_config
@@ -67,7 +68,7 @@ def _run_tight(sim, latency_blocks, drop_echoes):
     """The exchange as the nodes do it, through encoded messages; ``drop_echoes(k, echo)`` says
     whether the k-th echo message is lost."""
     prim = PrimaryProcessor(primary_config())
-    pf = fb.PrimaryFeedback()
+    pf = PrimaryFeedback()
     sec = SecondaryProcessor(_sec_cfg(sim, coupling='tight', feedback_period_s=5.0))
     g, imu = sim.gps, sim.imu
     sec.add_gps_fix(g.t_ns, g.lla, g.sigma_pos_enu, g.status)
@@ -93,7 +94,7 @@ def _run_tight(sim, latency_blocks, drop_echoes):
                 if handler == 'p':
                     pf.on_request(*fb.decode_request(m[1]))
                 else:
-                    fb.feed_echo(sec, fb.decode_echo(m[1]), SESSION)
+                    sec.add_echo(fb.decode_echo(m[1]), SESSION)
         if k >= n_blocks:                      # end of data: only the periodic echo goes on
             if k % 10 == 0:
                 send_echo(k)
@@ -217,8 +218,8 @@ def test_messages_round_trip_exactly_and_reject_bad_input():
     session, back = fb.decode_request(fb.encode_request(req, 's1'))
     assert session == 's1' and back.seq == 7 and back.t_apply_ns == req.t_apply_ns
     assert np.array_equal(back.gyro_drift_b, g) and np.array_equal(back.accel_bias_b, a)
-    prev = fb.FeedbackEcho('s1', 6, 5, g / 2, np.zeros(3))
-    echo = fb.decode_echo(fb.encode_echo(fb.FeedbackEcho('s1', 7, 2 ** 62, g, np.zeros(3), prev)))
+    prev = FeedbackEcho('s1', 6, 5, g / 2, np.zeros(3))
+    echo = fb.decode_echo(fb.encode_echo(FeedbackEcho('s1', 7, 2 ** 62, g, np.zeros(3), prev)))
     assert [s.seq for s in echo.steps()] == [6, 7] and echo.t_from_ns == 2 ** 62
     assert np.array_equal(echo.previous.gyro_drift_b, g / 2)
     msg = fb.encode_request(req, 's1')
@@ -234,7 +235,7 @@ def test_messages_round_trip_exactly_and_reject_bad_input():
 
 
 def test_primary_feedback_rules():
-    pf = fb.PrimaryFeedback()
+    pf = PrimaryFeedback()
     r = lambda seq, t, x: FeedbackRequest(seq, t, np.array([x, 0, 0]), np.zeros(3))  # noqa: E731
     assert pf.on_request('A', r(1, 100, 1.0))
     assert not pf.on_request('A', r(1, 100, 5.0))            # duplicate seq ignored
@@ -251,7 +252,7 @@ def test_primary_feedback_rules():
     pf.on_reset(140)                                          # primary reset: re-applied in full
     assert pf.echo().seq == 0 and np.all(pf.echo().gyro_drift_b == 0)
     np.testing.assert_array_equal(pf.before_sample(141), [2.0, 0, 0])
-    assert fb.echo_seq_for(pf.echo(), 'B') == 1 and fb.echo_seq_for(pf.echo(), 'A') == 0
+    assert pf.echo().seq_for('B') == 1 and pf.echo().seq_for('A') == 0
 
 
 # ------------------------------------------------------------------ live: both nodes as processes
@@ -383,7 +384,7 @@ def _run_tight_looped(sim, passes, imu_delay_blocks=0, drop_echo=None):
     ``imu_delay_blocks`` after the primary produced it (messages on different topics are not
     ordered); ``drop_echo(echo)`` loses an echo."""
     prim = PrimaryProcessor(primary_config())
-    pf = fb.PrimaryFeedback()
+    pf = PrimaryFeedback()
     sec = SecondaryProcessor(_sec_cfg(sim, coupling='tight', feedback_period_s=5.0))
     g, imu = sim.gps, sim.imu
     to_primary, to_secondary, imu_q = [], [], []
@@ -420,7 +421,7 @@ def _run_tight_looped(sim, passes, imu_delay_blocks=0, drop_echo=None):
                 if handler == 'p':
                     pf.on_request(*fb.decode_request(m[1]))
                 else:
-                    fb.feed_echo(sec, fb.decode_echo(m[1]), SESSION)
+                    sec.add_echo(fb.decode_echo(m[1]), SESSION)
         for m in [m for m in imu_q if m[0] <= k]:
             imu_q.remove(m)
             out, p_out, first = m[1], m[2], m[3]
@@ -515,3 +516,4 @@ def test_tight_across_a_looped_bag(sim, case):
         refs[1]['sec'].counts['late_echo_fixups']
     if case == 'echo_overtakes_imu':
         assert sec.counts['echo_skipped_jump'] >= 1
+

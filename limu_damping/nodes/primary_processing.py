@@ -118,9 +118,10 @@ class PrimaryProcessing(Node):
     def _start_feedback(self, p) -> None:
         from diagnostic_msgs.msg import DiagnosticStatus
 
+        from limu_damping.core.common.coupling import PrimaryFeedback
         from limu_damping.nodes import feedback
         self._fb_mod = feedback
-        self.feedback = feedback.PrimaryFeedback()
+        self.feedback = PrimaryFeedback()
         qos = feedback.feedback_qos()
         self.pub_echo = self.create_publisher(DiagnosticStatus, p['feedback_echo_topic'], qos)
         self.create_subscription(DiagnosticStatus, p['feedback_request_topic'], self._on_request, qos)

@@ -149,7 +149,7 @@ class SecondaryProcessing(Node):
             self.log.event('feedback_bad_echo', f'feedback echo ignored: {exc}')
             return
         self.n_echoes += 1
-        self._fb_mod.feed_echo(self.proc, echo, self.session)
+        self.proc.add_echo(echo, self.session)
         self._publish_outputs()
 
     def _maybe_request(self) -> None:

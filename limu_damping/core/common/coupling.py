@@ -1,29 +1,38 @@
 """Tight coupling between the two levels: the cumulative, idempotent feedback exchange.
 
+One protocol, both ends: the messages (:class:`FeedbackRequest`, :class:`FeedbackEcho`), the
+secondary's end (:class:`CouplingLedger`, owned by
+:class:`~limu_damping.core.secondary.processor.SecondaryProcessor` as ``coupling``) and the primary's
+end (:class:`PrimaryFeedback`, driven per sample by the primary node). The wire form of the messages
+is :mod:`limu_damping.nodes.feedback`.
+
 The secondary level estimates the stream's gyro drift and accelerometer bias ``b_hat``; with tight
 coupling it also sends them to the primary level, which compensates at the sensor level. The exchange
 is *cumulative and idempotent*:
 
 * a :class:`FeedbackRequest` carries the total ``b_hat`` (not an increment), a sequence number and
   ``t_apply_ns``, a stamp ahead of the processed IMU;
-* the primary applies the newest request it has from its first sample with stamp ``>= t_apply_ns``
-  and echoes ``(seq, t_from_ns, applied totals)``;
+* the primary (:class:`PrimaryFeedback`) applies the newest request it has from its first sample
+  with stamp ``>= t_apply_ns`` and echoes ``(seq, t_from_ns, applied totals)`` with the step before
+  (so one lost echo loses nothing), at once and periodically;
 * the secondary (:class:`CouplingLedger`) keeps the echoed steps, so that for every sample the SINS
   subtracts ``b_hat - b_applied_by_primary(t)``: a correction is never applied twice and never lost
   whatever the latency. Samples with stamps ``>= t_apply_ns`` of an un-echoed request are held until
   the echo (or ``feedback_timeout_s`` of IMU data, after which the previous value is assumed); an echo
   that arrives for samples already processed is reconciled by the processor (it rotates the SINS by
   what the primary removed in addition: ``late_echo_fixups``). After a restart of either side the
-  echo (the primary re-echoes its state periodically) re-establishes what is applied.
+  echo (the primary re-echoes its state periodically) re-establishes what is applied. ``session``
+identifies one run of the secondary: a restarted secondary (``seq`` from 1 again) is obeyed, and an
+echo of an older session acknowledges none of the new session's requests.
 
 Across a backwards time jump (looped bag) both levels reset: the primary's jump threshold
 (``time_jump_back_s``, 0.5 s by default) must not exceed the secondary's (:data:`JUMP_BACK_NS`, 1 s)
-so that it resets on every jump the secondary resets on. The echoes of the old pass describe stamps
-of the old pass, which the new pass repeats: :meth:`CouplingLedger.reset` forgets them and assumes
+so that it resets on every jump the secondary resets on. The echoes of the previous pass describe stamps
+of the previous pass, which the new pass repeats: :meth:`CouplingLedger.reset` forgets them and assumes
 what a reset primary applies (nothing, until the next request), and the primary's reset echo
 ("nothing from the jump stamp on") confirms it. That echo may overtake the jumped IMU: an echo of
 zero totals from more than :data:`JUMP_BACK_NS` behind the processed IMU is such a one (or a stale
-start-up echo) and leaves the old pass alone (``echo_skipped_jump``) instead of being reconciled into
+start-up echo) and leaves the previous pass alone (``echo_skipped_jump``) instead of being reconciled into
 it (:meth:`CouplingLedger.is_jump_echo`).
 """
 from __future__ import annotations
@@ -32,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ['FeedbackRequest', 'CouplingLedger', 'JUMP_BACK_NS']
+__all__ = ['FeedbackRequest', 'FeedbackEcho', 'CouplingLedger', 'PrimaryFeedback', 'JUMP_BACK_NS']
 
 #: A stamp this far behind the newest one is a backwards time jump (looped bag): both levels reset.
 JUMP_BACK_NS = 1_000_000_000
@@ -46,6 +55,27 @@ class FeedbackRequest:
     t_apply_ns: int
     gyro_drift_b: np.ndarray
     accel_bias_b: np.ndarray
+
+
+@dataclass
+class FeedbackEcho:
+    """What the primary applied: totals from its sample stamped ``t_from_ns`` on."""
+
+    session: str
+    seq: int
+    t_from_ns: int
+    gyro_drift_b: np.ndarray
+    accel_bias_b: np.ndarray
+    previous: 'FeedbackEcho | None' = None     # the step before (covers one lost echo)
+
+    def steps(self) -> list['FeedbackEcho']:
+        """Oldest first."""
+        return ([self.previous] if self.previous is not None else []) + [self]
+
+    def seq_for(self, session: str) -> int:
+        """The ``seq`` this echo acknowledges for the secondary's ``session``: an echo of another
+        session carries true totals but acknowledges none of this session's requests (0)."""
+        return self.seq if self.session == session else 0
 
 
 def _nothing_applied() -> list:
@@ -105,6 +135,17 @@ class CouplingLedger:
         return (t_last_ns is not None and int(t_from_ns) < t_last_ns - JUMP_BACK_NS
                 and not np.any(gyro_drift_b) and not np.any(accel_bias_b))
 
+    def steps_to_feed(self, echo: FeedbackEcho) -> list[FeedbackEcho]:
+        """The steps of ``echo`` to record, oldest first: its previous step only when it is not
+        known yet (its echo was lost); recording a known older step would replace the newer entry
+        and make the current one look late."""
+        prev = echo.previous
+        if prev is not None:
+            known_g, _ = self.applied_at(int(prev.t_from_ns))
+            if np.any(np.asarray(known_g) != prev.gyro_drift_b) or prev.t_from_ns > self.newest_from_ns():
+                return [prev, echo]
+        return [echo]
+
     def record_echo(self, seq: int, t_from_ns: int, gyro_drift_b, accel_bias_b) -> None:
         """The primary applied these totals from ``t_from_ns`` on (replaces later steps)."""
         t_from_ns = int(t_from_ns)
@@ -147,3 +188,71 @@ class CouplingLedger:
                 self.pending = None
                 self._counts['feedback_timeouts'] += 1
         return limit_ns
+
+
+class PrimaryFeedback:
+    """The primary's end: keep the newest request, apply it from the first sample with stamp
+    ``>= t_apply_ns`` (``delta = total - applied``), and describe what is applied for the echo.
+
+    Usage per sample (before :meth:`PrimaryProcessor.process` of that sample)::
+
+        delta = fb.before_sample(t_ns)
+        if delta is not None:
+            proc.apply_external_drift(delta)     # and publish fb.echo() at once
+    """
+
+    def __init__(self):
+        self.newest: tuple[str, FeedbackRequest] | None = None
+        self.applied_id: tuple[str, int] | None = None
+        self.session = ''
+        self.seq = 0
+        self.t_from_ns = 0
+        self.applied_g = np.zeros(3)
+        self.previous: FeedbackEcho | None = None
+        self.n_requests = self.n_applied = self.n_ignored = 0
+
+    def on_request(self, session: str, req: FeedbackRequest) -> bool:
+        """Keep ``req`` if it is newer than the newest kept (or from another session)."""
+        self.n_requests += 1
+        if self.newest is not None and self.newest[0] == session and req.seq <= self.newest[1].seq:
+            self.n_ignored += 1
+            return False
+        g = np.asarray(req.gyro_drift_b, float)
+        if not np.all(np.isfinite(g)):
+            self.n_ignored += 1
+            return False
+        self.newest = (session, req)
+        return True
+
+    def before_sample(self, t_ns: int) -> np.ndarray | None:
+        """The drift increment to apply from this sample on (None: nothing new)."""
+        if self.newest is None:
+            return None
+        session, req = self.newest
+        if (session, req.seq) == self.applied_id or int(t_ns) < int(req.t_apply_ns):
+            return None
+        g = np.asarray(req.gyro_drift_b, float).copy()
+        delta = g - self.applied_g
+        self.previous = self.echo()
+        self.applied_g = g
+        self.applied_id = (session, req.seq)
+        self.session, self.seq, self.t_from_ns = session, int(req.seq), int(t_ns)
+        self.n_applied += 1
+        return delta
+
+    def on_reset(self, t_ns: int) -> None:
+        """The primary forgot its compensation (reset): nothing applied from ``t_ns`` on; the newest
+        request is applied again from its ``t_apply_ns``."""
+        self.previous = self.echo()
+        self.applied_g = np.zeros(3)
+        self.applied_id = None
+        self.seq, self.t_from_ns = 0, int(t_ns)
+
+    def echo(self) -> FeedbackEcho:
+        """What is applied now (re-sent periodically: idempotent on the secondary side)."""
+        prev = self.previous
+        if prev is not None:
+            prev = FeedbackEcho(prev.session, prev.seq, prev.t_from_ns, prev.gyro_drift_b,
+                                prev.accel_bias_b)          # one step of history, not a chain
+        return FeedbackEcho(self.session, self.seq, self.t_from_ns, self.applied_g.copy(), np.zeros(3),
+                            prev)

@@ -34,7 +34,7 @@ import dataclasses
 
 import numpy as np
 
-from limu_damping.core.common.coupling import JUMP_BACK_NS, CouplingLedger, FeedbackRequest
+from limu_damping.core.common.coupling import JUMP_BACK_NS, CouplingLedger, FeedbackEcho, FeedbackRequest
 from limu_damping.core.secondary.alignment_supervisor import ALIGNMENTS, MOTION_SPEED_MPS, AlignmentSupervisor
 from limu_damping.core.secondary.damping import MODES, Damping
 from limu_damping.core.secondary.epoch_filter import EpochFilter
@@ -44,8 +44,7 @@ from limu_damping.core.secondary.recorders import EvaluationRecorder, NavOutputs
 from limu_damping.core.secondary.staging import ImuStaging
 from limu_damping.params.secondary import SecondaryConfig, secondary_config
 
-__all__ = ['SecondaryProcessor', 'FeedbackRequest', 'NavOutputs', 'JUMP_BACK_NS', 'ALIGNMENTS',
-           'MOTION_SPEED_MPS']
+__all__ = ['SecondaryProcessor', 'NavOutputs', 'JUMP_BACK_NS', 'ALIGNMENTS', 'MOTION_SPEED_MPS']
 
 
 class SecondaryProcessor:
@@ -142,7 +141,7 @@ class SecondaryProcessor:
         t_from_ns = int(t_from_ns)
         t_last = self._t_last_ns
         if self.coupling.is_jump_echo(t_from_ns, g, a, t_last):
-            # reconciling it would rotate the old pass by the whole jump
+            # reconciling it would rotate the previous pass by the whole jump
             self.counts['echo_skipped_jump'] += 1
             return
         if t_last is not None and self.sd is not None and t_from_ns <= t_last:
@@ -153,6 +152,15 @@ class SecondaryProcessor:
                 self.counts['late_echo_fixups'] += 1
         self.coupling.record_echo(seq, t_from_ns, g, a)
         self._pump()
+
+    def add_echo(self, echo: FeedbackEcho, session: str) -> int:
+        """Tight coupling: an echo of the primary (with its previous step, fed first when it is not
+        known yet: :meth:`CouplingLedger.steps_to_feed`) for this secondary's ``session``; returns
+        the number of steps recorded."""
+        steps = self.coupling.steps_to_feed(echo)
+        for st in steps:
+            self.add_primary_echo(st.seq_for(session), st.t_from_ns, st.gyro_drift_b, st.accel_bias_b)
+        return len(steps)
 
     def feedback_request(self) -> FeedbackRequest | None:
         """Tight coupling: a new cumulative request when one is due (else None)."""
