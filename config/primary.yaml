@@ -85,12 +85,44 @@
     latitude_deg: 55.75
     # stationary time averaged by the self-alignment. Allowed: [1.0, 100000.0].
     alignment_s: 60.0
+    # carry the attitude from stop to stop by the corrected increments, re-levelled at each stop
+    # (false: the bench or self-aligned attitude throughout). Allowed: any bool.
+    attitude_carry: true
+    # sigma of the bench heading (the invariant of a horizontal axis carries Omega_N times it: 0.01
+    # deg -> 0.0015 deg/h at 55.75 N). Allowed: [0.0, 180.0].
+    bench_heading_sigma_deg: 0.01
+    # sigma of the bench roll and pitch. Allowed: [0.0, 90.0].
+    bench_tilt_sigma_deg: 0.01
+    # levelling error from the accelerometer bias (tilt sigma = this / g). Allowed: (0.0, 10.0].
+    level_sigma_mps2: 0.0005
+    # attitude error rate of the carried attitude while moving besides the drift (transport rate ~ v
+    # / R, coning). Allowed: [0.0, 10000.0].
+    attitude_unmodelled_rate_deg_per_h: 1.0
+    # an attitude fix older than this at an epoch close is stale (rejected). Allowed: (0.0,
+    # 1000000.0].
+    attitude_fix_max_age_s: 1.0
+    # reject an attitude fix whose tilt disagrees with the levelling of a stop by more than this
+    # many sigma. Allowed: [0.5, 1000.0].
+    attitude_fix_gate_sigma: 3.0
+    # hold (no update) an axis whose invariant is uncertain beyond this from the attitude (the
+    # projected attitude sigma). Allowed: (0.0, 1000000.0].
+    invariant_max_sigma_deg_per_h: 1.0
     # epoch-mean |gyro rate| below this (Earth rate is 0.004 deg/s). Allowed: (0.0, 1000.0].
-    stationary_max_rate_deg_per_s: 0.05
+    stationary_max_rate_deg_per_s: 0.01
     # std of the specific force over the epoch. Allowed: (0.0, 100.0].
     stationary_max_accel_std_mps2: 0.05
     # | |f_mean| - g | over the epoch. Allowed: (0.0, 100.0].
-    stationary_max_gravity_dev_mps2: 0.1
+    stationary_max_gravity_dev_mps2: 0.05
+    # samples per bin of the spread tests. Allowed: [2, 10000000].
+    stationary_bin_samples: 100
+    # std of the bin-mean gyro rates over the epoch (quantization and ARW give ~0.004 deg/s raw at
+    # 0.1 s bins, less smoothed). Allowed: (0.0, 1000.0].
+    stationary_max_gyro_spread_deg_per_s: 0.01
+    # std of the bin-mean specific force over the epoch (VRW 20 ug/sqrt(Hz) gives ~6e-4 at 0.1 s
+    # bins). Allowed: (0.0, 100.0].
+    stationary_max_accel_spread_mps2: 0.005
+    # the secondary's speed below this (loop closed). Allowed: (0.0, 1000.0].
+    stationary_max_speed_mps: 0.05
     # raw IMU (Imu, increments as rates). Allowed: any str.
     input_topic: '/limu/imu/raw'
     # corrected IMU. Allowed: any str.

@@ -327,7 +327,12 @@ class PrimaryProcessing(Node):
         rejected = sum(st['rejected'].values())
         level, message = 'OK', 'processing'
         if not st['attitude_known']:
-            level, message = 'WARN', 'waiting for attitude (self-alignment)'
+            level, message = 'WARN', 'waiting for attitude (self-alignment): drift estimates held'
+        elif any(not s <= self.proc.config.drift.invariant_max_sigma_rad_s
+                 for s in st['invariant_sigma_rad_s']):
+            held = ''.join(a for a, s in zip('xyz', st['invariant_sigma_rad_s'])
+                           if not s <= self.proc.config.drift.invariant_max_sigma_rad_s)
+            level, message = 'WARN', f'attitude too uncertain for the invariant of axes {held}: held'
         recent = self.log.recent()
         if recent:
             level, message = diagnostic_level(recent), diagnostic_message(recent)
@@ -337,7 +342,12 @@ class PrimaryProcessing(Node):
             'degree': st['degree'], 'residual_rms_rad': st['residual_rms_rad'],
             'discordant_samples': st['spikes'], 'drift_rad_s': st['drift_rad_s'],
             'drift_sigma_rad_s': st['drift_sigma_rad_s'], 'stationary': st['stationary'],
-            'attitude_source': st['attitude_source'], 'smoothing_bypass': st['smoothing_bypass'],
+            'attitude_source': st['attitude_source'], 'attitude_in_use': st['attitude_in_use'],
+            'attitude_sigma_deg': st['attitude_sigma_deg'], 'latitude_deg': st['latitude_deg'],
+            'invariant_sigma_rad_s': st['invariant_sigma_rad_s'],
+            'invariant_held_epochs': st['invariant_held_epochs'],
+            'attitude_fixes_used': st['attitude_fixes_used'],
+            'smoothing_bypass': st['smoothing_bypass'],
             'resets': st['resets'], 'gaps': st['gaps'], 'malformed_messages': self.n_malformed,
             'oversized_messages': self.n_oversized,
             'K_omega': self.proc.config.drift.K_omega, 'compensation_rad_s': st['compensation_rad_s'],
@@ -352,6 +362,8 @@ class PrimaryProcessing(Node):
                            'feedback_applied_rad_s': fbk.applied_g.tolist(),
                            'feedback_requests': fbk.n_requests, 'feedback_applied': fbk.n_applied})
         values.update({f'rejected_{k}': v for k, v in st['rejected'].items()})
+        values.update({f'attitude_fix_rejected_{k}': v for k, v in st['attitude_fixes_rejected'].items()})
+        values.update({f'not_stationary_{k}': v for k, v in st['not_stationary_epochs'].items()})
         values.update({f'input_{k}': v for k, v in {**self.health.counts, **self.guard.counts}.items()})
         values.update({f'logged_{k}': v for k, v in self.log.counts.items()})
         status = common.diagnostic_status(f'{NODE_NAME}: gyro channels', level, message, values)

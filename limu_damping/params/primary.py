@@ -78,12 +78,36 @@ PRIMARY_SPECS = [
     ParamSpec('bench_pitch_deg', 0.0, 'bench pitch', -90.0, 90.0),
     ParamSpec('latitude_deg', 55.75, 'site latitude', -90.0, 90.0),
     ParamSpec('alignment_s', 60.0, 'stationary time averaged by the self-alignment', 1.0, 1e5),
+    ParamSpec('attitude_carry', True, 'carry the attitude from stop to stop by the corrected increments, '
+              're-levelled at each stop (false: the bench or self-aligned attitude throughout)'),
+    ParamSpec('bench_heading_sigma_deg', 0.01, 'sigma of the bench heading (the invariant of a '
+              'horizontal axis carries Omega_N times it: 0.01 deg -> 0.0015 deg/h at 55.75 N)', 0.0, 180.0),
+    ParamSpec('bench_tilt_sigma_deg', 0.01, 'sigma of the bench roll and pitch', 0.0, 90.0),
+    ParamSpec('level_sigma_mps2', 5e-4, 'levelling error from the accelerometer bias (tilt sigma = '
+              'this / g)', 0.0, 10.0, low_open=True),
+    ParamSpec('attitude_unmodelled_rate_deg_per_h', 1.0, 'attitude error rate of the carried attitude '
+              'while moving besides the drift (transport rate ~ v / R, coning)', 0.0, 1e4),
+    ParamSpec('attitude_fix_max_age_s', 1.0, 'an attitude fix older than this at an epoch close is '
+              'stale (rejected)', 0.0, 1e6, low_open=True),
+    ParamSpec('attitude_fix_gate_sigma', 3.0, 'reject an attitude fix whose tilt disagrees with the '
+              'levelling of a stop by more than this many sigma', 0.5, 1e3),
+    ParamSpec('invariant_max_sigma_deg_per_h', 1.0, 'hold (no update) an axis whose invariant is '
+              'uncertain beyond this from the attitude (the projected attitude sigma)', 0.0, 1e6,
+              low_open=True),
     # --- stationarity detection ------------------------------------------------------------------
-    ParamSpec('stationary_max_rate_deg_per_s', 0.05, 'epoch-mean |gyro rate| below this (Earth rate is '
+    ParamSpec('stationary_max_rate_deg_per_s', 0.01, 'epoch-mean |gyro rate| below this (Earth rate is '
               '0.004 deg/s)', 0.0, 1e3, low_open=True),
     ParamSpec('stationary_max_accel_std_mps2', 0.05, 'std of the specific force over the epoch', 0.0, 100.0,
               low_open=True),
-    ParamSpec('stationary_max_gravity_dev_mps2', 0.1, '| |f_mean| - g | over the epoch', 0.0, 100.0,
+    ParamSpec('stationary_max_gravity_dev_mps2', 0.05, '| |f_mean| - g | over the epoch', 0.0, 100.0,
+              low_open=True),
+    ParamSpec('stationary_bin_samples', 100, 'samples per bin of the spread tests', 2, 10**7),
+    ParamSpec('stationary_max_gyro_spread_deg_per_s', 0.01, 'std of the bin-mean gyro rates over the '
+              'epoch (quantization and ARW give ~0.004 deg/s raw at 0.1 s bins, less smoothed)', 0.0, 1e3,
+              low_open=True),
+    ParamSpec('stationary_max_accel_spread_mps2', 0.005, 'std of the bin-mean specific force over the '
+              'epoch (VRW 20 ug/sqrt(Hz) gives ~6e-4 at 0.1 s bins)', 0.0, 100.0, low_open=True),
+    ParamSpec('stationary_max_speed_mps', 0.05, "the secondary's speed below this (loop closed)", 0.0, 1e3,
               low_open=True),
     # --- node --------------------------------------------------------------------------------------
     ParamSpec('input_topic', '/limu/imu/raw', 'raw IMU (Imu, increments as rates)'),
@@ -152,6 +176,7 @@ class DriftFilterConfig:
     arw_rad_sqrt_s: float
     initial_sigma_rad_s: float
     angle_noise_floor_rad: float     # floor of the smoothed-angle error sigma
+    invariant_max_sigma_rad_s: float  # hold an axis whose invariant is less certain than this
     covariance_form: str             # joseph or ud
     robust: RobustConfig
 
@@ -166,6 +191,13 @@ class AttitudeConfig:
     bench_roll_rad: float
     bench_pitch_rad: float
     alignment_s: float               # stationary time averaged by the self-alignment
+    carry: bool                      # carry the attitude between stops, re-level at each stop
+    bench_heading_sigma_rad: float
+    bench_tilt_sigma_rad: float
+    level_sigma_mps2: float          # levelling error (accelerometer bias)
+    unmodelled_rate_rad_s: float     # carried attitude error rate while moving besides the drift
+    fix_max_age_s: float             # an older attitude fix is stale
+    fix_gate_sigma: float            # levelling consistency gate of an attitude fix
 
 
 @dataclass(frozen=True)
@@ -175,6 +207,10 @@ class StationarityConfig:
     max_rate_rad_s: float            # epoch-mean |gyro rate|
     max_accel_std_mps2: float        # std of the specific force
     max_gravity_dev_mps2: float      # | |f_mean| - g |
+    bin_samples: int                 # samples per bin of the spread tests
+    max_gyro_spread_rad_s: float     # std of the bin-mean gyro rates
+    max_accel_spread_mps2: float     # std of the bin-mean specific force
+    max_speed_mps: float             # the secondary's speed (loop closed)
 
 
 @dataclass(frozen=True)
@@ -233,6 +269,7 @@ def primary_config(values: Mapping[str, Any] | None = None) -> PrimaryConfig:
             arw_rad_sqrt_s=v['arw_deg_per_sqrt_h'] * DEG_PER_SQRT_H,
             initial_sigma_rad_s=v['drift_initial_sigma_deg_per_h'] * DEG_PER_H,
             angle_noise_floor_rad=v['angle_noise_floor_arcsec'] * ARCSEC,
+            invariant_max_sigma_rad_s=v['invariant_max_sigma_deg_per_h'] * DEG_PER_H,
             covariance_form=v['covariance_form'],
             robust=RobustConfig(
                 kind=v['robust_kind'],
@@ -245,9 +282,20 @@ def primary_config(values: Mapping[str, Any] | None = None) -> PrimaryConfig:
             bench_heading_rad=v['bench_heading_deg'] * DEG,
             bench_roll_rad=v['bench_roll_deg'] * DEG,
             bench_pitch_rad=v['bench_pitch_deg'] * DEG,
-            alignment_s=float(v['alignment_s'])),
+            alignment_s=float(v['alignment_s']),
+            carry=bool(v['attitude_carry']),
+            bench_heading_sigma_rad=v['bench_heading_sigma_deg'] * DEG,
+            bench_tilt_sigma_rad=v['bench_tilt_sigma_deg'] * DEG,
+            level_sigma_mps2=float(v['level_sigma_mps2']),
+            unmodelled_rate_rad_s=v['attitude_unmodelled_rate_deg_per_h'] * DEG_PER_H,
+            fix_max_age_s=float(v['attitude_fix_max_age_s']),
+            fix_gate_sigma=float(v['attitude_fix_gate_sigma'])),
         stationarity=StationarityConfig(
             max_rate_rad_s=v['stationary_max_rate_deg_per_s'] * DEG,
             max_accel_std_mps2=float(v['stationary_max_accel_std_mps2']),
-            max_gravity_dev_mps2=float(v['stationary_max_gravity_dev_mps2'])),
+            max_gravity_dev_mps2=float(v['stationary_max_gravity_dev_mps2']),
+            bin_samples=int(v['stationary_bin_samples']),
+            max_gyro_spread_rad_s=v['stationary_max_gyro_spread_deg_per_s'] * DEG,
+            max_accel_spread_mps2=float(v['stationary_max_accel_spread_mps2']),
+            max_speed_mps=float(v['stationary_max_speed_mps'])),
     )

@@ -6,6 +6,10 @@ compensation integrated so far is taken off), runs one epoch of each
 :class:`~limu_damping.core.primary.drift_filter.DriftFilter` and raises the channels' compensation rates
 by what the damping asks for.
 
+An axis whose invariant the attitude does not give well enough (its projected sigma beyond
+``invariant_max_sigma``, or no attitude at all) is held: its filter only predicts, the estimate and the
+compensation stay, and the epochs held are counted per axis (/diagnostics).
+
 Compensation asked for by the secondary level (tight coupling) is applied to the channels' output as
 well, but kept out of the filters' view: their measurement excludes it, so their ``K_omega`` damping
 cannot undo it, nothing is counted twice, and the own estimate is the same as without the request.
@@ -47,6 +51,7 @@ class DriftFilterBank:
                         for _ in range(3)]
         self.own_angle = [0.0, 0.0, 0.0]     # integral of the own compensation (rad) per axis
         self.external = np.zeros(3)          # external compensation in force (rad/s) per axis
+        self.held = [0, 0, 0]                # usable epochs not used: the invariant too uncertain
 
     def restart_reference(self) -> None:
         """A gap: the stationary references restart, the estimates are kept."""
@@ -64,7 +69,7 @@ class DriftFilterBank:
             self.external[a] += float(delta_b[a])
 
     def epoch(self, t_s: float, duration_s: float, angles: list, variances: list, usable: bool,
-              omega_axis: list, comp: list) -> tuple[bool, list, list]:
+              omega_axis: list, comp: list, b_sigma: list | None = None) -> tuple[bool, list, list]:
         """One epoch of the three filters.
 
         Parameters
@@ -79,6 +84,8 @@ class DriftFilterBank:
             Earth rate on the axes (rad/s; nan while the attitude is unknown).
         comp : list of 3 float
             Compensation rates in force (rad/s); raised in place by the damping.
+        b_sigma : list of 3 float, optional
+            Sigma of each axis' invariant error from the attitude (rad/s; inf: no attitude).
 
         Returns
         -------
@@ -89,16 +96,23 @@ class DriftFilterBank:
         C = self.own_angle
         updated = False
         drift, sigma = [0.0] * 3, [0.0] * 3
+        limit = self.config.invariant_max_sigma_rad_s
         for a in range(3):
             f = self.filters[a]
             # the own compensation's integral over this epoch; the external part is left out so that
             # the filter neither sees it as a drift change nor damps it away
             C[a] += (comp[a] - ext[a]) * duration_s
-            comp[a] += f.epoch(t_s, angles[a] - C[a], usable, omega_axis[a], variances[a])
+            bs = 0.0 if b_sigma is None else b_sigma[a]
+            use = usable
+            if usable and not bs <= limit:
+                use = False
+                self.held[a] += 1
+            comp[a] += f.epoch(t_s, angles[a] - C[a], use, omega_axis[a], variances[a], bs)
             updated = updated or f.last is not None
             drift[a], sigma[a] = f.drift, f.sigma
         return updated, drift, sigma
 
     def status(self) -> dict:
         return {'drift_rad_s': [f.drift for f in self.filters],
-                'drift_sigma_rad_s': [f.sigma for f in self.filters]}
+                'drift_sigma_rad_s': [f.sigma for f in self.filters],
+                'invariant_held_epochs': list(self.held)}

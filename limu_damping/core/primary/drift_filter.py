@@ -18,6 +18,15 @@ the reference time ``t0`` (rad) and the residual drift (rad/s). Epoch ``T`` (def
 
 When the base moves the invariant is not available: the filter only predicts (the drift estimate is
 held, its variance grows by the model) and the reference restarts at the next stationary epoch.
+
+The invariant's own error: the Earth rate ``Omega_axis`` projected with an attitude of sigma
+``phi`` is wrong by a constant ``b`` over the stop (sigma ``b_sigma``, from
+:mod:`limu_damping.core.primary.attitude`), indistinguishable from drift within the stop. With
+``b_sigma > 0`` the filter carries it as a third state of the stop, ``z = dTheta + b (t - t0)``
+(``h = [1, 0, t - t0]``, prior ``b_sigma^2``), and drops it (marginalises) when the stop ends: the drift
+estimate of a stop is never more precise than the attitude allows, and an axis whose ``b_sigma``
+exceeds the drift prior is hardly updated. (The class exceeds ~350 lines: its two numeric paths,
+the general and the bit-identical fast one, and the stop state belong together.)
 """
 from __future__ import annotations
 
@@ -128,8 +137,17 @@ class DriftFilter:
     def restart_reference(self) -> None:
         """Forget the stationary reference (base moved, gap, reset); the next stationary epoch sets it."""
         self.t_ref = None
+        self._end_stop()
 
-    def epoch(self, t: float, theta_c: float, stationary: bool, omega_axis: float, R: float):
+    def _end_stop(self) -> None:
+        """Drop the invariant-error state of a stop (the marginal of the drift states is kept)."""
+        if self.cov.n == 3:
+            P = self.cov.P
+            self.x = np.array(self.x[:2])
+            self.cov = Covariance(P[:2, :2], self.cov_form)
+
+    def epoch(self, t: float, theta_c: float, stationary: bool, omega_axis: float, R: float,
+              b_sigma: float = 0.0):
         """Advance to epoch time ``t`` and use the invariant if the base is stationary.
 
         Parameters
@@ -144,12 +162,16 @@ class DriftFilter:
             Earth rate projected on the axis, rad/s (nan if the attitude is not known yet).
         R : float
             Variance of the smoothed-angle error at ``t`` (rad^2).
+        b_sigma : float
+            Sigma of the invariant's error from the attitude (rad/s), taken at the stop's first epoch.
 
         Returns
         -------
         float
             The compensation-rate increment (rad/s) to apply to the channel from ``t`` on.
         """
+        if self.cov.n == 3 or (b_sigma > 0.0 and stationary and self.t_ref is None):
+            return self._epoch_stop_error(t, theta_c, stationary, omega_axis, R, b_sigma)
         if self.cov.form == 'joseph' and self.cov.n == 2:
             return self._epoch_joseph2(t, theta_c, stationary, omega_axis, R)
         return self._epoch_general(t, theta_c, stationary, omega_axis, R)
@@ -185,6 +207,41 @@ class DriftFilter:
         self.n_rejected += int(res.rejected)
         self.last = res
         # damping: compensate K_omega of the residual estimate at the sensor level
+        dc = self.K_omega * float(self.x[1])
+        self.compensation += dc
+        self.x[1] -= dc
+        return dc
+
+    def _epoch_stop_error(self, t, theta_c, stationary, omega_axis, R, b_sigma):
+        """:meth:`epoch` with the invariant-error state ``b`` of the stop (three states in a stop)."""
+        if self.t_last is not None:
+            T = t - self.t_last
+            if T > 0:
+                Phi, Q = self.model.transition(T)
+                if self.cov.n == 3:
+                    Phi3, Q3 = np.eye(3), np.zeros((3, 3))
+                    Phi3[:2, :2], Q3[:2, :2] = Phi, Q
+                    Phi, Q = Phi3, Q3
+                self.x = Phi @ self.x
+                self.cov.predict(Phi, Q)
+        self.t_last = t
+        self.last = None
+        if not stationary or not math.isfinite(omega_axis):
+            self.t_ref = None
+            self._end_stop()
+            return 0.0
+        if self.t_ref is None:
+            self.t_ref, self.theta_ref = t, theta_c
+            p11 = float(self.cov.P[1, 1])
+            self.x = np.array([0.0, float(self.x[1]), 0.0])
+            self.cov = Covariance(np.diag([R, p11, b_sigma * b_sigma]), self.cov_form)
+            return 0.0
+        tau = t - self.t_ref
+        z = theta_c - self.theta_ref - omega_axis * tau
+        res = scalar_update(self.x, self.cov, np.array([1.0, 0.0, tau]), z, R, self.robust)
+        self.n_updates += 1
+        self.n_rejected += int(res.rejected)
+        self.last = res
         dc = self.K_omega * float(self.x[1])
         self.compensation += dc
         self.x[1] -= dc

@@ -2,10 +2,12 @@
 
 Per sample: input checks (:mod:`~limu_damping.core.primary.classify`) -> the channels
 (:mod:`~limu_damping.core.primary.channels`: integer angle counts, adaptive Gram smoothing, drift
-compensation) -> corrected increments; ``dv_b`` is passed through unchanged. Per epoch (the
-:class:`~limu_damping.core.primary.epoch.EpochClock`): stationarity
-(:mod:`~limu_damping.core.primary.stationarity`), the attitude of the Earth-rate projection
-(:mod:`~limu_damping.core.primary.attitude`), one epoch of the per-axis drift filters with the Earth-rate
+compensation) -> corrected increments; ``dv_b`` is passed through unchanged. The corrected
+increments carry the attitude and the short-bin spreads (:mod:`~limu_damping.core.primary.motion`).
+Per epoch (the :class:`~limu_damping.core.primary.epoch.EpochClock`): stationarity
+(:mod:`~limu_damping.core.primary.stationarity`), the attitude of the Earth-rate projection and its
+uncertainty (:mod:`~limu_damping.core.primary.attitude`: a fix from outside, the carried attitude
+re-levelled at stops, the bench), one epoch of the per-axis drift filters with the Earth-rate
 invariant (:mod:`~limu_damping.core.primary.drift_bank`) -> the new compensation (``K_omega``).
 
 :class:`PrimaryProcessor` is the façade that wires these parts; :meth:`PrimaryProcessor.process` gives
@@ -17,7 +19,9 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from limu_damping.core.primary.attitude import AttitudeSource
+from limu_damping.core.primary import jit
+from limu_damping.core.primary import motion as mo
+from limu_damping.core.primary.attitude import AttitudeFix, AttitudeSource
 from limu_damping.core.primary.channels import channel_bank
 from limu_damping.core.primary.classify import (
     KIND_GAP,
@@ -94,12 +98,23 @@ class PrimaryProcessor:
         self.n_samples = 0
         self.n_epochs = 0
         self.channels = channel_bank(c.smoothing, compiled)
+        self.compiled = jit.HAVE_NUMBA if compiled is None else bool(compiled)
         self.clock = EpochClock(c.drift.epoch_s, int(round(1e9 / rate)))
-        self.attitude = AttitudeSource(c.attitude, c.latitude_rad)
+        self.attitude = AttitudeSource(c.attitude, c.latitude_rad, c.drift.initial_sigma_rad_s)
         self.drift = DriftFilterBank(c.drift)
         self.stationarity_test = StationarityTest(c.stationarity, c.latitude_rad)
+        self._new_motion()
         self.stationary = False
         self.last_event = None
+
+    def _new_motion(self) -> None:
+        self.motion = mo.new_state()
+        self.motion[mo.Q:mo.Q + 4] = self.attitude.quat_epoch_start
+        self.bin_samples = float(self.config.stationarity.bin_samples)
+
+    @property
+    def _carrying(self) -> bool:
+        return self.attitude.known and self.config.attitude.carry
 
     def _reset_state(self) -> None:
         """A time jump back: a new run (the counters and a known bench attitude are kept)."""
@@ -107,6 +122,7 @@ class PrimaryProcessor:
         self.drift.reset()
         self.clock.reset()
         self.attitude.reset()
+        self._new_motion()
         self.stationary = False
         self.last_event = None
 
@@ -114,6 +130,7 @@ class PrimaryProcessor:
         """A gap: restart the smoothing windows and the stationary references, keep the estimates."""
         self.channels.resync()
         self.drift.restart_reference()
+        mo.restart_bins(self.motion)
         self.clock.gap()
 
     # -- processing --------------------------------------------------------------------------------
@@ -214,7 +231,10 @@ class PrimaryProcessor:
                 self.n_gaps += 1
                 self._resync()
             prev = clock.previous_stamp(t)
-            outs.append(channels.step(th_row, dv_row, (t - prev) * 1e-9, dth[i], dv[i]))
+            o = channels.step(th_row, dv_row, (t - prev) * 1e-9, dth[i], dv[i])
+            outs.append(o)
+            mo.step_sample(self.motion, o[0], o[1], o[2], dv_row[0], dv_row[1], dv_row[2], self.bin_samples,
+                           self._carrying)
             clock.t_last = t
             if t >= clock.next_epoch:
                 self._close_epoch(t, channels.state(), events)
@@ -234,13 +254,18 @@ class PrimaryProcessor:
         segs = clock.segments(t)
         starts = np.array([sg[0] for sg in segs], dtype=np.int64)
         ends = channels.run(t, dth, dv, starts, out)
-        comp_seg = np.empty((len(segs), 3))             # compensation in force in each segment
-        for s, (_a0, b, closes) in enumerate(segs):
-            comp_seg[s] = channels.compensation_rates
+        comp_seg = np.empty((1, 3))                     # compensation in force in each segment
+        zero = np.zeros(1, np.int64)
+        for s, (a0, b, closes) in enumerate(segs):
+            comp_seg[0] = channels.compensation_rates
+            # segment by segment: the corrected increments carry the attitude up to each epoch close
+            channels.subtract_compensation(out[a0:b], t[a0:b], prev if a0 == 0 else int(t[a0 - 1]), zero,
+                                           comp_seg)
+            mo.step_rows(self.motion, out[a0:b], dv[a0:b], self.bin_samples, self._carrying,
+                         self.compiled)
             clock.add(ends.sums[s])
             if closes:
                 self._close_epoch(int(t[b - 1]), ends.state(s), events)
-        channels.subtract_compensation(out, t, prev, starts, comp_seg)
         clock.t_last = int(t[-1])
 
     def _close_epoch(self, t_end: int, state: tuple, events: list) -> None:
@@ -253,17 +278,23 @@ class PrimaryProcessor:
         sums = EpochSums.from_integers(clock.take_sums(), channels.q, T)
         y_clean, delta, degree = state
         angles = channels.smoothed_angles(sums, y_clean, delta)
-        stationary = self.stationarity_test(sums)
+        fix = self.attitude.take_fix(t_end)
+        stationary = self.stationarity_test(sums, self.motion,
+                                            fix.speed_mps if fix is not None else float('nan'))
         t_s = (t_end - clock.t0) * 1e-9
         # invariant_until_s > 0: the invariant is used only in that calibration window, then the
         # estimate is held (the free-run test of the drift estimate itself)
         until = self.config.drift.invariant_until_s
         usable = stationary and clock.clean and (until <= 0.0 or t_s <= until)
-        om_b = self.attitude.epoch(sums, usable)
+        om_b, b_sigma, q = self.attitude.epoch(sums, stationary, usable, self.motion[mo.Q:mo.Q + 4],
+                                               [f.sigma for f in self.drift.filters], fix)
+        self.motion[mo.Q:mo.Q + 4] = q
+        mo.restart_bins(self.motion)
         variances = channels.angle_variances(sums, degree, self.config.drift.angle_noise_floor_rad)
         comp = channels.compensation_rates
         try:
-            updated, drift, sigma = self.drift.epoch(t_s, T, angles, variances, usable, om_b.tolist(), comp)
+            updated, drift, sigma = self.drift.epoch(t_s, T, angles, variances, usable, om_b.tolist(), comp,
+                                                     b_sigma.tolist())
         finally:
             channels.set_compensation_rates(comp)
         self.stationary = stationary
@@ -299,6 +330,11 @@ class PrimaryProcessor:
             raise ValueError(f'K_omega must lie in [0, 1], got {k!r}')
         self.config = replace(self.config, drift=replace(self.config.drift, K_omega=k))
         self.drift.set_K_omega(k)
+
+    def add_attitude_fix(self, fix: AttitudeFix) -> None:
+        """An attitude from outside (the secondary level, loop closed): the epoch closes at or after
+        its stamp use the newest one that is not stale (:mod:`~limu_damping.core.primary.attitude`)."""
+        self.attitude.add_fix(fix)
 
     def apply_external_drift(self, delta_drift_b) -> None:
         """Integrated mode: compensate an extra drift (rad/s, per axis) from the next sample on.
@@ -340,8 +376,9 @@ class PrimaryProcessor:
             'compensation_rad_s': self.channels.compensation_rates,
             'external_drift_rad_s': self.drift.external.tolist(),
             'stationary': self.stationary,
-            'attitude_known': self.attitude.known,
+            **self.attitude.status(),
             'attitude_source': self.config.attitude.source,
+            'not_stationary_epochs': dict(self.stationarity_test.counts),
             'smoothing_bypass': self.channels.bypass,
             'rejected': dict(self.counts),
             'resets': self.n_resets,
