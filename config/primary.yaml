@@ -156,9 +156,12 @@
     # A gyro axis repeating the same non-zero value this long is stuck (samples rejected while it
     # lasts); 0 = off. Allowed: [0.0, 60.0].
     stuck_window_s: 0.5
-    # A stamp jumping further ahead waits one sample: dropped as a corrupt stamp if the next one
-    # continues the old timeline. Allowed: (0.0, inf].
+    # A stamp jumping further ahead (or back beyond the time-jump limit) is held; held samples are
+    # dropped as corrupt stamps when the stream continues the old timeline, s. Allowed: (0.0, inf].
     stamp_hold_s: 1.0
+    # Consecutive held samples, each 0 < step <= stamp_hold_s after the previous, that establish a
+    # new timeline (a real gap or jump back); docs/reliability.md. Allowed: [1, 10000].
+    stamp_confirm_samples: 5
     # Exit (code 0) once every publisher of the IMU input is gone and no message arrived for this
     # long, wall s: the queue is drained, so the node ends after its input with nothing lost (the
     # launch file sets it); 0 = run until stopped. Allowed: [0.0, 3600.0].

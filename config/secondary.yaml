@@ -227,11 +227,18 @@
     # A gyro axis repeating the same non-zero value this long is stuck (samples rejected while it
     # lasts); 0 = off. Allowed: [0.0, 60.0].
     stuck_window_s: 0.5
-    # A stamp jumping further ahead waits one sample: dropped as a corrupt stamp if the next one
-    # continues the old timeline. Allowed: (0.0, inf].
+    # A stamp jumping further ahead (or back beyond the time-jump limit) is held; held samples are
+    # dropped as corrupt stamps when the stream continues the old timeline, s. Allowed: (0.0, inf].
     stamp_hold_s: 1.0
+    # Consecutive held samples, each 0 < step <= stamp_hold_s after the previous, that establish a
+    # new timeline (a real gap or jump back); docs/reliability.md. Allowed: [1, 10000].
+    stamp_confirm_samples: 5
     # Expected frame_id of /gps/fix; '' = the first one received. Allowed: any str.
     gps_frame_id: ''
+    # Expected frame_id of /gps/vel (an ENU velocity); '' = any frame but a body frame
+    # (body_frame_id, input_frame_id, base_link, base_footprint): a velocity in another frame is
+    # rejected and counted. Allowed: any str.
+    gps_vel_frame_id: ''
     # GPS messages older than the newest IMU stamp by more than imu_lag_s + this are dropped as late
     # (counted), s. Allowed: [0.0, inf].
     gps_max_late_s: 0.5

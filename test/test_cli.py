@@ -49,7 +49,7 @@ def test_simulate_refuses_to_overwrite(tmp_path, capsys):
     before = sorted(p.name for p in out.iterdir())
     mtime = (out / 'metadata.yaml').stat().st_mtime_ns
     capsys.readouterr()
-    assert main(['simulate', '--duration', '1', '--out', str(out), '--no-progress']) == 1
+    assert main(['simulate', '--duration', '1', '--out', str(out), '--no-progress']) == 2
     lines = _err_lines(capsys)
     assert len(lines) == 1 and 'exists' in lines[0] and '--overwrite' in lines[0]
     assert sorted(p.name for p in out.iterdir()) == before
@@ -105,7 +105,8 @@ def test_params_file_is_applied(tmp_path):
 
 
 def test_console_script_exit_codes(tmp_path):
-    """As a process: argparse errors exit 2, runtime errors 1 with one line, success 0."""
+    """As a process: argparse errors exit 2, an output refused before the work 2 with one line,
+    success 0."""
     cmd = [sys.executable, '-m', 'limu_damping.cli.main', 'simulate']
     r = subprocess.run(cmd + ['--scenario', 'moon', '--out', str(tmp_path / 'x')],
                        capture_output=True, text=True, timeout=60)
@@ -114,4 +115,4 @@ def test_console_script_exit_codes(tmp_path):
     (tmp_path / 'x' / 'metadata.yaml').write_text('x')
     r = subprocess.run(cmd + ['--duration', '1', '--out', str(tmp_path / 'x')],
                        capture_output=True, text=True, timeout=60)
-    assert r.returncode == 1 and len(r.stderr.strip().splitlines()) == 1
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1

@@ -200,12 +200,17 @@ def test_faults_are_counted_by_name(faulty_bag, processed):
     # recorded in the output bag's metadata, as printed
     import json
 
-    from limu_damping.offline.process import PROCESSING_KEY, input_checks_line
+    from limu_damping.offline.process import PROCESSING_KEY, summary_line
     with BagReader(processed['out']) as r:
         doc = json.loads(r.custom_data[PROCESSING_KEY])
     assert doc['input_checks'] == processed['summary']['input_checks']
-    line = input_checks_line(processed['summary'])
+    assert doc['processors'] == processed['summary']['processors']
+    line = summary_line(processed['summary'])
     assert 'wrong_frame_id' in line and 'gps_no_fix 3' in line
+    # the processors' own rejections are named too (NaN samples, duplicated stamps)
+    prim = processed['summary']['processors']['primary']
+    assert prim['nonfinite'] >= 200 and prim['duplicate'] >= 50
+    assert f"nonfinite {prim['nonfinite']}" in line.split(' | ')[1]
 
 
 def test_same_counts_as_the_per_message_node_path(processed):

@@ -100,9 +100,10 @@ def test_refuses_to_overwrite(runs, capsys):
     from limu_damping.cli.main import main
     bag, rep = runs['static']
     before = (rep / 'report.md').read_bytes()
-    with pytest.raises(FileExistsError, match='--overwrite'):
+    from limu_damping.io.bag import OutputRefusedError
+    with pytest.raises(OutputRefusedError, match='--overwrite'):
         write_report(bag, rep)
-    assert main(['report', str(bag), '--out', str(rep)]) == 1
+    assert main(['report', str(bag), '--out', str(rep)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and 'exists' in err and 'not overwriting' in err
     assert (rep / 'report.md').read_bytes() == before

@@ -1,8 +1,10 @@
 """``limu-damping`` console script: dispatches to one module per sub-command.
 
 Each module in :mod:`limu_damping.cli.commands` defines ``add_arguments(parser)`` and ``run(args) -> int``.
-Errors exit non-zero with one clear line (2 for a usage error: a bad parameter or parameter file, as
-argparse and the nodes; 1 otherwise); ``--debug`` shows the traceback.
+Errors exit non-zero with one clear line and the code of :mod:`limu_damping.exit_codes` (2 for bad
+input: a parameter, parameter file, option, input topic or refused output, as argparse and the
+nodes; 4 when a level produced no output; 6 when an output could not be written; 1 otherwise;
+docs/reliability.md); ``--debug`` shows the traceback.
 """
 from __future__ import annotations
 
@@ -28,7 +30,10 @@ MODULES = {'import': 'import_data', 'export': 'export_data'}
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog='limu-damping', description=__doc__.splitlines()[0])
+    from limu_damping import exit_codes
+    parser = argparse.ArgumentParser(prog='limu-damping', description=__doc__.splitlines()[0],
+                                     epilog=exit_codes.help_text() + '\n(docs/reliability.md)',
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--debug', action='store_true', help='show tracebacks on errors')
     sub = parser.add_subparsers(dest='command', required=True)
     loaded = {}
@@ -49,17 +54,22 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(loaded[args.command].run(args) or 0)
     except KeyboardInterrupt:
-        return 130
+        return exit_codes.INTERRUPTED
     except ParameterError as exc:
         if args.debug:
             raise
         print(f'limu-damping {args.command}: error: {exc}', file=sys.stderr)
-        return 2
+        return exit_codes.BAD_INPUT
+    except exit_codes.CodedError as exc:
+        if args.debug:
+            raise
+        print(f'limu-damping {args.command}: error: {exc}', file=sys.stderr)
+        return exc.code
     except Exception as exc:  # noqa: BLE001 - one clear line unless --debug
         if args.debug:
             raise
         print(f'limu-damping {args.command}: error: {exc}', file=sys.stderr)
-        return 1
+        return exit_codes.FAILED
 
 
 if __name__ == '__main__':

@@ -52,6 +52,7 @@ from rclpy.qos import HistoryPolicy
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 
+from limu_damping.exit_codes import NOT_ACKNOWLEDGED
 from limu_damping.io.bag import BagError, BagReader
 from limu_damping.nodes import common
 from limu_damping.params.lifetime import start_specs
@@ -97,7 +98,8 @@ REPLAY_SPECS = (
     ParamSpec('ack_timeout_s', 60.0, 'At the end, longest wait for every reliable reader to '
               'acknowledge the last messages before the node exits, wall s per writer (a reader '
               'that lags the playback, e.g. a node on a loaded machine, still gets the tail); a '
-              'writer not acknowledged in time is named in a warning and in the summary.',
+              'writer not acknowledged in time is named, with how many of its messages may be lost, '
+              'and the exit code is 5.',
               low=0.0, high=3600.0),
 )
 
@@ -374,7 +376,22 @@ class BagReplay(Node):
             if not p['loop'] or (p['loops'] and self.passes >= p['loops']):
                 break
         self._finish()
+        if self.unacknowledged:
+            print(f'{NODE_NAME}: error: {self.unacknowledged_text()}', file=sys.stderr, flush=True)
+            return NOT_ACKNOWLEDGED
         return 0
+
+    def unacknowledged_text(self) -> str:
+        """One line: the writers whose readers did not acknowledge the end, with how many of their
+        messages may be lost (at most the writer's history depth, and at most what it published)."""
+        depth = self.params.values['qos_depth']
+        parts = []
+        for topic in self.unacknowledged:
+            n = self.published.get(topic, 0)
+            parts.append(f'{topic} (published {n}, up to {min(n, depth)} of the last not '
+                         'acknowledged)')
+        return (f"{len(self.unacknowledged)} writer(s) not acknowledged by every reader within "
+                f"ack_timeout_s ({self.params.values['ack_timeout_s']:g} s): " + ', '.join(parts))
 
     def _play_pass(self, rate: float, clock_period_ns: int) -> None:
         pubs, counts = self._pubs, self.published
@@ -416,10 +433,7 @@ class BagReplay(Node):
             if not pub.wait_for_all_acked(timeout) and not self._stop.is_set():
                 self.unacknowledged.append(pub.topic_name)
         if self.unacknowledged:
-            self.get_logger().warning(
-                'not acknowledged by every reader within ack_timeout_s '
-                f"({self.params.values['ack_timeout_s']:g} s): {', '.join(self.unacknowledged)}; "
-                'a reader may miss the last messages')
+            self.get_logger().error(self.unacknowledged_text())
         self.get_logger().info(f'finished after {self.passes} pass(es): ' + ', '.join(
             f'{t} {n}' for t, n in self.published.items()))
         if self.gate is not None:
@@ -432,7 +446,9 @@ class BagReplay(Node):
         writer whose readers did not all acknowledge the end (see ``ack_timeout_s``); then
         ``played <bag s> s of bag time in <wall s> s wall (<factor>x real time)``."""
         lines = [f'published {n:9d} {t}' for t, n in self.published.items()]
-        lines += [f'unacknowledged {t}' for t in self.unacknowledged]
+        depth = self.params.values['qos_depth']
+        lines += [f'unacknowledged {t} (up to {min(self.published.get(t, 0), depth)})'
+                  for t in self.unacknowledged]
         if self.wall_play_s > 0.0:
             lines.append(f'played {self.played_bag_s:.3f} s of bag time in {self.wall_play_s:.3f} s '
                          f'wall ({self.played_bag_s / self.wall_play_s:.2f}x real time)')
@@ -450,8 +466,9 @@ class BagReplay(Node):
 def main(args: list[str] | None = None, parameter_overrides: list | None = None) -> int:
     """Console script ``bag_replay`` (``--ros-args -p bag:=DIR -p rate:=2.0 ...``).
 
-    Prints the per-topic published counts on stdout at the end; exit code 0, or 2 with one line on
-    stderr for a bag it cannot read or a bad parameter.
+    Prints the per-topic published counts on stdout at the end; exit code 0, 2 with one line on
+    stderr for a bag it cannot read or a bad parameter, 5 when readers did not acknowledge every
+    message within ``ack_timeout_s`` (the line says how many may be lost).
     """
     holder: dict[str, BagReplay] = {}
 

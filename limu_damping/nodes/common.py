@@ -393,6 +393,33 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+class DiagnosticsSchedule:
+    """/diagnostics that a data backlog cannot starve.
+
+    The node's timer (``create_timer(period_s, ...)``) reaches the executor behind every queued
+    message, so under a backlog it does not run for seconds. :meth:`poll`, called by the data path
+    per message (one ``time.monotonic()``), publishes when nothing was published for 1.5 periods
+    of wall time; otherwise the timer does it, through :meth:`publish`.
+    """
+
+    def __init__(self, period_s: float, publish: Callable[[], None]) -> None:
+        self.period_s = float(period_s)
+        self._publish = publish
+        self._due = time.monotonic() + 1.5 * self.period_s
+        self.n_from_data_path = 0
+
+    def publish(self) -> None:
+        """Publish now (the timer's callback)."""
+        self._due = time.monotonic() + 1.5 * self.period_s
+        self._publish()
+
+    def poll(self) -> None:
+        """Publish if overdue (the data path, per message)."""
+        if time.monotonic() >= self._due:
+            self.n_from_data_path += 1
+            self.publish()
+
+
 class EndWithInput:
     """Completes :attr:`done` (exit code 0 through :func:`run_node`) once the ``topic`` had a
     publisher, has none left, and ``count()`` (the node's input messages) has not moved for

@@ -90,7 +90,8 @@ class PrimaryProcessing(Node):
         # per message than rclpy's message objects; same numbers as _on_imu
         self.sub = self.create_subscription(Imu, p['input_topic'], self._on_imu_raw, qos, raw=True)
         self._frame_raw = None
-        self.diag_timer = self.create_timer(p['diagnostics_period_s'], self._publish_diagnostics)
+        self.diag = common.DiagnosticsSchedule(p['diagnostics_period_s'], self._publish_diagnostics)
+        self.diag_timer = self.create_timer(p['diagnostics_period_s'], self.diag.publish)
         if p['end_with_input_s'] > 0.0:
             self.done = common.EndWithInput(self, self.sub.topic_name, p['end_with_input_s'],
                                             lambda: self.n_in).done
@@ -156,6 +157,7 @@ class PrimaryProcessing(Node):
 
     def _on_imu(self, msg: Imu) -> None:
         try:
+            self.diag.poll()
             self._handle(msg)
         except Exception as exc:  # noqa: BLE001 - a message must never take the node down
             self.log.event('internal_error', f'sample dropped after an internal error: {exc!r}',
@@ -163,6 +165,7 @@ class PrimaryProcessing(Node):
 
     def _on_imu_raw(self, data: bytes) -> None:
         try:
+            self.diag.poll()
             view, msg, fault, detail = imu_wire.decode(data)
             if view is None:
                 if msg is not None:            # not the little-endian layout: decoded by rclpy

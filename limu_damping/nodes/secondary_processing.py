@@ -95,7 +95,8 @@ class SecondaryProcessing(Node):
         imu_sub = self.create_subscription(Imu, p['imu_topic'], self._on_imu_raw, qos, raw=True)
         self.create_subscription(NavSatFix, p['gps_fix_topic'], self._on_fix, low)
         self.create_subscription(TwistWithCovarianceStamped, p['gps_vel_topic'], self._on_vel, low)
-        self.create_timer(1.0, self._publish_diagnostics)
+        self.diag = common.DiagnosticsSchedule(1.0, self._publish_diagnostics)
+        self.create_timer(1.0, self.diag.publish)
         if p['end_with_input_s'] > 0.0:
             self.done = common.EndWithInput(self, imu_sub.topic_name, p['end_with_input_s'],
                                             lambda: self.n_imu).done
@@ -174,10 +175,12 @@ class SecondaryProcessing(Node):
                            level='error')
 
     def _on_imu(self, msg: Imu) -> None:
+        self.diag.poll()
         self._guard(self._handle_imu, msg)
 
     def _on_imu_raw(self, data: bytes) -> None:
         try:
+            self.diag.poll()
             view, msg, fault, detail = imu_wire.decode(data)
             if view is None:
                 if msg is not None:            # not the little-endian layout: decoded by rclpy

@@ -325,5 +325,6 @@ def dump_metrics(metrics: dict, path: str | Path) -> None:
         if isinstance(v, (np.floating, np.integer)):
             return clean(v.item())
         return v
-    Path(path).write_text(json.dumps(clean(metrics), indent=2))
+    from limu_damping.io.atomic import write_text
+    write_text(path, json.dumps(clean(metrics), indent=2))
 

@@ -10,7 +10,8 @@ taken as their arrival order (:func:`read_imu_messages`), the primary's field, v
 on the raw Imu, then what the primary node publishes (:func:`~limu_damping.core.input.path.\
 primary_published`) through the secondary node's checks, and the GPS checks with a message arriving
 after every IMU message logged at or before it. What they rejected is counted in the summary and in
-metadata.yaml (:data:`PROCESSING_KEY` ``input_checks``).
+metadata.yaml (:data:`PROCESSING_KEY` ``input_checks``), and so is what the processors themselves
+rejected and every state change (``processors``, :func:`processor_events`).
 """
 from __future__ import annotations
 
@@ -24,7 +25,13 @@ import numpy as np
 from limu_damping.core.input.health import GpsInputCheck
 from limu_damping.core.input.path import ImuInputPath, primary_published
 from limu_damping.core.primary.processor import PrimaryProcessor
-from limu_damping.io.bag import BagError, BagReader, BagWriter
+from limu_damping.io.bag import (
+    BagError,
+    BagReader,
+    BagWriter,
+    InputTopicError,
+    OutputRefusedError,
+)
 from limu_damping.io.cdr import imu_bulk
 from limu_damping.params import input_health as health_params
 from limu_damping.params import primary as primary_params
@@ -202,10 +209,7 @@ def read_imu_messages(reader: BagReader, topic: str) -> ImuMessages:
     one record layout, else per record. Not sorted by stamp: the input checks see the stamps in
     arrival order (a stable sort by log time only if the file is not in log-time order)."""
     from limu_damping.io.bag import mcap_fast
-    info = reader.topics.get(topic)
-    if info is None or info.msgtype != imu_bulk.IMU_MSGTYPE:
-        raise BagError(f'bag {reader.path} has no Imu topic {topic!r} '
-                       f'(topics: {", ".join(sorted(reader.topics))})')
+    info = require_topic(reader, topic, imu_bulk.IMU_MSGTYPE)
     counts: dict = {}
     n = info.count
     cols = {k: np.empty((n,) + getattr(imu_bulk.decode_imu([]), k).shape[1:],
@@ -245,12 +249,29 @@ def read_imu_messages(reader: BagReader, topic: str) -> ImuMessages:
     return ImuMessages(log_ns=log_ns, frame_ids=frame_ids, frame_index=code, counts=counts, **cols)
 
 
+def require_topic(reader: BagReader, topic: str, msgtype: str):
+    """The :class:`~limu_damping.io.bag.reader.TopicInfo` of ``topic``, or one line naming what is
+    wrong (:class:`~limu_damping.io.bag.topics.InputTopicError`, exit code 2): the topic is missing,
+    or it carries another message type."""
+    info = reader.topics.get(topic)
+    if info is None:
+        raise InputTopicError(f'bag {reader.path} has no topic {topic!r} '
+                              f'(topics: {", ".join(sorted(reader.topics))})')
+    if info.msgtype != msgtype:
+        raise InputTopicError(f'bag {reader.path}: topic {topic!r} has type {info.msgtype}, '
+                              f'not {msgtype}')
+    return info
+
+
 def read_gps_messages(reader: BagReader, fix_topic: str = '/gps/fix',
                       vel_topic: str | None = '/gps/vel') -> tuple[dict, dict | None]:
     """GPS fix and velocity messages in log-time order with their log times and frame_ids, the
     inputs of :meth:`GpsInputCheck.check_stream`: fix ``t_ns``, ``log_ns``, ``lla`` (rad, rad, m),
     ``pos_var_enu`` (covariance diagonal, m^2), ``status``, ``frame_id``; velocity ``t_ns``,
     ``log_ns``, ``vel_n`` (m/s), ``vel_var`` ((m/s)^2), ``frame_id`` (None without ``vel_topic``)."""
+    require_topic(reader, fix_topic, 'sensor_msgs/msg/NavSatFix')
+    if vel_topic is not None and vel_topic in reader.topics:
+        require_topic(reader, vel_topic, 'geometry_msgs/msg/TwistWithCovarianceStamped')
     log, rec = reader.read_records(fix_topic)
     fix = None
     if not isinstance(rec, list):
@@ -319,8 +340,10 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
     """
     from tqdm import tqdm
 
+    check_output_against_input(bag, out)
     overrides, sec_overrides = split_overrides(overrides)
     values = primary_values(params_file, overrides)
+    writer = BagWriter(out, overwrite=overwrite)       # refuses a bad --out before any work
     with BagReader(bag) as reader:
         msgs = read_imu_messages(reader, values['input_topic'])
         # the primary node's input path: fields, values, stamp guard, interval rule
@@ -364,7 +387,7 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
             result, sec_in, checks['secondary'] = run_secondary(
                 sec_values, t_c, rate_c, accel_c, msgs.log_ns[released.arrival[src]], fix, vel)
             secondary = (sec_values, result, sec_in)
-        with BagWriter(out, overwrite=overwrite) as writer:
+        with writer.open():
             copy_topics(reader, writer)
             write_primary(writer, main, pubs['main'], imu_topic=values['output_topic'],
                           drift_topic=values['drift_topic'], frame_id=frame_id)
@@ -374,8 +397,10 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
                                   drift_topic=prefix + '/drift', frame_id=frame_id)
             for key, value in reader.custom_data.items():
                 writer.set_custom_data(key, value)
+            events = processor_events(main.status,
+                                      None if secondary is None else secondary[1][4])
             doc = {'primary': values, 'calibration_s': float(calibration_s), 'source_bag': str(bag),
-                   'input_checks': checks}
+                   'input_checks': checks, 'processors': events}
             if secondary is not None:
                 origin = write_secondary(writer, secondary[0], secondary[1], secondary[2].t_ns,
                                          secondary[2].rate_b)
@@ -384,7 +409,7 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
             writer.set_custom_data(PROCESSING_KEY, json.dumps(doc, sort_keys=True))
     summary = {'samples': int(len(msgs.t_ns) + sum(msgs.counts.values())),
                'accepted': int(main.t_ns.size), 'rejected': int(main.n_rejected),
-               'epochs': int(main.drift_t_ns.size), 'input_checks': checks}
+               'epochs': int(main.drift_t_ns.size), 'input_checks': checks, 'processors': events}
     if secondary is not None:
         summary['secondary'] = {'outputs': int(secondary[1][0].t_ns.size),
                                 'epochs': int(len(secondary[1][1]['t_ns'])),
@@ -392,13 +417,52 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
     return summary
 
 
-def input_checks_line(summary: dict) -> str:
-    """One line naming what the input checks rejected or flagged (``process`` prints it on stderr)."""
+def check_output_against_input(bag, out) -> None:
+    """Refuse an output that is the input, lies inside it or contains it (replacing it would
+    destroy the input): :class:`~limu_damping.io.bag.topics.OutputRefusedError`."""
+    b, o = Path(bag).resolve(), Path(out).resolve()
+    if o == b or b in o.parents or o in b.parents:
+        raise OutputRefusedError(f'output {out} is, contains or lies inside the input bag {bag}; '
+                                 'choose another --out')
+
+
+#: processor counters that count work done, not rejections or state changes
+WORK_COUNTS = frozenset({'imu', 'epochs', 'samples', 'pos_updates', 'vel_updates'})
+
+
+def processor_events(primary_status: dict, secondary_diagnostics: dict | None = None) -> dict:
+    """What the processors themselves rejected and every state change, by name and level: the
+    primary's rejections (``nonfinite``, ``out_of_range``, ``duplicate``, ``out_of_order``),
+    ``resets``, ``gaps`` and replaced ``spikes``; the secondary's counters (dropped samples, gaps,
+    resets, re-alignments, late GPS, ...) and its filter's (GPS outliers, re-acquisitions), without
+    the :data:`WORK_COUNTS`. Zero counts are left out."""
+    st = primary_status
+    prim = {**st.get('rejected', {}), 'resets': st.get('resets', 0), 'gaps': st.get('gaps', 0),
+            'spikes': int(np.sum(st.get('spikes', [0])))}
+    out = {'primary': {k: int(v) for k, v in prim.items() if v}}
+    if secondary_diagnostics is not None:
+        d = secondary_diagnostics
+        sec = {**d.get('counts', {}), **d.get('filter_counts', {})}
+        out['secondary'] = {k: int(v) for k, v in sec.items() if v and k not in WORK_COUNTS}
+    return out
+
+
+def _level_counts(title: str, levels: dict) -> str:
     parts = []
-    for level, counts in summary.get('input_checks', {}).items():
+    for level, counts in levels.items():
         items = ', '.join(f'{k} {v}' for k, v in sorted(counts.items()) if v)
         parts.append(f'{level}: {items or "none"}')
-    return 'input checks: ' + ('; '.join(parts) if parts else 'none')
+    return f'{title}: ' + ('; '.join(parts) if parts else 'none')
+
+
+def summary_line(summary: dict) -> str:
+    """One line naming what the input checks and the processors rejected or flagged and the state
+    changes (``process`` prints it on stderr):
+    ``input checks: primary: ...; secondary: ... | processors: primary: ...; secondary: ...``."""
+    line = _level_counts('input checks', summary.get('input_checks', {}))
+    if 'processors' in summary:
+        line += ' | ' + _level_counts('processors', summary['processors'])
+    return line
 
 
 # ------------------------------------------------------------------ secondary level

@@ -18,7 +18,6 @@ from __future__ import annotations
 import html
 import json
 import re
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -26,6 +25,8 @@ from typing import Any
 import numpy as np
 from scipy.stats import chi2
 
+from limu_damping.io.atomic import check_output_folder, output_dir
+from limu_damping.io.bag import OutputRefusedError
 from limu_damping.offline.evaluate import NOT_METRICS
 
 __all__ = ['write_report', 'build_report', 'targets', 'anees_band', 'metric_rows', 'Report',
@@ -590,9 +591,10 @@ def write_report(bag: str | Path, out: str | Path, *, metrics_file: str | Path |
         raise ValueError('--plots needs --metrics (the evaluation they came from)')
     if out.exists():
         if not overwrite:
-            raise FileExistsError(f'{out} exists; not overwriting (use --overwrite)')
+            raise OutputRefusedError(f'{out} exists; not overwriting (use --overwrite)')
         if (out / 'metadata.yaml').exists() or out.resolve() in (bag.resolve(), *bag.resolve().parents):
-            raise ValueError(f'refusing to replace {out}: it holds a bag')
+            raise OutputRefusedError(f'refusing to replace {out}: it holds a bag')
+    check_output_folder(out, overwrite=True, what='report folder')
     sim, processing, imported, topics = _read_custom(bag)
     # read a reused evaluation before ``out`` is replaced: it may live inside ``out`` (re-rendering)
     reused = None
@@ -600,24 +602,23 @@ def write_report(bag: str | Path, out: str | Path, *, metrics_file: str | Path |
         text = Path(metrics_file).read_text()
         pngs = {p.name: p.read_bytes() for p in sorted(Path(plots_dir).glob('*.png'))} if plots_dir else {}
         reused = (json.loads(text), text, pngs)
-    if out.exists():
-        shutil.rmtree(out) if out.is_dir() else out.unlink()
-    out.mkdir(parents=True)
-    if reused is None:
-        from limu_damping.offline.evaluate import dump_metrics, evaluate_run
-        from limu_damping.offline.reference import ReferenceOptions
-        metrics = evaluate_run(bag, out, reference or ReferenceOptions())
-        dump_metrics(metrics, out / 'metrics.json')
-    else:
-        metrics, text, pngs = reused
-        (out / 'metrics.json').write_text(text)
-        for name, data in pngs.items():
-            (out / name).write_bytes(data)
-    images = sorted(p.name for p in out.glob('*.png'))
-    rep = build_report(metrics, sim, processing, images, title=title, source=str(bag),
-                       topics=topics, imported=imported)
+    # built in a temporary sibling, moved to ``out`` when complete: a failure leaves no folder
+    with output_dir(out) as tmp:
+        if reused is None:
+            from limu_damping.offline.evaluate import dump_metrics, evaluate_run
+            from limu_damping.offline.reference import ReferenceOptions
+            metrics = evaluate_run(bag, tmp, reference or ReferenceOptions())
+            dump_metrics(metrics, tmp / 'metrics.json')
+        else:
+            metrics, text, pngs = reused
+            (tmp / 'metrics.json').write_text(text)
+            for name, data in pngs.items():
+                (tmp / name).write_bytes(data)
+        images = sorted(p.name for p in tmp.glob('*.png'))
+        rep = build_report(metrics, sim, processing, images, title=title, source=str(bag),
+                           topics=topics, imported=imported)
+        (tmp / 'report.md').write_text(rep.to_markdown(), encoding='utf-8')
+        if html_page:
+            (tmp / 'report.html').write_text(rep.to_html(), encoding='utf-8')
     page = out / 'report.md'
-    page.write_text(rep.to_markdown(), encoding='utf-8')
-    if html_page:
-        (out / 'report.html').write_text(rep.to_html(), encoding='utf-8')
     return page

@@ -22,12 +22,18 @@ IMU_HEALTH_SPECS = [
                                         'is saturated (sample rejected)', low=0.0, low_open=True),
     _P('stuck_window_s', 0.5, 'A gyro axis repeating the same non-zero value this long is stuck '
                               '(samples rejected while it lasts); 0 = off', low=0.0, high=60.0),
-    _P('stamp_hold_s', 1.0, 'A stamp jumping further ahead waits one sample: dropped as a corrupt '
-                            'stamp if the next one continues the old timeline', low=0.0,
-       low_open=True),
+    _P('stamp_hold_s', 1.0, 'A stamp jumping further ahead (or back beyond the time-jump limit) '
+                            'is held; held samples are dropped as corrupt stamps when the stream '
+                            'continues the old timeline, s', low=0.0, low_open=True),
+    _P('stamp_confirm_samples', 5, 'Consecutive held samples, each 0 < step <= stamp_hold_s after '
+                                   'the previous, that establish a new timeline (a real gap or '
+                                   'jump back); docs/reliability.md', low=1, high=10000),
 ]
 GPS_HEALTH_SPECS = [
     _P('gps_frame_id', '', "Expected frame_id of /gps/fix; '' = the first one received"),
+    _P('gps_vel_frame_id', '', "Expected frame_id of /gps/vel (an ENU velocity); '' = any frame "
+                               'but a body frame (body_frame_id, input_frame_id, base_link, '
+                               'base_footprint): a velocity in another frame is rejected and counted'),
     _P('gps_max_late_s', 0.5, 'GPS messages older than the newest IMU stamp by more than imu_lag_s + '
                               'this are dropped as late (counted), s', low=0.0),
     _P('gps_outage_s', 5.0, 'No valid fix for this long (IMU time) is reported as a GPS outage, s',
@@ -43,10 +49,14 @@ def to_core(v: Mapping[str, Any], nominal_dt_s: float, jump_back_s: float = 0.5)
            'gyro_full_scale_rad_s': math.radians(v['gyro_full_scale_deg_s']),
            'accel_full_scale_mps2': v['accel_full_scale_mps2'], 'stuck_window_s': v['stuck_window_s'],
            'nominal_dt_s': float(nominal_dt_s), 'stamp_hold_s': v['stamp_hold_s'],
-           'jump_back_s': float(jump_back_s)}
+           'stamp_confirm_samples': v['stamp_confirm_samples'], 'jump_back_s': float(jump_back_s)}
     if 'gps_outage_s' in v:
         out.update({'gps_expected_frame_id': v['gps_frame_id'], 'gps_outage_s': v['gps_outage_s'],
                     'gps_max_late_s': v['gps_max_late_s'],
+                    'gps_vel_expected_frame_id': v['gps_vel_frame_id'],
+                    'gps_vel_body_frame_ids': tuple(f for f in (
+                        v.get('body_frame_id', ''), v['input_frame_id'], 'base_link',
+                        'base_footprint') if f),
                     'imu_lag_s': float(v.get('imu_lag_s', 0.0))})
     return out
 

@@ -17,8 +17,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
+from limu_damping.exit_codes import BadInputError
 
-class ParameterError(ValueError):
+
+class ParameterError(BadInputError):
     """A parameter value is missing, of the wrong type or out of range."""
 
 

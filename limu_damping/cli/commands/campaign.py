@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from limu_damping.exit_codes import CAMPAIGN_RUNS_FAILED
+
 
 def add_arguments(p):
     p.add_argument('spec', type=Path, help='campaign SPEC (YAML; see docs/campaigns.md)')
@@ -57,7 +59,7 @@ def run(args) -> int:
     if outcome.failed:
         print(f'limu-damping campaign: {outcome.failed} of {outcome.rows} runs failed (see the '
               f'error column of {args.out / "results.csv"})', file=sys.stderr)
-        return 3
+        return CAMPAIGN_RUNS_FAILED
     return 0
 
 

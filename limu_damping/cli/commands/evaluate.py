@@ -7,7 +7,6 @@ computed is listed under ``not_available`` in the JSON with the reason.
 from __future__ import annotations
 
 import math
-from pathlib import Path
 
 #: Printed after evaluating: the headline figures (``n/a`` when not available).
 HEADLINE = ('primary.angular_error_reduction', 'primary.free_run_reduction',
@@ -52,8 +51,11 @@ def reference_options(args):
 def add_arguments(p):
     p.add_argument('dir', help='processed bag folder (output of `limu-damping process`)')
     p.add_argument('--json', required=True, help='metrics file to write (JSON)')
-    p.add_argument('--plots', default=None, help='folder for the PNG plots')
-    p.add_argument('--overwrite', action='store_true', help='replace an existing metrics file')
+    p.add_argument('--plots', default=None,
+                   help='folder for the PNG plots (refused if it already holds PNGs, unless '
+                        '--overwrite)')
+    p.add_argument('--overwrite', action='store_true',
+                   help='replace an existing metrics file and PNGs of the same names')
     add_reference_arguments(p)
 
 
@@ -71,12 +73,20 @@ def headline_lines(metrics: dict) -> list[str]:
 
 
 def run(args):
+    import contextlib
+
+    from limu_damping.io.atomic import check_output_file, check_output_folder, output_dir
     from limu_damping.offline.evaluate import dump_metrics, evaluate_run
-    out = Path(args.json)
-    if out.exists() and not args.overwrite:
-        raise FileExistsError(f'{out} exists; not overwriting (use --overwrite)')
-    metrics = evaluate_run(args.dir, args.plots, reference_options(args))
-    dump_metrics(metrics, out)
+    # both outputs checked before the work; the plots appear only when all are drawn
+    out = check_output_file(args.json, overwrite=args.overwrite, what='metrics file')
+    plots = None
+    if args.plots is not None:
+        plots = check_output_folder(args.plots, overwrite=args.overwrite, what='plots folder',
+                                    pattern='*.png')
+    with (output_dir(plots, merge=True) if plots is not None
+          else contextlib.nullcontext()) as plots_tmp:
+        metrics = evaluate_run(args.dir, plots_tmp, reference_options(args))
+        dump_metrics(metrics, out)
     if metrics.get('reference'):
         print(f"reference: {metrics['reference']['source']}")
     for line in headline_lines(metrics):

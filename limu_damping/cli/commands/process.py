@@ -38,11 +38,11 @@ def parse_sets(items):
 def run(args):
     import sys
 
-    from limu_damping.offline.process import input_checks_line, process_bag
+    from limu_damping.offline.process import process_bag, summary_line
     summary = process_bag(args.bag, args.out, params_file=args.params, overrides=parse_sets(args.set),
                           calibration_s=args.calibration_s, overwrite=args.overwrite,
                           variants=not args.no_variants, progress=not args.quiet,
                           secondary_enabled=not args.no_secondary)
-    print(input_checks_line(summary), file=sys.stderr)
+    print(summary_line(summary), file=sys.stderr)
     print(json.dumps(summary))
     return 0

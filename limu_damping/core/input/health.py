@@ -12,9 +12,11 @@ ones together, per message for the nodes and over arrays for ``limu-damping proc
   sanitized values, :func:`sanitize_covariance`); values: a saturated axis (|rate| at full scale) and
   a stuck gyro axis (the same non-zero increment for ``stuck_window_s``) -- rejected, so the core sees
   a gap instead of wrong data.
-* :class:`StampGuard` -- a one-sample look-ahead after a stamp jump: a single sample stamped far
-  ahead or behind and followed by samples on the old timeline is a corrupt stamp (dropped), not a gap
-  followed by a time jump back (which would reset the filters).
+* :class:`StampGuard` -- every stamp is checked against the established timeline: a sample stamped
+  far ahead or behind is held, and dropped as a corrupt stamp when the stream continues on the old
+  timeline, however many such samples come in a row; a new timeline (a gap, a clock or bag jump
+  back, which resets the filters) is taken only after ``stamp_confirm_samples`` consecutive
+  samples agree on it (the rule in the class docstring).
 * :class:`GpsInputCheck` -- NO_FIX, non-finite or out-of-range fixes (rejected), NaN/negative
   variances (fallback sigma, flagged), an unexpected or oversized frame_id (rejected), fixes out of
   order, and an outage (no valid fix for ``gps_outage_s`` of IMU time); per message, and over
@@ -42,8 +44,11 @@ DEFAULT_CONFIG = {
     'nominal_dt_s': 1e-3,
     'stamp_hold_s': 1.0,                   # forward jumps beyond this wait for the next sample
     'jump_back_s': 0.5,                    # backwards jumps beyond this too
+    'stamp_confirm_samples': 5,            # agreeing samples that re-establish a timeline
     'gps_expected_frame_id': '',
     'gps_outage_s': 5.0,
+    'gps_vel_expected_frame_id': '',       # '' = any frame but those below
+    'gps_vel_body_frame_ids': ('limu_link', 'base_link', 'base_footprint'),
     'gps_max_late_s': 0.5,                 # GPS older than the newest IMU - imu_lag_s by more: dropped
     'imu_lag_s': 0.0,
 }
@@ -77,7 +82,7 @@ FAULT_TEXT = {
     'nonfinite_orientation': 'NaN/Inf orientation in the input (not forwarded)',
     'saturated': 'axis at full scale (saturated): sample rejected',
     'stuck_axis': 'gyro axis stuck at a constant value: samples rejected',
-    'stamp_outlier': 'single sample with a corrupt stamp dropped',
+    'stamp_outlier': 'sample with a stamp inconsistent with the timeline dropped',
     'gps_no_fix': 'GPS fix with status NO_FIX ignored',
     'gps_nonfinite': 'GPS fix with NaN/Inf position ignored',
     'gps_out_of_range': 'GPS fix with an impossible position ignored',
@@ -86,6 +91,7 @@ FAULT_TEXT = {
     'gps_out_of_order': 'GPS fix older than the previous one',
     'gps_outage': 'no valid GPS fix (outage): inertial only',
     'gps_vel_invalid': 'GPS velocity with NaN/Inf ignored',
+    'gps_vel_wrong_frame': 'GPS velocity not in an ENU frame (a body or unexpected frame_id) rejected',
     # node-level
     'internal_error': 'message dropped after an internal error',
     'malformed_message': 'malformed (undecodable) message dropped',
@@ -322,22 +328,29 @@ class ImuInputCheck:
 
 
 class StampGuard:
-    """One-sample look-ahead after a stamp jump (module docstring).
+    """Stamps checked against the established timeline (module docstring).
 
-    A sample whose stamp is more than ``stamp_hold_s`` ahead of, or more than ``jump_back_s`` behind,
-    the last released one is held until the next sample: if that one continues from the held stamp
-    (within ``stamp_hold_s`` ahead of it), the jump was real (a gap, or a clock/bag jump back) and both
-    are released; if it continues the old timeline, the held sample is dropped (``stamp_outlier``).
-    Streams without jumps pass with no delay. :meth:`push` is the per-message form, :meth:`filter` the
-    array form (same decisions).
+    The rule: the first sample establishes the timeline. A sample is *consistent* with it when its
+    stamp is at most ``stamp_hold_s`` ahead of, and at most ``jump_back_s`` behind, the latest
+    released stamp; it is then released at once. An inconsistent sample is held as the start of a
+    candidate timeline, which grows while each next sample steps forward from the previous
+    candidate by more than 0 and at most ``stamp_hold_s``. The candidate becomes the timeline (all
+    its samples released, in order: a real gap, or a clock/bag jump back) once it holds
+    ``stamp_confirm_samples`` samples. A sample consistent with the established timeline drops
+    the candidates (corrupt stamps, ``stamp_outlier`` each), however many; a sample that agrees
+    with neither drops a lone candidate and starts a new one (a longer candidate keeps its place,
+    the sample is dropped). At the end of the data an unconfirmed candidate is dropped. Streams
+    without jumps pass with no delay. :meth:`push` is the per-message form, :meth:`filter` the array
+    form (same decisions).
     """
 
     def __init__(self, cfg: dict | None = None):
         c = {**DEFAULT_CONFIG, **(cfg or {})}
         self.fwd_ns = int(round(c['stamp_hold_s'] * 1e9))
         self.back_ns = int(round(c['jump_back_s'] * 1e9))
+        self.confirm_n = max(1, int(c['stamp_confirm_samples']))
         self.t_ref: int | None = None
-        self.held = None                  # (t_ns, item)
+        self.held: list = []              # the candidate timeline: [(t_ns, item)]
         self.counts = {'stamp_outlier': 0}
 
     def _jump(self, t: int, ref: int | None) -> bool:
@@ -347,51 +360,51 @@ class StampGuard:
         """The usual case, without allocation: nothing held and ``t_ns`` no jump from the last
         released stamp; then the sample is released (as :meth:`push` would) and True returned."""
         ref = self.t_ref
-        if self.held is None and ref is not None and -self.back_ns <= t_ns - ref <= self.fwd_ns:
+        if not self.held and ref is not None and -self.back_ns <= t_ns - ref <= self.fwd_ns:
             if t_ns > ref:
                 self.t_ref = t_ns
             return True
         return False
 
     def push(self, t_ns: int, item=None) -> list:
-        """Released ``(t_ns, item)`` pairs (0, 1 or 2) after receiving ``(t_ns, item)``."""
+        """Released ``(t_ns, item)`` pairs (0, 1 or ``stamp_confirm_samples``) after receiving
+        ``(t_ns, item)``."""
         t = int(t_ns)
-        out = []
-        if self.held is not None:
-            th, ih = self.held
-            self.held = None
-            if 0 < t - th <= self.fwd_ns:
-                out.append((th, ih))            # the jump was real: continue from it
-                self.t_ref = th
-            elif not self._jump(t, self.t_ref):
-                self.counts['stamp_outlier'] += 1   # a lone corrupt stamp: drop it
-            else:
-                out.append((th, ih))
-                self.t_ref = th
-        if self._jump(t, self.t_ref):
-            self.held = (t, item)
-            return out
-        out.append((t, item))
-        self.t_ref = t if self.t_ref is None else max(self.t_ref, t)
+        held = self.held
+        if not self._jump(t, self.t_ref):
+            if held:                                  # back on the timeline: corrupt stamps
+                self.counts['stamp_outlier'] += len(held)
+                held.clear()
+            self.t_ref = t if self.t_ref is None else max(self.t_ref, t)
+            return [(t, item)]
+        if held and not 0 < t - held[-1][0] <= self.fwd_ns:
+            self.counts['stamp_outlier'] += 1
+            if len(held) > 1:
+                return []                             # this one agrees with nothing: dropped
+            held.clear()                              # a lone candidate: replaced by this one
+        held.append((t, item))
+        if len(held) < self.confirm_n:
+            return []
+        out = list(held)                              # sustained agreement: the new timeline
+        held.clear()
+        self.t_ref = out[-1][0]
         return out
 
     def flush(self) -> list:
-        """Release a held sample (end of data)."""
-        if self.held is None:
-            return []
-        h, self.held = self.held, None
-        self.t_ref = h[0]
-        return [h]
+        """End of data: an unconfirmed candidate timeline is dropped (counted); returns []."""
+        self.counts['stamp_outlier'] += len(self.held)
+        self.held.clear()
+        return []
 
     def filter(self, t_ns, final: bool = True) -> np.ndarray:
-        """Keep mask over ``t_ns`` (the same decisions as :meth:`push` per sample; ``final`` releases
-        a held last sample). Python steps only around jumps."""
+        """Keep mask over ``t_ns`` (the same decisions as :meth:`push` per sample; ``final`` ends the
+        data: :meth:`flush`). Python steps only around jumps."""
         t = np.asarray(t_ns, np.int64)
         n = t.size
         keep = np.zeros(n, bool)
         k = 0
         while k < n:
-            if self.held is None and self.t_ref is not None:
+            if not self.held and self.t_ref is not None:
                 # released without delay up to the first jump against the running maximum
                 ref = np.maximum.accumulate(np.concatenate([[self.t_ref], t[k:]]))[:-1]
                 d = t[k:] - ref
@@ -406,8 +419,7 @@ class StampGuard:
                 keep[i] = True
             k += 1
         if final:
-            for _, i in self.flush():
-                keep[i] = True
+            self.flush()
         return keep
 
 
@@ -420,6 +432,8 @@ class GpsInputCheck:
         self.max_len = int(c['max_frame_id_length'])
         self.outage_ns = int(round(c['gps_outage_s'] * 1e9))
         self.late_ns = int(round((c['gps_max_late_s'] + c['imu_lag_s']) * 1e9))
+        self.vel_frame_id = str(c['gps_vel_expected_frame_id'])
+        self.vel_body_frames = frozenset(c['gps_vel_body_frame_ids'])
         self.counts: dict[str, int] = {}
         self.t_last_fix: int | None = None
         self.t_first_imu: int | None = None
@@ -491,8 +505,10 @@ class GpsInputCheck:
     def check_vel(self, vel_n, vel_var, frame_id: str | None = None, fallback_sigma=FALLBACK_SIGMA_VEL_MPS,
                   t_ns: int | None = None, newest_imu_ns: int | None = None):
         """``(accept, sigma (3,), kinds)`` for one velocity message (ENU m/s, variances (m/s)^2);
-        ``frame_id`` None skips the frame check (velocity frames are ENU, not the antenna); ``t_ns``
-        and ``newest_imu_ns`` as in :meth:`check_fix`."""
+        ``frame_id`` None skips the frame checks. The velocity must be ENU: a body frame_id (or one
+        other than ``gps_vel_frame_id`` when set) is rejected (``gps_vel_wrong_frame``); the
+        antenna's frame is fine (drivers stamp their ENU velocity with it). ``t_ns`` and
+        ``newest_imu_ns`` as in :meth:`check_fix`."""
         kinds: list = []
         vel = np.asarray(vel_n, float)
         ok = True
@@ -500,6 +516,10 @@ class GpsInputCheck:
             ok = False
         elif frame_id is not None and len(frame_id) > self.max_len:
             kinds.append('oversized_message')
+            ok = False
+        elif frame_id is not None and (frame_id != self.vel_frame_id if self.vel_frame_id
+                                       else frame_id in self.vel_body_frames):
+            kinds.append('gps_vel_wrong_frame')
             ok = False
         elif not np.all(np.isfinite(vel)):
             kinds.append('gps_vel_invalid')

@@ -112,7 +112,8 @@ class ImuInputPath:
 
         ``fault`` is ``''``, a value fault (``'saturated'``, ``'stuck_axis'``: the message is lost)
         or ``'stamp_outlier'`` (a held sample was dropped); ``released`` is a tuple of
-        ``(t_ns, dt_ns, item, rate_b, accel_b)`` to process in order (0, 1 or 2 of them).
+        ``(t_ns, dt_ns, item, rate_b, accel_b)`` to process in order (none, one, or the held
+        samples of a confirmed new timeline).
         """
         reason = self.health.check_one(rate_b, accel_b)
         if reason:
@@ -150,19 +151,21 @@ class ImuInputPath:
         if bad.any():
             pos = pos[~bad]
             t, w, a = t[~bad], w[~bad], a[~bad]
-        keep, arrival, carried = self._guard_arrays(t, w, a)
+        keep, arrival, carried, carried_at = self._guard_arrays(t, w, a)
         if keep.all():                      # the usual case: no copies of the rows
             rt, rw, ra, index, arr = t, w, a, pos, pos[arrival]
         else:
             kp = np.flatnonzero(keep)
             rt, rw, ra = t[kp], w[kp], a[kp]
             index, arr = pos[kp], pos[arrival[kp]]
-        if carried is not None:
-            ct, cw, ca = carried
-            rt = np.concatenate([[ct], rt])
-            rw, ra = np.vstack([cw[None, :], rw]), np.vstack([ca[None, :], ra])
-            index = np.concatenate([[-1], index])
-            arr = np.concatenate([[pos[0]], arr])
+        if carried:
+            # held over from earlier calls, released by a sample of this one (they come first)
+            nc = len(carried)
+            rt = np.concatenate([[c[0] for c in carried], rt])
+            rw = np.vstack([np.array([c[1] for c in carried]).reshape(nc, 3), rw])
+            ra = np.vstack([np.array([c[2] for c in carried]).reshape(nc, 3), ra])
+            index = np.concatenate([np.full(nc, -1), index])
+            arr = np.concatenate([np.full(nc, pos[int(carried_at)]), arr])
         dt = sample_intervals_ns(rt, self.nominal_dt_ns, self.gap_ns, self.prev_t_ns)
         if rt.size:
             self.prev_t_ns = int(rt[-1])
@@ -177,18 +180,19 @@ class ImuInputPath:
                                                linear_acceleration_covariance)
 
     def _guard_arrays(self, t, w, a):
-        """:class:`StampGuard` over ``t``: keep mask, arrival position of each kept sample, and the
-        sample held over from the previous call if this call released it (``(t, w, a)`` or None).
-        Numpy over the stretches without a jump, :meth:`StampGuard.push` around jumps."""
+        """:class:`StampGuard` over ``t``: keep mask, arrival position of each kept sample, the
+        samples held over from earlier calls that this call released (``[(t, w, a)]``) and the
+        position of the sample that released them. Numpy over the stretches without a jump,
+        :meth:`StampGuard.push` around jumps."""
         g = self.guard
         n = t.size
         keep = np.zeros(n, bool)
         arrival = np.arange(n)
-        carried = None
+        carried, carried_at = [], 0
         fwd, back = g.fwd_ns, g.back_ns
         k = 0
         while k < n:
-            if g.held is None and g.t_ref is not None:
+            if not g.held and g.t_ref is not None:
                 stop, ref = k, g.t_ref
                 look = _RUN0
                 while stop < n:
@@ -213,9 +217,10 @@ class ImuInputPath:
                     keep[tag[1]] = True
                     arrival[tag[1]] = k
                 else:
-                    carried = (tt, wr, ar)          # held at the end of the previous call
+                    carried.append((tt, wr, ar))    # held at the end of an earlier call
+                    carried_at = k
             k += 1
-        return keep, arrival, carried
+        return keep, arrival, carried, carried_at
 
 
 def match_subsequence(t_in, t_out) -> np.ndarray:

@@ -17,12 +17,15 @@ from limu_damping.io.bag.topics import (
                                         TYPESTORE,
                                         WORLD_FRAME,
                                         BagError,
+                                        InputTopicError,
+                                        OutputRefusedError,
                                         stamp,
                                         stamp_ns,
                                         truth_odometry_arrays,
 )
-from limu_damping.io.bag.writer import BagWriter
+from limu_damping.io.bag.writer import BagWriter, check_output_dir
 
 __all__ = ['TOPICS', 'SIMULATOR_TOPICS', 'IMU_FRAME', 'WORLD_FRAME', 'GPS_FRAME',
            'NAVSAT_COVARIANCE_TYPE_DIAGONAL_KNOWN', 'NAVSAT_SERVICE_GPS', 'TYPESTORE', 'BagError',
-           'stamp', 'stamp_ns', 'truth_odometry_arrays', 'BagReader', 'TopicInfo', 'BagWriter']
+           'InputTopicError', 'OutputRefusedError', 'check_output_dir', 'stamp', 'stamp_ns',
+           'truth_odometry_arrays', 'BagReader', 'TopicInfo', 'BagWriter']

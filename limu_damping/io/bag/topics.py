@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
+from limu_damping.exit_codes import BadInputError
+
 #: Default topic names (all are node parameters) and their message types.
 TOPICS: dict[str, str] = {
     '/limu/imu/raw': 'sensor_msgs/msg/Imu',
@@ -44,6 +46,14 @@ _T = TYPESTORE.types
 
 class BagError(ValueError):
     """A bag cannot be written or read; the message says why in one line."""
+
+
+class OutputRefusedError(BagError, BadInputError):
+    """An output path refused before any work (exists, parent missing or not writable, the input)."""
+
+
+class InputTopicError(BagError, BadInputError):
+    """An input bag lacks a topic, or the topic has another message type than the one needed."""
 
 
 def stamp(t_ns: int):

@@ -5,6 +5,7 @@ records (:mod:`limu_damping.io.bag.mcap_fast`); low-rate topics use rosbags' per
 """
 from __future__ import annotations
 
+import os
 import shutil
 from pathlib import Path
 from typing import Any, Mapping, Sequence
@@ -12,6 +13,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from rosbags.rosbag2 import StoragePlugin
 
+from limu_damping.exit_codes import WriteFailedError
 from limu_damping.io.bag import mcap_fast
 from limu_damping.io.bag.topics import (
     _T,
@@ -23,44 +25,50 @@ from limu_damping.io.bag.topics import (
     TYPESTORE,
     WORLD_FRAME,
     BagError,
+    OutputRefusedError,
     _cov_rows,
     _header,
     _one_line,
 )
 from limu_damping.io.cdr import imu_bulk
 
-__all__ = ['BagWriter']
+__all__ = ['BagWriter', 'check_output_dir']
 
 
 class BagWriter:
-    """Write a rosbag2 bag (MCAP storage, ``metadata.yaml``) from whole arrays.
+    """Write a rosbag2 bag (MCAP storage, ``metadata.yaml``) from whole arrays, atomically.
 
     Parameters
     ----------
     path : str or Path
         Output directory (the bag). It must not exist unless ``overwrite``.
     overwrite : bool
-        Remove an existing ``path`` first. Only a directory that looks like a bag (has a
-        ``metadata.yaml`` or ``*.mcap``/``*.db3``) or is empty is removed; anything else is refused.
+        Replace an existing ``path`` when the new bag is complete. Only a directory that looks like a
+        bag (has a ``metadata.yaml`` or ``*.mcap``/``*.db3``) or is empty is replaced; anything else
+        is refused.
     chunk_bytes : int
         MCAP chunk size (uncompressed).
     compress : bool
         zstd-compress the MCAP chunks (rosbags "storage" compression; ``ros2 bag`` reads it).
 
-    Use as a context manager; the bag is finalized (summary, metadata.yaml) on exit, also after an
-    exception so that what was written stays readable.
+    The output is checked here, before any work (exists, parent missing or not writable:
+    :class:`~limu_damping.io.bag.topics.OutputRefusedError`). The bag is written to a hidden
+    sibling (``.NAME.partial-PID/NAME``) and renamed to ``path`` by :meth:`close`; an exception in
+    the ``with`` block (Ctrl-C, a failed write) removes the sibling instead (:meth:`abort`), so an
+    interrupted or failed run leaves nothing that looks complete and an existing ``path`` untouched.
+    A write that fails (disk full) raises :class:`~limu_damping.exit_codes.WriteFailedError`
+    naming the path.
     """
 
     def __init__(self, path: str | Path, *, overwrite: bool = False,
                  chunk_bytes: int = 4 * 2**20, compress: bool = False) -> None:
         self.path = Path(path)
-        if self.path.exists() or self.path.is_symlink():
-            if not overwrite:
-                raise BagError(f'output {self.path} exists; not overwriting (use --overwrite)')
-            _remove_bag_dir(self.path)
-        if not self.path.parent.is_dir():
-            raise BagError(f'parent directory {self.path.parent} does not exist')
-        self._writer = mcap_fast.BulkWriter(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self.overwrite = bool(overwrite)
+        check_output_dir(self.path, overwrite=self.overwrite)
+        self._tmp_root = self.path.parent / f'.{self.path.name}.partial-{os.getpid()}'
+        self._tmp_path = self._tmp_root / self.path.name
+        self._writer = mcap_fast.BulkWriter(self._tmp_path, version=9,
+                                            storage_plugin=StoragePlugin.MCAP)
         self._chunk_bytes = int(chunk_bytes)
         if compress:
             from rosbags.rosbag2.enums import CompressionFormat, CompressionMode
@@ -70,26 +78,60 @@ class BagWriter:
 
     # context management ------------------------------------------------------------------------
     def open(self) -> 'BagWriter':
-        """Create the bag directory and storage file."""
+        """Create the temporary bag directory and storage file."""
         try:
+            if self._tmp_root.exists():
+                shutil.rmtree(self._tmp_root)          # left by an earlier, killed run of this pid
+            self._tmp_root.mkdir()
             self._writer.open()
         except Exception as exc:  # noqa: BLE001 - e.g. the directory appeared meanwhile
+            shutil.rmtree(self._tmp_root, ignore_errors=True)
             raise BagError(f'cannot create bag {self.path}: {_one_line(exc)}') from None
         self._writer.storage.chunk_bytes = self._chunk_bytes
         self._open = True
         return self
 
     def close(self) -> None:
-        """Write the MCAP summary and ``metadata.yaml``."""
+        """Write the MCAP summary and ``metadata.yaml``, then move the bag to :attr:`path`."""
+        if not self._open:
+            return
+        self._open = False
+        try:
+            self._writer.close()
+            if self.path.exists() or self.path.is_symlink():
+                if not self.overwrite:
+                    raise OutputRefusedError(f'output {self.path} appeared while writing; the new '
+                                             'bag is not kept')
+                _check_replaceable(self.path)
+                old = self._tmp_root / (self.path.name + '.old')
+                os.replace(self.path, old)             # the old bag goes only once the new is whole
+            os.replace(self._tmp_path, self.path)
+        except OSError as exc:
+            shutil.rmtree(self._tmp_root, ignore_errors=True)
+            raise WriteFailedError(f'cannot write bag {self.path}: {_os_reason(exc)}') from None
+        except BaseException:
+            shutil.rmtree(self._tmp_root, ignore_errors=True)
+            raise
+        shutil.rmtree(self._tmp_root, ignore_errors=True)
+
+    def abort(self) -> None:
+        """Discard the bag being written (nothing is left at :attr:`path` from this writer)."""
         if self._open:
             self._open = False
-            self._writer.close()
+            try:
+                self._writer.close()
+            except Exception:  # noqa: BLE001,S110 - discarded anyway (e.g. the disk is full)
+                pass
+        shutil.rmtree(self._tmp_root, ignore_errors=True)
 
     def __enter__(self) -> 'BagWriter':
         return self.open()
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
 
     # low level ---------------------------------------------------------------------------------
     def set_custom_data(self, key: str, value: str) -> None:
@@ -112,13 +154,20 @@ class BagWriter:
 
     def write_raw(self, topic: str, t_ns: int, data: bytes, msgtype: str | None = None) -> None:
         """One pre-serialized CDR message at bag time ``t_ns``."""
-        self._writer.write(self.connection(topic, msgtype), int(t_ns), data)
+        conn = self.connection(topic, msgtype)
+        try:
+            self._writer.write(conn, int(t_ns), data)
+        except OSError as exc:
+            raise WriteFailedError(f'cannot write bag {self.path}: {_os_reason(exc)}') from None
 
     def write_records(self, topic: str, t_ns: np.ndarray, records: np.ndarray,
                       msgtype: str | None = None) -> None:
         """Equal-size pre-serialized records ``(n, size)`` uint8 at bag times ``t_ns`` (bulk)."""
-        self._writer.write_many(self.connection(topic, msgtype), np.asarray(t_ns, np.int64),
-                                records)
+        conn = self.connection(topic, msgtype)
+        try:
+            self._writer.write_many(conn, np.asarray(t_ns, np.int64), records)
+        except OSError as exc:
+            raise WriteFailedError(f'cannot write bag {self.path}: {_os_reason(exc)}') from None
 
     def write_msg(self, topic: str, t_ns: int, msg: Any) -> None:
         """One rosbags message object (its type from the object)."""
@@ -233,13 +282,33 @@ class BagWriter:
         self.write_msg(topic, t_ns, DA(header=_header(t_ns, ''), status=status_msgs))
 
 
-def _remove_bag_dir(path: Path) -> None:
-    """Remove an existing output for ``overwrite``, refusing to delete what is not a bag."""
+def check_output_dir(path: str | Path, *, overwrite: bool = False, what: str = 'output') -> Path:
+    """Refuse an output directory before any work: it exists (unless ``overwrite``, and then only
+    a bag or an empty folder), its parent is missing or not writable
+    (:class:`~limu_damping.io.bag.topics.OutputRefusedError`, one line naming ``path``)."""
+    path = Path(path)
+    if path.exists() or path.is_symlink():
+        if not overwrite:
+            raise OutputRefusedError(f'{what} {path} exists; not overwriting (use --overwrite)')
+        _check_replaceable(path)
+    parent = path.parent
+    if not parent.is_dir():
+        raise OutputRefusedError(f'parent directory {parent} of {what} {path} does not exist')
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputRefusedError(f'{what} {path}: directory {parent} is not writable')
+    return path
+
+
+def _os_reason(exc: OSError) -> str:
+    return exc.strerror or _one_line(exc)
+
+
+def _check_replaceable(path: Path) -> None:
+    """Refuse to replace what is not a bag (a file, a link, a folder with other content)."""
     if path.is_symlink() or path.is_file():
-        raise BagError(f'output {path} exists and is not a bag directory; not removing it')
+        raise OutputRefusedError(f'output {path} exists and is not a bag directory; not replacing it')
     entries = list(path.iterdir())
     looks_like_bag = (path / 'metadata.yaml').exists() or any(
         e.suffix in ('.mcap', '.db3') for e in entries)
     if entries and not looks_like_bag:
-        raise BagError(f'output {path} exists and does not look like a bag; not removing it')
-    shutil.rmtree(path)
+        raise OutputRefusedError(f'output {path} exists and does not look like a bag; not replacing it')

@@ -1,0 +1,327 @@
+"""Reliability (docs/reliability.md): exit codes, atomic outputs, the stamp timeline rule, the GPS
+velocity frame, the summary of every rejection, diagnostics under a backlog."""
+from __future__ import annotations
+
+import errno
+import json
+
+import numpy as np
+import pytest
+
+from limu_damping import exit_codes
+from limu_damping.cli.main import main
+from limu_damping.core.input.health import GpsInputCheck, StampGuard
+from limu_damping.core.input.path import ImuInputPath
+from limu_damping.exit_codes import WriteFailedError
+from limu_damping.io.bag import BagReader, BagWriter, OutputRefusedError
+
+MS = 1_000_000
+S = 1_000_000_000
+
+
+def _err(capsys):
+    return [ln for ln in capsys.readouterr().err.strip().splitlines() if ln]
+
+
+def _siblings(path):
+    return sorted(p.name for p in path.parent.iterdir() if p.name.startswith(f'.{path.name}.'))
+
+
+# ---------------------------------------------------------------------------------- exit codes
+
+def test_exit_codes_are_distinct_and_in_the_help(capsys):
+    codes = list(exit_codes.EXIT_CODES)
+    assert len(set(codes)) == len(codes)
+    assert {exit_codes.BAD_INPUT, exit_codes.CAMPAIGN_RUNS_FAILED, exit_codes.NO_OUTPUT,
+            exit_codes.NOT_ACKNOWLEDGED, exit_codes.WRITE_FAILED} == {2, 3, 4, 5, 6}
+    with pytest.raises(SystemExit):
+        main(['--help'])
+    out = capsys.readouterr().out
+    for code, text in exit_codes.EXIT_CODES.items():
+        assert f'{code:>3}  {text.split()[0]}' in out
+    from pathlib import Path
+    doc = (Path(__file__).resolve().parents[1] / 'docs' / 'reliability.md').read_text()
+    for code in codes:
+        assert f'\n| {code} |' in doc
+
+
+# ------------------------------------------------------------------------------ atomic outputs
+
+def _write(path, n=10, overwrite=False, fail_after=None):
+    with BagWriter(path, overwrite=overwrite) as w:
+        for k in range(n):
+            if fail_after is not None and k == fail_after:
+                raise KeyboardInterrupt
+            w.write_clock([k * MS])
+
+
+def test_bag_appears_only_when_complete(tmp_path):
+    path = tmp_path / 'bag'
+    with pytest.raises(KeyboardInterrupt):
+        _write(path, fail_after=5)
+    assert not path.exists() and _siblings(path) == []
+    _write(path, n=3)
+    with BagReader(path) as r:
+        assert r.message_count == 3
+    assert _siblings(path) == []
+    # an interrupted --overwrite keeps the earlier bag whole
+    with pytest.raises(KeyboardInterrupt):
+        _write(path, n=10, overwrite=True, fail_after=7)
+    with BagReader(path) as r:
+        assert r.message_count == 3
+    _write(path, n=4, overwrite=True)
+    with BagReader(path) as r:
+        assert r.message_count == 4
+    assert _siblings(path) == []
+
+
+def test_bag_write_failure_names_the_path_and_leaves_nothing(tmp_path, monkeypatch):
+    path = tmp_path / 'full'
+    from limu_damping.io.bag import mcap_fast
+
+    def disk_full(self, *a, **k):
+        raise OSError(errno.ENOSPC, 'No space left on device')
+    monkeypatch.setattr(mcap_fast.BulkWriter, 'write_many', disk_full)
+    with pytest.raises(WriteFailedError, match=f'cannot write bag {path}: No space left'):
+        _write(path)
+    assert not path.exists() and _siblings(path) == []
+    assert WriteFailedError.code == exit_codes.WRITE_FAILED
+
+
+def test_output_checked_before_the_work(tmp_path):
+    (tmp_path / 'ro').mkdir()
+    (tmp_path / 'ro').chmod(0o555)
+    try:
+        import os
+        if os.access(tmp_path / 'ro', os.W_OK):
+            pytest.skip('running as a user who can write anywhere')
+        with pytest.raises(OutputRefusedError, match='not writable'):
+            BagWriter(tmp_path / 'ro' / 'bag')
+    finally:
+        (tmp_path / 'ro').chmod(0o755)
+
+
+@pytest.fixture(scope='module')
+def small_bag(tmp_path_factory):
+    out = tmp_path_factory.mktemp('rel') / 'sim'
+    assert main(['simulate', '--scenario', 'static', '--duration', '3', '--seed', '3', '--out',
+                 str(out), '--no-progress']) == 0
+    return out
+
+
+def test_process_refuses_its_input_and_a_bad_out_before_work(small_bag, tmp_path, capsys,
+                                                             monkeypatch):
+    before = sorted(p.name for p in small_bag.iterdir())
+    from limu_damping.offline import process as proc
+
+    def no_work(*a, **k):
+        raise AssertionError('the work started')
+    monkeypatch.setattr(proc, 'run_primary', no_work)
+    capsys.readouterr()
+    for out in (small_bag, small_bag / 'inside', small_bag.parent):
+        assert main(['process', str(small_bag), '--out', str(out), '--overwrite', '--quiet']) == 2
+        err = _err(capsys)
+        assert len(err) == 1 and 'input bag' in err[0], err
+    assert sorted(p.name for p in small_bag.iterdir()) == before
+    taken = tmp_path / 'taken'
+    taken.mkdir()
+    (taken / 'notes.txt').write_text('x')
+    assert main(['process', str(small_bag), '--out', str(taken), '--overwrite', '--quiet']) == 2
+    assert 'does not look like a bag' in _err(capsys)[0]
+    assert main(['process', str(small_bag), '--out', str(tmp_path / 'no' / 'x'), '--quiet']) == 2
+    assert 'does not exist' in _err(capsys)[0]
+
+
+def test_process_interrupted_leaves_nothing(small_bag, tmp_path, monkeypatch):
+    from limu_damping.offline import process as proc
+    out = tmp_path / 'out'
+
+    def interrupt(*a, **k):
+        raise KeyboardInterrupt
+    monkeypatch.setattr(proc, 'write_secondary', interrupt)
+    monkeypatch.setattr(proc, 'write_primary', interrupt)
+    assert main(['process', str(small_bag), '--out', str(out), '--quiet', '--no-variants']) == 130
+    assert not out.exists() and _siblings(out) == []
+
+
+def test_process_summary_names_processor_rejections(tmp_path, capsys):
+    """A duplicated stamp and a NaN sample: counted by the primary and named in the line and the
+    metadata (``processors``)."""
+    from limu_damping.io.cdr import imu_bulk
+    from limu_damping.offline.process import PROCESSING_KEY
+    n = 3000
+    t = (np.arange(1, n + 1) * MS).astype(np.int64)
+    t[1000] = t[999]                                   # duplicated stamp
+    rate = np.zeros((n, 3))
+    rate[2000, 1] = np.nan
+    acc = np.tile([0.0, 0.0, 9.81], (n, 1))
+    bag = tmp_path / 'in'
+    with BagWriter(bag) as w:
+        w.write_records('/limu/imu/raw', t, imu_bulk.encode_imu(t, rate, acc), imu_bulk.IMU_MSGTYPE)
+    capsys.readouterr()
+    out = tmp_path / 'out'
+    assert main(['process', str(bag), '--out', str(out), '--quiet', '--no-variants']) == 0
+    cap = capsys.readouterr()
+    line = cap.err.strip().splitlines()[-1]
+    summary = json.loads(cap.out)
+    assert summary['processors']['primary'] == {'duplicate': 1, 'nonfinite': 1}
+    assert line.endswith('| processors: primary: duplicate 1, nonfinite 1')
+    with BagReader(out) as r:
+        assert json.loads(r.custom_data[PROCESSING_KEY])['processors'] == summary['processors']
+
+
+def test_wrong_message_type_is_one_line(tmp_path, capsys):
+    bag = tmp_path / 'in'
+    with BagWriter(bag) as w:
+        w.write_vector3([MS, 2 * MS], np.zeros((2, 3)), topic='/limu/imu/raw')
+    capsys.readouterr()
+    assert main(['process', str(bag), '--out', str(tmp_path / 'o'), '--quiet']) == 2
+    err = _err(capsys)
+    assert len(err) == 1 and ("topic '/limu/imu/raw' has type geometry_msgs/msg/Vector3Stamped, "
+                              'not sensor_msgs/msg/Imu') in err[0]
+
+
+@pytest.mark.slow
+def test_report_failure_leaves_no_folder(small_bag, tmp_path, monkeypatch):
+    from limu_damping.offline import report
+    out = tmp_path / 'proc'
+    assert main(['process', str(small_bag), '--out', str(out), '--quiet', '--no-variants']) == 0
+
+    def broken(*a, **k):
+        raise RuntimeError('renderer failed')
+    monkeypatch.setattr(report, 'build_report', broken)
+    rep = tmp_path / 'rep'
+    assert main(['report', str(out), '--out', str(rep), '--no-html']) == 1
+    assert not rep.exists() and _siblings(rep) == []
+
+
+@pytest.mark.slow
+def test_evaluate_plots_are_not_overwritten_silently(small_bag, tmp_path, capsys):
+    out = tmp_path / 'proc'
+    assert main(['process', str(small_bag), '--out', str(out), '--quiet', '--no-variants']) == 0
+    plots = tmp_path / 'plots'
+    plots.mkdir()
+    (plots / 'earlier.png').write_bytes(b'png')
+    capsys.readouterr()
+    assert main(['evaluate', str(out), '--json', str(tmp_path / 'm.json'), '--plots',
+                 str(plots)]) == 2
+    err = _err(capsys)
+    assert len(err) == 1 and 'already holds *.png' in err[0]
+    assert not (tmp_path / 'm.json').exists()
+    assert main(['evaluate', str(out), '--json', str(tmp_path / 'm.json'), '--plots', str(plots),
+                 '--overwrite']) == 0
+    assert (plots / 'earlier.png').read_bytes() == b'png' and len(list(plots.glob('*.png'))) > 1
+    assert _siblings(plots) == []
+
+
+# ------------------------------------------------------------------------ the stamp timeline
+
+def _guard_both(t, cfg=None):
+    """Kept positions by :meth:`StampGuard.filter` and by :meth:`push` per sample (must agree)."""
+    g1 = StampGuard(cfg)
+    keep = g1.filter(np.asarray(t, np.int64))
+    g2 = StampGuard(cfg)
+    rel = []
+    for i, tt in enumerate(t):
+        rel += [j for _, j in g2.push(int(tt), i)]
+    g2.flush()
+    assert rel == sorted(rel) and rel == np.flatnonzero(keep).tolist()
+    assert g1.counts == g2.counts
+    return keep, g1.counts['stamp_outlier']
+
+
+@pytest.mark.parametrize('garbage', [[0, 7 * 10**18], [0, 0], [0, 0, 0, 0, 0, 0, 0],
+                                     [10**15, 10**15 + MS, 10**15 + 2 * MS, 10**15 + 3 * MS],
+                                     [-5 * S, 10**18, 0, 2 * 10**18]])
+def test_consecutive_corrupt_stamps_are_all_dropped(garbage):
+    t = list(range(100 * S, 100 * S + 2000 * MS, MS))
+    bad = t[:1000] + garbage + t[1000:]
+    keep, n_out = _guard_both(bad)
+    assert n_out == len(garbage)
+    assert np.array_equal(np.asarray(bad)[keep], t)
+
+
+def test_interleaved_garbage_never_takes_over():
+    """Wall-clock stamps between sensor-time ones (a second publisher on the topic)."""
+    t = np.arange(1, 3001) * MS + 50 * S
+    wall = 1_700_000_000 * S + np.arange(3000) * MS
+    mixed = np.empty(6000, np.int64)
+    mixed[0::2], mixed[1::2] = t, wall
+    keep, n_out = _guard_both(mixed)
+    assert n_out == 3000 and np.array_equal(mixed[keep], t)
+
+
+@pytest.mark.parametrize('jump', [5 * S, -30 * S])
+def test_a_real_new_timeline_is_taken_after_confirmation(jump):
+    t = np.arange(1, 2001) * MS + 100 * S
+    t[1000:] += jump
+    keep, n_out = _guard_both(t, {'stamp_confirm_samples': 5})
+    assert keep.all() and n_out == 0
+    # a new timeline that does not last is dropped
+    short = np.concatenate([t[:1000], t[1000:1003], t[:1000] + 1000 * MS])
+    short[1003:] = np.arange(1003, 2003) * MS + 100 * S
+    keep, n_out = _guard_both(short, {'stamp_confirm_samples': 5})
+    assert n_out == 3 and not keep[1000:1003].any() and keep[1003:].all()
+
+
+def test_input_path_split_invariant_across_held_samples():
+    """Held candidates that span array calls: the same released samples and intervals for any
+    split (the node's per-message path included)."""
+    rng = np.random.default_rng(5)
+    t = np.arange(1, 6001) * MS + 10 * S
+    t[2000:] += 7 * S                                  # a real gap
+    t[4000:4003] = [0, 0, 7 * 10**18]                  # garbage
+    w = rng.normal(0, 1e-3, (6000, 3))
+    a = np.tile([0.0, 0.0, 9.81], (6000, 1)) + rng.normal(0, 1e-3, (6000, 3))
+    cfg = {'nominal_dt_s': 1e-3, 'stamp_confirm_samples': 5}
+    ref = ImuInputPath(cfg, MS, 4 * MS).process(t, w, a)
+    for cuts in ([2002, 2004, 4001], [1999, 2001, 2003, 2005, 4002], list(range(0, 6000, 997))):
+        p = ImuInputPath(cfg, MS, 4 * MS)
+        parts = [p.process(t[lo:hi], w[lo:hi], a[lo:hi])
+                 for lo, hi in zip([0] + cuts, cuts + [6000])]
+        assert np.array_equal(np.concatenate([r.t_ns for r in parts]), ref.t_ns)
+        assert np.array_equal(np.concatenate([r.dt_ns for r in parts]), ref.dt_ns)
+        assert np.array_equal(np.vstack([r.rate_b for r in parts]), ref.rate_b)
+        assert p.counts == {'stamp_outlier': 3}
+    node = ImuInputPath(cfg, MS, 4 * MS)
+    out = []
+    for k in range(6000):
+        out += [r[0] for r in node.push(int(t[k]), w[k].tolist(), a[k].tolist())[1]]
+    assert out == ref.t_ns.tolist()
+
+
+# -------------------------------------------------------------------------- GPS velocity frame
+
+def test_gps_velocity_in_a_body_frame_is_rejected():
+    from limu_damping.offline.process import secondary_values
+    from limu_damping.params import input_health
+    v = secondary_values()
+    g = GpsInputCheck(input_health.to_core(v, 1e-3))
+    for frame in ('base_link', 'limu_link'):
+        ok, _, kinds = g.check_vel([1.0, 2.0, 0.0], [0.01] * 3, frame)
+        assert not ok and kinds == ['gps_vel_wrong_frame']
+    for frame in ('map', 'enu', 'gps'):
+        assert g.check_vel([1.0, 2.0, 0.0], [0.01] * 3, frame)[0]
+    g2 = GpsInputCheck(input_health.to_core(dict(v, gps_vel_frame_id='enu'), 1e-3))
+    assert g2.check_vel([1.0, 0, 0], [0.01] * 3, 'enu')[0]
+    assert g2.check_vel([1.0, 0, 0], [0.01] * 3, 'map')[2] == ['gps_vel_wrong_frame']
+
+
+# ------------------------------------------------------------------- diagnostics under backlog
+
+def test_diagnostics_from_the_data_path_when_the_timer_is_starved(monkeypatch):
+    pytest.importorskip('rclpy')
+    from limu_damping.nodes import common
+    now = [100.0]
+    monkeypatch.setattr(common.time, 'monotonic', lambda: now[0])
+    sent = []
+    d = common.DiagnosticsSchedule(1.0, lambda: sent.append(now[0]))
+    for _ in range(5000):                 # 1 kHz of queued messages, no timer callback
+        now[0] += 1e-3
+        d.poll()
+    assert 3 <= len(sent) <= 4 and np.all(np.diff(sent) <= 1.5 + 1e-9)
+    d.publish()                            # the timer: resets the schedule
+    n = len(sent)
+    now[0] += 1.0
+    d.poll()
+    assert len(sent) == n
