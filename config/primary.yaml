@@ -30,8 +30,10 @@
     # output raw increments (drift compensation still applied): use under vibration/coning where
     # smoothing would cost accuracy. Allowed: any bool. Writable at run time.
     smoothing_bypass: false
-    # nominal IMU rate (first interval after a reset). Allowed: [1.0, 100000.0].
-    imu_rate_hz: 1000.0
+    # IMU rate (the first interval after a reset, the gap threshold); 0 = auto: 1 / the median
+    # interval of the first stamps (reported); a rate that disagrees with that median by more than
+    # 10 % is an error at start. Allowed: [0.0, 100000.0].
+    imu_rate_hz: 0.0
     # an interval longer than gap_factor / imu_rate_hz is a gap: resynchronise. Allowed: [1.5,
     # 1000000.0].
     gap_factor: 5.0

@@ -220,7 +220,7 @@ def test_failing_run_is_recorded_and_the_others_finish(tmp_path, capsys, execute
     assert [r['primary.input_topic'] for r in rows] == ['/limu/imu/raw'] * 2 + ['/no/such/topic'] * 2
     assert [r['status'] for r in rows] == ['ok', 'ok', 'failed', 'failed']
     for r in rows[2:]:
-        assert r['error'].startswith('BagError: bag ') and "no Imu topic '/no/such/topic'" in r['error']
+        assert r['error'].startswith('InputTopicError: bag ') and "no topic '/no/such/topic'" in r['error']
         assert RUN_FOLDER in r['error'] and str(tmp_path) not in r['error']
         assert r['primary.angular_error_reduction'] is None
     assert all(r['error'] is None and np.isfinite(r['primary.angular_error_reduction'])

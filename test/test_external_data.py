@@ -90,7 +90,7 @@ def test_pyins_drive_imported_processed_and_evaluated(pyins_files, capsys):
     m = _import_process_evaluate(pyins_files, 'frd')
     printed = capsys.readouterr().out
     assert '36000 IMU samples' in printed and 'at 200 Hz' in printed
-    assert '--set imu_rate_hz=200 --set secondary.nominal_imu_rate_hz=200' in printed
+    assert '--set secondary.nominal_imu_rate_hz=200' in printed and 'imu_rate_hz=200 ' not in printed
     assert m['reference']['source'].endswith('reference.csv') and m['reference']['attitude']
     assert m['secondary.outputs'] > 1000 and m['secondary.outputs_outside_reference'] == 0
     assert m['secondary.horizontal_rms_m'] < 3.0

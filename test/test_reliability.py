@@ -325,3 +325,55 @@ def test_diagnostics_from_the_data_path_when_the_timer_is_starved(monkeypatch):
     now[0] += 1.0
     d.poll()
     assert len(sent) == n
+
+
+# ------------------------------------------------------------------------------- the IMU rate
+
+def _static_bag(path, rate_hz, n, jitter_ns=0, seed=0):
+    from limu_damping.io.cdr import imu_bulk
+    rng = np.random.default_rng(seed)
+    dt = int(round(1e9 / rate_hz))
+    t = (np.arange(1, n + 1) * dt + rng.integers(-jitter_ns, jitter_ns + 1, n)).astype(np.int64)
+    rate = rng.normal(0, 1e-5, (n, 3))
+    acc = np.tile([0.0, 0.0, 9.81], (n, 1)) + rng.normal(0, 1e-3, (n, 3))
+    with BagWriter(path) as w:
+        w.write_records('/limu/imu/raw', t, imu_bulk.encode_imu(t, rate, acc), imu_bulk.IMU_MSGTYPE)
+    return t
+
+
+@pytest.mark.slow
+def test_rate_from_the_stamps_by_default_and_a_wrong_rate_refused(tmp_path, capsys):
+    bag = tmp_path / 'imu100'
+    _static_bag(bag, 100.0, 3000, jitter_ns=200_000)
+    capsys.readouterr()
+    assert main(['process', str(bag), '--out', str(tmp_path / 'a'), '--quiet', '--no-variants']) == 0
+    summary = json.loads(capsys.readouterr().out)
+    import re
+    assert re.match(r'imu_rate_hz 100\.\d+ Hz \(auto: median interval 9\.9\d+ ms\)$',
+                    summary['imu_rate'])
+    assert 'gaps' not in summary['processors']['primary']          # 10 ms is the rate, not a gap
+    with BagReader(tmp_path / 'a') as r:
+        from limu_damping.offline.process import PROCESSING_KEY
+        assert json.loads(r.custom_data[PROCESSING_KEY])['primary']['imu_rate_hz'] == \
+            pytest.approx(100.0, rel=0.01)
+    assert main(['process', str(bag), '--out', str(tmp_path / 'b'), '--quiet', '--set',
+                 'imu_rate_hz=1000']) == 2
+    err = _err(capsys)
+    assert len(err) == 1 and "parameter 'imu_rate_hz' = 1000 Hz disagrees with the stamps" in err[0]
+    assert 'set it to 0 (auto) or 100.' in err[0] and not (tmp_path / 'b').exists()
+    # within 10 %: the configured rate is used
+    assert main(['process', str(bag), '--out', str(tmp_path / 'c'), '--quiet', '--no-variants',
+                 '--set', 'imu_rate_hz=95']) == 0
+    assert json.loads(capsys.readouterr().out)['imu_rate'].startswith('imu_rate_hz 95 Hz (configured')
+
+
+def test_rate_probe_node_rule_equals_the_array_rule():
+    from limu_damping.core.common.imu_rate import PROBE_INTERVALS, RateProbe, probe_stamps
+    rng = np.random.default_rng(1)
+    for t in (np.arange(1, 500) * MS, np.arange(1, 500) * 10 * MS,
+              np.r_[[5 * MS] * 10, np.arange(1, 300) * MS],              # duplicates first
+              np.sort(rng.integers(0, 10**9, 400))):
+        p = RateProbe()
+        k = next(i for i, tt in enumerate(t) if p.add(int(tt)))
+        assert np.array_equal(probe_stamps(t), t[:k + 1])
+    assert probe_stamps(np.arange(1, 500) * MS).size == PROBE_INTERVALS + 1

@@ -22,6 +22,7 @@ from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu
 
 from limu_damping.core.common.burst_log import BurstLog
+from limu_damping.core.common.imu_rate import RateProbe, resolve_rate_hz
 from limu_damping.core.input.health import (
     FAULT_TEXT,
     diagnostic_level,
@@ -31,6 +32,7 @@ from limu_damping.core.input.health import (
 from limu_damping.core.input.path import ImuInputPath
 from limu_damping.core.primary.processor import PrimaryProcessor
 from limu_damping.core.stages import PrimaryEvents
+from limu_damping.exit_codes import BAD_INPUT, BadInputError
 from limu_damping.io.cdr import imu_wire
 from limu_damping.nodes import common
 from limu_damping.params import input_health as health_params
@@ -58,8 +60,13 @@ class PrimaryProcessing(Node):
         self.proc = PrimaryProcessor(primary_params.primary_config(
             select_values(primary_params.PRIMARY_SPECS, p)))
         self._warm_up()
-        self.nominal_dt_ns = int(round(1e9 / p['imu_rate_hz']))
+        self.rate_hz = self.proc.config.stream.imu_rate_hz     # provisional with 0 (auto)
+        self.nominal_dt_ns = int(round(1e9 / self.rate_hz))
         self.gap_ns = int(round(p['gap_factor'] * self.nominal_dt_ns))
+        # the first messages wait until the rate is measured (auto) or checked (configured)
+        self._rate_probe: RateProbe | None = RateProbe()
+        self._probe_items: list = []
+        self.rate_report = ''
         self.prev_t_ns: int | None = None
         self.last_t_ns = 0
         self.n_in = 0
@@ -71,9 +78,9 @@ class PrimaryProcessing(Node):
         self.frame_id = ''
         self.log = BurstLog(self.get_logger())
         # input checks the core does not make (frame_id, size, covariances, stuck/saturated axis,
-        # a lone corrupt stamp): limu_damping/core/input/health.py
+        # stamps inconsistent with the timeline): limu_damping/core/input/health.py
         # (the same path limu-damping process runs over a bag: limu_damping/core/input/path.py)
-        hcfg = health_params.to_core(p, 1.0 / p['imu_rate_hz'], p['time_jump_back_s'])
+        hcfg = health_params.to_core(p, 1.0 / self.rate_hz, p['time_jump_back_s'])
         self.imu_path = ImuInputPath(hcfg, self.nominal_dt_ns, self.gap_ns)
         self.health, self.guard = self.imu_path.health, self.imu_path.guard
         self.n_malformed = 0
@@ -94,7 +101,10 @@ class PrimaryProcessing(Node):
         self.diag_timer = self.create_timer(p['diagnostics_period_s'], self.diag.publish)
         if p['end_with_input_s'] > 0.0:
             self.done = common.EndWithInput(self, self.sub.topic_name, p['end_with_input_s'],
-                                            lambda: self.n_in).done
+                                            lambda: self.n_in + len(self._probe_items)).done
+        else:
+            from rclpy.task import Future
+            self.done = Future()                 # completed only by a start-up error (rate)
         self.feedback = None
         if p['feedback_enabled']:
             self._start_feedback(p)
@@ -234,14 +244,48 @@ class PrimaryProcessing(Node):
         _sanitize(msg)
         return msg
 
+    def _decide_rate(self) -> None:
+        """The probe is complete: the rate from its stamps (auto) or the configured one checked
+        against them (core/common/imu_rate.py; an error ends the node with exit code 2), then the
+        held messages go through."""
+        probe, items = self._rate_probe, self._probe_items
+        self._rate_probe, self._probe_items = None, []
+        p = self.params.values
+        try:
+            rate, self.rate_report = resolve_rate_hz(p['imu_rate_hz'], probe.t_ns)
+        except BadInputError as exc:
+            print(f'{NODE_NAME}: error: {exc}', file=sys.stderr, flush=True)
+            self.get_logger().error(str(exc))
+            self.log.event('rate_mismatch', str(exc), level='error')
+            if not self.done.done():
+                self.done.set_result(BAD_INPUT)
+            return
+        self.get_logger().info(self.rate_report)
+        if rate != self.rate_hz:
+            v = dict(select_values(primary_params.PRIMARY_SPECS, p), imu_rate_hz=rate)
+            self.proc = PrimaryProcessor(primary_params.primary_config(v))
+            self.rate_hz = rate
+            self.nominal_dt_ns = int(round(1e9 / rate))
+            self.gap_ns = int(round(p['gap_factor'] * self.nominal_dt_ns))
+            self.imu_path.set_rate(self.nominal_dt_ns, self.gap_ns)
+        for item in items:
+            self._check_sample(*item)
+
     def _check_sample(self, t_ns: int, src, w, a) -> None:
         """Saturated/stuck axis (rejected), the stamp guard and the interval rule
-        (:meth:`ImuInputPath.push`), then the core."""
+        (:meth:`ImuInputPath.push`), then the core (the first messages wait for the rate)."""
+        if self._rate_probe is not None:
+            self._probe_items.append((t_ns, src, w, a))
+            if self._rate_probe.add(t_ns):
+                self._decide_rate()
+            return
+        if self.done.done():
+            return                               # ending after a start-up error
         fault, released = self.imu_path.push(t_ns, w, a, src)
         if fault:
             self.n_in += 1                      # treated as lost (the core sees a gap)
             if fault == 'stamp_outlier':
-                self._input_fault(fault, f'lone stamp before {t_ns} ns dropped')
+                self._input_fault(fault, f'stamp(s) inconsistent with the timeline dropped (at {t_ns} ns)')
             else:
                 self._input_fault(fault, f'stamp {t_ns} ns, rate {[round(x, 6) for x in w]} rad/s')
         for t, dt_ns, s_, w_, a_ in released:
@@ -354,6 +398,7 @@ class PrimaryProcessing(Node):
             'resets': st['resets'], 'gaps': st['gaps'], 'malformed_messages': self.n_malformed,
             'oversized_messages': self.n_oversized,
             'K_omega': self.proc.config.drift.K_omega, 'compensation_rad_s': st['compensation_rad_s'],
+            'imu_rate': self.rate_report or 'not measured yet',
             # readers matched to the output writer: what a test or an operator waits for before
             # feeding data (a reader not yet matched misses the samples published before it is)
             'output_subscribers': self.pub_imu.get_subscription_count(),

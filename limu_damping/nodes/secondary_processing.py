@@ -250,7 +250,8 @@ class SecondaryProcessing(Node):
         if fault:
             self.n_imu += 1                        # treated as lost (the core sees a gap)
             if fault == 'stamp_outlier':
-                self._input_fault(fault, f'lone IMU stamp before {t_ns} ns dropped')
+                self._input_fault(fault, 'IMU stamp(s) inconsistent with the timeline dropped '
+                                         f'(at {t_ns} ns)')
             else:
                 self._input_fault(fault, f'IMU stamp {t_ns} ns')
         for t, dt_ns, _, w_, a_ in released:

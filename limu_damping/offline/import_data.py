@@ -121,10 +121,13 @@ def process_hint(summary: dict, bag, out=None) -> str:
     from limu_damping.params.secondary import SECONDARY_SPECS
     sec = {s.name: s.default for s in SECONDARY_SPECS}
     prim_rate = next(s.default for s in PRIMARY_SPECS if s.name == 'imu_rate_hz')
+    sec_rate = sec['nominal_imu_rate_hz']
     rate = float(summary['imu_rate_hz'])
     sets = []
-    if abs(rate - prim_rate) > 1e-9 * prim_rate:
-        sets += [f'imu_rate_hz={rate:.10g}', f'secondary.nominal_imu_rate_hz={rate:.10g}']
+    if prim_rate and abs(rate - prim_rate) > 1e-9 * prim_rate:     # 0: measured from the stamps
+        sets.append(f'imu_rate_hz={rate:.10g}')
+    if abs(rate - sec_rate) > 1e-9 * sec_rate:
+        sets.append(f'secondary.nominal_imu_rate_hz={rate:.10g}')
     arm = summary.get('gps_lever_arm_b_m')
     if arm is not None and list(arm) != list(sec['gps_lever_arm_b_m']):
         sets.append('secondary.gps_lever_arm_b_m=[' + ','.join(f'{a:.6g}' for a in arm) + ']')

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from limu_damping.core.common.imu_rate import probe_stamps, resolve_rate_hz
 from limu_damping.core.input.health import GpsInputCheck
 from limu_damping.core.input.path import ImuInputPath, primary_published
 from limu_damping.core.primary.processor import PrimaryProcessor
@@ -70,7 +71,7 @@ def secondary_config_of(values: dict[str, Any]):
 def primary_input_path(values: dict[str, Any]) -> ImuInputPath:
     """The primary node's IMU input path for primary parameter ``values`` (as the node builds it)."""
     nominal_dt_ns, gap_ns = stream_intervals(values)
-    cfg = health_params.to_core(values, 1.0 / values['imu_rate_hz'], values['time_jump_back_s'])
+    cfg = health_params.to_core(values, nominal_dt_ns * 1e-9, values['time_jump_back_s'])
     return ImuInputPath(cfg, nominal_dt_ns, gap_ns)
 
 
@@ -82,8 +83,9 @@ def secondary_input_path(values: dict[str, Any]) -> tuple[ImuInputPath, GpsInput
 
 
 def stream_intervals(values: dict[str, Any]) -> tuple[int, int]:
-    """Nominal sample interval and gap threshold (ns) from primary parameter values."""
-    nominal_dt_ns = int(round(1e9 / values['imu_rate_hz']))
+    """Nominal sample interval and gap threshold (ns) from primary parameter values (``imu_rate_hz``
+    0, auto, not measured yet: :data:`~limu_damping.params.primary.PROVISIONAL_RATE_HZ`)."""
+    nominal_dt_ns = int(round(1e9 / (values['imu_rate_hz'] or primary_params.PROVISIONAL_RATE_HZ)))
     return nominal_dt_ns, int(round(values['gap_factor'] * nominal_dt_ns))
 
 
@@ -352,6 +354,12 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
                                           msgs.orientation_covariance,
                                           msgs.angular_velocity_covariance,
                                           msgs.linear_acceleration_covariance)
+        # the rate from the first stamps past the field checks (auto), or the configured one
+        # checked against them, as the node decides it
+        rate_hz, rate_text = resolve_rate_hz(values['imu_rate_hz'],
+                                             probe_stamps(msgs.t_ns[accept]))
+        values = dict(values, imu_rate_hz=rate_hz)
+        path.set_rate(*stream_intervals(values))
         released = path.process(msgs.t_ns, msgs.angular_velocity, msgs.linear_acceleration,
                                 None if accept.all() else accept)
         # only the field checks read these (31 float64 per message): free them now
@@ -409,7 +417,8 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
             writer.set_custom_data(PROCESSING_KEY, json.dumps(doc, sort_keys=True))
     summary = {'samples': int(len(msgs.t_ns) + sum(msgs.counts.values())),
                'accepted': int(main.t_ns.size), 'rejected': int(main.n_rejected),
-               'epochs': int(main.drift_t_ns.size), 'input_checks': checks, 'processors': events}
+               'epochs': int(main.drift_t_ns.size), 'imu_rate': rate_text, 'input_checks': checks,
+               'processors': events}
     if secondary is not None:
         summary['secondary'] = {'outputs': int(secondary[1][0].t_ns.size),
                                 'epochs': int(len(secondary[1][1]['t_ns'])),

@@ -14,6 +14,10 @@ from typing import Any, Mapping
 
 from .spec import ParameterError, ParamSpec, resolve
 
+#: the rate a bare core object starts from while ``imu_rate_hz`` is 0 (auto) and no stamp was
+#: measured yet (the node and ``process`` measure it first: core/common/imu_rate.py)
+PROVISIONAL_RATE_HZ = 1000.0
+
 __all__ = ['PRIMARY_SPECS', 'PrimaryConfig', 'SmoothingConfig', 'StreamConfig', 'RobustConfig',
            'DriftFilterConfig', 'AttitudeConfig', 'StationarityConfig', 'primary_config']
 
@@ -42,7 +46,9 @@ PRIMARY_SPECS = [
     ParamSpec('smoothing_bypass', False, 'output raw increments (drift compensation still applied): use '
               'under vibration/coning where smoothing would cost accuracy', read_only=False),
     # --- input checks -----------------------------------------------------------------------------
-    ParamSpec('imu_rate_hz', 1000.0, 'nominal IMU rate (first interval after a reset)', 1.0, 1e5),
+    ParamSpec('imu_rate_hz', 0.0, 'IMU rate (the first interval after a reset, the gap threshold); '
+              '0 = auto: 1 / the median interval of the first stamps (reported); a rate that '
+              'disagrees with that median by more than 10 % is an error at start', 0.0, 1e5),
     ParamSpec('gap_factor', 5.0, 'an interval longer than gap_factor / imu_rate_hz is a gap: resynchronise',
               1.5, 1e6),
     ParamSpec('time_jump_back_s', 0.5, 'a stamp this far behind the last one is a time jump (looped bag): '
@@ -256,7 +262,7 @@ def primary_config(values: Mapping[str, Any] | None = None) -> PrimaryConfig:
             angle_quantum_rad=v['angle_quantum_arcsec'] * ARCSEC,
             bypass=bool(v['smoothing_bypass'])),
         stream=StreamConfig(
-            imu_rate_hz=float(v['imu_rate_hz']),
+            imu_rate_hz=float(v['imu_rate_hz']) or PROVISIONAL_RATE_HZ,   # 0: not measured yet
             gap_factor=float(v['gap_factor']),
             time_jump_back_s=float(v['time_jump_back_s'])),
         drift=DriftFilterConfig(

@@ -176,6 +176,12 @@ class ImuInputCheck:
     def _count(self, kind: str, n: int = 1) -> None:
         self.counts[kind] = self.counts.get(kind, 0) + int(n)
 
+    def set_nominal_dt(self, nominal_dt_s: float) -> None:
+        """The sample interval the stuck window is counted in (the measured rate)."""
+        c = self.cfg
+        self.n_stuck = (int(math.ceil(c['stuck_window_s'] / nominal_dt_s))
+                        if c['stuck_window_s'] > 0 else 0)
+
     # -- message fields ------------------------------------------------------------------------
     def check_fields(self, frame_id: str, orientation=None, orientation_covariance=None,
                      angular_velocity_covariance=None, linear_acceleration_covariance=None):

@@ -5,7 +5,7 @@ the field checks (frame_id, oversized, covariances, orientation), the value chec
 stuck axis) of :class:`~limu_damping.core.input.health.ImuInputCheck`, the one-sample look-ahead of
 :class:`~limu_damping.core.input.health.StampGuard`, and the interval rule of
 :mod:`limu_damping.core.common.imu_stream` (``dt`` from the previous *released* stamp). A message rejected
-by a check, or dropped as a lone corrupt stamp, is lost: the next released sample's interval spans it.
+by a check, or dropped as a corrupt stamp, is lost: the next released sample's interval spans it.
 
 :class:`ImuInputPath` holds those objects and gives the steps twice: :meth:`ImuInputPath.push`, one
 message (the nodes), and :meth:`ImuInputPath.process`, whole arrays (``limu-damping process``, the
@@ -94,6 +94,12 @@ class ImuInputPath:
         self.gap_ns = int(gap_ns)
         self.prev_t_ns: int | None = None
         self._call = 0                      # array calls so far (tags held samples)
+
+    def set_rate(self, nominal_dt_ns: int, gap_ns: int) -> None:
+        """The measured rate (before the first sample): the interval rule and the stuck-axis
+        window in samples follow it; the field checks' state (the latched frame_id) is kept."""
+        self.nominal_dt_ns, self.gap_ns = int(nominal_dt_ns), int(gap_ns)
+        self.health.set_nominal_dt(self.nominal_dt_ns * 1e-9)
 
     @property
     def counts(self) -> dict:
