@@ -377,3 +377,44 @@ def test_rate_probe_node_rule_equals_the_array_rule():
         k = next(i for i, tt in enumerate(t) if p.add(int(tt)))
         assert np.array_equal(probe_stamps(t), t[:k + 1])
     assert probe_stamps(np.arange(1, 500) * MS).size == PROBE_INTERVALS + 1
+
+
+@pytest.mark.live
+@pytest.mark.slow
+def test_primary_node_measures_the_rate_and_refuses_a_wrong_one(ros_env):
+    """100 Hz input: with the default (auto) the node takes 100 Hz from the stamps (no gaps); with
+    ``imu_rate_hz:=1000`` it ends with exit code 2 and one line naming the parameter."""
+    from live_nodes import Probe, diag_values, start, stop
+    from sensor_msgs.msg import Imu
+
+    from limu_damping.nodes import common
+    n = 300
+    t = np.arange(1, n + 1) * 10 * MS
+    w, f = np.zeros(3), np.array([0.0, 0.0, 9.81])
+    for params, want in (({}, 0), ({'imu_rate_hz': 1000.0}, 2)):
+        probe = Probe('rate_probe')
+        pub = probe.publisher(Imu, '/limu/imu/raw', common.stream_qos(1000))
+        diags = probe.subscribe_diagnostics(common.stream_qos(100))
+        proc = start('primary_processing', params, ros_env)
+        try:
+            probe.wait_matched({'/limu/imu/raw': 1}, {'primary': proc})
+            for k in range(n):
+                pub.publish(common.imu_msg(int(t[k]), w, f))
+            if want:
+                probe.spin_until(lambda p=proc: p.poll() is not None, 90, 'the node to exit')
+                out = stop(proc)
+                assert proc.returncode == 2, out
+                err = [ln for ln in out.splitlines() if ln.startswith('primary_processing: error:')]
+                assert len(err) == 1 and "parameter 'imu_rate_hz' = 1000 Hz disagrees" in err[0]
+            else:
+                def seen(diags=diags):
+                    d = diag_values(diags, 'primary_processing')
+                    return d and int(d[-1][2]['samples_in']) >= n
+                probe.spin_until(seen, 90, 'every sample', {'primary': proc})
+                vals = diag_values(diags, 'primary_processing')[-1][2]
+                assert vals['imu_rate'].startswith('imu_rate_hz 100 Hz (auto') and vals['gaps'] == '0'
+                stop(proc)
+        finally:
+            if proc.poll() is None:
+                stop(proc)
+            probe.close()
