@@ -8,12 +8,12 @@ import json
 import numpy as np
 import pytest
 
-from limu_damping import exit_codes
 from limu_damping.cli.main import main
 from limu_damping.core.input.health import GpsInputCheck, StampGuard
 from limu_damping.core.input.path import ImuInputPath
-from limu_damping.exit_codes import WriteFailedError
 from limu_damping.io.bag import BagReader, BagWriter, OutputRefusedError
+from limu_damping.params import exit_codes
+from limu_damping.params.exit_codes import WriteFailedError
 
 MS = 1_000_000
 S = 1_000_000_000

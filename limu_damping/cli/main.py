@@ -1,8 +1,8 @@
 """``limu-damping`` console script: dispatches to one module per sub-command.
 
 Each module in :mod:`limu_damping.cli.commands` defines ``add_arguments(parser)`` and ``run(args) -> int``.
-Errors exit non-zero with one clear line and the code of :mod:`limu_damping.exit_codes` (2 for bad
-input: a parameter, parameter file, option, input topic or refused output, as argparse and the
+Errors exit non-zero with one clear line and the code of :mod:`limu_damping.params.exit_codes` (2
+for bad input: a parameter, parameter file, option, input topic or refused output, as argparse and the
 nodes; 4 when a level produced no output; 6 when an output could not be written; 1 otherwise;
 docs/reliability.md); ``--debug`` shows the traceback.
 """
@@ -30,7 +30,7 @@ MODULES = {'import': 'import_data', 'export': 'export_data'}
 
 
 def main(argv: list[str] | None = None) -> int:
-    from limu_damping import exit_codes
+    from limu_damping.params import exit_codes
     parser = argparse.ArgumentParser(prog='limu-damping', description=__doc__.splitlines()[0],
                                      epilog=exit_codes.help_text() + '\n(docs/reliability.md)',
                                      formatter_class=argparse.RawDescriptionHelpFormatter)

@@ -14,8 +14,8 @@ import os
 import shutil
 from pathlib import Path
 
-from limu_damping.exit_codes import WriteFailedError
 from limu_damping.io.bag.topics import OutputRefusedError
+from limu_damping.params.exit_codes import WriteFailedError
 
 __all__ = ['check_output_file', 'check_output_folder', 'output_dir', 'write_text']
 

@@ -52,9 +52,9 @@ from rclpy.qos import HistoryPolicy
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 
-from limu_damping.exit_codes import NOT_ACKNOWLEDGED
 from limu_damping.io.bag import BagError, BagReader
 from limu_damping.nodes import common
+from limu_damping.params.exit_codes import NOT_ACKNOWLEDGED
 from limu_damping.params.lifetime import start_specs
 from limu_damping.params.spec import ParameterError, ParamSpec
 

@@ -32,11 +32,11 @@ from limu_damping.core.input.health import (
 from limu_damping.core.input.path import ImuInputPath
 from limu_damping.core.primary.processor import PrimaryProcessor
 from limu_damping.core.stages import PrimaryEvents
-from limu_damping.exit_codes import BAD_INPUT, BadInputError
 from limu_damping.io.cdr import imu_wire
 from limu_damping.nodes import common
 from limu_damping.params import input_health as health_params
 from limu_damping.params import primary as primary_params
+from limu_damping.params.exit_codes import BAD_INPUT, BadInputError
 from limu_damping.params.lifetime import LIFETIME_SPECS
 from limu_damping.params.spec import select_values, specs_with_yaml_defaults
 

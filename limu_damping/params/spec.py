@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
-from limu_damping.exit_codes import BadInputError
+from limu_damping.params.exit_codes import BadInputError
 
 
 class ParameterError(BadInputError):

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from limu_damping.exit_codes import CAMPAIGN_RUNS_FAILED
+from limu_damping.params.exit_codes import CAMPAIGN_RUNS_FAILED
 
 
 def add_arguments(p):

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from limu_damping.exit_codes import BadInputError
+from limu_damping.params.exit_codes import BadInputError
 from limu_damping.params.primary import PROVISIONAL_RATE_HZ
 
 __all__ = ['PROBE_INTERVALS', 'RATE_TOLERANCE', 'PROVISIONAL_RATE_HZ', 'RateProbe',
@@ -70,7 +70,7 @@ def measure_rate_hz(t_ns) -> tuple[float, float] | None:
 def resolve_rate_hz(configured_hz: float, t_ns, name: str = 'imu_rate_hz') -> tuple[float, str]:
     """``(rate_hz, report)``: the measured rate when ``configured_hz`` is 0 (auto), else the
     configured one after checking it against the stamps; ``report`` is one line saying which and
-    why. Raises :class:`~limu_damping.exit_codes.BadInputError` naming ``name`` when the two
+    why. Raises :class:`~limu_damping.params.exit_codes.BadInputError` naming ``name`` when the two
     disagree by more than :data:`RATE_TOLERANCE`, or when auto has too few stamps."""
     m = measure_rate_hz(t_ns)
     if m is None:

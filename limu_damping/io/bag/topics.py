@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from rosbags.typesys import Stores, get_typestore
 
-from limu_damping.exit_codes import BadInputError
+from limu_damping.params.exit_codes import BadInputError
 
 #: Default topic names (all are node parameters) and their message types.
 TOPICS: dict[str, str] = {

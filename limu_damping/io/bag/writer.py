@@ -13,7 +13,6 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 from rosbags.rosbag2 import StoragePlugin
 
-from limu_damping.exit_codes import WriteFailedError
 from limu_damping.io.bag import mcap_fast
 from limu_damping.io.bag.topics import (
     _T,
@@ -31,6 +30,7 @@ from limu_damping.io.bag.topics import (
     _one_line,
 )
 from limu_damping.io.cdr import imu_bulk
+from limu_damping.params.exit_codes import WriteFailedError
 
 __all__ = ['BagWriter', 'check_output_dir']
 
@@ -56,7 +56,7 @@ class BagWriter:
     sibling (``.NAME.partial-PID/NAME``) and renamed to ``path`` by :meth:`close`; an exception in
     the ``with`` block (Ctrl-C, a failed write) removes the sibling instead (:meth:`abort`), so an
     interrupted or failed run leaves nothing that looks complete and an existing ``path`` untouched.
-    A write that fails (disk full) raises :class:`~limu_damping.exit_codes.WriteFailedError`
+    A write that fails (disk full) raises :class:`~limu_damping.params.exit_codes.WriteFailedError`
     naming the path.
     """
 

@@ -1,8 +1,8 @@
 """Exit codes of ``limu-damping`` and the package's console scripts, and the errors that carry them.
 
-One table (:data:`EXIT_CODES`, documented in docs/reliability.md and ``limu-damping --help``). Any
-layer may raise these errors; the command-line front ends (``limu-damping``, the nodes' ``main``)
-turn them into one line on stderr and the code. No rclpy, no numpy: importable from everywhere.
+One table (:data:`EXIT_CODES`, documented in docs/reliability.md and ``limu-damping --help``), in the
+bottom layer so that any layer may raise these errors; the command-line front ends (``limu-damping``,
+the nodes' ``main``) turn them into one line on stderr and the code. No rclpy, no numpy.
 """
 from __future__ import annotations
 
