@@ -305,8 +305,10 @@ def test_every_spec_rejects_out_of_range_and_wrong_type_naming_it():
     """Resolve (what the nodes' start-up and load_params use) refuses, for every parameter of every
     node, each value just outside each bound (and an open bound itself) and each value of a wrong
     type; the one-line message names the parameter."""
+    from limu_damping.params.lifetime import LIFETIME_SPECS
     from limu_damping.params.simulator import NODE_ONLY, SIMULATOR_SPECS
     from limu_damping.params.spec import load_params
+    lifetime = {s.name for s in LIFETIME_SPECS}
     n_range = n_type = 0
     for node, s in _all_specs():
         for kind, values in (('range', _out_of_range(s)), ('type', _wrong_type(s))):
@@ -332,7 +334,8 @@ def test_every_spec_rejects_out_of_range_and_wrong_type_naming_it():
             for bad in _out_of_range(s)[:1] + _wrong_type(s)[:1]:
                 with pytest.raises(ParameterError, match=f"'{s.name}'"):
                     resolve(core, {**shipped, s.name: bad})     # what load_params resolves
-                if i % 10 == 0:                                 # (it re-reads the YAML: ~10 ms)
+                # (it re-reads the YAML: ~10 ms); the offline tools drop the lifetime parameters
+                if i % 10 == 0 and s.name not in lifetime:
                     with pytest.raises(ParameterError, match=f"'{s.name}'"):
                         load_params(core, node, cfg, overrides={s.name: bad}, ignore=ignore)
 
