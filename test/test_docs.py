@@ -119,3 +119,27 @@ def test_slug_rules():
     assert _slug('Replaying your own bag') == 'replaying-your-own-bag'
     assert _slug('Topics (defaults; all are parameters)') == 'topics-defaults-all-are-parameters'
     assert _slug('Two commands') == 'two-commands'
+
+
+#: ``docs/algorithms.md, Section`` (several: ``A; B``) up to the closing bracket or sentence end
+_ALGORITHMS_REF = re.compile(r'docs/algorithms\.md, ([^)\]:.]+)')
+
+
+def test_every_algorithms_reference_names_a_section():
+    """A docstring or comment that points into docs/algorithms.md names one of its ``##`` sections
+    (each part of ``A; B``; a part in lower case, such as ``paper eqs 3-4``, is not a section)."""
+    sections = set(re.findall(r'^## (.+?)\s*$', (ROOT / 'docs' / 'algorithms.md').read_text(encoding='utf-8'),
+                              re.M))
+    sources = sorted([*(ROOT / 'limu_damping').rglob('*.py'), *(ROOT / 'test').glob('*.py')])
+    wrong = []
+    for path in sources:
+        if path == Path(__file__).resolve():
+            continue
+        # a reference may wrap onto the next line, in a docstring or a comment
+        text = re.sub(r'\s*\n\s*(#\s*)?', ' ', path.read_text(encoding='utf-8'))
+        for m in _ALGORITHMS_REF.finditer(text):
+            parts = [p.strip() for p in m.group(1).split(';')]
+            for k, part in enumerate(parts):
+                if part not in sections and (k == 0 or not part[:1].islower()):
+                    wrong.append(f'{path.relative_to(ROOT)}: {part!r}')
+    assert not wrong, f'not a section of docs/algorithms.md: {wrong}'

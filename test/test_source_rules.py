@@ -147,3 +147,17 @@ def test_the_shells_use_public_interfaces_only():
                         and not (isinstance(n.value, ast.Name) and n.value.id in ('self', 'cls'))):
                     found.append(f'{_rel(path)}:{n.lineno}: {ast.unparse(n)}')
     assert not found, found
+
+
+#: the size guide for one class; a longer one says why at its top
+CLASS_LINES = 350
+
+
+def test_a_class_over_the_size_guide_says_why():
+    long = []
+    for path in sorted(PACKAGE.rglob('*.py')):
+        for n in ast.walk(ast.parse(path.read_text(encoding='utf-8'))):
+            if isinstance(n, ast.ClassDef) and n.end_lineno - n.lineno + 1 > CLASS_LINES:
+                if 'Over the size guide' not in (ast.get_docstring(n) or ''):
+                    long.append(f'{_rel(path)}: {n.name} ({n.end_lineno - n.lineno + 1} lines)')
+    assert not long, f'over {CLASS_LINES} lines without "Over the size guide ..." at the top: {long}'

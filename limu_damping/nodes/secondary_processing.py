@@ -47,7 +47,14 @@ def node_specs() -> list:
 
 
 class SecondaryProcessing(Node):
-    """Fuses the corrected IMU with GPS; publishes navigation, sensor errors and diagnostics."""
+    """Fuses the corrected IMU with GPS; publishes navigation, sensor errors and diagnostics.
+
+    Over the size guide on purpose: the class is only wiring (parameters, three subscriptions and
+    five publishers, the feedback link, the TF broadcaster), but its diagnostics are a flat key/value
+    list with one line per counter that the tests, the report and an operator read; the processing
+    is in the core (:mod:`limu_damping.core.stages`,
+    :class:`~limu_damping.core.secondary.processor.SecondaryProcessor`).
+    """
 
     def __init__(self, **node_kwargs) -> None:
         super().__init__(NODE_NAME, **node_kwargs)

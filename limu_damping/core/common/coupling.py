@@ -1,5 +1,7 @@
 """Tight coupling between the two levels: the cumulative, idempotent feedback exchange.
 
+The algorithm: docs/algorithms.md, Tight coupling.
+
 One protocol, both ends: the messages (:class:`FeedbackRequest`, :class:`FeedbackEcho`), the
 secondary's end (:class:`CouplingLedger`, owned by
 :class:`~limu_damping.core.secondary.processor.SecondaryProcessor` as ``coupling``) and the primary's

@@ -1,5 +1,7 @@
 """Initial alignment on a stationary base: levelling from the accelerometers, gyrocompassing for heading.
 
+The algorithm: docs/algorithms.md, Alignment.
+
 Over a stationary interval the mean specific force is ``f_b = C_bn [0, 0, g]`` and the mean body rate
 ``omega_b = C_bn omega_ie^n``. ``C_nb`` is the rotation that maps the measured pair onto the known ENU
 pair with the gravity pair matched exactly (levelling) and the Earth-rate pair used for the remaining

@@ -1,5 +1,7 @@
 """Which aligner starts (or restarts) the secondary navigation, and when.
 
+The algorithm: docs/algorithms.md, Alignment.
+
 ``alignment.kind``:
 
 * ``auto`` (default) runs the stationary aligner (levelling + gyrocompassing over ``duration_s``,

@@ -1,5 +1,7 @@
 """The navigation of the secondary level once aligned: SINS, error-state filter, damping, GPS updates.
 
+The algorithm: docs/algorithms.md, Error-state model; Damping; GPS measurements.
+
 Between filter epochs the strapdown (:class:`~limu_damping.core.secondary.mechanization.Strapdown`)
 integrates the compensated increments a segment at a time; a segment ends on the major boundary at
 or after the next epoch (every ``filter_period_s`` and at every GPS stamp). At an epoch:

@@ -1,5 +1,7 @@
 """15- or 21-state SINS error model in the ENU navigation frame and its discretisation.
 
+The algorithm: docs/algorithms.md, Error-state model.
+
 State ``x = [dr_n (3), dv_n (3), psi_n (3), b_a (3), b_g (3)]`` (15), optionally followed by the
 scale-factor errors ``[s_a (3), s_g (3)]`` (21 states), every error defined as *computed minus true*:
 

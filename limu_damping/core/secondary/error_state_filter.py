@@ -1,5 +1,7 @@
 """Error-state Kalman filter of the SINS: covariance propagation and robust GPS updates.
 
+The algorithm: docs/algorithms.md, GPS measurements; Robust sequential update.
+
 The state ``x`` and its covariance follow :mod:`limu_damping.core.secondary.error_model` (15
 states, or 21 with the scale factors; ENU metres, errors = computed - true), optionally followed by
 3 GPS error states.

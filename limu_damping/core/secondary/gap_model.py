@@ -1,5 +1,7 @@
 """The uncertainty the filter adds for IMU samples that never arrived (one model for every gap).
 
+The algorithm: docs/algorithms.md, IMU gaps in the secondary.
+
 A gap sample's interval ``dt`` is the whole gap (the stream rule of
 :mod:`limu_damping.core.common.imu_stream`), so the SINS bridged it with the held increments. Two
 terms are added to the filter covariance for each segment that contains gaps, in this order:

@@ -1,5 +1,7 @@
 """Time-ordered queues of the GPS measurements waiting for the IMU to reach their stamps.
 
+The algorithm: docs/algorithms.md, GPS measurements.
+
 Entries are ``(t_ns, value (3,), sigma (3,), status)``: fixes (lla rad, rad, m; ENU sigma m; the
 NavSatFix status) and velocities (ENU m/s; sigma m/s; status 0). The epoch filter applies an entry
 once the processed IMU reaches its stamp; the aligners take them while aligning.

@@ -1,5 +1,7 @@
 """Strapdown inertial navigation (SINS) mechanization from angle and velocity increments.
 
+The algorithm: docs/algorithms.md, Strapdown mechanization.
+
 Frames and conventions are those of :mod:`limu_damping.core.common.earth`: navigation frame ``n`` = local
 level ENU, body ``b`` = FLU, ``quat_nb`` = scipy ``xyzw`` quaternion of ``C_nb`` (b -> n), position
 ``lla`` = (lat rad, lon rad, h m).

@@ -1,6 +1,8 @@
 """In-motion coarse alignment aided by GPS velocity: the velocity-integration ("optimization-based",
 OBA) method of Wu & Pan (IEEE TAES 2013), with its error covariance from the geometry.
 
+The algorithm: docs/algorithms.md, Alignment.
+
 Frames: ``n0`` is the ENU frame at the window start ``t0`` frozen in inertial space, ``b0`` the body
 frame at ``t0`` frozen in inertial space. Then ``C_nb(t) = C_n_n0(t) C_n0_b0 C_b0_b(t)`` where the
 gyros give ``C_b0_b`` (they measure ``omega_ib``) and ``C_n0_n(t)`` is the rotation of the nav frame

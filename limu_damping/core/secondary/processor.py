@@ -1,5 +1,7 @@
 """SecondaryProcessor: SINS + robust error-state filter + closed-loop damping + integrated feedback.
 
+The algorithm: docs/algorithms.md, Strapdown mechanization; Error-state model; Damping; Tight coupling.
+
 Data flow (all times int64 ns of the IMU/GPS stamps; an IMU sample covers (t_{k-1}, t_k])::
 
     add_gps_fix / add_gps_vel  -> GpsQueue (time-ordered)

@@ -2,6 +2,8 @@
 grid, and (opt-in, for the offline evaluation) the per-epoch solutions, the Lambda trace and the GPS
 innovations.
 
+What the records are for: docs/algorithms.md, Evaluation.
+
 The navigation outputs are what a node publishes: it drains them with
 :meth:`NavOutputSampler.outputs` after every input. The evaluation records grow with the run, so a
 processor keeps them only when built with ``record=True`` (``limu-damping process`` does, the node

@@ -1,5 +1,7 @@
 """IMU staging of the secondary processing: input validation and the buffer ahead of the pump.
 
+Stamps and sample intervals: docs/algorithms.md, Conventions.
+
 Samples arrive one at a time (a node) or as arrays (a bag); either way they are checked (finite,
 strictly increasing stamps against the newest accepted one) and buffered in stamp order until the
 processor may process them (the lag for late GPS, the hold for an un-echoed feedback request). Small
