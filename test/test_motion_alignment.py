@@ -271,8 +271,6 @@ def test_tight_coupling_bookkeeping_across_a_realignment():
     every sample its view of what the primary applied equals what the primary applied (exact, no
     correction lost or doubled); requests stop while aligning and resume after it with the kept
     drift estimate. ~5 s CPU."""
-    from feedback_harness import primary_block_with_feedback
-
     from limu_damping.core.common.coupling import PrimaryFeedback
     from limu_damping.core.primary.processor import PrimaryProcessor
     from limu_damping.nodes import feedback as fb
@@ -306,7 +304,7 @@ def test_tight_coupling_bookkeeping_across_a_realignment():
                 send_echo(k)
             continue
         a, b = k * block, min((k + 1) * block, T.size)
-        for applied, out in primary_block_with_feedback(prim, pf, T[a:b], TH[a:b], DV[a:b]):
+        for applied, out in pf.process_block(prim, T[a:b], TH[a:b], DV[a:b]):
             if applied is not None:
                 history.append(applied)
                 send_echo(k)

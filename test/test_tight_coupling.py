@@ -8,7 +8,6 @@ base moves and its drift is held). Checked against the loose-coupling run of the
 """
 import numpy as np
 import pytest
-from feedback_harness import primary_block_with_feedback
 
 from limu_damping.core.common.coupling import FeedbackEcho, FeedbackRequest, PrimaryFeedback
 from limu_damping.core.primary.processor import PrimaryProcessor
@@ -102,8 +101,7 @@ def _run_tight(sim, latency_blocks, drop_echoes):
         a, b = k * BLOCK, min((k + 1) * BLOCK, imu.t_ns.size)
         # the first sample at or after t_apply gets the new totals (the block is split there)
         parts = []
-        for applied, out in primary_block_with_feedback(prim, pf, imu.t_ns[a:b], imu.dtheta_b[a:b],
-                                                         imu.dv_b[a:b]):
+        for applied, out in pf.process_block(prim, imu.t_ns[a:b], imu.dtheta_b[a:b], imu.dv_b[a:b]):
             if applied is not None:
                 history.append(applied)
                 send_echo(k)
@@ -253,6 +251,42 @@ def test_primary_feedback_rules():
     assert pf.echo().seq == 0 and np.all(pf.echo().gyro_drift_b == 0)
     np.testing.assert_array_equal(pf.before_sample(141), [2.0, 0, 0])
     assert pf.echo().seq_for('B') == 1 and pf.echo().seq_for('A') == 0
+
+
+
+def test_process_block_applies_from_the_same_sample_as_the_per_sample_rule(sim):
+    """:meth:`PrimaryFeedback.process_block` (a block split at ``t_apply_ns``) gives the same bits
+    as the node's rule applied sample by sample, across two requests inside one block."""
+    n = 2000
+    t, th, dv = sim.imu.t_ns[:n], sim.imu.dtheta_b[:n], sim.imu.dv_b[:n]
+    req = lambda seq, k, x: FeedbackRequest(seq, int(t[k]) - 1, np.array([x, -x, 2 * x]) * DEG_H,  # noqa: E731
+                                            np.zeros(3))
+    runs = []
+    for per_sample in (True, False):
+        prim, pf = PrimaryProcessor(primary_config()), PrimaryFeedback()
+        outs, applied = [], []
+        pf.on_request(SESSION, req(1, 700, 3.0))
+        for a in range(0, n, 500):
+            if a == 1000:
+                pf.on_request(SESSION, req(2, 1234, -5.0))
+            if per_sample:
+                for k in range(a, a + 500):
+                    delta = pf.before_sample(int(t[k]))
+                    if delta is not None:
+                        prim.apply_external_drift(delta)
+                        applied.append(int(t[k]))
+                    outs.append(prim.process(t[k:k + 1], th[k:k + 1], dv[k:k + 1]).dtheta_b)
+            else:
+                for got, out in pf.process_block(prim, t[a:a + 500], th[a:a + 500], dv[a:a + 500]):
+                    if got is not None:
+                        applied.append(got[0])
+                    outs.append(out.dtheta_b)
+        runs.append((np.concatenate(outs), applied, pf.echo()))
+    (d1, a1, e1), (d2, a2, e2) = runs
+    assert a1 == a2 == [int(t[700]), int(t[1234])]
+    assert np.array_equal(d1, d2)
+    assert (e1.seq, e1.t_from_ns) == (e2.seq, e2.t_from_ns)
+    assert np.array_equal(e1.gyro_drift_b, e2.gyro_drift_b)
 
 
 # ------------------------------------------------------------------ live: both nodes as processes
@@ -517,3 +551,17 @@ def test_tight_across_a_looped_bag(sim, case):
     if case == 'echo_overtakes_imu':
         assert sec.counts['echo_skipped_jump'] >= 1
 
+
+
+def test_process_refuses_tight_coupling(tmp_path, capsys):
+    """``process`` runs the levels one after the other, so no echo could reach the secondary: with
+    ``coupling: tight`` it stops with a usage error naming the fix instead of running loose silently."""
+    from limu_damping.cli.main import main
+    raw = tmp_path / 'raw'
+    assert main(['simulate', '--scenario', 'vehicle', '--duration', '3', '--seed', '3', '--out', str(raw),
+                 '--no-progress']) == 0
+    capsys.readouterr()
+    assert main(['process', str(raw), '--out', str(tmp_path / 'out'), '--quiet',
+                 '--set', 'secondary.coupling=tight']) == 2
+    assert '--set secondary.coupling=loose' in capsys.readouterr().err
+    assert not (tmp_path / 'out').exists()

@@ -36,7 +36,7 @@ from limu_damping.io.bag import (
 from limu_damping.io.cdr import imu_bulk
 from limu_damping.params import input_health as health_params
 from limu_damping.params import primary as primary_params
-from limu_damping.params.spec import load_params, select_values
+from limu_damping.params.spec import ParameterError, load_params, select_values
 
 #: Extra topics written by ``process`` for evaluation only (not published by the nodes).
 FREE_RUN_PREFIX = '/limu/eval/free_run'
@@ -347,6 +347,12 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
     values = primary_values(params_file, overrides)
     writer = BagWriter(out, overwrite=overwrite)       # refuses a bad --out before any work
     with BagReader(bag) as reader:
+        if (secondary_enabled and '/gps/fix' in reader.topics
+                and secondary_values(params_file, sec_overrides)['coupling'] == 'tight'):
+            # the levels run one after the other here: no echo would ever reach the secondary
+            raise ParameterError('secondary coupling: tight needs the two levels exchanging feedback while '
+                                 'they run (the nodes: limu-damping run / replay); process runs them one '
+                                 'after the other: --set secondary.coupling=loose')
         msgs = read_imu_messages(reader, values['input_topic'])
         # the primary node's input path: fields, values, stamp guard, interval rule
         path = primary_input_path(values)

@@ -201,6 +201,8 @@ class PrimaryFeedback:
         delta = fb.before_sample(t_ns)
         if delta is not None:
             proc.apply_external_drift(delta)     # and publish fb.echo() at once
+
+    or per block: :meth:`process_block`.
     """
 
     def __init__(self):
@@ -241,6 +243,32 @@ class PrimaryFeedback:
         self.session, self.seq, self.t_from_ns = session, int(req.seq), int(t_ns)
         self.n_applied += 1
         return delta
+
+    def process_block(self, proc, t_ns, dtheta_b, dv_b) -> list:
+        """:meth:`before_sample` for a block of samples: ``proc`` (a
+        :class:`~limu_damping.core.primary.processor.PrimaryProcessor`) processes the block split at
+        the kept request's ``t_apply_ns``, so that the first sample at or after it gets the new
+        totals, as the per-sample rule gives (a tool or test feeding the core in blocks).
+
+        Returns ``[(applied, out), ...]`` per part of the block, in order: ``applied`` is
+        ``(t_from_ns, applied totals)`` when a correction took effect at the part's first sample (at
+        most once per block; publish :meth:`echo` then), else None; ``out`` the primary's output.
+        """
+        t_ns = np.asarray(t_ns)
+        cut = t_ns.size
+        if self.newest is not None and (self.newest[0], self.newest[1].seq) != self.applied_id:
+            cut = int(np.searchsorted(t_ns, self.newest[1].t_apply_ns, side='left'))
+        parts = []
+        for lo, hi in ((0, cut), (cut, t_ns.size)):
+            if hi <= lo:
+                continue
+            applied = None
+            delta = self.before_sample(int(t_ns[lo]))
+            if delta is not None:
+                proc.apply_external_drift(delta)
+                applied = (int(t_ns[lo]), self.applied_g.copy())
+            parts.append((applied, proc.process(t_ns[lo:hi], dtheta_b[lo:hi], dv_b[lo:hi])))
+        return parts
 
     def on_reset(self, t_ns: int) -> None:
         """The primary forgot its compensation (reset): nothing applied from ``t_ns`` on; the newest
