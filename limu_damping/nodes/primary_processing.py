@@ -50,7 +50,14 @@ def node_specs() -> list:
 
 
 class PrimaryProcessing(Node):
-    """Subscribes the raw Imu, publishes the corrected Imu, the drift and diagnostics."""
+    """Subscribes the raw Imu, publishes the corrected Imu, the drift and diagnostics.
+
+    Over the size guide on purpose: besides the wiring (parameters, the Imu subscription, three
+    publishers, the feedback link) it reads the raw message's fields on the wire (frame, covariances,
+    rate source) before any array exists, and its diagnostics are a flat key/value list with one
+    line per counter that the tests, the report and an operator read; the processing is in the core
+    (:mod:`limu_damping.core.stages`, :class:`~limu_damping.core.primary.processor.PrimaryProcessor`).
+    """
 
     def __init__(self, **node_kwargs) -> None:
         super().__init__(NODE_NAME, **node_kwargs)
