@@ -99,6 +99,32 @@ def test_metrics_against_truth_and_plots(processed, tmp_path):
 
 
 @pytest.mark.slow
+def test_residual_drift_and_sensor_truth_follow_what_the_primary_compensated(processed, sim_bag,
+                                                                              tmp_path):
+    """The raw stream (K_omega = 0, smoothing bypassed): its residual drift is the raw one and the
+    secondary's gyro-bias truth is the whole drift (measured: ANEES 15.6, gyro block 2.2; with the
+    truth minus the published estimate, as if K_omega were 1, it was in the 10^5). The corrected stream
+    hands on less drift than the raw one on every axis (measured ~[0.09, 0.10, 0.04] against
+    [0.16, 0.38, 0.32] deg/h)."""
+    from limu_damping.offline.evaluate import evaluate_run
+    from limu_damping.offline.process import PRIMARY_COMPENSATION_TOPIC
+    out, _ = processed
+    m = evaluate_run(out)
+    raw_out = tmp_path / 'raw'
+    process_bag(sim_bag, raw_out, variants=False, progress=False,
+                overrides={'primary.K_omega': 0.0, 'primary.smoothing_bypass': True})
+    m_raw = evaluate_run(raw_out)
+    with BagReader(raw_out) as r:
+        assert not np.any(r.read_vector3(PRIMARY_COMPENSATION_TOPIC)['xyz'])
+    assert m_raw['primary.residual_drift_deg_per_h'] == m_raw['primary.raw_residual_drift_deg_per_h']
+    assert m['primary.raw_residual_drift_deg_per_h'] == m_raw['primary.raw_residual_drift_deg_per_h']
+    assert np.all(np.array(m['primary.residual_drift_deg_per_h'])
+                  < np.array(m['primary.raw_residual_drift_deg_per_h']))
+    assert 15.0 / 3 < m_raw['secondary.anees'] < 15.0 * 3
+    assert 3.0 / 20 < m_raw['secondary.anees_blocks']['gyro_bias'] < 3.0 * 4
+
+
+@pytest.mark.slow
 def test_secondary_overrides_reach_the_secondary_pass(sim_bag, tmp_path):
     """--set damping_mode=open_loop (a secondary-only name) gives Lambda = 1 everywhere."""
     assert split_overrides({'damping_mode': 'open_loop', 'K_omega': 0.5, 'secondary.robust_kind': 'chi2',

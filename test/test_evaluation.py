@@ -27,6 +27,18 @@ def test_optimal_sigma_with_gauss_markov_is_larger_and_saturates():
     assert gm[36000] > 0.5 * gm[3600]
 
 
+def test_residual_drift_is_the_rms_of_the_window_means():
+    t_ns = np.arange(0, 301) * 1_000_000_000                 # 300 s of truth stamps at 1 Hz
+    ts = t_ns * 1e-9
+    # a drift of 2e-6 rad/s on x, one alternating +-1e-6 by 60 s window on y, none on z
+    sign = np.where(((ts - 0.5) // 60) % 2 == 0, 1.0, -1.0)   # of the increment ending at ts
+    y = np.concatenate(([0.0], np.cumsum(sign[1:] * 1e-6)))
+    err = np.stack([2e-6 * ts, y, np.zeros_like(ts)], axis=1)
+    rd = ev.residual_drift(t_ns, err, 0, 60.0)
+    np.testing.assert_allclose(rd, [2e-6, 1e-6, 0.0], atol=1e-12)
+    assert ev.residual_drift(t_ns[:50], err[:50], 0, 60.0) is None
+
+
 def test_angular_error_of_a_constant_drift_and_reduction():
     rate_hz, T = 100, 50.0
     n = int(T * rate_hz)

@@ -36,6 +36,7 @@ ARCSEC = ev.ARCSEC
 HORIZONS_S = (60.0, 600.0, 3600.0)
 BOUND_HORIZONS_S = (600.0, 3600.0)
 ALLAN_FIT_MIN_TAU_S = 1.0
+RESIDUAL_WINDOW_S = 60.0
 
 
 def fit_allan_noise(tau, adev):
@@ -119,6 +120,14 @@ def evaluate_primary(reader: BagReader, plots_dir: Path | None, na: dict | None 
         m['primary.angular_error_reduction_per_axis'] = red.tolist()
         m['primary.final_angular_error_raw_arcsec'] = (e_raw[-1] / ARCSEC).tolist()
         m['primary.final_angular_error_corrected_arcsec'] = (e_cor[-1] / ARCSEC).tolist()
+        # the drift each stream hands on (what the secondary level has to model), any scenario
+        for name, e in (('primary.residual_drift_deg_per_h', e_cor),
+                        ('primary.raw_residual_drift_deg_per_h', e_raw)):
+            rd = ev.residual_drift(tt, e, t0, RESIDUAL_WINDOW_S)
+            if rd is None:
+                na[name] = f'the run is shorter than {RESIDUAL_WINDOW_S:g} s'
+            else:
+                m[name] = (rd / DEG_PER_H).tolist()
     else:
         for name in NEEDS['truth_angle']:
             na[name] = no_angle
@@ -210,7 +219,8 @@ def evaluate_primary(reader: BagReader, plots_dir: Path | None, na: dict | None 
 NEEDS = {
     'truth_angle': ('primary.angular_error_reduction', 'primary.angular_error_reduction_per_axis',
                     'primary.final_angular_error_raw_arcsec',
-                    'primary.final_angular_error_corrected_arcsec'),
+                    'primary.final_angular_error_corrected_arcsec',
+                    'primary.residual_drift_deg_per_h', 'primary.raw_residual_drift_deg_per_h'),
     'free_run': ('primary.free_run_reduction', 'primary.free_run_reduction_per_axis'),
     'truth_drift': ('primary.drift_error_deg_per_h',),
     'bound': ('primary.drift_error_over_bound', 'primary.sigma_opt_deg_per_h'),

@@ -15,12 +15,12 @@ heading), the largest horizontal error inside a GPS outage (a gap in /gps/fix lo
 :data:`OUTAGE_PERIODS` GPS periods), the ANEES of the 9 navigation states against the reference and
 the ANEES of all 15 (time average of the NEES; 15 when consistent, not divided by the dimension).
 Truth of the sensor states: the gyro drift left in the stream the secondary saw (true drift minus
-the primary's compensation, /limu/drift held between its epochs) and the accelerometer bias plus the
-quasi-constant part of the errors the filter has no states for: ``(M_a - I) f_b`` with the 15-state
-model, its misalignment (off-diagonal) part alone with the 21-state model, whose scale-factor
-states carry the diagonal (with the plain bias truth the ANEES is reported as
-``secondary.anees_plain_bias_truth``). Per-block ANEES (3 each when consistent) show where an
-inconsistency sits. A metric whose input is missing is left out and named, with the reason, in the
+the compensation the primary applied, :func:`primary_compensation`, held between its epochs) and
+the accelerometer bias plus the quasi-constant part of the errors the filter has no states for:
+``(M_a - I) f_b`` with the 15-state model, its misalignment (off-diagonal) part alone with the
+21-state model, whose scale-factor states carry the diagonal (with the plain bias truth the ANEES
+is reported as ``secondary.anees_plain_bias_truth``). Per-block ANEES (3 each when consistent) show
+where an inconsistency sits. A metric whose input is missing is left out and named, with the reason, in the
 ``na`` dict the caller passes (docs/evaluation.md lists them).
 """
 from __future__ import annotations
@@ -36,6 +36,7 @@ from limu_damping.io.bag import BagReader
 from limu_damping.io.text.series import ReferenceSeries
 from limu_damping.offline import plots
 from limu_damping.offline.process import (
+    PRIMARY_COMPENSATION_TOPIC,
     PROCESSING_KEY,
     SECONDARY_EPOCH_TOPIC,
     SECONDARY_INNOVATION_TOPIC,
@@ -135,6 +136,24 @@ def _effective_sensor_errors(reader: BagReader, sim: dict, ep_t: np.ndarray,
     w_b = (cw[edges[1:]] - cw[edges[:-1]]) / n
     eye = np.eye(3)
     return f_b @ (dM_a - eye).T, w_b @ (dM_g - eye).T
+
+
+def primary_compensation(reader: BagReader, prim_cfg: dict):
+    """``(t_ns, rad/s (m, 3))`` of the compensation the primary applied to the stream from each
+    epoch close on, or None when it applied none. From the record ``process`` writes
+    (:data:`~limu_damping.offline.process.PRIMARY_COMPENSATION_TOPIC`); without it (a live
+    recording) the published total estimate /limu/drift, which is what was removed for
+    ``K_omega = 1`` (its residual is zero after each update), and nothing for ``K_omega = 0``."""
+    if PRIMARY_COMPENSATION_TOPIC in reader.topics:
+        c = reader.read_vector3(PRIMARY_COMPENSATION_TOPIC)
+        return c['t_ns'], c['xyz']
+    if float(prim_cfg.get('K_omega', 1.0)) == 0.0:
+        return None
+    topic = prim_cfg.get('drift_topic', '/limu/drift')
+    if topic not in reader.topics:
+        return None
+    d = reader.read_vector3(topic)
+    return d['t_ns'], d['xyz']
 
 
 def _rms(x, axis=0):
@@ -311,14 +330,11 @@ def evaluate_secondary(reader: BagReader, plots_dir: Path | None, fault_events=(
         else:
             truth_drift, truth_ba = sensor
             # the stream the secondary saw was compensated by the primary: its true gyro drift is
-            # the truth minus the compensation (the primary's published total estimate, held
-            # between its epochs; exact for K_omega = 1, where the residual is zero after each
-            # update)
+            # the truth minus what the primary removed (held between its epochs)
             drift_true = _interp(ep_t, truth_drift['t_ns'], truth_drift['xyz'])
-            prim_topic = cfg.get('primary', {}).get('drift_topic', '/limu/drift')
-            if prim_topic in reader.topics:
-                pd = reader.read_vector3(prim_topic)
-                drift_true = drift_true - _hold(ep_t, pd['t_ns'], pd['xyz'], np.zeros(3))
+            removed = primary_compensation(reader, cfg.get('primary', {}))
+            if removed is not None:
+                drift_true = drift_true - _hold(ep_t, removed[0], removed[1], np.zeros(3))
             ba_true = _interp(ep_t, truth_ba['t_ns'], truth_ba['xyz'])
             # sensor part: true minus estimated (core docstring)
             err[:, 9:15] = np.concatenate([ba_true - ep[:, 13:16], drift_true - ep[:, 10:13]],

@@ -37,6 +37,21 @@ def angular_error(t_ns_imu, dtheta_b, t_ns_truth, angle_true_b):
     return integrated_angle_at(t_ns_imu, dtheta_b, t_ns_truth) - np.asarray(angle_true_b)
 
 
+def residual_drift(t_ns_truth, err_b, t0_ns: int, window_s: float):
+    """Per axis, the RMS over consecutive ``window_s`` windows from ``t0_ns`` of the mean drift left in a
+    stream (its angular-error growth over the window / the window, rad/s); None when the run is
+    shorter than one window."""
+    t = np.asarray(t_ns_truth, np.int64)
+    w_ns = int(round(window_s * 1e9))
+    n = int((t[-1] - t0_ns) // w_ns) if t.size else 0
+    if n < 1:
+        return None
+    edges = (t0_ns + w_ns * np.arange(n + 1)).astype(float)
+    tf = t.astype(float)
+    e = np.stack([np.interp(edges, tf, np.asarray(err_b)[:, a]) for a in range(3)], axis=1)
+    return np.sqrt(np.mean(np.square(np.diff(e, axis=0) / window_s), axis=0))
+
+
 def error_reduction(err_raw, err_corr, *, start_index: int = 0):
     """Per-axis ratio |raw error growth| / |corrected error growth| from ``start_index`` to the end."""
     d_raw = np.abs(err_raw[-1] - err_raw[start_index])

@@ -41,6 +41,8 @@ from limu_damping.params.spec import ParameterError, load_params, select_values
 #: Extra topics written by ``process`` for evaluation only (not published by the nodes).
 FREE_RUN_PREFIX = '/limu/eval/free_run'
 OPEN_LOOP_PREFIX = '/limu/eval/open_loop'
+#: the primary's own compensation rates in force (Vector3Stamped, rad/s, from each epoch close on)
+PRIMARY_COMPENSATION_TOPIC = '/limu/eval/primary/compensation'
 #: metadata.yaml custom_data keys: the parameters that made the bag and those that processed it.
 SIMULATOR_KEY = 'limu_damping.simulator_params'
 PROCESSING_KEY = 'limu_damping.processing'
@@ -102,6 +104,7 @@ class PrimaryRun:
     stationary: np.ndarray
     status: dict = field(default_factory=dict)
     n_rejected: int = 0
+    compensation_b: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
 
 def run_primary(values: dict[str, Any], t_ns, dtheta_b, dv_b, progress=None) -> PrimaryRun:
@@ -124,19 +127,24 @@ def run_primary(values: dict[str, Any], t_ns, dtheta_b, dv_b, progress=None) -> 
         drift_b=np.array([e.drift_b for e in events]).reshape(-1, 3),
         drift_sigma_b=np.array([e.sigma_b for e in events]).reshape(-1, 3),
         stationary=np.array([e.stationary for e in events], bool),
-        status=proc.status(), n_rejected=rejected)
+        status=proc.status(), n_rejected=rejected,
+        compensation_b=np.array([e.compensation_b for e in events]).reshape(-1, 3))
 
 
 def write_primary(writer: BagWriter, run: PrimaryRun, published: tuple, *, imu_topic: str,
-                  drift_topic: str, frame_id: str) -> None:
+                  drift_topic: str, frame_id: str, compensation_topic: str | None = None) -> None:
     """Write the corrected Imu as the node publishes it (``published``: the ``(t_ns, rate_b,
     accel_b, ...)`` of :func:`primary_published` for ``run``: rate = corrected increment / the
-    sample's own interval, the input's specific force) and the drift estimates."""
+    sample's own interval, the input's specific force), the drift estimates and, with
+    ``compensation_topic``, the compensation in force after each epoch (for the evaluation)."""
     if published[0].size:
         writer.write_imu(published[0], published[1], published[2], topic=imu_topic,
                          frame_id=frame_id)
     if run.drift_t_ns.size:
         writer.write_vector3(run.drift_t_ns, run.drift_b, topic=drift_topic, frame_id=frame_id)
+        if compensation_topic is not None:
+            writer.write_vector3(run.drift_t_ns, run.compensation_b, topic=compensation_topic,
+                                 frame_id=frame_id)
 
 
 def copy_topics(reader: BagReader, writer: BagWriter, topics=None) -> None:
@@ -404,7 +412,8 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
         with writer.open():
             copy_topics(reader, writer)
             write_primary(writer, main, pubs['main'], imu_topic=values['output_topic'],
-                          drift_topic=values['drift_topic'], frame_id=frame_id)
+                          drift_topic=values['drift_topic'], frame_id=frame_id,
+                          compensation_topic=PRIMARY_COMPENSATION_TOPIC)
             for name, prefix in (('free_run', FREE_RUN_PREFIX), ('open_loop', OPEN_LOOP_PREFIX)):
                 if name in runs:
                     write_primary(writer, runs[name], pubs[name], imu_topic=prefix + '/imu/corrected',

@@ -53,6 +53,9 @@ class DriftEpoch:
     stationary: bool
     updated: bool                # the invariant was used at this epoch
     omega_axis_b: np.ndarray     # Earth rate projected on the axes (nan before alignment)
+    # the own compensation rates in force from t_ns on, rad/s (K_omega times the estimates so far; the
+    # external part of tight coupling not included): what the corrected stream has had removed
+    compensation_b: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
 @dataclass
@@ -299,7 +302,8 @@ class PrimaryProcessor:
             channels.set_compensation_rates(comp)
         self.stationary = stationary
         ds = np.array((drift, sigma))
-        ev = DriftEpoch(t_end, ds[0], ds[1], stationary, updated, om_b)
+        ev = DriftEpoch(t_end, ds[0], ds[1], stationary, updated, om_b,
+                        np.array([f.compensation for f in self.drift.filters]))
         events.append(ev)
         self.last_event = ev
         self.n_epochs += 1
