@@ -227,8 +227,8 @@ def replay_part(args, work: Path) -> None:
     lla0 = fix['lla'][ok[0]]
     params_file = work / 'replay_params.yaml'
     params_file.write_text(yaml.safe_dump({
-        'primary_processing': {'ros__parameters': {}},
-        'secondary_processing': {'ros__parameters': {
+        '/**/primary_processing': {'ros__parameters': {}},
+        '/**/secondary_processing': {'ros__parameters': {
             'alignment_duration_s': ALIGNMENT_S, 'imu_lag_s': IMU_LAG_S,
             'initial_lat_deg': float(np.degrees(lla0[0])),
             'initial_lon_deg': float(np.degrees(lla0[1])), 'initial_alt_m': float(lla0[2])}}}))

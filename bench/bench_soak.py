@@ -99,8 +99,8 @@ def write_params(bag: Path, path: Path) -> Path:
     ok = np.flatnonzero(np.all(np.isfinite(fix['lla']), axis=1) & (fix['status'] >= 0))
     lla0 = fix['lla'][ok[0]]
     path.write_text(yaml.safe_dump({
-        'primary_processing': {'ros__parameters': {}},
-        'secondary_processing': {'ros__parameters': {
+        '/**/primary_processing': {'ros__parameters': {}},
+        '/**/secondary_processing': {'ros__parameters': {
             'alignment_duration_s': ALIGNMENT_S, 'imu_lag_s': IMU_LAG_S,
             'initial_lat_deg': float(np.degrees(lla0[0])),
             'initial_lon_deg': float(np.degrees(lla0[1])), 'initial_alt_m': float(lla0[2])}}}))
@@ -361,8 +361,11 @@ def soak(duration_s: float, rate: float, work: Path, *, warmup_s: float = 120.0,
     c = listener.counter
     hops = [  # (what, sent, received)
         ('raw Imu: replay -> primary', published.get('/limu/imu/raw'), c('primary', 'samples_in')),
-        ('/gps/fix: replay -> secondary', published.get('/gps/fix'), c('secondary', 'gps_fix_in')),
-        ('/gps/vel: replay -> secondary', published.get('/gps/vel'), c('secondary', 'gps_vel_in')),
+        # the replayer publishes the bag's /gps/* in its namespace (/limu)
+        ('/gps/fix: replay -> secondary', published.get('/limu/gps/fix'),
+         c('secondary', 'gps_fix_in')),
+        ('/gps/vel: replay -> secondary', published.get('/limu/gps/vel'),
+         c('secondary', 'gps_vel_in')),
         ('corrected Imu: primary -> secondary', c('primary', 'samples_out'),
          c('secondary', 'imu_in')),
         ('corrected Imu: primary -> recorder', c('primary', 'samples_out'),

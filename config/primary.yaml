@@ -3,7 +3,9 @@
 # invariant, damping K_omega; the input checks (params/input_health.py). dv_b is passed through
 # unchanged. Units are in the names (limu_damping/params/primary.py).
 # Generated from the parameter tables by `python -m limu_damping.cli.config_files`; every parameter
-# of the node is listed (a name not listed is rejected at start-up).
+# of the node is listed (a name not listed is rejected at start-up). Relative topic names resolve in
+# the node's namespace (/limu unless -r __ns:=... or a launch namespace says otherwise); a bag names
+# them /limu/..., /gps/fix, /gps/vel.
 /**/primary_processing:
   ros__parameters:
     # Gram smoothing window N (samples); noise gain ~(m+1)^2/N. Allowed: [3, 4001].
@@ -126,11 +128,11 @@
     # the secondary's speed below this (loop closed). Allowed: (0.0, 1000.0].
     stationary_max_speed_mps: 0.05
     # raw IMU (Imu, increments as rates). Allowed: any str.
-    input_topic: '/limu/imu/raw'
+    input_topic: 'imu/raw'
     # corrected IMU. Allowed: any str.
-    output_topic: '/limu/imu/corrected'
+    output_topic: 'imu/corrected'
     # total drift estimate (Vector3Stamped, rad/s) each epoch. Allowed: any str.
-    drift_topic: '/limu/drift'
+    drift_topic: 'drift'
     # queue depth of the IMU subscription and publication (10 s at 1 kHz: an overrun KEEP_LAST
     # history loses and reorders samples). Allowed: [1, 1000000].
     qos_depth: 10000
@@ -141,10 +143,10 @@
     feedback_enabled: false
     # requests from the secondary (DiagnosticStatus: session, seq, t_apply_ns, totals). Allowed: any
     # str.
-    feedback_request_topic: '/limu/feedback/request'
+    feedback_request_topic: 'feedback/request'
     # echo of the applied totals (DiagnosticStatus: session, seq, t_from_ns, totals, prev.*).
     # Allowed: any str.
-    feedback_echo_topic: '/limu/feedback/applied'
+    feedback_echo_topic: 'feedback/applied'
     # Expected frame_id of the IMU input; '' = the first one received (a message with another
     # frame_id is rejected and counted). Allowed: any str.
     input_frame_id: ''

@@ -1,30 +1,32 @@
 # Secondary processing: SINS + robust error-state filter + damping, GPS and IMU input checks. Units
 # are in the names; every value is validated at start-up (limu_damping/params/secondary.py).
 # Generated from the parameter tables by `python -m limu_damping.cli.config_files`; every parameter
-# of the node is listed (a name not listed is rejected at start-up).
+# of the node is listed (a name not listed is rejected at start-up). Relative topic names resolve in
+# the node's namespace (/limu unless -r __ns:=... or a launch namespace says otherwise); a bag names
+# them /limu/..., /gps/fix, /gps/vel.
 /**/secondary_processing:
   ros__parameters:
     # Input IMU increments (sensor_msgs/Imu, rates = increments/dt). Allowed: any str.
-    imu_topic: '/limu/imu/corrected'
+    imu_topic: 'imu/corrected'
     # GPS fixes (sensor_msgs/NavSatFix). Allowed: any str.
-    gps_fix_topic: '/gps/fix'
+    gps_fix_topic: 'gps/fix'
     # GPS velocity (geometry_msgs/TwistWithCovarianceStamped, ENU). Allowed: any str.
-    gps_vel_topic: '/gps/vel'
+    gps_vel_topic: 'gps/vel'
     # Navigation output (nav_msgs/Odometry, ENU pose, body twist). Allowed: any str.
-    odometry_topic: '/limu/nav/odometry'
+    odometry_topic: 'nav/odometry'
     # Navigation output (sensor_msgs/NavSatFix). Allowed: any str.
-    fix_topic: '/limu/nav/fix'
+    fix_topic: 'nav/fix'
     # Estimated gyro drift (Vector3Stamped, rad/s). Allowed: any str.
-    gyro_bias_topic: '/limu/nav/gyro_bias'
+    gyro_bias_topic: 'nav/gyro_bias'
     # Estimated accelerometer bias (Vector3Stamped, m/s^2). Allowed: any str.
-    accel_bias_topic: '/limu/nav/accel_bias'
+    accel_bias_topic: 'nav/accel_bias'
     # Tight coupling: cumulative drift request to the primary (diagnostic_msgs/DiagnosticStatus
     # key/values: session, seq, t_apply_ns, totals; see limu_damping/nodes/feedback.py). Allowed:
     # any str.
-    feedback_topic: '/limu/feedback/request'
+    feedback_topic: 'feedback/request'
     # Tight coupling: what the primary applied (DiagnosticStatus key/values: session, seq,
     # t_from_ns, applied totals). Allowed: any str.
-    feedback_echo_topic: '/limu/feedback/applied'
+    feedback_echo_topic: 'feedback/applied'
     # Local ENU frame of the pose (origin at the alignment point). Allowed: any str.
     world_frame_id: 'map'
     # Body frame (FLU) of the twist. Allowed: any str.

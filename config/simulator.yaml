@@ -3,7 +3,9 @@
 # (limu_damping/params/simulator.py). Window lists are flat [start_s, duration_s, ...]; a window of
 # duration 0 is ignored.
 # Generated from the parameter tables by `python -m limu_damping.cli.config_files`; every parameter
-# of the node is listed (a name not listed is rejected at start-up).
+# of the node is listed (a name not listed is rejected at start-up). Relative topic names resolve in
+# the node's namespace (/limu unless -r __ns:=... or a launch namespace says otherwise); a bag names
+# them /limu/..., /gps/fix, /gps/vel.
 /**/rlg_simulator:
   ros__parameters:
     # Trajectory: static bench, turntable indexing or vehicle drive. Allowed: one of 'static',
@@ -126,19 +128,19 @@
     # Antenna position in the body frame (FLU), m. Allowed: [-100.0, 100.0].
     gps_lever_arm_b_m: [0.0, 0.0, 0.0]
     # IMU output topic (sensor_msgs/Imu). Allowed: any str.
-    imu_topic: '/limu/imu/raw'
+    imu_topic: 'imu/raw'
     # GPS fix topic (sensor_msgs/NavSatFix). Allowed: any str.
-    gps_fix_topic: '/gps/fix'
+    gps_fix_topic: 'gps/fix'
     # GPS velocity topic (geometry_msgs/TwistWithCovarianceStamped). Allowed: any str.
-    gps_vel_topic: '/gps/vel'
+    gps_vel_topic: 'gps/vel'
     # Truth odometry topic (nav_msgs/Odometry). Allowed: any str.
-    truth_odometry_topic: '/limu/truth/odometry'
+    truth_odometry_topic: 'truth/odometry'
     # True gyro drift topic (Vector3Stamped, rad/s). Allowed: any str.
-    truth_drift_topic: '/limu/truth/drift'
+    truth_drift_topic: 'truth/drift'
     # True accelerometer bias topic (Vector3Stamped, m/s^2). Allowed: any str.
-    truth_accel_bias_topic: '/limu/truth/accel_bias'
+    truth_accel_bias_topic: 'truth/accel_bias'
     # True integral of omega_ib_b per axis (Vector3Stamped, rad). Allowed: any str.
-    truth_angle_topic: '/limu/truth/angle'
+    truth_angle_topic: 'truth/angle'
     # Publish the truth topics. Allowed: any bool.
     publish_truth: true
     # Publish /clock with the simulated time. Allowed: any bool.

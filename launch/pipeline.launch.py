@@ -5,12 +5,13 @@
     ros2 launch limu_damping pipeline.launch.py namespace:=robot1      # a second pipeline beside
 
 Each node runs as its own process with its YAML parameters from share/limu_damping/config, in the
-namespace ``namespace``. The input node (simulator or replayer) waits for the primary to subscribe
-before it publishes anything, so a first start that compiles the kernels loses no data. When the
-input node ends (the simulated duration or the bag is over) or dies, the primary and then the
-secondary finish what they received and exit, and the launch ends (``end_with_input:=false`` keeps
-them running). A wrong ``source`` or a missing ``bag`` ends
-the launch at once with one line saying so.
+namespace ``namespace`` (default ``limu``: /limu/imu/raw, /limu/nav/odometry ...; ``namespace:=/``
+for the root; /diagnostics and /clock are the same in every namespace). The input node (simulator
+or replayer) waits for the primary to subscribe before it publishes anything, so a first start
+that compiles the kernels loses no data. When the input node ends (the simulated duration or the
+bag is over) or dies, the primary and then the secondary finish what they received and exit, and
+the launch ends (``end_with_input:=false`` keeps them running). A wrong ``source`` or a missing
+``bag`` ends the launch at once with one line saying so.
 """
 import os
 
@@ -41,7 +42,9 @@ def _pipeline(context):
     source = LaunchConfiguration('source').perform(context)
     if source not in SOURCES:
         raise ValueError(f"source:={source!r} is not one of {', '.join(SOURCES)}")
-    namespace = LaunchConfiguration('namespace').perform(context).strip('/')
+    # relative, so that an enclosing PushRosNamespace still applies; '/' for the root (an empty
+    # namespace would leave the nodes in their own default, /limu)
+    namespace = LaunchConfiguration('namespace').perform(context).strip().strip('/') or '/'
     use_sim_time = _flag(context, 'use_sim_time')
     end_with_input = _flag(context, 'end_with_input')
     source_name = 'rlg_simulator' if source == 'simulator' else 'bag_replay'
@@ -90,9 +93,10 @@ def generate_launch_description():
     args = [
         DeclareLaunchArgument('source', default_value='simulator',
                               description='where the IMU and GPS come from: ' + ' | '.join(SOURCES)),
-        DeclareLaunchArgument('namespace', default_value='',
-                              description='namespace of the nodes (a second pipeline beside the '
-                                          'first: namespace:=robot2)'),
+        DeclareLaunchArgument('namespace', default_value='limu',
+                              description='namespace of the nodes and their topics (a second '
+                                          'pipeline beside the first: namespace:=robot2; / = the '
+                                          'root)'),
         DeclareLaunchArgument('scenario', default_value='vehicle',
                               description='simulator scenario: static | turntable | vehicle'),
         DeclareLaunchArgument('duration_s', default_value='600.0',

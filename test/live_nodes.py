@@ -188,13 +188,15 @@ class Probe:
                             for ep, n, k in eps), procs)
 
     def wait_node_outputs(self, diags: list, need: dict, procs=None,
-                          timeout: float = START_TIMEOUT_S) -> None:
+                          timeout: float = START_TIMEOUT_S, hardware_id: str | None = None) -> None:
         """Until the /diagnostics recorded in ``diags`` show, for each ``{status name prefix:
         (key, n)}``, a status whose value ``key`` is >= n: the node's own count of the readers its
         output writer has matched (the handshake for a link between two nodes, which this process
-        cannot observe on an endpoint of its own)."""
+        cannot observe on an endpoint of its own). ``hardware_id``: only the statuses of the nodes
+        in that namespace (a node reports its namespace there)."""
         def ok(prefix, key, n):
-            return any(int(v.get(key, -1)) >= n for _, _, v in diag_values(diags[-20:], prefix))
+            return any(int(v.get(key, -1)) >= n
+                       for _, _, v in diag_values(diags[-40:], prefix, hardware_id))
         self.spin_until(lambda: all(ok(p, k, n) for p, (k, n) in need.items()), timeout,
                         'node outputs matched: ' + ', '.join(f'{p} {k} >= {n}'
                                                             for p, (k, n) in need.items()), procs)
@@ -206,7 +208,7 @@ class Probe:
         writers, and the nodes' own output writers their readers (the primary's: the secondary and
         this probe; the secondary's ``nav_topic``: this probe)."""
         key = {'/limu/nav/fix': 'fix_subscribers', '/limu/nav/odometry': 'odometry_subscribers'}
-        self.wait_matched({'/limu/imu/raw': 1, '/gps/fix': 1, '/gps/vel': 1,
+        self.wait_matched({'/limu/imu/raw': 1, '/limu/gps/fix': 1, '/limu/gps/vel': 1,
                            '/limu/imu/corrected': 1, nav_topic: 1, **(extra or {})}, procs)
         self.wait_node_outputs(diags, {'primary_processing': ('output_subscribers', 2),
                                        'secondary_processing': (key[nav_topic], 1)}, procs)
@@ -382,7 +384,7 @@ class Feed:
 
 def imu_gps_items(probe: Probe, t_ns, omega_b, f_b, gps=None, imu_qos=None):
     """``(t_ns, publisher, message)`` of an IMU stream (rates, /limu/imu/raw) and, if ``gps`` (the
-    simulator's GPS record) is given, its fixes and velocities (/gps/fix, /gps/vel), each just after
+    simulator's GPS record) is given, its fixes and velocities (/limu/gps/fix, /limu/gps/vel), each just after
     the IMU sample of its stamp (as a receiver delivers them). Creates the publishers on ``probe``."""
     from geometry_msgs.msg import TwistWithCovarianceStamped
     from sensor_msgs.msg import Imu, NavSatFix
@@ -390,8 +392,8 @@ def imu_gps_items(probe: Probe, t_ns, omega_b, f_b, gps=None, imu_qos=None):
     from limu_damping.nodes import common
     pub = probe.publisher(Imu, '/limu/imu/raw', imu_qos or common.stream_qos(10000))
     if gps is not None:
-        pub_fix = probe.publisher(NavSatFix, '/gps/fix', common.low_rate_qos())
-        pub_vel = probe.publisher(TwistWithCovarianceStamped, '/gps/vel', common.low_rate_qos())
+        pub_fix = probe.publisher(NavSatFix, '/limu/gps/fix', common.low_rate_qos())
+        pub_vel = probe.publisher(TwistWithCovarianceStamped, '/limu/gps/vel', common.low_rate_qos())
 
     def items():
         j = 0
@@ -406,12 +408,14 @@ def imu_gps_items(probe: Probe, t_ns, omega_b, f_b, gps=None, imu_qos=None):
     return items()
 
 
-def diag_values(msgs, name_prefix: str) -> list[tuple[int, str, dict]]:
-    """``(level, message, {key: value})`` of every DiagnosticStatus whose name starts so."""
+def diag_values(msgs, name_prefix: str, hardware_id: str | None = None
+                ) -> list[tuple[int, str, dict]]:
+    """``(level, message, {key: value})`` of every DiagnosticStatus whose name starts so (and whose
+    ``hardware_id``, the reporting node's namespace, is ``hardware_id`` when given)."""
     out = []
     for m in msgs:
         for st in m.status:
-            if st.name.startswith(name_prefix):
+            if st.name.startswith(name_prefix) and hardware_id in (None, st.hardware_id):
                 level = st.level[0] if isinstance(st.level, (bytes, bytearray)) else int(st.level)
                 out.append((level, st.message, {kv.key: kv.value for kv in st.values}))
     return out

@@ -53,9 +53,23 @@ def _same_cdr(received, recorded):
     return True
 
 
+def _live(recorded: str) -> str:
+    """Where the replayer (namespace /limu) publishes the bag topic ``recorded``."""
+    from limu_damping.params.topics import DEFAULT_NAMESPACE, relative_name
+    name = relative_name(recorded)
+    return name if name.startswith('/') else f'{DEFAULT_NAMESPACE}/{name}'
+
+
+def test_live_names_of_the_bag_layout():
+    assert [_live(t) for t in TOPICS] == ['/limu/imu/raw', '/limu/gps/fix', '/limu/gps/vel',
+                                          '/limu/truth/drift']
+    assert _live('/clock') == '/clock' and _live('/replayed/imu') == '/replayed/imu'
+
+
 def _replay_into_probe(ros_env, argv, listen, timeout_s=600.0, subscribe_after_s=0.0):
     """Run ``limu-damping replay`` while raw subscriptions in this process collect ``listen``
-    (created ``subscribe_after_s`` after the replayer logged that it waits for subscribers).
+    (bag names; each on the name the replayer publishes it under, :func:`_live`), created
+    ``subscribe_after_s`` after the replayer logged that it waits for subscribers.
 
     Returns ({topic: [bytes]}, {topic: [arrival monotonic s]}, [clock ns], returncode, output).
     """
@@ -77,7 +91,7 @@ def _replay_into_probe(ros_env, argv, listen, timeout_s=600.0, subscribe_after_s
         assert proc.poll() is None, head + stop(proc)
     probe = Probe('replay_probe')
     arrival = {t: [] for t in listen}
-    got = {t: probe.subscribe(message_class(msgtype), t, stream_qos(5000),
+    got = {t: probe.subscribe(message_class(msgtype), _live(t), stream_qos(5000),
                               lambda _d, _a=arrival[t]: _a.append(time.monotonic()), raw=True)
            for t, msgtype in listen.items()}
     clock = []
@@ -111,9 +125,9 @@ def test_replay_delivers_every_message_bit_identical_with_clock(ros_env, sim_bag
         # Counts exact, order kept, bytes (so header stamps and every field) equal to the bag's.
         assert len(got[t]) == len(expected[t]), (t, len(got[t]), len(expected[t]), out)
         assert _same_cdr(got[t], expected[t]), t
-    # The summary reports what was published per topic.
+    # The summary reports what was published per topic, under the names it was published.
     for t in TOPICS:
-        assert f'published {len(expected[t]):9d} {t}' in out, out
+        assert f'published {len(expected[t]):9d} {_live(t)}' in out, out
     # /clock from bag time: non-decreasing, within the bag, to its end (the bag's own /clock is not
     # replayed). /clock is KEEP_LAST 1 (as rclpy's TimeSource reads it): a reader that falls behind
     # gets the newest, so the first value is not asserted; the last one is acknowledged at the end.

@@ -77,8 +77,8 @@ def equivalence_run(tmp_path_factory):
         fix = r.read_navsatfix('/gps/fix')
     ok = np.flatnonzero(np.all(np.isfinite(fix['lla']), axis=1) & (fix['status'] >= 0))
     lla0 = fix['lla'][ok[0]]
-    params = {'primary_processing': {'ros__parameters': {}},
-              'secondary_processing': {'ros__parameters': {
+    params = {'/**/primary_processing': {'ros__parameters': {}},
+              '/**/secondary_processing': {'ros__parameters': {
                   'alignment_duration_s': ALIGNMENT_S, 'imu_lag_s': IMU_LAG_S,
                   'initial_lat_deg': float(np.degrees(lla0[0])),
                   'initial_lon_deg': float(np.degrees(lla0[1])),

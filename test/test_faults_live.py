@@ -106,8 +106,8 @@ def test_live_nodes_survive_and_flag_injected_faults(ros_env):
            'bias': probe.subscribe(Vector3Stamped, '/limu/nav/gyro_bias', common.lossless_qos(5000))}
     diags = probe.subscribe_diagnostics(common.lossless_qos(1000))
     pub_imu = probe.publisher(Imu, '/limu/imu/raw', common.lossless_qos(20000))
-    pub_fix = probe.publisher(NavSatFix, '/gps/fix', common.low_rate_qos())
-    pub_vel = probe.publisher(TwistWithCovarianceStamped, '/gps/vel', common.low_rate_qos())
+    pub_fix = probe.publisher(NavSatFix, '/limu/gps/fix', common.low_rate_qos())
+    pub_vel = probe.publisher(TwistWithCovarianceStamped, '/limu/gps/vel', common.low_rate_qos())
 
     def items():
         k_gps = 0

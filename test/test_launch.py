@@ -147,5 +147,8 @@ def test_launch_runs_the_pipeline_to_the_end_of_the_input(ros_env):
     m = re.search(r'primary processing: samples in (\d+), out (\d+)', out)
     assert m and int(m.group(1)) == int(m.group(2)) == duration * 1000, out
     assert 'secondary processing' in out, out
+    # the start-up lines name the topics resolved in the namespace
+    assert 'primary processing /launch_test/imu/raw -> /launch_test/imu/corrected' in out, out
+    assert '/launch_test/gps/fix' in out, out
     assert not re.search(r'process has died.*(primary|secondary)_processing', out), out
     assert os.environ.get('ROS_DOMAIN_ID') == ros_env.get('ROS_DOMAIN_ID')

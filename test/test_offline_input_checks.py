@@ -377,8 +377,8 @@ def test_live_nodes_equal_offline_on_the_faulty_bag(faulty_bag, tmp_path):
         fix, _ = read_gps_messages(r)
     good = np.flatnonzero(np.isfinite(fix['lla']).all(axis=1) & (fix['status'] >= 0))
     lla0 = fix['lla'][good[0]]
-    params = {'primary_processing': {'ros__parameters': {}},
-              'secondary_processing': {'ros__parameters': {
+    params = {'/**/primary_processing': {'ros__parameters': {}},
+              '/**/secondary_processing': {'ros__parameters': {
                   'alignment_duration_s': 8.0, 'imu_lag_s': eq.IMU_LAG_S,
                   'initial_lat_deg': float(np.degrees(lla0[0])),
                   'initial_lon_deg': float(np.degrees(lla0[1])), 'initial_alt_m': float(lla0[2])}}}

@@ -357,7 +357,7 @@ def test_real_node_startup_refuses_bad_values(node, ros_env, tmp_path):
                              ('gps_outage_windows_s', '[1.0, 2.0, 3.0]')]}[node]
     # the parameter file sets the first one to "text" (a wrong type, or not one of the choices)
     pfile = tmp_path / 'bad.yaml'
-    pfile.write_text(f'{node}:\n  ros__parameters:\n    {bad[0][0]}: "text"\n')
+    pfile.write_text(f'/**/{node}:\n  ros__parameters:\n    {bad[0][0]}: "text"\n')
     cmd = [sys.executable, '-m', f'limu_damping.nodes.{node}', '--ros-args']
     runs = [(name, cmd + ['-p', f'{name}:={value}']) for name, value in bad]
     runs += [(bad[0][0], cmd + ['--params-file', str(pfile)]),

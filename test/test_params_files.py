@@ -146,7 +146,7 @@ def test_every_node_and_the_cli_refuse_a_bad_params_file_in_one_line(tmp_path, r
         other = 'secondary_processing' if node != 'secondary_processing' else 'primary_processing'
         path = _write(tmp_path, f'{other}:\n  ros__parameters:\n    use_sim_time: false\n',
                       f'for_{other}_{node}.yaml')
-        runs.append((node, 'no_section', f'no section applies to node /{node}',
+        runs.append((node, 'no_section', f'no section applies to node /limu/{node}',
                      cmd + ['--params-file', str(path)]))
     # what rcl itself refuses: its log line and traceback become one line
     runs.append(('primary_processing', 'bad_remap', "invalid ROS arguments: failed to initialize "

@@ -122,7 +122,7 @@ def test_bad_parameters_exit_nonzero_naming_the_parameter(ros_env, arg, name):
 @pytest.mark.live
 def test_params_file_is_read_and_validated(ros_env, tmp_path):
     good = tmp_path / 'good.yaml'
-    good.write_text('rlg_simulator:\n  ros__parameters:\n    duration_s: 0.3\n'
+    good.write_text('/**/rlg_simulator:\n  ros__parameters:\n    duration_s: 0.3\n'
                     '    scenario: turntable\n    real_time_factor: 3.0\n    min_subscribers: 0\n')
     r = subprocess.run(NODE + ['--params-file', str(good)], env=ros_env, capture_output=True,
                        text=True, timeout=60)

@@ -193,8 +193,8 @@ def test_demo_evaluation_bag_merges_inputs_outputs_and_parameters(tmp_path):
     sim = tmp_path / 'sim'
     write_bag(values, sim, progress=False)
     params = tmp_path / 'params.yaml'
-    params.write_text(yaml.safe_dump({'primary_processing': {'ros__parameters': {}},
-                                      'secondary_processing': {'ros__parameters': {
+    params.write_text(yaml.safe_dump({'/**/primary_processing': {'ros__parameters': {}},
+                                      '/**/secondary_processing': {'ros__parameters': {
                                           'alignment_duration_s': 5.0}}}))
     demo.add_initial_position(params, sim)
     # stand-in for the live recording: the offline outputs, written as the recorder would

@@ -70,8 +70,8 @@ def test_runtime_parameter_changes_refused_or_applied_safely(ros_env):
     imu_pub = probe.pubs['/limu/imu/raw']
     procs = {'primary': start('primary_processing', PRIMARY, ros_env),
              'secondary': start('secondary_processing', _secondary_params(sim), ros_env)}
-    pc = AsyncParameterClient(probe.node, 'primary_processing')
-    sc = AsyncParameterClient(probe.node, 'secondary_processing')
+    pc = AsyncParameterClient(probe.node, '/limu/primary_processing')
+    sc = AsyncParameterClient(probe.node, '/limu/secondary_processing')
     logs = {}
     refused = []
     try:

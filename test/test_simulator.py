@@ -91,7 +91,9 @@ def test_yaml_file_lists_every_parameter_with_the_defaults():
     from limu_damping.params.simulator import NODE_ONLY, simulator_values
     params = load_yaml_params(config_dir() / 'simulator.yaml', 'rlg_simulator')
     assert set(params) == {s.name for s in SIMULATOR_SPECS} | set(NODE_ONLY)
-    assert simulator_values() == resolve(SIMULATOR_SPECS)
+    from limu_damping.params.topics import bag_names
+    # the offline tools' values: the topics as the bag names them
+    assert simulator_values() == bag_names(resolve(SIMULATOR_SPECS))
 
 
 @pytest.mark.parametrize('name,value', [

@@ -39,7 +39,9 @@ CONFIGS = {
         '(limu_damping/params/secondary.py).')),
 }
 _FOOTER = ('Generated from the parameter tables by `python -m limu_damping.cli.config_files`; '
-           'every parameter of the node is listed (a name not listed is rejected at start-up).')
+           'every parameter of the node is listed (a name not listed is rejected at start-up). '
+           "Relative topic names resolve in the node's namespace (/limu unless -r __ns:=... or a "
+           'launch namespace says otherwise); a bag names them /limu/..., /gps/fix, /gps/vel.')
 WIDTH = 100
 
 

@@ -41,10 +41,11 @@ HEADLINE = ('primary.angular_error_reduction', 'primary.free_run_reduction',
             'primary.drift_error_over_bound', 'primary.allan_quantization_ratio',
             'primary.allan_arw_ratio', 'secondary.horizontal_rms_m', 'secondary.vertical_rms_m',
             'secondary.max_outage_drift_m', 'secondary.anees')
-#: What the recorder records live: the nodes' outputs and the GPS the secondary consumed.
-LIVE_TOPICS = ('/limu/imu/corrected', '/limu/drift', '/limu/nav/odometry', '/limu/nav/fix',
-               '/limu/nav/gyro_bias', '/limu/nav/accel_bias', '/gps/fix', '/gps/vel', '/diagnostics')
-#: Topics the replayer publishes (the nodes' inputs, and truth for the recorder's bag time line).
+#: What the recorder records live (in its namespace, /limu): the nodes' outputs and the GPS the
+#: secondary consumed; the bag names them as the simulated bag does (/limu/..., /gps/...).
+LIVE_TOPICS = ('imu/corrected', 'drift', 'nav/odometry', 'nav/fix', 'nav/gyro_bias',
+               'nav/accel_bias', 'gps/fix', 'gps/vel', '/diagnostics')
+#: Topics the replayer publishes, as the bag names them (the nodes' inputs).
 REPLAY_TOPICS = ('/limu/imu/raw', '/gps/fix', '/gps/vel')
 NODES = ('limu_damping.nodes.primary_processing', 'limu_damping.nodes.secondary_processing')
 
@@ -60,15 +61,15 @@ def vehicle_params(out: Path, duration_s: float, stationary_s: float, outage: tu
     """Parameter file of the vehicle run: simulator, primary and secondary sections."""
     import yaml
 
-    doc = {'rlg_simulator': {'ros__parameters': {
+    doc = {'/**/rlg_simulator': {'ros__parameters': {
                'scenario': 'vehicle', 'duration_s': float(duration_s), 'seed': 1,
                'vehicle_initial_stationary_s': float(stationary_s),
                'gps_outage_windows_s': [float(outage[0]), float(outage[1])]}},
-           'primary_processing': {'ros__parameters': {}},
+           '/**/primary_processing': {'ros__parameters': {}},
            # alignment within the stationary start; the IMU held 1 s behind the newest sample so
            # that a GPS fix racing the corrected IMU over DDS is still applied at its own stamp
            # (0.3 s, as in test_equivalence, let one fix through late on the loaded machine)
-           'secondary_processing': {'ros__parameters': {
+           '/**/secondary_processing': {'ros__parameters': {
                'alignment_duration_s': float(stationary_s - 5.0), 'imu_lag_s': 1.0}}}
     path = out / 'vehicle_params.yaml'
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
@@ -88,7 +89,7 @@ def add_initial_position(params: Path, bag: Path) -> None:
     ok = np.flatnonzero(np.all(np.isfinite(fix['lla']), axis=1) & (fix['status'] >= 0))
     lla0 = fix['lla'][ok[0]]
     doc = yaml.safe_load(params.read_text())
-    doc['secondary_processing']['ros__parameters'].update({
+    doc['/**/secondary_processing']['ros__parameters'].update({
         'initial_lat_deg': float(np.degrees(lla0[0])), 'initial_lon_deg': float(np.degrees(lla0[1])),
         'initial_alt_m': float(lla0[2])})
     params.write_text(yaml.safe_dump(doc, sort_keys=False))
@@ -115,7 +116,7 @@ def run_live(bag: Path, rec_bag: Path, params: Path, rate: float, logdir: Path) 
     rclpy.init(context=ctx)
     types = dict(TOPICS, **dict.fromkeys(('/limu/nav/gyro_bias', '/limu/nav/accel_bias'),
                                          'geometry_msgs/msg/Vector3Stamped'))
-    rec = Recorder(context=ctx, topic_types={t: types[t] for t in LIVE_TOPICS},
+    rec = Recorder(context=ctx, topic_types=types,
                    parameter_overrides=[Parameter('bag', value=str(rec_bag)),
                                         Parameter('topics', value=' '.join(LIVE_TOPICS)),
                                         Parameter('qos_depth', value=20000)])
@@ -141,7 +142,7 @@ def run_live(bag: Path, rec_bag: Path, params: Path, rate: float, logdir: Path) 
         while time.monotonic() < t_end and not (
                 all(rec.count_publishers(t) >= 1 for t in ('/limu/imu/corrected',
                                                            '/limu/nav/odometry'))
-                and all(rec.count_subscribers(t) >= 2 for t in ('/gps/fix', '/gps/vel'))):
+                and all(rec.count_subscribers(t) >= 2 for t in ('gps/fix', 'gps/vel'))):
             ex.spin_once(timeout_sec=0.05)
             if any(p.poll() is not None for p in procs):
                 raise RuntimeError(f'a node exited at start-up; see {logdir}/*.log')

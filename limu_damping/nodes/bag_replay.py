@@ -14,16 +14,23 @@ sees a message from its future. The bag's own ``/clock`` topic is not replayed (
 clock source). With ``loop`` the bag starts again at its first message: bag time, and so /clock and
 every header stamp, jump backwards -- the nodes downstream must handle it (docs/algorithms.md, Conventions).
 
-Topics are selected with ``topics`` (comma or space separated; empty = all) and renamed with
-``remap`` (``FROM:=TO`` pairs, comma or space separated). ROS string arrays do not fit the shared
-ParamSpec tables (lists are float lists there), hence plain strings.
+Topics are selected with ``topics`` (names as in the bag, comma or space separated; empty = all).
+They are published in the replayer's namespace (``/limu`` unless ``-r __ns:=/robot1`` or a launch
+``namespace`` moves it): a recorded ``<bag_namespace>/X`` (``/limu/imu/raw``) and the GNSS topics of
+the package's layout (``/gps/fix``, ``/gps/vel``) become the relative ``X`` (``/robot1/imu/raw``);
+``/clock``, ``/diagnostics`` and names outside ``bag_namespace`` keep their recorded name
+(:func:`limu_damping.params.topics.relative_name`). ``remap`` (``FROM:=TO`` pairs, comma or space
+separated, FROM as in the bag) renames one explicitly; a relative TO also lands in the namespace.
+ROS string arrays do not fit the shared ParamSpec tables (lists are float lists there), hence plain
+strings.
 
 Flow control through a chain (``flow_control``; on by default at ``rate = 0``): KEEP_ALL only
 throttles the replayer against its *direct* readers; a node that acknowledges a sample into its own
 10 s input queue lets the replayer run on, and a slower node further down then loses samples when
 its queue overflows (measured: rate 0 into primary -> secondary lost most of the corrected stream).
 With flow control the replayer also subscribes to ``flow_topics`` -- stamped outputs at the end of
-the chain, by default /limu/drift (primary, every epoch) and /limu/nav/odometry (secondary, 10 Hz)
+the chain, by default drift (primary, every epoch) and nav/odometry (secondary, 10 Hz) in the
+replayer's namespace
 -- and holds a message while its bag time is more than ``flow_window_s`` ahead of the slowest of
 those topics that has published yet (auto: only when one of them has a publisher when the
 playback starts; ``on``: always). Every queue in the chain then holds at most that window (3 s,
@@ -57,6 +64,7 @@ from limu_damping.nodes import common
 from limu_damping.params.exit_codes import NOT_ACKNOWLEDGED
 from limu_damping.params.lifetime import start_specs
 from limu_damping.params.spec import ParameterError, ParamSpec
+from limu_damping.params.topics import BAG_NAMESPACE, bag_name, in_namespace, relative_name
 
 NODE_NAME = 'bag_replay'
 _NS = 1_000_000_000
@@ -69,7 +77,11 @@ REPLAY_SPECS = (
               'jumps backwards).'),
     ParamSpec('loops', 0, 'With loop: number of passes, 0 = until shut down.', low=0),
     ParamSpec('topics', '', 'Topics to replay, comma or space separated; empty = every topic.'),
-    ParamSpec('remap', '', 'Topic renames FROM:=TO, comma or space separated.'),
+    ParamSpec('remap', '', 'Topic renames FROM:=TO, comma or space separated (FROM as in the bag; '
+              'a relative TO is in the namespace of the node).'),
+    ParamSpec('bag_namespace', BAG_NAMESPACE, "Namespace of the package's topics in the bag: "
+              '<bag_namespace>/X (and /gps/fix, /gps/vel) is published as X in the namespace of '
+              'the node; / = every recorded name.'),
     ParamSpec('clock', True, 'Publish /clock from the bag time.'),
     ParamSpec('clock_rate_hz', 100.0, 'Maximum /clock messages per second of bag time.', low=0.0,
               low_open=True, high=100000.0),
@@ -89,8 +101,9 @@ REPLAY_SPECS = (
               'in short bursts.', low=0.0, high=0.1),
     ParamSpec('flow_control', 'auto', 'Hold the playback to the progress of the chain (see the '
               'module docstring): auto = on at rate 0 only.', choices=('auto', 'on', 'off')),
-    ParamSpec('flow_topics', '/limu/drift /limu/nav/odometry', 'Stamped output topics whose '
-              'progress paces the playback (comma or space separated).'),
+    ParamSpec('flow_topics', 'drift nav/odometry', 'Stamped output topics whose '
+              'progress paces the playback (comma or space separated; relative = in the namespace '
+              'of the node).'),
     ParamSpec('flow_window_s', 3.0, 'Largest lead of the playback over the slowest flow topic, bag '
               "s (must stay below the nodes' 10 s input queues).", low=0.1, high=60.0),
     ParamSpec('flow_timeout_s', 10.0, 'Wall seconds without progress after which the gate opens for '
@@ -227,11 +240,14 @@ class BagReplay(Node):
     """
 
     def __init__(self, **node_kwargs) -> None:
-        super().__init__(NODE_NAME, **node_kwargs)
+        super().__init__(NODE_NAME, **common.in_default_namespace(node_kwargs))
         self.params = common.NodeParams(self, REPLAY_SPECS)
         p = self.params.values
         if not p['bag']:
             raise ParameterError("parameter 'bag' is empty: give the bag directory")
+        if not p['bag_namespace'].startswith('/'):
+            raise ParameterError(f"parameter 'bag_namespace': {p['bag_namespace']!r} is not an "
+                                 "absolute namespace (e.g. /limu, or / for every recorded name)")
         remap = parse_remap(p['remap'])
         try:
             self.reader = BagReader(p['bag'])
@@ -261,9 +277,10 @@ class BagReplay(Node):
                 self.get_logger().warning(f'skipping {topic}: type '
                                           f'{bag_topics[topic].msgtype} not available here')
                 continue
-            out = remap.get(topic, topic)
+            out = remap.get(topic, relative_name(topic, p['bag_namespace']))
+            common.checked_topics(self, {'remap': out}, ('remap',))
             self._pubs[topic] = self.create_publisher(cls, out, qos)
-            self.published.setdefault(out, 0)
+            self.published.setdefault(self._pubs[topic].topic_name, 0)
             self.in_topics.append(topic)
         if not self.in_topics:
             raise ParameterError(f"parameter 'topics': nothing to replay in {p['bag']}")
@@ -294,14 +311,18 @@ class BagReplay(Node):
         self.get_logger().info(
             f"replaying {p['bag']}: {len(self.in_topics)} topics, "
             f"{sum(bag_topics[t].count for t in self.in_topics)} messages, rate {p['rate']:g}"
-            f"{', loop' if p['loop'] else ''}")
+            f"{', loop' if p['loop'] else ''}: "
+            + ', '.join(f'{t} -> {self._pubs[t].topic_name}' for t in self.in_topics))
 
     def _start_flow_gate(self, p) -> None:
         from limu_damping.io.bag import TOPICS
         self.gate = FlowGate(int(p['flow_window_s'] * _NS), p['flow_timeout_s'], self._stop,
                              self.get_logger())
         for topic in parse_topics(p['flow_topics']):
-            cls = message_class(TOPICS.get(topic, ''))
+            common.checked_topics(self, {'flow_topics': topic}, ('flow_topics',))
+            # the type from the package's table: the name as a bag of this node's namespace has it
+            ours = in_namespace(self.resolve_topic_name(topic), self.get_namespace())
+            cls = message_class(TOPICS.get(bag_name(ours), TOPICS.get(topic, '')))
             if cls is None:
                 raise ParameterError(f"parameter 'flow_topics': no known message type for {topic!r}")
             self.create_subscription(

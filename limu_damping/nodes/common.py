@@ -37,6 +37,7 @@ from sensor_msgs.msg import Imu, NavSatFix, NavSatStatus
 
 from limu_damping.params.files import check_sections_for_node, params_files_in_args, read_params_file
 from limu_damping.params.spec import ParameterError, ParamSpec, spec_table
+from limu_damping.params.topics import DEFAULT_NAMESPACE
 
 _NS = 1_000_000_000
 # Parameters every rclpy node has, or that ROS tooling sets, which are not in our tables.
@@ -188,6 +189,29 @@ def _plain(value: Any) -> Any:
         return list(value)
     except TypeError:
         return value
+
+
+# ---------------------------------------------------------------------------------------- names
+
+def in_default_namespace(node_kwargs: dict) -> dict:
+    """``node_kwargs`` with the package's namespace (``/limu``) unless they name one: a node
+    started without ``__ns`` resolves its relative topics there; ``-r __ns:=/robot1`` (what a
+    launch ``namespace`` passes) replaces it."""
+    return {'namespace': DEFAULT_NAMESPACE, **node_kwargs}
+
+
+def checked_topics(node: Node, values: Mapping[str, Any], names: Sequence[str]) -> None:
+    """Raise :class:`ParameterError` naming the first parameter of ``names`` whose value is no
+    valid topic name in ``node`` (empty, spaces, ``//`` ...), instead of rclpy's traceback when the
+    publisher or subscription is created."""
+    for name in names:
+        try:
+            node.resolve_topic_name(values[name])
+        except Exception as exc:  # noqa: BLE001 - rclpy raises several rcl error types here
+            why = re.sub(r'^failed to resolve name: |, at /\S+$', '',
+                         (str(exc).splitlines() or [type(exc).__name__])[0])
+            raise ParameterError(f"parameter '{name}': {values[name]!r} is not a valid topic "
+                                 f'name ({why})') from None
 
 
 # ------------------------------------------------------------------------------------------- QoS

@@ -60,10 +60,12 @@ class PrimaryProcessing(Node):
     """
 
     def __init__(self, **node_kwargs) -> None:
-        super().__init__(NODE_NAME, **node_kwargs)
+        super().__init__(NODE_NAME, **common.in_default_namespace(node_kwargs))
         specs = specs_with_yaml_defaults(node_specs(), NODE_NAME, 'primary.yaml')
         self.params = common.NodeParams(self, specs, on_change=self._on_param_change)
         p = self.params.values
+        common.checked_topics(self, p, ('input_topic', 'output_topic', 'drift_topic',
+                                        'feedback_request_topic', 'feedback_echo_topic'))
         self.proc = PrimaryProcessor(primary_params.primary_config(
             select_values(primary_params.PRIMARY_SPECS, p)))
         self._warm_up()
@@ -116,7 +118,8 @@ class PrimaryProcessing(Node):
         if p['feedback_enabled']:
             self._start_feedback(p)
         self.get_logger().info(
-            f"primary processing {p['input_topic']} -> {p['output_topic']}: N={p['window_length']}, "
+            f'primary processing {self.sub.topic_name} -> {self.pub_imu.topic_name} '
+            f"+ {self.pub_drift.topic_name}: N={p['window_length']}, "
             f"degree {p['degree_min']}..{p['degree_max']}, epoch {p['epoch_s']} s, "
             f"K_omega={p['K_omega']}, attitude from {p['attitude_source']}")
 
@@ -142,7 +145,10 @@ class PrimaryProcessing(Node):
         self.feedback = PrimaryFeedback()
         qos = feedback.feedback_qos()
         self.pub_echo = self.create_publisher(DiagnosticStatus, p['feedback_echo_topic'], qos)
-        self.create_subscription(DiagnosticStatus, p['feedback_request_topic'], self._on_request, qos)
+        sub = self.create_subscription(DiagnosticStatus, p['feedback_request_topic'],
+                                       self._on_request, qos)
+        self.get_logger().info(f'tight coupling: requests {sub.topic_name}, echo '
+                               f'{self.pub_echo.topic_name}')
         self.create_timer(1.0, self._publish_echo)      # periodic re-echo (a restarted secondary)
         self._publish_echo()                            # start-up echo: nothing applied
 
@@ -421,7 +427,8 @@ class PrimaryProcessing(Node):
         values.update({f'not_stationary_{k}': v for k, v in st['not_stationary_epochs'].items()})
         values.update({f'input_{k}': v for k, v in {**self.health.counts, **self.guard.counts}.items()})
         values.update({f'logged_{k}': v for k, v in self.log.counts.items()})
-        status = common.diagnostic_status(f'{NODE_NAME}: gyro channels', level, message, values)
+        status = common.diagnostic_status(f'{NODE_NAME}: gyro channels', level, message, values,
+                                          hardware_id=self.get_namespace())
         self.pub_diag.publish(common.diagnostics_msg(self.last_t_ns, [status]))
 
 

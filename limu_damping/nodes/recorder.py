@@ -12,6 +12,12 @@ writes (bag time = simulated time) and ``ros2 bag play`` keeps the simulated tim
 stores the node clock at reception (sim time under ``use_sim_time``), as ``ros2 bag record`` does.
 Messages shorter than a header fall back to the receive time.
 
+Names: a topic is subscribed as ``topics`` names it (relative: in the recorder's namespace,
+``/limu`` by default) and written under the package's bag layout, so a bag recorded from any
+namespace reads as ``limu-damping simulate``'s: ``<namespace>/X`` is written as ``/limu/X``
+(``/gps/fix`` and ``/gps/vel`` at the root; :func:`limu_damping.params.topics.bag_name`), other
+names -- and every name of a recorder in the root namespace -- as they are.
+
 The bag is finalized (MCAP summary, ``metadata.yaml``) by :meth:`Recorder.close`, which
 ``destroy_node`` calls, so a run stopped by SIGINT leaves a readable bag.
 """
@@ -25,14 +31,15 @@ from limu_damping.io.bag import TOPICS, BagWriter
 from limu_damping.nodes import common
 from limu_damping.nodes.bag_replay import message_class, parse_topics, stamp_from_cdr
 from limu_damping.params.spec import ParameterError, ParamSpec
+from limu_damping.params.topics import bag_name, in_namespace, relative_name
 
 NODE_NAME = 'recorder'
 
 RECORDER_SPECS = (
     ParamSpec('bag', '', 'Output bag directory (must not exist unless overwrite).'),
     ParamSpec('overwrite', False, 'Replace an existing bag directory.'),
-    ParamSpec('topics', '', 'Topics to record, comma or space separated; empty = every topic '
-              'of the package topic table.'),
+    ParamSpec('topics', '', 'Topics to record, comma or space separated (relative = in the '
+              "namespace of the node); empty = every topic of the package's bag layout."),
     ParamSpec('log_time', 'header', 'Bag time of a message: its header stamp or its receive time.',
               choices=('header', 'receive')),
     ParamSpec('qos_depth', 1000, 'Resource depth of the RELIABLE + KEEP_ALL subscriptions.',
@@ -46,26 +53,36 @@ class Recorder(Node):
     Parameters
     ----------
     topic_types : dict, optional
-        Topic -> message type for topics outside :data:`TOPICS` (or remapped names).
+        Topic (as ``topics`` names it, or its bag name) -> message type for topics outside
+        :data:`TOPICS`.
     **node_kwargs
         Passed to :class:`rclpy.node.Node` (``parameter_overrides``, ``context`` ...).
 
     Attributes
     ----------
     received : dict
-        Topic -> messages written.
+        Topic (fully qualified live name) -> messages written.
+    bag_names : dict
+        Topic (fully qualified live name) -> its name in the bag.
     """
 
     def __init__(self, topic_types: dict[str, str] | None = None, **node_kwargs) -> None:
-        super().__init__(NODE_NAME, **node_kwargs)
+        super().__init__(NODE_NAME, **common.in_default_namespace(node_kwargs))
         self.params = common.NodeParams(self, RECORDER_SPECS)
         p = self.params.values
         if not p['bag']:
             raise ParameterError("parameter 'bag' is empty: give the output bag directory")
         types = dict(TOPICS)
         types.update(topic_types or {})
-        topics = parse_topics(p['topics']) or list(TOPICS)
-        unknown = [t for t in topics if t not in types or message_class(types[t]) is None]
+        given = parse_topics(p['topics']) or [relative_name(t) for t in TOPICS]
+        for t in given:
+            common.checked_topics(self, {'topics': t}, ('topics',))
+        live = {t: self.resolve_topic_name(t) for t in given}
+        self.bag_names = {live[t]: bag_name(in_namespace(live[t], self.get_namespace()))
+                          for t in given}
+        msgtype = {t: types.get(t) or types.get(live[t]) or types.get(self.bag_names[live[t]])
+                   for t in given}
+        unknown = [t for t in given if msgtype[t] is None or message_class(msgtype[t]) is None]
         if unknown:
             raise ParameterError(f"parameter 'topics': no known message type for {unknown[0]!r}")
         from limu_damping.io.bag import BagError
@@ -74,18 +91,20 @@ class Recorder(Node):
         except BagError as exc:
             raise ParameterError(f"parameter 'bag': {exc}") from None
         self._header_time = p['log_time'] == 'header'
-        self.received: dict[str, int] = dict.fromkeys(topics, 0)
+        self.received: dict[str, int] = dict.fromkeys(self.bag_names, 0)
         self.closed = False
         # KEEP_ALL: a full reader history stops acknowledging (throttling a KEEP_ALL writer)
         # instead of overwriting unread samples, so the recorder itself never drops one.
         qos = common.lossless_qos(p['qos_depth'])
-        for topic in topics:
-            self.writer.connection(topic, types[topic])
-            self.create_subscription(message_class(types[topic]), topic, self._callback(topic),
-                                     qos, raw=True)
-        self.get_logger().info(f"recording {len(topics)} topics to {p['bag']}")
+        for t in given:
+            self.writer.connection(self.bag_names[live[t]], msgtype[t])
+            self.create_subscription(message_class(msgtype[t]), t,
+                                     self._callback(live[t], self.bag_names[live[t]]), qos,
+                                     raw=True)
+        self.get_logger().info(f"recording {len(given)} topics to {p['bag']}: " + ', '.join(
+            f'{t} -> {b}' if t != b else t for t, b in self.bag_names.items()))
 
-    def _callback(self, topic: str):
+    def _callback(self, topic: str, recorded: str):
         write, counts, clock = self.writer.write_raw, self.received, self.get_clock()
 
         def on_message(data: bytes) -> None:
@@ -94,7 +113,7 @@ class Recorder(Node):
             t_ns = stamp_from_cdr(data) if self._header_time else None
             if t_ns is None:
                 t_ns = clock.now().nanoseconds
-            write(topic, t_ns, data)
+            write(recorded, t_ns, data)
             counts[topic] += 1
         return on_message
 

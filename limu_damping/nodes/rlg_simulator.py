@@ -62,15 +62,17 @@ def node_specs() -> tuple[ParamSpec, ...]:
 
 
 class RlgSimulator(Node):
-    """Publishes /limu/imu/raw at the IMU rate and GPS/truth at their rates; see module doc."""
+    """Publishes imu/raw (in its namespace, /limu by default) at the IMU rate and GPS/truth at
+    their rates; see module doc."""
 
     def __init__(self, **node_kwargs) -> None:
         specs, simulator_config = _simulator_params()
-        super().__init__(NODE_NAME, **node_kwargs)
+        super().__init__(NODE_NAME, **common.in_default_namespace(node_kwargs))
         # config/simulator.yaml gives the defaults; --params-file / -p override them.
         self.params = common.NodeParams(self, specs_with_yaml_defaults(node_specs(), NODE_NAME,
                                                                          'simulator.yaml'))
         p = self.params.values
+        common.checked_topics(self, p, [s.name for s in specs if s.name.endswith('_topic')])
         sim_values = {s.name: p[s.name] for s in specs}
         forever = sim_values.get('duration_s', 0.0) == 0.0
         if forever:
@@ -124,10 +126,13 @@ class RlgSimulator(Node):
         self._timer = self.create_timer(self._tick_period(), self._tick, clock=steady)
         self.pub_diag = self.create_publisher(DiagnosticArray, '/diagnostics', low)
         self._diag_timer = self.create_timer(1.0, self._diagnostics, clock=steady)   # 1 Hz wall
+        outs = [self.pub_imu, self.pub_fix, self.pub_vel]
+        if self._publish_truth:
+            outs += [self.pub_odo, self.pub_drift, self.pub_bias, self.pub_angle]
         self.get_logger().info(
             f"scenario {p.get('scenario', '?')}, {self.sim.imu_rate_hz:g} Hz, duration "
             f"{'forever' if forever else f'{self.sim.duration_s:g} s'}, real_time_factor "
-            f"{self._rtf:g}")
+            f"{self._rtf:g}; publishing {', '.join(pub.topic_name for pub in outs)}")
 
     # -- publishing loop --------------------------------------------------------------------------
     def _tick_period(self) -> float:
@@ -264,7 +269,8 @@ class RlgSimulator(Node):
             'on schedule' if level == 'OK' else f'{lag_s:.3f} s behind schedule',
             {'imu_published': self._published, 'sim_time_s': self._last_stamp * 1e-9,
              'real_time_factor': self._rtf, 'lag_s': lag_s,
-             'imu_subscribers': self.pub_imu.get_subscription_count()})
+             'imu_subscribers': self.pub_imu.get_subscription_count()},
+            hardware_id=self.get_namespace())
         self.pub_diag.publish(common.diagnostics_msg(self._last_stamp, [st]))
 
     def _finish(self) -> None:

@@ -57,11 +57,13 @@ class SecondaryProcessing(Node):
     """
 
     def __init__(self, **node_kwargs) -> None:
-        super().__init__(NODE_NAME, **node_kwargs)
+        super().__init__(NODE_NAME, **common.in_default_namespace(node_kwargs))
         specs = specs_with_yaml_defaults(node_specs(), NODE_NAME, 'secondary.yaml')
         self.params = common.NodeParams(self, specs, on_change=self._on_param_change)
         self.param_from_ns: dict[str, int] = {}  # name -> newest IMU stamp received at the change
         p = self.params.values
+        common.checked_topics(self, p, [s.name for s in secondary_params.SECONDARY_SPECS
+                                        if s.name.endswith('_topic')])
         self.proc = SecondaryProcessor(secondary_params.secondary_config(
             select_values(secondary_params.SECONDARY_SPECS, p)))
         self.nominal_dt_ns = int(round(1e9 / p['nominal_imu_rate_hz']))
@@ -100,8 +102,9 @@ class SecondaryProcessing(Node):
         # raw: the 1 kHz input read straight from the CDR bytes (io/cdr/imu_wire.py): no rclpy message
         # objects per sample (~54 us each); same numbers as _on_imu
         imu_sub = self.create_subscription(Imu, p['imu_topic'], self._on_imu_raw, qos, raw=True)
-        self.create_subscription(NavSatFix, p['gps_fix_topic'], self._on_fix, low)
-        self.create_subscription(TwistWithCovarianceStamped, p['gps_vel_topic'], self._on_vel, low)
+        fix_sub = self.create_subscription(NavSatFix, p['gps_fix_topic'], self._on_fix, low)
+        vel_sub = self.create_subscription(TwistWithCovarianceStamped, p['gps_vel_topic'],
+                                           self._on_vel, low)
         self.diag = common.DiagnosticsSchedule(1.0, self._publish_diagnostics)
         self.create_timer(1.0, self.diag.publish)
         if p['end_with_input_s'] > 0.0:
@@ -113,7 +116,9 @@ class SecondaryProcessing(Node):
         self.tf = None
         if p['publish_tf']:
             self._make_tf_broadcaster()
-        self.get_logger().info(f"secondary processing {p['imu_topic']} + {p['gps_fix_topic']}: "
+        self.get_logger().info(f'secondary processing {imu_sub.topic_name} + {fix_sub.topic_name} '
+                               f'+ {vel_sub.topic_name} -> {self.pub_odom.topic_name}, '
+                               f'{self.pub_fix.topic_name}: '
                                f"damping {p['damping_mode']}, robust {p['robust_kind']}, "
                                f"coupling {p['coupling']}, alignment {p['alignment']}")
 
@@ -145,7 +150,10 @@ class SecondaryProcessing(Node):
         self.n_requests = self.n_echoes = 0
         qos = feedback.feedback_qos()
         self.pub_request = self.create_publisher(DiagnosticStatus, p['feedback_topic'], qos)
-        self.create_subscription(DiagnosticStatus, p['feedback_echo_topic'], self._on_echo, qos)
+        sub = self.create_subscription(DiagnosticStatus, p['feedback_echo_topic'], self._on_echo,
+                                       qos)
+        self.get_logger().info(f'tight coupling: requests {self.pub_request.topic_name}, echo '
+                               f'{sub.topic_name}')
 
     def _on_echo(self, msg) -> None:
         self._guard(self._handle_echo, msg)
@@ -422,7 +430,8 @@ class SecondaryProcessing(Node):
         for group in ('gps_noise', 'adaptive'):
             for k, v in d.get(group, {}).items():
                 values[f'{group}_{k}'] = 'nan' if isinstance(v, float) and math.isnan(v) else v
-        status = common.diagnostic_status(f'{NODE_NAME}: navigation', level, message, values)
+        status = common.diagnostic_status(f'{NODE_NAME}: navigation', level, message, values,
+                                          hardware_id=self.get_namespace())
         self.pub_diag.publish(common.diagnostics_msg(self.prev_t_ns or 0, [status]))
 
 

@@ -35,7 +35,8 @@ def bag_defaults() -> dict:
     """Frame ids and topics of the simulator and the primary's gap rule: one source of defaults."""
     from limu_damping.params.primary import PRIMARY_SPECS
     from limu_damping.params.simulator import SIMULATOR_SPECS
-    d = {s.name: s.default for s in list(SIMULATOR_SPECS)}
+    from limu_damping.params.topics import bag_names
+    d = bag_names({s.name: s.default for s in list(SIMULATOR_SPECS)})
     d['gap_factor'] = next(s.default for s in PRIMARY_SPECS if s.name == 'gap_factor')
     return d
 

@@ -116,18 +116,18 @@ PRIMARY_SPECS = [
     ParamSpec('stationary_max_speed_mps', 0.05, "the secondary's speed below this (loop closed)", 0.0, 1e3,
               low_open=True),
     # --- node --------------------------------------------------------------------------------------
-    ParamSpec('input_topic', '/limu/imu/raw', 'raw IMU (Imu, increments as rates)'),
-    ParamSpec('output_topic', '/limu/imu/corrected', 'corrected IMU'),
-    ParamSpec('drift_topic', '/limu/drift', 'total drift estimate (Vector3Stamped, rad/s) each epoch'),
+    ParamSpec('input_topic', 'imu/raw', 'raw IMU (Imu, increments as rates)'),
+    ParamSpec('output_topic', 'imu/corrected', 'corrected IMU'),
+    ParamSpec('drift_topic', 'drift', 'total drift estimate (Vector3Stamped, rad/s) each epoch'),
     ParamSpec('qos_depth', 10000, 'queue depth of the IMU subscription and publication (10 s at 1 kHz: '
               'an overrun KEEP_LAST history loses and reorders samples)', 1, 1000000),
     ParamSpec('diagnostics_period_s', 1.0, 'period of /diagnostics', 0.05, 3600.0),
     # --- tight coupling with the secondary level (limu_damping/nodes/feedback.py) -------------------
     ParamSpec('feedback_enabled', False, "apply the secondary level's cumulative drift requests at the "
               'sensor level and echo what is applied (secondary coupling = tight)'),
-    ParamSpec('feedback_request_topic', '/limu/feedback/request',
+    ParamSpec('feedback_request_topic', 'feedback/request',
               'requests from the secondary (DiagnosticStatus: session, seq, t_apply_ns, totals)'),
-    ParamSpec('feedback_echo_topic', '/limu/feedback/applied',
+    ParamSpec('feedback_echo_topic', 'feedback/applied',
               'echo of the applied totals (DiagnosticStatus: session, seq, t_from_ns, totals, prev.*)'),
 ]
 

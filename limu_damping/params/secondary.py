@@ -30,17 +30,17 @@ _P = ParamSpec
 _MODES = ('open_loop', 'full', 'partial', 'adaptive')
 SECONDARY_SPECS = [
     # topics and frames (used by the node)
-    _P('imu_topic', '/limu/imu/corrected', 'Input IMU increments (sensor_msgs/Imu, rates = increments/dt)'),
-    _P('gps_fix_topic', '/gps/fix', 'GPS fixes (sensor_msgs/NavSatFix)'),
-    _P('gps_vel_topic', '/gps/vel', 'GPS velocity (geometry_msgs/TwistWithCovarianceStamped, ENU)'),
-    _P('odometry_topic', '/limu/nav/odometry', 'Navigation output (nav_msgs/Odometry, ENU pose, body twist)'),
-    _P('fix_topic', '/limu/nav/fix', 'Navigation output (sensor_msgs/NavSatFix)'),
-    _P('gyro_bias_topic', '/limu/nav/gyro_bias', 'Estimated gyro drift (Vector3Stamped, rad/s)'),
-    _P('accel_bias_topic', '/limu/nav/accel_bias', 'Estimated accelerometer bias (Vector3Stamped, m/s^2)'),
-    _P('feedback_topic', '/limu/feedback/request',
+    _P('imu_topic', 'imu/corrected', 'Input IMU increments (sensor_msgs/Imu, rates = increments/dt)'),
+    _P('gps_fix_topic', 'gps/fix', 'GPS fixes (sensor_msgs/NavSatFix)'),
+    _P('gps_vel_topic', 'gps/vel', 'GPS velocity (geometry_msgs/TwistWithCovarianceStamped, ENU)'),
+    _P('odometry_topic', 'nav/odometry', 'Navigation output (nav_msgs/Odometry, ENU pose, body twist)'),
+    _P('fix_topic', 'nav/fix', 'Navigation output (sensor_msgs/NavSatFix)'),
+    _P('gyro_bias_topic', 'nav/gyro_bias', 'Estimated gyro drift (Vector3Stamped, rad/s)'),
+    _P('accel_bias_topic', 'nav/accel_bias', 'Estimated accelerometer bias (Vector3Stamped, m/s^2)'),
+    _P('feedback_topic', 'feedback/request',
        'Tight coupling: cumulative drift request to the primary (diagnostic_msgs/DiagnosticStatus '
        'key/values: session, seq, t_apply_ns, totals; see limu_damping/nodes/feedback.py)'),
-    _P('feedback_echo_topic', '/limu/feedback/applied',
+    _P('feedback_echo_topic', 'feedback/applied',
        'Tight coupling: what the primary applied (DiagnosticStatus key/values: session, seq, t_from_ns, '
        'applied totals)'),
     _P('world_frame_id', 'map', 'Local ENU frame of the pose (origin at the alignment point)'),

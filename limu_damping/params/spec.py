@@ -171,13 +171,15 @@ def load_params(specs: Sequence[ParamSpec], node_name: str, config_file: str | N
                 ignore: Sequence[str] = ()) -> dict[str, Any]:
     """Resolved values for an offline tool, layered as a node would see them.
 
-    Defaults of ``specs`` <- the package's ``config/<config_file>`` <- ``params_file`` <- ``overrides``.
+    Defaults of ``specs`` <- the package's ``config/<config_file>`` <- ``params_file`` <- ``overrides``;
+    topic parameters as the bag names them (:func:`limu_damping.params.topics.bag_name`).
     Unknown names raise :class:`ParameterError` (a typo must not pass silently), except ``ignore``
     and the processing nodes' lifetime (:mod:`limu_damping.params.lifetime`): parameters of the
     node that the tool has no use for.
     """
     from limu_damping.params.files import check_sections_known, read_params_file
     from limu_damping.params.lifetime import LIFETIME_SPECS
+    from limu_damping.params.topics import bag_names
 
     merged: dict[str, Any] = {}
     if config_file:
@@ -191,7 +193,8 @@ def load_params(specs: Sequence[ParamSpec], node_name: str, config_file: str | N
     merged.update(overrides or {})
     for name in (*ROS_OWN_PARAMS, *ignore, *(s.name for s in LIFETIME_SPECS)):
         merged.pop(name, None)
-    return resolve(specs, merged)
+    # a relative topic name is a node's; in a bag it has the package's layout (/limu/imu/raw)
+    return bag_names(resolve(specs, merged))
 
 
 def specs_with_yaml_defaults(specs: Sequence[ParamSpec], node_name: str,

@@ -5,7 +5,9 @@ The flags map one to one onto the node's parameters
 rclpy as it is (e.g. ``-p qos_depth:=5000``). ``--rate 0`` plays as fast as the chain downstream
 sustains without loss (flow control, see :mod:`limu_damping.nodes.bag_replay`). Ends when the bag
 is played (or after ``--loops`` passes with ``--loop``; Ctrl-C stops an endless loop) and prints the
-messages published per topic.
+messages published per topic. The topics are published in the replayer's namespace (``/limu``;
+``--ros-args -r __ns:=/robot1`` moves them: ``/limu/imu/raw`` of the bag plays as
+``/robot1/imu/raw``, ``/gps/fix`` as ``/robot1/gps/fix``).
 """
 from __future__ import annotations
 
@@ -27,7 +29,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument('--topics', nargs='+', metavar='T', default=[],
                    help='replay only these topics (default: all)')
     p.add_argument('--remap', nargs='+', metavar='FROM:=TO', default=[],
-                   help='publish topic FROM under the name TO')
+                   help='publish topic FROM (as in the bag) under the name TO (relative: in the '
+                        "replayer's namespace)")
+    p.add_argument('--bag-namespace', metavar='NS',
+                   help="namespace of the package's topics in the bag (default /limu): NS/X plays "
+                        "as X in the replayer's namespace")
     p.add_argument('--no-clock', action='store_true', help='do not publish /clock')
     p.add_argument('--qos-depth', type=int, metavar='N', help='RELIABLE history depth (>= 100)')
     p.add_argument('--min-subscribers', '--wait-for-subscribers', dest='min_subscribers', type=int,
@@ -39,7 +45,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='longest wait for them, s, then start anyway (default 0: no limit)')
     p.add_argument('--flow', choices=('auto', 'on', 'off'), default=None,
                    help='hold the playback to the progress of the chain (flow_topics, default '
-                        '/limu/drift and /limu/nav/odometry): lossless through primary -> '
+                        'drift and nav/odometry in the namespace): lossless through primary -> '
                         'secondary at any rate; auto (default) = on at --rate 0 only')
     p.add_argument('--flow-window', type=float, metavar='S',
                    help='largest lead of the playback over the chain, bag s (default 3)')
@@ -55,6 +61,7 @@ def overrides_from_args(args: argparse.Namespace) -> list:
               'loops': int(args.loops), 'topics': ' '.join(args.topics),
               'remap': ' '.join(args.remap), 'clock': not args.no_clock}
     optional = {'qos_depth': args.qos_depth, 'min_subscribers': args.min_subscribers,
+                'bag_namespace': args.bag_namespace,
                 'wait_topics': ' '.join(args.wait_topics) or None,
                 'wait_timeout_s': None if args.wait_timeout is None else float(args.wait_timeout),
                 'flow_control': args.flow,

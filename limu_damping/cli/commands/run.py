@@ -104,14 +104,16 @@ def count_publications(node) -> dict[str, int]:
 
 
 def published_types(nodes) -> dict[str, str]:
-    """Topic -> ``pkg/msg/Name`` of every topic the ``nodes`` publish, plus the package table.
+    """Topic -> ``pkg/msg/Name`` of every topic the ``nodes`` publish, plus the package table, by
+    their live names (the bag table's names as the first node resolves them).
 
     What the recorder records: the whole pipeline, also topics a node adds beyond
     :data:`limu_damping.io.bag.TOPICS` (ROS' own /rosout and /parameter_events excepted).
     """
     from limu_damping.io.bag import TOPICS
+    from limu_damping.params.topics import relative_name
 
-    types = dict(TOPICS)
+    types = {nodes[0].resolve_topic_name(relative_name(t)): msgtype for t, msgtype in TOPICS.items()}
     for n in nodes:
         for pub in n.publishers:
             if pub.topic_name in ('/rosout', '/parameter_events'):
