@@ -161,3 +161,37 @@ def test_a_class_over_the_size_guide_says_why():
                 if 'Over the size guide' not in (ast.get_docstring(n) or ''):
                     long.append(f'{_rel(path)}: {n.name} ({n.end_lineno - n.lineno + 1} lines)')
     assert not long, f'over {CLASS_LINES} lines without "Over the size guide ..." at the top: {long}'
+
+
+def _private_names_defined(tree) -> set[str]:
+    """The private attributes a module defines: assigned on ``self``/``cls``, in a class body, or
+    methods."""
+    names = set()
+    for n in ast.walk(tree):
+        if (isinstance(n, ast.Attribute) and isinstance(n.ctx, ast.Store) and isinstance(n.value, ast.Name)
+                and n.value.id in ('self', 'cls')):
+            names.add(n.attr)
+        elif isinstance(n, ast.ClassDef):
+            for item in n.body:
+                if isinstance(item, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                    names.add(item.name)
+                for t in (item.targets if isinstance(item, ast.Assign)
+                          else [item.target] if isinstance(item, ast.AnnAssign) else []):
+                    if isinstance(t, ast.Name):
+                        names.add(t.id)
+    return {x for x in names if x.startswith('_') and not x.startswith('__')}
+
+
+def test_private_attributes_are_read_only_where_they_are_defined():
+    """``obj._x`` on another object only in the module that defines ``_x`` (a copy of its own class,
+    a helper class beside it): across modules objects talk through their public interfaces."""
+    found = []
+    for path in sorted(PACKAGE.rglob('*.py')):
+        tree = ast.parse(path.read_text(encoding='utf-8'))
+        own = _private_names_defined(tree)
+        for n in ast.walk(tree):
+            if (isinstance(n, ast.Attribute) and n.attr.startswith('_') and not n.attr.startswith('__')
+                    and not (isinstance(n.value, ast.Name) and n.value.id in ('self', 'cls'))
+                    and n.attr not in own):
+                found.append(f'{_rel(path)}:{n.lineno}: {ast.unparse(n)}')
+    assert not found, found

@@ -331,7 +331,7 @@ class CompiledChannelBank(ChannelBank):
 
     def reset(self) -> None:
         super().reset()
-        self._kern = [x for s in self.smoothers for x in (s._I, s._F)]
+        self._kern = [x for s in self.smoothers for x in s.state_arrays]
         self._pending_k = np.zeros(N_SUMS, dtype=np.int64)
 
     def step(self, th: list, dv: list, dt: float, th_arr: np.ndarray, dv_arr: np.ndarray) -> list:

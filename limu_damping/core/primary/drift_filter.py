@@ -130,7 +130,7 @@ class DriftFilter:
     def sigma(self) -> float:
         """Standard deviation of the drift estimate (rad/s)."""
         if self.cov.form == 'joseph':                  # read P[1, 1] without copying the diagonal
-            return math.sqrt(max(float(self.cov._P[1, 1]), 0.0))
+            return math.sqrt(max(float(self.cov.P[1, 1]), 0.0))
         return float(np.sqrt(max(self.cov.diag[1], 0.0)))
 
     # -- epoch -----------------------------------------------------------------------------------
@@ -253,7 +253,7 @@ class DriftFilter:
         ``h = [1, 0]`` (incl. the MAD guard and re-acquisition, through the same ``RobustScheme``
         methods) and the damping step, operation for operation, so the numbers are bit-identical
         (tested). One epoch of three axes costs a few tens of us instead of ~150 us of numpy calls."""
-        (x0, x1), ((p00, p01), (p10, p11)) = self.x.tolist(), self.cov._P.tolist()
+        (x0, x1), ((p00, p01), (p10, p11)) = self.x.tolist(), self.cov.P.tolist()
         if self.t_last is not None:
             T = t - self.t_last
             if T > 0:
@@ -277,7 +277,8 @@ class DriftFilter:
             # as the general path: P is edited first, then the Covariance.P setter symmetrises it
             # (0.5 * (P + P^T)) or rejects a non-finite one (leaving the edited P behind)
             self.x = np.array([0.0, x1])
-            self.cov._P = P = np.array([[R, 0.0], [0.0, p11]])
+            P = self.cov.P                      # the Joseph form's own array: edited in place
+            P[0, 0], P[0, 1], P[1, 0], P[1, 1] = R, 0.0, 0.0, p11
             self.cov.P = P
             return 0.0
         z = theta_c - self.theta_ref - omega_axis * (t - self.t_ref)
@@ -295,7 +296,7 @@ class DriftFilter:
 
     def _store2(self, x0, x1, p00, p01, p10, p11):
         # in place (the general path updates ``x`` in place too): no new arrays per epoch
-        x, P = self.x, self.cov._P
+        x, P = self.x, self.cov.P            # the Joseph form's own array
         x[0] = x0
         x[1] = x1
         P[0, 0] = p00

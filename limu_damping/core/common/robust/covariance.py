@@ -60,7 +60,8 @@ class Covariance:
 
     @property
     def P(self) -> np.ndarray:
-        """The covariance matrix (a fresh array for the U-D form)."""
+        """The covariance matrix: for the Joseph form the form's own array (an in-place edit changes
+        the state; assign to ``P`` to have it checked and symmetrised), a fresh array for the U-D form."""
         if self.form == 'joseph':
             return self._P
         return (self._U * self._d) @ self._U.T

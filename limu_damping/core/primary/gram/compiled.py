@@ -45,6 +45,12 @@ class AdaptiveSmootherKernel(AdaptiveSmootherNumpy):
         self._step_fn, self._run_fn = _gk.step, _gk.run
         self.reset()
 
+    @property
+    def state_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """The two flat state arrays ``(I, F)`` themselves (not copies), for a caller that runs the
+        compiled loop of several smoothers in one call (the channel bank)."""
+        return self._I, self._F
+
     def reset(self, keep_scale: bool = False) -> None:
         """Empty the window (next sample restarts the warm-up); counters are kept.
 
