@@ -1,7 +1,7 @@
 """Input checks the processors do not make themselves: pure Python/numpy, no rclpy.
 
 The processors already reject and count non-finite and out-of-range samples, duplicated and
-out-of-order stamps, backwards jumps (reset) and gaps (``PrimaryProcessor._classify``,
+out-of-order stamps, backwards jumps (reset) and gaps (:mod:`limu_damping.core.primary.classify`,
 ``SecondaryProcessor.add_imu``); the primary's smoother replaces spikes. This module adds the
 checks of the nodes' input path (:class:`~limu_damping.core.input.path.ImuInputPath` puts the IMU
 ones together, per message for the nodes and over arrays for ``limu-damping process`` and the
