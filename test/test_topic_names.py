@@ -79,3 +79,26 @@ def test_a_params_file_topic_is_resolved_the_same_way(tmp_path):
                  "    output_topic: '/abs/corrected'\n")
     v = primary_values(f)
     assert v['input_topic'] == '/limu/imu/other' and v['output_topic'] == '/abs/corrected'
+
+
+def test_nodes_and_launch_name_no_topic_absolute():
+    """A node or the launch file that spelled a package topic absolute (``/limu/...``,
+    ``/gps/...``) would ignore its namespace: such names come from the (relative) parameter
+    tables; docstrings may show the resolved names."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    found = []
+    for path in sorted([*(root / 'limu_damping' / 'nodes').rglob('*.py'),
+                        *(root / 'launch').glob('*.py')]):
+        tree = ast.parse(path.read_text(encoding='utf-8'))
+        docstrings = {id(n.body[0].value) for n in ast.walk(tree)
+                      if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef,
+                                        ast.AsyncFunctionDef))
+                      and n.body and isinstance(n.body[0], ast.Expr)
+                      and isinstance(n.body[0].value, ast.Constant)}
+        found += [f'{path.relative_to(root)}:{n.lineno} {n.value!r}' for n in ast.walk(tree)
+                  if isinstance(n, ast.Constant) and isinstance(n.value, str)
+                  and id(n) not in docstrings and n.value.startswith(('/limu/', '/gps/'))]
+    assert not found, found
