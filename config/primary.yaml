@@ -57,6 +57,15 @@
     drift_gm_sigma_deg_per_h: 0.01
     # Gauss-Markov correlation time. Allowed: [1.0, 100000000.0].
     drift_gm_tau_s: 1800.0
+    # identify the drift process noise online: a bank of filters over drift_gm_sigma x 10^(k/2)
+    # within the ratio, weighted by their innovation likelihood. Allowed: any bool.
+    drift_noise_adaptive: false
+    # drift noise identification: bound of the candidate sigma over drift_gm_sigma_deg_per_h (both
+    # ways; 1 = only the configured one). Allowed: [1.0, 1000.0].
+    drift_noise_sigma_ratio: 10.0
+    # drift noise identification: forgetting time of the candidates' likelihoods, epochs. Allowed:
+    # [1.0, 10000000.0].
+    drift_noise_window_epochs: 900.0
     # angle random walk N. Allowed: [0.0, 100.0].
     arw_deg_per_sqrt_h: 0.003
     # prior sigma of the drift. Allowed: (0.0, 10000.0].

@@ -64,6 +64,13 @@ PRIMARY_SPECS = [
               'gauss_markov (phi = exp(-T/tau))', choices=('random_constant', 'gauss_markov')),
     ParamSpec('drift_gm_sigma_deg_per_h', 0.01, 'Gauss-Markov drift sigma', 0.0, 100.0),
     ParamSpec('drift_gm_tau_s', 1800.0, 'Gauss-Markov correlation time', 1.0, 1e8),
+    ParamSpec('drift_noise_adaptive', False, 'identify the drift process noise online: a bank of '
+              'filters over drift_gm_sigma x 10^(k/2) within the ratio, weighted by their innovation '
+              'likelihood'),
+    ParamSpec('drift_noise_sigma_ratio', 10.0, 'drift noise identification: bound of the candidate '
+              'sigma over drift_gm_sigma_deg_per_h (both ways; 1 = only the configured one)', 1.0, 1000.0),
+    ParamSpec('drift_noise_window_epochs', 900.0, 'drift noise identification: forgetting time of the '
+              "candidates' likelihoods, epochs", 1.0, 1e7),
     ParamSpec('arw_deg_per_sqrt_h', 0.003, 'angle random walk N', 0.0, 100.0),
     ParamSpec('drift_initial_sigma_deg_per_h', 1.0, 'prior sigma of the drift', 0.0, 1e4, low_open=True),
     ParamSpec('angle_noise_floor_arcsec', 0.01, 'floor of the smoothed-angle error sigma (R)', 0.0, 1e3),
@@ -185,6 +192,9 @@ class DriftFilterConfig:
     invariant_max_sigma_rad_s: float  # hold an axis whose invariant is less certain than this
     covariance_form: str             # joseph or ud
     robust: RobustConfig
+    noise_adaptive: bool = False     # identify the drift process noise (core/primary/drift_noise)
+    noise_sigma_ratio: float = 10.0  # its candidates: sigma within [1/ratio, ratio] x configured
+    noise_window_epochs: float = 900.0   # forgetting time of the candidates' likelihoods
 
 
 @dataclass(frozen=True)
@@ -282,7 +292,10 @@ def primary_config(values: Mapping[str, Any] | None = None) -> PrimaryConfig:
                 huber_c=float(v['robust_c']),
                 chi2_gate=float(v['robust_chi2_gate']),
                 max_rejections=int(v['robust_max_rejections']),
-                mad_window=int(v['robust_mad_window']))),
+                mad_window=int(v['robust_mad_window'])),
+            noise_adaptive=bool(v['drift_noise_adaptive']),
+            noise_sigma_ratio=float(v['drift_noise_sigma_ratio']),
+            noise_window_epochs=float(v['drift_noise_window_epochs'])),
         attitude=AttitudeConfig(
             source=v['attitude_source'],
             bench_heading_rad=v['bench_heading_deg'] * DEG,
