@@ -8,6 +8,12 @@
 # them /limu/..., /gps/fix, /gps/vel.
 /**/primary_processing:
   ros__parameters:
+    # Sensor profile (config/profiles/): sets the noise model, rate, smoothing, spike rejection,
+    # drift estimation and alignment thresholds for the IMU grade; a parameter set explicitly
+    # (parameter file, -p, --set) overrides it. navigation_rlg = the defaults listed here. Allowed:
+    # one of 'consumer_mems', 'industrial_mems', 'navigation_rlg', 'tactical_fog' or the path of a
+    # profile file (.yaml).
+    sensor_profile: 'navigation_rlg'
     # Gram smoothing window N (samples); noise gain ~(m+1)^2/N. Allowed: [3, 4001].
     window_length: 257
     # lowest polynomial degree the adaptation may choose. Allowed: [0, 4].
@@ -90,9 +96,11 @@
     attitude_source: 'parameters'
     # bench heading, clockwise from North. Allowed: [-360.0, 360.0].
     bench_heading_deg: 0.0
-    # bench roll. Allowed: [-180.0, 180.0].
+    # bench roll (REP-103 ENU/FLU, Z-Y-X: right-handed about body x forward, positive = right side
+    # down). Allowed: [-180.0, 180.0].
     bench_roll_deg: 0.0
-    # bench pitch. Allowed: [-90.0, 90.0].
+    # bench pitch (REP-103 ENU/FLU, Z-Y-X: right-handed about body y left, positive = nose down).
+    # Allowed: [-90.0, 90.0].
     bench_pitch_deg: 0.0
     # site latitude. Allowed: [-90.0, 90.0].
     latitude_deg: 55.75
@@ -175,6 +183,20 @@
     # Consecutive held samples, each 0 < step <= stamp_hold_s after the previous, that establish a
     # new timeline (a real gap or jump back); docs/reliability.md. Allowed: [1, 10000].
     stamp_confirm_samples: 5
+    # Known constant gyro bias along body x, y, z (FLU: x forward, y left, z up, REP-103; positive =
+    # the gyro reads above the true right-handed rate), subtracted from every sample, deg/h.
+    # Allowed: [-1000000.0, 1000000.0].
+    gyro_bias_b_deg_per_h: [0.0, 0.0, 0.0]
+    # Known gyro scale-factor error per body axis x, y, z (positive = the gyro reads too large),
+    # divided out of every sample, ppm. Allowed: [-500000.0, 500000.0].
+    gyro_scale_factor_b_ppm: [0.0, 0.0, 0.0]
+    # Known constant accelerometer bias along body x, y, z (FLU, REP-103; positive = the
+    # accelerometer reads above the true specific force), subtracted from every sample, ug. Allowed:
+    # [-10000000.0, 10000000.0].
+    accel_bias_b_ug: [0.0, 0.0, 0.0]
+    # Known accelerometer scale-factor error per body axis x, y, z (positive = reads too large),
+    # divided out of every sample, ppm. Allowed: [-500000.0, 500000.0].
+    accel_scale_factor_b_ppm: [0.0, 0.0, 0.0]
     # Exit (code 0) once every publisher of the IMU input is gone and no message arrived for this
     # long, wall s: the queue is drained, so the node ends after its input with nothing lost (the
     # launch file sets it); 0 = run until stopped. Allowed: [0.0, 3600.0].

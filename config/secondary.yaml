@@ -6,6 +6,12 @@
 # them /limu/..., /gps/fix, /gps/vel.
 /**/secondary_processing:
   ros__parameters:
+    # Sensor profile (config/profiles/): sets the noise model, rate, smoothing, spike rejection,
+    # drift estimation and alignment thresholds for the IMU grade; a parameter set explicitly
+    # (parameter file, -p, --set) overrides it. navigation_rlg = the defaults listed here. Allowed:
+    # one of 'consumer_mems', 'industrial_mems', 'navigation_rlg', 'tactical_fog' or the path of a
+    # profile file (.yaml).
+    sensor_profile: 'navigation_rlg'
     # Input IMU increments (sensor_msgs/Imu, rates = increments/dt). Allowed: any str.
     imu_topic: 'imu/corrected'
     # GPS fixes (sensor_msgs/NavSatFix). Allowed: any str.
@@ -182,9 +188,11 @@
     initial_lon_deg: 37.62
     # Initial ellipsoidal height, m. Allowed: [-1000.0, 10000.0].
     initial_alt_m: 150.0
-    # alignment = parameters: roll, deg. Allowed: [-180.0, 180.0].
+    # alignment = parameters: roll (REP-103 ENU/FLU, Z-Y-X: right-handed about body x forward,
+    # positive = right side down), deg. Allowed: [-180.0, 180.0].
     initial_roll_deg: 0.0
-    # alignment = parameters: pitch, deg. Allowed: [-90.0, 90.0].
+    # alignment = parameters: pitch (REP-103 ENU/FLU, Z-Y-X: right-handed about body y left,
+    # positive = nose down), deg. Allowed: [-90.0, 90.0].
     initial_pitch_deg: 0.0
     # alignment = parameters: heading of body x, clockwise from North, deg. Allowed: [-360.0,
     # 360.0].
@@ -235,6 +243,20 @@
     # Consecutive held samples, each 0 < step <= stamp_hold_s after the previous, that establish a
     # new timeline (a real gap or jump back); docs/reliability.md. Allowed: [1, 10000].
     stamp_confirm_samples: 5
+    # Known constant gyro bias along body x, y, z (FLU: x forward, y left, z up, REP-103; positive =
+    # the gyro reads above the true right-handed rate), subtracted from every sample, deg/h.
+    # Allowed: [-1000000.0, 1000000.0].
+    gyro_bias_b_deg_per_h: [0.0, 0.0, 0.0]
+    # Known gyro scale-factor error per body axis x, y, z (positive = the gyro reads too large),
+    # divided out of every sample, ppm. Allowed: [-500000.0, 500000.0].
+    gyro_scale_factor_b_ppm: [0.0, 0.0, 0.0]
+    # Known constant accelerometer bias along body x, y, z (FLU, REP-103; positive = the
+    # accelerometer reads above the true specific force), subtracted from every sample, ug. Allowed:
+    # [-10000000.0, 10000000.0].
+    accel_bias_b_ug: [0.0, 0.0, 0.0]
+    # Known accelerometer scale-factor error per body axis x, y, z (positive = reads too large),
+    # divided out of every sample, ppm. Allowed: [-500000.0, 500000.0].
+    accel_scale_factor_b_ppm: [0.0, 0.0, 0.0]
     # Expected frame_id of /gps/fix; '' = the first one received. Allowed: any str.
     gps_frame_id: ''
     # Expected frame_id of /gps/vel (an ENU velocity); '' = any frame but a body frame

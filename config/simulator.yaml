@@ -8,6 +8,12 @@
 # them /limu/..., /gps/fix, /gps/vel.
 /**/rlg_simulator:
   ros__parameters:
+    # Sensor profile (config/profiles/): sets the noise model, rate, smoothing, spike rejection,
+    # drift estimation and alignment thresholds for the IMU grade; a parameter set explicitly
+    # (parameter file, -p, --set) overrides it. navigation_rlg = the defaults listed here. Allowed:
+    # one of 'consumer_mems', 'industrial_mems', 'navigation_rlg', 'tactical_fog' or the path of a
+    # profile file (.yaml).
+    sensor_profile: 'navigation_rlg'
     # Trajectory: static bench, turntable indexing or vehicle drive. Allowed: one of 'static',
     # 'turntable', 'vehicle'.
     scenario: 'static'
@@ -32,9 +38,11 @@
     alt0_m: 150.0
     # Initial heading of body x, clockwise from North, deg. Allowed: [-360.0, 360.0].
     heading_deg: 0.0
-    # Static scenario: constant roll, deg. Allowed: [-90.0, 90.0].
+    # Static scenario: constant roll (REP-103 ENU/FLU, Z-Y-X: right-handed about body x forward,
+    # positive = right side down), deg. Allowed: [-90.0, 90.0].
     static_roll_deg: 0.0
-    # Static scenario: constant pitch, deg. Allowed: [-89.0, 89.0].
+    # Static scenario: constant pitch (REP-103 ENU/FLU, Z-Y-X: right-handed about body y left,
+    # positive = nose down), deg. Allowed: [-89.0, 89.0].
     static_pitch_deg: 0.0
     # Turntable: rotation per index step about body z, deg. Allowed: [-360.0, 360.0].
     turntable_step_deg: 90.0
@@ -55,12 +63,13 @@
     # Vehicle: roll/pitch rocking amplitude at max speed, deg. Allowed: [0.0, 10.0].
     vehicle_body_rock_deg: 0.5
     # Turn-on drift magnitude range [min, max], deg/h: drawn uniformly per axis, random sign.
-    # Allowed: [0.0, 100.0].
+    # Allowed: [0.0, 36000.0].
     gyro_turn_on_drift_deg_per_h: [0.1, 0.5]
     # Use gyro_turn_on_drift_b_deg_per_h instead of drawing the turn-on drift. Allowed: any bool.
     gyro_turn_on_drift_explicit: false
-    # Explicit signed turn-on drift per body axis, deg/h (if gyro_turn_on_drift_explicit). Allowed:
-    # [-100.0, 100.0].
+    # Explicit signed turn-on drift per body axis x, y, z (FLU, REP-103; positive = a rate reading
+    # above the true rate about the axis, right-handed), deg/h (if gyro_turn_on_drift_explicit).
+    # Allowed: [-36000.0, 36000.0].
     gyro_turn_on_drift_b_deg_per_h: [0.3, -0.2, 0.4]
     # Gauss-Markov drift stationary sigma, deg/h. Allowed: [0.0, inf].
     gyro_gm_sigma_deg_per_h: 0.01

@@ -3,19 +3,21 @@
     ros2 launch limu_damping pipeline.launch.py scenario:=vehicle duration_s:=600
     ros2 launch limu_damping pipeline.launch.py source:=bag bag:=/path/to/bag rate:=1.0
     ros2 launch limu_damping pipeline.launch.py namespace:=robot1      # a second pipeline beside
+    ros2 launch limu_damping pipeline.launch.py source:=bag bag:=B sensor_profile:=industrial_mems
 
-Each node runs as its own process with its YAML parameters from share/limu_damping/config, in the
-namespace ``namespace`` (default ``limu``: /limu/imu/raw, /limu/nav/odometry ...; ``namespace:=/``
-for the root; /diagnostics and /clock are the same in every namespace). The input node (simulator
-or replayer) waits for the primary to subscribe before it publishes anything, so a first start
-that compiles the kernels loses no data. When the input node ends (the simulated duration or the
-bag is over) or dies, the primary and then the secondary finish what they received and exit, and
+Each node runs as its own process in the namespace ``namespace`` (default ``limu``: /limu/imu/raw,
+/limu/nav/odometry ...; ``namespace:=/`` for the root; /diagnostics and /clock are the same in every
+namespace), with the sensor profile ``sensor_profile`` (share/limu_damping/config/profiles/) layered
+over its own share/limu_damping/config/<node>.yaml, which the node reads itself: passing that file as
+a parameter file would make every value in it explicit and so hide the profile. The input node
+(simulator or replayer) waits for the primary to subscribe before it publishes anything, so a first
+start that compiles the kernels loses no data. When the input node ends (the simulated duration or
+the bag is over) or dies, the primary and then the secondary finish what they received and exit, and
 the launch ends (``end_with_input:=false`` keeps them running). A wrong ``source`` or a missing
 ``bag`` ends the launch at once with one line saying so.
 """
 import os
 
-from ament_index_python.packages import get_package_share_directory
 from launch.actions import DeclareLaunchArgument, LogInfo, OpaqueFunction, RegisterEventHandler
 from launch.event_handlers import OnProcessExit
 from launch.substitutions import LaunchConfiguration
@@ -38,7 +40,6 @@ def _flag(context, name):
 
 def _pipeline(context):
     """The nodes for the arguments' values (checked here: the launch stops with one line)."""
-    config = os.path.join(get_package_share_directory(PACKAGE), 'config')
     source = LaunchConfiguration('source').perform(context)
     if source not in SOURCES:
         raise ValueError(f"source:={source!r} is not one of {', '.join(SOURCES)}")
@@ -52,8 +53,8 @@ def _pipeline(context):
         source_node = Node(
             package=PACKAGE, executable='rlg_simulator', name='rlg_simulator', output='screen',
             namespace=namespace,
-            parameters=[os.path.join(config, 'simulator.yaml'),
-                        {'scenario': LaunchConfiguration('scenario'),
+            parameters=[{'sensor_profile': LaunchConfiguration('sensor_profile'),
+                         'scenario': LaunchConfiguration('scenario'),
                          'duration_s': LaunchConfiguration('duration_s'),
                          'seed': LaunchConfiguration('seed')}])
     else:
@@ -73,12 +74,12 @@ def _pipeline(context):
     processing = [
         Node(package=PACKAGE, executable='primary_processing', name='primary_processing',
              output='screen', namespace=namespace,
-             parameters=[os.path.join(config, 'primary.yaml'),
-                         {'use_sim_time': use_sim_time, **ending}]),
+             parameters=[{'sensor_profile': LaunchConfiguration('sensor_profile'),
+                          'use_sim_time': use_sim_time, **ending}]),
         Node(package=PACKAGE, executable='secondary_processing', name='secondary_processing',
              output='screen', namespace=namespace,
-             parameters=[os.path.join(config, 'secondary.yaml'),
-                         {'use_sim_time': use_sim_time, **ending}]),
+             parameters=[{'sensor_profile': LaunchConfiguration('sensor_profile'),
+                          'use_sim_time': use_sim_time, **ending}]),
     ]
     actions = [source_node, *processing]
     if end_with_input:
@@ -102,6 +103,10 @@ def generate_launch_description():
         DeclareLaunchArgument('duration_s', default_value='600.0',
                               description='simulated duration in seconds (0 = run until stopped)'),
         DeclareLaunchArgument('seed', default_value='1', description='simulator random seed'),
+        DeclareLaunchArgument('sensor_profile', default_value='navigation_rlg',
+                              description='IMU profile of every node (config/profiles/): '
+                                          'navigation_rlg | tactical_fog | industrial_mems | '
+                                          'consumer_mems | a profile file'),
         DeclareLaunchArgument('bag', default_value='',
                               description='rosbag2 folder to replay (source:=bag)'),
         DeclareLaunchArgument('rate', default_value='1.0',

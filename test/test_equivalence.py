@@ -145,7 +145,8 @@ def _logs(run):
 def test_live_corrected_imu_identical_to_offline(equivalence_run):
     run = equivalence_run
     assert run['rc'].get('replay') == 0, _logs(run)
-    with BagReader(run['offline']) as r:
+    from limu_damping.offline.linked_bag import open_processed
+    with open_processed(run['offline']) as r:        # the raw IMU is in the input bag it references
         off = r.read_imu('/limu/imu/corrected')
         raw = r.read_imu('/limu/imu/raw')
     with BagReader(run['live']) as r:

@@ -17,6 +17,7 @@ from limu_damping.offline.evaluate_secondary import (
     in_windows,
     nees,
 )
+from limu_damping.offline.linked_bag import open_processed
 from limu_damping.offline.process import (
     PROCESSING_KEY,
     SECONDARY_EPOCH_TOPIC,
@@ -72,7 +73,7 @@ def test_metrics_against_truth_and_plots(processed, tmp_path):
     """Measured here: horizontal RMS ~1.0 m, vertical ~1.6 m, velocity ~0.02 m/s, heading ~0.2 deg,
     outage drift < 1 m over 31 s. Tolerances: a few times that."""
     out, _ = processed
-    with BagReader(out) as r:
+    with open_processed(out) as r:                   # the truth is in the input bag it references
         m = evaluate_secondary(r, tmp_path)
     assert 0.1 < m['secondary.horizontal_rms_m'] < 3.0
     assert m['secondary.vertical_rms_m'] < 5.0

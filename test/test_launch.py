@@ -15,7 +15,7 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 LAUNCH = REPO / 'launch' / 'pipeline.launch.py'
 ARGUMENTS = {'source', 'namespace', 'scenario', 'duration_s', 'seed', 'bag', 'rate', 'use_sim_time',
-             'end_with_input'}
+             'end_with_input', 'sensor_profile'}
 
 
 def _keywords(kind):
@@ -41,11 +41,12 @@ def test_launch_file_parses_and_names_existing_executables():
     assert executables <= scripts
 
 
-def test_launch_file_config_files_exist():
-    configs = set(re.findall(r"'(\w+\.yaml)'", LAUNCH.read_text()))
-    assert configs == {'simulator.yaml', 'primary.yaml', 'secondary.yaml'}
-    for name in configs:
-        assert (REPO / 'config' / name).is_file(), name
+def test_launch_file_passes_the_profile_not_the_shipped_config_files():
+    """The nodes read config/<node>.yaml themselves as their defaults; given as a parameter file it
+    would make every value explicit and hide the sensor profile."""
+    text = LAUNCH.read_text()
+    assert not re.findall(r"'(\w+\.yaml)'", text)
+    assert text.count("'sensor_profile': LaunchConfiguration('sensor_profile')") == 3
 
 
 def test_launch_file_declares_its_arguments_and_no_deprecated_api():

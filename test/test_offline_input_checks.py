@@ -257,7 +257,8 @@ def test_same_secondary_inputs_and_navigation(processed):
     a2 = np.array([x[3] for x in rel2], float)
     sec = SecondaryProcessor(secondary_config_of(processed['sv']))
     fixes = [(t, s) for t, ok, s in ref['fix_ok'] if ok]
-    with BagReader(processed['out']) as r:
+    from limu_damping.offline.linked_bag import open_processed
+    with open_processed(processed['out']) as r:         # the GPS is in the input bag it references
         from limu_damping.offline.process import read_gps_messages
         fix, vel = read_gps_messages(r)
         nav = r.read_navsatfix('/limu/nav/fix')

@@ -308,8 +308,9 @@ def test_parameters_yaml_and_validation():
     path = config_dir() / 'primary.yaml'
     from limu_damping.params.input_health import IMU_HEALTH_SPECS
     from limu_damping.params.lifetime import LIFETIME_SPECS
+    from limu_damping.params.profiles import SENSOR_PROFILE_SPEC
     vals = load_yaml_params(path, 'primary_processing')
-    node_table = [*PRIMARY_SPECS, *IMU_HEALTH_SPECS, *LIFETIME_SPECS]
+    node_table = [SENSOR_PROFILE_SPEC, *PRIMARY_SPECS, *IMU_HEALTH_SPECS, *LIFETIME_SPECS]
     assert set(vals) == {s.name for s in node_table}             # every parameter, nothing else
     primary = {s.name for s in PRIMARY_SPECS}
     cfg = primary_config({k: v for k, v in vals.items() if k in primary})

@@ -185,6 +185,7 @@ def test_demo_evaluation_bag_merges_inputs_outputs_and_parameters(tmp_path):
     from limu_damping.cli.commands.simulate import write_bag
     from limu_damping.io.bag import BagWriter
     from limu_damping.offline.evaluate_secondary import evaluate_secondary
+    from limu_damping.offline.linked_bag import open_processed
     from limu_damping.offline.process import PROCESSING_KEY, SIMULATOR_KEY, process_bag
     from limu_damping.params.simulator import simulator_values
 
@@ -201,7 +202,7 @@ def test_demo_evaluation_bag_merges_inputs_outputs_and_parameters(tmp_path):
     off = tmp_path / 'offline'
     process_bag(sim, off, params_file=params, variants=False, progress=False)
     rec = tmp_path / 'recorded'
-    with BagReader(off) as r, BagWriter(rec) as w:
+    with open_processed(off) as r, BagWriter(rec) as w:
         for topic in ('/limu/imu/corrected', '/limu/drift', '/limu/nav/odometry', '/gps/fix'):
             t, raws = r.read_raw(topic)
             for k, data in zip(t, raws):
@@ -210,7 +211,7 @@ def test_demo_evaluation_bag_merges_inputs_outputs_and_parameters(tmp_path):
     live = {'rate': 0.0, 'received': {}, 'published': {}, 'nav_origin_lla': origin}
     out = tmp_path / 'eval'
     demo.evaluation_bag(sim, rec, out, params, live)
-    with BagReader(sim) as s, BagReader(out) as e, BagReader(off) as o:
+    with BagReader(sim) as s, BagReader(out) as e, open_processed(off) as o:
         assert set(s.topics) | {'/limu/imu/corrected', '/limu/drift', '/limu/nav/odometry'} \
             == set(e.topics)
         for topic in s.topics:                          # inputs and truth copied unchanged

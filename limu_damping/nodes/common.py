@@ -179,6 +179,13 @@ class NodeParams:
         return SetParametersResult(successful=True)
 
 
+def parameter_overrides(node: Node) -> dict[str, Any]:
+    """The node's parameter overrides (``--params-file``, ``-p``) as plain values: what was set
+    explicitly, which chooses the sensor profile and wins over it."""
+    overrides = getattr(node, '_parameter_overrides', None) or {}
+    return {name: _plain(p.value) for name, p in overrides.items()}
+
+
 def _plain(value: Any) -> Any:
     """Rclpy parameter value to plain Python (arrays come back as array.array or lists)."""
     if value is None:

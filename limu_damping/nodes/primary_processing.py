@@ -38,6 +38,7 @@ from limu_damping.params import input_health as health_params
 from limu_damping.params import primary as primary_params
 from limu_damping.params.exit_codes import BAD_INPUT, BadInputError
 from limu_damping.params.lifetime import LIFETIME_SPECS
+from limu_damping.params.profiles import SENSOR_PROFILE_SPEC
 from limu_damping.params.spec import select_values, specs_with_yaml_defaults
 
 NODE_NAME = 'primary_processing'
@@ -45,8 +46,8 @@ NODE_NAME = 'primary_processing'
 
 def node_specs() -> list:
     """The node's whole table with the spec defaults: the primary level's and the IMU input checks."""
-    return (list(primary_params.PRIMARY_SPECS) + list(health_params.IMU_HEALTH_SPECS)
-            + list(LIFETIME_SPECS))
+    return ([SENSOR_PROFILE_SPEC] + list(primary_params.PRIMARY_SPECS)
+            + list(health_params.IMU_HEALTH_SPECS) + list(LIFETIME_SPECS))
 
 
 class PrimaryProcessing(Node):
@@ -61,7 +62,8 @@ class PrimaryProcessing(Node):
 
     def __init__(self, **node_kwargs) -> None:
         super().__init__(NODE_NAME, **common.in_default_namespace(node_kwargs))
-        specs = specs_with_yaml_defaults(node_specs(), NODE_NAME, 'primary.yaml')
+        specs = specs_with_yaml_defaults(node_specs(), NODE_NAME, 'primary.yaml',
+                                         common.parameter_overrides(self))
         self.params = common.NodeParams(self, specs, on_change=self._on_param_change)
         p = self.params.values
         common.checked_topics(self, p, ('input_topic', 'output_topic', 'drift_topic',

@@ -69,8 +69,8 @@ class RlgSimulator(Node):
         specs, simulator_config = _simulator_params()
         super().__init__(NODE_NAME, **common.in_default_namespace(node_kwargs))
         # config/simulator.yaml gives the defaults; --params-file / -p override them.
-        self.params = common.NodeParams(self, specs_with_yaml_defaults(node_specs(), NODE_NAME,
-                                                                         'simulator.yaml'))
+        self.params = common.NodeParams(self, specs_with_yaml_defaults(
+            node_specs(), NODE_NAME, 'simulator.yaml', common.parameter_overrides(self)))
         p = self.params.values
         common.checked_topics(self, p, [s.name for s in specs if s.name.endswith('_topic')])
         sim_values = {s.name: p[s.name] for s in specs}

@@ -32,6 +32,7 @@ from limu_damping.nodes import common
 from limu_damping.params import input_health as health_params
 from limu_damping.params import secondary as secondary_params
 from limu_damping.params.lifetime import LIFETIME_SPECS
+from limu_damping.params.profiles import SENSOR_PROFILE_SPEC
 from limu_damping.params.spec import select_values, specs_with_yaml_defaults
 
 NODE_NAME = 'secondary_processing'
@@ -42,7 +43,8 @@ IMU_QUEUE_DEPTH = 10000
 def node_specs() -> list:
     """The node's whole table with the spec defaults: the secondary level's and the IMU and GPS
     input checks."""
-    return (list(secondary_params.SECONDARY_SPECS) + list(health_params.IMU_HEALTH_SPECS)
+    return ([SENSOR_PROFILE_SPEC] + list(secondary_params.SECONDARY_SPECS)
+            + list(health_params.IMU_HEALTH_SPECS)
             + list(health_params.GPS_HEALTH_SPECS) + list(LIFETIME_SPECS))
 
 
@@ -58,7 +60,8 @@ class SecondaryProcessing(Node):
 
     def __init__(self, **node_kwargs) -> None:
         super().__init__(NODE_NAME, **common.in_default_namespace(node_kwargs))
-        specs = specs_with_yaml_defaults(node_specs(), NODE_NAME, 'secondary.yaml')
+        specs = specs_with_yaml_defaults(node_specs(), NODE_NAME, 'secondary.yaml',
+                                         common.parameter_overrides(self))
         self.params = common.NodeParams(self, specs, on_change=self._on_param_change)
         self.param_from_ns: dict[str, int] = {}  # name -> newest IMU stamp received at the change
         p = self.params.values

@@ -292,7 +292,9 @@ def evaluate_run(path: str | Path, plots_dir: str | Path | None = None,
     place."""
     plots_dir = None if plots_dir is None else Path(plots_dir)
     na: dict = {}
-    with BagReader(path) as reader:
+    from limu_damping.offline.linked_bag import open_processed
+    # the output bag with the input bag it references (truth, raw IMU, GPS)
+    with open_processed(path) as reader:
         ref = load_reference(reader, reference)
         metrics = {'bag': str(path)}
         metrics.update(evaluate_primary(reader, plots_dir, na))

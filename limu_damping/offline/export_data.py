@@ -24,6 +24,7 @@ from limu_damping.io.bag import BagReader
 from limu_damping.io.text import csv_format, kfgins
 from limu_damping.io.text.series import GnssSeries
 from limu_damping.offline.import_data import FORMATS, bag_defaults
+from limu_damping.offline.linked_bag import open_processed
 from limu_damping.offline.process import SIMULATOR_KEY, read_custom_json
 from limu_damping.offline.reference import (
     TRUTH_ODOMETRY_TOPIC,
@@ -72,7 +73,7 @@ def export_bag(bag, fmt: str, out, *, body_frame: str = 'FLU', nav_frame: str = 
     out.mkdir(parents=True, exist_ok=True)
     d = bag_defaults()
     summary: dict = {'format': fmt, 'files': {}}
-    with BagReader(bag) as reader:
+    with open_processed(bag) as reader:           # a processed bag: its referenced inputs
         imu = reader.read_imu(d['imu_topic'])
         sim = read_custom_json(reader, SIMULATOR_KEY)
         nominal_dt_ns = (int(round(1e9 / sim['imu_rate_hz'])) if 'imu_rate_hz' in sim

@@ -34,8 +34,10 @@ from limu_damping.io.bag import (
     OutputRefusedError,
 )
 from limu_damping.io.cdr import imu_bulk
+from limu_damping.offline.linked_bag import INPUTS_KEY, input_reference
 from limu_damping.params import input_health as health_params
 from limu_damping.params import primary as primary_params
+from limu_damping.params.profiles import PROFILE_PARAM, SENSOR_PROFILE_SPEC
 from limu_damping.params.spec import ParameterError, load_params, select_values
 
 #: Extra topics written by ``process`` for evaluation only (not published by the nodes).
@@ -53,7 +55,8 @@ def primary_values(params_file=None, overrides=None) -> dict[str, Any]:
     """Validated primary parameters, the node's input checks included
     (:data:`~limu_damping.params.input_health.IMU_HEALTH_SPECS`): defaults <- config/primary.yaml
     <- file <- overrides."""
-    return load_params(list(primary_params.PRIMARY_SPECS) + health_params.IMU_HEALTH_SPECS,
+    return load_params([SENSOR_PROFILE_SPEC, *primary_params.PRIMARY_SPECS,
+                        *health_params.IMU_HEALTH_SPECS],
                        'primary_processing', 'primary.yaml', params_file, overrides)
 
 
@@ -337,15 +340,20 @@ def read_custom_json(reader: BagReader, key: str) -> dict:
 
 def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides=None,
                 calibration_s: float = 600.0, overwrite: bool = False, variants: bool = True,
-                progress: bool = True, secondary_enabled: bool = True) -> dict:
-    """Primary processing of ``bag`` into a new bag ``out`` (input topics + outputs); returns a summary.
+                progress: bool = True, secondary_enabled: bool = True,
+                copy_inputs: bool = False) -> dict:
+    """Primary processing of ``bag`` into a new bag ``out`` (the outputs; the input topics too with
+    ``copy_inputs``); returns a summary.
 
     Besides the node's outputs it writes, for evaluation, the free-run variant (the invariant used
     only during the first ``calibration_s``) under :data:`FREE_RUN_PREFIX` and the open-loop variant
-    (K_omega = 0) under :data:`OPEN_LOOP_PREFIX`, and the parameters used in metadata.yaml
-    custom_data (:data:`PROCESSING_KEY`). When the bag has /gps/fix (and ``secondary_enabled``), the
-    secondary level runs over the corrected IMU + GPS (:func:`run_secondary`) and its outputs and
-    evaluation records are written (:func:`write_secondary`); ``overrides`` are split by
+    (K_omega = 0) under :data:`OPEN_LOOP_PREFIX`, and in metadata.yaml custom_data
+    (:data:`PROCESSING_KEY`) the parameters used, the reference to the input bag
+    (:func:`~limu_damping.offline.linked_bag.input_reference`; ``evaluate`` and ``report`` follow
+    it), the alignments (:func:`alignment_record`) and the levels' final estimates. When the bag
+    has /gps/fix (and ``secondary_enabled``), the secondary level runs over the corrected IMU + GPS
+    (:func:`run_secondary`) and its outputs and evaluation records are written
+    (:func:`write_secondary`); ``overrides`` are split by
     :func:`split_overrides` and ``params_file`` may carry a ``secondary_processing`` section.
     """
     from tqdm import tqdm
@@ -410,7 +418,8 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
                 sec_values, t_c, rate_c, accel_c, msgs.log_ns[released.arrival[src]], fix, vel)
             secondary = (sec_values, result, sec_in)
         with writer.open():
-            copy_topics(reader, writer)
+            if copy_inputs:
+                copy_topics(reader, writer)
             write_primary(writer, main, pubs['main'], imu_topic=values['output_topic'],
                           drift_topic=values['drift_topic'], frame_id=frame_id,
                           compensation_topic=PRIMARY_COMPENSATION_TOPIC)
@@ -423,12 +432,22 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
             events = processor_events(main.status,
                                       None if secondary is None else secondary[1][4])
             doc = {'primary': values, 'calibration_s': float(calibration_s), 'source_bag': str(bag),
-                   'input_checks': checks, 'processors': events}
+                   'input_checks': checks, 'processors': events,
+                   INPUTS_KEY: input_reference(reader, out, copy_inputs),
+                   'primary_estimates': _jsonable(main.status)}
             if secondary is not None:
                 origin = write_secondary(writer, secondary[0], secondary[1], secondary[2].t_ns,
                                          secondary[2].rate_b)
                 doc['secondary'] = secondary[0]
                 doc['nav_origin_lla'] = None if origin is None else origin.tolist()
+                doc['nav_origin'] = (None if origin is None else
+                                     {'lat_deg': float(np.degrees(origin[0])),
+                                      'lon_deg': float(np.degrees(origin[1])),
+                                      'alt_m': float(origin[2])})
+                diag = dict(secondary[1][4])
+                doc['alignment'] = alignment_record(diag.pop('alignment_log', []),
+                                                    diag.get('alignment', {}))
+                doc['secondary_estimates'] = _jsonable(diag)
             writer.set_custom_data(PROCESSING_KEY, json.dumps(doc, sort_keys=True))
     summary = {'samples': int(len(msgs.t_ns) + sum(msgs.counts.values())),
                'accepted': int(main.t_ns.size), 'rejected': int(main.n_rejected),
@@ -438,6 +457,7 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
         summary['secondary'] = {'outputs': int(secondary[1][0].t_ns.size),
                                 'epochs': int(len(secondary[1][1]['t_ns'])),
                                 'counts': secondary[1][4]['counts']}
+        summary['alignment'] = doc['alignment']
     return summary
 
 
@@ -469,6 +489,45 @@ def processor_events(primary_status: dict, secondary_diagnostics: dict | None = 
         sec = {**d.get('counts', {}), **d.get('filter_counts', {})}
         out['secondary'] = {k: int(v) for k, v in sec.items() if v and k not in WORK_COUNTS}
     return out
+
+
+def _jsonable(x):
+    """``x`` with numpy arrays and scalars as lists and numbers, non-finite floats as None."""
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    return x
+
+
+def alignment_record(log: list, final: dict) -> dict:
+    """What ``process`` records of the secondary's alignments: ``first`` (kind, method, time,
+    attitude and sigmas, residual of an in-motion fit, ...), ``realignments`` (each later start:
+    after an IMU gap in motion or a reset), ``state`` (aligned or still aligning at the end) and
+    ``restarts`` (windows restarted before the first alignment)."""
+    log = _jsonable(list(log))
+    return {'state': final.get('state', 'aligning'), 'first': log[0] if log else None,
+            'realignments': log[1:], 'restarts': _jsonable(final.get('restarts', {})),
+            'kind': final.get('kind')}
+
+
+def alignment_line(record: dict | None) -> str:
+    """One line for people: how and when the secondary aligned (``process`` prints it)."""
+    first = (record or {}).get('first')
+    if not first:
+        return 'alignment: not aligned (no navigation output; see the processing metadata)'
+    text = (f"alignment: {first.get('method', first.get('kind'))} at {first['t_s']:.1f} s, heading "
+            f"{first['heading_deg']:.2f} +- {first['sigma_heading_deg']:.2f} deg, tilt sigma "
+            f"{first['sigma_tilt_deg']:.3f} deg")
+    if first.get('residual_rms_mps') is not None:
+        text += f", fit residual {first['residual_rms_mps']:.3f} m/s"
+    return text + f"; {len(record.get('realignments', []))} re-alignment(s)"
 
 
 def _level_counts(title: str, levels: dict) -> str:
@@ -507,7 +566,7 @@ def split_overrides(overrides) -> tuple[dict, dict]:
     """``--set`` overrides -> (primary, secondary). ``primary.X`` / ``secondary.X`` select a level;
     a bare name goes to the secondary level only if it is a secondary parameter and not a primary one
     (``robust_kind``, ``covariance_form`` and the IMU input checks exist in both: bare means primary;
-    the GPS input checks are secondary only)."""
+    the GPS input checks are secondary only); a bare ``sensor_profile`` goes to both levels."""
     from limu_damping.params.secondary import SECONDARY_SPECS
     prim_names = {s.name for s in list(primary_params.PRIMARY_SPECS) + health_params.IMU_HEALTH_SPECS}
     sec_names = {s.name for s in list(SECONDARY_SPECS) + health_params.IMU_HEALTH_SPECS
@@ -518,6 +577,8 @@ def split_overrides(overrides) -> tuple[dict, dict]:
             sec[name[len('secondary.'):]] = value
         elif name.startswith('primary.'):
             prim[name[len('primary.'):]] = value
+        elif name == PROFILE_PARAM:
+            prim[name] = sec[name] = value
         elif name in sec_names and name not in prim_names:
             sec[name] = value
         else:
@@ -547,7 +608,8 @@ def secondary_values(params_file=None, overrides=None, gps_lla0=None) -> dict[st
                            (np.degrees(gps_lla0[0]), np.degrees(gps_lla0[1]), gps_lla0[2])):
             if name not in user:
                 over[name] = float(v)
-    specs = list(SECONDARY_SPECS) + health_params.IMU_HEALTH_SPECS + health_params.GPS_HEALTH_SPECS
+    specs = [SENSOR_PROFILE_SPEC, *SECONDARY_SPECS, *health_params.IMU_HEALTH_SPECS,
+             *health_params.GPS_HEALTH_SPECS]
     return load_params(specs, 'secondary_processing', 'secondary.yaml', params_file, over)
 
 
@@ -581,8 +643,10 @@ def run_secondary(values: dict[str, Any], t_ns, rate_b, accel_b, arrival_ns, fix
     n_bad_fix = int(np.count_nonzero(~ok))
     if n_bad_fix:
         counts['gps_fix_rejected'] = n_bad_fix
+    diag = sec.diagnostics()
+    diag['alignment_log'] = list(sec.alignment_log)
     return ((sec.outputs(), sec.epoch_solutions(), sec.lambda_trace(), sec.innovations(),
-             sec.diagnostics()), rel, counts)
+             diag), rel, counts)
 
 
 def write_secondary(writer: BagWriter, values: dict[str, Any], result, imu_t_ns,

@@ -370,7 +370,8 @@ class Report:
 
 # ----------------------------------------------------------------------------- description
 
-_SIM_KEYS = (('scenario', ''), ('duration_s', 's'), ('seed', ''), ('imu_rate_hz', 'Hz'),
+_SIM_KEYS = (('sensor_profile', ''), ('scenario', ''), ('duration_s', 's'), ('seed', ''),
+             ('imu_rate_hz', 'Hz'),
              ('lat0_deg', 'deg'), ('lon0_deg', 'deg'), ('gyro_turn_on_drift_deg_per_h', 'deg/h'),
              ('gyro_gm_sigma_deg_per_h', 'deg/h'), ('gyro_gm_tau_s', 's'),
              ('gyro_arw_deg_per_sqrt_h', 'deg/√h'), ('gyro_pulse_weight_arcsec', 'arcsec'),
@@ -378,10 +379,12 @@ _SIM_KEYS = (('scenario', ''), ('duration_s', 's'), ('seed', ''), ('imu_rate_hz'
              ('gps_rate_hz', 'Hz'), ('gps_pos_sigma_h_m', 'm'), ('gps_outlier_probability', ''),
              ('gps_outlier_magnitude_m', 'm'), ('gps_outage_windows_s', ''),
              ('gps_step_windows_s', ''))
-_PRIMARY_KEYS = (('window_length', 'samples'), ('degree_min', ''), ('degree_max', ''),
+_PRIMARY_KEYS = (('sensor_profile', ''), ('window_length', 'samples'), ('smoothing_bypass', ''),
+                 ('degree_min', ''), ('degree_max', ''),
                  ('epoch_s', 's'), ('K_omega', ''), ('drift_model', ''), ('robust_kind', ''),
                  ('covariance_form', ''), ('attitude_source', ''))
-_SECONDARY_KEYS = (('damping_mode', ''), ('robust_kind', ''), ('covariance_form', ''),
+_SECONDARY_KEYS = (('sensor_profile', ''), ('damping_mode', ''), ('robust_kind', ''),
+                   ('covariance_form', ''),
                    ('filter_period_s', 's'), ('coupling', ''), ('alignment', ''),
                    ('use_gps_velocity', ''))
 
@@ -452,6 +455,12 @@ def build_report(metrics: dict, sim: dict, processing: dict, image_files, title:
     rep.p(desc)
     if source:
         rep.p(f'Processed bag: {source}')
+    inputs = processing.get('inputs') or {}
+    if inputs and not inputs.get('copied', True):
+        rep.p(f"Inputs (raw IMU, GPS, truth) read from the bag it references: {inputs.get('path')}")
+    if processing.get('alignment'):
+        from limu_damping.offline.process import alignment_line
+        rep.p(alignment_line(processing['alignment']).capitalize() + '.')
     evaluated = metrics.get('bag')
     if evaluated and (not source or Path(evaluated).resolve() != Path(source).resolve()):
         rep.p(f'Metrics and plots were computed from: {evaluated} (a separate `evaluate`).')
@@ -550,10 +559,10 @@ def build_report(metrics: dict, sim: dict, processing: dict, image_files, title:
 # ----------------------------------------------------------------------------- entry point
 
 def _read_custom(bag: Path) -> tuple[dict, dict, dict, list[str]]:
-    from limu_damping.io.bag import BagReader
     from limu_damping.offline.import_data import IMPORT_KEY
+    from limu_damping.offline.linked_bag import open_processed
     from limu_damping.offline.process import PROCESSING_KEY, SIMULATOR_KEY, read_custom_json
-    with BagReader(bag) as reader:
+    with open_processed(bag) as reader:
         return (read_custom_json(reader, SIMULATOR_KEY), read_custom_json(reader, PROCESSING_KEY),
                 read_custom_json(reader, IMPORT_KEY), list(reader.topics))
 

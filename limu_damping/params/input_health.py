@@ -1,6 +1,10 @@
-"""Parameters of the input checks (:mod:`limu_damping.core.input.health`), shared by the primary and
-secondary nodes: IMU checks in both (:data:`IMU_HEALTH_SPECS`), GPS checks in the secondary
-(:data:`GPS_HEALTH_SPECS`). :func:`to_core` converts validated values to the core's SI dict."""
+"""Parameters of the input path (:mod:`limu_damping.core.input`), shared by the primary and secondary
+nodes: IMU checks and the known calibration in both (:data:`IMU_HEALTH_SPECS`), GPS checks in the
+secondary (:data:`GPS_HEALTH_SPECS`). :func:`to_core` converts validated values to the core's SI dict.
+
+The known calibration (:mod:`limu_damping.core.input.calibration`) is corrected by the node that
+reads the raw stream: the primary (its output is then calibrated, so the secondary's stay zero), or
+the secondary when it reads the raw stream itself."""
 from __future__ import annotations
 
 import math
@@ -28,6 +32,19 @@ IMU_HEALTH_SPECS = [
     _P('stamp_confirm_samples', 5, 'Consecutive held samples, each 0 < step <= stamp_hold_s after '
                                    'the previous, that establish a new timeline (a real gap or '
                                    'jump back); docs/reliability.md', low=1, high=10000),
+    # known constant sensor errors (measured = true * (1 + scale factor) + bias), body FLU axes
+    _P('gyro_bias_b_deg_per_h', [0.0, 0.0, 0.0], 'Known constant gyro bias along body x, y, z (FLU: '
+       'x forward, y left, z up, REP-103; positive = the gyro reads above the true right-handed '
+       'rate), subtracted from every sample, deg/h', low=-1e6, high=1e6),
+    _P('gyro_scale_factor_b_ppm', [0.0, 0.0, 0.0], 'Known gyro scale-factor error per body axis x, y, '
+       'z (positive = the gyro reads too large), divided out of every sample, ppm', low=-5e5,
+       high=5e5),
+    _P('accel_bias_b_ug', [0.0, 0.0, 0.0], 'Known constant accelerometer bias along body x, y, z '
+       '(FLU, REP-103; positive = the accelerometer reads above the true specific force), '
+       'subtracted from every sample, ug', low=-1e7, high=1e7),
+    _P('accel_scale_factor_b_ppm', [0.0, 0.0, 0.0], 'Known accelerometer scale-factor error per body '
+       'axis x, y, z (positive = reads too large), divided out of every sample, ppm', low=-5e5,
+       high=5e5),
 ]
 GPS_HEALTH_SPECS = [
     _P('gps_frame_id', '', "Expected frame_id of /gps/fix; '' = the first one received"),
@@ -50,6 +67,12 @@ def to_core(v: Mapping[str, Any], nominal_dt_s: float, jump_back_s: float = 0.5)
            'accel_full_scale_mps2': v['accel_full_scale_mps2'], 'stuck_window_s': v['stuck_window_s'],
            'nominal_dt_s': float(nominal_dt_s), 'stamp_hold_s': v['stamp_hold_s'],
            'stamp_confirm_samples': v['stamp_confirm_samples'], 'jump_back_s': float(jump_back_s)}
+    if 'gyro_bias_b_deg_per_h' in v:            # the known calibration, SI
+        out.update({
+            'gyro_bias_b_rad_s': [math.radians(x) / 3600.0 for x in v['gyro_bias_b_deg_per_h']],
+            'gyro_scale_factor_b': [x * 1e-6 for x in v['gyro_scale_factor_b_ppm']],
+            'accel_bias_b_mps2': [x * 1e-6 * 9.80665 for x in v['accel_bias_b_ug']],
+            'accel_scale_factor_b': [x * 1e-6 for x in v['accel_scale_factor_b_ppm']]})
     if 'gps_outage_s' in v:
         out.update({'gps_expected_frame_id': v['gps_frame_id'], 'gps_outage_s': v['gps_outage_s'],
                     'gps_max_late_s': v['gps_max_late_s'],

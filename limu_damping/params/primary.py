@@ -87,8 +87,10 @@ PRIMARY_SPECS = [
               '(levelling + gyrocompassing; horizontal drifts are then absorbed into heading)',
               choices=('parameters', 'self_alignment')),
     ParamSpec('bench_heading_deg', 0.0, 'bench heading, clockwise from North', -360.0, 360.0),
-    ParamSpec('bench_roll_deg', 0.0, 'bench roll', -180.0, 180.0),
-    ParamSpec('bench_pitch_deg', 0.0, 'bench pitch', -90.0, 90.0),
+    ParamSpec('bench_roll_deg', 0.0, 'bench roll (REP-103 ENU/FLU, Z-Y-X: right-handed about '
+              'body x forward, positive = right side down)', -180.0, 180.0),
+    ParamSpec('bench_pitch_deg', 0.0, 'bench pitch (REP-103 ENU/FLU, Z-Y-X: right-handed about '
+              'body y left, positive = nose down)', -90.0, 90.0),
     ParamSpec('latitude_deg', 55.75, 'site latitude', -90.0, 90.0),
     ParamSpec('alignment_s', 60.0, 'stationary time averaged by the self-alignment', 1.0, 1e5),
     ParamSpec('attitude_carry', True, 'carry the attitude from stop to stop by the corrected increments, '

@@ -161,8 +161,10 @@ SECONDARY_SPECS = [
     _P('initial_lat_deg', 55.75, 'Initial latitude (used until GPS fixes), deg', low=-89.0, high=89.0),
     _P('initial_lon_deg', 37.62, 'Initial longitude, deg', low=-180.0, high=180.0),
     _P('initial_alt_m', 150.0, 'Initial ellipsoidal height, m', low=-1000.0, high=10000.0),
-    _P('initial_roll_deg', 0.0, 'alignment = parameters: roll, deg', low=-180.0, high=180.0),
-    _P('initial_pitch_deg', 0.0, 'alignment = parameters: pitch, deg', low=-90.0, high=90.0),
+    _P('initial_roll_deg', 0.0, 'alignment = parameters: roll (REP-103 ENU/FLU, Z-Y-X: '
+       'right-handed about body x forward, positive = right side down), deg', low=-180.0, high=180.0),
+    _P('initial_pitch_deg', 0.0, 'alignment = parameters: pitch (REP-103 ENU/FLU, Z-Y-X: '
+       'right-handed about body y left, positive = nose down), deg', low=-90.0, high=90.0),
     _P('initial_heading_deg', 0.0, 'alignment = parameters: heading of body x, clockwise from North, deg',
        low=-360.0, high=360.0),
     _P('initial_vel_enu_mps', [0.0, 0.0, 0.0], 'alignment = parameters: ENU velocity, m/s'),

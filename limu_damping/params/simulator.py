@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from typing import Any, Mapping
 
 from limu_damping.params.lifetime import start_specs
+from limu_damping.params.profiles import SENSOR_PROFILE_SPEC
 from limu_damping.params.spec import ParameterError, ParamSpec, load_params, resolve
 
 __all__ = ['SIMULATOR_SPECS', 'NODE_SPECS', 'NODE_ONLY', 'simulator_values', 'WindowListSpec', 'NODE_NAME',
@@ -49,6 +50,7 @@ class WindowListSpec(ParamSpec):
 
 _P = ParamSpec
 SIMULATOR_SPECS = [
+    SENSOR_PROFILE_SPEC,
     # run
     _P('scenario', 'static', 'Trajectory: static bench, turntable indexing or vehicle drive',
        choices=('static', 'turntable', 'vehicle')),
@@ -67,8 +69,10 @@ SIMULATOR_SPECS = [
     _P('alt0_m', 150.0, 'Start ellipsoidal height, m', low=-1000.0, high=10000.0),
     _P('heading_deg', 0.0, 'Initial heading of body x, clockwise from North, deg', low=-360.0,
        high=360.0),
-    _P('static_roll_deg', 0.0, 'Static scenario: constant roll, deg', low=-90.0, high=90.0),
-    _P('static_pitch_deg', 0.0, 'Static scenario: constant pitch, deg', low=-89.0, high=89.0),
+    _P('static_roll_deg', 0.0, 'Static scenario: constant roll (REP-103 ENU/FLU, Z-Y-X: '
+       'right-handed about body x forward, positive = right side down), deg', low=-90.0, high=90.0),
+    _P('static_pitch_deg', 0.0, 'Static scenario: constant pitch (REP-103 ENU/FLU, Z-Y-X: '
+       'right-handed about body y left, positive = nose down), deg', low=-89.0, high=89.0),
     _P('turntable_step_deg', 90.0, 'Turntable: rotation per index step about body z, deg',
        low=-360.0, high=360.0),
     _P('turntable_rotate_s', 4.0, 'Turntable: duration of one rotation (raised-cosine rate), s',
@@ -88,12 +92,13 @@ SIMULATOR_SPECS = [
     # gyros
     _P('gyro_turn_on_drift_deg_per_h', [0.1, 0.5],
        'Turn-on drift magnitude range [min, max], deg/h: drawn uniformly per axis, random sign',
-       low=0.0, high=100.0),
+       low=0.0, high=36000.0),
     _P('gyro_turn_on_drift_explicit', False,
        'Use gyro_turn_on_drift_b_deg_per_h instead of drawing the turn-on drift'),
     _P('gyro_turn_on_drift_b_deg_per_h', [0.3, -0.2, 0.4],
-       'Explicit signed turn-on drift per body axis, deg/h (if gyro_turn_on_drift_explicit)',
-       low=-100.0, high=100.0),
+       'Explicit signed turn-on drift per body axis x, y, z (FLU, REP-103; positive = a rate '
+       'reading above the true rate about the axis, right-handed), deg/h (if '
+       'gyro_turn_on_drift_explicit)', low=-36000.0, high=36000.0),
     _P('gyro_gm_sigma_deg_per_h', 0.01, 'Gauss-Markov drift stationary sigma, deg/h', low=0.0),
     _P('gyro_gm_tau_s', 1800.0, 'Gauss-Markov drift correlation time, s', low=0.0, low_open=True),
     _P('gyro_warmup_deg_per_h', 0.0, 'Warm-up transient amplitude (random sign per axis), deg/h',

@@ -186,20 +186,40 @@ def load_params(specs: Sequence[ParamSpec], node_name: str, config_file: str | N
         path = config_dir() / config_file
         if path.is_file():
             merged.update(load_yaml_params(path, node_name))
+    explicit: dict[str, Any] = {}
     if params_file:
         user = read_params_file(params_file)
         check_sections_known(user)
-        merged.update(user.parameters_for_name(node_name))
-    merged.update(overrides or {})
+        explicit.update(user.parameters_for_name(node_name))
+    explicit.update(overrides or {})
+    merged.update(with_profile(spec_table(specs), node_name, merged, explicit))
+    merged.update(explicit)
     for name in (*ROS_OWN_PARAMS, *ignore, *(s.name for s in LIFETIME_SPECS)):
         merged.pop(name, None)
     # a relative topic name is a node's; in a bag it has the package's layout (/limu/imu/raw)
     return bag_names(resolve(specs, merged))
 
 
-def specs_with_yaml_defaults(specs: Sequence[ParamSpec], node_name: str,
-                             config_file: str) -> tuple[ParamSpec, ...]:
-    """``specs`` with their defaults replaced by the validated values of the package's YAML file.
+def with_profile(table: Mapping[str, ParamSpec], node_name: str, defaults: Mapping[str, Any],
+                 explicit: Mapping[str, Any]) -> dict[str, Any]:
+    """The values the sensor profile gives ``node_name`` (:mod:`limu_damping.params.profiles`),
+    layered between the ``defaults`` (tables, shipped config file) and the ``explicit`` values (a
+    user's file, ``-p``, ``--set``) that override it; {} for a table without ``sensor_profile``."""
+    from limu_damping.params.profiles import PROFILE_PARAM, profile_overlay
+    spec = table.get(PROFILE_PARAM)
+    if spec is None:
+        return {}
+    name = spec.validate(explicit.get(PROFILE_PARAM, defaults.get(PROFILE_PARAM, spec.default)))
+    overlay = profile_overlay(name, node_name, table, explicit)
+    overlay[PROFILE_PARAM] = name
+    return overlay
+
+
+def specs_with_yaml_defaults(specs: Sequence[ParamSpec], node_name: str, config_file: str,
+                             explicit: Mapping[str, Any] | None = None) -> tuple[ParamSpec, ...]:
+    """``specs`` with their defaults replaced by the validated values of the package's YAML file,
+    then by the sensor profile's (:func:`with_profile`; ``explicit``: the node's parameter overrides,
+    which choose the profile and win over it).
 
     So a node started without ``--params-file`` runs with ``config/<config_file>``, like the offline
     tools (:func:`load_params`). A missing file leaves the spec defaults.
@@ -214,6 +234,7 @@ def specs_with_yaml_defaults(specs: Sequence[ParamSpec], node_name: str,
     unknown = sorted(set(defaults) - set(table))
     if unknown:
         raise ParameterError(f"unknown parameter '{unknown[0]}' in {path}")
+    defaults.update(with_profile(table, node_name, defaults, explicit or {}))
     return tuple(replace(s, default=s.validate(defaults[s.name])) if s.name in defaults else s
                  for s in specs)
 

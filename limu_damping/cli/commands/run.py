@@ -58,6 +58,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='wall seconds left to the other nodes after the simulator ends')
     p.add_argument('--no-primary', action='store_true', help='do not compose the primary node')
     p.add_argument('--no-secondary', action='store_true', help='do not compose the secondary node')
+    p.add_argument('--sensor-profile', metavar='NAME',
+                   help='sensor profile for every node (config/profiles/: navigation_rlg, tactical_fog, '
+                        'industrial_mems, consumer_mems, or a profile file); explicit parameters '
+                        'override it')
 
 
 def node_class(module) -> type | None:
@@ -137,7 +141,8 @@ def _simulator_overrides(args: argparse.Namespace) -> list:
         # the composed nodes' own subscriptions are waited for before the simulator spins
         # (_wait_matched); none besides them are expected
         values['min_subscribers'] = 0
-    for name, value in (('scenario', args.scenario), ('duration_s', duration),
+    for name, value in (('sensor_profile', args.sensor_profile),
+                        ('scenario', args.scenario), ('duration_s', duration),
                         ('seed', args.seed), ('real_time_factor', args.real_time_factor)):
         if value is not None:
             values[name] = float(value) if name in ('duration_s', 'real_time_factor') else value
@@ -209,7 +214,9 @@ def run(args: argparse.Namespace) -> int:
                 if cls is None:
                     print(f'{label}: not available yet ({why}); running without it')
                     continue
-                nodes.append(cls(context=ctx))
+                nodes.append(cls(context=ctx, parameter_overrides=[
+                    Parameter('sensor_profile', value=args.sensor_profile)]
+                    if args.sensor_profile else []))
                 print(f'{label}: {cls.__name__} composed')
             if args.record is not None:
                 from limu_damping.nodes.recorder import Recorder

@@ -22,6 +22,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help='trajectory (default: from the parameter files, else static)')
     p.add_argument('--duration', type=float, metavar='SECONDS', help='simulated duration, s')
     p.add_argument('--seed', type=int, help='seed of every random source')
+    p.add_argument('--sensor-profile', metavar='NAME',
+                   help='sensor profile for every node (config/profiles/: navigation_rlg, tactical_fog, '
+                        'industrial_mems, consumer_mems, or a profile file); explicit parameters '
+                        'override it; it sets the IMU rate and error model')
     p.add_argument('--out', required=True, type=Path, metavar='DIR', help='output bag directory')
     p.add_argument('--params', type=Path, metavar='FILE',
                    help='ROS 2 parameter file (rlg_simulator: ros__parameters: ...)')
@@ -36,7 +40,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def simulator_values(args: argparse.Namespace) -> dict:
     """Validated SIMULATOR_SPECS values from the YAML defaults, ``--params`` and the flags."""
     flags = {}
-    for flag, name in (('scenario', 'scenario'), ('duration', 'duration_s'), ('seed', 'seed')):
+    for flag, name in (('sensor_profile', 'sensor_profile'), ('scenario', 'scenario'),
+                       ('duration', 'duration_s'), ('seed', 'seed')):
         value = getattr(args, flag)
         if value is not None:
             flags[name] = value

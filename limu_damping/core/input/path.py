@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from limu_damping.core.common.imu_stream import interval_ns, sample_intervals_ns
+from limu_damping.core.input.calibration import KnownCalibration
 from limu_damping.core.input.health import ImuInputCheck, StampGuard
 
 __all__ = ['ImuInputPath', 'Released', 'primary_published', 'match_subsequence']
@@ -44,7 +45,8 @@ class Released:
     dt_ns : (m,) int64
         Intervals by the interval rule (increment = rate * dt).
     rate_b, accel_b : (m, 3) float
-        Rates (rad/s) and specific forces (m/s^2) as received.
+        Rates (rad/s) and specific forces (m/s^2) as received, less the known calibration
+        (:class:`~limu_damping.core.input.calibration.KnownCalibration`).
     index : (m,) int64
         Position of each sample in the call's input (-1: a sample held over from the previous call).
     arrival : (m,) int64
@@ -89,6 +91,8 @@ class ImuInputPath:
 
     def __init__(self, cfg: dict, nominal_dt_ns: int, gap_ns: int):
         self.health = ImuInputCheck(cfg)
+        self.calibration = KnownCalibration(**{k: cfg[k] for k in KnownCalibration.CONFIG_KEYS
+                                               if k in cfg})
         self.guard = StampGuard(cfg)
         self.nominal_dt_ns = int(nominal_dt_ns)
         self.gap_ns = int(gap_ns)
@@ -125,16 +129,17 @@ class ImuInputPath:
         if reason:
             return reason, ()
         g = self.guard
+        cal = self.calibration
         if g.passes(t_ns):                      # the usual case: no jump, nothing held
             dt = interval_ns(t_ns, self.prev_t_ns, self.nominal_dt_ns, self.gap_ns)
             self.prev_t_ns = t_ns
-            return '', ((t_ns, dt, item, rate_b, accel_b),)
+            return '', ((t_ns, dt, item, *cal.apply(rate_b, accel_b)),)
         n_out = g.counts['stamp_outlier']
         out = []
         for t, (it, w, a) in g.push(t_ns, (item, rate_b, accel_b)):
             dt = interval_ns(t, self.prev_t_ns, self.nominal_dt_ns, self.gap_ns)
             self.prev_t_ns = t
-            out.append((t, dt, it, w, a))
+            out.append((t, dt, it, *cal.apply(w, a)))
         return ('stamp_outlier' if g.counts['stamp_outlier'] != n_out else ''), tuple(out)
 
     # -- arrays (a bag, the fault suite) ----------------------------------------------------------
@@ -175,6 +180,7 @@ class ImuInputPath:
         dt = sample_intervals_ns(rt, self.nominal_dt_ns, self.gap_ns, self.prev_t_ns)
         if rt.size:
             self.prev_t_ns = int(rt[-1])
+        rw, ra = self.calibration.apply(rw, ra)
         return Released(rt, dt, rw, ra, index.astype(np.int64), arr.astype(np.int64))
 
     def check_fields_arrays(self, frame_ids, frame_index, orientation=None,

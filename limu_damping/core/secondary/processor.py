@@ -37,6 +37,7 @@ import dataclasses
 import numpy as np
 
 from limu_damping.core.common.coupling import JUMP_BACK_NS, CouplingLedger, FeedbackEcho, FeedbackRequest
+from limu_damping.core.secondary.alignment import euler_from_quat
 from limu_damping.core.secondary.alignment_supervisor import ALIGNMENTS, MOTION_SPEED_MPS, AlignmentSupervisor
 from limu_damping.core.secondary.damping import MODES, Damping
 from limu_damping.core.secondary.epoch_filter import EpochFilter
@@ -87,6 +88,8 @@ class SecondaryProcessor:
                                   self.recorder)
         self.supervisor = AlignmentSupervisor(c, self.noise, self.gps, self.counts)
         self._t_last_ns: int | None = None
+        #: every start of the navigation (first alignment, re-alignments, starts after a reset)
+        self.alignment_log: list[dict] = []
 
     # -- state seen from outside ------------------------------------------------------------------
     @property
@@ -238,6 +241,7 @@ class SecondaryProcessor:
                                                     self._compensate)
                 if start is not None:
                     self.filter.start(start, self.supervisor.take_kept())
+                    self.alignment_log.append(start_entry(self.alignment, start))
                     self.sampler.start(start.t_ns)
                 i += used
                 continue
@@ -324,3 +328,20 @@ class SecondaryProcessor:
                 d['gyro_scale_b'] = (self.filter.s_g + kf.x[SG]).tolist()
             d['feedback_seq'] = self.coupling.seq
         return d
+
+
+def start_entry(status: dict, start) -> dict:
+    """One :attr:`SecondaryProcessor.alignment_log` entry: the alignment status plus the start's
+    time, position and attitude with sigmas (REP-103: roll about x forward, pitch about y left,
+    positive nose down, heading clockwise from North), in s, deg and m."""
+    roll, pitch, yaw = np.degrees(euler_from_quat(np.asarray(start.quat_nb, float)))
+    entry = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in status.items()}
+    entry.update({'t_s': start.t_ns * 1e-9, 'lat_deg': float(np.degrees(start.lla[0])),
+                  'lon_deg': float(np.degrees(start.lla[1])), 'alt_m': float(start.lla[2]),
+                  'roll_deg': float(roll), 'pitch_deg': float(pitch),
+                  'heading_deg': float((90.0 - yaw) % 360.0),
+                  'sigma_tilt_deg': float(np.degrees(start.sigma_tilt)),
+                  'sigma_heading_deg': float(np.degrees(start.sigma_heading))})
+    if entry.get('state') == 'parameters':
+        entry['method'] = 'parameters'
+    return entry
