@@ -101,13 +101,6 @@ def _profile_chain(tmp_path, name, capsys):
         assert m[metric] <= r[metric] * (1 + rel) + abs_, (name, metric, m[metric], r[metric])
 
 
-@pytest.mark.parametrize('name', ['tactical_fog', 'industrial_mems', 'consumer_mems'])
+@pytest.mark.parametrize('name', sorted(SEEDS))
 def test_profile_default_path_aligns_in_motion_navigates_within_bounds(tmp_path, name, capsys):
     _profile_chain(tmp_path, name, capsys)
-
-
-@pytest.mark.xfail(strict=True, reason=(
-    'the primary compensates a drift estimated with the bench attitude at stops at other headings '
-    'on a vehicle: the corrected stream navigates worse than the raw one (docs/profiles.md)'))
-def test_rlg_default_path_never_worse_than_raw(tmp_path, capsys):
-    _profile_chain(tmp_path, 'navigation_rlg', capsys)

@@ -33,9 +33,9 @@ primary_processing:
   spike_max_run: 3
   K_omega: 1.0
   drift_initial_sigma_deg_per_h: 1.0
-  stationary_max_rate_deg_per_s: 0.05
+  stationary_max_rate_deg_per_s: 0.01
   stationary_max_accel_std_mps2: 0.05
-  stationary_max_gravity_dev_mps2: 0.1
+  stationary_max_gravity_dev_mps2: 0.05
 secondary_processing:
   alignment: auto
   minor_per_major: 10                    # 100 Hz attitude/velocity updates
