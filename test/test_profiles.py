@@ -64,7 +64,11 @@ def test_each_profile_is_consistent_across_the_nodes(name):
     v = _values(name)
     rate = prof.datasheet['imu_rate_hz']
     assert v['rlg_simulator']['imu_rate_hz'] == rate
-    assert v['primary_processing']['imu_rate_hz'] == rate
+    # the primary measures its rate from the stamps; the profile's rate sizes its window
+    assert v['primary_processing']['imu_rate_hz'] == 0.0
+    window_s = prof.values['primary_processing'].get('smoothing_window_s')
+    if window_s is not None:
+        assert v['primary_processing']['window_length'] == max(3, round(window_s * rate))
     assert v['secondary_processing']['nominal_imu_rate_hz'] == rate
     # the major (attitude/velocity) update stays at 100 Hz whatever the sample rate
     assert rate / v['secondary_processing']['minor_per_major'] == 100.0
@@ -117,7 +121,7 @@ def test_explicit_values_override_the_profile(tmp_path):
                                  'primary_processing': {'ros__parameters': {'K_omega': 0.25}}}))
     p = primary_values(f)
     assert p['sensor_profile'] == 'industrial_mems' and p['K_omega'] == 0.25
-    assert p['imu_rate_hz'] == 200.0
+    assert p['imu_rate_hz'] == 0.0 and p['window_length'] == round(0.25 * 200)   # at 200 Hz
     assert secondary_values(f)['alignment'] == 'in_motion'
     # --set sensor_profile=... reaches both levels
     from limu_damping.offline.process import split_overrides
@@ -144,7 +148,7 @@ def _profile_file(tmp_path, **changes):
 def test_a_user_profile_file_works(tmp_path):
     f = _profile_file(tmp_path, datasheet={'imu_rate_hz': 250})
     v = _values(f)
-    assert v['primary_processing']['imu_rate_hz'] == 250.0
+    assert v['primary_processing']['window_length'] == round(0.25 * 250)
     assert v['rlg_simulator']['imu_rate_hz'] == 250
 
 
@@ -259,8 +263,7 @@ def test_the_nodes_take_the_profile_and_explicit_values_win():
             profile, Parameter('K_omega', value=0.25)]))
         p = nodes[-1].params
         assert (p['imu_rate_hz'], p['window_length'], p['smoothing_bypass'], p['K_omega']) == \
-            (200.0, 50, True, 0.25)
-        assert nodes[-1].nominal_dt_ns == 5_000_000
+            (0.0, 50, True, 0.25)
         nodes.append(SecondaryProcessing(context=ctx, parameter_overrides=[profile]))
         s = nodes[-1].params
         assert (s['nominal_imu_rate_hz'], s['alignment'], s['minor_per_major']) == (200.0, 'in_motion', 2)
