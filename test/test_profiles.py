@@ -24,6 +24,7 @@ from limu_damping.params.profiles import (
 )
 from limu_damping.params.simulator import SIMULATOR_SPECS, simulator_values
 from limu_damping.params.spec import ParameterError
+from limu_damping.params.topics import bag_names
 
 SHIPPED = ('consumer_mems', 'industrial_mems', 'navigation_rlg', 'tactical_fog')
 
@@ -49,7 +50,8 @@ def test_default_profile_is_the_tables_defaults():
                                        *health_params.GPS_HEALTH_SPECS]}
     prof = load_profile(DEFAULT_PROFILE)
     for node, specs in tables.items():
-        defaults = {s.name: s.default for s in specs}
+        # the offline tools name topic parameters as the bag does (params/topics.bag_names)
+        defaults = bag_names({s.name: s.default for s in specs})
         got = _values(DEFAULT_PROFILE)[node]
         assert {k: v for k, v in got.items() if k in defaults} == defaults, node
         assert set(prof.values[node]) - {'smoothing_window_s'} <= set(defaults), node
