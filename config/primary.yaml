@@ -164,6 +164,15 @@
     # echo of the applied totals (DiagnosticStatus: session, seq, t_from_ns, totals, prev.*).
     # Allowed: any str.
     feedback_echo_topic: 'feedback/applied'
+    # take the secondary level's attitude (its odometry, with the rotation covariance) and latitude
+    # (its fix) as attitude fixes for the Earth-rate invariant and its speed for the stationarity
+    # test (the loop closed; a stale, NaN or levelling-inconsistent fix is rejected and the next
+    # source used). Allowed: any bool.
+    attitude_from_secondary: false
+    # the secondary's odometry (attitude fixes). Allowed: any str.
+    nav_odometry_topic: 'nav/odometry'
+    # the secondary's position fix (latitude). Allowed: any str.
+    nav_fix_topic: 'nav/fix'
     # Expected frame_id of the IMU input; '' = the first one received (a message with another
     # frame_id is rejected and counted). Allowed: any str.
     input_frame_id: ''

@@ -209,3 +209,15 @@ def test_stationarity_at_constant_velocity(monkeypatch):
     assert moving.sum() > 150
     assert not np.any(st & moving)
     assert st[~moving].mean() > 0.9
+
+
+def test_fix_from_navigation_takes_the_rotation_block_and_the_horizontal_speed():
+    from limu_damping.core.primary.attitude import fix_from_navigation
+    q = Rotation.from_euler('z', 30, degrees=True).as_quat()
+    P6 = np.diag([1.0, 2.0, 3.0, 4e-8, 5e-8, 6e-6])
+    fx = fix_from_navigation(7, q, P6, [10.0, 0.0, 0.5], np.radians(40.0))
+    assert fx.valid() and fx.t_ns == 7 and fx.latitude_rad == pytest.approx(np.radians(40.0))
+    np.testing.assert_array_equal(np.array(fx.cov_rad2), np.diag([4e-8, 5e-8, 6e-6]))
+    assert fx.speed_mps == pytest.approx(10.0)               # body x turned 30 deg: still horizontal
+    bad = fix_from_navigation(8, (np.nan, 0.0, 0.0, 1.0), P6, [0.0, 0.0, 0.0])
+    assert not bad.valid() and np.isnan(bad.speed_mps) and np.isnan(bad.latitude_rad)

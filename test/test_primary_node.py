@@ -123,3 +123,58 @@ def test_bad_parameter_exits_nonzero_naming_it(ros_env):
                          text=True, timeout=60)
     assert res.returncode != 0
     assert 'window_length' in (res.stdout + res.stderr)
+
+
+@pytest.mark.slow
+def test_secondary_attitude_reaches_the_invariant_and_bad_fixes_are_counted(ros_env):
+    """attitude_from_secondary: the secondary's odometry (here from the test: the bench attitude,
+    every 0.5 s, three with a NaN quaternion) becomes the attitude of the invariant; the NaN ones are
+    rejected and counted in /diagnostics, and the node takes every sample."""
+    from live_nodes import PRIMARY_HOPS, Feed, Probe, diag_values, start, stop_all
+    from nav_msgs.msg import Odometry
+    from scipy.spatial.transform import Rotation
+    from sensor_msgs.msg import Imu
+
+    from limu_damping.core.primary.attitude import bench_C_nb
+    from limu_damping.nodes import common
+
+    n = 8000
+    t_ns, w, f = _static_stream(n)
+    q = Rotation.from_matrix(bench_C_nb(0.0, 0.0, 0.0)).as_quat()
+    cov = np.diag([1e-8] * 3 + [(1e-4) ** 2, (1e-4) ** 2, (1e-3) ** 2])
+    probe = Probe('attitude_probe')
+    diags = probe.subscribe_diagnostics(common.stream_qos(100))
+    pub = probe.publisher(Imu, '/limu/imu/raw', common.stream_qos(5000))
+    pub_odom = probe.publisher(Odometry, '/limu/nav/odometry', common.low_rate_qos())
+    t_odom = t_ns[499::500]
+    bad = {int(t_odom[4]), int(t_odom[8]), int(t_odom[12])}
+
+    def items():
+        k = 0
+        for i, t in enumerate(t_ns):
+            yield int(t), pub, common.imu_msg(int(t), w[i], f[i])
+            if k < t_odom.size and t == t_odom[k]:
+                qq = (np.nan, 0.0, 0.0, 1.0) if int(t) in bad else q
+                yield int(t), pub_odom, common.odometry_msg(int(t), np.zeros(3), qq, np.zeros(3),
+                                                            np.zeros(3), pose_covariance=cov)
+                k += 1
+    feed = Feed(probe, items(), hops=PRIMARY_HOPS, lead_s=2.0)
+    procs = {'primary': start('primary_processing', {'attitude_from_secondary': True}, ros_env)}
+
+    def last():
+        d = diag_values(diags[-1:], 'primary_processing')
+        return d[-1][2] if d else {}
+    try:
+        probe.wait_matched({'/limu/imu/raw': 1, '/limu/nav/odometry': 1}, procs)
+        probe.wait_node_outputs(diags, {'primary_processing': ('output_subscribers', 0)}, procs)
+        feed.run(procs=procs)
+        probe.spin_until(lambda: int(last().get('samples_in', -1)) >= n
+                         and int(last().get('attitude_messages', -1)) >= t_odom.size, 90,
+                         'the node to take every sample and attitude message', procs)
+    finally:
+        out = stop_all(procs)['primary']
+        probe.close()
+    v = last()
+    assert int(v['attitude_messages']) == t_odom.size, out
+    assert int(v['attitude_fix_rejected_nonfinite']) == len(bad)
+    assert int(v['attitude_fixes_used']) > 0 and v['attitude_in_use'] == 'fix'

@@ -30,6 +30,7 @@ from limu_damping.core.input.health import (
     sanitize_covariance,
 )
 from limu_damping.core.input.path import ImuInputPath
+from limu_damping.core.primary.attitude import fix_from_navigation
 from limu_damping.core.primary.processor import PrimaryProcessor
 from limu_damping.core.stages import PrimaryEvents
 from limu_damping.io.cdr import imu_wire
@@ -119,6 +120,10 @@ class PrimaryProcessing(Node):
         self.feedback = None
         if p['feedback_enabled']:
             self._start_feedback(p)
+        self.nav_latitude_rad = float('nan')
+        self.n_attitude_msgs = 0
+        if p['attitude_from_secondary']:
+            self._start_attitude_link(p)
         self.get_logger().info(
             f'primary processing {self.sub.topic_name} -> {self.pub_imu.topic_name} '
             f"+ {self.pub_drift.topic_name}: N={p['window_length']}, "
@@ -136,6 +141,29 @@ class PrimaryProcessing(Node):
         backlog of 1000 messages at 1 kHz."""
         spare = PrimaryProcessor(self.proc.config)
         spare.process(np.array([1], np.int64), np.zeros((1, 3)), np.zeros((1, 3)))
+
+    # -- the secondary's attitude as fixes for the invariant (core/primary/attitude.py) -----------------
+    def _start_attitude_link(self, p) -> None:
+        from nav_msgs.msg import Odometry
+        from sensor_msgs.msg import NavSatFix
+        qos = common.low_rate_qos()
+        self.create_subscription(Odometry, p['nav_odometry_topic'], self._on_nav_odometry, qos)
+        self.create_subscription(NavSatFix, p['nav_fix_topic'], self._on_nav_fix, qos)
+
+    def _on_nav_fix(self, msg) -> None:
+        lat = float(msg.latitude)
+        if math.isfinite(lat) and abs(lat) <= 90.0:
+            self.nav_latitude_rad = math.radians(lat)
+
+    def _on_nav_odometry(self, msg) -> None:
+        try:
+            o = common.odometry_to_arrays(msg)
+            self.n_attitude_msgs += 1
+            # the checks (stale, not finite, against the levelling) are the core's, at the epoch close
+            self.proc.add_attitude_fix(fix_from_navigation(o['t_ns'], o['quat_nb'], o['pose_covariance'],
+                                                           o['vel_b'], self.nav_latitude_rad))
+        except Exception as exc:  # noqa: BLE001 - a message must never take the node down
+            self.log.event('internal_error', f'attitude message dropped: {exc!r}', level='error')
 
     # -- tight coupling (limu_damping/nodes/feedback.py) ---------------------------------------------
     def _start_feedback(self, p) -> None:
@@ -408,7 +436,7 @@ class PrimaryProcessing(Node):
             'attitude_sigma_deg': st['attitude_sigma_deg'], 'latitude_deg': st['latitude_deg'],
             'invariant_sigma_rad_s': st['invariant_sigma_rad_s'],
             'invariant_held_epochs': st['invariant_held_epochs'],
-            'attitude_fixes_used': st['attitude_fixes_used'],
+            'attitude_fixes_used': st['attitude_fixes_used'], 'attitude_messages': self.n_attitude_msgs,
             'smoothing_bypass': st['smoothing_bypass'],
             'resets': st['resets'], 'gaps': st['gaps'], 'malformed_messages': self.n_malformed,
             'oversized_messages': self.n_oversized,

@@ -138,6 +138,12 @@ PRIMARY_SPECS = [
               'requests from the secondary (DiagnosticStatus: session, seq, t_apply_ns, totals)'),
     ParamSpec('feedback_echo_topic', 'feedback/applied',
               'echo of the applied totals (DiagnosticStatus: session, seq, t_from_ns, totals, prev.*)'),
+    ParamSpec('attitude_from_secondary', False, "take the secondary level's attitude (its odometry, "
+              'with the rotation covariance) and latitude (its fix) as attitude fixes for the Earth-rate '
+              'invariant and its speed for the stationarity test (the loop closed; a stale, NaN or '
+              'levelling-inconsistent fix is rejected and the next source used)'),
+    ParamSpec('nav_odometry_topic', 'nav/odometry', "the secondary's odometry (attitude fixes)"),
+    ParamSpec('nav_fix_topic', 'nav/fix', "the secondary's position fix (latitude)"),
 ]
 
 

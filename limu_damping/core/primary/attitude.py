@@ -35,7 +35,8 @@ from limu_damping.core.common.attitude import triad
 from limu_damping.core.primary.epoch_sums import EpochSums
 from limu_damping.params.primary import AttitudeConfig
 
-__all__ = ['AttitudeFix', 'AttitudeSource', 'FIX_REJECT_REASONS', 'bench_C_nb', 'coarse_alignment']
+__all__ = ['AttitudeFix', 'AttitudeSource', 'FIX_REJECT_REASONS', 'bench_C_nb', 'coarse_alignment',
+           'fix_from_navigation']
 
 FIX_REJECT_REASONS = ('stale', 'nonfinite', 'inconsistent')
 _UP = np.array([0.0, 0.0, 1.0])
@@ -77,6 +78,22 @@ class AttitudeFix:
         P = np.asarray(self.cov_rad2, float)
         return (q.shape == (4,) and P.shape == (3, 3) and bool(np.all(np.isfinite(q)))
                 and bool(np.all(np.isfinite(P))) and float(q @ q) > 0.5 and bool(np.all(np.diag(P) >= 0.0)))
+
+
+def fix_from_navigation(t_ns: int, quat_nb_xyzw, pose_cov_6x6, vel_b, latitude_rad: float = float('nan')
+                        ) -> AttitudeFix:
+    """The secondary level's navigation solution (its odometry: ``C_nb`` as ``(x, y, z, w)``, the
+    6x6 pose covariance whose rotation block is the attitude error about E, N, U, the body-frame
+    velocity) and its latitude as an :class:`AttitudeFix`; the speed is the horizontal one."""
+    q = np.asarray(quat_nb_xyzw, float)
+    P6 = np.asarray(pose_cov_6x6, float).reshape(6, 6)
+    speed = float('nan')
+    v = np.asarray(vel_b, float)
+    if np.all(np.isfinite(q)) and float(q @ q) > 0.5 and np.all(np.isfinite(v)):
+        v_n = Rotation.from_quat(q).apply(v)
+        speed = float(math.hypot(v_n[0], v_n[1]))
+    return AttitudeFix(int(t_ns), tuple(q.tolist()), tuple(map(tuple, P6[3:, 3:].tolist())),
+                       float(latitude_rad), speed)
 
 
 def _skew(w: np.ndarray) -> np.ndarray:
