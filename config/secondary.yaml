@@ -176,12 +176,29 @@
     # In-motion alignment, last resort at the longest window: heading from the GPS course above this
     # speed (assumes body x along the direction of travel; 0 = off), m/s. Allowed: [0.0, 100.0].
     motion_alignment_course_min_speed_mps: 5.0
+    # Alignment: an IMU gap up to this long is bridged (the rates held over it) instead of
+    # restarting the windows; longer ones restart them, s. Allowed: [0.0, 10.0].
+    motion_alignment_max_gap_s: 0.5
     # In-motion alignment: heading sigma of the GPS-course fallback (side-slip, mounting yaw), deg.
     # Allowed: [0.1, 90.0].
     motion_alignment_course_sigma_deg: 5.0
     # An IMU gap longer than this while moving (> 0.5 m/s) resets the navigation state, keeps the
     # sensor-error estimates and re-aligns (auto, in_motion; 0 = never), s. Allowed: [0.0, 3600.0].
     realign_gap_s: 5.0
+    # Divergence: a solution faster than this (3-D) re-aligns the navigation from scratch with an
+    # ERROR (raise it for aircraft; 0 = off), m/s. Allowed: [0.0, inf].
+    divergence_max_speed_mps: 150.0
+    # Divergence: a height beyond +- this re-aligns (0 = off), m. Allowed: [0.0, inf].
+    divergence_max_height_m: 30000.0
+    # Divergence: the solution turning faster than this over a filter epoch re-aligns (the net angle
+    # between the epoch ends, so it must stay below 180 / filter_period_s; raise it or 0 = off for
+    # agile platforms), deg/s. Allowed: [0.0, inf].
+    divergence_max_attitude_rate_deg_s: 120.0
+    # Divergence: GPS position updates in the NIS window. Allowed: [3, 10000].
+    divergence_nis_window: 20
+    # Divergence: a median NIS of the window beyond this re-aligns (3 degrees of freedom: 2.4 when
+    # consistent; 0 = off). Allowed: [0.0, inf].
+    divergence_nis_median: 400.0
     # Initial latitude (used until GPS fixes), deg. Allowed: [-89.0, 89.0].
     initial_lat_deg: 55.75
     # Initial longitude, deg. Allowed: [-180.0, 180.0].

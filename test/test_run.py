@@ -26,7 +26,11 @@ def recorded(tmp_path_factory):
 @pytest.mark.slow
 def test_run_records_every_imu_sample_in_order(recorded):
     bag, r = recorded
-    assert r.returncode == 0, r.stdout + r.stderr
+    # 5 s at rest: the composed secondary never aligns (it needs 60 s), so exit 4 with the reason
+    assert r.returncode == 4, r.stdout + r.stderr
+    err = [ln for ln in r.stderr.splitlines() if ln.startswith('limu-damping run: error:')]
+    assert len(err) == 1 and 'secondary never aligned' in err[0] and 'needs 60 s' in err[0], r.stderr
+    assert 'the run had 5.0 s' in err[0] or 'the run had 4.9' in err[0], err[0]
     with BagReader(bag) as reader:
         topics = reader.topics
         imu = reader.read_imu('/limu/imu/raw')

@@ -52,7 +52,7 @@ def test_new_spikes_counts_only_increases():
 
 
 def test_secondary_imu_events():
-    counts = {'imu_nonfinite': 0, 'imu_dropped_bad_dt': 0, 'imu_gaps': 0, 'resets': 0}
+    counts = {'imu_nonfinite': 0, 'imu_dropped_bad_dt': 0, 'imu_gaps': 0, 'resets': 0, 'divergences': 0}
     proc, ev = SimpleNamespace(counts=counts), SecondaryImuEvents()
     ev.before(proc)
     counts['imu_gaps'] += 1

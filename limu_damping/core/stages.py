@@ -18,7 +18,7 @@ __all__ = ['PrimaryEvents', 'SecondaryImuEvents', 'GpsEvents', 'GpsInput', 'SECO
            'GPS_KINDS']
 
 #: the secondary processor's IMU counters that are fault names
-SECONDARY_IMU_KINDS = ('imu_nonfinite', 'imu_dropped_bad_dt', 'imu_gaps', 'resets')
+SECONDARY_IMU_KINDS = ('imu_nonfinite', 'imu_dropped_bad_dt', 'imu_gaps', 'resets', 'divergences')
 #: what :class:`GpsEvents` reports, in this order
 GPS_KINDS = ('gps_late', 'gps_stale_dropped', 'gps_outlier', 'gps_reacquired')
 
@@ -71,11 +71,12 @@ class SecondaryImuEvents:
     __slots__ = ('_before',)
 
     def __init__(self) -> None:
-        self._before = (0, 0, 0, 0)
+        self._before = (0, 0, 0, 0, 0)
 
     def before(self, proc) -> None:
         c = proc.counts
-        self._before = (c['imu_nonfinite'], c['imu_dropped_bad_dt'], c['imu_gaps'], c['resets'])
+        self._before = (c['imu_nonfinite'], c['imu_dropped_bad_dt'], c['imu_gaps'], c['resets'],
+                        c['divergences'])
 
     def after(self, proc) -> list:
         c = proc.counts

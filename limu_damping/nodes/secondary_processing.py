@@ -81,6 +81,7 @@ class SecondaryProcessing(Node):
         self.n_imu = self.n_fix = self.n_vel = self.n_out = 0
         self.n_gps_rejected_input = 0
         self._imu_wall: float | None = None     # monotonic time of the last IMU message
+        self.first_t_ns: int | None = None      # stamp of the first IMU sample processed
         self.log = BurstLog(self.get_logger())
         # input checks the core does not make: limu_damping/core/input/health.py
         # (the same path limu-damping process runs over a bag: limu_damping/core/input/path.py)
@@ -282,12 +283,20 @@ class SecondaryProcessing(Node):
         for kind, new, total in self.gps_events.poll(self.proc):
             self._input_fault(kind, f'{new} at IMU time {t_ns} ns (total {total})')
 
+    def imu_span_s(self) -> float | None:
+        """Seconds of IMU data processed (first to last stamp; None before the first)."""
+        if self.first_t_ns is None or self.prev_t_ns is None:
+            return None
+        return (self.prev_t_ns - self.first_t_ns) * 1e-9
+
     def _imu_process(self, t_ns: int, dt_ns: int, omega, a) -> None:
         """One IMU sample: rates ``omega`` (rad/s), ``a`` (m/s^2) as 3 floats each, its interval
         ``dt_ns``. Python floats per scalar (the same IEEE products as numpy, cheaper per call)."""
         self.n_imu += 1
         self._imu_wall = time.monotonic()
         dt = dt_ns * 1e-9
+        if self.first_t_ns is None:
+            self.first_t_ns = t_ns
         self.prev_t_ns = t_ns
         self.imu_events.before(self.proc)
         self.proc.add_imu([t_ns], [[omega[0] * dt, omega[1] * dt, omega[2] * dt]],
@@ -389,6 +398,8 @@ class SecondaryProcessing(Node):
                    else 'stationary levelling + gyrocompassing')
             again = 're-' if align.get('reason') == 'imu_gap' else ''
             level, message = 'WARN', f'{again}aligning ({how})'
+            if str(align.get('reason', '')).startswith('divergence'):
+                level, message = 'ERROR', f'navigation diverged, aligning again ({how})'
         recent = self.log.recent()
         if recent:
             level, message = diagnostic_level(recent), diagnostic_message(recent)

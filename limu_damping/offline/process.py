@@ -458,7 +458,22 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
                                 'epochs': int(len(secondary[1][1]['t_ns'])),
                                 'counts': secondary[1][4]['counts']}
         summary['alignment'] = doc['alignment']
+    summary['no_output'] = _silent_levels(summary, secondary, checks)
     return summary
+
+
+def _silent_levels(summary: dict, secondary, checks: dict) -> list[str]:
+    """Why each level that ran produced nothing (``process`` exits 4 when any did)."""
+    from limu_damping.offline.outcome import primary_silence, secondary_silence
+    out = []
+    if summary['accepted'] == 0:
+        out.append(primary_silence(summary['samples'], _level_counts('processors',
+                                                                     summary['processors'])))
+    if secondary is not None and summary['secondary']['outputs'] == 0:
+        sec_in = secondary[2]
+        span = (sec_in.t_ns[-1] - sec_in.t_ns[0]) * 1e-9 if len(sec_in) else None
+        out.append(secondary_silence(secondary[1][4], span, secondary[0], checks.get('secondary')))
+    return out
 
 
 def check_output_against_input(bag, out) -> None:

@@ -151,6 +151,9 @@ SECONDARY_SPECS = [
     _P('motion_alignment_course_min_speed_mps', 5.0, 'In-motion alignment, last resort at the longest '
        'window: heading from the GPS course above this speed (assumes body x along the direction of '
        'travel; 0 = off), m/s', low=0.0, high=100.0),
+    _P('motion_alignment_max_gap_s', 0.5, 'Alignment: an IMU gap up to this long is bridged (the '
+       'rates held over it) instead of restarting the windows; longer ones restart them, s',
+       low=0.0, high=10.0),
     _P('motion_alignment_course_sigma_deg', 5.0, 'In-motion alignment: heading sigma of the GPS-course '
        'fallback (side-slip, mounting yaw), deg', low=0.1, high=90.0),
     # 5 s: the gap widening (core/secondary/gap_model.py, 5 deg/s of heading) has put 25 deg of
@@ -158,6 +161,17 @@ SECONDARY_SPECS = [
     _P('realign_gap_s', 5.0, 'An IMU gap longer than this while moving (> 0.5 m/s) resets the '
        'navigation state, keeps the sensor-error estimates and re-aligns (auto, in_motion; 0 = never), s',
        low=0.0, high=3600.0),
+    _P('divergence_max_speed_mps', 150.0, 'Divergence: a solution faster than this (3-D) re-aligns '
+       'the navigation from scratch with an ERROR (raise it for aircraft; 0 = off), m/s', low=0.0),
+    _P('divergence_max_height_m', 30000.0, 'Divergence: a height beyond +- this re-aligns (0 = off), m',
+       low=0.0),
+    _P('divergence_max_attitude_rate_deg_s', 120.0, 'Divergence: the solution turning faster than '
+       'this over a filter epoch re-aligns (the net angle between the epoch ends, so it must stay '
+       'below 180 / filter_period_s; raise it or 0 = off for agile platforms), deg/s', low=0.0),
+    _P('divergence_nis_window', 20, 'Divergence: GPS position updates in the NIS window', low=3,
+       high=10000),
+    _P('divergence_nis_median', 400.0, 'Divergence: a median NIS of the window beyond this re-aligns '
+       '(3 degrees of freedom: 2.4 when consistent; 0 = off)', low=0.0),
     _P('initial_lat_deg', 55.75, 'Initial latitude (used until GPS fixes), deg', low=-89.0, high=89.0),
     _P('initial_lon_deg', 37.62, 'Initial longitude, deg', low=-180.0, high=180.0),
     _P('initial_alt_m', 150.0, 'Initial ellipsoidal height, m', low=-1000.0, high=10000.0),
@@ -290,6 +304,17 @@ class InitialStateConfig:
 
 
 @dataclass(frozen=True)
+class DivergenceConfig:
+    """When the navigation has diverged (:mod:`limu_damping.core.secondary.divergence`); 0 = off."""
+
+    max_speed_mps: float
+    max_height_m: float
+    max_attitude_rate_rad_s: float
+    nis_window: int
+    nis_median_max: float
+
+
+@dataclass(frozen=True)
 class AlignmentConfig:
     """Which aligner starts the navigation, its windows, and the re-alignment after a long IMU gap."""
 
@@ -301,6 +326,7 @@ class AlignmentConfig:
     motion_max_residual_mps: float
     motion_course_min_speed_mps: float
     motion_course_sigma_rad: float
+    max_bridged_gap_s: float         # IMU gaps up to this long do not restart the windows
     realign_gap_s: float             # 0: never
 
 
@@ -328,6 +354,7 @@ class SecondaryConfig:
     scale_factor_states: bool        # 21 states instead of 15
     initial: InitialStateConfig
     alignment: AlignmentConfig
+    divergence: DivergenceConfig
     coupling: CouplingConfig
 
 
@@ -408,6 +435,12 @@ def secondary_config(values: Mapping[str, Any] | None = None) -> SecondaryConfig
             sigma_gyro_bias_rad_s=v['initial_sigma_gyro_drift_deg_per_h'] * DEG_PER_H,
             sigma_accel_scale=v['initial_sigma_accel_scale_ppm'] * PPM,
             sigma_gyro_scale=v['initial_sigma_gyro_scale_ppm'] * PPM),
+        divergence=DivergenceConfig(
+            max_speed_mps=float(v['divergence_max_speed_mps']),
+            max_height_m=float(v['divergence_max_height_m']),
+            max_attitude_rate_rad_s=v['divergence_max_attitude_rate_deg_s'] * DEG,
+            nis_window=int(v['divergence_nis_window']),
+            nis_median_max=float(v['divergence_nis_median'])),
         alignment=AlignmentConfig(
             kind=v['alignment'],
             duration_s=float(v['alignment_duration_s']),
@@ -417,6 +450,7 @@ def secondary_config(values: Mapping[str, Any] | None = None) -> SecondaryConfig
             motion_max_residual_mps=float(v['motion_alignment_max_residual_mps']),
             motion_course_min_speed_mps=float(v['motion_alignment_course_min_speed_mps']),
             motion_course_sigma_rad=v['motion_alignment_course_sigma_deg'] * DEG,
+            max_bridged_gap_s=float(v['motion_alignment_max_gap_s']),
             realign_gap_s=float(v['realign_gap_s'])),
         coupling=CouplingConfig(
             mode=v['coupling'],

@@ -57,4 +57,9 @@ def run(args):
     if 'alignment' in summary:
         print(alignment_line(summary['alignment']), file=sys.stderr)
     print(json.dumps(summary))
+    if summary['no_output']:
+        # the bag is written (inputs and what the levels did produce); the line says what is missing
+        from limu_damping.params.exit_codes import NO_OUTPUT
+        print('limu-damping process: error: ' + '; '.join(summary['no_output']), file=sys.stderr)
+        return NO_OUTPUT
     return 0

@@ -171,7 +171,8 @@ def _wait_matched(nodes, timeout_s: float) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Compose, run to the simulator's end, print the summary; exit 0 (2 on a bad parameter)."""
+    """Compose, run to the simulator's end, print the summary; exit 0 (2 on a bad parameter, 4 when a
+    composed processing node published nothing, with the reason)."""
     import signal
     import sys
 
@@ -273,13 +274,36 @@ def run(args: argparse.Namespace) -> int:
         for e in executors:
             e.shutdown(timeout_sec=2.0)
         print(summary(published, recorder, wall_s, sim, interrupted))
-        return 130 if interrupted else 0    # 130: stopped by a signal, bag closed cleanly
+        if interrupted:
+            return 130                      # stopped by a signal, bag closed cleanly
+        silent = silent_levels(nodes, published)
+        if silent:
+            from limu_damping.params.exit_codes import NO_OUTPUT
+            print('limu-damping run: error: ' + '; '.join(silent), file=sys.stderr, flush=True)
+            return NO_OUTPUT
+        return 0
     finally:
         for n in nodes:
             n.destroy_node()
         rclpy.try_shutdown(context=ctx)
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+
+
+def silent_levels(nodes, published: dict[str, dict[str, int]]) -> list[str]:
+    """Why each composed processing node published nothing (exit code 4), from its own state."""
+    from limu_damping.offline.outcome import primary_silence, secondary_silence
+    out = []
+    for n in nodes:
+        counts = published.get(n.get_name(), {})
+        if n.get_name() == 'primary_processing' and not counts.get('/limu/imu/corrected'):
+            out.append(primary_silence(n.n_in))
+        elif n.get_name() == 'secondary_processing' and not any(
+                counts.get(t) for t in ('/limu/nav/odometry', '/limu/nav/fix')):
+            span = n.imu_span_s()
+            out.append(secondary_silence(n.proc.diagnostics(), span, n.params.values,
+                                         n.gps_check.counts))
+    return out
 
 
 def summary(published: dict[str, dict[str, int]], recorder, wall_s: float, sim,

@@ -71,6 +71,7 @@ FAULT_TEXT = {
     'imu_dropped_bad_dt': 'zero/negative IMU interval rejected',
     'imu_gaps': 'gap in the IMU stream: uncertainty widened',
     'resets': 'backwards time jump: navigation reset',
+    'divergences': 'navigation diverged (physical limits or GPS innovations): aligning again',
     'gps_late': 'GPS message older than the processed IMU (applied late)',
     'gps_stale_dropped': 'GPS message too old: dropped',
     'gps_outlier': 'GPS fix rejected or down-weighted by the robust update',
@@ -99,7 +100,7 @@ FAULT_TEXT = {
 }
 #: faults reported at level ERROR (the rest WARN): data are being lost or the sensor is broken
 ERROR_KINDS = frozenset({'internal_error', 'nonfinite_output', 'saturated', 'stuck_axis', 'resets',
-                         'time_jump'})
+                         'time_jump', 'divergences'})
 
 
 def diagnostic_level(kinds) -> str:

@@ -13,11 +13,13 @@ The algorithm: docs/algorithms.md, Alignment.
 * ``stationary``: the stationary aligner alone, whatever the motion (``alignment['stationary']``
   flags it); ``in_motion``: the in-motion one alone; ``parameters``: the initial state parameters.
 
-An IMU gap restarts both windows. After a backwards time jump the processor aligns again from
-scratch; after an IMU gap longer than ``realign_gap_s`` while moving it drops the navigation state
-but keeps the sensor-error estimates and their covariance block and aligns again
-(:meth:`AlignmentSupervisor.renew` with the kept errors; ``counts['realigns']``). No output until
-aligned; :attr:`AlignmentSupervisor.status` (diagnostics) says which aligner, its window and sigmas.
+An IMU gap up to ``alignment.max_bridged_gap_s`` (0.5 s) is bridged, the rates held over it
+(``counts['alignment_gaps_bridged']``); a longer one restarts both windows. After a backwards time
+jump the processor aligns again from scratch; after an IMU gap longer than ``realign_gap_s`` while
+moving it drops the navigation state but keeps the sensor-error estimates and their covariance
+block and aligns again (:meth:`AlignmentSupervisor.renew` with the kept errors;
+``counts['realigns']``). No output until aligned; :attr:`AlignmentSupervisor.status`
+(diagnostics) says which aligner, its window and sigmas.
 """
 from __future__ import annotations
 
@@ -169,6 +171,15 @@ class AlignmentSupervisor:
         auto = c.alignment.kind == 'auto'
         n = t.size
         th_c, dv_c = compensate(t, th, dv, dt)
+        if gaps.any():
+            # a short gap (lost messages under load, a restart of the primary) is bridged: the rate
+            # held over it, as the specific force already is; only a longer one restarts
+            short = gaps & (dt <= c.alignment.max_bridged_gap_s)
+            if short.any():
+                th_c = th_c.copy()
+                th_c[short] *= (dt[short] / c.timing.nominal_dt_s)[:, None]
+                gaps = gaps & ~short
+                self.counts['alignment_gaps_bridged'] += int(short.sum())
         ma, q = self._motion, self.gps.vel
         i = 0
         while i < n:

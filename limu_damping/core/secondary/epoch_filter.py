@@ -28,6 +28,7 @@ from scipy.spatial.transform import Rotation
 
 from limu_damping.core.common import earth
 from limu_damping.core.common.accumulate import running_sum
+from limu_damping.core.secondary.divergence import DivergenceMonitor
 from limu_damping.core.secondary.error_model import (
     ATT,
     BA,
@@ -100,6 +101,7 @@ class EpochFilter:
         self.k = int(config.timing.minor_per_major)
         self._epoch_ns = int(round(config.timing.filter_period_s * 1e9))
         self.gps_states = config.gps.gm_tau_s > 0.0
+        self.monitor = DivergenceMonitor(config.divergence)
         self.clear()
 
     @staticmethod
@@ -126,6 +128,8 @@ class EpochFilter:
             adaptive=g.noise_adaptive, window=g.noise_window,
             min_samples=min(30, g.noise_window), scale_min=lo ** 2, scale_max=hi ** 2,
             share_max=g.noise_share_max)
+        self.diverged: str | None = None              # why, once the monitor says so
+        self.monitor.clear()
 
     # -- navigation state ---------------------------------------------------------------------------
     def sensor_state(self) -> dict:
@@ -143,6 +147,8 @@ class EpochFilter:
         self.sd = None
         self.kf = None
         self.t_epoch_ns = None
+        self.diverged = None
+        self.monitor.clear()
 
     def start(self, s: NavStart, kept: dict | None = None) -> None:
         """Start the SINS and the filter at ``s``; ``kept``: the sensor-error covariance block a
@@ -236,6 +242,10 @@ class EpochFilter:
         base = self.sd.samples + self.sd.pending
         self._th_epoch = running_sum(self._th_epoch, th_c)
         out = self.sd.run(th_c, dv_c, seg_dt)
+        if out.t.size and not (np.isfinite(out.quat_nb).all() and np.isfinite(out.vel_n).all()
+                               and np.isfinite(out.lla).all()):
+            self.diverged = 'non-finite navigation state'      # nothing of it is output
+            return j
         if out.t.size:
             stamps = seg_t[out.sample_index - 1 - base]
             # mean attitude matrix over the epoch: the sensor-error columns of Phi integrate C_nb,
@@ -272,6 +282,9 @@ class EpochFilter:
     def _epoch(self, t_ns: int) -> None:
         T = (t_ns - self.t_epoch_ns) * 1e-9
         if T <= 0.0:
+            return
+        if not (np.isfinite(self.sd.quat_nb).all() and np.isfinite(self.kf.x).all()):
+            self.diverged = 'non-finite navigation state'
             return
         lla0, vel0 = self._epoch_state
         lla1, vel1 = self.sd.lla, self.sd.vel_n
@@ -316,6 +329,11 @@ class EpochFilter:
         if self.recorder is not None:
             self.recorder.add_epoch(t_ns, self, self.damping.current_lambda())
         self.counts['epochs'] += 1
+        x = self.kf.x
+        q = (Rotation.from_rotvec(x[ATT]) * Rotation.from_quat(self.sd.quat_nb)).as_quat() \
+            if np.isfinite(x[ATT]).all() else np.full(4, np.nan)
+        self.diverged = self.monitor.check(T, lla_remove_error(self.sd.lla, x[POS]),
+                                           self.sd.vel_n - x[VEL], q)
 
     def _gps_updates(self, t_ns: int, C_nb) -> tuple[bool, bool]:
         """The measurements whose stamp has been reached; ``(any flagged, any accepted)``."""
@@ -337,6 +355,7 @@ class EpochFilter:
                     sig = self.gps_noise.white_sigma(sig)
                     lla_at = lla_add_enu(self.sd.lla, -self.sd.vel_n * back)
                     rep = self.kf.update_position(lla_at, C_nb, val, sig, status)
+                    self.monitor.add_nis(rep.nis)
                 else:
                     rep = self.kf.update_velocity(self.sd.vel_n, C_nb, self.sd.omega_ib_b, val, sig,
                                                   status)

@@ -22,6 +22,8 @@ late (live nodes) are still applied at their own stamp in time order; batch call
 (or use lag 0). A GPS stamp older than the processed IMU is applied at the current epoch with the SINS
 extrapolated back by the velocity (counted as ``gps_late``).
 
+Divergence (:mod:`limu_damping.core.secondary.divergence`: physical limits, the NIS over a window)
+drops the navigation and aligns again from scratch (``counts['divergences']``).
 Alignment: :mod:`limu_damping.core.secondary.alignment_supervisor`; an IMU gap longer than
 ``realign_gap_s`` while moving drops the navigation state, keeps the sensor errors and aligns again
 (``counts['realigns']``); the feedback exchange goes on untouched (no request while aligning).
@@ -44,7 +46,7 @@ from limu_damping.core.secondary.epoch_filter import EpochFilter
 from limu_damping.core.secondary.error_model import BA, BG, POS, SA, SG, NoiseModel
 from limu_damping.core.secondary.gps_queue import GpsQueue
 from limu_damping.core.secondary.recorders import EvaluationRecorder, NavOutputs, NavOutputSampler
-from limu_damping.core.secondary.staging import ImuStaging
+from limu_damping.core.secondary.staging import SMALL_CALL, ImuStaging
 from limu_damping.params.secondary import SecondaryConfig, secondary_config
 
 __all__ = ['SecondaryProcessor', 'NavOutputs', 'JUMP_BACK_NS', 'ALIGNMENTS', 'MOTION_SPEED_MPS']
@@ -78,7 +80,8 @@ class SecondaryProcessor:
         self.counts = {'imu': 0, 'imu_dropped_bad_dt': 0, 'imu_nonfinite': 0, 'imu_gaps': 0,
                        'resets': 0, 'epochs': 0, 'gps_late': 0, 'gps_stale_dropped': 0, 'gps_in_imu_gap': 0,
                        'late_echo_fixups': 0, 'feedback_timeouts': 0, 'echo_skipped_jump': 0,
-                       'gaps_widened': 0, 'realigns': 0, 'alignment_restarts': 0}
+                       'gaps_widened': 0, 'realigns': 0, 'alignment_restarts': 0, 'divergences': 0,
+                       'alignment_gaps_bridged': 0}
         self.gps = GpsQueue(c.gps.use_velocity)
         self.coupling = CouplingLedger(c.coupling, self.counts)
         self.staging = ImuStaging(c.timing.minor_per_major, self.counts, self.reset)
@@ -131,8 +134,18 @@ class SecondaryProcessor:
         """Add IMU samples (arrays (n,), (n, 3), (n, 3); n = 1 for a node). Bad samples (non-finite,
         duplicated or out-of-order stamps) are dropped and counted; a backwards time jump of more
         than 1 s resets the processor. Any chunking gives the same numbers; a few samples may wait
-        for a major interval to fill (:meth:`flush` processes them)."""
-        if self.staging.add(t_ns, dtheta_b, dv_b):
+        for a major interval to fill (:meth:`flush` processes them). A jump back inside an array
+        call resets at that sample, as per sample."""
+        t = np.atleast_1d(np.asarray(t_ns, np.int64))
+        if t.size > SMALL_CALL:                 # smaller calls are checked sample by sample
+            cut = self.staging.first_jump(t, dtheta_b, dv_b)
+            if cut is not None:
+                th = np.asarray(dtheta_b, float).reshape(-1, 3)
+                dv = np.asarray(dv_b, float).reshape(-1, 3)
+                self.add_imu(t[:cut], th[:cut], dv[:cut])
+                self.add_imu(t[cut:], th[cut:], dv[cut:])
+                return
+        if self.staging.add(t, dtheta_b, dv_b):
             self.flush()
 
     def flush(self) -> None:
@@ -259,6 +272,8 @@ class SecondaryProcessor:
             else:
                 i = self.filter.run_segment(t[:end], th[:end], dv[:end], dt[:end], gaps[:end], i,
                                             self.coupling)
+            if self.filter.diverged:
+                self._on_divergence(int(t[i - 1]), self.filter.diverged)
 
     def _compensate(self, t, th, dv, dt):
         return self.filter.compensated(t, th, dv, dt, self.coupling)
@@ -272,6 +287,15 @@ class SecondaryProcessor:
         self.sampler.start(None)
         self.supervisor.renew('imu_gap', kept=keep)
         self.supervisor.status['gap_end_s'] = int(t_ns) * 1e-9
+
+    def _on_divergence(self, t_ns: int, reason: str) -> None:
+        """The navigation diverged (:mod:`~limu_damping.core.secondary.divergence`): drop it with
+        the sensor-error estimates, which diverged with it, and align again from scratch."""
+        self.counts['divergences'] += 1
+        self.filter.clear()
+        self.sampler.start(None)
+        self.supervisor.renew(f'divergence: {reason}')
+        self.supervisor.status['diverged_at_s'] = int(t_ns) * 1e-9
 
     # -- outputs -----------------------------------------------------------------------------------
     def outputs(self, clear: bool = True) -> NavOutputs:

@@ -16,10 +16,10 @@ import numpy as np
 
 from limu_damping.core.common.coupling import JUMP_BACK_NS
 
-__all__ = ['ImuStaging']
+__all__ = ['ImuStaging', 'SMALL_CALL']
 
 #: calls with at most this many samples take the per-sample path
-_SMALL = 16
+SMALL_CALL = 16
 
 
 class ImuStaging:
@@ -55,7 +55,7 @@ class ImuStaging:
         th = np.asarray(dtheta_b, float).reshape(-1, 3)
         dv = np.asarray(dv_b, float).reshape(-1, 3)
         counts = self._counts
-        if t_ns.size <= _SMALL:
+        if t_ns.size <= SMALL_CALL:
             for k in range(t_ns.size):
                 tk = int(t_ns[k])
                 if self.last_in is not None and tk < self.last_in - JUMP_BACK_NS:
@@ -90,6 +90,25 @@ class ImuStaging:
         self.dtheta_b = np.concatenate([self.dtheta_b, th[ok]])
         self.dv_b = np.concatenate([self.dv_b, dv[ok]])
         return True
+
+    def first_jump(self, t_ns, dtheta_b, dv_b) -> int | None:
+        """Index (> 0) of the first sample of an array call that jumps back by more than
+        :data:`JUMP_BACK_NS` from the newest stamp accepted before it, as the per-sample path sees
+        it (the stamp is tested before the values; the newest accepted stamp is the running maximum
+        of the finite ones), or None. The processor splits the call there."""
+        t = np.asarray(t_ns, np.int64).reshape(-1)
+        if t.size < 2:
+            return None
+        ok = (np.all(np.isfinite(np.asarray(dtheta_b, float).reshape(-1, 3)), axis=1)
+              & np.all(np.isfinite(np.asarray(dv_b, float).reshape(-1, 3)), axis=1))
+        low = np.iinfo(np.int64).min
+        running = np.maximum.accumulate(np.where(ok, t, low))
+        prev = np.concatenate([[low if self.last_in is None else self.last_in], running[:-1]])
+        if self.last_in is not None:
+            prev = np.maximum(prev, self.last_in)
+        back = np.flatnonzero((prev > low) & (t < prev - JUMP_BACK_NS))
+        back = back[back > 0]
+        return int(back[0]) if back.size else None
 
     def unstage(self) -> None:
         """Move the small calls' staged samples into the buffer arrays."""
