@@ -105,16 +105,15 @@ def test_pyins_drive_imported_processed_and_evaluated(pyins_files, capsys):
         assert name in m['not_available'] and name not in m
 
 
-@pytest.mark.xfail(strict=False, reason='the secondary level diverges to a non-finite attitude on this '
-                   'input (gravity against the declared frame) and process stops: also on main with '
-                   'K_omega = 0 or 0.5; a crash path of the secondary, left to its reliability work')
 def test_a_wrong_frame_statement_shows_in_the_evaluation(pyins_files):
     """The controls. The FRD file declared FLU (the option overrides its metadata line) is the IMU
     rolled by 180 deg, a rigid rotation the alignment takes up: positions are as good, and the
     attitude against the reference is 180 deg out in roll. The NED GNSS file declared ENU swaps
-    north and east and flips up: the navigation breaks (measured 261 m, 103 m/s)."""
+    north and east and flips up: the navigation breaks, the divergence is detected and the alignment
+    never succeeds again (measured 24.5 m, 5.0 m/s, 261 outputs against 1201)."""
     m = _import_process_evaluate(pyins_files, 'flu', ('--body-frame', 'FLU'))
     assert m['secondary.horizontal_rms_m'] < 3.0
     assert m['secondary.attitude_rms_deg'][0] > 170.0
     m = _import_process_evaluate(pyins_files, 'enu', ('--nav-frame', 'ENU'))
-    assert m['secondary.horizontal_rms_m'] > 50.0 and m['secondary.velocity_rms_mps'] > 5.0
+    assert m['secondary.horizontal_rms_m'] > 10.0 and m['secondary.velocity_rms_mps'] > 2.0
+    assert m['secondary.outputs'] < 500                   # diverged, detected, never aligned again

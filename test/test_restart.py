@@ -326,7 +326,8 @@ def test_secondary_killed_and_restarted_tight_coupling_applied_once(ros_env):
 
     requests = [fb.decode_request(m) for m in reqs]
     sessions = list(dict.fromkeys(s for s, _ in requests))
-    assert len(sessions) == 2 and n_req_1 >= 3, (sessions, n_req_1, logs['secondary_1'][-2000:])
+    assert len(sessions) == 2 and n_req_1 >= 3, (sessions, n_req_1, logs['secondary_1'][-2000:],
+                                                 logs['secondary_2'][-4000:])
     by_id = {(s, r.seq): r for s, r in requests}
     assert sum(s == sessions[1] for s, _ in requests) >= 3, logs['secondary_2'][-3000:]
     # what the primary applied, from its echoes (exact floats): one step per (session, seq)
@@ -370,6 +371,69 @@ def test_secondary_killed_and_restarted_tight_coupling_applied_once(ros_env):
     err = _horizontal_error(sim, t_fix[new], lla[new])
     print(f'secondary restart: {len(new_applied)} requests of the new session applied once; '
           f'horizontal error after re-alignment {err.max():.2f} m')
+    assert err.max() < 10.0, err.max()
+
+
+@pytest.mark.live
+@pytest.mark.slow
+def test_secondary_killed_in_motion_realigns_within_the_stated_time(ros_env):
+    """The secondary (auto alignment, loose coupling) is SIGKILLed while the vehicle drives (speeding
+    up gently, 0.5 m/s^2 from 16 s to 48 s) and restarted: the data flows at 1x while it is down;
+    the new one aligns in motion from GPS velocity and navigates again within
+    ``motion_alignment_max_s`` (60 s) of data after its first sample (measured: 43 s live at load
+    13, restarted at 31.8 s; offline from a start at 22-30 s: 29-31 s), within 10 m of truth, never
+    NaN. ~40 s wall unloaded."""
+    from sensor_msgs.msg import Imu, NavSatFix
+
+    from limu_damping.core.sim.simulator import simulate_all
+    from limu_damping.nodes import common
+    from limu_damping.params.simulator import simulator_config
+    sim = simulate_all(simulator_config({'scenario': 'vehicle', 'duration_s': 120.0, 'seed': 31,
+                                         'imu_rate_hz': RATE_HZ, 'vehicle_initial_stationary_s': 10.0,
+                                         'vehicle_max_accel_mps2': 0.5}))
+    sec_p = {'nominal_imu_rate_hz': float(RATE_HZ), 'imu_lag_s': 0.3}
+    probe = Probe('restart_motion_probe')
+    probe.subscribe(Imu, '/limu/imu/corrected', common.stream_qos(10000))
+    fixes = probe.subscribe(NavSatFix, '/limu/nav/fix', common.stream_qos(2000))
+    diags = probe.subscribe_diagnostics(common.stream_qos(1000))
+    feed = _feed(probe, sim)
+    prim = start('primary_processing', PRIMARY, ros_env)
+    sec = start('secondary_processing', sec_p, ros_env)
+    logs = {}
+    k_kill = 24 * RATE_HZ                                # 1.5 m/s, speeding up
+    try:
+        procs = {'primary': prim, 'secondary': sec}
+        probe.wait_chain_ready(diags, procs)
+        feed.run(_imu_sent(k_kill), pace=PACE, procs=procs)
+        known = probe.endpoint_gids('/limu/imu/corrected')
+        sec.kill()                                       # SIGKILL, in motion
+        logs['secondary_1'] = stop(sec)
+        sec = start('secondary_processing', sec_p, ros_env)
+        n_diag = len(diags)
+        feed.run(lambda f: sec.poll() is not None or (
+            probe.new_endpoint('/limu/imu/corrected', 'secondary_processing', known)
+            and any(int(v.get('output_subscribers', 0)) >= probe.subscribers('/limu/imu/corrected')
+                    for _, _, v in diag_values(diags[n_diag:], 'primary_processing'))),
+            pace=OUTAGE_PACE, gated=False)
+        assert sec.poll() is None, stop(sec)
+        k_restart = feed.sent(feed.imu)
+        feed.run(pace=PACE, procs={'primary': prim, 'secondary': sec})
+        probe.drain(fixes, int(sim.imu.t_ns[-1]) - 1_000_000_000, then=2.0,
+                    procs={'primary': prim, 'secondary': sec})
+    finally:
+        logs['secondary_2'] = stop(sec)
+        logs['primary'] = stop(prim)
+        probe.close()
+    t_fix, lla = _fix_arrays(fixes)
+    assert np.all(np.isfinite(lla)), 'NaN published'
+    t_restart = int(sim.imu.t_ns[k_restart])
+    new = t_fix > t_restart
+    assert new.any(), logs['secondary_2'][-3000:]
+    first_s = (t_fix[new][0] - t_restart) * 1e-9
+    err = _horizontal_error(sim, t_fix[new], lla[new])
+    print(f'secondary restarted in motion at {t_restart * 1e-9:.1f} s: navigating {first_s:.1f} s '
+          f'of data later, horizontal error {err.max():.2f} m at most')
+    assert first_s <= 60.0, first_s
     assert err.max() < 10.0, err.max()
 
 
