@@ -52,7 +52,7 @@ def test_primary_node_process_and_bare_processor_run_one_configuration(tmp_path,
     assert main(['simulate', '--scenario', 'static', '--duration', '3', '--seed', '3', '--out', str(raw),
                  '--no-progress']) == 0
     monkeypatch.setattr(process_module, 'PrimaryProcessor', Spy)
-    assert main(['process', str(raw), '--out', str(out), '--quiet']) == 0
+    assert main(['process', str(raw), '--out', str(out), '--quiet', '--no-secondary']) == 0
     capsys.readouterr()
     main_pass, free_run, open_loop = seen                    # the node's pass and the two variants
     assert main_pass == node_config
@@ -82,7 +82,8 @@ def test_secondary_node_process_and_bare_processor_run_one_configuration(tmp_pat
     assert main(['simulate', '--scenario', 'static', '--duration', '3', '--seed', '3', '--out', str(raw),
                  '--no-progress']) == 0
     monkeypatch.setattr(secondary_module, 'SecondaryProcessor', Spy)
-    assert main(['process', str(raw), '--out', str(out), '--quiet']) == 0
+    # 3 s: the secondary runs but never aligns (exit 4, no output level)
+    assert main(['process', str(raw), '--out', str(out), '--quiet']) == 4
     capsys.readouterr()
     (process_config,) = seen
     assert real().config == node_config

@@ -185,7 +185,8 @@ def test_wrong_message_type_is_one_line(tmp_path, capsys):
 def test_report_failure_leaves_no_folder(small_bag, tmp_path, monkeypatch):
     from limu_damping.offline import report
     out = tmp_path / 'proc'
-    assert main(['process', str(small_bag), '--out', str(out), '--quiet', '--no-variants']) == 0
+    assert main(['process', str(small_bag), '--out', str(out), '--quiet', '--no-variants',
+                 '--no-secondary']) == 0
 
     def broken(*a, **k):
         raise RuntimeError('renderer failed')
@@ -198,7 +199,8 @@ def test_report_failure_leaves_no_folder(small_bag, tmp_path, monkeypatch):
 @pytest.mark.slow
 def test_evaluate_plots_are_not_overwritten_silently(small_bag, tmp_path, capsys):
     out = tmp_path / 'proc'
-    assert main(['process', str(small_bag), '--out', str(out), '--quiet', '--no-variants']) == 0
+    assert main(['process', str(small_bag), '--out', str(out), '--quiet', '--no-variants',
+                 '--no-secondary']) == 0
     plots = tmp_path / 'plots'
     plots.mkdir()
     (plots / 'earlier.png').write_bytes(b'png')
