@@ -7,16 +7,23 @@ and the simulated GPS, and the primary level must either improve the stream or b
 profile: the same bag processed again with the primary level off (``smoothing_bypass`` true,
 ``K_omega`` 0: the secondary on the raw increments) is never better.
 
-Bounds (GPS fixes and velocities every T = 1 s, sigma_h = 2.5 m per horizontal axis, sigma_v =
-0.05 m/s per axis; the profile's accelerometer in-run bias b_a and VRW, gyro in-run bias b_g and ARW
-N, accepted in-motion heading sigma s_psi):
+Bounds (the simulator's GPS: fixes and velocities every T = 1 s, sigma_h = 2.5 m per horizontal
+axis, sigma_v = 0.05 m/s per axis; the profile's accelerometer in-run bias b_a and VRW, gyro in-run
+bias b_g and ARW N, accepted in-motion heading sigma s_psi): the navigation is at least as good as
+the GPS alone and the heading at least as good as the alignment accepted, each grown by what the
+profile's noise adds over one interval without the observation.
 
-* horizontal position RMS <= 2 sqrt(2) sigma_h + (b_a + g * 1 mrad) T^2 / 2: GPS-limited (the INS
-  error grown between two fixes from the accelerometer bias and a 1 mrad tilt is below 1 cm);
-* velocity RMS (3-D) <= 2 sqrt(3) sigma_v + VRW sqrt(T) + (b_a + g * 1 mrad) T: GPS-velocity-limited
-  plus the INS growth over one fix interval;
-* heading RMS <= 3 sqrt(s_psi^2 + (b_g T_c)^2 + N^2 T_c) with T_c = 60 s: the alignment's accepted
-  sigma, then the heading drift over a minute without heading observability (straight driving).
+* horizontal position RMS <= sqrt(2) sigma_h + (b_a + g * 1 mrad) T^2 / 2: the RMS of the fixes
+  themselves, plus the INS error grown between two fixes from the accelerometer bias and a 1 mrad
+  tilt (below 1 cm);
+* velocity RMS (3-D) <= sqrt(3) sigma_v + VRW sqrt(T) + (b_a + g * 1 mrad) T: the RMS of the GPS
+  velocities, plus the INS growth over one fix interval;
+* heading RMS <= sqrt(s_psi^2 + (b_g T_c)^2 + N^2 T_c) with T_c = 60 s: the alignment's accepted
+  one-sigma, then the heading drift over a minute without heading observability (straight driving).
+
+Raw against corrected: the corrected stream may be worse than the raw one by no more than 5 % (and
+1 cm, 1 mm/s, 0.01 deg: rounding-level differences of the two passes); with the primary level bypassed
+both passes must agree to 1e-9.
 """
 from __future__ import annotations
 
@@ -30,17 +37,20 @@ from limu_damping.cli.main import main
 from limu_damping.io.bag import BagReader
 from limu_damping.offline.process import PROCESSING_KEY
 from limu_damping.params.profiles import load_profile
+from limu_damping.params.simulator import SIMULATOR_SPECS
 
 pytestmark = [pytest.mark.slow]
 
-DURATION_S = 300
+DURATION_S = 200
 SEEDS = {'navigation_rlg': 11, 'tactical_fog': 12, 'industrial_mems': 13, 'consumer_mems': 14}
 G = 9.80665
-GPS_T_S, SIGMA_H_M, SIGMA_V_MPS = 1.0, 2.5, 0.05
+_GPS = {s.name: s.default for s in SIMULATOR_SPECS}          # no profile sets the GPS
+GPS_T_S = 1.0 / _GPS['gps_rate_hz']
+SIGMA_H_M, SIGMA_V_MPS = _GPS['gps_pos_sigma_h_m'], _GPS['gps_vel_sigma_mps']
 T_C_S = 60.0
 #: raw vs corrected: the corrected stream may not be worse than this (relative, absolute)
-NOT_WORSE = {'horizontal_rms_m': (0.05, 0.05), 'velocity_rms_mps': (0.05, 0.005),
-             'heading_rms_deg': (0.05, 0.02)}
+NOT_WORSE = {'horizontal_rms_m': (0.05, 0.01), 'velocity_rms_mps': (0.05, 0.001),
+             'heading_rms_deg': (0.05, 0.01)}
 
 
 def _bounds(name: str) -> dict:
@@ -52,9 +62,9 @@ def _bounds(name: str) -> dict:
     n = d['gyro_arw_deg_per_sqrt_h'] / 60.0                          # deg/sqrt(s)
     s_psi = p.values['secondary_processing']['motion_alignment_heading_sigma_deg']
     da = b_a + G * 1e-3
-    return {'horizontal_rms_m': 2 * math.sqrt(2) * SIGMA_H_M + 0.5 * da * GPS_T_S ** 2,
-            'velocity_rms_mps': 2 * math.sqrt(3) * SIGMA_V_MPS + vrw * math.sqrt(GPS_T_S) + da * GPS_T_S,
-            'heading_rms_deg': 3 * math.sqrt(s_psi ** 2 + (b_g * T_C_S) ** 2 + n ** 2 * T_C_S)}
+    return {'horizontal_rms_m': math.sqrt(2) * SIGMA_H_M + 0.5 * da * GPS_T_S ** 2,
+            'velocity_rms_mps': math.sqrt(3) * SIGMA_V_MPS + vrw * math.sqrt(GPS_T_S) + da * GPS_T_S,
+            'heading_rms_deg': math.sqrt(s_psi ** 2 + (b_g * T_C_S) ** 2 + n ** 2 * T_C_S)}
 
 
 def _run(tmp_path, name: str, extra=()) -> tuple[dict, dict]:

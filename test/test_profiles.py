@@ -117,6 +117,12 @@ def test_explicit_values_override_the_profile(tmp_path):
     # an explicit rate sizes the window given in seconds
     assert v['window_length'] == round(0.25 * 50)
     assert v['smoothing_bypass'] is True                              # the rest from the profile
+    # the simulator runs at the profile's rate unless a rate is set
+    assert simulator_values(None, {'sensor_profile': 'consumer_mems'})['imu_rate_hz'] == 100
+    sim = simulator_values(None, {'sensor_profile': 'consumer_mems', 'imu_rate_hz': 200,
+                                  'gyro_arw_deg_per_sqrt_h': 0.5})
+    assert (sim['imu_rate_hz'], sim['gyro_arw_deg_per_sqrt_h']) == (200, 0.5)
+    assert sim['gyro_gm_sigma_deg_per_h'] == 10.0                      # the rest from the profile
     # a parameter file may choose the profile and override it
     f = tmp_path / 'p.yaml'
     f.write_text(yaml.safe_dump({'/**': {'ros__parameters': {'sensor_profile': 'industrial_mems'}},
