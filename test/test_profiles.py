@@ -235,6 +235,7 @@ def test_simulate_and_process_take_the_profile(tmp_path, capsys):
 
     from limu_damping.cli.main import main
     from limu_damping.io.bag import BagReader
+    from limu_damping.params.exit_codes import NO_OUTPUT
     raw, out = tmp_path / 'raw', tmp_path / 'out'
     assert main(['simulate', '--scenario', 'static', '--duration', '3', '--sensor-profile',
                  'consumer_mems', '--out', str(raw), '--no-progress']) == 0
@@ -242,8 +243,9 @@ def test_simulate_and_process_take_the_profile(tmp_path, capsys):
         assert r.topics['/limu/imu/raw'].count == 300                # 100 Hz
         sim = json.loads(r.custom_data['limu_damping.simulator_params'])
     assert sim['sensor_profile'] == 'consumer_mems'
+    # 3 s never align (exit NO_OUTPUT); the output still records both levels' parameters
     assert main(['process', str(raw), '--out', str(out), '--quiet', '--no-variants',
-                 '--sensor-profile', 'consumer_mems', '--set', 'primary.K_omega=0.5']) == 0
+                 '--sensor-profile', 'consumer_mems', '--set', 'primary.K_omega=0.5']) == NO_OUTPUT
     with BagReader(out) as r:
         doc = json.loads(r.custom_data['limu_damping.processing'])
     assert doc['primary']['sensor_profile'] == doc['secondary']['sensor_profile'] == 'consumer_mems'
