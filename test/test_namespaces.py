@@ -153,14 +153,14 @@ def test_each_primary_corrects_exactly_its_own_imu(two_pipelines):
     run = two_pipelines
     corrected = {}
     for ns, robot in run['robots'].items():
+        with BagReader(robot['bag']) as r:
+            n_raw = r.read_imu('/limu/imu/raw').t_ns.size
         with BagReader(robot['offline']) as r:
             off = r.read_imu('/limu/imu/corrected')
-            n_raw = r.read_imu('/limu/imu/raw').t_ns.size
+            drift_off = r.read_vector3('/limu/drift')
         with BagReader(robot['live']) as r:
             live = r.read_imu('/limu/imu/corrected')
             drift_live = r.read_vector3('/limu/drift')
-        with BagReader(robot['offline']) as r:
-            drift_off = r.read_vector3('/limu/drift')
         # its own samples, every one, and none of the other robot's (whose run is 4 s longer or
         # shorter: an extra sample would show in the count and the stamps)
         assert n_raw == int(ROBOTS[ns]['duration_s'] * 1000)
