@@ -350,11 +350,14 @@ def test_real_node_startup_refuses_bad_values(node, ros_env, tmp_path):
     import subprocess
     import sys
     # the primary costs ~2 s of CPU per start (numba, scipy): fewer runs there
-    bad = {'primary_processing': [('K_omega', '1.5'), ('window_length', '2.5')],
+    # (the last of each: a string that is no topic name)
+    bad = {'primary_processing': [('K_omega', '1.5'), ('window_length', '2.5'),
+                                  ('nav_fix_topic', 'nav fix')],
            'secondary_processing': [('damping_mode', 'fast'), ('minor_per_major', '0'),
-                                    ('filter_period_s', 'true'), ('hampel_abc', '[1.0, 2.0]')],
+                                    ('filter_period_s', 'true'), ('hampel_abc', '[1.0, 2.0]'),
+                                    ('odometry_topic', 'nav//odometry')],
            'rlg_simulator': [('seed', '-1'), ('scenario', '3'), ('imu_rate_hz', '0'),
-                             ('gps_outage_windows_s', '[1.0, 2.0, 3.0]')]}[node]
+                             ('gps_outage_windows_s', '[1.0, 2.0, 3.0]'), ('imu_topic', '1imu')]}[node]
     # the parameter file sets the first one to "text" (a wrong type, or not one of the choices)
     pfile = tmp_path / 'bad.yaml'
     pfile.write_text(f'/**/{node}:\n  ros__parameters:\n    {bad[0][0]}: "text"\n')

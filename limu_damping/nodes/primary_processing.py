@@ -67,8 +67,7 @@ class PrimaryProcessing(Node):
                                          common.parameter_overrides(self))
         self.params = common.NodeParams(self, specs, on_change=self._on_param_change)
         p = self.params.values
-        common.checked_topics(self, p, ('input_topic', 'output_topic', 'drift_topic',
-                                        'feedback_request_topic', 'feedback_echo_topic'))
+        common.checked_topics(self, p, [s.name for s in specs if s.name.endswith('_topic')])
         self.proc = PrimaryProcessor(primary_params.primary_config(
             select_values(primary_params.PRIMARY_SPECS, p)))
         self._warm_up()
