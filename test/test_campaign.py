@@ -234,12 +234,27 @@ def test_failing_run_is_recorded_and_the_others_finish(tmp_path, capsys, execute
 
 # ----------------------------------------------------------------------------- Dask
 
+def _short_smoke(tmp_path):
+    """The smoke SPEC with its drive halved to 30 s (12 s at rest, a 10 s alignment, a 5 s GPS outage
+    from t = 20 s): the same grid, seeds and metrics; the table's independence of the number of
+    workers does not need a long drive, and the runs are most of this test's time."""
+    import yaml
+    doc = yaml.safe_load(SMOKE.read_text())
+    (scenario,) = doc['scenarios']
+    scenario['set'].update({'simulator.duration_s': 30.0,
+                            'simulator.vehicle_initial_stationary_s': 12.0,
+                            'simulator.gps_outage_windows_s': [20.0, 5.0],
+                            'secondary.alignment_duration_s': 10.0})
+    return _spec(tmp_path, yaml.safe_dump(doc, sort_keys=False), 'smoke.yaml')
+
+
 @pytest.mark.slow
 def test_smoke_campaign_same_table_on_1_and_2_workers(tmp_path, capsys):
+    smoke = _short_smoke(tmp_path)
     tables = {}
     for n in (1, 2):
         out = tmp_path / f'w{n}'
-        assert main(['campaign', str(SMOKE), '--out', str(out), '--workers', str(n),
+        assert main(['campaign', str(smoke), '--out', str(out), '--workers', str(n),
                      '--no-progress']) == 0
         tables[n] = out
     a, b = _table(tables[1]), _table(tables[2])
@@ -259,7 +274,7 @@ def test_smoke_campaign_same_table_on_1_and_2_workers(tmp_path, capsys):
         assert (tables[n] / 'plots' / 'cell_000.png').stat().st_size > 0
     capsys.readouterr()
     # resume through the Dask path: nothing left, no cluster started
-    assert main(['campaign', str(SMOKE), '--out', str(tables[2]), '--no-progress']) == 0
+    assert main(['campaign', str(smoke), '--out', str(tables[2]), '--no-progress']) == 0
     assert '4 finished earlier, 0 to run' in capsys.readouterr().err
 
 

@@ -1,6 +1,6 @@
 # The smallest useful campaign: two damping modes x two seeds on a 60 s drive with a 10 s GPS outage.
 # `limu-damping campaign config/campaigns/smoke.yaml --out out/smoke` (docs/campaigns.md); a test
-# runs it on 1 and on 2 workers and compares the tables.
+# runs it, its drive halved to 30 s, on 1 and on 2 workers and compares the tables.
 name: smoke
 description: >
   Damping modes full and partial on a 60 s vehicle run (20 s at rest, a 15 s stationary alignment,
