@@ -188,6 +188,7 @@ def test_demo_evaluation_bag_merges_inputs_outputs_and_parameters(tmp_path):
     from limu_damping.cli import demo
     from limu_damping.cli.commands.simulate import write_bag
     from limu_damping.io.bag import BagWriter
+    from limu_damping.offline.evaluate import evaluate_primary
     from limu_damping.offline.evaluate_secondary import evaluate_secondary
     from limu_damping.offline.linked_bag import open_processed
     from limu_damping.offline.process import PROCESSING_KEY, SIMULATOR_KEY, process_bag
@@ -229,6 +230,11 @@ def test_demo_evaluation_bag_merges_inputs_outputs_and_parameters(tmp_path):
         na, na_off = {}, {}
         m = evaluate_secondary(e, None, na=na)
         m_off = evaluate_secondary(o, None, na=na_off)
+        # the nodes' imu_rate_hz is 0 (auto, measured from the stamps): the rate of the inputs
+        assert doc['primary']['imu_rate_hz'] == 0.0
+        m_prim = evaluate_primary(e, None, na={})
+        assert m_prim['primary.angular_error_reduction'] == evaluate_primary(
+            o, None, na={})['primary.angular_error_reduction'] > 1.0
     assert m['secondary.outputs'] == m_off['secondary.outputs'] > 50
     assert m['secondary.horizontal_rms_m'] == m_off['secondary.horizontal_rms_m']
     # the live recording has no per-epoch records: no ANEES, with the reason, never NaN or 0

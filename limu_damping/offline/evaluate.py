@@ -92,7 +92,8 @@ def evaluate_primary(reader: BagReader, plots_dir: Path | None, na: dict | None 
     cfg = read_custom_json(reader, PROCESSING_KEY)
     prim = cfg.get('primary', {})
     sim = read_custom_json(reader, SIMULATOR_KEY)
-    rate_hz = float(prim.get('imu_rate_hz', sim.get('imu_rate_hz', 1000.0)))
+    # 0 = auto: a live primary measured it from the stamps and recorded its parameter as given
+    rate_hz = float(prim.get('imu_rate_hz') or sim.get('imu_rate_hz') or 1000.0)
     nominal_dt_ns = int(round(1e9 / rate_hz))
     in_topic = prim.get('input_topic', '/limu/imu/raw')
     out_topic = prim.get('output_topic', '/limu/imu/corrected')
