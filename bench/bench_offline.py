@@ -8,9 +8,9 @@ Part 1 (offline, target >= 20x real time):
 * **end to end**: ``limu-damping process BAG --out DIR --quiet`` as its own process (read, primary
   main + free-run + open-loop variants, secondary, write), wall time and x real time; the same with
   ``--no-variants`` (main pass + secondary only);
-* **breakdown**: the steps of :func:`limu_damping.offline.process.process_bag` timed one by one in this
-  process with the same functions (read Imu + GPS / primary main / primary variants / secondary /
-  write);
+* **stage split**: :func:`limu_damping.offline.process.process_bag` without the variants in this
+  process, its stage functions wrapped by timers: wall and CPU time of read, primary, secondary,
+  write and the rest;
 * **decode**: the first ``--decode-n`` Imu records decoded by the bulk numpy path
   (:func:`limu_damping.io.cdr.imu_bulk.decode_imu`) and by rosbags' per-message ``deserialize_cdr``, in
   the same run on the same bytes; messages/s and the ratio, and the two results compared.
@@ -92,61 +92,54 @@ def end_to_end(bag: Path, work: Path, span_s: float, extra=()) -> float:
     return wall
 
 
+#: the functions of limu_damping.offline.process that make up each stage of process_bag
+STAGES = {'read_imu_messages': 'read', 'read_gps_messages': 'read',
+          'run_primary': 'primary', 'primary_published': 'primary',
+          'run_secondary': 'secondary',
+          'copy_topics': 'write', 'write_primary': 'write', 'write_secondary': 'write'}
+
+
 def breakdown(bag: Path, work: Path, span_s: float) -> None:
-    """The steps of process_bag, timed one by one (same functions, same order)."""
-    from limu_damping.core.common.imu_stream import increments_from_rates
-    from limu_damping.io.bag import BagReader, BagWriter
+    """:func:`~limu_damping.offline.process.process_bag` with ``variants=False`` in this process, its
+    stage functions (:data:`STAGES`) wrapped by timers: wall and CPU time per stage (read, primary,
+    secondary, write; the rest, input checks and bag open/close, as "other"). On a shared machine
+    the wall times include waiting for a core; the CPU times do not."""
+    from collections import defaultdict
+
     from limu_damping.offline import process as offline
 
-    values = offline.primary_values()
-    times = {}
-    t = time.perf_counter()
-    with BagReader(bag) as reader:
-        imu = reader.read_imu(values['input_topic'])
-        fix = reader.read_navsatfix('/gps/fix')
-        vel = reader.read_twist_cov('/gps/vel')
-        times['read Imu + GPS'] = time.perf_counter() - t
-        n = imu.t_ns.size
-        t = time.perf_counter()
-        nominal_dt_ns, gap_ns = offline.stream_intervals(values)
-        dtheta = increments_from_rates(imu.t_ns, imu.angular_velocity, nominal_dt_ns, gap_ns)
-        dv = increments_from_rates(imu.t_ns, imu.linear_acceleration, nominal_dt_ns, gap_ns)
-        main = offline.run_primary(values, imu.t_ns, dtheta, dv)
-        times['primary (main pass)'] = time.perf_counter() - t
-        t = time.perf_counter()
-        variants = {'free_run': offline.run_primary(dict(values, invariant_until_s=600.0),
-                                                    imu.t_ns, dtheta, dv),
-                    'open_loop': offline.run_primary(dict(values, K_omega=0.0), imu.t_ns,
-                                                     dtheta, dv)}
-        times['primary variants (x2)'] = time.perf_counter() - t
-        t = time.perf_counter()
-        ok = np.flatnonzero(np.all(np.isfinite(fix['lla']), axis=1) & (fix['status'] >= 0))
-        sec_values = offline.secondary_values(None, None, fix['lla'][ok[0]])
-        result = offline.run_secondary(sec_values, main.t_ns, main.dtheta_b, main.dv_b, fix, vel)
-        times['secondary'] = time.perf_counter() - t
-        t = time.perf_counter()
-        out = work / 'breakdown'
-        with BagWriter(out, overwrite=True) as writer:
-            offline.copy_topics(reader, writer)
-            t_copy = time.perf_counter() - t
-            kw = dict(frame_id=imu.frame_id, nominal_dt_ns=nominal_dt_ns, gap_ns=gap_ns)
-            offline.write_primary(writer, main, imu_topic=values['output_topic'],
-                                  drift_topic=values['drift_topic'], **kw)
-            for name, prefix in (('free_run', offline.FREE_RUN_PREFIX),
-                                 ('open_loop', offline.OPEN_LOOP_PREFIX)):
-                offline.write_primary(writer, variants[name], imu_topic=prefix + '/imu/corrected',
-                                      drift_topic=prefix + '/drift', **kw)
-            offline.write_secondary(writer, sec_values, result, main.t_ns, main.dtheta_b,
-                                    nominal_dt_ns)
-        times['write (copy inputs + outputs)'] = time.perf_counter() - t
+    wall, cpu = defaultdict(float), defaultdict(float)
+    originals = {name: getattr(offline, name) for name in STAGES}
+
+    def timed(f, stage):
+        def run(*args, **kwargs):
+            t, c = time.perf_counter(), time.process_time()
+            try:
+                return f(*args, **kwargs)
+            finally:
+                wall[stage] += time.perf_counter() - t
+                cpu[stage] += time.process_time() - c
+        return run
+
+    out = work / 'breakdown'
+    try:
+        for name, f in originals.items():
+            setattr(offline, name, timed(f, STAGES[name]))
+        t, c = time.perf_counter(), time.process_time()
+        offline.process_bag(bag, out, variants=False, progress=False, overwrite=True)
+        total, total_cpu = time.perf_counter() - t, time.process_time() - c
+    finally:
+        for name, f in originals.items():
+            setattr(offline, name, f)
     shutil.rmtree(out)
-    total = sum(times.values())
-    print(f'  breakdown in process ({n} Imu samples, {span_s:.0f} s of data):')
-    for k, v in times.items():
-        print(f'    {k:32s} {v:7.1f} s  {100 * v / total:5.1f} %  ({n / v / 1e3:8.0f} k samples/s)')
-    print(f"    {'total':32s} {total:7.1f} s  = {span_s / total:.1f}x real time "
-          f'(of which copying the input topics {t_copy:.1f} s); without the variants '
-          f"{span_s / (total - times['primary variants (x2)']):.1f}x (variant writes included)")
+    wall['other'] = total - sum(wall.values())
+    cpu['other'] = total_cpu - sum(cpu.values())
+    print(f'  stage split of process --no-variants in this process ({span_s:.0f} s of data):')
+    for k in ('read', 'primary', 'secondary', 'write', 'other'):
+        print(f'    {k:10s} wall {wall[k]:7.1f} s ({span_s / max(wall[k], 1e-9):8.1f}x real time)   '
+              f'CPU {cpu[k]:7.1f} s ({span_s / max(cpu[k], 1e-9):8.1f}x)')
+    print(f"    {'total':10s} wall {total:7.1f} s ({span_s / total:8.1f}x real time)   "
+          f'CPU {total_cpu:7.1f} s ({span_s / total_cpu:8.1f}x)')
 
 
 def decode(bag: Path, n: int) -> None:
