@@ -3,14 +3,15 @@ secondary_processing as separate OS processes over DDS, fed by a publisher in th
 
 A simulated vehicle run at 50 Hz (stationary start, 10 s alignment) is published at up to 20x real
 time (1000 messages per wall second; lossless writer) at an acknowledged pace (at most 15 s of data
-ahead of the nodes' progress), so that a 300 s GPS outage takes ~19 s of wall time unloaded. Injected: IMU
+ahead of the nodes' progress), so that the 140 s run takes ~7 s of wall time unloaded. Injected: IMU
 messages with NaN/Inf data, a wrong frame_id, NaN and negative covariances, a NaN orientation, an
 oversized (1 MiB frame_id) and a malformed (truncated) record; GPS fixes with NaN position, NO_FIX,
-NaN/negative covariances, a 100 m jump, a 20 m step lasting 20 s and a 300 s outage. Asserted: both
+NaN/negative covariances, a 100 m jump, a 20 m step lasting 20 s and the 300 s outage shortened to
+60 s (the node flags an outage after gps_outage_s = 5 s; the 300 s length is the offline fault
+suite's, test_faults.py). Asserted: both
 nodes stay up (and exit 0 on SIGINT), nothing they publish holds NaN/Inf, their /diagnostics carry
 WARN/ERROR messages naming each fault, each fault is logged once per burst (not per message), and
-GPS is used again after the outage. Measured 29-37 s wall per run (publishing ~23 s) on the loaded
-development machine: the slowest test of the fault suite.
+GPS is used again after the outage (the fix covariance the secondary publishes shrinks back).
 """
 import subprocess
 import sys
@@ -37,7 +38,9 @@ from limu_damping.core.sim.simulator import simulate_all  # noqa: E402
 from limu_damping.params.simulator import simulator_config  # noqa: E402
 
 RATE_HZ = 50
-DURATION_S = 380.0
+OUTAGE_START_S = 65.0
+OUTAGE_S = 60.0
+DURATION_S = OUTAGE_START_S + OUTAGE_S + 15.0
 STATIONARY_S = 15.0
 MSG_PER_S = 1000.0               # publishing pace (IMU messages per wall second)
 IMU_FAULTS = [Fault('imu_nan', 16.0, 0.2), Fault('imu_inf', 16.5, 0.2)]
@@ -47,7 +50,7 @@ MSG_FAULTS = [Fault('wrong_frame_id', 17.0, 0.3), Fault('imu_cov_nan', 17.5, 0.3
 GPS_FAULTS = [Fault('gps_nan', 22.0, 3.0), Fault('gps_no_fix', 26.0, 3.0),
               Fault('gps_cov_nan', 30.0, 2.0), Fault('gps_cov_negative', 33.0, 2.0),
               Fault('gps_jump_100m', 37.0), Fault('gps_step_20s', 40.0, 20.0),
-              Fault('gps_outage_300s', 65.0, 300.0)]
+              Fault('gps_outage_300s', OUTAGE_START_S, OUTAGE_S)]
 PRIMARY_NAMES = {'nonfinite', 'wrong_frame_id', 'bad_covariance', 'nonfinite_orientation',
                  'oversized_message', 'malformed_message'}
 SECONDARY_NAMES = {'gps_nonfinite', 'gps_no_fix', 'gps_bad_covariance', 'gps_outlier', 'gps_outage'}
@@ -162,7 +165,7 @@ def test_live_nodes_survive_and_flag_injected_faults(ros_env):
         feed.run(pace=MSG_PER_S / RATE_HZ, procs=procs)
         # the nodes drain their queues: the secondary's output reaches the end, then a last
         # diagnostics round
-        probe.drain(got['fix'], 370 * 10 ** 9, then=2.5, procs=procs)
+        probe.drain(got['fix'], int((DURATION_S - 10.0) * 1e9), then=2.5, procs=procs)
         alive = [p.poll() is None for p in procs.values()]
     finally:
         logs = stop_all(procs)
@@ -210,9 +213,18 @@ def test_live_nodes_survive_and_flag_injected_faults(ros_env):
                                 'input_bad_covariance', 'input_nonfinite_orientation',
                                 'oversized_messages') if k in prim})
     assert int(sec['gps_invalid_input']) >= 6                # NaN and NO_FIX fixes ignored
-    # GPS used again after the 300 s outage: fixes after it were applied, position back near truth
-    t_last = int(got['fix'][-1].header.stamp.sec) * 10 ** 9 + got['fix'][-1].header.stamp.nanosec
-    assert t_last > 370 * 10 ** 9
+    # GPS used again after the outage: fixes after it were applied (the filter's horizontal sigma,
+    # grown over the outage, shrinks: only a GPS update does that), position back near truth
+    def stamp_ns(m):
+        return int(m.header.stamp.sec) * 10 ** 9 + m.header.stamp.nanosec
+    t_last = stamp_ns(got['fix'][-1])
+    assert t_last > (DURATION_S - 10.0) * 1e9
+    outage_end_ns = (OUTAGE_START_S + OUTAGE_S) * 1e9
+    in_outage = [m for m in got['fix'] if stamp_ns(m) <= outage_end_ns]
+    sigma_end_m = np.sqrt(in_outage[-1].position_covariance[0] + in_outage[-1].position_covariance[4])
+    sigma_last_m = np.sqrt(got['fix'][-1].position_covariance[0] + got['fix'][-1].position_covariance[4])
+    print(f'horizontal sigma {sigma_end_m:.2f} m at the outage end, {sigma_last_m:.2f} m at the end')
+    assert sigma_last_m < 0.5 * sigma_end_m, (sigma_end_m, sigma_last_m)
     last = got['fix'][-1]
     from limu_damping.core.secondary.error_model import position_error_enu
     truth_lla = np.array([np.interp(t_last, sim.truth.t_ns, sim.truth.lla[:, i]) for i in range(3)])
