@@ -38,6 +38,7 @@
   <!-- pip-only, optional: numba>=0.59.1 (compiled primary loops; numpy fallback without it) -->
 
   <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
   <!-- The lint test runs ruff (ruff.toml; pinned in requirements.txt): no rosdep key, pip. -->
 
   <export>

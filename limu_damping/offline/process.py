@@ -384,6 +384,7 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
         path.set_rate(*stream_intervals(values))
         released = path.process(msgs.t_ns, msgs.angular_velocity, msgs.linear_acceleration,
                                 None if accept.all() else accept)
+        path.finish()                                   # the bag's end: held samples counted
         # only the field checks read these (31 float64 per message): free them now
         msgs.orientation = msgs.orientation_covariance = None
         msgs.angular_velocity_covariance = msgs.linear_acceleration_covariance = None
@@ -643,6 +644,7 @@ def run_secondary(values: dict[str, Any], t_ns, rate_b, accel_b, arrival_ns, fix
     sec = SecondaryProcessor(secondary_config_of(values), record=True)
     path, gps = secondary_input_path(values)
     rel = path.process(t_ns, rate_b, accel_b)
+    path.finish()
     arrival = np.asarray(arrival_ns, np.int64)
     res = gps.check_stream(rel.t_ns, arrival[rel.arrival] if len(rel) else arrival[:0], fix, vel)
     ok = res['fix_ok']

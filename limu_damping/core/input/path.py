@@ -105,6 +105,11 @@ class ImuInputPath:
         self.nominal_dt_ns, self.gap_ns = int(nominal_dt_ns), int(gap_ns)
         self.health.set_nominal_dt(self.nominal_dt_ns * 1e-9)
 
+    def finish(self) -> None:
+        """End of the data (a bag's end): samples still held as an unconfirmed candidate timeline
+        are dropped and counted (``stamp_outlier``), so that nothing is lost uncounted."""
+        self.guard.flush()
+
     @property
     def counts(self) -> dict:
         """Faults seen, by name (field/value checks and ``stamp_outlier``)."""
