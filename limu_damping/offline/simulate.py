@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from limu_damping.params.spec import ParameterError
+from limu_damping.params.topics import bag_name
 
 
 def resolve_simulator_values(overrides: dict | None = None, params_file: Path | None = None) -> dict:
@@ -58,7 +59,10 @@ def write_bag(values: dict, out: Path, *, overwrite: bool = False, chunk_s: floa
     frame = v.get('frame_id', 'limu_link')
     world = v.get('world_frame_id', 'map')
     gps_frame = v.get('gps_frame_id', 'gps')
-    topic = lambda name, default: v.get(name, default)  # noqa: E731
+    # a node's relative names (the tables' defaults) become the bag's names here, as for the CLI
+    def topic(name: str, default: str) -> str:
+        value = v.get(name, default)
+        return bag_name(value) if value else value
     clock_every = int(v.get('publish_batch', 10))
     publish_truth = bool(v.get('publish_truth', True))
     publish_clock = bool(v.get('publish_clock', True))
