@@ -72,6 +72,11 @@ def test_imu_faults_change_exactly_what_they_say():
     assert np.isnan(th2[win]).any(axis=1).sum() == 251 and not np.isnan(th2[~win]).any()
     t2, th2, dv2 = apply_imu(t, th, dv, Fault('imu_inf', 5.0), 0)
     assert np.isinf(th2).sum() + np.isinf(dv2).sum() == 500
+    # two consecutive corrupt stamps (0, the largest a header holds) every 100 ms: 10 pairs in 1 s
+    t2, th2, _ = apply_imu(t, th, dv, Fault('stamp_garbage', 5.0), 0)
+    changed = np.flatnonzero(t2 != t)
+    assert changed.size == 20 and np.array_equal(th2, th)
+    assert (t2[changed[0::2]] == 0).all() and (t2[changed[1::2]] == (2 ** 31 - 1) * S).all()
     t2, *_ = apply_imu(t, th, dv, Fault('dt_zero', 5.0), 0)
     assert np.all(t2[(t >= 5 * S) & (t < 5.1 * S)] == 5 * S) and np.count_nonzero(np.diff(t2) == 0) == 99
     t2, *_ = apply_imu(t, th, dv, Fault('dt_negative', 5.0), 0)
@@ -355,8 +360,8 @@ def test_every_fault_recovers_within_the_stated_time(suite):
 def test_fault_effects_against_numbers(suite):
     s, res = suite
     # rejected or replaced at the input: the navigation does not notice (same error as clean, 5 cm)
-    for name in ('spike', 'spike_burst', 'dt_huge', 'duplicate', 'imu_cov_nan', 'oversized',
-                 'malformed', 'gps_jump_100m', 'gps_nan'):
+    for name in ('spike', 'spike_burst', 'dt_huge', 'stamp_garbage', 'duplicate', 'imu_cov_nan',
+                 'oversized', 'malformed', 'gps_jump_100m', 'gps_nan'):
         r = res[name]
         assert r.worst_err_m < r.clean_worst_err_m + 0.05, (name, r.worst_err_m, r.clean_worst_err_m)
         assert res[name].recovery_s == 0.0, name

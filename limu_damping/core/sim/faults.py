@@ -29,6 +29,8 @@ __all__ = ['Fault', 'FaultSpec', 'FAULTS', 'GpsStream', 'apply_imu', 'apply_gps'
 _NS = 1_000_000_000
 #: full scale of the simulated gyro (rad/s): what a saturated axis reads (400 deg/s)
 GYRO_FULL_SCALE_RAD_S = np.radians(400.0)
+#: the largest stamp a header holds (int32 seconds), ns
+MAX_HEADER_STAMP_NS = (2 ** 31 - 1) * _NS
 #: length of the frame_id of an oversized message (1 MiB)
 OVERSIZED_FRAME_ID_BYTES = 1 << 20
 
@@ -56,6 +58,8 @@ FAULTS: dict[str, FaultSpec] = {f.name: f for f in [
                                     'then normal stamps'),
     _F('duplicate', 'imu', 0.5, 0.0, 'every sample in the window sent twice (same stamp, same data)'),
     _F('reorder', 'imu', 1.0, 10.0, 'every magnitude-th pair of consecutive samples swapped'),
+    _F('stamp_garbage', 'imu', 1.0, 0.0, 'two consecutive corrupt stamps (0, then the largest a header '
+                                         'holds) every 100 ms: garbage that agrees with itself'),
     _F('time_jump_back', 'imu', 10.0, 5.0, 'stamps in the window shifted magnitude s back (clock jump '
                                            'back; forward again at the end)'),
     _F('gap_10ms', 'imu', 0.01, 0.0, 'samples of the window lost (10 ms)'),
@@ -207,6 +211,12 @@ def _apply_imu(t_ns, dtheta_b, dv_b, fault: Fault, t0_ns):
             if k + 1 < t.size and w[k + 1]:
                 for arr in (t, th, dv):
                     arr[[k, k + 1]] = arr[[k + 1, k]]
+    elif name == 'stamp_garbage':
+        period = max(int(round(0.1 * _NS / dt_nom)), 2)
+        for k in idx[::period]:
+            t[k] = 0
+            if k + 1 < t.size:
+                t[k + 1] = MAX_HEADER_STAMP_NS
     elif name == 'time_jump_back':
         t[idx] -= int(round(mag * _NS))
     elif name in ('gap_10ms', 'gap_1s', 'gap_60s'):
