@@ -31,27 +31,23 @@ import math
 
 import numpy as np
 
+from limu_damping.params.input_health import default_values, to_core
+from limu_damping.params.secondary import SECONDARY_SPECS
+
 __all__ = ['ImuInputCheck', 'StampGuard', 'GpsInputCheck', 'FAULT_TEXT', 'ERROR_KINDS',
            'FALLBACK_SIGMA_ENU_M', 'FALLBACK_SIGMA_VEL_MPS', 'diagnostic_level', 'diagnostic_message',
            'sanitize_covariance', 'DEFAULT_CONFIG']
 
-DEFAULT_CONFIG = {
-    'expected_frame_id': '',              # '' = the first frame_id seen
-    'max_frame_id_length': 256,
-    'gyro_full_scale_rad_s': math.radians(400.0),
-    'accel_full_scale_mps2': 20.0 * 9.80665,
-    'stuck_window_s': 0.5,                 # 0 = off
-    'nominal_dt_s': 1e-3,
-    'stamp_hold_s': 1.0,                   # forward jumps beyond this wait for the next sample
-    'jump_back_s': 0.5,                    # backwards jumps beyond this too
-    'stamp_confirm_samples': 5,            # agreeing samples that re-establish a timeline
-    'gps_expected_frame_id': '',
-    'gps_outage_s': 5.0,
-    'gps_vel_expected_frame_id': '',       # '' = any frame but those below
-    'gps_vel_body_frame_ids': ('limu_link', 'base_link', 'base_footprint'),
-    'gps_max_late_s': 0.5,                 # GPS older than the newest IMU - imu_lag_s by more: dropped
-    'imu_lag_s': 0.0,
-}
+def _table_defaults() -> dict:
+    """The input checks' SI config from the parameter tables' defaults (their one source), at
+    1 kHz, with the secondary's body frame among the frames /gps/vel must not be in."""
+    values = default_values(gps=True)
+    values['body_frame_id'] = next(s.default for s in SECONDARY_SPECS if s.name == 'body_frame_id')
+    return {**to_core(values, nominal_dt_s=1e-3), 'imu_lag_s': 0.0}
+
+
+#: what a bare check takes for a key its config leaves out
+DEFAULT_CONFIG = _table_defaults()
 
 #: GPS sigmas used when a message carries no usable covariance: horizontal, vertical (m); velocity (m/s)
 FALLBACK_SIGMA_ENU_M = (5.0, 5.0, 8.0)
