@@ -345,12 +345,11 @@ def test_every_spec_rejects_out_of_range_and_wrong_type_naming_it():
 def test_real_node_startup_refuses_bad_values(node, ros_env, tmp_path):
     """Each node as an OS process: an out-of-range value, a wrong type (command line and parameter
     file) and an unknown name each end the start-up with exit 2 and one line naming the parameter
-    (no traceback). The processes of one node run in parallel: ~4 s wall for the primary, ~2 s for
-    the others, unloaded."""
+    (no traceback). The processes of one node run in parallel; a refused start exits before the
+    node's processor (numba, scipy) is imported: 4.5-8 s wall per node at load 14-18."""
     import subprocess
     import sys
-    # the primary costs ~2 s of CPU per start (numba, scipy): fewer runs there
-    # (the last of each: a string that is no topic name)
+    # the last of each: a string that is no topic name
     bad = {'primary_processing': [('K_omega', '1.5'), ('window_length', '2.5'),
                                   ('nav_fix_topic', 'nav fix')],
            'secondary_processing': [('damping_mode', 'fast'), ('minor_per_major', '0'),

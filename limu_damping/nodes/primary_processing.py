@@ -30,8 +30,6 @@ from limu_damping.core.input.health import (
     sanitize_covariance,
 )
 from limu_damping.core.input.path import ImuInputPath
-from limu_damping.core.primary.attitude import fix_from_navigation
-from limu_damping.core.primary.processor import PrimaryProcessor
 from limu_damping.core.stages import PrimaryEvents
 from limu_damping.io.cdr import imu_wire
 from limu_damping.nodes import common
@@ -51,6 +49,16 @@ def node_specs() -> list:
             + list(health_params.IMU_HEALTH_SPECS) + list(LIFETIME_SPECS))
 
 
+def _processor(config):
+    """A :class:`~limu_damping.core.primary.processor.PrimaryProcessor` for ``config``.
+
+    Imported on first use, once the parameters are resolved: a start-up refused for a bad parameter
+    or parameter file exits before numba and scipy load (~2 s of CPU, far more on a busy machine).
+    """
+    from limu_damping.core.primary.processor import PrimaryProcessor
+    return PrimaryProcessor(config)
+
+
 class PrimaryProcessing(Node):
     """Subscribes the raw Imu, publishes the corrected Imu, the drift and diagnostics.
 
@@ -68,7 +76,7 @@ class PrimaryProcessing(Node):
         self.params = common.NodeParams(self, specs, on_change=self._on_param_change)
         p = self.params.values
         common.checked_topics(self, p, [s.name for s in specs if s.name.endswith('_topic')])
-        self.proc = PrimaryProcessor(primary_params.primary_config(
+        self.proc = _processor(primary_params.primary_config(
             select_values(primary_params.PRIMARY_SPECS, p)))
         self._warm_up()
         self.rate_hz = self.proc.config.stream.imu_rate_hz     # provisional with 0 (auto)
@@ -138,7 +146,7 @@ class PrimaryProcessing(Node):
     def _warm_up(self) -> None:
         """Build the smoother's cached weights now: the first sample would otherwise take ~1 s, a
         backlog of 1000 messages at 1 kHz."""
-        spare = PrimaryProcessor(self.proc.config)
+        spare = _processor(self.proc.config)
         spare.process(np.array([1], np.int64), np.zeros((1, 3)), np.zeros((1, 3)))
 
     # -- the secondary's attitude as fixes for the invariant (core/primary/attitude.py) -----------------
@@ -155,6 +163,7 @@ class PrimaryProcessing(Node):
             self.nav_latitude_rad = math.radians(lat)
 
     def _on_nav_odometry(self, msg) -> None:
+        from limu_damping.core.primary.attitude import fix_from_navigation  # loaded by _processor
         try:
             o = common.odometry_to_arrays(msg)
             self.n_attitude_msgs += 1
@@ -305,7 +314,7 @@ class PrimaryProcessing(Node):
         self.get_logger().info(self.rate_report)
         if rate != self.rate_hz:
             v = dict(select_values(primary_params.PRIMARY_SPECS, p), imu_rate_hz=rate)
-            self.proc = PrimaryProcessor(primary_params.primary_config(v))
+            self.proc = _processor(primary_params.primary_config(v))
             self.rate_hz = rate
             self.nominal_dt_ns = int(round(1e9 / rate))
             self.gap_ns = int(round(p['gap_factor'] * self.nominal_dt_ns))

@@ -18,14 +18,12 @@ from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import TwistWithCovarianceStamped, Vector3Stamped
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from scipy.spatial.transform import Rotation
 from sensor_msgs.msg import Imu, NavSatFix
 
 from limu_damping.core.common.burst_log import BurstLog
 from limu_damping.core.common.earth import lla_to_enu
 from limu_damping.core.input.health import FAULT_TEXT, GpsInputCheck, diagnostic_level, diagnostic_message
 from limu_damping.core.input.path import ImuInputPath
-from limu_damping.core.secondary.processor import SecondaryProcessor
 from limu_damping.core.stages import GpsEvents, GpsInput, SecondaryImuEvents
 from limu_damping.io.cdr import imu_wire
 from limu_damping.nodes import common
@@ -67,6 +65,12 @@ class SecondaryProcessing(Node):
         p = self.params.values
         common.checked_topics(self, p, [s.name for s in secondary_params.SECONDARY_SPECS
                                         if s.name.endswith('_topic')])
+        # Imported once the parameters are resolved: a start-up refused for a bad parameter or
+        # parameter file exits before scipy.spatial loads (~1 s of CPU, far more on a busy machine).
+        from scipy.spatial.transform import Rotation
+
+        from limu_damping.core.secondary.processor import SecondaryProcessor
+        self._rotation = Rotation
         self.proc = SecondaryProcessor(secondary_params.secondary_config(
             select_values(secondary_params.SECONDARY_SPECS, p)))
         self.nominal_dt_ns = int(round(1e9 / p['nominal_imu_rate_hz']))
@@ -346,7 +350,7 @@ class SecondaryProcessing(Node):
                 self.origin_lla = lla.copy()
             t = int(out.t_ns[k])
             pos_n = lla_to_enu(lla, self.origin_lla)
-            C_bn = Rotation.from_quat(q).inv()
+            C_bn = self._rotation.from_quat(q).inv()
             vel_b = C_bn.apply(vel_n)
             sig = np.where(np.isfinite(sig), sig, 0.0)
             pose_cov = np.zeros((6, 6))
