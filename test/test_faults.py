@@ -313,7 +313,7 @@ def test_gap_covariance_widening():
 #: 12 s and 33 s after the fault end; test_motion_alignment.py states their recovery over 60 s).
 #: A 20 s GPS step is re-acquired into the GPS error states (GPS velocity agrees: a GPS fault) and
 #: back when it ends, within the default bound (``limu-damping faults``: 0 s, worst 2.16 m, clean 2.31 m)
-RECOVERY_BOUND_S = {'time_jump_back': None, 'gap_60s': None}
+RECOVERY_BOUND_S = {'time_jump_back': None, 'gap_60s': None, 'accel_bias_step': None}
 DEFAULT_RECOVERY_BOUND_S = 15.0
 
 
@@ -389,6 +389,10 @@ def test_fault_effects_against_numbers(suite):
     assert {'time_jump', 'resets'} <= set(r.flagged)
     assert 'no output for' in r.note and r.recovery_s is not None and 8.0 <= r.recovery_s <= 20.0
     assert res['gap_60s'].note == 're-aligning'
+    # a 30 m/s^2 accelerometer step for 20 s: the navigation diverges, which is detected (ERROR,
+    # named) and the secondary re-aligns from scratch (still re-aligning 20 s after the fault)
+    r = res['accel_bias_step']
+    assert 'divergences' in r.flagged and r.level == 'ERROR' and r.note == 're-aligning', r.flagged
 
 
 def test_faults_command_writes_the_table_and_refuses_to_overwrite(tmp_path, capsys):

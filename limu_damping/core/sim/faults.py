@@ -67,6 +67,8 @@ FAULTS: dict[str, FaultSpec] = {f.name: f for f in [
     _F('gap_60s', 'imu', 60.0, 0.0, 'samples of the window lost (60 s)'),
     _F('spike', 'imu', 0.0, 2e-3, 'one spike of magnitude rad on gyro z (2 rad/s over 1 ms)'),
     _F('spike_burst', 'imu', 1.0, 2e-3, 'ten spikes of magnitude rad on gyro z, one per 100 ms'),
+    _F('accel_bias_step', 'imu', 20.0, 30.0, 'magnitude m/s^2 added to accelerometer x over the window '
+                                             '(the navigation diverges: detected, re-aligned)'),
     _F('stuck_axis', 'imu', 5.0, 0.0, 'gyro z holds its last non-zero increment over the window'),
     _F('saturated_axis', 'imu', 0.5, 0.0, 'gyro z reads +full scale (400 deg/s) over the window'),
     _F('wrong_frame_id', 'imu_msg', 1.0, 0.0, "IMU messages with frame_id 'wrong_frame'"),
@@ -228,6 +230,8 @@ def _apply_imu(t_ns, dtheta_b, dv_b, fault: Fault, t0_ns):
         period = int(round(0.1 * _NS / dt_nom))
         for k in idx[::max(period, 1)][:10]:
             th[k, ax] += mag
+    elif name == 'accel_bias_step':
+        dv[idx, 0] += mag * dt_nom * 1e-9
     elif name == 'stuck_axis':
         prior = th[:idx[0] + 1, ax]
         nz = np.flatnonzero(prior != 0.0)
