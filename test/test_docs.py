@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-README_MAX_BYTES = 10 * 1024
+README_MAX_BYTES = 10_000
 PAGES = sorted([ROOT / 'README.md', ROOT / 'CHANGELOG.md', *(ROOT / 'docs').glob('*.md')])
 
 _LINK = re.compile(r'(?<!!)\[[^\]]*\]\(([^)\s]+)\)')
