@@ -79,6 +79,8 @@ def test_runtime_parameter_changes_refused_or_applied_safely(ros_env):
         assert pc.wait_for_services(timeout_sec=60) and sc.wait_for_services(timeout_sec=60)
         k_k, k_mode = int(K_CHANGE_S * RATE_HZ), int(MODE_CHANGE_S * RATE_HZ)
         feed.run(lambda fd: fd.sent(imu_pub) > k_k // 2, pace=PACE, procs=procs)
+        # the window the node runs (the profile's window in seconds at this rate)
+        window_before = probe.wait_future(pc.get_parameters(['window_length'])).values[0]
         # refused: out of range (ROS range / our open bound), wrong type, read-only
         for client, name, value in ((pc, 'K_omega', 1.5), (pc, 'K_omega', -0.25),
                                     (pc, 'K_omega', 'half'), (pc, 'window_length', 301),
@@ -102,7 +104,8 @@ def test_runtime_parameter_changes_refused_or_applied_safely(ros_env):
     for name, value, res in refused:
         assert not res.successful and name in res.reason, (name, value, res.reason)
     assert ok_k.successful and ok_mode.successful, (ok_k.reason, ok_mode.reason)
-    assert [v.double_value for v in now.values[:1]] == [0.0] and now.values[1].integer_value == 257
+    assert [v.double_value for v in now.values[:1]] == [0.0]
+    assert now.values[1].integer_value == window_before.integer_value == round(0.257 * RATE_HZ)
     assert now_s.values[0].string_value == 'full'
     assert 'parameter K_omega set to 0.0' in logs['primary'], logs['primary']
     assert 'parameter damping_mode set to full' in logs['secondary'], logs['secondary']
