@@ -103,8 +103,8 @@ def test_metrics_against_truth_and_plots(processed, tmp_path):
 def test_residual_drift_and_sensor_truth_follow_what_the_primary_compensated(processed, sim_bag,
                                                                               tmp_path):
     """The raw stream (K_omega = 0, smoothing bypassed): its residual drift is the raw one and the
-    secondary's gyro-bias truth is the whole drift (measured: ANEES 15.6, gyro block 2.2; with the
-    truth minus the published estimate, as if K_omega were 1, it was in the 10^5). The corrected stream
+    secondary's gyro-bias truth is the whole drift (measured: ANEES 15.6, gyro block 2.2; a truth
+    taken as the drift minus the published estimate, as if K_omega were 1, gives ~1e5). The corrected stream
     hands on less drift than the raw one on every axis (measured ~[0.09, 0.10, 0.04] against
     [0.16, 0.38, 0.32] deg/h)."""
     from limu_damping.offline.evaluate import evaluate_run

@@ -202,15 +202,7 @@ class DriftFilter:
             self.cov.P = P
             return 0.0
         z = theta_c - self.theta_ref - omega_axis * (t - self.t_ref)
-        res = scalar_update(self.x, self.cov, _H_ANGLE, z, R, self.robust)
-        self.n_updates += 1
-        self.n_rejected += int(res.rejected)
-        self.last = res
-        # damping: compensate K_omega of the residual estimate at the sensor level
-        dc = self.K_omega * float(self.x[1])
-        self.compensation += dc
-        self.x[1] -= dc
-        return dc
+        return self._update_and_compensate(_H_ANGLE, z, R)
 
     def _epoch_stop_error(self, t, theta_c, stationary, omega_axis, R, b_sigma):
         """:meth:`epoch` with the invariant-error state ``b`` of the stop (three states in a stop)."""
@@ -238,7 +230,12 @@ class DriftFilter:
             return 0.0
         tau = t - self.t_ref
         z = theta_c - self.theta_ref - omega_axis * tau
-        res = scalar_update(self.x, self.cov, np.array([1.0, 0.0, tau]), z, R, self.robust)
+        return self._update_and_compensate(np.array([1.0, 0.0, tau]), z, R)
+
+    def _update_and_compensate(self, H, z, R) -> float:
+        """The robust update of the invariant ``z`` (observation row ``H``), then the damping:
+        ``K_omega`` of the residual drift estimate compensated at the sensor level (returned)."""
+        res = scalar_update(self.x, self.cov, H, z, R, self.robust)
         self.n_updates += 1
         self.n_rejected += int(res.rejected)
         self.last = res
