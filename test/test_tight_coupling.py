@@ -296,21 +296,24 @@ LIVE_DURATION_S = 30.0
 LIVE_PACE = 4.0             # simulated seconds per wall second
 
 
+_LIVE_SIM = {'scenario': 'vehicle', 'duration_s': LIVE_DURATION_S, 'seed': 3, 'imu_rate_hz': LIVE_RATE_HZ,
+             'vehicle_initial_stationary_s': 18.0}
+
+
 def _live_stream():
-    return simulate_all(simulator_config({'scenario': 'vehicle', 'duration_s': LIVE_DURATION_S,
-                                          'seed': 3, 'imu_rate_hz': LIVE_RATE_HZ,
-                                          'vehicle_initial_stationary_s': 18.0}))
+    return simulate_all(simulator_config(_LIVE_SIM))
 
 
 @pytest.mark.live
 @pytest.mark.slow
-def test_live_nodes_tight_coupling(ros_env):
+def test_live_nodes_tight_coupling(ros_env, tmp_path):
     """primary_processing (feedback_enabled) and secondary_processing (coupling tight) as separate OS
     processes over DDS, fed a 30 s simulated vehicle stream at 200 Hz (4x real time) from this
     process. The primary's output is the batch core's minus exactly the echoed totals (every sample);
     each request is applied once with the requested totals; the navigation equals the loose core run
     over the same data within 0.05 m (measured 1.4e-9 m: every echo arrived before the held samples
-    were released; a late one would cost a small attitude/velocity fix-up)."""
+    were released; a late one would cost a small attitude/velocity fix-up), and so does
+    ``limu-damping process`` closing the loop offline over a bag of the same stream."""
     pytest.importorskip('rclpy')
     from diagnostic_msgs.msg import DiagnosticStatus
     from live_nodes import CHAIN_HOPS, Feed, Probe, imu_gps_items, start, stop_all
@@ -405,6 +408,24 @@ def test_live_nodes_tight_coupling(ros_env):
     dpos = position_error_enu(lla_fix[i_live], out.lla[i_ref])
     print(f'live tight vs loose core: max |dpos| = {np.abs(dpos).max():.2e} m over {common_t.size} '
           f'outputs; {len(requests)} requests, {len(history)} applied steps')
+    assert np.abs(dpos).max() < 0.05
+
+    # live tight == offline tight: `process` closing the loop over a bag of the same stream
+    from limu_damping.offline.process import process_bag
+    from limu_damping.offline.simulate import resolve_simulator_values, write_bag
+    bag, out_bag = tmp_path / 'live_stream', tmp_path / 'offline_tight'
+    write_bag(resolve_simulator_values(_LIVE_SIM), bag, progress=False)
+    process_bag(bag, out_bag, overrides={'primary.imu_rate_hz': float(LIVE_RATE_HZ),
+                                         **{f'secondary.{k}': v for k, v in sec_over.items()}},
+                variants=False, progress=False)
+    off = _corrected_and_fix(out_bag)
+    assert np.array_equal(off['t'], stamps)
+    ext_off = np.array(off['doc']['primary_estimates']['external_drift_rad_s'])
+    assert np.abs(ext_off).max() > 0
+    common_t, i_live, i_off = np.intersect1d(t_fix, off['fix_t'], return_indices=True)
+    assert common_t.size > 0.9 * off['fix_t'].size
+    dpos = position_error_enu(lla_fix[i_live], off['lla'][i_off])
+    print(f'live tight vs offline tight: max |dpos| = {np.abs(dpos).max():.2e} m')
     assert np.abs(dpos).max() < 0.05
 
 
@@ -553,15 +574,64 @@ def test_tight_across_a_looped_bag(sim, case):
 
 
 
-def test_process_refuses_tight_coupling(tmp_path, capsys):
-    """``process`` runs the levels one after the other, so no echo could reach the secondary: with
-    ``coupling: tight`` it stops with a usage error naming the fix instead of running loose silently."""
+def _corrected_and_fix(bag):
+    from limu_damping.io.bag import BagReader
+    from limu_damping.offline.process import PROCESSING_KEY, read_custom_json
+    with BagReader(bag) as r:
+        doc = read_custom_json(r, PROCESSING_KEY)
+        imu = [m for _, _, m in r.messages(['/limu/imu/corrected'])]
+        fix = [m for _, _, m in r.messages(['/limu/nav/fix'])]
+    from limu_damping.nodes import common
+    return {'doc': doc,
+            't': np.array([common.ns_from_time(m.header.stamp) for m in imu], np.int64),
+            'w': np.array([[m.angular_velocity.x, m.angular_velocity.y, m.angular_velocity.z]
+                           for m in imu]),
+            'fix_t': np.array([common.ns_from_time(m.header.stamp) for m in fix], np.int64),
+            'lla': np.array([[np.radians(m.latitude), np.radians(m.longitude), m.altitude]
+                             for m in fix]).reshape(-1, 3)}
+
+
+@pytest.mark.slow
+def test_process_closes_the_loop_with_tight_coupling(tmp_path):
+    """``process`` with ``coupling: tight`` runs both levels as one loop: the corrected stream is
+    the loose one minus the secondary's requested totals, applied from a stamp on (every step is
+    one of the requests, the last one the primary's final external total); the secondary, which
+    subtracts only what the primary has not applied, navigates as in the loose run."""
     from limu_damping.cli.main import main
+    from limu_damping.core.secondary.error_model import position_error_enu
     raw = tmp_path / 'raw'
-    assert main(['simulate', '--scenario', 'vehicle', '--duration', '3', '--seed', '3', '--out', str(raw),
-                 '--no-progress']) == 0
-    capsys.readouterr()
-    assert main(['process', str(raw), '--out', str(tmp_path / 'out'), '--quiet',
-                 '--set', 'secondary.coupling=tight']) == 2
-    assert '--set secondary.coupling=loose' in capsys.readouterr().err
-    assert not (tmp_path / 'out').exists()
+    assert main(['simulate', '--scenario', 'vehicle', '--duration', '100', '--seed', '3', '--out',
+                 str(raw), '--no-progress']) == 0
+    runs = {}
+    for case in ('loose', 'tight'):
+        assert main(['process', str(raw), '--out', str(tmp_path / case), '--quiet',
+                     '--set', f'secondary.coupling={case}']) == 0
+        runs[case] = _corrected_and_fix(tmp_path / case)
+    lo, ti = runs['loose'], runs['tight']
+    assert np.array_equal(lo['t'], ti['t'])
+    ext = np.array(ti['doc']['primary_estimates']['external_drift_rad_s'])
+    assert np.abs(ext).max() > 0.01 * DEG_H                       # the loop carried requests
+    diff = lo['w'] - ti['w']                                      # what the primary applied
+    steps = np.unique(np.round(diff / DEG_H, 6), axis=0)
+    assert 2 <= len(steps) <= 10                                  # zero, then one per request
+    np.testing.assert_allclose(diff[-1], ext, rtol=0, atol=1e-12 * DEG_H)
+    assert np.array_equal(lo['fix_t'], ti['fix_t'])
+    assert np.abs(position_error_enu(lo['lla'], ti['lla'])).max() < 1e-6
+
+
+def test_the_loop_refuses_when_the_secondary_accepts_other_stamps(sim):
+    """The GPS is checked on the uncoupled pass's stamps: a loop whose secondary accepted other
+    stamps stops (TightLoopError) instead of running on checks that do not hold."""
+    from limu_damping.core.input.path import Released
+    from limu_damping.offline.process import secondary_input_path, secondary_values
+    from limu_damping.offline.tight_loop import TightLoopError, run_tight
+    n = 3000
+    imu = sim.imu
+    dt_ns = np.full(n, 1_000_000, np.int64)
+    rel = Released(imu.t_ns[:n], dt_ns, imu.dtheta_b[:n] / 1e-3, imu.dv_b[:n] / 1e-3,
+                   np.arange(n), np.arange(n))
+    vals = secondary_values(overrides={'coupling': 'tight'})
+    path, _ = secondary_input_path(vals)
+    with pytest.raises(TightLoopError, match='uncoupled pass'):
+        run_tight(primary_config(), SecondaryProcessor(_sec_cfg(sim, coupling='tight')), path, rel,
+                  imu.dtheta_b[:n], imu.dv_b[:n], imu.t_ns[:n], imu.t_ns[1:n], 100, 500_000_000)

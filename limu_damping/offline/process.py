@@ -38,7 +38,7 @@ from limu_damping.offline.linked_bag import INPUTS_KEY, input_reference
 from limu_damping.params import input_health as health_params
 from limu_damping.params import primary as primary_params
 from limu_damping.params.profiles import PROFILE_PARAM, SENSOR_PROFILE_SPEC
-from limu_damping.params.spec import ParameterError, load_params, select_values
+from limu_damping.params.spec import load_params, select_values
 
 #: Extra topics written by ``process`` for evaluation only (not published by the nodes).
 FREE_RUN_PREFIX = '/limu/eval/free_run'
@@ -49,6 +49,8 @@ PRIMARY_COMPENSATION_TOPIC = '/limu/eval/primary/compensation'
 SIMULATOR_KEY = 'limu_damping.simulator_params'
 PROCESSING_KEY = 'limu_damping.processing'
 BLOCK = 200_000
+#: ``secondary.coupling: tight`` runs the two levels as one closed loop (:func:`run_closed_loop`)
+TIGHT_COUPLING_OFFLINE = True
 
 
 def primary_values(params_file=None, overrides=None) -> dict[str, Any]:
@@ -113,14 +115,18 @@ class PrimaryRun:
 def run_primary(values: dict[str, Any], t_ns, dtheta_b, dv_b, progress=None) -> PrimaryRun:
     """Run :class:`PrimaryProcessor` over whole arrays in blocks (``progress``: a tqdm or None)."""
     proc = PrimaryProcessor(primary_config_of(values))
-    outs, events, rejected = [], [], 0
+    outs = []
     for a in range(0, len(t_ns), BLOCK):
-        out = proc.process(t_ns[a:a + BLOCK], dtheta_b[a:a + BLOCK], dv_b[a:a + BLOCK])
-        outs.append(out)
-        events.extend(out.drift_events)
-        rejected += out.n_rejected
+        outs.append(proc.process(t_ns[a:a + BLOCK], dtheta_b[a:a + BLOCK], dv_b[a:a + BLOCK]))
         if progress is not None:
             progress.update(min(BLOCK, len(t_ns) - a))
+    return primary_run_of(outs, proc)
+
+
+def primary_run_of(outs: list, proc: PrimaryProcessor) -> PrimaryRun:
+    """The :class:`PrimaryRun` of the outputs ``outs`` (in order) of the processor ``proc``."""
+    events = [e for o in outs for e in o.drift_events]
+    rejected = sum(o.n_rejected for o in outs)
     cat = lambda name, shape: (np.concatenate([getattr(o, name) for o in outs])  # noqa: E731
                                if outs else np.zeros(shape))
     return PrimaryRun(
@@ -363,12 +369,8 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
     values = primary_values(params_file, overrides)
     writer = BagWriter(out, overwrite=overwrite)       # refuses a bad --out before any work
     with BagReader(bag) as reader:
-        if (secondary_enabled and '/gps/fix' in reader.topics
-                and secondary_values(params_file, sec_overrides)['coupling'] == 'tight'):
-            # the levels run one after the other here: no echo would ever reach the secondary
-            raise ParameterError('secondary coupling: tight needs the two levels exchanging feedback while '
-                                 'they run (the nodes: limu-damping run / replay); process runs them one '
-                                 'after the other: --set secondary.coupling=loose')
+        tight = (secondary_enabled and '/gps/fix' in reader.topics
+                 and secondary_values(params_file, sec_overrides)['coupling'] == 'tight')
         msgs = read_imu_messages(reader, values['input_topic'])
         # the primary node's input path: fields, values, stamp guard, interval rule
         path = primary_input_path(values)
@@ -415,8 +417,15 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
             sec_values = secondary_values(params_file, sec_overrides,
                                           fix['lla'][ok[0]] if ok.size else None)
             t_c, rate_c, accel_c, src, _ = pubs['main']
-            result, sec_in, checks['secondary'] = run_secondary(
-                sec_values, t_c, rate_c, accel_c, msgs.log_ns[released.arrival[src]], fix, vel)
+            if tight:
+                main, result, sec_in, checks['secondary'] = run_closed_loop(
+                    values, sec_values, released, dtheta, dv, msgs.log_ns[released.arrival],
+                    pubs['main'], fix, vel, progress)
+                runs['main'] = main
+                pubs['main'] = primary_published(main.t_ns, main.dtheta_b, released)
+            else:
+                result, sec_in, checks['secondary'] = run_secondary(
+                    sec_values, t_c, rate_c, accel_c, msgs.log_ns[released.arrival[src]], fix, vel)
             secondary = (sec_values, result, sec_in)
         with writer.open():
             if copy_inputs:
@@ -640,30 +649,74 @@ def run_secondary(values: dict[str, Any], t_ns, rate_b, accel_b, arrival_ns, fix
     Returns ``((outputs, epochs, (lam_t, lam), innovations, diagnostics), released, counts)``:
     ``released`` the IMU samples the processor got
     (:class:`~limu_damping.core.input.path.Released`), ``counts`` the input checks' counts."""
-    from limu_damping.core.secondary.processor import SecondaryProcessor
-    sec = SecondaryProcessor(secondary_config_of(values), record=True)
     path, gps = secondary_input_path(values)
     rel = path.process(t_ns, rate_b, accel_b)
     path.finish()
     arrival = np.asarray(arrival_ns, np.int64)
-    res = gps.check_stream(rel.t_ns, arrival[rel.arrival] if len(rel) else arrival[:0], fix, vel)
+    sec, gps_counts = secondary_with_gps(values, gps, rel.t_ns,
+                                         arrival[rel.arrival] if len(rel) else arrival[:0], fix, vel)
+    dtheta, dv = rel.increments()
+    for a in range(0, len(rel), BLOCK):
+        sec.add_imu(rel.t_ns[a:a + BLOCK], dtheta[a:a + BLOCK], dv[a:a + BLOCK])
+    sec.flush()
+    return secondary_result(sec), rel, {**path.counts, **gps_counts}
+
+
+def secondary_with_gps(values: dict[str, Any], gps: GpsInputCheck, imu_t_ns, imu_arrival_ns,
+                       fix: dict, vel: dict | None):
+    """A :class:`SecondaryProcessor` for ``values`` with the GPS messages the node's GPS checks
+    ``gps`` accept, given the IMU stamps the secondary accepts and their arrival (log) times
+    (:meth:`GpsInputCheck.check_stream`), added first (batch use); returns ``(processor, counts)``."""
+    from limu_damping.core.secondary.processor import SecondaryProcessor
+    sec = SecondaryProcessor(secondary_config_of(values), record=True)
+    res = gps.check_stream(imu_t_ns, imu_arrival_ns, fix, vel)
     ok = res['fix_ok']
     sec.add_gps_fix(fix['t_ns'][ok], fix['lla'][ok], res['fix_sigma'][ok], fix['status'][ok])
     if vel is not None and len(vel['t_ns']):
         vok = res['vel_ok']
         sec.add_gps_vel(vel['t_ns'][vok], vel['vel_n'][vok], res['vel_sigma'][vok])
-    dtheta, dv = rel.increments()
-    for a in range(0, len(rel), BLOCK):
-        sec.add_imu(rel.t_ns[a:a + BLOCK], dtheta[a:a + BLOCK], dv[a:a + BLOCK])
-    sec.flush()
-    counts = {**path.counts, **gps.counts}
+    counts = dict(gps.counts)
     n_bad_fix = int(np.count_nonzero(~ok))
     if n_bad_fix:
         counts['gps_fix_rejected'] = n_bad_fix
+    return sec, counts
+
+
+def secondary_result(sec) -> tuple:
+    """``(outputs, epochs, (lam_t, lam), innovations, diagnostics)`` of a flushed secondary."""
     diag = sec.diagnostics()
     diag['alignment_log'] = list(sec.alignment_log)
-    return ((sec.outputs(), sec.epoch_solutions(), sec.lambda_trace(), sec.innovations(),
-             diag), rel, counts)
+    return (sec.outputs(), sec.epoch_solutions(), sec.lambda_trace(), sec.innovations(), diag)
+
+
+def run_closed_loop(values: dict[str, Any], sec_values: dict[str, Any], released, dtheta_b, dv_b,
+                    log_ns, uncoupled_published: tuple, fix: dict, vel: dict | None,
+                    progress: bool = False):
+    """Both levels as one closed loop (:mod:`limu_damping.offline.tight_loop`) over the primary's
+    released raw IMU (``log_ns``: each released sample's arrival log time); the GPS is checked on
+    the secondary stamps of the uncoupled pass ``uncoupled_published`` (the
+    :func:`primary_published` of the uncoupled main run). Returns ``(primary run, secondary
+    result, samples the secondary received, secondary input counts)`` as :func:`run_primary` and
+    :func:`run_secondary` give them."""
+    from tqdm import tqdm
+
+    from limu_damping.offline.tight_loop import BLOCK_S, run_tight
+    t_c, rate_c, accel_c, src, _ = uncoupled_published
+    pred_path, gps = secondary_input_path(sec_values)
+    pred = pred_path.process(t_c, rate_c, accel_c)
+    pred_path.finish()
+    arrival = np.asarray(log_ns, np.int64)[src]
+    sec, gps_counts = secondary_with_gps(sec_values, gps, pred.t_ns,
+                                         arrival[pred.arrival] if len(pred) else arrival[:0], fix, vel)
+    block = max(1, int(round(values['imu_rate_hz'] * BLOCK_S)))
+    bar = tqdm(total=len(released), unit='sample', unit_scale=True, desc='closed loop',
+               disable=not progress)
+    loop_path, _ = secondary_input_path(sec_values)
+    res = run_tight(primary_config_of(values), sec, loop_path, released, dtheta_b, dv_b, log_ns,
+                    pred.t_ns, block, int(round(values['time_jump_back_s'] * 1e9)), progress=bar)
+    bar.close()
+    return (primary_run_of(res.outputs, res.primary), secondary_result(sec), res.received,
+            {**res.path_counts, **gps_counts})
 
 
 def write_secondary(writer: BagWriter, values: dict[str, Any], result, imu_t_ns,
