@@ -88,6 +88,12 @@ def test_imu_faults_change_exactly_what_they_say():
     assert t2.size == t.size + 500 and np.count_nonzero(np.diff(t2) == 0) == 500
     t2, th2, _ = apply_imu(t, th, dv, Fault('reorder', 5.0), 0)
     assert np.count_nonzero(np.diff(t2) < 0) == 100 and np.array_equal(np.sort(t2), t)
+    # stamp jitter: 20 s of stamps moved by at most 0.2 ms, the data untouched, the same every time
+    t2, th2, _ = apply_imu(t, th, dv, Fault('stamp_jitter', 5.0), 0)
+    w20 = (t >= 5 * S) & (t < 25 * S)
+    assert np.abs(t2 - t).max() <= 200_000 and np.count_nonzero(t2 != t) > 0.99 * w20.sum()
+    assert np.array_equal(t2[~w20], t[~w20]) and np.array_equal(th2, th)
+    assert np.array_equal(apply_imu(t, th, dv, Fault('stamp_jitter', 5.0), 0)[0], t2)
     t2, *_ = apply_imu(t, th, dv, Fault('time_jump_back', 5.0), 0)
     w10 = (t >= 5 * S) & (t < 15 * S)
     assert np.all(t - t2 == np.where(w10, 5 * S, 0))
@@ -360,8 +366,9 @@ def test_every_fault_recovers_within_the_stated_time(suite):
 def test_fault_effects_against_numbers(suite):
     s, res = suite
     # rejected or replaced at the input: the navigation does not notice (same error as clean, 5 cm)
+    # (+/-0.2 ms stamp jitter in motion is flagged; GPS-aided, the navigation does not notice it)
     for name in ('spike', 'spike_burst', 'dt_huge', 'stamp_garbage', 'duplicate', 'imu_cov_nan',
-                 'oversized', 'malformed', 'gps_jump_100m', 'gps_nan'):
+                 'oversized', 'malformed', 'gps_jump_100m', 'gps_nan', 'stamp_jitter'):
         r = res[name]
         assert r.worst_err_m < r.clean_worst_err_m + 0.05, (name, r.worst_err_m, r.clean_worst_err_m)
         assert res[name].recovery_s == 0.0, name

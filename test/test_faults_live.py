@@ -4,7 +4,8 @@ secondary_processing as separate OS processes over DDS, fed by a publisher in th
 A simulated vehicle run at 50 Hz (stationary start, 10 s alignment) is published at up to 20x real
 time (1000 messages per wall second; lossless writer) at an acknowledged pace (at most 15 s of data
 ahead of the nodes' progress), so that the 140 s run takes ~7 s of wall time unloaded. Injected: IMU
-messages with NaN/Inf data, a wrong frame_id, NaN and negative covariances, a NaN orientation, an
+messages with NaN/Inf data, jittered stamps (rates still the sensor's), a wrong frame_id, NaN and
+negative covariances, a NaN orientation, an
 oversized (1 MiB frame_id) and a malformed (truncated) record; GPS fixes with NaN position, NO_FIX,
 NaN/negative covariances, a 100 m jump, a 20 m step lasting 20 s and the 300 s outage shortened to
 60 s (the node flags an outage after gps_outage_s = 5 s; the 300 s length is the offline fault
@@ -43,7 +44,8 @@ OUTAGE_S = 60.0
 DURATION_S = OUTAGE_START_S + OUTAGE_S + 15.0
 STATIONARY_S = 15.0
 MSG_PER_S = 1000.0               # publishing pace (IMU messages per wall second)
-IMU_FAULTS = [Fault('imu_nan', 16.0, 0.2), Fault('imu_inf', 16.5, 0.2)]
+IMU_FAULTS = [Fault('imu_nan', 16.0, 0.2), Fault('imu_inf', 16.5, 0.2),
+              Fault('stamp_jitter', 44.0, 6.0, magnitude=1.0)]     # +/-1 ms at 50 Hz: 5 %
 MSG_FAULTS = [Fault('wrong_frame_id', 17.0, 0.3), Fault('imu_cov_nan', 17.5, 0.3),
               Fault('imu_cov_negative', 18.0, 0.3), Fault('imu_orientation_nan', 18.5, 0.3),
               Fault('oversized', 19.0, 0.3), Fault('malformed', 19.5, 0.3)]
@@ -52,7 +54,7 @@ GPS_FAULTS = [Fault('gps_nan', 22.0, 3.0), Fault('gps_no_fix', 26.0, 3.0),
               Fault('gps_jump_100m', 37.0), Fault('gps_step_20s', 40.0, 20.0),
               Fault('gps_outage_300s', OUTAGE_START_S, OUTAGE_S)]
 PRIMARY_NAMES = {'nonfinite', 'wrong_frame_id', 'bad_covariance', 'nonfinite_orientation',
-                 'oversized_message', 'malformed_message'}
+                 'oversized_message', 'malformed_message', 'stamp_jitter'}
 SECONDARY_NAMES = {'gps_nonfinite', 'gps_no_fix', 'gps_bad_covariance', 'gps_outlier', 'gps_outage'}
 
 
@@ -209,6 +211,9 @@ def test_live_nodes_survive_and_flag_injected_faults(ros_env):
     assert 1 <= int(prim['malformed_messages']) <= masks[5][1].sum() == 3
     assert 1 <= int(prim['rejected_nonfinite']) <= 20     # 0.2 s NaN + 0.2 s Inf at 50 Hz
     assert 1 <= int(prim['oversized_messages']) <= masks[4][1].sum() == 3
+    # 6 s of jitter at 50 Hz: one or two windows of 256 intervals, in both nodes
+    assert 1 <= int(prim['input_stamp_jitter']) <= 2
+    assert 1 <= int(sec['input_stamp_jitter']) <= 2
     print({k: prim[k] for k in ('input_wrong_frame_id', 'malformed_messages', 'rejected_nonfinite',
                                 'input_bad_covariance', 'input_nonfinite_orientation',
                                 'oversized_messages') if k in prim})

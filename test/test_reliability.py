@@ -284,12 +284,47 @@ def test_input_path_split_invariant_across_held_samples():
         assert np.array_equal(np.concatenate([r.t_ns for r in parts]), ref.t_ns)
         assert np.array_equal(np.concatenate([r.dt_ns for r in parts]), ref.dt_ns)
         assert np.array_equal(np.vstack([r.rate_b for r in parts]), ref.rate_b)
-        assert p.counts == {'stamp_outlier': 3}
+        assert p.counts == {'stamp_outlier': 3, 'stamp_jitter': 0}
     node = ImuInputPath(cfg, MS, 4 * MS)
     out = []
     for k in range(6000):
         out += [r[0] for r in node.push(int(t[k]), w[k].tolist(), a[k].tolist())[1]]
     assert out == ref.t_ns.tolist()
+
+
+# ------------------------------------------------------------------------------- stamp jitter
+
+@pytest.mark.parametrize('jitter_ns,flagged', [(0, False), (2_000, False), (10_000, True),
+                                               (200_000, True)])
+def test_stamp_jitter_flagged_the_same_per_message_and_over_arrays(jitter_ns, flagged):
+    """Stamps jittered against a 1 kHz period while the rates stay the sensor's: windows of 256
+    intervals whose median deviation exceeds 0.5 % of the period are counted (+/-10 us: 0.59 %,
+    the smallest jitter that leaves the primary no stationary epoch), the samples go on; the same
+    count for a per-message run and any array split (a lost sample's long interval is ignored)."""
+    from limu_damping.core.input.jitter import WINDOW_SAMPLES
+    rng = np.random.default_rng(7)
+    n = 10 * WINDOW_SAMPLES + 17
+    t = np.arange(1, n + 1) * MS + rng.integers(-jitter_ns, jitter_ns + 1, n)
+    t = np.delete(t, [300, 301, 1500])                    # lost samples: long intervals
+    w = rng.normal(0, 1e-3, (t.size, 3))
+    a = np.tile([0.0, 0.0, 9.81], (t.size, 1))
+    cfg = {'nominal_dt_s': 1e-3}
+    ref = ImuInputPath(cfg, MS, 4 * MS)
+    rel = ref.process(t, w, a)
+    assert len(rel) == t.size                             # flagged, nothing dropped
+    n_windows = t.size // WINDOW_SAMPLES
+    assert ref.counts['stamp_jitter'] == (n_windows if flagged else 0)
+    for cuts in ([1, 255, 256, 700], list(range(0, t.size, 97))):
+        p = ImuInputPath(cfg, MS, 4 * MS)
+        for lo, hi in zip([0] + cuts, cuts + [t.size]):
+            p.process(t[lo:hi], w[lo:hi], a[lo:hi])
+        assert p.counts == ref.counts
+    node = ImuInputPath(cfg, MS, 4 * MS)
+    for k in range(t.size):
+        node.push(int(t[k]), w[k].tolist(), a[k].tolist())
+    assert node.counts == ref.counts
+    if flagged:
+        assert f'over {WINDOW_SAMPLES} samples (limit 0.5 %)' in node.jitter.describe()
 
 
 # -------------------------------------------------------------------------- GPS velocity frame

@@ -332,6 +332,8 @@ class PrimaryProcessing(Node):
             return
         if self.done.done():
             return                               # ending after a start-up error
+        jitter = self.imu_path.jitter.counts
+        n_jitter = jitter['stamp_jitter']
         fault, released = self.imu_path.push(t_ns, w, a, src)
         if fault:
             self.n_in += 1                      # treated as lost (the core sees a gap)
@@ -339,6 +341,8 @@ class PrimaryProcessing(Node):
                 self._input_fault(fault, f'stamp(s) inconsistent with the timeline dropped (at {t_ns} ns)')
             else:
                 self._input_fault(fault, f'stamp {t_ns} ns, rate {[round(x, 6) for x in w]} rad/s')
+        if jitter['stamp_jitter'] != n_jitter:   # flagged, the samples go on
+            self._input_fault('stamp_jitter', f'{self.imu_path.jitter.describe()} (at {t_ns} ns)')
         for t, dt_ns, s_, w_, a_ in released:
             self._handle_fields(t, dt_ns, s_, w_, a_)
 
@@ -463,7 +467,8 @@ class PrimaryProcessing(Node):
         values.update({f'rejected_{k}': v for k, v in st['rejected'].items()})
         values.update({f'attitude_fix_rejected_{k}': v for k, v in st['attitude_fixes_rejected'].items()})
         values.update({f'not_stationary_{k}': v for k, v in st['not_stationary_epochs'].items()})
-        values.update({f'input_{k}': v for k, v in {**self.health.counts, **self.guard.counts}.items()})
+        values.update({f'input_{k}': v for k, v in {**self.health.counts, **self.guard.counts,
+                                                     **self.imu_path.jitter.counts}.items()})
         values.update({f'logged_{k}': v for k, v in self.log.counts.items()})
         status = common.diagnostic_status(f'{NODE_NAME}: gyro channels', level, message, values,
                                           hardware_id=self.get_namespace())

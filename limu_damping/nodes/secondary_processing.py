@@ -269,6 +269,8 @@ class SecondaryProcessing(Node):
     def _imu_sample(self, t_ns: int, omega, a) -> None:
         """Saturated/stuck axis (rejected), the stamp guard and the interval rule
         (:meth:`ImuInputPath.push`), then :meth:`_imu_process`."""
+        jitter = self.imu_path.jitter.counts
+        n_jitter = jitter['stamp_jitter']
         fault, released = self.imu_path.push(t_ns, omega, a)
         if fault:
             self.n_imu += 1                        # treated as lost (the core sees a gap)
@@ -277,6 +279,8 @@ class SecondaryProcessing(Node):
                                          f'(at {t_ns} ns)')
             else:
                 self._input_fault(fault, f'IMU stamp {t_ns} ns')
+        if jitter['stamp_jitter'] != n_jitter:     # flagged, the samples go on
+            self._input_fault('stamp_jitter', f'{self.imu_path.jitter.describe()} (at {t_ns} ns)')
         for t, dt_ns, _, w_, a_ in released:
             self._imu_process(t, dt_ns, w_, a_)
 
@@ -424,6 +428,7 @@ class SecondaryProcessing(Node):
                   'odometry_subscribers': self.pub_odom.get_subscription_count(),
                   'fix_subscribers': self.pub_fix.get_subscription_count()}
         values.update({f'input_{k}': v for k, v in {**self.health.counts, **self.guard.counts,
+                                                     **self.imu_path.jitter.counts,
                                                      **self.gps_check.counts}.items()})
         values.update({f'logged_{k}': v for k, v in self.log.counts.items()})
         values.update({f'count_{k}': v for k, v in d['counts'].items()})

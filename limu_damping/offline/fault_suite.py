@@ -54,6 +54,7 @@ EXPECTED = {
     'imu_nan': {'nonfinite'}, 'imu_inf': {'nonfinite'}, 'dt_zero': {'duplicate'},
     'dt_negative': {'out_of_order'}, 'dt_huge': {'stamp_outlier'}, 'duplicate': {'duplicate'},
     'stamp_garbage': {'stamp_outlier'}, 'accel_bias_step': {'divergences'},
+    'stamp_jitter': {'stamp_jitter'},
     'reorder': {'out_of_order'}, 'time_jump_back': {'time_jump', 'resets'},
     'gap_10ms': {'gap'}, 'gap_1s': {'gap'}, 'gap_60s': {'gap'},
     'spike': {'spike'}, 'spike_burst': {'spike'}, 'stuck_axis': {'stuck_axis'},

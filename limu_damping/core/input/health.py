@@ -80,6 +80,7 @@ FAULT_TEXT = {
     'saturated': 'axis at full scale (saturated): sample rejected',
     'stuck_axis': 'gyro axis stuck at a constant value: samples rejected',
     'stamp_outlier': 'sample with a stamp inconsistent with the timeline dropped',
+    'stamp_jitter': 'IMU stamps jitter against the sample period: increments (rate * interval) noisy',
     'gps_no_fix': 'GPS fix with status NO_FIX ignored',
     'gps_nonfinite': 'GPS fix with NaN/Inf position ignored',
     'gps_out_of_range': 'GPS fix with an impossible position ignored',

@@ -3,9 +3,11 @@
 Between a node's subscription and its processor every IMU message goes through the same steps:
 the field checks (frame_id, oversized, covariances, orientation), the value checks (saturated or
 stuck axis) of :class:`~limu_damping.core.input.health.ImuInputCheck`, the one-sample look-ahead of
-:class:`~limu_damping.core.input.health.StampGuard`, and the interval rule of
-:mod:`limu_damping.core.common.imu_stream` (``dt`` from the previous *released* stamp). A message rejected
-by a check, or dropped as a corrupt stamp, is lost: the next released sample's interval spans it.
+:class:`~limu_damping.core.input.health.StampGuard`, the interval rule of
+:mod:`limu_damping.core.common.imu_stream` (``dt`` from the previous *released* stamp), and the
+jitter of those intervals (:class:`~limu_damping.core.input.jitter.StampJitter`, a flag). A
+message rejected by a check, or dropped as a corrupt stamp, is lost: the next released sample's
+interval spans it.
 
 :class:`ImuInputPath` holds those objects and gives the steps twice: :meth:`ImuInputPath.push`, one
 message (the nodes), and :meth:`ImuInputPath.process`, whole arrays (``limu-damping process``, the
@@ -25,6 +27,7 @@ import numpy as np
 from limu_damping.core.common.imu_stream import interval_ns, sample_intervals_ns
 from limu_damping.core.input.calibration import KnownCalibration
 from limu_damping.core.input.health import ImuInputCheck, StampGuard
+from limu_damping.core.input.jitter import StampJitter
 
 __all__ = ['ImuInputPath', 'Released', 'primary_published', 'match_subsequence']
 
@@ -94,6 +97,7 @@ class ImuInputPath:
         self.calibration = KnownCalibration(**{k: cfg[k] for k in KnownCalibration.CONFIG_KEYS
                                                if k in cfg})
         self.guard = StampGuard(cfg)
+        self.jitter = StampJitter(nominal_dt_ns)
         self.nominal_dt_ns = int(nominal_dt_ns)
         self.gap_ns = int(gap_ns)
         self.prev_t_ns: int | None = None
@@ -104,6 +108,7 @@ class ImuInputPath:
         window in samples follow it; the field checks' state (the latched frame_id) is kept."""
         self.nominal_dt_ns, self.gap_ns = int(nominal_dt_ns), int(gap_ns)
         self.health.set_nominal_dt(self.nominal_dt_ns * 1e-9)
+        self.jitter.set_period(self.nominal_dt_ns)
 
     def finish(self) -> None:
         """End of the data (a bag's end): samples still held as an unconfirmed candidate timeline
@@ -112,8 +117,8 @@ class ImuInputPath:
 
     @property
     def counts(self) -> dict:
-        """Faults seen, by name (field/value checks and ``stamp_outlier``)."""
-        return {**self.health.counts, **self.guard.counts}
+        """Faults seen, by name (field/value checks, ``stamp_outlier``, ``stamp_jitter``)."""
+        return {**self.health.counts, **self.guard.counts, **self.jitter.counts}
 
     # -- one message (the nodes) --------------------------------------------------------------------
     def check_fields(self, frame_id: str, orientation=None, orientation_covariance=None,
@@ -138,12 +143,14 @@ class ImuInputPath:
         if g.passes(t_ns):                      # the usual case: no jump, nothing held
             dt = interval_ns(t_ns, self.prev_t_ns, self.nominal_dt_ns, self.gap_ns)
             self.prev_t_ns = t_ns
+            self.jitter.add_one(dt)
             return '', ((t_ns, dt, item, *cal.apply(rate_b, accel_b)),)
         n_out = g.counts['stamp_outlier']
         out = []
         for t, (it, w, a) in g.push(t_ns, (item, rate_b, accel_b)):
             dt = interval_ns(t, self.prev_t_ns, self.nominal_dt_ns, self.gap_ns)
             self.prev_t_ns = t
+            self.jitter.add_one(dt)
             out.append((t, dt, it, *cal.apply(w, a)))
         return ('stamp_outlier' if g.counts['stamp_outlier'] != n_out else ''), tuple(out)
 
@@ -183,6 +190,7 @@ class ImuInputPath:
             index = np.concatenate([np.full(nc, -1), index])
             arr = np.concatenate([np.full(nc, pos[int(carried_at)]), arr])
         dt = sample_intervals_ns(rt, self.nominal_dt_ns, self.gap_ns, self.prev_t_ns)
+        self.jitter.add(dt)
         if rt.size:
             self.prev_t_ns = int(rt[-1])
         rw, ra = self.calibration.apply(rw, ra)

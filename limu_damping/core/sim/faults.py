@@ -14,7 +14,8 @@ the first IMU stamp of the stream). It is applied at three levels:
   :func:`malformed_cdr` -- a truncated serialized record for a topic.
 
 :func:`combine` applies several faults in order. Each function returns new arrays (the inputs are
-not modified), and the same fault on the same input always gives the same output (no randomness).
+not modified), and the same fault on the same input always gives the same output (the jitter is drawn with a
+fixed seed).
 """
 from __future__ import annotations
 
@@ -60,6 +61,8 @@ FAULTS: dict[str, FaultSpec] = {f.name: f for f in [
     _F('reorder', 'imu', 1.0, 10.0, 'every magnitude-th pair of consecutive samples swapped'),
     _F('stamp_garbage', 'imu', 1.0, 0.0, 'two consecutive corrupt stamps (0, then the largest a header '
                                          'holds) every 100 ms: garbage that agrees with itself'),
+    _F('stamp_jitter', 'imu', 20.0, 0.2, 'stamps in the window jittered uniformly by +/-magnitude ms '
+                                          '(fixed seed), rates still averaged over the sensor period'),
     _F('time_jump_back', 'imu', 10.0, 5.0, 'stamps in the window shifted magnitude s back (clock jump '
                                            'back; forward again at the end)'),
     _F('gap_10ms', 'imu', 0.01, 0.0, 'samples of the window lost (10 ms)'),
@@ -219,6 +222,9 @@ def _apply_imu(t_ns, dtheta_b, dv_b, fault: Fault, t0_ns):
             t[k] = 0
             if k + 1 < t.size:
                 t[k + 1] = MAX_HEADER_STAMP_NS
+    elif name == 'stamp_jitter':
+        jit_ns = int(round(mag * 1e6))
+        t[idx] += np.random.default_rng(idx.size).integers(-jit_ns, jit_ns + 1, idx.size)
     elif name == 'time_jump_back':
         t[idx] -= int(round(mag * _NS))
     elif name in ('gap_10ms', 'gap_1s', 'gap_60s'):
