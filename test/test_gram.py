@@ -157,6 +157,27 @@ def test_degree_follows_motion():
     assert np.mean(turning >= 2) > 0.8                            # higher degree under rotation
 
 
+@pytest.mark.parametrize('seed', [21, 22])
+def test_degree_switch_keeps_output_angle_continuous(seed):
+    # dithered static counts: the degree switches now and then; at a switch the smoothed angle moves
+    # no more than at any other sample (the old fit minus the new one is blended out over ~N samples;
+    # without the blend the step there is ~0.2 counts against ~0.04 elsewhere)
+    rng = np.random.default_rng(seed)
+    n = 120_000
+    y = np.floor(3.85e-3 * np.arange(n) + rng.random(n)).astype(np.int64)
+    r = AdaptiveSmoother(smoothing(window_length=257, degree_min=1, degree_max=3)).run(y)
+    step = np.abs(np.diff(r['y_clean'] + r['delta']))
+    switch = np.flatnonzero(np.diff(r['degree'].astype(int)))
+    assert switch.size >= 10
+    other = np.ones(step.size, bool)
+    other[switch] = False
+    other[:300] = False                                           # warm-up
+    assert step[switch].max() <= 1.25 * step[other].max()
+    # the blend offset decays: the output stays within the raw quantization of the input
+    err = (r['y_clean'] + r['delta'] - y)[300:]
+    assert np.max(np.abs(err)) < 1.5                              # counts
+
+
 def test_bad_arguments():
     # the smoother's own checks, below the parameter table's
     with pytest.raises(ValueError):

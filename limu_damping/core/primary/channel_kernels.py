@@ -37,7 +37,7 @@ from limu_damping.core.primary.jit import njit, sources_digest
 __all__ = ['sample3', 'chunk3', 'subtract_comp', 'DEPENDENCIES_SHA256', 'dependencies_digest']
 
 #: sha256 of gram/kernels.py followed by epoch_sums.py (:func:`dependencies_digest`)
-DEPENDENCIES_SHA256 = 'a1c6fc4883bef7c0ee6ba1126cd4db25714ac141459fba9bde964ee5edbd5637'
+DEPENDENCIES_SHA256 = '8bb399fdc88ada668766f90b3c7126622cb22828659589995609996a581c3376'
 
 
 def dependencies_digest() -> str:

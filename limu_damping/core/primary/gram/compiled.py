@@ -39,6 +39,7 @@ class AdaptiveSmootherKernel(AdaptiveSmootherNumpy):
             I[K.I_BINOM_N1 + r] = wrap64(w.binom_N1[r])
         F[K.F_LAM], F[K.F_OML] = self.lam, self.one_minus_lam
         F[K.F_SPIKEK], F[K.F_FLOOR] = self.spike_k, self.spike_floor
+        F[K.F_BLEND_RHO] = self.blend_rho
         for m in range(self.m_max + 1):
             F[K.F_GEND + m * K.R_SLOTS:K.F_GEND + m * K.R_SLOTS + m + 1] = w.end[m]
             F[K.F_GPRED + m * K.R_SLOTS:K.F_GPRED + m * K.R_SLOTS + m + 1] = w.pred[m]
@@ -63,9 +64,9 @@ class AdaptiveSmootherKernel(AdaptiveSmootherNumpy):
         if not keep:
             I[K.I_MADLEN] = I[K.I_THRVALID] = 0
             F[K.F_THR] = 0.0
-        I[K.I_MSEL] = self.m_max
+        I[K.I_MSEL] = I[K.I_MOUT] = self.m_max
         I[K.I_S:K.I_S + K.R_SLOTS] = 0
-        F[K.F_LASTRES] = 0.0
+        F[K.F_LASTRES] = F[K.F_OFS] = 0.0
         F[K.F_DPRED:K.F_GEND] = 0.0                     # dpred, blk_acc, E
 
     # state views with the names of the reference class

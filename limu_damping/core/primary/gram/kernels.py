@@ -28,14 +28,15 @@ WARM_FACTOR = 2.0
 # I (int64) layout
 I_N, I_MMIN, I_MMAX, I_B, I_LMAD, I_MAXRUN = 0, 1, 2, 3, 4, 5
 I_C, I_YLAST, I_MSEL, I_BLKPOS, I_CONSEC, I_HEAD = 6, 7, 8, 9, 10, 11
-I_NSPIKES, I_NACC, I_MADLEN, I_EVALID, I_THRVALID = 12, 13, 14, 15, 16
-I_BINOM_N = 17
+I_NSPIKES, I_NACC, I_MADLEN, I_EVALID, I_THRVALID, I_MOUT = 12, 13, 14, 15, 16, 17
+I_BINOM_N = 18
 I_BINOM_N1 = I_BINOM_N + R_SLOTS
 I_S = I_BINOM_N1 + R_SLOTS
 I_HIST = I_S + R_SLOTS            # N slots: ring buffer of the window, I[I_HIST + head] is the oldest
 # F (float64) layout
 F_LAM, F_OML, F_SPIKEK, F_FLOOR, F_THR, F_LASTRES = 0, 1, 2, 3, 4, 5
-F_DPRED = 6
+F_BLEND_RHO, F_OFS = 6, 7          # switch blend: decay per sample, offset now (counts)
+F_DPRED = 8
 F_BLKACC = F_DPRED + R_SLOTS
 F_E = F_BLKACC + R_SLOTS
 F_GEND = F_E + R_SLOTS            # R_SLOTS x R_SLOTS, row m = window-end weights of degree m
@@ -170,9 +171,10 @@ def run(I, F, y, delta, y_clean, degree, residual, spike):
     B, L_mad, max_run = I[I_B], I[I_LMAD], I[I_MAXRUN]
     c, y_last, m_sel, blk_pos = I[I_C], I[I_YLAST], I[I_MSEL], I[I_BLKPOS]
     consec, head, n_spk, n_acc = I[I_CONSEC], I[I_HEAD], I[I_NSPIKES], I[I_NACC]
-    madlen, e_valid, thr_valid = I[I_MADLEN], I[I_EVALID], I[I_THRVALID]
+    madlen, e_valid, thr_valid, m_out = I[I_MADLEN], I[I_EVALID], I[I_THRVALID], I[I_MOUT]
     lam, oml, spike_k, floor = F[F_LAM], F[F_OML], F[F_SPIKEK], F[F_FLOOR]
     thr, last_res = F[F_THR], F[F_LASTRES]
+    rho, ofs = F[F_BLEND_RHO], F[F_OFS]
     S = I[I_S:I_S + R_SLOTS].copy()
     bN = I[I_BINOM_N:I_BINOM_N + R_SLOTS].copy()
     bN1 = I[I_BINOM_N1:I_BINOM_N1 + R_SLOTS].copy()
@@ -305,6 +307,16 @@ def run(I, F, y, delta, y_clean, degree, residual, spike):
                 g = m_sel * R_SLOTS
                 dlt = _combine(m_sel, Ge[g], Ge[g + 1], Ge[g + 2], Ge[g + 3], Ge[g + 4],
                                s0, s1, s2, s3, s4)
+                # a degree switch keeps the output angle continuous: the old fit minus the new one
+                # joins the offset, which decays over about a window
+                jump = 0.0
+                if m_out != m_sel:
+                    g = m_out * R_SLOTS
+                    jump = _combine(m_out, Ge[g], Ge[g + 1], Ge[g + 2], Ge[g + 3], Ge[g + 4],
+                                    s0, s1, s2, s3, s4) - dlt
+                    m_out = m_sel
+                ofs = jump + rho * ofs
+                dlt = dlt + ofs
         delta[i] = dlt
         y_clean[i] = yi
         degree[i] = m_sel
@@ -312,8 +324,8 @@ def run(I, F, y, delta, y_clean, degree, residual, spike):
         spike[i] = spk
     I[I_C], I[I_YLAST], I[I_MSEL], I[I_BLKPOS] = c, y_last, m_sel, blk_pos
     I[I_CONSEC], I[I_HEAD], I[I_NSPIKES], I[I_NACC] = consec, head, n_spk, n_acc
-    I[I_MADLEN], I[I_EVALID], I[I_THRVALID] = madlen, e_valid, thr_valid
-    F[F_THR], F[F_LASTRES] = thr, last_res
+    I[I_MADLEN], I[I_EVALID], I[I_THRVALID], I[I_MOUT] = madlen, e_valid, thr_valid, m_out
+    F[F_THR], F[F_LASTRES], F[F_OFS] = thr, last_res, ofs
     I[I_S:I_S + R_SLOTS] = S
     F[F_DPRED:F_DPRED + R_SLOTS] = dpred
     F[F_BLKACC:F_BLKACC + R_SLOTS] = blk

@@ -132,6 +132,8 @@ class AdaptiveSmootherNumpy:
         self.spike_k = float(smoothing.spike_threshold_mad)
         self.spike_floor = float(smoothing.spike_floor_pulses)
         self.max_run = int(smoothing.spike_max_run)
+        # a degree switch's jump (old fit - new fit) decays by this factor per sample: over ~N samples
+        self.blend_rho = float(np.exp(-1.0 / self.N))
         self.w = MomentWeights(self.N, self.m_max)
         self.degrees = list(range(self.m_min, self.m_max + 1))
         self._init_state()
@@ -158,6 +160,8 @@ class AdaptiveSmootherNumpy:
         self.y_last = 0
         self.dpred = [0.0] * (self.m_max + 1)
         self.m_sel = self.m_max
+        self.m_out = self.m_max          # the degree of the last output fit
+        self.blend_offset = 0.0                # switch blend offset (counts) in the last output
         self.blk_pos = 0
         self.blk_acc = [0.0] * (self.m_max + 1)
         self.E = None
@@ -256,7 +260,13 @@ class AdaptiveSmootherNumpy:
             Sf.append(float(v if -_TWO63 <= v < _TWO63 else wrap64(v)))
         for d in self.degrees:
             self.dpred[d] = combine(w.pred[d], Sf)
-        return combine(w.end[self.m_sel], Sf)
+        fit = combine(w.end[self.m_sel], Sf)
+        jump = 0.0
+        if self.m_out != self.m_sel:
+            jump = combine(w.end[self.m_out], Sf) - fit
+            self.m_out = self.m_sel
+        self.blend_offset = jump + self.blend_rho * self.blend_offset
+        return fit + self.blend_offset
 
     def _end_block(self) -> None:
         inv_B = 1.0 / self.B
@@ -377,10 +387,20 @@ class AdaptiveSmootherNumpy:
         self.mad_buf, self.thr = mad_buf, thr_end
         self.c += L
         self.last_residual = float(v_sel[-1])
-        if deg[0] == deg[-1] and np.all(deg == deg[0]):
-            delta = _combine_into(w.end[int(deg[0])], Sf)
+        jump = np.zeros(L)
+        if deg[0] == deg[-1] and np.all(deg == deg[0]) and int(deg[0]) == self.m_out:
+            fit = _combine_into(w.end[int(deg[0])], Sf)
         else:
-            delta = _select(deg, degs, {d: _combine_into(w.end[d], Sf) for d in degs})
+            fits = {d: _combine_into(w.end[d], Sf) for d in degs}
+            fit = _select(deg, degs, fits)
+            deg_out = np.concatenate(([self.m_out], deg[:-1]))
+            sw = deg_out != deg
+            jump[sw] = _select(deg_out, degs, fits)[sw] - fit[sw]
+        # offset_k = jump_k + rho offset_{k-1}, the operations of the per-sample path
+        rho = self.blend_rho
+        offset = lfilter([1.0], [1.0, -rho], jump, zi=[rho * self.blend_offset])[0]
+        delta = fit + offset
+        self.m_out, self.blend_offset = int(deg[-1]), float(offset[-1])
         return {'delta': delta, 'y_clean': Y, 'degree': deg.astype(np.int8), 'residual': v_sel,
                 'spike': replaced}, L
 
