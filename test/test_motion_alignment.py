@@ -14,6 +14,7 @@ from limu_damping.core.common import earth
 from limu_damping.core.secondary.motion_alignment import MotionAligner
 from limu_damping.core.secondary.processor import SecondaryProcessor
 from limu_damping.core.sim.simulator import Simulator, simulate_all
+from limu_damping.params.profiles import load_profile
 from limu_damping.params.secondary import secondary_config
 from limu_damping.params.simulator import simulator_config
 
@@ -101,6 +102,38 @@ def test_alignment_errors_within_three_stated_sigmas(sim):
         d = earth.lla_to_enu(res.lla, lla_true[0])
         assert math.hypot(d[0], d[1]) < 3.0 * math.sqrt(2.0) * res.sigma_pos_m + 2.0    # + GPS GM part
     assert methods.count('velocity_integration') >= 4, methods
+
+
+def test_consumer_mems_drift_is_fitted_with_the_attitude():
+    """A consumer MEMS gyro (config/profiles/consumer_mems: turn-on drift 100-500 deg/h per axis),
+    the same drive: the fit estimates the drift with the attitude, so every window started in motion
+    is accepted by the velocity fit well before the longest window (measured over seeds 1-4: 10-54 s,
+    fit residual 0.04-0.37 m/s; heading errors 0.1-2.6 sigma, RMS 1.1 sigma), with its errors
+    within 3 of its sigmas; the horizontal drift, which tilts the window's gravity by degrees, is
+    estimated to within 40 % of its size. (Left out of the fit, the residual grows to 2-3 m/s and
+    only the GPS course aligns, after 120 s.)"""
+    p = load_profile('consumer_mems').values
+    sec = p['secondary_processing']
+    sim = simulate_all(simulator_config(dict(SIM_CFG, **p['rlg_simulator'])))
+    lat, h = sim.truth.lla[0, 0], sim.truth.lla[0, 2]
+    deg_h = math.radians(1.0) / 3600.0
+    for start in (75.0, 100.0, 140.0, 170.0, 200.0):
+        al = MotionAligner(lat, h, minor_per_major=sec['minor_per_major'],
+                           heading_sigma_rad=math.radians(sec['motion_alignment_heading_sigma_deg']),
+                           max_residual_mps=sec['motion_alignment_max_residual_mps'],
+                           accel_bias_sigma=sec['initial_sigma_accel_bias_ug'] * 1e-6 * 9.80665,
+                           gyro_bias_sigma=sec['initial_sigma_gyro_drift_deg_per_h'] * deg_h)
+        res, _ = _feed(al, sim, start, DURATION_S)
+        assert res is not None and res.method == 'velocity_integration', (start, al.status())
+        assert res.duration_s <= 55.0 and res.solution.residual_rms_mps < 0.5, (start, res)
+        e = _att_error(sim, res.t_ns, res.quat_nb)
+        assert np.abs(e[:2]).max() < 3.0 * res.sigma_tilt_rad, (start, e, res.sigma_tilt_rad)
+        assert abs(e[2]) < 3.0 * res.sigma_heading_rad, (start, e, res.sigma_heading_rad)
+        d_true = sim.truth.gyro_drift_b[min(np.searchsorted(sim.truth.t_ns, res.t_ns),
+                                            sim.truth.t_ns.size - 1)]
+        d_est = res.solution.gyro_drift_b_rad_s
+        assert np.linalg.norm(d_est[:2] - d_true[:2]) < 0.4 * np.linalg.norm(d_true[:2]), \
+            (start, d_est / deg_h, d_true / deg_h)
 
 
 def test_straight_constant_velocity_gives_no_confident_heading(sim, straight):

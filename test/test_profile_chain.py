@@ -2,10 +2,11 @@
 
 Each profile's bag is simulated at the profile's own rate with its own error model and processed with
 nothing set but ``--sensor-profile``. The vehicle starts after a short rest, so every profile aligns
-in motion (GPS-velocity fit). The navigation must stay within bounds derived from the profile's noise
-and the simulated GPS, and the primary level must either improve the stream or be bypassed by the
-profile: the same bag processed again with the primary level off (``smoothing_bypass`` true,
-``K_omega`` 0: the secondary on the raw increments) is never better.
+in motion, by the GPS-velocity fit within its first window (measured: 13-16 s). The navigation must
+stay within bounds derived from the profile's noise and the simulated GPS, and the primary level must
+either improve the stream or be bypassed by the profile: the same bag processed again with the
+primary level off (``smoothing_bypass`` true, ``K_omega`` 0: the secondary on the raw increments) is
+never better.
 
 Bounds (the simulator's GPS: fixes and velocities every T = 1 s, sigma_h = 2.5 m per horizontal
 axis, sigma_v = 0.05 m/s per axis; the profile's accelerometer in-run bias b_a and VRW, gyro in-run
@@ -95,7 +96,10 @@ def _profile_chain(tmp_path, name, capsys):
     assert doc['primary']['sensor_profile'] == doc['secondary']['sensor_profile'] == name
     first = doc['alignment']['first']
     assert doc['alignment']['state'] == 'aligned' and first['stationary'] is False, first
-    assert first['method'] in ('velocity_integration', 'gps_course'), first
+    # the velocity fit (the drift estimated with the attitude) within its first window; the GPS
+    # course is only the last resort of a window without heading
+    assert first['method'] == 'velocity_integration' and first['restarts']['unobservable'] == 0, first
+    assert first['duration_s'] <= 60.0 + 1e-6, first
     m = {k.split('.', 1)[1]: v for k, v in corrected.items() if k.startswith('secondary.')}
     for metric, bound in _bounds(name).items():
         assert m[metric] <= bound, (name, metric, m[metric], bound)

@@ -18,17 +18,26 @@ Heading is observable only when the horizontal parts of ``beta`` vary (a turn or
 on a straight constant-velocity drive only gravity and its slow rotation with the Earth are seen
 (gyrocompassing in motion, heading error ~ drift / (Omega cos lat), a few degrees).
 
-Covariance (first order, equal weights). With ``a_k = C alpha_k`` and ``S_k = [a_k x]``, the
-estimate's rotation error is ``theta = H^-1 sum S_k e_k`` with ``H = sum S_k^T S_k`` and ``e_k`` the
-error of ``beta_k - C alpha_k``; the final attitude error adds the drift-induced rotation of
-``C_b0_b(t_end)``. Four sources, all propagated through this geometry (none is a constant guess):
+Sensor errors in the fit. The accelerometer bias ``b`` and the gyro drift ``eps`` change the body
+side to first order: ``d alpha_k = A_k b`` with ``A = int C_b0_b dt``, ``d alpha_k = G_k eps`` with
+``G = -int [d alpha x] A``, and ``eps`` rotates the final ``C_b0_b(t_end)`` by ``A(t_end) eps``.
+Both are estimated with the rotation, ``beta_k = C (alpha_k - G_k eps - A_k b)``, their one-sigma
+sensor errors as zero-mean priors (MAP, a few Gauss-Newton steps from the Wahba solution): a
+navigation-grade prior holds them at ~0 (the plain Wahba fit), a MEMS one lets the fit take out a
+drift of hundreds of deg/h, which would otherwise tilt the window's gravity by degrees and leave
+metres per second of residual.
+
+Covariance (first order). With ``a_k = C (alpha_k - ...)``, the unknowns ``x = (theta, eps, b)``
+(``theta`` the rotation error in ``n0``) and ``e_k = -[a_k x] theta - C G_k eps - C A_k b`` the
+pair's error, the normal matrix ``N = sum J_k^T J_k / sigma_w^2 + prior`` gives the covariance of
+``x``; the final attitude error is ``theta - C A(t_end) eps``. The sources, all propagated through
+this geometry (none is a constant guess):
 
 * GPS velocity white noise at ``t_k`` (``sigma_w``: the receiver's sigma, scaled up when the fit
   residuals are larger than it explains -- lever arm, latency, vibration);
 * the same noise at the reference ``t_r`` (common to every pair);
-* accelerometer bias ``b``: ``d alpha_k = A_k b``, ``A = int C_b0_b dt``;
-* gyro drift ``eps``: ``d alpha_k = G_k eps``, ``G = -int [d alpha x] A``, and ``A(t_end) eps``
-  of final attitude.
+* the priors of ``b`` and ``eps`` (what the window cannot tell apart from the attitude, e.g. a
+  horizontal drift against the heading on a straight drive, keeps its prior sigma).
 
 Not modelled (small for a land vehicle, stated rather than hidden): scale-factor errors (100 ppm of
 a 20 m/s change is 2 mm/s), the GPS lever arm (``omega x l``: 1 cm/s at 10 deg/s and 5 cm) and a
@@ -46,7 +55,8 @@ from limu_damping.core.common import earth
 from limu_damping.core.secondary.error_model import lla_add_enu
 from limu_damping.core.secondary.mechanization import coning_sculling, quat_from_rotvec, quat_mul
 
-__all__ = ['MotionAligner', 'MotionAlignmentResult', 'MotionSolution', 'solve_velocity_integration']
+__all__ = ['MotionAligner', 'MotionAlignmentResult', 'MotionSolution', 'fit_with_sensor_errors',
+           'solve_velocity_integration']
 
 
 @dataclass
@@ -69,6 +79,8 @@ class MotionSolution:
         RMS deviation of the horizontal ``beta`` from their mean (0 on a straight constant-speed
         drive: heading unobservable).
     n_pairs : int
+    gyro_drift_b_rad_s, accel_bias_b_mps2 : ndarray (3,)
+        The window's gyro drift and accelerometer bias estimated with the attitude (body frame).
     """
 
     quat_nb: np.ndarray
@@ -79,6 +91,8 @@ class MotionSolution:
     sigma_white_mps: float
     excitation_mps: float
     n_pairs: int
+    gyro_drift_b_rad_s: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    accel_bias_b_mps2: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
 def solve_velocity_integration(alpha_b0, beta_n0):
@@ -110,6 +124,81 @@ def solve_velocity_integration(alpha_b0, beta_n0):
     w_inv = np.where(w > 1e-12 * max(w[-1], 1e-300), 1.0 / np.maximum(w, 1e-300), 1e30)
     H_inv = (V * w_inv) @ V.T
     return rot, S, H_inv, beta_n0 - a
+
+
+def fit_with_sensor_errors(alpha_b0, beta_n0, dA, dG, sigma_gps2, sigma_bg, sigma_ba):
+    """The velocity fit with the gyro drift and the accelerometer bias estimated alongside (module
+    docstring): Gauss-Newton steps on the rotation from the Wahba solution.
+
+    Parameters
+    ----------
+    alpha_b0, beta_n0 : ndarray (m, 3)
+        Vector pairs, m/s.
+    dA, dG : ndarray (m, 3, 3)
+        ``d alpha / d b`` and ``d alpha / d eps`` of each pair, s and m/s / (rad/s).
+    sigma_gps2 : float
+        The receiver's velocity variance per axis, (m/s)^2.
+    sigma_bg, sigma_ba : float
+        Prior sigmas of the drift (rad/s) and the bias (m/s^2).
+
+    Returns
+    -------
+    C : ndarray (3, 3)
+        ``C_n0_b0``.
+    x_err : ndarray (6,)
+        Drift (rad/s) and bias (m/s^2), body frame.
+    resid : ndarray (m, 3)
+        ``beta_k - C (alpha_k - G_k eps - A_k b)``.
+    sw2 : float
+        The white velocity variance used (the receiver's, or larger from the residuals).
+    Px : ndarray (9, 9)
+        Covariance of (rotation error in ``n0``, drift, bias).
+    """
+    rot, _, _, resid = solve_velocity_integration(alpha_b0, beta_n0)
+    C = rot.as_matrix()
+    m = alpha_b0.shape[0]
+    # residuals hold the white part twice (at t_k and at t_r): scale the model up, never down
+    sw2 = max(sigma_gps2, 0.5 * float(np.sum(resid ** 2)) / max(3 * m - 3, 1))
+    prior = np.concatenate([np.zeros(3), np.full(3, 1.0 / max(sigma_bg, 1e-30) ** 2),
+                            np.full(3, 1.0 / max(sigma_ba, 1e-30) ** 2)])
+    x_err = np.zeros(6)
+
+    def linearise(C, x_err):
+        a = alpha_b0 - np.einsum('kij,j->ki', dG, x_err[:3]) - np.einsum('kij,j->ki', dA, x_err[3:])
+        # e_k ~ -[C a_k x] theta - C G_k d_eps - C A_k d_b: the columns of J_k
+        J = -np.concatenate([earth.skew(a @ C.T), np.einsum('ij,kjl->kil', C, dG),
+                             np.einsum('ij,kjl->kil', C, dA)], axis=2)
+        return beta_n0 - a @ C.T, J
+
+    for _ in range(3):
+        e, J = linearise(C, x_err)
+        N = np.einsum('kji,kjl->il', J, J) / sw2 + np.diag(prior)
+        r = np.einsum('kji,kj->i', J, e) / sw2 - prior * np.concatenate([np.zeros(3), x_err])
+        dx = _solve_normal(N, r)[0]
+        C = Rotation.from_rotvec(dx[:3]).as_matrix() @ C
+        x_err = x_err + dx[3:]
+        if float(np.max(np.abs(dx[:3]))) < 1e-9:
+            break
+    resid, J = linearise(C, x_err)
+    sw2 = max(sigma_gps2, 0.5 * float(np.sum(resid ** 2)) / max(3 * m - 9, 1))
+    N = np.einsum('kji,kjl->il', J, J) / sw2 + np.diag(prior)
+    N_inv = _solve_normal(N, np.zeros(9))[1]
+    # the reference velocity's noise is common to every pair
+    M_r = N_inv @ J.sum(axis=0).T / sw2
+    return C, x_err, resid, sw2, N_inv + sw2 * M_r @ M_r.T
+
+
+def _solve_normal(N, r):
+    """``N^-1 r`` (an unobservable direction left out) and ``N^-1`` with a huge variance (1e30) along
+    an unobservable direction: eigenvalues tiny against the largest after scaling ``N`` to a unit
+    diagonal (rad and rad/s, m/s^2 differ by orders of magnitude)."""
+    d = 1.0 / np.sqrt(np.maximum(np.diag(N), 1e-300))
+    w, V = np.linalg.eigh(N * d[:, None] * d[None, :])
+    ok = w > 1e-12 * max(w[-1], 1e-300)
+    w_sol = np.where(ok, 1.0 / np.maximum(w, 1e-300), 0.0)
+    w_cov = np.where(ok, 1.0 / np.maximum(w, 1e-300), 1e30)
+    x = d * ((V * w_sol) @ (V.T @ (d * r)))
+    return x, ((V * w_cov) @ V.T) * d[:, None] * d[None, :]
 
 
 @dataclass
@@ -359,33 +448,28 @@ class MotionAligner:
         beta = (Cv[1:] - Cv[0]) + integ[1:]
         al, A, G = self._at(t)
         alpha = al[1:] - al[0]
-        rot, S, H_inv, resid = solve_velocity_integration(alpha, beta)
+        dA, dG = A[1:] - A[0], G[1:] - G[0]
+        C, x_err, resid, sw2, Px = fit_with_sensor_errors(alpha, beta, dA, dG, float(np.mean(sig ** 2)),
+                                                          self.sigma_bg, self.sigma_ba)
         m = alpha.shape[0]
-        dof = max(3 * m - 3, 1)
-        s2 = float(np.sum(resid ** 2)) / dof
-        sig2 = float(np.mean(sig ** 2))
-        # residuals hold the white part twice (at t_k and at t_r): scale the model up, never down
-        sw2 = max(sig2, 0.5 * s2)
-        C = rot.as_matrix()
-        sum_S = S.sum(axis=0)
-        J_a = H_inv @ np.einsum('kij,jl,klm->im', S, C, A[1:] - A[0])
-        # the final attitude at t_e: C_b0_b(t_e) carries its own drift error A(t_e) eps
+        # the final attitude at t_e: C_b0_b(t_e) carries the drift's rotation A(t_e) eps, corrected
+        # by the estimate (its error enters with the drift's error)
         A_e = np.asarray(self._rec[self._n_rec - 1][3:12]).reshape(3, 3)
-        J_g = C @ A_e - H_inv @ np.einsum('kij,jl,klm->im', S, C, G[1:] - G[0])
-        h_s = H_inv @ sum_S
-        P0 = (sw2 * H_inv + sw2 * h_s @ h_s.T + self.sigma_ba ** 2 * J_a @ J_a.T
-              + self.sigma_bg ** 2 * J_g @ J_g.T)
+        T = np.concatenate([np.eye(3), -C @ A_e, np.zeros((3, 3))], axis=1)
+        P0 = T @ Px @ T.T
         # into the nav frame at t_e
         C_nn0 = Cn0n[-1].T
         P = C_nn0 @ P0 @ C_nn0.T
         P = np.where(np.isfinite(P), P, 1e30)
         q_b0b = self._rec[self._n_rec - 1][21:25]
-        C_nb = C_nn0 @ C @ Rotation.from_quat(q_b0b).as_matrix()
+        C_b0b = Rotation.from_rotvec(-A_e @ x_err[:3]).as_matrix() @ Rotation.from_quat(q_b0b).as_matrix()
+        C_nb = C_nn0 @ C @ C_b0b
         quat = Rotation.from_matrix(C_nb).as_quat()
         bh = beta[:, :2]
         exc = float(np.sqrt(np.mean(np.sum((bh - bh.mean(axis=0)) ** 2, axis=1))))
         sol = MotionSolution(quat, P, float(np.sqrt(max(P[0, 0], P[1, 1]))), float(np.sqrt(P[2, 2])),
-                             float(np.sqrt(float(np.mean(resid ** 2)))), float(np.sqrt(sw2)), exc, m)
+                             float(np.sqrt(float(np.mean(resid ** 2)))), float(np.sqrt(sw2)), exc, m,
+                             x_err[:3].copy(), x_err[3:].copy())
         self.last = sol
         return sol
 
