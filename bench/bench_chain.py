@@ -8,6 +8,8 @@ outage of 60 s / 300 s from 900 s). Cases: the secondary fed
 * ``raw``: the raw stream (``K_omega = 0`` and smoothing bypassed);
 * ``loose``: the corrected stream, loose coupling (the defaults);
 * ``tight``: tight coupling, when ``process`` offers it (listed as not available otherwise);
+* ``tight_filter``: tight, with ``feedback_fusion: filter`` (the secondary's drift an observation of
+  the primary's drift filters);
 * ``self_align``: as ``loose`` with ``attitude_source: self_alignment`` (for ``static``).
 
 Per run: ``secondary.horizontal_rms_m``, ``secondary.max_outage_drift_m``, ``secondary.heading_rms_deg``,
@@ -46,6 +48,8 @@ CASES = {
     'raw': {'primary.K_omega': 0.0, 'primary.smoothing_bypass': True},
     'loose': {},
     'tight': {'secondary.coupling': 'tight'},
+    # tight, the secondary's drift an observation of the primary's drift filters (one estimate)
+    'tight_filter': {'secondary.coupling': 'tight', 'secondary.feedback_fusion': 'filter'},
     # the attitude from a self-alignment instead of the bench parameters (the static bench's claim
     # without knowing the orientation)
     'self_align': {'primary.attitude_source': 'self_alignment'},
@@ -121,9 +125,9 @@ def main() -> int:
     a = ap.parse_args()
     seeds = [int(s) for s in a.seeds.split(',') if s]
     cases = [c for c in a.cases.split(',') if c]
-    if 'tight' in cases and not tight_available():
+    if not tight_available():
         print('tight: not available (process runs the levels one after the other)')
-        cases.remove('tight')
+        cases = [c for c in cases if not c.startswith('tight')]
     folder = Path(a.keep) if a.keep else Path(tempfile.mkdtemp(prefix='bench_chain_'))
     folder.mkdir(parents=True, exist_ok=True)
     results: dict = {}

@@ -241,6 +241,10 @@
     feedback_latency_s: 0.2
     # Tight coupling: IMU data held at most this long waiting for an echo, s. Allowed: (0.0, inf].
     feedback_timeout_s: 2.0
+    # Tight coupling: how the primary takes the secondary's gyro drift: external (compensated as
+    # sent, outside its drift filters) or filter (an observation of its drift filters with the
+    # secondary's sigma: one drift estimate). Allowed: one of 'external', 'filter'.
+    feedback_fusion: 'external'
     # Expected frame_id of the IMU input; '' = the first one received (a message with another
     # frame_id is rejected and counted). Allowed: any str.
     input_frame_id: ''

@@ -253,6 +253,35 @@ def test_primary_feedback_rules():
     assert pf.echo().seq_for('B') == 1 and pf.echo().seq_for('A') == 0
 
 
+def test_a_request_with_a_sigma_is_an_observation_and_the_echo_says_what_was_taken():
+    """With ``gyro_sigma_b`` the primary passes what it has not applied yet (the drift the secondary
+    still sees) to ``observe_drift`` and echoes what that compensated, not the requested totals;
+    the sigma survives the wire form exactly."""
+    class Proc:
+        def __init__(self):
+            self.seen = []
+
+        def observe_drift(self, residual, sigma):
+            self.seen.append((residual.copy(), sigma.copy()))
+            return 0.5 * residual
+
+    pf, proc = PrimaryFeedback(), Proc()
+    sig = np.array([1e-7, 2e-7, 3e-7])
+    req = FeedbackRequest(1, 100, np.array([4e-6, 0.0, -2e-6]), np.zeros(3), sig)
+    session, back = fb.decode_request(fb.encode_request(req, 'A'))
+    assert np.array_equal(back.gyro_sigma_b, sig)
+    assert fb.decode_request(fb.encode_request(FeedbackRequest(1, 100, np.zeros(3), np.zeros(3)),
+                                               'A'))[1].gyro_sigma_b is None
+    assert pf.on_request(session, back)
+    assert not pf.apply(proc, 99) and pf.apply(proc, 100) and not pf.apply(proc, 101)
+    np.testing.assert_array_equal(pf.echo().gyro_drift_b, [2e-6, 0.0, -1e-6])
+    assert pf.on_request('A', FeedbackRequest(2, 200, np.array([4e-6, 0.0, -2e-6]), np.zeros(3), sig))
+    assert pf.apply(proc, 200)
+    np.testing.assert_array_equal(proc.seen[1][0], [2e-6, 0.0, -1e-6])    # the rest, not the total
+    np.testing.assert_array_equal(pf.echo().gyro_drift_b, [3e-6, 0.0, -1.5e-6])
+    assert not pf.on_request('A', FeedbackRequest(3, 300, np.zeros(3), np.zeros(3), -sig))
+
+
 
 def test_process_block_applies_from_the_same_sample_as_the_per_sample_rule(sim):
     """:meth:`PrimaryFeedback.process_block` (a block split at ``t_apply_ns``) gives the same bits
@@ -635,3 +664,44 @@ def test_the_loop_refuses_when_the_secondary_accepts_other_stamps(sim):
     with pytest.raises(TightLoopError, match='uncoupled pass'):
         run_tight(primary_config(), SecondaryProcessor(_sec_cfg(sim, coupling='tight')), path, rel,
                   imu.dtheta_b[:n], imu.dv_b[:n], imu.t_ns[:n], imu.t_ns[1:n], 100, 500_000_000)
+
+
+def test_a_drift_observation_is_one_estimate(sim):
+    """``feedback_fusion: filter``: the secondary's residual drift is an observation of the primary's
+    drift filters. Sharper than the filter's own estimate, it wins (the filter's variance becomes the
+    observation's, as covariance intersection gives for one state), K_omega = 1 compensates it from
+    the next sample on, and the invariant that follows sees it (the estimate stays where the
+    observation put it instead of being pulled back: the levels do not estimate it twice). Less
+    sharp, it changes nothing (bit for bit)."""
+    imu, truth = sim.imu, sim.truth
+    k1, k2 = 30_000, 80_000                                  # both inside the 90 s stop
+    runs = {}
+    for case in ('none', 'sharp', 'vague'):
+        prim = PrimaryProcessor(primary_config())
+        out1 = prim.process(imu.t_ns[:k1], imu.dtheta_b[:k1], imu.dv_b[:k1])
+        before = np.array(prim.status()['drift_rad_s'])
+        sig_p = np.array(prim.status()['drift_sigma_rad_s'])
+        true = truth.gyro_drift_b[np.searchsorted(truth.t_ns, imu.t_ns[k1])]
+        # an observation 0.05 deg/h off the estimate towards the truth on each axis
+        resid = before + 0.05 * DEG_H * np.sign(true - before) - before
+        dc = np.zeros(3)
+        if case != 'none':
+            sig = sig_p / 10 if case == 'sharp' else sig_p * 2
+            dc = prim.observe_drift(resid, sig)
+            after_sig = np.array(prim.status()['drift_sigma_rad_s'])
+        out2 = prim.process(imu.t_ns[k1:k2], imu.dtheta_b[k1:k2], imu.dv_b[k1:k2])
+        runs[case] = {'dth': np.concatenate([out1.dtheta_b, out2.dtheta_b]), 'dc': dc,
+                      'drift': np.array(prim.status()['drift_rad_s']), 'before': before,
+                      'resid': resid, 'sig': after_sig if case != 'none' else sig_p, 'sig_p': sig_p}
+    none, sharp, vague = runs['none'], runs['sharp'], runs['vague']
+    assert np.array_equal(vague['dth'], none['dth']) and np.all(vague['dc'] == 0)
+    np.testing.assert_allclose(sharp['sig'], sharp['sig_p'] / 10, rtol=1e-6)
+    np.testing.assert_allclose(sharp['dc'], sharp['resid'], rtol=0.02)   # gain ~0.99, K_omega 1
+    # from the next sample on the output carries the new compensation (increments of 1 ms)
+    d = none['dth'][k1:k1 + 1000] - sharp['dth'][k1:k1 + 1000]
+    np.testing.assert_allclose(d, np.broadcast_to(sharp['dc'] * 1e-3, d.shape), rtol=1e-6, atol=1e-18)
+    # 50 s of invariant later the estimate is still nearer the observation than the old estimate
+    # (the invariant weighs in with 50 s of new data; compensated outside the filters, as
+    # ``external`` does, the estimate would not have moved at all)
+    moved = (sharp['drift'] - none['drift']) / sharp['dc']
+    assert np.all(moved > 0.3) and np.all(moved < 1.1), moved

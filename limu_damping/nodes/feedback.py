@@ -6,6 +6,8 @@ exact (floats as ``repr``, stamps as integer nanoseconds):
 
 * request, /limu/feedback/request (secondary -> primary): ``session``, ``seq``, ``t_apply_ns``,
   ``gyro_drift_b_rad_s.{x,y,z}``, ``accel_bias_b_mps2.{x,y,z}`` -- cumulative totals, not increments;
+  with ``feedback_fusion: filter`` also ``gyro_drift_sigma_b_rad_s.{x,y,z}`` (the secondary's
+  gyro-bias sigma: the primary's drift filters take the request as an observation);
 * echo, /limu/feedback/applied (primary -> secondary): ``session``, ``seq``, ``t_from_ns`` and the
   applied totals under the same keys (accelerometer totals zero: the primary corrects gyros only),
   plus the previous applied step under ``prev.*`` (so one lost echo loses nothing even when the next
@@ -29,6 +31,7 @@ REQUEST_NAME = 'limu_damping/feedback_request'
 ECHO_NAME = 'limu_damping/feedback_applied'
 _G = 'gyro_drift_b_rad_s'
 _A = 'accel_bias_b_mps2'
+_S = 'gyro_drift_sigma_b_rad_s'
 
 
 def _status(name: str, items: list[tuple[str, str]]) -> DiagnosticStatus:
@@ -68,14 +71,16 @@ def encode_request(req: FeedbackRequest, session: str) -> DiagnosticStatus:
     """The request as a DiagnosticStatus (exact: ``repr`` floats, integer ns)."""
     return _status(REQUEST_NAME, [('session', str(session)), ('seq', str(int(req.seq))),
                                   ('t_apply_ns', str(int(req.t_apply_ns)))]
-                   + _vec_items(_G, req.gyro_drift_b) + _vec_items(_A, req.accel_bias_b))
+                   + _vec_items(_G, req.gyro_drift_b) + _vec_items(_A, req.accel_bias_b)
+                   + ([] if req.gyro_sigma_b is None else _vec_items(_S, req.gyro_sigma_b)))
 
 
 def decode_request(msg) -> tuple[str, FeedbackRequest]:
     """``(session, FeedbackRequest)``; raises ValueError on a malformed message."""
     d = _values(msg, REQUEST_NAME)
+    sigma = _vec(d, _S) if f'{_S}.x' in d else None
     return d.get('session', ''), FeedbackRequest(_int(d, 'seq'), _int(d, 't_apply_ns'), _vec(d, _G),
-                                                 _vec(d, _A))
+                                                 _vec(d, _A), sigma)
 
 
 def _echo_items(echo: FeedbackEcho, p: str = '') -> list[tuple[str, str]]:

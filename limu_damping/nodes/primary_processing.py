@@ -200,9 +200,7 @@ class PrimaryProcessing(Node):
         self.pub_echo.publish(self._fb_mod.encode_echo(self.feedback.echo()))
 
     def _apply_feedback(self, t_ns: int) -> None:
-        delta = self.feedback.before_sample(t_ns)
-        if delta is not None:
-            self.proc.apply_external_drift(delta)
+        if self.feedback.apply(self.proc, t_ns):
             self._publish_echo()
 
     # ------------------------------------------------------------------------------------------

@@ -203,6 +203,9 @@ SECONDARY_SPECS = [
        low=0.0, high=10.0),
     _P('feedback_timeout_s', 2.0, 'Tight coupling: IMU data held at most this long waiting for an echo, s',
        low=0.0, low_open=True),
+    _P('feedback_fusion', 'external', "Tight coupling: how the primary takes the secondary's gyro drift: "
+       'external (compensated as sent, outside its drift filters) or filter (an observation of its drift '
+       "filters with the secondary's sigma: one drift estimate)", choices=('external', 'filter')),
 ]
 
 
@@ -338,6 +341,7 @@ class CouplingConfig:
     feedback_period_s: float
     feedback_latency_s: float        # t_apply ahead of the processed IMU
     feedback_timeout_s: float        # IMU held at most this long waiting for an echo
+    fusion: str = 'external'         # external or filter (the request carries the drift's sigma)
 
 
 @dataclass(frozen=True)
@@ -456,5 +460,6 @@ def secondary_config(values: Mapping[str, Any] | None = None) -> SecondaryConfig
             mode=v['coupling'],
             feedback_period_s=float(v['feedback_period_s']),
             feedback_latency_s=float(v['feedback_latency_s']),
-            feedback_timeout_s=float(v['feedback_timeout_s'])),
+            feedback_timeout_s=float(v['feedback_timeout_s']),
+            fusion=v['feedback_fusion']),
     )

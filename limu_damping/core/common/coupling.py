@@ -51,12 +51,16 @@ JUMP_BACK_NS = 1_000_000_000
 
 @dataclass
 class FeedbackRequest:
-    """Cumulative sensor-error feedback to the primary level (tight coupling)."""
+    """Cumulative sensor-error feedback to the primary level (tight coupling). With
+    ``gyro_sigma_b`` (rad/s per axis, the secondary's gyro-bias sigma) the primary takes what it has
+    not applied yet as an observation of its drift filters (``feedback_fusion: filter``), else it
+    compensates it as sent, outside its filters."""
 
     seq: int
     t_apply_ns: int
     gyro_drift_b: np.ndarray
     accel_bias_b: np.ndarray
+    gyro_sigma_b: np.ndarray | None = None
 
 
 @dataclass
@@ -158,8 +162,10 @@ class CouplingLedger:
             self.pending = None
 
     # -- requests --------------------------------------------------------------------------------
-    def request(self, t_last_ns: int, gyro_drift_b, accel_bias_b) -> FeedbackRequest | None:
-        """A new cumulative request when one is due at processed stamp ``t_last_ns`` (else None)."""
+    def request(self, t_last_ns: int, gyro_drift_b, accel_bias_b,
+                gyro_sigma_b=None) -> FeedbackRequest | None:
+        """A new cumulative request when one is due at processed stamp ``t_last_ns`` (else None);
+        ``gyro_sigma_b`` is sent with ``fusion: filter`` only."""
         if not self.tight:
             return None
         due = self._next_request_ns
@@ -167,8 +173,10 @@ class CouplingLedger:
             return None
         self._next_request_ns = t_last_ns + int(self.config.feedback_period_s * 1e9)
         self.seq += 1
+        sigma = (np.asarray(gyro_sigma_b, float).copy()
+                 if gyro_sigma_b is not None and self.config.fusion == 'filter' else None)
         req = FeedbackRequest(self.seq, t_last_ns + int(self.config.feedback_latency_s * 1e9),
-                              gyro_drift_b, accel_bias_b)
+                              gyro_drift_b, accel_bias_b, sigma)
         self.pending = req
         return req
 
@@ -198,11 +206,15 @@ class PrimaryFeedback:
 
     Usage per sample (before :meth:`PrimaryProcessor.process` of that sample)::
 
-        delta = fb.before_sample(t_ns)
-        if delta is not None:
-            proc.apply_external_drift(delta)     # and publish fb.echo() at once
+        if fb.apply(proc, t_ns):
+            ...                                  # publish fb.echo() at once
 
-    or per block: :meth:`process_block`.
+    or per block: :meth:`process_block`. A request with ``gyro_sigma_b`` is an observation of the
+    primary's drift filters (:meth:`PrimaryProcessor.observe_drift`): what it has not applied yet is
+    the drift the secondary still sees in the corrected stream; the filters fuse it and compensate
+    what the damping asks for, and that is what the echo reports as applied (the secondary's SINS
+    keeps subtracting the rest). Without it the request is compensated as sent
+    (:meth:`PrimaryProcessor.apply_external_drift`).
     """
 
     def __init__(self):
@@ -222,27 +234,54 @@ class PrimaryFeedback:
             self.n_ignored += 1
             return False
         g = np.asarray(req.gyro_drift_b, float)
-        if not np.all(np.isfinite(g)):
+        if not np.all(np.isfinite(g)) or (req.gyro_sigma_b is not None
+                                          and not np.all(np.asarray(req.gyro_sigma_b) >= 0.0)):
             self.n_ignored += 1
             return False
         self.newest = (session, req)
         return True
 
-    def before_sample(self, t_ns: int) -> np.ndarray | None:
-        """The drift increment to apply from this sample on (None: nothing new)."""
+    def _due(self, t_ns: int) -> FeedbackRequest | None:
+        """The kept request if it takes effect at the sample stamped ``t_ns``."""
         if self.newest is None:
             return None
         session, req = self.newest
         if (session, req.seq) == self.applied_id or int(t_ns) < int(req.t_apply_ns):
             return None
-        g = np.asarray(req.gyro_drift_b, float).copy()
-        delta = g - self.applied_g
+        return req
+
+    def _commit(self, t_ns: int, applied_g: np.ndarray) -> None:
+        session, req = self.newest
         self.previous = self.echo()
-        self.applied_g = g
+        self.applied_g = applied_g
         self.applied_id = (session, req.seq)
         self.session, self.seq, self.t_from_ns = session, int(req.seq), int(t_ns)
         self.n_applied += 1
+
+    def before_sample(self, t_ns: int) -> np.ndarray | None:
+        """The drift increment to apply from this sample on, compensated as sent (None: nothing
+        new); :meth:`apply` also takes a request with a sigma."""
+        req = self._due(t_ns)
+        if req is None:
+            return None
+        g = np.asarray(req.gyro_drift_b, float).copy()
+        delta = g - self.applied_g
+        self._commit(t_ns, g)
         return delta
+
+    def apply(self, proc, t_ns: int) -> bool:
+        """Apply the kept request to ``proc`` (a PrimaryProcessor) from the sample stamped ``t_ns``
+        if it takes effect there; True: a new step is applied (publish :meth:`echo`)."""
+        req = self._due(t_ns)
+        if req is None:
+            return False
+        if req.gyro_sigma_b is None:
+            proc.apply_external_drift(self.before_sample(t_ns))
+            return True
+        residual = np.asarray(req.gyro_drift_b, float) - self.applied_g
+        taken = proc.observe_drift(residual, np.asarray(req.gyro_sigma_b, float))
+        self._commit(t_ns, self.applied_g + taken)
+        return True
 
     def process_block(self, proc, t_ns, dtheta_b, dv_b) -> list:
         """:meth:`before_sample` for a block of samples: ``proc`` (a
@@ -263,9 +302,7 @@ class PrimaryFeedback:
             if hi <= lo:
                 continue
             applied = None
-            delta = self.before_sample(int(t_ns[lo]))
-            if delta is not None:
-                proc.apply_external_drift(delta)
+            if self.apply(proc, int(t_ns[lo])):
                 applied = (int(t_ns[lo]), self.applied_g.copy())
             parts.append((applied, proc.process(t_ns[lo:hi], dtheta_b[lo:hi], dv_b[lo:hi])))
         return parts

@@ -65,6 +65,7 @@ class DriftFilterBank:
         self.own_angle = [0.0, 0.0, 0.0]     # integral of the own compensation (rad) per axis
         self.external = np.zeros(3)          # external compensation in force (rad/s) per axis
         self.held = [0, 0, 0]                # usable epochs not used: the invariant too uncertain
+        self.observed = [0, 0, 0]            # observations of the secondary's drift taken
 
     def restart_reference(self) -> None:
         """A gap: the stationary references restart, the estimates are kept."""
@@ -82,6 +83,21 @@ class DriftFilterBank:
         """The secondary level's extra compensation ``delta_b`` (rad/s per axis)."""
         for a in range(3):
             self.external[a] += float(delta_b[a])
+
+    def observe(self, residual_b: np.ndarray, sigma_b: np.ndarray, elapsed_s: float) -> list:
+        """The secondary's residual drift ``residual_b`` (sigma ``sigma_b``, rad/s) as an observation
+        of each axis' filter, ``elapsed_s`` into the current epoch; returns the compensation-rate
+        increment per axis. It is own compensation from the next sample on: the epoch's integral
+        (taken at the close as rate x epoch length) is corrected here for the part of the epoch
+        already gone. The noise bank takes no observation (zero)."""
+        dc = [0.0, 0.0, 0.0]
+        if self.noise_bank is not None:
+            return dc
+        for a, f in enumerate(self.filters):
+            dc[a] = f.observe_drift(float(residual_b[a]), float(sigma_b[a]) ** 2)
+            self.own_angle[a] -= dc[a] * elapsed_s
+        self.observed = [n + (d != 0.0) for n, d in zip(self.observed, dc)]
+        return dc
 
     def epoch(self, t_s: float, duration_s: float, angles: list, variances: list, usable: bool,
               omega_axis: list, comp: list, b_sigma: list | None = None) -> tuple[bool, list, list]:
@@ -170,4 +186,5 @@ class DriftFilterBank:
                     'drift_noise_sigma_rad_s': b.sigma_estimate(), 'drift_noise_weights': list(b.weights)}
         return {'drift_rad_s': [f.drift for f in self.filters],
                 'drift_sigma_rad_s': [f.sigma for f in self.filters],
-                'invariant_held_epochs': list(self.held)}
+                'invariant_held_epochs': list(self.held),
+                'secondary_drift_observations': list(self.observed)}

@@ -232,6 +232,36 @@ class DriftFilter:
         z = theta_c - self.theta_ref - omega_axis * tau
         return self._update_and_compensate(np.array([1.0, 0.0, tau]), z, R)
 
+    def observe_drift(self, z: float, var: float) -> float:
+        """The residual drift ``z`` (rad/s, variance ``var``) another estimator sees after this
+        filter's compensation (the secondary level, tight coupling): returns the compensation-rate
+        increment to apply from the next sample on.
+
+        The other estimate is not independent of this one (it is formed from a stream this filter
+        compensated, and it is sent again every request period), so it is fused as covariance
+        intersection does for one state: the estimate with the smaller variance wins. If ``var`` is
+        below the filter's drift variance the update ``h = [0, 1]`` is made with the noise that
+        leaves exactly ``var`` behind, else nothing changes. Then the damping compensates
+        ``K_omega`` of the residual estimate, as after an invariant update."""
+        P = np.array(self.cov.P)
+        p11 = float(P[1, 1])
+        if not (math.isfinite(z) and math.isfinite(var) and 0.0 < var < p11):
+            return 0.0
+        R = var * p11 / (p11 - var)
+        h = np.zeros(self.cov.n)
+        h[1] = 1.0
+        s = p11 + R
+        k = P[:, 1] / s
+        x = np.array(self.x, float) + k * (z - float(self.x[1]))
+        ikh = np.eye(self.cov.n) - np.outer(k, h)
+        P = ikh @ P @ ikh.T + R * np.outer(k, k)       # Joseph form
+        self.x = x
+        self.cov = Covariance(0.5 * (P + P.T), self.cov_form)
+        dc = self.K_omega * float(self.x[1])
+        self.compensation += dc
+        self.x[1] -= dc
+        return dc
+
     def _update_and_compensate(self, H, z, R) -> float:
         """The robust update of the invariant ``z`` (observation row ``H``), then the damping:
         ``K_omega`` of the residual drift estimate compensated at the sensor level (returned)."""

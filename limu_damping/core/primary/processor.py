@@ -351,6 +351,21 @@ class PrimaryProcessor:
         self.channels.add_compensation(d)
         self.drift.add_external(d)
 
+    def observe_drift(self, residual_b, sigma_b) -> np.ndarray:
+        """Integrated mode, one drift estimate: the secondary level sees a drift ``residual_b`` (rad/s
+        per axis, sigma ``sigma_b``) left in the corrected stream. Each axis' drift filter takes it
+        as an observation of its residual drift (:meth:`DriftFilter.observe_drift`) and compensates
+        what the damping asks for from the next sample on, inside its own compensation (its
+        invariant sees it, so the two levels do not estimate the drift twice). Returns that
+        compensation (rad/s per axis; zero for an axis the primary knows better)."""
+        clock = self.clock
+        elapsed_s = (0.0 if clock.t_last is None or clock.t_epoch_start is None
+                     else max(0.0, (clock.t_last - clock.t_epoch_start) * 1e-9))
+        dc = np.asarray(self.drift.observe(np.asarray(residual_b, float).reshape(3),
+                                           np.asarray(sigma_b, float).reshape(3), elapsed_s))
+        self.channels.add_compensation(dc)
+        return dc
+
     # -- outputs and diagnostics ---------------------------------------------------------------------
     @property
     def external_drift_b(self) -> np.ndarray:

@@ -184,7 +184,9 @@ class SecondaryProcessor:
         """Tight coupling: a new cumulative request when one is due (else None)."""
         if self.sd is None or self._t_last_ns is None:
             return None
-        return self.coupling.request(self._t_last_ns, self.b_g + self.kf.x[BG], self.b_a + self.kf.x[BA])
+        sigma_g = np.sqrt(np.maximum(np.diag(self.kf.P)[BG], 0.0))
+        return self.coupling.request(self._t_last_ns, self.b_g + self.kf.x[BG], self.b_a + self.kf.x[BA],
+                                     sigma_g)
 
     def set_damping_mode(self, mode: str) -> None:
         """Change the damping mode at run time (``ros2 param set``), between samples: used from the
