@@ -393,3 +393,18 @@ def test_the_regime_study_grids_are_expressible():
         == [0.0, 0.0]
     # the unfactored settings of each block are the shipped defaults
     assert fix_10s.columns['simulator.gps_outlier_probability'] == 0.03
+
+
+def test_a_grade_names_a_sensor_profile_for_the_simulator_and_both_levels():
+    """docs/campaigns.md's sensor grades: ``simulator.sensor_profile`` gives the simulator the
+    profile's rate and errors; the levels' ``sensor_profile`` reaches process as its overrides."""
+    grade = {'simulator.sensor_profile': 'industrial_mems', 'primary.sensor_profile': 'industrial_mems',
+             'secondary.sensor_profile': 'industrial_mems'}
+    plan = plan_from_doc({'scenarios': ['vehicle'], 'seeds': [1],
+                          'grid': {'grade': {'rlg': {}, 'mems': grade}}})
+    rlg, mems = (next(r for r in plan.runs if r.labels['grade'] == g) for g in ('rlg', 'mems'))
+    assert rlg.simulator['imu_rate_hz'] == 1000 and mems.simulator['imu_rate_hz'] == 200
+    assert mems.simulator['gyro_turn_on_drift_deg_per_h'] != rlg.simulator['gyro_turn_on_drift_deg_per_h']
+    assert mems.process_overrides == {'primary.sensor_profile': 'industrial_mems',
+                                      'secondary.sensor_profile': 'industrial_mems'}
+    assert rlg.key != mems.key

@@ -422,3 +422,26 @@ def test_faults_command_writes_the_table_and_refuses_to_overwrite(tmp_path, caps
     assert 'exists' in capsys.readouterr().err
     assert main(['faults', '--only', 'gremlins']) == 1
     assert 'unknown fault' in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_faults_command_runs_a_sensor_profile(tmp_path, capsys):
+    """``limu-damping faults --sensor-profile``: the suite's vehicle run is simulated at the
+    profile's rate with its error model and both levels run the profile (industrial MEMS, 200 Hz,
+    in-motion alignment); a GPS jump is still survived and named (~10 s)."""
+    import json
+
+    from limu_damping.cli.main import main
+    from limu_damping.offline.fault_suite import FaultSuite, SuiteConfig
+    md, js = tmp_path / 'f.md', tmp_path / 'f.json'
+    assert main(['faults', '--sensor-profile', 'industrial_mems', '--only', 'gps_jump_100m',
+                 '--start', '90', '--recovery-window', '5', '--no-plot', '--out', str(md),
+                 '--json', str(js)]) == 0
+    rows = json.loads(js.read_text())
+    assert rows[0]['survived'] and rows[0]['nan_free'] and rows[0]['detected'], rows
+    assert 'sensor profile industrial_mems' in md.read_text()
+    s = FaultSuite(SuiteConfig(sensor_profile='industrial_mems', fault_start_s=90.0,
+                               recovery_window_s=5.0), faults=[('spike', [Fault('spike', 90.0)])])
+    assert s.dt_ns == 5_000_000                              # 200 Hz
+    assert main(['faults', '--sensor-profile', 'no_such_imu', '--only', 'spike']) == 2
+    assert 'no_such_imu' in capsys.readouterr().err

@@ -83,6 +83,7 @@ class SuiteConfig:
     """The run the faults are injected into, and the evaluation rule."""
 
     seed: int = 1
+    sensor_profile: str = 'navigation_rlg'   # config/profiles/: the simulated IMU and both levels
     stationary_s: float = 70.0           # vehicle at rest first: the secondary aligns over 60 s
     fault_start_s: float = 130.0         # every fault starts here (60 s into the drive)
     recovery_window_s: float = 60.0      # evaluated up to this long after the fault end
@@ -330,7 +331,9 @@ class FaultSuite:
             secondary_values,
         )
         from limu_damping.params import input_health as health_params
-        from limu_damping.params.simulator import simulator_config
+        from limu_damping.params.profiles import PROFILE_PARAM
+        from limu_damping.params.simulator import SIMULATOR_SPECS, simulator_config
+        from limu_damping.params.spec import spec_table, with_profile
 
         self.cfg = cfg or SuiteConfig()
         c = self.cfg
@@ -339,19 +342,22 @@ class FaultSuite:
         self.duration_s = float(duration_s or end)
         self.progress = progress
         t0 = time.perf_counter()
-        self.sim = simulate_all(simulator_config({
-            'scenario': 'vehicle', 'duration_s': self.duration_s, 'seed': c.seed,
-            'vehicle_initial_stationary_s': c.stationary_s, 'gps_outlier_probability': 0.0,
-            'gps_outage_windows_s': [0.0, 0.0]}))
+        profile = {PROFILE_PARAM: c.sensor_profile}
+        sim_values = {'scenario': 'vehicle', 'duration_s': self.duration_s, 'seed': c.seed,
+                      'vehicle_initial_stationary_s': c.stationary_s, 'gps_outlier_probability': 0.0,
+                      'gps_outage_windows_s': [0.0, 0.0], **profile}
+        sim_values = {**with_profile(spec_table(SIMULATOR_SPECS), 'rlg_simulator', {}, sim_values),
+                      **sim_values}
+        self.sim = simulate_all(simulator_config(sim_values))
         self.t_sim_s = time.perf_counter() - t0
         imu, gps = self.sim.imu, self.sim.gps
         self.dt_ns = int(imu.t_ns[1] - imu.t_ns[0])
         self.w = imu.dtheta_b / (self.dt_ns * 1e-9)        # what the simulator publishes
         self.f = imu.dv_b / (self.dt_ns * 1e-9)
         self.gps = GpsStream.from_simulator(gps)
-        pv = primary_values()
+        pv = primary_values(overrides=profile)
         lla0 = self.sim.truth.lla[0]
-        sv = secondary_values(gps_lla0=lla0)
+        sv = secondary_values(overrides=profile, gps_lla0=lla0)
         hv = health_params.default_values(gps=True)
         hv['imu_lag_s'] = sv['imu_lag_s']
         self._mk = (primary_config_of(pv), secondary_config_of(sv),
@@ -485,11 +491,11 @@ class FaultSuite:
 def markdown_table(results, cfg: SuiteConfig, extra: str = '') -> str:
     """The table as Markdown (what ``limu-damping faults`` writes)."""
     out = ['# Fault-injection suite', '',
-           f'Vehicle run, seed {cfg.seed}, stationary {cfg.stationary_s:g} s, every fault from '
-           f't = {cfg.fault_start_s:g} s; evaluated up to {cfg.recovery_window_s:g} s after the fault '
-           f"end. Recovered: horizontal error back within {cfg.tol_m:g} m of the clean run's and "
-           'staying there. Flagged: fault names the nodes logged up to '
-           f'{cfg.flag_after_s:g} s after the fault end (level as in /diagnostics).', '']
+           f'Vehicle run, sensor profile {cfg.sensor_profile}, seed {cfg.seed}, stationary '
+           f'{cfg.stationary_s:g} s, every fault from t = {cfg.fault_start_s:g} s; evaluated up to '
+           f'{cfg.recovery_window_s:g} s after the fault end. Recovered: horizontal error back within '
+           f"{cfg.tol_m:g} m of the clean run's and staying there. Flagged: fault names the nodes "
+           f'logged up to {cfg.flag_after_s:g} s after the fault end (level as in /diagnostics).', '']
     if extra:
         out += [extra, '']
     out += ['| fault | window (s) | survived | NaN-free | detected | level | flagged (names) | log lines '

@@ -32,6 +32,9 @@ def add_arguments(p) -> None:
     p.add_argument('--tol', type=float, default=1.0,
                    help='recovered: horizontal error within this of the clean run, m (default 1)')
     p.add_argument('--seed', type=int, default=1)
+    p.add_argument('--sensor-profile', metavar='NAME', default='navigation_rlg',
+                   help='sensor profile of the simulated IMU and both levels (config/profiles/: '
+                        'navigation_rlg (default), tactical_fog, industrial_mems, consumer_mems)')
     p.add_argument('--no-plot', action='store_true', help='skip the PNG')
 
 
@@ -43,8 +46,8 @@ def _check_out(path: Path, force: bool) -> None:
 def run(args) -> int:
     from limu_damping.offline.fault_suite import FaultSuite, SuiteConfig, default_faults, markdown_table
 
-    cfg = SuiteConfig(seed=args.seed, fault_start_s=args.start, recovery_window_s=args.recovery_window,
-                      tol_m=args.tol)
+    cfg = SuiteConfig(seed=args.seed, sensor_profile=args.sensor_profile, fault_start_s=args.start,
+                      recovery_window_s=args.recovery_window, tol_m=args.tol)
     runs = default_faults(cfg.fault_start_s)
     if args.only:
         known = {label for label, _ in runs}
