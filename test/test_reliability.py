@@ -170,15 +170,42 @@ def test_process_summary_names_processor_rejections(tmp_path, capsys):
         assert json.loads(r.custom_data[PROCESSING_KEY])['processors'] == summary['processors']
 
 
-def test_wrong_message_type_is_one_line(tmp_path, capsys):
+@pytest.mark.parametrize('topic,expected', [('/limu/imu/raw', 'sensor_msgs/msg/Imu'),
+                                            ('/gps/fix', 'sensor_msgs/msg/NavSatFix'),
+                                            ('/gps/vel', 'geometry_msgs/msg/TwistWithCovarianceStamped')])
+def test_wrong_message_type_is_one_line(tmp_path, capsys, topic, expected):
+    from limu_damping.io.cdr import imu_bulk
     bag = tmp_path / 'in'
+    t = np.arange(1, 101, dtype=np.int64) * MS
     with BagWriter(bag) as w:
-        w.write_vector3([MS, 2 * MS], np.zeros((2, 3)), topic='/limu/imu/raw')
+        if topic != '/limu/imu/raw':
+            w.write_records('/limu/imu/raw', t, imu_bulk.encode_imu(t, np.zeros((100, 3)), np.tile(
+                [0.0, 0.0, 9.81], (100, 1))), imu_bulk.IMU_MSGTYPE)
+        if topic == '/gps/vel':                           # read beside the fixes only
+            w.write_navsatfix([MS, 2 * MS], np.tile(np.radians([55.0, 37.0, 0.0]) + [0, 0, 150.0],
+                                                    (2, 1)), np.ones((2, 3)), np.zeros(2, np.int64))
+        w.write_vector3([MS, 2 * MS], np.zeros((2, 3)), topic=topic)
     capsys.readouterr()
     assert main(['process', str(bag), '--out', str(tmp_path / 'o'), '--quiet']) == 2
     err = _err(capsys)
-    assert len(err) == 1 and ("topic '/limu/imu/raw' has type geometry_msgs/msg/Vector3Stamped, "
-                              'not sensor_msgs/msg/Imu') in err[0]
+    assert len(err) == 1 and (f"topic '{topic}' has type geometry_msgs/msg/Vector3Stamped, "
+                              f'not {expected}') in err[0]
+    assert not (tmp_path / 'o').exists()
+
+
+def test_process_refuses_a_misspelled_node_section_in_one_line(small_bag, tmp_path, capsys):
+    """A params file section that applies to no node (``primary_procesing:``) would leave every
+    value at its default without a word: one line naming it, exit 2, before any work."""
+    typo = tmp_path / 'typo.yaml'
+    typo.write_text('/**:\n  ros__parameters:\n    use_sim_time: false\n'
+                    'primary_procesing:\n  ros__parameters:\n    K_omega: 0.5\n')
+    capsys.readouterr()
+    assert main(['process', str(small_bag), '--out', str(tmp_path / 'o'), '--quiet',
+                 '--params', str(typo)]) == exit_codes.BAD_INPUT == 2
+    err = _err(capsys)
+    assert len(err) == 1 and err[0].startswith('limu-damping process: error: ')
+    assert "section 'primary_procesing' applies to no node" in err[0]
+    assert "did you mean 'primary_processing'?" in err[0] and not (tmp_path / 'o').exists()
 
 
 @pytest.mark.slow
