@@ -1,6 +1,7 @@
 """Live == offline on every fault: the nodes feed the core one message at a time, ``process`` and
 the fault suite in blocks; for every fault of ``limu-damping faults`` (and its combinations) the
-two runs of the same faulted stream agree on every rejection, reset, gap and re-alignment count
+two runs of the same faulted stream (the issue's cases among them: ``case3_jump_back_inside_a_block``
+is a backwards jump 0.1 s into a 0.2 s block) agree on every rejection, reset, gap and re-alignment count
 of both input paths, both processors and the GPS checks, and on the set of fault names logged.
 
 The run is the fault suite's node emulation (:mod:`limu_damping.offline.fault_suite`: input paths,
@@ -38,9 +39,7 @@ RUNS = [(n, [Fault(n, START_S, CAP_S.get(n), MAGNITUDE.get(n))]) for n in FAULTS
 RUNS += [(label, [_parse(n, START_S) for n in names]) for label, names in COMBINATIONS
          if 'gps_outage_300s:60' not in names]
 RUNS += [('combo_gps_outage+stuck_axis', [Fault('gps_outage_300s', START_S, 6.0),
-                                          Fault('stuck_axis', START_S + 1.0, 3.0)]),
-         # a backwards jump in the middle of a block (the blocks start every 0.2 s)
-         ('time_jump_back_inside_a_block', [Fault('time_jump_back', START_S + 0.1, 3.0)])]
+                                          Fault('stuck_axis', START_S + 1.0, 3.0)])]
 
 
 @pytest.fixture(scope='module')

@@ -332,20 +332,23 @@ def suite():
     runs = [(n, [Fault(n, cfg.fault_start_s, 30.0 if n == 'gps_outage_300s' else None)]) for n in FAULTS]
     runs += [(label, [_parse(n, cfg.fault_start_s) for n in names]) for label, names in COMBINATIONS]
     s = FaultSuite(cfg, faults=runs)
-    return s, {r.name: r for r in s.run()}
+    return s, {r.name: r for r in s.run()}, dict(runs)
 
 
 @pytest.mark.slow
 def test_every_fault_survived_nan_free_flagged_and_logged_once_per_burst(suite):
-    s, res = suite
-    assert set(FAULTS) <= set(res) and len(res) == len(FAULTS) + 2
+    s, res, parts = suite
+    from limu_damping.offline.fault_suite import COMBINATIONS
+    assert set(FAULTS) <= set(res) and len(res) == len(FAULTS) + len(COMBINATIONS)
     for name, r in res.items():
         assert r.survived and not r.error, (name, r.error)
         assert r.nan_free, name
         assert r.detected, (name, r.flagged, r.expected)
         assert r.level in ('WARN', 'ERROR') and r.message.startswith('input faults: '), name
-        # once per burst: a handful of lines for hundreds of bad samples
-        assert 1 <= r.log_lines <= 8 and r.log_lines <= r.events, (name, r.log_lines, r.events)
+        # once per burst: a handful of lines for hundreds of bad samples (a burst per part of a
+        # combination: 13 gaps 2 s apart are 13 bursts)
+        max_lines = 8 + 2 * (len(parts[name]) - 1)
+        assert 1 <= r.log_lines <= max_lines and r.log_lines <= r.events, (name, r.log_lines, r.events)
     for name in ('stuck_axis', 'saturated_axis', 'time_jump_back'):
         assert res[name].level == 'ERROR', name
     # the clean run itself: no fault named, and its error is the simulated GPS-aided level
@@ -354,7 +357,7 @@ def test_every_fault_survived_nan_free_flagged_and_logged_once_per_burst(suite):
 
 @pytest.mark.slow
 def test_every_fault_recovers_within_the_stated_time(suite):
-    s, res = suite
+    s, res, _ = suite
     for name, r in res.items():
         bound = RECOVERY_BOUND_S.get(name, DEFAULT_RECOVERY_BOUND_S)
         if bound is None:
@@ -364,7 +367,7 @@ def test_every_fault_recovers_within_the_stated_time(suite):
 
 @pytest.mark.slow
 def test_fault_effects_against_numbers(suite):
-    s, res = suite
+    s, res, _ = suite
     # rejected or replaced at the input: the navigation does not notice (same error as clean, 5 cm)
     # (+/-0.2 ms stamp jitter in motion is flagged; GPS-aided, the navigation does not notice it)
     for name in ('spike', 'spike_burst', 'dt_huge', 'stamp_garbage', 'duplicate', 'imu_cov_nan',
@@ -400,6 +403,23 @@ def test_fault_effects_against_numbers(suite):
     # named) and the secondary re-aligns from scratch (still re-aligning 20 s after the fault)
     r = res['accel_bias_step']
     assert 'divergences' in r.flagged and r.level == 'ERROR' and r.note == 're-aligning', r.flagged
+    # the issue's cases: a 6 s IMU dropout in motion re-aligns in motion (12 s without output,
+    # measured), as does a jump back in the middle of a block (as at a block's start: 11.9 s)
+    r = res['case1_imu_dropout_6s']
+    assert {'gap', 'imu_gaps'} <= set(r.flagged) and 'no output for' in r.note
+    assert r.recovery_s is not None and 8.0 <= r.recovery_s <= 15.0, r.recovery_s
+    r = res['case3_jump_back_inside_a_block']
+    assert {'time_jump', 'resets'} <= set(r.flagged) and r.level == 'ERROR'
+    assert abs(r.recovery_s - res['time_jump_back'].recovery_s) <= 0.5, r.recovery_s
+    # ... and with 100 ms lost every 2 s after the dropout the gaps are bridged: the navigation is
+    # back as soon as without them (without the bridging every gap restarts the alignment)
+    r = res['case10_realign_with_100ms_lost_every_2s']
+    dropout_end_ns = int((s.cfg.fault_start_s + 6.0) * 1e9)
+    back_s = (r.t_ns[r.t_ns > dropout_end_ns][0] - dropout_end_ns) * 1e-9
+    back1_s = (res['case1_imu_dropout_6s'].t_ns[res['case1_imu_dropout_6s'].t_ns > dropout_end_ns][0]
+               - dropout_end_ns) * 1e-9
+    print(f'case 10: navigating {back_s:.1f} s after the dropout (without the losses {back1_s:.1f} s)')
+    assert back_s <= back1_s + 2.0 and r.recovery_s == 0.0, (back_s, back1_s)
 
 
 def test_faults_command_writes_the_table_and_refuses_to_overwrite(tmp_path, capsys):

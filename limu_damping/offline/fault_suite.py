@@ -75,6 +75,14 @@ COMBINATIONS = [
     ('combo_spikes+imu_nan+gps_jump+gap_1s', ['spike_burst', 'gps_jump_100m@0.5', 'imu_nan@1.2',
                                               'gap_1s@2']),
     ('combo_gps_outage_60s+stuck_axis', ['gps_outage_300s:60', 'stuck_axis@10']),
+    # the issue's cases the stage pipeline models (the rest: docs/reliability.md): an IMU dropout
+    # longer than realign_gap_s in motion (case 1; at the end of a bag: test_reliability_secondary),
+    # a backwards jump in the middle of a 0.2 s block (case 3), the re-alignment after such a
+    # dropout with 100 ms lost every 2 s (case 10: the gaps are bridged)
+    ('case1_imu_dropout_6s', ['gap_60s:6']),
+    ('case3_jump_back_inside_a_block', ['time_jump_back@0.1']),
+    ('case10_realign_with_100ms_lost_every_2s', ['gap_60s:6'] + [f'gap_1s:0.1@{k}'
+                                                                 for k in range(8, 31, 2)]),
 ]
 
 
