@@ -16,6 +16,10 @@ export ROS_LOG_DIR ?= $(shell mktemp -d /tmp/limu_roslog.XXXXXX)
 export RMW_IMPLEMENTATION ?= rmw_fastrtps_cpp
 export MPLBACKEND := Agg
 export OPENBLAS_NUM_THREADS ?= 1
+# pytest-xdist workers: one per core, at most 4; a test file stays on one worker (its module
+# fixtures are built once). Each worker joins DDS on its own domain (test/conftest.py).
+TEST_WORKERS ?= $(shell n=$$(nproc); echo $$(( n < 4 ? n : 4 )))
+PYTEST := -m pytest -q -p no:cacheprovider -n $(TEST_WORKERS) --dist loadfile
 
 DEMO_OUT ?= out/demo
 
@@ -35,11 +39,11 @@ $(STAMP): requirements.txt setup.py
 
 # Everything (what .ci/run calls). Tiers: docs/testing.md.
 test: $(STAMP)
-	$(PY) -m pytest -q -p no:cacheprovider test
+	$(PY) $(PYTEST) test
 
 # The developer's loop: no ROS processes or DDS, nothing over ~5 s (lint included).
 test-fast: $(STAMP)
-	$(PY) -m pytest -q -p no:cacheprovider -m "not live and not slow" test
+	$(PY) $(PYTEST) -m "not live and not slow" test
 
 setup312: $(STAMP312)
 
@@ -55,7 +59,7 @@ $(STAMP312): requirements-ubuntu2404.txt setup.py
 
 # The fast tier on Ubuntu 24.04's stack (.ci/run runs it after `make test`).
 test312: $(STAMP312)
-	$(PY312) -m pytest -q -p no:cacheprovider -m "not live and not slow" test
+	$(PY312) $(PYTEST) -m "not live and not slow" test
 
 demo: $(STAMP)
 	$(PY) -m limu_damping.cli.demo --out $(DEMO_OUT) --overwrite

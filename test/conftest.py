@@ -11,6 +11,12 @@ import pytest
 # Set at import time so that every rclpy context and every child process of the run inherits them.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(random.Random(os.getpid()).randint(1, 100)))
+# pytest-xdist workers (``gw0``, ``gw1``, ...) inherit the run's domain; each takes its own so that
+# one worker's nodes never match another's.
+_worker = os.environ.get('PYTEST_XDIST_WORKER', '')
+if _worker.startswith('gw'):
+    os.environ['ROS_DOMAIN_ID'] = str(
+        (int(os.environ['ROS_DOMAIN_ID']) - 1 + 37 * int(_worker[2:])) % 100 + 1)
 os.environ['ROS_LOG_DIR'] = tempfile.mkdtemp(prefix='limu_test_roslog_')
 os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
 os.environ['MPLBACKEND'] = 'Agg'

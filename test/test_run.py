@@ -103,8 +103,12 @@ def test_sigint_closes_the_bag_cleanly(tmp_path):
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         t_end = time.monotonic() + 300     # start-up: seconds unloaded, much more at load 15
-        while time.monotonic() < t_end and not any(bag.glob('*.mcap')):
-            time.sleep(0.2)            # the recorder has opened the bag: the run is starting
+        # The recorder writes into a hidden sibling (renamed into place when closed): once its
+        # .mcap exists the run is recording.
+        while time.monotonic() < t_end and not any(tmp_path.glob(f'.{bag.name}.partial-*/*/*.mcap')):
+            assert proc.poll() is None, proc.communicate()[0]
+            time.sleep(0.2)
+        assert any(tmp_path.glob(f'.{bag.name}.partial-*/*/*.mcap')), 'the recorder never opened its bag'
         time.sleep(2.0)                # some recording (how much depends on the load)
         proc.send_signal(signal.SIGINT)
         out, _ = proc.communicate(timeout=120)
