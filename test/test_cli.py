@@ -104,6 +104,7 @@ def test_params_file_is_applied(tmp_path):
         assert br.topics['/limu/truth/angle'].count == 10
 
 
+@pytest.mark.slow
 def test_console_script_exit_codes(tmp_path):
     """As a process: argparse errors exit 2, an output refused before the work 2 with one line,
     success 0."""
@@ -116,3 +117,27 @@ def test_console_script_exit_codes(tmp_path):
     r = subprocess.run(cmd + ['--duration', '1', '--out', str(tmp_path / 'x')],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize('argv', [['--help'], ['report', '--help'], []])
+def test_only_the_chosen_command_is_imported(argv):
+    """The command list imports no command's module (the processors' numba stays out of
+    `limu-damping --help`), one command's help only its own, and every command is still listed."""
+    code = ('import sys\n'
+            'from limu_damping.cli.main import COMMANDS, main\n'
+            'try:\n'
+            f'    main({argv!r})\n'
+            'except SystemExit:\n'
+            '    pass\n'
+            'loaded = sorted(m.rsplit(".", 1)[1] for m in sys.modules\n'
+            '                if m.startswith("limu_damping.cli.commands."))\n'
+            'print(",".join(loaded)); print("numba" in sys.modules)\n')
+    res = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True, timeout=120)
+    loaded, numba_loaded = res.stdout.splitlines()[-2:]
+    if not argv or argv == ['--help']:
+        assert loaded == '' and numba_loaded == 'False'
+        listing = res.stdout + res.stderr
+        assert all(name in listing for name in ('simulate', 'process', 'evaluate', 'campaign'))
+    else:  # report builds on evaluate's module, nothing else
+        assert set(loaded.split(',')) == {argv[0], 'evaluate'}
+        assert res.stdout.startswith('usage: limu-damping report')

@@ -105,6 +105,7 @@ def test_pyins_drive_imported_processed_and_evaluated(pyins_files, capsys):
         assert name in m['not_available'] and name not in m
 
 
+@pytest.mark.slow
 def test_a_wrong_frame_statement_shows_in_the_evaluation(pyins_files):
     """The controls. The FRD file declared FLU (the option overrides its metadata line) is the IMU
     rolled by 180 deg, a rigid rotation the alignment takes up: positions are as good, and the

@@ -219,6 +219,7 @@ def _after_alignment(sim, sec, reference, t_from_s):
     return t, h, head
 
 
+@pytest.mark.slow
 def test_start_in_motion_reaches_standstill_accuracy(sim, reference):
     """The secondary started at 100 s (driving straight at 16 m/s: the stationary start cut away):
     it waits through the straight, aligns in motion after the turn at 135 s (window <= 60 s), its
@@ -240,6 +241,7 @@ def test_start_in_motion_reaches_standstill_accuracy(sim, reference):
     assert sec2.alignment['duration_s'] == pytest.approx(a['duration_s'])
 
 
+@pytest.mark.slow
 def test_long_imu_gap_in_motion_realigns_keeping_sensor_errors(sim, reference):
     """60 s of IMU lost while driving (130-190 s): the navigation is dropped, the sensor-error
     estimates are kept, and it re-aligns in motion; normal accuracy (TOL_M of the run without the

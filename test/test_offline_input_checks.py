@@ -183,6 +183,7 @@ def processed(faulty_bag):
     return {'summary': summary, 'out': out, 'ref': _reference(faulty_bag['bag'], pv, sv), 'sv': sv}
 
 
+@pytest.mark.slow
 def test_faults_are_counted_by_name(faulty_bag, processed):
     """Each injected fault shows up under its name, as many times as it was injected."""
     masks = faulty_bag['masks']

@@ -305,11 +305,14 @@ def test_secondary_killed_and_restarted_tight_coupling_applied_once(ros_env):
         sec = start('secondary_processing', sec_p, ros_env)
         n_diag = len(diags)
         # real-time window while the secondary is down (as in the primary restart above), until the
-        # new secondary's reader is in the graph and the primary's writer has matched it
+        # new secondary's reader is in the graph, the primary's writer has matched it, and the new
+        # secondary spins (its own diagnostics: no request sent yet, unlike the killed one's)
         feed.run(lambda f: sec.poll() is not None or (
             probe.new_endpoint('/limu/imu/corrected', 'secondary_processing', known)
             and any(int(v.get('output_subscribers', 0)) >= probe.subscribers('/limu/imu/corrected')
-                    for _, _, v in diag_values(diags[n_diag:], 'primary_processing'))),
+                    for _, _, v in diag_values(diags[n_diag:], 'primary_processing'))
+            and any(int(v.get('feedback_requests_sent', -1)) == 0
+                    for _, _, v in diag_values(diags[n_diag:], 'secondary_processing'))),
             pace=OUTAGE_PACE, gated=False)
         assert sec.poll() is None, stop(sec)
         k_restart = feed.sent(feed.imu)
@@ -323,6 +326,8 @@ def test_secondary_killed_and_restarted_tight_coupling_applied_once(ros_env):
         probe.close()
     imu = sim.imu
     n_sent = feed.sent(feed.imu)
+    for name, text in logs.items():                    # shown in full if an assertion fails
+        print(f'--- {name} log\n{text}')
 
     requests = [fb.decode_request(m) for m in reqs]
     sessions = list(dict.fromkeys(s for s, _ in requests))

@@ -63,6 +63,7 @@ def _rms(a, axis=0):
     return np.sqrt(np.mean(np.square(a), axis=axis))
 
 
+@pytest.mark.slow
 def test_vehicle_accuracy_against_truth(sim):
     """Huber filter, full reset: measured here horizontal RMS ~1.4 m (GPS 2.5 m with GM noise),
     velocity ~0.02 m/s, heading ~0.1 deg after convergence; 60 s outage drift a few metres."""
@@ -140,6 +141,7 @@ def test_streaming_equals_batch_across_imu_gaps(sim):
     _assert_identical(sec.outputs(), batch.outputs())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('mode', ['open_loop', 'partial', 'adaptive'])
 def test_damping_modes_navigate(sim, ref_short, mode):
     """Every mode gives a usable solution of the same quality on this (nearly linear) run."""
@@ -223,6 +225,7 @@ class _FakePrimary:
         return th, dv, echoes
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize('latency,drop', [(50, False), (600, True)])
 def test_tight_coupling_applies_every_correction_once(sim, ref_short, latency, drop):
     """Tight coupling through a fake primary with latency (and a lost echo): same navigation as the
@@ -268,6 +271,7 @@ def test_tight_coupling_applies_every_correction_once(sim, ref_short, latency, d
         assert sec.counts['feedback_timeouts'] >= 1 or sec.counts['late_echo_fixups'] >= 1
 
 
+@pytest.mark.slow
 def test_scale_factor_states_estimate_large_scale_factors():
     """21 states on a drive with large scale factors (accelerometers x, y: 3000, -2000 ppm; gyro z:
     1000 ppm, seen in the turns): the estimates converge to the truth within 3 sigma, the sigmas shrink

@@ -36,23 +36,20 @@ def main(argv: list[str] | None = None) -> int:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument('--debug', action='store_true', help='show tracebacks on errors')
     sub = parser.add_subparsers(dest='command', required=True)
-    loaded = {}
     argv = sys.argv[1:] if argv is None else argv
+    # Only the chosen command's module is imported (the others pull in numba, scipy, rosbags):
+    # every sub-command is listed by its help text, and the chosen one gets its full arguments.
+    chosen = next((arg for arg in argv if not arg.startswith('-')), None)
+    module = None
     for name, help_text in COMMANDS.items():
-        module_name = f'limu_damping.cli.commands.{MODULES.get(name, name)}'
-        try:
-            module = importlib.import_module(module_name)
-        except ModuleNotFoundError as exc:
-            if exc.name != module_name:
-                raise
-            continue  # not built yet
         p = sub.add_parser(name, help=help_text, description=help_text)
-        module.add_arguments(p)
-        loaded[name] = module
+        if name == chosen:
+            module = importlib.import_module(f'limu_damping.cli.commands.{MODULES.get(name, name)}')
+            module.add_arguments(p)
     args = parser.parse_args(argv)
     from limu_damping.params.spec import ParameterError
     try:
-        return int(loaded[args.command].run(args) or 0)
+        return int(module.run(args) or 0)
     except KeyboardInterrupt:
         return exit_codes.INTERRUPTED
     except ParameterError as exc:
