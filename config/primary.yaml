@@ -24,6 +24,10 @@
     degree_block_samples: 32
     # time constant (blocks) of the weighted prediction MSE. Allowed: [0.5, 1000000.0].
     degree_memory_blocks: 8.0
+    # a window spanning fewer net pulses than this (a slow staircase: the pulse interval near or
+    # above the window) outputs the moving average (degree 0, no ringing) until it spans twice as
+    # many; 0 = off. Allowed: [0, 1000000000].
+    slow_pulses_per_window: 4
     # discordance threshold in MAD-sigmas of the one-step residual. Allowed: [1.0, 1000.0].
     spike_threshold_mad: 8.0
     # threshold floor in angle quanta (quantization is not a spike). Allowed: [0.5, 1000000000.0].

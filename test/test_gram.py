@@ -165,7 +165,8 @@ def test_degree_switch_keeps_output_angle_continuous(seed):
     rng = np.random.default_rng(seed)
     n = 120_000
     y = np.floor(3.85e-3 * np.arange(n) + rng.random(n)).astype(np.int64)
-    r = AdaptiveSmoother(smoothing(window_length=257, degree_min=1, degree_max=3)).run(y)
+    r = AdaptiveSmoother(smoothing(window_length=257, degree_min=1, degree_max=3,
+                                   slow_pulses_per_window=0)).run(y)
     step = np.abs(np.diff(r['y_clean'] + r['delta']))
     switch = np.flatnonzero(np.diff(r['degree'].astype(int)))
     assert switch.size >= 10
@@ -176,6 +177,48 @@ def test_degree_switch_keeps_output_angle_continuous(seed):
     # the blend offset decays: the output stays within the raw quantization of the input
     err = (r['y_clean'] + r['delta'] - y)[300:]
     assert np.max(np.abs(err)) < 1.5                              # counts
+
+
+@pytest.mark.parametrize('readout', ['plain', 'dithered'])
+def test_slow_staircase_is_smoothed_without_ringing(readout):
+    # one pulse per ~260 samples (the static z gyro: 12.7 arcsec/s at 3.3 arcsec a pulse, a 257-sample
+    # window): the window-end fit of degree >= 1 rings at each step (overshoot up to ~0.6 counts, the
+    # +/-2 arcsec of Fig. 4 on a plain counter); the moving average of the slow mode does not.
+    # Error against the true angle, its constant lag (rate x (N - 1) / 2) removed.
+    rng = np.random.default_rng(31)
+    n = 200_000
+    theta = 3.85e-3 * np.arange(n) + np.cumsum(2.6e-4 * rng.standard_normal(n))   # counts; ARW
+    u = 0.5 if readout == 'plain' else rng.random(n)
+    y = np.floor(theta + u).astype(np.int64)
+    err = {}
+    for k in (0, 4):
+        r = AdaptiveSmoother(smoothing(slow_pulses_per_window=k)).run(y)
+        e = (r['y_clean'] + r['delta'] - theta)[1000:]
+        err[k] = np.abs(e - np.median(e)).max()
+    raw = np.abs((y - theta)[1000:] - np.median((y - theta)[1000:])).max()
+    assert err[4] < 0.3 and err[4] < 0.5 * raw                    # counts
+    if readout == 'plain':
+        assert err[0] > 0.5                                        # the ringing it removes
+
+
+def test_slow_output_leaves_when_the_rate_rises():
+    # 60 s at ~Earth rate on z (slow: moving average), then a turn at 0.2 counts/sample (51 pulses a
+    # window): from the first sample the window spans 8 pulses the output fit is the adaptive degree's
+    # again, and the only difference left is the switch offset, decaying by exp(-1/N) per sample
+    rng = np.random.default_rng(32)
+    n0, n1, N = 60_000, 40_000, 257
+    rate = np.concatenate((np.full(n0, 3.85e-3), np.full(n1, 0.2)))
+    y = np.floor(np.cumsum(rate) + rng.random(n0 + n1)).astype(np.int64)
+    out = {}
+    for k in (0, 4):
+        r = AdaptiveSmoother(smoothing(slow_pulses_per_window=k)).run(y)
+        out[k] = r['y_clean'] + r['delta']
+        deg = r['degree']
+    assert np.array_equal(deg, AdaptiveSmoother(smoothing(slow_pulses_per_window=0)).run(y)['degree'])
+    d = np.abs(out[4] - out[0])
+    assert d[20_000:n0].min() > 0.0                          # at rest the output differs (slow)
+    after = n0 + 60 + 20 * N                                 # 8 pulses reached, then 20 windows
+    assert d[after:].max() < 1e-6 * max(1.0, d[n0 - 1000:n0].max())    # counts
 
 
 def test_bad_arguments():

@@ -270,9 +270,11 @@ def test_bypass_outputs_raw_minus_compensation():
     assert np.max(np.abs(d)) < 5 * PULSE and np.all(np.isfinite(d))
 
 
-def test_smoothing_variance_matches_output_scatter():
+@pytest.mark.parametrize('slow_pulses', [0, 4])
+def test_smoothing_variance_matches_output_scatter(slow_pulses):
+    # at rest the slow-staircase output (4) is the moving average, whose increments scatter less
     t, dth, dv, _, _ = synthetic_imu(6, 60.0, drift_deg_h=(0, 0, 0))
-    p = PrimaryProcessor(_cfg(K_omega=0.0, degree_min=1, degree_max=1))
+    p = PrimaryProcessor(_cfg(K_omega=0.0, degree_min=1, degree_max=1, slow_pulses_per_window=slow_pulses))
     o = p.process(t, dth, dv)
     x = o.dtheta_b[5000:]
     emp = np.var(x - x.mean(0), axis=0)

@@ -33,6 +33,9 @@ PRIMARY_SPECS = [
     ParamSpec('degree_max', 3, 'highest polynomial degree (<= 4: int64 moments)', 0, 4),
     ParamSpec('degree_block_samples', 32, 'samples per degree decision', 1, 100000),
     ParamSpec('degree_memory_blocks', 8.0, 'time constant (blocks) of the weighted prediction MSE', 0.5, 1e6),
+    ParamSpec('slow_pulses_per_window', 4, 'a window spanning fewer net pulses than this (a slow '
+              'staircase: the pulse interval near or above the window) outputs the moving average '
+              '(degree 0, no ringing) until it spans twice as many; 0 = off', 0, 10**9),
     ParamSpec('spike_threshold_mad', 8.0, 'discordance threshold in MAD-sigmas of the one-step residual',
               1.0, 1e3),
     ParamSpec('spike_floor_pulses', 3.0, 'threshold floor in angle quanta (quantization is not a spike)',
@@ -156,6 +159,7 @@ class SmoothingConfig:
     degree_max: int                  # <= 4: the int64 moments cannot overflow
     degree_block_samples: int        # samples per degree decision
     degree_memory_blocks: float      # time constant of the weighted prediction MSE, in blocks
+    slow_pulses_per_window: int      # fewer net pulses over the window: output degree 0
     spike_threshold_mad: float       # discordance threshold, MAD-sigmas of the one-step residual
     spike_floor_pulses: float        # threshold floor, angle quanta
     spike_max_run: int               # consecutive discordant samples replaced at most
@@ -273,6 +277,7 @@ def primary_config(values: Mapping[str, Any] | None = None) -> PrimaryConfig:
             degree_max=int(v['degree_max']),
             degree_block_samples=int(v['degree_block_samples']),
             degree_memory_blocks=float(v['degree_memory_blocks']),
+            slow_pulses_per_window=int(v['slow_pulses_per_window']),
             spike_threshold_mad=float(v['spike_threshold_mad']),
             spike_floor_pulses=float(v['spike_floor_pulses']),
             spike_max_run=int(v['spike_max_run']),

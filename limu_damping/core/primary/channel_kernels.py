@@ -37,7 +37,7 @@ from limu_damping.core.primary.jit import njit, sources_digest
 __all__ = ['sample3', 'chunk3', 'subtract_comp', 'DEPENDENCIES_SHA256', 'dependencies_digest']
 
 #: sha256 of gram/kernels.py followed by epoch_sums.py (:func:`dependencies_digest`)
-DEPENDENCIES_SHA256 = '8bb399fdc88ada668766f90b3c7126622cb22828659589995609996a581c3376'
+DEPENDENCIES_SHA256 = '969a3b3172ce4123f523a21861f8a731483f036dd3d2b54a3726892435868b1c'
 
 
 def dependencies_digest() -> str:

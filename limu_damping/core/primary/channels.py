@@ -284,9 +284,11 @@ class ChannelBank:
             if self.bypass or not sm.warm or sm.E is None:
                 out[a] = self.q ** 2 / 6.0            # difference of two independent quantization errors
             else:
+                # the input noise from the adaptive degree's prediction MSE; the increment gain of
+                # the degree actually output (0 while a slow staircase gets the moving average)
                 m = sm.m_sel
                 var_y = sm.E[m] / (1.0 + sm.w.gain_pred[m])
-                out[a] = self.q ** 2 * var_y * self._inc_gain[m]
+                out[a] = self.q ** 2 * var_y * self._inc_gain[sm.m_out]
         return out
 
     @property

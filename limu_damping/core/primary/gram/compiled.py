@@ -34,6 +34,7 @@ class AdaptiveSmootherKernel(AdaptiveSmootherNumpy):
         I, F = self._I, self._F
         I[K.I_N], I[K.I_MMIN], I[K.I_MMAX] = self.N, self.m_min, self.m_max
         I[K.I_B], I[K.I_LMAD], I[K.I_MAXRUN] = self.B, self.L_mad, self.max_run
+        I[K.I_SLOWK] = self.slow_k
         for r in range(self.m_max + 1):
             I[K.I_BINOM_N + r] = wrap64(w.binom_N[r])
             I[K.I_BINOM_N1 + r] = wrap64(w.binom_N1[r])
@@ -59,7 +60,7 @@ class AdaptiveSmootherKernel(AdaptiveSmootherNumpy):
         """
         K, I, F = _gk, self._I, self._F
         keep = keep_scale and I[K.I_THRVALID] != 0
-        for k in (K.I_C, K.I_YLAST, K.I_BLKPOS, K.I_CONSEC, K.I_HEAD, K.I_EVALID):
+        for k in (K.I_C, K.I_YLAST, K.I_BLKPOS, K.I_CONSEC, K.I_HEAD, K.I_EVALID, K.I_SLOW):
             I[k] = 0
         if not keep:
             I[K.I_MADLEN] = I[K.I_THRVALID] = 0
@@ -72,6 +73,7 @@ class AdaptiveSmootherKernel(AdaptiveSmootherNumpy):
     # state views with the names of the reference class
     c = property(lambda self: int(self._I[_gk.I_C]))
     m_sel = property(lambda self: int(self._I[_gk.I_MSEL]))
+    m_out = property(lambda self: int(self._I[_gk.I_MOUT]))
     last_residual = property(lambda self: float(self._F[_gk.F_LASTRES]))
     n_spikes = property(lambda self: int(self._I[_gk.I_NSPIKES]),
                         lambda self, v: self._I.__setitem__(_gk.I_NSPIKES, v))

@@ -29,7 +29,8 @@ WARM_FACTOR = 2.0
 I_N, I_MMIN, I_MMAX, I_B, I_LMAD, I_MAXRUN = 0, 1, 2, 3, 4, 5
 I_C, I_YLAST, I_MSEL, I_BLKPOS, I_CONSEC, I_HEAD = 6, 7, 8, 9, 10, 11
 I_NSPIKES, I_NACC, I_MADLEN, I_EVALID, I_THRVALID, I_MOUT = 12, 13, 14, 15, 16, 17
-I_BINOM_N = 18
+I_SLOWK, I_SLOW = 18, 19          # slow_pulses_per_window; 1 while the output is the moving average
+I_BINOM_N = 20
 I_BINOM_N1 = I_BINOM_N + R_SLOTS
 I_S = I_BINOM_N1 + R_SLOTS
 I_HIST = I_S + R_SLOTS            # N slots: ring buffer of the window, I[I_HIST + head] is the oldest
@@ -169,6 +170,7 @@ def run(I, F, y, delta, y_clean, degree, residual, spike):
     """
     N, mmin, mmax = I[I_N], I[I_MMIN], I[I_MMAX]
     B, L_mad, max_run = I[I_B], I[I_LMAD], I[I_MAXRUN]
+    slow_k, slow = I[I_SLOWK], I[I_SLOW]
     c, y_last, m_sel, blk_pos = I[I_C], I[I_YLAST], I[I_MSEL], I[I_BLKPOS]
     consec, head, n_spk, n_acc = I[I_CONSEC], I[I_HEAD], I[I_NSPIKES], I[I_NACC]
     madlen, e_valid, thr_valid, m_out = I[I_MADLEN], I[I_EVALID], I[I_THRVALID], I[I_MOUT]
@@ -204,6 +206,12 @@ def run(I, F, y, delta, y_clean, degree, residual, spike):
             refresh = N == 1
         else:
             if c >= N:
+                # a slow staircase (the window before this sample, newest y_last, oldest
+                # hist[head], spans few net pulses) outputs the moving average: entered at a block
+                # end below slow_k, left at any sample at 2 slow_k or more
+                net = abs(y_last - hist[head])
+                if slow != 0 and net >= 2 * slow_k:
+                    slow = 0
                 m = m_sel
                 dy = yi - y_last
                 v = float(dy) - dpred[m]
@@ -238,6 +246,8 @@ def run(I, F, y, delta, y_clean, degree, residual, spike):
                         if E[d] < E[best]:
                             best = d
                     m_sel = best
+                    if slow == 0 and net < slow_k:
+                        slow = 1
                     for d in range(R_SLOTS):
                         blk[d] = 0.0
                     blk_pos = 0
@@ -304,17 +314,18 @@ def run(I, F, y, delta, y_clean, degree, residual, spike):
                 dpred[d] = _combine(d, Gp[g], Gp[g + 1], Gp[g + 2], Gp[g + 3], Gp[g + 4],
                                     s0, s1, s2, s3, s4)
             if not first:
-                g = m_sel * R_SLOTS
-                dlt = _combine(m_sel, Ge[g], Ge[g + 1], Ge[g + 2], Ge[g + 3], Ge[g + 4],
+                m_fit = 0 if slow != 0 else m_sel
+                g = m_fit * R_SLOTS
+                dlt = _combine(m_fit, Ge[g], Ge[g + 1], Ge[g + 2], Ge[g + 3], Ge[g + 4],
                                s0, s1, s2, s3, s4)
                 # a degree switch keeps the output angle continuous: the old fit minus the new one
                 # joins the offset, which decays over about a window
                 jump = 0.0
-                if m_out != m_sel:
+                if m_out != m_fit:
                     g = m_out * R_SLOTS
                     jump = _combine(m_out, Ge[g], Ge[g + 1], Ge[g + 2], Ge[g + 3], Ge[g + 4],
                                     s0, s1, s2, s3, s4) - dlt
-                    m_out = m_sel
+                    m_out = m_fit
                 ofs = jump + rho * ofs
                 dlt = dlt + ofs
         delta[i] = dlt
@@ -325,6 +336,7 @@ def run(I, F, y, delta, y_clean, degree, residual, spike):
     I[I_C], I[I_YLAST], I[I_MSEL], I[I_BLKPOS] = c, y_last, m_sel, blk_pos
     I[I_CONSEC], I[I_HEAD], I[I_NSPIKES], I[I_NACC] = consec, head, n_spk, n_acc
     I[I_MADLEN], I[I_EVALID], I[I_THRVALID], I[I_MOUT] = madlen, e_valid, thr_valid, m_out
+    I[I_SLOW] = slow
     F[F_THR], F[F_LASTRES], F[F_OFS] = thr, last_res, ofs
     I[I_S:I_S + R_SLOTS] = S
     F[F_DPRED:F_DPRED + R_SLOTS] = dpred

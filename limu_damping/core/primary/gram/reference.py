@@ -132,6 +132,7 @@ class AdaptiveSmootherNumpy:
         self.spike_k = float(smoothing.spike_threshold_mad)
         self.spike_floor = float(smoothing.spike_floor_pulses)
         self.max_run = int(smoothing.spike_max_run)
+        self.slow_k = int(smoothing.slow_pulses_per_window)
         # a degree switch's jump (old fit - new fit) decays by this factor per sample: over ~N samples
         self.blend_rho = float(np.exp(-1.0 / self.N))
         self.w = MomentWeights(self.N, self.m_max)
@@ -161,6 +162,7 @@ class AdaptiveSmootherNumpy:
         self.dpred = [0.0] * (self.m_max + 1)
         self.m_sel = self.m_max
         self.m_out = self.m_max          # the degree of the last output fit
+        self.slow = False                # the output is the moving average (a slow staircase)
         self.blend_offset = 0.0                # switch blend offset (counts) in the last output
         self.blk_pos = 0
         self.blk_acc = [0.0] * (self.m_max + 1)
@@ -195,6 +197,9 @@ class AdaptiveSmootherNumpy:
         spike = False
         residual = 0.0
         if self.c >= N:
+            net = abs(self.y_last - self.hist[0])
+            if self.slow and net >= 2 * self.slow_k:
+                self.slow = False
             m = self.m_sel
             dy = y - self.y_last
             v = dy - self.dpred[m]
@@ -217,6 +222,8 @@ class AdaptiveSmootherNumpy:
             self.blk_pos += 1
             if self.blk_pos == self.B:
                 self._end_block()
+                if not self.slow and net < self.slow_k:
+                    self.slow = True
             self.mad_buf.append(abs(residual))
             if len(self.mad_buf) == self.L_mad:
                 self.thr = self._threshold(float(np.median(np.array(self.mad_buf))))
@@ -260,11 +267,12 @@ class AdaptiveSmootherNumpy:
             Sf.append(float(v if -_TWO63 <= v < _TWO63 else wrap64(v)))
         for d in self.degrees:
             self.dpred[d] = combine(w.pred[d], Sf)
-        fit = combine(w.end[self.m_sel], Sf)
+        m_fit = 0 if self.slow else self.m_sel
+        fit = combine(w.end[m_fit], Sf)
         jump = 0.0
-        if self.m_out != self.m_sel:
+        if self.m_out != m_fit:
             jump = combine(w.end[self.m_out], Sf) - fit
-            self.m_out = self.m_sel
+            self.m_out = m_fit
         self.blend_offset = jump + self.blend_rho * self.blend_offset
         return fit + self.blend_offset
 
@@ -359,7 +367,8 @@ class AdaptiveSmootherNumpy:
             vd[0] = dy[0] - self.dpred[d]
             np.subtract(dy[1:], pred[d][:-1], out=vd[1:])
             v[d] = vd
-        deg, E, acc, blk_pos = self._blocks(v, L)
+        deg, E, acc, blk_pos, closes = self._blocks(v, L)
+        slow = self._slow_states(np.abs(ext[N - 1:N - 1 + L] - ext[:L]), closes)
         deg_prev = np.concatenate(([self.m_sel], deg[:-1]))
         v_sel = _select(deg_prev, degs, v)
         disc, mad_buf, thr_end = self._thresholds(np.abs(v_sel), L)
@@ -387,25 +396,28 @@ class AdaptiveSmootherNumpy:
         self.mad_buf, self.thr = mad_buf, thr_end
         self.c += L
         self.last_residual = float(v_sel[-1])
+        m_fit = np.where(slow, 0, deg)
         jump = np.zeros(L)
-        if deg[0] == deg[-1] and np.all(deg == deg[0]) and int(deg[0]) == self.m_out:
-            fit = _combine_into(w.end[int(deg[0])], Sf)
+        if m_fit[0] == m_fit[-1] and np.all(m_fit == m_fit[0]) and int(m_fit[0]) == self.m_out:
+            fit = _combine_into(w.end[int(m_fit[0])], Sf)
         else:
-            fits = {d: _combine_into(w.end[d], Sf) for d in degs}
-            fit = _select(deg, degs, fits)
-            deg_out = np.concatenate(([self.m_out], deg[:-1]))
-            sw = deg_out != deg
-            jump[sw] = _select(deg_out, degs, fits)[sw] - fit[sw]
+            fit_degs = sorted(set(degs) | {0})
+            fits = {d: _combine_into(w.end[d], Sf) for d in fit_degs}
+            fit = _select(m_fit, fit_degs, fits)
+            deg_out = np.concatenate(([self.m_out], m_fit[:-1]))
+            sw = deg_out != m_fit
+            jump[sw] = _select(deg_out, fit_degs, fits)[sw] - fit[sw]
         # offset_k = jump_k + rho offset_{k-1}, the operations of the per-sample path
         rho = self.blend_rho
         offset = lfilter([1.0], [1.0, -rho], jump, zi=[rho * self.blend_offset])[0]
         delta = fit + offset
-        self.m_out, self.blend_offset = int(deg[-1]), float(offset[-1])
+        self.m_out, self.blend_offset, self.slow = int(m_fit[-1]), float(offset[-1]), bool(slow[-1])
         return {'delta': delta, 'y_clean': Y, 'degree': deg.astype(np.int8), 'residual': v_sel,
                 'spike': replaced}, L
 
     def _blocks(self, v: dict, L: int):
-        """Block-wise EW MSE and the degree in use after each sample (exactly as :meth:`step`)."""
+        """Block-wise EW MSE and the degree in use after each sample (exactly as :meth:`step`), and
+        the blocks' last samples."""
         B, degs = self.B, self.degrees
         p0 = self.blk_pos
         first = min(B - p0, L)                      # samples completing the current block
@@ -454,6 +466,12 @@ class AdaptiveSmootherNumpy:
                 E[d] = float(Eb[i, -1])
             start = tail0
         deg[start:] = m_cur
+        if not nb:
+            closes = np.zeros(0, dtype=np.int64)
+        elif closes_first:
+            closes = first - 1 + B * np.arange(nb)
+        else:
+            closes = first + B - 1 + B * np.arange(nb)
         acc = [0.0] * (self.m_max + 1)
         if nb:
             lo = tail0
@@ -465,7 +483,28 @@ class AdaptiveSmootherNumpy:
             seg = v2[d][lo:]
             a0 = 0.0 if nb else self.blk_acc[d]
             acc[d] = float(np.cumsum(np.concatenate(([a0], seg)))[-1]) if seg.size else a0
-        return deg, E, acc, blk_pos
+        return deg, E, acc, blk_pos, closes
+
+    def _slow_states(self, net: np.ndarray, closes: np.ndarray) -> np.ndarray:
+        """The slow-staircase state in force at each sample, as :meth:`step` decides it: ``net`` the
+        net pulses of the window before each sample (``ext[i:i + N]``), ``closes`` the samples that
+        end a block. Left at any sample with ``net >= 2 slow_k``, entered at a block end with
+        ``net < slow_k`` (hysteresis: no flicker at the border); in force from that sample on."""
+        L = net.size
+        slow = np.empty(L, dtype=bool)
+        st, lo, k = self.slow, 0, self.slow_k
+        while lo < L:
+            if st:
+                hit = np.flatnonzero(net[lo:] >= 2 * k)
+            else:
+                c = closes[closes >= lo]
+                hit = c[net[c] < k] - lo
+            j = lo + int(hit[0]) if hit.size else L
+            slow[lo:j] = st
+            if j < L:
+                st = not st
+            lo = j
+        return slow
 
     def _thresholds(self, a: np.ndarray, L: int):
         """Discordance mask of ``a = |residual|`` against the block thresholds, the final MAD buffer
