@@ -200,6 +200,96 @@ def test_rate_zero_is_lossless_flow_control(ros_env, sim_bag):
     assert _same_cdr(got['/limu/imu/raw'], expected)
 
 
+# a reliable reader in its own process that says when it has received 20 messages (then the test
+# stops it with SIGSTOP: matched, but it acknowledges nothing more)
+_STALLING_READER = r"""
+import rclpy
+from sensor_msgs.msg import Imu
+from limu_damping.nodes.common import stream_qos
+rclpy.init()
+node = rclpy.create_node('stalling_reader')
+n = [0]
+def received(_msg):
+    n[0] += 1
+    if n[0] == 20:
+        print('received 20', flush=True)
+node.create_subscription(Imu, '/limu/imu/raw', received, stream_qos(5000))
+print('subscribed', flush=True)
+rclpy.spin(node)
+"""
+
+
+class _Lines:
+    """The stdout lines of a process, read by one thread (readline blocks)."""
+
+    def __init__(self, proc):
+        import queue
+        import threading
+
+        self.q: queue.Queue = queue.Queue()
+        self.seen = ''
+        threading.Thread(target=lambda: [self.q.put(ln) for ln in proc.stdout], daemon=True).start()
+
+    def wait_for(self, text: str, timeout_s: float) -> None:
+        import queue
+
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            try:
+                ln = self.q.get(timeout=0.5)
+            except queue.Empty:
+                continue
+            self.seen += ln
+            if text in ln:
+                return
+        raise AssertionError(f'no {text!r} within {timeout_s} s: {self.seen}')
+
+
+@pytest.mark.live
+@pytest.mark.slow
+def test_unacknowledged_tail_is_exit_5_naming_the_writer(ros_env, sim_bag):
+    """A reader that stops acknowledging in the middle of the replay: the replayer waits
+    ack_timeout_s for the tail, then names the writer and how many messages may be lost on one
+    stderr line and in its summary, and exits 5 (never 0 with the tail silently dropped)."""
+    import os
+    import signal
+
+    from limu_damping.params.exit_codes import NOT_ACKNOWLEDGED
+
+    n_imu = len(_bag_raw(sim_bag)['/limu/imu/raw'])
+    reader = subprocess.Popen([sys.executable, '-c', _STALLING_READER], env=ros_env,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    replay = None
+    said = _Lines(reader)
+    try:
+        said.wait_for('subscribed', 120.0)
+        replay = subprocess.Popen(REPLAY + [str(sim_bag), '--rate', '1', '--topics', '/limu/imu/raw',
+                                            '--no-clock', '--ros-args', '-p', 'ack_timeout_s:=2.0'],
+                                  env=ros_env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                  text=True)
+        said.wait_for('received 20', 120.0)
+        os.kill(reader.pid, signal.SIGSTOP)
+        out, err = replay.communicate(timeout=180)
+    finally:
+        if replay is not None and replay.poll() is None:
+            replay.kill()
+            replay.wait()
+        os.kill(reader.pid, signal.SIGCONT)
+        reader.terminate()
+        try:
+            reader.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            reader.kill()
+            reader.wait()
+    assert replay.returncode == NOT_ACKNOWLEDGED == 5, (replay.returncode, out, err)
+    lines = [ln for ln in err.splitlines() if ln.startswith('bag_replay: error:')]
+    assert len(lines) == 1, err
+    assert ('1 writer(s) not acknowledged by every reader within ack_timeout_s (2 s): /limu/imu/raw '
+            f'(published {n_imu}, up to {n_imu} of the last not acknowledged)') in lines[0], lines[0]
+    assert f'published {n_imu:9d} /limu/imu/raw' in out, out
+    assert f'unacknowledged /limu/imu/raw (up to {n_imu})' in out, out
+
+
 def _refusal(ros_env, bag):
     return subprocess.Popen(REPLAY + [str(bag), '--wait-for-subscribers', '0'], env=ros_env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
