@@ -10,6 +10,8 @@ outage of 60 s / 300 s from 900 s). Cases: the secondary fed
 * ``tight``: tight coupling, when ``process`` offers it (listed as not available otherwise);
 * ``tight_filter``: tight, with ``feedback_fusion: filter`` (the secondary's drift an observation of
   the primary's drift filters);
+* ``closed``: ``tight_filter`` with ``primary.attitude_from_secondary`` (the secondary's attitude,
+  latitude and speed as attitude fixes of the primary's Earth-rate invariant);
 * ``self_align``: as ``loose`` with ``attitude_source: self_alignment`` (for ``static``).
 
 Per run: ``secondary.horizontal_rms_m``, ``secondary.max_outage_drift_m``, ``secondary.heading_rms_deg``,
@@ -50,6 +52,10 @@ CASES = {
     'tight': {'secondary.coupling': 'tight'},
     # tight, the secondary's drift an observation of the primary's drift filters (one estimate)
     'tight_filter': {'secondary.coupling': 'tight', 'secondary.feedback_fusion': 'filter'},
+    # the loop closed as the Figs. 1 and 3 draw it: the drift as an observation, and the
+    # secondary's attitude, latitude and speed as attitude fixes of the primary's invariant
+    'closed': {'secondary.coupling': 'tight', 'secondary.feedback_fusion': 'filter',
+               'primary.attitude_from_secondary': True},
     # the attitude from a self-alignment instead of the bench parameters (the static bench's claim
     # without knowing the orientation)
     'self_align': {'primary.attitude_source': 'self_alignment'},

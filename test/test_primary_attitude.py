@@ -221,3 +221,26 @@ def test_fix_from_navigation_takes_the_rotation_block_and_the_horizontal_speed()
     assert fx.speed_mps == pytest.approx(10.0)               # body x turned 30 deg: still horizontal
     bad = fix_from_navigation(8, (np.nan, 0.0, 0.0, 1.0), P6, [0.0, 0.0, 0.0])
     assert not bad.valid() and np.isnan(bad.speed_mps) and np.isnan(bad.latitude_rad)
+
+
+def test_the_offline_fix_is_the_one_the_node_builds_from_odometry_and_fix():
+    """``process``'s closed loop builds the fix from the secondary's solution
+    (:func:`fix_from_solution`); the primary node builds it from the odometry the secondary node
+    publishes of the same solution (pose covariance rotation block = the attitude sigmas squared,
+    body velocity) and the fix's latitude. Both give the same fix (to rounding of the velocity
+    rotation)."""
+    from limu_damping.core.primary.attitude import fix_from_navigation, fix_from_solution
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        rot = Rotation.from_rotvec(rng.normal(0.0, 1.0, 3))
+        q, vel_n = rot.as_quat(), rng.normal(0.0, 10.0, 3)
+        lla = np.array([np.radians(rng.uniform(-80, 80)), 0.3, 120.0])
+        sigma = np.abs(rng.normal(0.0, 1e-3, 15))
+        pose_cov = np.zeros((6, 6))                       # as secondary_processing publishes it
+        pose_cov[:3, :3] = np.diag(sigma[0:3] ** 2)
+        pose_cov[3:, 3:] = np.diag(sigma[6:9] ** 2)
+        node = fix_from_navigation(11, q, pose_cov, rot.inv().apply(vel_n), lla[0])
+        off = fix_from_solution(11, lla, vel_n, q, sigma)
+        assert off.valid() and off.t_ns == node.t_ns and off.quat_nb == node.quat_nb
+        assert off.cov_rad2 == node.cov_rad2 and off.latitude_rad == node.latitude_rad
+        assert off.speed_mps == pytest.approx(node.speed_mps, rel=1e-12, abs=1e-12)

@@ -705,3 +705,60 @@ def test_a_drift_observation_is_one_estimate(sim):
     # ``external`` does, the estimate would not have moved at all)
     moved = (sharp['drift'] - none['drift']) / sharp['dc']
     assert np.all(moved > 0.3) and np.all(moved < 1.1), moved
+
+
+def _chain_run(bag, out, overrides):
+    """``process`` + ``evaluate`` as ``bench/bench_chain.py`` runs one case: the metrics, the
+    corrected rates and the primary's final status."""
+    from limu_damping.offline.evaluate import evaluate_run
+    from limu_damping.offline.process import process_bag
+    process_bag(bag, out, overrides=overrides, variants=False, progress=False, overwrite=True)
+    m = evaluate_run(out)
+    c = _corrected_and_fix(out)
+    return {'m': m, 'w': c['w'], 'status': c['doc']['primary_estimates']}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize('scenario', ['turntable', 'vehicle'])
+def test_tight_against_loose_on_the_turntable_and_at_vehicle_stops(tmp_path, scenario):
+    """What closing the loop changes, on the navigation-grade RLG of the defaults (900 s, seed 1:
+    ``bench_chain.py --duration-scale 0.5``, a development seed; figures in
+    bench/results/chain_coupling.md). Where it should differ, it does:
+
+    * ``feedback_fusion: external`` compensates the secondary's GPS-aided drift estimate at the
+      sensor level in place of the primary's: the corrected stream differs from the loose one, and
+      it is worse: with the invariant at the stops the primary's estimate is the sharper one, so the
+      residual drift of the corrected stream (RMS over the run, the norm over the axes) is larger
+      (measured: turntable 0.237 against 0.175 deg/h, vehicle 0.180 against 0.091 deg/h);
+    * ``feedback_fusion: filter`` takes the secondary's estimate only where its sigma is below the
+      primary's; here it never is (no observation taken on any axis), so the corrected stream is the
+      loose one bit for bit;
+    * with ``attitude_from_secondary`` the secondary's attitude reaches the primary's invariant at
+      the stops (attitude fixes used);
+
+    and the navigation is the same within 5 % in horizontal RMS whichever runs. This is why
+    ``coupling: loose`` is the default."""
+    from limu_damping.offline.simulate import resolve_simulator_values, write_bag
+    bag = tmp_path / 'raw'
+    write_bag(resolve_simulator_values({'scenario': scenario, 'duration_s': 900.0, 'seed': 1}), bag,
+              progress=False)
+    cases = {'loose': {},
+             'external': {'secondary.coupling': 'tight'},
+             'filter': {'secondary.coupling': 'tight', 'secondary.feedback_fusion': 'filter'}}
+    if scenario == 'vehicle':
+        cases['closed'] = {**cases['filter'], 'primary.attitude_from_secondary': True}
+    runs = {k: _chain_run(bag, tmp_path / k, v) for k, v in cases.items()}
+
+    def residual(k):
+        return float(np.linalg.norm(runs[k]['m']['primary.residual_drift_deg_per_h']))
+    lo, ext, fil = runs['loose'], runs['external'], runs['filter']
+    assert not np.array_equal(ext['w'], lo['w'])
+    assert residual('loose') < 0.9 * residual('external'), (residual('loose'), residual('external'))
+    assert fil['status']['secondary_drift_observations'] == [0, 0, 0]
+    assert np.array_equal(fil['w'], lo['w'])
+    if 'closed' in runs:
+        assert runs['closed']['status']['attitude_fixes_used'] > 0
+        assert lo['status']['attitude_fixes_used'] == 0
+    h0 = lo['m']['secondary.horizontal_rms_m']
+    for k, r in runs.items():
+        assert abs(r['m']['secondary.horizontal_rms_m'] - h0) <= 0.05 * h0, (k, r['m'])

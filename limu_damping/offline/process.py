@@ -713,7 +713,8 @@ def run_closed_loop(values: dict[str, Any], sec_values: dict[str, Any], released
                disable=not progress)
     loop_path, _ = secondary_input_path(sec_values)
     res = run_tight(primary_config_of(values), sec, loop_path, released, dtheta_b, dv_b, log_ns,
-                    pred.t_ns, block, int(round(values['time_jump_back_s'] * 1e9)), progress=bar)
+                    pred.t_ns, block, int(round(values['time_jump_back_s'] * 1e9)), progress=bar,
+                    attitude_link=bool(values['attitude_from_secondary']))
     bar.close()
     return (primary_run_of(res.outputs, res.primary), secondary_result(sec), res.received,
             {**res.path_counts, **gps_counts})

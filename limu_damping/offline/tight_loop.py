@@ -32,6 +32,7 @@ import numpy as np
 
 from limu_damping.core.common.coupling import PrimaryFeedback
 from limu_damping.core.input.path import Released, primary_published
+from limu_damping.core.primary.attitude import fix_from_solution
 from limu_damping.core.primary.processor import PrimaryProcessor
 
 __all__ = ['TightLoopError', 'TightResult', 'run_tight', 'SESSION', 'block_bounds']
@@ -80,14 +81,19 @@ def _slice(rel: Released, lo: int, hi: int) -> Released:
 
 
 def run_tight(primary_config, sec, sec_path, released: Released, dtheta_b, dv_b, log_ns,
-              predicted_t_ns, block: int, jump_back_ns: int, progress=None) -> TightResult:
+              predicted_t_ns, block: int, jump_back_ns: int, progress=None,
+              attitude_link: bool = False) -> TightResult:
     """The closed loop over the primary's released raw IMU ``released`` (increments ``dtheta_b``,
     ``dv_b``; ``log_ns``: the log time of each released sample's arrival) into the secondary
     ``sec`` (a :class:`SecondaryProcessor` with tight coupling, its GPS already added) through its
     input path ``sec_path``; ``predicted_t_ns``: the stamps the secondary's input path accepted in
-    the uncoupled pass (the GPS was checked on them)."""
+    the uncoupled pass (the GPS was checked on them). ``attitude_link`` (the primary's
+    ``attitude_from_secondary``): after each block the secondary's newest navigation solution
+    reaches the primary as an attitude fix (:func:`fix_from_solution`), as its odometry and fix
+    reach the primary node."""
     proc = PrimaryProcessor(primary_config)
     pf = PrimaryFeedback()
+    fix_ns = None                                    # the newest solution already sent as a fix
     sec.add_echo(pf.echo(), SESSION)                 # the primary's start-up echo: nothing applied
     outputs, history = [], []
     got_t, got_dt, got_w, got_a, got_log = [], [], [], [], []
@@ -114,6 +120,11 @@ def run_tight(primary_config, sec, sec_path, released: Released, dtheta_b, dv_b,
             got_w.append(rel.rate_b)
             got_a.append(rel.accel_b)
             got_log.append(np.asarray(log_ns[lo:hi], np.int64)[src[rel.arrival]])
+        if attitude_link:
+            nav = sec.newest_output()
+            if nav is not None and nav[0] != fix_ns:
+                fix_ns = nav[0]
+                proc.add_attitude_fix(fix_from_solution(*nav))
         req = sec.feedback_request()
         if req is not None:
             pf.on_request(SESSION, req)

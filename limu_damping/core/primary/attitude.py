@@ -36,7 +36,7 @@ from limu_damping.core.primary.epoch_sums import EpochSums
 from limu_damping.params.primary import AttitudeConfig
 
 __all__ = ['AttitudeFix', 'AttitudeSource', 'FIX_REJECT_REASONS', 'bench_C_nb', 'coarse_alignment',
-           'fix_from_navigation']
+           'fix_from_navigation', 'fix_from_solution']
 
 FIX_REJECT_REASONS = ('stale', 'nonfinite', 'inconsistent')
 _UP = np.array([0.0, 0.0, 1.0])
@@ -94,6 +94,19 @@ def fix_from_navigation(t_ns: int, quat_nb_xyzw, pose_cov_6x6, vel_b, latitude_r
         speed = float(math.hypot(v_n[0], v_n[1]))
     return AttitudeFix(int(t_ns), tuple(q.tolist()), tuple(map(tuple, P6[3:, 3:].tolist())),
                        float(latitude_rad), speed)
+
+
+def fix_from_solution(t_ns: int, lla, vel_n, quat_nb_xyzw, sigma) -> AttitudeFix:
+    """The secondary level's navigation solution as the primary node receives it from its odometry
+    and fix (:func:`fix_from_navigation`): ``lla`` (rad, rad, m), ``vel_n`` ENU m/s, ``C_nb`` as
+    ``(x, y, z, w)``, ``sigma`` the one-sigma of its 15 error states (the attitude ones about E, N, U
+    at 6:9, as the odometry's pose covariance carries them)."""
+    sig = np.asarray(sigma, float)[6:9]
+    P = np.diag(np.where(np.isfinite(sig), sig, 0.0) ** 2)
+    v = np.asarray(vel_n, float)
+    speed = float(math.hypot(v[0], v[1])) if np.all(np.isfinite(v)) else float('nan')
+    return AttitudeFix(int(t_ns), tuple(np.asarray(quat_nb_xyzw, float).tolist()),
+                       tuple(map(tuple, P.tolist())), float(np.asarray(lla, float)[0]), speed)
 
 
 def _skew(w: np.ndarray) -> np.ndarray:

@@ -304,6 +304,11 @@ class SecondaryProcessor:
         """Navigation solutions recorded since the last call (``clear``) or since the start."""
         return self.sampler.outputs(None if self.kf is None else self.kf.P, clear)
 
+    def newest_output(self):
+        """The newest navigation solution on the output grid, without taking it from
+        :meth:`outputs`: ``(t_ns, lla (3,), vel_n (3,), quat_nb (4,), sigma (15,))`` or None."""
+        return self.sampler.newest()
+
     def _recorder(self) -> EvaluationRecorder:
         if self.recorder is None:
             raise RuntimeError('evaluation records are off: build SecondaryProcessor(..., record=True)')

@@ -72,6 +72,13 @@ class NavOutputSampler:
         last = int(ts[-1])
         self._next_ns = self._next_ns + self._out_ns * ((last - self._next_ns) // self._out_ns + 1)
 
+    def newest(self):
+        """The newest recorded solution ``(t_ns, lla, vel_n, quat_nb, sigma)``, or None."""
+        if not self._rows:
+            return None
+        r = self._rows[-1]
+        return int(r[0][-1]), r[1][-1], r[2][-1], r[3][-1], r[4][-1]
+
     def outputs(self, P, clear: bool = True) -> NavOutputs:
         """Solutions recorded since the last call (``clear``) or since the start; ``P``: the filter
         covariance to attach (None without a filter)."""
