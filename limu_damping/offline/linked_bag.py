@@ -16,7 +16,7 @@ import os
 from pathlib import Path
 from typing import Any, Iterable, Iterator
 
-from limu_damping.io.bag import BagError, BagReader
+from limu_damping.io.bag import BagReader, InputBagError
 
 __all__ = ['LinkedBag', 'open_processed', 'input_reference', 'INPUTS_KEY']
 
@@ -145,7 +145,7 @@ def open_processed(path: str | Path) -> LinkedBag:
 
     Raises
     ------
-    BagError
+    InputBagError
         The referenced input bag is gone or is not the bag that was processed (one line, naming
         both and ``--copy-inputs``).
     """
@@ -157,14 +157,15 @@ def open_processed(path: str | Path) -> LinkedBag:
             return LinkedBag(output)
         src = _referenced_path(Path(path).resolve(), ref)
         if src is None:
-            raise BagError(f"processed bag {path} references its input bag {ref.get('path')}, which "
-                           "is missing (move both bags together, or process with --copy-inputs)")
+            raise InputBagError(f"processed bag {path} references its input bag {ref.get('path')}, "
+                                "which is missing (move both bags together, or process with "
+                                "--copy-inputs)")
         inputs = BagReader(src)
         if (inputs.message_count, inputs.start_ns) != (ref.get('message_count'), ref.get('start_ns')):
             inputs.close()
-            raise BagError(f'processed bag {path}: its input bag {src} has changed since it was '
-                           f"processed ({ref.get('message_count')} messages from "
-                           f"{ref.get('start_ns')} ns expected)")
+            raise InputBagError(f'processed bag {path}: its input bag {src} has changed since it '
+                                f"was processed ({ref.get('message_count')} messages from "
+                                f"{ref.get('start_ns')} ns expected)")
         return LinkedBag(output, inputs)
     except Exception:
         output.close()

@@ -17,6 +17,7 @@ from limu_damping.io.bag.topics import (
                                         TYPESTORE,
                                         WORLD_FRAME,
                                         BagError,
+                                        InputBagError,
                                         InputTopicError,
                                         OutputRefusedError,
                                         stamp,
@@ -27,5 +28,5 @@ from limu_damping.io.bag.writer import BagWriter, check_output_dir
 
 __all__ = ['TOPICS', 'SIMULATOR_TOPICS', 'IMU_FRAME', 'WORLD_FRAME', 'GPS_FRAME',
            'NAVSAT_COVARIANCE_TYPE_DIAGONAL_KNOWN', 'NAVSAT_SERVICE_GPS', 'TYPESTORE', 'BagError',
-           'InputTopicError', 'OutputRefusedError', 'check_output_dir', 'stamp', 'stamp_ns',
+           'InputBagError', 'InputTopicError', 'OutputRefusedError', 'check_output_dir', 'stamp', 'stamp_ns',
            'truth_odometry_arrays', 'BagReader', 'TopicInfo', 'BagWriter']

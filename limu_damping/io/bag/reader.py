@@ -13,7 +13,7 @@ import numpy as np
 from rosbags.rosbag2 import Reader
 
 from limu_damping.io.bag import mcap_fast
-from limu_damping.io.bag.topics import TYPESTORE, BagError, _one_line, stamp_ns
+from limu_damping.io.bag.topics import TYPESTORE, BagError, InputBagError, _one_line, stamp_ns
 from limu_damping.io.cdr import imu_bulk
 
 __all__ = ['BagReader', 'TopicInfo']
@@ -39,15 +39,16 @@ class BagReader:
     Raises
     ------
     BagError
-        Missing directory or metadata.yaml, unknown storage, damaged or truncated file (one line).
+        Missing directory or metadata.yaml (:class:`InputBagError`, bad input), unknown storage,
+        damaged or truncated file (one line).
     """
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         if not self.path.is_dir():
-            raise BagError(f'cannot read bag {self.path}: not a directory')
+            raise InputBagError(f'cannot read bag {self.path}: not a directory')
         if not (self.path / 'metadata.yaml').is_file():
-            raise BagError(f'cannot read bag {self.path}: metadata.yaml is missing')
+            raise InputBagError(f'cannot read bag {self.path}: metadata.yaml is missing')
         try:
             self._reader = Reader(self.path)
             self._reader.open()

@@ -56,6 +56,11 @@ class InputTopicError(BagError, BadInputError):
     """An input bag lacks a topic, or the topic has another message type than the one needed."""
 
 
+class InputBagError(BagError, BadInputError):
+    """An input bag is missing (no folder, no metadata.yaml), or the input bag a processed bag
+    references is gone or is not the bag that was processed."""
+
+
 def stamp(t_ns: int):
     """Rosbags ``builtin_interfaces/msg/Time`` from int64 nanoseconds (floor semantics)."""
     sec, nsec = divmod(int(t_ns), 1_000_000_000)
