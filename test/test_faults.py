@@ -327,20 +327,28 @@ DEFAULT_RECOVERY_BOUND_S = 15.0
 def suite():
     """Every fault once (the 300 s outage shortened to 30 s), evaluated 20 s after its end.
     ~20 s CPU (~60-90 s wall here under load): the slowest test of this file."""
-    from limu_damping.offline.fault_suite import COMBINATIONS, FaultSuite, SuiteConfig, _parse
+    from limu_damping.offline.fault_suite import (
+        COMBINATIONS,
+        RATE_CASES,
+        FaultSuite,
+        SuiteConfig,
+        _parse,
+    )
     cfg = SuiteConfig(recovery_window_s=20.0)
     runs = [(n, [Fault(n, cfg.fault_start_s, 30.0 if n == 'gps_outage_300s' else None)]) for n in FAULTS]
     runs += [(label, [_parse(n, cfg.fault_start_s) for n in names]) for label, names in COMBINATIONS]
-    s = FaultSuite(cfg, faults=runs)
+    s = FaultSuite(cfg, faults=runs, rate_cases=list(RATE_CASES))
     return s, {r.name: r for r in s.run()}, dict(runs)
 
 
 @pytest.mark.slow
 def test_every_fault_survived_nan_free_flagged_and_logged_once_per_burst(suite):
     s, res, parts = suite
-    from limu_damping.offline.fault_suite import COMBINATIONS
-    assert set(FAULTS) <= set(res) and len(res) == len(FAULTS) + len(COMBINATIONS)
+    from limu_damping.offline.fault_suite import COMBINATIONS, RATE_CASES
+    assert set(FAULTS) <= set(res) and len(res) == len(FAULTS) + len(COMBINATIONS) + len(RATE_CASES)
     for name, r in res.items():
+        if name in RATE_CASES:                  # valid data: test_case4_100hz_with_the_default_rate
+            continue
         assert r.survived and not r.error, (name, r.error)
         assert r.nan_free, name
         assert r.detected, (name, r.flagged, r.expected)
@@ -420,6 +428,21 @@ def test_fault_effects_against_numbers(suite):
                - dropout_end_ns) * 1e-9
     print(f'case 10: navigating {back_s:.1f} s after the dropout (without the losses {back1_s:.1f} s)')
     assert back_s <= back1_s + 2.0 and r.recovery_s == 0.0, (back_s, back1_s)
+
+
+@pytest.mark.slow
+def test_case4_100hz_with_the_default_rate(suite):
+    """The issue's case 4: the whole run at 100 Hz (increments summed over 10 samples) under the
+    parameter tables' imu_rate_hz (0, auto): the rate is taken from the stamps and named, no interval
+    is a gap, and the navigation stays within 1 m of the 1 kHz clean run's error (measured: worst
+    2.46 m against 2.28 m over 130-150 s, recovery 0)."""
+    _, res, _ = suite
+    r = res['case4_whole_run_at_100hz_rate_auto']
+    assert r.survived and r.nan_free and not r.error, r.error
+    assert r.note.startswith('imu_rate_hz 100 Hz (auto: median interval 10 ms)'), r.note
+    assert 'gaps: input 0, primary 0, secondary imu_gaps 0' in r.note, r.note
+    assert not {'gap', 'imu_gaps'} & set(r.flagged), r.flagged
+    assert r.recovery_s == 0.0 and r.worst_err_m <= r.clean_worst_err_m + 1.0, r.row()
 
 
 def test_faults_command_writes_the_table_and_refuses_to_overwrite(tmp_path, capsys):

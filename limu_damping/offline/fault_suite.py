@@ -43,7 +43,7 @@ from limu_damping.params.primary import PrimaryConfig
 from limu_damping.params.secondary import SecondaryConfig
 
 __all__ = ['SuiteConfig', 'FaultResult', 'FaultSuite', 'default_faults', 'EXPECTED', 'COMBINATIONS',
-           'markdown_table']
+           'RATE_CASES', 'markdown_table']
 
 _NS = 1_000_000_000
 #: a stretch longer than this without navigation output (10 Hz) after the fault end is a hole
@@ -84,6 +84,11 @@ COMBINATIONS = [
     ('case10_realign_with_100ms_lost_every_2s', ['gap_60s:6'] + [f'gap_1s:0.1@{k}'
                                                                  for k in range(8, 31, 2)]),
 ]
+#: whole-run cases after the combinations (valid data a configuration must not turn into garbage):
+#: label -> the factor the suite's IMU rate is divided by (increments summed over that many
+#: samples), processed under the parameter tables' imu_rate_hz (0, auto) as the node decides it
+#: (the issue's case 4: 100 Hz under a 1 kHz setting made every interval a gap)
+RATE_CASES = {'case4_whole_run_at_100hz_rate_auto': 10}
 
 
 @dataclass
@@ -122,10 +127,14 @@ class FaultResult:
     note: str = ''                       # e.g. 're-aligning' (no output yet after a reset)
     t_ns: np.ndarray = field(default=None, repr=False)      # output stamps and horizontal error
     h_err_m: np.ndarray = field(default=None, repr=False)   # (for the plot)
+    flag_expected: bool = True           # False: valid data, nothing to flag (detected: 'n/a')
 
     @property
     def detected(self) -> bool:
-        """The nodes named the fault (one of :data:`EXPECTED`), at level WARN or ERROR."""
+        """The nodes named the fault (one of :data:`EXPECTED`), at level WARN or ERROR (True for
+        valid data: nothing to detect)."""
+        if not self.flag_expected:
+            return True
         return bool(self.level in ('WARN', 'ERROR') and (not self.expected
                                                          or self.expected & set(self.flagged)))
 
@@ -136,7 +145,7 @@ class FaultResult:
                 'events': self.events, 'worst_err_m': round(self.worst_err_m, 3),
                 'clean_worst_err_m': round(self.clean_worst_err_m, 3),
                 'recovery_s': None if self.recovery_s is None else round(self.recovery_s, 2),
-                'error': self.error, 'note': self.note}
+                'error': self.error, 'note': self.note, 'flag_expected': self.flag_expected}
 
 
 class _Lines:
@@ -330,7 +339,7 @@ class FaultSuite:
     """Simulate once, run the clean pipeline once, then each fault from a snapshot."""
 
     def __init__(self, cfg: SuiteConfig | None = None, duration_s: float | None = None,
-                 faults=None, progress=None):
+                 faults=None, progress=None, rate_cases=()):
         from limu_damping.core.sim.simulator import simulate_all
         from limu_damping.offline.process import (
             primary_config_of,
@@ -346,7 +355,12 @@ class FaultSuite:
         self.cfg = cfg or SuiteConfig()
         c = self.cfg
         self.runs = faults if faults is not None else default_faults(c.fault_start_s)
-        end = max(max(f.end_s for f in fl) for _, fl in self.runs) + c.recovery_window_s + 1.0
+        self.rate_cases = list(rate_cases)
+        unknown = [k for k in self.rate_cases if k not in RATE_CASES]
+        if unknown:
+            raise ValueError(f'unknown rate case {unknown[0]!r} (known: {", ".join(RATE_CASES)})')
+        end = max([max(f.end_s for f in fl) for _, fl in self.runs] + [c.fault_start_s]) \
+            + c.recovery_window_s + 1.0
         self.duration_s = float(duration_s or end)
         self.progress = progress
         t0 = time.perf_counter()
@@ -368,11 +382,16 @@ class FaultSuite:
         sv = secondary_values(overrides=profile, gps_lla0=lla0)
         hv = health_params.default_values(gps=True)
         hv['imu_lag_s'] = sv['imu_lag_s']
-        self._mk = (primary_config_of(pv), secondary_config_of(sv),
-                    health_params.to_core(hv, self.dt_ns * 1e-9, pv['time_jump_back_s']),
+        self._profile, self._hv = profile, hv
+        self._mk = (primary_config_of(pv), secondary_config_of(sv), self._health_of(self.dt_ns, pv),
                     self.dt_ns, int(round(pv['gap_factor'] * self.dt_ns)),
                     int(round(sv['max_gap_s'] * 1e9)))
         self.block = max(int(round(c.block_s * _NS / self.dt_ns)), 1)
+
+    def _health_of(self, dt_ns: int, pv: dict) -> dict:
+        """The input checks' core configuration for a stream of period ``dt_ns``."""
+        from limu_damping.params import input_health as health_params
+        return health_params.to_core(self._hv, dt_ns * 1e-9, pv['time_jump_back_s'])
 
     # -- running ----------------------------------------------------------------------------------
     def _drive(self, pipe: _Pipeline, t, th, dv, wall, msg_faults, gps: GpsStream, t_stop_ns: int,
@@ -401,7 +420,8 @@ class FaultSuite:
         t_all, th_all, dv_all = imu.t_ns, imu.dtheta_b, imu.dv_b
         wall_all = t_all.copy()
         t0 = time.perf_counter()
-        snap_s = min(min(f.start_s for f in fl) for _, fl in self.runs) - 1.0
+        snap_s = min([min(f.start_s for f in fl) for _, fl in self.runs]
+                     + [self.cfg.fault_start_s]) - 1.0
         snap_ns = int(round(snap_s * _NS))
         ks = int(np.searchsorted(t_all, snap_ns, side='right'))
         pipe = _Pipeline(*self._mk)
@@ -420,8 +440,88 @@ class FaultSuite:
             results.append(self._one(label, faults, ks))
             if self.progress is not None:
                 self.progress(results[-1])
+        for label in self.rate_cases:
+            results.append(self._rate_case(label))
+            if self.progress is not None:
+                self.progress(results[-1])
         self.t_faults_s = time.perf_counter() - t0
         return results
+
+    def _rate_case(self, label: str) -> FaultResult:
+        """A case of :data:`RATE_CASES`: the whole run at the suite's rate / factor, through a pipeline
+        whose rate the node's rule decides from the first stamps under the parameter tables'
+        imu_rate_hz (auto); evaluated against truth like a fault at the fault start (worst error
+        and recovery over the same span as every fault, against the clean run at the full rate),
+        flagged with everything the nodes logged over the whole run."""
+        from limu_damping.core.common.imu_rate import probe_stamps, resolve_rate_hz
+        from limu_damping.offline.process import primary_config_of, primary_values
+        from limu_damping.params.primary import PRIMARY_SPECS
+
+        c = self.cfg
+        k = RATE_CASES[label]
+        imu = self.sim.imu
+        n = imu.t_ns.size // k * k
+        t = imu.t_ns[k - 1:n:k]
+        th = imu.dtheta_b[:n].reshape(-1, k, 3).sum(axis=1)
+        dv = imu.dv_b[:n].reshape(-1, k, 3).sum(axis=1)
+        table_rate = next(sp.default for sp in PRIMARY_SPECS if sp.name == 'imu_rate_hz')
+        err, note = '', ''
+        start = end = c.fault_start_s
+        t_eval_end = min(end + c.recovery_window_s, self.duration_s - 1.0)
+        pipe = None
+        try:
+            rate_hz, note = resolve_rate_hz(table_rate, probe_stamps(t))
+            pv = dict(primary_values(overrides={**self._profile, 'imu_rate_hz': table_rate}),
+                      imu_rate_hz=rate_hz)
+            dt_ns = int(round(1e9 / rate_hz))
+            _, sec_cfg, _, _, _, sec_gap = self._mk
+            pipe = _Pipeline(primary_config_of(pv), sec_cfg, self._health_of(dt_ns, pv), dt_ns,
+                             int(round(pv['gap_factor'] * dt_ns)), sec_gap)
+            saved = self.dt_ns, self.block
+            self.dt_ns, self.block = dt_ns, max(int(round(c.block_s * _NS / dt_ns)), 1)
+            try:
+                self._drive(pipe, t, th, dv, t.copy(), [], self.gps, int(t[-1]),
+                            np.zeros(self.gps.t_ns.size, bool))
+            finally:
+                self.dt_ns, self.block = saved
+            survived = True
+        except Exception as exc:  # noqa: BLE001 - a crash (or a refusal) is a result here
+            survived, err = False, f'{type(exc).__name__}: {exc}'
+        if pipe is None:
+            return FaultResult(label, 0.0, self.duration_s, False, True, [], 'OK', '', 0, 0,
+                               float('nan'), float('nan'), None, err, set(), note, flag_expected=False)
+        t_ns, lla = pipe.solution()
+        t_ns, h = self._h_error(t_ns, lla)
+        # the failure of the issue: every interval a gap (the input path's and the primary's own)
+        note += f"; gaps: input {pipe.p1.counts.get('gap', 0)}, primary {pipe.prim.n_gaps}"
+        note += f", secondary imu_gaps {pipe.sec.counts['imu_gaps']}"
+        survived = survived and bool((t_ns > int(round(end * _NS))).any())
+        nan_free = pipe.nan_outputs == 0 and pipe.n_withheld == 0
+        worst, clean_worst, rec = self._evaluate(t_ns, h, start, end, t_eval_end)
+        kinds = sorted({kd for _, kd in pipe.events})
+        return FaultResult(label, 0.0, self.duration_s, survived, nan_free, kinds,
+                           diagnostic_level(kinds), diagnostic_message(kinds), len(pipe.lines.lines),
+                           len(pipe.events), worst, clean_worst, rec, err, set(), note, t_ns, h,
+                           flag_expected=False)
+
+    def _evaluate(self, t_ns, h, start, end, t_eval_end):
+        """(worst error, the clean run's worst, recovery s) over [start, t_eval_end] (module docstring)
+        -- without the output-hole rule of :meth:`_one`."""
+        a_ns, b_ns = int(round(start * _NS)), int(round(t_eval_end * _NS))
+        win = (t_ns >= a_ns) & (t_ns <= b_ns)
+        hc = np.interp(t_ns, self.clean_t, self.clean_h)
+        worst = float(h[win].max()) if win.any() else float('nan')
+        cwin = (self.clean_t >= a_ns) & (self.clean_t <= b_ns)
+        clean_worst = float(self.clean_h[cwin].max()) if cwin.any() else float('nan')
+        post = (t_ns >= int(round(end * _NS))) & (t_ns <= b_ns)
+        rec = None
+        if post.any():
+            bad = np.flatnonzero(post & (h > hc + self.cfg.tol_m))
+            if bad.size == 0:
+                rec = 0.0
+            elif t_ns[bad[-1]] < t_ns[post][-1]:
+                rec = (t_ns[bad[-1] + 1] - end * _NS) * 1e-9
+        return worst, clean_worst, rec
 
     def _h_error(self, t_ns, lla):
         tr = self.sim.truth
@@ -496,6 +596,10 @@ class FaultSuite:
                            err, expected, note, t_ns, h)
 
 
+def _detected_text(r: FaultResult) -> str:
+    return 'n/a' if not r.flag_expected else ('yes' if r.detected else 'NO')
+
+
 def markdown_table(results, cfg: SuiteConfig, extra: str = '') -> str:
     """The table as Markdown (what ``limu-damping faults`` writes)."""
     out = ['# Fault-injection suite', '',
@@ -513,7 +617,7 @@ def markdown_table(results, cfg: SuiteConfig, extra: str = '') -> str:
         rec = 'no' if r.recovery_s is None else f'{r.recovery_s:.1f}'
         rec += f' ({r.note})' if r.note else ''
         out.append(f'| {r.name} | {r.start_s:g}–{r.end_s:g} | {"yes" if r.survived else "NO"} | '
-                   f'{"yes" if r.nan_free else "NO"} | {"yes" if r.detected else "NO"} | {r.level} | '
+                   f'{"yes" if r.nan_free else "NO"} | {_detected_text(r)} | {r.level} | '
                    f'{", ".join(r.flagged) or "-"} | {r.log_lines} | {r.worst_err_m:.2f} | '
                    f'{r.clean_worst_err_m:.2f} | {rec} |')
     for r in results:

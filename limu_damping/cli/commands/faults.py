@@ -44,17 +44,25 @@ def _check_out(path: Path, force: bool) -> None:
 
 
 def run(args) -> int:
-    from limu_damping.offline.fault_suite import FaultSuite, SuiteConfig, default_faults, markdown_table
+    from limu_damping.offline.fault_suite import (
+        RATE_CASES,
+        FaultSuite,
+        SuiteConfig,
+        default_faults,
+        markdown_table,
+    )
 
     cfg = SuiteConfig(seed=args.seed, sensor_profile=args.sensor_profile, fault_start_s=args.start,
                       recovery_window_s=args.recovery_window, tol_m=args.tol)
     runs = default_faults(cfg.fault_start_s)
+    rate_cases = list(RATE_CASES)
     if args.only:
-        known = {label for label, _ in runs}
+        known = {label for label, _ in runs} | set(rate_cases)
         unknown = [n for n in args.only if n not in known]
         if unknown:
             raise ValueError(f'unknown fault {unknown[0]!r} (known: {", ".join(sorted(known))})')
         runs = [r for r in runs if r[0] in args.only]
+        rate_cases = [k for k in rate_cases if k in args.only]
     out = Path(args.out)
     outs = [out] + ([] if args.no_plot else [out.with_suffix('.png')]) + \
         ([Path(args.json)] if args.json else [])
@@ -65,13 +73,15 @@ def run(args) -> int:
 
     def show(r):
         rec = 'no' if r.recovery_s is None else f'{r.recovery_s:.1f}'
+        det = 'n/a' if not r.flag_expected else 'yes' if r.detected else 'NO'
         print(f"{r.name:40s} {'yes' if r.survived else 'NO':4s} {'yes' if r.nan_free else 'NO':8s} "
-              f"{'yes' if r.detected else 'NO':3s} {r.level:5s} {r.log_lines:5d} {r.worst_err_m:8.2f} "
+              f"{det:3s} {r.level:5s} {r.log_lines:5d} {r.worst_err_m:8.2f} "
               f"{r.clean_worst_err_m:7.2f} {rec:>7s}  {', '.join(r.flagged) or '-'}", flush=True)
 
-    suite = FaultSuite(cfg, duration_s=args.duration, faults=runs, progress=show)
+    suite = FaultSuite(cfg, duration_s=args.duration, faults=runs, progress=show,
+                       rate_cases=rate_cases)
     print(f'simulated {suite.duration_s:.0f} s vehicle run in {suite.t_sim_s:.1f} s; '
-          f'{len(runs)} fault runs from t = {cfg.fault_start_s:g} s', flush=True)
+          f'{len(runs) + len(rate_cases)} fault runs from t = {cfg.fault_start_s:g} s', flush=True)
     print(head)
     results = suite.run()
     timing = (f'simulation {suite.t_sim_s:.1f} s, clean run {suite.t_clean_s:.1f} s, '
