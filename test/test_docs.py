@@ -1,4 +1,5 @@
-"""The user documentation holds together: the README stays short and every relative link resolves.
+"""The user documentation holds together: the README stays short, every relative link resolves and
+every documented ``limu-damping`` command line parses.
 
 A link is ``[text](target)`` in README.md, CHANGELOG.md and docs/*.md, outside code blocks; a
 target without a scheme must name a file or folder of the repository, and its ``#anchor`` (if any)
@@ -6,7 +7,12 @@ a heading of that Markdown file (GitHub's slugs).
 """
 from __future__ import annotations
 
+import argparse
+import contextlib
+import importlib
+import io
 import re
+import shlex
 from pathlib import Path
 
 import pytest
@@ -72,6 +78,76 @@ def test_every_relative_link_resolves(page):
         elif anchor and dest.suffix == '.md' and anchor not in _anchors(dest):
             broken.append(f'{target}: no heading with that anchor in {dest.relative_to(ROOT)}')
     assert not broken, f'{page.relative_to(ROOT)}: ' + '; '.join(broken)
+
+
+#: placeholders of a documented command line that stand for a number
+_NUMBER_PLACEHOLDERS = {'N', 'HZ', 'S', 'SECONDS', 'R'}
+
+
+def _command_lines(page: Path) -> list[str]:
+    """The ``limu-damping SUB ARGS`` lines of ``page`` (code-block lines and inline code spans, a
+    trailing ``# comment`` cut); a bare ``limu-damping SUB`` names the command and is left out, as
+    is an error message (``limu-damping SUB: error: ...``)."""
+    from limu_damping.cli.main import COMMANDS
+    text = page.read_text(encoding='utf-8')
+    spans = [line for block in _FENCE.findall(text) for line in block.splitlines()]
+    spans += [s.strip('`') for s in _INLINE_CODE.findall(_FENCE.sub('', text))]
+    pattern = re.compile(rf"limu-damping ((?:{'|'.join(COMMANDS)}) .*)")
+    lines = []
+    for span in spans:
+        m = pattern.search(span)
+        if m:
+            lines.append(re.split(r'\s+#\s', m.group(1))[0].strip())
+    return lines
+
+
+def _parse(argv: list[str]) -> argparse.Namespace:
+    """``argv`` (``SUB ARGS``) parsed by the sub-command's own arguments, as ``limu-damping`` does."""
+    from limu_damping.cli.main import COMMANDS, MODULES
+    assert argv[0] in COMMANDS, argv
+    module = importlib.import_module(f'limu_damping.cli.commands.{MODULES.get(argv[0], argv[0])}')
+    parser = argparse.ArgumentParser(prog=f'limu-damping {argv[0]}')
+    module.add_arguments(parser)
+    return parser.parse_args(argv[1:])
+
+
+def _as_argv(line: str) -> list[str]:
+    """A documented command line as argv: an optional ``[A | B]`` group as its first alternative,
+    ``A|B`` as A, a number placeholder (``N``, ``HZ``, ...) as 1."""
+    line = re.sub(r'\[([^\]]*)\]', lambda m: m.group(1).split(' | ')[0], line)
+    argv = [tok.split('|')[0] for tok in shlex.split(line)]
+    return ['1' if tok in _NUMBER_PLACEHOLDERS else tok for tok in argv if tok]
+
+
+@pytest.mark.parametrize('page', PAGES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_documented_command_line_parses(page):
+    """Each ``limu-damping`` command line in the pages is accepted by the command's parser (no
+    required option missing, no option that does not exist); nothing is run."""
+    wrong = []
+    for line in _command_lines(page):
+        err = io.StringIO()
+        try:
+            with contextlib.redirect_stderr(err):
+                _parse(_as_argv(line))
+        except SystemExit:
+            wrong.append(f'{line}: {err.getvalue().strip().splitlines()[-1]}')
+    assert not wrong, f'{page.name}: ' + '; '.join(wrong)
+
+
+def test_a_wrong_command_line_is_caught(tmp_path):
+    page = tmp_path / 'page.md'
+    page.write_text('Run `limu-damping evaluate out --reference-file ref.csv`, then\n```\n'
+                    'limu-damping simulate --duration N --out b   # the bag\n'
+                    'limu-damping import: error: imu.csv:4: not a number\n```\n'
+                    'or `limu-damping campaign SPEC --out DIR [--workers N | --serial]`, '
+                    'see `limu-damping process`.\n', encoding='utf-8')
+    lines = _command_lines(page)
+    assert lines == ['simulate --duration N --out b', 'evaluate out --reference-file ref.csv',
+                     'campaign SPEC --out DIR [--workers N | --serial]']
+    assert _as_argv(lines[2]) == ['campaign', 'SPEC', '--out', 'DIR', '--workers', '1']
+    _parse(_as_argv(lines[0]))
+    with pytest.raises(SystemExit), contextlib.redirect_stderr(io.StringIO()):
+        _parse(_as_argv(lines[1]))                                # --json is required
 
 
 def test_input_check_catalogue_names_every_fault():
