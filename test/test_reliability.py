@@ -391,6 +391,44 @@ def test_diagnostics_from_the_data_path_when_the_timer_is_starved(monkeypatch):
     assert len(sent) == n
 
 
+@pytest.mark.live
+@pytest.mark.slow
+def test_primary_diagnostics_keep_coming_under_a_backlog(ros_env):
+    """8000 Imu messages published at once into the primary node (diagnostics every 0.05 s): while
+    it works through them (>= 0.46 s at its 58 us per message) /diagnostics keep coming with
+    samples_in between the first and the last count, and the last one reports every sample.
+    The observable property only: this backlog does not starve the timer here either (the test
+    also passes with the data-path poll disabled); the poll's rule is the test above."""
+    from live_nodes import Probe, diag_values, start, stop
+    from sensor_msgs.msg import Imu
+
+    from limu_damping.nodes import common
+    n = 8000                                         # within the node's queue (qos_depth 10000)
+    t = np.arange(1, n + 1) * MS
+    w, f = np.zeros(3), np.array([0.0, 0.0, 9.81])
+    msgs = [common.imu_msg(int(t[k]), w, f) for k in range(n)]
+    probe = Probe('backlog_probe')
+    pub = probe.publisher(Imu, '/limu/imu/raw', common.stream_qos(n))
+    diags = probe.subscribe_diagnostics(common.stream_qos(1000))
+    proc = start('primary_processing', {'diagnostics_period_s': 0.05}, ros_env)
+    try:
+        probe.wait_matched({'/limu/imu/raw': 1}, {'primary': proc})
+        for m in msgs:
+            pub.publish(m)
+
+        def seen():
+            d = diag_values(diags, 'primary_processing')
+            return d and int(d[-1][2]['samples_in']) >= n
+        probe.spin_until(seen, 120, 'every sample', {'primary': proc})
+        counts = [int(v['samples_in']) for _, _, v in diag_values(diags, 'primary_processing')]
+    finally:
+        out = stop(proc)
+        probe.close()
+    assert counts[-1] == n, (counts, out)
+    during = [c for c in counts if 0 < c < n]
+    assert len(set(during)) >= 2, (counts, out)
+
+
 # ------------------------------------------------------------------------------- the IMU rate
 
 def _static_bag(path, rate_hz, n, jitter_ns=0, seed=0):
