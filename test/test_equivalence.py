@@ -36,8 +36,11 @@ ALIGNMENT_S = 8.0
 # before the IMU of its own stamp is processed (DDS gives no order between the GPS topics from the
 # replayer and the corrected IMU from the primary). With 0 (config/secondary.yaml) a fix that loses
 # that race is applied at the next epoch instead of at its stamp: mm-level differences, seen here.
-IMU_LAG_S = 0.3
-REPLAY_RATE = 0.0            # as fast as lossless (flow control)
+# At the replay's 4x a fix may lose up to 2 s of data, 0.5 s of wall time, to the IMU: sized for
+# load 15 (0.3 s as fast as lossless was lost once at load 11, with two test workers).
+IMU_LAG_S = 2.0
+REPLAY_RATE = 4.0            # with flow control on: lossless, and the race window above in wall time
+FLOW_WINDOW_S = 6.0          # above the secondary's own lag behind its input (IMU_LAG_S + smoothing)
 OUT_TOPICS = ('/limu/imu/corrected', '/limu/drift', '/limu/nav/odometry')
 NODES = ('primary_processing', 'secondary_processing')
 # Tolerances. Corrected rates: the node forms rate = increment / dt per message, the offline writer
@@ -123,7 +126,7 @@ def _run_live(bag, live, params_file, env):
             [sys.executable, '-m', 'limu_damping.cli.main', 'replay', str(bag), '--rate',
              str(REPLAY_RATE), '--topics', '/limu/imu/raw', '/gps/fix', '/gps/vel',
              '--wait-for-subscribers', '1', '--wait-topics', '/limu/imu/raw', '/gps/fix',
-             '/gps/vel', '--wait-timeout', '90'],
+             '/gps/vel', '--wait-timeout', '90', '--flow', 'on', '--flow-window', str(FLOW_WINDOW_S)],
             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         # no wall bound on the replay itself: flow control paces it to the chain, whatever the load
         probe.spin_until(lambda: procs['replay'].poll() is not None, 1800, 'the end of the replay')
@@ -182,8 +185,8 @@ def test_live_navigation_equal_to_offline(equivalence_run):
         live = r.read_odometry('/limu/nav/odometry')
     with BagReader(run['bag']) as r:
         t_last_imu = int(r.read_imu('/limu/imu/raw').t_ns[-1])
-    # Aligned after 8 s and navigating at 10 Hz to the end (the offline pass flushes the tail).
-    n_expected = int((DURATION_S - ALIGNMENT_S) * 10)
+    # Aligned after 8 s and navigating at 10 Hz to imu_lag_s before the end (offline as live).
+    n_expected = int((DURATION_S - ALIGNMENT_S - IMU_LAG_S) * 10)
     assert off['t_ns'].size >= n_expected - 10
     # Live, the node has processed the IMU up to imu_lag_s behind the last sample when the input
     # ends (it waits for more data; nothing is dropped): exactly the offline outputs up to there.

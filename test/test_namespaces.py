@@ -26,7 +26,9 @@ from limu_damping.io.bag import BagReader  # noqa: E402
 ROBOTS = {'/robot1': {'seed': 21, 'duration_s': 20.0}, '/robot2': {'seed': 22, 'duration_s': 24.0}}
 STATIONARY_S = 10.0
 ALIGNMENT_S = 6.0
-IMU_LAG_S = 0.3              # as test_equivalence: a fix racing the corrected IMU keeps its stamp
+IMU_LAG_S = 2.0              # as test_equivalence: a fix racing the corrected IMU keeps its stamp
+REPLAY_RATE = 4.0            # with flow control: the race window is IMU_LAG_S / 4 of wall time
+FLOW_WINDOW_S = 6.0
 OUT_TOPICS = ('imu/corrected', 'drift', 'nav/odometry')       # relative: in each recorder's
 NODES = ('primary_processing', 'secondary_processing')
 RATE_RTOL = 1e-12            # tolerances of test_equivalence.py (the reasons are stated there)
@@ -102,7 +104,8 @@ def _run_live(robots, env):
         for ns, r in robots.items():
             procs[f'{ns}/replay'] = subprocess.Popen(
                 [sys.executable, '-m', 'limu_damping.cli.main', 'replay', str(r['bag']), '--rate',
-                 '0', '--topics', '/limu/imu/raw', '/gps/fix', '/gps/vel',
+                 str(REPLAY_RATE), '--flow', 'on', '--flow-window', str(FLOW_WINDOW_S),
+                 '--topics', '/limu/imu/raw', '/gps/fix', '/gps/vel',
                  '--wait-for-subscribers', '1', '--wait-topics', '/limu/imu/raw', '/gps/fix',
                  '/gps/vel', '--wait-timeout', '90', '--ros-args', '-r', f'__ns:={ns}'],
                 env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
@@ -186,7 +189,7 @@ def test_each_secondary_navigates_on_its_own_inputs(two_pipelines):
             live = r.read_odometry('/limu/nav/odometry')
         with BagReader(robot['bag']) as r:
             t_last_imu = int(r.read_imu('/limu/imu/raw').t_ns[-1])
-        assert off['t_ns'].size >= int((ROBOTS[ns]['duration_s'] - ALIGNMENT_S) * 10) - 10
+        assert off['t_ns'].size >= int((ROBOTS[ns]['duration_s'] - ALIGNMENT_S - IMU_LAG_S) * 10) - 10
         # the node holds the last imu_lag_s of IMU when its input ends (test_equivalence.py)
         held = off['t_ns'] > t_last_imu - int(round(IMU_LAG_S * 1e9))
         off = {k: v[~held] for k, v in off.items()}

@@ -459,7 +459,7 @@ _CONSUMER = textwrap.dedent("""
     from sensor_msgs.msg import Imu
     from limu_damping.nodes import common
     out_path, stall_at, name, depth = sys.argv[1], int(sys.argv[2]), sys.argv[3], int(sys.argv[4])
-    stall_s = float(sys.argv[5])
+    stall_s, last_stamp = float(sys.argv[5]), int(sys.argv[6])
     rclpy.init()
     node = rclpy.create_node('slow_consumer')
     res = {name: [], 'lost': {name: 0}, 'stall': None}
@@ -485,9 +485,11 @@ _CONSUMER = textwrap.dedent("""
             node.create_subscription(Imu, '/limu/imu/corrected', on(name), common.stream_qos(depth))
     ex = EventsExecutor()
     ex.add_node(node)
+    # until the last sample (every reader gets it: a shallow one loses only inside the stall), or
+    # a quiet spell long enough for start-up and starvation at load 15
     last = time.monotonic()
     n_prev = 0
-    while time.monotonic() - last < (2.0 if n_prev else 300.0):   # start-up under load
+    while time.monotonic() - last < 300.0 and not (res[name] and res[name][-1] >= last_stamp):
         ex.spin_once(timeout_sec=0.05)
         if len(res[name]) != n_prev:
             n_prev = len(res[name])
@@ -542,7 +544,8 @@ def test_slow_consumer_does_not_make_the_primary_drop_input(ros_env, tmp_path):
     prim = start('primary_processing', {'imu_rate_hz': float(SLOW_RATE_HZ),
                                         'diagnostics_period_s': 0.25}, ros_env)
     cons = {name: subprocess.Popen([sys.executable, '-c', _CONSUMER, str(tmp_path / f'{name}.json'),
-                                    str(stall_at), name, str(depth), str(STALL_S)], env=ros_env,
+                                    str(stall_at), name, str(depth), str(STALL_S),
+                                    str(int(t_ns[-1]))], env=ros_env,
                                    stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
             for name, depth in (('deep', 10000), ('shallow', 100))}
     logs = {}

@@ -382,6 +382,9 @@ def test_live_nodes_tight_coupling(ros_env, tmp_path):
                                extra={'/limu/feedback/request': 1, '/limu/feedback/applied': 1})
         feed.run(pace=LIVE_PACE, procs=procs)
         probe.drain(got, int(imu.t_ns[-1]), then=2.5, procs=procs)   # held samples, echoes (1 s)
+        # the secondary's outputs to the end of its input (it holds imu_lag_s back and may wait for
+        # an echo): however far behind the load left it
+        probe.drain(fixes, int(imu.t_ns[-1]) - int(1e9), then=1.0, procs=procs)
     finally:
         logs = stop_all(procs)
         probe.close()
