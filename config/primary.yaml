@@ -26,8 +26,9 @@
     degree_memory_blocks: 8.0
     # a window spanning fewer net pulses than this (a slow staircase: the pulse interval near or
     # above the window) outputs the moving average (degree 0, no ringing) until it spans twice as
-    # many; 0 = off. Allowed: [0, 1000000000].
-    slow_pulses_per_window: 4
+    # many; 0 = off (the default: on a vehicle the level axes lag and keep more drift,
+    # docs/measurements.md; 4 for a slow plain counter). Allowed: [0, 1000000000].
+    slow_pulses_per_window: 0
     # discordance threshold in MAD-sigmas of the one-step residual. Allowed: [1.0, 1000.0].
     spike_threshold_mad: 8.0
     # threshold floor in angle quanta (quantization is not a spike). Allowed: [0.5, 1000000000.0].

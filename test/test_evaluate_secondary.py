@@ -105,8 +105,8 @@ def test_residual_drift_and_sensor_truth_follow_what_the_primary_compensated(pro
     """The raw stream (K_omega = 0, smoothing bypassed): its residual drift is the raw one and the
     secondary's gyro-bias truth is the whole drift (measured: ANEES 15.6, gyro block 2.2; a truth
     taken as the drift minus the published estimate, as if K_omega were 1, gives ~1e5). The corrected stream
-    hands on less drift than the raw one on every axis (measured ~[0.09, 0.10, 0.04] against
-    [0.16, 0.38, 0.32] deg/h)."""
+    hands on less drift than the raw one on every axis (measured [0.040, 0.072, 0.066] against
+    [0.180, 0.160, 0.422] deg/h; with slow_pulses_per_window 4, y is 0.170: docs/algorithms.md)."""
     from limu_damping.offline.evaluate import evaluate_run
     from limu_damping.offline.process import PRIMARY_COMPENSATION_TOPIC
     out, _ = processed

@@ -366,13 +366,13 @@ def test_reference_topics_navsatfix_and_odometry(sim_run, tmp_path, capsys):
         ref = reference_from_topic(r, '/ins/odometry', np.radians([30.0, 114.0, 0.0]) * [1, 1, 0])
     np.testing.assert_allclose(np.degrees(ref.lla[:, :2]), [[30.0, 114.0]] * 2)
     assert main(['evaluate', str(proc), '--json', str(tmp_path / 'x.json'), '--reference-topic',
-                 '/no/such']) == 1
+                 '/no/such']) == 2                            # bad input
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "has no topic '/no/such'" in err
     # a reference that does not overlap the outputs in time: one line naming both spans
     ref_csv = tmp_path / 'late.csv'
     ref_csv.write_text('time_s,lat_deg,lon_deg,h_m\n1000,55.75,37.62,150\n1001,55.75,37.62,150\n')
     assert main(['evaluate', str(proc), '--json', str(tmp_path / 'y.json'),
-                 '--reference-file', str(ref_csv)]) == 1
+                 '--reference-file', str(ref_csv)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and 'does not overlap the navigation outputs' in err

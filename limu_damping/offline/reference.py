@@ -30,6 +30,7 @@ from limu_damping.core.common import earth
 from limu_damping.io.bag import BagError, BagReader
 from limu_damping.io.text.series import ReferenceSeries
 from limu_damping.offline.process import PROCESSING_KEY, SIMULATOR_KEY, read_custom_json
+from limu_damping.params.exit_codes import BadInputError
 
 __all__ = ['ReferenceTrack', 'ReferenceError', 'simulator_origin', 'reference_from_topic',
            'reference_from_file', 'simulator_truth_reference', 'parse_origin', 'MAX_HOLE_PERIODS',
@@ -40,8 +41,9 @@ TRUTH_ODOMETRY_TOPIC = '/limu/truth/odometry'
 REFERENCE_FORMATS = ('csv', 'kf-gins')
 
 
-class ReferenceError(ValueError):
-    """The reference cannot be used as given; one line says why and what to give."""
+class ReferenceError(BadInputError):
+    """The reference cannot be used as given (bad input: exit 2); one line says why and what to
+    give."""
 
 
 def simulator_origin(reader: BagReader) -> np.ndarray | None:

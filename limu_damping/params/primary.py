@@ -33,9 +33,10 @@ PRIMARY_SPECS = [
     ParamSpec('degree_max', 3, 'highest polynomial degree (<= 4: int64 moments)', 0, 4),
     ParamSpec('degree_block_samples', 32, 'samples per degree decision', 1, 100000),
     ParamSpec('degree_memory_blocks', 8.0, 'time constant (blocks) of the weighted prediction MSE', 0.5, 1e6),
-    ParamSpec('slow_pulses_per_window', 4, 'a window spanning fewer net pulses than this (a slow '
+    ParamSpec('slow_pulses_per_window', 0, 'a window spanning fewer net pulses than this (a slow '
               'staircase: the pulse interval near or above the window) outputs the moving average '
-              '(degree 0, no ringing) until it spans twice as many; 0 = off', 0, 10**9),
+              '(degree 0, no ringing) until it spans twice as many; 0 = off (the default: on a vehicle the '
+              'level axes lag and keep more drift, docs/measurements.md; 4 for a slow plain counter)', 0, 10**9),
     ParamSpec('spike_threshold_mad', 8.0, 'discordance threshold in MAD-sigmas of the one-step residual',
               1.0, 1e3),
     ParamSpec('spike_floor_pulses', 3.0, 'threshold floor in angle quanta (quantization is not a spike)',
