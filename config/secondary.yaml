@@ -284,9 +284,16 @@
     # (body_frame_id, input_frame_id, base_link, base_footprint): a velocity in another frame is
     # rejected and counted. Allowed: any str.
     gps_vel_frame_id: ''
-    # GPS messages older than the newest IMU stamp by more than imu_lag_s + this are dropped as late
-    # (counted), s. Allowed: [0.0, inf].
+    # GPS messages older than the newest IMU stamp by more than imu_lag_s + this (plus the sustained
+    # latency below) are dropped as late (counted), s. Allowed: [0.0, inf].
     gps_max_late_s: 0.5
+    # Largest sustained GPS latency (the smallest lateness of the last gps_latency_messages) added
+    # to the late threshold; the messages are applied late by velocity extrapolation, in a 2 m/s^2
+    # turn 1 s costs ~1 m, s. Allowed: [0.0, 10.0].
+    gps_max_latency_s: 1.0
+    # GPS messages (fixes and velocities) over which the sustained latency is the smallest lateness.
+    # Allowed: [1, 1000].
+    gps_latency_messages: 6
     # No valid fix for this long (IMU time) is reported as a GPS outage, s. Allowed: (0.0, inf].
     gps_outage_s: 5.0
     # Exit (code 0) once every publisher of the IMU input is gone and no message arrived for this

@@ -14,10 +14,12 @@ S = 1_000_000_000
 
 
 def _sim_bag(path, duration_s, rest_s, seed=3, imu_drop=None, imu_shift_s=0.0, accel_fault=None,
-             **extra):
+             gps_log_late_s=0.0, **extra):
     """A simulated vehicle bag (Imu, GPS fix and velocity); ``imu_drop`` (a, b) s: the IMU messages
     stamped in [a, b) left out; ``imu_shift_s``: every IMU stamp moved by that much;
-    ``accel_fault`` (a, b, m/s^2): that much added to the x specific force over [a, b) s."""
+    ``accel_fault`` (a, b, m/s^2): that much added to the x specific force over [a, b) s;
+    ``gps_log_late_s``: every GPS message logged that long after its stamp (the IMU's log time is
+    its stamp)."""
     from limu_damping.core.sim.simulator import simulate_all
     from limu_damping.params.simulator import simulator_config
     ch = simulate_all(simulator_config({'scenario': 'vehicle', 'duration_s': float(duration_s),
@@ -33,9 +35,33 @@ def _sim_bag(path, duration_s, rest_s, seed=3, imu_drop=None, imu_shift_s=0.0, a
     t = t + int(round(imu_shift_s * S))
     with BagWriter(path) as w:
         w.write_imu_increments(t[keep], ch.imu.dtheta_b[keep], dv[keep], 1e-3)
-        w.write_navsatfix(ch.gps.t_ns, ch.gps.lla, ch.gps.sigma_pos_enu, ch.gps.status)
-        w.write_twist_cov(ch.gps.t_ns, ch.gps.vel_n, ch.gps.sigma_vel)
+        if gps_log_late_s:
+            _write_gps_logged_late(w, ch.gps, int(round(gps_log_late_s * S)))
+        else:
+            w.write_navsatfix(ch.gps.t_ns, ch.gps.lla, ch.gps.sigma_pos_enu, ch.gps.status)
+            w.write_twist_cov(ch.gps.t_ns, ch.gps.vel_n, ch.gps.sigma_vel)
     return path
+
+
+def _write_gps_logged_late(w, gps, late_ns):
+    """GPS fix and velocity records stamped as simulated, logged ``late_ns`` later."""
+    from limu_damping.io.cdr import imu_bulk
+    n = gps.t_ns.size
+    cov = np.zeros((n, 9))
+    cov[:, [0, 4, 8]] = np.broadcast_to(np.asarray(gps.sigma_pos_enu, float).reshape(n, -1), (n, 3)) ** 2
+    lla_deg = np.c_[np.degrees(gps.lla[:, 0]), np.degrees(gps.lla[:, 1]), gps.lla[:, 2]]
+    fixes = imu_bulk.encode_navsatfix(gps.t_ns, 'gps_link', np.asarray(gps.status, np.int8), 1,
+                                      lla_deg, cov, 2)
+    dbl = np.zeros((n, 42))
+    dbl[:, 0:3] = gps.vel_n
+    dbl[:, [6, 13, 20]] = np.broadcast_to(np.asarray(gps.sigma_vel, float).reshape(n, -1), (n, 3)) ** 2
+    dbl[:, [27, 34, 41]] = 1e12
+    vels = imu_bulk.encode_stamped_doubles(gps.t_ns, 'enu', dbl)
+    for k in range(n):
+        log_ns = int(gps.t_ns[k]) + late_ns
+        w.write_raw('/gps/fix', log_ns, fixes[k].tobytes(), 'sensor_msgs/msg/NavSatFix')
+        w.write_raw('/gps/vel', log_ns, vels[k].tobytes(),
+                    'geometry_msgs/msg/TwistWithCovarianceStamped')
 
 
 def _process(bag, out, capsys, *sets):
@@ -71,6 +97,56 @@ def test_imu_stamps_shifted_against_gps(tmp_path, capsys):
     rc, out, err = _process(bag, tmp_path / 'out', capsys)
     assert rc in (0, 4), err
     assert 'Traceback' not in err and len(err.strip().splitlines()) <= 3
+
+
+def _nav_fix_lla(bag):
+    """Log times and (lat, lon) deg of the written /limu/nav/fix."""
+    from limu_damping.io.bag.topics import TYPESTORE
+    t, lat_lon = [], []
+    with BagReader(bag) as r:
+        for topic, msgtype, log_ns, raw in r.raw_messages():
+            if topic == '/limu/nav/fix':
+                m = TYPESTORE.deserialize_cdr(raw, msgtype)
+                t.append(log_ns)
+                lat_lon.append((m.latitude, m.longitude))
+    return np.array(t, np.int64), np.array(lat_lon)
+
+
+@pytest.mark.slow
+def test_gps_logged_late_keeps_the_navigation(tmp_path, capsys):
+    """Every GPS message logged 0.8 s after its stamp (a receiver's latency), more than
+    gps_max_late_s: the first gps_latency_messages - 1 fixes and velocities are dropped as late,
+    the stream's sustained latency is then taken into the late threshold and the rest are applied
+    late, each counted (gps_latency_applied) and named in the summary line and the metadata. The
+    navigation is the on-time run's: outputs to the end (771 against 781: the in-motion alignment
+    ends 1 s later), positions at the same times within 0.5 m (measured 0.31 m, seed 3, used only
+    here; the velocity extrapolation over 0.8 s in a 2 m/s^2 turn is 0.64 m at most)."""
+    from limu_damping.offline.process import PROCESSING_KEY, summary_line
+    late = _sim_bag(tmp_path / 'late', 120, 35, gps_log_late_s=0.8)
+    rc, out, err = _process(late, tmp_path / 'out_late', capsys)
+    assert rc == 0, err
+    summary = json.loads(out)
+    sec = summary['input_checks']['secondary']
+    n_gps = 2 * 120                                        # 1 Hz fixes and velocities
+    assert sec['gps_late'] == 2 * 5                        # gps_latency_messages 6: 5 each
+    assert sec['gps_late'] + sec['gps_latency_applied'] in (n_gps - 2, n_gps)
+    assert 'gps_latency_applied' in summary_line(summary)
+    with BagReader(tmp_path / 'out_late') as r:
+        assert json.loads(r.custom_data[PROCESSING_KEY])['input_checks'] == summary['input_checks']
+    on_time = _sim_bag(tmp_path / 'on_time', 120, 35)
+    rc, out, err = _process(on_time, tmp_path / 'out_on_time', capsys)
+    assert rc == 0, err
+    assert 'gps_late' not in json.loads(out)['input_checks']['secondary']
+    t_late, ll_late = _nav_fix_lla(tmp_path / 'out_late')
+    t_ref, ll_ref = _nav_fix_lla(tmp_path / 'out_on_time')
+    # the in-motion alignment waits for GPS velocity: the late stream starts it up to ~1 s later
+    assert t_late.size > 500 and t_late[-1] == t_ref[-1] and 0 <= t_late[0] - t_ref[0] <= 2 * S
+    common = np.isin(t_late, t_ref)                       # all but the first (the alignment's)
+    assert common[1:].all()
+    ll_late, ll_ref = ll_late[common], ll_ref[np.isin(t_ref, t_late)]
+    d_n = np.radians(ll_late[:, 0] - ll_ref[:, 0]) * 6.378e6
+    d_e = np.radians(ll_late[:, 1] - ll_ref[:, 1]) * 6.378e6 * np.cos(np.radians(ll_ref[:, 0]))
+    assert np.hypot(d_n, d_e).max() < 0.5
 
 
 @pytest.mark.slow

@@ -52,7 +52,14 @@ GPS_HEALTH_SPECS = [
                                'but a body frame (body_frame_id, input_frame_id, base_link, '
                                'base_footprint): a velocity in another frame is rejected and counted'),
     _P('gps_max_late_s', 0.5, 'GPS messages older than the newest IMU stamp by more than imu_lag_s + '
-                              'this are dropped as late (counted), s', low=0.0),
+                              'this (plus the sustained latency below) are dropped as late '
+                              '(counted), s', low=0.0),
+    _P('gps_max_latency_s', 1.0, 'Largest sustained GPS latency (the smallest lateness of the last '
+                                 'gps_latency_messages) added to the late threshold; the messages '
+                                 'are applied late by velocity extrapolation, in a 2 m/s^2 turn '
+                                 '1 s costs ~1 m, s', low=0.0, high=10.0),
+    _P('gps_latency_messages', 6, 'GPS messages (fixes and velocities) over which the sustained '
+                                  'latency is the smallest lateness', low=1, high=1000),
     _P('gps_outage_s', 5.0, 'No valid fix for this long (IMU time) is reported as a GPS outage, s',
        low=0.0, low_open=True),
 ]
@@ -76,6 +83,8 @@ def to_core(v: Mapping[str, Any], nominal_dt_s: float, jump_back_s: float = 0.5)
     if 'gps_outage_s' in v:
         out.update({'gps_expected_frame_id': v['gps_frame_id'], 'gps_outage_s': v['gps_outage_s'],
                     'gps_max_late_s': v['gps_max_late_s'],
+                    'gps_max_latency_s': v['gps_max_latency_s'],
+                    'gps_latency_messages': v['gps_latency_messages'],
                     'gps_vel_expected_frame_id': v['gps_vel_frame_id'],
                     'gps_vel_body_frame_ids': tuple(f for f in (
                         v.get('body_frame_id', ''), v['input_frame_id'], 'base_link',

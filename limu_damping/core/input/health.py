@@ -28,6 +28,7 @@ log them once per burst and name them in /diagnostics (:func:`diagnostic_level`)
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 
@@ -87,6 +88,8 @@ FAULT_TEXT = {
     'gps_bad_covariance': 'GPS covariance NaN/negative: fallback sigma used',
     'gps_wrong_frame_id': 'GPS message with an unexpected frame_id rejected',
     'gps_out_of_order': 'GPS fix older than the previous one',
+    'gps_latency_applied': "GPS message behind the IMU by the stream's sustained latency "
+                           '(within gps_max_latency_s): applied late',
     'gps_outage': 'no valid GPS fix (outage): inertial only',
     'gps_vel_invalid': 'GPS velocity with NaN/Inf ignored',
     'gps_vel_wrong_frame': 'GPS velocity not in an ENU frame (a body or unexpected frame_id) rejected',
@@ -436,6 +439,11 @@ class GpsInputCheck:
         self.max_len = int(c['max_frame_id_length'])
         self.outage_ns = int(round(c['gps_outage_s'] * 1e9))
         self.late_ns = int(round((c['gps_max_late_s'] + c['imu_lag_s']) * 1e9))
+        self.max_latency_ns = int(round(c['gps_max_latency_s'] * 1e9))
+        n = int(c['gps_latency_messages'])
+        # per stream (fixes, velocities): the recorded-stream form checks one stream after the other
+        self.lateness_ns = {'fix': deque(maxlen=n), 'vel': deque(maxlen=n)}
+        self.latency_ns = {'fix': 0, 'vel': 0}
         self.vel_frame_id = str(c['gps_vel_expected_frame_id'])
         self.vel_body_frames = frozenset(c['gps_vel_body_frame_ids'])
         self.counts: dict[str, int] = {}
@@ -458,13 +466,30 @@ class GpsInputCheck:
             return False
         return True
 
-    def _late(self, t_ns, newest_imu_ns, kinds: list) -> bool:
+    def _late(self, t_ns, newest_imu_ns, kinds: list, stream: str) -> bool:
         """A message this much older than the IMU already received is dropped: the processor would
         apply it at the current epoch with the position moved back along the velocity only (no
-        curvature, the velocity itself not corrected), which in a turn is an error of metres."""
-        if newest_imu_ns is not None and t_ns is not None and int(newest_imu_ns) - int(t_ns) > self.late_ns:
+        curvature, the velocity itself not corrected), which in a turn is an error of metres.
+
+        A receiver (or logger) whose every message trails the IMU by about the same time is not
+        late message by message: the stream's sustained latency, the smallest lateness of its last
+        ``gps_latency_messages`` messages (fixes and velocities each on their own), capped at ``gps_max_latency_s``,
+        is added to the threshold once that many have been seen, so a constant 0.8 s delay costs
+        the first few messages (dropped, ``gps_late``) and not the whole run. The smallest, because
+        one message delayed further leaves it unchanged and is still dropped. Those accepted beyond
+        the base threshold are counted as ``gps_latency_applied``."""
+        if newest_imu_ns is None or t_ns is None:
+            return False
+        lateness = int(newest_imu_ns) - int(t_ns)
+        recent = self.lateness_ns[stream]
+        recent.append(lateness)
+        if len(recent) == recent.maxlen:
+            self.latency_ns[stream] = min(max(min(recent), 0), self.max_latency_ns)
+        if lateness > self.late_ns + self.latency_ns[stream]:
             kinds.append('gps_late')
             return True
+        if lateness > self.late_ns:
+            kinds.append('gps_latency_applied')
         return False
 
     def check_fix(self, t_ns: int, lla, pos_var_enu, status: int, frame_id: str = '',
@@ -475,7 +500,7 @@ class GpsInputCheck:
         kinds: list = []
         sigma = np.asarray(fallback_sigma, float)
         ok = self._frame(frame_id, kinds)
-        if ok and self._late(t_ns, newest_imu_ns, kinds):
+        if ok and self._late(t_ns, newest_imu_ns, kinds, 'fix'):
             ok = False
             if self.t_last_fix is not None and int(t_ns) < self.t_last_fix:
                 kinds.append('gps_out_of_order')
@@ -516,7 +541,7 @@ class GpsInputCheck:
         kinds: list = []
         vel = np.asarray(vel_n, float)
         ok = True
-        if self._late(t_ns, newest_imu_ns, kinds):
+        if self._late(t_ns, newest_imu_ns, kinds, 'vel'):
             ok = False
         elif frame_id is not None and len(frame_id) > self.max_len:
             kinds.append('oversized_message')
