@@ -371,6 +371,37 @@ def test_gps_velocity_in_a_body_frame_is_rejected():
     assert g2.check_vel([1.0, 0, 0], [0.01] * 3, 'map')[2] == ['gps_vel_wrong_frame']
 
 
+def test_sustained_gps_latency_is_taken_into_the_late_threshold():
+    """A stream whose every fix trails the IMU by 0.8 s (more than gps_max_late_s 0.5): the first
+    gps_latency_messages - 1 are dropped as late, the rest accepted and counted; one fix late by
+    0.8 s in an on-time stream is dropped; a latency beyond gps_max_latency_s (1 s) is not taken."""
+    from limu_damping.offline.process import secondary_values
+    from limu_damping.params import input_health
+    v = secondary_values()
+    n_window = int(v['gps_latency_messages'])
+
+    def run(lateness_s):
+        g = GpsInputCheck(input_health.to_core(v, 1e-3))
+        oks = []
+        for k, late in enumerate(lateness_s):
+            t = (k + 1) * S
+            oks.append(g.check_fix(t, [0.7, 0.2, 100.0], [1.0] * 3, 0, 'gps',
+                                   newest_imu_ns=t + int(round(late * S)))[0])
+        return np.array(oks), g.counts
+
+    ok, counts = run([0.8] * 20)
+    assert not ok[:n_window - 1].any() and ok[n_window - 1:].all()
+    assert counts['gps_late'] == n_window - 1 and counts['gps_latency_applied'] == 20 - n_window + 1
+    ok, counts = run([0.0] * 10 + [0.8] + [0.0] * 10)
+    assert ok.sum() == 20 and counts == {'gps_late': 1}
+    ok, counts = run([1.6] * 20)                         # 1.6 > 1.0 + 0.5: never within the cap
+    assert not ok.any() and counts['gps_late'] == 20
+    g = GpsInputCheck(input_health.to_core(v, 1e-3))     # velocities keep their own latency
+    for k in range(n_window):
+        g.check_fix((k + 1) * S, [0.7, 0.2, 100.0], [1.0] * 3, 0, 'gps', newest_imu_ns=int((k + 1.8) * S))
+    assert not g.check_vel([1.0, 0, 0], [0.01] * 3, 'enu', t_ns=10 * S, newest_imu_ns=int(10.8 * S))[0]
+
+
 # ------------------------------------------------------------------- diagnostics under backlog
 
 def test_diagnostics_from_the_data_path_when_the_timer_is_starved(monkeypatch):

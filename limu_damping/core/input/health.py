@@ -473,11 +473,11 @@ class GpsInputCheck:
 
         A receiver (or logger) whose every message trails the IMU by about the same time is not
         late message by message: the stream's sustained latency, the smallest lateness of its last
-        ``gps_latency_messages`` messages (fixes and velocities each on their own), capped at ``gps_max_latency_s``,
-        is added to the threshold once that many have been seen, so a constant 0.8 s delay costs
-        the first few messages (dropped, ``gps_late``) and not the whole run. The smallest, because
-        one message delayed further leaves it unchanged and is still dropped. Those accepted beyond
-        the base threshold are counted as ``gps_latency_applied``."""
+        ``gps_latency_messages`` messages (fixes and velocities each on their own), capped at
+        ``gps_max_latency_s``, is added to the threshold once that many have been seen, so a
+        constant 0.8 s delay costs the first few messages (dropped, ``gps_late``) and not the whole
+        run. The smallest, because one message delayed further leaves it unchanged and is still
+        dropped. Those accepted beyond the base threshold are counted as ``gps_latency_applied``."""
         if newest_imu_ns is None or t_ns is None:
             return False
         lateness = int(newest_imu_ns) - int(t_ns)
