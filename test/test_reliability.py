@@ -429,7 +429,7 @@ def test_primary_diagnostics_keep_coming_under_a_backlog(ros_env):
     it works through them (>= 0.46 s at its 58 us per message) /diagnostics keep coming with
     samples_in between the first and the last count, and the last one reports every sample.
     The observable property only: this backlog does not starve the timer here either (the test
-    also passes with the data-path poll disabled); the poll's rule is the test above."""
+    also passes with the data-path poll disabled); the sustained overload below does."""
     from live_nodes import Probe, diag_values, start, stop
     from sensor_msgs.msg import Imu
 
@@ -458,6 +458,72 @@ def test_primary_diagnostics_keep_coming_under_a_backlog(ros_env):
     assert counts[-1] == n, (counts, out)
     during = [c for c in counts if 0 < c < n]
     assert len(set(during)) >= 2, (counts, out)
+
+
+@pytest.mark.live
+@pytest.mark.slow
+def test_primary_diagnostics_are_not_starved_by_a_sustained_overload(ros_env):
+    """A publisher faster than the primary node for the whole run (200 000 serialized Imu,
+    ~10 000-13 000/s here against the node's ~5 000-8 000/s at load 7-8 on 2 cores): the node
+    falls behind by more than its input queue (qos_depth 10 000; 57 000-94 000 measured) and loses
+    the oldest. The executor runs the diagnostics timer behind the queued messages, so without
+    the data-path poll (DiagnosticsSchedule.poll) a diagnostic now and then waits for thousands of
+    samples: checked by a temporary local mutation (poll() returning at once), 8 runs of 8 failed
+    here, with 2-15 advances of samples_in over 2 000 between consecutive diagnostics (largest
+    3 516-7 847). With the poll a diagnostic goes out whenever 1.5 periods (0.075 s) pass without
+    one, so the advance is bounded by the node's own speed: 9 runs of 9 passed, none over 2 000
+    (largest 963-1 618). Asserted: diagnostics keep arriving during the overload with
+    non-decreasing samples_in, never ahead of what was published, and at most one advance between
+    consecutive diagnostics (by the node's diagnostics_seq, so a lost one is no gap) over
+    qos_depth / 5; skipped, saying so, if the publisher does not outrun the node. No wall-clock
+    threshold."""
+    import struct
+
+    from diagnostic_msgs.msg import DiagnosticArray
+    from live_nodes import Probe, start, stop
+    from rclpy.serialization import serialize_message
+    from sensor_msgs.msg import Imu
+
+    from limu_damping.nodes import common
+    from limu_damping.params.primary import PRIMARY_SPECS
+    depth = next(s.default for s in PRIMARY_SPECS if s.name == 'qos_depth')
+    n = 200_000
+    template = serialize_message(common.imu_msg(MS, np.zeros(3), np.array([0.0, 0.0, 9.81])))
+    head, tail = template[:4], template[12:]          # CDR header, then stamp sec (int32), nanosec
+    probe = Probe('overload_probe')
+    pub = probe.publisher(Imu, '/limu/imu/raw', common.stream_qos(depth))
+    sent, got = [0], []              # (published so far, diagnostics_seq, samples_in) per diagnostic
+
+    def on_diag(m):
+        for st in m.status:
+            if st.name.startswith('primary_processing'):
+                v = {kv.key: kv.value for kv in st.values}
+                got.append((sent[0], int(v['diagnostics_seq']), int(v['samples_in'])))
+    probe.node.create_subscription(DiagnosticArray, '/diagnostics', on_diag, common.stream_qos(1000))
+    proc = start('primary_processing', {'diagnostics_period_s': 0.05}, ros_env)
+    try:
+        probe.wait_matched({'/limu/imu/raw': 1}, {'primary': proc})
+        for k in range(1, n + 1):
+            t = k * MS
+            pub.publish(head + struct.pack('<iI', t // S, t % S) + tail)
+            sent[0] = k
+            if k % 500 == 0:
+                probe.ex.spin_once(timeout_sec=0)
+        probe.spin(1.0)
+    finally:
+        out = stop(proc)
+        probe.close()
+    during = [(q, c) for s, q, c in got if s < n]
+    lag = max((s - c for s, _, c in got if s < n), default=0)
+    if lag <= depth:
+        pytest.skip(f'the publisher did not outrun the node (largest lag {lag} <= qos_depth '
+                    f'{depth}): no overload to starve the timer')
+    assert all(c <= s for s, _, c in got), got
+    seq, counts = np.array(during).T
+    assert len(set(counts)) >= 20 and np.all(np.diff(counts) >= 0), (during, out)
+    # between consecutive diagnostics as the node numbered them (one lost in transit is no gap)
+    advance = np.diff(counts)[np.diff(seq) == 1]
+    assert (advance > depth // 5).sum() <= 1, (sorted(advance)[-5:], during, out)
 
 
 # ------------------------------------------------------------------------------- the IMU rate

@@ -438,10 +438,12 @@ class DiagnosticsSchedule:
         self._publish = publish
         self._due = time.monotonic() + 1.5 * self.period_s
         self.n_from_data_path = 0
+        self.n_published = 0          # counted before the callback: its message carries its number
 
     def publish(self) -> None:
         """Publish now (the timer's callback)."""
         self._due = time.monotonic() + 1.5 * self.period_s
+        self.n_published += 1
         self._publish()
 
     def poll(self) -> None:

@@ -455,6 +455,9 @@ class PrimaryProcessing(Node):
             # readers matched to the output writer: what a test or an operator waits for before
             # feeding data (a reader not yet matched misses the samples published before it is)
             'output_subscribers': self.pub_imu.get_subscription_count(),
+            # numbered, so that a reader can tell a lost diagnostic from a late one
+            'diagnostics_seq': self.diag.n_published,
+            'diagnostics_from_data_path': self.diag.n_from_data_path,
         }
         values.update({f'{k}_from_ns': v for k, v in self.param_from_ns.items()})
         if self.feedback is not None:
