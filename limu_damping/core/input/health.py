@@ -500,10 +500,8 @@ class GpsInputCheck:
         kinds: list = []
         sigma = np.asarray(fallback_sigma, float)
         ok = self._frame(frame_id, kinds)
-        if ok and self._late(t_ns, newest_imu_ns, kinds, 'fix'):
-            ok = False
-            if self.t_last_fix is not None and int(t_ns) < self.t_last_fix:
-                kinds.append('gps_out_of_order')
+        # what the fix is comes before when it came: a NaN fix is named nonfinite however late it
+        # arrives (which depends on the receiving node's load, live)
         if ok:
             lla = np.asarray(lla, float)
             if int(status) < 0:
@@ -515,6 +513,10 @@ class GpsInputCheck:
             elif abs(lla[0]) > math.pi / 2 or abs(lla[1]) > 2 * math.pi or abs(lla[2]) > 1e6:
                 kinds.append('gps_out_of_range')
                 ok = False
+        if ok and self._late(t_ns, newest_imu_ns, kinds, 'fix'):
+            ok = False
+            if self.t_last_fix is not None and int(t_ns) < self.t_last_fix:
+                kinds.append('gps_out_of_order')
         if ok:
             var = np.asarray(pos_var_enu, float).reshape(3)
             good = np.isfinite(var) & (var > 0)
