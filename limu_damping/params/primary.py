@@ -36,7 +36,8 @@ PRIMARY_SPECS = [
     ParamSpec('slow_pulses_per_window', 0, 'a window spanning fewer net pulses than this (a slow '
               'staircase: the pulse interval near or above the window) outputs the moving average '
               '(degree 0, no ringing) until it spans twice as many; 0 = off (the default: on a vehicle the '
-              'level axes lag and keep more drift, docs/measurements.md; 4 for a slow plain counter)', 0, 10**9),
+              'level axes lag and keep more drift, docs/measurements.md; 4 for a slow plain counter)',
+              0, 10**9),
     ParamSpec('spike_threshold_mad', 8.0, 'discordance threshold in MAD-sigmas of the one-step residual',
               1.0, 1e3),
     ParamSpec('spike_floor_pulses', 3.0, 'threshold floor in angle quanta (quantization is not a spike)',
