@@ -470,13 +470,14 @@ def test_primary_diagnostics_are_not_starved_by_a_sustained_overload(ros_env):
     the data-path poll (DiagnosticsSchedule.poll) a diagnostic now and then waits for thousands of
     samples: checked by a temporary local mutation (poll() returning at once), 8 runs of 8 failed
     here, with 2-15 advances of samples_in over 2 000 between consecutive diagnostics (largest
-    3 516-7 847; over 2 500, the bound asserted, 5 runs of 6 failed). With the poll a diagnostic goes out whenever 1.5 periods (0.075 s) pass without
-    one, so the advance is bounded by the node's own speed: 9 runs of 9 passed, none over 2 000
-    (largest 963-1 618). Asserted: diagnostics keep arriving during the overload with
-    non-decreasing samples_in, never ahead of what was published, and at most one advance between
-    consecutive diagnostics (by the node's diagnostics_seq, so a lost one is no gap) over
-    qos_depth / 4 (2 500: margin over the 1 618 seen with the poll); skipped, saying so, if the publisher does not outrun the node. No wall-clock
-    threshold."""
+    3 516-7 847; over 2 500, the bound asserted, 5 runs of 6 failed). With the poll a diagnostic
+    goes out whenever 1.5 periods (0.075 s) pass without one, so the advance is bounded by the
+    node's own speed: 9 runs of 9 passed, none over 2 000 (largest 963-1 618). Asserted:
+    diagnostics keep arriving during the overload with non-decreasing samples_in, never ahead of
+    what was published, and at most one advance between consecutive diagnostics (by the node's
+    diagnostics_seq, so a lost one is no gap) over qos_depth / 4 (2 500: a margin over the 1 618
+    seen with the poll); skipped, saying so, if the publisher does not outrun the node. No
+    wall-clock threshold."""
     import struct
 
     from diagnostic_msgs.msg import DiagnosticArray
