@@ -563,26 +563,14 @@ class FaultSuite:
             note = 're-aligning'
         survived = survived and (bool(after.any()) or note == 're-aligning')
         nan_free = pipe.nan_outputs == 0 and pipe.n_withheld == 0
-        a_ns, b_ns = int(round(start * _NS)), int(round(t_eval_end * _NS))
-        win = (t_ns >= a_ns) & (t_ns <= b_ns)
-        hc = np.interp(t_ns, self.clean_t, self.clean_h)
-        worst = float(h[win].max()) if win.any() else float('nan')
-        cwin = (self.clean_t >= a_ns) & (self.clean_t <= b_ns)
-        clean_worst = float(self.clean_h[cwin].max()) if cwin.any() else float('nan')
-        rec = None
-        post = (t_ns >= int(round(end * _NS))) & (t_ns <= b_ns)
-        if post.any():
-            bad = np.flatnonzero(post & (h > hc + c.tol_m))
-            tp = t_ns[post]
-            if bad.size == 0:
-                rec = 0.0
-            elif t_ns[bad[-1]] < tp[-1]:
-                rec = (t_ns[bad[-1] + 1] - end * _NS) * 1e-9
+        worst, clean_worst, rec = self._evaluate(t_ns, h, start, end, t_eval_end)
+        post = (t_ns >= int(round(end * _NS))) & (t_ns <= int(round(t_eval_end * _NS)))
+        if post.any() and rec is not None:
             # no output is not "within tolerance": a hole in the output after the fault end (the
             # secondary re-aligning after a reset or a long gap) counts until the output is back
-            seq = np.concatenate([[int(round(end * _NS))], tp])
+            seq = np.concatenate([[int(round(end * _NS))], t_ns[post]])
             holes = np.flatnonzero(np.diff(seq) > _OUTPUT_HOLE_NS)
-            if holes.size and rec is not None:
+            if holes.size:
                 back_s = (seq[holes[-1] + 1] - end * _NS) * 1e-9
                 rec = max(rec, back_s)
                 hole_s = (seq[holes[-1] + 1] - seq[holes[-1]]) * 1e-9
