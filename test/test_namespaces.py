@@ -127,7 +127,7 @@ def _run_live(robots, env):
 
 
 def _logs(run, ns=''):
-    return '\n'.join(f'--- {k}\n{v[-3000:]}' for k, v in run['logs'].items() if k.startswith(ns))
+    return '\n'.join(f'--- {k}\n{v[-6000:]}' for k, v in run['logs'].items() if k.startswith(ns))
 
 
 def test_names_resolve_in_each_namespace(two_pipelines):
@@ -196,5 +196,6 @@ def test_each_secondary_navigates_on_its_own_inputs(two_pipelines):
         assert live['t_ns'].size == off['t_ns'].size, (ns, live['t_ns'].size, off['t_ns'].size,
                                                       _logs(run, ns))
         np.testing.assert_array_equal(live['t_ns'], off['t_ns'])
+        print(f'--- {ns}: live against offline\n{_logs(run, ns)}')         # shown if this fails
         np.testing.assert_allclose(live['pos_n'], off['pos_n'], rtol=0, atol=POS_ATOL_M)
         np.testing.assert_allclose(live['vel_b'], off['vel_b'], rtol=0, atol=VEL_ATOL_MPS)
