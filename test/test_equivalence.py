@@ -37,7 +37,7 @@ ALIGNMENT_S = 8.0
 # replayer and the corrected IMU from the primary). With 0 (config/secondary.yaml) a fix that loses
 # that race is applied at the next epoch instead of at its stamp: mm-level differences, seen here.
 # At the replay's 4x a fix may lose up to 2 s of data, 0.5 s of wall time, to the IMU: sized for
-# load 15 (0.3 s as fast as lossless was lost once at load 11, with two test workers).
+# load 15 (0.3 s of data as fast as lossless is a few ms of wall time: too little under load).
 IMU_LAG_S = 2.0
 REPLAY_RATE = 4.0            # with flow control on: lossless, and the race window above in wall time
 FLOW_WINDOW_S = 6.0          # above the secondary's own lag behind its input (IMU_LAG_S + smoothing)
