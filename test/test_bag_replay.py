@@ -231,6 +231,8 @@ class _Lines:
         threading.Thread(target=lambda: [self.q.put(ln) for ln in proc.stdout], daemon=True).start()
 
     def wait_for(self, text: str, timeout_s: float) -> None:
+        """Until a line containing ``text``; ``timeout_s`` is a liveness bound on a process that
+        must print it (sized for start-up at load 15), not a speed threshold."""
         import queue
 
         end = time.monotonic() + timeout_s
