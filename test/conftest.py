@@ -8,6 +8,8 @@ import tempfile
 
 import pytest
 
+from limu_damping.params.dds_profile import use_package_dds_profile
+
 # Set at import time so that every rclpy context and every child process of the run inherits them.
 os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
 os.environ.setdefault('ROS_DOMAIN_ID', str(random.Random(os.getpid()).randint(1, 100)))
@@ -19,6 +21,8 @@ if _worker.startswith('gw'):
         (int(os.environ['ROS_DOMAIN_ID']) - 1 + 37 * int(_worker[2:])) % 100 + 1)
 os.environ['ROS_LOG_DIR'] = tempfile.mkdtemp(prefix='limu_test_roslog_')
 os.environ.setdefault('RMW_IMPLEMENTATION', 'rmw_fastrtps_cpp')
+# 50 ms heartbeats (importing limu_damping sets it too; here it is explicit for every child)
+use_package_dds_profile(os.environ)
 os.environ['MPLBACKEND'] = 'Agg'
 os.environ.setdefault('OPENBLAS_NUM_THREADS', '1')
 

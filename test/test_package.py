@@ -158,7 +158,7 @@ def test_colcon_build_and_test_in_a_fresh_workspace(tmp_path):
     share = prefix / 'share' / 'limu_damping'
     assert (share / 'package.xml').exists() and (share / 'launch' / 'pipeline.launch.py').exists()
     assert (prefix / 'share' / 'ament_index' / 'resource_index' / 'packages' / 'limu_damping').exists()
-    for cfg in (REPO / 'config').glob('*.yaml'):
+    for cfg in [*(REPO / 'config').glob('*.yaml'), *(REPO / 'config').glob('*.xml')]:
         assert (share / 'config' / cfg.name).exists()
     res = subprocess.run([colcon, 'test', '--packages-select', 'limu_damping',
                           '--return-code-on-test-failure', '--pytest-args', *COLCON_TEST_SELECTION],
