@@ -204,6 +204,67 @@ def test_adaptive_stays_put_on_a_matched_loop():
     assert lams[-1].mean() - 0.5 > 0.25
 
 
+
+def _lagging_loop(lam0, drift=0.0, grow=0.0, lam_max=0.99, fixed=None, n=2000, seed=1):
+    """15 copies of a scalar loop whose filter under-reacts: it models a random walk (q = r = 1) of an
+    error ``D`` that also drifts by ``drift`` per epoch and grows by ``grow D^3 / (1 + D^2)`` (as
+    modelled while small, by ``1 + grow`` per epoch once large); the correction works as modelled.
+    Returns the Lambda trace, the corrected-solution error ``D - x``, the regressors
+    ``X = x_{i-1/i-1}`` and the increments ``eta = x_{i/i} - x_{i/i-1}``."""
+    rng = np.random.default_rng(seed)
+    m = N_STATES
+    d = Damping('partial', lambdas=fixed) if fixed is not None else \
+        Damping('adaptive', lambdas=lam0, s0=0.01, m_process=1e-4, lambda_max=lam_max)
+    D, x, P = np.zeros(m), np.zeros(m), np.ones(m)
+    lams, err, X, eta = (np.empty((n, m)) for _ in range(4))
+    for i in range(n):
+        P_prior = P + 1.0
+        X[i] = x
+        x, u = d.propagate(x, np.eye(m), 1.0, P_prior)
+        x_prior = x
+        D = D + drift + grow * D ** 3 / (1.0 + D * D) + rng.standard_normal(m) - u
+        K = P_prior / (P_prior + 1.0)
+        x = x + K * (D + rng.standard_normal(m) - x)
+        P = (1.0 - K) * P_prior
+        eta[i] = x - x_prior
+        d.adapt(x, P, False)
+        lams[i], err[i] = d.current_lambda(), D - x
+    return lams, err, X, eta
+
+
+def test_adaptive_lambda_climbs_on_increments_that_no_lambda_makes_unpredictable():
+    """An unmodelled drift of 0.5 per epoch: the filter under-reacts and its increments keep their
+    sign. In this linear loop the increments and the corrected solution do not depend on Lambda (to
+    rounding), yet the regressor ``X = sum_k Lambda^k eta_{i-1-k}`` accumulates them: eq 11's score
+    ``sum X eta / sum X^2`` is positive at every Lambda (measured 0.19 at 0, 0.21 at 0.5, 0.08 at
+    0.9), so the recursion has no fixed point and climbs to its clamp 0.99 from 0 and from 0.5
+    (measured 0.988 both; the matched loop stays at 0.5 within its spread)."""
+    runs = {lam: _lagging_loop(None, drift=0.5, fixed=lam) for lam in (0.0, 0.5, 0.9)}
+    for lam, (_, err, X, eta) in runs.items():
+        np.testing.assert_allclose(err, runs[0.0][1], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(eta, runs[0.0][3], rtol=0, atol=1e-12)
+        slope = (X[200:] * eta[200:]).sum() / (X[200:] ** 2).sum()
+        assert slope > 0.05, (lam, slope)
+    for lam0 in (0.0, 0.5):
+        end = _lagging_loop(lam0, drift=0.5)[0][-1]
+        assert end.mean() > 0.95 and end.min() > 0.9, (lam0, end)
+
+
+def test_adaptive_lambda_leaves_full_feedback_where_full_feedback_navigates_best():
+    """An error that grows faster than modelled once large (grow 0.05): what is not fed back grows,
+    so full feedback gives the smallest corrected-solution RMS (measured 0.7907 at Lambda 0, 0.7912
+    at 0.5, 0.7965 at 0.9; at 0.99 the loop diverges, hence the clamp 0.9 here). The increments are
+    predictable from X in the sign of X, so the recursion raises Lambda: from 0.5 to 0.78 and from 0
+    to 0.73 (mean of the 15 copies at the end; the matched loop's mean stays within 0.08 of its
+    start), and navigates worse than full feedback (RMS 0.7941 from 0.5)."""
+    rms = {lam: np.sqrt(np.mean(_lagging_loop(None, grow=0.05, fixed=lam)[1][200:] ** 2))
+           for lam in (0.0, 0.5, 0.9)}
+    assert rms[0.0] < rms[0.5] < rms[0.9], rms
+    lams, err, _, _ = _lagging_loop(0.5, grow=0.05, lam_max=0.9)
+    assert lams[-1].mean() > 0.65, lams[-1].mean()
+    assert np.sqrt(np.mean(err[200:] ** 2)) > rms[0.0] * 1.002
+    assert _lagging_loop(0.0, grow=0.05, lam_max=0.9)[0][-1].mean() > 0.5
+
 def test_bad_parameters():
     with pytest.raises(ValueError):
         Damping('half')

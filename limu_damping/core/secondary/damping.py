@@ -54,7 +54,12 @@ Modes
                and ``Lambda`` stays where it is, up to its own noise ``sqrt(S)`` (it is not
                identifiable). It moves only where the posterior estimate is predictable from the
                previous one beyond ``Lambda`` -- a model that is wrong about how the estimate
-               evolves once fed back (test_damping shows both on a scalar system).
+               evolves once fed back (test_damping shows both on a scalar system). That includes
+               every filter that under-reacts (a prior or noise model too small): ``X`` accumulates
+               the increments, ``X_i = sum_k Lambda^k eta_{i-1-k}``, which then keep their sign, so
+               eq 11 raises ``Lambda`` -- towards less feedback -- whether or not feedback helps the
+               navigation; on a linear model the increments do not depend on ``Lambda``, so nothing
+               stops it below the clamp (docs/algorithms.md, Adaptive Λ; test_damping).
 """
 from __future__ import annotations
 
