@@ -204,7 +204,6 @@ def test_adaptive_stays_put_on_a_matched_loop():
     assert lams[-1].mean() - 0.5 > 0.25
 
 
-
 def _lagging_loop(lam0, drift=0.0, grow=0.0, lam_max=0.99, fixed=None, n=2000, seed=1):
     """15 copies of a scalar loop whose filter under-reacts: it models a random walk (q = r = 1) of an
     error ``D`` that also drifts by ``drift`` per epoch and grows by ``grow D^3 / (1 + D^2)`` (as
@@ -264,6 +263,7 @@ def test_adaptive_lambda_leaves_full_feedback_where_full_feedback_navigates_best
     assert lams[-1].mean() > 0.65, lams[-1].mean()
     assert np.sqrt(np.mean(err[200:] ** 2)) > rms[0.0] * 1.002
     assert _lagging_loop(0.0, grow=0.05, lam_max=0.9)[0][-1].mean() > 0.5
+
 
 def test_bad_parameters():
     with pytest.raises(ValueError):
