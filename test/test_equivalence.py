@@ -98,7 +98,12 @@ def equivalence_run(tmp_path_factory):
             'summary': summary}
 
 
-def _run_live(bag, live, params_file, env):
+def _run_live(bag, live, params_file, env, flow_window_s=FLOW_WINDOW_S):
+    """Replay ``bag`` through the two nodes into the recorder bag ``live``; returns (logs, rc).
+
+    With flow control the replay leads the secondary's newest input IMU by at most
+    ``flow_window_s - imu_lag_s`` of data (its odometry, a flow topic, trails its input by the lag).
+    """
     from live_nodes import Probe, start, stop_all
 
     from limu_damping.io.bag import TOPICS
@@ -126,7 +131,7 @@ def _run_live(bag, live, params_file, env):
             [sys.executable, '-m', 'limu_damping.cli.main', 'replay', str(bag), '--rate',
              str(REPLAY_RATE), '--topics', '/limu/imu/raw', '/gps/fix', '/gps/vel',
              '--wait-for-subscribers', '1', '--wait-topics', '/limu/imu/raw', '/gps/fix',
-             '/gps/vel', '--wait-timeout', '90', '--flow', 'on', '--flow-window', str(FLOW_WINDOW_S)],
+             '/gps/vel', '--wait-timeout', '90', '--flow', 'on', '--flow-window', str(flow_window_s)],
             env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
         # no wall bound on the replay itself: flow control paces it to the chain, whatever the load
         probe.spin_until(lambda: procs['replay'].poll() is not None, 1800, 'the end of the replay')

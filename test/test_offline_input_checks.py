@@ -23,11 +23,13 @@ from limu_damping.io.cdr import imu_bulk
 DURATION_S = 40.0
 STATIONARY_S = 12.0
 SEC_PARAMS = {'secondary.alignment_duration_s': 8.0}
-#: how late the late fixes arrive (s): more than the replayer's flow-control lead (3 s at rate 0) +
-#: imu_lag_s + gps_max_late_s, so that the live secondary, which lags the replay by up to that lead,
-#: also finds them late (a fix 2 s late was applied live and dropped offline: the lateness of a
-#: message is relative to the receiving node's own progress)
+#: how late the late fixes arrive (s). Live, a message's lateness is relative to the newest IMU the
+#: secondary has received, which trails the replay by up to the flow window less imu_lag_s (1 s with
+#: FAULTY_FLOW_WINDOW_S); the fault stays beyond imu_lag_s + gps_max_late_s = 2.5 s after that trail
+#: (two late messages per stream leave the sustained-latency allowance at 0), so it is dropped live
+#: as offline. With a 6 s window a loaded chain trailed by over 3.5 s and took the late fixes.
 LATE_S = 6.0
+FAULTY_FLOW_WINDOW_S = 3.0
 #: faults (seconds from the first stamp), staggered so that none hides another
 FAULTS = [Fault('imu_nan', 18.0, 0.2), Fault('dt_huge', 19.0), Fault('duplicate', 20.0, 0.05),
           Fault('saturated_axis', 21.0, 0.03), Fault('wrong_frame_id', 22.0, 0.2),
@@ -363,9 +365,9 @@ def test_reader_keeps_log_order_frames_and_counts_undecodable_records(tmp_path):
 @pytest.mark.live
 @pytest.mark.slow
 def test_live_nodes_equal_offline_on_the_faulty_bag(faulty_bag, tmp_path):
-    """The faulty bag replayed through the two nodes (OS processes, DDS, rate 0): the corrected Imu
-    and the navigation equal :func:`process_bag`'s, with the tolerances of ``test_equivalence.py``
-    (the chain of that test, reused). The slowest test here: ~25 s wall at load 4-7 on 2 cores
+    """The faulty bag replayed through the two nodes (OS processes, DDS, rate 4 with flow control
+    in a 3 s window): the corrected Imu and the navigation equal :func:`process_bag`'s, with the
+    tolerances of ``test_equivalence.py`` (the chain of that test, reused). The slowest test here: ~25 s wall at load 4-7 on 2 cores
     (the file's 8 tests: 37 s wall, 31 s CPU there)."""
     pytest.importorskip('rclpy')
     import os
@@ -389,7 +391,8 @@ def test_live_nodes_equal_offline_on_the_faulty_bag(faulty_bag, tmp_path):
     summary = process_bag(faulty_bag['bag'], tmp_path / 'offline', params_file=params_file,
                           variants=False, progress=False)
     assert summary['input_checks']['primary']['wrong_frame_id'] > 0
-    logs, rc = eq._run_live(faulty_bag['bag'], tmp_path / 'live', params_file, dict(os.environ))
+    logs, rc = eq._run_live(faulty_bag['bag'], tmp_path / 'live', params_file, dict(os.environ),
+                            flow_window_s=FAULTY_FLOW_WINDOW_S)
     text = '\n'.join(f'--- {k}\n{v[-3000:]}' for k, v in logs.items())
     assert rc.get('replay') == 0, text
     with BagReader(tmp_path / 'offline') as r:
@@ -409,5 +412,6 @@ def test_live_nodes_equal_offline_on_the_faulty_bag(faulty_bag, tmp_path):
     live = {k: v[live['t_ns'] <= t_end] for k, v in live.items()}
     assert off['t_ns'].size > 200
     np.testing.assert_array_equal(live['t_ns'], off['t_ns'])
+    print(text)                                     # the nodes' logs, shown if the next ones fail
     np.testing.assert_allclose(live['pos_n'], off['pos_n'], rtol=0, atol=eq.POS_ATOL_M)
     np.testing.assert_allclose(live['vel_b'], off['vel_b'], rtol=0, atol=eq.VEL_ATOL_MPS)
