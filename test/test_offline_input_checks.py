@@ -367,8 +367,8 @@ def test_reader_keeps_log_order_frames_and_counts_undecodable_records(tmp_path):
 def test_live_nodes_equal_offline_on_the_faulty_bag(faulty_bag, tmp_path):
     """The faulty bag replayed through the two nodes (OS processes, DDS, rate 4 with flow control
     in a 3 s window): the corrected Imu and the navigation equal :func:`process_bag`'s, with the
-    tolerances of ``test_equivalence.py`` (the chain of that test, reused). The slowest test here: ~25 s wall at load 4-7 on 2 cores
-    (the file's 8 tests: 37 s wall, 31 s CPU there)."""
+    tolerances of ``test_equivalence.py`` (the chain of that test, reused). The slowest test
+    here: ~25 s wall at load 4-7 on 2 cores (the file's 8 tests: 37 s wall, 31 s CPU there)."""
     pytest.importorskip('rclpy')
     import os
 
