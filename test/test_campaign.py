@@ -278,11 +278,10 @@ def test_smoke_campaign_same_table_on_1_and_2_workers(tmp_path, capsys):
     assert '4 finished earlier, 0 to run' in capsys.readouterr().err
 
 
-@pytest.mark.slow
-def test_interrupt_leaves_a_consistent_partial_table(tmp_path, executed):
-    """Ctrl-C at a terminal (SIGINT to the whole process group) while a 1-worker campaign runs."""
-    out = tmp_path / 'out'
-    spec = _spec(tmp_path, TINY.replace('SEEDS', '{first: 1, count: 8}'))
+def _interrupt_mid_run(spec, out, n_runs):
+    """Start a 1-worker campaign, freeze its process group once two runs are in the ledger, then
+    Ctrl-C it (SIGINT to the group) and let it go on. Frozen, it cannot finish a run between the
+    check and the signal; None if it had already finished every run (a starved test process)."""
     ledger = out / 'runs.jsonl'
     proc = subprocess.Popen([sys.executable, '-m', 'limu_damping.cli.main', 'campaign', str(spec),
                              '--out', str(out), '--workers', '1', '--no-progress'],
@@ -294,12 +293,34 @@ def test_interrupt_leaves_a_consistent_partial_table(tmp_path, executed):
             break
         time.sleep(0.1)
     assert proc.poll() is None, proc.communicate()
+    os.killpg(proc.pid, signal.SIGSTOP)
+    if ledger.read_text().count('\n') >= n_runs:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+        return None
     os.killpg(proc.pid, signal.SIGINT)
+    os.killpg(proc.pid, signal.SIGCONT)
     _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, err
+    return proc.returncode, err
+
+
+@pytest.mark.slow
+def test_interrupt_leaves_a_consistent_partial_table(tmp_path, executed):
+    """Ctrl-C at a terminal (SIGINT to the whole process group) while a 1-worker campaign runs."""
+    n_runs = 12
+    spec = _spec(tmp_path, TINY.replace('SEEDS', f'{{first: 1, count: {n_runs}}}'))
+    for attempt in range(3):
+        out = tmp_path / f'out{attempt}'
+        interrupted = _interrupt_mid_run(spec, out, n_runs)
+        if interrupted is not None:
+            break
+    assert interrupted is not None, 'every attempt finished all runs before it could be frozen'
+    returncode, err = interrupted
+    ledger = out / 'runs.jsonl'
+    assert returncode == 130, err
     assert 'interrupted' in err and 'Traceback' not in err
     finished = Ledger(ledger).load()
-    assert 2 <= len(finished) < 8
+    assert 2 <= len(finished) < n_runs
     table = _table(out)
     plan_keys = [r['key'] for r in json.loads((out / 'plan.json').read_text())['runs']]
     keys = table.column('key').to_pylist()
@@ -310,9 +331,9 @@ def test_interrupt_leaves_a_consistent_partial_table(tmp_path, executed):
     assert not [p.name for p in out.iterdir() if p.name.endswith('.tmp')]
     # resume: only the rest runs; the rows already there stay as they were
     assert main(['campaign', str(spec), '--out', str(out), '--serial', '--no-progress']) == 0
-    assert len(executed) == 8 - len(finished)
+    assert len(executed) == n_runs - len(finished)
     full = _table(out)
-    assert full.num_rows == 8
+    assert full.num_rows == n_runs
     done = {r['key']: json.dumps(r) for r in table.to_pylist()}
     assert all(json.dumps(r) == done[r['key']] for r in full.to_pylist() if r['key'] in done)
 
