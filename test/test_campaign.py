@@ -279,9 +279,9 @@ def test_smoke_campaign_same_table_on_1_and_2_workers(tmp_path, capsys):
 
 
 def _interrupt_mid_run(spec, out, n_runs):
-    """Start a 1-worker campaign, freeze its process group once two runs are in the ledger, then
-    Ctrl-C it (SIGINT to the group) and let it go on. Frozen, it cannot finish a run between the
-    check and the signal; None if it had already finished every run (a starved test process)."""
+    """Start a 1-worker campaign and Ctrl-C it (SIGINT to the whole group) once two runs are in the
+    ledger; None if it had already run (nearly) every run by then, as a starved test process may
+    see: the caller tries again."""
     ledger = out / 'runs.jsonl'
     proc = subprocess.Popen([sys.executable, '-m', 'limu_damping.cli.main', 'campaign', str(spec),
                              '--out', str(out), '--workers', '1', '--no-progress'],
@@ -293,13 +293,11 @@ def _interrupt_mid_run(spec, out, n_runs):
             break
         time.sleep(0.1)
     assert proc.poll() is None, proc.communicate()
-    os.killpg(proc.pid, signal.SIGSTOP)
-    if ledger.read_text().count('\n') >= n_runs:
+    if ledger.read_text().count('\n') >= n_runs - 1:
         os.killpg(proc.pid, signal.SIGKILL)
         proc.communicate()
         return None
     os.killpg(proc.pid, signal.SIGINT)
-    os.killpg(proc.pid, signal.SIGCONT)
     _, err = proc.communicate(timeout=120)
     return proc.returncode, err
 
@@ -308,7 +306,9 @@ def _interrupt_mid_run(spec, out, n_runs):
 def test_interrupt_leaves_a_consistent_partial_table(tmp_path, executed):
     """Ctrl-C at a terminal (SIGINT to the whole process group) while a 1-worker campaign runs."""
     n_runs = 12
-    spec = _spec(tmp_path, TINY.replace('SEEDS', f'{{first: 1, count: {n_runs}}}'))
+    # 60 s of data per run (about 1 s of CPU): the campaign outlasts any pause of this test process
+    spec = _spec(tmp_path, TINY.replace('SEEDS', f'{{first: 1, count: {n_runs}}}')
+                 .replace('duration_s: 4.0', 'duration_s: 60.0'))
     for attempt in range(3):
         out = tmp_path / f'out{attempt}'
         interrupted = _interrupt_mid_run(spec, out, n_runs)
@@ -335,7 +335,11 @@ def test_interrupt_leaves_a_consistent_partial_table(tmp_path, executed):
     full = _table(out)
     assert full.num_rows == n_runs
     done = {r['key']: json.dumps(r) for r in table.to_pylist()}
-    assert all(json.dumps(r) == done[r['key']] for r in full.to_pylist() if r['key'] in done)
+    for row in full.to_pylist():       # a metric that later runs add is a new column, None here
+        if row['key'] in done:
+            before = json.loads(done[row['key']])
+            assert json.dumps({k: row[k] for k in before}) == done[row['key']]
+            assert all(row[k] is None for k in row.keys() - before.keys())
 
 
 REGIMES = """
