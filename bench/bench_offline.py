@@ -6,8 +6,10 @@ Part 1 (offline, target >= 20x real time):
 * a vehicle bag of ``--duration`` s (default 3600) at 1 kHz is simulated (``limu-damping simulate``'s
   writer; the time is printed but not counted), or ``--bag`` is used;
 * **end to end**: ``limu-damping process BAG --out DIR --quiet`` as its own process (read, primary
-  main + free-run + open-loop variants, secondary, write), wall time and x real time; the same with
-  ``--no-variants`` (main pass + secondary only);
+  main + free-run + open-loop variants, secondary, write), wall time and x real time, and its CPU
+  time (user + system: on a shared machine the wall time includes waiting for a core, and the
+  kernel's time zeroing fresh pages is part of the cost); the same with ``--no-variants`` (main
+  pass + secondary only);
 * **stage split**: :func:`limu_damping.offline.process.process_bag` without the variants in this
   process, its stage functions wrapped by timers: wall and CPU time of read, primary, secondary,
   write and the rest;
@@ -74,19 +76,24 @@ def bag_span_s(bag: Path) -> tuple[float, int]:
 
 
 def end_to_end(bag: Path, work: Path, span_s: float, extra=()) -> float:
+    import resource
     out = work / 'processed'
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     res = subprocess.run([sys.executable, '-m', 'limu_damping.cli.main', 'process', str(bag), '--out',
                           str(out), '--quiet', '--overwrite', *extra],
                          capture_output=True, text=True)
     wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    user, system = r1.ru_utime - r0.ru_utime, r1.ru_stime - r0.ru_stime
     if res.returncode:
         print(res.stdout, res.stderr)
         raise SystemExit('process failed')
     summary = json.loads(res.stdout.strip().splitlines()[-1])
     size = sum(f.stat().st_size for f in out.iterdir()) / 1e9
     print(f"  limu-damping process {' '.join(extra) or '(default: with variants)'}: {wall:.1f} s "
-          f"wall = {span_s / wall:.1f}x real time; {summary['samples']} samples, "
+          f"wall = {span_s / wall:.1f}x real time; CPU {user:.1f} s user + {system:.1f} s system = "
+          f"{span_s / (user + system):.1f}x; {summary['samples']} samples, "
           f"{summary.get('secondary', {}).get('outputs', 0)} nav outputs, output bag {size:.2f} GB")
     shutil.rmtree(out)
     return wall

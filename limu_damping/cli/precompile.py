@@ -1,4 +1,4 @@
-"""Compile (and cache) the primary level's numba kernels once, at set-up time.
+"""Compile (and cache) the numba kernels once, at set-up time (the primary level's and the strapdown's).
 
 The first ``PrimaryProcessor`` built on a machine compiles them (15-50 s); afterwards they load from the
 cache (numba's, next to the installed modules) in a few seconds. ``make setup`` runs this after
@@ -25,6 +25,12 @@ def main() -> int:
     proc.process(t_ns[:1], np.zeros((1, 3)), np.zeros((1, 3)))          # node path
     proc.process(t_ns[1:], np.zeros((n - 1, 3)), np.zeros((n - 1, 3)))  # batch path
     print(f'precompile: primary kernels ready in {time.perf_counter() - t0:.1f} s')
+    from limu_damping.core.secondary.mechanization import Strapdown
+    t0 = time.perf_counter()
+    sd = Strapdown([1.0, 0.5, 100.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0], 10)
+    sd.run(np.full((20, 3), 1e-6), np.tile([0.0, 0.0, 9.8e-3], (20, 1)), 1e-3)   # batch path
+    sd.step(np.zeros(3), np.zeros(3), 1e-3)                                    # node path
+    print(f'precompile: strapdown kernel ready in {time.perf_counter() - t0:.1f} s')
     return 0
 
 

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from limu_damping.core.common.imu_rate import probe_stamps, resolve_rate_hz
-from limu_damping.core.input.health import GpsInputCheck
+from limu_damping.core.input.health import GpsInputCheck, field_faults
 from limu_damping.core.input.path import ImuInputPath, primary_published
 from limu_damping.core.primary.processor import PrimaryProcessor
 from limu_damping.io.bag import (
@@ -172,20 +172,21 @@ def copy_topics(reader: BagReader, writer: BagWriter, topics=None) -> None:
 @dataclass
 class ImuMessages:
     """The Imu messages of one bag topic in record (log) time order -- the order the nodes receive
-    them from a replay -- with each message's frame_id (``frame_ids[frame_index[k]]``); fields as in
-    :class:`~limu_damping.io.cdr.imu_bulk.ImuArrays`. ``counts``: records dropped before decoding
-    (``oversized_message``: longer than the node's limit; ``malformed_message``: undecodable)."""
+    them from a replay -- with each message's frame_id (``frame_ids[frame_index[k]]``); stamps and
+    rates as in :class:`~limu_damping.io.cdr.imu_bulk.ImuArrays`; of the orientation and the
+    covariances only what the field checks use, ``field_faults`` (n, 2) (bad covariance, non-finite
+    orientation: :func:`~limu_damping.core.input.health.field_faults`), formed chunk by chunk (31
+    float64 per message, ~0.9 GB per hour at 1 kHz, need not be kept). ``counts``: records dropped
+    before decoding (``oversized_message``: longer than the node's limit; ``malformed_message``:
+    undecodable)."""
 
     log_ns: np.ndarray
     t_ns: np.ndarray
     frame_ids: list
     frame_index: np.ndarray
-    orientation: np.ndarray
-    orientation_covariance: np.ndarray
     angular_velocity: np.ndarray
-    angular_velocity_covariance: np.ndarray
     linear_acceleration: np.ndarray
-    linear_acceleration_covariance: np.ndarray
+    field_faults: np.ndarray
     counts: dict = field(default_factory=dict)
 
     @property
@@ -194,8 +195,7 @@ class ImuMessages:
         return self.frame_ids[int(self.frame_index[0])] if self.t_ns.size else ''
 
 
-_IMU_FIELDS = ('t_ns', 'orientation', 'orientation_covariance', 'angular_velocity',
-               'angular_velocity_covariance', 'linear_acceleration', 'linear_acceleration_covariance')
+_IMU_FIELDS = ('t_ns', 'angular_velocity', 'linear_acceleration')
 
 
 def _decode_imu_block(log_t, rec, counts: dict) -> list:
@@ -233,6 +233,7 @@ def read_imu_messages(reader: BagReader, topic: str) -> ImuMessages:
     n = info.count
     cols = {k: np.empty((n,) + getattr(imu_bulk.decode_imu([]), k).shape[1:],
                         np.int64 if k == 't_ns' else float) for k in _IMU_FIELDS}
+    cols['field_faults'] = np.empty((n, 2), bool)
     log_ns, code = np.empty(n, np.int64), np.empty(n, np.int64)
     frame_ids: list = []
 
@@ -247,13 +248,16 @@ def read_imu_messages(reader: BagReader, topic: str) -> ImuMessages:
                     frame_ids.append(a.frame_id)
                 for k in _IMU_FIELDS:
                     cols[k][i:i + m] = getattr(a, k)
+                cols['field_faults'][i:i + m] = np.stack(field_faults(
+                    m, a.orientation, a.orientation_covariance, a.angular_velocity_covariance,
+                    a.linear_acceleration_covariance), axis=1)
                 log_ns[i:i + m] = lt_k
                 code[i:i + m] = frame_ids.index(a.frame_id)
                 i += m
         return i
 
     try:
-        i = fill(reader.iter_records(topic))
+        i = fill(reader.iter_records(topic, reuse_buffer=True))
     except mcap_fast.NotBulk:                      # records change size in the file: per message
         counts.clear()
         frame_ids.clear()
@@ -374,10 +378,8 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
         msgs = read_imu_messages(reader, values['input_topic'])
         # the primary node's input path: fields, values, stamp guard, interval rule
         path = primary_input_path(values)
-        accept = path.check_fields_arrays(msgs.frame_ids, msgs.frame_index, msgs.orientation,
-                                          msgs.orientation_covariance,
-                                          msgs.angular_velocity_covariance,
-                                          msgs.linear_acceleration_covariance)
+        accept = path.check_fields_arrays(msgs.frame_ids, msgs.frame_index,
+                                          faults=msgs.field_faults)
         # the rate from the first stamps past the field checks (auto), or the configured one
         # checked against them, as the node decides it
         rate_hz, rate_text = resolve_rate_hz(values['imu_rate_hz'],
@@ -387,9 +389,6 @@ def process_bag(bag: str | Path, out: str | Path, *, params_file=None, overrides
         released = path.process(msgs.t_ns, msgs.angular_velocity, msgs.linear_acceleration,
                                 None if accept.all() else accept)
         path.finish()                                   # the bag's end: held samples counted
-        # only the field checks read these (31 float64 per message): free them now
-        msgs.orientation = msgs.orientation_covariance = None
-        msgs.angular_velocity_covariance = msgs.linear_acceleration_covariance = None
         dtheta, dv = released.increments()
         frame_id = path.health.frame_id or msgs.frame_id
         passes = [('main', values)]

@@ -147,6 +147,21 @@ def _cov_ok_rows(c: np.ndarray) -> np.ndarray:
     return np.isfinite(c).all(axis=1) & ((d[:, 0] == -1.0) | (d >= 0.0).all(axis=1))
 
 
+def field_faults(n: int, orientation=None, orientation_covariance=None,
+                 angular_velocity_covariance=None, linear_acceleration_covariance=None):
+    """Per message of ``n``: ``(bad_cov, q_bad)``, any covariance that :func:`sanitize_covariance`
+    would replace, and a non-finite orientation (arrays left out count as good). Row by row, so
+    it may be formed block by block (:meth:`ImuInputCheck.check_fields_arrays` ``faults``)."""
+    bad_cov = np.zeros(n, bool)
+    for cov in (orientation_covariance, angular_velocity_covariance,
+                linear_acceleration_covariance):
+        if cov is not None:
+            bad_cov |= ~_cov_ok_rows(np.asarray(cov, float).reshape(n, 9))
+    q_bad = (np.zeros(n, bool) if orientation is None
+             else ~np.isfinite(np.asarray(orientation, float).reshape(n, 4)).all(axis=1))
+    return bad_cov, q_bad
+
+
 class ImuInputCheck:
     """Field and value checks of one IMU stream (see the module docstring).
 
@@ -210,7 +225,7 @@ class ImuInputCheck:
 
     def check_fields_arrays(self, frame_ids, frame_index, orientation=None,
                             orientation_covariance=None, angular_velocity_covariance=None,
-                            linear_acceleration_covariance=None) -> np.ndarray:
+                            linear_acceleration_covariance=None, faults=None) -> np.ndarray:
         """Array form of :meth:`check_fields` over ``n`` messages in arrival order: the accept mask
         (n,), with the same decisions and counts as calling :meth:`check_fields` per message.
 
@@ -224,6 +239,9 @@ class ImuInputCheck:
             Quaternions (flagged when not finite).
         orientation_covariance, angular_velocity_covariance, linear_acceleration_covariance : (n, 9)
             Row-major covariances (flagged when :func:`sanitize_covariance` would replace them).
+        faults : (n, 2) bool, optional
+            Instead of the four arrays above: their :func:`field_faults` (bad covariance,
+            non-finite orientation), formed block by block by a reader that keeps only these.
         """
         code = np.asarray(frame_index, np.int64).reshape(-1)
         n = code.size
@@ -239,14 +257,14 @@ class ImuInputCheck:
         expected = np.array([f == self.frame_id for f in frame_ids], bool)
         accept = expected[code] & ~big
         self._count('wrong_frame_id', int((~big & ~accept).sum()))
-        bad_cov = np.zeros(n, bool)
-        for cov in (orientation_covariance, angular_velocity_covariance,
-                    linear_acceleration_covariance):
-            if cov is not None:
-                bad_cov |= ~_cov_ok_rows(np.asarray(cov, float).reshape(n, 9))
+        if faults is None:
+            bad_cov, q_bad = field_faults(n, orientation, orientation_covariance,
+                                          angular_velocity_covariance, linear_acceleration_covariance)
+        else:
+            faults = np.asarray(faults, bool).reshape(n, 2)
+            bad_cov, q_bad = faults[:, 0], faults[:, 1]
         self._count('bad_covariance', int((bad_cov & accept).sum()))
-        if orientation is not None:
-            q_bad = ~np.isfinite(np.asarray(orientation, float).reshape(n, 4)).all(axis=1)
+        if faults is not None or orientation is not None:
             self._count('nonfinite_orientation', int((q_bad & accept).sum()))
         self.counts = {k: v for k, v in self.counts.items() if v}
         return accept

@@ -198,11 +198,11 @@ class ImuInputPath:
 
     def check_fields_arrays(self, frame_ids, frame_index, orientation=None,
                             orientation_covariance=None, angular_velocity_covariance=None,
-                            linear_acceleration_covariance=None) -> np.ndarray:
+                            linear_acceleration_covariance=None, faults=None) -> np.ndarray:
         """Accept mask of :meth:`ImuInputCheck.check_fields_arrays` (for :meth:`process`)."""
         return self.health.check_fields_arrays(frame_ids, frame_index, orientation,
                                                orientation_covariance, angular_velocity_covariance,
-                                               linear_acceleration_covariance)
+                                               linear_acceleration_covariance, faults)
 
     def _guard_arrays(self, t, w, a):
         """:class:`StampGuard` over ``t``: keep mask, arrival position of each kept sample, the

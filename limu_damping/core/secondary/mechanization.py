@@ -32,10 +32,11 @@ numpy call per scalar costs more than the arithmetic)::
                 + (g_n - (2 omega_ie^n + omega_en^n) x v_n) T
     lla  <- lla + lla_rate(mean velocity) T
 
-Choice made: pure numpy/Python, no numba (no compile time per process, no extra dependency on ROS
-machines). The streaming :meth:`Strapdown.step` buffers samples until a major interval is full and
-then runs exactly the same block function as the batch :meth:`Strapdown.run`, so both give the same
-numbers bit for bit.
+With numba the whole block (coning, sculling and the major updates) runs compiled
+(:func:`limu_damping.core.secondary.strapdown_kernel.integrate`, the same bits: tested); without it,
+or with ``LIMU_DAMPING_NO_NUMBA=1``, the numpy/Python code here does. The streaming
+:meth:`Strapdown.step` buffers samples until a major interval is full and then runs exactly the same
+block function as the batch :meth:`Strapdown.run`, so both give the same numbers bit for bit.
 """
 from __future__ import annotations
 
@@ -45,6 +46,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from limu_damping.core.common import earth
+from limu_damping.core.primary import jit
 
 __all__ = ['Strapdown', 'NavArrays', 'coning_sculling', 'stationary_increments',
            'quat_mul', 'quat_from_rotvec', 'quat_rotate']
@@ -281,6 +283,9 @@ class Strapdown:
 
     # -- the major-rate update ---------------------------------------------------------------------
     def _integrate_blocks(self, th, dv, dt, out) -> None:
+        if jit.HAVE_NUMBA:
+            self._integrate_compiled(th, dv, dt, out)
+            return
         phi_b, dv_sf_b = coning_sculling(th, dv, self._th_prev, self._dv_prev)
         t_major = np.cumsum(dt, axis=1)[:, -1]
         self._th_prev = th[-1, -1].copy()
@@ -299,6 +304,33 @@ class Strapdown:
         if tm > 0.0:
             self.omega_ib_b = np.array(phis[-1]) / tm
             self.f_n = np.array(quat_rotate(self._q, dvs[-1])) / tm
+
+    def _integrate_compiled(self, th, dv, dt, out) -> None:
+        """:meth:`_integrate_blocks` by the compiled kernel (the same operations in the same order)."""
+        from limu_damping.core.secondary import strapdown_kernel as kernel
+        m = th.shape[0]
+        prev = np.array([self._th_prev, self._dv_prev], float)
+        state = np.array([self._lat, self._lon, self._h, *self._v, *self._q, self.t])
+        n_rec = m if out is not None else 0
+        rec = (np.empty(n_rec), np.empty(n_rec, np.int64), np.empty((n_rec, 3)),
+               np.empty((n_rec, 3)), np.empty((n_rec, 4)))
+        phi_b, dv_sf_b, t_major = np.empty((m, 3)), np.empty((m, 3)), np.empty(m)
+        self.samples = int(kernel.integrate(
+            np.ascontiguousarray(th, float), np.ascontiguousarray(dv, float),
+            np.ascontiguousarray(dt, float), prev, state, kernel.CONSTS, self.samples,
+            out is not None, *rec, phi_b, dv_sf_b, t_major))
+        self._th_prev, self._dv_prev = prev[0], prev[1]
+        st = state.tolist()
+        self._lat, self._lon, self._h = st[0], st[1], st[2]
+        self._v = st[3:6]
+        self._q = tuple(st[6:10])
+        self.t = st[10]
+        if out is not None:
+            out.add_block(*rec)
+        tm = float(t_major[-1])
+        if tm > 0.0:
+            self.omega_ib_b = phi_b[-1] / tm
+            self.f_n = np.array(quat_rotate(self._q, dv_sf_b[-1].tolist())) / tm
 
     def _major(self, phi, dv_sf, tm) -> None:
         lat, h = self._lat, self._h
@@ -361,6 +393,7 @@ class _Collector:
 
     def __init__(self):
         self.t, self.idx, self.lla, self.vel, self.q = [], [], [], [], []
+        self.blocks: list = []
 
     def add(self, sd: Strapdown) -> None:
         self.t.append(sd.t)
@@ -369,11 +402,27 @@ class _Collector:
         self.vel.append(tuple(sd._v))
         self.q.append(sd._q)
 
+    def add_block(self, t, idx, lla, vel, q) -> None:
+        """Solutions already in arrays (the compiled path), after those added so far."""
+        self._close_rows()
+        self.blocks.append((t, idx, lla, vel, q))
+
+    def _close_rows(self) -> None:
+        if self.t:
+            self.blocks.append((np.array(self.t, float), np.array(self.idx, np.int64),
+                                np.array(self.lla, float).reshape(-1, 3),
+                                np.array(self.vel, float).reshape(-1, 3),
+                                np.array(self.q, float).reshape(-1, 4)))
+            self.t, self.idx, self.lla, self.vel, self.q = [], [], [], [], []
+
     def arrays(self) -> NavArrays:
-        return NavArrays(np.array(self.t, float), np.array(self.idx, np.int64),
-                         np.array(self.lla, float).reshape(-1, 3),
-                         np.array(self.vel, float).reshape(-1, 3),
-                         np.array(self.q, float).reshape(-1, 4))
+        self._close_rows()
+        if len(self.blocks) == 1:
+            return NavArrays(*self.blocks[0])
+        if not self.blocks:
+            return NavArrays(np.zeros(0), np.zeros(0, np.int64), np.zeros((0, 3)), np.zeros((0, 3)),
+                             np.zeros((0, 4)))
+        return NavArrays(*(np.concatenate(col) for col in zip(*self.blocks)))
 
 
 def stationary_increments(lla, quat_nb, dt: float, n: int):

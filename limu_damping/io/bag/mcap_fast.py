@@ -17,6 +17,7 @@ and the callers fall back to the per-message path.
 """
 from __future__ import annotations
 
+import zlib
 from collections import defaultdict
 from io import BytesIO
 
@@ -181,9 +182,61 @@ class NotBulk(Exception):
     """The bulk path does not apply (no chunk index, records of different sizes): fall back."""
 
 
-def iter_channel_records(mcap_reader, channel_id: int):
+def _read_chunk(bio, c, crc: int, buffer: list | None):
+    """The uncompressed bytes of chunk ``c`` (as rosbags' ``decompress``), read into the reused
+    array ``buffer[0]`` when ``buffer`` is given and the chunk is stored uncompressed: a fresh
+    4 MB object per chunk would cost ~1.4 GB of new pages per hour of 1 kHz Imu, each zeroed by the
+    kernel, which here takes longer than decoding them."""
+    if buffer is None or c.compression or c.compressed_size != c.uncompressed_size:
+        return np.frombuffer(_sm.decompress(_sm.read_exact(bio, c.compressed_size), c.compression,
+                                            c.uncompressed_size, crc), np.uint8)
+    size = c.compressed_size
+    if buffer[0] is None or buffer[0].size < size:
+        buffer[0] = np.empty(max(size, 2 * (0 if buffer[0] is None else buffer[0].size)), np.uint8)
+    buf = buffer[0][:size]
+    pos = bio.tell()
+    got = bio.readinto(memoryview(buf))
+    if got != size:
+        raise _sm.ReaderError(f'Truncated record at offset {pos}: expected {size} bytes, got {got}.')
+    if crc and zlib.crc32(buf) != crc:
+        raise _sm.ReaderError('Chunk checksum mismatch.')
+    return buf
+
+
+#: a channel with fewer records than one per this many bytes of an uncompressed chunk (GPS among
+#: 1 kHz Imu) has only its own records read, not the whole chunk
+_SPARSE_BYTES = 4096
+
+
+def _read_records_only(bio, size: int, off, buffer: list | None):
+    """A chunk-sized array in which only the records at ``off`` (offsets in the uncompressed chunk,
+    sorted; ``bio`` at the chunk's data) are read: the rest stays unset and untouched (no pages)."""
+    if buffer is None:
+        buf = np.empty(size, np.uint8)
+    else:
+        if buffer[0] is None or buffer[0].size < size:
+            buffer[0] = np.empty(size, np.uint8)
+        buf = buffer[0][:size]
+    start = bio.tell()
+    for o in off.tolist():
+        if o + 9 > size:
+            raise ValueError('message offsets point past the chunk (damaged file?)')
+        bio.seek(start + o)
+        if bio.readinto(memoryview(buf[o:o + 9])) != 9:
+            raise ValueError('message record is truncated (damaged file?)')
+        end = o + 9 + int.from_bytes(buf[o + 1:o + 9].tobytes(), 'little')
+        if end > size:
+            raise ValueError('message record runs past the chunk (damaged file?)')
+        if bio.readinto(memoryview(buf[o + 9:end])) != end - o - 9:
+            raise ValueError('message record is truncated (damaged file?)')
+    return buf
+
+
+def iter_channel_records(mcap_reader, channel_id: int, reuse_buffer: bool = False):
     """Yield ``(log_t_ns (m,) int64, records (m, size) uint8 view)`` per run of records of one
     channel, chunk by chunk in file order (constant memory: one decompressed chunk at a time).
+    With ``reuse_buffer`` the records are views into one buffer that the next chunk overwrites
+    (for a caller that copies or decodes each block before asking for the next).
 
     Raises
     ------
@@ -197,6 +250,7 @@ def iter_channel_records(mcap_reader, channel_id: int):
         raise NotBulk('no chunk index')
     bio = mcap_reader.bio
     size = None
+    buffer = [None] if reuse_buffer else None
     for c in chunks:
         idx_off = c.message_index_offsets.get(channel_id)
         if idx_off is None:
@@ -213,12 +267,14 @@ def iter_channel_records(mcap_reader, channel_id: int):
         bio.seek(c.chunk_start_offset + 9 + 24)
         crc = _sm.deserialize_uint32(_sm.read_exact(bio, 4))[0]
         bio.seek(c.chunk_start_offset + 9 + 40 + len(c.compression))
-        raw = _sm.decompress(_sm.read_exact(bio, c.compressed_size), c.compression,
-                             c.uncompressed_size, crc)
-        buf = np.frombuffer(raw, np.uint8)
         off = np.sort(entries[:, 1].astype(np.int64))
         if off.size == 0:
             continue
+        if (not crc and not c.compression and c.compressed_size == c.uncompressed_size
+                and off.size * _SPARSE_BYTES < c.uncompressed_size):
+            buf = _read_records_only(bio, c.uncompressed_size, off, buffer)
+        else:
+            buf = _read_chunk(bio, c, crc, buffer)
         if off.max() + _MSG_HEAD > buf.size:
             raise ValueError('message offsets point past the chunk (damaged file?)')
         rec_len = int(buf[off[0] + 1:off[0] + 9].view('<u8')[0]) + 9

@@ -207,17 +207,19 @@ class BagReader:
         # One channel in one file keeps file order = time order; more need a global sort.
         return pairs if len(pairs) == 1 else None
 
-    def iter_records(self, topic: str) -> Iterator[tuple[np.ndarray, np.ndarray | list[bytes]]]:
+    def iter_records(self, topic: str, reuse_buffer: bool = False
+                     ) -> Iterator[tuple[np.ndarray, np.ndarray | list[bytes]]]:
         """``(log_t_ns, records)`` of one topic in blocks, in file order: ``(m, size)`` uint8 arrays
         one MCAP chunk at a time (constant memory), or one block of :meth:`read_records` when the
         bulk path does not apply. Raises :class:`~limu_damping.io.bag.mcap_fast.NotBulk` when the
-        records change size after the first block (then use :meth:`read_records`)."""
+        records change size after the first block (then use :meth:`read_records`). With
+        ``reuse_buffer`` a block's records are overwritten by the next block (decode each first)."""
         pairs = self._bulk_channels(topic)
         if pairs is not None:
             st, cid = pairs[0]
             started = False
             try:
-                for log_t, rec in mcap_fast.iter_channel_records(st, cid):
+                for log_t, rec in mcap_fast.iter_channel_records(st, cid, reuse_buffer):
                     started = True
                     yield log_t, rec
                 return

@@ -34,6 +34,9 @@ from limu_damping.params.exit_codes import WriteFailedError
 
 __all__ = ['BagWriter', 'check_output_dir']
 
+#: Imu messages encoded and written per call of the bulk writer (about 5 MB of records)
+IMU_BLOCK = 1 << 14
+
 
 class BagWriter:
     """Write a rosbag2 bag (MCAP storage, ``metadata.yaml``) from whole arrays, atomically.
@@ -181,11 +184,30 @@ class BagWriter:
         """Imu messages stamped ``t_ns`` (header = bag time), rates in rad/s and m/s^2.
 
         Orientation is identity with ``orientation_covariance[0] = -1`` (REP-145: not provided).
+        The records are encoded and written :data:`IMU_BLOCK` at a time: the file is the same as
+        from one call (the chunks fill in the same order), and the temporaries stay a few MB instead
+        of ~3 GB per hour of data, which the kernel would have to hand out as fresh zeroed pages.
         """
-        rec = imu_bulk.encode_imu(t_ns, angular_velocity, linear_acceleration, frame_id=frame_id,
-                                 angular_velocity_covariance=angular_velocity_covariance,
-                                 linear_acceleration_covariance=linear_acceleration_covariance)
-        self.write_records(topic, t_ns, rec, imu_bulk.IMU_MSGTYPE)
+        t_ns = np.asarray(t_ns, np.int64).reshape(-1)
+        n = t_ns.size
+        if n <= IMU_BLOCK:
+            rec = imu_bulk.encode_imu(t_ns, angular_velocity, linear_acceleration, frame_id=frame_id,
+                                     angular_velocity_covariance=angular_velocity_covariance,
+                                     linear_acceleration_covariance=linear_acceleration_covariance)
+            self.write_records(topic, t_ns, rec, imu_bulk.IMU_MSGTYPE)
+            return
+        # shapes checked on the whole arrays, so a mismatch is named as for one call
+        w = imu_bulk.rows(angular_velocity, n, 3, None, 'angular_velocity')
+        f = imu_bulk.rows(linear_acceleration, n, 3, None, 'linear_acceleration')
+        covs = [imu_bulk.rows(c, n, 9, imu_bulk.ZERO9, name) for c, name in
+                ((angular_velocity_covariance, 'angular_velocity_covariance'),
+                 (linear_acceleration_covariance, 'linear_acceleration_covariance'))]
+        for a in range(0, n, IMU_BLOCK):
+            b = min(n, a + IMU_BLOCK)
+            rec = imu_bulk.encode_imu(t_ns[a:b], w[a:b], f[a:b], frame_id=frame_id,
+                                     angular_velocity_covariance=covs[0][a:b],
+                                     linear_acceleration_covariance=covs[1][a:b])
+            self.write_records(topic, t_ns[a:b], rec, imu_bulk.IMU_MSGTYPE)
 
     def write_imu_increments(self, t_ns, dtheta_b, dv_b, dt_s: float, **kw) -> None:
         """Imu messages from increments: rates = increment / ``dt_s`` (nominal sample interval)."""

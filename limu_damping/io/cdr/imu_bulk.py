@@ -128,7 +128,7 @@ def stamp_split(t_ns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return sec.astype(np.int32), nsec.astype(np.uint32)
 
 
-def _rows(value, n: int, width: int, default: np.ndarray, name: str) -> np.ndarray:
+def rows(value, n: int, width: int, default: np.ndarray | None, name: str) -> np.ndarray:
     """Broadcast ``value`` (None, (width,) or (n, width)) to an (n, width) float64 array."""
     if value is None:
         value = default
@@ -141,7 +141,7 @@ def _rows(value, n: int, width: int, default: np.ndarray, name: str) -> np.ndarr
 
 
 _IDENTITY_QUAT = np.array([0.0, 0.0, 0.0, 1.0])
-_ZERO9 = np.zeros(9)
+ZERO9 = np.zeros(9)
 _NO_ORIENTATION_COV = np.r_[-1.0, np.zeros(8)]     # REP-145: element 0 = -1 means "no orientation"
 
 
@@ -177,14 +177,14 @@ def encode_imu(t_ns: np.ndarray, angular_velocity: np.ndarray, linear_accelerati
     t_ns = np.asarray(t_ns, dtype=np.int64).reshape(-1)
     n = t_ns.shape[0]
     doubles = np.empty((n, _N_DOUBLES), dtype=np.float64)
-    doubles[:, _ORI] = _rows(orientation, n, 4, _IDENTITY_QUAT, 'orientation')
-    doubles[:, _ORI_COV] = _rows(orientation_covariance, n, 9, _NO_ORIENTATION_COV,
+    doubles[:, _ORI] = rows(orientation, n, 4, _IDENTITY_QUAT, 'orientation')
+    doubles[:, _ORI_COV] = rows(orientation_covariance, n, 9, _NO_ORIENTATION_COV,
                                  'orientation_covariance')
-    doubles[:, _GYR] = _rows(angular_velocity, n, 3, None, 'angular_velocity')
-    doubles[:, _GYR_COV] = _rows(angular_velocity_covariance, n, 9, _ZERO9,
+    doubles[:, _GYR] = rows(angular_velocity, n, 3, None, 'angular_velocity')
+    doubles[:, _GYR_COV] = rows(angular_velocity_covariance, n, 9, ZERO9,
                                  'angular_velocity_covariance')
-    doubles[:, _ACC] = _rows(linear_acceleration, n, 3, None, 'linear_acceleration')
-    doubles[:, _ACC_COV] = _rows(linear_acceleration_covariance, n, 9, _ZERO9,
+    doubles[:, _ACC] = rows(linear_acceleration, n, 3, None, 'linear_acceleration')
+    doubles[:, _ACC_COV] = rows(linear_acceleration_covariance, n, 9, ZERO9,
                                  'linear_acceleration_covariance')
     return encode_stamped_doubles(t_ns, frame_id, doubles, little_endian=little_endian)
 
@@ -335,7 +335,8 @@ def decode_stamped_doubles(records: np.ndarray | Sequence[bytes], n_doubles: int
     if n > 1 and not np.all(rec[:, 12:off] == rec[0, 12:off]):
         raise ValueError('records have different frame_ids; decode them in groups')
     frame_id = tuple(strings) if child_frame_id else strings[0]
-    doubles = np.ascontiguousarray(rec[:, off:]).view(order + 'f8').astype(np.float64)
+    # one copy (owned, writable): the view is already native float64 when the byte orders agree
+    doubles = rec[:, off:].copy().view(order + 'f8').astype(np.float64, copy=False)
     return sec * _NS_PER_S + nsec, frame_id, doubles
 
 
