@@ -20,7 +20,6 @@ from __future__ import annotations
 from collections import deque
 
 import numpy as np
-from scipy.signal import lfilter
 
 from limu_damping.core.primary.gram import kernels as _gk
 from limu_damping.core.primary.gram.basis import MomentWeights, combine
@@ -35,6 +34,13 @@ _MAD_TO_SIGMA = 1.482602218505602
 WARM_LEN = _gk.WARM_LEN
 WARM_MIN = _gk.WARM_MIN
 WARM_FACTOR = _gk.WARM_FACTOR
+
+
+def lfilter(b, a, x, axis=-1, zi=None):
+    """``scipy.signal.lfilter``, imported on first use: scipy.signal (and the scipy.stats it pulls
+    in) is about a third of the package's import time, and only the numpy reference calls it."""
+    from scipy.signal import lfilter as scipy_lfilter
+    return scipy_lfilter(b, a, x, axis=axis, zi=zi)
 
 
 def _combine_into(G, Sf):
