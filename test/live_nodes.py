@@ -66,8 +66,9 @@ def start(module: str, params: dict | None, env: dict, extra: list[str] | tuple 
 
 
 def stop(proc: subprocess.Popen, sig=signal.SIGINT, timeout: float = 20.0) -> str:
-    """End ``proc`` (SIGINT: clean; SIGKILL: crash) and return its output."""
-    if proc.poll() is None:
+    """End ``proc`` (SIGINT: clean; SIGKILL: crash; None: it has been signalled already) and
+    return its output."""
+    if sig is not None and proc.poll() is None:
         proc.send_signal(sig)
     try:
         return proc.communicate(timeout=timeout)[0] or ''
@@ -77,12 +78,16 @@ def stop(proc: subprocess.Popen, sig=signal.SIGINT, timeout: float = 20.0) -> st
 
 
 def stop_all(procs: dict) -> dict:
-    """SIGINT to every process of ``{name: Popen}`` first (they shut down in parallel), then
-    collect each one's log: ``{name: text}``."""
+    """One SIGINT to every process of ``{name: Popen}`` (they shut down in parallel), then
+    collect each one's log: ``{name: text}``.
+
+    Exactly one: a second SIGINT that reaches a node after its clean shutdown has put back
+    Python's default handler ends the process with -SIGINT, a forced stop, not a clean one.
+    """
     for p in procs.values():
         if p.poll() is None:
             p.send_signal(signal.SIGINT)
-    return {name: stop(p) for name, p in procs.items()}
+    return {name: stop(p, sig=None) for name, p in procs.items()}
 
 
 def stamp_ns(msg) -> int:

@@ -1,5 +1,6 @@
 """``limu-damping campaign``: SPEC validation (one line each, before any run), the smoke campaign's
 table identical on 1 and 2 Dask workers, resume, failed runs, interruption."""
+import contextlib
 import json
 import os
 import signal
@@ -278,14 +279,20 @@ def test_smoke_campaign_same_table_on_1_and_2_workers(tmp_path, capsys):
     assert '4 finished earlier, 0 to run' in capsys.readouterr().err
 
 
-def _interrupt_mid_run(spec, out, n_runs):
-    """Start a 1-worker campaign and Ctrl-C it (SIGINT to the whole group) once two runs are in the
-    ledger; None if it had already run (nearly) every run by then, as a starved test process may
-    see: the caller tries again."""
+def _interrupt_mid_run(spec, out, n_runs, how):
+    """Start a 1-worker campaign and stop it once two runs are in the ledger; None if it had
+    already run (nearly) every run by then, as a starved test process may see: the caller tries
+    again.
+
+    ``how``: ``'ctrl-c'`` is SIGINT twice to the whole process group (a terminal's Ctrl-C) with the
+    campaign started as a script's background job, which inherits SIGINT ignored; ``'sigterm'``
+    is SIGTERM to the campaign's own process (a batch system's stop)."""
     ledger = out / 'runs.jsonl'
-    proc = subprocess.Popen([sys.executable, '-m', 'limu_damping.cli.main', 'campaign', str(spec),
-                             '--out', str(out), '--workers', '1', '--no-progress'],
-                            start_new_session=True, stdout=subprocess.PIPE,
+    cmd = [sys.executable, '-m', 'limu_damping.cli.main', 'campaign', str(spec), '--out', str(out),
+           '--workers', '1', '--no-progress']
+    if how == 'ctrl-c':
+        cmd = ['sh', '-c', 'trap "" INT; exec "$@"', 'sh'] + cmd
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, env=dict(os.environ))
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline and proc.poll() is None:
@@ -297,24 +304,32 @@ def _interrupt_mid_run(spec, out, n_runs):
         os.killpg(proc.pid, signal.SIGKILL)
         proc.communicate()
         return None
-    os.killpg(proc.pid, signal.SIGINT)
+    if how == 'ctrl-c':
+        os.killpg(proc.pid, signal.SIGINT)
+        time.sleep(0.05)
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGINT)          # a double Ctrl-C: the table is still whole
+    else:
+        proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     return proc.returncode, err
 
 
 @pytest.mark.slow
-def test_interrupt_leaves_a_consistent_partial_table(tmp_path, executed):
-    """Ctrl-C at a terminal (SIGINT to the whole process group) while a 1-worker campaign runs."""
+@pytest.mark.parametrize('how', ['ctrl-c', 'sigterm'])
+def test_interrupt_leaves_a_consistent_partial_table(tmp_path, executed, how):
+    """A campaign stopped mid-run (Ctrl-C at a terminal, or SIGTERM) writes exactly the finished
+    runs and resumes from them."""
     n_runs = 12
     # 60 s of data per run (about 1 s of CPU): the campaign outlasts any pause of this test process
     spec = _spec(tmp_path, TINY.replace('SEEDS', f'{{first: 1, count: {n_runs}}}')
                  .replace('duration_s: 4.0', 'duration_s: 60.0'))
     for attempt in range(3):
         out = tmp_path / f'out{attempt}'
-        interrupted = _interrupt_mid_run(spec, out, n_runs)
+        interrupted = _interrupt_mid_run(spec, out, n_runs, how)
         if interrupted is not None:
             break
-    assert interrupted is not None, 'every attempt finished all runs before it could be frozen'
+    assert interrupted is not None, 'every attempt finished all runs before it could be stopped'
     returncode, err = interrupted
     ledger = out / 'runs.jsonl'
     assert returncode == 130, err

@@ -151,6 +151,34 @@ def test_sigterm_shuts_down_cleanly(ros_env):
     assert 'Traceback' not in rest and 'Error' not in rest, rest
 
 
+@pytest.mark.live
+@pytest.mark.slow
+def test_repeated_sigint_still_exits_cleanly(ros_env):
+    """SIGINT again and again until the node is gone, as a terminal's Ctrl-C plus the SIGINT that
+    ``ros2 launch`` forwards: exit 0 however late in the shutdown a repeat lands."""
+    import signal
+    proc = subprocess.Popen(NODE + ['-p', 'duration_s:=100.0'], env=ros_env,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stderr.readline()              # the node's start-up log line
+        assert 'scenario' in line, line
+        time.sleep(0.5)
+        deadline = time.monotonic() + 120
+        sent = 0
+        while proc.poll() is None and time.monotonic() < deadline:
+            proc.send_signal(signal.SIGINT)
+            sent += 1
+            time.sleep(0.02)
+        rc = proc.wait(timeout=10)
+        rest = proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert sent >= 2, 'the node was gone after the first SIGINT: nothing repeated'
+    assert rc == 0, (rc, sent, rest)
+    assert 'Traceback' not in rest, rest
+
+
 # --------------------------------------------------- the shared shell helpers (nodes/common.py)
 
 def test_message_helpers_round_trip():

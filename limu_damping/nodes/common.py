@@ -8,9 +8,11 @@ and turns a bad parameter into one line on stderr and a non-zero exit.
 """
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import re
+import signal
 import sys
 import tempfile
 import time
@@ -520,25 +522,43 @@ def init_ros(args: Sequence[str], **kwargs) -> list:
     return files
 
 
+@contextlib.contextmanager
+def stop_signals():
+    """SIGINT and SIGTERM append to the yielded list instead of raising: a spin loop polls it.
+
+    rclpy's own handlers would raise KeyboardInterrupt (or invalidate the context) inside whichever
+    callback happens to run, mid-publish. After a stop signal the repeats are ignored until the
+    process exits: ``ros2 launch`` forwards its own SIGINT to a node the terminal's Ctrl-C has
+    already reached. SIG_IGN rather than a Python handler, because Python's finalization resets
+    those to SIG_DFL and a repeat landing then would kill the process (exit code -2, "process has
+    died"). Without a stop signal the caller's handlers come back.
+    """
+    stop: list[bool] = []
+    previous = {sig: signal.signal(sig, lambda *_: stop.append(True))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield stop
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, signal.SIG_IGN if stop else handler)
+
+
 def run_node(node_factory: Callable[[], Node], args: list[str] | None = None, *,
              name: str | None = None) -> int:
     """Create the node, spin it with an EventsExecutor, return the process exit code.
 
     The node may end the run itself by completing ``node.done`` (an ``rclpy.task.Future``) with an
     integer exit code (e.g. the simulator after ``duration_s``). SIGINT/SIGTERM shut down cleanly
-    (exit 0). A :class:`ParameterError` at start-up -- a bad value, a missing or malformed
-    parameter file, a file without a section for this node -- prints one line
+    (exit 0), repeated ones included (:func:`stop_signals`). A :class:`ParameterError` at start-up
+    -- a bad value, a missing or malformed parameter file, a file without a section for this node
+    -- prints one line
     ``<name>: error: ...`` and returns 2 (``name`` defaults to the factory's ``__name__``).
     """
-    import signal
-
     from rclpy.executors import ExternalShutdownException
     from rclpy.experimental import EventsExecutor
     from rclpy.signals import SignalHandlerOptions
 
     prog = name or getattr(node_factory, '__name__', 'node')
-    # Our own Python handlers only set a flag: rclpy's would raise KeyboardInterrupt (or
-    # invalidate the context) inside whichever callback happens to run, mid-publish.
     try:
         files = init_ros(args if args is not None else sys.argv,
                          signal_handler_options=SignalHandlerOptions.NO)
@@ -546,43 +566,39 @@ def run_node(node_factory: Callable[[], Node], args: list[str] | None = None, *,
         print(f'{prog}: error: {exc}', file=sys.stderr, flush=True)
         return 2
     _COMMAND_LINE_PARAMS_FILES[:] = files
-    stop = []        # set by the handler; the spin loop below sees it within 0.1 s
-    previous = {sig: signal.signal(sig, lambda *_: stop.append(True))
-                for sig in (signal.SIGINT, signal.SIGTERM)}
     node = None
     code = 0
-    try:
+    with stop_signals() as stop:       # the spin loop below sees a signal within 0.1 s
         try:
-            node = node_factory()
-        except ParameterError as exc:
-            print(f'{prog}: error: {exc}', file=sys.stderr, flush=True)
-            return 2
-        except (KeyboardInterrupt, ExternalShutdownException):
-            return 0                  # stopped while starting up: a clean, quiet exit
-        if stop:
-            return 0                  # a signal arrived while the node was being built
-        executor = EventsExecutor()
-        executor.add_node(node)
-        done = getattr(node, 'done', None)
-        try:
-            # Short timeouts: the loop notices a signal (``stop``) or the node finishing
-            # (``node.done``); without a timeout the EventsExecutor was also seen not to return
-            # after the future completed from inside a timer callback.
-            while rclpy.ok() and not stop and not (done is not None and done.done()):
-                if done is not None:
-                    executor.spin_until_future_complete(done, timeout_sec=0.1)
-                else:
-                    executor.spin_once(timeout_sec=0.1)
-            if done is not None and done.done() and not stop:
-                code = int(done.result() or 0)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            code = 0
+            try:
+                node = node_factory()
+            except ParameterError as exc:
+                print(f'{prog}: error: {exc}', file=sys.stderr, flush=True)
+                return 2
+            except (KeyboardInterrupt, ExternalShutdownException):
+                return 0                  # stopped while starting up: a clean, quiet exit
+            if stop:
+                return 0                  # a signal arrived while the node was being built
+            executor = EventsExecutor()
+            executor.add_node(node)
+            done = getattr(node, 'done', None)
+            try:
+                # Short timeouts: the loop notices a signal (``stop``) or the node finishing
+                # (``node.done``); without a timeout the EventsExecutor was also seen not to return
+                # after the future completed from inside a timer callback.
+                while rclpy.ok() and not stop and not (done is not None and done.done()):
+                    if done is not None:
+                        executor.spin_until_future_complete(done, timeout_sec=0.1)
+                    else:
+                        executor.spin_once(timeout_sec=0.1)
+                if done is not None and done.done() and not stop:
+                    code = int(done.result() or 0)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                code = 0
+            finally:
+                executor.shutdown()
         finally:
-            executor.shutdown()
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+            if node is not None:
+                node.destroy_node()
+            rclpy.try_shutdown()
     return code

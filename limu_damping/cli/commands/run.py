@@ -173,7 +173,6 @@ def _wait_matched(nodes, timeout_s: float) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     """Compose, run to the simulator's end, print the summary; exit 0 (2 on a bad parameter, 4 when a
     composed processing node published nothing, with the reason)."""
-    import signal
     import sys
 
     import rclpy
@@ -182,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
     from rclpy.parameter import Parameter
     from rclpy.signals import SignalHandlerOptions
 
-    from limu_damping.nodes.common import init_ros
+    from limu_damping.nodes.common import init_ros, stop_signals
     from limu_damping.nodes.rlg_simulator import RlgSimulator
     from limu_damping.params.files import check_sections_known
     from limu_damping.params.spec import ParameterError
@@ -191,103 +190,99 @@ def run(args: argparse.Namespace) -> int:
     if args.params:
         ros_args += ['--ros-args'] + [a for f in args.params for a in ('--params-file', str(f))]
     ctx = rclpy.Context()
-    # Our own handlers only set a flag (as nodes.common.run_node does): rclpy's would raise
+    # Our own handlers only set a flag (nodes.common.stop_signals): rclpy's would raise
     # KeyboardInterrupt inside whichever callback runs, mid-publish or mid-write of the bag.
     for params_file in init_ros(ros_args, context=ctx, signal_handler_options=SignalHandlerOptions.NO):
         check_sections_known(params_file)
-    stop: list[bool] = []
-    previous = {sig: signal.signal(sig, lambda *_: stop.append(True))
-                for sig in (signal.SIGINT, signal.SIGTERM)}
-    nodes: list = []
-    executors: list = []
-    recorder = None
-    interrupted = False
-    try:
+    with stop_signals() as stop:
+        nodes: list = []
+        executors: list = []
+        recorder = None
+        interrupted = False
         try:
-            sim = RlgSimulator(context=ctx, parameter_overrides=_simulator_overrides(args))
-            nodes.append(sim)
-            skipped = {'primary': args.no_primary, 'secondary': args.no_secondary}
-            for label, module_name in OPTIONAL_NODES:
-                if skipped[label]:
-                    print(f'{label}: not composed (--no-{label})')
-                    continue
-                cls, why = load_optional(module_name)
-                if cls is None:
-                    print(f'{label}: not available yet ({why}); running without it')
-                    continue
-                nodes.append(cls(context=ctx, parameter_overrides=[
-                    Parameter('sensor_profile', value=args.sensor_profile)]
-                    if args.sensor_profile else []))
-                print(f'{label}: {cls.__name__} composed')
-            if args.record is not None:
-                from limu_damping.nodes.recorder import Recorder
-                types = published_types(nodes)
-                recorder = Recorder(topic_types=types, context=ctx, parameter_overrides=[
-                    Parameter('bag', value=str(args.record)),
-                    Parameter('overwrite', value=bool(args.overwrite)),
-                    Parameter('topics', value=' '.join(types))])
-                nodes.append(recorder)
-        except ParameterError as exc:
-            print(f'limu-damping run: error: {exc}', file=sys.stderr, flush=True)
-            return 2
-        published = {n.get_name(): count_publications(n) for n in nodes if n is not recorder}
-        others = [n for n in nodes if n is not sim]
-        if args.executor == 'events':
-            ex = EventsExecutor(context=ctx)
-            executors.append(ex)
-            for n in others:
-                ex.add_node(n)
-            short = _wait_matched(nodes, 10.0)
-            ex.add_node(sim)
-        else:
-            short = _wait_matched(nodes, 10.0) if others else []
-            from rclpy.executors import SingleThreadedExecutor
-            for n in nodes:
-                # Several EventsExecutors in one context were seen to never run the simulator's
-                # timer here (hung at 60 % CPU): a SingleThreadedExecutor per node instead.
-                e = SingleThreadedExecutor(context=ctx)
-                e.add_node(n)
-                executors.append(e)
-        if short:
-            print(f'warning: no full match on {sorted(set(short))} after 10 s; starting anyway')
-        t_start = time.monotonic()
-        try:
+            try:
+                sim = RlgSimulator(context=ctx, parameter_overrides=_simulator_overrides(args))
+                nodes.append(sim)
+                skipped = {'primary': args.no_primary, 'secondary': args.no_secondary}
+                for label, module_name in OPTIONAL_NODES:
+                    if skipped[label]:
+                        print(f'{label}: not composed (--no-{label})')
+                        continue
+                    cls, why = load_optional(module_name)
+                    if cls is None:
+                        print(f'{label}: not available yet ({why}); running without it')
+                        continue
+                    nodes.append(cls(context=ctx, parameter_overrides=[
+                        Parameter('sensor_profile', value=args.sensor_profile)]
+                        if args.sensor_profile else []))
+                    print(f'{label}: {cls.__name__} composed')
+                if args.record is not None:
+                    from limu_damping.nodes.recorder import Recorder
+                    types = published_types(nodes)
+                    recorder = Recorder(topic_types=types, context=ctx, parameter_overrides=[
+                        Parameter('bag', value=str(args.record)),
+                        Parameter('overwrite', value=bool(args.overwrite)),
+                        Parameter('topics', value=' '.join(types))])
+                    nodes.append(recorder)
+            except ParameterError as exc:
+                print(f'limu-damping run: error: {exc}', file=sys.stderr, flush=True)
+                return 2
+            published = {n.get_name(): count_publications(n) for n in nodes if n is not recorder}
+            others = [n for n in nodes if n is not sim]
             if args.executor == 'events':
-                while rclpy.ok(context=ctx) and not sim.done.done() and not stop:
-                    ex.spin_until_future_complete(sim.done, timeout_sec=0.1)
-                t_end = time.monotonic() + args.drain
-                while time.monotonic() < t_end and not stop:
-                    ex.spin_once(timeout_sec=0.05)
+                ex = EventsExecutor(context=ctx)
+                executors.append(ex)
+                for n in others:
+                    ex.add_node(n)
+                short = _wait_matched(nodes, 10.0)
+                ex.add_node(sim)
             else:
-                threads = [threading.Thread(target=e.spin, daemon=True) for e in executors]
-                for t in threads:
-                    t.start()
-                while not sim.done.done() and not stop:
-                    time.sleep(0.05)
-                time.sleep(0.0 if stop else args.drain)
-        except (KeyboardInterrupt, ExternalShutdownException):
-            stop.append(True)
-        interrupted = bool(stop)
-        wall_s = time.monotonic() - t_start
-        if recorder is not None:
-            recorder.close()
-        for e in executors:
-            e.shutdown(timeout_sec=2.0)
-        print(summary(published, recorder, wall_s, sim, interrupted))
-        if interrupted:
-            return 130                      # stopped by a signal, bag closed cleanly
-        silent = silent_levels(nodes, published)
-        if silent:
-            from limu_damping.params.exit_codes import NO_OUTPUT
-            print('limu-damping run: error: ' + '; '.join(silent), file=sys.stderr, flush=True)
-            return NO_OUTPUT
-        return 0
-    finally:
-        for n in nodes:
-            n.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+                short = _wait_matched(nodes, 10.0) if others else []
+                from rclpy.executors import SingleThreadedExecutor
+                for n in nodes:
+                    # Several EventsExecutors in one context were seen to never run the simulator's
+                    # timer here (hung at 60 % CPU): a SingleThreadedExecutor per node instead.
+                    e = SingleThreadedExecutor(context=ctx)
+                    e.add_node(n)
+                    executors.append(e)
+            if short:
+                print(f'warning: no full match on {sorted(set(short))} after 10 s; starting anyway')
+            t_start = time.monotonic()
+            try:
+                if args.executor == 'events':
+                    while rclpy.ok(context=ctx) and not sim.done.done() and not stop:
+                        ex.spin_until_future_complete(sim.done, timeout_sec=0.1)
+                    t_end = time.monotonic() + args.drain
+                    while time.monotonic() < t_end and not stop:
+                        ex.spin_once(timeout_sec=0.05)
+                else:
+                    threads = [threading.Thread(target=e.spin, daemon=True) for e in executors]
+                    for t in threads:
+                        t.start()
+                    while not sim.done.done() and not stop:
+                        time.sleep(0.05)
+                    time.sleep(0.0 if stop else args.drain)
+            except (KeyboardInterrupt, ExternalShutdownException):
+                stop.append(True)
+            interrupted = bool(stop)
+            wall_s = time.monotonic() - t_start
+            if recorder is not None:
+                recorder.close()
+            for e in executors:
+                e.shutdown(timeout_sec=2.0)
+            print(summary(published, recorder, wall_s, sim, interrupted))
+            if interrupted:
+                return 130                      # stopped by a signal, bag closed cleanly
+            silent = silent_levels(nodes, published)
+            if silent:
+                from limu_damping.params.exit_codes import NO_OUTPUT
+                print('limu-damping run: error: ' + '; '.join(silent), file=sys.stderr, flush=True)
+                return NO_OUTPUT
+            return 0
+        finally:
+            for n in nodes:
+                n.destroy_node()
+            rclpy.try_shutdown(context=ctx)
 
 
 def silent_levels(nodes, published: dict[str, dict[str, int]]) -> list[str]:
