@@ -163,9 +163,8 @@ def test_repeated_sigint_still_exits_cleanly(ros_env):
         line = proc.stderr.readline()              # the node's start-up log line
         assert 'scenario' in line, line
         time.sleep(0.5)
-        deadline = time.monotonic() + 120
         sent = 0
-        while proc.poll() is None and time.monotonic() < deadline:
+        while proc.poll() is None and sent < 6000:     # a bound on repeats, not on time
             proc.send_signal(signal.SIGINT)
             sent += 1
             time.sleep(0.02)
